@@ -1,0 +1,1 @@
+"""Speed targets of benchcal (``make bench``): each benchmark prints ratios against a baseline run alongside."""

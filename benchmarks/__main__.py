@@ -1,0 +1,32 @@
+"""Run every benchmark: ``python -m benchmarks [NAME ...]`` (names: the ``bench_*.py`` modules)."""
+
+from __future__ import annotations
+
+import os
+
+# one core, as the targets are stated (set before numpy is imported anywhere)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import importlib  # noqa: E402
+import pkgutil  # noqa: E402
+import sys  # noqa: E402
+
+import benchmarks  # noqa: E402
+
+
+def main() -> int:
+    """Run the selected (default: all) benchmarks; exit 1 if any target is missed."""
+    names = sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__) if m.name.startswith("bench_"))
+    wanted = sys.argv[1:] or names
+    missed = 0
+    for name in wanted:
+        mod = importlib.import_module(f"benchmarks.{name}")
+        print(f"== {name}: {mod.__doc__.strip().splitlines()[0]}")
+        missed += mod.main()
+    print(f"\n{'all targets met' if not missed else f'{missed} target(s) missed'}")
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,208 @@
+"""The ``benchcal`` command line (typer): parses arguments, calls the library, prints or writes results.
+
+Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one line on stderr
+(``error: ...``) and exit code 2; nothing prints a traceback for bad input.
+"""
+
+from __future__ import annotations
+
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+try:  # typer >= 0.20 vendors its own click
+    from typer._click import exceptions as _cx
+except ImportError:  # pragma: no cover - older typer on plain click
+    from click import exceptions as _cx  # type: ignore[no-redef]
+
+from pipeline import __version__
+from pipeline.errors import BenchcalError
+from pipeline.io.atomic import write_text_atomic
+from pipeline.io.config import load_params, load_requirements
+from pipeline.io.tables import to_csv, to_json, to_table
+from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, make_plant, open_loop_frf
+from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
+from pipeline.model.params import Gains, GearPair
+from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics
+
+app = typer.Typer(
+    name="benchcal", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    help="Identify a transmission HiL bench's driveline model and calibrate its M2 speed-controller gains.",
+)
+model_app = typer.Typer(no_args_is_help=True, help="The 6-DOF bench model: modes, FRFs, requirement metrics.")
+app.add_typer(model_app, name="model")
+
+
+class Loop(str, Enum):
+    """Which system to analyse."""
+
+    open = "open"
+    closed = "closed"
+
+
+class Response(str, Enum):
+    """Which FRFs to evaluate."""
+
+    ol = "ol"
+    rst = "rst"
+    dr = "dr"
+
+
+class TableFormat(str, Enum):
+    """Output format of tables."""
+
+    table = "table"
+    csv = "csv"
+    json = "json"
+
+
+class ReportFormat(str, Enum):
+    """Output format of reports."""
+
+    table = "table"
+    json = "json"
+
+
+G1 = Annotated[str, typer.Option("--g1", help="DCT gear: 1-6 or R.")]
+G2 = Annotated[str, typer.Option("--g2", help="MT gear: 1-6 or R.")]
+KP = Annotated[float, typer.Option("--kp", help="Proportional gain Kp [N m/(rad/s)].")]
+KI = Annotated[float, typer.Option("--ki", help="Integral gain Ki [N m/rad].")]
+KD = Annotated[float, typer.Option("--kd", help="Derivative gain Kd [N m/(rad/s^2)].")]
+TF = Annotated[float, typer.Option("--tf", help="Derivative filter time constant tF [s].")]
+PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
+
+
+@app.command()
+def version() -> None:
+    """Print the benchcal version."""
+    typer.echo(__version__)
+
+
+@model_app.command("modes")
+def model_modes(
+    g1: G1 = "5", g2: G2 = "5",
+    loop: Annotated[Loop, typer.Option(help="Open loop (Eq. 4) or closed loop with the drive PID (Eq. 9).")] = Loop.open,
+    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+) -> None:
+    """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
+    p = load_params(params)
+    gears = GearPair(g1, g2)
+    if loop is Loop.open:
+        modes = open_loop_modes(p, gears)
+    else:
+        modes = closed_loop_modes(p, gears, Gains(kp, ki, kd, tf))
+    rows = mode_rows(modes)
+    if fmt is TableFormat.json:
+        typer.echo(to_json(rows), nl=False)
+    elif fmt is TableFormat.csv:
+        typer.echo(to_csv(rows, MODE_COLUMNS), nl=False)
+    else:
+        typer.echo(to_table(rows, MODE_COLUMNS, digits=5), nl=False)
+
+
+@model_app.command("frf")
+def model_frf(
+    g1: G1 = "5", g2: G2 = "5",
+    response: Annotated[Response, typer.Option(help="ol: w1_T6, w3_T6, w6_T6; rst: G4_RST, G6_RST; dr: G4_DR, G6_DR.")] = Response.rst,
+    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
+    f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
+    points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
+    out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
+) -> None:
+    """Model FRFs on a log grid as CSV: f_hz, then NAME_re, NAME_im for every FRF."""
+    p = load_params(params)
+    gears = GearPair(g1, g2)
+    f = log_grid(f_min, f_max, points)
+    if response is Response.ol:
+        frf = open_loop_frf(p, gears, f)
+    else:
+        frf = closed_loop_frf(p, gears, Gains(kp, ki, kd, tf), f, response.value)
+    cols = ["f_hz"]
+    data = [f]
+    for i, name in enumerate(RESPONSES[response.value]):
+        cols += [f"{name}_re", f"{name}_im"]
+        data += [frf.H[i, 0].real, frf.H[i, 0].imag]
+    table = np.column_stack(data)
+    lines = [",".join(cols)] + [",".join(repr(float(v)) for v in row) for row in table]
+    text = "\n".join(lines) + "\n"
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        write_text_atomic(out, text)
+        typer.echo(f"wrote {out}", err=True)
+
+
+@model_app.command("requirements")
+def model_requirements(
+    g1: G1 = "5", g2: G2 = "5",
+    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")] = None,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass."""
+    p = load_params(params)
+    req = load_requirements(requirements)
+    gains = Gains(kp, ki, kd, tf)
+    gears = GearPair(g1, g2)
+    values = requirement_metrics(make_plant(p, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+    metrics = {k: float(values[k][0]) for k in METRICS}
+    checks = assess(values, req)
+    if fmt is ReportFormat.json:
+        doc: dict[str, object] = {"gears": str(gears), "gains": {"kp": kp, "ki": ki, "kd": kd, "tf": tf}}
+        doc.update(metrics)
+        doc["requirements"] = {
+            f"{a.metric}_{a.kind}": {"metric": a.metric, "limit": a.limit, "value": float(a.value[0]),
+                                      "margin": float(a.margin[0]), "margin_rel": float(a.margin_rel[0]),
+                                      "pass": bool(a.passed[0])}
+            for a in checks
+        }
+        doc["pass"] = all(bool(a.passed[0]) for a in checks)
+        typer.echo(to_json(doc), nl=False)
+        return
+    rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
+    typer.echo(f"gears {gears}, Kp {kp:g}, Ki {ki:g}, Kd {kd:g}, tF {tf:g}")
+    typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
+    rows = [{"requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
+             "value": float(a.value[0]), "margin": float(a.margin[0]), "pass": bool(a.passed[0])}
+            for a in checks]
+    typer.echo(to_table(rows, ["requirement", "value", "margin", "pass"]), nl=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``benchcal`` console script; returns the exit code."""
+    args = sys.argv[1:] if argv is None else argv
+    command = typer.main.get_command(app)
+    try:
+        rc = command.main(args=args, prog_name="benchcal", standalone_mode=False)
+    except _cx.UsageError as err:
+        if type(err).__name__ == "NoArgsIsHelpError" and err.ctx is not None:
+            typer.echo(err.ctx.get_help())
+            return 2
+        typer.echo(f"error: {err.format_message()}", err=True)
+        return 2
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        return 130
+    except BenchcalError as err:
+        typer.echo(f"error: {err}", err=True)
+        return 2
+    except _cx.ClickException as err:
+        typer.echo(f"error: {err.format_message()}", err=True)
+        return err.exit_code
+    return rc if isinstance(rc, int) else 0
+
+
+def run() -> None:
+    """Console-script wrapper: exit with :func:`main`'s code."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    run()

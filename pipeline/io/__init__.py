@@ -1,0 +1,1 @@
+"""Edges: every reader and writer of files (TOML, logs, processed HDF5); nothing else opens a path."""

@@ -1,0 +1,70 @@
+"""TOML files: bench parameters (Table 1 keys) and requirements (Table 2 keys)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import ConfigError, ParameterError
+from pipeline.model.params import TABLE1, BenchParameters
+from pipeline.model.requirements import TABLE2, Requirements
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file into a dict.
+
+    Raises
+    ------
+    ConfigError
+        If the file does not exist, cannot be read, or is not valid TOML (the message names the file).
+    """
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        msg = f"{p}: no such file"
+        raise ConfigError(msg) from None
+    except (OSError, UnicodeDecodeError) as err:
+        msg = f"{p}: cannot read: {err}"
+        raise ConfigError(msg) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = f"{p}: invalid TOML: {err}"
+        raise ConfigError(msg) from None
+
+
+def load_params(path: Path | None) -> BenchParameters:
+    """Bench parameters from a TOML file of Table 1 symbols (omitted keys: Table 1); ``None``: Table 1."""
+    if path is None:
+        return TABLE1
+    data = read_toml(path)
+    table = data.get("bench", data)   # a [bench] table, or the keys at top level
+    if not isinstance(table, dict):
+        msg = f"{path}: key 'bench' must be a table of Table 1 parameters"
+        raise ParameterError(msg)
+    return BenchParameters.from_mapping(table, source=str(path))
+
+
+def load_requirements(path: Path | None) -> Requirements:
+    """Requirements from a TOML file of Table 2 keys (omitted keys: Table 2); ``None``: Table 2."""
+    if path is None:
+        return TABLE2
+    data = read_toml(path)
+    table = data.get("requirements", data)
+    if not isinstance(table, dict):
+        msg = f"{path}: key 'requirements' must be a table"
+        raise ParameterError(msg)
+    return Requirements.from_mapping(table, source=str(path))
+
+
+def params_to_toml(params: BenchParameters) -> str:
+    """Serialise parameters as a complete bench parameter TOML file (round-trips exactly)."""
+    lines = ["# benchcal bench parameters (Table 1 symbols, SI units)"]
+    for key, value in params.to_mapping().items():
+        if isinstance(value, list):
+            lines.append(f"{key} = [{', '.join(repr(float(v)) for v in value)}]")
+        else:
+            lines.append(f"{key} = {float(value)!r}")
+    return "\n".join(lines) + "\n"

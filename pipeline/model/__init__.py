@@ -1,0 +1,1 @@
+"""The bench model: parameters, state spaces, FRFs, modes and requirement metrics (pure numerics, no I/O)."""

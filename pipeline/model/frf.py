@@ -1,0 +1,327 @@
+"""Frequency response functions of the bench model: open loop (Fig. 15-17) and closed loop (Eq. 12-13).
+
+The core evaluator, :func:`freqresp`, diagonalises A once and sums the modal terms for every frequency
+with one matrix product.  It bounds its own round-off error per element (the size of the modal terms
+that cancel, times the condition number of the eigenbasis) and re-evaluates, with a batched direct
+solve, every frequency where that bound exceeds the requested accuracy: an ill-conditioned or defective
+eigenbasis costs speed, never accuracy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dgebal as _dgebal
+
+from pipeline.errors import ParameterError
+from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+from pipeline.model.statespace import StateSpace, closed_loop, open_loop
+
+#: Relative accuracy (per element) that :func:`freqresp` guarantees before falling back to a solve.
+FRF_RTOL = 1e-8
+
+RESPONSES: dict[str, tuple[str, ...]] = {
+    "ol": ("w1_T6", "w3_T6", "w6_T6"),
+    "rst": ("G4_RST", "G6_RST"),
+    "dr": ("G4_DR", "G6_DR"),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class FRF:
+    """A frequency response: ``H[i_out, i_in, i_freq]`` (complex), frequencies in Hz.
+
+    Attributes
+    ----------
+    freq : (n_freq,) ndarray
+        Frequencies [Hz].
+    H : (n_out, n_in, n_freq) complex ndarray
+        Response; the unit is that of the output over the input (e.g. (rad/s)/(N m)).
+    outputs, inputs : tuple of str
+        Names of the output and input signals.
+    """
+
+    freq: np.ndarray
+    H: np.ndarray
+    outputs: tuple[str, ...]
+    inputs: tuple[str, ...]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The response named ``OUT`` (single input) or ``OUT/IN``, as a (n_freq,) array."""
+        out, _, inp = name.partition("/")
+        i_in = self.inputs.index(inp) if inp else 0
+        return self.H[self.outputs.index(out), i_in]
+
+
+def check_freq(freq_hz: np.ndarray | list[float]) -> np.ndarray:
+    """Validate a frequency grid [Hz]: 1-D, finite, > 0."""
+    f = np.asarray(freq_hz, dtype=float)
+    if f.ndim != 1 or f.size == 0:
+        msg = f"freq: expected a non-empty 1-D array of frequencies in Hz, got shape {f.shape}"
+        raise ParameterError(msg)
+    if not np.all(np.isfinite(f)) or np.any(f <= 0.0):
+        msg = "freq: every frequency must be finite and > 0 Hz"
+        raise ParameterError(msg)
+    return f
+
+
+def log_grid(f_min: float = 0.1, f_max: float = 300.0, points: int = 2000) -> np.ndarray:
+    """Logarithmic frequency grid [Hz] from ``f_min`` to ``f_max`` with ``points`` points."""
+    if not (0.0 < f_min < f_max) or points < 2:
+        msg = f"frequency grid: need 0 < f_min < f_max and points >= 2, got {f_min}, {f_max}, {points}"
+        raise ParameterError(msg)
+    return np.geomspace(f_min, f_max, int(points))
+
+
+@dataclass(frozen=True, eq=False)
+class ModalForm:
+    """Pole-residue form of C (sI - A)^-1 B + D: ``H(s) = sum_k R[:, :, k] / (s - lam[k]) + D``."""
+
+    lam: np.ndarray       # (n,) complex poles [rad/s]
+    R: np.ndarray         # (n_out, n_in, n) complex residues
+    D: np.ndarray         # (n_out, n_in)
+    cond: float           # 2-norm condition number of the eigenbasis
+
+    def __call__(self, omega: np.ndarray) -> np.ndarray:
+        """Evaluate at angular frequencies ``omega`` [rad/s] of any shape -> (n_out, n_in, *omega.shape)."""
+        w = np.asarray(omega, dtype=float)
+        terms = 1.0 / (1j * w[..., None] - self.lam)            # (*shape, n)
+        out = np.tensordot(self.R, terms, axes=([2], [w.ndim]))  # (n_out, n_in, *shape)
+        return out + self.D.reshape(self.D.shape + (1,) * w.ndim)
+
+
+def modal_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> ModalForm:
+    """Diagonalise ``A`` and return the pole-residue form of the system (no accuracy check).
+
+    ``A`` is first balanced by an exact power-of-two diagonal similarity (LAPACK ``dgebal``: positions
+    and speeds differ by the modal frequencies, up to 1e3 here), which improves the conditioning of the
+    eigenbasis ten-fold.  ``cond`` is the 1-norm condition number of the eigenbasis.
+    """
+    Ab, _, _, s, info = _dgebal(A, scale=1, permute=0)
+    if info != 0:
+        msg = f"eigenvalue balancing failed (LAPACK info {info})"
+        raise np.linalg.LinAlgError(msg)
+    lam, V = np.linalg.eig(Ab)
+    Vinv = np.linalg.inv(V)
+    WB = Vinv @ (B / s[:, None])        # (n, n_in)
+    CV = (C * s) @ V                    # (n_out, n)
+    R = CV[:, None, :] * WB.T[None, :, :]
+    cond = float(np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max())
+    return ModalForm(lam=lam, R=R, D=np.asarray(D, dtype=complex), cond=cond)
+
+
+def _solve_frf(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Direct evaluation C (jw I - A)^-1 B + D by one batched LAPACK solve -> (n_out, n_in, n_freq)."""
+    n = A.shape[0]
+    Z = 1j * omega[:, None, None] * np.eye(n) - A               # (n_f, n, n)
+    X = np.linalg.solve(Z, np.broadcast_to(B.astype(complex), (omega.size, *B.shape)))
+    H = np.einsum("oi,fik->okf", C, X)
+    return H + D[:, :, None]
+
+
+#: Frequencies per block of the modal sum: keeps the work arrays in cache (and off the mmap path of malloc).
+_BLOCK = 256
+
+
+def _modal_eval(mf: ModalForm, omega: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sum the modal terms on ``omega`` [rad/s]; return H (n_out, n_in, n_f) and the uncertified mask."""
+    n_out, n_in, n = mf.R.shape
+    m = n_out * n_in
+    Rf = mf.R.reshape(m, n)
+    # 1/(jw - lam) = (Tr - j Ti) with Tr = -lr/den, Ti = (w - li)/den, den = lr^2 + (w - li)^2;
+    # R (Tr - j Ti) = (Rr Tr + Ri Ti) + j (Ri Tr - Rr Ti): one real product whose output columns
+    # interleave real and imaginary parts, so that it reads as complex without a copy.
+    M = np.empty((2 * n, m, 2))
+    M[:n, :, 0], M[n:, :, 0] = Rf.real.T, Rf.imag.T
+    M[:n, :, 1], M[n:, :, 1] = Rf.imag.T, -Rf.real.T
+    M = M.reshape(2 * n, 2 * m)
+    rnorm = np.sqrt(np.sum(np.abs(Rf) ** 2, axis=1))        # (m,)
+    neg_lr, lr2, li = -mf.lam.real, mf.lam.real**2, mf.lam.imag
+    Hf = np.empty((omega.size, m), dtype=complex)
+    tnorm = np.empty(omega.size)
+    ones = np.ones(n)
+    T = np.empty((min(_BLOCK, omega.size), 2 * n))
+    for start in range(0, omega.size, _BLOCK):
+        w = omega[start : start + _BLOCK]
+        Tb = T[: w.size]
+        dw = np.subtract(w[:, None], li)
+        den = np.square(dw)
+        den += lr2
+        np.reciprocal(den, out=den)
+        np.multiply(den, neg_lr, out=Tb[:, :n])
+        np.multiply(dw, den, out=Tb[:, n:])
+        np.matmul(Tb, M, out=Hf[start : start + w.size].view(float))
+        # round-off bound: the size of the modal terms that may cancel, sum_k |R_k| / |jw - lam_k|,
+        # bounded by Cauchy-Schwarz as ||R|| * ||1/(jw - lam)|| (at most sqrt(n) looser, 4x cheaper)
+        np.sqrt(den @ ones, out=tnorm[start : start + w.size])
+    if np.any(mf.D):
+        Hf += mf.D.reshape(1, m)
+    # certified where bound <= rtol * max(|H|, 1e-3 max|H| of its FRF): an element far below its FRF's
+    # largest value (an exact zero, a 140 dB notch) is held to 1e-3 of that value instead of itself.
+    # With bound = c tnorm_f rnorm_m this is tnorm_f * c <= min_m(threshold_fm / rnorm_m).
+    absH = np.abs(Hf)
+    thresh = np.maximum(absH, 1e-3 * absH.max(axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = thresh / rnorm                        # inf where a channel has no residue at all
+    ratio[:, rnorm == 0.0] = np.inf
+    uncertified = tnorm * (np.finfo(float).eps * mf.cond / rtol) > ratio.min(axis=1)
+    return Hf.T.reshape(n_out, n_in, omega.size), uncertified
+
+
+def freqresp(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, freq_hz: np.ndarray, *,
+    rtol: float = FRF_RTOL, return_fallback: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Frequency response of a state space on a grid, exact to round-off.
+
+    Each element is certified to ``rtol`` relative to itself, or to ``1e-3 * rtol`` relative to the
+    largest magnitude of its FRF where it lies more than 60 dB below that maximum; frequencies that the
+    modal sum cannot certify are evaluated again by a direct (batched) solve.
+
+    Parameters
+    ----------
+    A, B, C, D : ndarray
+        System matrices, (n, n), (n, n_in), (n_out, n), (n_out, n_in).
+    freq_hz : (n_freq,) array_like
+        Frequencies [Hz], > 0.
+    rtol : float
+        Relative accuracy per element that the modal evaluation must certify.
+    return_fallback : bool
+        Also return the boolean mask of the frequencies that fell back to the direct solve.
+
+    Returns
+    -------
+    H : (n_out, n_in, n_freq) complex ndarray
+    fallback : (n_freq,) bool ndarray
+        Only with ``return_fallback``.
+    """
+    f = check_freq(freq_hz)
+    omega = 2.0 * np.pi * f
+    A, B, C, D = (np.asarray(X, dtype=float) for X in (A, B, C, D))
+    try:
+        mf = modal_form(A, B, C, D)
+    except np.linalg.LinAlgError:
+        mf = None
+    if mf is None or not np.isfinite(mf.cond):
+        H = _solve_frf(A, B, C, D, omega)
+        fallback = np.ones(f.size, dtype=bool)
+    else:
+        H, fallback = _modal_eval(mf, omega, rtol)
+        if fallback.any():
+            H = np.array(H)
+            H[:, :, fallback] = _solve_frf(A, B, C, D, omega[fallback])
+    return (H, fallback) if return_fallback else H
+
+
+def ss_freqresp(sys: StateSpace, freq_hz: np.ndarray) -> FRF:
+    """Frequency response of a :class:`StateSpace` as an :class:`FRF`."""
+    f = check_freq(freq_hz)
+    H = freqresp(sys.A, sys.B, sys.C, sys.D, f)
+    return FRF(freq=f, H=H, outputs=sys.outputs, inputs=sys.inputs)
+
+
+def open_loop_frf(params: BenchParameters, gears: GearPair, freq_hz: np.ndarray) -> FRF:
+    """Open-loop FRFs of the speeds omega1, omega3, omega6 to the M2 torque T6 [(rad/s)/(N m)] (Fig. 15-17)."""
+    sys = open_loop(params, gears).select_outputs(("omega1", "omega3", "omega6"))
+    f = check_freq(freq_hz)
+    H = freqresp(sys.A, sys.B[:, 1:2], sys.C, sys.D[:, 1:2], f)
+    return FRF(freq=f, H=H, outputs=RESPONSES["ol"], inputs=("T6",))
+
+
+def closed_loop_frf(
+    params: BenchParameters, gears: GearPair, gains: Gains, freq_hz: np.ndarray, response: str,
+) -> FRF:
+    """Closed-loop FRFs from the 14-state system of Eq. (9), as Eq. (12) (``"rst"``) or (13) (``"dr"``).
+
+    ``"rst"``: G4_RST = tau2 omega4/omega_ref, G6_RST = omega6/omega_ref (dimensionless), input vector
+    [0, 1/(jW), 1, jW].  ``"dr"``: G4_DR = omega4/T1, G6_DR = omega6/T1 [(rad/s)/(N m)], input [1, 0, 0, 0].
+    """
+    if response not in ("rst", "dr"):
+        msg = f"response: expected 'rst' or 'dr', got {response!r}"
+        raise ParameterError(msg)
+    f = check_freq(freq_hz)
+    tau2 = stage_values(params, gears).tau2
+    scale = (tau2, 1.0) if response == "rst" else (1.0, 1.0)
+    sys = closed_loop(params, gears, gains).select_outputs(("omega4", "omega6"), scale)
+    jw = 2j * np.pi * f
+    if response == "dr":
+        H = freqresp(sys.A, sys.B[:, :1], sys.C, sys.D[:, :1], f)
+    else:
+        H4 = freqresp(sys.A, sys.B[:, 1:], sys.C, sys.D[:, 1:], f)   # inputs theta_ref, omega_ref, alpha_ref
+        v = np.stack([1.0 / jw, np.ones_like(jw), jw])               # (3, n_f)
+        H = np.einsum("oif,if->of", H4, v)[:, None, :]
+    name = "omega_ref" if response == "rst" else "T1"
+    return FRF(freq=f, H=H, outputs=RESPONSES[response], inputs=(name,))
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """The open-loop bench seen by the M2 speed loop, for fast closed-loop evaluation of many gain sets.
+
+    Holds the pole-residue form of the speeds omega4 and omega6 in response to T1 and T6, so that the
+    closed-loop RST and DR FRFs of any gain set follow algebraically from the plant FRF:
+    with the PID ``Cs(s) = Kp + Ki/s + Kd s/(tF s + 1)`` and ``L = P66 Cs``,
+    G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L), G4_DR = P14 - P46 Cs P16/(1+L).
+    """
+
+    gears: GearPair
+    tau2: float
+    modal: ModalForm        # outputs (omega4, omega6), inputs (T1, T6)
+    ol_freq_hz: np.ndarray  # damped natural frequencies of the oscillating open-loop modes [Hz]
+
+    def evaluate(self, omega: np.ndarray) -> np.ndarray:
+        """Plant FRF at angular frequencies ``omega`` [rad/s] -> (2, 2, *omega.shape)."""
+        return self.modal(omega)
+
+
+def make_plant(params: BenchParameters, gears: GearPair) -> Plant:
+    """Build the :class:`Plant` of a gear pair (one 12x12 eigendecomposition)."""
+    sys = open_loop(params, gears).select_outputs(("omega4", "omega6"))
+    mf = modal_form(sys.A, sys.B, sys.C, sys.D)
+    lam = mf.lam
+    osc = lam[(lam.imag > 0) & (np.abs(lam) > 1e-9 * np.max(np.abs(lam)))]
+    return Plant(gears=gears, tau2=stage_values(params, gears).tau2, modal=mf,
+                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)))
+
+
+def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """PID frequency response Cs(jw) = Kp + Ki/(jw) + Kd jw/(tF jw + 1) [N m/(rad/s)].
+
+    Parameters
+    ----------
+    gains : Gains or (n_sets, 4) array_like
+        One gain set, or rows of [kp, ki, kd, tf].
+    omega : ndarray
+        Angular frequencies [rad/s]: (n_freq,) shared by all sets, or (n_sets, k) one row per set.
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``omega`` for a :class:`Gains`, else (n_sets, n_freq) or (n_sets, k).
+    """
+    jw = 1j * np.asarray(omega, dtype=float)
+    if isinstance(gains, Gains):
+        kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
+    else:
+        g = np.asarray(gains, dtype=float).reshape(-1, 4)
+        kp, ki, kd, tf = (g[:, i : i + 1] for i in range(4))
+    return kp + ki / jw + kd * jw / (tf * jw + 1.0)
+
+
+def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[str, np.ndarray]:
+    """Closed-loop RST and DR FRFs from the plant FRF ``P`` (2, 2, ...) and the PID response ``Cs``.
+
+    ``P[0]`` is omega4, ``P[1]`` omega6; ``P[:, 0]`` from T1, ``P[:, 1]`` from T6.  ``Cs`` broadcasts
+    against ``P[i, j]``.  Returns G4_RST, G6_RST, G4_DR, G6_DR.
+    """
+    P14, P16, P46, P66 = P[0, 0], P[1, 0], P[0, 1], P[1, 1]
+    L = P66 * Cs
+    inv = 1.0 / (1.0 + L)
+    G6_DR = P16 * inv
+    return {
+        "G4_RST": tau2 * P46 * Cs * inv,
+        "G6_RST": L * inv,
+        "G4_DR": P14 - P46 * Cs * G6_DR,
+        "G6_DR": G6_DR,
+    }

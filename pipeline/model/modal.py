@@ -1,0 +1,156 @@
+"""Modal analysis of the open- and closed-loop bench (Sect. 3.1-3.2, Eq. 5).
+
+For every eigenvalue pair the damped natural frequency Im(lam)/2pi, the natural frequency |lam|/2pi, the
+damping ratio -Re(lam)/|lam| and the complex mode shape, reduced to the M1 shaft
+(psi_M1 = [psi1, psi2, psi3 tau1, psi4 tau1, psi5 tau1, psi6 tau1/tau2]) and scaled so that its largest
+element is 1 (modulus 1, phase 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+from pipeline.model.statespace import closed_loop, open_loop
+
+#: A real pole whose displacement shape has at least this MAC with the rigid-body shape is its companion.
+RIGID_COMPANION_MAC = 0.9
+#: |lam| below this fraction of the largest |lam| counts as a zero (rigid-body) eigenvalue.
+ZERO_EIG_RTOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Mode:
+    """One mode of the bench.
+
+    Attributes
+    ----------
+    kind : str
+        ``"rigid"`` (the zero eigenvalue; its real companion, the decay of the rigid-body speed through the
+        damping to ground, is folded into the same mode and given as ``eigenvalue``), ``"real"`` (a
+        non-oscillating, e.g. derivative-filter, pole) or ``"oscillating"`` (a conjugate pair).
+    eigenvalue : complex
+        The pole [rad/s] (the one with positive imaginary part for a pair).
+    f_damped_hz, f_natural_hz : float
+        Im(lam)/2pi and |lam|/2pi [Hz]; 0 for the rigid-body mode.
+    damping_ratio : float
+        -Re(lam)/|lam| (1 for a stable real pole, NaN for the rigid-body mode).
+    shape : (6,) complex ndarray
+        Position part of the eigenvector reduced to the M1 shaft and normalised (NaN where the mode has no
+        displacement, e.g. the reference-filter pole).
+    """
+
+    kind: str
+    eigenvalue: complex
+    f_damped_hz: float
+    f_natural_hz: float
+    damping_ratio: float
+    shape: np.ndarray
+
+
+def _reduce_and_normalise(psi: np.ndarray, reduction: np.ndarray, scale: float) -> np.ndarray:
+    red = psi * reduction
+    k = int(np.argmax(np.abs(red)))
+    if np.abs(red[k]) <= 1e-12 * scale:
+        return np.full(red.shape, np.nan + 0j)
+    return red / red[k]
+
+
+def modes_of(A: np.ndarray, reduction: np.ndarray) -> list[Mode]:
+    """Modes of a state matrix whose first ``n_dof`` states are the coordinates [rad].
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix [1/s]; states ``[q (n_dof), ...]``.
+    reduction : (n_dof,) array_like
+        Factor that reduces each coordinate to the reference shaft (Eq. 5), e.g.
+        ``[1, 1, tau1, tau1, tau1, tau1/tau2]`` for the bench reduced to M1.
+
+    Returns
+    -------
+    list of Mode
+        The rigid-body mode(s), then real poles, then oscillating modes, each group by frequency.
+    """
+    reduction = np.asarray(reduction, dtype=float)
+    n_dof = reduction.size
+    lam, V = np.linalg.eig(A)
+    lam_max = float(np.max(np.abs(lam)))
+    zero = np.abs(lam) <= ZERO_EIG_RTOL * lam_max
+    real = (np.abs(lam.imag) <= ZERO_EIG_RTOL * lam_max) & ~zero
+    out: list[Mode] = []
+    used_real: set[int] = set()
+    for i in np.flatnonzero(zero):
+        shape = _reduce_and_normalise(V[:n_dof, i], reduction, float(np.linalg.norm(V[:, i])))
+        # the rigid mode's real companion: the real pole whose displacement shape matches best (MAC)
+        companion, best = None, 0.0
+        for j in np.flatnonzero(real):
+            s_j = _reduce_and_normalise(V[:n_dof, j], reduction, float(np.linalg.norm(V[:, j])))
+            if np.all(np.isfinite(s_j)):
+                mac = abs(np.vdot(shape, s_j)) ** 2 / (np.vdot(shape, shape).real * np.vdot(s_j, s_j).real)
+                if mac > best:
+                    companion, best = j, mac
+        if companion is not None and best > RIGID_COMPANION_MAC:
+            used_real.add(int(companion))
+        ev = complex(lam[companion].real) if companion is not None and best > RIGID_COMPANION_MAC else 0j
+        out.append(Mode("rigid", ev, 0.0, 0.0, float("nan"), shape))
+    for i in np.flatnonzero(real):
+        if int(i) in used_real:
+            continue
+        shape = _reduce_and_normalise(V[:n_dof, i], reduction, float(np.linalg.norm(V[:, i])))
+        w = abs(lam[i].real)
+        zeta = 1.0 if lam[i].real < 0 else -1.0
+        out.append(Mode("real", complex(lam[i].real), 0.0, w / (2 * np.pi), zeta, shape))
+    for i in np.flatnonzero((lam.imag > 0) & ~zero & ~real):
+        w = abs(lam[i])
+        shape = _reduce_and_normalise(V[:n_dof, i], reduction, float(np.linalg.norm(V[:, i])))
+        out.append(Mode("oscillating", complex(lam[i]), lam[i].imag / (2 * np.pi), w / (2 * np.pi),
+                        -lam[i].real / w, shape))
+    order = {"rigid": 0, "real": 1, "oscillating": 2}
+    out.sort(key=lambda m: (order[m.kind], m.f_natural_hz))
+    return out
+
+
+def m1_reduction(params: BenchParameters, gears: GearPair) -> np.ndarray:
+    """Factors of Eq. (5) that reduce theta1..theta6 to the M1 shaft: [1, 1, tau1, tau1, tau1, tau1/tau2]."""
+    sv = stage_values(params, gears)
+    return np.array([1.0, 1.0, sv.tau1, sv.tau1, sv.tau1, sv.tau1 / sv.tau2])
+
+
+def open_loop_modes(params: BenchParameters, gears: GearPair) -> list[Mode]:
+    """Modes of the open-loop bench, Eq. (4): the rigid-body mode, then 5 torsional modes."""
+    return modes_of(open_loop(params, gears).A, m1_reduction(params, gears))
+
+
+def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains) -> list[Mode]:
+    """Modes of the closed-loop bench, Eq. (9): the derivative-filter poles, then 6 oscillating modes."""
+    return modes_of(closed_loop(params, gears, gains).A, m1_reduction(params, gears))
+
+
+MODE_COLUMNS: tuple[str, ...] = (
+    "mode", "f_damped_hz", "f_natural_hz", "damping_ratio",
+    *(f"psi{i}_abs" for i in range(1, 7)), *(f"psi{i}_deg" for i in range(1, 7)),
+    "kind", "lambda_re", "lambda_im",
+)
+
+
+def mode_rows(modes: list[Mode]) -> list[dict[str, float | int | str]]:
+    """One flat row per mode with the columns of :data:`MODE_COLUMNS` (phase in degrees)."""
+    rows: list[dict[str, float | int | str]] = []
+    for i, m in enumerate(modes, start=1):
+        row: dict[str, float | int | str] = {
+            "mode": i, "f_damped_hz": float(m.f_damped_hz), "f_natural_hz": float(m.f_natural_hz),
+            "damping_ratio": float(m.damping_ratio),
+        }
+        for k in range(6):
+            row[f"psi{k + 1}_abs"] = float(np.abs(m.shape[k]))
+        for k in range(6):
+            row[f"psi{k + 1}_deg"] = float(np.degrees(np.angle(m.shape[k]))) if np.isfinite(m.shape[k]) \
+                else float("nan")
+        row["kind"] = m.kind
+        row["lambda_re"] = float(m.eigenvalue.real)
+        row["lambda_im"] = float(m.eigenvalue.imag)
+        rows.append(row)
+    return rows

@@ -1,0 +1,270 @@
+"""Requirement metrics of Table 2 for one or many PID gain sets, and their assessment against limits.
+
+Metrics (all from the closed-loop FRFs of Eq. 12-13):
+
+- ``G6_RST_peak``, ``G4_RST_peak``: max |G| (dimensionless);
+- ``G6_RST_bandwidth_hz``: the first frequency where |G6_RST| falls below -3 dB (1/sqrt 2) [Hz];
+- ``G6_DR_band_low_hz``, ``G6_DR_band_high_hz``, ``G6_DR_band_width_hz``: the half-power band around the
+  main peak of |G6_DR|, where |G| >= peak/sqrt 2 [Hz];
+- ``G6_DR_peak``: max |G6_DR| [(rad/s)/(N m)].
+
+The curves are sampled on a log grid joined with the open-loop modal frequencies (the lightly damped
+modes near 58 Hz and 100 Hz are narrower than any practical grid), then every peak is refined by a
+golden-section search inside its grid bracket and every crossing by bisection, all vectorised over gain
+sets: a finer grid cannot raise a peak by more than round-off.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ParameterError
+from pipeline.model.frf import Plant, closed_loop_from_plant, pid_response
+
+METRICS: tuple[str, ...] = (
+    "G6_RST_peak", "G4_RST_peak", "G6_RST_bandwidth_hz",
+    "G6_DR_band_low_hz", "G6_DR_band_high_hz", "G6_DR_band_width_hz", "G6_DR_peak",
+)
+METRIC_UNITS: dict[str, str] = {
+    "G6_RST_peak": "-", "G4_RST_peak": "-", "G6_RST_bandwidth_hz": "Hz",
+    "G6_DR_band_low_hz": "Hz", "G6_DR_band_high_hz": "Hz", "G6_DR_band_width_hz": "Hz",
+    "G6_DR_peak": "(rad/s)/(N m)",
+}
+
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+_PEAK_ITER = 36          # bracket shrinks by 0.618**36 = 3e-8
+_BISECT_ITER = 40
+_CANDIDATES = 3          # grid local maxima refined per curve and gain set
+_CHUNK = 512             # gain sets per vectorised block
+
+
+@dataclass(frozen=True, slots=True)
+class Requirements:
+    """Limits of Table 2 (TOML keys are the attribute names).
+
+    Attributes
+    ----------
+    G6_RST_peak_max : float
+        Upper limit of max |G6_RST| (-).
+    G4_RST_peak_max : float
+        Upper limit of max |G4_RST| (-).
+    G6_RST_bandwidth_hz_min : float
+        Lower limit of the -3 dB bandwidth of G6_RST [Hz].
+    G6_DR_band_width_hz_max : float
+        Upper limit of the half-power band width of G6_DR [Hz].
+    G6_DR_peak_max : float
+        Upper limit of max |G6_DR| [(rad/s)/(N m)].
+    """
+
+    G6_RST_peak_max: float = 1.3
+    G4_RST_peak_max: float = 1.5
+    G6_RST_bandwidth_hz_min: float = 2.0
+    G6_DR_band_width_hz_max: float = 4.0
+    G6_DR_peak_max: float = 0.25
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                msg = f"requirement {f.name!r}: expected a positive number, got {v!r}"
+                raise ParameterError(msg)
+            object.__setattr__(self, f.name, float(v))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "requirements") -> Requirements:
+        """Build from a mapping; omitted keys take Table 2 values, unknown keys are an error."""
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            msg = f"{source}: unknown requirement {unknown[0]!r}; expected one of {', '.join(known)}"
+            raise ParameterError(msg)
+        try:
+            return cls(**dict(data))
+        except ParameterError as err:
+            msg = f"{source}: {err}"
+            raise ParameterError(msg) from None
+
+    def limits(self) -> list[tuple[str, str, float]]:
+        """(metric, 'max'|'min', limit) for every requirement."""
+        out = []
+        for f in fields(self):
+            metric, _, kind = f.name.rpartition("_")
+            out.append((metric, kind, getattr(self, f.name)))
+        return out
+
+
+TABLE2 = Requirements()
+
+
+@dataclass(frozen=True, eq=False)
+class Assessment:
+    """One requirement evaluated: the metric value, its limit and the margin (positive = met).
+
+    ``margin`` is in the metric's unit (limit - value for a maximum, value - limit for a minimum);
+    ``margin_rel`` is ``margin / limit``.  Arrays for a batch of gain sets, floats for one.
+    """
+
+    metric: str
+    kind: str
+    limit: float
+    value: np.ndarray
+    margin: np.ndarray
+    margin_rel: np.ndarray
+    passed: np.ndarray
+
+
+def assess(metrics: Mapping[str, np.ndarray], requirements: Requirements = TABLE2) -> list[Assessment]:
+    """Compare metric values with the limits of ``requirements``."""
+    out = []
+    for metric, kind, limit in requirements.limits():
+        v = np.asarray(metrics[metric], dtype=float)
+        margin = limit - v if kind == "max" else v - limit
+        out.append(Assessment(metric, kind, limit, v, margin, margin / limit, margin >= 0.0))
+    return out
+
+
+def worst_margin(assessments: list[Assessment]) -> np.ndarray:
+    """The smallest relative margin over the requirements (per gain set)."""
+    return np.min(np.stack([np.asarray(a.margin_rel, dtype=float) for a in assessments]), axis=0)
+
+
+def metric_grid(plant: Plant, f_min: float = 0.05, f_max: float = 300.0, points: int = 500) -> np.ndarray:
+    """Angular-frequency grid [rad/s] used for the metrics: log grid plus the open-loop modal frequencies."""
+    f = np.geomspace(f_min, f_max, points)
+    extra = plant.ol_freq_hz[(plant.ol_freq_hz > f_min) & (plant.ol_freq_hz < f_max)]
+    return 2.0 * np.pi * np.unique(np.concatenate([f, extra]))
+
+
+def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
+    """|closed-loop curve ``name``| at per-set angular frequencies ``omega`` (n_sets, k)."""
+    P = plant.evaluate(omega)
+    return np.abs(closed_loop_from_plant(P, pid_response(gains, omega), plant.tau2)[name])
+
+
+def _refine_max(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Refine the global maximum of each row of ``mag`` (n_sets, n_f) sampled at ``w`` (n_f,).
+
+    Returns the peak value, its angular frequency and the grid index of the winning candidate.
+    """
+    n_sets, n_f = mag.shape
+    left = np.concatenate([np.full((n_sets, 1), -np.inf), mag[:, :-1]], axis=1)
+    right = np.concatenate([mag[:, 1:], np.full((n_sets, 1), -np.inf)], axis=1)
+    score = np.where((mag >= left) & (mag >= right), mag, -np.inf)
+    k = min(_CANDIDATES, n_f)
+    cand = np.argpartition(-score, k - 1, axis=1)[:, :k]                    # (n_sets, k)
+    a = w[np.maximum(cand - 1, 0)]
+    b = w[np.minimum(cand + 1, n_f - 1)]
+    # golden-section search for the maximum inside [a, b]
+    c = b - _GOLDEN * (b - a)
+    d = a + _GOLDEN * (b - a)
+    fc = _curve(plant, gains, name, c)
+    fd = _curve(plant, gains, name, d)
+    for _ in range(_PEAK_ITER):
+        go_right = fc < fd
+        a = np.where(go_right, c, a)
+        b = np.where(go_right, b, d)
+        c_new = np.where(go_right, d, b - _GOLDEN * (b - a))
+        d_new = np.where(go_right, a + _GOLDEN * (b - a), c)
+        f_new = _curve(plant, gains, name, np.where(go_right, d_new, c_new))
+        fc, fd = np.where(go_right, fd, f_new), np.where(go_right, f_new, fc)
+        c, d = c_new, d_new
+    best_w = np.where(fc > fd, c, d)
+    best = np.maximum(fc, fd)
+    # the refined value can never be below the grid sample it started from
+    grid_val = np.take_along_axis(mag, cand, axis=1)
+    best_w = np.where(grid_val > best, w[cand], best_w)
+    best = np.maximum(best, grid_val)
+    j = np.argmax(best, axis=1)
+    rows = np.arange(n_sets)
+    return best[rows, j], best_w[rows, j], cand[rows, j]
+
+
+def _bisect(plant: Plant, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.ndarray,
+            level: np.ndarray, lo_above: bool) -> np.ndarray:
+    """Crossing of |curve| = level between ``lo`` and ``hi`` (per set); ``lo_above``: |G(lo)| >= level."""
+    for _ in range(_BISECT_ITER):
+        mid = 0.5 * (lo + hi)
+        above = _curve(plant, gains, name, mid[:, None])[:, 0] >= level
+        move_lo = above == lo_above
+        lo = np.where(move_lo, mid, lo)
+        hi = np.where(move_lo, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
+    n_sets = gains.shape[0]
+    P = plant.evaluate(w)                                     # (2, 2, n_f)
+    G = closed_loop_from_plant(P, pid_response(gains, w), plant.tau2)
+    out: dict[str, np.ndarray] = {}
+    for name in ("G6_RST", "G4_RST"):
+        out[f"{name}_peak"] = _refine_max(plant, gains, name, w, np.abs(G[name]))[0]
+    # -3 dB bandwidth of G6_RST: first grid point below 1/sqrt2, then bisection in its bracket
+    thr = 1.0 / math.sqrt(2.0)
+    below = np.abs(G["G6_RST"]) < thr
+    has = below.any(axis=1)
+    i = np.argmax(below, axis=1)
+    lo = w[np.maximum(i - 1, 0)]
+    hi = w[i]
+    bw = _bisect(plant, gains, "G6_RST", lo, hi, np.full(n_sets, thr), lo_above=True)
+    bw = np.where(i == 0, w[0], bw)
+    out["G6_RST_bandwidth_hz"] = np.where(has, bw, np.inf) / (2.0 * np.pi)
+    # half-power band around the main peak of G6_DR
+    mag = np.abs(G["G6_DR"])
+    peak, w_peak, _ = _refine_max(plant, gains, "G6_DR", w, mag)
+    out["G6_DR_peak"] = peak
+    level = peak / math.sqrt(2.0)
+    low_mask = (mag < level[:, None]) & (w[None, :] < w_peak[:, None])
+    has_low = low_mask.any(axis=1)
+    i_low = w.size - 1 - np.argmax(low_mask[:, ::-1], axis=1)          # last grid point below, left of peak
+    lo = w[i_low]
+    hi = np.minimum(w[np.minimum(i_low + 1, w.size - 1)], w_peak)
+    edge_lo = _bisect(plant, gains, "G6_DR", lo, hi, level, lo_above=False)
+    edge_lo = np.where(has_low, edge_lo, w[0])
+    high_mask = (mag < level[:, None]) & (w[None, :] > w_peak[:, None])
+    has_high = high_mask.any(axis=1)
+    i_high = np.argmax(high_mask, axis=1)                              # first grid point below, right of peak
+    lo = np.maximum(w[np.maximum(i_high - 1, 0)], w_peak)
+    hi = w[i_high]
+    edge_hi = _bisect(plant, gains, "G6_DR", lo, hi, level, lo_above=True)
+    edge_hi = np.where(has_high, edge_hi, w[-1])
+    out["G6_DR_band_low_hz"] = edge_lo / (2.0 * np.pi)
+    out["G6_DR_band_high_hz"] = edge_hi / (2.0 * np.pi)
+    out["G6_DR_band_width_hz"] = (edge_hi - edge_lo) / (2.0 * np.pi)
+    return out
+
+
+def requirement_metrics(plant: Plant, gains: np.ndarray, *, omega: np.ndarray | None = None
+                        ) -> dict[str, np.ndarray]:
+    """Table 2 metrics for a batch of gain sets on one gear pair.
+
+    Parameters
+    ----------
+    plant : Plant
+        The open-loop bench of the gear pair (:func:`pipeline.model.frf.make_plant`).
+    gains : (n_sets, 4) array_like
+        Rows of [kp, ki, kd, tf] in N m/(rad/s), N m/rad, N m/(rad/s^2), s.
+    omega : (n_f,) ndarray, optional
+        Sampling grid [rad/s]; default :func:`metric_grid`.
+
+    Returns
+    -------
+    dict of str to (n_sets,) ndarray
+        Every metric of :data:`METRICS`; frequencies in Hz.  A bandwidth that never falls below -3 dB
+        inside the grid is ``inf``; a half-power edge beyond the grid is the grid end.
+    """
+    g = np.atleast_2d(np.asarray(gains, dtype=float))
+    if g.ndim != 2 or g.shape[1] != 4:
+        msg = f"gains: expected an (n, 4) array of [kp, ki, kd, tf], got shape {g.shape}"
+        raise ParameterError(msg)
+    if np.any(g < 0) or np.any(g[:, 3] <= 0) or not np.all(np.isfinite(g)):
+        msg = "gains: kp, ki, kd must be >= 0 and tf > 0 (finite)"
+        raise ParameterError(msg)
+    w = metric_grid(plant) if omega is None else np.asarray(omega, dtype=float)
+    parts = [_metrics_chunk(plant, g[s : s + _CHUNK], w) for s in range(0, g.shape[0], _CHUNK)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in METRICS}

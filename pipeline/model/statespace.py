@@ -1,0 +1,160 @@
+"""Mass, damping and stiffness matrices from Eq. (1), the open-loop (Eq. 4) and closed-loop (Eq. 6-9) state spaces.
+
+Every matrix is assembled from the equations of motion, Eq. (1), not copied from the printed matrices,
+which carry typesetting errors (``docs/model.md`` lists the errata).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+
+OPEN_LOOP_STATES: tuple[str, ...] = (
+    "theta1", "theta2", "theta3", "theta4", "theta5", "theta6",
+    "omega1", "omega2", "omega3", "omega4", "omega5", "omega6",
+)
+CLOSED_LOOP_STATES: tuple[str, ...] = (*OPEN_LOOP_STATES, "alpha6_F", "alpha_ref_F")
+OPEN_LOOP_INPUTS: tuple[str, ...] = ("T1", "T6")
+CLOSED_LOOP_INPUTS: tuple[str, ...] = ("T1", "theta_ref", "omega_ref", "alpha_ref")
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpace:
+    """A continuous-time LTI system dx/dt = A x + B u, y = C x + D u (SI units; time in s).
+
+    By default the outputs are the full state (``C`` = identity, ``D`` = 0).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+    @property
+    def n_states(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    def select_outputs(self, names: tuple[str, ...], scale: tuple[float, ...] | None = None) -> StateSpace:
+        """Return the system whose outputs are the named states (each optionally scaled)."""
+        idx = [self.states.index(n) for n in names]
+        C = np.zeros((len(names), self.n_states))
+        C[np.arange(len(names)), idx] = 1.0 if scale is None else np.asarray(scale, dtype=float)
+        return StateSpace(self.A, self.B, C, np.zeros((len(names), self.B.shape[1])),
+                          self.states, self.inputs, tuple(names))
+
+
+@dataclass(frozen=True, eq=False)
+class MCK:
+    """Second-order form of Eq. (2): M q'' + C q' + K q = E [T1, T6]."""
+
+    M: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    E: np.ndarray
+    tau1: float
+    tau2: float
+
+
+def mck(params: BenchParameters, gears: GearPair) -> MCK:
+    """Assemble M, C, K and E of Eq. (2) from the equations of motion, Eq. (1).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        Inertias [kg m^2], stiffnesses [N m/rad], damping [N m s/rad], ratios.
+    gears : GearPair
+        The engaged DCT (g1) and MT (g2) gears.
+
+    Returns
+    -------
+    MCK
+        Matrices in SI units (6x6, and E 6x2) plus the overall ratios tau1, tau2.
+    """
+    p = params
+    sv = stage_values(p, gears)
+    t1, t2, kgb1 = sv.tau1, sv.tau2, sv.k_GB1
+    M = np.diag([p.I1, p.I2, p.I3, p.I4, p.I5, p.I6])
+
+    # Stiffness: each spring contributes k * (a.q)^2 / 2 with a the spring's relative-twist vector.
+    K = np.zeros((6, 6))
+    C = np.zeros((6, 6))
+    springs = (
+        (p.k_DMF, p.c_DMF, {0: 1.0, 1: -1.0}),            # k_DMF (th1 - th2)
+        (kgb1, 0.0, {2: 1.0, 1: -1.0 / t1}),               # k_GB1 (th3 - th2/tau1)
+        (p.k_SA1, p.c_SA1, {2: 1.0, 3: -1.0}),            # k_SA1 (th3 - th4)
+        (p.k_SA2, p.c_SA2, {3: 1.0, 4: -1.0}),            # k_SA2 (th4 - th5)
+        (p.k_GB2, 0.0, {4: 1.0, 5: -1.0 / t2}),            # k_GB2 (th5 - th6/tau2)
+    )
+    for k, c, twist in springs:
+        a = np.zeros(6)
+        for i, v in twist.items():
+            a[i] = v
+        K += k * np.outer(a, a)
+        C += c * np.outer(a, a)
+    # Absolute (to ground) damping; the gearbox damping acts on the absolute speed of th2 and th6 (Eq. 1).
+    C += np.diag([p.c1, p.c2 + p.c_GB1 / t1**2, p.c3, p.c4, p.c5, p.c6 + p.c_GB2 / t2**2])
+    E = np.zeros((6, 2))
+    E[0, 0] = 1.0
+    E[5, 1] = 1.0
+    return MCK(M=M, C=C, K=K, E=E, tau1=t1, tau2=t2)
+
+
+def open_loop(params: BenchParameters, gears: GearPair) -> StateSpace:
+    """Open-loop state space of Eq. (4), x = [theta1..6, omega1..6], u = [T1, T6] [N m].
+
+    ``B_OL = [0; +M^-1 E]`` (the printed minus sign is an erratum).
+    """
+    m = mck(params, gears)
+    Minv = np.diag(1.0 / np.diag(m.M))
+    A = np.zeros((12, 12))
+    A[:6, 6:] = np.eye(6)
+    A[6:, :6] = -Minv @ m.K
+    A[6:, 6:] = -Minv @ m.C
+    B = np.zeros((12, 2))
+    B[6:, :] = Minv @ m.E
+    return StateSpace(A, B, np.eye(12), np.zeros((12, 2)), OPEN_LOOP_STATES, OPEN_LOOP_INPUTS,
+                      OPEN_LOOP_STATES)
+
+
+def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains) -> StateSpace:
+    """Closed-loop state space of Eq. (9): the bench with the M2 drive's speed PID (Eq. 6-7).
+
+    States ``x_a = [theta1..6, omega1..6, alpha6_F, alpha_ref_F]`` (alpha = band-limited angular
+    acceleration [rad/s^2]); inputs ``u_a = [T1 (N m), theta_ref (rad), omega_ref (rad/s),
+    alpha_ref (rad/s^2)]``.
+
+    Notes
+    -----
+    T6 = Kp (omega_ref - omega6) + Ki (theta_ref - theta6) + Kd (alpha_ref_F - alpha6_F), and
+    tF d(alpha_F)/dt + alpha_F = alpha for both the reference and theta6, where alpha6 is the right-hand
+    side of the sixth row of Eq. (1) with that T6: T6 depends on the filter state, so there is no
+    algebraic loop.
+    """
+    ol = open_loop(params, gears)
+    n = 14
+    A = np.zeros((n, n))
+    B = np.zeros((n, 4))
+    A[:12, :12] = ol.A
+    b1 = ol.B[:, 0]  # column of T1
+    b6 = ol.B[:, 1]  # column of T6
+    # T6 = F x_a + G u_a
+    F = np.zeros(n)
+    F[5], F[11], F[12], F[13] = -gains.ki, -gains.kp, -gains.kd, gains.kd
+    G = np.array([0.0, gains.ki, gains.kp, 0.0])
+    A[:12, :] += np.outer(b6, F)
+    B[:12, :] += np.outer(b1, [1.0, 0.0, 0.0, 0.0]) + np.outer(b6, G)
+    # filters: d(alpha6_F)/dt = (alpha6 - alpha6_F)/tF with alpha6 = row 11 of the closed-loop dynamics
+    A[12, :] = A[11, :] / gains.tf
+    A[12, 12] -= 1.0 / gains.tf
+    B[12, :] = B[11, :] / gains.tf
+    A[13, 13] = -1.0 / gains.tf
+    B[13, 3] = 1.0 / gains.tf
+    return StateSpace(A, B, np.eye(n), np.zeros((n, 4)), CLOSED_LOOP_STATES, CLOSED_LOOP_INPUTS,
+                      CLOSED_LOOP_STATES)
