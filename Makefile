@@ -14,6 +14,7 @@ $(STAMP): requirements.lock pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(BIN)/benchcal synth raw/demo --force
 	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop open
 	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop closed
 	$(BIN)/benchcal model requirements --g1 5 --g2 5

@@ -83,6 +83,53 @@ def version() -> None:
     typer.echo(__version__)
 
 
+class LogFormat(str, Enum):
+    """Raw log file format."""
+
+    mcap = "mcap"
+    hdf5 = "hdf5"
+    csv = "csv"
+
+
+class Encoding(str, Enum):
+    """MCAP message encoding."""
+
+    json = "json"
+    protobuf = "protobuf"
+
+
+@app.command()
+def synth(
+    folder: Annotated[Path, typer.Argument(help="Campaign folder to create, e.g. raw/demo.")],
+    params: PARAMS = None,
+    seed: Annotated[int, typer.Option(help="Seed of every random effect (noise, jitter, drops).")] = 0,
+    fmt: Annotated[LogFormat, typer.Option("--format", help="Log file format.")] = LogFormat.mcap,
+    encoding: Annotated[Encoding, typer.Option(help="MCAP message encoding (JSON with a JSON schema, or protobuf).")] = Encoding.json,
+    duration: Annotated[float, typer.Option(help="Duration of each chirp test [s].")] = 60.0,
+    rate: Annotated[float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")] = 10_000.0,
+    backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad] (0: linear).")] = 0.0,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
+) -> None:
+    """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
+
+    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+
+    columns = (TextColumn("synth {task.description:<18}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+               TimeElapsedColumn())
+    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as bar:
+        task = bar.add_task("", total=None)
+
+        def report(name: str, done: int, total: int) -> None:
+            bar.update(task, description=name, completed=done, total=total)
+
+        result = synth_campaign(folder, params_file=params, seed=seed, fmt=fmt.value, encoding=encoding.value,
+                                duration=duration, rate=rate, backlash=backlash, force=force, progress=report)
+    for f in result.files:
+        typer.echo(f"wrote {f}")
+    typer.echo(f"wrote {result.manifest}")
+
+
 @model_app.command("modes")
 def model_modes(
     g1: G1 = "5", g2: G2 = "5",

@@ -54,6 +54,16 @@ class FRF:
         return self.H[self.outputs.index(out), i_in]
 
 
+def zoh_factor(freq_hz: np.ndarray, fs: float) -> np.ndarray:
+    """What a zero-order hold at ``fs`` [Hz] does to an FRF seen through its samples: exp(-j pi f/fs) sinc(f/fs).
+
+    A signal held over each sample reaches the system half a sample late: multiply a continuous model FRF
+    by this factor to compare it with an FRF estimated from the samples of a held input.
+    """
+    r = np.asarray(freq_hz, dtype=float) / fs
+    return np.exp(-1j * np.pi * r) * np.sinc(r)
+
+
 def check_freq(freq_hz: np.ndarray | list[float]) -> np.ndarray:
     """Validate a frequency grid [Hz]: 1-D, finite, > 0."""
     f = np.asarray(freq_hz, dtype=float)

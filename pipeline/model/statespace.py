@@ -62,7 +62,7 @@ class MCK:
     tau2: float
 
 
-def mck(params: BenchParameters, gears: GearPair) -> MCK:
+def mck(params: BenchParameters, gears: GearPair, *, mt_contact: bool = True) -> MCK:
     """Assemble M, C, K and E of Eq. (2) from the equations of motion, Eq. (1).
 
     Parameters
@@ -71,6 +71,8 @@ def mck(params: BenchParameters, gears: GearPair) -> MCK:
         Inertias [kg m^2], stiffnesses [N m/rad], damping [N m s/rad], ratios.
     gears : GearPair
         The engaged DCT (g1) and MT (g2) gears.
+    mt_contact : bool
+        ``False`` drops the MT stage spring k_GB2 (the teeth inside their backlash, no contact).
 
     Returns
     -------
@@ -90,7 +92,7 @@ def mck(params: BenchParameters, gears: GearPair) -> MCK:
         (kgb1, 0.0, {2: 1.0, 1: -1.0 / t1}),               # k_GB1 (th3 - th2/tau1)
         (p.k_SA1, p.c_SA1, {2: 1.0, 3: -1.0}),            # k_SA1 (th3 - th4)
         (p.k_SA2, p.c_SA2, {3: 1.0, 4: -1.0}),            # k_SA2 (th4 - th5)
-        (p.k_GB2, 0.0, {4: 1.0, 5: -1.0 / t2}),            # k_GB2 (th5 - th6/tau2)
+        (p.k_GB2 if mt_contact else 0.0, 0.0, {4: 1.0, 5: -1.0 / t2}),  # k_GB2 (th5 - th6/tau2)
     )
     for k, c, twist in springs:
         a = np.zeros(6)
@@ -106,12 +108,12 @@ def mck(params: BenchParameters, gears: GearPair) -> MCK:
     return MCK(M=M, C=C, K=K, E=E, tau1=t1, tau2=t2)
 
 
-def open_loop(params: BenchParameters, gears: GearPair) -> StateSpace:
+def open_loop(params: BenchParameters, gears: GearPair, *, mt_contact: bool = True) -> StateSpace:
     """Open-loop state space of Eq. (4), x = [theta1..6, omega1..6], u = [T1, T6] [N m].
 
-    ``B_OL = [0; +M^-1 E]`` (the printed minus sign is an erratum).
+    ``B_OL = [0; +M^-1 E]`` (the printed minus sign is an erratum).  ``mt_contact=False``: see :func:`mck`.
     """
-    m = mck(params, gears)
+    m = mck(params, gears, mt_contact=mt_contact)
     Minv = np.diag(1.0 / np.diag(m.M))
     A = np.zeros((12, 12))
     A[:6, 6:] = np.eye(6)
@@ -123,7 +125,8 @@ def open_loop(params: BenchParameters, gears: GearPair) -> StateSpace:
                       OPEN_LOOP_STATES)
 
 
-def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains) -> StateSpace:
+def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_contact: bool = True
+                ) -> StateSpace:
     """Closed-loop state space of Eq. (9): the bench with the M2 drive's speed PID (Eq. 6-7).
 
     States ``x_a = [theta1..6, omega1..6, alpha6_F, alpha_ref_F]`` (alpha = band-limited angular
@@ -135,19 +138,28 @@ def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains) -> State
     T6 = Kp (omega_ref - omega6) + Ki (theta_ref - theta6) + Kd (alpha_ref_F - alpha6_F), and
     tF d(alpha_F)/dt + alpha_F = alpha for both the reference and theta6, where alpha6 is the right-hand
     side of the sixth row of Eq. (1) with that T6: T6 depends on the filter state, so there is no
-    algebraic loop.
+    algebraic loop.  ``mt_contact=False``: see :func:`mck`.
     """
-    ol = open_loop(params, gears)
+    return close_speed_loop(open_loop(params, gears, mt_contact=mt_contact), gains)
+
+
+def pid_torque(gains: Gains) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (F, G) of the M2 torque in the closed loop: T6 = F x_a + G u_a [N m] (Eq. 6)."""
+    F = np.zeros(14)
+    F[5], F[11], F[12], F[13] = -gains.ki, -gains.kp, -gains.kd, gains.kd
+    G = np.array([0.0, gains.ki, gains.kp, 0.0])
+    return F, G
+
+
+def close_speed_loop(ol: StateSpace, gains: Gains) -> StateSpace:
+    """Close the M2 drive's speed PID (Eq. 6-7) around an open-loop bench state space (Eq. 4)."""
     n = 14
     A = np.zeros((n, n))
     B = np.zeros((n, 4))
     A[:12, :12] = ol.A
     b1 = ol.B[:, 0]  # column of T1
     b6 = ol.B[:, 1]  # column of T6
-    # T6 = F x_a + G u_a
-    F = np.zeros(n)
-    F[5], F[11], F[12], F[13] = -gains.ki, -gains.kp, -gains.kd, gains.kd
-    G = np.array([0.0, gains.ki, gains.kp, 0.0])
+    F, G = pid_torque(gains)
     A[:12, :] += np.outer(b6, F)
     B[:12, :] += np.outer(b1, [1.0, 0.0, 0.0, 0.0]) + np.outer(b6, G)
     # filters: d(alpha6_F)/dt = (alpha6 - alpha6_F)/tF with alpha6 = row 11 of the closed-loop dynamics

@@ -1,0 +1,200 @@
+"""Writers of raw test logs in the layouts of ``docs/raw-format.md``: MCAP (JSON or protobuf), HDF5, CSV.
+
+A log holds topics; a topic is either ``block`` (each message carries a start time, a sample interval and
+arrays of samples) or ``sample`` (one message per sample with its own stamp).  Every writer writes to a
+temporary file and renames it, so a log is either complete or absent.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pandas as pd
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.writer import CompressionType, Writer
+
+from pipeline import __version__
+from pipeline.errors import ParameterError
+from pipeline.io.atomic import atomic_path
+from pipeline.synth import RawTest, Topic
+
+FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv")
+ENCODINGS: tuple[str, ...] = ("json", "protobuf")
+SUFFIX = {"mcap": ".mcap", "hdf5": ".h5", "csv": ".csv"}
+
+
+def _is_int(a: np.ndarray) -> bool:
+    return np.issubdtype(a.dtype, np.integer)
+
+
+def _json_schema(topic: Topic) -> dict[str, object]:
+    props: dict[str, object] = {}
+    if topic.layout == "block":
+        props["t0_ns"] = {"type": "integer", "description": "time of the first sample [ns]"}
+        props["dt_ns"] = {"type": "integer", "description": "sample interval [ns]"}
+        for name, col in topic.columns.items():
+            props[name] = {"type": "array", "items": {"type": "integer" if _is_int(col) else "number"},
+                           "description": f"samples [{topic.units[name]}]"}
+    else:
+        props["stamp_ns"] = {"type": "integer", "description": "sample time [ns]"}
+        for name, col in topic.columns.items():
+            props[name] = {"type": "integer" if _is_int(col) else "number",
+                           "description": f"[{topic.units[name]}]"}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": topic.schema,
+            "type": "object", "properties": props, "required": list(props)}
+
+
+def _json_payloads(topic: Topic) -> list[bytes]:
+    names = list(topic.columns)
+    if topic.layout == "block":
+        out = []
+        for start in range(0, topic.t_ns.size, topic.block_size):
+            stop = start + topic.block_size
+            doc: dict[str, object] = {"t0_ns": int(topic.t_ns[start]), "dt_ns": int(topic.dt_ns)}
+            for name in names:
+                doc[name] = topic.columns[name][start:stop].tolist()
+            out.append(json.dumps(doc, separators=(",", ":")).encode())
+        return out
+    cols = [topic.t_ns.tolist()] + [topic.columns[n].tolist() for n in names]
+    keys = ["stamp_ns", *names]
+    return [json.dumps(dict(zip(keys, row, strict=True)), separators=(",", ":")).encode() for row in zip(*cols, strict=True)]
+
+
+def _proto_file(topics: tuple[Topic, ...]) -> descriptor_pb2.FileDescriptorProto:
+    fdp = descriptor_pb2.FileDescriptorProto(name="benchcal.proto", package="benchcal", syntax="proto3")
+    F = descriptor_pb2.FieldDescriptorProto
+    for topic in topics:
+        msg = fdp.message_type.add(name=topic.schema.split(".")[-1])
+        fields: list[tuple[str, int, int]] = []
+        if topic.layout == "block":
+            fields += [("t0_ns", F.TYPE_INT64, F.LABEL_OPTIONAL), ("dt_ns", F.TYPE_INT64, F.LABEL_OPTIONAL)]
+            for name, col in topic.columns.items():
+                fields.append((name, F.TYPE_SINT64 if _is_int(col) else F.TYPE_DOUBLE, F.LABEL_REPEATED))
+        else:
+            fields.append(("stamp_ns", F.TYPE_INT64, F.LABEL_OPTIONAL))
+            for name, col in topic.columns.items():
+                fields.append((name, F.TYPE_SINT64 if _is_int(col) else F.TYPE_DOUBLE, F.LABEL_OPTIONAL))
+        for i, (name, ftype, label) in enumerate(fields, start=1):
+            msg.field.add(name=name, number=i, type=ftype, label=label)
+    return fdp
+
+
+def _proto_payloads(topic: Topic, cls: type) -> list[bytes]:
+    names = list(topic.columns)
+    out = []
+    if topic.layout == "block":
+        for start in range(0, topic.t_ns.size, topic.block_size):
+            stop = start + topic.block_size
+            m = cls(t0_ns=int(topic.t_ns[start]), dt_ns=int(topic.dt_ns))
+            for name in names:
+                getattr(m, name).extend(topic.columns[name][start:stop].tolist())
+            out.append(m.SerializeToString())
+        return out
+    cols = [topic.t_ns.tolist()] + [topic.columns[n].tolist() for n in names]
+    keys = ["stamp_ns", *names]
+    return [cls(**dict(zip(keys, row, strict=True))).SerializeToString() for row in zip(*cols, strict=True)]
+
+
+def _message_times(topic: Topic) -> tuple[np.ndarray, np.ndarray]:
+    """(log_time, publish_time) [ns] per message."""
+    if topic.layout == "block":
+        starts = topic.t_ns[:: topic.block_size]
+        # a block is logged when its last sample is in
+        ends = topic.t_ns[np.minimum(np.arange(starts.size) * topic.block_size + topic.block_size - 1,
+                                     topic.t_ns.size - 1)]
+        return ends + topic.dt_ns, starts
+    return topic.log_ns, topic.t_ns
+
+
+def write_mcap(path: Path, test: RawTest, *, encoding: str = "json") -> Path:
+    """Write a test as MCAP: one channel per topic, messages in log-time order, zstd chunks."""
+    if encoding not in ENCODINGS:
+        msg = f"encoding: expected one of {', '.join(ENCODINGS)}, got {encoding!r}"
+        raise ParameterError(msg)
+    payloads: list[list[bytes]] = []
+    if encoding == "json":
+        schemas = [("jsonschema", json.dumps(_json_schema(t), sort_keys=True).encode()) for t in test.topics]
+        payloads = [_json_payloads(t) for t in test.topics]
+        msg_encoding = "json"
+    else:
+        fdp = _proto_file(test.topics)
+        pool = descriptor_pool.DescriptorPool()
+        pool.Add(fdp)
+        data = descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
+        schemas = [("protobuf", data) for _ in test.topics]
+        for t in test.topics:
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(t.schema))
+            payloads.append(_proto_payloads(t, cls))
+        msg_encoding = "protobuf"
+    times = [_message_times(t) for t in test.topics]
+    order_t = np.concatenate([lt for lt, _ in times])
+    order_c = np.concatenate([np.full(lt.size, i) for i, (lt, _) in enumerate(times)])
+    order_k = np.concatenate([np.arange(lt.size) for lt, _ in times])
+    order = np.lexsort((order_k, order_c, order_t))
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="", library=f"benchcal {__version__}")
+        channels = []
+        for topic, (enc, data) in zip(test.topics, schemas, strict=True):
+            sid = w.register_schema(name=topic.schema, encoding=enc, data=data)
+            channels.append(w.register_channel(topic=topic.name, message_encoding=msg_encoding, schema_id=sid))
+        for c, k in zip(order_c[order].tolist(), order_k[order].tolist(), strict=True):
+            lt, pt = times[c]
+            w.add_message(channel_id=channels[c], log_time=int(lt[k]), data=payloads[c][k],
+                          publish_time=int(pt[k]), sequence=k)
+        w.finish()
+    return Path(path)
+
+
+def write_hdf5(path: Path, test: RawTest) -> Path:
+    """Write a test as HDF5: one group per topic (name without the leading '/', '/' kept as nesting)."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        f.attrs["writer"] = f"benchcal {__version__}"
+        for topic in test.topics:
+            g = f.create_group(topic.name.strip("/"), track_order=True)
+            g.attrs["layout"] = topic.layout
+            g.attrs["schema"] = topic.schema
+            g.create_dataset("time_ns", data=topic.t_ns)
+            g["time_ns"].attrs["unit"] = "ns"
+            if topic.layout == "sample":
+                g.create_dataset("log_time_ns", data=topic.log_ns)
+                g["log_time_ns"].attrs["unit"] = "ns"
+            for name, col in topic.columns.items():
+                g.create_dataset(name, data=col)
+                g[name].attrs["unit"] = topic.units[name]
+    return Path(path)
+
+
+def write_csv(path: Path, test: RawTest) -> Path:
+    """Write a test as one CSV: a ``time_s`` column and one column ``topic.field`` per field (topic name
+    without the leading '/', '/' as '.'), empty where the field has no sample at that time: every topic
+    keeps its own rate and stamps."""
+    times = np.unique(np.concatenate([t.t_ns for t in test.topics]))
+    data: dict[str, object] = {"time_s": times / 1e9}
+    for topic in test.topics:
+        pos = np.searchsorted(times, topic.t_ns)
+        for name, col in topic.columns.items():
+            key = f"{topic.name.strip('/').replace('/', '.')}.{name}"
+            full = pd.array([pd.NA] * times.size, dtype="Int64" if _is_int(col) else "Float64")
+            full[pos] = col
+            data[key] = full
+    frame = pd.DataFrame(data)
+    with atomic_path(path) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.15g", na_rep="", lineterminator="\n")
+    return Path(path)
+
+
+def write_test(folder: Path, test: RawTest, *, fmt: str = "mcap", encoding: str = "json") -> Path:
+    """Write ``test`` into ``folder`` as ``<id><suffix>``; return the file's path."""
+    if fmt not in FORMATS:
+        msg = f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}"
+        raise ParameterError(msg)
+    path = Path(folder) / f"{test.entry['id']}{SUFFIX[fmt]}"
+    if fmt == "mcap":
+        return write_mcap(path, test, encoding=encoding)
+    if fmt == "hdf5":
+        return write_hdf5(path, test)
+    return write_csv(path, test)

@@ -1,0 +1,1 @@
+"""Signals: excitations, time-domain simulation, sensor models (pure numerics, no I/O)."""

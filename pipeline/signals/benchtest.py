@@ -1,0 +1,209 @@
+"""Simulation of the bench's tests around an operating point, linear or with MT backlash.
+
+A test starts from the steady state of its operating point (the mean speed and the preload torque), so
+that it shows no start-up transient, and is simulated with the inputs held over each sample (ZOH).  With
+``backlash > 0`` the MT stage spring (k_GB2) has a dead band of that total clearance [rad]: inside it the
+teeth lose contact and carry no torque (Sect. 5, Fig. 27).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import ParameterError
+from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+from pipeline.model.statespace import StateSpace, closed_loop, open_loop, pid_torque
+from pipeline.signals.simulate import Regime, simulate, simulate_deadband
+
+
+@dataclass(frozen=True, eq=False)
+class TestSimulation:
+    """Time histories of one simulated test (SI units).
+
+    Attributes
+    ----------
+    t : (N,) ndarray
+        Sample times [s], uniform.
+    theta, omega : (N, 6) ndarray
+        Angles [rad] and speeds [rad/s] of the six inertias.
+    T1, T6 : (N,) ndarray
+        Torques applied by M1 and M2 [N m].
+    omega_ref : (N,) ndarray or None
+        M2 speed reference [rad/s] (closed loop only).
+    T_GB2 : (N,) ndarray
+        Torque in the MT stage spring [N m] (zero while the teeth are inside the backlash).
+    T_SA2 : (N,) ndarray
+        Torque in half shaft SA2, entering the MT [N m].
+    contact : (N,) int8 ndarray
+        MT teeth contact: +1 drive flank, -1 coast flank, 0 inside the clearance.
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    omega: np.ndarray
+    T1: np.ndarray
+    T6: np.ndarray
+    omega_ref: np.ndarray | None
+    T_GB2: np.ndarray
+    T_SA2: np.ndarray
+    contact: np.ndarray
+
+
+def steady_state(A: np.ndarray, B: np.ndarray, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x(t) = x0 + x1 t, the response of dx/dt = A x + B u to u(t) = u0 + u1 t that has no transient.
+
+    Solves A x1 + B u1 = 0 and A x0 + B u0 = x1 jointly (least squares where A is singular, as with the
+    open loop's rigid-body mode).
+
+    Raises
+    ------
+    ParameterError
+        If no such steady state exists (e.g. an open-loop torque imbalance with no damping to ground).
+    """
+    n = A.shape[0]
+    if np.linalg.cond(A) < 1e12:                       # the closed loop: A is regular
+        x1 = -np.linalg.solve(A, B @ u1)
+        x0 = np.linalg.solve(A, x1 - B @ u0)
+        return x0, x1
+    M = np.block([[A, -np.eye(n)], [np.zeros((n, n)), A]])
+    rhs = -np.concatenate([B @ u0, B @ u1])
+    sol, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    for _ in range(3):                                 # iterative refinement of the residual
+        sol += np.linalg.lstsq(M, rhs - M @ sol, rcond=None)[0]
+    if np.linalg.norm(M @ sol - rhs) > 1e-8 * max(1.0, np.linalg.norm(rhs)):
+        msg = "operating point: the inputs admit no steady state (torques out of balance)"
+        raise ParameterError(msg)
+    return sol[:n], sol[n:]
+
+
+def open_loop_balance_T6(params: BenchParameters, gears: GearPair, omega6: float, T1: float) -> float:
+    """M2 torque [N m] that holds the open-loop bench at M2 speed ``omega6`` [rad/s] against ``T1`` [N m].
+
+    At a steady rigid rotation the torques balance the damping to ground: r^T E u = r^T C r omega,
+    with r the rigid-body shape.
+    """
+    from pipeline.model.statespace import mck  # noqa: PLC0415 - local to keep the public surface small
+
+    m = mck(params, gears)
+    r = np.array([m.tau1, m.tau1, 1.0, 1.0, 1.0, m.tau2]) / m.tau2    # theta6 = 1
+    return float((r @ m.C @ r * omega6 - r[0] * T1) / r[5])
+
+
+def _flank_force(params: BenchParameters, tau2: float, n: int, tf: float | None) -> np.ndarray:
+    """State-derivative offset of the positive contact flank per unit of k_GB2 b/2 (the dead band's shift).
+
+    On the flank the spring torque is k (delta - b/2) instead of k delta: the equations gain the force
+    +k b/2 along the twist vector a = [0, 0, 0, 0, 1, -1/tau2], i.e. the accelerations M^-1 a k b/2.
+    """
+    f = np.zeros(n)
+    f[10] = 1.0 / params.I5
+    f[11] = -1.0 / (tau2 * params.I6)
+    if tf is not None:
+        f[12] = f[11] / tf           # the filtered acceleration of theta6 sees it too
+    return f
+
+
+def simulate_test(
+    params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, *,
+    T6: np.ndarray | None = None, omega_ref: np.ndarray | None = None, gains: Gains | None = None,
+    backlash: float = 0.0,
+) -> TestSimulation:
+    """Simulate one bench test from the steady state of its initial inputs.
+
+    Open loop (``T6`` given): both motor torques are inputs.  Closed loop (``omega_ref`` and ``gains``
+    given): M2 runs the speed PID; theta_ref is the running integral of omega_ref (trapezoidal, held at
+    its mid-step value) and alpha_ref its derivative (central differences), as the drive derives them.
+    Every input is held over each sample (ZOH), as a digital drive holds its setpoints: seen through the
+    samples, the response lags the continuous model by half a sample (1.8 deg at 100 Hz at 10 kHz).
+
+    Parameters
+    ----------
+    params, gears
+        The bench.
+    t : (N,) ndarray
+        Uniform sample times [s].
+    T1 : (N,) ndarray
+        M1 torque [N m].
+    T6 : (N,) ndarray, optional
+        M2 torque [N m] (open loop).
+    omega_ref : (N,) ndarray, optional
+        M2 speed reference [rad/s] (closed loop).
+    gains : Gains, optional
+        Drive PID gains (closed loop).
+    backlash : float
+        Total angular clearance of the MT stage [rad] (0: linear).
+
+    Returns
+    -------
+    TestSimulation
+    """
+    t = np.asarray(t, dtype=float)
+    N = t.size
+    if N < 2:
+        msg = "t: a test needs at least 2 samples"
+        raise ParameterError(msg)
+    dt = float(t[1] - t[0])
+    if not np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12):
+        msg = "t: sample times must be uniform"
+        raise ParameterError(msg)
+    if backlash < 0:
+        msg = f"backlash: the clearance must be >= 0 rad, got {backlash}"
+        raise ParameterError(msg)
+    closed = omega_ref is not None
+    if closed == (T6 is not None) or (closed and gains is None):
+        msg = "simulate_test: give either T6 (open loop) or omega_ref and gains (closed loop)"
+        raise ParameterError(msg)
+    sv = stage_values(params, gears)
+    T1 = np.broadcast_to(np.asarray(T1, dtype=float), (N,))
+
+    def system(contact: bool) -> StateSpace:
+        if closed:
+            return closed_loop(params, gears, gains, mt_contact=contact)
+        return open_loop(params, gears, mt_contact=contact)
+
+    lin = system(True)
+    if closed:
+        w_ref = np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,))
+        # the held angle reference matches the integral of omega_ref at the middle of each step, so that
+        # a constant speed reference is a steady state of the held ramp (no half-step lag)
+        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)]) + 0.5 * dt * w_ref
+        a_ref = np.gradient(w_ref, dt)
+        u = np.column_stack([T1, th_ref, w_ref, a_ref])
+        u0 = np.array([T1[0], 0.0, w_ref[0], 0.0])
+        u1 = np.array([0.0, w_ref[0], 0.0, 0.0])
+    else:
+        T6 = np.broadcast_to(np.asarray(T6, dtype=float), (N,))
+        u = np.column_stack([T1, T6])
+        u0, u1 = u[0].copy(), np.zeros(2)
+    x0, _ = steady_state(lin.A, lin.B, u0, u1)
+    n = lin.n_states
+    twist = np.zeros(n)
+    twist[4], twist[5] = 1.0, -1.0 / sv.tau2
+    if backlash == 0.0:
+        x = simulate(lin.A, lin.B, u, dt, x0)
+        contact = np.where(x @ twist >= 0.0, 1, -1).astype(np.int8)
+        T_GB2 = params.k_GB2 * (x @ twist)
+    else:
+        free = system(False)
+        f = _flank_force(params, sv.tau2, n, gains.tf if closed else None) * (params.k_GB2 * 0.5 * backlash)
+        regimes = {1: Regime(lin.A, lin.B, f), 0: Regime(free.A, free.B, np.zeros(n)),
+                   -1: Regime(lin.A, lin.B, -f)}
+        # start on the flank the preload loads: shift the upstream side (theta1..theta5) rigidly by b/2
+        side = 1.0 if x0 @ twist >= 0.0 else -1.0
+        shift = np.zeros(n)
+        shift[:5] = side * 0.5 * backlash * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
+        x, contact = simulate_deadband(regimes, twist, backlash, u, dt, x0 + shift)
+        delta = x @ twist
+        T_GB2 = params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
+    theta, omega = x[:, :6], x[:, 6:12]
+    if closed:
+        F, G = pid_torque(gains)
+        T6_out = x @ F + u @ G
+    else:
+        T6_out = u[:, 1]
+    T_SA2 = params.k_SA2 * (theta[:, 3] - theta[:, 4]) + params.c_SA2 * (omega[:, 3] - omega[:, 4])
+    return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
+                          omega_ref=np.array(w_ref) if closed else None, T_GB2=T_GB2, T_SA2=T_SA2,
+                          contact=contact)

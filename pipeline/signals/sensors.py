@@ -1,0 +1,109 @@
+"""Sensor and logger models of the bench (Sect. 2.1): encoders, torque meters, drive speed signals.
+
+All random effects draw from a ``numpy.random.Generator`` passed in, so a seed fixes every sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from pipeline.errors import ParameterError
+
+
+@dataclass(frozen=True, slots=True)
+class Encoder:
+    """An incremental encoder: ``ppr`` pulses per revolution, counted with ``quadrature`` edges per pulse."""
+
+    name: str
+    ppr: int
+    quadrature: int = 4
+
+    @property
+    def counts_per_rev(self) -> int:
+        """Counts per revolution (ppr x quadrature)."""
+        return self.ppr * self.quadrature
+
+    def counts(self, theta: np.ndarray) -> np.ndarray:
+        """Counter value (int64) for angles ``theta`` [rad], zeroed at the first sample."""
+        theta = np.asarray(theta, dtype=float)
+        return np.floor((theta - theta[0]) * (self.counts_per_rev / (2.0 * np.pi)) + 1e-9).astype(np.int64)
+
+    def resolution(self, window: float) -> float:
+        """Speed resolution [rad/s] of a count difference over ``window`` [s]."""
+        return 2.0 * np.pi / (self.counts_per_rev * window)
+
+
+#: The bench's encoders (Sect. 2.1): M1, M2 and the DCT differential.
+EM1 = Encoder("EM1", 1024)
+EM2 = Encoder("EM2", 4096)
+ED = Encoder("ED", 9600)
+
+
+def speed_from_counts(counts: np.ndarray, counts_per_rev: int, dt: float, window: int) -> np.ndarray:
+    """Speed [rad/s] as a drive computes it: counts advanced over the last ``window`` samples (M-method).
+
+    The first ``window`` samples use the counts since the start.  The result is a staircase of multiples
+    of 2 pi / (counts_per_rev * window * dt).
+    """
+    c = np.asarray(counts, dtype=np.int64)
+    if window < 1:
+        msg = f"window: expected >= 1 sample, got {window}"
+        raise ParameterError(msg)
+    past = np.concatenate([np.full(window, c[0]), c[:-window]])
+    steps = np.minimum(np.arange(c.size), window)
+    steps[0] = 1
+    return (c - past) * (2.0 * np.pi / counts_per_rev) / (np.maximum(steps, 1) * dt)
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueMeter:
+    """A torque meter: first-order bandwidth [Hz], white noise [N m rms], output resolution [N m]."""
+
+    name: str
+    bandwidth_hz: float
+    noise_rms: float
+    resolution: float
+
+    def measure(self, torque: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
+        """Measured torque [N m] for the true torque sampled at ``dt`` [s] (exact first-order hold response)."""
+        x = np.asarray(torque, dtype=float)
+        a = np.exp(-2.0 * np.pi * self.bandwidth_hz * dt)
+        y = scipy.signal.lfilter([1.0 - a], [1.0, -a], x - x[0]) + x[0]
+        y = y + self.noise_rms * rng.standard_normal(x.size)
+        return np.round(y / self.resolution) * self.resolution
+
+
+#: T1 (3 kHz, Sect. 2.1) and T2.
+T1_METER = TorqueMeter("T1", 3000.0, 0.02, 0.01)
+T2_METER = TorqueMeter("T2", 1000.0, 0.05, 0.01)
+
+
+def decimate_indices(n: int, factor: int) -> np.ndarray:
+    """Indices of every ``factor``-th sample (a lower-rate signal group sampled from the simulation)."""
+    if factor < 1:
+        msg = f"rate: the lower rate must divide the simulation rate, got factor {factor}"
+        raise ParameterError(msg)
+    return np.arange(0, n, factor)
+
+
+def arrival_times_ns(t_ns: np.ndarray, jitter_ns: float, rng: np.random.Generator) -> np.ndarray:
+    """Logger arrival stamps [ns]: true times plus a non-negative latency jitter, kept strictly increasing."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    lat = np.abs(rng.normal(0.0, jitter_ns, t_ns.size)).astype(np.int64) if jitter_ns > 0 else 0
+    out = t_ns + lat
+    # a logger never stamps two messages of one channel out of order: y[k] = max(out[k], y[k-1] + 1)
+    k = np.arange(out.size, dtype=np.int64)
+    return np.maximum.accumulate(out - k) + k
+
+
+def drop_mask(n: int, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """Boolean mask of the samples kept when ``fraction`` of them are dropped at random."""
+    if not 0.0 <= fraction < 1.0:
+        msg = f"drop fraction: expected 0 <= f < 1, got {fraction}"
+        raise ParameterError(msg)
+    if fraction == 0.0:
+        return np.ones(n, dtype=bool)
+    return rng.random(n) >= fraction

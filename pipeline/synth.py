@@ -1,0 +1,262 @@
+"""The synthetic test campaign: the paper's experimental programme simulated and logged as a bench would.
+
+Pure: builds :class:`RawTest` values (topics of samples with their times, in the logger's units) from the
+model, the excitations and the sensor models; :mod:`pipeline.io.rawlog` writes them as MCAP, HDF5 or CSV
+and :mod:`pipeline.io.manifest` writes the campaign manifest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ParameterError
+from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
+from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
+from pipeline.signals.excitation import Constant, LogChirp, Step
+from pipeline.signals.sensors import (
+    ED, EM1, EM2, T1_METER, T2_METER, Encoder, arrival_times_ns, drop_mask, speed_from_counts,
+)
+
+RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)
+
+
+@dataclass(frozen=True, slots=True)
+class LoggerConfig:
+    """How the bench logs: DAQ signals in blocks at ``daq_rate_hz``, drive signals per sample over CAN.
+
+    Attributes
+    ----------
+    daq_rate_hz : float
+        DAQ (and simulation) sample rate [Hz].
+    drive_rate_hz : float
+        Drive/CAN sample rate [Hz]; must divide ``daq_rate_hz``.
+    block_size : int
+        DAQ samples per block message.
+    jitter_ns : float
+        RMS latency of the CAN arrival stamps [ns].
+    drop_fraction : float
+        Fraction of drive messages lost.
+    quadrature : int
+        Encoder edges counted per pulse.
+    """
+
+    daq_rate_hz: float = 10_000.0
+    drive_rate_hz: float = 1_000.0
+    block_size: int = 1000
+    jitter_ns: float = 20_000.0
+    drop_fraction: float = 0.0
+    quadrature: int = 4
+
+    def __post_init__(self) -> None:
+        if not self.daq_rate_hz > 0 or not self.drive_rate_hz > 0:
+            msg = "rate: sample rates must be > 0 Hz"
+            raise ParameterError(msg)
+        ratio = self.daq_rate_hz / self.drive_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            msg = (f"rate: the drive rate {self.drive_rate_hz:g} Hz must divide the DAQ rate "
+                   f"{self.daq_rate_hz:g} Hz")
+            raise ParameterError(msg)
+        if abs(1e9 / self.daq_rate_hz - round(1e9 / self.daq_rate_hz)) > 1e-6:
+            msg = f"rate: the DAQ sample interval must be a whole number of ns, got {1e9 / self.daq_rate_hz} ns"
+            raise ParameterError(msg)
+
+
+@dataclass(frozen=True, eq=False)
+class Topic:
+    """Samples of one logged topic (in the logger's units).
+
+    ``layout`` is ``"block"`` (messages of ``block_size`` samples, a start time and an interval) or
+    ``"sample"`` (one message per sample, with the sample's own stamp ``t_ns`` and the logger's arrival
+    stamp ``log_ns``).
+    """
+
+    name: str
+    schema: str
+    layout: str
+    columns: dict[str, np.ndarray]
+    units: dict[str, str]
+    t_ns: np.ndarray
+    log_ns: np.ndarray
+    dt_ns: int = 0
+    block_size: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class RawTest:
+    """One test as logged: its manifest entry and its topics."""
+
+    entry: dict[str, Any]
+    topics: tuple[Topic, ...]
+    simulation: TestSimulation = field(repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class TestSpec:
+    """One test of the programme (excitations in SI: N m, rad/s; times in s)."""
+
+    id: str
+    kind: str
+    gears: GearPair
+    duration: float
+    T1: LogChirp | Step | Constant
+    T6: LogChirp | Step | Constant | None = None          # open loop
+    omega_ref: LogChirp | Step | Constant | None = None   # closed loop
+    gains: Gains | None = None
+    notes: str = ""
+
+
+def _excitation_entry(signal: str, ex: LogChirp | Step | Constant) -> dict[str, Any]:
+    if isinstance(ex, LogChirp):
+        return {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1, "t1_s": ex.t1,
+                "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
+    if isinstance(ex, Step):
+        return {"signal": signal, "type": "step", "t_step_s": ex.t_step, "initial": ex.initial,
+                "height": ex.height}
+    return {"signal": signal, "type": "constant", "value": ex.value}
+
+
+def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6: float = 20.0,
+                      preload_T1: float = 100.0, gains: Gains = TABLE3) -> list[TestSpec]:
+    """The paper's experimental programme (Sect. 3.3 and 5) with the gains of Table 3.
+
+    - ``ol_chirp``: torque chirp on T6 (Eq. 10), open loop, g1 = 3rd, g2 = 4th (Fig. 15-17);
+    - ``rst_chirp``: speed-reference chirp (Eq. 14), g1 = g2 = 5th (Fig. 25);
+    - ``dr_chirp``: torque chirp on T1 (Eq. 15), g1 = g2 = 5th (Fig. 26);
+    - ``rst_step``: reference step (Fig. 27);
+    - ``step_disturbance``: reference step, then a T1 step 2 s later (Fig. 24).
+
+    The mean speed of M2 is ``omega6`` [rad/s] and M1 holds the preload ``preload_T1`` [N m]; in the open
+    loop M2's mean torque balances the bench at that speed.  Chirp amplitudes keep every shaft torque
+    from changing sign.
+    """
+    if not duration > 0:
+        msg = f"duration: expected > 0 s, got {duration}"
+        raise ParameterError(msg)
+    ol = GearPair(3, 4)
+    cl = GearPair(5, 5)
+    T6_mean = open_loop_balance_T6(params, ol, omega6, preload_T1)
+    return [
+        TestSpec("ol_chirp", "ol_chirp", ol, duration, T1=Constant(preload_T1),
+                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=5.0),
+                 notes="torsional test: torque chirp on M2, open loop"),
+        TestSpec("rst_chirp", "rst_chirp", cl, duration, T1=Constant(preload_T1),
+                 omega_ref=LogChirp(0.2, 100.0, duration, mean=omega6, amplitude=2.0), gains=gains,
+                 notes="reference-tracking chirp on the M2 speed reference"),
+        TestSpec("dr_chirp", "dr_chirp", cl, duration,
+                 T1=LogChirp(0.2, 100.0, duration, mean=preload_T1, amplitude=15.0),
+                 omega_ref=Constant(omega6), gains=gains, notes="disturbance-rejection chirp on M1"),
+        TestSpec("rst_step", "rst_step", cl, 5.0, T1=Constant(preload_T1),
+                 omega_ref=Step(1.0, 10.0, omega6), gains=gains, notes="reference step"),
+        TestSpec("step_disturbance", "step_disturbance", cl, 6.0, T1=Step(3.0, 20.0, preload_T1),
+                 omega_ref=Step(1.0, 10.0, omega6), gains=gains,
+                 notes="reference step, then a T1 step 2 s later (Fig. 24)"),
+    ]
+
+
+def _daq_topic(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
+               encoders: dict[str, Encoder]) -> Topic:
+    dt = 1.0 / log.daq_rate_hz
+    dt_ns = round(1e9 * dt)
+    n = sim.t.size
+    cols: dict[str, np.ndarray] = {
+        "T1": T1_METER.measure(sim.T1, dt, rng),
+        "T2": T2_METER.measure(sim.T6, dt, rng),
+        "EM1_counts": encoders["EM1"].counts(sim.theta[:, 0]),
+        "EM2_counts": encoders["EM2"].counts(sim.theta[:, 5]),
+        "ED_counts": encoders["ED"].counts(sim.theta[:, 2]),
+    }
+    units = {"T1": "N*m", "T2": "N*m", "EM1_counts": "counts", "EM2_counts": "counts", "ED_counts": "counts"}
+    t_ns = np.arange(n, dtype=np.int64) * dt_ns
+    return Topic("/daq", "benchcal.DaqBlock", "block", cols, units, t_ns, t_ns, dt_ns=dt_ns,
+                 block_size=log.block_size)
+
+
+def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
+                  encoders: dict[str, Encoder]) -> tuple[Topic, Topic]:
+    dt = 1.0 / log.daq_rate_hz
+    factor = round(log.daq_rate_hz / log.drive_rate_hz)
+    idx = np.arange(0, sim.t.size, factor)
+    dt_ns = round(1e9 * dt)
+    out = []
+    for motor, enc, dof in (("m2", encoders["EM2"], 5), ("m1", encoders["EM1"], 0)):
+        # the drive differentiates its encoder over its own period; before t = 0 the bench was already
+        # turning at its steady speed, so the first period is extrapolated from the initial state
+        pre = sim.theta[0, dof] + sim.omega[0, dof] * dt * np.arange(-factor, 0)
+        theta = np.concatenate([pre, sim.theta[:, dof]])
+        speed = speed_from_counts(enc.counts(theta), enc.counts_per_rev, dt, factor)[factor:][idx]
+        keep = drop_mask(idx.size, log.drop_fraction, rng)
+        t_ns = idx.astype(np.int64) * dt_ns
+        log_ns = arrival_times_ns(t_ns, log.jitter_ns, rng)
+        if motor == "m2":
+            cols = {"speed_rpm": np.round(speed * RPM_PER_RAD_S, 4)}
+            if sim.omega_ref is not None:       # in torque mode (open loop) the drive has no speed reference
+                cols["speed_ref_rpm"] = np.round(sim.omega_ref[idx] * RPM_PER_RAD_S, 6)
+            cols["torque_nm"] = np.round(sim.T6[idx], 3)
+            units = {"speed_rpm": "rpm", "speed_ref_rpm": "rpm", "torque_nm": "N*m"}
+            schema = "benchcal.DriveM2"
+        else:
+            cols = {"speed_rpm": np.round(speed * RPM_PER_RAD_S, 4), "torque_setpoint_nm": np.round(sim.T1[idx], 3)}
+            units = {"speed_rpm": "rpm", "torque_setpoint_nm": "N*m"}
+            schema = "benchcal.DriveM1"
+        cols = {k: v[keep] for k, v in cols.items()}
+        out.append(Topic(f"/drive/{motor}", schema, "sample", cols, units, t_ns[keep], log_ns[keep]))
+    return out[0], out[1]
+
+
+def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
+             backlash: float = 0.0) -> RawTest:
+    """Simulate and log one test."""
+    dt = 1.0 / log.daq_rate_hz
+    n = round(spec.duration * log.daq_rate_hz)
+    t = np.arange(n) * dt
+    if spec.T6 is not None:
+        sim = simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
+    else:
+        sim = simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
+                            backlash=backlash)
+    encoders = {e.name: Encoder(e.name, e.ppr, log.quadrature) for e in (EM1, EM2, ED)}
+    daq = _daq_topic(sim, log, rng, encoders)
+    m2, m1 = _drive_topics(sim, log, rng, encoders)
+    excitations = [_excitation_entry("T1", spec.T1)]
+    if spec.T6 is not None:
+        excitations.append(_excitation_entry("T6", spec.T6))
+    if spec.omega_ref is not None:
+        excitations.append(_excitation_entry("w_ref", spec.omega_ref))
+    entry: dict[str, Any] = {
+        "id": spec.id, "kind": spec.kind, "g1": spec.gears.g1, "g2": spec.gears.g2,
+        "duration_s": spec.duration, "excitation": excitations, "notes": spec.notes,
+    }
+    if spec.gains is not None:
+        entry["gains"] = {"kp": spec.gains.kp, "ki": spec.gains.ki, "kd": spec.gains.kd, "tf": spec.gains.tf}
+    if backlash:
+        entry["backlash_rad"] = backlash
+    return RawTest(entry=entry, topics=(daq, m2, m1), simulation=sim)
+
+
+def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
+    """The channel map of a synthetic campaign: each model signal from its topic and field, with its unit."""
+    q = log.quadrature
+    return {
+        "T1": {"topic": "/daq", "field": "T1", "unit": "N*m"},
+        "T6": {"topic": "/daq", "field": "T2", "unit": "N*m"},
+        "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
+        "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr, "quadrature": q},
+        "w6": {"topic": "/daq", "field": "EM2_counts", "unit": "counts", "ppr": EM2.ppr, "quadrature": q},
+        "w_ref": {"topic": "/drive/m2", "field": "speed_ref_rpm", "unit": "rpm"},
+        "w6_drive": {"topic": "/drive/m2", "field": "speed_rpm", "unit": "rpm"},
+        "T6_drive": {"topic": "/drive/m2", "field": "torque_nm", "unit": "N*m"},
+        "w1_drive": {"topic": "/drive/m1", "field": "speed_rpm", "unit": "rpm"},
+        "T1_set": {"topic": "/drive/m1", "field": "torque_setpoint_nm", "unit": "N*m"},
+    }
+
+
+def topic_layouts(log: LoggerConfig) -> dict[str, dict[str, Any]]:
+    """Where each topic keeps its samples and times (the manifest's ``[topics]`` table)."""
+    return {
+        "/daq": {"layout": "block", "t0": "t0_ns", "dt": "dt_ns", "time_unit": "ns"},
+        "/drive/m2": {"layout": "sample", "time": "stamp_ns", "time_unit": "ns"},
+        "/drive/m1": {"layout": "sample", "time": "stamp_ns", "time_unit": "ns"},
+    }
