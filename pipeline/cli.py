@@ -130,6 +130,137 @@ def synth(
     typer.echo(f"wrote {result.manifest}")
 
 
+def _progress_bar(label: str):  # noqa: ANN202 - a rich Progress and its callback
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
+
+    columns = (TextColumn(label + " {task.description:<18}"), BarColumn(),
+               TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn())
+    bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty())
+    task = bar.add_task("", total=None)
+
+    def report(name: str, done: int, total: int) -> None:
+        bar.update(task, description=name, completed=done, total=total)
+
+    return bar, report
+
+
+def _report_stage(written: dict[str, Path], failed: dict[str, str], skipped: list[str] | None = None) -> int:
+    for tid, path in written.items():
+        typer.echo(f"ok      {tid:<24} {path}")
+    for tid in skipped or []:
+        typer.echo(f"skipped {tid:<24} (not a kind this stage handles)")
+    for tid, err in failed.items():
+        typer.echo(f"FAILED  {tid:<24} {err}", err=True)
+    return 1 if failed else 0
+
+
+@app.command()
+def inspect(
+    file: Annotated[Path, typer.Argument(help="A log file: MCAP, HDF5, CSV or MDF4.")],
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """List what a log holds, to write a channel map: topics or groups, fields, units, counts, rates."""
+    import warnings  # noqa: PLC0415
+
+    from pipeline.io.logs import LogWarning, inspect_log  # noqa: PLC0415
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogWarning)
+        info = inspect_log(file)
+    if fmt is ReportFormat.json:
+        typer.echo(to_json(info), nl=False)
+        return
+    typer.echo(f"{info['file']}: {info['format']}")
+    for w in info.get("warnings", []):
+        typer.echo(f"warning: {w}", err=True)
+    if info["format"] == "mcap":
+        for topic, t in info["topics"].items():
+            rate = f"{t['rate_hz']:.4g} Hz" if t["rate_hz"] else "-"
+            typer.echo(f"topic {topic}  schema {t['schema']} ({t['schema_encoding']})  encoding "
+                       f"{t['message_encoding']}  messages {t['messages']}  rate {rate}  span {t['span_s']:.6g} s")
+            if t["error"]:
+                typer.echo(f"    cannot decode: {t['error']}")
+            for fld in t["fields"]:
+                typer.echo(f"    {fld['path']}" + (f"  (length {fld['length']})" if fld["length"] else ""))
+    elif info["format"] == "mdf":
+        for g in info["groups"]:
+            rate = f"{g['rate_hz']:.4g} Hz" if g["rate_hz"] else "-"
+            typer.echo(f"group {g['group']}  samples {g['samples']}  rate {rate}  span {g['span_s']:.6g} s")
+            for c in g["channels"]:
+                typer.echo(f"    {c['name']}" + (f"  [{c['unit']}]" if c["unit"] else ""))
+    elif info["format"] == "hdf5":
+        for name, g in info["groups"].items():
+            rate = f"  rate {g['rate_hz']:.4g} Hz" if g.get("rate_hz") else ""
+            typer.echo(f"group {name}{rate}")
+            for d in g["datasets"]:
+                typer.echo(f"    {d['name']}  {d['dtype']} {d['shape']}" + (f"  [{d['unit']}]" if d["unit"] else ""))
+    else:
+        typer.echo(f"rows {info['rows']}, time column {info['time_column']}")
+        for c in info["columns"]:
+            rate = f"  rate {c['rate_hz']:.4g} Hz" if c.get("rate_hz") else ""
+            typer.echo(f"    {c['name']}  samples {c['samples']}{rate}")
+
+
+@app.command()
+def ingest(
+    campaign: Annotated[Path, typer.Argument(help="Campaign folder, e.g. raw/demo.")],
+    processed: Annotated[Path, typer.Option(help="Root of the processed store.")] = Path("processed"),
+    max_gap: Annotated[float, typer.Option(help="Longest gap allowed in a channel [sample intervals].")] = 5.0,
+) -> None:
+    """Read every test's log through the channel map into SI signals on one time base (processed/NAME/tests)."""
+    from pipeline.stages.ingest import IngestSettings, ingest_campaign  # noqa: PLC0415
+
+    bar, report = _progress_bar("ingest")
+    with bar:
+        res = ingest_campaign(campaign, processed, settings=IngestSettings(max_gap=max_gap), progress=report)
+    raise typer.Exit(_report_stage(res.written, res.failed))
+
+
+@app.command()
+def frf(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
+    estimator: Annotated[str, typer.Option(help="H1, H2 or Hv.")] = "H1",
+    coherence: Annotated[float, typer.Option(help="Coherence threshold of the validity band.")] = 0.9,
+    nperseg: Annotated[int | None, typer.Option(help="Welch segment length [samples]; default from the chirp.")] = None,
+    window: Annotated[str, typer.Option(help="Welch window (scipy name).")] = "hann",
+) -> None:
+    """Welch FRFs with coherence and validity band of every chirp test, the model FRF beside (processed/NAME/frf)."""
+    from pipeline.signals.spectral import WelchSettings  # noqa: PLC0415
+    from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
+
+    settings = FrfSettings(estimator=estimator, coherence_threshold=coherence,
+                           welch=WelchSettings(nperseg=nperseg, window=window))
+    bar, report = _progress_bar("frf")
+    with bar:
+        res = frf_campaign(processed_campaign, settings, progress=report)
+    raise typer.Exit(_report_stage(res.written, res.failed, res.skipped))
+
+
+@app.command()
+def steps(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
+    settling_band: Annotated[float, typer.Option(help="Settling band, a fraction of the step.")] = 0.02,
+) -> None:
+    """Step metrics (rise, settling, overshoot, peak; disturbance peak and recovery) -> processed/NAME/steps.json."""
+    from pipeline.stages.steps import steps_campaign  # noqa: PLC0415
+
+    res, out = steps_campaign(processed_campaign, settling_band=settling_band)
+    if out is not None:
+        import json  # noqa: PLC0415
+
+        doc = json.loads(out.read_text())
+        for tid, r in doc["tests"].items():
+            s = r["signals"]["w6"]
+            typer.echo(f"{tid}: w6 rise {s['rise_time']} s, settling {s['settling_time']} s, overshoot "
+                       f"{s['overshoot_pct']:.3g} %, peak {s['peak']:.4g} at {s['peak_time']:.4g} s")
+            if "disturbance" in r:
+                d = r["disturbance"]
+                typer.echo(f"    disturbance: peak deviation {d['peak_deviation']:.4g} rad/s "
+                           f"({d['peak_deviation_pct']:.3g} %) at {d['peak_time']:.4g} s, recovered after "
+                           f"{d['recovery_time']} s")
+    raise typer.Exit(_report_stage({}, res.failed, None))
+
+
 @model_app.command("modes")
 def model_modes(
     g1: G1 = "5", g2: G2 = "5",

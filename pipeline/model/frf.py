@@ -335,3 +335,26 @@ def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[s
         "G4_DR": P14 - P46 * Cs * G6_DR,
         "G6_DR": G6_DR,
     }
+
+
+def speed_frf(sys: StateSpace, outputs: tuple[str, ...], inp: str, freq_hz: np.ndarray) -> np.ndarray:
+    """FRFs of speeds ``outputs`` (``w1``..``w6``) to ``inp`` (``T1``, ``T6`` or, closed loop, ``w_ref``).
+
+    ``w_ref`` drives the closed loop with the RST input vector [0, 1/(jW), 1, jW] of Eq. (12).
+    """
+    f = check_freq(freq_hz)
+    names = tuple("omega" + o[1:] for o in outputs)
+    bad = [o for o, n in zip(outputs, names, strict=True) if n not in sys.states[:12]]
+    if bad:
+        msg = f"output: expected speeds w1..w6, got {bad[0]!r}"
+        raise ParameterError(msg)
+    s = sys.select_outputs(names)
+    if inp in s.inputs:
+        j = s.inputs.index(inp)
+        return freqresp(s.A, s.B[:, j : j + 1], s.C, s.D[:, j : j + 1], f)[:, 0]
+    if inp == "w_ref" and s.inputs[1:] == ("theta_ref", "omega_ref", "alpha_ref"):
+        H = freqresp(s.A, s.B[:, 1:], s.C, s.D[:, 1:], f)
+        jw = 2j * np.pi * f
+        return np.einsum("oif,if->of", H, np.stack([1.0 / jw, np.ones_like(jw), jw]))
+    msg = f"input: {inp!r} is not an input of this system ({', '.join(s.inputs)})"
+    raise ParameterError(msg)

@@ -102,6 +102,7 @@ def synth_campaign(
                 "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
             },
             "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
+                       "input_hold_hz": log.daq_rate_hz,
                        "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
                        "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
                        "quadrature": log.quadrature},

@@ -1,0 +1,188 @@
+"""From raw samples to SI signals on one uniform time base: units, checks, differentiation, resampling.
+
+Pure functions on arrays.  The methods, documented in ``docs/processed-format.md``:
+
+- units: ``SI = unit(raw * scale + offset)``; angles (``rad``, ``deg``, ``counts``) become speeds by the
+  central difference ``w[k] = (theta[k+1] - theta[k-1]) / (2 dt)`` on the channel's own grid (exact on a
+  ramp; gain sin(w dt)/(w dt), no phase);
+- jittered stamps are first interpolated (linearly) onto the channel's nominal uniform grid;
+- a channel faster than the common base is low-passed and decimated by ``scipy.signal.resample_poly``
+  (a zero-phase polyphase FIR, Kaiser window), a slower optional one is interpolated linearly;
+- the base grid spans the overlap of the needed channels at the lowest of their rates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+import scipy.signal
+
+from pipeline.errors import SignalError
+
+UNITS: dict[str, tuple[str, float]] = {
+    # name: (kind, factor to SI)
+    "N*m": ("torque", 1.0), "Nm": ("torque", 1.0), "N m": ("torque", 1.0), "N.m": ("torque", 1.0),
+    "rad/s": ("speed", 1.0), "rpm": ("speed", 2.0 * math.pi / 60.0), "deg/s": ("speed", math.pi / 180.0),
+    "rad": ("angle", 1.0), "deg": ("angle", math.pi / 180.0), "counts": ("angle", 1.0),
+}
+SI_UNIT = {"torque": "N*m", "speed": "rad/s", "angle": "rad/s"}
+
+
+@dataclass(frozen=True, eq=False)
+class Channel:
+    """A channel of a test on its own grid, in SI units (speeds in rad/s, torques in N m)."""
+
+    name: str
+    t0: float
+    fs: float
+    values: np.ndarray
+    unit: str
+    method: str            # how it was derived (for provenance)
+
+
+def to_si(values: np.ndarray, unit: str, *, scale: float = 1.0, offset: float = 0.0, ppr: int | None = None,
+          quadrature: int = 4, where: str = "channel") -> tuple[np.ndarray, str]:
+    """Apply scale/offset and the unit; angles stay angles [rad] here.  Returns (values, kind)."""
+    if unit not in UNITS:
+        msg = f"{where}: unknown unit {unit!r}; expected one of {', '.join(UNITS)}"
+        raise SignalError(msg)
+    kind, factor = UNITS[unit]
+    v = np.asarray(values, dtype=np.float64) * scale + offset
+    if unit == "counts":
+        if not ppr or ppr <= 0:
+            msg = f"{where}: unit 'counts' needs 'ppr' (pulses per revolution) > 0"
+            raise SignalError(msg)
+        factor = 2.0 * math.pi / (ppr * quadrature)
+    return v * factor, kind
+
+
+def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 5.0,
+                  valid_range: tuple[float, float] | None = None) -> float:
+    """Check times and values; return the nominal sample interval [s] (median spacing).
+
+    Raises
+    ------
+    SignalError
+        Fewer than 2 samples, non-monotonic or duplicated times, a gap longer than ``max_gap`` nominal
+        intervals, NaN/inf values, or samples at or beyond ``valid_range`` (saturation).
+    """
+    if t.size < 2:
+        msg = f"{where}: only {t.size} samples (need at least 2)"
+        raise SignalError(msg)
+    d = np.diff(t)
+    if np.any(d < 0):
+        k = int(np.argmax(d < 0))
+        msg = f"{where}: timestamps go backwards at sample {k + 1} (t = {t[k + 1]:.9f} s after {t[k]:.9f} s)"
+        raise SignalError(msg)
+    if np.any(d == 0):
+        k = int(np.argmax(d == 0))
+        msg = f"{where}: duplicated timestamp at sample {k + 1} (t = {t[k]:.9f} s)"
+        raise SignalError(msg)
+    dt = float(np.median(d))
+    if np.any(d > max_gap * dt):
+        k = int(np.argmax(d > max_gap * dt))
+        msg = (f"{where}: gap of {d[k]:.6g} s at t = {t[k]:.6f} s, more than {max_gap:g} sample intervals "
+               f"({dt:.6g} s)")
+        raise SignalError(msg)
+    bad = ~np.isfinite(v)
+    if bad.any():
+        k = int(np.argmax(bad))
+        msg = f"{where}: {int(bad.sum())} NaN or infinite samples (first at t = {t[k]:.6f} s)"
+        raise SignalError(msg)
+    if valid_range is not None:
+        lo, hi = valid_range
+        sat = (v <= lo) | (v >= hi)
+        if sat.any():
+            k = int(np.argmax(sat))
+            msg = (f"{where}: {int(sat.sum())} saturated samples (at or beyond the range [{lo:g}, {hi:g}]; "
+                   f"first at t = {t[k]:.6f} s)")
+            raise SignalError(msg)
+    return dt
+
+
+def regularise(t: np.ndarray, v: np.ndarray, dt: float) -> tuple[float, float, np.ndarray, str]:
+    """(t0, fs, values on a uniform grid, method): stamps within 1 % of uniform are taken as they are,
+    jittered ones are interpolated linearly onto the nominal grid."""
+    fs = 1.0 / dt
+    fs_r = float(round(fs)) if abs(fs - round(fs)) < 1e-6 * fs else fs     # snap 9999.9999... to 10 kHz
+    dt = 1.0 / fs_r
+    grid = t[0] + np.arange(t.size) * dt
+    if np.max(np.abs(t - grid)) <= 0.01 * dt:
+        return float(t[0]), fs_r, v, "uniform stamps"
+    n = int(np.floor((t[-1] - t[0]) / dt)) + 1
+    g = t[0] + np.arange(n) * dt
+    return float(t[0]), fs_r, np.interp(g, t, v), f"jittered stamps interpolated linearly onto {fs_r:g} Hz"
+
+
+def differentiate(values: np.ndarray, fs: float) -> np.ndarray:
+    """Speed from angle samples [rad] at ``fs`` [Hz]: central difference, one-sided at the ends."""
+    return np.gradient(values, 1.0 / fs)
+
+
+def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
+    """Bring a channel onto the base grid ``t0 + k/fs`` (k < n)."""
+    x, src_fs, method = ch.values, ch.fs, ch.method
+    if abs(src_fs - fs) > 1e-9 * fs:
+        ratio = Fraction(fs / src_fs).limit_denominator(1000)
+        if src_fs > fs:
+            if abs(float(ratio) - fs / src_fs) > 1e-9:
+                msg = f"channel {ch.name!r}: cannot resample {src_fs:g} Hz to {fs:g} Hz (no small rational ratio)"
+                raise SignalError(msg)
+            x = scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator)
+            method += f"; anti-alias FIR + decimation {src_fs:g} -> {fs:g} Hz (resample_poly)"
+            src_fs = fs
+        else:
+            method += f"; linear interpolation {src_fs:g} -> {fs:g} Hz"
+    t_src = ch.t0 + np.arange(x.size) / src_fs
+    t = t0 + np.arange(n) / fs
+    if src_fs == fs and abs((t0 - ch.t0) * fs - round((t0 - ch.t0) * fs)) < 1e-6:
+        k = round((t0 - ch.t0) * fs)
+        y = x[k : k + n]
+    else:
+        y = np.interp(t, t_src, x)
+    if y.size != n:
+        msg = f"channel {ch.name!r}: does not cover the common time base"
+        raise SignalError(msg)
+    return Channel(ch.name, t0, fs, y, ch.unit, method)
+
+
+def common_base(channels: list[Channel]) -> tuple[float, float, int]:
+    """(t0, fs, n) of the base grid: the overlap of the channels at the lowest of their rates."""
+    fs = min(c.fs for c in channels)
+    start = max(c.t0 for c in channels)
+    end = min(c.t0 + (c.values.size - 1) / c.fs for c in channels)
+    if end <= start:
+        msg = "the channels of the test do not overlap in time"
+        raise SignalError(msg)
+    # start on a sample of the slowest channel
+    slow = min(channels, key=lambda c: c.fs)
+    k0 = math.ceil((start - slow.t0) * fs - 1e-9)
+    t0 = slow.t0 + k0 / fs
+    n = int(math.floor((end - t0) * fs + 1e-9)) + 1
+    # decimation filters ring at the ends: drop nothing, but callers see the edges in the method string
+    return t0, fs, n
+
+
+@dataclass(frozen=True, eq=False)
+class TestRecord:
+    """One ingested test: SI signals on one uniform time base, its manifest entry and provenance."""
+
+    test_id: str
+    kind: str
+    entry: dict
+    fs: float
+    t0: float
+    signals: dict[str, Channel]
+    provenance: dict
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return next(iter(self.signals.values())).values.size
+
+    def time(self) -> np.ndarray:
+        """Sample times [s]."""
+        return self.t0 + np.arange(self.n) / self.fs

@@ -1,0 +1,154 @@
+"""Welch estimates of FRFs and coherence, with every channel's segment FFTs computed once.
+
+Conventions are scipy.signal's (``csd``, ``welch``, ``coherence``): periodic Hann window by default,
+``detrend="constant"`` per segment, one-sided density scaling, mean over segments, and the cross
+spectrum ``Pxy = conj(X) Y`` so that ``H1 = Pxy / Pxx`` is the response of y to x (a sign slip in the
+conjugation would flip the phase; a test pins it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from pipeline.errors import ParameterError
+
+ESTIMATORS = ("H1", "H2", "Hv")
+
+
+@dataclass(frozen=True, slots=True)
+class WelchSettings:
+    """Welch parameters (scipy's names). ``nperseg=None`` picks a default from the record and chirp."""
+
+    nperseg: int | None = None
+    noverlap: int | None = None
+    window: str = "hann"
+    detrend: str | bool = "constant"
+    average: str = "mean"
+
+
+def default_nperseg(n: int, fs: float, f_low: float | None) -> int:
+    """A power of two that resolves half the chirp's start frequency where the record allows, keeping at
+    least 8 segments (50 % overlap)."""
+    longest = max(16, int(2 * n / 9))
+    want = 2.0 * fs / f_low if f_low else longest
+    p = 1 << int(np.floor(np.log2(longest)))
+    q = 1 << int(np.ceil(np.log2(max(want, 16))))
+    return int(min(p, q))
+
+
+def segment_ffts(x: np.ndarray, fs: float, ws: WelchSettings, nperseg: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """(freq [Hz], FFTs of the windowed, detrended segments (n_seg, n_freq), density scale)."""
+    noverlap = nperseg // 2 if ws.noverlap is None else ws.noverlap
+    if not 0 <= noverlap < nperseg:
+        msg = f"noverlap: expected 0 <= noverlap < nperseg ({nperseg}), got {noverlap}"
+        raise ParameterError(msg)
+    if x.size < nperseg:
+        msg = f"nperseg: {nperseg} is longer than the record ({x.size} samples)"
+        raise ParameterError(msg)
+    win = scipy.signal.get_window(ws.window, nperseg)
+    step = nperseg - noverlap
+    segs = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::step]
+    if ws.detrend == "constant":
+        segs = segs - segs.mean(axis=1, keepdims=True)
+    elif ws.detrend == "linear":
+        segs = scipy.signal.detrend(segs, axis=1, type="linear")
+    elif ws.detrend not in (False, None, "none"):
+        msg = f"detrend: expected 'constant', 'linear' or False, got {ws.detrend!r}"
+        raise ParameterError(msg)
+    X = np.fft.rfft(segs * win, axis=1)
+    scale = 1.0 / (fs * (win * win).sum())
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), X, scale
+
+
+def _average(P: np.ndarray, how: str) -> np.ndarray:
+    if how == "mean":
+        return P.mean(axis=0)
+    if how == "median":
+        msg = "average: only 'mean' is supported by the shared-FFT estimator"
+        raise ParameterError(msg)
+    msg = f'average must be "mean", got {how!r}'
+    raise ParameterError(msg)
+
+
+def _one_sided(P: np.ndarray, nperseg: int) -> np.ndarray:
+    P = P.copy()
+    if nperseg % 2:
+        P[1:] *= 2.0
+    else:
+        P[1:-1] *= 2.0
+    return P
+
+
+@dataclass(frozen=True, eq=False)
+class SpectralEstimate:
+    """Welch spectra of one input against several outputs (one-sided densities)."""
+
+    freq: np.ndarray          # (n_f,) Hz
+    Puu: np.ndarray           # (n_f,) input auto-spectrum
+    Pyy: np.ndarray           # (n_out, n_f)
+    Puy: np.ndarray           # (n_out, n_f) cross-spectra conj(U) Y
+    nperseg: int
+    n_segments: int
+
+    def frf(self, estimator: str = "H1") -> np.ndarray:
+        """(n_out, n_f) FRF estimate: H1 = Puy/Puu, H2 = Pyy/Pyu, Hv = geometric mean with H1's phase."""
+        if estimator not in ESTIMATORS:
+            msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, got {estimator!r}"
+            raise ParameterError(msg)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            H1 = self.Puy / self.Puu
+            if estimator == "H1":
+                return H1
+            H2 = self.Pyy / np.conj(self.Puy)
+            if estimator == "H2":
+                return H2
+            return np.sqrt(np.abs(H1) * np.abs(H2)) * np.exp(1j * np.angle(H1))
+
+    def coherence(self) -> np.ndarray:
+        """(n_out, n_f) magnitude-squared coherence |Puy|^2 / (Puu Pyy)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.abs(self.Puy) ** 2 / (self.Puu * self.Pyy)
+
+
+def welch_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, ws: WelchSettings = WelchSettings(), *,
+              nperseg: int | None = None) -> SpectralEstimate:
+    """Welch spectra of input ``u`` against each of ``ys`` (same length, sampled at ``fs`` [Hz]).
+
+    Each channel's segment FFTs are computed once and reused for every pair.
+    """
+    nper = nperseg or ws.nperseg
+    if nper is None:
+        msg = "nperseg: give a segment length"
+        raise ParameterError(msg)
+    f, U, scale = segment_ffts(np.asarray(u, dtype=float), fs, ws, nper)
+    Puu = _one_sided(_average((U.conj() * U).real, ws.average) * scale, nper)
+    Pyy, Puy = [], []
+    for y in ys:
+        _, Y, _ = segment_ffts(np.asarray(y, dtype=float), fs, ws, nper)
+        Pyy.append(_one_sided(_average((Y.conj() * Y).real, ws.average) * scale, nper))
+        Puy.append(_one_sided(_average(U.conj() * Y, ws.average) * scale, nper))
+    return SpectralEstimate(freq=f, Puu=Puu, Pyy=np.array(Pyy), Puy=np.array(Puy), nperseg=nper,
+                            n_segments=U.shape[0])
+
+
+def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: float | None = None,
+                  f_hi: float | None = None) -> tuple[np.ndarray, float, float]:
+    """(mask, f_low, f_high): bins with coherence >= ``threshold`` inside the excitation band, and the
+    longest contiguous run of them (single-bin dips closed).  (nan, nan) if none."""
+    mask = coh >= threshold
+    if f_lo is not None:
+        mask &= freq >= f_lo
+    if f_hi is not None:
+        mask &= freq <= f_hi
+    mask &= freq > 0
+    closed = mask.copy()
+    closed[1:-1] |= mask[:-2] & mask[2:]
+    if not closed.any():
+        return mask, float("nan"), float("nan")
+    edges = np.diff(np.concatenate([[0], closed.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    k = int(np.argmax(stops - starts))
+    return mask, float(freq[starts[k]]), float(freq[stops[k] - 1])

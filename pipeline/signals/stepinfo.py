@@ -1,0 +1,121 @@
+"""Step-response metrics with the definitions of MATLAB's ``stepinfo``, and disturbance-step metrics.
+
+For a response y(t) to a step applied at t = 0, with initial value y0 and final value yf:
+rise time from 10 % to 90 % of the change yf - y0 (first crossings, linear interpolation); settling time,
+the last time |y - yf| leaves the band of 2 % of |yf - y0|; overshoot 100 (peak - yf)/(yf - y0) (>= 0);
+peak max |y - y0| and its time; steady-state error against a target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import SignalError
+
+
+@dataclass(frozen=True, slots=True)
+class StepInfo:
+    """Metrics of one step response (times [s] from the step)."""
+
+    rise_time: float
+    settling_time: float
+    overshoot_pct: float
+    undershoot_pct: float
+    peak: float
+    peak_time: float
+    initial: float
+    final: float
+    steady_state_error: float
+
+
+def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
+    above = y >= level
+    if not above.any():
+        return math.nan
+    k = int(np.argmax(above))
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1]))
+
+
+def stepinfo(t: np.ndarray, y: np.ndarray, *, y0: float | None = None, yfinal: float | None = None,
+             settling_band: float = 0.02, rise_limits: tuple[float, float] = (0.1, 0.9),
+             target: float | None = None) -> StepInfo:
+    """Step metrics of samples ``y`` at times ``t`` [s] (t = 0 at the step).
+
+    ``y0`` defaults to y at the first t >= 0 sample, ``yfinal`` to the mean of the last 5 % of the record.
+
+    Raises
+    ------
+    SignalError
+        If the response does not change (yf == y0).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    after = t >= 0
+    t, y = t[after], y[after]
+    if t.size < 3:
+        msg = "step: fewer than 3 samples after the step"
+        raise SignalError(msg)
+    y0 = float(y[0]) if y0 is None else float(y0)
+    yf = float(np.mean(y[-max(1, y.size // 20):])) if yfinal is None else float(yfinal)
+    dy = yf - y0
+    if dy == 0:
+        msg = "step: the response does not change (final value equals initial value)"
+        raise SignalError(msg)
+    s = math.copysign(1.0, dy)
+    z = (y - y0) * s                      # normalised to a rising response
+    span = abs(dy)
+    tr = _first_crossing(t, z, rise_limits[1] * span) - _first_crossing(t, z, rise_limits[0] * span)
+    outside = np.abs(y - yf) > settling_band * span
+    if not outside.any():
+        ts = 0.0
+    else:
+        k = int(np.flatnonzero(outside)[-1])
+        if k + 1 >= t.size:
+            ts = math.nan                  # never settles within the record
+        else:                             # interpolate the last exit from the band
+            e0, e1 = abs(y[k] - yf), abs(y[k + 1] - yf)
+            b = settling_band * span
+            ts = float(t[k] + (e0 - b) / (e0 - e1) * (t[k + 1] - t[k])) if e0 != e1 else float(t[k + 1])
+    kp = int(np.argmax(np.abs(y - y0)))
+    peak = float(np.abs(y - y0)[kp])
+    over = max(0.0, 100.0 * (z.max() - span) / span)
+    under = max(0.0, -100.0 * z.min() / span)
+    sse = float(yf - target) if target is not None else math.nan
+    return StepInfo(rise_time=tr, settling_time=ts, overshoot_pct=over, undershoot_pct=under, peak=peak,
+                    peak_time=float(t[kp]), initial=y0, final=yf, steady_state_error=sse)
+
+
+@dataclass(frozen=True, slots=True)
+class DisturbanceInfo:
+    """Response to a disturbance step: the largest deviation from the level before it, and the recovery."""
+
+    peak_deviation: float
+    peak_deviation_pct: float
+    peak_time: float
+    recovery_time: float
+    level: float
+    band: float
+
+
+def disturbance_info(t: np.ndarray, y: np.ndarray, *, band: float) -> DisturbanceInfo:
+    """Metrics of samples ``y`` at ``t`` [s] (t = 0 at the disturbance): the level is the mean of the samples
+    just before it (t < 0, at most the last 5 % of them); recovery is the last exit from ``level +- band``."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    before = y[t < 0]
+    if before.size < 3:
+        msg = "disturbance step: fewer than 3 samples before the disturbance"
+        raise SignalError(msg)
+    level = float(np.mean(before[-max(3, before.size // 20):]))
+    tt, yy = t[t >= 0], y[t >= 0]
+    dev = yy - level
+    k = int(np.argmax(np.abs(dev)))
+    outside = np.abs(dev) > band
+    rec = 0.0 if not outside.any() else (math.nan if outside[-1] else float(tt[np.flatnonzero(outside)[-1] + 1]))
+    return DisturbanceInfo(peak_deviation=float(dev[k]), peak_deviation_pct=100.0 * float(abs(dev[k]) / abs(level))
+                           if level else math.nan, peak_time=float(tt[k]), recovery_time=rec, level=level, band=band)

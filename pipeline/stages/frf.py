@@ -1,0 +1,245 @@
+"""Stage ``frf``: Welch FRFs, coherence and validity bands of the chirp tests, with the model FRF beside.
+
+``processed/NAME/tests/<id>.h5`` -> ``processed/NAME/frf/<id>.h5``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BenchcalError, ConfigError, FormatError
+from pipeline.io.atomic import atomic_path
+from pipeline.io.config import load_params
+from pipeline.io.store import read_test_record
+from pipeline.model.frf import closed_loop_frf, open_loop_frf, speed_frf, zoh_factor
+from pipeline.model.params import BenchParameters, Gains, GearPair
+from pipeline.model.statespace import closed_loop, open_loop
+from pipeline.signals.conditioning import TestRecord
+from pipeline.signals.spectral import ESTIMATORS, WelchSettings, default_nperseg, validity_band, welch_frf
+
+#: The FRFs each chirp kind defines: (input, [outputs]) and their names.
+KIND_FRFS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "ol_chirp": ("T6", ("w1", "w3", "w6"), ("w1_T6", "w3_T6", "w6_T6")),
+    "rst_chirp": ("w_ref", ("w6",), ("G6_RST",)),
+    "dr_chirp": ("T1", ("w6",), ("G6_DR",)),
+}
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class FrfSettings:
+    """Settings of the FRF stage."""
+
+    estimator: str = "H1"
+    coherence_threshold: float = 0.9
+    welch: WelchSettings = field(default_factory=WelchSettings)
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}"
+            raise ConfigError(msg)
+        if not 0.0 < self.coherence_threshold < 1.0:
+            msg = f"coherence threshold: expected 0 < threshold < 1, got {self.coherence_threshold}"
+            raise ConfigError(msg)
+
+
+@dataclass(frozen=True, eq=False)
+class FrfResult:
+    """The FRFs of one test."""
+
+    test_id: str
+    kind: str
+    input: str
+    names: tuple[str, ...]
+    outputs: tuple[str, ...]
+    freq: np.ndarray
+    H: np.ndarray            # (n_out, n_f)
+    coherence: np.ndarray    # (n_out, n_f)
+    valid: np.ndarray        # (n_out, n_f) bool
+    band: np.ndarray         # (n_out, 2) Hz
+    model: np.ndarray        # (n_out, n_f) model FRF (with the input hold, if the logger gives one)
+    Puu: np.ndarray
+    Pyy: np.ndarray
+    nperseg: int
+    n_segments: int
+    settings: dict[str, Any]
+
+
+def _excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, float | None]:
+    for ex in entry.get("excitation", []):
+        if ex.get("signal") == signal and ex.get("type") == "log_chirp":
+            lo, hi = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
+            return lo, hi
+    return None, None
+
+
+def _gains(entry: dict[str, Any]) -> Gains:
+    g = entry.get("gains")
+    if not isinstance(g, dict):
+        msg = f"test {entry['id']!r}: a closed-loop test needs its [tests.gains] (kp, ki, kd, tf)"
+        raise ConfigError(msg)
+    return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
+
+
+def model_frf(params: BenchParameters, entry: dict[str, Any], kind: str, inp: str, outs: tuple[str, ...],
+              freq: np.ndarray) -> np.ndarray:
+    """The model FRF of outputs ``outs`` (speeds w1..w6) to ``inp`` for the test's gears (and gains)."""
+    gears = GearPair(entry["g1"], entry["g2"])
+    f = np.where(freq > 0, freq, np.nan)
+    fpos = f[np.isfinite(f)]
+    out = np.full((len(outs), freq.size), np.nan + 0j)
+    if kind == "ol_chirp" and inp == "T6" and outs == ("w1", "w3", "w6"):
+        H = open_loop_frf(params, gears, fpos).H[:, 0]
+    elif kind == "rst_chirp" and inp == "w_ref" and outs == ("w6",):
+        H = closed_loop_frf(params, gears, _gains(entry), fpos, "rst")["G6_RST"][None]
+    elif kind == "dr_chirp" and inp == "T1" and outs == ("w6",):
+        H = closed_loop_frf(params, gears, _gains(entry), fpos, "dr")["G6_DR"][None]
+    else:
+        ss = open_loop(params, gears) if kind == "ol_chirp" else closed_loop(params, gears, _gains(entry))
+        H = speed_frf(ss, outs, inp, fpos)
+    out[:, np.isfinite(f)] = H
+    return out
+
+
+def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
+                  input_hold_hz: float | None = None) -> FrfResult:
+    """Welch FRFs of one ingested chirp test."""
+    if rec.kind not in KIND_FRFS:
+        msg = f"test {rec.test_id!r}: kind {rec.kind!r} defines no FRF (chirp kinds: {', '.join(KIND_FRFS)})"
+        raise ConfigError(msg)
+    inp, outs, names = KIND_FRFS[rec.kind]
+    extra = rec.entry.get("frf_pairs", [])
+    pairs = [(inp, o, n) for o, n in zip(outs, names, strict=True)]
+    for p in extra:
+        if not (isinstance(p, list) and len(p) == 2 and p[0] == inp):
+            msg = f"test {rec.test_id!r}: frf_pairs entries must be [input, output] with input {inp!r}, got {p!r}"
+            raise ConfigError(msg)
+        pairs.append((p[0], p[1], f"{p[1]}_{p[0]}"))
+    for _, o, _ in pairs:
+        if o not in rec.signals or inp not in rec.signals:
+            missing = inp if inp not in rec.signals else o
+            msg = f"test {rec.test_id!r}: signal {missing!r} is not in the ingested record"
+            raise FormatError(msg)
+    f_lo, f_hi = _excitation_band(rec.entry, inp)
+    nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
+    est = welch_frf(rec.signals[inp].values, [rec.signals[o].values for _, o, _ in pairs], rec.fs, settings.welch,
+                    nperseg=nper)
+    H = est.frf(settings.estimator)
+    coh = est.coherence()
+    valid, bands = [], []
+    for i in range(len(pairs)):
+        m, lo, hi = validity_band(est.freq, coh[i], settings.coherence_threshold, f_lo, f_hi)
+        valid.append(m)
+        bands.append((lo, hi))
+    outs_all = tuple(o for _, o, _ in pairs)
+    model = model_frf(params, rec.entry, rec.kind, inp, outs_all, est.freq)
+    if input_hold_hz:
+        model = model * zoh_factor(est.freq, input_hold_hz)
+    s = {"estimator": settings.estimator, "coherence_threshold": settings.coherence_threshold,
+         "welch": asdict(settings.welch) | {"nperseg": nper,
+                                            "noverlap": settings.welch.noverlap or nper // 2},
+         "input_hold_hz": input_hold_hz}
+    return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for *_, n in pairs),
+                     outputs=outs_all, freq=est.freq, H=H, coherence=coh, valid=np.array(valid),
+                     band=np.array(bands, dtype=float), model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=nper,
+                     n_segments=est.n_segments, settings=s)
+
+
+def write_frf(path: Path, r: FrfResult, source_sha256: str) -> Path:
+    """Write an FRF result as HDF5 (atomically)."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        f.attrs.update({"benchcal_file": "frf", "tool_version": __version__, "test_id": r.test_id, "kind": r.kind,
+                        "input": r.input, "nperseg": r.nperseg, "n_segments": r.n_segments,
+                        "settings_json": json.dumps(r.settings, sort_keys=True), "source_sha256": source_sha256})
+        f.create_dataset("freq", data=r.freq).attrs["unit"] = "Hz"
+        f.create_dataset("Puu", data=r.Puu)
+        for i, name in enumerate(r.names):
+            g = f.create_group(name)
+            g.attrs.update({"input": r.input, "output": r.outputs[i], "band_low_hz": r.band[i, 0],
+                            "band_high_hz": r.band[i, 1]})
+            g.create_dataset("H", data=r.H[i])
+            g.create_dataset("coherence", data=r.coherence[i])
+            g.create_dataset("valid", data=r.valid[i])
+            g.create_dataset("model", data=r.model[i])
+            g.create_dataset("Pyy", data=r.Pyy[i])
+    return Path(path)
+
+
+def read_frf(path: Path) -> dict[str, dict[str, Any]]:
+    """The FRFs of a file written by :func:`write_frf`, by name (freq, H, coherence, valid, model, band)."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("benchcal_file") != "frf":
+                msg = f"{path}: not a benchcal FRF file"
+                raise FormatError(msg)
+            freq = f["freq"][...]
+            out = {}
+            for name, g in f.items():
+                if isinstance(g, h5py.Group):
+                    out[name] = {"freq": freq, "H": g["H"][...], "coherence": g["coherence"][...],
+                                 "valid": g["valid"][...], "model": g["model"][...],
+                                 "band": (float(g.attrs["band_low_hz"]), float(g.attrs["band_high_hz"])),
+                                 "input": str(g.attrs["input"]), "output": str(g.attrs["output"])}
+            return out
+    except OSError as err:
+        msg = f"{path}: cannot read the FRF file: {err}"
+        raise FormatError(msg) from None
+
+
+@dataclass
+class StageResult:
+    """Files written and tests failed (with their errors) by a per-test stage."""
+
+    written: dict[str, Path] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+
+
+def campaign_params(processed: Path) -> BenchParameters:
+    """The campaign's bench parameters (``bench.toml`` copied by ingest), else Table 1."""
+    p = processed / "bench.toml"
+    return load_params(p if p.is_file() else None)
+
+
+def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, input_hold_hz: float | None = None,
+                 progress: Progress | None = None) -> StageResult:
+    """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated."""
+    processed = Path(processed)
+    files = sorted((processed / "tests").glob("*.h5"))
+    if not files:
+        msg = f"{processed}: no ingested tests (run 'benchcal ingest' first)"
+        raise ConfigError(msg)
+    params = campaign_params(processed)
+    hold = input_hold_hz if input_hold_hz is not None else _logger_hold(processed)
+    res = StageResult()
+    for i, path in enumerate(files):
+        if progress:
+            progress(path.stem, i, len(files))
+        try:
+            rec = read_test_record(path)
+            if rec.kind not in KIND_FRFS:
+                res.skipped.append(rec.test_id)
+                continue
+            r = estimate_test(rec, params, settings, hold)
+            res.written[rec.test_id] = write_frf(processed / "frf" / f"{rec.test_id}.h5", r,
+                                                 str(rec.provenance.get("source_sha256", "")))
+        except BenchcalError as err:
+            res.failed[path.stem] = str(err)
+    return res
+
+
+def _logger_hold(processed: Path) -> float | None:
+    p = processed / "logger.json"
+    if p.is_file():
+        v = json.loads(p.read_text()).get("input_hold_hz")
+        return float(v) if v and math.isfinite(float(v)) else None
+    return None
