@@ -110,12 +110,43 @@ class TestSpec:
 
 def _excitation_entry(signal: str, ex: LogChirp | Step | Constant) -> dict[str, Any]:
     if isinstance(ex, LogChirp):
-        return {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1, "t1_s": ex.t1,
-                "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
+        out: dict[str, Any] = {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1,
+                               "t1_s": ex.t1, "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
+        if ex.profile:
+            out["profile"] = [list(p) for p in ex.profile]
+        return out
     if isinstance(ex, Step):
         return {"signal": signal, "type": "step", "t_step_s": ex.t_step, "initial": ex.initial,
                 "height": ex.height}
     return {"signal": signal, "type": "constant", "value": ex.value}
+
+
+def shaped_profile(params: BenchParameters, gears: GearPair, T6_mean: float, T1: float, *, f0: float, f1: float,
+                   amplitude: float, margin: float = 0.5, points: int = 60) -> tuple[tuple[float, float], ...]:
+    """Relative amplitude profile of an open-loop torque chirp on T6 that keeps the MT torque one-signed.
+
+    The amplitude at each frequency is the largest that keeps the MT stage torque's oscillation below
+    ``margin`` times its mean at the operating point, judged on the model's |T_GB2/T6| taken at its
+    largest within +-10 % in frequency (so the sweep stays gentle across a resonance), capped at
+    ``amplitude``.  A test engineer designs a shaped chirp the same way from the nominal model.
+    """
+    from pipeline.model.frf import freqresp  # noqa: PLC0415
+    from pipeline.model.params import stage_values  # noqa: PLC0415
+    from pipeline.model.statespace import open_loop  # noqa: PLC0415
+    from pipeline.signals.benchtest import steady_state  # noqa: PLC0415
+
+    ol = open_loop(params, gears)
+    tau2 = stage_values(params, gears).tau2
+    C = np.zeros((1, 12))
+    C[0, 4], C[0, 5] = params.k_GB2, -params.k_GB2 / tau2
+    x0, _ = steady_state(ol.A, ol.B, np.array([T1, T6_mean]), np.zeros(2))
+    mean_mt = abs(float(C[0] @ x0))
+    fine = np.geomspace(f0 / 1.1, f1 * 1.1, 4000)
+    h = np.abs(freqresp(ol.A, ol.B[:, 1:], C, np.zeros((1, 1)), fine)[0, 0])
+    f = np.geomspace(f0, f1, points)
+    env = np.array([h[(fine >= x / 1.1) & (fine <= x * 1.1)].max() for x in f])
+    rel = np.minimum(1.0, margin * mean_mt / (env * amplitude))
+    return tuple((float(a), float(round(b, 4))) for a, b in zip(f, rel, strict=True))
 
 
 def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6: float = 20.0,
@@ -140,8 +171,10 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
     T6_mean = open_loop_balance_T6(params, ol, omega6, preload_T1)
     return [
         TestSpec("ol_chirp", "ol_chirp", ol, duration, T1=Constant(preload_T1),
-                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=5.0),
-                 notes="torsional test: torque chirp on M2, open loop"),
+                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=100.0,
+                             profile=shaped_profile(params, ol, T6_mean, preload_T1, f0=0.5, f1=250.0,
+                                                    amplitude=100.0)),
+                 notes="torsional test: shaped torque chirp on M2 (up to 100 N m), open loop"),
         TestSpec("rst_chirp", "rst_chirp", cl, duration, T1=Constant(preload_T1),
                  omega_ref=LogChirp(0.2, 100.0, duration, mean=omega6, amplitude=2.0), gains=gains,
                  notes="reference-tracking chirp on the M2 speed reference"),
@@ -240,8 +273,8 @@ def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
     """The channel map of a synthetic campaign: each model signal from its topic and field, with its unit."""
     q = log.quadrature
     return {
-        "T1": {"topic": "/daq", "field": "T1", "unit": "N*m"},
-        "T6": {"topic": "/daq", "field": "T2", "unit": "N*m"},
+        "T1": {"topic": "/daq", "field": "T1", "unit": "N*m", "bandwidth_hz": T1_METER.bandwidth_hz},
+        "T6": {"topic": "/daq", "field": "T2", "unit": "N*m", "bandwidth_hz": T2_METER.bandwidth_hz},
         "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
         "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr, "quadrature": q},
         "w6": {"topic": "/daq", "field": "EM2_counts", "unit": "counts", "ppr": EM2.ppr, "quadrature": q},

@@ -24,6 +24,10 @@ class LogChirp:
     times f1 at t1, so the integral form is used.)  Before ``t_start`` and after ``t_start + t1`` the
     signal holds its mean.
 
+    With a ``profile`` of (frequency [Hz], relative amplitude) points the amplitude follows the
+    instantaneous frequency, ``amplitude * interp(log f(t))`` (a shaped chirp: strong where the driveline
+    is insensitive, gentle across the resonances that would reverse the shaft torques).
+
     Attributes
     ----------
     f0, f1 : float
@@ -42,8 +46,14 @@ class LogChirp:
     mean: float = 0.0
     amplitude: float = 1.0
     t_start: float = 0.0
+    profile: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        if self.profile:
+            fr = [p[0] for p in self.profile]
+            if any(b <= a for a, b in zip(fr, fr[1:], strict=False)) or min(fr) <= 0:
+                msg = "chirp: the amplitude profile needs increasing frequencies > 0 Hz"
+                raise ParameterError(msg)
         if not (self.f0 > 0 and self.f1 > 0 and self.f0 != self.f1):
             msg = f"chirp: need 0 < f0 != f1, got f0={self.f0}, f1={self.f1}"
             raise ParameterError(msg)
@@ -66,7 +76,15 @@ class LogChirp:
         """Signal value at times ``t`` [s]."""
         t = np.asarray(t, dtype=float)
         inside = (t >= self.t_start) & (t <= self.t_start + self.t1)
-        return self.mean + self.amplitude * np.where(inside, np.sin(self.phase(t)), 0.0)
+        amp = self.amplitude * self.envelope(self.frequency(t)) if self.profile else self.amplitude
+        return self.mean + amp * np.where(inside, np.sin(self.phase(t)), 0.0)
+
+    def envelope(self, freq: np.ndarray) -> np.ndarray:
+        """Relative amplitude at instantaneous frequencies ``freq`` [Hz] (1 without a profile)."""
+        if not self.profile:
+            return np.ones(np.shape(freq))
+        fr = np.log([p[0] for p in self.profile])
+        return np.interp(np.log(freq), fr, [p[1] for p in self.profile])
 
 
 @dataclass(frozen=True, slots=True)

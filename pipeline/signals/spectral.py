@@ -135,20 +135,26 @@ def welch_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, ws: WelchSettings 
 
 
 def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: float | None = None,
-                  f_hi: float | None = None) -> tuple[np.ndarray, float, float]:
-    """(mask, f_low, f_high): bins with coherence >= ``threshold`` inside the excitation band, and the
-    longest contiguous run of them (single-bin dips closed).  (nan, nan) if none."""
+                  f_hi: float | None = None, *, bridge: float = 1.15) -> tuple[np.ndarray, float, float]:
+    """(mask, f_low, f_high) of an FRF's validity.
+
+    ``mask``: the bins with coherence >= ``threshold`` inside the excitation band ``[f_lo, f_hi]``.
+    The band is the widest group of valid bins, where a dip (an anti-resonance, a notch of the
+    excitation) narrower than a factor ``bridge`` in frequency does not split a group; the bins of such a
+    dip stay out of ``mask``.  (nan, nan) if no bin is valid.
+    """
     mask = coh >= threshold
     if f_lo is not None:
         mask &= freq >= f_lo
     if f_hi is not None:
         mask &= freq <= f_hi
     mask &= freq > 0
-    closed = mask.copy()
-    closed[1:-1] |= mask[:-2] & mask[2:]
-    if not closed.any():
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
         return mask, float("nan"), float("nan")
-    edges = np.diff(np.concatenate([[0], closed.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    k = int(np.argmax(stops - starts))
-    return mask, float(freq[starts[k]]), float(freq[stops[k] - 1])
+    f = freq[idx]
+    breaks = np.flatnonzero(f[1:] / f[:-1] > bridge)
+    starts = np.concatenate([[0], breaks + 1])
+    stops = np.concatenate([breaks, [idx.size - 1]])
+    k = int(np.argmax(np.log(f[stops] / f[starts]) + 1e-12 * (stops - starts)))
+    return mask, float(f[starts[k]]), float(f[stops[k]])

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -110,9 +109,21 @@ def model_frf(params: BenchParameters, entry: dict[str, Any], kind: str, inp: st
     return out
 
 
+def sensor_response(bandwidth_hz: float | None, freq: np.ndarray) -> np.ndarray:
+    """First-order response 1/(1 + j f/fc) of a sensor of bandwidth ``fc`` [Hz] (1 without one)."""
+    if not bandwidth_hz:
+        return np.ones(freq.shape, dtype=complex)
+    return 1.0 / (1.0 + 1j * freq / float(bandwidth_hz))
+
+
 def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
-                  input_hold_hz: float | None = None) -> FrfResult:
-    """Welch FRFs of one ingested chirp test."""
+                  input_hold_hz: float | None = None, bandwidths: dict[str, float] | None = None) -> FrfResult:
+    """Welch FRFs of one ingested chirp test.
+
+    The model FRF stored beside each estimate is seen through the same measurement chain: the input held
+    at ``input_hold_hz`` (:func:`pipeline.model.frf.zoh_factor`) and the first-order sensors of
+    ``bandwidths`` (channel -> Hz, from the channel map's ``bandwidth_hz``): model x S_out / S_in.
+    """
     if rec.kind not in KIND_FRFS:
         msg = f"test {rec.test_id!r}: kind {rec.kind!r} defines no FRF (chirp kinds: {', '.join(KIND_FRFS)})"
         raise ConfigError(msg)
@@ -144,10 +155,13 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
     model = model_frf(params, rec.entry, rec.kind, inp, outs_all, est.freq)
     if input_hold_hz:
         model = model * zoh_factor(est.freq, input_hold_hz)
+    bw = bandwidths or {}
+    model = model / sensor_response(bw.get(inp), est.freq)
+    model = model * np.array([sensor_response(bw.get(o), est.freq) for o in outs_all])
     s = {"estimator": settings.estimator, "coherence_threshold": settings.coherence_threshold,
          "welch": asdict(settings.welch) | {"nperseg": nper,
                                             "noverlap": settings.welch.noverlap or nper // 2},
-         "input_hold_hz": input_hold_hz}
+         "input_hold_hz": input_hold_hz, "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs_all) if k in bw}}
     return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for *_, n in pairs),
                      outputs=outs_all, freq=est.freq, H=H, coherence=coh, valid=np.array(valid),
                      band=np.array(bands, dtype=float), model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=nper,
@@ -219,7 +233,10 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
         msg = f"{processed}: no ingested tests (run 'benchcal ingest' first)"
         raise ConfigError(msg)
     params = campaign_params(processed)
-    hold = input_hold_hz if input_hold_hz is not None else _logger_hold(processed)
+    logger = _logger(processed)
+    hold = input_hold_hz if input_hold_hz is not None else logger.get("input_hold_hz")
+    bandwidths = {k: float(v["bandwidth_hz"]) for k, v in logger.get("channels", {}).items()
+                  if isinstance(v, dict) and v.get("bandwidth_hz")}
     res = StageResult()
     for i, path in enumerate(files):
         if progress:
@@ -229,7 +246,7 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
             if rec.kind not in KIND_FRFS:
                 res.skipped.append(rec.test_id)
                 continue
-            r = estimate_test(rec, params, settings, hold)
+            r = estimate_test(rec, params, settings, hold, bandwidths)
             res.written[rec.test_id] = write_frf(processed / "frf" / f"{rec.test_id}.h5", r,
                                                  str(rec.provenance.get("source_sha256", "")))
         except BenchcalError as err:
@@ -237,9 +254,6 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
     return res
 
 
-def _logger_hold(processed: Path) -> float | None:
+def _logger(processed: Path) -> dict[str, Any]:
     p = processed / "logger.json"
-    if p.is_file():
-        v = json.loads(p.read_text()).get("input_hold_hz")
-        return float(v) if v and math.isfinite(float(v)) else None
-    return None
+    return json.loads(p.read_text()) if p.is_file() else {}

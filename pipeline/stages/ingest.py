@@ -190,7 +190,8 @@ def ingest_campaign(raw_folder: Path, processed_root: Path = Path("processed"), 
     out.mkdir(parents=True, exist_ok=True)
     logger = doc.get("logger", {})
     write_text_atomic(out / "logger.json", json.dumps(
-        {"input_hold_hz": logger.get("input_hold_hz"), "campaign": doc.get("campaign", {})}, sort_keys=True) + "\n")
+        {"input_hold_hz": logger.get("input_hold_hz"), "campaign": doc.get("campaign", {}),
+         "channels": doc.get("channels", {})}, sort_keys=True) + "\n")
     for i, entry in enumerate(tests):
         if progress:
             progress(entry["id"], i, len(tests))
