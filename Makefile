@@ -15,6 +15,9 @@ $(STAMP): requirements.lock pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/benchcal synth raw/demo --force
+	$(BIN)/benchcal ingest raw/demo
+	$(BIN)/benchcal frf processed/demo
+	$(BIN)/benchcal steps processed/demo
 	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop open
 	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop closed
 	$(BIN)/benchcal model requirements --g1 5 --g2 5
