@@ -355,16 +355,22 @@ def read_mcap(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
         else:
             t = np.asarray(times[topic], dtype=np.float64) * scale
             for f, vals in fields.items():
-                try:
-                    arr = np.asarray(vals, dtype=np.float64)
-                except (TypeError, ValueError):
-                    msg = f"{path}: topic {topic!r} field {f!r}: expected a number per message"
-                    raise SignalError(msg) from None
-                if arr.ndim != 1:
-                    msg = f"{path}: topic {topic!r} field {f!r}: expected a number per message, got arrays"
-                    raise SignalError(msg)
+                arr = _numeric_1d(vals, f"{path}: topic {topic!r} field {f!r}", "a number per message")
                 out[(topic, f)] = Samples(t, arr)
     return out
+
+
+def _numeric_1d(values: Any, where: str, expected: str) -> np.ndarray:
+    """``values`` as a 1-D float64 array, or a SignalError saying what was expected."""
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        msg = f"{where}: expected {expected}, got non-numeric values"
+        raise SignalError(msg) from None
+    if arr.ndim != 1:
+        msg = f"{where}: expected {expected}, got arrays of shape {arr.shape[1:]}"
+        raise SignalError(msg)
+    return arr
 
 
 def _time_scale(unit: str, path: Path, topic: str) -> float:
@@ -572,14 +578,7 @@ def read_mdf(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
                 except Exception as err:  # noqa: BLE001
                     msg = f"{path}: channel {fld!r}: {type(err).__name__}: {err}"
                     raise SignalError(msg) from None
-                try:
-                    v = np.asarray(sig.samples, dtype=np.float64)
-                except (TypeError, ValueError):
-                    msg = f"{path}: channel {fld!r}: not numeric (dtype {sig.samples.dtype})"
-                    raise SignalError(msg) from None
-                if v.ndim != 1:
-                    msg = f"{path}: channel {fld!r}: an array channel; pick one element"
-                    raise SignalError(msg)
+                v = _numeric_1d(sig.samples, f"{path}: channel {fld!r}", "a numeric scalar channel")
                 out[(topic, fld)] = Samples(np.asarray(sig.timestamps, dtype=np.float64), v)
     finally:
         mdf.close()
