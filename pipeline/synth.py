@@ -171,10 +171,10 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
     T6_mean = open_loop_balance_T6(params, ol, omega6, preload_T1)
     return [
         TestSpec("ol_chirp", "ol_chirp", ol, duration, T1=Constant(preload_T1),
-                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=100.0,
+                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=110.0,
                              profile=shaped_profile(params, ol, T6_mean, preload_T1, f0=0.5, f1=250.0,
-                                                    amplitude=100.0)),
-                 notes="torsional test: shaped torque chirp on M2 (up to 100 N m), open loop"),
+                                                    amplitude=110.0, margin=0.6)),
+                 notes="torsional test: shaped torque chirp on M2 (up to 110 N m), open loop"),
         TestSpec("rst_chirp", "rst_chirp", cl, duration, T1=Constant(preload_T1),
                  omega_ref=LogChirp(0.2, 100.0, duration, mean=omega6, amplitude=2.0), gains=gains,
                  notes="reference-tracking chirp on the M2 speed reference"),
