@@ -146,43 +146,58 @@ def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.
     return np.abs(closed_loop_from_plant(P, pid_response(gains, omega), plant.tau2)[name])
 
 
-def _refine_max(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Refine the global maximum of each row of ``mag`` (n_sets, n_f) sampled at ``w`` (n_f,).
+def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
+                       sign: float = 1.0, allowed: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
 
-    Returns the peak value, its angular frequency and the grid index of the winning candidate.
+    Candidates are the grid's local extrema (where ``allowed``, if given); each is refined by a
+    golden-section search inside its grid bracket.  Returns, per row and candidate (n_sets, k), the
+    refined value (of |G|, not signed), its angular frequency and the candidate's grid index; candidates
+    that do not exist have value nan.
     """
     n_sets, n_f = mag.shape
-    left = np.concatenate([np.full((n_sets, 1), -np.inf), mag[:, :-1]], axis=1)
-    right = np.concatenate([mag[:, 1:], np.full((n_sets, 1), -np.inf)], axis=1)
-    score = np.where((mag >= left) & (mag >= right), mag, -np.inf)
+    z = sign * mag
+    left = np.concatenate([np.full((n_sets, 1), -np.inf), z[:, :-1]], axis=1)
+    right = np.concatenate([z[:, 1:], np.full((n_sets, 1), -np.inf)], axis=1)
+    ok = (z >= left) & (z >= right)
+    if allowed is not None:
+        ok &= allowed
+    score = np.where(ok, z, -np.inf)
     k = min(_CANDIDATES, n_f)
     cand = np.argpartition(-score, k - 1, axis=1)[:, :k]                    # (n_sets, k)
+    exists = np.isfinite(np.take_along_axis(score, cand, axis=1))
     a = w[np.maximum(cand - 1, 0)]
     b = w[np.minimum(cand + 1, n_f - 1)]
-    # golden-section search for the maximum inside [a, b]
     c = b - _GOLDEN * (b - a)
     d = a + _GOLDEN * (b - a)
-    fc = _curve(plant, gains, name, c)
-    fd = _curve(plant, gains, name, d)
+    fc = sign * _curve(plant, gains, name, c)
+    fd = sign * _curve(plant, gains, name, d)
     for _ in range(_PEAK_ITER):
         go_right = fc < fd
         a = np.where(go_right, c, a)
         b = np.where(go_right, b, d)
         c_new = np.where(go_right, d, b - _GOLDEN * (b - a))
         d_new = np.where(go_right, a + _GOLDEN * (b - a), c)
-        f_new = _curve(plant, gains, name, np.where(go_right, d_new, c_new))
+        f_new = sign * _curve(plant, gains, name, np.where(go_right, d_new, c_new))
         fc, fd = np.where(go_right, fd, f_new), np.where(go_right, f_new, fc)
         c, d = c_new, d_new
     best_w = np.where(fc > fd, c, d)
     best = np.maximum(fc, fd)
-    # the refined value can never be below the grid sample it started from
-    grid_val = np.take_along_axis(mag, cand, axis=1)
+    # the refined value can never be worse than the grid sample it started from
+    grid_val = np.take_along_axis(z, cand, axis=1)
     best_w = np.where(grid_val > best, w[cand], best_w)
     best = np.maximum(best, grid_val)
-    j = np.argmax(best, axis=1)
-    rows = np.arange(n_sets)
-    return best[rows, j], best_w[rows, j], cand[rows, j]
+    return np.where(exists, sign * best, np.nan), best_w, cand
+
+
+def _refine_max(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The refined global maximum of each row: value, angular frequency, grid index of its candidate."""
+    vals, ws, cand = _refine_candidates(plant, gains, name, w, mag)
+    j = np.nanargmax(vals, axis=1)
+    rows = np.arange(mag.shape[0])
+    return vals[rows, j], ws[rows, j], cand[rows, j]
 
 
 def _bisect(plant: Plant, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.ndarray,
@@ -211,6 +226,19 @@ def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, 
     i = np.argmax(below, axis=1)
     lo = w[np.maximum(i - 1, 0)]
     hi = w[i]
+    # a dip below -3 dB between grid points before the first grid point below: the true first crossing
+    mag6 = np.abs(G["G6_RST"])
+    before = np.arange(w.size)[None, :] < np.where(has, i, w.size)[:, None]
+    dips, w_dip, c_dip = _refine_candidates(plant, gains, "G6_RST", w, mag6, sign=-1.0, allowed=before)
+    deep = np.nan_to_num(dips, nan=np.inf) < thr
+    first = np.where(deep, c_dip, w.size)
+    j = np.argmin(first, axis=1)
+    rows = np.arange(n_sets)
+    dipped = deep[rows, j]
+    lo = np.where(dipped, w[np.maximum(c_dip[rows, j] - 1, 0)], lo)
+    hi = np.where(dipped, w_dip[rows, j], hi)
+    has = has | dipped
+    i = np.where(dipped, np.maximum(c_dip[rows, j], 1), i)
     bw = _bisect(plant, gains, "G6_RST", lo, hi, np.full(n_sets, thr), lo_above=True)
     bw = np.where(i == 0, w[0], bw)
     out["G6_RST_bandwidth_hz"] = np.where(has, bw, np.inf) / (2.0 * np.pi)
