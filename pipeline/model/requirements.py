@@ -37,8 +37,8 @@ METRIC_UNITS: dict[str, str] = {
 }
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-_PEAK_ITER = 36          # bracket shrinks by 0.618**36 = 3e-8
-_BISECT_ITER = 40
+_PEAK_ITER = 30          # bracket shrinks by 0.618**30 = 5e-7 (peak value to ~1e-12 for zeta >= 0.003)
+_BISECT_ITER = 34       # bracket shrinks by 2**-34 = 6e-11
 _CANDIDATES = 3          # grid local maxima refined per curve and gain set
 _CHUNK = 512             # gain sets per vectorised block
 
@@ -140,10 +140,48 @@ def metric_grid(plant: Plant, f_min: float = 0.05, f_max: float = 300.0, points:
     return 2.0 * np.pi * np.unique(np.concatenate([f, extra]))
 
 
+#: plant channels (output, input) each curve needs: 0 = omega4 / T1, 1 = omega6 / T6
+_CHANNELS = {"G6_RST": ((1, 1),), "G4_RST": ((0, 1), (1, 1)), "G6_DR": ((1, 0), (1, 1))}
+
+
+def _plant_channels(plant: Plant, chans: tuple[tuple[int, int], ...], omega: np.ndarray) -> list[np.ndarray]:
+    """Plant FRF channels at angular frequencies ``omega`` (any shape), in real arithmetic."""
+    lam = plant.modal.lam
+    lr, li = lam.real, lam.imag
+    n = lam.size
+    d = omega.reshape(-1, 1) - li
+    inv = 1.0 / (lr * lr + d * d)
+    T = np.concatenate([-lr * inv, -d * inv], axis=1)      # [Re, Im] of 1/(jw - lam), (m, 2n)
+    # one real product for every channel: columns [Re P, Im P] per channel
+    M = np.empty((2 * n, 2 * len(chans)))
+    for c, (o, i) in enumerate(chans):
+        R = plant.modal.R[o, i]
+        M[:n, 2 * c], M[n:, 2 * c] = R.real, -R.imag
+        M[:n, 2 * c + 1], M[n:, 2 * c + 1] = R.imag, R.real
+    PQ = T @ M
+    return [(PQ[:, 2 * c] + 1j * PQ[:, 2 * c + 1]).reshape(omega.shape) for c in range(len(chans))]
+
+
+def _pid(gains: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Kp + Ki/(jw) + Kd jw/(tF jw + 1) for per-set ``omega`` (n_sets, k), in real arithmetic."""
+    kp, ki, kd, tf = (gains[:, i : i + 1] for i in range(4))
+    q = 1.0 / (1.0 + (tf * omega) ** 2)
+    re = kp + kd * tf * omega * omega * q
+    im = -ki / omega + kd * omega * q
+    return re + 1j * im
+
+
 def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
     """|closed-loop curve ``name``| at per-set angular frequencies ``omega`` (n_sets, k)."""
-    P = plant.evaluate(omega)
-    return np.abs(closed_loop_from_plant(P, pid_response(gains, omega), plant.tau2)[name])
+    Cs = _pid(gains, omega)
+    P = _plant_channels(plant, _CHANNELS[name], omega)
+    P66 = P[-1]
+    L = P66 * Cs
+    if name == "G6_RST":
+        return np.abs(L / (1.0 + L))
+    if name == "G4_RST":
+        return np.abs(plant.tau2 * P[0] * Cs / (1.0 + L))
+    return np.abs(P[0] / (1.0 + L))
 
 
 def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
