@@ -261,6 +261,95 @@ def steps(
     raise typer.Exit(_report_stage({}, res.failed, None))
 
 
+GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
+
+
+@app.command()
+def modal(
+    params: PARAMS = None, gears: GEARS = None,
+    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+    out: Annotated[Path | None, typer.Option(help="Folder for modal.csv and the sweep figures.")] = None,
+) -> None:
+    """Open- and closed-loop modes over gear pairs, closed-loop modes paired to open-loop ones by MAC.
+
+    Default gears: the g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14).
+    """
+    from pipeline.stages.tune import MODAL_COLUMNS, modal_stage  # noqa: PLC0415
+
+    rows = modal_stage(params_file=params, gears=gears, gains=Gains(kp, ki, kd, tf), out=out)
+    if fmt is TableFormat.json:
+        typer.echo(to_json(rows), nl=False)
+    elif fmt is TableFormat.csv:
+        typer.echo(to_csv(rows, MODAL_COLUMNS), nl=False)
+    else:
+        cols = ["g1", "g2", "loop", "mode", "kind", "f_damped_hz", "f_natural_hz", "damping_ratio",
+                "paired_open_mode", "mac"]
+        typer.echo(to_table(rows, cols, digits=5), nl=False)
+
+
+@app.command()
+def sensitivity(
+    params: PARAMS = None,
+    out: Annotated[Path, typer.Option(help="Folder for the figures and sensitivity.json.")] = Path("reports/sensitivity"),
+) -> None:
+    """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
+    from pipeline.stages.tune import sensitivity_stage  # noqa: PLC0415
+
+    doc = sensitivity_stage(params_file=params, out=out)
+    for parameter, d in doc.items():
+        rows = [{"value": v, **{k: d[k][i] for k in METRICS}} for i, v in enumerate(d["values"])]
+        typer.echo(f"{parameter}:")
+        typer.echo(to_table(rows, ["value", *METRICS], digits=4), nl=False)
+    typer.echo(f"wrote {out}")
+
+
+@app.command("tune")
+def tune_cmd(
+    params: PARAMS = None,
+    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
+    grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ...")] = None,
+    gears: GEARS = None,
+    mode: Annotated[str, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")] = "robust",
+    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
+    out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path("reports/tuning"),
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Brute-force PID calibration over a gain grid with local refinement, then a time-domain check (Fig. 24)."""
+    from pipeline.stages.tune import tune_stage  # noqa: PLC0415
+
+    res, doc = tune_stage(params_file=params, requirements_file=requirements, grid_file=grid, gears=gears,
+                          mode=mode, dask=dask, workers=jobs, out=out)
+    if fmt is ReportFormat.json:
+        typer.echo(to_json(doc), nl=False)
+        return
+    for label, g in doc["gains"].items():
+        typer.echo(f"{label}: Kp {g['kp']:.4g}  Ki {g['ki']:.4g}  Kd {g['kd']:.4g}  tF {g['tf']:.4g}")
+    rows = [{"gears": p, "worst_margin": doc["worst_margin"][p], **doc["margins_rel"][p]} for p in doc["pairs"]]
+    typer.echo(to_table(rows, list(rows[0]), digits=3), nl=False)
+    for label, c in doc["time_domain_check"].items():
+        w6, d = c["w6"], c["w6_disturbance"]
+        typer.echo(f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
+                   f"{w6['rise_time']} s, settling {w6['settling_time']} s; T1 step: peak "
+                   f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']} s")
+    typer.echo("all requirements met on every pair" if res.feasible else f"NOT FEASIBLE: {res.notes[0]}")
+    typer.echo(f"wrote {out / 'tuning.json'}")
+
+
+@app.command()
+def reproduce(
+    params: PARAMS = None,
+    out: Annotated[Path, typer.Option(help="Folder for the figures and the comparison table.")] = Path("reports/paper"),
+) -> None:
+    """The model's versions of Fig. 7-14 and 18-24 and its numbers beside every quantitative statement of the paper."""
+    from pipeline.stages.tune import reproduce_stage  # noqa: PLC0415
+
+    table = reproduce_stage(params_file=params, out=out)
+    typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
+    typer.echo(f"wrote {out}")
+
+
 @model_app.command("modes")
 def model_modes(
     g1: G1 = "5", g2: G2 = "5",

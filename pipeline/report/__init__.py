@@ -1,0 +1,1 @@
+"""Figures and documents from result objects (never recomputing the physics)."""

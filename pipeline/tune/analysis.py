@@ -1,0 +1,101 @@
+"""Modal tables over gear sweeps with the closed-to-open-loop mode pairing, and sensitivity families."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from pipeline.model.frf import closed_loop_frf, make_plant
+from pipeline.model.modal import Mode, closed_loop_modes, mode_rows, open_loop_modes
+from pipeline.model.params import FORWARD_GEARS, BenchParameters, Gains, GearPair
+from pipeline.model.requirements import METRICS, requirement_metrics
+
+
+def mac(a: np.ndarray, b: np.ndarray) -> float:
+    """Modal assurance criterion |a^H b|^2 / ((a^H a)(b^H b)) of two complex shapes (0..1)."""
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return float("nan")
+    return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
+
+
+def pair_modes(closed: list[Mode], opened: list[Mode]) -> dict[int, tuple[int, float]]:
+    """Pair closed-loop oscillating modes with open-loop ones by MAC (an optimal one-to-one assignment).
+
+    Returns {closed index: (open index, MAC)} over the oscillating modes (indices into the given lists).
+    """
+    ci = [i for i, m in enumerate(closed) if m.kind == "oscillating"]
+    oi = [i for i, m in enumerate(opened) if m.kind in ("oscillating", "rigid")]
+    M = np.array([[mac(closed[c].shape, opened[o].shape) for o in oi] for c in ci])
+    M = np.nan_to_num(M)
+    rows, cols = linear_sum_assignment(-M)
+    return {ci[r]: (oi[c], float(M[r, c])) for r, c in zip(rows, cols, strict=True)}
+
+
+def default_sweep() -> list[GearPair]:
+    """The g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14): 11 distinct pairs."""
+    pairs = [GearPair("5", g) for g in FORWARD_GEARS] + [GearPair(g, "5") for g in FORWARD_GEARS if g != "5"]
+    return pairs
+
+
+def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains) -> list[dict]:
+    """Rows of the open- and closed-loop modes of every pair, closed-loop modes paired to open-loop ones."""
+    out: list[dict] = []
+    for gp in pairs:
+        ol, cl = open_loop_modes(params, gp), closed_loop_modes(params, gp, gains)
+        pairing = pair_modes(cl, ol)
+        for loop, modes in (("open", ol), ("closed", cl)):
+            for i, row in enumerate(mode_rows(modes)):
+                r = {"g1": gp.g1, "g2": gp.g2, "loop": loop, **row, "paired_open_mode": "", "mac": float("nan")}
+                if loop == "closed" and i in pairing:
+                    r["paired_open_mode"] = pairing[i][0] + 1
+                    r["mac"] = pairing[i][1]
+                out.append(r)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Family:
+    """Closed-loop FRFs of one parameter varied (Fig. 18-23) with the metrics of every curve."""
+
+    parameter: str
+    values: list[str]
+    freq: np.ndarray
+    curves: dict[str, np.ndarray]     # FRF name -> (n_values, n_freq) complex
+    metrics: dict[str, np.ndarray]    # metric -> (n_values,)
+
+
+#: The families of Fig. 18-23: values that show the effects the paper describes.
+FAMILY_VALUES: dict[str, list[float] | list[str]] = {
+    "g1": list(FORWARD_GEARS), "g2": list(FORWARD_GEARS),
+    "kp": [0.5, 1.5, 3.0, 7.5], "ki": [25.0, 75.0, 150.0, 300.0], "kd": [0.0, 0.75, 7.5, 75.0],
+    "tf": [0.001, 0.01, 0.1, 1.0, 100.0],
+}
+
+
+def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: GearPair = GearPair(5, 5),
+                       base_gains: Gains = Gains(), freq: np.ndarray | None = None) -> Family:
+    """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base)."""
+    f = np.geomspace(0.1, 300.0, 1500) if freq is None else freq
+    curves = {n: [] for n in ("G4_RST", "G6_RST", "G4_DR", "G6_DR")}
+    mets = {k: [] for k in METRICS}
+    labels = []
+    for v in FAMILY_VALUES[parameter]:
+        gears, gains = base_gears, base_gains
+        if parameter == "g1":
+            gears = GearPair(str(v), base_gears.g2)
+        elif parameter == "g2":
+            gears = GearPair(base_gears.g1, str(v))
+        else:
+            gains = replace(base_gains, **{parameter: float(v)})
+        for resp in ("rst", "dr"):
+            frf = closed_loop_frf(params, gears, gains, f, resp)
+            for i, name in enumerate(frf.outputs):
+                curves[name].append(frf.H[i, 0])
+        m = requirement_metrics(make_plant(params, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+        for k in METRICS:
+            mets[k].append(float(m[k][0]))
+        labels.append(str(v))
+    return Family(parameter, labels, f, {k: np.array(v) for k, v in curves.items()},
+                  {k: np.array(v) for k, v in mets.items()})

@@ -1,0 +1,65 @@
+"""Parallel evaluation of gain grids: local processes by default, or a Dask distributed cluster.
+
+The work splits into (gear pair, chunk of gain sets) tasks; each returns its relative margins, so the
+result is identical to the serial evaluation whatever the split.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from pipeline.model.params import BenchParameters, GearPair
+from pipeline.model.requirements import Requirements
+from pipeline.tune.grid import evaluate_pairs
+
+CHUNK = 4096
+
+
+def _task(params: BenchParameters, pair: GearPair, gains: np.ndarray, req: Requirements) -> np.ndarray:
+    return evaluate_pairs(params, [pair], gains, req)[0]
+
+
+def _tasks(pairs: list[GearPair], gains: np.ndarray) -> list[tuple[int, int, int]]:
+    return [(i, s, min(s + CHUNK, gains.shape[0])) for i in range(len(pairs)) for s in range(0, gains.shape[0], CHUNK)]
+
+
+def process_evaluator(workers: int | None = None) -> Callable[..., np.ndarray]:
+    """An evaluator that spreads (pair, chunk) tasks over ``workers`` local processes (default: CPUs)."""
+    n = workers or os.cpu_count() or 1
+
+    def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements) -> np.ndarray:
+        tasks = _tasks(pairs, gains)
+        if n == 1 or len(tasks) == 1:
+            return evaluate_pairs(params, pairs, gains, req)
+        out = np.empty((len(pairs), len(req.limits()), gains.shape[0]))
+        with ProcessPoolExecutor(max_workers=n) as pool:
+            futs = {pool.submit(_task, params, pairs[i], gains[a:b], req): (i, a, b) for i, a, b in tasks}
+            for fut, (i, a, b) in futs.items():
+                out[i, :, a:b] = fut.result()
+        return out
+
+    return evaluate
+
+
+def dask_evaluator(scheduler: str) -> Callable[..., np.ndarray]:
+    """An evaluator that runs the (pair, chunk) tasks on a Dask distributed cluster.
+
+    ``scheduler`` is an address (``tcp://host:port``) or a scheduler file path.
+    """
+    from distributed import Client  # noqa: PLC0415 - optional, only when asked for
+
+    def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements) -> np.ndarray:
+        kw = {"scheduler_file": scheduler} if os.path.isfile(scheduler) else {"address": scheduler}
+        out = np.empty((len(pairs), len(req.limits()), gains.shape[0]))
+        with Client(**kw) as client:
+            tasks = _tasks(pairs, gains)
+            futs = [client.submit(_task, params, pairs[i], gains[a:b], req, pure=False) for i, a, b in tasks]
+            for fut, (i, a, b) in zip(futs, tasks, strict=True):
+                out[i, :, a:b] = fut.result()
+        return out
+
+    return evaluate
