@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import Plant, closed_loop_from_plant, pid_response
+from pipeline.model.frf import Plant
 
 METRICS: tuple[str, ...] = (
     "G6_RST_peak", "G4_RST_peak", "G6_RST_bandwidth_hz",
@@ -205,6 +205,8 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
     k = min(_CANDIDATES, n_f)
     cand = np.argpartition(-score, k - 1, axis=1)[:, :k]                    # (n_sets, k)
     exists = np.isfinite(np.take_along_axis(score, cand, axis=1))
+    if not exists.any():
+        return np.full(cand.shape, np.nan), w[cand], cand
     a = w[np.maximum(cand - 1, 0)]
     b = w[np.minimum(cand + 1, n_f - 1)]
     c = b - _GOLDEN * (b - a)
@@ -253,7 +255,10 @@ def _bisect(plant: Plant, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.n
 def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
     n_sets = gains.shape[0]
     P = plant.evaluate(w)                                     # (2, 2, n_f)
-    G = closed_loop_from_plant(P, pid_response(gains, w), plant.tau2)
+    Cs = _pid(gains, np.broadcast_to(w, (n_sets, w.size)))
+    L = P[1, 1] * Cs
+    inv = 1.0 / (1.0 + L)
+    G = {"G6_RST": L * inv, "G4_RST": plant.tau2 * P[0, 1] * Cs * inv, "G6_DR": P[1, 0] * inv}
     out: dict[str, np.ndarray] = {}
     for name in ("G6_RST", "G4_RST"):
         out[f"{name}_peak"] = _refine_max(plant, gains, name, w, np.abs(G[name]))[0]
