@@ -74,9 +74,12 @@ FAMILY_VALUES: dict[str, list[float] | list[str]] = {
 }
 
 
-def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: GearPair = GearPair(5, 5),
-                       base_gains: Gains = Gains(), freq: np.ndarray | None = None) -> Family:
-    """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base)."""
+def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: GearPair | None = None,
+                       base_gains: Gains | None = None, freq: np.ndarray | None = None) -> Family:
+    """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base:
+    5th/5th and Table 3 by default)."""
+    base_gears = GearPair(5, 5) if base_gears is None else base_gears
+    base_gains = Gains() if base_gains is None else base_gains
     f = np.geomspace(0.1, 300.0, 1500) if freq is None else freq
     curves = {n: [] for n in ("G4_RST", "G6_RST", "G4_DR", "G6_DR")}
     mets = {k: [] for k in METRICS}

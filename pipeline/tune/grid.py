@@ -195,7 +195,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     marg: dict[str, dict[str, float]] = {}
     worst: dict[str, float] = {}
     binding_over: list[tuple[float, str]] = []
-    for i, gp in enumerate(pairs):
+    for gp in pairs:
         gset = chosen["robust"] if mode == "robust" else chosen[str(gp)]
         vals = requirement_metrics(make_plant(params, gp), gset[None, :])
         metrics[str(gp)] = {k: float(vals[k][0]) for k in METRICS}
