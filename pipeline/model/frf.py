@@ -309,14 +309,22 @@ def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     -------
     ndarray
         Same shape as ``omega`` for a :class:`Gains`, else (n_sets, n_freq) or (n_sets, k).
+
+    Notes
+    -----
+    Evaluated in real arithmetic: Re = Kp + Kd tF w^2 / (1 + tF^2 w^2), Im = -Ki/w + Kd w / (1 + tF^2 w^2).
     """
-    jw = 1j * np.asarray(omega, dtype=float)
+    w = np.asarray(omega, dtype=float)
     if isinstance(gains, Gains):
         kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
     else:
         g = np.asarray(gains, dtype=float).reshape(-1, 4)
         kp, ki, kd, tf = (g[:, i : i + 1] for i in range(4))
-    return kp + ki / jw + kd * jw / (tf * jw + 1.0)
+    q = 1.0 / (1.0 + (tf * w) ** 2)
+    out = np.empty(np.broadcast_shapes(np.shape(kp), w.shape), dtype=complex)
+    out.real = kp + kd * tf * w * w * q
+    out.imag = -ki / w + kd * w * q
+    return out
 
 
 def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[str, np.ndarray]:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import Plant
+from pipeline.model.frf import Plant, pid_response
 
 METRICS: tuple[str, ...] = (
     "G6_RST_peak", "G4_RST_peak", "G6_RST_bandwidth_hz",
@@ -162,26 +162,20 @@ def _plant_channels(plant: Plant, chans: tuple[tuple[int, int], ...], omega: np.
     return [(PQ[:, 2 * c] + 1j * PQ[:, 2 * c + 1]).reshape(omega.shape) for c in range(len(chans))]
 
 
-def _pid(gains: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Kp + Ki/(jw) + Kd jw/(tF jw + 1) for per-set ``omega`` (n_sets, k), in real arithmetic."""
-    kp, ki, kd, tf = (gains[:, i : i + 1] for i in range(4))
-    q = 1.0 / (1.0 + (tf * omega) ** 2)
-    re = kp + kd * tf * omega * omega * q
-    im = -ki / omega + kd * omega * q
-    return re + 1j * im
+def _close(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float) -> np.ndarray:
+    """A closed-loop curve from its plant channels (``_CHANNELS[name]``, P66 last) and the PID response."""
+    L = P[-1] * Cs
+    if name == "G6_RST":
+        return L / (1.0 + L)
+    if name == "G4_RST":
+        return tau2 * P[0] * Cs / (1.0 + L)
+    return P[0] / (1.0 + L)
 
 
 def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
     """|closed-loop curve ``name``| at per-set angular frequencies ``omega`` (n_sets, k)."""
-    Cs = _pid(gains, omega)
     P = _plant_channels(plant, _CHANNELS[name], omega)
-    P66 = P[-1]
-    L = P66 * Cs
-    if name == "G6_RST":
-        return np.abs(L / (1.0 + L))
-    if name == "G4_RST":
-        return np.abs(plant.tau2 * P[0] * Cs / (1.0 + L))
-    return np.abs(P[0] / (1.0 + L))
+    return np.abs(_close(name, P, pid_response(gains, omega), plant.tau2))
 
 
 def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
@@ -255,10 +249,8 @@ def _bisect(plant: Plant, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.n
 def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
     n_sets = gains.shape[0]
     P = plant.evaluate(w)                                     # (2, 2, n_f)
-    Cs = _pid(gains, np.broadcast_to(w, (n_sets, w.size)))
-    L = P[1, 1] * Cs
-    inv = 1.0 / (1.0 + L)
-    G = {"G6_RST": L * inv, "G4_RST": plant.tau2 * P[0, 1] * Cs * inv, "G6_DR": P[1, 0] * inv}
+    Cs = pid_response(gains, w)
+    G = {name: _close(name, [P[o, i] for o, i in chans], Cs, plant.tau2) for name, chans in _CHANNELS.items()}
     out: dict[str, np.ndarray] = {}
     for name in ("G6_RST", "G4_RST"):
         out[f"{name}_peak"] = _refine_max(plant, gains, name, w, np.abs(G[name]))[0]

@@ -45,8 +45,8 @@ def tune_stage(*, params_file: Path | None, requirements_file: Path | None, grid
     res = tune(params, pairs, mode=mode, requirements=req, grid=grid, evaluator=ev)
     checks = {}
     for label, g in res.gains.items():
-        gp = GearPair(5, 5) if label == "robust" and GearPair(5, 5) in pairs else \
-            (pairs[0] if label == "robust" else GearPair.parse(label))
+        # the robust set is checked on 5th/5th (the paper's case) when it is among the pairs
+        gp = GearPair.parse(label) if label != "robust" else (GearPair(5, 5) if GearPair(5, 5) in pairs else pairs[0])
         tc = delayed_step_check(params, gp, Gains(*g))
         checks[label] = {"gears": str(gp), **tc.as_dict()}
     doc = {"mode": mode, "pairs": [str(p) for p in pairs], "feasible": res.feasible, "binding": res.binding,
