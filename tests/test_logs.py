@@ -132,3 +132,22 @@ def test_copy_is_untouched(thirdparty: Path, tmp_path: Path) -> None:
     before = dst.read_bytes()
     inspect_log(dst)
     assert dst.read_bytes() == before
+
+
+def test_inspect_our_hdf5_and_csv_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+
+    synth_campaign(tmp_path / "h", fmt="hdf5", seed=0, duration=0.5)
+    synth_campaign(tmp_path / "c", fmt="csv", seed=0, duration=0.5)
+    h = inspect_log(tmp_path / "h" / "rst_chirp.h5")
+    daq = h["groups"]["/daq"]
+    assert round(daq["rate_hz"]) == 10_000 and daq["samples"] == 5000
+    assert {d["name"]: d["unit"] for d in daq["datasets"]}["T1"] == "N*m"
+    c = inspect_log(tmp_path / "c" / "rst_chirp.csv")
+    cols = {x["name"]: x for x in c["columns"]}
+    assert c["time_column"] == "time_s" and cols["daq.T1"]["samples"] == 5000
+    assert round(cols["drive.m2.speed_rpm"]["rate_hz"]) == 1000
+    for f in (tmp_path / "h" / "rst_chirp.h5", tmp_path / "c" / "rst_chirp.csv"):
+        assert main(["inspect", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "group /drive/m2" in out and "daq.EM2_counts" in out
