@@ -124,6 +124,11 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     check = doc["time_domain_check"]["5:5"]
     assert 0 < check["w6"]["rise_time"] < check["w6"]["settling_time"]
     assert (tmp_path / "t" / "tuning.json").is_file() and (tmp_path / "t" / "tuning_map.svg").is_file()
+    import h5py  # noqa: PLC0415
+
+    with h5py.File(tmp_path / "t" / "tuning_grid.h5") as f:
+        assert f["gains"].shape == (4 * 4 * 2 * 2, 4) and f["worst_margin"].shape == (64,)
+        assert f["worst_margin"][...].max() <= doc["worst_margin"]["5:5"] + 1e-12
     assert main(["modal", "--gears", "5:5,R:1", "--format", "json"]) == 2     # R in the DCT needs a 7th k_GB1
     capsys.readouterr()
     assert main(["modal", "--gears", "5:5", "--format", "json"]) == 0

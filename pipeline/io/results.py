@@ -28,3 +28,15 @@ def save_figure(fig: Any, path: Path) -> Path:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110)
     plt.close(fig)
     return path
+
+
+def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | None = None) -> Path:
+    """Named arrays (and string/number attributes) as one HDF5 file, atomically."""
+    import h5py  # noqa: PLC0415
+
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        for k, v in (attrs or {}).items():
+            f.attrs[k] = v
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v)
+    return Path(path)

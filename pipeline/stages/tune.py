@@ -10,7 +10,7 @@ import numpy as np
 
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import load_params, load_requirements, read_toml
-from pipeline.io.results import save_figure, write_csv_rows, write_json
+from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, write_json
 from pipeline.model.modal import MODE_COLUMNS
 from pipeline.model.params import Gains, GearPair, all_forward_pairs
 from pipeline.model.frf import make_plant
@@ -56,6 +56,9 @@ def tune_stage(*, params_file: Path | None, requirements_file: Path | None, grid
            "evaluations": res.n_evaluated, "time_domain_check": checks}
     if out is not None:
         write_json(out / "tuning.json", doc)
+        # the feasible region, for maps: every grid set and its worst relative margin over the pairs
+        write_arrays_h5(out / "tuning_grid.h5", {"gains": res.grid_sets, "worst_margin": res.grid_worst},
+                        {"columns": "kp, ki, kd, tf", "pairs": ", ".join(str(p) for p in pairs), "mode": mode})
         first = next(iter(res.gains.values()))
         save_figure(figures.tuning_map_figure(res.grid_sets, res.grid_worst, first,
                                               f"{mode}: worst margin over {len(pairs)} gear pair(s)"),
