@@ -108,6 +108,10 @@ def synth(
     duration: Annotated[float, typer.Option(help="Duration of each chirp test [s].")] = 60.0,
     rate: Annotated[float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")] = 10_000.0,
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad] (0: linear).")] = 0.0,
+    drive_rate: Annotated[float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")] = 1000.0,
+    quadrature: Annotated[int, typer.Option(help="Encoder edges counted per pulse (1, 2 or 4).")] = 4,
+    jitter_us: Annotated[float, typer.Option("--jitter-us", help="RMS latency of the CAN arrival stamps [us].")] = 20.0,
+    drop: Annotated[float, typer.Option(help="Fraction of drive messages lost (0 to <1).")] = 0.0,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
@@ -124,7 +128,9 @@ def synth(
             bar.update(task, description=name, completed=done, total=total)
 
         result = synth_campaign(folder, params_file=params, seed=seed, fmt=fmt.value, encoding=encoding.value,
-                                duration=duration, rate=rate, backlash=backlash, force=force, progress=report)
+                                duration=duration, rate=rate, backlash=backlash, force=force, progress=report,
+                                drive_rate=drive_rate, quadrature=quadrature, jitter_ns=1e3 * jitter_us,
+                                drop_fraction=drop)
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")

@@ -59,6 +59,12 @@ class LoggerConfig:
             msg = (f"rate: the drive rate {self.drive_rate_hz:g} Hz must divide the DAQ rate "
                    f"{self.daq_rate_hz:g} Hz")
             raise ParameterError(msg)
+        if self.quadrature not in (1, 2, 4):
+            msg = f"quadrature: expected 1, 2 or 4 edges per pulse, got {self.quadrature}"
+            raise ParameterError(msg)
+        if not 0.0 <= self.drop_fraction < 1.0 or self.jitter_ns < 0:
+            msg = "drop fraction must be in [0, 1) and jitter >= 0"
+            raise ParameterError(msg)
         if abs(1e9 / self.daq_rate_hz - round(1e9 / self.daq_rate_hz)) > 1e-6:
             msg = f"rate: the DAQ sample interval must be a whole number of ns, got {1e9 / self.daq_rate_hz} ns"
             raise ParameterError(msg)
@@ -189,19 +195,36 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
     ]
 
 
+def _encoder_speed(sim: TestSimulation, enc: Encoder, dof: int, dt: float, window: int) -> np.ndarray:
+    """Speed [rad/s] from an encoder's counts over the last ``window`` samples (a staircase), as a drive or
+    a DAQ counter card computes it.  Before t = 0 the bench was already turning at its steady speed, so
+    the first window is extrapolated from the initial state."""
+    pre = sim.theta[0, dof] + sim.omega[0, dof] * dt * np.arange(-window, 0)
+    theta = np.concatenate([pre, sim.theta[:, dof]])
+    return speed_from_counts(enc.counts(theta), enc.counts_per_rev, dt, window)[window:]
+
+
+#: (encoder, degree of freedom) of the three encoders
+_ENCODERS = (("EM1", 0), ("EM2", 5), ("ED", 2))
+
+
 def _daq_topic(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
                encoders: dict[str, Encoder]) -> Topic:
     dt = 1.0 / log.daq_rate_hz
     dt_ns = round(1e9 * dt)
     n = sim.t.size
+    window = max(1, round(log.daq_rate_hz / 1000.0))            # the DAQ's speeds: counts over 1 ms
     cols: dict[str, np.ndarray] = {
         "T1": T1_METER.measure(sim.T1, dt, rng),
         "T2": T2_METER.measure(sim.T6, dt, rng),
-        "EM1_counts": encoders["EM1"].counts(sim.theta[:, 0]),
-        "EM2_counts": encoders["EM2"].counts(sim.theta[:, 5]),
-        "ED_counts": encoders["ED"].counts(sim.theta[:, 2]),
     }
-    units = {"T1": "N*m", "T2": "N*m", "EM1_counts": "counts", "EM2_counts": "counts", "ED_counts": "counts"}
+    units = {"T1": "N*m", "T2": "N*m"}
+    for name, dof in _ENCODERS:
+        cols[f"{name}_counts"] = encoders[name].counts(sim.theta[:, dof])
+        units[f"{name}_counts"] = "counts"
+    for name, dof in _ENCODERS:
+        cols[f"{name}_speed_rpm"] = np.round(_encoder_speed(sim, encoders[name], dof, dt, window) * RPM_PER_RAD_S, 4)
+        units[f"{name}_speed_rpm"] = "rpm"
     t_ns = np.arange(n, dtype=np.int64) * dt_ns
     return Topic("/daq", "benchcal.DaqBlock", "block", cols, units, t_ns, t_ns, dt_ns=dt_ns,
                  block_size=log.block_size)
@@ -215,11 +238,7 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
     dt_ns = round(1e9 * dt)
     out = []
     for motor, enc, dof in (("m2", encoders["EM2"], 5), ("m1", encoders["EM1"], 0)):
-        # the drive differentiates its encoder over its own period; before t = 0 the bench was already
-        # turning at its steady speed, so the first period is extrapolated from the initial state
-        pre = sim.theta[0, dof] + sim.omega[0, dof] * dt * np.arange(-factor, 0)
-        theta = np.concatenate([pre, sim.theta[:, dof]])
-        speed = speed_from_counts(enc.counts(theta), enc.counts_per_rev, dt, factor)[factor:][idx]
+        speed = _encoder_speed(sim, enc, dof, dt, factor)[idx]      # over the drive's own period
         keep = drop_mask(idx.size, log.drop_fraction, rng)
         t_ns = idx.astype(np.int64) * dt_ns
         log_ns = arrival_times_ns(t_ns, log.jitter_ns, rng)
@@ -278,6 +297,9 @@ def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
         "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
         "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr, "quadrature": q},
         "w6": {"topic": "/daq", "field": "EM2_counts", "unit": "counts", "ppr": EM2.ppr, "quadrature": q},
+        "w1_daq": {"topic": "/daq", "field": "EM1_speed_rpm", "unit": "rpm"},
+        "w3_daq": {"topic": "/daq", "field": "ED_speed_rpm", "unit": "rpm"},
+        "w6_daq": {"topic": "/daq", "field": "EM2_speed_rpm", "unit": "rpm"},
         "w_ref": {"topic": "/drive/m2", "field": "speed_ref_rpm", "unit": "rpm"},
         "w6_drive": {"topic": "/drive/m2", "field": "speed_rpm", "unit": "rpm"},
         "T6_drive": {"topic": "/drive/m2", "field": "torque_nm", "unit": "N*m"},

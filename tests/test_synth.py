@@ -162,3 +162,24 @@ def test_backlash_option_is_recorded(tmp_path: Path) -> None:
     synth_campaign(tmp_path / "b", seed=0, duration=0.5, backlash=0.005)
     tests = {t["id"]: t for t in manifest(tmp_path / "b")["tests"]}
     assert tests["rst_step"]["backlash_rad"] == 0.005
+
+
+def test_logger_options_daq_speeds_and_drops(tmp_path: Path) -> None:
+    rc = main(["synth", str(tmp_path / "o"), "--duration", "0.5", "--quadrature", "2", "--drop", "0.05",
+               "--jitter-us", "100", "--drive-rate", "500"])
+    assert rc == 0
+    doc = manifest(tmp_path / "o")
+    assert doc["logger"]["quadrature"] == 2 and doc["logger"]["drive_rate_hz"] == 500.0
+    tests = {t["id"]: t for t in doc["tests"]}
+    m2 = tests["rst_chirp"]["topics"]["/drive/m2"]
+    assert 200 < m2["samples"] < 250                     # 250 at 500 Hz, 5 % dropped
+    assert doc["channels"]["w6"]["quadrature"] == 2
+    speeds = []
+    with open(tmp_path / "o" / "rst_chirp.mcap", "rb") as fh:
+        for _, _, msg in make_reader(fh).iter_messages(topics=["/daq"]):
+            speeds += json.loads(msg.data)["ED_speed_rpm"]
+    # the DAQ's speed: ED counts over 1 ms, a staircase of 2 pi / (9600 * 2 * 1 ms) rad/s
+    step = 2 * np.pi / (9600 * 2 * 1e-3) * 60 / (2 * np.pi)
+    levels = np.array(speeds) / step
+    np.testing.assert_allclose(levels, np.round(levels), atol=1e-3)
+    assert main(["synth", str(tmp_path / "p"), "--quadrature", "3", "--duration", "0.2"]) == 2

@@ -53,7 +53,8 @@ def _topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
 def synth_campaign(
     folder: Path, *, params_file: Path | None = None, seed: int = 0, fmt: str = "mcap",
     encoding: str = "json", duration: float = 60.0, rate: float = 10_000.0, backlash: float = 0.0,
-    force: bool = False, progress: Progress | None = None,
+    force: bool = False, progress: Progress | None = None, drive_rate: float = 1000.0, quadrature: int = 4,
+    jitter_ns: float = 20_000.0, drop_fraction: float = 0.0,
 ) -> SynthResult:
     """Simulate the default programme and write it as a campaign folder.
 
@@ -71,7 +72,8 @@ def synth_campaign(
         msg = f"{folder}: already holds a campaign; use --force to replace it"
         raise ConfigError(msg)
     params = load_params(params_file)
-    log = LoggerConfig(daq_rate_hz=rate)
+    log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
+                       drop_fraction=drop_fraction)
     specs = default_programme(params, duration=duration)
     rng = np.random.default_rng(seed)
     folder.parent.mkdir(parents=True, exist_ok=True)
