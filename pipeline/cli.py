@@ -219,6 +219,9 @@ def ingest(
     bar, report = _progress_bar("ingest")
     with bar:
         res = ingest_campaign(campaign, processed, settings=IngestSettings(max_gap=max_gap), progress=report)
+    for tid, notes in res.warnings.items():
+        for note in notes:
+            typer.echo(f"warning {tid}: {note}", err=True)
     raise typer.Exit(_report_stage(res.written, res.failed))
 
 

@@ -192,3 +192,18 @@ def test_a_campaign_around_thirdparty_files(thirdparty: Path, tmp_path: Path) ->
                 .iter_decoded_messages(topics=["/test_topic"])]
     # three stamps 50 ms apart, regularised and resampled: the values are those the ROS 2 decoder reads
     assert set(np.round(rec.signals["w_ref"].values, 9)) == set(vals) == {123}
+
+
+def test_truncated_log_is_ingested_up_to_the_damage_with_a_warning(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    raw = tmp_path / "raw" / "t"
+    synth_campaign(raw, seed=0, duration=2.0)
+    data = (raw / "rst_chirp.mcap").read_bytes()
+    (raw / "rst_chirp.mcap").write_bytes(data[: int(len(data) * 0.6)])
+    rc = main(["ingest", str(raw), "--processed", str(tmp_path / "p")])
+    err = capsys.readouterr().err
+    assert "warning rst_chirp" in err and "truncated" in err
+    rec = read_test_record(tmp_path / "p" / "t" / "tests" / "rst_chirp.h5")
+    assert 0 < rec.n < 2000                               # fewer than the 2 s at 1 kHz of the full log
+    assert "truncated" in rec.provenance["warnings"]
+    assert rc == 0

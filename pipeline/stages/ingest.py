@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, SignalError
 from pipeline.io.atomic import write_text_atomic
-from pipeline.io.logs import read_signals
+from pipeline.io.logs import LogWarning, read_signals
 from pipeline.io.manifest import load_manifest
 from pipeline.io.store import write_test_record
 from pipeline.model.params import GearPair
@@ -53,6 +54,7 @@ class IngestResult:
 
     written: dict[str, Path] = field(default_factory=dict)
     failed: dict[str, str] = field(default_factory=dict)
+    warnings: dict[str, list[str]] = field(default_factory=dict)
 
 
 def sha256(path: Path) -> str:
@@ -119,7 +121,10 @@ def ingest_test(folder: Path, doc: dict[str, Any], entry: dict[str, Any], settin
         if name not in needed:
             optional.add(key)
     optional -= {(str(channels[n].get("topic", "")), channels[n]["field"]) for n in needed}
-    raw = read_signals(path, requests, doc.get("topics", {}), frozenset(optional))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LogWarning)
+        raw = read_signals(path, requests, doc.get("topics", {}), frozenset(optional))
+    notes = [f"{path.name}: {w.message}" for w in caught if issubclass(w.category, LogWarning)]
     own: dict[str, Channel] = {}
     skipped: dict[str, str] = {}
     for name, spec in channels.items():
@@ -144,7 +149,7 @@ def ingest_test(folder: Path, doc: dict[str, Any], entry: dict[str, Any], settin
     prov = {"source_file": str(path.relative_to(folder.resolve())), "source_sha256": sha256(path),
             "tool_version": __version__, "settings": json.dumps(settings.__dict__, sort_keys=True),
             "base": f"{fs:g} Hz from t = {t0:.9f} s, {n} samples (the lowest rate of the needed channels)",
-            "skipped_channels": json.dumps(skipped, sort_keys=True)}
+            "skipped_channels": json.dumps(skipped, sort_keys=True), "warnings": json.dumps(notes)}
     return TestRecord(test_id=tid, kind=kind, entry=entry, fs=fs, t0=t0, signals=signals, provenance=prov)
 
 
@@ -198,6 +203,9 @@ def ingest_campaign(raw_folder: Path, processed_root: Path = Path("processed"), 
         try:
             rec = ingest_test(folder, doc, entry, settings)
             result.written[entry["id"]] = write_test_record(out / "tests" / f"{entry['id']}.h5", rec)
+            notes = json.loads(rec.provenance["warnings"])
+            if notes:
+                result.warnings[entry["id"]] = notes
         except BenchcalError as err:
             result.failed[entry["id"]] = str(err)
     if progress:
