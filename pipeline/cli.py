@@ -246,6 +246,31 @@ def frf(
 
 
 @app.command()
+def fit(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign with FRFs, e.g. processed/demo.")],
+    free: Annotated[str | None, typer.Option(help="Comma list of Table 1 parameters to fit; default the damping set.")] = None,
+    tests: Annotated[str | None, typer.Option(help="Comma list of test ids; default every chirp test.")] = None,
+    starts: Annotated[int, typer.Option(help="Random starts of the global stage.")] = 12,
+    seed: Annotated[int, typer.Option(help="Seed of the global stage.")] = 0,
+) -> None:
+    """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs -> model/identified.toml."""
+    from pipeline.model.params import DAMPING_KEYS  # noqa: PLC0415
+    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
+
+    names = tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS
+    ids = [x.strip() for x in tests.split(",")] if tests else None
+    res, path = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed)
+    rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
+             "identifiable": bool(ok), "sensitivity": float(sv)}
+            for n, v, lo, hi, ok, sv in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
+                                            res.sensitivity, strict=True)]
+    typer.echo(to_table(rows, list(rows[0]), digits=4), nl=False)
+    typer.echo(to_table(res.per_frf, list(res.per_frf[0]), digits=4), nl=False)
+    typer.echo(f"cost {res.cost:.6g} over {res.n_residuals} residuals, {res.n_evaluations} model evaluations")
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
 def steps(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
     settling_band: Annotated[float, typer.Option(help="Settling band, a fraction of the step.")] = 0.02,

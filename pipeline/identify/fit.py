@@ -1,0 +1,189 @@
+"""Identification of the bench model's damping (and any freed parameter) from measured FRFs (Sect. 3).
+
+Joint weighted least squares over every FRF of every selected test, each inside its validity band:
+residuals are the log-magnitude and the phase differences between the model (seen through the same
+measurement chain) and the estimate, weighted by sqrt(gamma^2 / (1 - gamma^2)).  Parameters are fitted
+as logarithms (positive by construction) within bounds; a global stage (random starts over a decade on
+either side) precedes the local trust-region fits.  Uncertainty: the 95 % interval from the Jacobian at
+the optimum (on the log scale, so asymmetric), the correlation matrix, and a flag for the parameters the
+data cannot identify.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from pipeline.errors import ParameterError
+from pipeline.model.frf import closed_loop_frf, open_loop_frf
+from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
+
+#: FRF names the fit knows, and how the model computes each.
+KNOWN_FRFS: tuple[str, ...] = ("w1_T6", "w3_T6", "w6_T6", "G6_RST", "G6_DR", "G4_RST", "G4_DR")
+_BOUNDS = (1e-6, 1e7)            # any parameter [SI]; the log is fitted
+_FLOOR = 1e-4                    # start value for a parameter that is zero in the base set
+
+
+@dataclass(frozen=True, eq=False)
+class FitData:
+    """One measured FRF restricted to its valid bins.
+
+    ``chain`` multiplies the model FRF (input hold, sensor responses) so that both are seen the same way.
+    """
+
+    test_id: str
+    name: str
+    gears: GearPair
+    gains: Gains | None
+    freq: np.ndarray
+    H: np.ndarray
+    coherence: np.ndarray
+    chain: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.name not in KNOWN_FRFS:
+            msg = f"test {self.test_id!r}: the fit does not know an FRF named {self.name!r} ({', '.join(KNOWN_FRFS)})"
+            raise ParameterError(msg)
+        if self.freq.size == 0:
+            msg = f"test {self.test_id!r}: FRF {self.name!r} has no valid bin left (coherence below the threshold)"
+            raise ParameterError(msg)
+
+
+def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
+    """The model FRF of ``d`` for ``params`` (times its measurement chain)."""
+    if d.name.endswith("_T6"):
+        H = open_loop_frf(params, d.gears, d.freq)[d.name]
+    else:
+        if d.gains is None:
+            msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
+            raise ParameterError(msg)
+        H = closed_loop_frf(params, d.gears, d.gains, d.freq, "rst" if "RST" in d.name else "dr")[d.name]
+    return H * d.chain
+
+
+def _check_free(free: tuple[str, ...]) -> None:
+    known = {f.name for f in fields(BenchParameters)} - {"k_GB1", "tau_G1", "tau_G2"}
+    for name in free:
+        if name not in known:
+            msg = f"free parameter {name!r}: not a scalar Table 1 parameter ({', '.join(sorted(known))})"
+            raise ParameterError(msg)
+    if len(set(free)) != len(free):
+        msg = "free parameters: a name is repeated"
+        raise ParameterError(msg)
+
+
+@dataclass
+class FitResult:
+    """The identified parameters with their uncertainty and the fit's record."""
+
+    free: tuple[str, ...]
+    params: BenchParameters
+    values: np.ndarray                # identified values [SI]
+    ci_low: np.ndarray                # 95 % interval [SI]
+    ci_high: np.ndarray
+    correlation: np.ndarray
+    identifiable: np.ndarray          # bool per free parameter
+    sensitivity: np.ndarray           # RMS d(residual)/d(ln p) over the data, per free parameter
+    cost: float
+    n_residuals: int
+    n_evaluations: int
+    starts: list[dict] = field(default_factory=list)
+    per_frf: list[dict] = field(default_factory=list)
+
+
+def _weights(coh: np.ndarray) -> np.ndarray:
+    c = np.clip(coh, 0.0, 0.999)
+    return np.sqrt(c / (1.0 - c))
+
+
+def residuals(params: BenchParameters, data: list[FitData]) -> np.ndarray:
+    """Weighted log-magnitude and phase residuals of every FRF, concatenated."""
+    out = []
+    for d in data:
+        r = np.log(model_of(params, d) / d.H)            # ln|Hm/H| + j angle(Hm/H), wrapped
+        w = _weights(d.coherence)
+        out += [w * r.real, w * r.imag]
+    return np.concatenate(out)
+
+
+def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
+                start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
+                progress: Callable[[int, int], None] | None = None) -> FitResult:
+    """Fit the ``free`` parameters of ``base`` to the measured FRFs ``data``.
+
+    Parameters
+    ----------
+    data : list of FitData
+    base : BenchParameters
+        Values of everything not freed (and the start of the global stage).
+    free : tuple of str
+        Scalar Table 1 names to fit (default: the eleven damping coefficients).
+    start : dict, optional
+        Start values overriding ``base`` for the global stage's centre.
+    n_starts : int
+        Random starts of the global stage (log-uniform over a decade either side of the centre); the
+        best three go on to local fits.
+    """
+    _check_free(free)
+    if not data:
+        msg = "fit: no FRF to fit"
+        raise ParameterError(msg)
+    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), _FLOOR) for n in free])
+    lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
+    n_eval = 0
+
+    def params_at(theta: np.ndarray) -> BenchParameters:
+        return base.with_values(**{n: float(np.exp(t)) for n, t in zip(free, theta, strict=True)})
+
+    def fun(theta: np.ndarray) -> np.ndarray:
+        nonlocal n_eval
+        n_eval += 1
+        return residuals(params_at(theta), data)
+
+    rng = np.random.default_rng(seed)
+    cands = [np.log(centre)] + [np.clip(np.log(centre) + rng.uniform(-np.log(10), np.log(10), len(free)), lo, hi)
+                                for _ in range(max(0, n_starts - 1))]
+    costs = [0.5 * float(np.sum(fun(c) ** 2)) for c in cands]
+    order = np.argsort(costs)[:3]
+    best = None
+    record = []
+    for k, i in enumerate(order):
+        if progress:
+            progress(k, len(order))
+        sol = least_squares(fun, cands[i], bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-10,
+                            ftol=1e-12, gtol=1e-12, max_nfev=200 * (len(free) + 1))
+        record.append({"start": np.exp(cands[i]).tolist(), "cost": float(sol.cost), "nfev": int(sol.nfev),
+                       "status": int(sol.status), "message": str(sol.message)})
+        if best is None or sol.cost < best.cost:
+            best = sol
+    theta = best.x
+    J = best.jac
+    m, p = J.shape
+    s2 = 2.0 * best.cost / max(m - p, 1)
+    JTJ = J.T @ J
+    cov = s2 * np.linalg.pinv(JTJ, rcond=1e-12)
+    sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sig, sig)
+    sens = np.sqrt(np.sum(J**2, axis=0) / m)
+    at_bound = (theta <= lo + 1e-6) | (theta >= hi - 1e-6)
+    # unidentifiable: no sensitivity inside the valid bands, a 95 % interval wider than a factor 3 either
+    # way, or pinned at a bound
+    identifiable = (sens > 1e-3 * sens.max()) & (1.96 * sig < np.log(3.0)) & ~at_bound
+    values = np.exp(theta)
+    params = params_at(theta)
+    per = []
+    for d in data:
+        r = np.log(model_of(params, d) / d.H)
+        w = _weights(d.coherence)
+        per.append({"test_id": d.test_id, "name": d.name, "bins": int(d.freq.size),
+                    "rms_log_mag": float(np.sqrt(np.mean(r.real**2))),
+                    "rms_phase_deg": float(np.degrees(np.sqrt(np.mean(r.imag**2)))),
+                    "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2)))})
+    return FitResult(free=tuple(free), params=params, values=values, ci_low=np.exp(theta - 1.96 * sig),
+                     ci_high=np.exp(theta + 1.96 * sig), correlation=corr, identifiable=identifiable,
+                     sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,
+                     starts=record, per_frf=per)

@@ -1,0 +1,68 @@
+"""Stage ``fit``: ``processed/NAME/frf`` -> ``processed/NAME/model/identified.toml`` and ``fit.h5``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.identify.fit import FitData, FitResult, fit_damping, model_of
+from pipeline.io.atomic import write_text_atomic
+from pipeline.io.config import params_to_toml
+from pipeline.io.results import write_arrays_h5
+from pipeline.io.store import read_test_record
+from pipeline.model.frf import zoh_factor
+from pipeline.model.params import DAMPING_KEYS, Gains, GearPair
+from pipeline.stages.frf import _logger, campaign_params, read_frf, sensor_response
+
+
+def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitData]:
+    """Every FRF of the campaign's chirp tests (or of ``tests``), restricted to its valid bins."""
+    processed = Path(processed)
+    files = sorted((processed / "frf").glob("*.h5"))
+    if tests:
+        missing = set(tests) - {f.stem for f in files}
+        if missing:
+            msg = f"{processed}: no FRF for test {sorted(missing)[0]!r} (run 'benchcal frf' first)"
+            raise ConfigError(msg)
+        files = [f for f in files if f.stem in tests]
+    if not files:
+        msg = f"{processed}: no FRFs (run 'benchcal frf' first)"
+        raise ConfigError(msg)
+    lg = _logger(processed)
+    hold = lg.get("input_hold_hz")
+    bw = {k: v.get("bandwidth_hz") for k, v in lg.get("channels", {}).items() if isinstance(v, dict)}
+    out = []
+    for f in files:
+        entry = read_test_record(processed / "tests" / f"{f.stem}.h5").entry
+        gains = Gains(**{k: entry["gains"][k] for k in ("kp", "ki", "kd", "tf")}) if "gains" in entry else None
+        for name, x in read_frf(f).items():
+            lo, hi = x["band"]
+            sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
+            fr = x["freq"][sel]
+            chain = zoh_factor(fr, hold) if hold else np.ones(fr.size, complex)
+            chain = chain * sensor_response(bw.get(x["output"]), fr) / sensor_response(bw.get(x["input"]), fr)
+            out.append(FitData(test_id=f.stem, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
+                               freq=fr, H=x["H"][sel], coherence=x["coherence"][sel], chain=chain))
+    return out
+
+
+def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: list[str] | None = None,
+              n_starts: int = 12, seed: int = 0) -> tuple[FitResult, Path]:
+    """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``."""
+    processed = Path(processed)
+    data = load_fit_data(processed, tests)
+    res = fit_damping(data, campaign_params(processed), free, n_starts=n_starts, seed=seed)
+    out = processed / "model"
+    toml = write_text_atomic(out / "identified.toml", params_to_toml(res.params))
+    arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": res.ci_low, "ci_high": res.ci_high,
+                                     "correlation": res.correlation, "identifiable": res.identifiable,
+                                     "sensitivity": res.sensitivity}
+    for d in data:
+        arrays[f"frf/{d.test_id}/{d.name}/freq"] = d.freq
+        arrays[f"frf/{d.test_id}/{d.name}/measured"] = d.H
+        arrays[f"frf/{d.test_id}/{d.name}/fitted"] = model_of(res.params, d)
+    write_arrays_h5(out / "fit.h5", arrays, {"free": ", ".join(res.free), "cost": res.cost,
+                                            "n_residuals": res.n_residuals, "n_evaluations": res.n_evaluations})
+    return res, toml
