@@ -8,7 +8,6 @@ knows what the signals mean; :mod:`pipeline.stages.ingest` does.
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -600,8 +599,3 @@ def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, 
     fmt = detect_format(path)
     reader = {"mcap": read_mcap, "hdf5": read_hdf5, "csv": read_csv, "mdf": read_mdf}[fmt]
     return reader(Path(path), requests, layouts, optional)
-
-
-def finite_or_none(x: float | None) -> float | None:
-    """``x`` unless it is None, NaN or infinite."""
-    return x if x is not None and math.isfinite(x) else None

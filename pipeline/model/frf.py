@@ -224,13 +224,6 @@ def freqresp(
     return (H, fallback) if return_fallback else H
 
 
-def ss_freqresp(sys: StateSpace, freq_hz: np.ndarray) -> FRF:
-    """Frequency response of a :class:`StateSpace` as an :class:`FRF`."""
-    f = check_freq(freq_hz)
-    H = freqresp(sys.A, sys.B, sys.C, sys.D, f)
-    return FRF(freq=f, H=H, outputs=sys.outputs, inputs=sys.inputs)
-
-
 def open_loop_frf(params: BenchParameters, gears: GearPair, freq_hz: np.ndarray) -> FRF:
     """Open-loop FRFs of the speeds omega1, omega3, omega6 to the M2 torque T6 [(rad/s)/(N m)] (Fig. 15-17)."""
     sys = open_loop(params, gears).select_outputs(("omega1", "omega3", "omega6"))

@@ -81,14 +81,6 @@ T1_METER = TorqueMeter("T1", 3000.0, 0.02, 0.01)
 T2_METER = TorqueMeter("T2", 1000.0, 0.05, 0.01)
 
 
-def decimate_indices(n: int, factor: int) -> np.ndarray:
-    """Indices of every ``factor``-th sample (a lower-rate signal group sampled from the simulation)."""
-    if factor < 1:
-        msg = f"rate: the lower rate must divide the simulation rate, got factor {factor}"
-        raise ParameterError(msg)
-    return np.arange(0, n, factor)
-
-
 def arrival_times_ns(t_ns: np.ndarray, jitter_ns: float, rng: np.random.Generator) -> np.ndarray:
     """Logger arrival stamps [ns]: true times plus a non-negative latency jitter, kept strictly increasing."""
     t_ns = np.asarray(t_ns, dtype=np.int64)
