@@ -14,7 +14,7 @@ from pipeline.io.results import write_arrays_h5
 from pipeline.io.store import read_test_record
 from pipeline.model.frf import zoh_factor
 from pipeline.model.params import DAMPING_KEYS, Gains, GearPair
-from pipeline.stages.frf import _logger, campaign_params, read_frf, sensor_response
+from pipeline.stages.frf import campaign_params, logger_info, read_frf, sensor_response
 
 
 def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitData]:
@@ -30,7 +30,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     if not files:
         msg = f"{processed}: no FRFs (run 'benchcal frf' first)"
         raise ConfigError(msg)
-    lg = _logger(processed)
+    lg = logger_info(processed)
     hold = lg.get("input_hold_hz")
     bw = {k: v.get("bandwidth_hz") for k, v in lg.get("channels", {}).items() if isinstance(v, dict)}
     out = []

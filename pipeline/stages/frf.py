@@ -233,7 +233,7 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
         msg = f"{processed}: no ingested tests (run 'benchcal ingest' first)"
         raise ConfigError(msg)
     params = campaign_params(processed)
-    logger = _logger(processed)
+    logger = logger_info(processed)
     hold = input_hold_hz if input_hold_hz is not None else logger.get("input_hold_hz")
     bandwidths = {k: float(v["bandwidth_hz"]) for k, v in logger.get("channels", {}).items()
                   if isinstance(v, dict) and v.get("bandwidth_hz")}
@@ -254,6 +254,7 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
     return res
 
 
-def _logger(processed: Path) -> dict[str, Any]:
+def logger_info(processed: Path) -> dict[str, Any]:
+    """What ingest kept of the manifest's [logger] and [channels] (``logger.json``), or {}."""
     p = processed / "logger.json"
     return json.loads(p.read_text()) if p.is_file() else {}
