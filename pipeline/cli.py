@@ -265,7 +265,8 @@ def fit(
             for n, v, lo, hi, ok, sv in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
                                             res.sensitivity, strict=True)]
     typer.echo(to_table(rows, list(rows[0]), digits=4), nl=False)
-    typer.echo(to_table(res.per_frf, list(res.per_frf[0]), digits=4), nl=False)
+    cols = ["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual", "worst_peak_shift_pct"]
+    typer.echo(to_table(res.per_frf, cols, digits=4), nl=False)
     typer.echo(f"cost {res.cost:.6g} over {res.n_residuals} residuals, {res.n_evaluations} model evaluations")
     typer.echo(f"wrote {path}")
 

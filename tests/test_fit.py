@@ -52,3 +52,17 @@ def test_bad_input() -> None:
         FitData("t", "w3_T6", GearPair(3, 4), None, np.array([]), np.array([]), np.array([]), np.array([]))
     with pytest.raises(ParameterError, match="does not know an FRF named 'w9_T1'"):
         FitData("t", "w9_T1", GearPair(3, 4), None, np.ones(2), np.ones(2), np.ones(2), np.ones(2))
+
+
+def test_resonance_agreement() -> None:
+    from pipeline.identify.fit import resonance_agreement  # noqa: PLC0415
+
+    f = np.linspace(1, 100, 2000)
+    def peak(f0: float) -> np.ndarray:
+        return 1 / (1 - (f / f0) ** 2 + 2j * 0.02 * f / f0)
+    pk = resonance_agreement(f, peak(30.0) + 0.3 * peak(70.0), peak(30.6) + 0.3 * peak(70.0))
+    assert [round(p["measured_hz"]) for p in pk] == [30, 70]
+    assert pk[0]["shift_pct"] == pytest.approx(2.0, abs=0.2) and abs(pk[1]["shift_pct"]) < 0.2
+    res = fit_damping(_data(TABLE1), TABLE1, ("c_DMF",), n_starts=1)
+    assert all(abs(p["shift_pct"]) < 0.5 for d in res.per_frf for p in d["peaks"])
+    assert any(d["peaks"] for d in res.per_frf)

@@ -109,6 +109,27 @@ def residuals(params: BenchParameters, data: list[FitData]) -> np.ndarray:
     return np.concatenate(out)
 
 
+def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarray, *,
+                        prominence_db: float = 3.0) -> list[dict[str, float]]:
+    """Measured resonance peaks (|H| maxima standing ``prominence_db`` above their surroundings) with the
+    nearest peak of the model over the same bins, and the frequency shift [%] between them."""
+    from scipy.signal import find_peaks  # noqa: PLC0415
+
+    def peaks(h: np.ndarray) -> np.ndarray:
+        idx, _ = find_peaks(20 * np.log10(np.abs(h)), prominence=prominence_db)
+        return idx
+
+    pm, pf = peaks(measured), peaks(model)
+    out = []
+    for i in pm:
+        if pf.size == 0:
+            break
+        j = pf[np.argmin(np.abs(np.log(freq[pf] / freq[i])))]
+        out.append({"measured_hz": float(freq[i]), "model_hz": float(freq[j]),
+                    "shift_pct": float(100.0 * (freq[j] / freq[i] - 1.0))})
+    return out
+
+
 def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
                 start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
                 progress: Callable[[int, int], None] | None = None) -> FitResult:
@@ -177,12 +198,16 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     params = params_at(theta)
     per = []
     for d in data:
-        r = np.log(model_of(params, d) / d.H)
+        Hm = model_of(params, d)
+        r = np.log(Hm / d.H)
         w = _weights(d.coherence)
+        pk = resonance_agreement(d.freq, d.H, Hm)
         per.append({"test_id": d.test_id, "name": d.name, "bins": int(d.freq.size),
                     "rms_log_mag": float(np.sqrt(np.mean(r.real**2))),
                     "rms_phase_deg": float(np.degrees(np.sqrt(np.mean(r.imag**2)))),
-                    "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2)))})
+                    "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2))),
+                    "peaks": pk,
+                    "worst_peak_shift_pct": max((abs(p["shift_pct"]) for p in pk), default=0.0)})
     return FitResult(free=tuple(free), params=params, values=values, ci_low=np.exp(theta - 1.96 * sig),
                      ci_high=np.exp(theta + 1.96 * sig), correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,

@@ -63,6 +63,10 @@ def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: l
         arrays[f"frf/{d.test_id}/{d.name}/freq"] = d.freq
         arrays[f"frf/{d.test_id}/{d.name}/measured"] = d.H
         arrays[f"frf/{d.test_id}/{d.name}/fitted"] = model_of(res.params, d)
+    import json  # noqa: PLC0415
+
     write_arrays_h5(out / "fit.h5", arrays, {"free": ", ".join(res.free), "cost": res.cost,
-                                            "n_residuals": res.n_residuals, "n_evaluations": res.n_evaluations})
+                                            "n_residuals": res.n_residuals, "n_evaluations": res.n_evaluations,
+                                            "per_frf_json": json.dumps(res.per_frf),
+                                            "starts_json": json.dumps(res.starts)})
     return res, toml
