@@ -252,6 +252,7 @@ def fit(
     tests: Annotated[str | None, typer.Option(help="Comma list of test ids; default every chirp test.")] = None,
     starts: Annotated[int, typer.Option(help="Random starts of the global stage.")] = 12,
     seed: Annotated[int, typer.Option(help="Seed of the global stage.")] = 0,
+    bootstrap: Annotated[int, typer.Option(help="Bootstrap resamples over the FRFs (0: none).")] = 0,
 ) -> None:
     """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs -> model/identified.toml."""
     from pipeline.model.params import DAMPING_KEYS  # noqa: PLC0415
@@ -259,11 +260,16 @@ def fit(
 
     names = tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS
     ids = [x.strip() for x in tests.split(",")] if tests else None
-    res, path = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed)
+    res, path, boot = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed,
+                                n_bootstrap=bootstrap)
     rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
              "identifiable": bool(ok), "sensitivity": float(sv)}
             for n, v, lo, hi, ok, sv in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
                                             res.sensitivity, strict=True)]
+    if boot is not None:
+        lo_b, hi_b = np.percentile(boot, [2.5, 97.5], axis=0)
+        for r, a, b in zip(rows, lo_b, hi_b, strict=True):
+            r["boot95_low"], r["boot95_high"] = float(a), float(b)
     typer.echo(to_table(rows, list(rows[0]), digits=4), nl=False)
     cols = ["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual", "worst_peak_shift_pct"]
     typer.echo(to_table(res.per_frf, cols, digits=4), nl=False)

@@ -66,3 +66,16 @@ def test_resonance_agreement() -> None:
     res = fit_damping(_data(TABLE1), TABLE1, ("c_DMF",), n_starts=1)
     assert all(abs(p["shift_pct"]) < 0.5 for d in res.per_frf for p in d["peaks"])
     assert any(d["peaks"] for d in res.per_frf)
+
+
+def test_bootstrap_over_frfs_brackets_the_fit() -> None:
+    from pipeline.identify.fit import bootstrap  # noqa: PLC0415
+
+    truth = TABLE1.with_values(c_DMF=12.0, c2=3.0)
+    data = _data(truth)
+    res = fit_damping(data, TABLE1, ("c_DMF", "c2"), n_starts=1)
+    boot = bootstrap(data, res, 4, seed=3)
+    assert boot.shape == (4, 2)
+    np.testing.assert_allclose(boot, np.tile(res.values, (4, 1)), rtol=1e-3)   # exact data: no spread
+    with pytest.raises(ParameterError, match="bootstrap"):
+        bootstrap(data, res, 0)

@@ -212,3 +212,21 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
                      ci_high=np.exp(theta + 1.96 * sig), correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,
                      starts=record, per_frf=per)
+
+
+def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) -> np.ndarray:
+    """Bootstrap over FRFs: refit ``n`` times on FRFs drawn with replacement, starting from the optimum.
+
+    Returns the (n, n_free) refitted values; their 2.5 and 97.5 percentiles are a 95 % interval that
+    carries the spread between tests and gear pairs, which the Jacobian interval does not see.
+    """
+    if n < 1:
+        msg = f"bootstrap: expected at least 1 resample, got {n}"
+        raise ParameterError(msg)
+    rng = np.random.default_rng(seed)
+    start = dict(zip(result.free, result.values, strict=True))
+    out = np.empty((n, len(result.free)))
+    for b in range(n):
+        sample = [data[i] for i in rng.integers(0, len(data), len(data))]
+        out[b] = fit_damping(sample, result.params, result.free, start=start, n_starts=1).values
+    return out

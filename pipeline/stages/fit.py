@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.fit import FitData, FitResult, fit_damping, model_of
+from pipeline.identify.fit import FitData, FitResult, bootstrap, fit_damping, model_of
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import params_to_toml
 from pipeline.io.results import write_arrays_h5
@@ -49,16 +49,20 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
 
 
 def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: list[str] | None = None,
-              n_starts: int = 12, seed: int = 0) -> tuple[FitResult, Path]:
-    """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``."""
+              n_starts: int = 12, seed: int = 0, n_bootstrap: int = 0) -> tuple[FitResult, Path, np.ndarray | None]:
+    """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5`` (with the bootstrap
+    resamples when ``n_bootstrap`` > 0)."""
     processed = Path(processed)
     data = load_fit_data(processed, tests)
     res = fit_damping(data, campaign_params(processed), free, n_starts=n_starts, seed=seed)
+    boot = bootstrap(data, res, n_bootstrap, seed=seed) if n_bootstrap else None
     out = processed / "model"
     toml = write_text_atomic(out / "identified.toml", params_to_toml(res.params))
     arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": res.ci_low, "ci_high": res.ci_high,
                                      "correlation": res.correlation, "identifiable": res.identifiable,
                                      "sensitivity": res.sensitivity}
+    if boot is not None:
+        arrays["bootstrap"] = boot
     for d in data:
         arrays[f"frf/{d.test_id}/{d.name}/freq"] = d.freq
         arrays[f"frf/{d.test_id}/{d.name}/measured"] = d.H
@@ -69,4 +73,4 @@ def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: l
                                             "n_residuals": res.n_residuals, "n_evaluations": res.n_evaluations,
                                             "per_frf_json": json.dumps(res.per_frf),
                                             "starts_json": json.dumps(res.starts)})
-    return res, toml
+    return res, toml, boot
