@@ -36,6 +36,8 @@ app = typer.Typer(
 )
 model_app = typer.Typer(no_args_is_help=True, help="The 6-DOF bench model: modes, FRFs, requirement metrics.")
 app.add_typer(model_app, name="model")
+hil_app = typer.Typer(no_args_is_help=True, help="HiL software models: engine and vehicle in the loop with the bench.")
+app.add_typer(hil_app, name="hil")
 
 
 class Loop(str, Enum):
@@ -389,6 +391,28 @@ def reproduce(
     table = reproduce_stage(params_file=params, out=out)
     typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
     typer.echo(f"wrote {out}")
+
+
+@hil_app.command("simulate")
+def hil_simulate(
+    maneuver: Annotated[str, typer.Option(help="start-up, tip-in, tip-out, run-up, coast-down, engine-start, engine-stop.")],
+    g1: G1 = "2", g2: G2 = "2", params: PARAMS = None,
+    vehicle: Annotated[Path | None, typer.Option(help="Vehicle TOML (mass, wheel_radius, drag_coefficient, ...).")] = None,
+    engine: Annotated[Path | None, typer.Option(help="Engine TOML (preset = gasoline|diesel, then overrides).")] = None,
+    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0,
+    out: Annotated[Path, typer.Option(help="Campaign folder to add the test to (created if need be).")] = Path("raw/hil"),
+    backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad].")] = 0.0,
+    rate: Annotated[float, typer.Option(help="The HiL and drives' rate [Hz].")] = 1000.0,
+    seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
+    force: Annotated[bool, typer.Option("--force", help="Replace a test of the same manoeuvre.")] = False,
+) -> None:
+    """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
+    from pipeline.stages.hil import hil_stage  # noqa: PLC0415
+
+    path, entry = hil_stage(maneuver=maneuver, gears=GearPair(g1, g2), folder=out, params_file=params,
+                            vehicle_file=vehicle, engine_file=engine, gains=Gains(kp, ki, kd, tf),
+                            backlash=backlash, rate=rate, seed=seed, force=force)
+    typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / 'campaign.toml'}")
 
 
 @model_app.command("modes")

@@ -258,6 +258,14 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
     return out[0], out[1]
 
 
+def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator) -> tuple[Topic, Topic, Topic]:
+    """The DAQ, M2-drive and M1-drive topics of a simulated test, through the sensor and logger models."""
+    encoders = {e.name: Encoder(e.name, e.ppr, log.quadrature) for e in (EM1, EM2, ED)}
+    daq = _daq_topic(sim, log, rng, encoders)
+    m2, m1 = _drive_topics(sim, log, rng, encoders)
+    return daq, m2, m1
+
+
 def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
              backlash: float = 0.0) -> RawTest:
     """Simulate and log one test."""
@@ -269,9 +277,7 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
     else:
         sim = simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
                             backlash=backlash)
-    encoders = {e.name: Encoder(e.name, e.ppr, log.quadrature) for e in (EM1, EM2, ED)}
-    daq = _daq_topic(sim, log, rng, encoders)
-    m2, m1 = _drive_topics(sim, log, rng, encoders)
+    daq, m2, m1 = log_simulation(sim, log, rng)
     excitations = [_excitation_entry("T1", spec.T1)]
     if spec.T6 is not None:
         excitations.append(_excitation_entry("T6", spec.T6))

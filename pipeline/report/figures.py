@@ -82,3 +82,21 @@ def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, t
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
     return fig
+
+
+def maneuver_figure(r: Any, title: str) -> Figure:
+    """Pedal, engine torque, speeds and the MT output torque (T2) of a HiL manoeuvre."""
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, constrained_layout=True)
+    axes[0].plot(r.t, r.pedal)
+    axes[0].set(ylabel="pedal [-]", title=title)
+    axes[1].plot(r.t, r.T1)
+    axes[1].set(ylabel="engine torque T1 [N m]")
+    axes[2].plot(r.t, r.omega[:, 0] * 60 / (2 * np.pi), label="engine (theta1')")
+    axes[2].plot(r.t, r.omega[:, 5] * 60 / (2 * np.pi), label="M2 (theta6')")
+    axes[2].set(ylabel="speed [rpm]")
+    axes[2].legend()
+    axes[3].plot(r.t, r.wheel_torque)
+    axes[3].set(xlabel="time [s]", ylabel="MT output torque [N m]")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    return fig

@@ -27,8 +27,9 @@ UNITS: dict[str, tuple[str, float]] = {
     "N*m": ("torque", 1.0), "Nm": ("torque", 1.0), "N m": ("torque", 1.0), "N.m": ("torque", 1.0),
     "rad/s": ("speed", 1.0), "rpm": ("speed", 2.0 * math.pi / 60.0), "deg/s": ("speed", math.pi / 180.0),
     "rad": ("angle", 1.0), "deg": ("angle", math.pi / 180.0), "counts": ("angle", 1.0),
+    "-": ("ratio", 1.0), "m/s": ("velocity", 1.0), "km/h": ("velocity", 1.0 / 3.6),
 }
-SI_UNIT = {"torque": "N*m", "speed": "rad/s", "angle": "rad/s"}
+SI_UNIT = {"torque": "N*m", "speed": "rad/s", "angle": "rad/s", "ratio": "-", "velocity": "m/s"}
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,6 +30,7 @@ KIND_CHANNELS: dict[str, tuple[str, ...]] = {
     "dr_chirp": ("T1", "w6"),
     "rst_step": ("w_ref", "w6"),
     "step_disturbance": ("w_ref", "w6", "T1"),
+    "hil_maneuver": ("T1", "w1", "w6"),
 }
 TEST_ID = re.compile(r"^[A-Za-z0-9_.-]+$")
 Progress = Callable[[str, int, int], None]

@@ -1,0 +1,1 @@
+"""The HiL software models (engine, vehicle) and the bench simulated with them in the loop."""

@@ -1,0 +1,228 @@
+"""The HiL software models of Sect. 2.2 (Fig. 4-5): the vehicle, which sets M2's speed reference, and the
+engine, which sets M1's torque.  Pure step functions at the drive's rate; SI units inside (rad/s, N m,
+m/s, s), rpm only in the parameter names that say so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ParameterError
+
+RPM = 2.0 * math.pi / 60.0
+
+
+def _from_mapping(cls: type, data: Mapping[str, Any], source: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    for k in data:
+        if k not in known:
+            msg = f"{source}: unknown key {k!r}; expected one of {', '.join(known)}"
+            raise ParameterError(msg)
+    try:
+        return cls(**{k: (tuple(tuple(p) for p in v) if isinstance(v, list) else v) for k, v in data.items()})
+    except (TypeError, ValueError) as err:
+        msg = f"{source}: {err}"
+        raise ParameterError(msg) from None
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParams:
+    """1-DOF longitudinal vehicle, pure rolling (a documented default mid-size car).
+
+    ``rotating_inertia`` is the inertia of what turns with the wheels but is not on the bench (wheels,
+    tyres, brakes) [kg m^2]; the bench's own driveline is physically present, so it is not counted again.
+    """
+
+    mass: float = 1500.0                 # kg
+    wheel_radius: float = 0.31           # m
+    air_density: float = 1.2             # kg/m^3
+    drag_coefficient: float = 0.30
+    frontal_area: float = 2.2            # m^2
+    rolling_resistance: float = 0.012
+    slope: float = 0.0                   # rad, uphill positive
+    rotating_inertia: float = 3.0        # kg m^2
+    gravity: float = 9.81                # m/s^2
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+                msg = f"vehicle parameter {f.name!r}: expected a number, got {v!r}"
+                raise ParameterError(msg)
+            if f.name not in ("slope",) and v < 0:
+                msg = f"vehicle parameter {f.name!r}: must be >= 0, got {v!r}"
+                raise ParameterError(msg)
+        if self.mass <= 0 or self.wheel_radius <= 0:
+            msg = "vehicle parameters 'mass' and 'wheel_radius' must be > 0"
+            raise ParameterError(msg)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "vehicle") -> VehicleParams:
+        """From a TOML mapping of the attribute names; omitted keys take the defaults."""
+        return _from_mapping(cls, data, source)
+
+    @property
+    def equivalent_mass(self) -> float:
+        """Mass plus the rotating inertia reflected to the wheel [kg]."""
+        return self.mass + self.rotating_inertia / self.wheel_radius**2
+
+
+def road_load(v: np.ndarray | float, p: VehicleParams) -> np.ndarray | float:
+    """Road load [N] at speed ``v`` [m/s]: aerodynamic drag, rolling resistance (smoothed through 0) and
+    the slope's weight component."""
+    aero = 0.5 * p.air_density * p.drag_coefficient * p.frontal_area * v * np.abs(v)
+    roll = p.rolling_resistance * p.mass * p.gravity * math.cos(p.slope) * np.tanh(np.asarray(v) / 0.1)
+    return aero + roll + p.mass * p.gravity * math.sin(p.slope)
+
+
+class Vehicle:
+    """The vehicle model: integrates the speed from the wheel torque and gives M2's speed reference."""
+
+    def __init__(self, p: VehicleParams, v0: float) -> None:
+        self.p = p
+        self.v = float(v0)
+
+    def step(self, wheel_torque: float, dt: float) -> float:
+        """Advance by ``dt`` [s] under ``wheel_torque`` [N m] (the MT output torque); return v [m/s]."""
+        a = (wheel_torque / self.p.wheel_radius - float(road_load(self.v, self.p))) / self.p.equivalent_mass
+        self.v += a * dt
+        return self.v
+
+    def m2_speed(self, tau2: float) -> float:
+        """M2's speed reference [rad/s]: the wheel speed times the MT's overall ratio."""
+        return tau2 * self.v / self.p.wheel_radius
+
+
+@dataclass(frozen=True, slots=True)
+class EngineParams:
+    """Engine model of Fig. 5 (torques in N m, speeds in rpm where the name says so, times in s).
+
+    ``torque_max``/``torque_min`` are (rpm, N m) maps of full load and of drag (fuel cut-off); the
+    turbo-charged share ``turbo_fraction`` of the full-load torque builds up with the first-order lag
+    ``turbo_lag``; ``combustion_delay`` is a pure delay; the idle governor is a PI on the speed error;
+    the redline limiter cuts fuel above ``redline_rpm`` until the speed falls ``redline_band_rpm`` below.
+    """
+
+    kind: str = "gasoline"
+    idle_rpm: float = 800.0
+    redline_rpm: float = 6500.0
+    redline_band_rpm: float = 150.0
+    torque_max: tuple[tuple[float, float], ...] = ((0.0, 90.0), (1000.0, 150.0), (2500.0, 230.0),
+                                                    (4500.0, 250.0), (6000.0, 220.0), (7000.0, 180.0))
+    torque_min: tuple[tuple[float, float], ...] = ((0.0, -8.0), (1000.0, -12.0), (4000.0, -25.0),
+                                                    (7000.0, -40.0))
+    combustion_delay: float = 0.02
+    turbo_lag: float = 0.25
+    turbo_fraction: float = 0.4
+    idle_kp: float = 2.0                 # N m per rad/s
+    idle_ki: float = 8.0                 # N m per rad
+    idle_pedal: float = 0.05             # below this pedal the idle governor acts
+    starter_torque: float = 60.0
+    firing_rpm: float = 400.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("gasoline", "diesel"):
+            msg = f"engine parameter 'kind': expected 'gasoline' or 'diesel', got {self.kind!r}"
+            raise ParameterError(msg)
+        for name in ("torque_max", "torque_min"):
+            m = getattr(self, name)
+            if len(m) < 2 or any(b[0] <= a[0] for a, b in zip(m, m[1:], strict=False)):
+                msg = f"engine parameter {name!r}: expected (rpm, N m) points with increasing rpm"
+                raise ParameterError(msg)
+        if not 0 <= self.turbo_fraction <= 1 or self.turbo_lag < 0 or self.combustion_delay < 0:
+            msg = "engine parameters: turbo_fraction in [0, 1], turbo_lag and combustion_delay >= 0"
+            raise ParameterError(msg)
+        if not self.idle_rpm < self.redline_rpm:
+            msg = "engine parameters: idle_rpm must be below redline_rpm"
+            raise ParameterError(msg)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "engine") -> EngineParams:
+        """From a TOML mapping: ``preset = "gasoline"|"diesel"`` then any attribute to override."""
+        data = dict(data)
+        preset = data.pop("preset", data.get("kind", "gasoline"))
+        if preset not in PRESETS:
+            msg = f"{source}: preset must be 'gasoline' or 'diesel', got {preset!r}"
+            raise ParameterError(msg)
+        base = {f.name: getattr(PRESETS[preset], f.name) for f in fields(cls)}
+        base.update(data)
+        return _from_mapping(cls, base, source)
+
+    def map_max(self, omega: float) -> float:
+        """Full-load torque [N m] at ``omega`` [rad/s]."""
+        r, t = zip(*self.torque_max, strict=True)
+        return float(np.interp(omega / RPM, r, t))
+
+    def map_min(self, omega: float) -> float:
+        """Drag torque with fuel cut off [N m] at ``omega`` [rad/s] (negative)."""
+        r, t = zip(*self.torque_min, strict=True)
+        return float(np.interp(omega / RPM, r, t))
+
+
+PRESETS: dict[str, EngineParams] = {
+    "gasoline": EngineParams(),
+    "diesel": EngineParams(kind="diesel", idle_rpm=750.0, redline_rpm=4600.0,
+                           torque_max=((0.0, 120.0), (1000.0, 200.0), (1750.0, 350.0), (3000.0, 340.0),
+                                       (4500.0, 220.0), (5000.0, 150.0)),
+                           torque_min=((0.0, -10.0), (1000.0, -18.0), (3000.0, -35.0), (5000.0, -50.0)),
+                           combustion_delay=0.03, turbo_lag=0.6, turbo_fraction=0.6, idle_kp=3.0,
+                           idle_ki=10.0, starter_torque=80.0, firing_rpm=300.0),
+}
+
+
+class Engine:
+    """The engine model: pedal, engine speed and key in, M1 torque setpoint out (one drive step at a time)."""
+
+    def __init__(self, p: EngineParams, dt: float, *, running: bool = True) -> None:
+        self.p = p
+        self.dt = dt
+        self.running = running
+        self.limiting = False
+        self.boost = 0.0                       # 0..1, the turbo's state
+        self.idle_int = 0.0
+        n = round(p.combustion_delay / dt)          # the torque of step k comes out at step k + n
+        self.delay: deque[float] = deque([0.0] * (n + 1), maxlen=n + 1)
+
+    def step(self, pedal: float, omega: float, key: bool) -> float:
+        """One step: pedal in [0, 1], engine speed [rad/s], key on/off -> torque setpoint [N m]."""
+        p, dt = self.p, self.dt
+        rpm = omega / RPM
+        starter = 0.0
+        if not key:
+            self.running = False
+        elif not self.running:
+            starter = p.starter_torque                        # cranking
+            if rpm >= p.firing_rpm:
+                self.running = True
+        if self.running:
+            if rpm > p.redline_rpm:
+                self.limiting = True
+            elif rpm < p.redline_rpm - p.redline_band_rpm:
+                self.limiting = False
+            tmax, tmin = p.map_max(omega), p.map_min(omega)
+            span = max(tmax - tmin, 1e-9)
+            # the idle governor: a PI on the speed below idle, active with the foot off the pedal
+            err = p.idle_rpm * RPM - omega
+            if pedal < p.idle_pedal:
+                self.idle_int = max(0.0, self.idle_int + p.idle_ki * err * dt)
+                idle = max(0.0, p.idle_kp * err + self.idle_int)
+            else:
+                self.idle_int = 0.0
+                idle = 0.0
+            demand = tmin + pedal * span + idle
+            # the turbo: the boosted share of the torque follows the demand with a first-order lag
+            want = min(1.0, max(0.0, (demand - tmin) / span))
+            self.boost += (want - self.boost) * (min(1.0, dt / p.turbo_lag) if p.turbo_lag > 0 else 1.0)
+            available = tmin + ((1.0 - p.turbo_fraction) + p.turbo_fraction * self.boost) * span
+            cut = self.limiting or (pedal < p.idle_pedal and idle <= 0.0)   # fuel cut-off, redline
+            torque = tmin if cut else min(demand, available)
+        else:
+            torque = p.map_min(omega) + starter
+        self.delay.append(torque)
+        return self.delay[0]
