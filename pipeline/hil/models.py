@@ -88,9 +88,14 @@ class Vehicle:
         self.p = p
         self.v = float(v0)
 
-    def step(self, wheel_torque: float, dt: float) -> float:
-        """Advance by ``dt`` [s] under ``wheel_torque`` [N m] (the MT output torque); return v [m/s]."""
-        a = (wheel_torque / self.p.wheel_radius - float(road_load(self.v, self.p))) / self.p.equivalent_mass
+    def step(self, wheel_torque: float, dt: float, actual_speed: float | None = None) -> float:
+        """Advance by ``dt`` [s] under ``wheel_torque`` [N m] (the MT output torque); return v [m/s].
+
+        ``actual_speed`` [m/s], the bench's speed seen by the vehicle (M2's speed through the MT and the
+        wheel), sets the road load when given; the model's own speed is integrated either way.
+        """
+        v_load = self.v if actual_speed is None else float(actual_speed)
+        a = (wheel_torque / self.p.wheel_radius - float(road_load(v_load, self.p))) / self.p.equivalent_mass
         self.v += a * dt
         return self.v
 

@@ -124,7 +124,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         Tw = params.k_GB2 * (delta - reg * half) if reg != 0 else 0.0           # the MT output torque
         pedal, key = float(man.pedal(t)), bool(man.key(t))
         T1 = eng.step(pedal, float(x[6]), key)
-        veh.step(Tw, dt)
+        veh.step(Tw, dt, actual_speed=float(x[11]) / sv.tau2 * vehicle.wheel_radius)
         w_ref = veh.m2_speed(sv.tau2)
         a_ref = (w_ref - w_prev) / dt
         th_ref += 0.5 * (w_ref + w_prev) * dt
