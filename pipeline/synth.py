@@ -17,7 +17,15 @@ from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
 from pipeline.signals.excitation import Constant, LogChirp, Step
 from pipeline.signals.sensors import (
-    ED, EM1, EM2, T1_METER, T2_METER, Encoder, arrival_times_ns, drop_mask, speed_from_counts,
+    ED,
+    EM1,
+    EM2,
+    T1_METER,
+    T2_METER,
+    Encoder,
+    arrival_times_ns,
+    drop_mask,
+    speed_from_counts,
 )
 
 RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)

@@ -8,7 +8,13 @@ import pytest
 from pipeline.errors import ParameterError
 from pipeline.signals.excitation import Constant, LogChirp, Step
 from pipeline.signals.sensors import (
-    ED, EM2, T1_METER, Encoder, arrival_times_ns, drop_mask, speed_from_counts,
+    ED,
+    EM2,
+    T1_METER,
+    Encoder,
+    arrival_times_ns,
+    drop_mask,
+    speed_from_counts,
 )
 
 

@@ -8,7 +8,13 @@ import pytest
 from hypothesis import given, settings
 
 from pipeline.model.frf import (
-    closed_loop_frf, closed_loop_from_plant, freqresp, log_grid, make_plant, modal_form, open_loop_frf,
+    closed_loop_frf,
+    closed_loop_from_plant,
+    freqresp,
+    log_grid,
+    make_plant,
+    modal_form,
+    open_loop_frf,
     pid_response,
 )
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters, Gains, GearPair, stage_values

@@ -24,6 +24,7 @@ from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.statespace import closed_loop, open_loop
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.spectral import ESTIMATORS, WelchSettings, default_nperseg, validity_band, welch_frf
+from pipeline.stages.common import StageResult
 
 #: The FRFs each chirp kind defines: (input, [outputs]) and their names.
 KIND_FRFS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
@@ -207,15 +208,6 @@ def read_frf(path: Path) -> dict[str, dict[str, Any]]:
     except OSError as err:
         msg = f"{path}: cannot read the FRF file: {err}"
         raise FormatError(msg) from None
-
-
-@dataclass
-class StageResult:
-    """Files written and tests failed (with their errors) by a per-test stage."""
-
-    written: dict[str, Path] = field(default_factory=dict)
-    failed: dict[str, str] = field(default_factory=dict)
-    skipped: list[str] = field(default_factory=list)
 
 
 def campaign_params(processed: Path) -> BenchParameters:

@@ -11,8 +11,8 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.hil.models import EngineParams, VehicleParams
 from pipeline.hil.simulate import HilResult, maneuvers, simulate_hil
-from pipeline.io.config import load_params, params_to_toml, read_toml
 from pipeline.io.atomic import write_text_atomic
+from pipeline.io.config import load_params, params_to_toml, read_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_manifest
 from pipeline.io.rawlog import write_test
 from pipeline.io.results import save_figure

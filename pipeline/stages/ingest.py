@@ -7,10 +7,9 @@ import json
 import re
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
 
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, SignalError
@@ -20,8 +19,17 @@ from pipeline.io.manifest import load_manifest
 from pipeline.io.store import write_test_record
 from pipeline.model.params import GearPair
 from pipeline.signals.conditioning import (
-    SI_UNIT, Channel, TestRecord, check_samples, common_base, differentiate, regularise, resample, to_si,
+    SI_UNIT,
+    Channel,
+    TestRecord,
+    check_samples,
+    common_base,
+    differentiate,
+    regularise,
+    resample,
+    to_si,
 )
+from pipeline.stages.common import StageResult
 
 #: Channels each kind of test needs.
 KIND_CHANNELS: dict[str, tuple[str, ...]] = {
@@ -47,15 +55,6 @@ class IngestSettings:
     """
 
     max_gap: float = 5.0
-
-
-@dataclass
-class IngestResult:
-    """What ``ingest`` did: the files written and the tests that failed, with their errors."""
-
-    written: dict[str, Path] = field(default_factory=dict)
-    failed: dict[str, str] = field(default_factory=dict)
-    warnings: dict[str, list[str]] = field(default_factory=dict)
 
 
 def sha256(path: Path) -> str:
@@ -172,7 +171,7 @@ def _condition(name: str, spec: dict[str, Any], key: tuple[str, str], s: Any, pa
 
 
 def ingest_campaign(raw_folder: Path, processed_root: Path = Path("processed"), *,
-                    settings: IngestSettings = IngestSettings(), progress: Progress | None = None) -> IngestResult:
+                    settings: IngestSettings = IngestSettings(), progress: Progress | None = None) -> StageResult:
     """Ingest every test of a campaign; a bad test is reported in the result and the others go on.
 
     Raises
@@ -183,7 +182,7 @@ def ingest_campaign(raw_folder: Path, processed_root: Path = Path("processed"), 
     folder = Path(raw_folder)
     doc = load_manifest(folder)
     out = Path(processed_root) / folder.name
-    result = IngestResult()
+    result = StageResult()
     tests = doc["tests"]
     bench = doc.get("campaign", {}).get("bench_params")
     if bench:

@@ -13,7 +13,7 @@ from pipeline.io.store import read_test_record
 from pipeline.io.tables import to_json
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.stepinfo import disturbance_info, stepinfo
-from pipeline.stages.frf import StageResult
+from pipeline.stages.common import StageResult
 
 STEP_KINDS = ("rst_step", "step_disturbance")
 

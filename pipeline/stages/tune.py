@@ -11,9 +11,9 @@ import numpy as np
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import load_params, load_requirements, read_toml
 from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, write_json
+from pipeline.model.frf import make_plant
 from pipeline.model.modal import MODE_COLUMNS
 from pipeline.model.params import Gains, GearPair, all_forward_pairs
-from pipeline.model.frf import make_plant
 from pipeline.model.requirements import METRICS, requirement_metrics
 from pipeline.report import figures
 from pipeline.tune.analysis import FAMILY_VALUES, default_sweep, modal_table, sensitivity_family

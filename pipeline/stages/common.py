@@ -1,0 +1,16 @@
+"""What the per-test stages report: the files written and the tests that failed, were skipped or warned."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass
+class StageResult:
+    """Files written, tests failed (with their errors), tests skipped, and warnings per test."""
+
+    written: dict[str, Path] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+    warnings: dict[str, list[str]] = field(default_factory=dict)
