@@ -320,22 +320,41 @@ def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Plant channels (output, input) each closed-loop curve needs: output 0 = omega4, 1 = omega6; input 0 = T1,
+#: 1 = T6.  P66 is always last.
+CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
+    "G6_RST": ((1, 1),), "G4_RST": ((0, 1), (1, 1)), "G6_DR": ((1, 0), (1, 1)),
+    "G4_DR": ((0, 0), (1, 0), (0, 1), (1, 1)),
+}
+
+
+def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float) -> np.ndarray:
+    """One closed-loop curve from its plant channels (``CURVE_CHANNELS[name]``, P66 last) and the PID response.
+
+    With L = P66 Cs: G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L),
+    G4_DR = P14 - P46 Cs P16/(1+L).
+    """
+    L = P[-1] * Cs
+    if name == "G6_RST":
+        return L / (1.0 + L)
+    if name == "G4_RST":
+        return tau2 * P[0] * Cs / (1.0 + L)
+    if name == "G6_DR":
+        return P[0] / (1.0 + L)
+    if name == "G4_DR":
+        return P[0] - P[2] * Cs * P[1] / (1.0 + L)
+    msg = f"curve: expected one of {', '.join(CURVE_CHANNELS)}, got {name!r}"
+    raise ParameterError(msg)
+
+
 def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[str, np.ndarray]:
     """Closed-loop RST and DR FRFs from the plant FRF ``P`` (2, 2, ...) and the PID response ``Cs``.
 
     ``P[0]`` is omega4, ``P[1]`` omega6; ``P[:, 0]`` from T1, ``P[:, 1]`` from T6.  ``Cs`` broadcasts
-    against ``P[i, j]``.  Returns G4_RST, G6_RST, G4_DR, G6_DR.
+    against ``P[i, j]``.  Returns G4_RST, G6_RST, G4_DR, G6_DR (see :func:`closed_loop_curve`).
     """
-    P14, P16, P46, P66 = P[0, 0], P[1, 0], P[0, 1], P[1, 1]
-    L = P66 * Cs
-    inv = 1.0 / (1.0 + L)
-    G6_DR = P16 * inv
-    return {
-        "G4_RST": tau2 * P46 * Cs * inv,
-        "G6_RST": L * inv,
-        "G4_DR": P14 - P46 * Cs * G6_DR,
-        "G6_DR": G6_DR,
-    }
+    return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2)
+            for name, chans in CURVE_CHANNELS.items()}
 
 
 def speed_frf(sys: StateSpace, outputs: tuple[str, ...], inp: str, freq_hz: np.ndarray) -> np.ndarray:

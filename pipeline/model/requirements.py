@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import Plant, pid_response
+from pipeline.model.frf import CURVE_CHANNELS, Plant, closed_loop_curve, pid_response
 
 METRICS: tuple[str, ...] = (
     "G6_RST_peak", "G4_RST_peak", "G6_RST_bandwidth_hz",
@@ -140,10 +140,6 @@ def metric_grid(plant: Plant, f_min: float = 0.05, f_max: float = 300.0, points:
     return 2.0 * np.pi * np.unique(np.concatenate([f, extra]))
 
 
-#: plant channels (output, input) each curve needs: 0 = omega4 / T1, 1 = omega6 / T6
-_CHANNELS = {"G6_RST": ((1, 1),), "G4_RST": ((0, 1), (1, 1)), "G6_DR": ((1, 0), (1, 1))}
-
-
 def _plant_channels(plant: Plant, chans: tuple[tuple[int, int], ...], omega: np.ndarray) -> list[np.ndarray]:
     """Plant FRF channels at angular frequencies ``omega`` (any shape), in real arithmetic."""
     lam = plant.modal.lam
@@ -162,20 +158,10 @@ def _plant_channels(plant: Plant, chans: tuple[tuple[int, int], ...], omega: np.
     return [(PQ[:, 2 * c] + 1j * PQ[:, 2 * c + 1]).reshape(omega.shape) for c in range(len(chans))]
 
 
-def _close(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float) -> np.ndarray:
-    """A closed-loop curve from its plant channels (``_CHANNELS[name]``, P66 last) and the PID response."""
-    L = P[-1] * Cs
-    if name == "G6_RST":
-        return L / (1.0 + L)
-    if name == "G4_RST":
-        return tau2 * P[0] * Cs / (1.0 + L)
-    return P[0] / (1.0 + L)
-
-
 def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
     """|closed-loop curve ``name``| at per-set angular frequencies ``omega`` (n_sets, k)."""
-    P = _plant_channels(plant, _CHANNELS[name], omega)
-    return np.abs(_close(name, P, pid_response(gains, omega), plant.tau2))
+    P = _plant_channels(plant, CURVE_CHANNELS[name], omega)
+    return np.abs(closed_loop_curve(name, P, pid_response(gains, omega), plant.tau2))
 
 
 def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
@@ -250,7 +236,8 @@ def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, 
     n_sets = gains.shape[0]
     P = plant.evaluate(w)                                     # (2, 2, n_f)
     Cs = pid_response(gains, w)
-    G = {name: _close(name, [P[o, i] for o, i in chans], Cs, plant.tau2) for name, chans in _CHANNELS.items()}
+    G = {name: closed_loop_curve(name, [P[o, i] for o, i in CURVE_CHANNELS[name]], Cs, plant.tau2)
+         for name in ("G6_RST", "G4_RST", "G6_DR")}
     out: dict[str, np.ndarray] = {}
     for name in ("G6_RST", "G4_RST"):
         out[f"{name}_peak"] = _refine_max(plant, gains, name, w, np.abs(G[name]))[0]
