@@ -117,18 +117,10 @@ def synth(
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
-
     from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
 
-    columns = (TextColumn("synth {task.description:<18}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-               TimeElapsedColumn())
-    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as bar:
-        task = bar.add_task("", total=None)
-
-        def report(name: str, done: int, total: int) -> None:
-            bar.update(task, description=name, completed=done, total=total)
-
+    bar, report = _progress_bar("synth")
+    with bar:
         result = synth_campaign(folder, params_file=params, seed=seed, fmt=fmt.value, encoding=encoding.value,
                                 duration=duration, rate=rate, backlash=backlash, force=force, progress=report,
                                 drive_rate=drive_rate, quadrature=quadrature, jitter_ns=1e3 * jitter_us,
