@@ -14,7 +14,7 @@ import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
-from pipeline.model.statespace import StateSpace, closed_loop, open_loop, pid_torque
+from pipeline.model.statespace import StateSpace, closed_loop, mck, open_loop, pid_torque
 from pipeline.signals.simulate import Regime, simulate, simulate_deadband
 
 
@@ -84,8 +84,6 @@ def open_loop_balance_T6(params: BenchParameters, gears: GearPair, omega6: float
     At a steady rigid rotation the torques balance the damping to ground: r^T E u = r^T C r omega,
     with r the rigid-body shape.
     """
-    from pipeline.model.statespace import mck  # noqa: PLC0415 - local to keep the public surface small
-
     m = mck(params, gears)
     r = np.array([m.tau1, m.tau1, 1.0, 1.0, 1.0, m.tau2]) / m.tau2    # theta6 = 1
     return float((r @ m.C @ r * omega6 - r[0] * T1) / r[5])
