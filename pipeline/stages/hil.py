@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +57,7 @@ def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path
     doc: dict[str, Any]
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=rate, block_size=max(1, int(rate // 10)))
     if manifest.is_file():
-        doc = tomllib.loads(manifest.read_text())
+        doc = read_toml(manifest)
         doc.pop("format", None)
         doc.pop("version", None)
         if any(t.get("id") == tid for t in doc.get("tests", [])) and not force:
