@@ -54,3 +54,16 @@ def read_test_record(path: Path) -> TestRecord:
     except (OSError, KeyError) as err:
         msg = f"{path}: cannot read the processed test: {err}"
         raise FormatError(msg) from None
+
+
+def read_test_entry(path: Path) -> dict[str, Any]:
+    """Only the manifest entry of an ingested test (without loading its signals)."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("benchcal_file") != "test":
+                msg = f"{path}: not a benchcal processed test file"
+                raise FormatError(msg)
+            return json.loads(f.attrs["entry_json"])
+    except (OSError, KeyError) as err:
+        msg = f"{path}: cannot read the processed test: {err}"
+        raise FormatError(msg) from None

@@ -11,7 +11,7 @@ from pipeline.identify.fit import FitData, FitResult, bootstrap, fit_damping, mo
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import params_to_toml
 from pipeline.io.results import write_arrays_h5
-from pipeline.io.store import read_test_record
+from pipeline.io.store import read_test_entry
 from pipeline.model.frf import zoh_factor
 from pipeline.model.params import DAMPING_KEYS, Gains, GearPair
 from pipeline.stages.frf import campaign_params, logger_info, read_frf, sensor_response
@@ -35,7 +35,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     bw = {k: v.get("bandwidth_hz") for k, v in lg.get("channels", {}).items() if isinstance(v, dict)}
     out = []
     for f in files:
-        entry = read_test_record(processed / "tests" / f"{f.stem}.h5").entry
+        entry = read_test_entry(processed / "tests" / f"{f.stem}.h5")
         gains = Gains(**{k: entry["gains"][k] for k in ("kp", "ki", "kd", "tf")}) if "gains" in entry else None
         for name, x in read_frf(f).items():
             lo, hi = x["band"]
