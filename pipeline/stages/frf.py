@@ -24,7 +24,7 @@ from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.statespace import closed_loop, open_loop
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.spectral import ESTIMATORS, WelchSettings, default_nperseg, validity_band, welch_frf
-from pipeline.stages.common import StageResult
+from pipeline.stages.common import StageResult, find_excitation
 
 #: The FRFs each chirp kind defines: (input, [outputs]) and their names.
 KIND_FRFS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
@@ -75,11 +75,11 @@ class FrfResult:
 
 
 def _excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, float | None]:
-    for ex in entry.get("excitation", []):
-        if ex.get("signal") == signal and ex.get("type") == "log_chirp":
-            lo, hi = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
-            return lo, hi
-    return None, None
+    ex = find_excitation(entry, signal, "log_chirp")
+    if ex is None:
+        return None, None
+    lo, hi = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
+    return lo, hi
 
 
 def _gains(entry: dict[str, Any]) -> Gains:

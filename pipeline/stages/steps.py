@@ -13,25 +13,20 @@ from pipeline.io.store import read_test_record
 from pipeline.io.tables import to_json
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.stepinfo import disturbance_info, stepinfo
-from pipeline.stages.common import StageResult
+from pipeline.stages.common import StageResult, find_excitation
 
 STEP_KINDS = ("rst_step", "step_disturbance")
 
 
-def _step(entry: dict[str, Any], signal: str) -> dict[str, Any] | None:
-    return next((e for e in entry.get("excitation", []) if e.get("signal") == signal and e.get("type") == "step"),
-                None)
-
-
 def step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict[str, Any]:
     """Step metrics of θ̇6 (and every other mapped speed) for one step test."""
-    ref = _step(rec.entry, "w_ref")
+    ref = find_excitation(rec.entry, "w_ref", "step")
     if ref is None:
         msg = f"test {rec.test_id!r}: no step excitation of 'w_ref' in the manifest entry"
         raise ConfigError(msg)
     t = rec.time()
     t_ref = float(ref["t_step_s"])
-    dist = _step(rec.entry, "T1") if rec.kind == "step_disturbance" else None
+    dist = find_excitation(rec.entry, "T1", "step") if rec.kind == "step_disturbance" else None
     t_end = float(dist["t_step_s"]) if dist else math.inf
     window = t < t_end
     target = float(ref["initial"]) + float(ref["height"])
