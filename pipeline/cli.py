@@ -296,6 +296,47 @@ def steps(
     raise typer.Exit(_report_stage({}, res.failed, None))
 
 
+@app.command()
+def validate(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
+    params: Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML; default the campaign's "
+                                                "model/identified.toml, else its bench.toml, else Table 1.")] = None,
+    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
+) -> None:
+    """Measured against the model: FRF errors, Table 2 on the measured FRFs, steps, linearity findings.
+
+    Writes processed/NAME/validation.h5.  Exit code 0 when every requirement passed and every test was
+    validated, 1 otherwise.
+    """
+    from pipeline.stages.validate import validate_campaign  # noqa: PLC0415
+
+    v, out = validate_campaign(processed_campaign, params_file=params, requirements_file=requirements)
+    typer.echo(f"model: {v.params_source}")
+    if v.frf:
+        typer.echo("FRFs, measured against the model inside the validity band:")
+        typer.echo(to_table(v.frf, ["test_id", "name", "band_low_hz", "band_high_hz", "mag_db_worst", "mag_db_rms",
+                                    "phase_deg_worst", "phase_deg_rms"], digits=4), nl=False)
+    if v.requirements:
+        typer.echo("requirements (measured where the band holds them, else the model):")
+        typer.echo(to_table(v.requirements, ["gears", "metric", "kind", "limit", "model", "measured", "source",
+                                             "passed"], digits=4), nl=False)
+    if v.steps:
+        typer.echo("steps, measured against simulated:")
+        typer.echo(to_table(v.steps, ["test_id", "response", "metric", "measured", "simulated", "difference"],
+                            digits=4), nl=False)
+        typer.echo(to_table(v.step_errors, ["test_id", "rms_error_rad_s", "rms_error_pct_of_step"], digits=4),
+                   nl=False)
+    for f in v.findings:
+        typer.echo(f"{f['severity']:<8} {f['test_id']}: {f['message']}")
+    for tid, err in v.failed.items():
+        typer.echo(f"FAILED  {tid:<24} {err}", err=True)
+    typer.echo("every requirement passed" if v.passed else
+               "REQUIREMENTS FAILED: " + ", ".join(sorted({f"{r['metric']} ({r['gears']})" for r in v.requirements
+                                                           if not r["passed"]})))
+    typer.echo(f"wrote {out}")
+    raise typer.Exit(0 if v.passed and not v.failed else 1)
+
+
 GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
-from pipeline.signals.excitation import Constant, LogChirp, Step
+from pipeline.signals.excitation import Constant, LogChirp, Step, excitation_entry
 from pipeline.signals.sensors import (
     ED,
     EM1,
@@ -120,19 +120,6 @@ class TestSpec:
     omega_ref: LogChirp | Step | Constant | None = None   # closed loop
     gains: Gains | None = None
     notes: str = ""
-
-
-def _excitation_entry(signal: str, ex: LogChirp | Step | Constant) -> dict[str, Any]:
-    if isinstance(ex, LogChirp):
-        out: dict[str, Any] = {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1,
-                               "t1_s": ex.t1, "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
-        if ex.profile:
-            out["profile"] = [list(p) for p in ex.profile]
-        return out
-    if isinstance(ex, Step):
-        return {"signal": signal, "type": "step", "t_step_s": ex.t_step, "initial": ex.initial,
-                "height": ex.height}
-    return {"signal": signal, "type": "constant", "value": ex.value}
 
 
 def shaped_profile(params: BenchParameters, gears: GearPair, T6_mean: float, T1: float, *, f0: float, f1: float,
@@ -286,11 +273,11 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
         sim = simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
                             backlash=backlash)
     daq, m2, m1 = log_simulation(sim, log, rng)
-    excitations = [_excitation_entry("T1", spec.T1)]
+    excitations = [excitation_entry("T1", spec.T1)]
     if spec.T6 is not None:
-        excitations.append(_excitation_entry("T6", spec.T6))
+        excitations.append(excitation_entry("T6", spec.T6))
     if spec.omega_ref is not None:
-        excitations.append(_excitation_entry("w_ref", spec.omega_ref))
+        excitations.append(excitation_entry("w_ref", spec.omega_ref))
     entry: dict[str, Any] = {
         "id": spec.id, "kind": spec.kind, "g1": spec.gears.g1, "g2": spec.gears.g2,
         "duration_s": spec.duration, "excitation": excitations, "notes": spec.notes,

@@ -16,3 +16,23 @@ def thirdparty() -> Path:
     if not path.is_dir():
         pytest.fail(f"third-party data not found at {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def analysed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default synthetic campaign taken through ingest, frf, steps and fit: ``processed/c`` (its ``raw/c``
+    beside, under the same root).  Tests must not modify it."""
+    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
+    from pipeline.stages.frf import frf_campaign  # noqa: PLC0415
+    from pipeline.stages.ingest import ingest_campaign  # noqa: PLC0415
+    from pipeline.stages.steps import steps_campaign  # noqa: PLC0415
+    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+
+    root = tmp_path_factory.mktemp("analysed")
+    synth_campaign(root / "raw" / "c", seed=4)
+    assert not ingest_campaign(root / "raw" / "c", root / "processed").failed
+    processed = root / "processed" / "c"
+    assert not frf_campaign(processed).failed
+    steps_campaign(processed)
+    fit_stage(processed, n_starts=4)
+    return processed

@@ -208,8 +208,10 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
                     "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2))),
                     "peaks": pk,
                     "worst_peak_shift_pct": max((abs(p["shift_pct"]) for p in pk), default=0.0)})
-    return FitResult(free=tuple(free), params=params, values=values, ci_low=np.exp(theta - 1.96 * sig),
-                     ci_high=np.exp(theta + 1.96 * sig), correlation=corr, identifiable=identifiable,
+    with np.errstate(over="ignore"):     # an unidentifiable parameter's interval is (0, inf)
+        ci_low, ci_high = np.exp(theta - 1.96 * sig), np.exp(theta + 1.96 * sig)
+    return FitResult(free=tuple(free), params=params, values=values, ci_low=ci_low,
+                     ci_high=ci_high, correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,
                      starts=record, per_frf=per)
 

@@ -7,7 +7,8 @@ Pure functions on arrays.  The methods, documented in ``docs/processed-format.md
   ramp; gain sin(w dt)/(w dt), no phase);
 - jittered stamps are first interpolated (linearly) onto the channel's nominal uniform grid;
 - a channel faster than the common base is low-passed and decimated by ``scipy.signal.resample_poly``
-  (a zero-phase polyphase FIR, Kaiser window), a slower optional one is interpolated linearly;
+  (a zero-phase polyphase FIR, Kaiser window, the ends padded along their linear trend so that the
+  filter does not ring at the record's edges), a slower optional one is interpolated linearly;
 - the base grid spans the overlap of the needed channels at the lowest of their rates.
 """
 
@@ -132,8 +133,9 @@ def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
             if abs(float(ratio) - fs / src_fs) > 1e-9:
                 msg = f"channel {ch.name!r}: cannot resample {src_fs:g} Hz to {fs:g} Hz (no small rational ratio)"
                 raise SignalError(msg)
-            x = scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator)
-            method += f"; anti-alias FIR + decimation {src_fs:g} -> {fs:g} Hz (resample_poly)"
+            # padtype "line": the ends are extended along their trend, so the FIR does not ring there
+            x = scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator, padtype="line")
+            method += f"; anti-alias FIR + decimation {src_fs:g} -> {fs:g} Hz (resample_poly, line padding)"
             src_fs = fs
         else:
             method += f"; linear interpolation {src_fs:g} -> {fs:g} Hz"

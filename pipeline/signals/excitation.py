@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -113,3 +114,44 @@ class Constant:
 
 
 Excitation = LogChirp | Step | Constant
+
+
+def excitation_entry(signal: str, ex: Excitation) -> dict[str, Any]:
+    """The manifest form of an excitation (a ``[[tests.excitation]]`` table, ``docs/raw-format.md``)."""
+    if isinstance(ex, LogChirp):
+        out: dict[str, Any] = {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1,
+                               "t1_s": ex.t1, "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
+        if ex.profile:
+            out["profile"] = [list(p) for p in ex.profile]
+        return out
+    if isinstance(ex, Step):
+        return {"signal": signal, "type": "step", "t_step_s": ex.t_step, "initial": ex.initial,
+                "height": ex.height}
+    return {"signal": signal, "type": "constant", "value": ex.value}
+
+
+def excitation_from_entry(d: dict[str, Any], *, where: str = "excitation") -> Excitation:
+    """The excitation of a manifest ``[[tests.excitation]]`` table (the inverse of :func:`excitation_entry`).
+
+    Raises
+    ------
+    ParameterError
+        An unknown ``type``, a missing key or a value of the wrong type, naming ``where`` and the key.
+    """
+    kind = d.get("type")
+    keys = {"log_chirp": ("f0_hz", "f1_hz", "t1_s"), "step": ("t_step_s", "height"), "constant": ("value",)}
+    if kind not in keys:
+        msg = f"{where}: unknown excitation type {kind!r}; expected one of {', '.join(keys)}"
+        raise ParameterError(msg)
+    for k in keys[kind]:
+        if not isinstance(d.get(k), int | float) or isinstance(d.get(k), bool):
+            msg = f"{where}: {kind} needs a number {k!r}, got {d.get(k)!r}"
+            raise ParameterError(msg)
+    if kind == "log_chirp":
+        profile = tuple((float(a), float(b)) for a, b in d.get("profile", []))
+        return LogChirp(float(d["f0_hz"]), float(d["f1_hz"]), float(d["t1_s"]), mean=float(d.get("mean", 0.0)),
+                        amplitude=float(d.get("amplitude", 1.0)), t_start=float(d.get("t_start_s", 0.0)),
+                        profile=profile)
+    if kind == "step":
+        return Step(float(d["t_step_s"]), float(d["height"]), float(d.get("initial", 0.0)))
+    return Constant(float(d["value"]))

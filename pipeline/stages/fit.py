@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +13,8 @@ from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import params_to_toml
 from pipeline.io.results import write_arrays_h5
 from pipeline.io.store import read_test_entry
-from pipeline.model.frf import zoh_factor
 from pipeline.model.params import DAMPING_KEYS, Gains, GearPair
-from pipeline.stages.frf import campaign_params, logger_info, read_frf, sensor_response
+from pipeline.stages.frf import campaign_params, logger_chain_settings, measurement_chain, read_frf
 
 
 def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitData]:
@@ -30,9 +30,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     if not files:
         msg = f"{processed}: no FRFs (run 'benchcal frf' first)"
         raise ConfigError(msg)
-    lg = logger_info(processed)
-    hold = lg.get("input_hold_hz")
-    bw = {k: v.get("bandwidth_hz") for k, v in lg.get("channels", {}).items() if isinstance(v, dict)}
+    hold, bw = logger_chain_settings(processed)
     out = []
     for f in files:
         entry = read_test_entry(processed / "tests" / f"{f.stem}.h5")
@@ -41,8 +39,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
             lo, hi = x["band"]
             sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
             fr = x["freq"][sel]
-            chain = zoh_factor(fr, hold) if hold else np.ones(fr.size, complex)
-            chain = chain * sensor_response(bw.get(x["output"]), fr) / sensor_response(bw.get(x["input"]), fr)
+            chain = measurement_chain(fr, hold, bw, x["input"], x["output"])
             out.append(FitData(test_id=f.stem, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
                                freq=fr, H=x["H"][sel], coherence=x["coherence"][sel], chain=chain))
     return out
@@ -67,8 +64,6 @@ def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: l
         arrays[f"frf/{d.test_id}/{d.name}/freq"] = d.freq
         arrays[f"frf/{d.test_id}/{d.name}/measured"] = d.H
         arrays[f"frf/{d.test_id}/{d.name}/fitted"] = model_of(res.params, d)
-    import json  # noqa: PLC0415
-
     write_arrays_h5(out / "fit.h5", arrays, {"free": ", ".join(res.free), "cost": res.cost,
                                             "n_residuals": res.n_residuals, "n_evaluations": res.n_evaluations,
                                             "per_frf_json": json.dumps(res.per_frf),

@@ -117,6 +117,23 @@ def sensor_response(bandwidth_hz: float | None, freq: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + 1j * freq / float(bandwidth_hz))
 
 
+def measurement_chain(freq: np.ndarray, input_hold_hz: float | None, bandwidths: dict[str, Any] | None,
+                      inp: str, out: str) -> np.ndarray:
+    """What the measurement does to an FRF ``out``/``inp`` at ``freq`` [Hz]: the input held at
+    ``input_hold_hz`` (ZOH) times S_out/S_in for first-order sensors of the channels' ``bandwidths`` [Hz]."""
+    bw = bandwidths or {}
+    chain = zoh_factor(freq, input_hold_hz) if input_hold_hz else np.ones(np.shape(freq), complex)
+    return chain * sensor_response(bw.get(out), freq) / sensor_response(bw.get(inp), freq)
+
+
+def logger_chain_settings(processed: Path) -> tuple[float | None, dict[str, float]]:
+    """The campaign's input hold rate [Hz] and sensor bandwidths [Hz] by channel (from ``logger.json``)."""
+    logger = logger_info(processed)
+    bandwidths = {k: float(v["bandwidth_hz"]) for k, v in logger.get("channels", {}).items()
+                  if isinstance(v, dict) and v.get("bandwidth_hz")}
+    return logger.get("input_hold_hz"), bandwidths
+
+
 def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
                   input_hold_hz: float | None = None, bandwidths: dict[str, float] | None = None) -> FrfResult:
     """Welch FRFs of one ingested chirp test.
@@ -154,11 +171,8 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
         bands.append((lo, hi))
     outs_all = tuple(o for _, o, _ in pairs)
     model = model_frf(params, rec.entry, rec.kind, inp, outs_all, est.freq)
-    if input_hold_hz:
-        model = model * zoh_factor(est.freq, input_hold_hz)
+    model = model * np.array([measurement_chain(est.freq, input_hold_hz, bandwidths, inp, o) for o in outs_all])
     bw = bandwidths or {}
-    model = model / sensor_response(bw.get(inp), est.freq)
-    model = model * np.array([sensor_response(bw.get(o), est.freq) for o in outs_all])
     s = {"estimator": settings.estimator, "coherence_threshold": settings.coherence_threshold,
          "welch": asdict(settings.welch) | {"nperseg": nper,
                                             "noverlap": settings.welch.noverlap or nper // 2},
@@ -225,10 +239,8 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
         msg = f"{processed}: no ingested tests (run 'benchcal ingest' first)"
         raise ConfigError(msg)
     params = campaign_params(processed)
-    logger = logger_info(processed)
-    hold = input_hold_hz if input_hold_hz is not None else logger.get("input_hold_hz")
-    bandwidths = {k: float(v["bandwidth_hz"]) for k, v in logger.get("channels", {}).items()
-                  if isinstance(v, dict) and v.get("bandwidth_hz")}
+    logged_hold, bandwidths = logger_chain_settings(processed)
+    hold = input_hold_hz if input_hold_hz is not None else logged_hold
     res = StageResult()
     for i, path in enumerate(files):
         if progress:
