@@ -337,6 +337,24 @@ def validate(
     raise typer.Exit(0 if v.passed and not v.failed else 1)
 
 
+@app.command()
+def report(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
+    out: Annotated[Path | None, typer.Option(help="Output folder; default reports/NAME.")] = None,
+) -> None:
+    """The campaign's report: reports/NAME/index.html (self-contained, SVG figures) and report.pdf."""
+    from pipeline.stages.report import report_campaign  # noqa: PLC0415
+
+    folder = out if out is not None else Path("reports") / Path(processed_campaign).name
+    bar, progress = _progress_bar("report")
+    with bar:
+        progress("figures and tables", 0, 1)
+        r = report_campaign(processed_campaign, folder)
+    typer.echo(f"{len(r.sections)} sections, {r.figures} figures, {r.pages} PDF pages")
+    typer.echo(f"wrote {r.pdf}")
+    typer.echo(f"wrote {r.html}")
+
+
 GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
 
 

@@ -19,6 +19,14 @@ def write_csv_rows(path: Path, rows: list[dict[str, Any]], columns: list[str]) -
     return write_text_atomic(path, to_csv(rows, columns))
 
 
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV file with a header (values as text)."""
+    import csv  # noqa: PLC0415
+
+    with Path(path).open(newline="") as f:
+        return [dict(r) for r in csv.DictReader(f)]
+
+
 def save_figure(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure (format from the suffix), atomically, and close it."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -40,3 +48,38 @@ def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | 
         for k, v in arrays.items():
             f.create_dataset(k, data=v)
     return Path(path)
+
+
+def read_arrays_h5(path: Path, *, kind: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every dataset of an HDF5 file by its path (``a/b/c``) and the root attributes.
+
+    Strings come back as ``str``.  With ``kind``, the root attribute ``benchcal_file`` must equal it.
+
+    Raises
+    ------
+    FormatError
+        The file is missing, unreadable, or not of ``kind``.
+    """
+    import h5py  # noqa: PLC0415
+
+    from pipeline.errors import FormatError  # noqa: PLC0415
+
+    path = Path(path)
+    arrays: dict[str, Any] = {}
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            if kind is not None and attrs.get("benchcal_file", kind) != kind:
+                msg = f"{path}: not a benchcal {kind} file"
+                raise FormatError(msg)
+
+            def visit(name: str, obj: Any) -> None:
+                if isinstance(obj, h5py.Dataset):
+                    data = obj.asstr()[...] if h5py.check_string_dtype(obj.dtype) else obj[...]
+                    arrays[name] = data
+
+            f.visititems(visit)
+    except OSError as err:
+        msg = f"{path}: cannot read: {err}"
+        raise FormatError(msg) from None
+    return arrays, attrs

@@ -100,3 +100,127 @@ def maneuver_figure(r: Any, title: str) -> Figure:
     for a in axes:
         a.grid(True, alpha=0.3)
     return fig
+
+
+def frf_unit(inp: str, out: str) -> str:
+    """Unit of an FRF out/inp of the bench's signals (speeds in rad/s, torques in N m)."""
+    unit = {"T": "N m", "w": "rad/s"}
+    u_out, u_in = unit.get(out[0], "?"), unit.get(inp[0], "?")
+    return "-" if u_out == u_in else f"({u_out})/({u_in})"
+
+
+def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
+    """Indices of at most about ``points`` bins of increasing ``freq`` > 0, evenly spaced in log frequency
+    (every bin where the bins are sparser than that), to keep plots light without losing the low end."""
+    f = np.asarray(freq, dtype=float)
+    if f.size <= points:
+        return np.arange(f.size)
+    grid = np.geomspace(f[0], f[-1], points)
+    return np.unique(np.clip(np.searchsorted(f, grid), 0, f.size - 1))
+
+
+def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
+                band: tuple[float, float], threshold: float, title: str, unit: str) -> Figure:
+    """Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the
+    validity band shaded and the bins outside it drawn faint."""
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True,
+                                     gridspec_kw={"height_ratios": [3, 2, 1.3]})
+    pos = np.flatnonzero(freq > 0)
+    pos = pos[plot_indices(freq[pos])]
+    f, Hm, Hs, c, v = freq[pos], H[pos], model[pos], coherence[pos], valid[pos]
+    db = 20 * np.log10(np.abs(Hm))
+    ph = np.degrees(np.angle(Hm))
+    for ax in (a1, a2, a3):
+        ax.axvspan(band[0], band[1], color="C2", alpha=0.08, lw=0, label="validity band")
+        ax.grid(True, which="both", alpha=0.3)
+    a1.semilogx(f, np.where(v, np.nan, db), color="0.7", lw=0.8, label="measured (not valid)")
+    a1.semilogx(f, np.where(v, db, np.nan), color="C0", lw=1.0, label="measured (valid)")
+    a1.semilogx(f, 20 * np.log10(np.abs(Hs)), color="C3", lw=1.2, ls="--", label="model")
+    a1.set(ylabel=f"magnitude [dB re 1 {unit}]", title=title)
+    a1.legend(fontsize=8, loc="best")
+    a2.semilogx(f, np.where(v, np.nan, ph), color="0.7", lw=0.8)
+    a2.semilogx(f, np.where(v, ph, np.nan), color="C0", lw=1.0)
+    a2.semilogx(f, np.degrees(np.angle(Hs)), color="C3", lw=1.2, ls="--")
+    a2.set(ylabel="phase [deg]", ylim=(-185, 185), yticks=[-180, -90, 0, 90, 180])
+    # show up to three times the band's upper edge, and the magnitudes seen there (the model can fall to
+    # -300 dB past the sensors' bandwidth, which would flatten everything else)
+    f_hi = min(f[-1], 3.0 * band[1]) if np.isfinite(band[1]) and band[1] > 0 else f[-1]
+    shown = f <= f_hi
+    seen = np.concatenate([db[shown & v], 20 * np.log10(np.abs(Hs[shown]))])
+    seen = seen[np.isfinite(seen)]
+    if seen.size:
+        a1.set_ylim(seen.min() - 10.0, seen.max() + 10.0)
+    a3.set_xlim(f[0], f_hi)
+    a3.semilogx(f, c, color="C1", lw=1.0)
+    a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:g}")
+    a3.set(xlabel="frequency [Hz]", ylabel="coherence [-]", ylim=(0, 1.05))
+    a3.legend(fontsize=8, loc="lower left")
+    return fig
+
+
+def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]) -> Figure:
+    """Measured against fitted FRFs on the fitted bins: one magnitude panel per (label, f, measured,
+    fitted, unit)."""
+    n = len(curves)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.3 * n + 0.6), constrained_layout=True, squeeze=False)
+    for ax, (label, f, meas, fit, unit) in zip(axes[:, 0], curves, strict=True):
+        k = plot_indices(f)
+        f, meas, fit = f[k], meas[k], fit[k]
+        ax.semilogx(f, 20 * np.log10(np.abs(meas)), ".", ms=2.5, color="C0", label="measured")
+        ax.semilogx(f, 20 * np.log10(np.abs(fit)), color="C3", lw=1.2, label="fitted model")
+        ax.set(ylabel=f"|H| [dB re 1 {unit}]", title=label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("frequency [Hz]")
+    return fig
+
+
+def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarray, w_ref: np.ndarray,
+                        title: str) -> Figure:
+    """A measured step response of theta6' against its simulation with the same input."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, constrained_layout=True,
+                                 gridspec_kw={"height_ratios": [3, 1.4]})
+    a1.plot(t, measured, color="C0", lw=0.9, label="measured theta6'")
+    a1.plot(t, simulated, color="C3", lw=1.2, ls="--", label="simulated theta6' (model)")
+    if np.isfinite(w_ref).any():
+        a1.plot(t, w_ref, color="0.5", lw=0.9, label="reference")
+    a1.set(ylabel="speed [rad/s]", title=title)
+    a1.legend(fontsize=8)
+    a2.plot(t, measured - simulated, color="C1", lw=0.8)
+    a2.set(xlabel="time [s]", ylabel="measured - model [rad/s]")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    return fig
+
+
+def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
+    """Mode shapes (|psi| with the sign of cos(phase), normalised) of the oscillating modes of one gear pair
+    and loop, one bar group per inertia."""
+    modes = [r for r in rows if r["kind"] == "oscillating"]
+    fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+    x = np.arange(1, 7)
+    width = 0.8 / max(len(modes), 1)
+    for k, r in enumerate(modes):
+        amp = np.array([float(r[f"psi{i}_abs"]) * np.cos(np.radians(float(r[f"psi{i}_deg"]))) for i in x])
+        amp = amp / (np.max(np.abs(amp)) or 1.0)
+        ax.bar(x - 0.4 + (k + 0.5) * width, amp, width,
+               label=f"mode {r['mode']}: {float(r['f_damped_hz']):.3g} Hz, zeta {float(r['damping_ratio']):.2g}")
+    ax.set(xticks=x, xticklabels=["I1 M1+DMF", "I2 DMF+DCT", "I3 DCT diff.", "I4 brake disk", "I5 MT diff.", "I6 M2"],
+           ylabel="normalised real shape [-]", title=title)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return fig
+
+
+def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], title: str) -> Figure:
+    """Time histories of a test, one panel per signal (values, unit)."""
+    n = len(signals)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, constrained_layout=True, squeeze=False)
+    for ax, (name, (y, unit)) in zip(axes[:, 0], signals.items(), strict=True):
+        ax.plot(t, y, lw=0.9)
+        ax.set(ylabel=f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig

@@ -80,15 +80,21 @@ def modal_stage(*, params_file: Path | None, gears: str | None, gains: Gains, ou
 
 
 def sensitivity_stage(*, params_file: Path | None, out: Path) -> dict[str, dict[str, list[float]]]:
-    """Families of Fig. 18-23 with their metrics: figures and ``sensitivity.json`` in ``out``."""
+    """Families of Fig. 18-23 with their metrics: figures, ``sensitivity.json`` and the curves
+    (``sensitivity.h5``: ``<parameter>/{freq, values, G6_RST, G4_RST, G6_DR, G4_DR}``) in ``out``."""
     params = load_params(params_file)
     doc: dict[str, dict[str, Any]] = {}
+    arrays: dict[str, np.ndarray] = {}
     for parameter in FAMILY_VALUES:
         fam = sensitivity_family(params, parameter)
         doc[parameter] = {"values": fam.values, **{k: fam.metrics[k].tolist() for k in METRICS}}
+        arrays[f"{parameter}/freq"] = fam.freq
+        arrays[f"{parameter}/values"] = np.array([str(v) for v in fam.values], dtype=object)
+        arrays.update({f"{parameter}/{name}": c for name, c in fam.curves.items()})
         save_figure(figures.family_figure(fam, f"closed-loop FRFs against {figures.LABELS[parameter]} "
                                                "(others: 5th/5th, Table 3)"), out / f"sensitivity_{parameter}.svg")
     write_json(out / "sensitivity.json", doc)
+    write_arrays_h5(out / "sensitivity.h5", arrays, {"benchcal_file": "sensitivity"})
     return doc
 
 

@@ -1,0 +1,98 @@
+"""The report as a document model: sections of paragraphs, tables, findings and figures.
+
+One model, two renderers (:mod:`pipeline.report.html`, :mod:`pipeline.report.pdf`), so that the HTML and
+the PDF have the same content.  Every string is plain text; the renderers escape it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from matplotlib.figure import Figure
+
+
+@dataclass(frozen=True)
+class Paragraph:
+    """A paragraph of plain text."""
+
+    text: str
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table: column keys, their headings, and rows of values (numbers are formatted by the renderer,
+    which keeps the full value for machines)."""
+
+    columns: list[str]
+    rows: list[dict[str, Any]]
+    headings: list[str] | None = None
+    caption: str = ""
+    digits: int = 4
+
+    def heads(self) -> list[str]:
+        """The column headings."""
+        return self.headings or self.columns
+
+
+@dataclass(frozen=True)
+class Findings:
+    """A list of findings: (severity, test id, message)."""
+
+    items: list[tuple[str, str, str]]
+
+
+@dataclass(frozen=True, eq=False)
+class FigureBlock:
+    """A matplotlib figure with its caption."""
+
+    figure: Figure
+    caption: str
+
+
+Block = Paragraph | Table | Findings | FigureBlock
+
+
+@dataclass
+class Section:
+    """A titled section; ``key`` is its HTML id."""
+
+    key: str
+    title: str
+    blocks: list[Block] = field(default_factory=list)
+
+    def add(self, block: Block) -> Section:
+        """Append a block; returns the section."""
+        self.blocks.append(block)
+        return self
+
+
+@dataclass
+class Document:
+    """The whole report."""
+
+    title: str
+    subtitle: str
+    sections: list[Section] = field(default_factory=list)
+
+    def figures(self) -> list[FigureBlock]:
+        """Every figure, in order."""
+        return [b for s in self.sections for b in s.blocks if isinstance(b, FigureBlock)]
+
+
+def format_value(v: Any, digits: int = 4) -> str:
+    """A cell's text: numbers to ``digits`` significant digits, None as an en dash, booleans yes/no."""
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "–"
+        if math.isinf(v):
+            return "∞" if v > 0 else "−∞"
+        return f"{v:.{digits}g}"
+    return str(v)

@@ -1,0 +1,95 @@
+"""The report as one self-contained HTML file: inline CSS, figures inline as SVG, no script, no link.
+
+Every string from the document (and so from a log or a manifest) is escaped; a number in a table keeps
+its full value in ``data-value`` so that a test (or a script) can read it back exactly.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import re
+from typing import Any
+
+from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table, format_value
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0 auto; max-width: 70rem;
+       padding: 1rem 2rem; color: #1b1f23; line-height: 1.45; }
+h1 { margin-bottom: 0.2rem; } .subtitle { color: #586069; margin-top: 0; }
+h2 { border-bottom: 1px solid #d0d7de; padding-bottom: 0.2rem; margin-top: 2.2rem; }
+nav ol { columns: 2; }
+table { border-collapse: collapse; margin: 0.6rem 0 1.2rem; font-size: 0.86rem; }
+caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; }
+th, td { border: 1px solid #d0d7de; padding: 0.2rem 0.5rem; }
+th { background: #f6f8fa; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+tr.fail td { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
+figure { margin: 1rem 0 1.6rem; } figure svg { max-width: 100%; height: auto; }
+figcaption { color: #586069; font-size: 0.9rem; }
+ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight: 600; }
+.sev-error, .sev-failed { color: #cf222e; font-weight: 600; } .sev-info { color: #57606a; }
+"""
+
+
+def _svg(fig: Any) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", metadata={"Date": None})
+    text = buf.getvalue()
+    return text[text.index("<svg"):]          # drop the XML declaration and the DOCTYPE
+
+
+def _cell(v: Any, digits: int) -> str:
+    text = html.escape(format_value(v, digits))
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return f'<td class="num" data-value="{html.escape(repr(v))}">{text}</td>'
+    return f"<td>{text}</td>"
+
+
+def _table(t: Table) -> str:
+    out = ["<table>"]
+    if t.caption:
+        out.append(f"<caption>{html.escape(t.caption)}</caption>")
+    out.append("<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in t.heads()) + "</tr></thead><tbody>")
+    for r in t.rows:
+        cls = ""
+        if "passed" in r:
+            cls = ' class="pass"' if r["passed"] else ' class="fail"'
+        out.append(f"<tr{cls}>" + "".join(_cell(r.get(c), t.digits) for c in t.columns) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def _section(s: Section, fig_no: list[int]) -> str:
+    out = [f'<section id="{html.escape(s.key)}"><h2>{html.escape(s.title)}</h2>']
+    for b in s.blocks:
+        if isinstance(b, Paragraph):
+            out.append(f"<p>{html.escape(b.text)}</p>")
+        elif isinstance(b, Table):
+            out.append(_table(b))
+        elif isinstance(b, Findings):
+            items = "".join(f'<li><span class="sev-{html.escape(sev)}">{html.escape(sev)}</span> '
+                            f"<b>{html.escape(tid)}</b>: {html.escape(msg)}</li>" for sev, tid, msg in b.items)
+            out.append(f'<ul class="findings">{items}</ul>')
+        elif isinstance(b, FigureBlock):
+            fig_no[0] += 1
+            out.append(f'<figure id="fig{fig_no[0]}">{_svg(b.figure)}<figcaption>Figure {fig_no[0]}: '
+                       f"{html.escape(b.caption)}</figcaption></figure>")
+    out.append("</section>")
+    return "\n".join(out)
+
+
+def render_html(doc: Document) -> str:
+    """The document as one HTML page (the figures stay open: the PDF draws them next)."""
+    nav = "".join(f'<li><a href="#{html.escape(s.key)}">{html.escape(s.title)}</a></li>' for s in doc.sections)
+    fig_no = [0]
+    body = "\n".join(_section(s, fig_no) for s in doc.sections)
+    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{html.escape(doc.title)}</title><style>{_CSS}</style></head><body>"
+            f"<h1>{html.escape(doc.title)}</h1><p class=\"subtitle\">{html.escape(doc.subtitle)}</p>"
+            f"<nav><ol>{nav}</ol></nav>\n{body}\n</body></html>\n")
+
+
+def strip_tags(text: str) -> str:
+    """Text without tags (for tests and summaries)."""
+    return html.unescape(re.sub(r"<[^>]+>", "", text))

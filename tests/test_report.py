@@ -1,0 +1,184 @@
+"""The report: the HTML parsed back (sections, figures, escaped strings, numbers equal to the processed
+files) and the PDF read back with pypdf."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from html.parser import HTMLParser
+from pathlib import Path
+
+import h5py
+import pytest
+from pypdf import PdfReader
+
+from pipeline.cli import main
+from pipeline.io.results import read_arrays_h5
+from pipeline.stages.report import SECTION_KEYS, report_campaign
+from pipeline.stages.validate import read_validation
+
+
+class _Report(HTMLParser):
+    """Sections, figures and tables (caption, headings, rows of (text, data-value)) of a report."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.sections: list[str] = []
+        self.figures = 0
+        self.svgs = 0
+        self.tags: set[str] = set()
+        self.attrs: list[tuple[str, str | None]] = []
+        self.tables: list[dict] = []
+        self._in: list[str] = []
+        self._cell: list | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.add(tag)
+        a = dict(attrs)
+        if tag in ("table", "section", "figure", "caption", "th", "td", "tr", "svg"):
+            self._in.append(tag)
+        if tag == "section":
+            self.sections.append(a["id"] or "")
+        elif tag == "figure":
+            self.figures += 1
+        elif tag == "svg" and "figure" in self._in:
+            self.svgs += 1
+        elif tag == "table":
+            self.tables.append({"caption": "", "heads": [], "rows": []})
+        elif tag == "tr" and self.tables:
+            self.tables[-1]["rows"].append([])
+        elif tag in ("td", "th"):
+            self._cell = ["", a.get("data-value")]
+        if "svg" not in self._in:
+            self.attrs.extend(attrs)
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag in ("td", "th") and self._cell is not None and self.tables:
+            t = self.tables[-1]
+            if tag == "th":
+                t["heads"].append(self._cell[0])
+            else:
+                t["rows"][-1].append(tuple(self._cell))
+            self._cell = None
+        if self._in and self._in[-1] == tag:
+            self._in.pop()
+
+    def handle_data(self, data: str) -> None:
+        if self._cell is not None:
+            self._cell[0] += data
+        elif self._in and self._in[-1] == "caption":
+            self.tables[-1]["caption"] += data
+
+    def table(self, caption: str) -> list[dict[str, tuple[str, str | None]]]:
+        t = next(t for t in self.tables if t["caption"].startswith(caption))
+        return [dict(zip(t["heads"], r, strict=True)) for r in t["rows"] if r]
+
+
+@pytest.fixture(scope="module")
+def reported(analysed: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The analysed campaign with every stage run, a hostile description and note, and its report."""
+    root = tmp_path_factory.mktemp("report")
+    work = root / "c"
+    shutil.copytree(analysed, work)
+    ident = str(work / "model" / "identified.toml")
+    assert main(["modal", "--params", ident, "--gears", "3:4,5:5", "--out", str(work / "modal")]) == 0
+    assert main(["sensitivity", "--params", ident, "--out", str(work / "sensitivity")]) == 0
+    assert main(["tune", "--mode", "scheduled", "--gears", "5:5", "--params", ident, "--out",
+                 str(work / "tuning")]) == 0
+    assert main(["validate", str(work)]) in (0, 1)
+    lg = json.loads((work / "logger.json").read_text())
+    lg["campaign"]["description"] = '<script>alert("description")</script>'
+    (work / "logger.json").write_text(json.dumps(lg))
+    with h5py.File(work / "tests" / "rst_step.h5", "r+") as f:
+        entry = json.loads(f.attrs["entry_json"])
+        entry["notes"] = "<img src=x onerror=alert(1)> & more"
+        f.attrs["entry_json"] = json.dumps(entry)
+    out = root / "reports" / "c"
+    assert main(["report", str(work), "--out", str(out)]) == 0
+    return work, out
+
+
+def _parse(out: Path) -> tuple[str, _Report]:
+    text = (out / "index.html").read_text()
+    p = _Report()
+    p.feed(text)
+    return text, p
+
+
+def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Path]) -> None:
+    work, out = reported
+    text, p = _parse(out)
+    assert p.sections == list(SECTION_KEYS)
+    n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
+                for f in (work / "frf").glob("*.h5"))
+    # FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps
+    assert n_frf == 5
+    assert p.figures == p.svgs == n_frf + 1 + 4 + 6 + 1 + 2
+    assert "script" not in p.tags and "link" not in p.tags and "img" not in p.tags and "iframe" not in p.tags
+    assert not [a for a in p.attrs if a[0] in ("src", "href") and a[1] and not a[1].startswith("#")]
+    assert "Not available" not in text
+
+
+def test_strings_from_logs_and_manifests_are_escaped(reported: tuple[Path, Path]) -> None:
+    _, out = reported
+    text, p = _parse(out)
+    assert "<script" not in text and "<img" not in text
+    assert '&lt;script&gt;alert(&quot;description&quot;)&lt;/script&gt;' in text
+    notes = {r["id"][0]: r["notes"][0] for r in p.table("Tests of the campaign")}
+    assert notes["rst_step"] == "<img src=x onerror=alert(1)> & more"
+
+
+def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) -> None:
+    work, out = reported
+    _, p = _parse(out)
+    arrays, attrs = read_arrays_h5(work / "model" / "fit.h5")
+    free = [x.strip() for x in str(attrs["free"]).split(",")]
+    rows = p.table("Identified parameters")
+    assert [r["parameter"][0] for r in rows] == free
+    for i, r in enumerate(rows):
+        assert float(r["value"][1]) == float(arrays["values"][i])
+        assert float(r["ci95_low"][1]) == float(arrays["ci_low"][i])
+        assert r["identifiable"][0] == ("yes" if arrays["identifiable"][i] else "no")
+    val = read_validation(work)
+    rows = p.table("FRF error inside the validity band")
+    assert len(rows) == len(val["frf"])
+    for r, v in zip(rows, val["frf"], strict=True):
+        assert (r["test_id"][0], r["name"][0]) == (v["test_id"], v["name"])
+        for k in ("mag_db_worst", "mag_db_rms", "phase_deg_worst", "phase_deg_rms"):
+            assert float(r[k][1]) == v[k]
+    rows = p.table("Table 2 on the measured FRFs")
+    assert [float(r["model"][1]) for r in rows] == [v["model"] for v in val["requirements"]]
+    assert [r["passed"][0] for r in rows] == ["yes" if v["passed"] else "no" for v in val["requirements"]]
+    tuning = json.loads((work / "tuning" / "tuning.json").read_text())
+    rows = p.table("Gains")
+    assert float(rows[0]["Kp [N m/(rad/s)]"][1]) == tuning["gains"]["5:5"]["kp"]
+    rows = p.table("Inputs")
+    prov = {r["test_id"][0]: r["source_sha256"][0] for r in rows}
+    with h5py.File(work / "tests" / "ol_chirp.h5") as f:
+        assert prov["ol_chirp"] == f["provenance"].attrs["source_sha256"]
+
+
+def test_pdf_has_the_pages_it_should(reported: tuple[Path, Path]) -> None:
+    _, out = reported
+    reader = PdfReader(out / "report.pdf")
+    _, p = _parse(out)
+    # every figure has a page of its own, and the text needs at least two more
+    assert len(reader.pages) >= p.figures + 2
+    first = reader.pages[0].extract_text()
+    assert "benchcal report" in first and "Summary and findings" in first
+    assert any("Provenance" in pg.extract_text() for pg in reader.pages[-3:])
+
+
+def test_report_of_an_ingested_only_campaign_names_what_is_missing(analysed: Path, tmp_path: Path) -> None:
+    work = tmp_path / "c"
+    shutil.copytree(analysed / "tests", work / "tests")
+    r = report_campaign(work, tmp_path / "out")
+    text = r.html.read_text()
+    assert text.count("Not available") >= 6 and "benchcal frf processed/NAME" in text
+    assert len(PdfReader(r.pdf).pages) == r.pages
+
+
+def test_report_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a processed campaign" in err
