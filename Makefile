@@ -15,14 +15,7 @@ $(STAMP): requirements.lock pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/benchcal synth raw/demo --force
-	$(BIN)/benchcal ingest raw/demo
-	$(BIN)/benchcal frf processed/demo
-	$(BIN)/benchcal steps processed/demo
-	$(BIN)/benchcal fit processed/demo
-	$(BIN)/benchcal tune --mode single --gears 5:5 --params processed/demo/model/identified.toml --out reports/demo
-	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop open
-	$(BIN)/benchcal model modes --g1 5 --g2 5 --loop closed
-	$(BIN)/benchcal model requirements --g1 5 --g2 5
+	$(BIN)/benchcal run raw/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -355,6 +355,75 @@ def report(
     typer.echo(f"wrote {r.html}")
 
 
+@app.command("run")
+def run_cmd(
+    campaigns: Annotated[list[Path], typer.Argument(help="Raw campaign folders, e.g. raw/demo raw/other.")],
+    processed: Annotated[Path, typer.Option(help="Root of the processed store.")] = Path("processed"),
+    reports: Annotated[Path, typer.Option(help="Root of the reports.")] = Path("reports"),
+    jobs: Annotated[int, typer.Option("--jobs", min=1, help="Campaigns run in parallel (local processes).")] = 1,
+    dask: Annotated[str | None, typer.Option("--dask", help="Run the campaigns on this Dask scheduler "
+                                             "(tcp://HOST:PORT or a scheduler file).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Rerun every stage, up to date or not.")] = False,
+    only: Annotated[str | None, typer.Option("--only", help="Comma list of stages to run (default: all).")] = None,
+    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
+    tune_mode: Annotated[str, typer.Option("--tune-mode", help="single, robust or scheduled over the "
+                                           "campaign's closed-loop gear pairs.")] = "scheduled",
+    fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
+) -> None:
+    """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
+
+    A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0
+    when nothing failed, 1 when a campaign, stage or test failed.
+    """
+    import signal  # noqa: PLC0415
+
+    from pipeline.runner.execute import run_campaigns  # noqa: PLC0415
+    from pipeline.runner.plan import RunSettings  # noqa: PLC0415
+
+    def terminate(signum: int, frame: object) -> None:   # unwind, so that temporary files are removed
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, terminate)
+    settings = RunSettings(requirements=requirements, tune_mode=tune_mode, fit_starts=fit_starts,
+                           tune_workers=None)
+    stages = tuple(x.strip() for x in only.split(",") if x.strip()) if only else None
+    bar, _ = _progress_bar("run")
+
+    def stage_progress(stage: str):  # noqa: ANN202 - the per-test callback of one stage
+        task = bar.add_task(stage, total=None)
+
+        def report(name: str, done: int, total: int) -> None:
+            bar.update(task, description=f"{stage}: {name}", completed=done, total=total)
+
+        return report
+
+    def done(r) -> None:  # noqa: ANN001 - a CampaignResult
+        typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
+
+    with bar:
+        results = run_campaigns(campaigns, processed, reports, settings, force=force, only=stages, jobs=jobs,
+                                dask=dask, stage_progress=stage_progress, on_done=done)
+    rows = []
+    for r in results:
+        if r.error:
+            rows.append({"campaign": r.campaign, "stage": "-", "status": "FAILED", "seconds": 0.0, "note": r.error})
+        for s in r.stages:
+            note = s.note + (f"; {len(s.failed)} test(s) failed" if s.failed else "")
+            rows.append({"campaign": r.campaign, "stage": s.stage, "status": s.status, "seconds": s.seconds,
+                         "note": note})
+    typer.echo(to_table(rows, ["campaign", "stage", "status", "seconds", "note"], digits=3), nl=False)
+    for r in results:
+        for s in r.stages:
+            for tid, err in s.failed.items():
+                typer.echo(f"FAILED  {r.campaign} {s.stage} {tid}: {err}", err=True)
+    if not any(r.work_done for r in results):
+        typer.echo("nothing to do: every stage is up to date")
+    for r in results:
+        if (Path(reports) / r.campaign / "index.html").is_file() and not r.error:
+            typer.echo(f"report: {Path(reports) / r.campaign / 'index.html'}")
+    raise typer.Exit(0 if all(r.ok for r in results) else 1)
+
+
 GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
 
 

@@ -264,7 +264,12 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
     params = load_params(params_file)
     req = load_requirements(requirements_file)
     hold, bw = logger_chain_settings(processed)
-    v = Validation(params_source=str(params_file) if params_file else "Table 1")
+    source = "Table 1"
+    if params_file is not None:
+        pf = Path(params_file).resolve()
+        # inside the campaign: relative to it, so that the result does not depend on where the store is
+        source = pf.relative_to(processed.resolve()).as_posix() if pf.is_relative_to(processed.resolve()) else str(params_file)
+    v = Validation(params_source=source)
     groups: dict[tuple, dict[str, Any]] = {}
     for path in files:
         try:

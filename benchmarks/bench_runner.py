@@ -1,0 +1,53 @@
+"""The campaign runner: raw logs to report, a rerun with nothing changed, 8 campaigns over 1 and 2 processes."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks.common import check
+from pipeline.runner.execute import run_campaigns
+from pipeline.runner.plan import RunSettings
+from pipeline.stages.synth import synth_campaign
+
+
+def _timed(fn) -> float:  # noqa: ANN001
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    """Run; return the number of missed targets."""
+    missed = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        synth_campaign(root / "raw" / "default", seed=0)
+        settings = RunSettings(tune_workers=None)
+        results: list = []
+        full = _timed(lambda: results.extend(run_campaigns([root / "raw" / "default"], root / "processed",
+                                                           root / "reports", settings)))
+        assert results[0].ok, results[0]
+        for s in results[0].stages:
+            print(f"    {s.stage:<12} {s.seconds:7.2f} s  {s.note}")
+        missed += check("default campaign, raw logs to report [s]", full, 120.0, higher_is_better=False, unit=" s")
+        cmd = [sys.executable, "-m", "pipeline.cli", "run", str(root / "raw" / "default"),
+               "--processed", str(root / "processed"), "--reports", str(root / "reports")]
+        again = _timed(lambda: subprocess.run(cmd, check=True, capture_output=True))
+        missed += check("second `benchcal run`, nothing changed (whole process) [s]", again, 3.0,
+                        higher_is_better=False, unit=" s")
+
+        raws = []
+        for i in range(8):
+            synth_campaign(root / "batch" / f"c{i}", seed=10 + i, duration=10.0)
+            raws.append(root / "batch" / f"c{i}")
+        one = _timed(lambda: run_campaigns(raws, root / "p1", root / "r1", RunSettings(), jobs=1))
+        two = _timed(lambda: run_campaigns(raws, root / "p2", root / "r2", RunSettings(), jobs=2))
+        print(f"    8 campaigns: --jobs 1 {one:.1f} s, --jobs 2 {two:.1f} s")
+        missed += check("8 campaigns: speed-up of --jobs 2 over --jobs 1", one / two, 1.5)
+        shutil.rmtree(root / "p1", ignore_errors=True)
+    return missed

@@ -1,0 +1,270 @@
+"""Running the stages of one campaign or of many: up-to-date decisions, state, lock, local or Dask.
+
+A stage is up to date when its fingerprint (the stage's name, the tool version, its settings and the
+SHA-256 of every input file) equals the one recorded when it last completed and every output it recorded
+still has the content it wrote.  The state is written after each completed stage, so an interrupted run
+loses at most the stage it was in; that stage's outputs are written file by file atomically, so the
+previous ones stay intact until each is replaced.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from pipeline import __version__
+from pipeline.errors import BenchcalError, ConfigError
+from pipeline.io.atomic import write_text_atomic
+from pipeline.io.fingerprint import (
+    HashCache,
+    campaign_lock,
+    files_under,
+    read_state,
+    remove_stale_temporaries,
+    write_state,
+)
+from pipeline.runner.plan import (
+    STAGE_NAMES,
+    STAGES,
+    Campaign,
+    Outcome,
+    Progress,
+    RunSettings,
+    Stage,
+    settings_doc,
+)
+
+StageProgress = Callable[[str], Progress | None]
+#: Statuses of a stage in a run.
+RAN, UP_TO_DATE, FAILED, BLOCKED, NOT_SELECTED = "ran", "up to date", "FAILED", "blocked", "not selected"
+
+
+@dataclass
+class StageRecord:
+    """What happened to one stage of one campaign."""
+
+    stage: str
+    status: str
+    seconds: float = 0.0
+    note: str = ""
+    failed: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class CampaignResult:
+    """The stages of one campaign, or the error that stopped it before any stage."""
+
+    campaign: str
+    stages: list[StageRecord] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Nothing failed: no campaign error, no failed stage and no failed test."""
+        return self.error is None and all(s.status != FAILED and not s.failed for s in self.stages)
+
+    @property
+    def work_done(self) -> bool:
+        """Whether any stage ran."""
+        return any(s.status == RAN for s in self.stages)
+
+
+class _Paths:
+    """Stable names for the files of a campaign (relative to its raw, processed or report folder)."""
+
+    def __init__(self, c: Campaign) -> None:
+        self.roots = (("raw", c.raw.resolve()), ("processed", c.processed.resolve()), ("report", c.report.resolve()))
+
+    def key(self, p: Path) -> str:
+        rp = Path(p).resolve()
+        for name, root in self.roots:
+            if rp.is_relative_to(root):
+                return f"{name}:{rp.relative_to(root).as_posix()}"
+        return f"abs:{rp.as_posix()}"
+
+
+def fingerprint(stage: Stage, c: Campaign, s: RunSettings, paths: _Paths, hashes: HashCache) -> str:
+    """SHA-256 of the stage's name, the tool version, its settings and its inputs' content."""
+    inputs = sorted((paths.key(p), hashes.sha256(p)) for p in stage.inputs(c, s) if Path(p).is_file())
+    doc = {"stage": stage.name, "tool": __version__, "settings": stage.settings(s), "inputs": inputs}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _intact(outputs: dict[str, str], files: dict[str, Path], hashes: HashCache) -> bool:
+    return all(k in files and files[k].is_file() and hashes.sha256(files[k]) == v for k, v in outputs.items())
+
+
+def _prune(stage: Stage, c: Campaign, written: list[Path]) -> list[Path]:
+    """Remove the files the stage owns but did not write this time (stale results)."""
+    keep = {Path(p).resolve() for p in written}
+    removed = []
+    for owned in stage.owns(c):
+        candidates = files_under(owned) if owned.is_dir() else ([owned] if owned.is_file() else [])
+        for f in candidates:
+            if f.resolve() not in keep:
+                f.unlink()
+                removed.append(f)
+    return removed
+
+
+def _run_stage(stage: Stage, c: Campaign, s: RunSettings, progress: Progress | None) -> Outcome:
+    try:
+        return stage.run(c, s, progress)
+    except BenchcalError:
+        raise
+    except Exception as err:   # noqa: BLE001 - a bug in one campaign must not stop the others
+        where = traceback.extract_tb(err.__traceback__)[-1]
+        msg = f"internal error in stage {stage.name}: {type(err).__name__}: {err} ({Path(where.filename).name}:{where.lineno})"
+        raise BenchcalError(msg) from None
+
+
+def run_campaign(raw: Path, processed_root: Path, reports_root: Path, settings: RunSettings | None = None, *,
+                 force: bool = False, only: tuple[str, ...] | None = None,
+                 stage_progress: StageProgress | None = None) -> CampaignResult:
+    """Run the stages of one campaign in order, skipping what is up to date.  Never raises for a bad
+    campaign: its error is in the result."""
+    settings = settings or RunSettings()
+    c = Campaign.at(Path(raw), Path(processed_root), Path(reports_root))
+    result = CampaignResult(c.name)
+    if not c.raw.is_dir() or not (c.raw / "campaign.toml").is_file():
+        result.error = f"{c.raw}: not a campaign folder (no campaign.toml)"
+        return result
+    meta = c.processed / ".benchcal"
+    try:
+        with campaign_lock(meta / "lock", f"campaign {c.name!r}"):
+            _run_locked(c, settings, force, only, stage_progress, result, meta)
+    except BenchcalError as err:
+        result.error = str(err)
+    return result
+
+
+def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str, ...] | None,
+                stage_progress: StageProgress | None, result: CampaignResult, meta: Path) -> None:
+    for folder in (c.processed, c.report):
+        remove_stale_temporaries(folder)
+    state = read_state(meta / "state.json")
+    hashes = HashCache(state.get("hashes"))
+    stages_state: dict[str, Any] = state.get("stages", {})
+    paths = _Paths(c)
+    fatal: set[str] = set()
+
+    def save() -> None:
+        write_state(meta / "state.json", {"tool_version": __version__, "stages": stages_state,
+                                          "hashes": hashes.entries})
+
+    for stage in STAGES:
+        if only is not None and stage.name not in only:
+            result.stages.append(StageRecord(stage.name, NOT_SELECTED))
+            continue
+        blocked = [n for n in stage.needs if n in fatal]
+        if blocked:
+            fatal.add(stage.name)
+            result.stages.append(StageRecord(stage.name, BLOCKED, note=f"needs {blocked[0]}, which failed"))
+            continue
+        if stage.name == "report":
+            _write_run_json(c, result)
+        t0 = time.perf_counter()
+        fp = fingerprint(stage, c, settings, paths, hashes)
+        prev = stages_state.get(stage.name, {})
+        owned_files = {paths.key(f): f for o in stage.owns(c) for f in (files_under(o) if o.is_dir() else [o])}
+        if not force and prev.get("fingerprint") == fp and _intact(prev.get("outputs", {}), owned_files, hashes):
+            result.stages.append(StageRecord(stage.name, UP_TO_DATE, time.perf_counter() - t0, prev.get("note", ""),
+                                             dict(prev.get("failed", {}))))
+            continue
+        progress = stage_progress(stage.name) if stage_progress else None
+        try:
+            out = _run_stage(stage, c, settings, progress)
+        except BenchcalError as err:
+            # a failed stage leaves no result behind for the next stages to take as current
+            fatal.add(stage.name)
+            _prune(stage, c, [])
+            stages_state.pop(stage.name, None)
+            save()
+            result.stages.append(StageRecord(stage.name, FAILED, time.perf_counter() - t0, str(err)))
+            continue
+        if progress:
+            progress("done", 1, 1)
+        _prune(stage, c, out.written)
+        outputs = {paths.key(p): hashes.sha256(p) for p in out.written if Path(p).is_file()}
+        stages_state[stage.name] = {"fingerprint": fp, "outputs": outputs, "failed": out.failed, "note": out.note,
+                                    "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        save()
+        result.stages.append(StageRecord(stage.name, RAN, time.perf_counter() - t0, out.note, dict(out.failed)))
+    _write_run_json(c, result)
+    save()
+
+
+def _write_run_json(c: Campaign, result: CampaignResult) -> None:
+    """What this run did so far (``processed/NAME/run.json``): the report lists its failures."""
+    failed = {f"{r.stage} {tid}": err for r in result.stages for tid, err in r.failed.items()}
+    failed.update({r.stage: r.note for r in result.stages if r.status in (FAILED, BLOCKED)})
+    write_text_atomic(c.processed / "run.json", json.dumps(
+        {"campaign": c.name, "tool_version": __version__, "stages": [asdict(r) for r in result.stages],
+         "failed": failed}, indent=1, sort_keys=True) + "\n")
+
+
+def _task(args: tuple[str, str, str, dict[str, Any], bool, tuple[str, ...] | None]) -> CampaignResult:
+    raw, processed, reports, sdoc, force, only = args
+    settings = RunSettings(**{**sdoc, "requirements": Path(sdoc["requirements"]) if sdoc["requirements"] else None})
+    return run_campaign(Path(raw), Path(processed), Path(reports), settings, force=force, only=only)
+
+
+def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, settings: RunSettings | None = None,
+                  *, force: bool = False, only: tuple[str, ...] | None = None, jobs: int = 1,
+                  dask: str | None = None, stage_progress: StageProgress | None = None,
+                  on_done: Callable[[CampaignResult], None] | None = None) -> list[CampaignResult]:
+    """Run many campaigns: one after the other (``jobs`` 1), over ``jobs`` local processes, or as tasks on
+    the Dask cluster at ``dask`` (an address or a scheduler file).  Results in the order of ``raws``."""
+    settings = settings or RunSettings()
+    if only is not None:
+        unknown = [n for n in only if n not in STAGE_NAMES]
+        if unknown:
+            msg = f"--only: unknown stage {unknown[0]!r}; expected some of {', '.join(STAGE_NAMES)}"
+            raise ConfigError(msg)
+    names = [Path(r).name for r in raws]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        msg = f"campaign {sorted(dup)[0]!r} given twice (campaigns are named by their folder)"
+        raise ConfigError(msg)
+    parallel = dask is not None or (jobs > 1 and len(raws) > 1)
+    if parallel and settings.tune_workers is None:
+        settings = replace(settings, tune_workers=1)
+    args = [(str(Path(r).resolve()), str(Path(processed_root).resolve()), str(Path(reports_root).resolve()),
+             settings_doc(settings), force, only) for r in raws]
+    results: list[CampaignResult] = []
+    if dask is not None:
+        from distributed import Client, as_completed  # noqa: PLC0415 - only when asked for
+
+        kw = {"scheduler_file": dask} if os.path.isfile(dask) else {"address": dask}
+        with Client(**kw) as client:
+            futures = client.map(_task, args, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            done: dict[int, CampaignResult] = {}
+            for fut in as_completed(futures):
+                done[index[fut.key]] = fut.result()
+                if on_done:
+                    on_done(done[index[fut.key]])
+            results = [done[i] for i in range(len(args))]
+    elif parallel:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            futs = [pool.submit(_task, a) for a in args]
+            for f in futs:
+                results.append(f.result())
+                if on_done:
+                    on_done(results[-1])
+    else:
+        for a in args:
+            results.append(run_campaign(Path(a[0]), Path(a[1]), Path(a[2]), settings, force=force, only=only,
+                                        stage_progress=stage_progress))
+            if on_done:
+                on_done(results[-1])
+    return results
