@@ -153,3 +153,11 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:  
     t = rec.time()
     assert rec.signals["pedal"].values[t < 1.9].max() == pytest.approx(0.15)
     assert rec.signals["pedal"].values[t > 2.1].min() == pytest.approx(0.8)
+    # the runner takes a HiL-only campaign to a report with the manoeuvres plotted; nothing to fit is no
+    # failure
+    rc = main(["run", str(out), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
+               "--only", "ingest,frf,fit,report"])
+    assert rc == 0
+    html = (tmp_path / "r" / "hil" / "index.html").read_text()
+    hil = html[html.index('<section id="hil">'):html.index('<section id="provenance">')]
+    assert hil.count("<figure") == 2 and "hil_coast_down" in hil and "hil_tip_in" in hil

@@ -149,6 +149,8 @@ def _steps(c: Campaign, s: RunSettings, progress: Progress | None) -> Outcome:
 def _fit(c: Campaign, s: RunSettings, progress: Progress | None) -> Outcome:
     from pipeline.stages.fit import fit_stage  # noqa: PLC0415
 
+    if not files_under(c.processed / "frf", "*.h5"):
+        return Outcome(note="no FRF (no chirp test): nothing to fit")
     res, toml, _ = fit_stage(c.processed, n_starts=s.fit_starts)
     n_id = int(res.identifiable.sum())
     return Outcome([toml, c.processed / "model" / "fit.h5"], {},

@@ -287,11 +287,11 @@ def _hil(processed: Path, entries: list[dict[str, Any]]) -> Section:
     for tid in ids:
         rec = read_test_record(processed / "tests" / f"{tid}.h5")
         sig = {}
-        for name in ("pedal", "T1", "w1", "w6", "T6", "T_wheel"):
+        for name in ("pedal", "T_engine", "w1", "w6", "v_vehicle", "T_wheel"):
             if name in rec.signals:
                 ch = rec.signals[name]
-                y = ch.values * (60 / (2 * np.pi)) if ch.unit == "rad/s" else ch.values
-                sig[name] = (y, "rpm" if ch.unit == "rad/s" else ch.unit)
+                scale, unit = {"rad/s": (60 / (2 * np.pi), "rpm"), "m/s": (3.6, "km/h")}.get(ch.unit, (1.0, ch.unit))
+                sig[name] = (ch.values * scale, unit)
         s.add(Paragraph(f"{tid}: {rec.entry.get('notes', '')}"))
         s.add(FigureBlock(figures.signals_figure(rec.time(), sig, f"{tid} (gears {rec.entry['g1']}:{rec.entry['g2']})"),
                           f"{tid}: the engine and vehicle models in the loop with the bench (measured signals)."))
