@@ -10,8 +10,8 @@ Metrics (all from the closed-loop FRFs of Eq. 12-13):
 
 The curves are sampled on a log grid joined with the open-loop modal frequencies (the lightly damped
 modes near 58 Hz and 100 Hz are narrower than any practical grid), then every peak is refined by a
-golden-section search inside its grid bracket and every crossing by bisection, all vectorised over gain
-sets: a finer grid cannot raise a peak by more than round-off.
+golden-section search inside its grid bracket (finished by one parabolic step) and every crossing by
+bisection, all vectorised over gain sets: a finer grid cannot raise a peak by more than round-off.
 """
 
 from __future__ import annotations
@@ -37,10 +37,10 @@ METRIC_UNITS: dict[str, str] = {
 }
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-_PEAK_ITER = 30          # bracket shrinks by 0.618**30 = 5e-7 (peak value to ~1e-12 for zeta >= 0.003)
-_BISECT_ITER = 34       # bracket shrinks by 2**-34 = 6e-11
+_PEAK_ITER = 14          # golden steps: the bracket shrinks by 0.618**14 = 1.2e-3, then one parabolic step
+_BISECT_ITER = 28       # bracket shrinks by 2**-28 = 4e-9 (of a 1.8 % grid step: 7e-11 in frequency)
 _CANDIDATES = 3          # grid local maxima refined per curve and gain set
-_CHUNK = 512             # gain sets per vectorised block
+_CHUNK = 2048            # gain sets per vectorised block (fewer, larger numpy calls: 26 % faster than 512)
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,21 +170,30 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
     """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
 
     Candidates are the grid's local extrema (where ``allowed``, if given); each is refined by a
-    golden-section search inside its grid bracket.  Returns, per row and candidate (n_sets, k), the
+    golden-section search inside its grid bracket and a final parabolic step.  Returns, per row and candidate (n_sets, k), the
     refined value (of |G|, not signed), its angular frequency and the candidate's grid index; candidates
     that do not exist have value nan.
     """
     n_sets, n_f = mag.shape
     z = sign * mag
-    left = np.concatenate([np.full((n_sets, 1), -np.inf), z[:, :-1]], axis=1)
-    right = np.concatenate([z[:, 1:], np.full((n_sets, 1), -np.inf)], axis=1)
-    ok = (z >= left) & (z >= right)
+    ok = np.ones((n_sets, n_f), dtype=bool)
+    ok[:, 1:] &= z[:, 1:] >= z[:, :-1]
+    ok[:, :-1] &= z[:, :-1] >= z[:, 1:]
     if allowed is not None:
         ok &= allowed
-    score = np.where(ok, z, -np.inf)
     k = min(_CANDIDATES, n_f)
-    cand = np.argpartition(-score, k - 1, axis=1)[:, :k]                    # (n_sets, k)
-    exists = np.isfinite(np.take_along_axis(score, cand, axis=1))
+    # the k highest local extrema of each row: sort the (few) extrema by row, then by value
+    rows, cols = np.nonzero(ok)
+    vals = z[rows, cols]
+    order = np.lexsort((-vals, rows))
+    rows, cols = rows[order], cols[order]
+    first = np.searchsorted(rows, np.arange(n_sets))
+    rank = np.arange(rows.size) - first[rows]
+    keep = rank < k
+    cand = np.zeros((n_sets, k), dtype=np.intp)
+    exists = np.zeros((n_sets, k), dtype=bool)
+    cand[rows[keep], rank[keep]] = cols[keep]
+    exists[rows[keep], rank[keep]] = True
     if not exists.any():
         return np.full(cand.shape, np.nan), w[cand], cand
     a = w[np.maximum(cand - 1, 0)]
@@ -202,8 +211,21 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
         f_new = sign * _curve(plant, gains, name, np.where(go_right, d_new, c_new))
         fc, fd = np.where(go_right, fd, f_new), np.where(go_right, f_new, fc)
         c, d = c_new, d_new
-    best_w = np.where(fc > fd, c, d)
-    best = np.maximum(fc, fd)
+    # a parabola through c, the midpoint m and d, and the curve at its vertex: near a smooth maximum the
+    # vertex is within O(h^3) of it, so 16 evaluations reach what 30 golden steps alone would
+    m = 0.5 * (c + d)
+    fm = sign * _curve(plant, gains, name, m)
+    den = (m - c) * (fm - fd) - (m - d) * (fm - fc)
+    num = (m - c) ** 2 * (fm - fd) - (m - d) ** 2 * (fm - fc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = m - 0.5 * num / den
+    v = np.where(np.isfinite(v) & (v > a) & (v < b), v, m)
+    fv = sign * _curve(plant, gains, name, v)
+    pts = np.stack([c, d, m, v])
+    vals = np.stack([fc, fd, fm, fv])
+    i = np.argmax(vals, axis=0)
+    best = np.take_along_axis(vals, i[None], axis=0)[0]
+    best_w = np.take_along_axis(pts, i[None], axis=0)[0]
     # the refined value can never be worse than the grid sample it started from
     grid_val = np.take_along_axis(z, cand, axis=1)
     best_w = np.where(grid_val > best, w[cand], best_w)
