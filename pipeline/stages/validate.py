@@ -22,6 +22,7 @@ from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.config import load_params, load_requirements
 from pipeline.io.results import write_arrays_h5
 from pipeline.io.store import read_test_record
+from pipeline.io.tables import to_json
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.requirements import Requirements, requirement_metrics
@@ -216,6 +217,9 @@ def _requirements_part(v: Validation, params: BenchParameters, req: Requirements
 
 
 def _step_part(v: Validation, rec: TestRecord, sim: TestSimulation, m: int) -> None:
+    if "w6" not in rec.signals:
+        msg = f"test {rec.test_id!r}: a step test needs the signal 'w6'"
+        raise ConfigError(msg)
     measured = step_metrics(rec)
     sim_rec = TestRecord(test_id=rec.test_id, kind=rec.kind, entry=rec.entry, fs=rec.fs, t0=rec.t0,
                          signals={"w6": Channel("w6", rec.t0, rec.fs, sim.omega[::m, 5], "rad/s", "model")},
@@ -290,15 +294,8 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
     _requirements_part(v, params, req, groups)
     out = write_arrays_h5(processed / "validation.h5", v.arrays,
                           {"benchcal_file": "validation", "tool_version": __version__,
-                           "summary_json": json.dumps(v.summary(), default=_jsonable)})
+                           "summary_json": to_json(v.summary())})     # NaN and infinities as null
     return v, out
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.generic):
-        return x.item()
-    msg = f"not JSON serialisable: {type(x).__name__}"
-    raise TypeError(msg)
 
 
 def read_validation(processed: Path) -> dict[str, Any]:
