@@ -247,6 +247,9 @@ def fit(
     starts: Annotated[int, typer.Option(help="Random starts of the global stage.")] = 12,
     seed: Annotated[int, typer.Option(help="Seed of the global stage.")] = 0,
     bootstrap: Annotated[int, typer.Option(help="Bootstrap resamples over the FRFs (0: none).")] = 0,
+    correct_estimator: Annotated[bool, typer.Option("--correct-estimator/--no-correct-estimator",
+                                                    help="Refit with each model seen through the Welch "
+                                                    "estimator as well (simulated FRFs against measured).")] = True,
 ) -> None:
     """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs -> model/identified.toml."""
     from pipeline.model.params import DAMPING_KEYS  # noqa: PLC0415
@@ -255,7 +258,7 @@ def fit(
     names = tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS
     ids = [x.strip() for x in tests.split(",")] if tests else None
     res, path, boot = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed,
-                                n_bootstrap=bootstrap)
+                                n_bootstrap=bootstrap, correct_estimator=correct_estimator)
     rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
              "identifiable": bool(ok), "sensitivity": float(sv)}
             for n, v, lo, hi, ok, sv in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
@@ -315,11 +318,12 @@ def validate(
     if v.frf:
         typer.echo("FRFs, measured against the model inside the validity band:")
         typer.echo(to_table(v.frf, ["test_id", "name", "band_low_hz", "band_high_hz", "mag_db_worst", "mag_db_rms",
-                                    "phase_deg_worst", "phase_deg_rms"], digits=4), nl=False)
+                                    "phase_deg_worst", "phase_deg_rms", "mag_db_rms_est", "phase_deg_rms_est"],
+                            digits=4), nl=False)
     if v.requirements:
         typer.echo("requirements (measured where the band holds them, else the model):")
-        typer.echo(to_table(v.requirements, ["gears", "metric", "kind", "limit", "model", "measured", "source",
-                                             "passed"], digits=4), nl=False)
+        typer.echo(to_table(v.requirements, ["gears", "metric", "kind", "limit", "model", "model_as_estimated",
+                                             "measured", "source", "passed"], digits=4), nl=False)
     if v.steps:
         typer.echo("steps, measured against simulated:")
         typer.echo(to_table(v.steps, ["test_id", "response", "metric", "measured", "simulated", "difference"],

@@ -79,3 +79,47 @@ def test_bootstrap_over_frfs_brackets_the_fit() -> None:
     np.testing.assert_allclose(boot, np.tile(res.values, (4, 1)), rtol=1e-3)   # exact data: no spread
     with pytest.raises(ParameterError, match="bootstrap"):
         bootstrap(data, res, 0)
+
+
+def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None:  # noqa: ANN001
+    """Welch on a swept chirp is biased at the sharp modes even without noise; the model seen through the
+    same estimator matches the measured FRFs better, and the fit that uses it lands closer to the truth."""
+    import json  # noqa: PLC0415
+    import shutil  # noqa: PLC0415
+
+    from pipeline.io.config import load_params  # noqa: PLC0415
+    from pipeline.io.results import read_arrays_h5  # noqa: PLC0415
+    from pipeline.io.store import read_test_record  # noqa: PLC0415
+    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
+    from pipeline.stages.frf import campaign_params, estimator_bias, logger_chain_settings, read_frf  # noqa: PLC0415
+
+    truth = campaign_params(analysed)
+    hold, _ = logger_chain_settings(analysed)
+    rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
+    path = analysed / "frf" / "ol_chirp.h5"
+    bias = estimator_bias(rec, truth, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold)
+    for name, x in read_frf(path).items():
+        f, b = bias[name]
+        assert np.array_equal(f, x["freq"])
+        mode = (f > 50) & (f < 70)
+        assert np.abs(b[mode] - 1).max() > 0.05, name          # the estimator's own bias at the 58 Hz mode
+        # RMS |log(measured/model)| over the valid bins and over those at the mode, without and with the
+        # estimator: much better where the estimator's bias dominates (w1 overall, w6 at the mode), no
+        # worse where the 9600-ppr encoder's noise does (w3)
+        for band, gain in ((x["valid"], {"w1_T6": 0.7, "w3_T6": 1.0, "w6_T6": 1.0}[name]),
+                           (x["valid"] & mode, {"w1_T6": 1.0, "w3_T6": 1.0, "w6_T6": 0.7}[name])):
+            if band.any():
+                plain = np.sqrt(np.mean(np.abs(np.log(x["H"][band] / x["model"][band])) ** 2))
+                seen = np.sqrt(np.mean(np.abs(np.log(x["H"][band] / (x["model"][band] * b[band]))) ** 2))
+                assert seen < gain * plain, (name, seen, plain)
+    work = tmp_path / "c"
+    shutil.copytree(analysed, work)
+    fit_stage(work, n_starts=4, correct_estimator=False)
+    plain = load_params(work / "model" / "identified.toml")
+    corrected = load_params(analysed / "model" / "identified.toml")
+    well = ("c1", "c2", "c_DMF", "c_GB2")
+    for k in well:
+        assert getattr(corrected, k) == pytest.approx(getattr(truth, k), rel=0.05), k
+    err = {p: sum(abs(np.log(getattr(q, k) / getattr(truth, k))) for k in (*well, "c5")) for p, q in
+           (("plain", plain), ("corrected", corrected))}
+    assert err["corrected"] < 0.6 * err["plain"]

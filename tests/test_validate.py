@@ -120,7 +120,12 @@ def test_validate_campaign(analysed: Path, tmp_path: Path, capsys: pytest.Captur
     assert rows["G4_RST_peak"]["source"] == "model"
     for k in ("G6_RST_peak", "G6_RST_bandwidth_hz", "G6_DR_peak", "G6_DR_band_width_hz"):
         assert rows[k]["source"] == "measured"
-        assert rows[k]["measured"] == pytest.approx(rows[k]["model"], rel=0.1), k
+        assert rows[k]["measured"] == pytest.approx(rows[k]["model"], rel=0.15), k
+        # read off the model as the Welch estimator sees it, the metric matches the measured one closely:
+        # the rest of the difference to the exact model is the estimator's bias
+        assert rows[k]["measured"] == pytest.approx(rows[k]["model_as_estimated"], rel=0.03), k
+    frf = {r["name"]: r for r in doc["frf"]}
+    assert frf["G6_RST"]["mag_db_rms_est"] < frf["G6_RST"]["mag_db_rms"]
     assert rc == (0 if doc["passed"] else 1)
     # the time domain: measured steps against their simulation
     steps = {(r["test_id"], r["metric"]): r for r in doc["steps"]}

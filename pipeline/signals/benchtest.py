@@ -15,6 +15,8 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import StateSpace, closed_loop, mck, open_loop, pid_torque
+from pipeline.signals.conditioning import TestRecord
+from pipeline.signals.excitation import excitation_from_entry
 from pipeline.signals.simulate import Regime, simulate, simulate_deadband
 
 
@@ -205,3 +207,32 @@ def simulate_test(
     return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
                           omega_ref=np.array(w_ref) if closed else None, T_GB2=T_GB2, T_SA2=T_SA2,
                           contact=contact)
+
+
+def _entry_input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:
+    """The commanded input ``signal`` at ``t``: the manifest's excitation, else the measured signal."""
+    entry = next((e for e in rec.entry.get("excitation", []) if e.get("signal") == signal), None)
+    if entry is not None:
+        return excitation_from_entry(entry, where=f"test {rec.test_id!r}: excitation of {signal!r}")(t)
+    if signal not in rec.signals:
+        msg = f"test {rec.test_id!r}: no excitation of {signal!r} in the manifest and no {signal!r} signal"
+        raise ParameterError(msg)
+    return np.interp(t, rec.time(), rec.signals[signal].values)
+
+
+def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | None) -> tuple[TestSimulation, int]:
+    """The model's version of an ingested test: its inputs (the manifest's excitations, else the measured
+    signals), gears and gains, simulated from the steady state with the inputs held at ``hold_hz`` (rounded
+    to a whole multiple m of the record's rate; the record's rate without one).
+
+    Returns the simulation and m: ``sim.omega[::m]`` lies on the record's time base.
+    """
+    m = max(1, round(hold_hz / rec.fs)) if hold_hz else 1
+    t = rec.t0 + np.arange(rec.n * m) / (rec.fs * m)
+    gears = GearPair(rec.entry["g1"], rec.entry["g2"])
+    T1 = _entry_input(rec, "T1", t)
+    g = rec.entry.get("gains")
+    if not isinstance(g, dict):
+        return simulate_test(params, gears, t, T1, T6=_entry_input(rec, "T6", t)), m
+    gains = Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
+    return simulate_test(params, gears, t, T1, omega_ref=_entry_input(rec, "w_ref", t), gains=gains), m

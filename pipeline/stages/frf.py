@@ -22,6 +22,7 @@ from pipeline.io.store import read_test_record
 from pipeline.model.frf import closed_loop_frf, open_loop_frf, speed_frf, zoh_factor
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.statespace import closed_loop, open_loop
+from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.spectral import ESTIMATORS, WelchSettings, default_nperseg, validity_band, welch_frf
 from pipeline.stages.common import StageResult, find_excitation
@@ -181,6 +182,38 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
                      outputs=outs_all, freq=est.freq, H=H, coherence=coh, valid=np.array(valid),
                      band=np.array(bands, dtype=float), model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=nper,
                      n_segments=est.n_segments, settings=s)
+
+
+#: Degree of freedom (0-based) of each speed signal a simulation gives.
+_SPEED_DOF = {f"w{i}": i - 1 for i in range(1, 7)}
+
+
+def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str, Any],
+                   input_hold_hz: float | None, simulated: tuple[TestSimulation, int] | None = None
+                   ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """What the FRF estimator itself does to the model: the test simulated with ``params`` (same inputs,
+    gears and gains), estimated with the same Welch settings and estimator as the measurement
+    (``settings``, the FRF file's ``settings_json``), over the model FRF seen through the input hold.
+
+    For a lightly damped mode swept by a chirp the Welch estimate is biased even without noise (the
+    windows cut the ringing that outlasts the excitation): this factor is that bias, by FRF name, as
+    ``(freq, factor)`` on the estimate's bins.  Multiplying the model by it compares like with like.
+    ``simulated`` is the test's :func:`~pipeline.signals.benchtest.simulate_record` when already at hand.
+    """
+    inp, outs, names = KIND_FRFS[rec.kind]
+    pairs = [(o, n) for o, n in zip(outs, names, strict=True)]
+    pairs += [(p[1], f"{p[1]}_{p[0]}") for p in rec.entry.get("frf_pairs", []) if p[1] in _SPEED_DOF]
+    sim, m = simulated or simulate_record(rec, params, input_hold_hz)
+    u = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp][::m]
+    w = settings.get("welch", {})
+    ws = WelchSettings(nperseg=w.get("nperseg"), noverlap=w.get("noverlap"), window=w.get("window", "hann"),
+                       detrend=w.get("detrend", "constant"), average=w.get("average", "mean"))
+    est = welch_frf(u, [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs], rec.fs, ws)
+    Hs = est.frf(settings.get("estimator", "H1"))
+    model = model_frf(params, rec.entry, rec.kind, inp, tuple(o for o, _ in pairs), est.freq)
+    model = model * zoh_factor(est.freq, rec.fs * m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return {n: (est.freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}
 
 
 def write_frf(path: Path, r: FrfResult, source_sha256: str) -> Path:

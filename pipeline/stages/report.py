@@ -253,8 +253,13 @@ def _validation(val: dict[str, Any] | None) -> Section:
     s.add(Table(["test_id", "name", "band_low_hz", "band_high_hz", "bins", "mag_db_worst", "f_mag_worst_hz",
                  "mag_db_rms", "phase_deg_worst", "f_phase_worst_hz", "phase_deg_rms"], val["frf"],
                 caption="FRF error inside the validity band (measured/model)"))
-    s.add(Table(["gears", "metric", "kind", "limit", "measured", "model", "source", "note", "passed"],
-                val["requirements"], caption="Table 2 on the measured FRFs, beside the model"))
+    s.add(Table(["test_id", "name", "mag_db_worst_est", "f_mag_worst_hz_est", "mag_db_rms_est", "phase_deg_worst_est",
+                 "f_phase_worst_hz_est", "phase_deg_rms_est"], val["frf"],
+                caption="FRF error against the model seen through the same Welch estimator (what the model, "
+                        "not the estimator, leaves)"))
+    s.add(Table(["gears", "metric", "kind", "limit", "measured", "model_as_estimated", "model", "source", "note",
+                 "passed"], val["requirements"], caption="Table 2 on the measured FRFs, beside the model (as the "
+                                                         "estimator sees it, and exact)"))
     s.add(Table(["test_id", "response", "metric", "measured", "simulated", "difference"], val["steps"],
                 caption="Step tests: measured against simulated (times in s, from the step)"))
     s.add(Table(["test_id", "rms_error_rad_s", "rms_error_pct_of_step"], val["step_errors"],

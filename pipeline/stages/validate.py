@@ -20,17 +20,24 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.config import load_params, load_requirements
-from pipeline.io.results import write_arrays_h5
+from pipeline.io.results import read_arrays_h5, write_arrays_h5
 from pipeline.io.store import read_test_record
 from pipeline.io.tables import to_json
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.requirements import Requirements, requirement_metrics
-from pipeline.signals.benchtest import TestSimulation, simulate_test
+from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.conditioning import Channel, TestRecord
 from pipeline.signals.excitation import LogChirp, excitation_from_entry
 from pipeline.stages.common import find_excitation
-from pipeline.stages.frf import KIND_FRFS, logger_chain_settings, measurement_chain, model_frf, read_frf
+from pipeline.stages.frf import (
+    KIND_FRFS,
+    estimator_bias,
+    logger_chain_settings,
+    measurement_chain,
+    model_frf,
+    read_frf,
+)
 from pipeline.stages.steps import STEP_KINDS, step_metrics
 from pipeline.validate.core import (
     IMPACT_RATIO,
@@ -76,30 +83,6 @@ class Validation:
 def _gains(entry: dict[str, Any]) -> Gains | None:
     g = entry.get("gains")
     return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g}) if isinstance(g, dict) else None
-
-
-def _input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:
-    """The commanded input ``signal`` at ``t``: the manifest's excitation, else the measured signal."""
-    entry = next((e for e in rec.entry.get("excitation", []) if e.get("signal") == signal), None)
-    if entry is not None:
-        return excitation_from_entry(entry, where=f"test {rec.test_id!r}: excitation of {signal!r}")(t)
-    if signal not in rec.signals:
-        msg = f"test {rec.test_id!r}: no excitation of {signal!r} in the manifest and no {signal!r} signal"
-        raise ConfigError(msg)
-    return np.interp(t, rec.time(), rec.signals[signal].values)
-
-
-def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | None) -> tuple[TestSimulation, int]:
-    """The model's version of a test: its inputs, gears and gains, simulated at the input hold rate (a whole
-    multiple of the record's rate) from the steady state.  Returns the simulation and the decimation factor."""
-    m = max(1, round(hold_hz / rec.fs)) if hold_hz else 1
-    t = rec.t0 + np.arange(rec.n * m) / (rec.fs * m)
-    gears = GearPair(rec.entry["g1"], rec.entry["g2"])
-    T1 = _input(rec, "T1", t)
-    gains = _gains(rec.entry)
-    if gains is None:
-        return simulate_test(params, gears, t, T1, T6=_input(rec, "T6", t)), m
-    return simulate_test(params, gears, t, T1, omega_ref=_input(rec, "w_ref", t), gains=gains), m
 
 
 def _finding(test_id: str, check: str, severity: str, message: str, **where: float | None) -> dict[str, Any]:
@@ -152,8 +135,11 @@ def linearity_findings(rec: TestRecord, sim: TestSimulation, m: int) -> list[dic
 
 
 def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchParameters,
-              hold: float | None, bw: dict[str, float], groups: dict[tuple, dict[str, Any]]) -> None:
-    frfs = read_frf(processed / "frf" / f"{rec.test_id}.h5")
+              hold: float | None, bw: dict[str, float], groups: dict[tuple, dict[str, Any]],
+              simulated: tuple[TestSimulation, int]) -> None:
+    path = processed / "frf" / f"{rec.test_id}.h5"
+    frfs = read_frf(path)
+    bias = estimator_bias(rec, params, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold, simulated)
     ex = next((e for e in rec.entry.get("excitation", []) if e.get("type") == "log_chirp"), None)
     gains = _gains(rec.entry)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
@@ -168,10 +154,15 @@ def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchPara
         chain = measurement_chain(f, hold, bw, x["input"], x["output"])
         model = model_frf(params, rec.entry, rec.kind, x["input"], (x["output"],), f)[0] * chain
         err = frf_error(f, x["H"][sel], model)
+        # the model as the estimator sees it: what is left is the model's error, not the estimator's
+        model_est = model * bias[name][1][sel] if name in bias else model
+        err_est = frf_error(f, x["H"][sel], model_est)
         v.frf.append({"test_id": rec.test_id, "name": name, "kind": rec.kind, "gears": str(gears),
-                      "band_low_hz": lo, "band_high_hz": hi, **err.summary()})
+                      "band_low_hz": lo, "band_high_hz": hi, **err.summary(),
+                      **{f"{k}_est": val for k, val in err_est.summary().items() if k != "bins"}})
         key = f"frf/{rec.test_id}/{name}"
         v.arrays.update({f"{key}/freq": f, f"{key}/measured": x["H"][sel], f"{key}/model": model,
+                         f"{key}/model_estimated": model_est,
                          f"{key}/mag_error_db": err.mag_db, f"{key}/phase_error_deg": err.phase_deg})
         if abs(err.mag_db_worst) > MISMATCH_DB or abs(err.phase_deg_worst) > MISMATCH_DEG:
             v.findings.append(_finding(rec.test_id, "model_mismatch", "warning",
@@ -192,8 +183,9 @@ def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchPara
         if name in ("G6_RST", "G6_DR") and gains is not None:
             g = groups.setdefault((str(gears), gains), {"tests": [], "measured": {}})
             g["tests"].append(rec.test_id)
+            as_estimated = measured_metrics(name, f, model_est / chain)
             for metric, mm in measured_metrics(name, f, x["H"][sel] / chain).items():
-                g["measured"][metric] = (mm, rec.test_id)
+                g["measured"][metric] = (mm, rec.test_id, as_estimated[metric].value)
 
 
 def _requirements_part(v: Validation, params: BenchParameters, req: Requirements,
@@ -203,7 +195,7 @@ def _requirements_part(v: Validation, params: BenchParameters, req: Requirements
                                     np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
         for metric, kind, limit in req.limits():
             mv = float(model[metric][0])
-            meas, test_id = g["measured"].get(metric, (None, None))
+            meas, test_id, as_est = g["measured"].get(metric, (None, None, None))
             value = meas.value if meas is not None and meas.value is not None else None
             note = meas.note if meas is not None else ("theta4' is not measured" if metric.startswith("G4") else
                                                        "no test measures it")
@@ -211,7 +203,8 @@ def _requirements_part(v: Validation, params: BenchParameters, req: Requirements
             ok = used <= limit if kind == "max" else used >= limit
             v.requirements.append({"gears": gears, "gains": {"kp": gains.kp, "ki": gains.ki, "kd": gains.kd,
                                                              "tf": gains.tf},
-                                   "metric": metric, "kind": kind, "limit": limit, "model": mv, "measured": value,
+                                   "metric": metric, "kind": kind, "limit": limit, "model": mv,
+                                   "model_as_estimated": as_est, "measured": value,
                                    "test_id": test_id, "note": note, "source": "measured" if value is not None
                                    else "model", "passed": bool(ok)})
 
@@ -285,7 +278,7 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
                 raise ConfigError(msg)
             sim, m = simulate_record(rec, params, hold)
             if rec.kind in KIND_FRFS:
-                _frf_part(v, processed, rec, params, hold, bw, groups)
+                _frf_part(v, processed, rec, params, hold, bw, groups, (sim, m))
             else:
                 _step_part(v, rec, sim, m)
             v.findings.extend(linearity_findings(rec, sim, m))
