@@ -226,12 +226,14 @@ def frf(
     coherence: Annotated[float, typer.Option(help="Coherence threshold of the validity band.")] = 0.9,
     nperseg: Annotated[int | None, typer.Option(help="Welch segment length [samples]; default from the chirp.")] = None,
     window: Annotated[str, typer.Option(help="Welch window (scipy name).")] = "hann",
+    overlap: Annotated[float, typer.Option(help="Segment overlap, a fraction (0.75: the squared Hann window "
+                                           "adds up to a constant).")] = 0.75,
 ) -> None:
     """Welch FRFs with coherence and validity band of every chirp test, the model FRF beside (processed/NAME/frf)."""
     from pipeline.signals.spectral import WelchSettings  # noqa: PLC0415
     from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
 
-    settings = FrfSettings(estimator=estimator, coherence_threshold=coherence,
+    settings = FrfSettings(estimator=estimator, coherence_threshold=coherence, overlap=overlap,
                            welch=WelchSettings(nperseg=nperseg, window=window))
     bar, report = _progress_bar("frf")
     with bar:

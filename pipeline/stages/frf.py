@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,8 +43,16 @@ class FrfSettings:
     estimator: str = "H1"
     coherence_threshold: float = 0.9
     welch: WelchSettings = field(default_factory=WelchSettings)
+    #: Segment overlap (fraction) when ``welch.noverlap`` is not given.  75 %: the squared Hann window then
+    #: adds up to a constant, so every instant of a chirp weighs the same in Puu and Puy, and the ringing
+    #: of a lightly damped mode is not weighted differently from the excitation that caused it (at 50 %
+    #: the estimate of the synthetic chirp is 16 % off at the 58 Hz mode without any noise, at 75 % 8 %).
+    overlap: float = 0.75
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.overlap < 1.0:
+            msg = f"overlap: expected 0 <= overlap < 1, got {self.overlap}"
+            raise ConfigError(msg)
         if self.estimator not in ESTIMATORS:
             msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}"
             raise ConfigError(msg)
@@ -161,8 +169,9 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
             raise FormatError(msg)
     f_lo, f_hi = _excitation_band(rec.entry, inp)
     nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
-    est = welch_frf(rec.signals[inp].values, [rec.signals[o].values for _, o, _ in pairs], rec.fs, settings.welch,
-                    nperseg=nper)
+    noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
+    ws = replace(settings.welch, nperseg=nper, noverlap=noverlap)
+    est = welch_frf(rec.signals[inp].values, [rec.signals[o].values for _, o, _ in pairs], rec.fs, ws)
     H = est.frf(settings.estimator)
     coh = est.coherence()
     valid, bands = [], []
@@ -175,8 +184,7 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
     model = model * np.array([measurement_chain(est.freq, input_hold_hz, bandwidths, inp, o) for o in outs_all])
     bw = bandwidths or {}
     s = {"estimator": settings.estimator, "coherence_threshold": settings.coherence_threshold,
-         "welch": asdict(settings.welch) | {"nperseg": nper,
-                                            "noverlap": settings.welch.noverlap or nper // 2},
+         "welch": asdict(ws),
          "input_hold_hz": input_hold_hz, "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs_all) if k in bw}}
     return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for *_, n in pairs),
                      outputs=outs_all, freq=est.freq, H=H, coherence=coh, valid=np.array(valid),
