@@ -222,7 +222,10 @@ def ingest(
 @app.command()
 def frf(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
-    estimator: Annotated[str, typer.Option(help="H1, H2 or Hv.")] = "H1",
+    estimator: Annotated[str, typer.Option(help="H1, H2 or Hv (Welch), or lpm (local polynomial method on the "
+                                           "full record, with a standard error per bin).")] = "H1",
+    max_rel_error: Annotated[float, typer.Option("--max-rel-error", help="lpm: largest relative standard "
+                                                 "error of a valid bin.")] = 0.02,
     coherence: Annotated[float, typer.Option(help="Coherence threshold of the validity band.")] = 0.9,
     nperseg: Annotated[int | None, typer.Option(help="Welch segment length [samples]; default from the chirp.")] = None,
     window: Annotated[str, typer.Option(help="Welch window (scipy name).")] = "hann",
@@ -234,6 +237,7 @@ def frf(
     from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
 
     settings = FrfSettings(estimator=estimator, coherence_threshold=coherence, overlap=overlap,
+                           max_rel_error=max_rel_error,
                            welch=WelchSettings(nperseg=nperseg, window=window))
     bar, report = _progress_bar("frf")
     with bar:

@@ -78,3 +78,39 @@ def test_steps_stage(processed: Path, capsys: pytest.CaptureFixture[str]) -> Non
     d = doc["tests"]["step_disturbance"]["disturbance"]
     assert d["peak_deviation"] > 0 and d["t_step_s"] == 3.0
     assert "rst_step: w6 rise" in capsys.readouterr().out
+
+
+def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, tmp_path: Path) -> None:
+    """--estimator lpm: within 5 % and 5 deg of the model on every valid bin, a standard error stored per
+    bin, the w6_T6 band over 1-100 Hz; and the fit runs on these estimates."""
+    import shutil  # noqa: PLC0415
+
+    from pipeline.io.config import load_params  # noqa: PLC0415
+    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
+    from pipeline.stages.frf import campaign_params  # noqa: PLC0415
+
+    work = tmp_path / "c"
+    shutil.copytree(analysed, work)
+    assert main(["frf", str(work), "--estimator", "lpm"]) == 0
+    bands = {}
+    for path in sorted((work / "frf").glob("*.h5")):
+        with h5py.File(path) as f:
+            s = json.loads(f.attrs["settings_json"])
+            assert s["estimator"] == "lpm" and s["lpm"]["dof"] == 19
+            assert s["coherence_threshold"] == pytest.approx(1 / (1 + 2 * 0.02**2))
+        for name, x in read_frf(path).items():
+            sel = x["valid"]
+            r = x["H"][sel] / x["model"][sel]
+            assert np.max(np.abs(np.abs(r) - 1)) < 0.05, name
+            assert np.max(np.abs(np.degrees(np.angle(r)))) < 5.0, name
+            assert np.all(x["sigma"][sel] <= 0.02 * np.abs(x["H"][sel]) * (1 + 1e-9))
+            bands[name] = x["band"]
+    assert bands["w6_T6"][0] <= 1.0 and bands["w6_T6"][1] >= 100.0
+    assert bands["w3_T6"][1] > 50.0            # the 9600-ppr encoder's noise ends it below 100 Hz
+    fit_stage(work, n_starts=4)
+    got, truth = load_params(work / "model" / "identified.toml"), campaign_params(work)
+    for k in ("c1", "c2", "c_DMF"):
+        assert getattr(got, k) == pytest.approx(getattr(truth, k), rel=0.12), k
+    # inside these narrower bands c5 (MT differential to ground) and c_GB2 (MT mesh) act alike: their sum
+    # is found, the split is not (the Welch bands, to 100-200 Hz, separate them)
+    assert got.c5 + got.c_GB2 == pytest.approx(truth.c5 + truth.c_GB2, rel=0.12)

@@ -101,3 +101,52 @@ def test_disturbance_metrics() -> None:
     assert d.peak_time == pytest.approx(0.2, abs=2e-3)
     assert 0.2 < d.recovery_time < 3.0
     assert abs(y[t >= d.recovery_time] - 30).max() <= 0.1
+
+
+def _resonator(fs: float, f_n: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """A discrete (bilinear) second-order resonance: (b, a) for scipy.signal.lfilter."""
+    w = 2 * np.pi * f_n
+    return scipy.signal.bilinear([w * w], [1.0, 2 * zeta * w, w * w], fs)
+
+
+def test_lpm_is_exact_on_a_swept_sine_where_welch_is_biased() -> None:
+    """A lightly damped mode swept by a log chirp that ends while the mode still rings: the local
+    polynomial method takes out the transient; Welch (50 %) is biased at the mode without any noise."""
+    from pipeline.signals.excitation import LogChirp  # noqa: PLC0415
+    from pipeline.signals.spectral import lpm_frf  # noqa: PLC0415
+
+    fs, T = 1000.0, 40.0
+    t = np.arange(int(fs * T)) / fs
+    u = LogChirp(1.0, 100.0, T)(t)
+    b, a = _resonator(fs, 30.0, 0.02)       # half-power band 1.2 Hz: wider than the 25-bin window (0.6 Hz)
+    y = scipy.signal.lfilter(b, a, u)
+    est = lpm_frf(u, [y], fs, 2.0, 90.0)
+    _, H = scipy.signal.freqz(b, a, worN=est.freq, fs=fs)
+    assert np.max(np.abs(est.H[0] / H - 1)) < 0.01
+    w = welch_frf(u, [y], fs, nperseg=8192)
+    sel = (w.freq > 2) & (w.freq < 90)
+    _, Hw = scipy.signal.freqz(b, a, worN=w.freq[sel], fs=fs)
+    assert np.max(np.abs(w.frf("H1")[0][sel] / Hw - 1)) > 0.05
+
+
+def test_lpm_standard_error_is_calibrated() -> None:
+    """With white output noise, about 95 % of the bins lie within 2 standard errors of the truth (|e|² of
+    a circular complex error is exponential: P(|e| <= 2 sigma) = 1 - exp(-4) = 98 %)."""
+    from pipeline.signals.spectral import lpm_frf  # noqa: PLC0415
+
+    rng = np.random.default_rng(3)
+    fs, n = 1000.0, 60_000
+    u = rng.normal(size=n)
+    b, a = _resonator(fs, 40.0, 0.05)
+    y = scipy.signal.lfilter(b, a, u) + 0.05 * rng.normal(size=n)
+    est = lpm_frf(u, [y], fs, 5.0, 200.0)
+    _, H = scipy.signal.freqz(b, a, worN=est.freq, fs=fs)
+    z = np.abs(est.H[0] - H) / est.sigma[0]
+    inside = np.mean(z <= 2.0)
+    assert 0.95 < inside < 0.995, inside
+    g = est.equivalent_coherence()[0]
+    assert np.allclose(np.sqrt(g / (1 - g)), np.abs(est.H[0]) / (np.sqrt(2) * est.sigma[0]))
+    with pytest.raises(ParameterError, match="no degree of freedom"):
+        lpm_frf(u, [y], fs, 5.0, 200.0, half_width=2, order=2)
+    with pytest.raises(ParameterError, match="holds no bin"):
+        lpm_frf(u[:100], [y[:100]], fs, 5.0, 6.0)

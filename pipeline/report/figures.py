@@ -120,7 +120,8 @@ def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
 
 
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
-                band: tuple[float, float], threshold: float, title: str, unit: str) -> Figure:
+                band: tuple[float, float], threshold: float, title: str, unit: str,
+                coherence_label: str = "coherence [-]") -> Figure:
     """Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the
     validity band shaded and the bins outside it drawn faint."""
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True,
@@ -152,8 +153,8 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
         a1.set_ylim(seen.min() - 10.0, seen.max() + 10.0)
     a3.set_xlim(f[0], f_hi)
     a3.semilogx(f, c, color="C1", lw=1.0)
-    a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:g}")
-    a3.set(xlabel="frequency [Hz]", ylabel="coherence [-]", ylim=(0, 1.05))
+    a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:.4g}")
+    a3.set(xlabel="frequency [Hz]", ylabel=coherence_label, ylim=(0, 1.05))
     a3.legend(fontsize=8, loc="lower left")
     return fig
 

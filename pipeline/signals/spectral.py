@@ -158,3 +158,79 @@ def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: flo
     stops = np.concatenate([breaks, [idx.size - 1]])
     k = int(np.argmax(np.log(f[stops] / f[starts]) + 1e-12 * (stops - starts)))
     return mask, float(f[starts[k]]), float(f[stops[k]])
+
+
+@dataclass(frozen=True, eq=False)
+class LpmEstimate:
+    """FRFs by the local polynomial method, with the standard error of each bin.
+
+    ``H`` and ``sigma`` are (n_out, n_f); ``sigma`` is the standard deviation of the complex estimate
+    (circular: the magnitude and the phase each have about ``sigma/sqrt 2``); ``dof`` is the noise
+    estimate's degrees of freedom per bin.
+    """
+
+    freq: np.ndarray
+    H: np.ndarray
+    sigma: np.ndarray
+    Puu: np.ndarray
+    Pyy: np.ndarray
+    half_width: int
+    order: int
+    dof: int
+
+    def equivalent_coherence(self) -> np.ndarray:
+        """1/(1 + 2 (sigma/|H|)^2): the coherence a one-average estimate with this random error would have,
+        so that coherence thresholds and the fit's weights sqrt(g/(1-g)) = |H|/(sqrt 2 sigma) carry over."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = self.sigma / np.abs(self.H)
+        return 1.0 / (1.0 + 2.0 * rel * rel)
+
+
+def lpm_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, f_lo: float, f_hi: float, *, half_width: int = 12,
+            order: int = 2) -> LpmEstimate:
+    """FRFs of ``ys`` to ``u`` by the local polynomial method (Pintelon and Schoukens) on the full record.
+
+    At each DFT bin k of the band ``[f_lo, f_hi]`` [Hz], the 2n+1 bins k-n..k+n (n = ``half_width``) are
+    fitted by least squares with ``Y(k+r) = H(k+r) U(k+r) + T(k+r)``, where H and the transient T (the
+    leakage of whatever starts or stops inside the record, such as a mode still ringing at its end) are
+    polynomials of degree ``order`` in r.  H(k) is the constant term of H's polynomial.  The residual
+    gives the noise variance with 2n+1 - 2(order+1) degrees of freedom, and with it the standard error of
+    H(k).  Unlike Welch's, the estimate has no windowing bias on a swept excitation, and its error bar is
+    estimated from the record itself rather than implied by a coherence of a few effective averages.
+    """
+    u = np.asarray(u, dtype=float)
+    n, R = int(half_width), int(order)
+    dof = 2 * n + 1 - 2 * (R + 1)
+    if dof < 1:
+        msg = f"lpm: half_width {n} leaves no degree of freedom for the noise with order {R}"
+        raise ParameterError(msg)
+    N = u.size
+    U = np.fft.rfft(u - u.mean())
+    f = np.fft.rfftfreq(N, 1.0 / fs)
+    k0 = max(n + 1, int(np.ceil(f_lo * N / fs)))
+    k1 = min(f.size - n - 1, int(np.floor(f_hi * N / fs)))
+    if k1 < k0:
+        msg = f"lpm: the band {f_lo:g}-{f_hi:g} Hz holds no bin of a {N / fs:g} s record"
+        raise ParameterError(msg)
+    ks = np.arange(k0, k1 + 1)
+    r = np.arange(-n, n + 1)
+    idx = ks[:, None] + r[None, :]                                   # (K, 2n+1)
+    powers = (r[:, None] / n) ** np.arange(R + 1)[None, :]         # (2n+1, R+1), scaled for conditioning
+    A = np.concatenate([U[idx][:, :, None] * powers[None], np.broadcast_to(powers[None], (ks.size, *powers.shape))],
+                       axis=2)                                       # (K, 2n+1, 2R+2)
+    AH = np.conj(np.swapaxes(A, 1, 2))
+    Ginv = np.linalg.inv(AH @ A)                                     # (K, 2R+2, 2R+2)
+    P = Ginv @ AH                                                    # the least-squares solution operator
+    scale = 2.0 / (fs * N)                                           # one-sided density of a rectangular window
+    Hs, sig, Pyy = [], [], []
+    for y in ys:
+        Y = np.fft.rfft(np.asarray(y, dtype=float) - np.mean(y))
+        Yr = Y[idx]
+        theta = np.einsum("kij,kj->ki", P, Yr)
+        res = Yr - np.einsum("kij,kj->ki", A, theta)
+        s2 = np.sum(np.abs(res) ** 2, axis=1) / dof
+        Hs.append(theta[:, 0])
+        sig.append(np.sqrt(s2 * np.maximum(Ginv[:, 0, 0].real, 0.0)))
+        Pyy.append(np.abs(Y[ks]) ** 2 * scale)
+    return LpmEstimate(freq=f[ks], H=np.array(Hs), sigma=np.array(sig), Puu=np.abs(U[ks]) ** 2 * scale,
+                       Pyy=np.array(Pyy), half_width=n, order=R, dof=dof)

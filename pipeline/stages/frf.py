@@ -24,7 +24,14 @@ from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.statespace import closed_loop, open_loop
 from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.conditioning import TestRecord
-from pipeline.signals.spectral import ESTIMATORS, WelchSettings, default_nperseg, validity_band, welch_frf
+from pipeline.signals.spectral import (
+    ESTIMATORS,
+    WelchSettings,
+    default_nperseg,
+    lpm_frf,
+    validity_band,
+    welch_frf,
+)
 from pipeline.stages.common import StageResult, find_excitation
 
 #: The FRFs each chirp kind defines: (input, [outputs]) and their names.
@@ -43,6 +50,12 @@ class FrfSettings:
     estimator: str = "H1"
     coherence_threshold: float = 0.9
     welch: WelchSettings = field(default_factory=WelchSettings)
+    #: The local polynomial method (``estimator = "lpm"``): half width n [bins] and polynomial order, and
+    #: the largest relative standard error of a valid bin (its equivalent coherence threshold
+    #: 1/(1 + 2 max_rel_error^2) replaces ``coherence_threshold``).
+    lpm_half_width: int = 12
+    lpm_order: int = 2
+    max_rel_error: float = 0.02
     #: Segment overlap (fraction) when ``welch.noverlap`` is not given.  75 %: the squared Hann window then
     #: adds up to a constant, so every instant of a chirp weighs the same in Puu and Puy, and the ringing
     #: of a lightly damped mode is not weighted differently from the excitation that caused it (at 50 %
@@ -53,8 +66,11 @@ class FrfSettings:
         if not 0.0 <= self.overlap < 1.0:
             msg = f"overlap: expected 0 <= overlap < 1, got {self.overlap}"
             raise ConfigError(msg)
-        if self.estimator not in ESTIMATORS:
-            msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, got {self.estimator!r}"
+        if self.estimator not in (*ESTIMATORS, "lpm"):
+            msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, lpm, got {self.estimator!r}"
+            raise ConfigError(msg)
+        if not 0.0 < self.max_rel_error < 1.0:
+            msg = f"max relative error: expected 0 < value < 1, got {self.max_rel_error}"
             raise ConfigError(msg)
         if not 0.0 < self.coherence_threshold < 1.0:
             msg = f"coherence threshold: expected 0 < threshold < 1, got {self.coherence_threshold}"
@@ -81,6 +97,7 @@ class FrfResult:
     nperseg: int
     n_segments: int
     settings: dict[str, Any]
+    sigma: np.ndarray | None = None    # (n_out, n_f) standard error of H (lpm only)
 
 
 def _excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, float | None]:
@@ -168,28 +185,40 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
             msg = f"test {rec.test_id!r}: signal {missing!r} is not in the ingested record"
             raise FormatError(msg)
     f_lo, f_hi = _excitation_band(rec.entry, inp)
-    nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
-    noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
-    ws = replace(settings.welch, nperseg=nper, noverlap=noverlap)
-    est = welch_frf(rec.signals[inp].values, [rec.signals[o].values for _, o, _ in pairs], rec.fs, ws)
-    H = est.frf(settings.estimator)
-    coh = est.coherence()
+    outs_all = tuple(o for _, o, _ in pairs)
+    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs_all]
+    sigma = None
+    if settings.estimator == "lpm":
+        lp = lpm_frf(u, ys, rec.fs, f_lo or 0.0, f_hi or rec.fs / 2, half_width=settings.lpm_half_width,
+                     order=settings.lpm_order)
+        freq, H, coh, sigma, Puu, Pyy = lp.freq, lp.H, lp.equivalent_coherence(), lp.sigma, lp.Puu, lp.Pyy
+        threshold = 1.0 / (1.0 + 2.0 * settings.max_rel_error**2)
+        nper, n_seg = rec.n, 1
+        method: dict[str, Any] = {"lpm": {"half_width": lp.half_width, "order": lp.order, "dof": lp.dof,
+                                          "max_rel_error": settings.max_rel_error}}
+    else:
+        nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
+        noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
+        ws = replace(settings.welch, nperseg=nper, noverlap=noverlap)
+        est = welch_frf(u, ys, rec.fs, ws)
+        freq, H, coh, Puu, Pyy, n_seg = est.freq, est.frf(settings.estimator), est.coherence(), est.Puu, est.Pyy, \
+            est.n_segments
+        threshold = settings.coherence_threshold
+        method = {"welch": asdict(ws)}
     valid, bands = [], []
     for i in range(len(pairs)):
-        m, lo, hi = validity_band(est.freq, coh[i], settings.coherence_threshold, f_lo, f_hi)
+        m, lo, hi = validity_band(freq, coh[i], threshold, f_lo, f_hi)
         valid.append(m)
         bands.append((lo, hi))
-    outs_all = tuple(o for _, o, _ in pairs)
-    model = model_frf(params, rec.entry, rec.kind, inp, outs_all, est.freq)
-    model = model * np.array([measurement_chain(est.freq, input_hold_hz, bandwidths, inp, o) for o in outs_all])
+    model = model_frf(params, rec.entry, rec.kind, inp, outs_all, freq)
+    model = model * np.array([measurement_chain(freq, input_hold_hz, bandwidths, inp, o) for o in outs_all])
     bw = bandwidths or {}
-    s = {"estimator": settings.estimator, "coherence_threshold": settings.coherence_threshold,
-         "welch": asdict(ws),
+    s = {"estimator": settings.estimator, "coherence_threshold": threshold, **method,
          "input_hold_hz": input_hold_hz, "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs_all) if k in bw}}
     return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for *_, n in pairs),
-                     outputs=outs_all, freq=est.freq, H=H, coherence=coh, valid=np.array(valid),
-                     band=np.array(bands, dtype=float), model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=nper,
-                     n_segments=est.n_segments, settings=s)
+                     outputs=outs_all, freq=freq, H=H, coherence=coh, valid=np.array(valid),
+                     band=np.array(bands, dtype=float), model=model, Puu=Puu, Pyy=Pyy, nperseg=nper,
+                     n_segments=n_seg, settings=s, sigma=sigma)
 
 
 #: Degree of freedom (0-based) of each speed signal a simulation gives.
@@ -213,15 +242,22 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
     pairs += [(p[1], f"{p[1]}_{p[0]}") for p in rec.entry.get("frf_pairs", []) if p[1] in _SPEED_DOF]
     sim, m = simulated or simulate_record(rec, params, input_hold_hz)
     u = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp][::m]
-    w = settings.get("welch", {})
-    ws = WelchSettings(nperseg=w.get("nperseg"), noverlap=w.get("noverlap"), window=w.get("window", "hann"),
-                       detrend=w.get("detrend", "constant"), average=w.get("average", "mean"))
-    est = welch_frf(u, [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs], rec.fs, ws)
-    Hs = est.frf(settings.get("estimator", "H1"))
-    model = model_frf(params, rec.entry, rec.kind, inp, tuple(o for o, _ in pairs), est.freq)
-    model = model * zoh_factor(est.freq, rec.fs * m)
+    ys = [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs]
+    if settings.get("estimator") == "lpm":
+        lo, hi = _excitation_band(rec.entry, inp)
+        lp = settings["lpm"]
+        est = lpm_frf(u, ys, rec.fs, lo or 0.0, hi or rec.fs / 2, half_width=lp["half_width"], order=lp["order"])
+        freq, Hs = est.freq, est.H
+    else:
+        w = settings.get("welch", {})
+        ws = WelchSettings(nperseg=w.get("nperseg"), noverlap=w.get("noverlap"), window=w.get("window", "hann"),
+                           detrend=w.get("detrend", "constant"), average=w.get("average", "mean"))
+        welch = welch_frf(u, ys, rec.fs, ws)
+        freq, Hs = welch.freq, welch.frf(settings.get("estimator", "H1"))
+    model = model_frf(params, rec.entry, rec.kind, inp, tuple(o for o, _ in pairs), freq)
+    model = model * zoh_factor(freq, rec.fs * m)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return {n: (est.freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}
+        return {n: (freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}
 
 
 def write_frf(path: Path, r: FrfResult, source_sha256: str) -> Path:
@@ -241,6 +277,8 @@ def write_frf(path: Path, r: FrfResult, source_sha256: str) -> Path:
             g.create_dataset("valid", data=r.valid[i])
             g.create_dataset("model", data=r.model[i])
             g.create_dataset("Pyy", data=r.Pyy[i])
+            if r.sigma is not None:
+                g.create_dataset("sigma", data=r.sigma[i])
     return Path(path)
 
 
@@ -258,7 +296,8 @@ def read_frf(path: Path) -> dict[str, dict[str, Any]]:
                     out[name] = {"freq": freq, "H": g["H"][...], "coherence": g["coherence"][...],
                                  "valid": g["valid"][...], "model": g["model"][...],
                                  "band": (float(g.attrs["band_low_hz"]), float(g.attrs["band_high_hz"])),
-                                 "input": str(g.attrs["input"]), "output": str(g.attrs["output"])}
+                                 "input": str(g.attrs["input"]), "output": str(g.attrs["output"]),
+                                 "sigma": g["sigma"][...] if "sigma" in g else None}
             return out
     except OSError as err:
         msg = f"{path}: cannot read the FRF file: {err}"

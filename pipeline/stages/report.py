@@ -134,13 +134,16 @@ def _frf(processed: Path) -> Section:
             rows.append({"test_id": path.stem, "name": name, "estimator": settings.get("estimator"),
                          "band_low_hz": x["band"][0], "band_high_hz": x["band"][1],
                          "valid_bins": int(np.count_nonzero(x["valid"])),
-                         "nperseg": settings.get("welch", {}).get("nperseg")})
+                         "segment": settings["welch"]["nperseg"] if "welch" in settings else
+                         f"LPM, {2 * settings['lpm']['half_width'] + 1} bins"})
             s.add(FigureBlock(figures.bode_figure(x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
                                                   x["band"], thr, f"{path.stem}: {name}",
-                                                  figures.frf_unit(x["input"], x["output"])),
+                                                  figures.frf_unit(x["input"], x["output"]),
+                                                  coherence_label="equivalent coherence [-]"
+                                                  if settings.get("estimator") == "lpm" else "coherence [-]"),
                               f"{path.stem}: {name} = {x['output']}/{x['input']}, measured against the model; "
                               f"coherence below (threshold {thr:g})."))
-    s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "band_high_hz", "valid_bins", "nperseg"],
+    s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "band_high_hz", "valid_bins", "segment"],
                              rows, caption="Validity bands"))
     return s
 
