@@ -184,9 +184,9 @@ def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str
         try:
             out = _run_stage(stage, c, settings, progress)
         except BenchcalError as err:
-            # a failed stage leaves no result behind for the next stages to take as current
+            # a failed stage keeps its previous outputs (nothing written is lost) but is not up to date:
+            # it reruns next time, and the stages that need it are blocked now
             fatal.add(stage.name)
-            _prune(stage, c, [])
             stages_state.pop(stage.name, None)
             save()
             result.stages.append(StageRecord(stage.name, FAILED, time.perf_counter() - t0, str(err)))
