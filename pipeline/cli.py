@@ -232,7 +232,7 @@ def frf(
     overlap: Annotated[float, typer.Option(help="Segment overlap, a fraction (0.75: the squared Hann window "
                                            "adds up to a constant).")] = 0.75,
 ) -> None:
-    """Welch FRFs with coherence and validity band of every chirp test, the model FRF beside (processed/NAME/frf)."""
+    """FRFs (Welch, or --estimator lpm) with coherence and validity band of every chirp test, the model beside (processed/NAME/frf)."""
     from pipeline.signals.spectral import WelchSettings  # noqa: PLC0415
     from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
 
