@@ -91,7 +91,7 @@ def reported(analysed: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[
     (work / "logger.json").write_text(json.dumps(lg))
     with h5py.File(work / "tests" / "rst_step.h5", "r+") as f:
         entry = json.loads(f.attrs["entry_json"])
-        entry["notes"] = "<img src=x onerror=alert(1)> & more"
+        entry["notes"] = "$x_{1 $ <img src=x onerror=alert(1)> & more"
         f.attrs["entry_json"] = json.dumps(entry)
     out = root / "reports" / "c"
     assert main(["report", str(work), "--out", str(out)]) == 0
@@ -125,7 +125,7 @@ def test_strings_from_logs_and_manifests_are_escaped(reported: tuple[Path, Path]
     assert "<script" not in text and "<img" not in text
     assert '&lt;script&gt;alert(&quot;description&quot;)&lt;/script&gt;' in text
     notes = {r["id"][0]: r["notes"][0] for r in p.table("Tests of the campaign")}
-    assert notes["rst_step"] == "<img src=x onerror=alert(1)> & more"
+    assert notes["rst_step"] == "$x_{1 $ <img src=x onerror=alert(1)> & more"
 
 
 def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) -> None:

@@ -55,7 +55,7 @@ class _TextPages:
             self._new()
         self.y -= h
         self.fig.text(_MARGIN / _PAGE[0], self.y / _PAGE[1], text, fontsize=size, fontweight=weight,
-                      family=family, color=color, va="baseline")
+                      family=family, color=color, va="baseline", parse_math=False)   # a "$" is text
 
     def space(self, inches: float) -> None:
         self.y -= inches
@@ -120,7 +120,7 @@ def render_pdf(doc: Document, path: Path) -> int:
                     tp.flush()
                     # the caption under the axes (constrained layout makes room for a supxlabel)
                     b.figure.supxlabel("\n".join(textwrap.wrap(f"Figure {fig_no}: {b.caption}", 120)),
-                                       fontsize=8, color="0.3")
+                                       fontsize=8, color="0.3", parse_math=False)
                     pdf.savefig(b.figure)
                     tp.pages += 1
         tp.flush()
