@@ -426,7 +426,7 @@ def run_cmd(
         for s in r.stages:
             for tid, err in s.failed.items():
                 typer.echo(f"FAILED  {r.campaign} {s.stage} {tid}: {err}", err=True)
-    if not any(r.work_done for r in results):
+    if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
     for r in results:
         if (Path(reports) / r.campaign / "index.html").is_file() and not r.error:

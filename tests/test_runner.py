@@ -194,4 +194,5 @@ def test_bad_arguments(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["run", str(raw), "--tune-mode", "best", "--processed", str(tmp_path)]) == 2
     assert "--tune-mode" in capsys.readouterr().err
     assert main(["run", str(tmp_path / "nope"), "--processed", str(tmp_path / "p")]) == 1
-    assert "not a campaign folder" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert "not a campaign folder" in captured.err and "nothing to do" not in captured.out

@@ -73,9 +73,9 @@ class CampaignResult:
         return self.error is None and all(s.status != FAILED and not s.failed for s in self.stages)
 
     @property
-    def work_done(self) -> bool:
-        """Whether any stage ran."""
-        return any(s.status == RAN for s in self.stages)
+    def nothing_to_do(self) -> bool:
+        """Every stage was up to date (or not selected) and the campaign had no error: the run did no stage work."""
+        return self.error is None and all(s.status in (UP_TO_DATE, NOT_SELECTED) for s in self.stages)
 
 
 class _Paths:
