@@ -266,9 +266,10 @@ def fit(
     res, path, boot = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed,
                                 n_bootstrap=bootstrap, correct_estimator=correct_estimator)
     rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
-             "identifiable": bool(ok), "sensitivity": float(sv)}
-            for n, v, lo, hi, ok, sv in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
-                                            res.sensitivity, strict=True)]
+             "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
+             "cost_rise_up10_pct": 100 * float(pr[1])}
+            for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
+                                                res.sensitivity, res.profile, strict=True)]
     if boot is not None:
         lo_b, hi_b = np.percentile(boot, [2.5, 97.5], axis=0)
         for r, a, b in zip(rows, lo_b, hi_b, strict=True):

@@ -126,3 +126,20 @@ def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None
         assert f.attrs["estimator_bias"].startswith("corrected")
         b = f["frf/ol_chirp/w6_T6/estimator_bias"][...]
         assert b.shape == f["frf/ol_chirp/w6_T6/freq"].shape and np.abs(b - 1).max() > 0.02
+
+
+def test_profile_flags_what_the_data_barely_see(analysed) -> None:  # noqa: ANN001
+    """c3 (0.02 N m s/rad to ground at the DCT differential, Table 1) has a narrow Jacobian interval on the
+    campaign, but dividing it by ten costs the fit under 5 % once the others are refitted: flagged.  The
+    well-seen dampings cost far more than that either way."""
+    import h5py  # noqa: PLC0415
+
+    with h5py.File(analysed / "model" / "fit.h5") as f:
+        free = [x.strip() for x in str(f.attrs["free"]).split(",")]
+        prof, ident = f["profile"][...], f["identifiable"][...]
+    i = {n: k for k, n in enumerate(free)}
+    assert not ident[i["c3"]] and np.nanmin(prof[i["c3"]]) < 0.05
+    for k in ("c2", "c_DMF", "c5"):
+        assert ident[i[k]] and np.min(prof[i[k]]) > 0.5, k
+    # zero dampings were flagged before any profile is taken
+    assert not ident[i["c6"]] and np.all(np.isnan(prof[i["c6"]]))

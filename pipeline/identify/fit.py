@@ -92,6 +92,9 @@ class FitResult:
     n_evaluations: int
     starts: list[dict] = field(default_factory=list)
     per_frf: list[dict] = field(default_factory=list)
+    #: (n_free, 2) profile: the cost's relative rise when the parameter is divided and multiplied by 10
+    #: and the others refitted (nan where not computed)
+    profile: np.ndarray | None = None
 
 
 def _weights(coh: np.ndarray) -> np.ndarray:
@@ -130,9 +133,14 @@ def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarra
     return out
 
 
+#: A parameter whose tenfold change (either way, the others refitted) raises the cost by less than this
+#: fraction is not identified: the data barely see it, whatever its Jacobian interval says.
+PROFILE_THRESHOLD = 0.05
+
+
 def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
                 start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
-                progress: Callable[[int, int], None] | None = None) -> FitResult:
+                progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult:
     """Fit the ``free`` parameters of ``base`` to the measured FRFs ``data``.
 
     Parameters
@@ -194,6 +202,26 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     # unidentifiable: no sensitivity inside the valid bands, a 95 % interval wider than a factor 3 either
     # way, or pinned at a bound
     identifiable = (sens > 1e-3 * sens.max()) & (1.96 * sig < np.log(3.0)) & ~at_bound
+    prof = np.full((len(free), 2), np.nan)
+    if profile and len(free) > 1:
+        # profile of each still identifiable parameter: fixed a decade down and up, the others refitted
+        # from the optimum.  The Jacobian interval assumes independent residuals; correlated and systematic
+        # ones (bins of one estimate, a noisy channel) make it far too narrow, the profile does not.
+        for i in np.flatnonzero(identifiable):
+            rest = np.delete(np.arange(len(free)), i)
+            for j, step in enumerate((-np.log(10.0), np.log(10.0))):
+                fixed = float(np.clip(theta[i] + step, lo, hi))
+
+                def fun_i(t: np.ndarray, i: int = i, fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
+                    full = np.empty(len(free))
+                    full[i], full[rest] = fixed, t
+                    return fun(full)
+
+                # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
+                sol_i = least_squares(fun_i, theta[rest], bounds=(lo, hi), method="trf", x_scale="jac",
+                                      ftol=1e-4, xtol=1e-4, max_nfev=20 * len(free))
+                prof[i, j] = (sol_i.cost - best.cost) / best.cost if best.cost > 0 else np.inf
+        identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
     values = np.exp(theta)
     params = params_at(theta)
     per = []
@@ -213,7 +241,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     return FitResult(free=tuple(free), params=params, values=values, ci_low=ci_low,
                      ci_high=ci_high, correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,
-                     starts=record, per_frf=per)
+                     starts=record, per_frf=per, profile=prof)
 
 
 def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) -> np.ndarray:
@@ -230,5 +258,5 @@ def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) 
     out = np.empty((n, len(result.free)))
     for b in range(n):
         sample = [data[i] for i in rng.integers(0, len(data), len(data))]
-        out[b] = fit_damping(sample, result.params, result.free, start=start, n_starts=1).values
+        out[b] = fit_damping(sample, result.params, result.free, start=start, n_starts=1, profile=False).values
     return out

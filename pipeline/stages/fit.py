@@ -87,7 +87,7 @@ def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: l
     processed = Path(processed)
     data = load_fit_data(processed, tests)
     base = campaign_params(processed)
-    res = fit_damping(data, base, free, n_starts=n_starts, seed=seed)
+    res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct_estimator)
     factors: list[np.ndarray] = []
     if correct_estimator:
         data, factors = with_estimator_bias(processed, data, res.params)
@@ -100,7 +100,7 @@ def fit_stage(processed: Path, *, free: tuple[str, ...] = DAMPING_KEYS, tests: l
     toml = write_text_atomic(out / "identified.toml", params_to_toml(res.params))
     arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": res.ci_low, "ci_high": res.ci_high,
                                      "correlation": res.correlation, "identifiable": res.identifiable,
-                                     "sensitivity": res.sensitivity}
+                                     "sensitivity": res.sensitivity, "profile": res.profile}
     if boot is not None:
         arrays["bootstrap"] = boot
     for i, d in enumerate(data):

@@ -158,13 +158,20 @@ def _identification(processed: Path) -> Section:
     base = load_params(processed / "bench.toml") if (processed / "bench.toml").is_file() else TABLE1
     rows = [{"parameter": n, "value": float(arrays["values"][i]), "ci95_low": float(arrays["ci_low"][i]),
              "ci95_high": float(arrays["ci_high"][i]), "identifiable": bool(arrays["identifiable"][i]),
-             "sensitivity": float(arrays["sensitivity"][i]), "campaign_value": float(getattr(base, n)),
+             "sensitivity": float(arrays["sensitivity"][i]),
+             "cost_rise_down10_pct": 100 * float(arrays["profile"][i, 0]) if "profile" in arrays else None,
+             "cost_rise_up10_pct": 100 * float(arrays["profile"][i, 1]) if "profile" in arrays else None,
+             "campaign_value": float(getattr(base, n)),
              "table1_value": float(getattr(TABLE1, n))} for i, n in enumerate(free)]
     s.add(Paragraph(f"Least-squares fit of {len(free)} parameters over {attrs['n_residuals']} residuals "
                     f"({attrs['n_evaluations']} model evaluations, cost {float(attrs['cost']):.6g}). Intervals are "
-                    "95 % from the Jacobian; a parameter the data cannot see is flagged, not given a number to trust."))
-    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "campaign_value",
-                 "table1_value"], rows, caption="Identified parameters (N m s/rad for dampings)"))
+                    "95 % from the Jacobian. A parameter the data cannot see is flagged, not given a number to trust: no "
+                    "sensitivity, an interval wider than a factor 3, pinned at a bound, or a decade's change that "
+                    "raises the cost by less than 5 % once the others are refitted."))
+    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "cost_rise_down10_pct",
+                 "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
+                caption="Identified parameters (N m s/rad for dampings); cost rise [%] with the parameter a decade "
+                        "down or up and the others refitted"))
     per = json.loads(attrs.get("per_frf_json", "[]"))
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
                  "worst_peak_shift_pct"], per, caption="Fit quality per FRF"))
