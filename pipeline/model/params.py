@@ -260,3 +260,12 @@ class Gains:
 
 TABLE1 = BenchParameters()
 TABLE3 = Gains()
+
+
+def entry_gains(entry: Mapping[str, Any]) -> Gains | None:
+    """The gains a manifest test entry ran with (its ``gains`` table; omitted keys: Table 3), or None for a
+    test without one (open loop)."""
+    g = entry.get("gains")
+    if not isinstance(g, Mapping):
+        return None
+    return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})

@@ -16,7 +16,7 @@ from typing import Any
 from pipeline.errors import ConfigError
 from pipeline.io.fingerprint import files_under
 from pipeline.io.store import read_test_entry
-from pipeline.model.params import TABLE3, Gains, GearPair
+from pipeline.model.params import TABLE3, Gains, GearPair, entry_gains
 
 Progress = Callable[[str, int, int], None]
 
@@ -112,10 +112,11 @@ def campaign_pairs(c: Campaign) -> tuple[list[GearPair], list[GearPair], Gains]:
         g = GearPair(e["g1"], e["g2"])
         if g not in pairs:
             pairs.append(g)
-        if isinstance(e.get("gains"), dict):
+        test_gains = entry_gains(e)
+        if test_gains is not None:
             if g not in closed:
                 closed.append(g)
-            gains = gains or Gains(**{k: e["gains"][k] for k in ("kp", "ki", "kd", "tf") if k in e["gains"]})
+            gains = gains or test_gains
     return pairs, closed, gains or TABLE3
 
 

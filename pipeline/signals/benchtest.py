@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains, stage_values
 from pipeline.model.statespace import StateSpace, closed_loop, mck, open_loop, pid_torque
 from pipeline.signals.conditioning import TestRecord
 from pipeline.signals.excitation import excitation_from_entry
@@ -231,8 +231,7 @@ def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | N
     t = rec.t0 + np.arange(rec.n * m) / (rec.fs * m)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
     T1 = _entry_input(rec, "T1", t)
-    g = rec.entry.get("gains")
-    if not isinstance(g, dict):
+    gains = entry_gains(rec.entry)
+    if gains is None:
         return simulate_test(params, gears, t, T1, T6=_entry_input(rec, "T6", t)), m
-    gains = Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
     return simulate_test(params, gears, t, T1, omega_ref=_entry_input(rec, "w_ref", t), gains=gains), m

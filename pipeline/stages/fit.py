@@ -14,7 +14,7 @@ from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import params_to_toml
 from pipeline.io.results import read_arrays_h5, write_arrays_h5
 from pipeline.io.store import read_test_entry, read_test_record
-from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
+from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.stages.frf import (
     campaign_params,
     estimator_bias,
@@ -41,7 +41,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     out = []
     for f in files:
         entry = read_test_entry(processed / "tests" / f"{f.stem}.h5")
-        gains = Gains(**{k: entry["gains"][k] for k in ("kp", "ki", "kd", "tf")}) if "gains" in entry else None
+        gains = entry_gains(entry)
         for name, x in read_frf(f).items():
             lo, hi = x["band"]
             sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)

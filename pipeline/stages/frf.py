@@ -20,7 +20,7 @@ from pipeline.io.atomic import atomic_path
 from pipeline.io.config import load_params
 from pipeline.io.store import read_test_record
 from pipeline.model.frf import closed_loop_frf, open_loop_frf, speed_frf, zoh_factor
-from pipeline.model.params import BenchParameters, Gains, GearPair
+from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains
 from pipeline.model.statespace import closed_loop, open_loop
 from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.conditioning import TestRecord
@@ -109,11 +109,11 @@ def _excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, 
 
 
 def _gains(entry: dict[str, Any]) -> Gains:
-    g = entry.get("gains")
-    if not isinstance(g, dict):
+    gains = entry_gains(entry)
+    if gains is None:
         msg = f"test {entry['id']!r}: a closed-loop test needs its [tests.gains] (kp, ki, kd, tf)"
         raise ConfigError(msg)
-    return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
+    return gains
 
 
 def model_frf(params: BenchParameters, entry: dict[str, Any], kind: str, inp: str, outs: tuple[str, ...],

@@ -24,7 +24,7 @@ from pipeline.io.results import read_arrays_h5, write_arrays_h5
 from pipeline.io.store import read_test_record
 from pipeline.io.tables import to_json
 from pipeline.model.frf import make_plant
-from pipeline.model.params import BenchParameters, Gains, GearPair
+from pipeline.model.params import BenchParameters, GearPair, entry_gains
 from pipeline.model.requirements import Requirements, requirement_metrics
 from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.conditioning import Channel, TestRecord
@@ -78,11 +78,6 @@ class Validation:
         return {"params_source": self.params_source, "passed": self.passed, "frf": self.frf,
                 "requirements": self.requirements, "steps": self.steps, "step_errors": self.step_errors,
                 "findings": self.findings, "failed": self.failed}
-
-
-def _gains(entry: dict[str, Any]) -> Gains | None:
-    g = entry.get("gains")
-    return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g}) if isinstance(g, dict) else None
 
 
 def _finding(test_id: str, check: str, severity: str, message: str, **where: float | None) -> dict[str, Any]:
@@ -141,7 +136,7 @@ def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchPara
     frfs = read_frf(path)
     bias = estimator_bias(rec, params, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold, simulated)
     ex = next((e for e in rec.entry.get("excitation", []) if e.get("type") == "log_chirp"), None)
-    gains = _gains(rec.entry)
+    gains = entry_gains(rec.entry)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
     for name, x in frfs.items():
         lo, hi = x["band"]
