@@ -53,8 +53,10 @@ def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | 
     return Path(path)
 
 
-def read_arrays_h5(path: Path, *, kind: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Every dataset of an HDF5 file by its path (``a/b/c``) and the root attributes.
+def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
+                   ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every dataset of an HDF5 file by its path (``a/b/c``) and the root attributes (``datasets=False``:
+    the attributes only, without reading any array).
 
     Strings come back as ``str``.  With ``kind``, the root attribute ``benchcal_file`` must equal it.
 
@@ -72,7 +74,7 @@ def read_arrays_h5(path: Path, *, kind: str | None = None) -> tuple[dict[str, An
     try:
         with h5py.File(path, "r") as f:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-            if kind is not None and attrs.get("benchcal_file", kind) != kind:
+            if kind is not None and attrs.get("benchcal_file") != kind:
                 msg = f"{path}: not a benchcal {kind} file"
                 raise FormatError(msg)
 
@@ -81,8 +83,14 @@ def read_arrays_h5(path: Path, *, kind: str | None = None) -> tuple[dict[str, An
                     data = obj.asstr()[...] if h5py.check_string_dtype(obj.dtype) else obj[...]
                     arrays[name] = data
 
-            f.visititems(visit)
+            if datasets:
+                f.visititems(visit)
     except OSError as err:
         msg = f"{path}: cannot read: {err}"
         raise FormatError(msg) from None
     return arrays, attrs
+
+
+def read_h5_attrs(path: Path, *, kind: str | None = None) -> dict[str, Any]:
+    """The root attributes of an HDF5 file (see :func:`read_arrays_h5`), without reading its arrays."""
+    return read_arrays_h5(path, kind=kind, datasets=False)[1]

@@ -12,6 +12,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import FormatError
 from pipeline.io.atomic import atomic_path
+from pipeline.io.results import read_h5_attrs
 from pipeline.signals.conditioning import Channel, TestRecord
 
 
@@ -58,12 +59,8 @@ def read_test_record(path: Path) -> TestRecord:
 
 def read_test_entry(path: Path) -> dict[str, Any]:
     """Only the manifest entry of an ingested test (without loading its signals)."""
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("benchcal_file") != "test":
-                msg = f"{path}: not a benchcal processed test file"
-                raise FormatError(msg)
-            return json.loads(f.attrs["entry_json"])
-    except (OSError, KeyError) as err:
-        msg = f"{path}: cannot read the processed test: {err}"
-        raise FormatError(msg) from None
+    attrs = read_h5_attrs(path, kind="test")
+    if "entry_json" not in attrs:
+        msg = f"{path}: cannot read the processed test: no entry_json attribute"
+        raise FormatError(msg)
+    return json.loads(attrs["entry_json"])

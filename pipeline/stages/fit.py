@@ -12,7 +12,7 @@ from pipeline.errors import ConfigError
 from pipeline.identify.fit import FitData, FitResult, bootstrap, fit_damping, model_of
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.config import params_to_toml
-from pipeline.io.results import read_arrays_h5, write_arrays_h5
+from pipeline.io.results import read_h5_attrs, write_arrays_h5
 from pipeline.io.store import read_test_entry, read_test_record
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.stages.frf import (
@@ -60,7 +60,7 @@ def with_estimator_bias(processed: Path, data: list[FitData], params: BenchParam
     out, factors = [], []
     for d in data:
         if d.test_id not in cache:
-            _, attrs = read_arrays_h5(processed / "frf" / f"{d.test_id}.h5")
+            attrs = read_h5_attrs(processed / "frf" / f"{d.test_id}.h5")
             rec = read_test_record(processed / "tests" / f"{d.test_id}.h5")
             cache[d.test_id] = estimator_bias(rec, params, json.loads(attrs["settings_json"]), hold)
         freq, b = cache[d.test_id][d.name]

@@ -21,7 +21,7 @@ from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.config import load_params
-from pipeline.io.results import read_arrays_h5, read_csv_rows
+from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs
 from pipeline.io.store import read_test_entry, read_test_record
 from pipeline.model.params import TABLE1
 from pipeline.model.requirements import METRICS
@@ -128,7 +128,7 @@ def _frf(processed: Path) -> Section:
                     "overlaid; the validity band from the coherence threshold is shaded."))
     rows = []
     for path in files:
-        settings = json.loads(read_arrays_h5(path)[1].get("settings_json", "{}"))
+        settings = json.loads(read_h5_attrs(path).get("settings_json", "{}"))
         thr = float(settings.get("coherence_threshold", 0.9))
         for name, x in read_frf(path).items():
             rows.append({"test_id": path.stem, "name": name, "estimator": settings.get("estimator"),
@@ -336,10 +336,10 @@ def _provenance(processed: Path, entries: list[dict[str, Any]], val: dict[str, A
     settings = []
     for path in sorted((processed / "frf").glob("*.h5")):
         settings.append({"stage": "frf", "test_id": path.stem,
-                         "settings": read_arrays_h5(path)[1].get("settings_json", "")})
+                         "settings": read_h5_attrs(path).get("settings_json", "")})
     fit = processed / "model" / "fit.h5"
     if fit.is_file():
-        a = read_arrays_h5(fit)[1]
+        a = read_h5_attrs(fit)
         settings.append({"stage": "fit", "test_id": "all", "settings": f"free: {a['free']}; starts: "
                                                                      f"{len(json.loads(a.get('starts_json', '[]')))}"})
     if val:

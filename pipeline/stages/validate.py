@@ -20,7 +20,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.config import load_params, load_requirements
-from pipeline.io.results import read_arrays_h5, write_arrays_h5
+from pipeline.io.results import read_h5_attrs, write_arrays_h5
 from pipeline.io.store import read_test_record
 from pipeline.io.tables import to_json
 from pipeline.model.frf import make_plant
@@ -134,7 +134,7 @@ def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchPara
               simulated: tuple[TestSimulation, int]) -> None:
     path = processed / "frf" / f"{rec.test_id}.h5"
     frfs = read_frf(path)
-    bias = estimator_bias(rec, params, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold, simulated)
+    bias = estimator_bias(rec, params, json.loads(read_h5_attrs(path)["settings_json"]), hold, simulated)
     ex = next((e for e in rec.entry.get("excitation", []) if e.get("type") == "log_chirp"), None)
     gains = entry_gains(rec.entry)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
@@ -288,15 +288,4 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
 
 def read_validation(processed: Path) -> dict[str, Any]:
     """The summary tables of ``processed/NAME/validation.h5``."""
-    import h5py  # noqa: PLC0415
-
-    path = Path(processed) / "validation.h5"
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("benchcal_file") != "validation":
-                msg = f"{path}: not a benchcal validation file"
-                raise ConfigError(msg)
-            return json.loads(f.attrs["summary_json"])
-    except OSError as err:
-        msg = f"{path}: cannot read the validation file: {err}"
-        raise ConfigError(msg) from None
+    return json.loads(read_h5_attrs(Path(processed) / "validation.h5", kind="validation")["summary_json"])
