@@ -86,7 +86,8 @@ def campaign_lock(path: Path, what: str) -> Iterator[None]:
 
 
 def remove_stale_temporaries(folder: Path) -> list[Path]:
-    """Delete the temporary files (``.NAME.XXXX.tmp``) an interrupted atomic write left under ``folder``."""
+    """Delete the temporary files (``.NAME.<random>.tmp``, from ``atomic_path``) an interrupted atomic write
+    left under ``folder``."""
     out = []
     if Path(folder).is_dir():
         for p in Path(folder).rglob(".*.tmp"):
