@@ -160,6 +160,25 @@ def logger_chain_settings(processed: Path) -> tuple[float | None, dict[str, floa
     return logger.get("input_hold_hz"), bandwidths
 
 
+def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
+    """The input of a chirp test's FRFs and its (output, FRF name) pairs: the kind's, then the entry's
+    ``frf_pairs`` (named ``<out>_<in>``).
+
+    Raises
+    ------
+    ConfigError
+        A ``frf_pairs`` entry that is not ``[input, output]`` with the kind's input.
+    """
+    inp, outs, names = KIND_FRFS[rec.kind]
+    pairs = list(zip(outs, names, strict=True))
+    for p in rec.entry.get("frf_pairs", []):
+        if not (isinstance(p, list) and len(p) == 2 and p[0] == inp):
+            msg = f"test {rec.test_id!r}: frf_pairs entries must be [input, output] with input {inp!r}, got {p!r}"
+            raise ConfigError(msg)
+        pairs.append((p[1], f"{p[1]}_{p[0]}"))
+    return inp, pairs
+
+
 def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
                   input_hold_hz: float | None = None, bandwidths: dict[str, float] | None = None) -> FrfResult:
     """Welch FRFs of one ingested chirp test.
@@ -171,14 +190,8 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
     if rec.kind not in KIND_FRFS:
         msg = f"test {rec.test_id!r}: kind {rec.kind!r} defines no FRF (chirp kinds: {', '.join(KIND_FRFS)})"
         raise ConfigError(msg)
-    inp, outs, names = KIND_FRFS[rec.kind]
-    extra = rec.entry.get("frf_pairs", [])
-    pairs = [(inp, o, n) for o, n in zip(outs, names, strict=True)]
-    for p in extra:
-        if not (isinstance(p, list) and len(p) == 2 and p[0] == inp):
-            msg = f"test {rec.test_id!r}: frf_pairs entries must be [input, output] with input {inp!r}, got {p!r}"
-            raise ConfigError(msg)
-        pairs.append((p[0], p[1], f"{p[1]}_{p[0]}"))
+    inp, outputs = frf_outputs(rec)
+    pairs = [(inp, o, n) for o, n in outputs]
     for _, o, _ in pairs:
         if o not in rec.signals or inp not in rec.signals:
             missing = inp if inp not in rec.signals else o
@@ -237,9 +250,8 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
     ``(freq, factor)`` on the estimate's bins.  Multiplying the model by it compares like with like.
     ``simulated`` is the test's :func:`~pipeline.signals.benchtest.simulate_record` when already at hand.
     """
-    inp, outs, names = KIND_FRFS[rec.kind]
-    pairs = [(o, n) for o, n in zip(outs, names, strict=True)]
-    pairs += [(p[1], f"{p[1]}_{p[0]}") for p in rec.entry.get("frf_pairs", []) if p[1] in _SPEED_DOF]
+    inp, outputs = frf_outputs(rec)
+    pairs = [(o, n) for o, n in outputs if o in _SPEED_DOF]
     sim, m = simulated or simulate_record(rec, params, input_hold_hz)
     u = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp][::m]
     ys = [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs]
