@@ -53,12 +53,13 @@ def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | 
     return Path(path)
 
 
-def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
+def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True, group: str = "/"
                    ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Every dataset of an HDF5 file by its path (``a/b/c``) and the root attributes (``datasets=False``:
-    the attributes only, without reading any array).
+    """Every dataset of an HDF5 file by its path (``a/b/c``) and the attributes of ``group`` (default the
+    root); ``datasets=False``: the attributes only, without reading any array.
 
-    Strings come back as ``str``.  With ``kind``, the root attribute ``benchcal_file`` must equal it.
+    Strings come back as ``str`` and numpy scalars as Python numbers.  With ``kind``, the root attribute
+    ``benchcal_file`` must equal it.
 
     Raises
     ------
@@ -66,6 +67,7 @@ def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
         The file is missing, unreadable, or not of ``kind``.
     """
     import h5py  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
 
     from pipeline.errors import FormatError  # noqa: PLC0415
 
@@ -73,10 +75,14 @@ def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
     arrays: dict[str, Any] = {}
     try:
         with h5py.File(path, "r") as f:
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-            if kind is not None and attrs.get("benchcal_file") != kind:
+            if kind is not None and f.attrs.get("benchcal_file") != kind:
                 msg = f"{path}: not a benchcal {kind} file"
                 raise FormatError(msg)
+            if group not in f:
+                msg = f"{path}: no group {group!r}"
+                raise FormatError(msg)
+            attrs = {k: v.decode() if isinstance(v, bytes) else v.item() if isinstance(v, np.generic) else v
+                     for k, v in f[group].attrs.items()}
 
             def visit(name: str, obj: Any) -> None:
                 if isinstance(obj, h5py.Dataset):
@@ -91,6 +97,6 @@ def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
     return arrays, attrs
 
 
-def read_h5_attrs(path: Path, *, kind: str | None = None) -> dict[str, Any]:
-    """The root attributes of an HDF5 file (see :func:`read_arrays_h5`), without reading its arrays."""
-    return read_arrays_h5(path, kind=kind, datasets=False)[1]
+def read_h5_attrs(path: Path, *, kind: str | None = None, group: str = "/") -> dict[str, Any]:
+    """The attributes of ``group`` of an HDF5 file (see :func:`read_arrays_h5`), without reading its arrays."""
+    return read_arrays_h5(path, kind=kind, datasets=False, group=group)[1]

@@ -48,13 +48,21 @@ def read_test_record(path: Path) -> TestRecord:
             t0 = float(f.attrs["t0_s"])
             signals = {name: Channel(name, t0, fs, ds[...], str(ds.attrs["unit"]), str(ds.attrs["method"]))
                        for name, ds in f["signals"].items()}
-            prov: dict[str, Any] = dict(f["provenance"].attrs)
             return TestRecord(test_id=str(f.attrs["test_id"]), kind=str(f.attrs["kind"]),
                               entry=json.loads(f.attrs["entry_json"]), fs=fs, t0=t0, signals=signals,
-                              provenance={k: (v.item() if isinstance(v, np.generic) else v) for k, v in prov.items()})
+                              provenance=_provenance(f))
     except (OSError, KeyError) as err:
         msg = f"{path}: cannot read the processed test: {err}"
         raise FormatError(msg) from None
+
+
+def _provenance(f: h5py.File) -> dict[str, Any]:
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f["provenance"].attrs.items()}
+
+
+def read_test_provenance(path: Path) -> dict[str, Any]:
+    """Only the provenance of an ingested test (source file, its SHA-256, settings), without its signals."""
+    return read_h5_attrs(path, kind="test", group="provenance")
 
 
 def read_test_entry(path: Path) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.config import load_params
 from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs
-from pipeline.io.store import read_test_entry, read_test_record
+from pipeline.io.store import read_test_entry, read_test_provenance, read_test_record
 from pipeline.model.params import TABLE1
 from pipeline.model.requirements import METRICS
 from pipeline.report import figures
@@ -352,8 +352,7 @@ def _provenance(processed: Path, entries: list[dict[str, Any]], val: dict[str, A
 
 
 def _test_provenance(processed: Path, test_id: str) -> dict[str, Any]:
-    rec = read_test_record(processed / "tests" / f"{test_id}.h5")
-    p = rec.provenance
+    p = read_test_provenance(processed / "tests" / f"{test_id}.h5")
     return {"test_id": test_id, "source_file": p.get("source_file"), "source_sha256": p.get("source_sha256"),
             "tool_version": p.get("tool_version"), "settings": p.get("settings")}
 
