@@ -111,7 +111,7 @@ def synth(
     rate: Annotated[float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")] = 10_000.0,
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad] (0: linear).")] = 0.0,
     drive_rate: Annotated[float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")] = 1000.0,
-    quadrature: Annotated[int, typer.Option(help="Encoder edges counted per pulse (1, 2 or 4).")] = 4,
+    quadrature: Annotated[int, typer.Option(help="Edges counted per pulse of the square-wave encoders EM1 and EM2 (1, 2 or 4).")] = 4,
     jitter_us: Annotated[float, typer.Option("--jitter-us", help="RMS latency of the CAN arrival stamps [us].")] = 20.0,
     drop: Annotated[float, typer.Option(help="Fraction of drive messages lost (0 to <1).")] = 0.0,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,

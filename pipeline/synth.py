@@ -7,7 +7,7 @@ and :mod:`pipeline.io.manifest` writes the campaign manifest.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,7 +48,7 @@ class LoggerConfig:
     drop_fraction : float
         Fraction of drive messages lost.
     quadrature : int
-        Encoder edges counted per pulse.
+        Edges counted per pulse of the square-wave encoders (EM1, EM2; ED has its interpolator).
     """
 
     daq_rate_hz: float = 10_000.0
@@ -255,7 +255,7 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
 
 def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator) -> tuple[Topic, Topic, Topic]:
     """The DAQ, M2-drive and M1-drive topics of a simulated test, through the sensor and logger models."""
-    encoders = {e.name: Encoder(e.name, e.ppr, log.quadrature) for e in (EM1, EM2, ED)}
+    encoders = {e.name: replace(e, quadrature=log.quadrature) for e in (EM1, EM2, ED)}
     daq = _daq_topic(sim, log, rng, encoders)
     m2, m1 = _drive_topics(sim, log, rng, encoders)
     return daq, m2, m1
@@ -296,16 +296,17 @@ def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
         "T1": {"topic": "/daq", "field": "T1", "unit": "N*m", "bandwidth_hz": T1_METER.bandwidth_hz},
         "T6": {"topic": "/daq", "field": "T2", "unit": "N*m", "bandwidth_hz": T2_METER.bandwidth_hz},
         "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
-        "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr, "quadrature": q},
+        "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr,
+               "interpolation": ED.interpolation},
         "w6": {"topic": "/daq", "field": "EM2_counts", "unit": "counts", "ppr": EM2.ppr, "quadrature": q},
         "w1_daq": {"topic": "/daq", "field": "EM1_speed_rpm", "unit": "rpm"},
         "w3_daq": {"topic": "/daq", "field": "ED_speed_rpm", "unit": "rpm"},
         "w6_daq": {"topic": "/daq", "field": "EM2_speed_rpm", "unit": "rpm"},
-        "w_ref": {"topic": "/drive/m2", "field": "speed_ref_rpm", "unit": "rpm"},
+        "w_ref": {"topic": "/drive/m2", "field": "speed_ref_rpm", "unit": "rpm", "command": True},
         "w6_drive": {"topic": "/drive/m2", "field": "speed_rpm", "unit": "rpm"},
         "T6_drive": {"topic": "/drive/m2", "field": "torque_nm", "unit": "N*m"},
         "w1_drive": {"topic": "/drive/m1", "field": "speed_rpm", "unit": "rpm"},
-        "T1_set": {"topic": "/drive/m1", "field": "torque_setpoint_nm", "unit": "N*m"},
+        "T1_set": {"topic": "/drive/m1", "field": "torque_setpoint_nm", "unit": "N*m", "command": True},
     }
 
 

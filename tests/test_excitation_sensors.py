@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.signal
 
 from pipeline.errors import ParameterError
 from pipeline.signals.excitation import Constant, LogChirp, Step
@@ -61,11 +62,15 @@ def test_torque_meter_bandwidth_noise_and_seed() -> None:
     t = np.arange(0, 0.2, dt)
     rng = np.random.default_rng(3)
     quiet = type(T1_METER)("q", 3000.0, 0.0, 1e-12)
-    # a first-order 3 kHz meter passes 50 Hz untouched, and its step response reaches 63 % after 1/(2 pi fc)
-    y = quiet.measure(np.sin(2 * np.pi * 50 * t), dt, rng)
-    assert np.max(np.abs(y[200:] - np.sin(2 * np.pi * 50 * t[200:]))) < 0.02
+    # the samples of a continuous first-order meter driven by a held torque: scipy's exact ZOH discretisation
+    x = np.sin(2 * np.pi * 50 * t) + 0.3 * np.sin(2 * np.pi * 1700 * t)
+    tau = 1.0 / (2 * np.pi * 3000.0)
+    num, den, _ = scipy.signal.cont2discrete(([1.0], [tau, 1.0]), dt, method="zoh")
+    ref = scipy.signal.lfilter(num.ravel(), den, x)
+    np.testing.assert_allclose(quiet.measure(x, dt, rng), ref, atol=1e-9)
+    # a step held from t1 is seen at t2, where it has reached 1 - exp(-2 pi fc dt)
     step = quiet.measure(np.r_[0.0, np.ones(99)], dt, rng)
-    assert step[1] == pytest.approx(1 - np.exp(-2 * np.pi * 3000 * dt), rel=1e-9)
+    assert step[1] == 0.0 and step[2] == pytest.approx(1 - np.exp(-2 * np.pi * 3000 * dt), rel=1e-9)
     a = T1_METER.measure(np.zeros(1000), dt, np.random.default_rng(7))
     b = T1_METER.measure(np.zeros(1000), dt, np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)

@@ -46,7 +46,8 @@ def test_manifest_describes_the_programme(campaign: Path) -> None:
     chirp = next(e for e in tests["dr_chirp"]["excitation"] if e["type"] == "log_chirp")
     assert chirp["signal"] == "T1" and chirp["t1_s"] == DURATION
     assert doc["channels"]["w3"] == {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": 9600,
-                                     "quadrature": 4}
+                                     "interpolation": 64}
+    assert doc["channels"]["w6"]["quadrature"] == 4 and doc["channels"]["w_ref"]["command"] is True
     assert (campaign / doc["campaign"]["bench_params"]).is_file()
 
 
@@ -177,9 +178,9 @@ def test_logger_options_daq_speeds_and_drops(tmp_path: Path) -> None:
     speeds = []
     with open(tmp_path / "o" / "rst_chirp.mcap", "rb") as fh:
         for _, _, msg in make_reader(fh).iter_messages(topics=["/daq"]):
-            speeds += json.loads(msg.data)["ED_speed_rpm"]
-    # the DAQ's speed: ED counts over 1 ms, a staircase of 2 pi / (9600 * 2 * 1 ms) rad/s
-    step = 2 * np.pi / (9600 * 2 * 1e-3) * 60 / (2 * np.pi)
+            speeds += json.loads(msg.data)["EM2_speed_rpm"]
+    # the DAQ's speed: EM2 counts over 1 ms, a staircase of 2 pi / (4096 * 2 * 1 ms) rad/s
+    step = 2 * np.pi / (4096 * 2 * 1e-3) * 60 / (2 * np.pi)
     levels = np.array(speeds) / step
     np.testing.assert_allclose(levels, np.round(levels), atol=1e-3)
     assert main(["synth", str(tmp_path / "p"), "--quadrature", "3", "--duration", "0.2"]) == 2

@@ -113,8 +113,8 @@ def simulate_test(
     """Simulate one bench test from the steady state of its initial inputs.
 
     Open loop (``T6`` given): both motor torques are inputs.  Closed loop (``omega_ref`` and ``gains``
-    given): M2 runs the speed PID; theta_ref is the running integral of omega_ref (trapezoidal, held at
-    its mid-step value) and alpha_ref its derivative (central differences), as the drive derives them.
+    given): M2 runs the speed PID; theta_ref is the running integral of omega_ref (trapezoidal, to each
+    sample instant) and alpha_ref its derivative (central differences), as the drive derives them.
     Every input is held over each sample (ZOH), as a digital drive holds its setpoints: seen through the
     samples, the response lags the continuous model by half a sample (1.8 deg at 100 Hz at 10 kHz).
 
@@ -166,12 +166,15 @@ def simulate_test(
     lin = system(True)
     if closed:
         w_ref = np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,))
-        # the held angle reference matches the integral of omega_ref at the middle of each step, so that
-        # a constant speed reference is a steady state of the held ramp (no half-step lag)
-        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)]) + 0.5 * dt * w_ref
+        # the angle reference is the integral of omega_ref up to each sample instant, held like every other
+        # input, so that the simulated loop is the model's times the hold's factor (zoh_factor).  (Held at
+        # its mid-step value instead, it would lead the other inputs by half a sample: +0.2 % and +0.06 deg
+        # on G6_RST at 10-20 Hz.)  The held ramp of a constant reference lags the ramp by half a step on
+        # average, so the initial steady state is that of a ramp started half a step back.
+        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
         a_ref = np.gradient(w_ref, dt)
         u = np.column_stack([T1, th_ref, w_ref, a_ref])
-        u0 = np.array([T1[0], 0.0, w_ref[0], 0.0])
+        u0 = np.array([T1[0], -0.5 * dt * w_ref[0], w_ref[0], 0.0])
         u1 = np.array([0.0, w_ref[0], 0.0, 0.0])
     else:
         T6 = np.broadcast_to(np.asarray(T6, dtype=float), (N,))

@@ -15,16 +15,19 @@ from pipeline.errors import ParameterError
 
 @dataclass(frozen=True, slots=True)
 class Encoder:
-    """An incremental encoder: ``ppr`` pulses per revolution, counted with ``quadrature`` edges per pulse."""
+    """An incremental encoder: ``ppr`` pulses (signal periods) per revolution, counted with ``quadrature``
+    edges per pulse (a square-wave, TTL encoder), or, for a sinusoidal (1 Vpp) encoder read by an
+    interpolator, ``interpolation`` counts per signal period (then ``quadrature`` does not apply)."""
 
     name: str
     ppr: int
     quadrature: int = 4
+    interpolation: int | None = None
 
     @property
     def counts_per_rev(self) -> int:
-        """Counts per revolution (ppr x quadrature)."""
-        return self.ppr * self.quadrature
+        """Counts per revolution: ppr x interpolation, else ppr x quadrature."""
+        return self.ppr * (self.interpolation or self.quadrature)
 
     def counts(self, theta: np.ndarray) -> np.ndarray:
         """Counter value (int64) for angles ``theta`` [rad], zeroed at the first sample."""
@@ -36,10 +39,15 @@ class Encoder:
         return 2.0 * np.pi / (self.counts_per_rev * window)
 
 
-#: The bench's encoders (Sect. 2.1): M1, M2 and the DCT differential.
+#: The bench's encoders (Sect. 2.1): M1, M2 and the DCT differential.  EM1 and EM2 are the drives' own
+#: encoders, counted in quadrature.  ED is the measuring encoder: 9600 signal periods, read through a x64
+#: interpolator.  The paper measures theta3/T6 well "in the whole frequency range, thanks to ... the high
+#: encoder resolution", beyond 150 Hz (Sect. 3.3, Fig. 16).  9600 periods counted in quadrature at 10 kHz
+#: cannot give that: the quantisation noise of their 38400 counts/rev alone ends the band of every
+#: estimator near 70 Hz on the default chirp (measured with the local polynomial method, 2 % standard error).
 EM1 = Encoder("EM1", 1024)
 EM2 = Encoder("EM2", 4096)
-ED = Encoder("ED", 9600)
+ED = Encoder("ED", 9600, interpolation=64)
 
 
 def speed_from_counts(counts: np.ndarray, counts_per_rev: int, dt: float, window: int) -> np.ndarray:
@@ -68,10 +76,16 @@ class TorqueMeter:
     resolution: float
 
     def measure(self, torque: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
-        """Measured torque [N m] for the true torque sampled at ``dt`` [s] (exact first-order hold response)."""
+        """Measured torque [N m] for a torque held over each interval ``dt`` [s] (the simulation's inputs).
+
+        The first-order meter's response at the sample instants is exact for a held input:
+        y[k] = a y[k-1] + (1 - a) x[k-1], a = exp(-2 pi fc dt), so its FRF is the continuous meter's times
+        the hold's, as for every other measured signal.  (Driven by x[k] instead it would lead by one
+        sample, 1.8 deg at 50 Hz at 10 kHz.)
+        """
         x = np.asarray(torque, dtype=float)
         a = np.exp(-2.0 * np.pi * self.bandwidth_hz * dt)
-        y = scipy.signal.lfilter([1.0 - a], [1.0, -a], x - x[0]) + x[0]
+        y = scipy.signal.lfilter([0.0, 1.0 - a], [1.0, -a], x - x[0]) + x[0]
         y = y + self.noise_rms * rng.standard_normal(x.size)
         return np.round(y / self.resolution) * self.resolution
 

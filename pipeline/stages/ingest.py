@@ -159,7 +159,8 @@ def _condition(name: str, spec: dict[str, Any], key: tuple[str, str], s: Any, pa
     where = f"{path.name}: channel {name!r} ({key[0]}/{key[1]})"
     values, kind_u = to_si(s.values, str(spec["unit"]), scale=float(spec.get("scale", 1.0)),
                            offset=float(spec.get("offset", 0.0)), ppr=spec.get("ppr"),
-                           quadrature=int(spec.get("quadrature", 4)), where=where)
+                           quadrature=int(spec.get("quadrature", 4)), interpolation=spec.get("interpolation"),
+                           where=where)
     rng = spec.get("range")
     dt = check_samples(s.t, s.values, where=where, max_gap=settings.max_gap,
                        valid_range=(float(rng[0]), float(rng[1])) if rng else None)
