@@ -93,10 +93,10 @@ def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None
     from pipeline.io.results import read_arrays_h5  # noqa: PLC0415
     from pipeline.io.store import read_test_record  # noqa: PLC0415
     from pipeline.stages.fit import fit_stage  # noqa: PLC0415
-    from pipeline.stages.frf import campaign_params, estimator_bias, logger_chain_settings, read_frf  # noqa: PLC0415
+    from pipeline.stages.frf import MeasurementChain, campaign_params, estimator_bias, read_frf  # noqa: PLC0415
 
     truth = campaign_params(analysed)
-    hold, _ = logger_chain_settings(analysed)
+    hold = MeasurementChain.of_campaign(analysed).hold_hz
     rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
     path = analysed / "frf" / "ol_chirp.h5"
     bias = estimator_bias(rec, truth, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold)

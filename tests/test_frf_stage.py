@@ -34,8 +34,11 @@ def test_frf_stage_writes_the_kinds_frfs(processed: Path, capsys: pytest.Capture
     assert set(read_frf(processed / "frf" / "dr_chirp.h5")) == {"G6_DR"}
     with h5py.File(processed / "frf" / "ol_chirp.h5") as f:
         s = json.loads(f.attrs["settings_json"])
-        assert s["estimator"] == "H1" and s["welch"]["window"] == "hann" and s["input_hold_hz"] == 10_000.0
+        # T6 is measured by its meter after the drive's hold, so the hold cancels from the FRF
+        assert s["estimator"] == "H1" and s["welch"]["window"] == "hann" and s["input_hold_hz"] is None
         assert s["sensor_bandwidths_hz"] == {"T6": 1000.0}
+    with h5py.File(processed / "frf" / "rst_chirp.h5") as f:     # the speed reference is the held command
+        assert json.loads(f.attrs["settings_json"])["input_hold_hz"] == 10_000.0
 
 
 def _errors(x: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -81,8 +84,11 @@ def test_steps_stage(processed: Path, capsys: pytest.CaptureFixture[str]) -> Non
 
 
 def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, tmp_path: Path) -> None:
-    """--estimator lpm: within 5 % and 5 deg of the model on every valid bin, a standard error stored per
-    bin, the w6_T6 band over 1-100 Hz; and the fit runs on these estimates."""
+    """The FRF acceptance (#4) with --estimator lpm: every estimate within 5 % and 5 deg of the model on
+    every valid bin, a standard error stored per bin, the w3_T6 and w6_T6 bands over 1-100 Hz; and the
+    fit finds the visible dampings on these estimates.  (Welch cannot meet 5 % here: without any noise its
+    estimate of the log chirp is 8 % low at the 60 Hz mode (zeta 0.45 %) and 19 % at 151 Hz (zeta 0.13 %),
+    see test_welch_bias_at_lightly_damped_modes.)"""
     import shutil  # noqa: PLC0415
 
     from pipeline.io.config import load_params  # noqa: PLC0415
@@ -96,7 +102,7 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
     for path in sorted((work / "frf").glob("*.h5")):
         with h5py.File(path) as f:
             s = json.loads(f.attrs["settings_json"])
-            assert s["estimator"] == "lpm" and s["lpm"]["dof"] == 19
+            assert s["estimator"] == "lpm" and s["lpm"]["dof"] == 43
             assert s["coherence_threshold"] == pytest.approx(1 / (1 + 2 * 0.02**2))
         for name, x in read_frf(path).items():
             sel = x["valid"]
@@ -105,12 +111,33 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
             assert np.max(np.abs(np.degrees(np.angle(r)))) < 5.0, name
             assert np.all(x["sigma"][sel] <= 0.02 * np.abs(x["H"][sel]) * (1 + 1e-9))
             bands[name] = x["band"]
-    assert bands["w6_T6"][0] <= 1.0 and bands["w6_T6"][1] >= 100.0
-    assert bands["w3_T6"][1] > 50.0            # the 9600-ppr encoder's noise ends it below 100 Hz
+            # what is left is noise: the measurement chain (held torque through its meter, commanded
+            # reference held) is right to the LPM's own standard error; a sample of timing error is 10 sigma
+            mid = sel & (x["freq"] >= 1.0) & (x["freq"] <= 100.0)
+            z = np.abs(x["H"][mid] - x["model"][mid]) / x["sigma"][mid]
+            assert np.sqrt(np.mean(z**2)) < 1.6, name
+    for name in ("w3_T6", "w6_T6"):
+        assert bands[name][0] <= 1.0 and bands[name][1] >= 100.0, name
     fit_stage(work, n_starts=4)
     got, truth = load_params(work / "model" / "identified.toml"), campaign_params(work)
-    for k in ("c1", "c2", "c_DMF"):
-        assert getattr(got, k) == pytest.approx(getattr(truth, k), rel=0.12), k
-    # inside these narrower bands c5 (MT differential to ground) and c_GB2 (MT mesh) act alike: their sum
-    # is found, the split is not (the Welch bands, to 100-200 Hz, separate them)
-    assert got.c5 + got.c_GB2 == pytest.approx(truth.c5 + truth.c_GB2, rel=0.12)
+    for k in ("c1", "c2", "c5", "c_DMF", "c_GB2"):
+        assert getattr(got, k) == pytest.approx(getattr(truth, k), rel=0.10), k
+
+
+def test_welch_bias_at_lightly_damped_modes(analysed: Path) -> None:
+    """Why the 5 % acceptance needs the local polynomial method: the default chirp simulated without any
+    noise and estimated with the stage's default Welch settings is more than 5 % low at the 60 Hz mode
+    (zeta 0.45 %), and the same estimator on the same record is what the fit corrects for."""
+    from pipeline.io.results import read_h5_attrs  # noqa: PLC0415
+    from pipeline.io.store import read_test_record  # noqa: PLC0415
+    from pipeline.stages.frf import MeasurementChain, campaign_params, estimator_bias  # noqa: PLC0415
+
+    rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
+    params, hold = campaign_params(analysed), MeasurementChain.of_campaign(analysed).hold_hz
+    welch = json.loads(read_h5_attrs(analysed / "frf" / "ol_chirp.h5")["settings_json"])
+    assert welch["estimator"] == "H1"
+    freq, b = estimator_bias(rec, params, welch, hold)["w6_T6"]
+    mode = np.abs(freq - 59.8) < 0.5
+    quiet = (freq > 20.0) & (freq < 40.0)          # between modes the same estimate is exact to 0.5 %
+    assert np.max(np.abs(np.abs(b[mode]) - 1)) > 0.05
+    assert np.max(np.abs(np.abs(b[quiet]) - 1)) < 0.005

@@ -16,10 +16,9 @@ from pipeline.io.results import read_h5_attrs, write_arrays_h5
 from pipeline.io.store import read_test_entry, read_test_record
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.stages.frf import (
+    MeasurementChain,
     campaign_params,
     estimator_bias,
-    logger_chain_settings,
-    measurement_chain,
     read_frf,
 )
 
@@ -37,7 +36,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     if not files:
         msg = f"{processed}: no FRFs (run 'benchcal frf' first)"
         raise ConfigError(msg)
-    hold, bw = logger_chain_settings(processed)
+    chain_of = MeasurementChain.of_campaign(processed)
     out = []
     for f in files:
         entry = read_test_entry(processed / "tests" / f"{f.stem}.h5")
@@ -46,7 +45,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
             lo, hi = x["band"]
             sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
             fr = x["freq"][sel]
-            chain = measurement_chain(fr, hold, bw, x["input"], x["output"])
+            chain = chain_of.response(fr, x["input"], x["output"])
             out.append(FitData(test_id=f.stem, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
                                freq=fr, H=x["H"][sel], coherence=x["coherence"][sel], chain=chain))
     return out
@@ -55,7 +54,7 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
 def with_estimator_bias(processed: Path, data: list[FitData], params: BenchParameters) -> tuple[list[FitData], list[np.ndarray]]:
     """The fit data with each model seen through the FRF estimator too (:func:`estimator_bias` at
     ``params``): the chain of every FRF times the estimator's own bias on its bins."""
-    hold, _ = logger_chain_settings(processed)
+    hold = MeasurementChain.of_campaign(processed).hold_hz
     cache: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     out, factors = [], []
     for d in data:

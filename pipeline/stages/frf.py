@@ -53,7 +53,7 @@ class FrfSettings:
     #: The local polynomial method (``estimator = "lpm"``): half width n [bins] and polynomial order, and
     #: the largest relative standard error of a valid bin (its equivalent coherence threshold
     #: 1/(1 + 2 max_rel_error^2) replaces ``coherence_threshold``).
-    lpm_half_width: int = 12
+    lpm_half_width: int = 24
     lpm_order: int = 2
     max_rel_error: float = 0.02
     #: Segment overlap (fraction) when ``welch.noverlap`` is not given.  75 %: the squared Hann window then
@@ -143,21 +143,63 @@ def sensor_response(bandwidth_hz: float | None, freq: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + 1j * freq / float(bandwidth_hz))
 
 
-def measurement_chain(freq: np.ndarray, input_hold_hz: float | None, bandwidths: dict[str, Any] | None,
-                      inp: str, out: str) -> np.ndarray:
-    """What the measurement does to an FRF ``out``/``inp`` at ``freq`` [Hz]: the input held at
-    ``input_hold_hz`` (ZOH) times S_out/S_in for first-order sensors of the channels' ``bandwidths`` [Hz]."""
-    bw = bandwidths or {}
-    chain = zoh_factor(freq, input_hold_hz) if input_hold_hz else np.ones(np.shape(freq), complex)
-    return chain * sensor_response(bw.get(out), freq) / sensor_response(bw.get(inp), freq)
+def held_sensor_response(bandwidth_hz: float | None, hold_hz: float, freq: np.ndarray) -> np.ndarray:
+    """What a first-order sensor of bandwidth ``fc`` [Hz] does to a signal held at ``hold_hz``, sampled at
+    the hold instants, over the hold itself: the exact discrete response (1 - a) z^-1 / (1 - a z^-1),
+    a = exp(-2 pi fc T), z = exp(j 2 pi f T), T = 1/hold_hz, divided by the hold's
+    :func:`~pipeline.model.frf.zoh_factor` (which the plant sees as well).  It tends to
+    1/(1 + j f/fc) for f << hold_hz; the difference is the sensor's aliasing of the hold's steps.
+    """
+    if not bandwidth_hz:
+        return np.ones(np.shape(freq), dtype=complex)
+    T = 1.0 / float(hold_hz)
+    a = np.exp(-2.0 * np.pi * float(bandwidth_hz) * T)
+    zi = np.exp(-2j * np.pi * np.asarray(freq, dtype=float) * T)
+    return (1.0 - a) * zi / (1.0 - a * zi) / zoh_factor(freq, hold_hz)
 
 
-def logger_chain_settings(processed: Path) -> tuple[float | None, dict[str, float]]:
-    """The campaign's input hold rate [Hz] and sensor bandwidths [Hz] by channel (from ``logger.json``)."""
-    logger = logger_info(processed)
-    bandwidths = {k: float(v["bandwidth_hz"]) for k, v in logger.get("channels", {}).items()
-                  if isinstance(v, dict) and v.get("bandwidth_hz")}
-    return logger.get("input_hold_hz"), bandwidths
+@dataclass(frozen=True)
+class MeasurementChain:
+    """What the logging does to an FRF, from the campaign's ``logger.json``.
+
+    ``hold_hz``: the rate at which the bench's actuators hold their digital inputs (ZOH).  It enters an FRF
+    only through an input logged as the command itself (``commands``: channels marked ``command = true``
+    in the channel map, e.g. the drive's speed reference): the plant sees that command held.  An input
+    measured by a sensor (a torque meter) is measured after the hold, like the outputs, so the hold
+    cancels from the ratio.  ``bandwidths``: first-order sensors [Hz] by channel, ``S = 1/(1 + j f/fc)``.
+    """
+
+    hold_hz: float | None = None
+    bandwidths: dict[str, float] = field(default_factory=dict)
+    commands: frozenset[str] = frozenset()
+
+    @classmethod
+    def of_campaign(cls, processed: Path) -> MeasurementChain:
+        """The chain of an ingested campaign (``processed/NAME/logger.json``; none without one)."""
+        channels = logger_info(processed).get("channels", {})
+        bandwidths = {k: float(v["bandwidth_hz"]) for k, v in channels.items()
+                      if isinstance(v, dict) and v.get("bandwidth_hz")}
+        commands = frozenset(k for k, v in channels.items() if isinstance(v, dict) and v.get("command") is True)
+        return cls(logger_info(processed).get("input_hold_hz"), bandwidths, commands)
+
+    def input_hold_hz(self, inp: str) -> float | None:
+        """The hold that enters FRFs of input ``inp``: ``hold_hz`` for a logged command, else None."""
+        return self.hold_hz if inp in self.commands else None
+
+    def response(self, freq: np.ndarray, inp: str, out: str) -> np.ndarray:
+        """The factor on the model FRF ``out``/``inp`` at ``freq`` [Hz]: the hold of a commanded input
+        (:func:`pipeline.model.frf.zoh_factor`) times S_out/S_in.
+
+        A sensor on a held input (a torque meter on a motor whose drive holds its torque at ``hold_hz``)
+        sees a staircase: its samples are those of :func:`held_sensor_response`, not of the continuous
+        first-order S (0.19 deg apart at 100 Hz for a 1 kHz meter held at 10 kHz).
+        """
+        hold = self.input_hold_hz(inp)
+        chain = zoh_factor(freq, hold) if hold else np.ones(np.shape(freq), complex)
+        bw_in = self.bandwidths.get(inp)
+        s_in = held_sensor_response(bw_in, self.hold_hz, freq) if self.hold_hz and not hold else \
+            sensor_response(bw_in, freq)
+        return chain * sensor_response(self.bandwidths.get(out), freq) / s_in
 
 
 def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
@@ -180,13 +222,13 @@ def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
 
 
 def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
-                  input_hold_hz: float | None = None, bandwidths: dict[str, float] | None = None) -> FrfResult:
-    """Welch FRFs of one ingested chirp test.
+                  chain: MeasurementChain | None = None) -> FrfResult:
+    """FRFs of one ingested chirp test (Welch, or the local polynomial method).
 
-    The model FRF stored beside each estimate is seen through the same measurement chain: the input held
-    at ``input_hold_hz`` (:func:`pipeline.model.frf.zoh_factor`) and the first-order sensors of
-    ``bandwidths`` (channel -> Hz, from the channel map's ``bandwidth_hz``): model x S_out / S_in.
+    The model FRF stored beside each estimate is seen through the same measurement ``chain``
+    (:class:`MeasurementChain`: a commanded input's hold and the first-order sensors).
     """
+    chain = chain or MeasurementChain()
     if rec.kind not in KIND_FRFS:
         msg = f"test {rec.test_id!r}: kind {rec.kind!r} defines no FRF (chirp kinds: {', '.join(KIND_FRFS)})"
         raise ConfigError(msg)
@@ -224,10 +266,11 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
         valid.append(m)
         bands.append((lo, hi))
     model = model_frf(params, rec.entry, rec.kind, inp, outs_all, freq)
-    model = model * np.array([measurement_chain(freq, input_hold_hz, bandwidths, inp, o) for o in outs_all])
-    bw = bandwidths or {}
+    model = model * np.array([chain.response(freq, inp, o) for o in outs_all])
+    bw = chain.bandwidths
     s = {"estimator": settings.estimator, "coherence_threshold": threshold, **method,
-         "input_hold_hz": input_hold_hz, "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs_all) if k in bw}}
+         "input_hold_hz": chain.input_hold_hz(inp),
+         "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs_all) if k in bw}}
     return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for *_, n in pairs),
                      outputs=outs_all, freq=freq, H=H, coherence=coh, valid=np.array(valid),
                      band=np.array(bands, dtype=float), model=model, Puu=Puu, Pyy=Pyy, nperseg=nper,
@@ -324,15 +367,19 @@ def campaign_params(processed: Path) -> BenchParameters:
 
 def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, input_hold_hz: float | None = None,
                  progress: Progress | None = None) -> StageResult:
-    """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated."""
+    """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated.
+
+    ``input_hold_hz`` overrides the logged hold rate of commanded inputs.
+    """
     processed = Path(processed)
     files = sorted((processed / "tests").glob("*.h5"))
     if not files:
         msg = f"{processed}: no ingested tests (run 'benchcal ingest' first)"
         raise ConfigError(msg)
     params = campaign_params(processed)
-    logged_hold, bandwidths = logger_chain_settings(processed)
-    hold = input_hold_hz if input_hold_hz is not None else logged_hold
+    chain = MeasurementChain.of_campaign(processed)
+    if input_hold_hz is not None:
+        chain = replace(chain, hold_hz=input_hold_hz)
     res = StageResult()
     for i, path in enumerate(files):
         if progress:
@@ -342,7 +389,7 @@ def frf_campaign(processed: Path, settings: FrfSettings = FrfSettings(), *, inpu
             if rec.kind not in KIND_FRFS:
                 res.skipped.append(rec.test_id)
                 continue
-            r = estimate_test(rec, params, settings, hold, bandwidths)
+            r = estimate_test(rec, params, settings, chain)
             res.written[rec.test_id] = write_frf(processed / "frf" / f"{rec.test_id}.h5", r,
                                                  str(rec.provenance.get("source_sha256", "")))
         except BenchcalError as err:

@@ -32,9 +32,8 @@ from pipeline.signals.excitation import LogChirp, excitation_from_entry
 from pipeline.stages.common import find_excitation
 from pipeline.stages.frf import (
     KIND_FRFS,
+    MeasurementChain,
     estimator_bias,
-    logger_chain_settings,
-    measurement_chain,
     model_frf,
     read_frf,
 )
@@ -130,11 +129,12 @@ def linearity_findings(rec: TestRecord, sim: TestSimulation, m: int) -> list[dic
 
 
 def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchParameters,
-              hold: float | None, bw: dict[str, float], groups: dict[tuple, dict[str, Any]],
+              chain_of: MeasurementChain, groups: dict[tuple, dict[str, Any]],
               simulated: tuple[TestSimulation, int]) -> None:
     path = processed / "frf" / f"{rec.test_id}.h5"
     frfs = read_frf(path)
-    bias = estimator_bias(rec, params, json.loads(read_h5_attrs(path)["settings_json"]), hold, simulated)
+    bias = estimator_bias(rec, params, json.loads(read_h5_attrs(path)["settings_json"]), chain_of.hold_hz,
+                          simulated)
     ex = next((e for e in rec.entry.get("excitation", []) if e.get("type") == "log_chirp"), None)
     gains = entry_gains(rec.entry)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
@@ -146,7 +146,7 @@ def _frf_part(v: Validation, processed: Path, rec: TestRecord, params: BenchPara
             v.findings.append(_finding(rec.test_id, "coherence", "warning",
                                        f"{name}: no bin reaches the coherence threshold; nothing to compare"))
             continue
-        chain = measurement_chain(f, hold, bw, x["input"], x["output"])
+        chain = chain_of.response(f, x["input"], x["output"])
         model = model_frf(params, rec.entry, rec.kind, x["input"], (x["output"],), f)[0] * chain
         err = frf_error(f, x["H"][sel], model)
         # the model as the estimator sees it: what is left is the model's error, not the estimator's
@@ -255,7 +255,8 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
                 break
     params = load_params(params_file)
     req = load_requirements(requirements_file)
-    hold, bw = logger_chain_settings(processed)
+    chain_of = MeasurementChain.of_campaign(processed)
+    hold = chain_of.hold_hz
     source = "Table 1"
     if params_file is not None:
         pf = Path(params_file).resolve()
@@ -273,7 +274,7 @@ def validate_campaign(processed: Path, *, params_file: Path | None = None,
                 raise ConfigError(msg)
             sim, m = simulate_record(rec, params, hold)
             if rec.kind in KIND_FRFS:
-                _frf_part(v, processed, rec, params, hold, bw, groups, (sim, m))
+                _frf_part(v, processed, rec, params, chain_of, groups, (sim, m))
             else:
                 _step_part(v, rec, sim, m)
             v.findings.extend(linearity_findings(rec, sim, m))
