@@ -5,8 +5,9 @@ residuals are the log-magnitude and the phase differences between the model (see
 measurement chain) and the estimate, weighted by sqrt(gamma^2 / (1 - gamma^2)).  Parameters are fitted
 as logarithms (positive by construction) within bounds; a global stage (random starts over a decade on
 either side) precedes the local trust-region fits.  Uncertainty: the 95 % interval from the Jacobian at
-the optimum (on the log scale, so asymmetric), the correlation matrix, and a flag for the parameters the
-data cannot identify.
+the optimum (on the log scale, so asymmetric) with a covariance that allows for residuals correlated
+along frequency (:func:`correlated_covariance`), the correlation matrix, and a flag for the parameters the data
+cannot identify.
 """
 
 from __future__ import annotations
@@ -138,6 +139,42 @@ def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarra
 PROFILE_THRESHOLD = 0.05
 
 
+def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int = 10) -> np.ndarray:
+    """Covariance of least-squares parameters whose residuals ``r`` are correlated along frequency.
+
+    (J'J)^-1 S (J'J)^-1, where S is J' Sigma J for residuals of a variance s_b^2 and an autocorrelation
+    rho_b(l) of their own in each block (``sizes``: one block per FRF and part, in the order of ``r``):
+    S = sum_b s_b^2 [J_b'J_b + sum_{l=1..L} w_l rho_b(l) (J_b[:-l]'J_b[l:] + its transpose)], with
+    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins.  Neighbouring bins of one estimate share data
+    (a Hann window spreads each frequency over four bins; adjacent residuals correlate by about 0.5 on the
+    synthetic campaign), and the small errors left by the model and the chain are smooth in frequency:
+    assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
+    whose sensitivity is smooth along frequency gains the most.  With uncorrelated residuals of one
+    variance s^2 this is s^2 (J'J)^-1.
+    """
+    m, p = J.shape
+    if sum(sizes) != m or r.shape != (m,):
+        msg = f"covariance: blocks of {sum(sizes)} residuals for a {m}-row Jacobian and {r.size} residuals"
+        raise ParameterError(msg)
+    S = np.zeros((p, p))
+    start = 0
+    for n in sizes:
+        Jb, rb = J[start:start + n], r[start:start + n]
+        start += n
+        ss = float(rb @ rb)
+        if n < 2 or ss == 0.0:
+            S += (ss / max(n, 1)) * (Jb.T @ Jb)
+            continue
+        Sb = Jb.T @ Jb
+        for lag in range(1, min(lags, n - 1) + 1):
+            rho = float(rb[:-lag] @ rb[lag:]) / ss
+            G = Jb[:-lag].T @ Jb[lag:]
+            Sb += (1.0 - lag / (lags + 1.0)) * rho * (G + G.T)
+        S += (ss / n) * Sb
+    inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
+    return m / max(m - p, 1) * inv @ S @ inv
+
+
 def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
                 start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
                 progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult:
@@ -191,9 +228,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     theta = best.x
     J = best.jac
     m, p = J.shape
-    s2 = 2.0 * best.cost / max(m - p, 1)
-    JTJ = J.T @ J
-    cov = s2 * np.linalg.pinv(JTJ, rcond=1e-12)
+    cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)])
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sig, sig)
