@@ -1,3 +1,3 @@
 """benchcal: identified driveline models and calibrated M2 speed-controller gains for a transmission HiL bench."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
