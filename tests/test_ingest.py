@@ -115,6 +115,9 @@ def test_bad_tests_are_reported_and_the_others_go_on(tmp_path: Path, capsys: pyt
     (lambda d: d["channels"]["w6"].update(field="EM9_counts"), "EM9_counts"),
     (lambda d: d["tests"][1].update(kind="sine_dwell"), "unknown kind 'sine_dwell'"),
     (lambda d: d["tests"][1].update(g1="9"), "gear"),
+    (lambda d: d["channels"]["w_ref"].update(command="yes"), "'command' must be true or false"),
+    (lambda d: d["channels"]["T6"].update(bandwidth_hz=-1.0), "'bandwidth_hz' must be a number > 0"),
+    (lambda d: d["channels"]["w3"].update(interpolation=0), "'interpolation' (counts per signal period)"),
 ])
 def test_manifest_mistakes_name_what_is_wrong(tmp_path: Path, edit, needle: str) -> None:  # noqa: ANN001
     raw = tmp_path / "raw" / "m"

@@ -88,6 +88,13 @@ def _channel_spec(name: str, spec: dict[str, Any], where: str) -> dict[str, Any]
     if rng is not None and not (isinstance(rng, list) and len(rng) == 2):
         msg = f"{where}: channel {name!r}: 'range' must be [low, high]"
         raise ConfigError(msg)
+    if "command" in spec and not isinstance(spec["command"], bool):
+        msg = f"{where}: channel {name!r}: 'command' must be true or false, got {spec['command']!r}"
+        raise ConfigError(msg)
+    bw = spec.get("bandwidth_hz")
+    if bw is not None and (isinstance(bw, bool) or not isinstance(bw, int | float) or not bw > 0):
+        msg = f"{where}: channel {name!r}: 'bandwidth_hz' must be a number > 0 [Hz], got {bw!r}"
+        raise ConfigError(msg)
     return spec
 
 
