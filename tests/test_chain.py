@@ -61,3 +61,35 @@ def test_decimation_is_flat_in_the_passband() -> None:
         a, b = np.linalg.lstsq(np.c_[np.sin(2 * np.pi * f * tt[m]), np.cos(2 * np.pi * f * tt[m])],
                                ch.values[m], rcond=None)[0]
         assert abs(np.hypot(a, b) - 1) < 1e-5 and abs(b) < 1e-6, f
+    # and what would alias back into the band is 100 dB down (encoder quantisation noise grows with f^2)
+    for f in (620.0, 700.0, 1300.0):
+        ch = resample(Channel("w6", 0.0, fs, np.sin(2 * np.pi * f * t), "rad/s", "test"), 1000.0, 0.0, n // 10)
+        assert np.max(np.abs(ch.values[2000:-2000])) < 1e-5, f
+
+
+def test_decimation_ends_follow_the_local_trend() -> None:
+    """An encoder speed (quantised counts, central differences, one-sided at the ends) decimated 10:1:
+    its first and last samples stay within 2.5 times the interior's largest error.  Padded along the line
+    through the end samples (scipy's padtype="line") they were off by up to 20 times (0.3 rad/s at the
+    end, enough to leave a 2 % settling band)."""
+    from pipeline.signals.conditioning import decimate, differentiate  # noqa: PLC0415
+
+    fs, cpr = 10_000.0, 16_384
+    t = np.arange(60_000) / fs
+    from pipeline.signals.conditioning import decimation_filter  # noqa: PLC0415
+
+    rng = np.random.default_rng(2)
+    ours, scipys = [], []
+    for _ in range(10):
+        theta = 30.0 * t + rng.uniform(0, 1) + 0.01 * np.sin(2 * np.pi * 3 * t)
+        w = differentiate(np.floor(theta * cpr / (2 * np.pi)) * 2 * np.pi / cpr, fs)
+        true = 30.0 + 0.01 * 2 * np.pi * 3 * np.cos(2 * np.pi * 3 * t[::10])
+        y = decimate(w, 1, 10)
+        z = scipy.signal.resample_poly(w, 1, 10, window=decimation_filter(1, 10), padtype="line")
+        assert y.size == true.size
+        inside = np.max(np.abs(y - true)[100:-100])
+        ours.append(max(np.max(np.abs(y - true)[:20]), np.max(np.abs(y - true)[-20:])) / inside)
+        scipys.append(max(np.max(np.abs(z - true)[:20]), np.max(np.abs(z - true)[-20:])) / inside)
+    assert max(ours) < 2.5 and max(scipys) > 4.0
+    # a record too short to extend is still decimated to the right length
+    assert decimate(np.r_[np.zeros(100), np.ones(100)], 1, 10).size == 20

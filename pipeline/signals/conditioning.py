@@ -4,11 +4,12 @@ Pure functions on arrays.  The methods, documented in ``docs/processed-format.md
 
 - units: ``SI = unit(raw * scale + offset)``; angles (``rad``, ``deg``, ``counts``) become speeds by the
   central difference ``w[k] = (theta[k+1] - theta[k-1]) / (2 dt)`` on the channel's own grid (exact on a
-  ramp; gain sin(w dt)/(w dt), no phase);
+  ramp; gain sin(w dt)/(w dt), no phase; the end samples take their neighbours');
 - jittered stamps are first interpolated (linearly) onto the channel's nominal uniform grid;
 - a channel faster than the common base is low-passed and decimated by ``scipy.signal.resample_poly``
-  (a zero-phase polyphase FIR, Kaiser window, the ends padded along their linear trend so that the
-  filter does not ring at the record's edges), a slower optional one is interpolated linearly;
+  (a zero-phase polyphase FIR, Kaiser window, the ends extended by an odd reflection about their local
+  trend so that the filter does not ring at the record's edges), a slower optional one is interpolated
+  linearly;
 - the base grid spans the overlap of the needed channels at the lowest of their rates.
 """
 
@@ -128,12 +129,65 @@ def regularise(t: np.ndarray, v: np.ndarray, dt: float) -> tuple[float, float, n
 
 
 def differentiate(values: np.ndarray, fs: float) -> np.ndarray:
-    """Speed from angle samples [rad] at ``fs`` [Hz]: central difference, one-sided at the ends."""
-    return np.gradient(values, 1.0 / fs)
+    """Speed from angle samples [rad] at ``fs`` [Hz]: central differences, the end samples taking their
+    neighbours' (both exact on a ramp).  A one-sided difference at an end would double a counter's
+    quantisation noise there, and a decimation filter weighs the first sample fully."""
+    v = np.asarray(values, dtype=float)
+    if v.size < 3:
+        return np.gradient(v, 1.0 / fs)
+    w = np.gradient(v, 1.0 / fs)
+    w[0], w[-1] = w[1], w[-2]
+    return w
 
 
-#: The anti-alias FIR window of a decimation (see :func:`resample`).
-DECIMATION_WINDOW = ("kaiser", 10.0)
+#: The anti-alias FIR of a decimation (see :func:`resample`): Kaiser beta and half length per unit of the
+#: larger of the up/down factors.
+DECIMATION_BETA = 10.0
+DECIMATION_HALF_LENGTH = 20
+
+
+def decimation_filter(up: int, down: int) -> np.ndarray:
+    """The anti-alias FIR that :func:`resample` gives ``scipy.signal.resample_poly`` (gain ``up``).
+
+    Twice scipy's default length (2 * 20 * max(up, down) + 1 taps) and a Kaiser beta of 10 instead of 5:
+    for 10 kHz -> 1 kHz the passband is flat to 1e-5 up to 400 Hz (scipy's default ripples by +0.13 % at
+    45 Hz, ten standard errors of a good FRF estimate there) and everything above 600 Hz is 110 dB down
+    (the default: 55-70 dB), which matters for encoder speeds, whose quantisation noise grows with f^2.
+    """
+    m = max(up, down)
+    return scipy.signal.firwin(2 * DECIMATION_HALF_LENGTH * m + 1, 1.0 / m,
+                               window=("kaiser", DECIMATION_BETA)) * up
+
+
+def decimate(x: np.ndarray, up: int, down: int) -> np.ndarray:
+    """``x`` resampled by up/down (< 1) through :func:`decimation_filter`, zero phase.
+
+    Each end is first extended by the least-squares line through its last two filter reaches of samples,
+    with the deviations from that line mirrored (an odd reflection about the line), so that the FIR
+    neither rings at the record's edges nor carries the noise of a single end sample into them (scipy's
+    ``padtype="line"`` extends the line through the first and last samples, and an encoder speed's
+    samples carry up to a count per sample interval of quantisation noise each).  A record shorter than
+    that uses scipy's padding.
+    """
+    x = np.asarray(x, dtype=float)
+    h = decimation_filter(up, down)
+    reach = (h.size // 2) // up + 1                     # input samples the filter reaches either side
+    pad = down * -(-reach // down)                      # a whole number of output samples
+    if x.size < 2 * pad + 1:                            # too short to extend: scipy's own padding
+        return scipy.signal.resample_poly(x, up, down, window=h, padtype="line")
+    k = 2 * pad
+    j = np.arange(1, pad + 1, dtype=float)
+    i = np.arange(k, dtype=float)
+    lead_fit, tail_fit = np.polyfit(i, x[:k], 1), np.polyfit(i, x[-k:], 1)
+    # odd reflection about the local line: the line continues, the deviations from it mirror with a
+    # change of sign, so that differenced quantisation noise still cancels across the junction
+    head = x[1 : pad + 1] - np.polyval(lead_fit, j)
+    back = x[-pad - 1 : -1][::-1] - np.polyval(tail_fit, k - 1 - j)
+    lead = (np.polyval(lead_fit, -j) - head)[::-1]
+    tail = np.polyval(tail_fit, k - 1 + j) - back
+    y = scipy.signal.resample_poly(np.concatenate([lead, x, tail]), up, down, window=h, padtype="line")
+    cut = pad * up // down
+    return y[cut : y.size - cut]
 
 
 def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
@@ -145,14 +199,10 @@ def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
             if abs(float(ratio) - fs / src_fs) > 1e-9:
                 msg = f"channel {ch.name!r}: cannot resample {src_fs:g} Hz to {fs:g} Hz (no small rational ratio)"
                 raise SignalError(msg)
-            # padtype "line": the ends are extended along their trend, so the FIR does not ring there.
-            # A Kaiser beta of 10 (scipy's default is 5) keeps the passband flat to 1e-5 up to 0.6 of the
-            # new Nyquist frequency; the default's ripple is +0.13 % at 45 Hz for 10 kHz -> 1 kHz, which is
-            # ten standard errors of a good FRF estimate there.
-            x = scipy.signal.resample_poly(x, ratio.numerator, ratio.denominator, window=DECIMATION_WINDOW,
-                                           padtype="line")
-            method += (f"; anti-alias FIR + decimation {src_fs:g} -> {fs:g} Hz (resample_poly, Kaiser beta "
-                       f"{DECIMATION_WINDOW[1]:g}, line padding)")
+            x = decimate(x, ratio.numerator, ratio.denominator)
+            method += (f"; anti-alias FIR ({decimation_filter(ratio.numerator, ratio.denominator).size} taps, "
+                       f"Kaiser beta {DECIMATION_BETA:g}) + decimation {src_fs:g} -> {fs:g} Hz (resample_poly, "
+                       "ends extended along their local trend)")
             src_fs = fs
         else:
             method += f"; linear interpolation {src_fs:g} -> {fs:g} Hz"
