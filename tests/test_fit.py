@@ -143,3 +143,32 @@ def test_profile_flags_what_the_data_barely_see(analysed) -> None:  # noqa: ANN0
         assert ident[i[k]] and np.min(prof[i[k]]) > 0.5, k
     # zero dampings were flagged before any profile is taken
     assert not ident[i["c6"]] and np.all(np.isnan(prof[i["c6"]]))
+
+
+def test_correlated_covariance_matches_the_spread_of_estimates() -> None:
+    """Linear least squares on residuals correlated along the grid (an MA(2) of white noise, like the
+    bins of a windowed estimate, adjacent ones correlated by 0.67): the interval's variance comes within
+    25 % of the spread of the estimates over many noise draws (Bartlett weights and autocorrelations
+    taken from residuals both lean low, by about 15 % here), where the independent-residual formula is
+    2.7x too small.  With lags=0 it is exactly s^2 (J'J)^-1."""
+    from pipeline.identify.fit import correlated_covariance  # noqa: PLC0415
+
+    rng = np.random.default_rng(0)
+    n = 600
+    x = np.linspace(0, 1, n)
+    J = np.column_stack([np.ones(n), x, np.sin(6 * x)])
+    kernel = np.array([0.5, 1.0, 0.5])
+    est, ours, plain = [], [], []
+    for _ in range(400):
+        e = np.convolve(rng.standard_normal(n + 2), kernel, mode="valid")
+        theta = np.linalg.lstsq(J, e, rcond=None)[0]
+        r = e - J @ theta
+        est.append(theta)
+        ours.append(np.diag(correlated_covariance(J, r, [n])))
+        plain.append(np.diag(r @ r / (n - 3) * np.linalg.inv(J.T @ J)))
+    spread = np.var(est, axis=0)
+    assert np.allclose(np.mean(ours, axis=0) / spread, 1.0, atol=0.25)
+    assert np.all(spread / np.mean(plain, axis=0) > 2.0)
+    r = rng.standard_normal(n)
+    np.testing.assert_allclose(correlated_covariance(J, r, [n], lags=0),
+                               r @ r / (n - 3) * np.linalg.inv(J.T @ J), rtol=1e-10)

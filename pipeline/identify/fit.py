@@ -43,6 +43,10 @@ class FitData:
     H: np.ndarray
     coherence: np.ndarray
     chain: np.ndarray
+    #: how many neighbouring bins share data with each bin, the reach of the residuals' correlation along
+    #: frequency for the intervals (:func:`correlated_covariance`): 10 covers a Hann-windowed Welch
+    #: estimate's, 2n + 1 the local polynomial method's
+    correlated_bins: int = 10
 
     def __post_init__(self) -> None:
         if self.name not in KNOWN_FRFS:
@@ -139,13 +143,13 @@ def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarra
 PROFILE_THRESHOLD = 0.05
 
 
-def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int = 10) -> np.ndarray:
+def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
     """Covariance of least-squares parameters whose residuals ``r`` are correlated along frequency.
 
     (J'J)^-1 S (J'J)^-1, where S is J' Sigma J for residuals of a variance s_b^2 and an autocorrelation
     rho_b(l) of their own in each block (``sizes``: one block per FRF and part, in the order of ``r``):
     S = sum_b s_b^2 [J_b'J_b + sum_{l=1..L} w_l rho_b(l) (J_b[:-l]'J_b[l:] + its transpose)], with
-    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins.  Neighbouring bins of one estimate share data
+    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins (one number, or one per block).  Neighbouring bins of one estimate share data
     (a Hann window spreads each frequency over four bins; adjacent residuals correlate by about 0.5 on the
     synthetic campaign), and the small errors left by the model and the chain are smooth in frequency:
     assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
@@ -158,7 +162,8 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
         raise ParameterError(msg)
     S = np.zeros((p, p))
     start = 0
-    for n in sizes:
+    reach = [lags] * len(sizes) if isinstance(lags, int) else list(lags)
+    for n, L in zip(sizes, reach, strict=True):
         Jb, rb = J[start:start + n], r[start:start + n]
         start += n
         ss = float(rb @ rb)
@@ -166,10 +171,10 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
             S += (ss / max(n, 1)) * (Jb.T @ Jb)
             continue
         Sb = Jb.T @ Jb
-        for lag in range(1, min(lags, n - 1) + 1):
+        for lag in range(1, min(L, n - 1) + 1):
             rho = float(rb[:-lag] @ rb[lag:]) / ss
             G = Jb[:-lag].T @ Jb[lag:]
-            Sb += (1.0 - lag / (lags + 1.0)) * rho * (G + G.T)
+            Sb += (1.0 - lag / (L + 1.0)) * rho * (G + G.T)
         S += (ss / n) * Sb
     inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
     return m / max(m - p, 1) * inv @ S @ inv
@@ -228,7 +233,8 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     theta = best.x
     J = best.jac
     m, p = J.shape
-    cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)])
+    cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)],
+                                [d.correlated_bins for d in data for _ in range(2)])
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sig, sig)

@@ -41,13 +41,16 @@ def load_fit_data(processed: Path, tests: list[str] | None = None) -> list[FitDa
     for f in files:
         entry = read_test_entry(processed / "tests" / f"{f.stem}.h5")
         gains = entry_gains(entry)
+        settings = json.loads(read_h5_attrs(f).get("settings_json", "{}"))
+        reach = 2 * int(settings["lpm"]["half_width"]) + 1 if settings.get("estimator") == "lpm" else 10
         for name, x in read_frf(f).items():
             lo, hi = x["band"]
             sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
             fr = x["freq"][sel]
             chain = chain_of.response(fr, x["input"], x["output"])
             out.append(FitData(test_id=f.stem, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
-                               freq=fr, H=x["H"][sel], coherence=x["coherence"][sel], chain=chain))
+                               freq=fr, H=x["H"][sel], coherence=x["coherence"][sel], chain=chain,
+                               correlated_bins=reach))
     return out
 
 
