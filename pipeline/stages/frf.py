@@ -251,6 +251,11 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
         nper, n_seg = rec.n, 1
         method: dict[str, Any] = {"lpm": {"half_width": lp.half_width, "order": lp.order, "dof": lp.dof,
                                           "max_rel_error": settings.max_rel_error}}
+        # a bin whose 2n+1 window reaches past the chirp's band fits a polynomial to bins without
+        # excitation: 20 standard errors off at the synthetic chirp's start, so it is not valid
+        reach = lp.half_width * rec.fs / rec.n
+        valid_lo = f_lo + reach if f_lo is not None else None
+        valid_hi = f_hi - reach if f_hi is not None else None
     else:
         nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
         noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
@@ -260,9 +265,10 @@ def estimate_test(rec: TestRecord, params: BenchParameters, settings: FrfSetting
             est.n_segments
         threshold = settings.coherence_threshold
         method = {"welch": asdict(ws)}
+        valid_lo, valid_hi = f_lo, f_hi
     valid, bands = [], []
     for i in range(len(pairs)):
-        m, lo, hi = validity_band(freq, coh[i], threshold, f_lo, f_hi)
+        m, lo, hi = validity_band(freq, coh[i], threshold, valid_lo, valid_hi)
         valid.append(m)
         bands.append((lo, hi))
     model = model_frf(params, rec.entry, rec.kind, inp, outs_all, freq)
