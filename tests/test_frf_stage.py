@@ -120,7 +120,7 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
         assert bands[name][0] <= 1.0 and bands[name][1] >= 100.0, name
         # no bin whose 49-bin window reaches below the chirp's 0.5 Hz start (60 s: 1/60 Hz bins)
         assert bands[name][0] >= 0.5 + 24 / 60 - 1e-9, name
-    fit_stage(work, n_starts=4)
+    fit_stage(work, n_starts=1)          # one local fit from the campaign file: the LPM data must hold it
     got, truth = load_params(work / "model" / "identified.toml"), campaign_params(work)
     for k in ("c1", "c2", "c5", "c_DMF", "c_GB2"):
         assert getattr(got, k) == pytest.approx(getattr(truth, k), rel=0.10), k
