@@ -226,6 +226,9 @@ def frf(
                                            "full record, with a standard error per bin).")] = "H1",
     max_rel_error: Annotated[float, typer.Option("--max-rel-error", help="lpm: largest relative standard "
                                                  "error of a valid bin.")] = 0.02,
+    lpm_half_width: Annotated[int, typer.Option("--lpm-half-width", help="lpm: half width n of the local "
+                                                "window [bins]; 2n+1 bins are fitted.")] = 24,
+    lpm_order: Annotated[int, typer.Option("--lpm-order", help="lpm: order of the local polynomials.")] = 2,
     coherence: Annotated[float, typer.Option(help="Coherence threshold of the validity band.")] = 0.9,
     nperseg: Annotated[int | None, typer.Option(help="Welch segment length [samples]; default from the chirp.")] = None,
     window: Annotated[str, typer.Option(help="Welch window (scipy name).")] = "hann",
@@ -237,7 +240,7 @@ def frf(
     from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
 
     settings = FrfSettings(estimator=estimator, coherence_threshold=coherence, overlap=overlap,
-                           max_rel_error=max_rel_error,
+                           max_rel_error=max_rel_error, lpm_half_width=lpm_half_width, lpm_order=lpm_order,
                            welch=WelchSettings(nperseg=nperseg, window=window))
     bar, report = _progress_bar("frf")
     with bar:

@@ -143,3 +143,16 @@ def test_welch_bias_at_lightly_damped_modes(analysed: Path) -> None:
     quiet = (freq > 20.0) & (freq < 40.0)          # between modes the same estimate is exact to 0.5 %
     assert np.max(np.abs(np.abs(b[mode]) - 1)) > 0.05
     assert np.max(np.abs(np.abs(b[quiet]) - 1)) < 0.005
+
+
+def test_lpm_window_options(processed: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil  # noqa: PLC0415
+
+    work = tmp_path / "c"
+    shutil.copytree(processed, work)
+    assert main(["frf", str(work), "--estimator", "lpm", "--lpm-half-width", "2"]) == 2
+    assert "lpm: half width 2 and order 2" in capsys.readouterr().err
+    assert main(["frf", str(work), "--estimator", "lpm", "--lpm-half-width", "12", "--lpm-order", "1"]) == 0
+    with h5py.File(work / "frf" / "ol_chirp.h5") as f:
+        lp = json.loads(f.attrs["settings_json"])["lpm"]
+    assert (lp["half_width"], lp["order"], lp["dof"]) == (12, 1, 21)

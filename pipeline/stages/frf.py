@@ -69,6 +69,10 @@ class FrfSettings:
         if self.estimator not in (*ESTIMATORS, "lpm"):
             msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, lpm, got {self.estimator!r}"
             raise ConfigError(msg)
+        if self.lpm_order < 0 or self.lpm_half_width < 1 or 2 * self.lpm_half_width + 1 <= 2 * (self.lpm_order + 1):
+            msg = (f"lpm: half width {self.lpm_half_width} and order {self.lpm_order}: expected order >= 0 and "
+                   f"2n+1 > 2(order+1) bins, so that the noise keeps a degree of freedom")
+            raise ConfigError(msg)
         if not 0.0 < self.max_rel_error < 1.0:
             msg = f"max relative error: expected 0 < value < 1, got {self.max_rel_error}"
             raise ConfigError(msg)
