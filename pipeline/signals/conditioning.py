@@ -15,6 +15,7 @@ Pure functions on arrays.  The methods, documented in ``docs/processed-format.md
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -132,11 +133,9 @@ def differentiate(values: np.ndarray, fs: float) -> np.ndarray:
     """Speed from angle samples [rad] at ``fs`` [Hz]: central differences, the end samples taking their
     neighbours' (both exact on a ramp).  A one-sided difference at an end would double a counter's
     quantisation noise there, and a decimation filter weighs the first sample fully."""
-    v = np.asarray(values, dtype=float)
-    if v.size < 3:
-        return np.gradient(v, 1.0 / fs)
-    w = np.gradient(v, 1.0 / fs)
-    w[0], w[-1] = w[1], w[-2]
+    w = np.gradient(np.asarray(values, dtype=float), 1.0 / fs)
+    if w.size >= 3:
+        w[0], w[-1] = w[1], w[-2]
     return w
 
 
@@ -146,6 +145,7 @@ DECIMATION_BETA = 10.0
 DECIMATION_HALF_LENGTH = 20
 
 
+@functools.lru_cache(maxsize=16)
 def decimation_filter(up: int, down: int) -> np.ndarray:
     """The anti-alias FIR that :func:`resample` gives ``scipy.signal.resample_poly`` (gain ``up``).
 
@@ -155,8 +155,9 @@ def decimation_filter(up: int, down: int) -> np.ndarray:
     (the default: 55-70 dB), which matters for encoder speeds, whose quantisation noise grows with f^2.
     """
     m = max(up, down)
-    return scipy.signal.firwin(2 * DECIMATION_HALF_LENGTH * m + 1, 1.0 / m,
-                               window=("kaiser", DECIMATION_BETA)) * up
+    h = scipy.signal.firwin(2 * DECIMATION_HALF_LENGTH * m + 1, 1.0 / m, window=("kaiser", DECIMATION_BETA)) * up
+    h.setflags(write=False)                 # cached: one design per ratio, shared by every channel
+    return h
 
 
 def decimate(x: np.ndarray, up: int, down: int) -> np.ndarray:

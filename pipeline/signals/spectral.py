@@ -186,6 +186,12 @@ class LpmEstimate:
         return 1.0 / (1.0 + 2.0 * rel * rel)
 
 
+def lpm_dof(half_width: int, order: int) -> int:
+    """Degrees of freedom left to the noise at one bin of :func:`lpm_frf`: 2n+1 bins less the 2(R+1)
+    coefficients of the FRF's and the transient's polynomials."""
+    return 2 * int(half_width) + 1 - 2 * (int(order) + 1)
+
+
 def lpm_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, f_lo: float, f_hi: float, *, half_width: int = 12,
             order: int = 2) -> LpmEstimate:
     """FRFs of ``ys`` to ``u`` by the local polynomial method (Pintelon and Schoukens) on the full record.
@@ -200,7 +206,7 @@ def lpm_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, f_lo: float, f_hi: f
     """
     u = np.asarray(u, dtype=float)
     n, R = int(half_width), int(order)
-    dof = 2 * n + 1 - 2 * (R + 1)
+    dof = lpm_dof(n, R)
     if dof < 1:
         msg = f"lpm: half_width {n} leaves no degree of freedom for the noise with order {R}"
         raise ParameterError(msg)

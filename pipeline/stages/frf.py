@@ -28,6 +28,7 @@ from pipeline.signals.spectral import (
     ESTIMATORS,
     WelchSettings,
     default_nperseg,
+    lpm_dof,
     lpm_frf,
     validity_band,
     welch_frf,
@@ -69,7 +70,7 @@ class FrfSettings:
         if self.estimator not in (*ESTIMATORS, "lpm"):
             msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, lpm, got {self.estimator!r}"
             raise ConfigError(msg)
-        if self.lpm_order < 0 or self.lpm_half_width < 1 or 2 * self.lpm_half_width + 1 <= 2 * (self.lpm_order + 1):
+        if self.lpm_order < 0 or self.lpm_half_width < 1 or lpm_dof(self.lpm_half_width, self.lpm_order) < 1:
             msg = (f"lpm: half width {self.lpm_half_width} and order {self.lpm_order}: expected order >= 0 and "
                    f"2n+1 > 2(order+1) bins, so that the noise keeps a degree of freedom")
             raise ConfigError(msg)
@@ -180,11 +181,12 @@ class MeasurementChain:
     @classmethod
     def of_campaign(cls, processed: Path) -> MeasurementChain:
         """The chain of an ingested campaign (``processed/NAME/logger.json``; none without one)."""
-        channels = logger_info(processed).get("channels", {})
+        logger = logger_info(processed)
+        channels = logger.get("channels", {})
         bandwidths = {k: float(v["bandwidth_hz"]) for k, v in channels.items()
                       if isinstance(v, dict) and v.get("bandwidth_hz")}
         commands = frozenset(k for k, v in channels.items() if isinstance(v, dict) and v.get("command") is True)
-        return cls(logger_info(processed).get("input_hold_hz"), bandwidths, commands)
+        return cls(logger.get("input_hold_hz"), bandwidths, commands)
 
     def input_hold_hz(self, inp: str) -> float | None:
         """The hold that enters FRFs of input ``inp``: ``hold_hz`` for a logged command, else None."""

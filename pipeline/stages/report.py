@@ -165,7 +165,8 @@ def _identification(processed: Path) -> Section:
              "table1_value": float(getattr(TABLE1, n))} for i, n in enumerate(free)]
     s.add(Paragraph(f"Least-squares fit of {len(free)} parameters over {attrs['n_residuals']} residuals "
                     f"({attrs['n_evaluations']} model evaluations, cost {float(attrs['cost']):.6g}). Intervals are "
-                    "95 % from the Jacobian. A parameter the data cannot see is flagged, not given a number to trust: no "
+                    "95 % from the Jacobian, allowing for residuals correlated along frequency. A parameter the "
+                    "data cannot see is flagged, not given a number to trust: no "
                     "sensitivity, an interval wider than a factor 3, pinned at a bound, or a decade's change that "
                     "raises the cost by less than 5 % once the others are refitted."))
     s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "cost_rise_down10_pct",
