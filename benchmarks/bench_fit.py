@@ -11,10 +11,8 @@ import numpy as np
 from benchmarks.common import best_time, check
 from pipeline.identify.fit import model_of, residuals
 from pipeline.model.statespace import closed_loop, open_loop
-from pipeline.stages.fit import fit_stage, load_fit_data
-from pipeline.stages.frf import campaign_params, frf_campaign
-from pipeline.stages.ingest import ingest_campaign
 from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import campaign_params, fit_stage, frf_campaign, ingest_campaign, load_fit_data
 
 _DOF = {"w1_T6": 6, "w3_T6": 8, "w6_T6": 11}
 

@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 
 from benchmarks.common import best_time, check
 from pipeline.signals.spectral import WelchSettings, segment_ffts, welch_frf
-from pipeline.stages.ingest import ingest_campaign
 from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import ingest_campaign
 
 
 def main() -> int:

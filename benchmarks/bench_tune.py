@@ -11,8 +11,8 @@ from pipeline.model.frf import make_plant
 from pipeline.model.params import TABLE1, Gains, GearPair, all_forward_pairs
 from pipeline.model.requirements import Requirements, requirement_metrics
 from pipeline.model.statespace import closed_loop
+from pipeline.runner.parallel import process_evaluator
 from pipeline.tune.grid import DEFAULT_GRID, grid_sets, tune
-from pipeline.tune.parallel import process_evaluator
 
 
 def _loop_metrics(gains: np.ndarray, f: np.ndarray) -> list[float]:

@@ -22,12 +22,14 @@ except ImportError:  # pragma: no cover - older typer on plain click
 from pipeline import __version__
 from pipeline.errors import BenchcalError
 from pipeline.io.atomic import write_text_atomic
+from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params, load_requirements
-from pipeline.io.tables import to_csv, to_json, to_table
+from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
 from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, make_plant, open_loop_frf
 from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
-from pipeline.model.params import Gains, GearPair
-from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics
+from pipeline.model.params import TABLE3, Gains, GearPair
+from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
+from pipeline.stages.base import StageOutcome
 
 app = typer.Typer(
     name="benchcal", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
@@ -70,9 +72,38 @@ class ReportFormat(str, Enum):
     json = "json"
 
 
+class Estimator(str, Enum):
+    """FRF estimator: H1, H2, Hv (Welch) or lpm (local polynomial method on the full record)."""
+
+    H1 = "H1"
+    H2 = "H2"
+    Hv = "Hv"
+    lpm = "lpm"
+
+
+class TuneMode(str, Enum):
+    """Tuning mode: one pair, one gain set for all pairs, or a gain set per pair."""
+
+    single = "single"
+    robust = "robust"
+    scheduled = "scheduled"
+
+
+class Maneuver(str, Enum):
+    """A HiL manoeuvre of Sect. 2.2."""
+
+    start_up = "start-up"
+    tip_in = "tip-in"
+    tip_out = "tip-out"
+    run_up = "run-up"
+    coast_down = "coast-down"
+    engine_start = "engine-start"
+    engine_stop = "engine-stop"
+
+
 G1 = Annotated[str, typer.Option("--g1", help="DCT gear: 1-6 or R.")]
 G2 = Annotated[str, typer.Option("--g2", help="MT gear: 1-6 or R.")]
-KP = Annotated[float, typer.Option("--kp", help="Proportional gain Kp [N m/(rad/s)].")]
+KP = Annotated[float, typer.Option("--kp", help="Proportional gain Kp [N m/(rad/s)] (default: Table 3).")]
 KI = Annotated[float, typer.Option("--ki", help="Integral gain Ki [N m/rad].")]
 KD = Annotated[float, typer.Option("--kd", help="Derivative gain Kd [N m/(rad/s^2)].")]
 TF = Annotated[float, typer.Option("--tf", help="Derivative filter time constant tF [s].")]
@@ -144,14 +175,19 @@ def _progress_bar(label: str):  # noqa: ANN202 - a rich Progress and its callbac
     return bar, report
 
 
-def _report_stage(written: dict[str, Path], failed: dict[str, str], skipped: list[str] | None = None) -> int:
-    for tid, path in written.items():
-        typer.echo(f"ok      {tid:<24} {path}")
-    for tid in skipped or []:
-        typer.echo(f"skipped {tid:<24} (not a kind this stage handles)")
-    for tid, err in failed.items():
+def _report_stage(out: StageOutcome, *, per_test: bool = True) -> int:
+    """Print a stage's outcome, a line per test; the exit code (1 when a test failed)."""
+    for tid, notes in out.warnings.items():
+        for note in notes:
+            typer.echo(f"warning {tid}: {note}", err=True)
+    if per_test:
+        for tid, path in out.written.items():
+            typer.echo(f"ok      {tid:<24} {path}")
+        for tid in out.skipped:
+            typer.echo(f"skipped {tid:<24} (not a kind this stage handles)")
+    for tid, err in out.failed.items():
         typer.echo(f"FAILED  {tid:<24} {err}", err=True)
-    return 1 if failed else 0
+    return 1 if out.failed else 0
 
 
 @app.command()
@@ -162,6 +198,7 @@ def inspect(
     """List what a log holds, to write a channel map: topics or groups, fields, units, counts, rates."""
     import warnings  # noqa: PLC0415
 
+    from pipeline.io.inspect_text import inspect_lines  # noqa: PLC0415
     from pipeline.io.logs import LogWarning, inspect_log  # noqa: PLC0415
 
     with warnings.catch_warnings():
@@ -170,35 +207,12 @@ def inspect(
     if fmt is ReportFormat.json:
         typer.echo(to_json(info), nl=False)
         return
-    typer.echo(f"{info['file']}: {info['format']}")
+    lines = inspect_lines(info)
+    typer.echo(lines[0])
     for w in info.get("warnings", []):
         typer.echo(f"warning: {w}", err=True)
-    if info["format"] == "mcap":
-        for topic, t in info["topics"].items():
-            rate = f"{t['rate_hz']:.4g} Hz" if t["rate_hz"] else "-"
-            typer.echo(f"topic {topic}  schema {t['schema']} ({t['schema_encoding']})  encoding "
-                       f"{t['message_encoding']}  messages {t['messages']}  rate {rate}  span {t['span_s']:.6g} s")
-            if t["error"]:
-                typer.echo(f"    cannot decode: {t['error']}")
-            for fld in t["fields"]:
-                typer.echo(f"    {fld['path']}" + (f"  (length {fld['length']})" if fld["length"] else ""))
-    elif info["format"] == "mdf":
-        for g in info["groups"]:
-            rate = f"{g['rate_hz']:.4g} Hz" if g["rate_hz"] else "-"
-            typer.echo(f"group {g['group']}  samples {g['samples']}  rate {rate}  span {g['span_s']:.6g} s")
-            for c in g["channels"]:
-                typer.echo(f"    {c['name']}" + (f"  [{c['unit']}]" if c["unit"] else ""))
-    elif info["format"] == "hdf5":
-        for name, g in info["groups"].items():
-            rate = f"  rate {g['rate_hz']:.4g} Hz" if g.get("rate_hz") else ""
-            typer.echo(f"group {name}{rate}")
-            for d in g["datasets"]:
-                typer.echo(f"    {d['name']}  {d['dtype']} {d['shape']}" + (f"  [{d['unit']}]" if d["unit"] else ""))
-    else:
-        typer.echo(f"rows {info['rows']}, time column {info['time_column']}")
-        for c in info["columns"]:
-            rate = f"  rate {c['rate_hz']:.4g} Hz" if c.get("rate_hz") else ""
-            typer.echo(f"    {c['name']}  samples {c['samples']}{rate}")
+    for line in lines[1:]:
+        typer.echo(line)
 
 
 @app.command()
@@ -208,22 +222,20 @@ def ingest(
     max_gap: Annotated[float, typer.Option(help="Longest gap allowed in a channel [sample intervals].")] = 5.0,
 ) -> None:
     """Read every test's log through the channel map into SI signals on one time base (processed/NAME/tests)."""
-    from pipeline.stages.ingest import IngestSettings, ingest_campaign  # noqa: PLC0415
+    from pipeline.signals.ingest import IngestSettings  # noqa: PLC0415
+    from pipeline.stages import ingest as stage  # noqa: PLC0415
 
     bar, report = _progress_bar("ingest")
     with bar:
-        res = ingest_campaign(campaign, processed, settings=IngestSettings(max_gap=max_gap), progress=report)
-    for tid, notes in res.warnings.items():
-        for note in notes:
-            typer.echo(f"warning {tid}: {note}", err=True)
-    raise typer.Exit(_report_stage(res.written, res.failed))
+        out = stage.run(CampaignStore.at(campaign, processed), IngestSettings(max_gap=max_gap), report)
+    raise typer.Exit(_report_stage(out))
 
 
 @app.command()
 def frf(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
-    estimator: Annotated[str, typer.Option(help="H1, H2 or Hv (Welch), or lpm (local polynomial method on the "
-                                           "full record, with a standard error per bin).")] = "H1",
+    estimator: Annotated[Estimator, typer.Option(help="H1, H2 or Hv (Welch), or lpm (local polynomial method on "
+                                                 "the full record, with a standard error per bin).")] = Estimator.H1,
     max_rel_error: Annotated[float, typer.Option("--max-rel-error", help="lpm: largest relative standard "
                                                  "error of a valid bin.")] = 0.02,
     lpm_half_width: Annotated[int, typer.Option("--lpm-half-width", help="lpm: half width n of the local "
@@ -236,16 +248,17 @@ def frf(
                                            "adds up to a constant).")] = 0.75,
 ) -> None:
     """FRFs (Welch, or --estimator lpm) with coherence and validity band of every chirp test, the model beside (processed/NAME/frf)."""
+    from pipeline.signals.frfest import FrfSettings  # noqa: PLC0415
     from pipeline.signals.spectral import WelchSettings  # noqa: PLC0415
-    from pipeline.stages.frf import FrfSettings, frf_campaign  # noqa: PLC0415
+    from pipeline.stages import frf as stage  # noqa: PLC0415
 
-    settings = FrfSettings(estimator=estimator, coherence_threshold=coherence, overlap=overlap,
+    settings = FrfSettings(estimator=estimator.value, coherence_threshold=coherence, overlap=overlap,
                            max_rel_error=max_rel_error, lpm_half_width=lpm_half_width, lpm_order=lpm_order,
                            welch=WelchSettings(nperseg=nperseg, window=window))
     bar, report = _progress_bar("frf")
     with bar:
-        res = frf_campaign(processed_campaign, settings, progress=report)
-    raise typer.Exit(_report_stage(res.written, res.failed, res.skipped))
+        out = stage.run(CampaignStore.of_processed(processed_campaign), stage.FrfStageSettings(settings), report)
+    raise typer.Exit(_report_stage(out))
 
 
 @app.command()
@@ -261,22 +274,20 @@ def fit(
                                                     "estimator as well (simulated FRFs against measured).")] = True,
 ) -> None:
     """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs -> model/identified.toml."""
+    from pipeline.identify.campaign import parameter_rows  # noqa: PLC0415
     from pipeline.model.params import DAMPING_KEYS  # noqa: PLC0415
-    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
+    from pipeline.stages import fit as stage  # noqa: PLC0415
 
-    names = tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS
-    ids = [x.strip() for x in tests.split(",")] if tests else None
-    res, path, boot = fit_stage(processed_campaign, free=names, tests=ids, n_starts=starts, seed=seed,
-                                n_bootstrap=bootstrap, correct_estimator=correct_estimator)
-    rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
-             "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
-             "cost_rise_up10_pct": 100 * float(pr[1])}
-            for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
-                                                res.sensitivity, res.profile, strict=True)]
-    if boot is not None:
-        lo_b, hi_b = np.percentile(boot, [2.5, 97.5], axis=0)
-        for r, a, b in zip(rows, lo_b, hi_b, strict=True):
-            r["boot95_low"], r["boot95_high"] = float(a), float(b)
+    settings = stage.FitSettings(free=tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS,
+                                 tests=tuple(x.strip() for x in tests.split(",")) if tests else None,
+                                 n_starts=starts, seed=seed, n_bootstrap=bootstrap,
+                                 correct_estimator=correct_estimator)
+    out = stage.run(CampaignStore.of_processed(processed_campaign), settings)
+    if out.value is None:
+        typer.echo(out.note)
+        return
+    res, path = out.value.result, out.written["identified"]
+    rows = parameter_rows(out.value)
     typer.echo(to_table(rows, list(rows[0]), digits=4), nl=False)
     cols = ["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual", "worst_peak_shift_pct"]
     typer.echo(to_table(res.per_frf, cols, digits=4), nl=False)
@@ -290,14 +301,11 @@ def steps(
     settling_band: Annotated[float, typer.Option(help="Settling band, a fraction of the step.")] = 0.02,
 ) -> None:
     """Step metrics (rise, settling, overshoot, peak; disturbance peak and recovery) -> processed/NAME/steps.json."""
-    from pipeline.stages.steps import steps_campaign  # noqa: PLC0415
+    from pipeline.stages import steps as stage  # noqa: PLC0415
 
-    res, out = steps_campaign(processed_campaign, settling_band=settling_band)
-    if out is not None:
-        import json  # noqa: PLC0415
-
-        doc = json.loads(out.read_text())
-        for tid, r in doc["tests"].items():
+    out = stage.run(CampaignStore.of_processed(processed_campaign), stage.StepsSettings(settling_band))
+    if out.value is not None:
+        for tid, r in out.value["tests"].items():
             s = r["signals"]["w6"]
             typer.echo(f"{tid}: w6 rise {s['rise_time']} s, settling {s['settling_time']} s, overshoot "
                        f"{s['overshoot_pct']:.3g} %, peak {s['peak']:.4g} at {s['peak_time']:.4g} s")
@@ -306,7 +314,7 @@ def steps(
                 typer.echo(f"    disturbance: peak deviation {d['peak_deviation']:.4g} rad/s "
                            f"({d['peak_deviation_pct']:.3g} %) at {d['peak_time']:.4g} s, recovered after "
                            f"{d['recovery_time']} s")
-    raise typer.Exit(_report_stage({}, res.failed, None))
+    raise typer.Exit(_report_stage(out, per_test=False))
 
 
 @app.command()
@@ -321,9 +329,10 @@ def validate(
     Writes processed/NAME/validation.h5.  Exit code 0 when every requirement passed and every test was
     validated, 1 otherwise.
     """
-    from pipeline.stages.validate import validate_campaign  # noqa: PLC0415
+    from pipeline.stages import validate as stage  # noqa: PLC0415
 
-    v, out = validate_campaign(processed_campaign, params_file=params, requirements_file=requirements)
+    outcome = stage.run(CampaignStore.of_processed(processed_campaign), stage.ValidateSettings(params, requirements))
+    v, out = outcome.value, outcome.written["validation"]
     typer.echo(f"model: {v.params_source}")
     if v.frf:
         typer.echo("FRFs, measured against the model inside the validity band:")
@@ -357,13 +366,11 @@ def report(
     out: Annotated[Path | None, typer.Option(help="Output folder; default reports/NAME.")] = None,
 ) -> None:
     """The campaign's report: reports/NAME/index.html (self-contained, SVG figures) and report.pdf."""
-    from pipeline.stages.report import report_campaign  # noqa: PLC0415
+    from pipeline.stages import report as stage  # noqa: PLC0415
 
-    folder = out if out is not None else Path("reports") / Path(processed_campaign).name
     bar, progress = _progress_bar("report")
     with bar:
-        progress("figures and tables", 0, 1)
-        r = report_campaign(processed_campaign, folder)
+        r = stage.run(CampaignStore.of_processed(processed_campaign, out), None, progress).value
     typer.echo(f"{len(r.sections)} sections, {r.figures} figures, {r.pages} PDF pages")
     typer.echo(f"wrote {r.pdf}")
     typer.echo(f"wrote {r.html}")
@@ -380,8 +387,8 @@ def run_cmd(
     force: Annotated[bool, typer.Option("--force", help="Rerun every stage, up to date or not.")] = False,
     only: Annotated[str | None, typer.Option("--only", help="Comma list of stages to run (default: all).")] = None,
     requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
-    tune_mode: Annotated[str, typer.Option("--tune-mode", help="single, robust or scheduled over the "
-                                           "campaign's closed-loop gear pairs.")] = "scheduled",
+    tune_mode: Annotated[TuneMode, typer.Option("--tune-mode", help="single, robust or scheduled over the "
+                                                "campaign's closed-loop gear pairs.")] = TuneMode.scheduled,
     fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
 ) -> None:
     """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
@@ -398,7 +405,7 @@ def run_cmd(
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, terminate)
-    settings = RunSettings(requirements=requirements, tune_mode=tune_mode, fit_starts=fit_starts,
+    settings = RunSettings(requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts,
                            tune_workers=None)
     stages = tuple(x.strip() for x in only.split(",") if x.strip()) if only else None
     bar, _ = _progress_bar("run")
@@ -432,9 +439,10 @@ def run_cmd(
                 typer.echo(f"FAILED  {r.campaign} {s.stage} {tid}: {err}", err=True)
     if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
-    for r in results:
-        if (Path(reports) / r.campaign / "index.html").is_file() and not r.error:
-            typer.echo(f"report: {Path(reports) / r.campaign / 'index.html'}")
+    for r, raw in zip(results, campaigns, strict=True):
+        store = CampaignStore.at(raw, processed, reports)
+        if store.has_report() and not r.error:
+            typer.echo(f"report: {store.html_path}")
     raise typer.Exit(0 if all(r.ok for r in results) else 1)
 
 
@@ -444,7 +452,7 @@ GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pair
 @app.command()
 def modal(
     params: PARAMS = None, gears: GEARS = None,
-    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0,
+    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
     out: Annotated[Path | None, typer.Option(help="Folder for modal.csv and the sweep figures.")] = None,
 ) -> None:
@@ -452,9 +460,11 @@ def modal(
 
     Default gears: the g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14).
     """
-    from pipeline.stages.tune import MODAL_COLUMNS, modal_stage  # noqa: PLC0415
+    from pipeline.stages import modal as stage  # noqa: PLC0415
+    from pipeline.tune.analysis import MODAL_COLUMNS, parse_gears  # noqa: PLC0415
 
-    rows = modal_stage(params_file=params, gears=gears, gains=Gains(kp, ki, kd, tf), out=out)
+    settings = stage.ModalSettings(tuple(parse_gears(gears)) if gears else None, Gains(kp, ki, kd, tf))
+    rows, _ = stage.analyse(params, settings, out)
     if fmt is TableFormat.json:
         typer.echo(to_json(rows), nl=False)
     elif fmt is TableFormat.csv:
@@ -471,9 +481,9 @@ def sensitivity(
     out: Annotated[Path, typer.Option(help="Folder for the figures and sensitivity.json.")] = Path("reports/sensitivity"),
 ) -> None:
     """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
-    from pipeline.stages.tune import sensitivity_stage  # noqa: PLC0415
+    from pipeline.stages import sensitivity as stage  # noqa: PLC0415
 
-    doc = sensitivity_stage(params_file=params, out=out)
+    doc, _ = stage.analyse(params, out)
     for parameter, d in doc.items():
         rows = [{"value": v, **{k: d[k][i] for k in METRICS}} for i, v in enumerate(d["values"])]
         typer.echo(f"{parameter}:")
@@ -487,17 +497,22 @@ def tune_cmd(
     requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
     grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ...")] = None,
     gears: GEARS = None,
-    mode: Annotated[str, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")] = "robust",
+    mode: Annotated[TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")] = TuneMode.robust,
     dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
     jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
     out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path("reports/tuning"),
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """Brute-force PID calibration over a gain grid with local refinement, then a time-domain check (Fig. 24)."""
-    from pipeline.stages.tune import tune_stage  # noqa: PLC0415
+    from pipeline.runner.parallel import dask_evaluator, process_evaluator  # noqa: PLC0415
+    from pipeline.stages import tune as stage  # noqa: PLC0415
+    from pipeline.tune.analysis import parse_gears  # noqa: PLC0415
 
-    res, doc = tune_stage(params_file=params, requirements_file=requirements, grid_file=grid, gears=gears,
-                          mode=mode, dask=dask, workers=jobs, out=out)
+    settings = stage.TuneSettings(mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None,
+                                  requirements_file=requirements, grid_file=grid,
+                                  evaluator=dask_evaluator(dask) if dask else process_evaluator(jobs))
+    cal, _ = stage.analyse(params, settings, out)
+    res, doc = cal.result, cal.doc
     if fmt is ReportFormat.json:
         typer.echo(to_json(doc), nl=False)
         return
@@ -520,20 +535,20 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="Folder for the figures and the comparison table.")] = Path("reports/paper"),
 ) -> None:
     """The model's versions of Fig. 7-14 and 18-24 and its numbers beside every quantitative statement of the paper."""
-    from pipeline.stages.tune import reproduce_stage  # noqa: PLC0415
+    from pipeline.stages import reproduce as stage  # noqa: PLC0415
 
-    table = reproduce_stage(params_file=params, out=out)
+    table = stage.analyse(params, out)
     typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
     typer.echo(f"wrote {out}")
 
 
 @hil_app.command("simulate")
 def hil_simulate(
-    maneuver: Annotated[str, typer.Option(help="start-up, tip-in, tip-out, run-up, coast-down, engine-start, engine-stop.")],
+    maneuver: Annotated[Maneuver, typer.Option(help="The manoeuvre (Sect. 2.2).")],
     g1: G1 = "2", g2: G2 = "2", params: PARAMS = None,
     vehicle: Annotated[Path | None, typer.Option(help="Vehicle TOML (mass, wheel_radius, drag_coefficient, ...).")] = None,
     engine: Annotated[Path | None, typer.Option(help="Engine TOML (preset = gasoline|diesel, then overrides).")] = None,
-    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0,
+    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf,
     out: Annotated[Path, typer.Option(help="Campaign folder to add the test to (created if need be).")] = Path("raw/hil"),
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad].")] = 0.0,
     rate: Annotated[float, typer.Option(help="The HiL and drives' rate [Hz].")] = 1000.0,
@@ -543,7 +558,7 @@ def hil_simulate(
     """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
     from pipeline.stages.hil import hil_stage  # noqa: PLC0415
 
-    path, entry = hil_stage(maneuver=maneuver, gears=GearPair(g1, g2), folder=out, params_file=params,
+    path, entry = hil_stage(maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params,
                             vehicle_file=vehicle, engine_file=engine, gains=Gains(kp, ki, kd, tf),
                             backlash=backlash, rate=rate, seed=seed, force=force)
     typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / 'campaign.toml'}")
@@ -553,7 +568,7 @@ def hil_simulate(
 def model_modes(
     g1: G1 = "5", g2: G2 = "5",
     loop: Annotated[Loop, typer.Option(help="Open loop (Eq. 4) or closed loop with the drive PID (Eq. 9).")] = Loop.open,
-    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
 ) -> None:
     """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
@@ -576,7 +591,7 @@ def model_modes(
 def model_frf(
     g1: G1 = "5", g2: G2 = "5",
     response: Annotated[Response, typer.Option(help="ol: w1_T6, w3_T6, w6_T6; rst: G4_RST, G6_RST; dr: G4_DR, G6_DR.")] = Response.rst,
-    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
     f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
     f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
     points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
@@ -590,14 +605,11 @@ def model_frf(
         frf = open_loop_frf(p, gears, f)
     else:
         frf = closed_loop_frf(p, gears, Gains(kp, ki, kd, tf), f, response.value)
-    cols = ["f_hz"]
-    data = [f]
+    cols, data = ["f_hz"], [f]
     for i, name in enumerate(RESPONSES[response.value]):
         cols += [f"{name}_re", f"{name}_im"]
         data += [frf.H[i, 0].real, frf.H[i, 0].imag]
-    table = np.column_stack(data)
-    lines = [",".join(cols)] + [",".join(repr(float(v)) for v in row) for row in table]
-    text = "\n".join(lines) + "\n"
+    text = columns_csv(cols, data)
     if out is None:
         typer.echo(text, nl=False)
     else:
@@ -608,7 +620,7 @@ def model_frf(
 @model_app.command("requirements")
 def model_requirements(
     g1: G1 = "5", g2: G2 = "5",
-    kp: KP = 1.5, ki: KI = 75.0, kd: KD = 0.75, tf: TF = 100.0, params: PARAMS = None,
+    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
     requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")] = None,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
@@ -621,15 +633,7 @@ def model_requirements(
     metrics = {k: float(values[k][0]) for k in METRICS}
     checks = assess(values, req)
     if fmt is ReportFormat.json:
-        doc: dict[str, object] = {"gears": str(gears), "gains": {"kp": kp, "ki": ki, "kd": kd, "tf": tf}}
-        doc.update(metrics)
-        doc["requirements"] = {
-            f"{a.metric}_{a.kind}": {"metric": a.metric, "limit": a.limit, "value": float(a.value[0]),
-                                      "margin": float(a.margin[0]), "margin_rel": float(a.margin_rel[0]),
-                                      "pass": bool(a.passed[0])}
-            for a in checks
-        }
-        doc["pass"] = all(bool(a.passed[0]) for a in checks)
+        doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
         typer.echo(to_json(doc), nl=False)
         return
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]

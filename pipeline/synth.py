@@ -7,13 +7,14 @@ and :mod:`pipeline.io.manifest` writes the campaign manifest.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
+from pipeline.records import RawTest, Topic
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
 from pipeline.signals.excitation import Constant, LogChirp, Step, excitation_entry
 from pipeline.signals.sensors import (
@@ -76,35 +77,6 @@ class LoggerConfig:
         if abs(1e9 / self.daq_rate_hz - round(1e9 / self.daq_rate_hz)) > 1e-6:
             msg = f"rate: the DAQ sample interval must be a whole number of ns, got {1e9 / self.daq_rate_hz} ns"
             raise ParameterError(msg)
-
-
-@dataclass(frozen=True, eq=False)
-class Topic:
-    """Samples of one logged topic (in the logger's units).
-
-    ``layout`` is ``"block"`` (messages of ``block_size`` samples, a start time and an interval) or
-    ``"sample"`` (one message per sample, with the sample's own stamp ``t_ns`` and the logger's arrival
-    stamp ``log_ns``).
-    """
-
-    name: str
-    schema: str
-    layout: str
-    columns: dict[str, np.ndarray]
-    units: dict[str, str]
-    t_ns: np.ndarray
-    log_ns: np.ndarray
-    dt_ns: int = 0
-    block_size: int = 0
-
-
-@dataclass(frozen=True, eq=False)
-class RawTest:
-    """One test as logged: its manifest entry and its topics."""
-
-    entry: dict[str, Any]
-    topics: tuple[Topic, ...]
-    simulation: TestSimulation = field(repr=False)
 
 
 @dataclass(frozen=True, slots=True)

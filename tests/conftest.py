@@ -22,11 +22,13 @@ def thirdparty() -> Path:
 def analysed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The default synthetic campaign taken through ingest, frf, steps and fit: ``processed/c`` (its ``raw/c``
     beside, under the same root).  Tests must not modify it."""
-    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
-    from pipeline.stages.frf import frf_campaign  # noqa: PLC0415
-    from pipeline.stages.ingest import ingest_campaign  # noqa: PLC0415
-    from pipeline.stages.steps import steps_campaign  # noqa: PLC0415
     from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+    from tests.stagecalls import (
+        fit_stage,  # noqa: PLC0415
+        frf_campaign,  # noqa: PLC0415
+        ingest_campaign,  # noqa: PLC0415
+        steps_campaign,  # noqa: PLC0415
+    )
 
     root = tmp_path_factory.mktemp("analysed")
     synth_campaign(root / "raw" / "c", seed=4)

@@ -8,8 +8,8 @@ import scipy.signal
 
 from pipeline.errors import SignalError
 from pipeline.model.frf import zoh_factor
+from pipeline.signals.chain import MeasurementChain, held_sensor_response, sensor_response
 from pipeline.signals.conditioning import to_si
-from pipeline.stages.frf import MeasurementChain, held_sensor_response, sensor_response
 
 FREQ = np.geomspace(0.5, 2000.0, 200)
 
@@ -50,7 +50,8 @@ def test_counts_of_an_interpolated_encoder() -> None:
 
 def test_decimation_is_flat_in_the_passband() -> None:
     """Sines decimated 10 kHz -> 1 kHz by ingest's resampling keep their amplitude to 1e-5 up to 300 Hz."""
-    from pipeline.signals.conditioning import Channel, resample  # noqa: PLC0415
+    from pipeline.records import Channel  # noqa: PLC0415
+    from pipeline.signals.conditioning import resample  # noqa: PLC0415
 
     fs, n = 10_000.0, 200_000
     t = np.arange(n) / fs

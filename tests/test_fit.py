@@ -90,13 +90,18 @@ def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None
     import h5py  # noqa: PLC0415
 
     from pipeline.io.config import load_params  # noqa: PLC0415
+    from pipeline.io.frffile import read_frf  # noqa: PLC0415
     from pipeline.io.results import read_arrays_h5  # noqa: PLC0415
     from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
-    from pipeline.stages.frf import MeasurementChain, campaign_params, estimator_bias, read_frf  # noqa: PLC0415
+    from pipeline.signals.frfest import estimator_bias  # noqa: PLC0415
+    from tests.stagecalls import (  # noqa: PLC0415
+        campaign_params,  # noqa: PLC0415
+        chain_of,
+        fit_stage,
+    )
 
     truth = campaign_params(analysed)
-    hold = MeasurementChain.of_campaign(analysed).hold_hz
+    hold = chain_of(analysed).hold_hz
     rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
     path = analysed / "frf" / "ol_chirp.h5"
     bias = estimator_bias(rec, truth, json.loads(read_arrays_h5(path)[1]["settings_json"]), hold)

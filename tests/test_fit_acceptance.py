@@ -18,10 +18,8 @@ import pytest
 from pipeline.identify.fit import PROFILE_THRESHOLD, residuals
 from pipeline.io.config import params_to_toml
 from pipeline.model.params import DAMPING_KEYS, TABLE1
-from pipeline.stages.fit import fit_stage, load_fit_data, with_estimator_bias
-from pipeline.stages.frf import frf_campaign
-from pipeline.stages.ingest import ingest_campaign
 from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import fit_stage, frf_campaign, ingest_campaign, load_fit_data, with_estimator_bias
 
 
 @pytest.mark.parametrize("seed", [1, 2])

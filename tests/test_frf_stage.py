@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from pipeline.stages.frf import read_frf
-from pipeline.stages.ingest import ingest_campaign
+from pipeline.io.frffile import read_frf
 from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import chain_of, ingest_campaign
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +92,10 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
     import shutil  # noqa: PLC0415
 
     from pipeline.io.config import load_params  # noqa: PLC0415
-    from pipeline.stages.fit import fit_stage  # noqa: PLC0415
-    from pipeline.stages.frf import campaign_params  # noqa: PLC0415
+    from tests.stagecalls import (
+        campaign_params,  # noqa: PLC0415
+        fit_stage,  # noqa: PLC0415
+    )
 
     work = tmp_path / "c"
     shutil.copytree(analysed, work)
@@ -132,10 +134,11 @@ def test_welch_bias_at_lightly_damped_modes(analysed: Path) -> None:
     (zeta 0.45 %), and the same estimator on the same record is what the fit corrects for."""
     from pipeline.io.results import read_h5_attrs  # noqa: PLC0415
     from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from pipeline.stages.frf import MeasurementChain, campaign_params, estimator_bias  # noqa: PLC0415
+    from pipeline.signals.frfest import estimator_bias  # noqa: PLC0415
+    from tests.stagecalls import campaign_params  # noqa: PLC0415
 
     rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
-    params, hold = campaign_params(analysed), MeasurementChain.of_campaign(analysed).hold_hz
+    params, hold = campaign_params(analysed), chain_of(analysed).hold_hz
     welch = json.loads(read_h5_attrs(analysed / "frf" / "ol_chirp.h5")["settings_json"])
     assert welch["estimator"] == "H1"
     freq, b = estimator_bias(rec, params, welch, hold)["w6_T6"]

@@ -136,7 +136,7 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:  
 
     from pipeline.cli import main  # noqa: PLC0415
     from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from pipeline.stages.ingest import ingest_campaign  # noqa: PLC0415
+    from tests.stagecalls import ingest_campaign  # noqa: PLC0415
 
     out = tmp_path / "raw" / "hil"
     assert main(["hil", "simulate", "--maneuver", "tip-in", "--out", str(out)]) == 0

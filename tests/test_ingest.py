@@ -18,8 +18,8 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.cli import main
 from pipeline.io.store import read_test_record
-from pipeline.stages.ingest import ingest_campaign
 from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import ingest_campaign
 
 KW = {"seed": 4, "duration": 1.0}
 

@@ -14,8 +14,8 @@ from pypdf import PdfReader
 
 from pipeline.cli import main
 from pipeline.io.results import read_arrays_h5
-from pipeline.stages.report import SECTION_KEYS, report_campaign
-from pipeline.stages.validate import read_validation
+from pipeline.report.sections import SECTION_KEYS
+from tests.stagecalls import read_validation, report_campaign
 
 
 class _Report(HTMLParser):

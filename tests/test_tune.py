@@ -14,9 +14,9 @@ from pipeline.model.frf import closed_loop_frf
 from pipeline.model.modal import closed_loop_modes, open_loop_modes
 from pipeline.model.params import TABLE1, TABLE3, GearPair
 from pipeline.model.requirements import Requirements
+from pipeline.runner.parallel import dask_evaluator, process_evaluator
 from pipeline.tune.analysis import mac, modal_table, pair_modes
 from pipeline.tune.grid import Axis, evaluate_pairs, grid_from_mapping, grid_sets, tune
-from pipeline.tune.parallel import dask_evaluator, process_evaluator
 
 SMALL = {"kp": Axis(0.5, 3.0, 6), "ki": Axis(20.0, 150.0, 6), "kd": Axis(0.0, 1.5, 3, "lin"), "tf": Axis(1.0, 100.0, 2)}
 

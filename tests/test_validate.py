@@ -17,10 +17,9 @@ from pipeline.model.frf import closed_loop_frf, log_grid, make_plant
 from pipeline.model.params import TABLE1, Gains, GearPair
 from pipeline.model.requirements import requirement_metrics
 from pipeline.signals.excitation import Constant, LogChirp, Step, excitation_entry, excitation_from_entry
-from pipeline.stages.ingest import ingest_campaign
 from pipeline.stages.synth import synth_campaign
-from pipeline.stages.validate import read_validation, validate_campaign
 from pipeline.validate.core import frf_error, impact_ratio, measured_metrics, sign_inversions
+from tests.stagecalls import ingest_campaign, read_validation, validate_campaign
 
 
 def test_frf_error_of_a_known_gain_and_phase() -> None:

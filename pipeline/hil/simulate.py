@@ -141,3 +141,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
     return HilResult(t=np.arange(n) * dt, pedal=out["pedal"], key=out["key"], T1=out["T1"], T6=out["T6"],
                      wheel_torque=out["Tw"], v=out["v"], omega_ref=out["wref"], theta=X[:, :6], omega=X[:, 6:12],
                      contact=out["contact"].astype(np.int8))
+
+
+#: The manoeuvres :func:`maneuvers` defines, in order.
+MANEUVER_NAMES = ("start-up", "tip-in", "tip-out", "run-up", "coast-down", "engine-start", "engine-stop")

@@ -19,11 +19,15 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import closed_loop_frf, open_loop_frf
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
+from pipeline.model.responses import CHIRP_FRFS, model_response
 
-#: FRF names the fit knows, and how the model computes each.
-KNOWN_FRFS: tuple[str, ...] = ("w1_T6", "w3_T6", "w6_T6", "G6_RST", "G6_DR", "G4_RST", "G4_DR")
+#: The FRFs the fit knows by name alone, as (loop, input, output): every default FRF of a chirp kind
+#: (:data:`~pipeline.model.responses.CHIRP_FRFS`) and G4_DR.  Any other FRF gives its loop, input and output.
+KNOWN_FRFS: dict[str, tuple[str, str, str]] = {
+    **{n: (c.loop, c.input, o) for c in CHIRP_FRFS.values() for o, n in zip(c.outputs, c.names, strict=True)},
+    "G4_DR": ("closed", "T1", "w4"),
+}
 _BOUNDS = (1e-6, 1e7)            # any parameter [SI]; the log is fitted
 _FLOOR = 1e-4                    # start value for a parameter that is zero in the base set
 
@@ -47,25 +51,32 @@ class FitData:
     #: frequency for the intervals (:func:`correlated_covariance`): 10 covers a Hann-windowed Welch
     #: estimate's, 2n + 1 the local polynomial method's
     correlated_bins: int = 10
+    #: the loop (``open``/``closed``), input and output signal the FRF was measured with; taken from
+    #: :data:`KNOWN_FRFS` by ``name`` when not given
+    loop: str = ""
+    input: str = ""
+    output: str = ""
 
     def __post_init__(self) -> None:
-        if self.name not in KNOWN_FRFS:
-            msg = f"test {self.test_id!r}: the fit does not know an FRF named {self.name!r} ({', '.join(KNOWN_FRFS)})"
-            raise ParameterError(msg)
+        """Fill the loop, input and output of a known name; refuse an FRF with no valid bin."""
+        if not (self.loop and self.input and self.output):
+            if self.name not in KNOWN_FRFS:
+                msg = (f"test {self.test_id!r}: the fit does not know an FRF named {self.name!r} "
+                       f"({', '.join(KNOWN_FRFS)}); give its loop, input and output")
+                raise ParameterError(msg)
+            for key, value in zip(("loop", "input", "output"), KNOWN_FRFS[self.name], strict=True):
+                object.__setattr__(self, key, value)
         if self.freq.size == 0:
             msg = f"test {self.test_id!r}: FRF {self.name!r} has no valid bin left (coherence below the threshold)"
             raise ParameterError(msg)
 
 
 def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
-    """The model FRF of ``d`` for ``params`` (times its measurement chain)."""
-    if d.name.endswith("_T6"):
-        H = open_loop_frf(params, d.gears, d.freq)[d.name]
-    else:
-        if d.gains is None:
-            msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
-            raise ParameterError(msg)
-        H = closed_loop_frf(params, d.gears, d.gains, d.freq, "rst" if "RST" in d.name else "dr")[d.name]
+    """The model FRF of ``d`` for ``params`` (times its measurement chain), on ``d.freq``."""
+    if d.loop == "closed" and d.gains is None:
+        msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
+        raise ParameterError(msg)
+    H = model_response(params, d.loop, d.input, (d.output,), d.gears, d.gains, d.freq)[0]
     return H * d.chain
 
 

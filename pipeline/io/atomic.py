@@ -41,3 +41,42 @@ def write_text_atomic(path: Path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
+
+
+@contextlib.contextmanager
+def atomic_folder(folder: Path, *, force: bool) -> Iterator[Path]:
+    """Yield a temporary folder beside ``folder``; on success it replaces ``folder`` whole.
+
+    An interrupted build leaves no half-written folder, and an existing one is replaced only once the new
+    one is complete.
+
+    Raises
+    ------
+    ConfigError
+        ``folder`` holds any file and ``force`` is not set.
+    """
+    import shutil  # noqa: PLC0415
+
+    from pipeline.errors import ConfigError  # noqa: PLC0415
+
+    folder = Path(folder)
+    if folder.exists() and any(folder.iterdir()) and not force:
+        msg = f"{folder}: already holds a campaign; use --force to replace it"
+        raise ConfigError(msg)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+    os.chmod(tmp, 0o777 & ~current_umask())
+    try:
+        yield tmp
+        old = None
+        if folder.exists():
+            old = folder.with_name(f".{folder.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            folder.rename(old)
+        tmp.rename(folder)
+        if old is not None:
+            shutil.rmtree(old)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

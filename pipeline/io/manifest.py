@@ -67,3 +67,66 @@ def load_manifest(folder: Path) -> dict[str, Any]:
         raise ConfigError(msg)
     doc["_folder"] = str(Path(folder))
     return doc
+
+
+def test_log_path(folder: Path, entry: dict[str, Any]) -> Path:
+    """The log file of a test entry, checked to exist inside the campaign folder."""
+    from pipeline.errors import ConfigError  # noqa: PLC0415
+
+    name = entry.get("file")
+    if not isinstance(name, str) or not name:
+        msg = f"test {entry['id']!r}: key 'file' must name the test's log file"
+        raise ConfigError(msg)
+    root = Path(folder).resolve()
+    path = (Path(folder) / name).resolve()
+    if root not in path.parents:
+        msg = f"test {entry['id']!r}: file {name!r} lies outside the campaign folder {folder}"
+        raise ConfigError(msg)
+    if not path.is_file():
+        msg = f"test {entry['id']!r}: file {Path(folder) / name} does not exist"
+        raise ConfigError(msg)
+    return path
+
+
+def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
+    """The bench parameter file the manifest's ``campaign.bench_params`` names, or None."""
+    from pipeline.errors import ConfigError  # noqa: PLC0415
+
+    bench = doc.get("campaign", {}).get("bench_params")
+    if not bench:
+        return None
+    src = Path(folder) / bench
+    if not src.is_file():
+        msg = f"{Path(folder) / MANIFEST_NAME}: campaign.bench_params file {src} does not exist"
+        raise ConfigError(msg)
+    return src
+
+
+def relative_to_campaign(folder: Path, path: Path) -> str:
+    """``path`` relative to the campaign folder (as provenance names a log)."""
+    return str(Path(path).relative_to(Path(folder).resolve()))
+
+
+def load_manifest_doc(folder: Path) -> dict[str, Any] | None:
+    """The manifest of ``folder`` without its format header, to add tests to; None where there is none."""
+    from pipeline.io.config import read_toml  # noqa: PLC0415
+
+    path = Path(folder) / MANIFEST_NAME
+    if not path.is_file():
+        return None
+    doc = read_toml(path)
+    doc.pop("format", None)
+    doc.pop("version", None)
+    return doc
+
+
+def write_bench(folder: Path, toml_text: str) -> Path:
+    """Write the campaign's bench parameter file (``bench.toml``, as ``campaign.bench_params`` names it)."""
+    from pipeline.io.atomic import write_text_atomic  # noqa: PLC0415
+
+    return write_text_atomic(Path(folder) / "bench.toml", toml_text)
+
+
+def figure_beside(folder: Path, test_id: str) -> Path:
+    """Where the figure of a test lies beside its log (``<test_id>.svg``)."""
+    return Path(folder) / f"{test_id}.svg"

@@ -19,7 +19,7 @@ from mcap.writer import CompressionType, Writer
 from pipeline import __version__
 from pipeline.errors import ParameterError
 from pipeline.io.atomic import atomic_path
-from pipeline.synth import RawTest, Topic
+from pipeline.records import RawTest, Topic
 
 FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv")
 ENCODINGS: tuple[str, ...] = ("json", "protobuf")

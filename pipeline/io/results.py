@@ -29,15 +29,14 @@ def read_csv_rows(path: Path) -> list[dict[str, str]]:
 
 def save_figure(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure (format from the suffix), atomically and reproducibly, and close it."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415
 
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
     # reproducible files: no creation date, fixed SVG element ids (the same figure gives the same bytes)
     meta = {"svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
-    with atomic_path(path) as tmp, plt.rc_context({"svg.hashsalt": "benchcal"}):
+    with atomic_path(path) as tmp, matplotlib.rc_context({"svg.hashsalt": "benchcal"}):
         fig.savefig(tmp, format=fmt, dpi=110, metadata=meta)
-    plt.close(fig)
     return path
 
 

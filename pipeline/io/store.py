@@ -13,7 +13,7 @@ from pipeline import __version__
 from pipeline.errors import FormatError
 from pipeline.io.atomic import atomic_path
 from pipeline.io.results import read_h5_attrs
-from pipeline.signals.conditioning import Channel, TestRecord
+from pipeline.records import Channel, TestRecord
 
 
 def write_test_record(path: Path, rec: TestRecord) -> Path:

@@ -54,3 +54,12 @@ def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: 
     lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
     return "\n".join(lines) + "\n"
+
+
+def columns_csv(columns: Sequence[str], data: Sequence[Any]) -> str:
+    """CSV of equal-length columns (``repr`` of each float, so that it reads back exactly) under a header."""
+    import numpy as np  # noqa: PLC0415
+
+    table = np.column_stack([np.asarray(d, dtype=float) for d in data])
+    lines = [",".join(columns)] + [",".join(repr(float(v)) for v in row) for row in table]
+    return "\n".join(lines) + "\n"

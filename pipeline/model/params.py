@@ -269,3 +269,21 @@ def entry_gains(entry: Mapping[str, Any]) -> Gains | None:
     if not isinstance(g, Mapping):
         return None
     return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
+
+
+def campaign_pairs(entries: list[Mapping[str, Any]]) -> tuple[list[GearPair], list[GearPair], Gains]:
+    """Every gear pair of a campaign's test entries, those of its closed-loop tests, and the gains the drive
+    ran with (the first closed-loop test's; Table 3 without one)."""
+    pairs: list[GearPair] = []
+    closed: list[GearPair] = []
+    gains = None
+    for e in entries:
+        g = GearPair(e["g1"], e["g2"])
+        if g not in pairs:
+            pairs.append(g)
+        test_gains = entry_gains(e)
+        if test_gains is not None:
+            if g not in closed:
+                closed.append(g)
+            gains = gains or test_gains
+    return pairs, closed, gains or TABLE3

@@ -340,3 +340,17 @@ def requirement_metrics(plant: Plant, gains: np.ndarray, *, omega: np.ndarray | 
     w = metric_grid(plant) if omega is None else np.asarray(omega, dtype=float)
     parts = [_metrics_chunk(plant, g[s : s + _CHUNK], w) for s in range(0, g.shape[0], _CHUNK)]
     return {k: np.concatenate([p[k] for p in parts]) for k in METRICS}
+
+
+def requirements_doc(gears: str, gains: Mapping[str, float], metrics: Mapping[str, float],
+                     checks: list[Assessment]) -> dict[str, Any]:
+    """One gain set's metrics and requirement checks as a document (``benchcal model requirements --format json``)."""
+    doc: dict[str, Any] = {"gears": gears, "gains": dict(gains), **metrics}
+    doc["requirements"] = {
+        f"{a.metric}_{a.kind}": {"metric": a.metric, "limit": a.limit, "value": float(a.value[0]),
+                                  "margin": float(a.margin[0]), "margin_rel": float(a.margin_rel[0]),
+                                  "pass": bool(a.passed[0])}
+        for a in checks
+    }
+    doc["pass"] = all(bool(a.passed[0]) for a in checks)
+    return doc

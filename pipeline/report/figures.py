@@ -4,14 +4,17 @@ from __future__ import annotations
 
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from pipeline.tune.analysis import Family  
 
-from pipeline.tune.analysis import Family  # noqa: E402
+
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], layout: str = "constrained",
+              **kw: Any) -> tuple[Figure, Any]:
+    """A figure and its axes, made without pyplot (no global backend, no figure manager to close)."""
+    fig = Figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki": "Ki [N m/rad]",
           "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]"}
@@ -19,7 +22,7 @@ LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki
 
 def family_figure(fam: Family, title: str) -> Figure:
     """|G4_RST|, |G6_RST|, |G4_DR|, |G6_DR| in dB against frequency, one curve per parameter value."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, constrained_layout=True)
+    fig, axes = _subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for v, h in zip(fam.values, fam.curves[name], strict=True):
             ax.semilogx(fam.freq, 20 * np.log10(np.abs(h)), label=f"{fam.parameter} = {v}")
@@ -37,7 +40,7 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
     """Natural frequency and damping ratio of each oscillating mode against the swept gear (Fig. 7/9/11/13)."""
     sel = [r for r in rows if r["loop"] == loop and r["kind"] == "oscillating" and r[fixed] == "5"]
     gears = sorted({r[sweep] for r in sel})
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4), layout="constrained")
     by_mode: dict[int, list[tuple[str, float, float]]] = {}
     for r in sel:
         by_mode.setdefault(int(r["mode"]), []).append((r[sweep], r["f_natural_hz"], r["damping_ratio"]))
@@ -60,7 +63,7 @@ def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, t
     Z = np.full((ki.size, kp.size), -np.inf)
     ip, ii = np.searchsorted(kp, sets[:, 0]), np.searchsorted(ki, sets[:, 1])
     np.maximum.at(Z, (ii, ip), worst)
-    fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
+    fig, ax = _subplots(figsize=(7, 5.5), layout="constrained")
     m = ax.pcolormesh(kp, ki, np.clip(Z, -1, 1), shading="nearest", cmap="RdYlGn", vmin=-1, vmax=1)
     ax.contour(kp, ki, Z, levels=[0.0], colors="k", linewidths=1.5)
     ax.plot(chosen[0], chosen[1], "k*", ms=14, label="chosen")
@@ -72,7 +75,7 @@ def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, t
 
 def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, title: str) -> Figure:
     """theta6' and tau2 theta4' (and T6) of the delayed-step check (Fig. 24)."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
+    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 6), sharex=True, layout="constrained")
     a1.plot(t, w6, label="theta6' (M2)")
     a1.plot(t, w4, label="tau2 theta4' (brake disk, reduced to M2)")
     a1.set(ylabel="speed [rad/s]", title=title)
@@ -86,7 +89,7 @@ def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, t
 
 def maneuver_figure(r: Any, title: str) -> Figure:
     """Pedal, engine torque, speeds and the MT output torque (T2) of a HiL manoeuvre."""
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, constrained_layout=True)
+    fig, axes = _subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
     axes[0].plot(r.t, r.pedal)
     axes[0].set(ylabel="pedal [-]", title=title)
     axes[1].plot(r.t, r.T1)
@@ -124,7 +127,7 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
                 coherence_label: str = "coherence [-]") -> Figure:
     """Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the
     validity band shaded and the bins outside it drawn faint."""
-    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True,
+    fig, (a1, a2, a3) = _subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained",
                                      gridspec_kw={"height_ratios": [3, 2, 1.3]})
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
@@ -163,7 +166,7 @@ def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]
     """Measured against fitted FRFs on the fitted bins: one magnitude panel per (label, f, measured,
     fitted, unit)."""
     n = len(curves)
-    fig, axes = plt.subplots(n, 1, figsize=(9, 2.3 * n + 0.6), constrained_layout=True, squeeze=False)
+    fig, axes = _subplots(n, 1, figsize=(9, 2.3 * n + 0.6), layout="constrained", squeeze=False)
     for ax, (label, f, meas, fit, unit) in zip(axes[:, 0], curves, strict=True):
         k = plot_indices(f)
         f, meas, fit = f[k], meas[k], fit[k]
@@ -179,7 +182,7 @@ def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]
 def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarray, w_ref: np.ndarray,
                         title: str) -> Figure:
     """A measured step response of theta6' against its simulation with the same input."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, constrained_layout=True,
+    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained",
                                  gridspec_kw={"height_ratios": [3, 1.4]})
     a1.plot(t, measured, color="C0", lw=0.9, label="measured theta6'")
     a1.plot(t, simulated, color="C3", lw=1.2, ls="--", label="simulated theta6' (model)")
@@ -198,7 +201,7 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
     """Mode shapes (|psi| with the sign of cos(phase), normalised) of the oscillating modes of one gear pair
     and loop, one bar group per inertia."""
     modes = [r for r in rows if r["kind"] == "oscillating"]
-    fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+    fig, ax = _subplots(figsize=(9, 4), layout="constrained")
     x = np.arange(1, 7)
     width = 0.8 / max(len(modes), 1)
     for k, r in enumerate(modes):
@@ -217,7 +220,7 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
 def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], title: str) -> Figure:
     """Time histories of a test, one panel per signal (values, unit)."""
     n = len(signals)
-    fig, axes = plt.subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, constrained_layout=True, squeeze=False)
+    fig, axes = _subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, layout="constrained", squeeze=False)
     for ax, (name, (y, unit)) in zip(axes[:, 0], signals.items(), strict=True):
         ax.plot(t, y, lw=0.9)
         ax.set(ylabel=f"{name} [{unit}]")
@@ -225,3 +228,15 @@ def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], ti
     axes[0, 0].set_title(title)
     axes[-1, 0].set_xlabel("time [s]")
     return fig
+
+
+def modal_sweep_figures(rows: list[dict[str, Any]]) -> dict[str, Figure]:
+    """The four sweep figures of the default modal table (open and closed loop, g2 and g1 swept), by file name."""
+    return {f"modal_{loop}_{sweep}_sweep.svg": modal_sweep_figure(rows, sweep, fixed, loop)
+            for loop in ("open", "closed") for sweep, fixed in (("g2", "g1"), ("g1", "g2"))}
+
+
+def family_figures(families: list[Family]) -> dict[str, Figure]:
+    """The figure of every sensitivity family, by file name."""
+    return {f"sensitivity_{fam.parameter}.svg": family_figure(
+        fam, f"closed-loop FRFs against {LABELS[fam.parameter]} (others: 5th/5th, Table 3)") for fam in families}

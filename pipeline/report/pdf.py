@@ -7,13 +7,10 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
-
-from pipeline.report.document import (  # noqa: E402
+from pipeline.report.document import (
     Document,
     FigureBlock,
     Findings,
@@ -38,13 +35,12 @@ class _TextPages:
 
     def _new(self) -> None:
         self.flush()
-        self.fig = plt.figure(figsize=_PAGE)
+        self.fig = Figure(figsize=_PAGE)
         self.y = _PAGE[1] - _MARGIN
 
     def flush(self) -> None:
         if self.fig is not None:
             self.pdf.savefig(self.fig)
-            plt.close(self.fig)
             self.fig = None
             self.pages += 1
 

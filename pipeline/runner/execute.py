@@ -23,7 +23,6 @@ from typing import Any
 
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
-from pipeline.io.atomic import write_text_atomic
 from pipeline.io.fingerprint import (
     HashCache,
     campaign_lock,
@@ -32,16 +31,9 @@ from pipeline.io.fingerprint import (
     remove_stale_temporaries,
     write_state,
 )
-from pipeline.runner.plan import (
-    STAGE_NAMES,
-    STAGES,
-    Campaign,
-    Outcome,
-    Progress,
-    RunSettings,
-    Stage,
-    settings_doc,
-)
+from pipeline.io.campaign import CampaignStore
+from pipeline.runner.plan import STAGE_NAMES, STAGES, RunSettings, Stage, needs, settings_doc
+from pipeline.stages.base import Progress, StageOutcome
 
 StageProgress = Callable[[str], Progress | None]
 #: Statuses of a stage in a run.
@@ -81,7 +73,7 @@ class CampaignResult:
 class _Paths:
     """Stable names for the files of a campaign (relative to its raw, processed or report folder)."""
 
-    def __init__(self, c: Campaign) -> None:
+    def __init__(self, c: CampaignStore) -> None:
         self.roots = (("raw", c.raw.resolve()), ("processed", c.processed.resolve()), ("report", c.report.resolve()))
 
     def key(self, p: Path) -> str:
@@ -92,10 +84,20 @@ class _Paths:
         return f"abs:{rp.as_posix()}"
 
 
-def fingerprint(stage: Stage, c: Campaign, s: RunSettings, paths: _Paths, hashes: HashCache) -> str:
+def stage_inputs(stage: Stage, c: CampaignStore, s: RunSettings) -> list[Path]:
+    """The files whose content decides whether ``stage`` is up to date: what it reads and uses."""
+    return [p for a in (*stage.reads, *stage.uses) for p in c.files(a)] + stage.extra_inputs(s)
+
+
+def stage_owned(stage: Stage, c: CampaignStore) -> list[Path]:
+    """The folders and files ``stage`` owns (what it writes)."""
+    return [p for a in stage.writes for p in c.owned(a)]
+
+
+def fingerprint(stage: Stage, c: CampaignStore, s: RunSettings, paths: _Paths, hashes: HashCache) -> str:
     """SHA-256 of the stage's name, the tool version, its settings and its inputs' content."""
-    inputs = sorted((paths.key(p), hashes.sha256(p)) for p in stage.inputs(c, s) if Path(p).is_file())
-    doc = {"stage": stage.name, "tool": __version__, "settings": stage.settings(s), "inputs": inputs}
+    inputs = sorted((paths.key(p), hashes.sha256(p)) for p in stage_inputs(stage, c, s) if Path(p).is_file())
+    doc = {"stage": stage.name, "tool": __version__, "settings": stage.fingerprint(s), "inputs": inputs}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -103,11 +105,11 @@ def _intact(outputs: dict[str, str], files: dict[str, Path], hashes: HashCache) 
     return all(k in files and files[k].is_file() and hashes.sha256(files[k]) == v for k, v in outputs.items())
 
 
-def _prune(stage: Stage, c: Campaign, written: list[Path]) -> list[Path]:
+def _prune(stage: Stage, c: CampaignStore, written: list[Path]) -> list[Path]:
     """Remove the files the stage owns but did not write this time (stale results)."""
     keep = {Path(p).resolve() for p in written}
     removed = []
-    for owned in stage.owns(c):
+    for owned in stage_owned(stage, c):
         candidates = files_under(owned) if owned.is_dir() else ([owned] if owned.is_file() else [])
         for f in candidates:
             if f.resolve() not in keep:
@@ -116,9 +118,10 @@ def _prune(stage: Stage, c: Campaign, written: list[Path]) -> list[Path]:
     return removed
 
 
-def _run_stage(stage: Stage, c: Campaign, s: RunSettings, progress: Progress | None) -> Outcome:
+def _run_stage(stage: Stage, c: CampaignStore, s: RunSettings, progress: Progress | None) -> StageOutcome:
     try:
-        return stage.run(c, s, progress)
+        settings = stage.settings(s)    # None: the stage's own defaults
+        return stage.run(c, settings, progress) if settings is not None else stage.run(c, progress=progress)
     except BenchcalError:
         raise
     except Exception as err:   # noqa: BLE001 - a bug in one campaign must not stop the others
@@ -133,39 +136,38 @@ def run_campaign(raw: Path, processed_root: Path, reports_root: Path, settings: 
     """Run the stages of one campaign in order, skipping what is up to date.  Never raises for a bad
     campaign: its error is in the result."""
     settings = settings or RunSettings()
-    c = Campaign.at(Path(raw), Path(processed_root), Path(reports_root))
+    c = CampaignStore.at(Path(raw), Path(processed_root), Path(reports_root))
     result = CampaignResult(c.name)
-    if not c.raw.is_dir() or not (c.raw / "campaign.toml").is_file():
+    if not c.is_raw_campaign():
         result.error = f"{c.raw}: not a campaign folder (no campaign.toml)"
         return result
-    meta = c.processed / ".benchcal"
     try:
-        with campaign_lock(meta / "lock", f"campaign {c.name!r}"):
-            _run_locked(c, settings, force, only, stage_progress, result, meta)
+        with campaign_lock(c.lock_path, f"campaign {c.name!r}"):
+            _run_locked(c, settings, force, only, stage_progress, result)
     except BenchcalError as err:
         result.error = str(err)
     return result
 
 
-def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str, ...] | None,
-                stage_progress: StageProgress | None, result: CampaignResult, meta: Path) -> None:
+def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tuple[str, ...] | None,
+                stage_progress: StageProgress | None, result: CampaignResult) -> None:
     for folder in (c.processed, c.report):
         remove_stale_temporaries(folder)
-    state = read_state(meta / "state.json")
+    state = read_state(c.state_path)
     hashes = HashCache(state.get("hashes"))
     stages_state: dict[str, Any] = state.get("stages", {})
     paths = _Paths(c)
     fatal: set[str] = set()
 
     def save() -> None:
-        write_state(meta / "state.json", {"tool_version": __version__, "stages": stages_state,
+        write_state(c.state_path, {"tool_version": __version__, "stages": stages_state,
                                           "hashes": hashes.entries})
 
     for stage in STAGES:
         if only is not None and stage.name not in only:
             result.stages.append(StageRecord(stage.name, NOT_SELECTED))
             continue
-        blocked = [n for n in stage.needs if n in fatal]
+        blocked = [n for n in needs(stage) if n in fatal]
         if blocked:
             fatal.add(stage.name)
             result.stages.append(StageRecord(stage.name, BLOCKED, note=f"needs {blocked[0]}, which failed"))
@@ -175,7 +177,7 @@ def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str
         t0 = time.perf_counter()
         fp = fingerprint(stage, c, settings, paths, hashes)
         prev = stages_state.get(stage.name, {})
-        owned_files = {paths.key(f): f for o in stage.owns(c) for f in (files_under(o) if o.is_dir() else [o])}
+        owned_files = {paths.key(f): f for o in stage_owned(stage, c) for f in (files_under(o) if o.is_dir() else [o])}
         if not force and prev.get("fingerprint") == fp and _intact(prev.get("outputs", {}), owned_files, hashes):
             result.stages.append(StageRecord(stage.name, UP_TO_DATE, time.perf_counter() - t0, prev.get("note", ""),
                                              dict(prev.get("failed", {}))))
@@ -193,8 +195,8 @@ def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str
             continue
         if progress:
             progress("done", 1, 1)
-        _prune(stage, c, out.written)
-        outputs = {paths.key(p): hashes.sha256(p) for p in out.written if Path(p).is_file()}
+        _prune(stage, c, out.files)
+        outputs = {paths.key(p): hashes.sha256(p) for p in out.files if Path(p).is_file()}
         stages_state[stage.name] = {"fingerprint": fp, "outputs": outputs, "failed": out.failed, "note": out.note,
                                     "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         save()
@@ -203,13 +205,12 @@ def _run_locked(c: Campaign, settings: RunSettings, force: bool, only: tuple[str
     save()
 
 
-def _write_run_json(c: Campaign, result: CampaignResult) -> None:
+def _write_run_json(c: CampaignStore, result: CampaignResult) -> None:
     """What this run did so far (``processed/NAME/run.json``): the report lists its failures."""
     failed = {f"{r.stage} {tid}": err for r in result.stages for tid, err in r.failed.items()}
     failed.update({r.stage: r.note for r in result.stages if r.status in (FAILED, BLOCKED)})
-    write_text_atomic(c.processed / "run.json", json.dumps(
-        {"campaign": c.name, "tool_version": __version__, "stages": [asdict(r) for r in result.stages],
-         "failed": failed}, indent=1, sort_keys=True) + "\n")
+    c.save_run({"campaign": c.name, "tool_version": __version__, "stages": [asdict(r) for r in result.stages],
+                "failed": failed})
 
 
 def _task(args: tuple[str, str, str, dict[str, Any], bool, tuple[str, ...] | None]) -> CampaignResult:

@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains, stage_values
 from pipeline.model.statespace import StateSpace, closed_loop, mck, open_loop, pid_torque
-from pipeline.signals.conditioning import TestRecord
+from pipeline.records import TestRecord
 from pipeline.signals.excitation import excitation_from_entry
 from pipeline.signals.simulate import Regime, simulate, simulate_deadband
 

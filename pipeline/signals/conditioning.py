@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
 import scipy.signal
 
 from pipeline.errors import SignalError
+from pipeline.records import Channel
 
 UNITS: dict[str, tuple[str, float]] = {
     # name: (kind, factor to SI)
@@ -33,18 +33,6 @@ UNITS: dict[str, tuple[str, float]] = {
     "-": ("ratio", 1.0), "m/s": ("velocity", 1.0), "km/h": ("velocity", 1.0 / 3.6),
 }
 SI_UNIT = {"torque": "N*m", "speed": "rad/s", "angle": "rad/s", "ratio": "-", "velocity": "m/s"}
-
-
-@dataclass(frozen=True, eq=False)
-class Channel:
-    """A channel of a test on its own grid, in SI units (speeds in rad/s, torques in N m)."""
-
-    name: str
-    t0: float
-    fs: float
-    values: np.ndarray
-    unit: str
-    method: str            # how it was derived (for provenance)
 
 
 def to_si(values: np.ndarray, unit: str, *, scale: float = 1.0, offset: float = 0.0, ppr: int | None = None,
@@ -235,25 +223,3 @@ def common_base(channels: list[Channel]) -> tuple[float, float, int]:
     n = int(math.floor((end - t0) * fs + 1e-9)) + 1
     # decimation filters ring at the ends: drop nothing, but callers see the edges in the method string
     return t0, fs, n
-
-
-@dataclass(frozen=True, eq=False)
-class TestRecord:
-    """One ingested test: SI signals on one uniform time base, its manifest entry and provenance."""
-
-    test_id: str
-    kind: str
-    entry: dict
-    fs: float
-    t0: float
-    signals: dict[str, Channel]
-    provenance: dict
-
-    @property
-    def n(self) -> int:
-        """Number of samples."""
-        return next(iter(self.signals.values())).values.size
-
-    def time(self) -> np.ndarray:
-        """Sample times [s]."""
-        return self.t0 + np.arange(self.n) / self.fs

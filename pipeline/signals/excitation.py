@@ -155,3 +155,9 @@ def excitation_from_entry(d: dict[str, Any], *, where: str = "excitation") -> Ex
     if kind == "step":
         return Step(float(d["t_step_s"]), float(d["height"]), float(d.get("initial", 0.0)))
     return Constant(float(d["value"]))
+
+
+def find_excitation(entry: dict[str, Any], signal: str, kind: str) -> dict[str, Any] | None:
+    """The test entry's excitation of ``signal`` of type ``kind`` (``log_chirp``, ``step``, ...), if any."""
+    return next((e for e in entry.get("excitation", []) if e.get("signal") == signal and e.get("type") == kind),
+                None)

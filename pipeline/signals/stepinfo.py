@@ -9,11 +9,14 @@ peak max |y - y0| and its time; steady-state error against a target.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
-from pipeline.errors import SignalError
+from pipeline.errors import ConfigError, SignalError
+from pipeline.records import TestRecord
+from pipeline.signals.excitation import find_excitation
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,3 +122,35 @@ def disturbance_info(t: np.ndarray, y: np.ndarray, *, band: float) -> Disturbanc
     rec = 0.0 if not outside.any() else (math.nan if outside[-1] else float(tt[np.flatnonzero(outside)[-1] + 1]))
     return DisturbanceInfo(peak_deviation=float(dev[k]), peak_deviation_pct=100.0 * float(abs(dev[k]) / abs(level))
                            if level else math.nan, peak_time=float(tt[k]), recovery_time=rec, level=level, band=band)
+
+
+#: The kinds of test that step metrics apply to.
+STEP_KINDS = ("rst_step", "step_disturbance")
+
+
+def record_step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict[str, Any]:
+    """Step metrics of θ̇6 (and every other mapped speed) for one step test."""
+    ref = find_excitation(rec.entry, "w_ref", "step")
+    if ref is None:
+        msg = f"test {rec.test_id!r}: no step excitation of 'w_ref' in the manifest entry"
+        raise ConfigError(msg)
+    t = rec.time()
+    t_ref = float(ref["t_step_s"])
+    dist = find_excitation(rec.entry, "T1", "step") if rec.kind == "step_disturbance" else None
+    t_end = float(dist["t_step_s"]) if dist else math.inf
+    window = t < t_end
+    target = float(ref["initial"]) + float(ref["height"])
+    out: dict[str, Any] = {"test_id": rec.test_id, "kind": rec.kind, "t_step_s": t_ref, "signals": {}}
+    for name in ("w6", "w1", "w3", "w6_drive"):
+        if name not in rec.signals:
+            continue
+        y = rec.signals[name].values
+        info = stepinfo(t[window] - t_ref, y[window], settling_band=settling_band,
+                        target=target if name in ("w6", "w6_drive") else None)
+        out["signals"][name] = asdict(info)
+    if dist:
+        band = settling_band * abs(float(ref["height"]))
+        y = rec.signals["w6"].values
+        out["disturbance"] = {"t_step_s": float(dist["t_step_s"]), "height": float(dist["height"]),
+                              **asdict(disturbance_info(t - float(dist["t_step_s"]), y, band=band))}
+    return out

@@ -1,68 +1,52 @@
-"""Stage ``steps``: step metrics of the step tests -> ``processed/NAME/steps.json``."""
+"""Stage ``steps``: step metrics of the step tests -> ``processed/NAME/steps.json``.
+
+The metrics are :func:`pipeline.signals.stepinfo.record_step_metrics`.
+"""
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 from pipeline.errors import BenchcalError, ConfigError
-from pipeline.io.atomic import write_text_atomic
-from pipeline.io.store import read_test_record
-from pipeline.io.tables import to_json
-from pipeline.signals.conditioning import TestRecord
-from pipeline.signals.stepinfo import disturbance_info, stepinfo
-from pipeline.stages.common import StageResult, find_excitation
-
-STEP_KINDS = ("rst_step", "step_disturbance")
+from pipeline.io.campaign import CampaignStore
+from pipeline.signals.stepinfo import STEP_KINDS, record_step_metrics
+from pipeline.stages.base import Progress, StageOutcome
 
 
-def step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict[str, Any]:
-    """Step metrics of θ̇6 (and every other mapped speed) for one step test."""
-    ref = find_excitation(rec.entry, "w_ref", "step")
-    if ref is None:
-        msg = f"test {rec.test_id!r}: no step excitation of 'w_ref' in the manifest entry"
-        raise ConfigError(msg)
-    t = rec.time()
-    t_ref = float(ref["t_step_s"])
-    dist = find_excitation(rec.entry, "T1", "step") if rec.kind == "step_disturbance" else None
-    t_end = float(dist["t_step_s"]) if dist else math.inf
-    window = t < t_end
-    target = float(ref["initial"]) + float(ref["height"])
-    out: dict[str, Any] = {"test_id": rec.test_id, "kind": rec.kind, "t_step_s": t_ref, "signals": {}}
-    for name in ("w6", "w1", "w3", "w6_drive"):
-        if name not in rec.signals:
-            continue
-        y = rec.signals[name].values
-        info = stepinfo(t[window] - t_ref, y[window], settling_band=settling_band,
-                        target=target if name in ("w6", "w6_drive") else None)
-        out["signals"][name] = asdict(info)
-    if dist:
-        band = settling_band * abs(float(ref["height"]))
-        y = rec.signals["w6"].values
-        out["disturbance"] = {"t_step_s": float(dist["t_step_s"]), "height": float(dist["height"]),
-                              **asdict(disturbance_info(t - float(dist["t_step_s"]), y, band=band))}
-    return out
+@dataclass(frozen=True)
+class StepsSettings:
+    """Settings of the step metrics: the settling band, a fraction of the step in (0, 1)."""
+
+    settling_band: float = 0.02
+
+    def __post_init__(self) -> None:
+        """Check the band."""
+        if not 0.0 < self.settling_band < 1.0:
+            msg = f"settling band: expected a fraction in (0, 1), got {self.settling_band}"
+            raise ConfigError(msg)
 
 
-def steps_campaign(processed: Path, *, settling_band: float = 0.02) -> tuple[StageResult, Path | None]:
-    """Metrics of every step test of an ingested campaign, written to ``steps.json``."""
-    processed = Path(processed)
-    res = StageResult()
-    results = {}
-    for path in sorted((processed / "tests").glob("*.h5")):
+def run(store: CampaignStore, settings: StepsSettings = StepsSettings(), progress: Progress | None = None
+        ) -> StageOutcome:
+    """Metrics of every step test of an ingested campaign, written to ``steps.json`` (the outcome's value)."""
+    out = StageOutcome()
+    results: dict[str, dict[str, Any]] = {}
+    for tid, rec in store.iter_tests():
         try:
-            rec = read_test_record(path)
+            if isinstance(rec, BenchcalError):
+                raise rec
             if rec.kind not in STEP_KINDS:
-                res.skipped.append(rec.test_id)
+                out.skipped.append(rec.test_id)
                 continue
-            results[rec.test_id] = step_metrics(rec, settling_band=settling_band)
+            results[rec.test_id] = record_step_metrics(rec, settling_band=settings.settling_band)
         except BenchcalError as err:
-            res.failed[path.stem] = str(err)
+            out.failed[tid] = str(err)
     if not results:
-        return res, None
-    out = write_text_atomic(processed / "steps.json", to_json({"settling_band": settling_band, "tests": results}))
-    for tid in results:
-        res.written[tid] = out
-    return res, out
+        out.note = "no step test"
+        return out
+    doc = {"settling_band": settings.settling_band, "tests": results}
+    path = store.save_steps(doc)
+    out.written = dict.fromkeys(results, path)
+    out.note, out.value = f"{len(results)} step tests", doc
+    return out

@@ -2,24 +2,21 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pipeline import __version__
-from pipeline.errors import ConfigError
-from pipeline.io.atomic import current_umask, write_text_atomic
+from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import load_params, params_to_toml
-from pipeline.io.manifest import MANIFEST_NAME, write_manifest
+from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
 from pipeline.io.rawlog import write_test
-from pipeline.synth import LoggerConfig, RawTest, channel_map, default_programme, run_test, topic_layouts
+from pipeline.records import RawTest
+from pipeline.stages.base import Progress
+from pipeline.synth import LoggerConfig, channel_map, default_programme, run_test, topic_layouts
 
-Progress = Callable[[str, int, int], None]
 
 
 @dataclass(frozen=True)
@@ -50,6 +47,25 @@ def _topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
     return out
 
 
+def _manifest(name: str, seed: int, fmt: str, encoding: str, log: LoggerConfig,
+              topics: dict[str, dict[str, object]], entries: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
+        "campaign": {
+            "name": name, "description": "Synthetic campaign: the paper's experimental programme "
+            "simulated with the 6-DOF model and logged through the sensor models",
+            "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
+        },
+        "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
+                   "input_hold_hz": log.daq_rate_hz,
+                   "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
+                   "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
+                   "quadrature": log.quadrature},
+        "topics": topics,
+        "channels": channel_map(log),
+        "tests": entries,
+    }
+
+
 def synth_campaign(
     folder: Path, *, params_file: Path | None = None, seed: int = 0, fmt: str = "mcap",
     encoding: str = "json", duration: float = 60.0, rate: float = 10_000.0, backlash: float = 0.0,
@@ -68,19 +84,13 @@ def synth_campaign(
         If ``folder`` holds a campaign (or any file) and ``force`` is not set.
     """
     folder = Path(folder)
-    if folder.exists() and any(folder.iterdir()) and not force:
-        msg = f"{folder}: already holds a campaign; use --force to replace it"
-        raise ConfigError(msg)
     params = load_params(params_file)
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
                        drop_fraction=drop_fraction)
     specs = default_programme(params, duration=duration)
     rng = np.random.default_rng(seed)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
-    os.chmod(tmp, 0o777 & ~current_umask())
-    try:
-        write_text_atomic(tmp / "bench.toml", params_to_toml(params))
+    with atomic_folder(folder, force=force) as tmp:
+        write_bench(tmp, params_to_toml(params))
         entries = []
         topics: dict[str, dict[str, object]] = {}
         files = []
@@ -90,39 +100,9 @@ def synth_campaign(
             test = run_test(params, spec, log, rng, backlash=backlash)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)
             files.append(folder / path.name)
-            entry = dict(test.entry)
-            entry["file"] = path.name
-            entry["topics"] = _topic_summary(test, fmt)
-            entries.append(entry)
+            entries.append({**test.entry, "file": path.name, "topics": _topic_summary(test, fmt)})
             topics.update(_topics_table(fmt, log, test))
         if progress:
             progress("manifest", len(specs), len(specs))
-        doc = {
-            "campaign": {
-                "name": folder.name, "description": "Synthetic campaign: the paper's experimental programme "
-                "simulated with the 6-DOF model and logged through the sensor models",
-                "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
-            },
-            "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
-                       "input_hold_hz": log.daq_rate_hz,
-                       "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
-                       "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
-                       "quadrature": log.quadrature},
-            "topics": topics,
-            "channels": channel_map(log),
-            "tests": entries,
-        }
-        write_manifest(tmp, doc)
-        old = None
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            folder.rename(old)
-        tmp.rename(folder)
-        if old is not None:
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        write_manifest(tmp, _manifest(folder.name, seed, fmt, encoding, log, topics, entries))
     return SynthResult(folder=folder, manifest=folder / MANIFEST_NAME, files=tuple(files))

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from pipeline.model.frf import closed_loop_frf, make_plant
-from pipeline.model.modal import Mode, closed_loop_modes, mode_rows, open_loop_modes
-from pipeline.model.params import FORWARD_GEARS, BenchParameters, Gains, GearPair
+from pipeline.model.modal import MODE_COLUMNS, Mode, closed_loop_modes, mode_rows, open_loop_modes
+from pipeline.model.params import FORWARD_GEARS, BenchParameters, Gains, GearPair, all_forward_pairs
 from pipeline.model.requirements import METRICS, requirement_metrics
 
 
@@ -102,3 +103,33 @@ def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: G
         labels.append(str(v))
     return Family(parameter, labels, f, {k: np.array(v) for k, v in curves.items()},
                   {k: np.array(v) for k, v in mets.items()})
+
+
+def parse_gears(text: str | None) -> list[GearPair]:
+    """``all`` (36 forward pairs), a comma list of ``g1:g2``, or None (the default sweeps, :func:`default_sweep`)."""
+    if text is None:
+        return default_sweep()
+    if text.strip().lower() == "all":
+        return list(all_forward_pairs())
+    return [GearPair.parse(p.strip()) for p in text.split(",") if p.strip()]
+
+
+#: Columns of the modal table as ``modal.csv`` holds them.
+MODAL_COLUMNS = ["g1", "g2", "loop", *MODE_COLUMNS, "paired_open_mode", "mac"]
+
+
+def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray],
+                                                          list[Family]]:
+    """Every family of :data:`FAMILY_VALUES` (Fig. 18-23): its metrics by parameter (the document), its
+    curves by path (``<parameter>/{freq, values, G6_RST, G4_RST, G6_DR, G4_DR}``), and the families."""
+    doc: dict[str, dict[str, Any]] = {}
+    arrays: dict[str, np.ndarray] = {}
+    families = []
+    for parameter in FAMILY_VALUES:
+        fam = sensitivity_family(params, parameter)
+        doc[parameter] = {"values": fam.values, **{k: fam.metrics[k].tolist() for k in METRICS}}
+        arrays[f"{parameter}/freq"] = fam.freq
+        arrays[f"{parameter}/values"] = np.array([str(v) for v in fam.values], dtype=object)
+        arrays.update({f"{parameter}/{name}": c for name, c in fam.curves.items()})
+        families.append(fam)
+    return doc, arrays, families

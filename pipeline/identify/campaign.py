@@ -1,0 +1,161 @@
+"""The damping fit of a whole campaign: measured FRFs to fit data, and the two-pass fit of the paper.
+
+Pass one fits the model (seen through the measurement chain) to every measured FRF.  Pass two simulates
+every chirp test at that optimum, estimates its FRFs the way the measured ones were
+(:func:`~pipeline.signals.frfest.estimator_bias`), and refits from the optimum with each model seen
+through the estimator as well: simulated against measured FRFs, as the paper fits them.  This removes the
+Welch estimator's bias at lightly damped modes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.identify.fit import FitData, FitResult, bootstrap, fit_damping
+from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
+from pipeline.model.responses import CHIRP_FRFS
+from pipeline.records import TestRecord
+from pipeline.signals.chain import MeasurementChain
+from pipeline.signals.frfest import estimator_bias
+
+#: Bins along frequency that share data with each Welch bin (a Hann window's reach).
+WELCH_CORRELATED_BINS = 10
+
+
+@dataclass(frozen=True, eq=False)
+class CampaignFit:
+    """The campaign's fit: the result, the data it was fitted to, and the estimator's bias factors.
+
+    Attributes
+    ----------
+    result : FitResult
+        The final fit (the second pass with ``correct_estimator``).
+    data : list of FitData
+        The fitted FRFs (their chain times the estimator's bias in the second pass).
+    factors : list of ndarray
+        The estimator's bias on each FRF's bins (empty without ``correct_estimator``).
+    bootstrap : (n_bootstrap, n_free) ndarray or None
+        Refitted values over FRF resamples.
+    correct_estimator : bool
+        Whether the second pass ran.
+    """
+
+    result: FitResult
+    data: list[FitData]
+    factors: list[np.ndarray]
+    bootstrap: np.ndarray | None
+    correct_estimator: bool
+
+    def bootstrap_interval(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The bootstrap's 2.5 and 97.5 percentiles per free parameter, or None without resamples."""
+        if self.bootstrap is None:
+            return None
+        lo, hi = np.percentile(self.bootstrap, [2.5, 97.5], axis=0)
+        return lo, hi
+
+
+def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str, Any]], settings: dict[str, Any],
+             chain: MeasurementChain) -> list[FitData]:
+    """The FRFs of one chirp test as fit data, each restricted to its valid bins inside its band.
+
+    ``frfs`` are the test's FRFs by name (``freq``, ``H``, ``coherence``, ``valid``, ``band``, ``input``,
+    ``output``), ``settings`` the estimator's (its ``estimator`` and, for the LPM, ``lpm.half_width``).
+    """
+    gains = entry_gains(entry)
+    kind = entry.get("kind")
+    if kind not in CHIRP_FRFS:
+        msg = f"test {test_id!r}: kind {kind!r} defines no FRF to fit"
+        raise ConfigError(msg)
+    reach = (2 * int(settings["lpm"]["half_width"]) + 1 if settings.get("estimator") == "lpm"
+             else WELCH_CORRELATED_BINS)
+    out = []
+    for name, x in frfs.items():
+        lo, hi = x["band"]
+        sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
+        fr = x["freq"][sel]
+        out.append(FitData(test_id=test_id, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
+                           freq=fr, H=x["H"][sel], coherence=x["coherence"][sel],
+                           chain=chain.response(fr, x["input"], x["output"]), correlated_bins=reach,
+                           loop=CHIRP_FRFS[kind].loop, input=str(x["input"]), output=str(x["output"])))
+    return out
+
+
+def with_estimator_bias(data: list[FitData], biases: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]]
+                        ) -> tuple[list[FitData], list[np.ndarray]]:
+    """The fit data with each model seen through the FRF estimator too: every chain times the bias
+    (``biases[test_id][name]``, as ``(freq, factor)``) on its bins."""
+    out, factors = [], []
+    for d in data:
+        freq, b = biases[d.test_id][d.name]
+        k = np.clip(np.searchsorted(freq, d.freq), 0, freq.size - 1)
+        if not np.allclose(freq[k], d.freq, rtol=1e-12, atol=0.0):
+            msg = f"test {d.test_id!r}: the FRF's bins are not those of its settings (rerun 'benchcal frf')"
+            raise ConfigError(msg)
+        factors.append(b[k])
+        out.append(replace(d, chain=d.chain * b[k]))
+    return out, factors
+
+
+def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
+                    frf_settings: Mapping[str, dict[str, Any]], hold_hz: float | None
+                    ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """The estimator's bias of every chirp test at ``params`` (:func:`~pipeline.signals.frfest.estimator_bias`)."""
+    return {tid: estimator_bias(rec, params, frf_settings[tid], hold_hz) for tid, rec in records.items()}
+
+
+def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str, ...] = DAMPING_KEYS,
+                 records: Mapping[str, TestRecord] | None = None,
+                 frf_settings: Mapping[str, dict[str, Any]] | None = None, hold_hz: float | None = None,
+                 n_starts: int = 12, seed: int = 0, n_bootstrap: int = 0) -> CampaignFit:
+    """Fit a campaign's FRFs; with ``records`` (the chirp tests) and their ``frf_settings``, in two passes.
+
+    Parameters
+    ----------
+    data : list of FitData
+        Every measured FRF on its valid bins (:func:`fit_data`).
+    base : BenchParameters
+        The parameters the fit starts from and keeps for the parameters not freed.
+    free : tuple of str
+        The Table 1 parameters to fit (default the damping set).
+    records, frf_settings : mapping of test id, optional
+        The chirp tests and their estimator settings; given, the second pass corrects the estimator's bias.
+    hold_hz : float, optional
+        The input hold rate of the simulation [Hz].
+    n_starts, seed : int
+        Random starts of the global stage and their seed.
+    n_bootstrap : int
+        Bootstrap resamples over the FRFs (0: none).
+    """
+    correct = records is not None
+    res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct)
+    factors: list[np.ndarray] = []
+    if records is not None:
+        biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz)
+        data, factors = with_estimator_bias(data, biases)
+        first = res
+        res = fit_damping(data, base, free, start=dict(zip(res.free, map(float, res.values), strict=True)),
+                          n_starts=1, seed=seed)
+        res = replace(res, n_evaluations=res.n_evaluations + first.n_evaluations, starts=first.starts + res.starts)
+    boot = bootstrap(data, res, n_bootstrap, seed=seed) if n_bootstrap else None
+    return CampaignFit(res, data, factors, boot, correct)
+
+
+def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
+    """One row per free parameter: value, 95 % interval, identifiable, sensitivity, the profile's cost rise [%]
+    a decade down and up, and the bootstrap interval when there is one."""
+    res = fit.result
+    rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
+             "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
+             "cost_rise_up10_pct": 100 * float(pr[1])}
+            for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
+                                                res.sensitivity, res.profile, strict=True)]
+    boot = fit.bootstrap_interval()
+    if boot is not None:
+        for r, a, b in zip(rows, *boot, strict=True):
+            r["boot95_low"], r["boot95_high"] = float(a), float(b)
+    return rows

@@ -1,0 +1,49 @@
+"""Writers of the model analyses' result folders: modal, sensitivity, tuning and the paper comparison.
+
+Each takes the folder (a campaign's ``processed/NAME/<analysis>`` or any folder the CLI names), the
+results and the figures to save beside them, and returns the files written.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.io.atomic import write_text_atomic
+from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, write_json
+
+
+
+def save_figures(folder: Path, figures: dict[str, Any]) -> list[Path]:
+    """Save figures by file name (``NAME.svg``) in ``folder``."""
+    return [save_figure(fig, Path(folder) / name) for name, fig in figures.items()]
+
+
+def save_modal(folder: Path, rows: list[dict[str, Any]], columns: list[str], figures: dict[str, Any]) -> list[Path]:
+    """``modal.csv`` and the sweep figures."""
+    return [write_csv_rows(Path(folder) / "modal.csv", rows, columns), *save_figures(folder, figures)]
+
+
+def save_sensitivity(folder: Path, doc: dict[str, Any], arrays: dict[str, np.ndarray], figures: dict[str, Any]
+                     ) -> list[Path]:
+    """The family figures, ``sensitivity.json`` (metrics) and ``sensitivity.h5`` (curves)."""
+    figs = save_figures(folder, figures)
+    return [*figs, write_json(Path(folder) / "sensitivity.json", doc),
+            write_arrays_h5(Path(folder) / "sensitivity.h5", arrays, {"benchcal_file": "sensitivity"})]
+
+
+def save_tuning(folder: Path, doc: dict[str, Any], grid_sets: np.ndarray, grid_worst: np.ndarray,
+                grid_attrs: dict[str, Any], figures: dict[str, Any]) -> list[Path]:
+    """``tuning.json``, the grid's feasibility (``tuning_grid.h5``) and the map figure."""
+    return [write_json(Path(folder) / "tuning.json", doc),
+            write_arrays_h5(Path(folder) / "tuning_grid.h5", {"gains": grid_sets, "worst_margin": grid_worst},
+                            grid_attrs), *save_figures(folder, figures)]
+
+
+def save_paper(folder: Path, table: list[dict[str, Any]], columns: list[str], markdown: str,
+               figures: dict[str, Any]) -> list[Path]:
+    """The paper comparison (``comparison.csv``, ``comparison.md``) and its figures."""
+    return [*save_figures(folder, figures), write_csv_rows(Path(folder) / "comparison.csv", table, columns),
+            write_text_atomic(Path(folder) / "comparison.md", markdown)]

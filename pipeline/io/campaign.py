@@ -1,0 +1,387 @@
+"""The campaign store: the one owner of a campaign's processed and report layout.
+
+``processed/NAME/`` (documented in ``docs/processed-format.md``) and ``reports/NAME/``: every path of the
+layout is spelled here and only here, with typed loads and saves for each result kind.  The stages,
+the runner and the report ask the store; nothing outside :mod:`pipeline.io` opens, globs or stats a file
+of a campaign.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BenchcalError, ConfigError, FormatError
+from pipeline.io.atomic import atomic_path, write_text_atomic
+from pipeline.io.config import load_params, params_to_toml
+from pipeline.io.fingerprint import files_under, sha256_file
+from pipeline.io.frffile import read_frf, write_frf
+from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs, write_arrays_h5
+from pipeline.io.store import read_test_entry, read_test_provenance, read_test_record, write_test_record
+from pipeline.io.tables import to_json
+from pipeline.model.params import BenchParameters
+from pipeline.records import TestRecord
+from pipeline.signals.frfest import FrfResult
+
+#: The result kinds of a campaign (what a stage reads and writes), as the runner's graph names them.
+ARTIFACTS = ("raw", "tests", "logger", "frf", "steps", "model", "modal", "sensitivity", "tuning", "validation",
+             "run", "report")
+
+
+@dataclass(frozen=True)
+class CampaignStore:
+    """Where one campaign's raw logs, processed results and report live, and how each is read and written.
+
+    Attributes
+    ----------
+    name : str
+        The campaign's name (its raw folder's name).
+    raw : Path
+        ``raw/NAME``: the manifest and the logs.
+    processed : Path
+        ``processed/NAME``: the results of the stages.
+    report : Path
+        ``reports/NAME``: the HTML and PDF report.
+    """
+
+    name: str
+    raw: Path
+    processed: Path
+    report: Path
+
+    @classmethod
+    def at(cls, raw: Path, processed_root: Path = Path("processed"), reports_root: Path = Path("reports")
+           ) -> CampaignStore:
+        """The store of the raw campaign folder ``raw`` (its name is the folder's name)."""
+        raw = Path(raw)
+        return cls(raw.name, raw, Path(processed_root) / raw.name, Path(reports_root) / raw.name)
+
+    @classmethod
+    def of_processed(cls, processed: Path, report: Path | None = None) -> CampaignStore:
+        """The store of a processed campaign folder (``processed/NAME``); the report defaults to ``reports/NAME``."""
+        processed = Path(processed)
+        return cls(processed.name, Path("raw") / processed.name, processed,
+                   Path(report) if report is not None else Path("reports") / processed.name)
+
+    # ---- layout -------------------------------------------------------------------------------------
+    @property
+    def tests_dir(self) -> Path:
+        """``tests/``: one HDF5 file per ingested test."""
+        return self.processed / "tests"
+
+    def test_path(self, test_id: str) -> Path:
+        """The ingested test's file."""
+        return self.tests_dir / f"{test_id}.h5"
+
+    def frf_path(self, test_id: str) -> Path:
+        """The chirp test's FRF file."""
+        return self.processed / "frf" / f"{test_id}.h5"
+
+    @property
+    def bench_path(self) -> Path:
+        """``bench.toml``: the bench parameters the manifest names, copied by ingest."""
+        return self.processed / "bench.toml"
+
+    @property
+    def logger_path(self) -> Path:
+        """``logger.json``: what ingest kept of the manifest's [logger], [campaign] and [channels]."""
+        return self.processed / "logger.json"
+
+    @property
+    def identified_path(self) -> Path:
+        """``model/identified.toml``: the fitted bench parameter file."""
+        return self.processed / "model" / "identified.toml"
+
+    @property
+    def fit_path(self) -> Path:
+        """``model/fit.h5``: the fit's values, intervals and per-FRF curves."""
+        return self.processed / "model" / "fit.h5"
+
+    @property
+    def steps_path(self) -> Path:
+        """``steps.json``: the step metrics."""
+        return self.processed / "steps.json"
+
+    @property
+    def validation_path(self) -> Path:
+        """``validation.h5``: measured against the model."""
+        return self.processed / "validation.h5"
+
+    @property
+    def run_path(self) -> Path:
+        """``run.json``: what the last ``benchcal run`` did."""
+        return self.processed / "run.json"
+
+    @property
+    def meta_dir(self) -> Path:
+        """``.benchcal/``: the runner's state and lock."""
+        return self.processed / ".benchcal"
+
+    @property
+    def lock_path(self) -> Path:
+        """The runner's lock of this campaign."""
+        return self.meta_dir / "lock"
+
+    @property
+    def state_path(self) -> Path:
+        """The runner's state: fingerprints, outputs and content hashes of each stage."""
+        return self.meta_dir / "state.json"
+
+    def folder(self, artifact: str) -> Path:
+        """The folder of a folder-shaped result (``modal``, ``sensitivity``, ``tuning``, ``frf``, ``model``)."""
+        return self.processed / artifact
+
+    @property
+    def html_path(self) -> Path:
+        """The report's HTML page."""
+        return self.report / "index.html"
+
+    @property
+    def pdf_path(self) -> Path:
+        """The report's PDF."""
+        return self.report / "report.pdf"
+
+    # ---- listings -----------------------------------------------------------------------------------
+    def is_raw_campaign(self) -> bool:
+        """Whether the raw folder holds a manifest."""
+        return (self.raw / "campaign.toml").is_file()
+
+    def test_ids(self) -> list[str]:
+        """The ingested tests, by id (sorted)."""
+        return [p.stem for p in sorted(self.tests_dir.glob("*.h5"))]
+
+    def require_tests(self) -> list[str]:
+        """:meth:`test_ids`, or a one-line error when nothing was ingested."""
+        if not self.tests_dir.is_dir():
+            msg = f"{self.processed}: not a processed campaign (no tests/; run 'benchcal ingest' first)"
+            raise ConfigError(msg)
+        ids = self.test_ids()
+        if not ids:
+            msg = f"{self.processed}: no ingested tests (run 'benchcal ingest' first)"
+            raise ConfigError(msg)
+        return ids
+
+    def frf_ids(self) -> list[str]:
+        """The tests with an FRF file (sorted)."""
+        return [p.stem for p in sorted((self.processed / "frf").glob("*.h5"))]
+
+    def has(self, artifact: str) -> bool:
+        """Whether a result exists: ``fit``, ``validation``, ``steps``, ``tuning``, ``modal``, ``sensitivity``."""
+        path = {"fit": self.fit_path, "validation": self.validation_path, "steps": self.steps_path,
+                "tuning": self.folder("tuning") / "tuning.json", "modal": self.folder("modal") / "modal.csv",
+                "sensitivity": self.folder("sensitivity") / "sensitivity.h5"}[artifact]
+        return path.is_file()
+
+    def files(self, artifact: str) -> list[Path]:
+        """The files of a result kind (:data:`ARTIFACTS`) as they are now: what the runner fingerprints and owns."""
+        single = {"logger": [self.logger_path, self.bench_path], "steps": [self.steps_path],
+                  "validation": [self.validation_path], "run": [self.run_path],
+                  "report": [self.html_path, self.pdf_path]}
+        if artifact == "raw":
+            return files_under(self.raw)
+        if artifact == "tests":
+            return files_under(self.tests_dir, "*.h5")
+        if artifact == "frf":
+            return files_under(self.processed / "frf", "*.h5")
+        if artifact in single:
+            return [p for p in single[artifact] if p.is_file()]
+        if artifact in ("model", "modal", "sensitivity", "tuning"):
+            return files_under(self.folder(artifact))
+        msg = f"unknown result kind {artifact!r}; expected one of {', '.join(ARTIFACTS)}"
+        raise ConfigError(msg)
+
+    def owned(self, artifact: str) -> list[Path]:
+        """The paths a stage that writes ``artifact`` owns (folders or files), stale files of which it removes."""
+        return {"tests": [self.tests_dir], "logger": [self.logger_path, self.bench_path],
+                "frf": [self.processed / "frf"], "steps": [self.steps_path], "model": [self.folder("model")],
+                "modal": [self.folder("modal")], "sensitivity": [self.folder("sensitivity")],
+                "tuning": [self.folder("tuning")], "validation": [self.validation_path],
+                "report": [self.html_path, self.pdf_path]}[artifact]
+
+    # ---- bench parameters: one policy ----------------------------------------------------------------
+    def prior_params_file(self) -> Path | None:
+        """The parameters the campaign declares (``bench.toml``), or None for Table 1."""
+        return self.bench_path if self.bench_path.is_file() else None
+
+    def prior_params(self) -> BenchParameters:
+        """The parameters the campaign declares: the FRF stage's model and the fit's start."""
+        return load_params(self.prior_params_file())
+
+    def model_params_file(self) -> Path | None:
+        """The campaign's best model: ``model/identified.toml`` once the fit has run, else :meth:`prior_params_file`."""
+        return self.identified_path if self.identified_path.is_file() else self.prior_params_file()
+
+    def model_params(self) -> BenchParameters:
+        """The parameters of :meth:`model_params_file` (Table 1 without a file)."""
+        return load_params(self.model_params_file())
+
+    def params_source(self, params_file: Path | None) -> str:
+        """How a parameter file is named in results: relative to the campaign when inside it, Table 1 for None."""
+        if params_file is None:
+            return "Table 1"
+        pf, root = Path(params_file).resolve(), self.processed.resolve()
+        return pf.relative_to(root).as_posix() if pf.is_relative_to(root) else str(params_file)
+
+    # ---- ingest -------------------------------------------------------------------------------------
+    def save_campaign_info(self, doc: dict[str, Any], bench_file: Path | None) -> list[Path]:
+        """Keep what later stages need of the manifest (``logger.json``) and its bench file (``bench.toml``)."""
+        out = []
+        if bench_file is not None:
+            out.append(write_text_atomic(self.bench_path, Path(bench_file).read_text()))
+        logger = doc.get("logger", {})
+        out.append(write_text_atomic(self.logger_path, json.dumps(
+            {"input_hold_hz": logger.get("input_hold_hz"), "campaign": doc.get("campaign", {}),
+             "channels": doc.get("channels", {})}, sort_keys=True) + "\n"))
+        return out
+
+    def logger_info(self) -> dict[str, Any]:
+        """What ingest kept of the manifest (``logger.json``), or {} before ingest."""
+        return json.loads(self.logger_path.read_text()) if self.logger_path.is_file() else {}
+
+    def save_test(self, rec: TestRecord) -> Path:
+        """Write an ingested test."""
+        return write_test_record(self.test_path(rec.test_id), rec)
+
+    def load_test(self, test_id: str) -> TestRecord:
+        """An ingested test with its signals."""
+        return read_test_record(self.test_path(test_id))
+
+    def load_entry(self, test_id: str) -> dict[str, Any]:
+        """An ingested test's manifest entry, without its signals."""
+        return read_test_entry(self.test_path(test_id))
+
+    def entries(self) -> list[dict[str, Any]]:
+        """The manifest entries of the readable ingested tests."""
+        out = []
+        for tid in self.test_ids():
+            try:
+                out.append(self.load_entry(tid))
+            except BenchcalError:
+                continue
+        return out
+
+    def load_provenance(self, test_id: str) -> dict[str, Any]:
+        """An ingested test's provenance (source file, its SHA-256, settings)."""
+        return read_test_provenance(self.test_path(test_id))
+
+    def iter_tests(self) -> Iterator[tuple[str, TestRecord | BenchcalError]]:
+        """Every ingested test by id, loaded, or the error that kept it from loading."""
+        for tid in self.require_tests():
+            try:
+                yield tid, self.load_test(tid)
+            except BenchcalError as err:
+                yield tid, err
+
+    # ---- frf ----------------------------------------------------------------------------------------
+    def save_frf(self, r: FrfResult, source_sha256: str) -> Path:
+        """Write one test's FRFs."""
+        return write_frf(self.frf_path(r.test_id), r, source_sha256)
+
+    def load_frf(self, test_id: str) -> dict[str, dict[str, Any]]:
+        """One test's FRFs by name (freq, H, coherence, valid, model, band, input, output, sigma)."""
+        return read_frf(self.frf_path(test_id))
+
+    def frf_settings(self, test_id: str) -> dict[str, Any]:
+        """The settings one test's FRFs were estimated with."""
+        return json.loads(read_h5_attrs(self.frf_path(test_id)).get("settings_json", "{}"))
+
+    # ---- steps, fit, validation ---------------------------------------------------------------------
+    def save_steps(self, doc: dict[str, Any]) -> Path:
+        """Write ``steps.json``."""
+        return write_text_atomic(self.steps_path, to_json(doc))
+
+    def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any]
+                 ) -> tuple[Path, Path]:
+        """Write ``model/identified.toml`` and ``model/fit.h5``."""
+        toml = write_text_atomic(self.identified_path, params_to_toml(params))
+        return toml, write_arrays_h5(self.fit_path, arrays, attrs)
+
+    def load_fit(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
+        """The fit's arrays and attributes, or None before the fit."""
+        return read_arrays_h5(self.fit_path) if self.fit_path.is_file() else None
+
+    def save_validation(self, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
+        """Write ``validation.h5`` (the summary as strict JSON: NaN and infinities as null)."""
+        return write_arrays_h5(self.validation_path, arrays, {"benchcal_file": "validation",
+                                                              "tool_version": __version__,
+                                                              "summary_json": to_json(summary)})
+
+    def load_validation(self) -> dict[str, Any] | None:
+        """The validation's summary tables, or None before validation."""
+        if not self.validation_path.is_file():
+            return None
+        return json.loads(read_h5_attrs(self.validation_path, kind="validation")["summary_json"])
+
+    def load_validation_arrays(self) -> dict[str, Any]:
+        """The validation's arrays ({} before validation)."""
+        if not self.validation_path.is_file():
+            return {}
+        return read_arrays_h5(self.validation_path, kind="validation")[0]
+
+    # ---- analyses -----------------------------------------------------------------------------------
+    def load_modal_rows(self) -> list[dict[str, Any]] | None:
+        """The modal table (numbers as floats), or None before the modal stage."""
+        path = self.folder("modal") / "modal.csv"
+        if not path.is_file():
+            return None
+        rows: list[dict[str, Any]] = list(read_csv_rows(path))
+        for r in rows:
+            for k in ("f_damped_hz", "f_natural_hz", "damping_ratio", "mac"):
+                r[k] = float(r[k]) if r.get(k) not in (None, "") else None
+        return rows
+
+    def load_sensitivity(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
+        """The sensitivity curves and metrics, or None before the sensitivity stage."""
+        path = self.folder("sensitivity") / "sensitivity.h5"
+        if not path.is_file():
+            return None
+        return read_arrays_h5(path, kind="sensitivity")[0], self._json(self.folder("sensitivity") / "sensitivity.json") or {}
+
+    def load_tuning(self) -> dict[str, Any] | None:
+        """The calibration's document, or None before tuning."""
+        return self._json(self.folder("tuning") / "tuning.json")
+
+    def load_tuning_grid(self) -> dict[str, Any] | None:
+        """The calibration's grid and worst margins, or None."""
+        path = self.folder("tuning") / "tuning_grid.h5"
+        return read_arrays_h5(path)[0] if path.is_file() else None
+
+    def load_run(self) -> dict[str, Any] | None:
+        """What the last run did (``run.json``), or None."""
+        return self._json(self.run_path)
+
+    def save_run(self, doc: dict[str, Any]) -> Path:
+        """Write ``run.json``."""
+        return write_text_atomic(self.run_path, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+
+    def save_report(self, html: str, write_pdf: Any) -> tuple[Path, Path, int]:
+        """Write the report's HTML and its PDF (``write_pdf(path) -> pages``), each atomically."""
+        html_path = write_text_atomic(self.html_path, html)
+        with atomic_path(self.pdf_path) as tmp:
+            pages = int(write_pdf(tmp))
+        return html_path, self.pdf_path, pages
+
+    def has_report(self) -> bool:
+        """Whether the report's HTML exists."""
+        return self.html_path.is_file()
+
+    @staticmethod
+    def _json(path: Path) -> dict[str, Any] | None:
+        if not path.is_file():
+            return None
+        try:
+            return json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            msg = f"{path}: cannot read: {err}"
+            raise FormatError(msg) from None
+
+
+def source_sha256(path: Path) -> str:
+    """SHA-256 of a raw log (its provenance)."""
+    return sha256_file(path)

@@ -1,0 +1,299 @@
+"""FRFs of one ingested chirp test: the estimate, its validity band, the model beside it, and the estimator's bias.
+
+Pure: a :class:`~pipeline.records.TestRecord` and settings in, an :class:`FrfResult` out.  The FRFs a test
+defines come from :data:`pipeline.model.responses.CHIRP_FRFS` (plus the entry's ``frf_pairs``); the model
+FRF beside each estimate is seen through the same :class:`~pipeline.signals.chain.MeasurementChain`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ConfigError, FormatError
+from pipeline.model.frf import zoh_factor
+from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains
+from pipeline.model.responses import CHIRP_FRFS, model_response
+from pipeline.records import TestRecord
+from pipeline.signals.benchtest import TestSimulation, simulate_record
+from pipeline.signals.chain import MeasurementChain
+from pipeline.signals.excitation import find_excitation
+from pipeline.signals.spectral import (
+    ESTIMATORS,
+    WelchSettings,
+    default_nperseg,
+    lpm_dof,
+    lpm_frf,
+    validity_band,
+    welch_frf,
+)
+
+#: Estimators of :class:`FrfSettings`: the Welch ones and the local polynomial method.
+FRF_ESTIMATORS = (*ESTIMATORS, "lpm")
+
+
+@dataclass(frozen=True)
+class FrfSettings:
+    """Settings of the FRF estimate.
+
+    Attributes
+    ----------
+    estimator : str
+        ``H1``, ``H2`` or ``Hv`` (Welch), or ``lpm`` (local polynomial method on the full record).
+    coherence_threshold : float
+        Coherence a valid Welch bin reaches, in (0, 1).
+    welch : WelchSettings
+        Segment length, overlap, window, detrend and averaging of the Welch estimate.
+    lpm_half_width, lpm_order : int
+        The local polynomial method's half width n [bins] and polynomial order.
+    max_rel_error : float
+        The largest relative standard error of a valid LPM bin (its equivalent coherence threshold
+        1/(1 + 2 max_rel_error^2) replaces ``coherence_threshold``).
+    overlap : float
+        Segment overlap (fraction) when ``welch.noverlap`` is not given.  75 %: the squared Hann window
+        then adds up to a constant, so every instant of a chirp weighs the same in Puu and Puy, and the
+        ringing of a lightly damped mode is not weighted differently from the excitation that caused it
+        (at 50 % the estimate of the synthetic chirp is 16 % off at the 58 Hz mode without any noise, at
+        75 % 8 %).
+    """
+
+    estimator: str = "H1"
+    coherence_threshold: float = 0.9
+    welch: WelchSettings = field(default_factory=WelchSettings)
+    lpm_half_width: int = 24
+    lpm_order: int = 2
+    max_rel_error: float = 0.02
+    overlap: float = 0.75
+
+    def __post_init__(self) -> None:
+        """Check every setting's range."""
+        if not 0.0 <= self.overlap < 1.0:
+            msg = f"overlap: expected 0 <= overlap < 1, got {self.overlap}"
+            raise ConfigError(msg)
+        if self.estimator not in FRF_ESTIMATORS:
+            msg = f"estimator: expected one of {', '.join(FRF_ESTIMATORS)}, got {self.estimator!r}"
+            raise ConfigError(msg)
+        if self.lpm_order < 0 or self.lpm_half_width < 1 or lpm_dof(self.lpm_half_width, self.lpm_order) < 1:
+            msg = (f"lpm: half width {self.lpm_half_width} and order {self.lpm_order}: expected order >= 0 and "
+                   f"2n+1 > 2(order+1) bins, so that the noise keeps a degree of freedom")
+            raise ConfigError(msg)
+        if not 0.0 < self.max_rel_error < 1.0:
+            msg = f"max relative error: expected 0 < value < 1, got {self.max_rel_error}"
+            raise ConfigError(msg)
+        if not 0.0 < self.coherence_threshold < 1.0:
+            msg = f"coherence threshold: expected 0 < threshold < 1, got {self.coherence_threshold}"
+            raise ConfigError(msg)
+
+
+@dataclass(frozen=True, eq=False)
+class FrfResult:
+    """The FRFs of one test, all on one frequency grid.
+
+    Attributes
+    ----------
+    freq : (n_f,) ndarray
+        Frequencies [Hz].
+    H, coherence, valid, model : (n_out, n_f) ndarray
+        Estimate, (equivalent) coherence, validity mask, and the model FRF seen through the chain.
+    band : (n_out, 2) ndarray
+        Validity band [Hz] of each FRF.
+    Puu : (n_f,) ndarray and Pyy : (n_out, n_f) ndarray
+        Auto-spectra of the input and the outputs.
+    sigma : (n_out, n_f) ndarray or None
+        Standard error of H (LPM only).
+    """
+
+    test_id: str
+    kind: str
+    input: str
+    names: tuple[str, ...]
+    outputs: tuple[str, ...]
+    freq: np.ndarray
+    H: np.ndarray
+    coherence: np.ndarray
+    valid: np.ndarray
+    band: np.ndarray
+    model: np.ndarray
+    Puu: np.ndarray
+    Pyy: np.ndarray
+    nperseg: int
+    n_segments: int
+    settings: dict[str, Any]
+    sigma: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class _Estimate:
+    freq: np.ndarray
+    H: np.ndarray
+    coherence: np.ndarray
+    Puu: np.ndarray
+    Pyy: np.ndarray
+    sigma: np.ndarray | None
+    threshold: float
+    nperseg: int
+    n_segments: int
+    method: dict[str, Any]
+    valid_lo: float | None
+    valid_hi: float | None
+
+
+def excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, float | None]:
+    """The band [Hz] of the entry's log chirp on ``signal`` (low, high), or (None, None) without one."""
+    ex = find_excitation(entry, signal, "log_chirp")
+    if ex is None:
+        return None, None
+    lo, hi = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
+    return lo, hi
+
+
+def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:
+    """The gains of a test entry; required (a clear error) for a closed-loop test."""
+    gains = entry_gains(entry)
+    if gains is None and loop == "closed":
+        msg = f"test {entry['id']!r}: a closed-loop test needs its [tests.gains] (kp, ki, kd, tf)"
+        raise ConfigError(msg)
+    return gains
+
+
+def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tuple[str, ...],
+                 freq: np.ndarray) -> np.ndarray:
+    """The model FRF (n_out, n_f) of a chirp record's ``outputs`` to ``inp``, for its gears and gains."""
+    loop = CHIRP_FRFS[rec.kind].loop
+    gears = GearPair(rec.entry["g1"], rec.entry["g2"])
+    return model_response(params, loop, inp, outputs, gears, test_gains(rec.entry, loop), freq)
+
+
+def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
+    """The input of a chirp test's FRFs and its (output, FRF name) pairs: the kind's, then the entry's
+    ``frf_pairs`` (named ``<out>_<in>``).
+
+    Raises
+    ------
+    ConfigError
+        A ``frf_pairs`` entry that is not ``[input, output]`` with the kind's input.
+    """
+    spec = CHIRP_FRFS[rec.kind]
+    inp = spec.input
+    pairs = list(zip(spec.outputs, spec.names, strict=True))
+    for p in rec.entry.get("frf_pairs", []):
+        if not (isinstance(p, list) and len(p) == 2 and p[0] == inp):
+            msg = f"test {rec.test_id!r}: frf_pairs entries must be [input, output] with input {inp!r}, got {p!r}"
+            raise ConfigError(msg)
+        pairs.append((p[1], f"{p[1]}_{p[0]}"))
+    return inp, pairs
+
+
+def _lpm(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSettings,
+         f_lo: float | None, f_hi: float | None) -> _Estimate:
+    lp = lpm_frf(u, ys, rec.fs, f_lo or 0.0, f_hi or rec.fs / 2, half_width=settings.lpm_half_width,
+                 order=settings.lpm_order)
+    method = {"lpm": {"half_width": lp.half_width, "order": lp.order, "dof": lp.dof,
+                      "max_rel_error": settings.max_rel_error}}
+    # a bin whose 2n+1 window reaches past the chirp's band fits a polynomial to bins without
+    # excitation: 20 standard errors off at the synthetic chirp's start, so it is not valid
+    reach = lp.half_width * rec.fs / rec.n
+    return _Estimate(lp.freq, lp.H, lp.equivalent_coherence(), lp.Puu, lp.Pyy, lp.sigma,
+                     1.0 / (1.0 + 2.0 * settings.max_rel_error**2), rec.n, 1, method,
+                     f_lo + reach if f_lo is not None else None, f_hi - reach if f_hi is not None else None)
+
+
+def _welch(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSettings,
+           f_lo: float | None, f_hi: float | None) -> _Estimate:
+    nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
+    noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
+    ws = replace(settings.welch, nperseg=nper, noverlap=noverlap)
+    est = welch_frf(u, ys, rec.fs, ws)
+    return _Estimate(est.freq, est.frf(settings.estimator), est.coherence(), est.Puu, est.Pyy, None,
+                     settings.coherence_threshold, nper, est.n_segments, {"welch": asdict(ws)}, f_lo, f_hi)
+
+
+def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
+                    chain: MeasurementChain | None = None) -> FrfResult:
+    """FRFs of one ingested chirp test (Welch, or the local polynomial method).
+
+    Parameters
+    ----------
+    rec : TestRecord
+        An ingested chirp test (``ol_chirp``, ``rst_chirp`` or ``dr_chirp``).
+    params : BenchParameters
+        The bench whose model FRF is stored beside each estimate.
+    settings : FrfSettings
+        The estimator and its settings.
+    chain : MeasurementChain, optional
+        The holds and sensors the model is seen through (none by default).
+
+    Raises
+    ------
+    ConfigError
+        A kind that defines no FRF, a bad ``frf_pairs`` entry, a closed-loop test without gains.
+    FormatError
+        A signal the FRFs need is not in the record.
+    """
+    chain = chain or MeasurementChain()
+    if rec.kind not in CHIRP_FRFS:
+        msg = f"test {rec.test_id!r}: kind {rec.kind!r} defines no FRF (chirp kinds: {', '.join(CHIRP_FRFS)})"
+        raise ConfigError(msg)
+    inp, pairs = frf_outputs(rec)
+    outs = tuple(o for o, _ in pairs)
+    for name in (inp, *outs):
+        if name not in rec.signals:
+            msg = f"test {rec.test_id!r}: signal {name!r} is not in the ingested record"
+            raise FormatError(msg)
+    f_lo, f_hi = excitation_band(rec.entry, inp)
+    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs]
+    est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
+    masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
+             for i in range(len(pairs))]
+    model = record_model(params, rec, inp, outs, est.freq)
+    model = model * np.array([chain.response(est.freq, inp, o) for o in outs])
+    bw = chain.bandwidths
+    s = {"estimator": settings.estimator, "coherence_threshold": est.threshold, **est.method,
+         "input_hold_hz": chain.input_hold_hz(inp),
+         "sensor_bandwidths_hz": {k: bw[k] for k in (inp, *outs) if k in bw}}
+    return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(n for _, n in pairs),
+                     outputs=outs, freq=est.freq, H=est.H, coherence=est.coherence,
+                     valid=np.array([m for m, _, _ in masks]), band=np.array([(lo, hi) for _, lo, hi in masks],
+                                                                            dtype=float),
+                     model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=est.nperseg, n_segments=est.n_segments,
+                     settings=s, sigma=est.sigma)
+
+
+#: Degree of freedom (0-based) of each speed signal a simulation gives.
+_SPEED_DOF = {f"w{i}": i - 1 for i in range(1, 7)}
+
+
+def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str, Any],
+                   input_hold_hz: float | None, simulated: tuple[TestSimulation, int] | None = None
+                   ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """What the FRF estimator itself does to the model, by FRF name, as ``(freq, factor)`` on the estimate's bins.
+
+    The test is simulated with ``params`` (same inputs, gears and gains) and estimated with the same
+    settings and estimator as the measurement (``settings``, the FRF file's settings); the factor is that
+    estimate over the model FRF seen through the input hold.  For a lightly damped mode swept by a chirp
+    the Welch estimate is biased even without noise (the windows cut the ringing that outlasts the
+    excitation): multiplying the model by the factor compares like with like.  ``simulated`` is the
+    test's :func:`~pipeline.signals.benchtest.simulate_record` when already at hand.
+    """
+    inp, outputs = frf_outputs(rec)
+    pairs = [(o, n) for o, n in outputs if o in _SPEED_DOF]
+    sim, m = simulated or simulate_record(rec, params, input_hold_hz)
+    u = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp][::m]
+    ys = [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs]
+    if settings.get("estimator") == "lpm":
+        lo, hi = excitation_band(rec.entry, inp)
+        lp = settings["lpm"]
+        est = lpm_frf(u, ys, rec.fs, lo or 0.0, hi or rec.fs / 2, half_width=lp["half_width"], order=lp["order"])
+        freq, Hs = est.freq, est.H
+    else:
+        w = settings.get("welch", {})
+        ws = WelchSettings(nperseg=w.get("nperseg"), noverlap=w.get("noverlap"), window=w.get("window", "hann"),
+                           detrend=w.get("detrend", "constant"), average=w.get("average", "mean"))
+        welch = welch_frf(u, ys, rec.fs, ws)
+        freq, Hs = welch.freq, welch.frf(settings.get("estimator", "H1"))
+    model = record_model(params, rec, inp, tuple(o for o, _ in pairs), freq)
+    model = model * zoh_factor(freq, rec.fs * m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return {n: (freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}

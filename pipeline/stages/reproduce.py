@@ -1,0 +1,32 @@
+"""Stage ``reproduce``: the model's versions of the paper's figures and its numbers beside the paper's
+(:func:`pipeline.tune.calibration.paper_comparison`) -> ``reports/paper``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pipeline.io.analyses import save_modal, save_paper, save_sensitivity
+from pipeline.io.config import load_params
+from pipeline.model.params import TABLE3, GearPair
+from pipeline.report import figures
+from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table, sensitivity_tables
+from pipeline.tune.calibration import comparison_markdown, paper_comparison
+from pipeline.tune.timecheck import delayed_step_check
+
+COLUMNS = ["quantity", "paper", "model", "difference", "verdict"]
+
+
+def analyse(params_file: Path | None, out: Path) -> list[dict[str, Any]]:
+    """Modal sweeps, sensitivity families, the Fig. 24 step and the comparison table, written to ``out``."""
+    params = load_params(params_file)
+    rows = modal_table(params, default_sweep(), TABLE3)
+    save_modal(out, rows, MODAL_COLUMNS, figures.modal_sweep_figures(rows))
+    doc, arrays, families = sensitivity_tables(params)
+    save_sensitivity(out, doc, arrays, figures.family_figures(families))
+    tc = delayed_step_check(params, GearPair(5, 5), TABLE3)
+    fig = figures.step_figure(tc.t, tc.omega6, tc.omega4_reduced, tc.T6,
+                              "reference step, then a T1 step 2 s later (5th/5th, Table 3)")
+    table = paper_comparison(params, rows, tc)
+    save_paper(out, table, COLUMNS, comparison_markdown(table), {"fig24_step.svg": fig})
+    return table

@@ -1,0 +1,27 @@
+"""Stage ``sensitivity``: families of the closed-loop FRFs against gears and gains (Fig. 18-23) with their
+Table 2 metrics -> ``processed/NAME/sensitivity``.  The families are
+:func:`pipeline.tune.analysis.sensitivity_tables`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pipeline.io.analyses import save_sensitivity
+from pipeline.io.campaign import CampaignStore
+from pipeline.io.config import load_params
+from pipeline.report.figures import family_figures
+from pipeline.stages.base import Progress, StageOutcome
+from pipeline.tune.analysis import sensitivity_tables
+
+
+def analyse(params_file: Path | None, out: Path) -> tuple[dict[str, dict[str, Any]], list[Path]]:
+    """Every family with its metrics (the document), written with its figures and curves to ``out``."""
+    doc, arrays, families = sensitivity_tables(load_params(params_file))
+    return doc, save_sensitivity(out, doc, arrays, family_figures(families))
+
+
+def run(store: CampaignStore, settings: None = None, progress: Progress | None = None) -> StageOutcome:
+    """The families on the campaign's best model."""
+    doc, files = analyse(store.model_params_file(), store.folder("sensitivity"))
+    return StageOutcome(written={p.name: p for p in files}, value=doc, note=f"{len(doc)} families")
