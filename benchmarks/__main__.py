@@ -8,7 +8,7 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import importlib  # noqa: E402
+import importlib  # noqa: E402 - after the thread settings
 import pkgutil  # noqa: E402
 import sys  # noqa: E402
 

@@ -17,7 +17,7 @@ from tests.stagecalls import campaign_params, fit_stage, frf_campaign, ingest_ca
 _DOF = {"w1_T6": 6, "w3_T6": 8, "w6_T6": 11}
 
 
-def _solve_evaluation(params, data) -> list[np.ndarray]:  # noqa: ANN001
+def _solve_evaluation(params, data) -> list[np.ndarray]:
     """Baseline: each FRF of the fit data from its state space, one ``solve`` per frequency."""
     out = []
     for d in data:

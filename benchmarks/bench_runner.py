@@ -15,7 +15,7 @@ from pipeline.runner.plan import RunSettings
 from pipeline.stages.synth import synth_campaign
 
 
-def _timed(fn) -> float:  # noqa: ANN001
+def _timed(fn) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0

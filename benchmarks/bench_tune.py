@@ -61,7 +61,7 @@ def main() -> int:
           f"{t_tune:.1f} s; feasible: {res.feasible} (binding {res.binding})")
     missed += check("robust tune over 36 gear pairs, default grid", t_tune, 60.0, higher_is_better=False, unit=" s")
     # verification: the chosen set re-evaluated with the plain 14-state FRF on a 400k-point grid
-    from tests.test_tune import _dense_margins  # noqa: PLC0415 - the test's independent evaluation
+    from tests.test_tune import _dense_margins
 
     diff = 0.0
     for p in (GearPair(5, 5), GearPair(1, 6), GearPair(6, 1)):

@@ -7,9 +7,10 @@ Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one 
 from __future__ import annotations
 
 import sys
-from enum import Enum
+from collections.abc import Callable
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -32,7 +33,10 @@ from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requireme
 from pipeline.stages.base import StageOutcome
 
 app = typer.Typer(
-    name="benchcal", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+    name="benchcal",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
     rich_markup_mode=None,
     help="Identify a transmission HiL bench's driveline model and calibrate its M2 speed-controller gains.",
 )
@@ -42,14 +46,14 @@ hil_app = typer.Typer(no_args_is_help=True, help="HiL software models: engine an
 app.add_typer(hil_app, name="hil")
 
 
-class Loop(str, Enum):
+class Loop(StrEnum):
     """Which system to analyse."""
 
     open = "open"
     closed = "closed"
 
 
-class Response(str, Enum):
+class Response(StrEnum):
     """Which FRFs to evaluate."""
 
     ol = "ol"
@@ -57,7 +61,7 @@ class Response(str, Enum):
     dr = "dr"
 
 
-class TableFormat(str, Enum):
+class TableFormat(StrEnum):
     """Output format of tables."""
 
     table = "table"
@@ -65,14 +69,14 @@ class TableFormat(str, Enum):
     json = "json"
 
 
-class ReportFormat(str, Enum):
+class ReportFormat(StrEnum):
     """Output format of reports."""
 
     table = "table"
     json = "json"
 
 
-class Estimator(str, Enum):
+class Estimator(StrEnum):
     """FRF estimator: H1, H2, Hv (Welch) or lpm (local polynomial method on the full record)."""
 
     H1 = "H1"
@@ -81,7 +85,7 @@ class Estimator(str, Enum):
     lpm = "lpm"
 
 
-class TuneMode(str, Enum):
+class TuneMode(StrEnum):
     """Tuning mode: one pair, one gain set for all pairs, or a gain set per pair."""
 
     single = "single"
@@ -89,7 +93,7 @@ class TuneMode(str, Enum):
     scheduled = "scheduled"
 
 
-class Maneuver(str, Enum):
+class Maneuver(StrEnum):
     """A HiL manoeuvre of Sect. 2.2."""
 
     start_up = "start-up"
@@ -116,7 +120,7 @@ def version() -> None:
     typer.echo(__version__)
 
 
-class LogFormat(str, Enum):
+class LogFormat(StrEnum):
     """Raw log file format."""
 
     mcap = "mcap"
@@ -124,7 +128,7 @@ class LogFormat(str, Enum):
     csv = "csv"
 
 
-class Encoding(str, Enum):
+class Encoding(StrEnum):
     """MCAP message encoding."""
 
     json = "json"
@@ -137,35 +141,60 @@ def synth(
     params: PARAMS = None,
     seed: Annotated[int, typer.Option(help="Seed of every random effect (noise, jitter, drops).")] = 0,
     fmt: Annotated[LogFormat, typer.Option("--format", help="Log file format.")] = LogFormat.mcap,
-    encoding: Annotated[Encoding, typer.Option(help="MCAP message encoding (JSON with a JSON schema, or protobuf).")] = Encoding.json,
+    encoding: Annotated[
+        Encoding, typer.Option(help="MCAP message encoding (JSON with a JSON schema, or protobuf).")
+    ] = Encoding.json,
     duration: Annotated[float, typer.Option(help="Duration of each chirp test [s].")] = 60.0,
-    rate: Annotated[float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")] = 10_000.0,
+    rate: Annotated[
+        float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")
+    ] = 10_000.0,
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad] (0: linear).")] = 0.0,
-    drive_rate: Annotated[float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")] = 1000.0,
-    quadrature: Annotated[int, typer.Option(help="Edges counted per pulse of the square-wave encoders EM1 and EM2 (1, 2 or 4).")] = 4,
+    drive_rate: Annotated[
+        float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")
+    ] = 1000.0,
+    quadrature: Annotated[
+        int, typer.Option(help="Edges counted per pulse of the square-wave encoders EM1 and EM2 (1, 2 or 4).")
+    ] = 4,
     jitter_us: Annotated[float, typer.Option("--jitter-us", help="RMS latency of the CAN arrival stamps [us].")] = 20.0,
     drop: Annotated[float, typer.Option(help="Fraction of drive messages lost (0 to <1).")] = 0.0,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
-    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+    from pipeline.stages.synth import synth_campaign
 
     bar, report = _progress_bar("synth")
     with bar:
-        result = synth_campaign(folder, params_file=params, seed=seed, fmt=fmt.value, encoding=encoding.value,
-                                duration=duration, rate=rate, backlash=backlash, force=force, progress=report,
-                                drive_rate=drive_rate, quadrature=quadrature, jitter_ns=1e3 * jitter_us,
-                                drop_fraction=drop)
+        result = synth_campaign(
+            folder,
+            params_file=params,
+            seed=seed,
+            fmt=fmt.value,
+            encoding=encoding.value,
+            duration=duration,
+            rate=rate,
+            backlash=backlash,
+            force=force,
+            progress=report,
+            drive_rate=drive_rate,
+            quadrature=quadrature,
+            jitter_ns=1e3 * jitter_us,
+            drop_fraction=drop,
+        )
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")
 
 
-def _progress_bar(label: str):  # noqa: ANN202 - a rich Progress and its callback
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
+def _progress_bar(label: str) -> tuple[Any, Callable[[str, int, int], None]]:
+    """A rich progress bar on stderr (off when stderr is not a terminal) and its (item, done, total) callback."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    columns = (TextColumn(label + " {task.description:<18}"), BarColumn(),
-               TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn())
+    columns = (
+        TextColumn(label + " {task.description:<18}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+    )
     bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty())
     task = bar.add_task("", total=None)
 
@@ -196,10 +225,10 @@ def inspect(
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """List what a log holds, to write a channel map: topics or groups, fields, units, counts, rates."""
-    import warnings  # noqa: PLC0415
+    import warnings
 
-    from pipeline.io.inspect_text import inspect_lines  # noqa: PLC0415
-    from pipeline.io.logs import LogWarning, inspect_log  # noqa: PLC0415
+    from pipeline.io.inspect_text import inspect_lines
+    from pipeline.io.logs import LogWarning, inspect_log
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LogWarning)
@@ -222,8 +251,8 @@ def ingest(
     max_gap: Annotated[float, typer.Option(help="Longest gap allowed in a channel [sample intervals].")] = 5.0,
 ) -> None:
     """Read every test's log through the channel map into SI signals on one time base (processed/NAME/tests)."""
-    from pipeline.signals.ingest import IngestSettings  # noqa: PLC0415
-    from pipeline.stages import ingest as stage  # noqa: PLC0415
+    from pipeline.signals.ingest import IngestSettings
+    from pipeline.stages import ingest as stage
 
     bar, report = _progress_bar("ingest")
     with bar:
@@ -234,27 +263,45 @@ def ingest(
 @app.command()
 def frf(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
-    estimator: Annotated[Estimator, typer.Option(help="H1, H2 or Hv (Welch), or lpm (local polynomial method on "
-                                                 "the full record, with a standard error per bin).")] = Estimator.H1,
-    max_rel_error: Annotated[float, typer.Option("--max-rel-error", help="lpm: largest relative standard "
-                                                 "error of a valid bin.")] = 0.02,
-    lpm_half_width: Annotated[int, typer.Option("--lpm-half-width", help="lpm: half width n of the local "
-                                                "window [bins]; 2n+1 bins are fitted.")] = 24,
+    estimator: Annotated[
+        Estimator,
+        typer.Option(
+            help="H1, H2 or Hv (Welch), or lpm (local polynomial method on "
+            "the full record, with a standard error per bin)."
+        ),
+    ] = Estimator.H1,
+    max_rel_error: Annotated[
+        float, typer.Option("--max-rel-error", help="lpm: largest relative standard error of a valid bin.")
+    ] = 0.02,
+    lpm_half_width: Annotated[
+        int,
+        typer.Option("--lpm-half-width", help="lpm: half width n of the local window [bins]; 2n+1 bins are fitted."),
+    ] = 24,
     lpm_order: Annotated[int, typer.Option("--lpm-order", help="lpm: order of the local polynomials.")] = 2,
     coherence: Annotated[float, typer.Option(help="Coherence threshold of the validity band.")] = 0.9,
     nperseg: Annotated[int | None, typer.Option(help="Welch segment length [samples]; default from the chirp.")] = None,
     window: Annotated[str, typer.Option(help="Welch window (scipy name).")] = "hann",
-    overlap: Annotated[float, typer.Option(help="Segment overlap, a fraction (0.75: the squared Hann window "
-                                           "adds up to a constant).")] = 0.75,
+    overlap: Annotated[
+        float, typer.Option(help="Segment overlap, a fraction (0.75: the squared Hann window adds up to a constant).")
+    ] = 0.75,
 ) -> None:
-    """FRFs (Welch, or --estimator lpm) with coherence and validity band of every chirp test, the model beside (processed/NAME/frf)."""
-    from pipeline.signals.frfest import FrfSettings  # noqa: PLC0415
-    from pipeline.signals.spectral import WelchSettings  # noqa: PLC0415
-    from pipeline.stages import frf as stage  # noqa: PLC0415
+    """FRFs (Welch, or --estimator lpm) with coherence and validity band of every chirp test, the model beside.
 
-    settings = FrfSettings(estimator=estimator.value, coherence_threshold=coherence, overlap=overlap,
-                           max_rel_error=max_rel_error, lpm_half_width=lpm_half_width, lpm_order=lpm_order,
-                           welch=WelchSettings(nperseg=nperseg, window=window))
+    Writes processed/NAME/frf/<test>.h5.
+    """
+    from pipeline.signals.frfest import FrfSettings
+    from pipeline.signals.spectral import WelchSettings
+    from pipeline.stages import frf as stage
+
+    settings = FrfSettings(
+        estimator=estimator.value,
+        coherence_threshold=coherence,
+        overlap=overlap,
+        max_rel_error=max_rel_error,
+        lpm_half_width=lpm_half_width,
+        lpm_order=lpm_order,
+        welch=WelchSettings(nperseg=nperseg, window=window),
+    )
     bar, report = _progress_bar("frf")
     with bar:
         out = stage.run(CampaignStore.of_processed(processed_campaign), stage.FrfStageSettings(settings), report)
@@ -264,24 +311,37 @@ def frf(
 @app.command()
 def fit(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign with FRFs, e.g. processed/demo.")],
-    free: Annotated[str | None, typer.Option(help="Comma list of Table 1 parameters to fit; default the damping set.")] = None,
+    free: Annotated[
+        str | None, typer.Option(help="Comma list of Table 1 parameters to fit; default the damping set.")
+    ] = None,
     tests: Annotated[str | None, typer.Option(help="Comma list of test ids; default every chirp test.")] = None,
     starts: Annotated[int, typer.Option(help="Random starts of the global stage.")] = 12,
     seed: Annotated[int, typer.Option(help="Seed of the global stage.")] = 0,
     bootstrap: Annotated[int, typer.Option(help="Bootstrap resamples over the FRFs (0: none).")] = 0,
-    correct_estimator: Annotated[bool, typer.Option("--correct-estimator/--no-correct-estimator",
-                                                    help="Refit with each model seen through the Welch "
-                                                    "estimator as well (simulated FRFs against measured).")] = True,
+    correct_estimator: Annotated[
+        bool,
+        typer.Option(
+            "--correct-estimator/--no-correct-estimator",
+            help="Refit with each model seen through the Welch estimator as well (simulated FRFs against measured).",
+        ),
+    ] = True,
 ) -> None:
-    """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs -> model/identified.toml."""
-    from pipeline.identify.campaign import parameter_rows  # noqa: PLC0415
-    from pipeline.model.params import DAMPING_KEYS  # noqa: PLC0415
-    from pipeline.stages import fit as stage  # noqa: PLC0415
+    """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs.
 
-    settings = stage.FitSettings(free=tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS,
-                                 tests=tuple(x.strip() for x in tests.split(",")) if tests else None,
-                                 n_starts=starts, seed=seed, n_bootstrap=bootstrap,
-                                 correct_estimator=correct_estimator)
+    Writes processed/NAME/model/identified.toml and fit.h5.
+    """
+    from pipeline.identify.campaign import parameter_rows
+    from pipeline.model.params import DAMPING_KEYS
+    from pipeline.stages import fit as stage
+
+    settings = stage.FitSettings(
+        free=tuple(x.strip() for x in free.split(",")) if free else DAMPING_KEYS,
+        tests=tuple(x.strip() for x in tests.split(",")) if tests else None,
+        n_starts=starts,
+        seed=seed,
+        n_bootstrap=bootstrap,
+        correct_estimator=correct_estimator,
+    )
     out = stage.run(CampaignStore.of_processed(processed_campaign), settings)
     if out.value is None:
         typer.echo(out.note)
@@ -301,61 +361,99 @@ def steps(
     settling_band: Annotated[float, typer.Option(help="Settling band, a fraction of the step.")] = 0.02,
 ) -> None:
     """Step metrics (rise, settling, overshoot, peak; disturbance peak and recovery) -> processed/NAME/steps.json."""
-    from pipeline.stages import steps as stage  # noqa: PLC0415
+    from pipeline.stages import steps as stage
 
     out = stage.run(CampaignStore.of_processed(processed_campaign), stage.StepsSettings(settling_band))
     if out.value is not None:
         for tid, r in out.value["tests"].items():
             s = r["signals"]["w6"]
-            typer.echo(f"{tid}: w6 rise {s['rise_time']} s, settling {s['settling_time']} s, overshoot "
-                       f"{s['overshoot_pct']:.3g} %, peak {s['peak']:.4g} at {s['peak_time']:.4g} s")
+            typer.echo(
+                f"{tid}: w6 rise {s['rise_time']} s, settling {s['settling_time']} s, overshoot "
+                f"{s['overshoot_pct']:.3g} %, peak {s['peak']:.4g} at {s['peak_time']:.4g} s"
+            )
             if "disturbance" in r:
                 d = r["disturbance"]
-                typer.echo(f"    disturbance: peak deviation {d['peak_deviation']:.4g} rad/s "
-                           f"({d['peak_deviation_pct']:.3g} %) at {d['peak_time']:.4g} s, recovered after "
-                           f"{d['recovery_time']} s")
+                typer.echo(
+                    f"    disturbance: peak deviation {d['peak_deviation']:.4g} rad/s "
+                    f"({d['peak_deviation_pct']:.3g} %) at {d['peak_time']:.4g} s, recovered after "
+                    f"{d['recovery_time']} s"
+                )
     raise typer.Exit(_report_stage(out, per_test=False))
 
 
 @app.command()
 def validate(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo.")],
-    params: Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML; default the campaign's "
-                                                "model/identified.toml, else its bench.toml, else Table 1.")] = None,
-    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            help="Bench parameter TOML; default the campaign's "
+            "model/identified.toml, else its bench.toml, else Table 1.",
+        ),
+    ] = None,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")
+    ] = None,
 ) -> None:
     """Measured against the model: FRF errors, Table 2 on the measured FRFs, steps, linearity findings.
 
     Writes processed/NAME/validation.h5.  Exit code 0 when every requirement passed and every test was
     validated, 1 otherwise.
     """
-    from pipeline.stages import validate as stage  # noqa: PLC0415
+    from pipeline.stages import validate as stage
 
     outcome = stage.run(CampaignStore.of_processed(processed_campaign), stage.ValidateSettings(params, requirements))
     v, out = outcome.value, outcome.written["validation"]
     typer.echo(f"model: {v.params_source}")
     if v.frf:
         typer.echo("FRFs, measured against the model inside the validity band:")
-        typer.echo(to_table(v.frf, ["test_id", "name", "band_low_hz", "band_high_hz", "mag_db_worst", "mag_db_rms",
-                                    "phase_deg_worst", "phase_deg_rms", "mag_db_rms_est", "phase_deg_rms_est"],
-                            digits=4), nl=False)
+        typer.echo(
+            to_table(
+                v.frf,
+                [
+                    "test_id",
+                    "name",
+                    "band_low_hz",
+                    "band_high_hz",
+                    "mag_db_worst",
+                    "mag_db_rms",
+                    "phase_deg_worst",
+                    "phase_deg_rms",
+                    "mag_db_rms_est",
+                    "phase_deg_rms_est",
+                ],
+                digits=4,
+            ),
+            nl=False,
+        )
     if v.requirements:
         typer.echo("requirements (measured where the band holds them, else the model):")
-        typer.echo(to_table(v.requirements, ["gears", "metric", "kind", "limit", "model", "model_as_estimated",
-                                             "measured", "source", "passed"], digits=4), nl=False)
+        typer.echo(
+            to_table(
+                v.requirements,
+                ["gears", "metric", "kind", "limit", "model", "model_as_estimated", "measured", "source", "passed"],
+                digits=4,
+            ),
+            nl=False,
+        )
     if v.steps:
         typer.echo("steps, measured against simulated:")
-        typer.echo(to_table(v.steps, ["test_id", "response", "metric", "measured", "simulated", "difference"],
-                            digits=4), nl=False)
-        typer.echo(to_table(v.step_errors, ["test_id", "rms_error_rad_s", "rms_error_pct_of_step"], digits=4),
-                   nl=False)
+        typer.echo(
+            to_table(v.steps, ["test_id", "response", "metric", "measured", "simulated", "difference"], digits=4),
+            nl=False,
+        )
+        typer.echo(to_table(v.step_errors, ["test_id", "rms_error_rad_s", "rms_error_pct_of_step"], digits=4), nl=False)
     for f in v.findings:
         typer.echo(f"{f['severity']:<8} {f['test_id']}: {f['message']}")
     for tid, err in v.failed.items():
         typer.echo(f"FAILED  {tid:<24} {err}", err=True)
-    typer.echo("every requirement passed" if v.passed else
-               "REQUIREMENTS FAILED: " + ", ".join(sorted({f"{r['metric']} ({r['gears']})" for r in v.requirements
-                                                           if not r["passed"]})))
+    typer.echo(
+        "every requirement passed"
+        if v.passed
+        else "REQUIREMENTS FAILED: "
+        + ", ".join(sorted({f"{r['metric']} ({r['gears']})" for r in v.requirements if not r["passed"]}))
+    )
     typer.echo(f"wrote {out}")
     raise typer.Exit(0 if v.passed and not v.failed else 1)
 
@@ -366,7 +464,7 @@ def report(
     out: Annotated[Path | None, typer.Option(help="Output folder; default reports/NAME.")] = None,
 ) -> None:
     """The campaign's report: reports/NAME/index.html (self-contained, SVG figures) and report.pdf."""
-    from pipeline.stages import report as stage  # noqa: PLC0415
+    from pipeline.stages import report as stage
 
     bar, progress = _progress_bar("report")
     with bar:
@@ -382,13 +480,19 @@ def run_cmd(
     processed: Annotated[Path, typer.Option(help="Root of the processed store.")] = Path("processed"),
     reports: Annotated[Path, typer.Option(help="Root of the reports.")] = Path("reports"),
     jobs: Annotated[int, typer.Option("--jobs", min=1, help="Campaigns run in parallel (local processes).")] = 1,
-    dask: Annotated[str | None, typer.Option("--dask", help="Run the campaigns on this Dask scheduler "
-                                             "(tcp://HOST:PORT or a scheduler file).")] = None,
+    dask: Annotated[
+        str | None,
+        typer.Option("--dask", help="Run the campaigns on this Dask scheduler (tcp://HOST:PORT or a scheduler file)."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Rerun every stage, up to date or not.")] = False,
     only: Annotated[str | None, typer.Option("--only", help="Comma list of stages to run (default: all).")] = None,
-    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
-    tune_mode: Annotated[TuneMode, typer.Option("--tune-mode", help="single, robust or scheduled over the "
-                                                "campaign's closed-loop gear pairs.")] = TuneMode.scheduled,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")
+    ] = None,
+    tune_mode: Annotated[
+        TuneMode,
+        typer.Option("--tune-mode", help="single, robust or scheduled over the campaign's closed-loop gear pairs."),
+    ] = TuneMode.scheduled,
     fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
 ) -> None:
     """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
@@ -396,21 +500,22 @@ def run_cmd(
     A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0
     when nothing failed, 1 when a campaign, stage or test failed.
     """
-    import signal  # noqa: PLC0415
+    import signal
 
-    from pipeline.runner.execute import run_campaigns  # noqa: PLC0415
-    from pipeline.runner.plan import RunSettings  # noqa: PLC0415
+    from pipeline.runner.execute import run_campaigns
+    from pipeline.runner.plan import RunSettings
 
-    def terminate(signum: int, frame: object) -> None:   # unwind, so that temporary files are removed
+    def terminate(signum: int, frame: object) -> None:  # unwind, so that temporary files are removed
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, terminate)
-    settings = RunSettings(requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts,
-                           tune_workers=None)
+    settings = RunSettings(
+        requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts, tune_workers=None
+    )
     stages = tuple(x.strip() for x in only.split(",") if x.strip()) if only else None
     bar, _ = _progress_bar("run")
 
-    def stage_progress(stage: str):  # noqa: ANN202 - the per-test callback of one stage
+    def stage_progress(stage: str) -> Callable[[str, int, int], None]:
         task = bar.add_task(stage, total=None)
 
         def report(name: str, done: int, total: int) -> None:
@@ -418,20 +523,31 @@ def run_cmd(
 
         return report
 
-    def done(r) -> None:  # noqa: ANN001 - a CampaignResult
+    def done(r: Any) -> None:  # a runner.execute.CampaignResult
         typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
 
     with bar:
-        results = run_campaigns(campaigns, processed, reports, settings, force=force, only=stages, jobs=jobs,
-                                dask=dask, stage_progress=stage_progress, on_done=done)
+        results = run_campaigns(
+            campaigns,
+            processed,
+            reports,
+            settings,
+            force=force,
+            only=stages,
+            jobs=jobs,
+            dask=dask,
+            stage_progress=stage_progress,
+            on_done=done,
+        )
     rows = []
     for r in results:
         if r.error:
             rows.append({"campaign": r.campaign, "stage": "-", "status": "FAILED", "seconds": 0.0, "note": r.error})
         for s in r.stages:
             note = s.note + (f"; {len(s.failed)} test(s) failed" if s.failed else "")
-            rows.append({"campaign": r.campaign, "stage": s.stage, "status": s.status, "seconds": s.seconds,
-                         "note": note})
+            rows.append(
+                {"campaign": r.campaign, "stage": s.stage, "status": s.status, "seconds": s.seconds, "note": note}
+            )
     typer.echo(to_table(rows, ["campaign", "stage", "status", "seconds", "note"], digits=3), nl=False)
     for r in results:
         for s in r.stages:
@@ -451,8 +567,12 @@ GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pair
 
 @app.command()
 def modal(
-    params: PARAMS = None, gears: GEARS = None,
-    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    gears: GEARS = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
     out: Annotated[Path | None, typer.Option(help="Folder for modal.csv and the sweep figures.")] = None,
 ) -> None:
@@ -460,8 +580,8 @@ def modal(
 
     Default gears: the g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14).
     """
-    from pipeline.stages import modal as stage  # noqa: PLC0415
-    from pipeline.tune.analysis import MODAL_COLUMNS, parse_gears  # noqa: PLC0415
+    from pipeline.stages import modal as stage
+    from pipeline.tune.analysis import MODAL_COLUMNS, parse_gears
 
     settings = stage.ModalSettings(tuple(parse_gears(gears)) if gears else None, Gains(kp, ki, kd, tf))
     rows, _ = stage.analyse(params, settings, out)
@@ -470,18 +590,30 @@ def modal(
     elif fmt is TableFormat.csv:
         typer.echo(to_csv(rows, MODAL_COLUMNS), nl=False)
     else:
-        cols = ["g1", "g2", "loop", "mode", "kind", "f_damped_hz", "f_natural_hz", "damping_ratio",
-                "paired_open_mode", "mac"]
+        cols = [
+            "g1",
+            "g2",
+            "loop",
+            "mode",
+            "kind",
+            "f_damped_hz",
+            "f_natural_hz",
+            "damping_ratio",
+            "paired_open_mode",
+            "mac",
+        ]
         typer.echo(to_table(rows, cols, digits=5), nl=False)
 
 
 @app.command()
 def sensitivity(
     params: PARAMS = None,
-    out: Annotated[Path, typer.Option(help="Folder for the figures and sensitivity.json.")] = Path("reports/sensitivity"),
+    out: Annotated[Path, typer.Option(help="Folder for the figures and sensitivity.json.")] = Path(
+        "reports/sensitivity"
+    ),
 ) -> None:
     """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
-    from pipeline.stages import sensitivity as stage  # noqa: PLC0415
+    from pipeline.stages import sensitivity as stage
 
     doc, _ = stage.analyse(params, out)
     for parameter, d in doc.items():
@@ -494,23 +626,33 @@ def sensitivity(
 @app.command("tune")
 def tune_cmd(
     params: PARAMS = None,
-    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")] = None,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")
+    ] = None,
     grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ...")] = None,
     gears: GEARS = None,
-    mode: Annotated[TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")] = TuneMode.robust,
+    mode: Annotated[
+        TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")
+    ] = TuneMode.robust,
     dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
     jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
-    out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path("reports/tuning"),
+    out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path(
+        "reports/tuning"
+    ),
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """Brute-force PID calibration over a gain grid with local refinement, then a time-domain check (Fig. 24)."""
-    from pipeline.runner.parallel import dask_evaluator, process_evaluator  # noqa: PLC0415
-    from pipeline.stages import tune as stage  # noqa: PLC0415
-    from pipeline.tune.analysis import parse_gears  # noqa: PLC0415
+    from pipeline.runner.parallel import dask_evaluator, process_evaluator
+    from pipeline.stages import tune as stage
+    from pipeline.tune.analysis import parse_gears
 
-    settings = stage.TuneSettings(mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None,
-                                  requirements_file=requirements, grid_file=grid,
-                                  evaluator=dask_evaluator(dask) if dask else process_evaluator(jobs))
+    settings = stage.TuneSettings(
+        mode=mode.value,
+        gears=tuple(parse_gears(gears)) if gears else None,
+        requirements_file=requirements,
+        grid_file=grid,
+        evaluator=dask_evaluator(dask) if dask else process_evaluator(jobs),
+    )
     cal, _ = stage.analyse(params, settings, out)
     res, doc = cal.result, cal.doc
     if fmt is ReportFormat.json:
@@ -522,9 +664,11 @@ def tune_cmd(
     typer.echo(to_table(rows, list(rows[0]), digits=3), nl=False)
     for label, c in doc["time_domain_check"].items():
         w6, d = c["w6"], c["w6_disturbance"]
-        typer.echo(f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
-                   f"{w6['rise_time']} s, settling {w6['settling_time']} s; T1 step: peak "
-                   f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']} s")
+        typer.echo(
+            f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
+            f"{w6['rise_time']} s, settling {w6['settling_time']} s; T1 step: peak "
+            f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']} s"
+        )
     typer.echo("all requirements met on every pair" if res.feasible else f"NOT FEASIBLE: {res.notes[0]}")
     typer.echo(f"wrote {out / 'tuning.json'}")
 
@@ -535,7 +679,7 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="Folder for the figures and the comparison table.")] = Path("reports/paper"),
 ) -> None:
     """The model's versions of Fig. 7-14 and 18-24 and its numbers beside every quantitative statement of the paper."""
-    from pipeline.stages import reproduce as stage  # noqa: PLC0415
+    from pipeline.stages import reproduce as stage
 
     table = stage.analyse(params, out)
     typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
@@ -545,30 +689,56 @@ def reproduce(
 @hil_app.command("simulate")
 def hil_simulate(
     maneuver: Annotated[Maneuver, typer.Option(help="The manoeuvre (Sect. 2.2).")],
-    g1: G1 = "2", g2: G2 = "2", params: PARAMS = None,
-    vehicle: Annotated[Path | None, typer.Option(help="Vehicle TOML (mass, wheel_radius, drag_coefficient, ...).")] = None,
+    g1: G1 = "2",
+    g2: G2 = "2",
+    params: PARAMS = None,
+    vehicle: Annotated[
+        Path | None, typer.Option(help="Vehicle TOML (mass, wheel_radius, drag_coefficient, ...).")
+    ] = None,
     engine: Annotated[Path | None, typer.Option(help="Engine TOML (preset = gasoline|diesel, then overrides).")] = None,
-    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf,
-    out: Annotated[Path, typer.Option(help="Campaign folder to add the test to (created if need be).")] = Path("raw/hil"),
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    out: Annotated[Path, typer.Option(help="Campaign folder to add the test to (created if need be).")] = Path(
+        "raw/hil"
+    ),
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad].")] = 0.0,
     rate: Annotated[float, typer.Option(help="The HiL and drives' rate [Hz].")] = 1000.0,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     force: Annotated[bool, typer.Option("--force", help="Replace a test of the same manoeuvre.")] = False,
 ) -> None:
     """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
-    from pipeline.stages.hil import hil_stage  # noqa: PLC0415
+    from pipeline.stages.hil import hil_stage
 
-    path, entry = hil_stage(maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params,
-                            vehicle_file=vehicle, engine_file=engine, gains=Gains(kp, ki, kd, tf),
-                            backlash=backlash, rate=rate, seed=seed, force=force)
+    path, entry = hil_stage(
+        maneuver=maneuver.value,
+        gears=GearPair(g1, g2),
+        folder=out,
+        params_file=params,
+        vehicle_file=vehicle,
+        engine_file=engine,
+        gains=Gains(kp, ki, kd, tf),
+        backlash=backlash,
+        rate=rate,
+        seed=seed,
+        force=force,
+    )
     typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / 'campaign.toml'}")
 
 
 @model_app.command("modes")
 def model_modes(
-    g1: G1 = "5", g2: G2 = "5",
-    loop: Annotated[Loop, typer.Option(help="Open loop (Eq. 4) or closed loop with the drive PID (Eq. 9).")] = Loop.open,
-    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
+    g1: G1 = "5",
+    g2: G2 = "5",
+    loop: Annotated[
+        Loop, typer.Option(help="Open loop (Eq. 4) or closed loop with the drive PID (Eq. 9).")
+    ] = Loop.open,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
 ) -> None:
     """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
@@ -589,9 +759,16 @@ def model_modes(
 
 @model_app.command("frf")
 def model_frf(
-    g1: G1 = "5", g2: G2 = "5",
-    response: Annotated[Response, typer.Option(help="ol: w1_T6, w3_T6, w6_T6; rst: G4_RST, G6_RST; dr: G4_DR, G6_DR.")] = Response.rst,
-    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
+    g1: G1 = "5",
+    g2: G2 = "5",
+    response: Annotated[
+        Response, typer.Option(help="ol: w1_T6, w3_T6, w6_T6; rst: G4_RST, G6_RST; dr: G4_DR, G6_DR.")
+    ] = Response.rst,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
     f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
     f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
     points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
@@ -619,9 +796,16 @@ def model_frf(
 
 @model_app.command("requirements")
 def model_requirements(
-    g1: G1 = "5", g2: G2 = "5",
-    kp: KP = TABLE3.kp, ki: KI = TABLE3.ki, kd: KD = TABLE3.kd, tf: TF = TABLE3.tf, params: PARAMS = None,
-    requirements: Annotated[Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")] = None,
+    g1: G1 = "5",
+    g2: G2 = "5",
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")
+    ] = None,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass."""
@@ -639,9 +823,15 @@ def model_requirements(
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
     typer.echo(f"gears {gears}, Kp {kp:g}, Ki {ki:g}, Kd {kd:g}, tF {tf:g}")
     typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
-    rows = [{"requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
-             "value": float(a.value[0]), "margin": float(a.margin[0]), "pass": bool(a.passed[0])}
-            for a in checks]
+    rows = [
+        {
+            "requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
+            "value": float(a.value[0]),
+            "margin": float(a.margin[0]),
+            "pass": bool(a.passed[0]),
+        }
+        for a in checks
+    ]
     typer.echo(to_table(rows, ["requirement", "value", "margin", "pass"]), nl=False)
 
 

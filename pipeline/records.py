@@ -1,5 +1,7 @@
-"""The values that cross layers: a logged topic and a raw test (what ``synth`` and a logger write), a
-channel and an ingested test record (what ``ingest`` writes and every later stage reads).
+"""The values that cross layers: logged topics, raw tests, channels and ingested test records.
+
+The values that cross layers: a logged topic and a raw test (what ``synth`` and a logger write), a channel and an
+ingested test record (what ``ingest`` writes and every later stage reads).
 
 Plain frozen containers of arrays with no behaviour beyond derived properties, so that the readers and
 writers in :mod:`pipeline.io` and the numerical cores can share them without importing each other.

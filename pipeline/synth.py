@@ -103,10 +103,10 @@ def shaped_profile(params: BenchParameters, gears: GearPair, T6_mean: float, T1:
     largest within +-10 % in frequency (so the sweep stays gentle across a resonance), capped at
     ``amplitude``.  A test engineer designs a shaped chirp the same way from the nominal model.
     """
-    from pipeline.model.frf import freqresp  # noqa: PLC0415
-    from pipeline.model.params import stage_values  # noqa: PLC0415
-    from pipeline.model.statespace import open_loop  # noqa: PLC0415
-    from pipeline.signals.benchtest import steady_state  # noqa: PLC0415
+    from pipeline.model.frf import freqresp
+    from pipeline.model.params import stage_values
+    from pipeline.model.statespace import open_loop
+    from pipeline.signals.benchtest import steady_state
 
     ol = open_loop(params, gears)
     tau2 = stage_values(params, gears).tau2
@@ -163,9 +163,12 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
 
 
 def _encoder_speed(sim: TestSimulation, enc: Encoder, dof: int, dt: float, window: int) -> np.ndarray:
-    """Speed [rad/s] from an encoder's counts over the last ``window`` samples (a staircase), as a drive or
-    a DAQ counter card computes it.  Before t = 0 the bench was already turning at its steady speed, so
-    the first window is extrapolated from the initial state."""
+    """Speed [rad/s] from an encoder's counts over the last ``window`` samples.
+
+    Speed [rad/s] from an encoder's counts over the last ``window`` samples (a staircase), as a drive or a DAQ counter
+    card computes it.  Before t = 0 the bench was already turning at its steady speed, so the first window is
+    extrapolated from the initial state.
+    """
     pre = sim.theta[0, dof] + sim.omega[0, dof] * dt * np.arange(-window, 0)
     theta = np.concatenate([pre, sim.theta[:, dof]])
     return speed_from_counts(enc.counts(theta), enc.counts_per_rev, dt, window)[window:]
@@ -241,9 +244,12 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
     t = np.arange(n) * dt
     if spec.T6 is not None:
         sim = simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
-    else:
+    elif spec.omega_ref is not None:
         sim = simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
                             backlash=backlash)
+    else:
+        msg = f"test {spec.id!r}: needs a T6 (open loop) or a speed reference (closed loop)"
+        raise ParameterError(msg)
     daq, m2, m1 = log_simulation(sim, log, rng)
     excitations = [excitation_entry("T1", spec.T1)]
     if spec.T6 is not None:

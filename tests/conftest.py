@@ -22,12 +22,12 @@ def thirdparty() -> Path:
 def analysed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The default synthetic campaign taken through ingest, frf, steps and fit: ``processed/c`` (its ``raw/c``
     beside, under the same root).  Tests must not modify it."""
-    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+    from pipeline.stages.synth import synth_campaign
     from tests.stagecalls import (
-        fit_stage,  # noqa: PLC0415
-        frf_campaign,  # noqa: PLC0415
-        ingest_campaign,  # noqa: PLC0415
-        steps_campaign,  # noqa: PLC0415
+        fit_stage,
+        frf_campaign,
+        ingest_campaign,
+        steps_campaign,
     )
 
     root = tmp_path_factory.mktemp("analysed")

@@ -30,7 +30,8 @@ def test_held_sensor_response_against_scipys_zoh_discretisation() -> None:
 
 def test_the_hold_enters_only_through_a_commanded_input() -> None:
     chain = MeasurementChain(10_000.0, {"T6": 1000.0}, frozenset({"w_ref"}))
-    assert chain.input_hold_hz("w_ref") == 10_000.0 and chain.input_hold_hz("T6") is None
+    assert chain.input_hold_hz("w_ref") == 10_000.0
+    assert chain.input_hold_hz("T6") is None
     np.testing.assert_allclose(chain.response(FREQ, "w_ref", "w6"), zoh_factor(FREQ, 10_000.0))
     np.testing.assert_allclose(chain.response(FREQ, "T6", "w3"), 1.0 / held_sensor_response(1000.0, 10_000.0, FREQ))
     # without a hold rate the sensors are the continuous ones
@@ -40,7 +41,8 @@ def test_the_hold_enters_only_through_a_commanded_input() -> None:
 
 def test_counts_of_an_interpolated_encoder() -> None:
     rad, kind = to_si(np.array([0.0, 614_400.0]), "counts", ppr=9600, interpolation=64)
-    assert kind == "angle" and rad[1] == pytest.approx(2 * np.pi)
+    assert kind == "angle"
+    assert rad[1] == pytest.approx(2 * np.pi)
     rad, _ = to_si(np.array([38_400.0]), "counts", ppr=9600, quadrature=4)
     assert rad[0] == pytest.approx(2 * np.pi)
     for bad in (0, 2.5, "64", True):
@@ -50,8 +52,8 @@ def test_counts_of_an_interpolated_encoder() -> None:
 
 def test_decimation_is_flat_in_the_passband() -> None:
     """Sines decimated 10 kHz -> 1 kHz by ingest's resampling keep their amplitude to 1e-5 up to 300 Hz."""
-    from pipeline.records import Channel  # noqa: PLC0415
-    from pipeline.signals.conditioning import resample  # noqa: PLC0415
+    from pipeline.records import Channel
+    from pipeline.signals.conditioning import resample
 
     fs, n = 10_000.0, 200_000
     t = np.arange(n) / fs
@@ -61,7 +63,8 @@ def test_decimation_is_flat_in_the_passband() -> None:
         m = slice(2000, -2000)
         a, b = np.linalg.lstsq(np.c_[np.sin(2 * np.pi * f * tt[m]), np.cos(2 * np.pi * f * tt[m])],
                                ch.values[m], rcond=None)[0]
-        assert abs(np.hypot(a, b) - 1) < 1e-5 and abs(b) < 1e-6, f
+        assert abs(np.hypot(a, b) - 1) < 1e-5, f
+        assert abs(b) < 1e-6, f
     # and what would alias back into the band is 100 dB down (encoder quantisation noise grows with f^2)
     for f in (620.0, 700.0, 1300.0):
         ch = resample(Channel("w6", 0.0, fs, np.sin(2 * np.pi * f * t), "rad/s", "test"), 1000.0, 0.0, n // 10)
@@ -73,11 +76,11 @@ def test_decimation_ends_follow_the_local_trend() -> None:
     its first and last samples stay within 2.5 times the interior's largest error.  Padded along the line
     through the end samples (scipy's padtype="line") they were off by up to 20 times (0.3 rad/s at the
     end, enough to leave a 2 % settling band)."""
-    from pipeline.signals.conditioning import decimate, differentiate  # noqa: PLC0415
+    from pipeline.signals.conditioning import decimate, differentiate
 
     fs, cpr = 10_000.0, 16_384
     t = np.arange(60_000) / fs
-    from pipeline.signals.conditioning import decimation_filter  # noqa: PLC0415
+    from pipeline.signals.conditioning import decimation_filter
 
     rng = np.random.default_rng(2)
     ours, scipys = [], []
@@ -91,6 +94,7 @@ def test_decimation_ends_follow_the_local_trend() -> None:
         inside = np.max(np.abs(y - true)[100:-100])
         ours.append(max(np.max(np.abs(y - true)[:20]), np.max(np.abs(y - true)[-20:])) / inside)
         scipys.append(max(np.max(np.abs(z - true)[:20]), np.max(np.abs(z - true)[-20:])) / inside)
-    assert max(ours) < 2.5 and max(scipys) > 4.0
+    assert max(ours) < 2.5
+    assert max(scipys) > 4.0
     # a record too short to extend is still decimated to the right length
     assert decimate(np.r_[np.zeros(100), np.ones(100)], 1, 10).size == 20

@@ -33,7 +33,8 @@ def test_modes_csv_columns(capsys: pytest.CaptureFixture[str]) -> None:
 def test_modes_json_closed_loop(capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, _ = run(capsys, "model", "modes", "--loop", "closed", "--kp", "2", "--format", "json")
     rows = json.loads(out)
-    assert rc == 0 and len(rows) == 8
+    assert rc == 0
+    assert len(rows) == 8
     assert [r["kind"] for r in rows].count("oscillating") == 6
 
 
@@ -41,7 +42,8 @@ def test_frf_csv_matches_library(capsys: pytest.CaptureFixture[str], tmp_path: P
     out_file = tmp_path / "frf.csv"
     rc, _, err = run(capsys, "model", "frf", "--g1", "3", "--g2", "4", "--response", "ol", "--points", "50",
                      "--f-min", "1", "--f-max", "100", "--out", str(out_file))
-    assert rc == 0 and "wrote" in err
+    assert rc == 0
+    assert "wrote" in err
     lines = out_file.read_text().splitlines()
     assert lines[0] == "f_hz,w1_T6_re,w1_T6_im,w3_T6_re,w3_T6_im,w6_T6_re,w6_T6_im"
     data = np.loadtxt(out_file, delimiter=",", skiprows=1)
@@ -54,7 +56,8 @@ def test_frf_dr_stdout(capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, _ = run(capsys, "model", "frf", "--response", "dr", "--points", "10", "--ki", "100")
     assert rc == 0
     lines = out.splitlines()
-    assert lines[0] == "f_hz,G4_DR_re,G4_DR_im,G6_DR_re,G6_DR_im" and len(lines) == 11
+    assert lines[0] == "f_hz,G4_DR_re,G4_DR_im,G6_DR_re,G6_DR_im"
+    assert len(lines) == 11
     row = [float(x) for x in lines[5].split(",")]
     ref = closed_loop_frf(TABLE1, GearPair(5, 5), Gains(ki=100.0), np.array([row[0]]), "dr")
     assert row[3] + 1j * row[4] == pytest.approx(ref["G6_DR"][0], rel=1e-12)
@@ -70,7 +73,9 @@ def test_requirements_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
                 "G6_DR_band_high_hz", "G6_DR_band_width_hz", "G6_DR_peak"):
         assert isinstance(doc[key], float)
     r = doc["requirements"]["G6_RST_peak_max"]
-    assert r["limit"] == 1.4 and r["pass"] is True and r["margin"] == pytest.approx(1.4 - doc["G6_RST_peak"])
+    assert r["limit"] == 1.4
+    assert r["pass"] is True
+    assert r["margin"] == pytest.approx(1.4 - doc["G6_RST_peak"])
     assert doc["pass"] is True
 
 
@@ -84,10 +89,12 @@ def test_requirements_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     (["model", "requirements", "--format", "xml"], "--format"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys: pytest.CaptureFixture[str], args: list[str], needle: str) -> None:
-    rc, out, err = run(capsys, *args)
+    rc, _, err = run(capsys, *args)
     assert rc == 2
-    assert err.startswith("error: ") and needle in err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("error: ")
+    assert needle in err
+    assert len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
 
 
 def test_console_script_exit_code(tmp_path: Path) -> None:

@@ -26,7 +26,8 @@ def test_log_chirp_instantaneous_frequency_is_eq11() -> None:
     expected = 0.5 * (250.0 / 0.5) ** ((t - 1.0) / 20.0)
     np.testing.assert_allclose(f_inst[1:-1], expected[1:-1], rtol=1e-6)
     y = ch(t)
-    assert y.max() == pytest.approx(5.0, abs=1e-6) and y.min() == pytest.approx(1.0, abs=1e-6)
+    assert y.max() == pytest.approx(5.0, abs=1e-6)
+    assert y.min() == pytest.approx(1.0, abs=1e-6)
     np.testing.assert_array_equal(ch(np.array([0.0, 0.5, 30.0])), 3.0)   # the mean outside the sweep
 
 
@@ -45,7 +46,8 @@ def test_encoder_counts_are_integers_with_the_right_resolution() -> None:
     theta = 0.3 + omega * t
     for enc in (EM2, ED, Encoder("x", 1024, quadrature=1)):
         c = enc.counts(theta)
-        assert c.dtype == np.int64 and c[0] == 0
+        assert c.dtype == np.int64
+        assert c[0] == 0
         assert c[-1] == np.floor(omega * t[-1] * enc.counts_per_rev / (2 * np.pi))
         window = 10
         w = speed_from_counts(c, enc.counts_per_rev, dt, window)[window:]
@@ -70,18 +72,21 @@ def test_torque_meter_bandwidth_noise_and_seed() -> None:
     np.testing.assert_allclose(quiet.measure(x, dt, rng), ref, atol=1e-9)
     # a step held from t1 is seen at t2, where it has reached 1 - exp(-2 pi fc dt)
     step = quiet.measure(np.r_[0.0, np.ones(99)], dt, rng)
-    assert step[1] == 0.0 and step[2] == pytest.approx(1 - np.exp(-2 * np.pi * 3000 * dt), rel=1e-9)
+    assert step[1] == 0.0
+    assert step[2] == pytest.approx(1 - np.exp(-2 * np.pi * 3000 * dt), rel=1e-9)
     a = T1_METER.measure(np.zeros(1000), dt, np.random.default_rng(7))
     b = T1_METER.measure(np.zeros(1000), dt, np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)
-    assert 0.01 < a.std() < 0.04 and np.allclose(a / 0.01, np.round(a / 0.01))
+    assert 0.01 < a.std() < 0.04
+    assert np.allclose(a / 0.01, np.round(a / 0.01))
 
 
 def test_arrival_stamps_and_drops() -> None:
     rng = np.random.default_rng(0)
     t = np.arange(1000, dtype=np.int64) * 1_000_000
     arr = arrival_times_ns(t, 600_000.0, rng)      # jitter bigger than half the period
-    assert np.all(np.diff(arr) > 0) and np.all(arr >= t)
+    assert np.all(np.diff(arr) > 0)
+    assert np.all(arr >= t)
     keep = drop_mask(100_000, 0.01, rng)
     assert 0.985 < keep.mean() < 0.995
     with pytest.raises(ParameterError, match="drop fraction"):

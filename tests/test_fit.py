@@ -10,8 +10,8 @@ from pipeline.identify.fit import FitData, fit_damping, model_of
 from pipeline.model.params import DAMPING_KEYS, TABLE1, TABLE3, GearPair
 
 
-def _data(truth, coherence: float = 0.99) -> list[FitData]:  # noqa: ANN001
-    def mk(name: str, gears: GearPair, gains, f: np.ndarray) -> FitData:  # noqa: ANN001
+def _data(truth, coherence: float = 0.99) -> list[FitData]:
+    def mk(name: str, gears: GearPair, gains, f: np.ndarray) -> FitData:
         blank = FitData("t", name, gears, gains, f, np.ones(f.size, complex), np.full(f.size, coherence),
                         np.ones(f.size, complex))
         return FitData("t", name, gears, gains, f, model_of(truth, blank), blank.coherence, blank.chain)
@@ -55,21 +55,22 @@ def test_bad_input() -> None:
 
 
 def test_resonance_agreement() -> None:
-    from pipeline.identify.fit import resonance_agreement  # noqa: PLC0415
+    from pipeline.identify.fit import resonance_agreement
 
     f = np.linspace(1, 100, 2000)
     def peak(f0: float) -> np.ndarray:
         return 1 / (1 - (f / f0) ** 2 + 2j * 0.02 * f / f0)
     pk = resonance_agreement(f, peak(30.0) + 0.3 * peak(70.0), peak(30.6) + 0.3 * peak(70.0))
     assert [round(p["measured_hz"]) for p in pk] == [30, 70]
-    assert pk[0]["shift_pct"] == pytest.approx(2.0, abs=0.2) and abs(pk[1]["shift_pct"]) < 0.2
+    assert pk[0]["shift_pct"] == pytest.approx(2.0, abs=0.2)
+    assert abs(pk[1]["shift_pct"]) < 0.2
     res = fit_damping(_data(TABLE1), TABLE1, ("c_DMF",), n_starts=1)
     assert all(abs(p["shift_pct"]) < 0.5 for d in res.per_frf for p in d["peaks"])
     assert any(d["peaks"] for d in res.per_frf)
 
 
 def test_bootstrap_over_frfs_brackets_the_fit() -> None:
-    from pipeline.identify.fit import bootstrap  # noqa: PLC0415
+    from pipeline.identify.fit import bootstrap
 
     truth = TABLE1.with_values(c_DMF=12.0, c2=3.0)
     data = _data(truth)
@@ -81,21 +82,21 @@ def test_bootstrap_over_frfs_brackets_the_fit() -> None:
         bootstrap(data, res, 0)
 
 
-def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None:  # noqa: ANN001
+def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None:
     """Welch on a swept chirp is biased at the sharp modes even without noise; the model seen through the
     same estimator matches the measured FRFs better, and the fit that uses it lands closer to the truth."""
-    import json  # noqa: PLC0415
-    import shutil  # noqa: PLC0415
+    import json
+    import shutil
 
-    import h5py  # noqa: PLC0415
+    import h5py
 
-    from pipeline.io.config import load_params  # noqa: PLC0415
-    from pipeline.io.frffile import read_frf  # noqa: PLC0415
-    from pipeline.io.results import read_arrays_h5  # noqa: PLC0415
-    from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from pipeline.signals.frfest import estimator_bias  # noqa: PLC0415
-    from tests.stagecalls import (  # noqa: PLC0415
-        campaign_params,  # noqa: PLC0415
+    from pipeline.io.config import load_params
+    from pipeline.io.frffile import read_frf
+    from pipeline.io.results import read_arrays_h5
+    from pipeline.io.store import read_test_record
+    from pipeline.signals.frfest import estimator_bias
+    from tests.stagecalls import (
+        campaign_params,
         chain_of,
         fit_stage,
     )
@@ -130,24 +131,28 @@ def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None
     with h5py.File(analysed / "model" / "fit.h5") as f:
         assert f.attrs["estimator_bias"].startswith("corrected")
         b = f["frf/ol_chirp/w6_T6/estimator_bias"][...]
-        assert b.shape == f["frf/ol_chirp/w6_T6/freq"].shape and np.abs(b - 1).max() > 0.02
+        assert b.shape == f["frf/ol_chirp/w6_T6/freq"].shape
+        assert np.abs(b - 1).max() > 0.02
 
 
-def test_profile_flags_what_the_data_barely_see(analysed) -> None:  # noqa: ANN001
+def test_profile_flags_what_the_data_barely_see(analysed) -> None:
     """c3 (0.02 N m s/rad to ground at the DCT differential, Table 1) has a narrow Jacobian interval on the
     campaign, but dividing it by ten costs the fit under 5 % once the others are refitted: flagged.  The
     well-seen dampings cost far more than that either way."""
-    import h5py  # noqa: PLC0415
+    import h5py
 
     with h5py.File(analysed / "model" / "fit.h5") as f:
         free = [x.strip() for x in str(f.attrs["free"]).split(",")]
         prof, ident = f["profile"][...], f["identifiable"][...]
     i = {n: k for k, n in enumerate(free)}
-    assert not ident[i["c3"]] and np.nanmin(prof[i["c3"]]) < 0.05
+    assert not ident[i["c3"]]
+    assert np.nanmin(prof[i["c3"]]) < 0.05
     for k in ("c2", "c_DMF", "c5"):
-        assert ident[i[k]] and np.min(prof[i[k]]) > 0.5, k
+        assert ident[i[k]], k
+        assert np.min(prof[i[k]]) > 0.5, k
     # zero dampings were flagged before any profile is taken
-    assert not ident[i["c6"]] and np.all(np.isnan(prof[i["c6"]]))
+    assert not ident[i["c6"]]
+    assert np.all(np.isnan(prof[i["c6"]]))
 
 
 def test_correlated_covariance_matches_the_spread_of_estimates() -> None:
@@ -156,7 +161,7 @@ def test_correlated_covariance_matches_the_spread_of_estimates() -> None:
     25 % of the spread of the estimates over many noise draws (Bartlett weights and autocorrelations
     taken from residuals both lean low, by about 15 % here), where the independent-residual formula is
     2.7x too small.  With lags=0 it is exactly s^2 (J'J)^-1."""
-    from pipeline.identify.fit import correlated_covariance  # noqa: PLC0415
+    from pipeline.identify.fit import correlated_covariance
 
     rng = np.random.default_rng(0)
     n = 600

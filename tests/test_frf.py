@@ -11,6 +11,7 @@ from pipeline.model.frf import (
     closed_loop_frf,
     closed_loop_from_plant,
     freqresp,
+    freqresp_certified,
     log_grid,
     make_plant,
     modal_form,
@@ -163,7 +164,7 @@ def test_ill_conditioned_eigenbasis_falls_back_to_solve() -> None:
     assert mf.cond > 1e8
     raw = mf(2 * np.pi * f)
     assert np.max(np.abs(raw - ref) / np.abs(ref)) > 1e-6         # the modal sum alone loses accuracy
-    H, fallback = freqresp(A, B, C, np.zeros((1, 1)), f, return_fallback=True)
+    H, fallback = freqresp_certified(A, B, C, np.zeros((1, 1)), f)
     assert fallback.all()
     assert_frf_close(H, ref, glob=1e-12, elem=1e-10)
 

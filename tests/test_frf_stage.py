@@ -27,7 +27,8 @@ def processed(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_frf_stage_writes_the_kinds_frfs(processed: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["frf", str(processed)])
     out = capsys.readouterr().out
-    assert rc == 0 and "skipped rst_step" in out
+    assert rc == 0
+    assert "skipped rst_step" in out
     ol = read_frf(processed / "frf" / "ol_chirp.h5")
     assert set(ol) == {"w1_T6", "w3_T6", "w6_T6"}
     assert set(read_frf(processed / "frf" / "rst_chirp.h5")) == {"G6_RST"}
@@ -35,7 +36,9 @@ def test_frf_stage_writes_the_kinds_frfs(processed: Path, capsys: pytest.Capture
     with h5py.File(processed / "frf" / "ol_chirp.h5") as f:
         s = json.loads(f.attrs["settings_json"])
         # T6 is measured by its meter after the drive's hold, so the hold cancels from the FRF
-        assert s["estimator"] == "H1" and s["welch"]["window"] == "hann" and s["input_hold_hz"] is None
+        assert s["estimator"] == "H1"
+        assert s["welch"]["window"] == "hann"
+        assert s["input_hold_hz"] is None
         assert s["sensor_bandwidths_hz"] == {"T6": 1000.0}
     with h5py.File(processed / "frf" / "rst_chirp.h5") as f:     # the speed reference is the held command
         assert json.loads(f.attrs["settings_json"])["input_hold_hz"] == 10_000.0
@@ -59,10 +62,13 @@ def test_estimates_follow_the_model_inside_their_bands(processed: Path) -> None:
         for name in names:
             mag, ph = _errors(frfs[name])
             assert mag.size > 50, name
-            assert np.median(mag) < 0.03 and np.quantile(mag, 0.9) < 0.08, (name, np.quantile(mag, 0.9))
-            assert np.median(ph) < 2.5 and np.quantile(ph, 0.9) < 6.0, (name, np.quantile(ph, 0.9))
+            assert np.median(mag) < 0.03, (name, np.quantile(mag, 0.9))
+            assert np.quantile(mag, 0.9) < 0.08, (name, np.quantile(mag, 0.9))
+            assert np.median(ph) < 2.5, (name, np.quantile(ph, 0.9))
+            assert np.quantile(ph, 0.9) < 6.0, (name, np.quantile(ph, 0.9))
     ol = read_frf(processed / "frf" / "ol_chirp.h5")
-    assert ol["w6_T6"]["band"][0] < 2.0 and ol["w6_T6"]["band"][1] > 100.0
+    assert ol["w6_T6"]["band"][0] < 2.0
+    assert ol["w6_T6"]["band"][1] > 100.0
     assert ol["w1_T6"]["band"][1] < 60.0          # theta1 (M1 side) is reliable to a few tens of Hz only
 
 
@@ -77,9 +83,11 @@ def test_steps_stage(processed: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["steps", str(processed)]) == 0
     doc = json.loads((processed / "steps.json").read_text())
     rst = doc["tests"]["rst_step"]["signals"]["w6"]
-    assert 0.05 < rst["rise_time"] < 1.0 and rst["overshoot_pct"] > 0
+    assert 0.05 < rst["rise_time"] < 1.0
+    assert rst["overshoot_pct"] > 0
     d = doc["tests"]["step_disturbance"]["disturbance"]
-    assert d["peak_deviation"] > 0 and d["t_step_s"] == 3.0
+    assert d["peak_deviation"] > 0
+    assert d["t_step_s"] == 3.0
     assert "rst_step: w6 rise" in capsys.readouterr().out
 
 
@@ -89,12 +97,12 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
     fit finds the visible dampings on these estimates.  (Welch cannot meet 5 % here: without any noise its
     estimate of the log chirp is 8 % low at the 60 Hz mode (zeta 0.45 %) and 19 % at 151 Hz (zeta 0.13 %),
     see test_welch_bias_at_lightly_damped_modes.)"""
-    import shutil  # noqa: PLC0415
+    import shutil
 
-    from pipeline.io.config import load_params  # noqa: PLC0415
+    from pipeline.io.config import load_params
     from tests.stagecalls import (
-        campaign_params,  # noqa: PLC0415
-        fit_stage,  # noqa: PLC0415
+        campaign_params,
+        fit_stage,
     )
 
     work = tmp_path / "c"
@@ -104,7 +112,8 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
     for path in sorted((work / "frf").glob("*.h5")):
         with h5py.File(path) as f:
             s = json.loads(f.attrs["settings_json"])
-            assert s["estimator"] == "lpm" and s["lpm"]["dof"] == 43
+            assert s["estimator"] == "lpm"
+            assert s["lpm"]["dof"] == 43
             assert s["coherence_threshold"] == pytest.approx(1 / (1 + 2 * 0.02**2))
         for name, x in read_frf(path).items():
             sel = x["valid"]
@@ -119,7 +128,8 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
             z = np.abs(x["H"][mid] - x["model"][mid]) / x["sigma"][mid]
             assert np.sqrt(np.mean(z**2)) < 1.6, name
     for name in ("w3_T6", "w6_T6"):
-        assert bands[name][0] <= 1.0 and bands[name][1] >= 100.0, name
+        assert bands[name][0] <= 1.0, name
+        assert bands[name][1] >= 100.0, name
         # no bin whose 49-bin window reaches below the chirp's 0.5 Hz start (60 s: 1/60 Hz bins)
         assert bands[name][0] >= 0.5 + 24 / 60 - 1e-9, name
     fit_stage(work, n_starts=1)          # one local fit from the campaign file: the LPM data must hold it
@@ -132,10 +142,10 @@ def test_welch_bias_at_lightly_damped_modes(analysed: Path) -> None:
     """Why the 5 % acceptance needs the local polynomial method: the default chirp simulated without any
     noise and estimated with the stage's default Welch settings is more than 5 % low at the 60 Hz mode
     (zeta 0.45 %), and the same estimator on the same record is what the fit corrects for."""
-    from pipeline.io.results import read_h5_attrs  # noqa: PLC0415
-    from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from pipeline.signals.frfest import estimator_bias  # noqa: PLC0415
-    from tests.stagecalls import campaign_params  # noqa: PLC0415
+    from pipeline.io.results import read_h5_attrs
+    from pipeline.io.store import read_test_record
+    from pipeline.signals.frfest import estimator_bias
+    from tests.stagecalls import campaign_params
 
     rec = read_test_record(analysed / "tests" / "ol_chirp.h5")
     params, hold = campaign_params(analysed), chain_of(analysed).hold_hz
@@ -149,7 +159,7 @@ def test_welch_bias_at_lightly_damped_modes(analysed: Path) -> None:
 
 
 def test_lpm_window_options(processed: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import shutil  # noqa: PLC0415
+    import shutil
 
     work = tmp_path / "c"
     shutil.copytree(processed, work)

@@ -128,15 +128,16 @@ def test_every_maneuver_runs_and_backlash_shows_in_tip_out() -> None:
     lin = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man)
     bl = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man, backlash=0.01)
     assert lin.wheel_torque.min() < 0 < lin.wheel_torque.max()  # the tip-out reverses the MT torque
-    assert (bl.contact == 0).any() and np.all(bl.wheel_torque[bl.contact == 0] == 0.0)
+    assert (bl.contact == 0).any()
+    assert np.all(bl.wheel_torque[bl.contact == 0] == 0.0)
 
 
-def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:  # noqa: ANN001
-    import tomllib  # noqa: PLC0415
+def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:
+    import tomllib
 
-    from pipeline.cli import main  # noqa: PLC0415
-    from pipeline.io.store import read_test_record  # noqa: PLC0415
-    from tests.stagecalls import ingest_campaign  # noqa: PLC0415
+    from pipeline.cli import main
+    from pipeline.io.store import read_test_record
+    from tests.stagecalls import ingest_campaign
 
     out = tmp_path / "raw" / "hil"
     assert main(["hil", "simulate", "--maneuver", "tip-in", "--out", str(out)]) == 0
@@ -145,7 +146,8 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:  
     assert "--force" in capsys.readouterr().err
     doc = tomllib.loads((out / "campaign.toml").read_text())
     assert [t["id"] for t in doc["tests"]] == ["hil_tip_in", "hil_coast_down"]
-    assert doc["tests"][1]["backlash_rad"] == 0.005 and (out / "hil_tip_in.svg").is_file()
+    assert doc["tests"][1]["backlash_rad"] == 0.005
+    assert (out / "hil_tip_in.svg").is_file()
     res = ingest_campaign(out, tmp_path / "processed")
     assert not res.failed, res.failed
     rec = read_test_record(res.written["hil_tip_in"])
@@ -160,4 +162,6 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:  
     assert rc == 0
     html = (tmp_path / "r" / "hil" / "index.html").read_text()
     hil = html[html.index('<section id="hil">'):html.index('<section id="provenance">')]
-    assert hil.count("<figure") == 2 and "hil_coast_down" in hil and "hil_tip_in" in hil
+    assert hil.count("<figure") == 2
+    assert "hil_coast_down" in hil
+    assert "hil_tip_in" in hil

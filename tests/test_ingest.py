@@ -43,7 +43,8 @@ def test_the_formats_give_the_same_processed_signals(formats: dict[str, Path]) -
     for name in ("protobuf", "hdf5", "csv"):
         for tid, r in ref.items():
             other = read_test_record(formats[name] / "tests" / f"{tid}.h5")
-            assert other.fs == r.fs and other.t0 == pytest.approx(r.t0, abs=1e-12)
+            assert other.fs == r.fs
+            assert other.t0 == pytest.approx(r.t0, abs=1e-12)
             assert set(other.signals) == set(r.signals), (name, tid)
             for sig, ch in r.signals.items():
                 np.testing.assert_allclose(other.signals[sig].values, ch.values, rtol=1e-12, atol=1e-12,
@@ -53,15 +54,19 @@ def test_the_formats_give_the_same_processed_signals(formats: dict[str, Path]) -
 def test_record_contents_and_provenance(formats: dict[str, Path]) -> None:
     root = formats["mcap"]
     rec = read_test_record(root / "tests" / "ol_chirp.h5")
-    assert rec.fs == 10_000.0 and rec.kind == "ol_chirp"
-    assert rec.signals["w3"].unit == "rad/s" and rec.signals["T6"].unit == "N*m"
+    assert rec.fs == 10_000.0
+    assert rec.kind == "ol_chirp"
+    assert rec.signals["w3"].unit == "rad/s"
+    assert rec.signals["T6"].unit == "N*m"
     assert "central differences" in rec.signals["w3"].method
     raw = root.parents[1] / "raw" / "mcap" / "ol_chirp.mcap"
     assert rec.provenance["source_sha256"] == hashlib.sha256(raw.read_bytes()).hexdigest()
-    assert rec.entry["g1"] == "3" and rec.entry["file"] == "ol_chirp.mcap"
+    assert rec.entry["g1"] == "3"
+    assert rec.entry["file"] == "ol_chirp.mcap"
     # the drive's reference is at 1 kHz: the RST test is on a 1 kHz base, its DAQ channels decimated
     rst = read_test_record(root / "tests" / "rst_chirp.h5")
-    assert rst.fs == 1000.0 and "resample_poly" in rst.signals["w6"].method
+    assert rst.fs == 1000.0
+    assert "resample_poly" in rst.signals["w6"].method
     # the speeds agree with the drive's own speed signal (same encoder, other differentiation)
     d = rst.signals["w6"].values - rst.signals["w6_drive"].values
     assert np.sqrt(np.mean(d[20:-20] ** 2)) < 0.5
@@ -95,16 +100,20 @@ def test_bad_tests_are_reported_and_the_others_go_on(tmp_path: Path, capsys: pyt
     # an optional channel that fails its checks is left out, not fatal: T1 is not needed by rst_chirp
     assert "does not exist" in res.failed["rst_step"]
     assert "outside the campaign folder" in res.failed["step_disturbance"]
-    assert "saturated" in res.failed["dr_chirp"] and "'T1'" in res.failed["dr_chirp"]
-    assert "backwards" in res.failed["ol_chirp"] and "ol_chirp.h5" in res.failed["ol_chirp"]
-    assert "NaN" in res.failed["rst_chirp"] and "'w_ref'" in res.failed["rst_chirp"]
+    assert "saturated" in res.failed["dr_chirp"]
+    assert "'T1'" in res.failed["dr_chirp"]
+    assert "backwards" in res.failed["ol_chirp"]
+    assert "ol_chirp.h5" in res.failed["ol_chirp"]
+    assert "NaN" in res.failed["rst_chirp"]
+    assert "'w_ref'" in res.failed["rst_chirp"]
     # the CLI: one line per failure, exit code 1, the good tests written
     tests["dr_chirp"].pop("range", None)
     doc["channels"]["T1"].pop("range")
     (raw / "campaign.toml").write_text(tomli_w.dumps(doc))
     rc = main(["ingest", str(raw), "--processed", str(tmp_path / "p2")])
     out, err = capsys.readouterr()
-    assert rc == 1 and "ok      dr_chirp" in out
+    assert rc == 1
+    assert "ok      dr_chirp" in out
     assert len([line for line in err.splitlines() if line.startswith("FAILED")]) == 4
     assert (tmp_path / "p2" / "bad" / "tests" / "dr_chirp.h5").is_file()
 
@@ -119,14 +128,14 @@ def test_bad_tests_are_reported_and_the_others_go_on(tmp_path: Path, capsys: pyt
     (lambda d: d["channels"]["T6"].update(bandwidth_hz=-1.0), "'bandwidth_hz' must be a number > 0"),
     (lambda d: d["channels"]["w3"].update(interpolation=0), "'interpolation' (counts per signal period)"),
 ])
-def test_manifest_mistakes_name_what_is_wrong(tmp_path: Path, edit, needle: str) -> None:  # noqa: ANN001
+def test_manifest_mistakes_name_what_is_wrong(tmp_path: Path, edit, needle: str) -> None:
     raw = tmp_path / "raw" / "m"
     synth_campaign(raw, seed=0, duration=0.3)
     doc = tomllib.loads((raw / "campaign.toml").read_text())
     edit(doc)
     (raw / "campaign.toml").write_text(tomli_w.dumps(doc))
     res = ingest_campaign(raw, tmp_path / "processed")
-    assert res.failed and all(needle in e for e in list(res.failed.values())[:1]) or \
+    assert (res.failed and all(needle in e for e in list(res.failed.values())[:1])) or \
         any(needle in e for e in res.failed.values())
 
 
@@ -205,7 +214,8 @@ def test_truncated_log_is_ingested_up_to_the_damage_with_a_warning(tmp_path: Pat
     (raw / "rst_chirp.mcap").write_bytes(data[: int(len(data) * 0.6)])
     rc = main(["ingest", str(raw), "--processed", str(tmp_path / "p")])
     err = capsys.readouterr().err
-    assert "warning rst_chirp" in err and "truncated" in err
+    assert "warning rst_chirp" in err
+    assert "truncated" in err
     rec = read_test_record(tmp_path / "p" / "t" / "tests" / "rst_chirp.h5")
     assert 0 < rec.n < 2000                               # fewer than the 2 s at 1 kHz of the full log
     assert "truncated" in rec.provenance["warnings"]

@@ -26,23 +26,28 @@ MCAP_FILES = ["talker.mcap", "cdr_test_0.mcap", "wrong_rmw_test_0.mcap", "exampl
 def test_inspect_every_thirdparty_mcap(thirdparty: Path, name: str, capsys: pytest.CaptureFixture[str]) -> None:
     path = thirdparty / "mcap" / name
     info = inspect_log(path)
-    assert info["format"] == "mcap" and info["topics"]
+    assert info["format"] == "mcap"
+    assert info["topics"]
     rc = main(["inspect", str(path), "--format", "json"])
     out = json.loads(capsys.readouterr().out)
-    assert rc == 0 and set(out["topics"]) == set(info["topics"])
+    assert rc == 0
+    assert set(out["topics"]) == set(info["topics"])
 
 
 def test_inspect_listings_match_the_files(thirdparty: Path) -> None:
     talker = inspect_log(thirdparty / "mcap" / "talker.mcap")["topics"]
-    assert talker["/rosout"]["schema"] == "rcl_interfaces/msg/Log" and talker["/rosout"]["messages"] == 10
+    assert talker["/rosout"]["schema"] == "rcl_interfaces/msg/Log"
+    assert talker["/rosout"]["messages"] == 10
     assert {"stamp.sec", "stamp.nanosec", "level", "line"} <= {f["path"] for f in talker["/rosout"]["fields"]}
     assert talker["/parameter_events"]["messages"] == 0
     cdr = inspect_log(thirdparty / "mcap" / "cdr_test_0.mcap")["topics"]
     assert "int32_value" in {f["path"] for f in cdr["/test_topic"]["fields"]}
     arrays = {f["path"]: f["length"] for f in cdr["/array_topic"]["fields"]}
-    assert arrays["float64_values[]"] == 3 and "float64_values[2]" in arrays
+    assert arrays["float64_values[]"] == 3
+    assert "float64_values[2]" in arrays
     mouse = inspect_log(thirdparty / "mcap" / "example.mcap")["topics"]["mouse"]
-    assert mouse["messages"] == 111 and mouse["schema"] == "MouseEvent"
+    assert mouse["messages"] == 111
+    assert mouse["schema"] == "MouseEvent"
     wrong = inspect_log(thirdparty / "mcap" / "wrong_rmw_test_0.mcap")["topics"]["/test_topic"]
     assert "unknown message encoding 'wrong_format'" in wrong["error"]
     ten = inspect_log(thirdparty / "mcap" / "conformance" / "TenMessages.mcap")["topics"]["example"]
@@ -56,7 +61,8 @@ def test_inspect_mdf4(thirdparty: Path, capsys: pytest.CaptureFixture[str]) -> N
     rasters = sorted(round(g["rate_hz"]) for g in info["groups"] if g["rate_hz"] and g["rate_hz"] > 1)
     assert rasters[:3] == [10, 100, 1000]
     ms = [g for g in info["groups"] if g["samples"] == 12402]
-    assert ms and any(c["name"] == "ASAM.M.SCALAR.UBYTE.TAB_INTP_DEFAULT_VALUE" for g in ms for c in g["channels"])
+    assert ms
+    assert any(c["name"] == "ASAM.M.SCALAR.UBYTE.TAB_INTP_DEFAULT_VALUE" for g in ms for c in g["channels"])
     units = {c["name"]: c["unit"] for g in info["groups"] for c in g["channels"]}
     assert units["ASAM.M.SCALAR.UBYTE.FORM_X_PLUS_4"] == "rpm"
     assert main(["inspect", str(thirdparty / "mdf" / "ASAP2_Demo_V171.mf4")]) == 0
@@ -90,7 +96,10 @@ def test_bad_files_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFix
     if needle is None:          # an MCAP magic followed by garbage: a listing of nothing, with a warning
         assert rc in (0, 2)
     else:
-        assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert rc == 2
+        assert needle in err
+        assert len(err.strip().splitlines()) == 1
+        assert "Traceback" not in err
 
 
 def test_read_a_ros2_field_and_refuse_a_wrong_encoding(thirdparty: Path) -> None:
@@ -135,19 +144,22 @@ def test_copy_is_untouched(thirdparty: Path, tmp_path: Path) -> None:
 
 
 def test_inspect_our_hdf5_and_csv_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+    from pipeline.stages.synth import synth_campaign
 
     synth_campaign(tmp_path / "h", fmt="hdf5", seed=0, duration=0.5)
     synth_campaign(tmp_path / "c", fmt="csv", seed=0, duration=0.5)
     h = inspect_log(tmp_path / "h" / "rst_chirp.h5")
     daq = h["groups"]["/daq"]
-    assert round(daq["rate_hz"]) == 10_000 and daq["samples"] == 5000
+    assert round(daq["rate_hz"]) == 10_000
+    assert daq["samples"] == 5000
     assert {d["name"]: d["unit"] for d in daq["datasets"]}["T1"] == "N*m"
     c = inspect_log(tmp_path / "c" / "rst_chirp.csv")
     cols = {x["name"]: x for x in c["columns"]}
-    assert c["time_column"] == "time_s" and cols["daq.T1"]["samples"] == 5000
+    assert c["time_column"] == "time_s"
+    assert cols["daq.T1"]["samples"] == 5000
     assert round(cols["drive.m2.speed_rpm"]["rate_hz"]) == 1000
     for f in (tmp_path / "h" / "rst_chirp.h5", tmp_path / "c" / "rst_chirp.csv"):
         assert main(["inspect", str(f)]) == 0
     out = capsys.readouterr().out
-    assert "group /drive/m2" in out and "daq.EM2_counts" in out
+    assert "group /drive/m2" in out
+    assert "daq.EM2_counts" in out

@@ -39,14 +39,17 @@ def test_two_dof_proportional_damping_closed_form() -> None:
 def test_open_loop_has_rigid_mode_and_five_torsional(p: BenchParameters, gears: GearPair) -> None:
     modes = open_loop_modes(p, gears)
     kinds = [m.kind for m in modes]
-    assert kinds[0] == "rigid" and kinds.count("rigid") == 1
+    assert kinds[0] == "rigid"
+    assert kinds.count("rigid") == 1
     rigid = modes[0]
-    assert rigid.f_natural_hz == 0.0 and np.isnan(rigid.damping_ratio)
+    assert rigid.f_natural_hz == 0.0
+    assert np.isnan(rigid.damping_ratio)
     # reduced to the M1 shaft the rigid-body shape is uniform
     np.testing.assert_allclose(np.abs(rigid.shape), 1.0, rtol=1e-6)
     # its companion, where the damping to ground leaves one: the real pole of the speed decay (with a soft,
     # heavily damped DMF the decay can instead merge with the DMF mode into a near-critical pair)
-    assert rigid.eigenvalue.real <= 0 and rigid.eigenvalue.imag == 0
+    assert rigid.eigenvalue.real <= 0
+    assert rigid.eigenvalue.imag == 0
     for mode in modes:
         assert np.max(np.abs(mode.shape)) == pytest.approx(1.0)
         k = int(np.argmax(np.abs(mode.shape)))
@@ -59,7 +62,8 @@ def test_open_loop_has_rigid_mode_and_five_torsional(p: BenchParameters, gears: 
 def test_closed_loop_adds_a_low_mode_and_keeps_the_high_ones() -> None:
     ol = [m for m in open_loop_modes(TABLE1, GearPair(5, 5)) if m.kind == "oscillating"]
     cl = [m for m in closed_loop_modes(TABLE1, GearPair(5, 5), TABLE3) if m.kind == "oscillating"]
-    assert len(ol) == 5 and len(cl) == 6
+    assert len(ol) == 5
+    assert len(cl) == 6
     assert cl[0].f_damped_hz < ol[0].f_damped_hz / 2          # the new low mode of the speed loop
     for o, c in zip(ol[-3:], cl[-3:], strict=True):           # the last three modes barely move
         assert c.f_natural_hz == pytest.approx(o.f_natural_hz, rel=1e-3)
@@ -70,5 +74,6 @@ def test_reduction_and_rows() -> None:
     t1, t2 = 1.43 * 4.118, 0.95 * 4.222
     np.testing.assert_allclose(red, [1, 1, t1, t1, t1, t1 / t2])
     rows = mode_rows(open_loop_modes(TABLE1, GearPair(3, 4)))
-    assert rows[0]["kind"] == "rigid" and rows[0]["mode"] == 1
+    assert rows[0]["kind"] == "rigid"
+    assert rows[0]["mode"] == 1
     assert set(rows[1]) >= {"f_damped_hz", "f_natural_hz", "damping_ratio", "psi6_abs", "psi1_deg"}

@@ -16,7 +16,8 @@ def test_defaults_are_table1() -> None:
     assert (p.I1, p.I2, p.I3, p.I4, p.I5, p.I6) == (0.195, 0.147, 0.123, 0.18, 0.172, 0.069)
     assert (p.c1, p.c2, p.c3, p.c4, p.c5, p.c6) == (0.2, 2.0, 0.02, 0.34, 4.0, 0.0)
     assert p.k_GB1 == (2.73e5, 7.84e5, 0.96e5, 3.78e5, 0.33e5, 1.82e5)
-    assert p.tau_G1[-1] == -4.0 and p.tau_G2[-1] == -4.08
+    assert p.tau_G1[-1] == -4.0
+    assert p.tau_G2[-1] == -4.08
     assert (p.k_DMF, p.c_DMF, p.k_GB2, p.c_GB2, p.k_SA1, p.k_SA2) == (458.4, 7.5, 1.34e5, 4.0, 1.2e4, 1.5e4)
     assert hash(p) == hash(BenchParameters())
 
@@ -31,7 +32,7 @@ def test_stage_values() -> None:
 
 
 def test_reverse_dct_needs_seventh_stiffness() -> None:
-    with pytest.raises(ParameterError, match="k_GB1.*R needs a 7th"):
+    with pytest.raises(ParameterError, match=r"k_GB1.*R needs a 7th"):
         stage_values(TABLE1, GearPair("R", 1))
     p = BenchParameters(k_GB1=(*TABLE1.k_GB1, 2.0e5))
     assert stage_values(p, GearPair("r", 1)).k_GB1 == 2.0e5
@@ -59,8 +60,10 @@ def test_partial_file_takes_table1_for_the_rest(tmp_path: Path) -> None:
     f = tmp_path / "bench.toml"
     f.write_text("c3 = 0.5\nk_GB1 = [1e5, 2e5, 3e5, 4e5, 5e5, 6e5, 7e5]\n")
     p = load_params(f)
-    assert p.c3 == 0.5 and p.k_GB1[-1] == 7e5
-    assert p.I1 == TABLE1.I1 and p.c_DMF == TABLE1.c_DMF
+    assert p.c3 == 0.5
+    assert p.k_GB1[-1] == 7e5
+    assert p.I1 == TABLE1.I1
+    assert p.c_DMF == TABLE1.c_DMF
 
 
 def test_toml_round_trip(tmp_path: Path) -> None:
@@ -83,7 +86,8 @@ def test_requirements_file(tmp_path: Path) -> None:
     f = tmp_path / "req.toml"
     f.write_text("G6_DR_peak_max = 0.3\n")
     req = load_requirements(f)
-    assert req.G6_DR_peak_max == 0.3 and req.G6_RST_peak_max == 1.3
+    assert req.G6_DR_peak_max == 0.3
+    assert req.G6_RST_peak_max == 1.3
     f.write_text("G6_DR_peak = 0.3\n")
     with pytest.raises(ParameterError, match="unknown requirement 'G6_DR_peak'"):
         load_requirements(f)

@@ -114,7 +114,10 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     # FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps
     assert n_frf == 5
     assert p.figures == p.svgs == n_frf + 1 + 4 + 6 + 1 + 2
-    assert "script" not in p.tags and "link" not in p.tags and "img" not in p.tags and "iframe" not in p.tags
+    assert "script" not in p.tags
+    assert "link" not in p.tags
+    assert "img" not in p.tags
+    assert "iframe" not in p.tags
     assert not [a for a in p.attrs if a[0] in ("src", "href") and a[1] and not a[1].startswith("#")]
     assert "Not available" not in text
 
@@ -122,7 +125,8 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
 def test_strings_from_logs_and_manifests_are_escaped(reported: tuple[Path, Path]) -> None:
     _, out = reported
     text, p = _parse(out)
-    assert "<script" not in text and "<img" not in text
+    assert "<script" not in text
+    assert "<img" not in text
     assert '&lt;script&gt;alert(&quot;description&quot;)&lt;/script&gt;' in text
     notes = {r["id"][0]: r["notes"][0] for r in p.table("Tests of the campaign")}
     assert notes["rst_step"] == "$x_{1 $ <img src=x onerror=alert(1)> & more"
@@ -165,7 +169,8 @@ def test_pdf_has_the_pages_it_should(reported: tuple[Path, Path]) -> None:
     # every figure has a page of its own, and the text needs at least two more
     assert len(reader.pages) >= p.figures + 2
     first = reader.pages[0].extract_text()
-    assert "benchcal report" in first and "Summary and findings" in first
+    assert "benchcal report" in first
+    assert "Summary and findings" in first
     assert any("Provenance" in pg.extract_text() for pg in reader.pages[-3:])
 
 
@@ -174,11 +179,13 @@ def test_report_of_an_ingested_only_campaign_names_what_is_missing(analysed: Pat
     shutil.copytree(analysed / "tests", work / "tests")
     r = report_campaign(work, tmp_path / "out")
     text = r.html.read_text()
-    assert text.count("Not available") >= 6 and "benchcal frf processed/NAME" in text
+    assert text.count("Not available") >= 6
+    assert "benchcal frf processed/NAME" in text
     assert len(PdfReader(r.pdf).pages) == r.pages
 
 
 def test_report_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["report", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not a processed campaign" in err
+    assert err.count("\n") == 1
+    assert "not a processed campaign" in err

@@ -70,9 +70,11 @@ def test_table3_on_table1_model_values() -> None:
     a = {x.metric: x for x in assess(m)}
     assert m["G6_RST_bandwidth_hz"][0] == pytest.approx(2.3808, abs=1e-3)
     assert m["G6_DR_peak"][0] == pytest.approx(0.22144, abs=1e-4)
-    assert bool(a["G6_DR_peak"].passed[0]) and bool(a["G6_RST_bandwidth_hz"].passed[0])
+    assert bool(a["G6_DR_peak"].passed[0])
+    assert bool(a["G6_RST_bandwidth_hz"].passed[0])
     # the model puts both RST peaks slightly above Table 2's limits: reported, not hidden
-    assert not bool(a["G6_RST_peak"].passed[0]) and not bool(a["G4_RST_peak"].passed[0])
+    assert not bool(a["G6_RST_peak"].passed[0])
+    assert not bool(a["G4_RST_peak"].passed[0])
 
 
 def test_assess_margins_and_signs() -> None:

@@ -55,7 +55,8 @@ def _h5_equal(a: Path, b: Path) -> None:
         for n in names_a:
             if isinstance(fa[n], h5py.Dataset):
                 x, y = fa[n][...], fb[n][...]
-                assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind in "fc"), (a, n)
+                assert x.dtype == y.dtype, (a, n)
+                assert np.array_equal(x, y, equal_nan=x.dtype.kind in "fc"), (a, n)
         assert {k: str(v) for k, v in fa.attrs.items()} == {k: str(v) for k, v in fb.attrs.items()}, a
 
 
@@ -81,14 +82,17 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     processed, report = reference
     for rel in OUTPUTS:
         assert (processed / rel).is_file(), rel
-    assert (report / "index.html").is_file() and (report / "report.pdf").is_file()
+    assert (report / "index.html").is_file()
+    assert (report / "report.pdf").is_file()
     run = json.loads((processed / "run.json").read_text())
-    assert [s["stage"] for s in run["stages"]] == list(STAGE_NAMES) and not run["failed"]
+    assert [s["stage"] for s in run["stages"]] == list(STAGE_NAMES)
+    assert not run["failed"]
     # a second run with nothing changed does no stage work and says so
     mtimes = {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")}
     rc = main(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent)])
     out = capsys.readouterr().out
-    assert rc == 0 and "nothing to do: every stage is up to date" in out
+    assert rc == 0
+    assert "nothing to do: every stage is up to date" in out
     assert out.count(f" {UP_TO_DATE} ") == len(STAGE_NAMES)
     assert {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")} == mtimes
 
@@ -117,7 +121,9 @@ def test_a_change_reruns_what_depends_on_it(raw: Path, reference: tuple[Path, Pa
                "--only", "tune,validate"])
     state = json.loads((p2 / "c" / "run.json").read_text())
     statuses = {s["stage"]: s["status"] for s in state["stages"]}
-    assert statuses["tune"] == RAN and statuses["validate"] == RAN and rc in (0, 1)
+    assert statuses["tune"] == RAN
+    assert statuses["validate"] == RAN
+    assert rc in (0, 1)
 
 
 def test_killed_run_continues_to_the_same_outputs(raw: Path, reference: tuple[Path, Path], tmp_path: Path) -> None:
@@ -147,7 +153,9 @@ def test_killed_run_continues_to_the_same_outputs(raw: Path, reference: tuple[Pa
 def test_lock_keeps_a_second_run_off(raw: Path, tmp_path: Path) -> None:
     with campaign_lock(tmp_path / "processed" / "c" / ".benchcal" / "lock", "test"):
         r = run_campaign(raw, tmp_path / "processed", tmp_path / "reports")
-    assert not r.ok and "another benchcal run holds" in r.error and f"pid {os.getpid()}" in r.error
+    assert not r.ok
+    assert "another benchcal run holds" in r.error
+    assert f"pid {os.getpid()}" in r.error
 
 
 def test_failures_are_isolated(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -162,19 +170,23 @@ def test_failures_are_isolated(raw: Path, tmp_path: Path, capsys: pytest.Capture
                "--only", "ingest,frf,steps,validate,report"])
     captured = capsys.readouterr()
     assert rc == 1
-    assert "bad: finished with failures" in captured.err and "FAILED  part ingest rst_step" in captured.err
+    assert "bad: finished with failures" in captured.err
+    assert "FAILED  part ingest rst_step" in captured.err
     [b, p] = json.loads((tmp_path / "p" / "bad" / "run.json").read_text()), \
         json.loads((tmp_path / "p" / "part" / "run.json").read_text())
     status_b = {s["stage"]: s["status"] for s in b["stages"]}
-    assert status_b["ingest"] == FAILED and status_b["frf"] == BLOCKED and status_b["report"] == BLOCKED
+    assert status_b["ingest"] == FAILED
+    assert status_b["frf"] == BLOCKED
+    assert status_b["report"] == BLOCKED
     assert "rst_step.mcap" in p["failed"]["ingest rst_step"]
     html = (tmp_path / "r" / "part" / "index.html").read_text()
-    assert "ingest rst_step" in html and "rst_step.mcap" in html
+    assert "ingest rst_step" in html
+    assert "rst_step.mcap" in html
     assert (tmp_path / "p" / "part" / "validation.h5").is_file()
 
 
 def test_dask_cluster_gives_the_local_outputs(raw: Path, reference: tuple[Path, Path], tmp_path: Path) -> None:
-    from distributed import LocalCluster  # noqa: PLC0415
+    from distributed import LocalCluster
 
     processed, report = reference
     other = tmp_path / "raw" / "d"
@@ -195,4 +207,5 @@ def test_bad_arguments(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "--tune-mode" in capsys.readouterr().err
     assert main(["run", str(tmp_path / "nope"), "--processed", str(tmp_path / "p")]) == 1
     captured = capsys.readouterr()
-    assert "not a campaign folder" in captured.err and "nothing to do" not in captured.out
+    assert "not a campaign folder" in captured.err
+    assert "nothing to do" not in captured.out

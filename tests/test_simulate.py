@@ -76,7 +76,8 @@ def test_backlash_shows_dead_band_and_impacts_and_vanishes_with_the_clearance() 
     assert lin.T_GB2.min() < 0 < lin.T_GB2.max()
     bl = simulate_test(p, gears, t, T1, omega_ref=ref, gains=gains, backlash=0.01)
     free = bl.contact == 0
-    assert free.any() and np.all(bl.T_GB2[free] == 0.0)               # the dead band
+    assert free.any()
+    assert np.all(bl.T_GB2[free] == 0.0)
     assert (np.diff(bl.contact) != 0).sum() > (np.diff(lin.contact) != 0).sum()   # rattling
     assert bl.T_GB2.min() < 1.5 * lin.T_GB2.min()                     # impact peaks beyond the linear
     tiny = simulate_test(p, gears, t, T1, omega_ref=ref, gains=gains, backlash=1e-12)
@@ -113,8 +114,10 @@ def _assert_frf_match(H: np.ndarray, model: np.ndarray) -> None:
     """95 % of the bins within 3 % and 2 deg, all within 15 % and 6 deg (Welch bias near sharp peaks)."""
     mag = np.abs(np.abs(H) / np.abs(model) - 1)
     ph = np.abs(np.degrees(np.angle(H / model)))
-    assert np.quantile(mag, 0.95) < 0.03 and mag.max() < 0.15, (np.quantile(mag, 0.95), mag.max())
-    assert np.quantile(ph, 0.95) < 2.0 and ph.max() < 6.0, (np.quantile(ph, 0.95), ph.max())
+    assert np.quantile(mag, 0.95) < 0.03, (np.quantile(mag, 0.95), mag.max())
+    assert mag.max() < 0.15, (np.quantile(mag, 0.95), mag.max())
+    assert np.quantile(ph, 0.95) < 2.0, (np.quantile(ph, 0.95), ph.max())
+    assert ph.max() < 6.0, (np.quantile(ph, 0.95), ph.max())
 
 
 def _welch_frf(u: np.ndarray, y: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

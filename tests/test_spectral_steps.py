@@ -50,7 +50,9 @@ def test_h1_h2_hv_under_input_and_output_noise() -> None:
     um = u + 0.5 * rng.normal(size=n)
     est = welch_frf(um, [y], fs, nperseg=1024)
     h1, h2, hv = (np.median(np.abs(est.frf(e))) for e in ("H1", "H2", "Hv"))
-    assert h1 == pytest.approx(2.0 / 1.25, rel=0.02) and h2 > 2.0 > h1 and h1 < hv < h2
+    assert h1 == pytest.approx(2.0 / 1.25, rel=0.02)
+    assert h2 > 2.0 > h1
+    assert h1 < hv < h2
     clean = welch_frf(u, [y], fs, nperseg=1024)
     assert np.median(np.abs(clean.frf("H1"))) == pytest.approx(2.0, rel=0.01)
     with pytest.raises(ParameterError, match="estimator"):
@@ -62,7 +64,9 @@ def test_validity_band_and_default_segment() -> None:
     coh = np.where((f > 2) & (f < 40), 0.99, 0.2)
     coh[300] = 0.5                                  # a single-bin dip inside is bridged
     mask, lo, hi = validity_band(f, coh, 0.9, 1.0, 80.0)
-    assert not mask[300] and lo == pytest.approx(2.1) and hi == pytest.approx(39.9)
+    assert not mask[300]
+    assert lo == pytest.approx(2.1)
+    assert hi == pytest.approx(39.9)
     _, lo2, _ = validity_band(f, coh, 0.9, 5.0, 80.0)        # the chirp band limits it too
     assert lo2 == pytest.approx(5.0)
     assert default_nperseg(600_000, 10_000.0, 0.5) == 65536
@@ -96,7 +100,8 @@ def test_disturbance_metrics() -> None:
     t = np.linspace(-1, 3, 4001)
     y = 30 + np.where(t >= 0, 2.0 * (t / 0.2) * np.exp(1 - t / 0.2), 0.0)    # peak 2.0 at 0.2 s
     d = disturbance_info(t, y, band=0.1)
-    assert d.level == pytest.approx(30.0) and d.peak_deviation == pytest.approx(2.0, rel=1e-4)
+    assert d.level == pytest.approx(30.0)
+    assert d.peak_deviation == pytest.approx(2.0, rel=1e-4)
     assert d.peak_deviation_pct == pytest.approx(100 * 2.0 / 30.0, rel=1e-4)
     assert d.peak_time == pytest.approx(0.2, abs=2e-3)
     assert 0.2 < d.recovery_time < 3.0
@@ -112,8 +117,8 @@ def _resonator(fs: float, f_n: float, zeta: float) -> tuple[np.ndarray, np.ndarr
 def test_lpm_is_exact_on_a_swept_sine_where_welch_is_biased() -> None:
     """A lightly damped mode swept by a log chirp that ends while the mode still rings: the local
     polynomial method takes out the transient; Welch (50 %) is biased at the mode without any noise."""
-    from pipeline.signals.excitation import LogChirp  # noqa: PLC0415
-    from pipeline.signals.spectral import lpm_frf  # noqa: PLC0415
+    from pipeline.signals.excitation import LogChirp
+    from pipeline.signals.spectral import lpm_frf
 
     fs, T = 1000.0, 40.0
     t = np.arange(int(fs * T)) / fs
@@ -132,7 +137,7 @@ def test_lpm_is_exact_on_a_swept_sine_where_welch_is_biased() -> None:
 def test_lpm_standard_error_is_calibrated() -> None:
     """With white output noise, about 95 % of the bins lie within 2 standard errors of the truth (|e|² of
     a circular complex error is exponential: P(|e| <= 2 sigma) = 1 - exp(-4) = 98 %)."""
-    from pipeline.signals.spectral import lpm_frf  # noqa: PLC0415
+    from pipeline.signals.spectral import lpm_frf
 
     rng = np.random.default_rng(3)
     fs, n = 1000.0, 60_000

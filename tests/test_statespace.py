@@ -82,4 +82,5 @@ def test_errata_entries() -> None:
     assert m.C[1, 1] == pytest.approx(TABLE1.c_DMF + TABLE1.c2 + TABLE1.c_GB1 / t1**2, rel=1e-14)
     assert m.C[5, 5] == pytest.approx(TABLE1.c6 + TABLE1.c_GB2 / t2**2, rel=1e-14)
     ss = open_loop(TABLE1, GearPair(5, 5))
-    assert ss.B[6, 0] == 1 / TABLE1.I1 > 0 and ss.B[11, 1] == 1 / TABLE1.I6 > 0
+    assert ss.B[6, 0] == 1 / TABLE1.I1 > 0
+    assert ss.B[11, 1] == 1 / TABLE1.I6 > 0

@@ -34,7 +34,8 @@ def manifest(folder: Path) -> dict:
 
 def test_manifest_describes_the_programme(campaign: Path) -> None:
     doc = manifest(campaign)
-    assert doc["format"] == "benchcal-campaign" and doc["version"] == 1
+    assert doc["format"] == "benchcal-campaign"
+    assert doc["version"] == 1
     kinds = {t["id"]: t["kind"] for t in doc["tests"]}
     assert kinds == {"ol_chirp": "ol_chirp", "rst_chirp": "rst_chirp", "dr_chirp": "dr_chirp",
                      "rst_step": "rst_step", "step_disturbance": "step_disturbance"}
@@ -44,10 +45,12 @@ def test_manifest_describes_the_programme(campaign: Path) -> None:
     assert tests["rst_chirp"]["gains"] == {"kp": 1.5, "ki": 75.0, "kd": 0.75, "tf": 100.0}
     assert "gains" not in tests["ol_chirp"]
     chirp = next(e for e in tests["dr_chirp"]["excitation"] if e["type"] == "log_chirp")
-    assert chirp["signal"] == "T1" and chirp["t1_s"] == DURATION
+    assert chirp["signal"] == "T1"
+    assert chirp["t1_s"] == DURATION
     assert doc["channels"]["w3"] == {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": 9600,
                                      "interpolation": 64}
-    assert doc["channels"]["w6"]["quadrature"] == 4 and doc["channels"]["w_ref"]["command"] is True
+    assert doc["channels"]["w6"]["quadrature"] == 4
+    assert doc["channels"]["w_ref"]["command"] is True
     assert (campaign / doc["campaign"]["bench_params"]).is_file()
 
 
@@ -79,7 +82,8 @@ def test_mcap_read_back_with_the_plain_reader(campaign: Path) -> None:
                     last[channel.topic] = data["stamp_ns"]
                     assert message.log_time >= data["stamp_ns"]          # arrival after sampling
             for topic, (schema_name, n_msgs, enc) in found.items():
-                assert schema_name == expected[topic]["schema"] and enc == "json"
+                assert schema_name == expected[topic]["schema"]
+                assert enc == "json"
                 assert n_msgs == expected[topic]["messages"]
                 assert samples[topic] == expected[topic]["samples"]
             daq = expected["/daq"]
@@ -110,16 +114,20 @@ def test_refuses_to_overwrite_without_force(tmp_path: Path, capsys: pytest.Captu
         synth_campaign(folder, seed=2, duration=0.5)
     assert (folder / "rst_chirp.mcap").read_bytes() == before
     rc = main(["synth", str(folder), "--seed", "2", "--duration", "0.5"])
-    assert rc == 2 and "already holds a campaign" in capsys.readouterr().err
+    assert rc == 2
+    assert "already holds a campaign" in capsys.readouterr().err
     rc = main(["synth", str(folder), "--seed", "2", "--duration", "0.5", "--force"])
-    assert rc == 0 and (folder / "rst_chirp.mcap").read_bytes() != before
+    assert rc == 0
+    assert (folder / "rst_chirp.mcap").read_bytes() != before
     assert not list(tmp_path.glob(".c.*"))          # no temporary folders left behind
 
 
 def test_bad_rate_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["synth", str(tmp_path / "x"), "--rate", "2500.5", "--duration", "0.2"])
     err = capsys.readouterr().err
-    assert rc == 2 and "rate" in err and len(err.strip().splitlines()) == 1
+    assert rc == 2
+    assert "rate" in err
+    assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
 
 
@@ -147,7 +155,8 @@ def test_protobuf_hdf5_and_csv_hold_the_same_samples(tmp_path: Path) -> None:
                 pb_counts += list(dec.ED_counts)
             else:
                 pb_speed.append(dec.speed_rpm)
-    assert pb_speed == ref_speed and pb_counts == ref_counts
+    assert pb_speed == ref_speed
+    assert pb_counts == ref_counts
     with h5py.File(tmp_path / "h5" / "rst_chirp.h5", "r") as f:
         assert list(f["drive/m2/speed_rpm"][:]) == ref_speed
         assert list(f["daq/ED_counts"][:]) == ref_counts
@@ -170,7 +179,8 @@ def test_logger_options_daq_speeds_and_drops(tmp_path: Path) -> None:
                "--jitter-us", "100", "--drive-rate", "500"])
     assert rc == 0
     doc = manifest(tmp_path / "o")
-    assert doc["logger"]["quadrature"] == 2 and doc["logger"]["drive_rate_hz"] == 500.0
+    assert doc["logger"]["quadrature"] == 2
+    assert doc["logger"]["drive_rate_hz"] == 500.0
     tests = {t["id"]: t for t in doc["tests"]}
     m2 = tests["rst_chirp"]["topics"]["/drive/m2"]
     assert 200 < m2["samples"] < 250                     # 250 at 500 Hz, 5 % dropped

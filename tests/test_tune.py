@@ -30,16 +30,18 @@ def test_mac_and_the_closed_to_open_pairing() -> None:
     pairs = pair_modes(cl, ol)
     osc = [i for i, m in enumerate(cl) if m.kind == "oscillating"]
     # the new low mode of the speed loop grows out of the rigid-body mode; the others keep their shapes
-    assert pairs[osc[0]][0] == 0 and ol[0].kind == "rigid"
+    assert pairs[osc[0]][0] == 0
+    assert ol[0].kind == "rigid"
     assert [pairs[i][0] for i in osc[1:]] == [1, 2, 3, 4, 5]
     assert all(pairs[i][1] > 0.99 for i in osc)
     rows = modal_table(TABLE1, [GearPair(3, 4)], TABLE3)
-    assert {r["loop"] for r in rows} == {"open", "closed"} and all(r["g1"] == "3" for r in rows)
+    assert {r["loop"] for r in rows} == {"open", "closed"}
+    assert all(r["g1"] == "3" for r in rows)
 
 
 def _dense_margins(gains: np.ndarray, gears: GearPair, req: Requirements) -> dict[str, float]:
     """Independent: the 14-state FRFs on a 400k-point grid, metrics read off it directly."""
-    from pipeline.model.params import Gains  # noqa: PLC0415
+    from pipeline.model.params import Gains
 
     g = Gains(*gains)
     f = np.geomspace(0.05, 300.0, 400_000)
@@ -64,7 +66,8 @@ def _dense_margins(gains: np.ndarray, gears: GearPair, req: Requirements) -> dic
 def test_single_tuning_verifies_on_a_fine_grid() -> None:
     res = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL)
     g = res.gains["5:5"]
-    assert res.feasible and res.worst_margin["5:5"] > 0
+    assert res.feasible
+    assert res.worst_margin["5:5"] > 0
     assert res.worst_margin["5:5"] >= res.grid_worst.max() - 1e-12      # refinement never loses
     dense = _dense_margins(g, GearPair(5, 5), res.requirements)
     for k, v in res.margins["5:5"].items():
@@ -75,12 +78,14 @@ def test_robust_scheduled_and_infeasible() -> None:
     pairs = [GearPair(5, 5), GearPair(3, 4), GearPair(6, 6)]
     rob = tune(TABLE1, pairs, mode="robust", grid=SMALL)
     sch = tune(TABLE1, pairs, mode="scheduled", grid=SMALL)
-    assert set(rob.gains) == {"robust"} and set(sch.gains) == {"5:5", "3:4", "6:6"}
+    assert set(rob.gains) == {"robust"}
+    assert set(sch.gains) == {"5:5", "3:4", "6:6"}
     # a set per pair does at least as well, over the pairs, as one set for all of them
     assert min(sch.worst_margin.values()) >= min(rob.worst_margin.values()) - 1e-6
     impossible = Requirements(G6_RST_bandwidth_hz_min=100.0)
     res = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL, requirements=impossible)
-    assert not res.feasible and res.binding == "G6_RST_bandwidth_hz_min"
+    assert not res.feasible
+    assert res.binding == "G6_RST_bandwidth_hz_min"
     assert "no gain set in the grid" in res.notes[0]
 
 
@@ -93,7 +98,7 @@ def test_process_and_dask_evaluators_equal_the_serial_one() -> None:
 
 @pytest.mark.filterwarnings("ignore")
 def test_dask_evaluator_on_a_local_cluster() -> None:
-    from distributed import LocalCluster  # noqa: PLC0415
+    from distributed import LocalCluster
 
     sets = grid_sets(SMALL)
     pairs = [GearPair(5, 5), GearPair(2, 3)]
@@ -120,14 +125,18 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     rc = main(["tune", "--mode", "single", "--gears", "5:5", "--grid", str(grid), "--jobs", "1",
                "--out", str(tmp_path / "t"), "--format", "json"])
     doc = json.loads(capsys.readouterr().out)
-    assert rc == 0 and doc["feasible"] and set(doc["gains"]) == {"5:5"}
+    assert rc == 0
+    assert doc["feasible"]
+    assert set(doc["gains"]) == {"5:5"}
     check = doc["time_domain_check"]["5:5"]
     assert 0 < check["w6"]["rise_time"] < check["w6"]["settling_time"]
-    assert (tmp_path / "t" / "tuning.json").is_file() and (tmp_path / "t" / "tuning_map.svg").is_file()
-    import h5py  # noqa: PLC0415
+    assert (tmp_path / "t" / "tuning.json").is_file()
+    assert (tmp_path / "t" / "tuning_map.svg").is_file()
+    import h5py
 
     with h5py.File(tmp_path / "t" / "tuning_grid.h5") as f:
-        assert f["gains"].shape == (4 * 4 * 2 * 2, 4) and f["worst_margin"].shape == (64,)
+        assert f["gains"].shape == (4 * 4 * 2 * 2, 4)
+        assert f["worst_margin"].shape == (64,)
         assert f["worst_margin"][...].max() <= doc["worst_margin"]["5:5"] + 1e-12
     assert main(["modal", "--gears", "5:5,R:1", "--format", "json"]) == 2     # R in the DCT needs a 7th k_GB1
     capsys.readouterr()
@@ -135,6 +144,7 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     assert len(json.loads(capsys.readouterr().out)) == 14
     assert main(["reproduce", "--out", str(tmp_path / "paper")]) == 0
     text = (tmp_path / "paper" / "comparison.md").read_text()
-    assert "DISAGREES" in text and "G6_RST peak" in text
+    assert "DISAGREES" in text
+    assert "G6_RST peak" in text
     assert (tmp_path / "paper" / "fig24_step.svg").is_file()
     assert len(list((tmp_path / "paper").glob("sensitivity_*.svg"))) == 6

@@ -28,8 +28,10 @@ def test_frf_error_of_a_known_gain_and_phase() -> None:
     meas = model * 10 ** (1.5 / 20) * np.exp(1j * np.radians(-10.0))
     meas[7] *= 10 ** (3 / 20)
     e = frf_error(f, meas, model)
-    assert e.mag_db_worst == pytest.approx(4.5) and e.f_mag_worst_hz == f[7]
-    assert np.allclose(e.phase_deg, -10.0) and e.phase_deg_rms == pytest.approx(10.0)
+    assert e.mag_db_worst == pytest.approx(4.5)
+    assert e.f_mag_worst_hz == f[7]
+    assert np.allclose(e.phase_deg, -10.0)
+    assert e.phase_deg_rms == pytest.approx(10.0)
     assert e.mag_db_rms == pytest.approx(np.sqrt((49 * 1.5**2 + 4.5**2) / 50))
     with pytest.raises(ParameterError, match="no bins"):
         frf_error(f[:0], meas[:0], model[:0])
@@ -58,8 +60,10 @@ def test_measured_metrics_refuse_what_the_band_does_not_hold() -> None:
     cl = _curves(GearPair(5, 5), Gains(), f)
     inside = (f > 3.0) & (f < 40.0)       # above the RST peak and the -3 dB crossing
     got = measured_metrics("G6_RST", f[inside], cl["G6_RST"][inside])
-    assert got["G6_RST_peak"].value is None and "edge" in got["G6_RST_peak"].note
-    assert got["G6_RST_bandwidth_hz"].value is None and "below -3 dB at the band's start" in got["G6_RST_bandwidth_hz"].note
+    assert got["G6_RST_peak"].value is None
+    assert "edge" in got["G6_RST_peak"].note
+    assert got["G6_RST_bandwidth_hz"].value is None
+    assert "below -3 dB at the band's start" in got["G6_RST_bandwidth_hz"].note
     low = f < 1.0
     got = measured_metrics("G6_DR", f[low], cl["G6_DR"][low])
     assert got["G6_DR_band_width_hz"].value is None
@@ -98,15 +102,18 @@ def test_validate_campaign(analysed: Path, tmp_path: Path, capsys: pytest.Captur
     shutil.copytree(analysed, work)
     rc = main(["validate", str(work)])
     out = capsys.readouterr().out
-    assert rc in (0, 1) and "wrote" in out
+    assert rc in (0, 1)
+    assert "wrote" in out
     doc = read_validation(work)
-    assert doc["params_source"].endswith("identified.toml") and not doc["failed"]
+    assert doc["params_source"].endswith("identified.toml")
+    assert not doc["failed"]
     # the frequency domain: every FRF of the chirp tests, close to the model inside its band
     names = {(r["test_id"], r["name"]) for r in doc["frf"]}
     assert names == {("ol_chirp", "w1_T6"), ("ol_chirp", "w3_T6"), ("ol_chirp", "w6_T6"),
                      ("rst_chirp", "G6_RST"), ("dr_chirp", "G6_DR")}
     for r in doc["frf"]:
-        assert r["mag_db_rms"] < 1.0 and r["phase_deg_rms"] < 6.0, r
+        assert r["mag_db_rms"] < 1.0, r
+        assert r["phase_deg_rms"] < 6.0, r
     # the model's requirement values are those of requirement_metrics with the identified parameters
     params = load_params(work / "model" / "identified.toml")
     ref = requirement_metrics(make_plant(params, GearPair(5, 5)), np.array([[1.5, 75.0, 0.75, 100.0]]))
@@ -136,7 +143,7 @@ def test_validate_campaign(analysed: Path, tmp_path: Path, capsys: pytest.Captur
     with h5py.File(work / "validation.h5") as f:
         t, m, s = (f[f"steps/rst_step/{k}"][...] for k in ("t", "measured_w6", "simulated_w6"))
         assert t.shape == m.shape == s.shape
-        e = [r for r in doc["step_errors"] if r["test_id"] == "rst_step"][0]
+        e = next(r for r in doc["step_errors"] if r["test_id"] == "rst_step")
         assert e["rms_error_rad_s"] == pytest.approx(np.sqrt(np.mean((m - s) ** 2)))
         assert f["frf/rst_chirp/G6_RST/mag_error_db"].shape == f["frf/rst_chirp/G6_RST/freq"].shape
     # linearity: the reference steps reverse the model's MT torque (the preload check), without impacts
@@ -144,7 +151,8 @@ def test_validate_campaign(analysed: Path, tmp_path: Path, capsys: pytest.Captur
     assert {x["test_id"] for x in pre} == {"rst_step", "step_disturbance"}
     assert all("no impact peaks" in x["message"] and x["time_s"] == pytest.approx(1.08, abs=0.02) for x in pre)
     drops = [x for x in doc["findings"] if x["check"] == "coherence_drop" and x["test_id"] == "dr_chirp"]
-    assert drops and all(x["frequency_hz"] > 0 for x in drops)
+    assert drops
+    assert all(x["frequency_hz"] > 0 for x in drops)
 
 
 def test_backlash_shows_impact_peaks(tmp_path: Path) -> None:

@@ -1,10 +1,13 @@
-"""The HiL software models of Sect. 2.2 (Fig. 4-5): the vehicle, which sets M2's speed reference, and the
-engine, which sets M1's torque.  Pure step functions at the drive's rate; SI units inside (rad/s, N m,
-m/s, s), rpm only in the parameter names that say so.
+"""The HiL software models of Sect. 2.2 (Fig. 4-5): the vehicle and the engine.
+
+The HiL software models of Sect. 2.2 (Fig. 4-5): the vehicle, which sets M2's speed reference, and the engine, which
+sets M1's torque.  Pure step functions at the drive's rate; SI units inside (rad/s, N m, m/s, s), rpm only in the
+parameter names that say so.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Mapping
@@ -74,8 +77,11 @@ class VehicleParams:
 
 
 def road_load(v: np.ndarray | float, p: VehicleParams) -> np.ndarray | float:
-    """Road load [N] at speed ``v`` [m/s]: aerodynamic drag, rolling resistance (smoothed through 0) and
-    the slope's weight component."""
+    """Road load [N] at speed ``v`` [m/s].
+
+    Road load [N] at speed ``v`` [m/s]: aerodynamic drag, rolling resistance (smoothed through 0) and the slope's
+    weight component.
+    """
     aero = 0.5 * p.air_density * p.drag_coefficient * p.frontal_area * v * np.abs(v)
     roll = p.rolling_resistance * p.mass * p.gravity * math.cos(p.slope) * np.tanh(np.asarray(v) / 0.1)
     return aero + roll + p.mass * p.gravity * math.sin(p.slope)
@@ -137,7 +143,7 @@ class EngineParams:
             raise ParameterError(msg)
         for name in ("torque_max", "torque_min"):
             m = getattr(self, name)
-            if len(m) < 2 or any(b[0] <= a[0] for a, b in zip(m, m[1:], strict=False)):
+            if len(m) < 2 or any(b[0] <= a[0] for a, b in itertools.pairwise(m)):
                 msg = f"engine parameter {name!r}: expected (rpm, N m) points with increasing rpm"
                 raise ParameterError(msg)
         if not 0 <= self.turbo_fraction <= 1 or self.turbo_lag < 0 or self.combustion_delay < 0:

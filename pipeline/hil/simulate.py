@@ -46,7 +46,9 @@ def maneuvers(engine: EngineParams, vehicle: VehicleParams, gears: GearPair, par
     sv = stage_values(params, gears)
     # engine speed = tau1 * wheel speed (the DCT's overall ratio), wheel speed = v / r
     v_idle = engine.idle_rpm * RPM / sv.tau1 * vehicle.wheel_radius
-    on = lambda t: True  # noqa: E731
+    def on(t: float) -> bool:
+        return True
+
     return {
         "start-up": Maneuver("start-up", 10.0, v_idle, _ramp(1.0, 4.0, 0.0, 0.3), on,
                              description="pulling away from idle: the pedal ramps to 30 % over 3 s"),
@@ -91,7 +93,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         msg = "hil: the rate and the duration must be > 0"
         raise ParameterError(msg)
     dt = 1.0 / rate
-    n = int(round(man.duration * rate))
+    n = round(man.duration * rate)
     sv = stage_values(params, gears)
     cl = closed_loop(params, gears, gains)
     f = _flank_force(params, sv.tau2, 14, gains.tf) * (params.k_GB2 * 0.5 * backlash)
@@ -124,7 +126,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         Tw = params.k_GB2 * (delta - reg * half) if reg != 0 else 0.0           # the MT output torque
         pedal, key = float(man.pedal(t)), bool(man.key(t))
         T1 = eng.step(pedal, float(x[6]), key)
-        veh.step(Tw, dt, actual_speed=float(x[11]) / sv.tau2 * vehicle.wheel_radius)
+        veh.step(float(Tw), dt, actual_speed=float(x[11]) / sv.tau2 * vehicle.wheel_radius)
         w_ref = veh.m2_speed(sv.tau2)
         a_ref = (w_ref - w_prev) / dt
         th_ref += 0.5 * (w_ref + w_prev) * dt

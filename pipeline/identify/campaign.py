@@ -87,8 +87,11 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
 
 def with_estimator_bias(data: list[FitData], biases: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]]
                         ) -> tuple[list[FitData], list[np.ndarray]]:
-    """The fit data with each model seen through the FRF estimator too: every chain times the bias
-    (``biases[test_id][name]``, as ``(freq, factor)``) on its bins."""
+    """The fit data with each model seen through the FRF estimator too.
+
+    The fit data with each model seen through the FRF estimator too: every chain times the bias
+    (``biases[test_id][name]``, as ``(freq, factor)``) on its bins.
+    """
     out, factors = [], []
     for d in data:
         freq, b = biases[d.test_id][d.name]
@@ -146,14 +149,18 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
 
 
 def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
-    """One row per free parameter: value, 95 % interval, identifiable, sensitivity, the profile's cost rise [%]
-    a decade down and up, and the bootstrap interval when there is one."""
+    """One row per free parameter of a campaign's fit.
+
+    One row per free parameter: value, 95 % interval, identifiable, sensitivity, the profile's cost rise [%] a decade
+    down and up, and the bootstrap interval when there is one.
+    """
     res = fit.result
+    profile = res.profile if res.profile is not None else np.full((len(res.free), 2), np.nan)
     rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
              "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
              "cost_rise_up10_pct": 100 * float(pr[1])}
             for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
-                                                res.sensitivity, res.profile, strict=True)]
+                                                res.sensitivity, profile, strict=True)]
     boot = fit.bootstrap_interval()
     if boot is not None:
         for r, a, b in zip(rows, *boot, strict=True):

@@ -130,9 +130,12 @@ def residuals(params: BenchParameters, data: list[FitData]) -> np.ndarray:
 
 def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarray, *,
                         prominence_db: float = 3.0) -> list[dict[str, float]]:
-    """Measured resonance peaks (|H| maxima standing ``prominence_db`` above their surroundings) with the
-    nearest peak of the model over the same bins, and the frequency shift [%] between them."""
-    from scipy.signal import find_peaks  # noqa: PLC0415
+    """Measured resonance peaks against the model's, with the frequency shift.
+
+    Measured resonance peaks (|H| maxima standing ``prominence_db`` above their surroundings) with the nearest peak of
+    the model over the same bins, and the frequency shift [%] between them.
+    """
+    from scipy.signal import find_peaks
 
     def peaks(h: np.ndarray) -> np.ndarray:
         idx, _ = find_peaks(20 * np.log10(np.abs(h)), prominence=prominence_db)
@@ -160,7 +163,8 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
     (J'J)^-1 S (J'J)^-1, where S is J' Sigma J for residuals of a variance s_b^2 and an autocorrelation
     rho_b(l) of their own in each block (``sizes``: one block per FRF and part, in the order of ``r``):
     S = sum_b s_b^2 [J_b'J_b + sum_{l=1..L} w_l rho_b(l) (J_b[:-l]'J_b[l:] + its transpose)], with
-    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins (one number, or one per block).  Neighbouring bins of one estimate share data
+    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins (one number, or one per block).
+    Neighbouring bins of one estimate share data
     (a Hann window spreads each frequency over four bins; adjacent residuals correlate by about 0.5 on the
     synthetic campaign), and the small errors left by the model and the chain are smooth in frequency:
     assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
@@ -241,9 +245,12 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
                        "status": int(sol.status), "message": str(sol.message)})
         if best is None or sol.cost < best.cost:
             best = sol
+    if best is None:
+        msg = "fit: no local fit ran (no start)"
+        raise ParameterError(msg)
     theta = best.x
     J = best.jac
-    m, p = J.shape
+    m = J.shape[0]
     cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)],
                                 [d.correlated_bins for d in data for _ in range(2)])
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -264,7 +271,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
             for j, step in enumerate((-np.log(10.0), np.log(10.0))):
                 fixed = float(np.clip(theta[i] + step, lo, hi))
 
-                def fun_i(t: np.ndarray, i: int = i, fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
+                def fun_i(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
                     full = np.empty(len(free))
                     full[i], full[rest] = fixed, t
                     return fun(full)

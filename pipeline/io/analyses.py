@@ -15,7 +15,6 @@ from pipeline.io.atomic import write_text_atomic
 from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, write_json
 
 
-
 def save_figures(folder: Path, figures: dict[str, Any]) -> list[Path]:
     """Save figures by file name (``NAME.svg``) in ``folder``."""
     return [save_figure(fig, Path(folder) / name) for name, fig in figures.items()]

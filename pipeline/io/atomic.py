@@ -55,9 +55,9 @@ def atomic_folder(folder: Path, *, force: bool) -> Iterator[Path]:
     ConfigError
         ``folder`` holds any file and ``force`` is not set.
     """
-    import shutil  # noqa: PLC0415
+    import shutil
 
-    from pipeline.errors import ConfigError  # noqa: PLC0415
+    from pipeline.errors import ConfigError
 
     folder = Path(folder)
     if folder.exists() and any(folder.iterdir()) and not force:

@@ -341,7 +341,8 @@ class CampaignStore:
         path = self.folder("sensitivity") / "sensitivity.h5"
         if not path.is_file():
             return None
-        return read_arrays_h5(path, kind="sensitivity")[0], self._json(self.folder("sensitivity") / "sensitivity.json") or {}
+        doc = self._json(self.folder("sensitivity") / "sensitivity.json") or {}
+        return read_arrays_h5(path, kind="sensitivity")[0], doc
 
     def load_tuning(self) -> dict[str, Any] | None:
         """The calibration's document, or None before tuning."""

@@ -1,5 +1,8 @@
-"""Content hashes of files (with a cache keyed by size and modification time), the runner's state file,
-and the campaign lock."""
+"""Content hashes of files, the runner's state file, and the campaign lock.
+
+Content hashes of files (with a cache keyed by size and modification time), the runner's state file, and the campaign
+lock.
+"""
 
 from __future__ import annotations
 
@@ -60,8 +63,10 @@ def write_state(path: Path, state: dict[str, Any]) -> None:
 
 @contextlib.contextmanager
 def campaign_lock(path: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive lock on ``path`` (created if need be) for the duration; released when the process
-    ends, however it ends.
+    """Hold an exclusive lock on ``path`` for the duration.
+
+    Hold an exclusive lock on ``path`` (created if need be) for the duration; released when the process ends, however
+    it ends.
 
     Raises
     ------
@@ -86,8 +91,11 @@ def campaign_lock(path: Path, what: str) -> Iterator[None]:
 
 
 def remove_stale_temporaries(folder: Path) -> list[Path]:
-    """Delete the temporary files (``.NAME.<random>.tmp``, from ``atomic_path``) an interrupted atomic write
-    left under ``folder``."""
+    """Delete the temporary files an interrupted atomic write left under ``folder``.
+
+    Delete the temporary files (``.NAME.<random>.tmp``, from ``atomic_path``) an interrupted atomic write left under
+    ``folder``.
+    """
     out = []
     if Path(folder).is_dir():
         for p in Path(folder).rglob(".*.tmp"):

@@ -1,5 +1,8 @@
-"""The text listing of ``benchcal inspect``: what :func:`pipeline.io.logs.inspect_log` found, one line a topic,
-group or column and one a field."""
+"""The text listing of ``benchcal inspect``.
+
+The text listing of ``benchcal inspect``: what :func:`pipeline.io.logs.inspect_log` found, one line a topic, group or
+column and one a field.
+"""
 
 from __future__ import annotations
 

@@ -66,8 +66,8 @@ def detect_format(path: Path) -> str:
 # --------------------------------------------------------------------------------------------- MCAP
 
 def _decoder_factories() -> list[Any]:
-    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory  # noqa: PLC0415
-    from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory  # noqa: PLC0415
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+    from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
     return [ProtobufDecoderFactory(), Ros2DecoderFactory()]
 
@@ -170,26 +170,26 @@ def _iter_mcap(fh: Any, topics: Iterable[str] | None = None) -> Iterator[tuple[A
 
     A truncated or damaged file yields the complete messages before the damage, with a LogWarning.
     """
-    from mcap.exceptions import McapError  # noqa: PLC0415
-    from mcap.reader import make_reader  # noqa: PLC0415
-    from mcap.stream_reader import StreamReader  # noqa: PLC0415
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader
 
     wanted = None if topics is None else set(topics)
     try:
         reader = make_reader(fh)
         summary = reader.get_summary()
-    except (McapError, ValueError, EOFError, OSError, Exception):   # noqa: BLE001 - any damage: stream it
+    except (McapError, ValueError, EOFError, OSError, Exception):
         summary = None
     if summary is not None and summary.chunk_indexes:
         try:
             yield from reader.iter_messages(topics=list(wanted) if wanted is not None else None,
                                             log_time_order=False)
             return
-        except Exception as err:  # noqa: BLE001 - fall through to a streaming read, reported
+        except Exception as err:
             warnings.warn(f"indexed read failed ({type(err).__name__}: {err}); reading as a stream",
                           LogWarning, stacklevel=3)
     fh.seek(0)
-    from mcap.records import Channel, Message, Schema  # noqa: PLC0415
+    from mcap.records import Channel, Message, Schema
 
     schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
@@ -206,7 +206,7 @@ def _iter_mcap(fh: Any, topics: Iterable[str] | None = None) -> Iterator[tuple[A
                     continue
                 n += 1
                 yield schemas.get(ch.schema_id), ch, record
-    except Exception as err:  # noqa: BLE001 - damage: keep what came before
+    except Exception as err:
         warnings.warn(f"file is truncated or damaged after {n} complete messages "
                       f"({type(err).__name__}: {err})", LogWarning, stacklevel=3)
 
@@ -247,11 +247,11 @@ def inspect_mcap(path: Path) -> dict[str, Any]:
 
 
 def _summary_channels(fh: Any) -> dict[str, dict[str, Any]]:
-    from mcap.reader import make_reader  # noqa: PLC0415
+    from mcap.reader import make_reader
 
     try:
         summary = make_reader(fh).get_summary()
-    except Exception:  # noqa: BLE001 - no summary section: nothing more to learn
+    except Exception:
         return {}
     if summary is None:
         return {}
@@ -449,7 +449,7 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
 # ---------------------------------------------------------------------------------------------- CSV
 
 def _read_csv_frame(path: Path) -> Any:
-    import pandas as pd  # noqa: PLC0415
+    import pandas as pd
 
     try:
         return pd.read_csv(path, low_memory=False)
@@ -472,14 +472,17 @@ def inspect_csv(path: Path) -> dict[str, Any]:
             span = float(t[-1] - t[0])
             entry["rate_hz"] = (n - 1) / span if span > 0 else None
         cols.append(entry)
-    return {"file": str(path), "format": "csv", "rows": int(len(frame)), "time_column": tcol, "columns": cols,
+    return {"file": str(path), "format": "csv", "rows": len(frame), "time_column": tcol, "columns": cols,
             "warnings": []}
 
 
 def read_csv(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],
              optional: frozenset[tuple[str, str]] = frozenset()) -> dict[tuple[str, str], Samples]:
-    """Read fields: column ``prefix.field`` (or ``field`` without a prefix); rows with an empty cell are not
-    samples of that column."""
+    """Read fields of a CSV log.
+
+    Read fields: column ``prefix.field`` (or ``field`` without a prefix); rows with an empty cell are not samples of
+    that column.
+    """
     frame = _read_csv_frame(path)
     out = {}
     for topic, fields in requests.items():
@@ -513,13 +516,13 @@ def read_csv(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
 # ---------------------------------------------------------------------------------------------- MDF
 
 def _open_mdf(path: Path) -> Any:
-    from asammdf import MDF  # noqa: PLC0415
+    from asammdf import MDF
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return MDF(str(path))
-    except Exception as err:  # noqa: BLE001 - asammdf raises many types for a bad file
+    except Exception as err:
         msg = f"{path}: not a readable MDF file: {type(err).__name__}: {err}"
         raise FormatError(msg) from None
 
@@ -534,7 +537,7 @@ def inspect_mdf(path: Path) -> dict[str, Any]:
             try:
                 t = mdf.get_master(gi)
                 span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-            except Exception:  # noqa: BLE001 - a group without a usable master channel
+            except Exception:
                 span = 0.0
             chans = []
             for ci, ch in enumerate(group.channels):
@@ -542,7 +545,7 @@ def inspect_mdf(path: Path) -> dict[str, Any]:
                     continue
                 unit = getattr(ch, "unit", "") or ""
                 conv = getattr(ch, "conversion", None)
-                if conv is not None and getattr(conv, "unit", ""):
+                if conv is not None and getattr(conv, "unit", None):
                     unit = conv.unit
                 chans.append({"name": ch.name, "unit": unit})
             groups.append({"group": gi, "samples": n, "span_s": span,
@@ -574,7 +577,7 @@ def read_mdf(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
                         sig = mdf.get(fld, group=group) if group is not None else mdf.get(fld)
-                except Exception as err:  # noqa: BLE001
+                except Exception as err:
                     msg = f"{path}: channel {fld!r}: {type(err).__name__}: {err}"
                     raise SignalError(msg) from None
                 v = _numeric_1d(sig.samples, f"{path}: channel {fld!r}", "a numeric scalar channel")

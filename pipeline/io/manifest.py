@@ -21,17 +21,19 @@ def write_manifest(folder: Path, doc: dict[str, Any]) -> Path:
 
 
 def load_manifest(folder: Path) -> dict[str, Any]:
-    """Read and check ``folder/campaign.toml``: the format header, and that ``topics``, ``channels`` and
-    ``tests`` have the right shape.  Per-test problems (a missing file, a bad gear) are left to the stage,
-    so that one bad test does not stop the others.
+    """Read and check ``folder/campaign.toml``.
+
+    Read and check ``folder/campaign.toml``: the format header, and that ``topics``, ``channels`` and ``tests`` have
+    the right shape.  Per-test problems (a missing file, a bad gear) are left to the stage, so that one bad test does
+    not stop the others.
 
     Raises
     ------
     ConfigError
         The manifest is missing, not TOML, or not a benchcal campaign.
     """
-    from pipeline.errors import ConfigError  # noqa: PLC0415
-    from pipeline.io.config import read_toml  # noqa: PLC0415
+    from pipeline.errors import ConfigError
+    from pipeline.io.config import read_toml
 
     path = Path(folder) / MANIFEST_NAME
     if not Path(folder).is_dir():
@@ -71,7 +73,7 @@ def load_manifest(folder: Path) -> dict[str, Any]:
 
 def test_log_path(folder: Path, entry: dict[str, Any]) -> Path:
     """The log file of a test entry, checked to exist inside the campaign folder."""
-    from pipeline.errors import ConfigError  # noqa: PLC0415
+    from pipeline.errors import ConfigError
 
     name = entry.get("file")
     if not isinstance(name, str) or not name:
@@ -90,7 +92,7 @@ def test_log_path(folder: Path, entry: dict[str, Any]) -> Path:
 
 def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
     """The bench parameter file the manifest's ``campaign.bench_params`` names, or None."""
-    from pipeline.errors import ConfigError  # noqa: PLC0415
+    from pipeline.errors import ConfigError
 
     bench = doc.get("campaign", {}).get("bench_params")
     if not bench:
@@ -109,7 +111,7 @@ def relative_to_campaign(folder: Path, path: Path) -> str:
 
 def load_manifest_doc(folder: Path) -> dict[str, Any] | None:
     """The manifest of ``folder`` without its format header, to add tests to; None where there is none."""
-    from pipeline.io.config import read_toml  # noqa: PLC0415
+    from pipeline.io.config import read_toml
 
     path = Path(folder) / MANIFEST_NAME
     if not path.is_file():
@@ -122,7 +124,7 @@ def load_manifest_doc(folder: Path) -> dict[str, Any] | None:
 
 def write_bench(folder: Path, toml_text: str) -> Path:
     """Write the campaign's bench parameter file (``bench.toml``, as ``campaign.bench_params`` names it)."""
-    from pipeline.io.atomic import write_text_atomic  # noqa: PLC0415
+    from pipeline.io.atomic import write_text_atomic
 
     return write_text_atomic(Path(folder) / "bench.toml", toml_text)
 

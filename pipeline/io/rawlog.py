@@ -60,7 +60,8 @@ def _json_payloads(topic: Topic) -> list[bytes]:
         return out
     cols = [topic.t_ns.tolist()] + [topic.columns[n].tolist() for n in names]
     keys = ["stamp_ns", *names]
-    return [json.dumps(dict(zip(keys, row, strict=True)), separators=(",", ":")).encode() for row in zip(*cols, strict=True)]
+    return [json.dumps(dict(zip(keys, row, strict=True)), separators=(",", ":")).encode()
+            for row in zip(*cols, strict=True)]
 
 
 def _proto_file(topics: tuple[Topic, ...]) -> descriptor_pb2.FileDescriptorProto:
@@ -169,9 +170,12 @@ def write_hdf5(path: Path, test: RawTest) -> Path:
 
 
 def write_csv(path: Path, test: RawTest) -> Path:
-    """Write a test as one CSV: a ``time_s`` column and one column ``topic.field`` per field (topic name
-    without the leading '/', '/' as '.'), empty where the field has no sample at that time: every topic
-    keeps its own rate and stamps."""
+    """Write a test as one CSV file.
+
+    Write a test as one CSV: a ``time_s`` column and one column ``topic.field`` per field (topic name without the
+    leading '/', '/' as '.'), empty where the field has no sample at that time: every topic keeps its own rate and
+    stamps.
+    """
     times = np.unique(np.concatenate([t.t_ns for t in test.topics]))
     data: dict[str, object] = {"time_s": times / 1e9}
     for topic in test.topics:

@@ -21,7 +21,7 @@ def write_csv_rows(path: Path, rows: list[dict[str, Any]], columns: list[str]) -
 
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
     """The rows of a CSV file with a header (values as text)."""
-    import csv  # noqa: PLC0415
+    import csv
 
     with Path(path).open(newline="") as f:
         return [dict(r) for r in csv.DictReader(f)]
@@ -29,7 +29,7 @@ def read_csv_rows(path: Path) -> list[dict[str, str]]:
 
 def save_figure(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure (format from the suffix), atomically and reproducibly, and close it."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib
 
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
@@ -42,7 +42,7 @@ def save_figure(fig: Any, path: Path) -> Path:
 
 def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | None = None) -> Path:
     """Named arrays (and string/number attributes) as one HDF5 file, atomically."""
-    import h5py  # noqa: PLC0415
+    import h5py
 
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         for k, v in (attrs or {}).items():
@@ -54,8 +54,10 @@ def write_arrays_h5(path: Path, arrays: dict[str, Any], attrs: dict[str, Any] | 
 
 def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True, group: str = "/"
                    ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Every dataset of an HDF5 file by its path (``a/b/c``) and the attributes of ``group`` (default the
-    root); ``datasets=False``: the attributes only, without reading any array.
+    """Every dataset of an HDF5 file by its path, and the attributes of ``group``.
+
+    Every dataset of an HDF5 file by its path (``a/b/c``) and the attributes of ``group`` (default the root);
+    ``datasets=False``: the attributes only, without reading any array.
 
     Strings come back as ``str`` and numpy scalars as Python numbers.  With ``kind``, the root attribute
     ``benchcal_file`` must equal it.
@@ -65,10 +67,10 @@ def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
     FormatError
         The file is missing, unreadable, or not of ``kind``.
     """
-    import h5py  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
+    import h5py
+    import numpy as np
 
-    from pipeline.errors import FormatError  # noqa: PLC0415
+    from pipeline.errors import FormatError
 
     path = Path(path)
     arrays: dict[str, Any] = {}

@@ -58,7 +58,7 @@ def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: 
 
 def columns_csv(columns: Sequence[str], data: Sequence[Any]) -> str:
     """CSV of equal-length columns (``repr`` of each float, so that it reads back exactly) under a header."""
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
     table = np.column_stack([np.asarray(d, dtype=float) for d in data])
     lines = [",".join(columns)] + [",".join(repr(float(v)) for v in row) for row in table]

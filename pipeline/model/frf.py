@@ -179,11 +179,10 @@ def _modal_eval(mf: ModalForm, omega: np.ndarray, rtol: float) -> tuple[np.ndarr
     return Hf.T.reshape(n_out, n_in, omega.size), uncertified
 
 
-def freqresp(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, freq_hz: np.ndarray, *,
-    rtol: float = FRF_RTOL, return_fallback: bool = False,
-) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """Frequency response of a state space on a grid, exact to round-off.
+def freqresp_certified(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, freq_hz: np.ndarray, *, rtol: float = FRF_RTOL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frequency response of a state space on a grid, exact to round-off, and where it needed a direct solve.
 
     Each element is certified to ``rtol`` relative to itself, or to ``1e-3 * rtol`` relative to the
     largest magnitude of its FRF where it lies more than 60 dB below that maximum; frequencies that the
@@ -197,31 +196,37 @@ def freqresp(
         Frequencies [Hz], > 0.
     rtol : float
         Relative accuracy per element that the modal evaluation must certify.
-    return_fallback : bool
-        Also return the boolean mask of the frequencies that fell back to the direct solve.
 
     Returns
     -------
     H : (n_out, n_in, n_freq) complex ndarray
+        The response, in the output's unit over the input's.
     fallback : (n_freq,) bool ndarray
-        Only with ``return_fallback``.
+        The frequencies that fell back to the direct solve.
     """
     f = check_freq(freq_hz)
     omega = 2.0 * np.pi * f
     A, B, C, D = (np.asarray(X, dtype=float) for X in (A, B, C, D))
     try:
-        mf = modal_form(A, B, C, D)
+        mf: ModalForm | None = modal_form(A, B, C, D)
     except np.linalg.LinAlgError:
         mf = None
     if mf is None or not np.isfinite(mf.cond):
-        H = _solve_frf(A, B, C, D, omega)
-        fallback = np.ones(f.size, dtype=bool)
-    else:
-        H, fallback = _modal_eval(mf, omega, rtol)
-        if fallback.any():
-            H = np.array(H)
-            H[:, :, fallback] = _solve_frf(A, B, C, D, omega[fallback])
-    return (H, fallback) if return_fallback else H
+        return _solve_frf(A, B, C, D, omega), np.ones(f.size, dtype=bool)
+    H, fallback = _modal_eval(mf, omega, rtol)
+    if fallback.any():
+        H = np.array(H)
+        H[:, :, fallback] = _solve_frf(A, B, C, D, omega[fallback])
+    return H, fallback
+
+
+def freqresp(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, freq_hz: np.ndarray, *,
+             rtol: float = FRF_RTOL) -> np.ndarray:
+    """Frequency response (n_out, n_in, n_freq) of a state space on a grid [Hz], exact to round-off.
+
+    See :func:`freqresp_certified`, which also says where the modal sum needed a direct solve.
+    """
+    return freqresp_certified(A, B, C, D, freq_hz, rtol=rtol)[0]
 
 
 def open_loop_frf(params: BenchParameters, gears: GearPair, freq_hz: np.ndarray) -> FRF:
@@ -308,6 +313,10 @@ def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     Evaluated in real arithmetic: Re = Kp + Kd tF w^2 / (1 + tF^2 w^2), Im = -Ki/w + Kd w / (1 + tF^2 w^2).
     """
     w = np.asarray(omega, dtype=float)
+    kp: float | np.ndarray
+    ki: float | np.ndarray
+    kd: float | np.ndarray
+    tf: float | np.ndarray
     if isinstance(gains, Gains):
         kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
     else:

@@ -8,7 +8,7 @@ Kd [N m/(rad/s^2)], derivative filter time constant tF [s].
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -149,7 +149,7 @@ class BenchParameters:
 
     def with_values(self, **values: float) -> BenchParameters:
         """Return a copy with some scalar parameters replaced (validated again)."""
-        return replace(self, **values)
+        return replace(self, **values)  # type: ignore[arg-type]  # scalar keys only; checked in __post_init__
 
 
 def parse_gear(value: str | int) -> str:
@@ -167,16 +167,17 @@ def parse_gear(value: str | int) -> str:
     return label
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, init=False)
 class GearPair:
     """Engaged gears: ``g1`` in the DCT (transmission under test), ``g2`` in the MT (the bench's gearbox)."""
 
     g1: str
     g2: str
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "g1", parse_gear(self.g1))
-        object.__setattr__(self, "g2", parse_gear(self.g2))
+    def __init__(self, g1: str | int, g2: str | int) -> None:
+        """Engage gears ``g1`` and ``g2``: 1-6 (int or str) or 'R'."""
+        object.__setattr__(self, "g1", parse_gear(g1))
+        object.__setattr__(self, "g2", parse_gear(g2))
 
     @classmethod
     def parse(cls, text: str) -> GearPair:
@@ -263,17 +264,23 @@ TABLE3 = Gains()
 
 
 def entry_gains(entry: Mapping[str, Any]) -> Gains | None:
-    """The gains a manifest test entry ran with (its ``gains`` table; omitted keys: Table 3), or None for a
-    test without one (open loop)."""
+    """The gains a manifest test entry ran with, or None for a test without one.
+
+    The gains a manifest test entry ran with (its ``gains`` table; omitted keys: Table 3), or None for a test without
+    one (open loop).
+    """
     g = entry.get("gains")
     if not isinstance(g, Mapping):
         return None
     return Gains(**{k: g[k] for k in ("kp", "ki", "kd", "tf") if k in g})
 
 
-def campaign_pairs(entries: list[Mapping[str, Any]]) -> tuple[list[GearPair], list[GearPair], Gains]:
-    """Every gear pair of a campaign's test entries, those of its closed-loop tests, and the gains the drive
-    ran with (the first closed-loop test's; Table 3 without one)."""
+def campaign_pairs(entries: Sequence[Mapping[str, Any]]) -> tuple[list[GearPair], list[GearPair], Gains]:
+    """The gear pairs of a campaign's test entries and the gains the drive ran with.
+
+    Every gear pair of a campaign's test entries, those of its closed-loop tests, and the gains the drive ran with
+    (the first closed-loop test's; Table 3 without one).
+    """
     pairs: list[GearPair] = []
     closed: list[GearPair] = []
     gains = None

@@ -170,7 +170,8 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
     """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
 
     Candidates are the grid's local extrema (where ``allowed``, if given); each is refined by a
-    golden-section search inside its grid bracket and a final parabolic step.  Returns, per row and candidate (n_sets, k), the
+    golden-section search inside its grid bracket and a final parabolic step.
+    Returns, per row and candidate (n_sets, k), the
     refined value (of |G|, not signed), its angular frequency and the candidate's grid index; candidates
     that do not exist have value nan.
     """

@@ -22,8 +22,11 @@ class Paragraph:
 
 @dataclass(frozen=True)
 class Table:
-    """A table: column keys, their headings, and rows of values (numbers are formatted by the renderer,
-    which keeps the full value for machines)."""
+    """A table: column keys, their headings, and rows of values.
+
+    A table: column keys, their headings, and rows of values (numbers are formatted by the renderer, which keeps the
+    full value for machines).
+    """
 
     columns: list[str]
     rows: list[dict[str, Any]]
@@ -84,15 +87,15 @@ class Document:
 def format_value(v: Any, digits: int = 4) -> str:
     """A cell's text: numbers to ``digits`` significant digits, None as an en dash, booleans yes/no."""
     if v is None:
-        return "–"
+        return "–"  # noqa: RUF001 - an en dash for "no value"
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
         if math.isnan(v):
-            return "–"
+            return "–"  # noqa: RUF001 - an en dash for "no value"
         if math.isinf(v):
-            return "∞" if v > 0 else "−∞"
+            return "∞" if v > 0 else "−∞"  # noqa: RUF001 - the minus sign
         return f"{v:.{digits}g}"
     return str(v)

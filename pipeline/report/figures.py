@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from pipeline.tune.analysis import Family  
+from pipeline.tune.analysis import Family
 
 
-def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], layout: str = "constrained",
-              **kw: Any) -> tuple[Figure, Any]:
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
+              layout: Literal["constrained", "compressed", "tight"] = "constrained", **kw: Any) -> tuple[Figure, Any]:
     """A figure and its axes, made without pyplot (no global backend, no figure manager to close)."""
     fig = Figure(figsize=figsize, layout=layout)
     return fig, fig.subplots(nrows, ncols, **kw)
@@ -113,8 +113,11 @@ def frf_unit(inp: str, out: str) -> str:
 
 
 def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
-    """Indices of at most about ``points`` bins of increasing ``freq`` > 0, evenly spaced in log frequency
-    (every bin where the bins are sparser than that), to keep plots light without losing the low end."""
+    """Indices of at most about ``points`` bins, evenly spaced in log frequency.
+
+    Indices of at most about ``points`` bins of increasing ``freq`` > 0, evenly spaced in log frequency (every bin
+    where the bins are sparser than that), to keep plots light without losing the low end.
+    """
     f = np.asarray(freq, dtype=float)
     if f.size <= points:
         return np.arange(f.size)
@@ -125,8 +128,11 @@ def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
                 band: tuple[float, float], threshold: float, title: str, unit: str,
                 coherence_label: str = "coherence [-]") -> Figure:
-    """Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the
-    validity band shaded and the bins outside it drawn faint."""
+    """Bode plot of a measured FRF with the model overlaid and the coherence below.
+
+    Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the validity band
+    shaded and the bins outside it drawn faint.
+    """
     fig, (a1, a2, a3) = _subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained",
                                      gridspec_kw={"height_ratios": [3, 2, 1.3]})
     pos = np.flatnonzero(freq > 0)
@@ -163,8 +169,7 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
 
 
 def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]) -> Figure:
-    """Measured against fitted FRFs on the fitted bins: one magnitude panel per (label, f, measured,
-    fitted, unit)."""
+    """Measured against fitted FRFs on the fitted bins: one magnitude panel per (label, f, measured, fitted, unit)."""
     n = len(curves)
     fig, axes = _subplots(n, 1, figsize=(9, 2.3 * n + 0.6), layout="constrained", squeeze=False)
     for ax, (label, f, meas, fit, unit) in zip(axes[:, 0], curves, strict=True):
@@ -198,8 +203,11 @@ def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarr
 
 
 def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
-    """Mode shapes (|psi| with the sign of cos(phase), normalised) of the oscillating modes of one gear pair
-    and loop, one bar group per inertia."""
+    """Mode shapes of the oscillating modes of one gear pair and loop.
+
+    Mode shapes (|psi| with the sign of cos(phase), normalised) of the oscillating modes of one gear pair and loop,
+    one bar group per inertia.
+    """
     modes = [r for r in rows if r["kind"] == "oscillating"]
     fig, ax = _subplots(figsize=(9, 4), layout="constrained")
     x = np.arange(1, 7)

@@ -1,5 +1,8 @@
-"""The report as a PDF drawn with matplotlib: text pages (A4) for paragraphs, tables and findings, and a
-page per figure, in the order of the document."""
+"""The report as a PDF drawn with matplotlib.
+
+The report as a PDF drawn with matplotlib: text pages (A4) for paragraphs, tables and findings, and a page per figure,
+in the order of the document.
+"""
 
 from __future__ import annotations
 
@@ -78,9 +81,11 @@ def _table_lines(t: Table) -> list[str]:
 
 
 def render_pdf(doc: Document, path: Path) -> int:
-    """Write the document as a PDF at ``path``; returns the number of pages.  Render the HTML first: each
-    figure gets its caption drawn under its axes here.  Table cells longer than 40 characters are cut
-    (the HTML has them whole)."""
+    """Write the document as a PDF at ``path``; returns the number of pages.
+
+    Render the HTML first: each figure gets its caption drawn under its axes here.  Table cells longer than 40
+    characters are cut (the HTML has them whole).
+    """
     fig_no = 0
     with PdfPages(path, metadata={"Title": doc.title, "Creator": "benchcal"}) as pdf:
         tp = _TextPages(pdf)

@@ -238,7 +238,8 @@ def _tuning(r: CampaignResults) -> Section:
         arrays = r.tuning_grid
         first = np.array(list(next(iter(tuning["gains"].values())).values()))
         s.add(FigureBlock(figures.tuning_map_figure(arrays["gains"], arrays["worst_margin"], first,
-                                                    f"{tuning['mode']}: worst margin over {len(tuning['pairs'])} pair(s)"),
+                                                    f"{tuning['mode']}: worst margin over "
+                                                    f"{len(tuning['pairs'])} pair(s)"),
                           "Feasible region: worst relative margin over the Kp-Ki plane (best over Kd and tF); "
                           "the black line is the feasibility boundary, the star the chosen gains."))
     return s
@@ -286,7 +287,7 @@ def _hil(r: CampaignResults) -> Section:
     if not r.hil:
         return s.add(Paragraph("No HiL manoeuvre test in this campaign (benchcal hil simulate adds them)."))
     for tid, rec in r.hil.items():
-        sig = {}
+        sig: dict[str, tuple[np.ndarray, str]] = {}
         for name in ("pedal", "T_engine", "w1", "w6", "v_vehicle", "T_wheel"):
             if name in rec.signals:
                 ch = rec.signals[name]

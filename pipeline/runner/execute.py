@@ -23,6 +23,7 @@ from typing import Any
 
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
+from pipeline.io.campaign import CampaignStore
 from pipeline.io.fingerprint import (
     HashCache,
     campaign_lock,
@@ -31,7 +32,6 @@ from pipeline.io.fingerprint import (
     remove_stale_temporaries,
     write_state,
 )
-from pipeline.io.campaign import CampaignStore
 from pipeline.runner.plan import STAGE_NAMES, STAGES, RunSettings, Stage, needs, settings_doc
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -124,17 +124,20 @@ def _run_stage(stage: Stage, c: CampaignStore, s: RunSettings, progress: Progres
         return stage.run(c, settings, progress) if settings is not None else stage.run(c, progress=progress)
     except BenchcalError:
         raise
-    except Exception as err:   # noqa: BLE001 - a bug in one campaign must not stop the others
+    except Exception as err:
         where = traceback.extract_tb(err.__traceback__)[-1]
-        msg = f"internal error in stage {stage.name}: {type(err).__name__}: {err} ({Path(where.filename).name}:{where.lineno})"
+        msg = (f"internal error in stage {stage.name}: {type(err).__name__}: {err} "
+               f"({Path(where.filename).name}:{where.lineno})")
         raise BenchcalError(msg) from None
 
 
 def run_campaign(raw: Path, processed_root: Path, reports_root: Path, settings: RunSettings | None = None, *,
                  force: bool = False, only: tuple[str, ...] | None = None,
                  stage_progress: StageProgress | None = None) -> CampaignResult:
-    """Run the stages of one campaign in order, skipping what is up to date.  Never raises for a bad
-    campaign: its error is in the result."""
+    """Run the stages of one campaign in order, skipping what is up to date.
+
+    Never raises for a bad campaign: its error is in the result.
+    """
     settings = settings or RunSettings()
     c = CampaignStore.at(Path(raw), Path(processed_root), Path(reports_root))
     result = CampaignResult(c.name)
@@ -223,8 +226,11 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
                   *, force: bool = False, only: tuple[str, ...] | None = None, jobs: int = 1,
                   dask: str | None = None, stage_progress: StageProgress | None = None,
                   on_done: Callable[[CampaignResult], None] | None = None) -> list[CampaignResult]:
-    """Run many campaigns: one after the other (``jobs`` 1), over ``jobs`` local processes, or as tasks on
-    the Dask cluster at ``dask`` (an address or a scheduler file).  Results in the order of ``raws``."""
+    """Run many campaigns, serially, over local processes or on a Dask cluster.
+
+    Run many campaigns: one after the other (``jobs`` 1), over ``jobs`` local processes, or as tasks on the Dask
+    cluster at ``dask`` (an address or a scheduler file).  Results in the order of ``raws``.
+    """
     settings = settings or RunSettings()
     if only is not None:
         unknown = [n for n in only if n not in STAGE_NAMES]
@@ -243,7 +249,7 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
              settings_doc(settings), force, only) for r in raws]
     results: list[CampaignResult] = []
     if dask is not None:
-        from distributed import Client, as_completed  # noqa: PLC0415 - only when asked for
+        from distributed import Client, as_completed
 
         kw = {"scheduler_file": dask} if os.path.isfile(dask) else {"address": dask}
         with Client(**kw) as client:

@@ -50,7 +50,7 @@ def dask_evaluator(scheduler: str) -> Callable[..., np.ndarray]:
 
     ``scheduler`` is an address (``tcp://host:port``) or a scheduler file path.
     """
-    from distributed import Client  # noqa: PLC0415 - optional, only when asked for
+    from distributed import Client
 
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements) -> np.ndarray:
         kw = {"scheduler_file": scheduler} if os.path.isfile(scheduler) else {"address": scheduler}

@@ -16,9 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import ConfigError
-from pipeline.io.campaign import CampaignStore
 from pipeline.stages import fit, frf, ingest, modal, report, sensitivity, steps, tune, validate
-from pipeline.stages.base import Progress, StageOutcome
+from pipeline.stages.base import StageOutcome
 from pipeline.stages.tune import TUNE_MODES
 
 
@@ -60,7 +59,7 @@ class Stage:
 
 
 def _tune_settings(s: RunSettings) -> tune.TuneSettings:
-    from pipeline.runner.parallel import process_evaluator  # noqa: PLC0415 - local processes only when tuning
+    from pipeline.runner.parallel import process_evaluator
 
     return tune.TuneSettings(mode=s.tune_mode, requirements_file=s.requirements,
                              evaluator=process_evaluator(s.tune_workers))

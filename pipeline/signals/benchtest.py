@@ -74,7 +74,7 @@ def steady_state(A: np.ndarray, B: np.ndarray, u0: np.ndarray, u1: np.ndarray) -
     sol, *_ = np.linalg.lstsq(M, rhs, rcond=None)
     for _ in range(3):                                 # iterative refinement of the residual
         sol += np.linalg.lstsq(M, rhs - M @ sol, rcond=None)[0]
-    if np.linalg.norm(M @ sol - rhs) > 1e-8 * max(1.0, np.linalg.norm(rhs)):
+    if np.linalg.norm(M @ sol - rhs) > 1e-8 * max(1.0, float(np.linalg.norm(rhs))):
         msg = "operating point: the inputs admit no steady state (torques out of balance)"
         raise ParameterError(msg)
     return sol[:n], sol[n:]
@@ -159,7 +159,7 @@ def simulate_test(
     T1 = np.broadcast_to(np.asarray(T1, dtype=float), (N,))
 
     def system(contact: bool) -> StateSpace:
-        if closed:
+        if gains is not None:
             return closed_loop(params, gears, gains, mt_contact=contact)
         return open_loop(params, gears, mt_contact=contact)
 
@@ -190,7 +190,7 @@ def simulate_test(
         T_GB2 = params.k_GB2 * (x @ twist)
     else:
         free = system(False)
-        f = _flank_force(params, sv.tau2, n, gains.tf if closed else None) * (params.k_GB2 * 0.5 * backlash)
+        f = _flank_force(params, sv.tau2, n, gains.tf if gains is not None else None) * (params.k_GB2 * 0.5 * backlash)
         regimes = {1: Regime(lin.A, lin.B, f), 0: Regime(free.A, free.B, np.zeros(n)),
                    -1: Regime(lin.A, lin.B, -f)}
         # start on the flank the preload loads: shift the upstream side (theta1..theta5) rigidly by b/2
@@ -201,7 +201,7 @@ def simulate_test(
         delta = x @ twist
         T_GB2 = params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
     theta, omega = x[:, :6], x[:, 6:12]
-    if closed:
+    if gains is not None:
         F, G = pid_torque(gains)
         T6_out = x @ F + u @ G
     else:
@@ -224,9 +224,11 @@ def _entry_input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:
 
 
 def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | None) -> tuple[TestSimulation, int]:
-    """The model's version of an ingested test: its inputs (the manifest's excitations, else the measured
-    signals), gears and gains, simulated from the steady state with the inputs held at ``hold_hz`` (rounded
-    to a whole multiple m of the record's rate; the record's rate without one).
+    """The model's version of an ingested test, simulated.
+
+    The model's version of an ingested test: its inputs (the manifest's excitations, else the measured signals), gears
+    and gains, simulated from the steady state with the inputs held at ``hold_hz`` (rounded to a whole multiple m of
+    the record's rate; the record's rate without one).
 
     Returns the simulation and m: ``sim.omega[::m]`` lies on the record's time base.
     """

@@ -23,11 +23,13 @@ def sensor_response(bandwidth_hz: float | None, freq: np.ndarray) -> np.ndarray:
 
 
 def held_sensor_response(bandwidth_hz: float | None, hold_hz: float, freq: np.ndarray) -> np.ndarray:
-    """What a first-order sensor of bandwidth ``fc`` [Hz] does to a signal held at ``hold_hz``, sampled at
-    the hold instants, over the hold itself: the exact discrete response (1 - a) z^-1 / (1 - a z^-1),
-    a = exp(-2 pi fc T), z = exp(j 2 pi f T), T = 1/hold_hz, divided by the hold's
-    :func:`~pipeline.model.frf.zoh_factor` (which the plant sees as well).  It tends to
-    1/(1 + j f/fc) for f << hold_hz; the difference is the sensor's aliasing of the hold's steps.
+    """What a first-order sensor does to a held signal, over the hold itself.
+
+    What a first-order sensor of bandwidth ``fc`` [Hz] does to a signal held at ``hold_hz``, sampled at the hold
+    instants, over the hold itself: the exact discrete response (1 - a) z^-1 / (1 - a z^-1), a = exp(-2 pi fc T), z =
+    exp(j 2 pi f T), T = 1/hold_hz, divided by the hold's :func:`~pipeline.model.frf.zoh_factor` (which the plant sees
+    as well).  It tends to 1/(1 + j f/fc) for f << hold_hz; the difference is the sensor's aliasing of the hold's
+    steps.
     """
     if not bandwidth_hz:
         return np.ones(np.shape(freq), dtype=complex)
@@ -54,8 +56,11 @@ class MeasurementChain:
 
     @classmethod
     def from_logger(cls, logger: dict[str, Any]) -> MeasurementChain:
-        """The chain described by what ingest kept of a manifest (``logger.json``: ``input_hold_hz`` and
-        ``channels``); none for an empty document."""
+        """The chain described by what ingest kept of a manifest.
+
+        The chain described by what ingest kept of a manifest (``logger.json``: ``input_hold_hz`` and ``channels``);
+        none for an empty document.
+        """
         channels = logger.get("channels", {})
         bandwidths = {k: float(v["bandwidth_hz"]) for k, v in channels.items()
                       if isinstance(v, dict) and v.get("bandwidth_hz")}
@@ -67,7 +72,9 @@ class MeasurementChain:
         return self.hold_hz if inp in self.commands else None
 
     def response(self, freq: np.ndarray, inp: str, out: str) -> np.ndarray:
-        """The factor on the model FRF ``out``/``inp`` at ``freq`` [Hz]: the hold of a commanded input
+        """The factor on the model FRF ``out``/``inp`` at ``freq`` [Hz].
+
+        The factor on the model FRF ``out``/``inp`` at ``freq`` [Hz]: the hold of a commanded input
         (:func:`pipeline.model.frf.zoh_factor`) times S_out/S_in.
 
         A sensor on a held input (a torque meter on a motor whose drive holds its torque at ``hold_hz``)

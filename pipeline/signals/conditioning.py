@@ -53,7 +53,8 @@ def to_si(values: np.ndarray, unit: str, *, scale: float = 1.0, offset: float = 
             raise SignalError(msg)
         if interpolation is not None and (isinstance(interpolation, bool) or not isinstance(interpolation, int)
                                           or interpolation < 1):
-            msg = f"{where}: 'interpolation' (counts per signal period) must be a whole number >= 1, got {interpolation!r}"
+            msg = (f"{where}: 'interpolation' (counts per signal period) must be a whole number >= 1, "
+                   f"got {interpolation!r}")
             raise SignalError(msg)
         factor = 2.0 * math.pi / (ppr * (interpolation or quadrature))
     return v * factor, kind
@@ -104,8 +105,11 @@ def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 
 
 
 def regularise(t: np.ndarray, v: np.ndarray, dt: float) -> tuple[float, float, np.ndarray, str]:
-    """(t0, fs, values on a uniform grid, method): stamps within 1 % of uniform are taken as they are,
-    jittered ones are interpolated linearly onto the nominal grid."""
+    """Samples on a uniform grid: (t0, fs, values, method).
+
+    (t0, fs, values on a uniform grid, method): stamps within 1 % of uniform are taken as they are, jittered ones are
+    interpolated linearly onto the nominal grid.
+    """
     fs = 1.0 / dt
     fs_r = float(round(fs)) if abs(fs - round(fs)) < 1e-6 * fs else fs     # snap 9999.9999... to 10 kHz
     dt = 1.0 / fs_r
@@ -118,9 +122,12 @@ def regularise(t: np.ndarray, v: np.ndarray, dt: float) -> tuple[float, float, n
 
 
 def differentiate(values: np.ndarray, fs: float) -> np.ndarray:
-    """Speed from angle samples [rad] at ``fs`` [Hz]: central differences, the end samples taking their
-    neighbours' (both exact on a ramp).  A one-sided difference at an end would double a counter's
-    quantisation noise there, and a decimation filter weighs the first sample fully."""
+    """Speed from angle samples [rad] at ``fs`` [Hz] by central differences.
+
+    Speed from angle samples [rad] at ``fs`` [Hz]: central differences, the end samples taking their neighbours' (both
+    exact on a ramp).  A one-sided difference at an end would double a counter's quantisation noise there, and a
+    decimation filter weighs the first sample fully.
+    """
     w = np.gradient(np.asarray(values, dtype=float), 1.0 / fs)
     if w.size >= 3:
         w[0], w[-1] = w[1], w[-2]
@@ -220,6 +227,6 @@ def common_base(channels: list[Channel]) -> tuple[float, float, int]:
     slow = min(channels, key=lambda c: c.fs)
     k0 = math.ceil((start - slow.t0) * fs - 1e-9)
     t0 = slow.t0 + k0 / fs
-    n = int(math.floor((end - t0) * fs + 1e-9)) + 1
+    n = math.floor((end - t0) * fs + 1e-9) + 1
     # decimation filters ring at the ends: drop nothing, but callers see the edges in the method string
     return t0, fs, n

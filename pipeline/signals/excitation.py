@@ -6,6 +6,7 @@ rad/s for a speed reference).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -52,7 +53,7 @@ class LogChirp:
     def __post_init__(self) -> None:
         if self.profile:
             fr = [p[0] for p in self.profile]
-            if any(b <= a for a, b in zip(fr, fr[1:], strict=False)) or min(fr) <= 0:
+            if any(b <= a for a, b in itertools.pairwise(fr)) or min(fr) <= 0:
                 msg = "chirp: the amplitude profile needs increasing frequencies > 0 Hz"
                 raise ParameterError(msg)
         if not (self.f0 > 0 and self.f1 > 0 and self.f0 != self.f1):

@@ -167,8 +167,10 @@ def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tu
 
 
 def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
-    """The input of a chirp test's FRFs and its (output, FRF name) pairs: the kind's, then the entry's
-    ``frf_pairs`` (named ``<out>_<in>``).
+    """The input of a chirp test's FRFs and its (output, FRF name) pairs.
+
+    The input of a chirp test's FRFs and its (output, FRF name) pairs: the kind's, then the entry's ``frf_pairs``
+    (named ``<out>_<in>``).
 
     Raises
     ------
@@ -203,7 +205,7 @@ def _lpm(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSett
 def _welch(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSettings,
            f_lo: float | None, f_hi: float | None) -> _Estimate:
     nper = settings.welch.nperseg or default_nperseg(rec.n, rec.fs, f_lo)
-    noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else int(round(settings.overlap * nper))
+    noverlap = settings.welch.noverlap if settings.welch.noverlap is not None else round(settings.overlap * nper)
     ws = replace(settings.welch, nperseg=nper, noverlap=noverlap)
     est = welch_frf(u, ys, rec.fs, ws)
     return _Estimate(est.freq, est.frf(settings.estimator), est.coherence(), est.Puu, est.Pyy, None,
@@ -280,7 +282,11 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
     inp, outputs = frf_outputs(rec)
     pairs = [(o, n) for o, n in outputs if o in _SPEED_DOF]
     sim, m = simulated or simulate_record(rec, params, input_hold_hz)
-    u = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp][::m]
+    u_full = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp]
+    if u_full is None:
+        msg = f"test {rec.test_id!r}: the simulation has no input {inp!r} (an open-loop test has no speed reference)"
+        raise ConfigError(msg)
+    u = u_full[::m]
     ys = [sim.omega[::m, _SPEED_DOF[o]] for o, _ in pairs]
     if settings.get("estimator") == "lpm":
         lo, hi = excitation_band(rec.entry, inp)

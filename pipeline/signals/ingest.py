@@ -93,8 +93,11 @@ def _key(spec: dict[str, Any]) -> tuple[str, str]:
 
 
 def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], where: str) -> Requests:
-    """The fields to read for a test of the entry's kind: every mapped channel, those the kind does not
-    need as optional (left out when the file lacks them)."""
+    """The fields to read for a test of the entry's kind.
+
+    The fields to read for a test of the entry's kind: every mapped channel, those the kind does not need as optional
+    (left out when the file lacks them).
+    """
     kind = check_entry(entry)
     needed = KIND_CHANNELS[kind]
     for name in needed:

@@ -15,9 +15,12 @@ from pipeline.errors import ParameterError
 
 @dataclass(frozen=True, slots=True)
 class Encoder:
-    """An incremental encoder: ``ppr`` pulses (signal periods) per revolution, counted with ``quadrature``
-    edges per pulse (a square-wave, TTL encoder), or, for a sinusoidal (1 Vpp) encoder read by an
-    interpolator, ``interpolation`` counts per signal period (then ``quadrature`` does not apply)."""
+    """An incremental encoder, square-wave or sinusoidal.
+
+    An incremental encoder: ``ppr`` pulses (signal periods) per revolution, counted with ``quadrature`` edges per
+    pulse (a square-wave, TTL encoder), or, for a sinusoidal (1 Vpp) encoder read by an interpolator,
+    ``interpolation`` counts per signal period (then ``quadrature`` does not apply).
+    """
 
     name: str
     ppr: int

@@ -30,8 +30,11 @@ class WelchSettings:
 
 
 def default_nperseg(n: int, fs: float, f_low: float | None) -> int:
-    """A power of two that resolves half the chirp's start frequency where the record allows, keeping at
-    least 8 segments (50 % overlap)."""
+    """The default Welch segment length of a chirp record [samples].
+
+    A power of two that resolves half the chirp's start frequency where the record allows, keeping at least 8 segments
+    (50 % overlap).
+    """
     longest = max(16, int(2 * n / 9))
     want = 2.0 * fs / f_low if f_low else longest
     p = 1 << int(np.floor(np.log2(longest)))
@@ -179,16 +182,22 @@ class LpmEstimate:
     dof: int
 
     def equivalent_coherence(self) -> np.ndarray:
-        """1/(1 + 2 (sigma/|H|)^2): the coherence a one-average estimate with this random error would have,
-        so that coherence thresholds and the fit's weights sqrt(g/(1-g)) = |H|/(sqrt 2 sigma) carry over."""
+        """The coherence a one-average estimate with this random error would have.
+
+        1/(1 + 2 (sigma/|H|)^2): the coherence a one-average estimate with this random error would have, so that
+        coherence thresholds and the fit's weights sqrt(g/(1-g)) = |H|/(sqrt 2 sigma) carry over.
+        """
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = self.sigma / np.abs(self.H)
         return 1.0 / (1.0 + 2.0 * rel * rel)
 
 
 def lpm_dof(half_width: int, order: int) -> int:
-    """Degrees of freedom left to the noise at one bin of :func:`lpm_frf`: 2n+1 bins less the 2(R+1)
-    coefficients of the FRF's and the transient's polynomials."""
+    """Degrees of freedom left to the noise at one bin of :func:`lpm_frf`.
+
+    Degrees of freedom left to the noise at one bin of :func:`lpm_frf`: 2n+1 bins less the 2(R+1) coefficients of the
+    FRF's and the transient's polynomials.
+    """
     return 2 * int(half_width) + 1 - 2 * (int(order) + 1)
 
 

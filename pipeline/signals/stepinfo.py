@@ -106,8 +106,11 @@ class DisturbanceInfo:
 
 
 def disturbance_info(t: np.ndarray, y: np.ndarray, *, band: float) -> DisturbanceInfo:
-    """Metrics of samples ``y`` at ``t`` [s] (t = 0 at the disturbance): the level is the mean of the samples
-    just before it (t < 0, at most the last 5 % of them); recovery is the last exit from ``level +- band``."""
+    """Metrics of a response to a disturbance step.
+
+    Metrics of samples ``y`` at ``t`` [s] (t = 0 at the disturbance): the level is the mean of the samples just before
+    it (t < 0, at most the last 5 % of them); recovery is the last exit from ``level +- band``.
+    """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     before = y[t < 0]

@@ -23,8 +23,11 @@ from pipeline.stages.base import Progress, StageOutcome
 
 @dataclass(frozen=True)
 class FitSettings:
-    """Settings of the fit: the free parameters, the tests (None: every chirp test), the global stage's
-    random starts and seed, bootstrap resamples, and whether the second pass corrects the estimator's bias."""
+    """Settings of the fit stage.
+
+    Settings of the fit: the free parameters, the tests (None: every chirp test), the global stage's random starts and
+    seed, bootstrap resamples, and whether the second pass corrects the estimator's bias.
+    """
 
     free: tuple[str, ...] = DAMPING_KEYS
     tests: tuple[str, ...] | None = None
@@ -55,7 +58,9 @@ def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
     res = fit.result
     arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": res.ci_low, "ci_high": res.ci_high,
                                      "correlation": res.correlation, "identifiable": res.identifiable,
-                                     "sensitivity": res.sensitivity, "profile": res.profile}
+                                     "sensitivity": res.sensitivity}
+    if res.profile is not None:
+        arrays["profile"] = res.profile
     if fit.bootstrap is not None:
         arrays["bootstrap"] = fit.bootstrap
     for i, d in enumerate(fit.data):
@@ -68,8 +73,11 @@ def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
 
 def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: Progress | None = None
         ) -> StageOutcome:
-    """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``; the value is the
-    :class:`~pipeline.identify.campaign.CampaignFit`."""
+    """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``.
+
+    Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``; the value is the
+    :class:`~pipeline.identify.campaign.CampaignFit`.
+    """
     if settings.tests is None and not store.frf_ids() and store.require_tests() and \
             not any(e.get("kind") in CHIRP_FRFS for e in store.entries()):
         return StageOutcome(note="no FRF (no chirp test): nothing to fit")

@@ -32,8 +32,11 @@ def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path
               vehicle_file: Path | None = None, engine_file: Path | None = None, gains: Gains | None = None,
               backlash: float = 0.0, rate: float = 1000.0, seed: int = 0, force: bool = False
               ) -> tuple[Path, dict[str, Any]]:
-    """Simulate ``maneuver`` and add it to the campaign in ``folder`` (created if need be) as an MCAP test
-    ``hil_<maneuver>``, with a figure of the manoeuvre beside the log."""
+    """Simulate ``maneuver`` and add it to the campaign in ``folder`` as an MCAP test.
+
+    Simulate ``maneuver`` and add it to the campaign in ``folder`` (created if need be) as an MCAP test
+    ``hil_<maneuver>``, with a figure of the manoeuvre beside the log.
+    """
     gains = Gains() if gains is None else gains
     params = load_params(params_file)
     vehicle = VehicleParams.from_mapping(read_toml(vehicle_file), source=str(vehicle_file)) if vehicle_file \

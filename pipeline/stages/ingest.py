@@ -30,7 +30,7 @@ def ingest_test(store: CampaignStore, doc: dict[str, Any], entry: dict[str, Any]
     return rec, notes
 
 
-def run(store: CampaignStore, settings: IngestSettings = IngestSettings(), progress: Progress | None = None
+def run(store: CampaignStore, settings: IngestSettings | None = None, progress: Progress | None = None
         ) -> StageOutcome:
     """Ingest every test of a campaign; a bad test is reported in the outcome and the others go on.
 
@@ -39,6 +39,7 @@ def run(store: CampaignStore, settings: IngestSettings = IngestSettings(), progr
     ConfigError
         If the manifest itself is unusable (then no test can be read).
     """
+    settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
     info = store.save_campaign_info(doc, bench_params_path(store.raw, doc))
     out = StageOutcome()

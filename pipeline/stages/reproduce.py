@@ -1,5 +1,8 @@
-"""Stage ``reproduce``: the model's versions of the paper's figures and its numbers beside the paper's
-(:func:`pipeline.tune.calibration.paper_comparison`) -> ``reports/paper``."""
+"""Stage ``reproduce``: the paper's figures and numbers beside the model's.
+
+Stage ``reproduce``: the model's versions of the paper's figures and its numbers beside the paper's
+(:func:`pipeline.tune.calibration.paper_comparison`) -> ``reports/paper``.
+"""
 
 from __future__ import annotations
 

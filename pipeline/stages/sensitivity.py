@@ -1,6 +1,8 @@
-"""Stage ``sensitivity``: families of the closed-loop FRFs against gears and gains (Fig. 18-23) with their
-Table 2 metrics -> ``processed/NAME/sensitivity``.  The families are
-:func:`pipeline.tune.analysis.sensitivity_tables`."""
+"""Stage ``sensitivity``: families of the closed-loop FRFs -> ``processed/NAME/sensitivity``.
+
+Stage ``sensitivity``: families of the closed-loop FRFs against gears and gains (Fig. 18-23) with their Table 2
+metrics -> ``processed/NAME/sensitivity``.  The families are :func:`pipeline.tune.analysis.sensitivity_tables`.
+"""
 
 from __future__ import annotations
 

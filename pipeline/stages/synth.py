@@ -18,7 +18,6 @@ from pipeline.stages.base import Progress
 from pipeline.synth import LoggerConfig, channel_map, default_programme, run_test, topic_layouts
 
 
-
 @dataclass(frozen=True)
 class SynthResult:
     """What ``synth`` wrote."""

@@ -25,8 +25,11 @@ TUNE_MODES = ("single", "robust", "scheduled")
 
 @dataclass(frozen=True)
 class TuneSettings:
-    """The mode, the gear pairs (None: 5th/5th for ``single``, else all 36), the requirements and grid
-    files (None: Table 2 and the default grid), and the gain-set evaluator (None: serial)."""
+    """Settings of the tune stage.
+
+    The mode, the gear pairs (None: 5th/5th for ``single``, else all 36), the requirements and grid files (None: Table
+    2 and the default grid), and the gain-set evaluator (None: serial).
+    """
 
     mode: str = "robust"
     gears: tuple[GearPair, ...] | None = None
@@ -62,8 +65,11 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None) 
 
 def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="scheduled"),
         progress: Progress | None = None) -> StageOutcome:
-    """Calibrate the campaign's closed-loop gear pairs on its best model (``single`` over several pairs
-    becomes ``scheduled``)."""
+    """Calibrate the campaign's closed-loop gear pairs on its best model.
+
+    Calibrate the campaign's closed-loop gear pairs on its best model (``single`` over several pairs becomes
+    ``scheduled``).
+    """
     _, closed, _ = campaign_pairs(store.entries())
     if not closed:
         return StageOutcome(note="no closed-loop test: nothing to tune")

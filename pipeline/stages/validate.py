@@ -25,8 +25,11 @@ from pipeline.validate.checks import TestCheck, check_frf_test, check_step_test,
 
 @dataclass(frozen=True)
 class ValidateSettings:
-    """The model's parameter file (None: the campaign's best, see
-    :meth:`~pipeline.io.campaign.CampaignStore.model_params_file`) and the requirements file (None: Table 2)."""
+    """Settings of the validate stage.
+
+    The model's parameter file (None: the campaign's best, see
+    :meth:`~pipeline.io.campaign.CampaignStore.model_params_file`) and the requirements file (None: Table 2).
+    """
 
     params_file: Path | None = None
     requirements_file: Path | None = None
@@ -48,8 +51,10 @@ def _check(store: CampaignStore, rec: TestRecord, params: BenchParameters, chain
 
 def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), progress: Progress | None = None
         ) -> StageOutcome:
-    """Validate a processed campaign and write ``validation.h5``; one test's failure is recorded and the
-    others go on.  The value is the :class:`~pipeline.validate.checks.Validation`."""
+    """Validate a processed campaign and write ``validation.h5``; one test's failure is recorded and the others go on.
+
+    The value is the :class:`~pipeline.validate.checks.Validation`.
+    """
     store.require_tests()
     params_file = settings.params_file if settings.params_file is not None else store.model_params_file()
     params, req = load_params(params_file), load_requirements(settings.requirements_file)

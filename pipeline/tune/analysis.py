@@ -77,13 +77,16 @@ FAMILY_VALUES: dict[str, list[float] | list[str]] = {
 
 def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: GearPair | None = None,
                        base_gains: Gains | None = None, freq: np.ndarray | None = None) -> Family:
-    """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base:
-    5th/5th and Table 3 by default)."""
+    """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter``.
+
+    The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base: 5th/5th and Table
+    3 by default).
+    """
     base_gears = GearPair(5, 5) if base_gears is None else base_gears
     base_gains = Gains() if base_gains is None else base_gains
     f = np.geomspace(0.1, 300.0, 1500) if freq is None else freq
-    curves = {n: [] for n in ("G4_RST", "G6_RST", "G4_DR", "G6_DR")}
-    mets = {k: [] for k in METRICS}
+    curves: dict[str, list[np.ndarray]] = {n: [] for n in ("G4_RST", "G6_RST", "G4_DR", "G6_DR")}
+    mets: dict[str, list[float]] = {k: [] for k in METRICS}
     labels = []
     for v in FAMILY_VALUES[parameter]:
         gears, gains = base_gears, base_gains
@@ -120,8 +123,11 @@ MODAL_COLUMNS = ["g1", "g2", "loop", *MODE_COLUMNS, "paired_open_mode", "mac"]
 
 def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray],
                                                           list[Family]]:
-    """Every family of :data:`FAMILY_VALUES` (Fig. 18-23): its metrics by parameter (the document), its
-    curves by path (``<parameter>/{freq, values, G6_RST, G4_RST, G6_DR, G4_DR}``), and the families."""
+    """Every sensitivity family of Fig. 18-23: metrics, curves and the families.
+
+    Every family of :data:`FAMILY_VALUES` (Fig. 18-23): its metrics by parameter (the document), its curves by path
+    (``<parameter>/{freq, values, G6_RST, G4_RST, G6_DR, G4_DR}``), and the families.
+    """
     doc: dict[str, dict[str, Any]] = {}
     arrays: dict[str, np.ndarray] = {}
     families = []

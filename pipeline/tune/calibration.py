@@ -1,5 +1,8 @@
-"""The calibration as a whole: the brute-force tuning, the time-domain check of every chosen gain set, and
-the document ``tuning.json`` holds; and the paper's quantitative statements against the model."""
+"""The calibration as a whole, and the paper's quantitative statements against the model.
+
+The calibration as a whole: the brute-force tuning, the time-domain check of every chosen gain set, and the document
+``tuning.json`` holds; and the paper's quantitative statements against the model.
+"""
 
 from __future__ import annotations
 
@@ -25,8 +28,11 @@ class Calibration:
 
 
 def check_pair(label: str, pairs: list[GearPair]) -> GearPair:
-    """The gear pair a gain set's time-domain check runs on: its own, or for the robust set 5th/5th (the
-    paper's case) when among the pairs, else the first pair."""
+    """The gear pair a gain set's time-domain check runs on.
+
+    The gear pair a gain set's time-domain check runs on: its own, or for the robust set 5th/5th (the paper's case)
+    when among the pairs, else the first pair.
+    """
     if label != "robust":
         return GearPair.parse(label)
     return GearPair(5, 5) if GearPair(5, 5) in pairs else pairs[0]

@@ -49,8 +49,11 @@ DEFAULT_GRID: dict[str, Axis] = {
 
 
 def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[str, Axis]:
-    """A gain grid from a TOML mapping: ``[kp] min = .., max = .., n = .., scale = "log"|"lin"``;
-    omitted gains take the default axis."""
+    """A gain grid from a TOML mapping.
+
+    A gain grid from a TOML mapping: ``[kp] min = .., max = .., n = .., scale = "log"|"lin"``; omitted gains take the
+    default axis.
+    """
     out = dict(DEFAULT_GRID)
     for key, spec in data.items():
         if key not in GAIN_NAMES:

@@ -27,7 +27,15 @@ from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.excitation import LogChirp, excitation_from_entry, find_excitation
 from pipeline.signals.frfest import record_model
 from pipeline.signals.stepinfo import record_step_metrics
-from pipeline.validate.core import IMPACT_RATIO, MeasuredMetric, frf_error, impact_ratio, measured_metrics, rms, sign_inversions
+from pipeline.validate.core import (
+    IMPACT_RATIO,
+    MeasuredMetric,
+    frf_error,
+    impact_ratio,
+    measured_metrics,
+    rms,
+    sign_inversions,
+)
 
 #: Step metrics compared between measurement and simulation.
 STEP_COMPARED = ("rise_time", "settling_time", "overshoot_pct", "peak", "peak_time", "final")
@@ -101,8 +109,11 @@ def _chirp_frequency(rec: TestRecord, t: float) -> float | None:
 
 
 def linearity_findings(rec: TestRecord, sim: TestSimulation, m: int) -> list[dict[str, Any]]:
-    """Torque sign inversions in the measured T6 and T1, and in the model's MT torque T_GB2 (the preload
-    check) with the impact peaks they leave in the measured T6 against the simulation."""
+    """Torque sign inversions and the impact peaks they leave (the preload check).
+
+    Torque sign inversions in the measured T6 and T1, and in the model's MT torque T_GB2 (the preload check) with the
+    impact peaks they leave in the measured T6 against the simulation.
+    """
     out = []
     t = rec.time()
 
@@ -151,8 +162,11 @@ def _band_findings(test_id: str, name: str, lo: float, hi: float, ex: dict[str, 
 def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                    bias: Mapping[str, tuple[np.ndarray, np.ndarray]], params: BenchParameters,
                    chain_of: MeasurementChain) -> TestCheck:
-    """One chirp test's FRFs (``frfs``, by name, as the FRF file holds them) against the model, exact and seen
-    through the estimator (``bias``: :func:`~pipeline.signals.frfest.estimator_bias`)."""
+    """One chirp test's FRFs against the model, exact and seen through the estimator.
+
+    One chirp test's FRFs (``frfs``, by name, as the FRF file holds them) against the model, exact and seen through
+    the estimator (``bias``: :func:`~pipeline.signals.frfest.estimator_bias`).
+    """
     ex = next((e for e in rec.entry.get("excitation", []) if e.get("type") == "log_chirp"), None)
     gains = entry_gains(rec.entry)
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
@@ -195,11 +209,14 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
 
 def requirement_rows(params: BenchParameters, req: Requirements, measured: list[MeasuredRequirement]
                      ) -> list[dict[str, Any]]:
-    """Each requirement per (gear pair, gains) that a closed-loop test ran: measured where a test measured
-    it (the last such test), else the model's value; passed by :func:`~pipeline.model.requirements.assess`."""
+    """Each requirement per (gear pair, gains) that a closed-loop test ran.
+
+    Each requirement per (gear pair, gains) that a closed-loop test ran: measured where a test measured it (the last
+    such test), else the model's value; passed by :func:`~pipeline.model.requirements.assess`.
+    """
     groups: dict[tuple[str, Gains], dict[str, MeasuredRequirement]] = {}
-    for m in measured:
-        groups.setdefault((m.gears, m.gains), {})[m.metric] = m
+    for one in measured:
+        groups.setdefault((one.gears, one.gains), {})[one.metric] = one
     rows = []
     for (gears, gains), got in groups.items():
         model = requirement_metrics(make_plant(params, GearPair.parse(gears)),
@@ -208,7 +225,7 @@ def requirement_rows(params: BenchParameters, req: Requirements, measured: list[
         part = []
         for metric, kind, limit in req.limits():
             mv = float(model[metric][0])
-            m = got.get(metric)
+            m: MeasuredRequirement | None = got.get(metric)
             value = m.measured.value if m is not None and m.measured.value is not None else None
             note = m.measured.note if m is not None else ("theta4' is not measured" if metric.startswith("G4")
                                                           else "no test measures it")

@@ -109,7 +109,8 @@ def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray) -> dict[str, Me
         if mag[0] < _HALF_POWER:
             out["G6_RST_bandwidth_hz"] = MeasuredMetric(None, f"|G| is below -3 dB at the band's start ({f[0]:.4g} Hz)")
         elif below.size == 0:
-            out["G6_RST_bandwidth_hz"] = MeasuredMetric(None, f"|G| stays above -3 dB up to the band's end ({f[-1]:.4g} Hz)")
+            out["G6_RST_bandwidth_hz"] = MeasuredMetric(
+                None, f"|G| stays above -3 dB up to the band's end ({f[-1]:.4g} Hz)")
         else:
             out["G6_RST_bandwidth_hz"] = MeasuredMetric(_crossing(f, mag, int(below[0]) - 1, _HALF_POWER),
                                                         "first -3 dB crossing")
@@ -137,8 +138,11 @@ def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray) -> dict[str, Me
 
 @dataclass(frozen=True, eq=False)
 class SignInversions:
-    """Where a torque changes sign (with hysteresis ``level`` [N m]): the times [s] of each change and the
-    extremes [N m]."""
+    """Where a torque changes sign, and its extremes.
+
+    Where a torque changes sign (with hysteresis ``level`` [N m]): the times [s] of each change and the extremes [N
+    m].
+    """
 
     times: np.ndarray
     minimum: float
