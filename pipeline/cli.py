@@ -502,7 +502,7 @@ def run_cmd(
     """
     import signal
 
-    from pipeline.runner.execute import run_campaigns
+    from pipeline.runner.execute import failure_lines, run_campaigns, summary_rows
     from pipeline.runner.plan import RunSettings
 
     def terminate(signum: int, frame: object) -> None:  # unwind, so that temporary files are removed
@@ -517,42 +517,17 @@ def run_cmd(
 
     def stage_progress(stage: str) -> Callable[[str, int, int], None]:
         task = bar.add_task(stage, total=None)
-
-        def report(name: str, done: int, total: int) -> None:
-            bar.update(task, description=f"{stage}: {name}", completed=done, total=total)
-
-        return report
+        return lambda name, done, total: bar.update(task, description=f"{stage}: {name}", completed=done, total=total)
 
     def done(r: Any) -> None:  # a runner.execute.CampaignResult
         typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
 
     with bar:
-        results = run_campaigns(
-            campaigns,
-            processed,
-            reports,
-            settings,
-            force=force,
-            only=stages,
-            jobs=jobs,
-            dask=dask,
-            stage_progress=stage_progress,
-            on_done=done,
-        )
-    rows = []
-    for r in results:
-        if r.error:
-            rows.append({"campaign": r.campaign, "stage": "-", "status": "FAILED", "seconds": 0.0, "note": r.error})
-        for s in r.stages:
-            note = s.note + (f"; {len(s.failed)} test(s) failed" if s.failed else "")
-            rows.append(
-                {"campaign": r.campaign, "stage": s.stage, "status": s.status, "seconds": s.seconds, "note": note}
-            )
-    typer.echo(to_table(rows, ["campaign", "stage", "status", "seconds", "note"], digits=3), nl=False)
-    for r in results:
-        for s in r.stages:
-            for tid, err in s.failed.items():
-                typer.echo(f"FAILED  {r.campaign} {s.stage} {tid}: {err}", err=True)
+        results = run_campaigns(campaigns, processed, reports, settings, force=force, only=stages, jobs=jobs,
+                                dask=dask, stage_progress=stage_progress, on_done=done)
+    typer.echo(to_table(summary_rows(results), ["campaign", "stage", "status", "seconds", "note"], digits=3), nl=False)
+    for line in failure_lines(results):
+        typer.echo(line, err=True)
     if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
     for r, raw in zip(results, campaigns, strict=True):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -195,42 +196,29 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
     return m / max(m - p, 1) * inv @ S @ inv
 
 
-def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
-                start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
-                progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult:
-    """Fit the ``free`` parameters of ``base`` to the measured FRFs ``data``.
+@dataclass
+class _Objective:
+    """The weighted residuals as a function of the log of the free parameters, counting its evaluations."""
 
-    Parameters
-    ----------
-    data : list of FitData
-    base : BenchParameters
-        Values of everything not freed (and the start of the global stage).
-    free : tuple of str
-        Scalar Table 1 names to fit (default: the eleven damping coefficients).
-    start : dict, optional
-        Start values overriding ``base`` for the global stage's centre.
-    n_starts : int
-        Random starts of the global stage (log-uniform over a decade either side of the centre); the
-        best three go on to local fits.
-    """
-    _check_free(free)
-    if not data:
-        msg = "fit: no FRF to fit"
-        raise ParameterError(msg)
-    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), _FLOOR) for n in free])
-    lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
-    n_eval = 0
+    data: list[FitData]
+    base: BenchParameters
+    free: tuple[str, ...]
+    n_eval: int = 0
 
-    def params_at(theta: np.ndarray) -> BenchParameters:
-        return base.with_values(**{n: float(np.exp(t)) for n, t in zip(free, theta, strict=True)})
+    def params_at(self, theta: np.ndarray) -> BenchParameters:
+        return self.base.with_values(**{n: float(np.exp(t)) for n, t in zip(self.free, theta, strict=True)})
 
-    def fun(theta: np.ndarray) -> np.ndarray:
-        nonlocal n_eval
-        n_eval += 1
-        return residuals(params_at(theta), data)
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        self.n_eval += 1
+        return residuals(self.params_at(theta), self.data)
 
+
+def _multistart(fun: _Objective, centre: np.ndarray, n_starts: int, seed: int, lo: float, hi: float,
+                progress: Callable[[int, int], None] | None) -> tuple[Any, list[dict[str, Any]]]:
+    """The global stage (random starts a decade either side of ``centre``) and local fits from the best three."""
+    n_free = len(fun.free)
     rng = np.random.default_rng(seed)
-    cands = [np.log(centre)] + [np.clip(np.log(centre) + rng.uniform(-np.log(10), np.log(10), len(free)), lo, hi)
+    cands = [np.log(centre)] + [np.clip(np.log(centre) + rng.uniform(-np.log(10), np.log(10), n_free), lo, hi)
                                 for _ in range(max(0, n_starts - 1))]
     costs = [0.5 * float(np.sum(fun(c) ** 2)) for c in cands]
     order = np.argsort(costs)[:3]
@@ -240,7 +228,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
         if progress:
             progress(k, len(order))
         sol = least_squares(fun, cands[i], bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-10,
-                            ftol=1e-12, gtol=1e-12, max_nfev=200 * (len(free) + 1))
+                            ftol=1e-12, gtol=1e-12, max_nfev=200 * (n_free + 1))
         record.append({"start": np.exp(cands[i]).tolist(), "cost": float(sol.cost), "nfev": int(sol.nfev),
                        "status": int(sol.status), "message": str(sol.message)})
         if best is None or sol.cost < best.cost:
@@ -248,41 +236,56 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     if best is None:
         msg = "fit: no local fit ran (no start)"
         raise ParameterError(msg)
-    theta = best.x
-    J = best.jac
-    m = J.shape[0]
+    return best, record
+
+
+def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Standard deviations of the log parameters, their correlation, the sensitivities and the identifiable flags.
+
+    Unidentifiable: no sensitivity inside the valid bands, a 95 % interval wider than a factor 3 either
+    way, or pinned at a bound.
+    """
+    theta, J = best.x, best.jac
     cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)],
                                 [d.correlated_bins for d in data for _ in range(2)])
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sig, sig)
-    sens = np.sqrt(np.sum(J**2, axis=0) / m)
+    sens = np.sqrt(np.sum(J**2, axis=0) / J.shape[0])
     at_bound = (theta <= lo + 1e-6) | (theta >= hi - 1e-6)
-    # unidentifiable: no sensitivity inside the valid bands, a 95 % interval wider than a factor 3 either
-    # way, or pinned at a bound
     identifiable = (sens > 1e-3 * sens.max()) & (1.96 * sig < np.log(3.0)) & ~at_bound
-    prof = np.full((len(free), 2), np.nan)
-    if profile and len(free) > 1:
-        # profile of each still identifiable parameter: fixed a decade down and up, the others refitted
-        # from the optimum.  The Jacobian interval assumes independent residuals; correlated and systematic
-        # ones (bins of one estimate, a noisy channel) make it far too narrow, the profile does not.
-        for i in np.flatnonzero(identifiable):
-            rest = np.delete(np.arange(len(free)), i)
-            for j, step in enumerate((-np.log(10.0), np.log(10.0))):
-                fixed = float(np.clip(theta[i] + step, lo, hi))
+    return sig, corr, sens, identifiable
 
-                def fun_i(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
-                    full = np.empty(len(free))
-                    full[i], full[rest] = fixed, t
-                    return fun(full)
 
-                # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
-                sol_i = least_squares(fun_i, theta[rest], bounds=(lo, hi), method="trf", x_scale="jac",
-                                      ftol=1e-4, xtol=1e-4, max_nfev=20 * len(free))
-                prof[i, j] = (sol_i.cost - best.cost) / best.cost if best.cost > 0 else np.inf
-        identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
-    values = np.exp(theta)
-    params = params_at(theta)
+def _profile(fun: _Objective, best: Any, identifiable: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The cost's relative rise with each identifiable parameter fixed a decade down and up, the others refitted.
+
+    The Jacobian interval assumes independent residuals; correlated and systematic ones (bins of one
+    estimate, a noisy channel) make it far too narrow, the profile does not.
+    """
+    n_free = len(fun.free)
+    theta = best.x
+    prof = np.full((n_free, 2), np.nan)
+    for i in np.flatnonzero(identifiable):
+        rest = np.delete(np.arange(n_free), i)
+        for j, step in enumerate((-np.log(10.0), np.log(10.0))):
+            fixed = float(np.clip(theta[i] + step, lo, hi))
+
+            def fun_i(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
+                full = np.empty(n_free)
+                full[i], full[rest] = fixed, t
+                return fun(full)
+
+            # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
+            sol_i = least_squares(fun_i, theta[rest], bounds=(lo, hi), method="trf", x_scale="jac",
+                                  ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
+            prof[i, j] = (sol_i.cost - best.cost) / best.cost if best.cost > 0 else np.inf
+    return prof
+
+
+def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any]]:
+    """The fit's quality per FRF: RMS log-magnitude and phase residuals, the weighted residual, the peaks."""
     per = []
     for d in data:
         Hm = model_of(params, d)
@@ -295,12 +298,60 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
                     "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2))),
                     "peaks": pk,
                     "worst_peak_shift_pct": max((abs(p["shift_pct"]) for p in pk), default=0.0)})
+    return per
+
+
+def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
+                start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
+                progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult:
+    """Fit the ``free`` parameters of ``base`` to the measured FRFs ``data``.
+
+    Parameters
+    ----------
+    data : list of FitData
+        The measured FRFs on their valid bins.
+    base : BenchParameters
+        Values of everything not freed (and the start of the global stage).
+    free : tuple of str
+        Scalar Table 1 names to fit (default: the eleven damping coefficients).
+    start : dict, optional
+        Start values overriding ``base`` for the global stage's centre.
+    n_starts : int
+        Random starts of the global stage (log-uniform over a decade either side of the centre); the
+        best three go on to local fits.
+    seed : int
+        Seed of the random starts.
+    progress : callable, optional
+        Called with (local fits done, local fits in all).
+    profile : bool
+        Whether to profile the identifiable parameters (a decade down and up, the others refitted).
+
+    Returns
+    -------
+    FitResult
+        Values, 95 % intervals, correlation, identifiability, sensitivities, profile and per-FRF quality.
+    """
+    _check_free(free)
+    if not data:
+        msg = "fit: no FRF to fit"
+        raise ParameterError(msg)
+    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), _FLOOR) for n in free])
+    lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
+    fun = _Objective(data, base, free)
+    best, record = _multistart(fun, centre, n_starts, seed, lo, hi, progress)
+    theta = best.x
+    sig, corr, sens, identifiable = _uncertainty(best, data, lo, hi)
+    prof = np.full((len(free), 2), np.nan)
+    if profile and len(free) > 1:
+        prof = _profile(fun, best, identifiable, lo, hi)
+        identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
+    params = fun.params_at(theta)
     with np.errstate(over="ignore"):     # an unidentifiable parameter's interval is (0, inf)
         ci_low, ci_high = np.exp(theta - 1.96 * sig), np.exp(theta + 1.96 * sig)
-    return FitResult(free=tuple(free), params=params, values=values, ci_low=ci_low,
+    return FitResult(free=tuple(free), params=params, values=np.exp(theta), ci_low=ci_low,
                      ci_high=ci_high, correlation=corr, identifiable=identifiable,
-                     sensitivity=sens, cost=float(best.cost), n_residuals=m, n_evaluations=n_eval,
-                     starts=record, per_frf=per, profile=prof)
+                     sensitivity=sens, cost=float(best.cost), n_residuals=int(best.jac.shape[0]),
+                     n_evaluations=fun.n_eval, starts=record, per_frf=_per_frf(params, data), profile=prof)
 
 
 def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) -> np.ndarray:

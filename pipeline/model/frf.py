@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgebal as _dgebal
 
 from pipeline.errors import ParameterError
+from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import StateSpace, closed_loop, open_loop
 
@@ -108,17 +108,11 @@ def modal_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> Mo
     and speeds differ by the modal frequencies, up to 1e3 here), which improves the conditioning of the
     eigenbasis ten-fold.  ``cond`` is the 1-norm condition number of the eigenbasis.
     """
-    Ab, _, _, s, info = _dgebal(A, scale=1, permute=0)
-    if info != 0:
-        msg = f"eigenvalue balancing failed (LAPACK info {info})"
-        raise np.linalg.LinAlgError(msg)
-    lam, V = np.linalg.eig(Ab)
-    Vinv = np.linalg.inv(V)
-    WB = Vinv @ (B / s[:, None])        # (n, n_in)
-    CV = (C * s) @ V                    # (n_out, n)
+    e = balanced_eig(A)
+    WB = e.Vinv @ (B / e.scale[:, None])        # (n, n_in)
+    CV = (C * e.scale) @ e.V                    # (n_out, n)
     R = CV[:, None, :] * WB.T[None, :, :]
-    cond = float(np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max())
-    return ModalForm(lam=lam, R=R, D=np.asarray(D, dtype=complex), cond=cond)
+    return ModalForm(lam=e.lam, R=R, D=np.asarray(D, dtype=complex), cond=e.cond)
 
 
 def _solve_frf(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, omega: np.ndarray) -> np.ndarray:

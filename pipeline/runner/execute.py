@@ -275,3 +275,22 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
             if on_done:
                 on_done(results[-1])
     return results
+
+
+def summary_rows(results: list[CampaignResult]) -> list[dict[str, Any]]:
+    """The run's summary table: a row per campaign error and per stage (status, seconds, note)."""
+    rows: list[dict[str, Any]] = []
+    for r in results:
+        if r.error:
+            rows.append({"campaign": r.campaign, "stage": "-", "status": FAILED, "seconds": 0.0, "note": r.error})
+        for s in r.stages:
+            note = s.note + (f"; {len(s.failed)} test(s) failed" if s.failed else "")
+            rows.append({"campaign": r.campaign, "stage": s.stage, "status": s.status, "seconds": s.seconds,
+                         "note": note})
+    return rows
+
+
+def failure_lines(results: list[CampaignResult]) -> list[str]:
+    """One line per failed test of every stage of every campaign."""
+    return [f"FAILED  {r.campaign} {s.stage} {tid}: {err}" for r in results for s in r.stages
+            for tid, err in s.failed.items()]

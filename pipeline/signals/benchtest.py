@@ -8,6 +8,7 @@ teeth lose contact and carry no torque (Sect. 5, Fig. 27).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,6 +106,59 @@ def _flank_force(params: BenchParameters, tau2: float, n: int, tf: float | None)
     return f
 
 
+def _check_times(t: np.ndarray) -> float:
+    """The sample interval [s] of uniform sample times ``t`` (at least 2)."""
+    if t.size < 2:
+        msg = "t: a test needs at least 2 samples"
+        raise ParameterError(msg)
+    dt = float(t[1] - t[0])
+    if not np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12):
+        msg = "t: sample times must be uniform"
+        raise ParameterError(msg)
+    return dt
+
+
+def _inputs(T1: np.ndarray, T6: np.ndarray | None, w_ref: np.ndarray | None, dt: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The input samples (N, n_in) and the steady state's inputs u0 and their rate u1.
+
+    Closed loop (``w_ref``): the angle reference is the integral of omega_ref up to each sample instant,
+    held like every other input, so that the simulated loop is the model's times the hold's factor
+    (zoh_factor).  (Held at its mid-step value instead, it would lead the other inputs by half a sample:
+    +0.2 % and +0.06 deg on G6_RST at 10-20 Hz.)  The held ramp of a constant reference lags the ramp by
+    half a step on average, so the initial steady state is that of a ramp started half a step back.
+    """
+    if w_ref is not None:
+        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
+        a_ref = np.gradient(w_ref, dt)
+        u = np.column_stack([T1, th_ref, w_ref, a_ref])
+        return u, np.array([T1[0], -0.5 * dt * w_ref[0], w_ref[0], 0.0]), np.array([0.0, w_ref[0], 0.0, 0.0])
+    u = np.column_stack([T1, np.broadcast_to(np.asarray(T6, dtype=float), (T1.size,))])
+    return u, u[0].copy(), np.zeros(2)
+
+
+def _states(params: BenchParameters, tau1: float, tau2: float, lin: StateSpace,
+            system: Callable[[bool], StateSpace], gains: Gains | None, u: np.ndarray, dt: float, x0: np.ndarray,
+            backlash: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The states, the MT flank in contact (+1, 0, -1) and the MT torque T_GB2 [N m], linear or with backlash."""
+    n = lin.n_states
+    twist = np.zeros(n)
+    twist[4], twist[5] = 1.0, -1.0 / tau2
+    if backlash == 0.0:
+        x = simulate(lin.A, lin.B, u, dt, x0)
+        return x, np.where(x @ twist >= 0.0, 1, -1).astype(np.int8), params.k_GB2 * (x @ twist)
+    free = system(False)
+    f = _flank_force(params, tau2, n, gains.tf if gains is not None else None) * (params.k_GB2 * 0.5 * backlash)
+    regimes = {1: Regime(lin.A, lin.B, f), 0: Regime(free.A, free.B, np.zeros(n)), -1: Regime(lin.A, lin.B, -f)}
+    # start on the flank the preload loads: shift the upstream side (theta1..theta5) rigidly by b/2
+    side = 1.0 if x0 @ twist >= 0.0 else -1.0
+    shift = np.zeros(n)
+    shift[:5] = side * 0.5 * backlash * np.array([tau1, tau1, 1.0, 1.0, 1.0])
+    x, contact = simulate_deadband(regimes, twist, backlash, u, dt, x0 + shift)
+    delta = x @ twist
+    return x, contact, params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
+
+
 def simulate_test(
     params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, *,
     T6: np.ndarray | None = None, omega_ref: np.ndarray | None = None, gains: Gains | None = None,
@@ -141,13 +195,7 @@ def simulate_test(
     """
     t = np.asarray(t, dtype=float)
     N = t.size
-    if N < 2:
-        msg = "t: a test needs at least 2 samples"
-        raise ParameterError(msg)
-    dt = float(t[1] - t[0])
-    if not np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12):
-        msg = "t: sample times must be uniform"
-        raise ParameterError(msg)
+    dt = _check_times(t)
     if backlash < 0:
         msg = f"backlash: the clearance must be >= 0 rad, got {backlash}"
         raise ParameterError(msg)
@@ -164,42 +212,10 @@ def simulate_test(
         return open_loop(params, gears, mt_contact=contact)
 
     lin = system(True)
-    if closed:
-        w_ref = np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,))
-        # the angle reference is the integral of omega_ref up to each sample instant, held like every other
-        # input, so that the simulated loop is the model's times the hold's factor (zoh_factor).  (Held at
-        # its mid-step value instead, it would lead the other inputs by half a sample: +0.2 % and +0.06 deg
-        # on G6_RST at 10-20 Hz.)  The held ramp of a constant reference lags the ramp by half a step on
-        # average, so the initial steady state is that of a ramp started half a step back.
-        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
-        a_ref = np.gradient(w_ref, dt)
-        u = np.column_stack([T1, th_ref, w_ref, a_ref])
-        u0 = np.array([T1[0], -0.5 * dt * w_ref[0], w_ref[0], 0.0])
-        u1 = np.array([0.0, w_ref[0], 0.0, 0.0])
-    else:
-        T6 = np.broadcast_to(np.asarray(T6, dtype=float), (N,))
-        u = np.column_stack([T1, T6])
-        u0, u1 = u[0].copy(), np.zeros(2)
+    w_ref = np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,)) if closed else None
+    u, u0, u1 = _inputs(T1, T6, w_ref, dt)
     x0, _ = steady_state(lin.A, lin.B, u0, u1)
-    n = lin.n_states
-    twist = np.zeros(n)
-    twist[4], twist[5] = 1.0, -1.0 / sv.tau2
-    if backlash == 0.0:
-        x = simulate(lin.A, lin.B, u, dt, x0)
-        contact = np.where(x @ twist >= 0.0, 1, -1).astype(np.int8)
-        T_GB2 = params.k_GB2 * (x @ twist)
-    else:
-        free = system(False)
-        f = _flank_force(params, sv.tau2, n, gains.tf if gains is not None else None) * (params.k_GB2 * 0.5 * backlash)
-        regimes = {1: Regime(lin.A, lin.B, f), 0: Regime(free.A, free.B, np.zeros(n)),
-                   -1: Regime(lin.A, lin.B, -f)}
-        # start on the flank the preload loads: shift the upstream side (theta1..theta5) rigidly by b/2
-        side = 1.0 if x0 @ twist >= 0.0 else -1.0
-        shift = np.zeros(n)
-        shift[:5] = side * 0.5 * backlash * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
-        x, contact = simulate_deadband(regimes, twist, backlash, u, dt, x0 + shift)
-        delta = x @ twist
-        T_GB2 = params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
+    x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, u, dt, x0, backlash)
     theta, omega = x[:, :6], x[:, 6:12]
     if gains is not None:
         F, G = pid_torque(gains)
@@ -208,7 +224,7 @@ def simulate_test(
         T6_out = u[:, 1]
     T_SA2 = params.k_SA2 * (theta[:, 3] - theta[:, 4]) + params.c_SA2 * (omega[:, 3] - omega[:, 4])
     return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
-                          omega_ref=np.array(w_ref) if closed else None, T_GB2=T_GB2, T_SA2=T_SA2,
+                          omega_ref=np.array(w_ref) if w_ref is not None else None, T_GB2=T_GB2, T_SA2=T_SA2,
                           contact=contact)
 
 

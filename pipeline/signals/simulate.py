@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from scipy.linalg.lapack import dgebal
 
 from pipeline.errors import ParameterError
+from pipeline.model.linalg import balanced_eig
 
 #: Eigenbasis condition number above which the modal simulator hands over to the doubling scan.
 MODAL_COND_MAX = 1e8
@@ -64,13 +64,8 @@ class ModalDiscrete:
 
 def modal_discrete(A: np.ndarray, B: np.ndarray, dt: float) -> ModalDiscrete:
     """Diagonalise (A, B) for simulation at step ``dt`` [s]."""
-    Ab, _, _, s, info = dgebal(np.asarray(A, dtype=float), scale=1, permute=0)
-    if info != 0:
-        msg = f"eigenvalue balancing failed (LAPACK info {info})"
-        raise np.linalg.LinAlgError(msg)
-    lam, V = np.linalg.eig(Ab)
-    Winv = np.linalg.inv(V)
-    cond = float(np.abs(V).sum(axis=0).max() * np.abs(Winv).sum(axis=0).max())
+    e = balanced_eig(A)
+    lam, V, Winv, s, cond = e.lam, e.V, e.Vinv, e.scale, e.cond
     tol = 1e-12 * max(1.0, float(np.abs(lam).max()))
     keep = lam.imag >= -tol
     pair = (lam.imag > tol)[keep]

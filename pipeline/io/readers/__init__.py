@@ -1,0 +1,1 @@
+"""One reader module per raw log format behind one interface (:mod:`pipeline.io.logs`)."""

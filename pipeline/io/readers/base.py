@@ -1,0 +1,160 @@
+"""What every log reader shares.
+
+The format by its magic bytes, the samples a reader returns, field paths in decoded messages, and the checks
+of numeric fields and time units.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import FormatError, SignalError
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+MDF_MAGIC = b"MDF     "
+KNOWN_ENCODINGS = ("json", "protobuf", "cdr")
+_LIST_ELEMENTS = 16        # arrays up to this length list every element in `inspect`
+
+
+class LogWarning(UserWarning):
+    """A log could be read only in part (e.g. a truncated MCAP)."""
+
+
+def detect_format(path: Path) -> str:
+    """``mcap``, ``hdf5``, ``mdf`` or ``csv``, from the file's first bytes (the extension for CSV).
+
+    Raises
+    ------
+    FormatError
+        If the file is missing, empty or of no known format.
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(8)
+    except FileNotFoundError:
+        msg = f"{p}: no such file"
+        raise FormatError(msg) from None
+    except OSError as err:
+        msg = f"{p}: cannot read: {err.strerror or err}"
+        raise FormatError(msg) from None
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(HDF5_MAGIC):
+        return "hdf5"
+    if head.startswith(MDF_MAGIC):
+        return "mdf"
+    if p.suffix.lower() == ".csv":
+        return "csv"
+    if not head:
+        msg = f"{p}: empty file"
+        raise FormatError(msg)
+    msg = f"{p}: unknown format (not MCAP, HDF5, MDF4 or .csv; first bytes {head!r})"
+    raise FormatError(msg)
+
+
+def is_number(v: Any) -> bool:
+    """A number that is not a boolean."""
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def children(obj: Any) -> Iterator[tuple[str, Any]]:
+    """The (name, value) children of a decoded message: dict items, list elements or message attributes."""
+    if isinstance(obj, dict):
+        yield from obj.items()
+        return
+    if hasattr(obj, "DESCRIPTOR") and hasattr(obj, "ListFields"):      # protobuf: every field, set or not
+        for f in obj.DESCRIPTOR.fields:
+            yield f.name, getattr(obj, f.name)
+        return
+    slots = getattr(type(obj), "__slots__", None)                      # ROS 2 messages (mcap_ros2)
+    if slots:
+        for name in slots:
+            if not name.startswith("_") and hasattr(obj, name):
+                yield name, getattr(obj, name)
+        return
+    if hasattr(obj, "__dict__"):
+        yield from ((k, v) for k, v in vars(obj).items() if not k.startswith("_"))
+
+
+def numeric_paths(obj: Any, prefix: str = "") -> list[tuple[str, int]]:
+    """Dotted paths of the numeric leaves of a decoded message, with array lengths (0 for a scalar).
+
+    Arrays of numbers are listed as ``name[]`` with their length, and element by element
+    (``name[0]``, ...) when they are short.
+    """
+    out: list[tuple[str, int]] = []
+    if is_number(obj):
+        return [(prefix, 0)]
+    if isinstance(obj, str | bytes | bytearray):
+        return []
+    if isinstance(obj, list | tuple) or (hasattr(obj, "__len__") and hasattr(obj, "__getitem__")
+                                          and not isinstance(obj, dict) and not hasattr(obj, "DESCRIPTOR")):
+        seq = list(obj)
+        if seq and all(is_number(v) for v in seq):
+            out.append((f"{prefix}[]", len(seq)))
+            if len(seq) <= _LIST_ELEMENTS:
+                out += [(f"{prefix}[{i}]", 0) for i in range(len(seq))]
+            return out
+        for i, v in enumerate(seq[:_LIST_ELEMENTS]):
+            out += numeric_paths(v, f"{prefix}[{i}]")
+        return out
+    for name, v in children(obj):
+        out += numeric_paths(v, f"{prefix}.{name}" if prefix else name)
+    return out
+
+
+def get_path(obj: Any, path: str) -> Any:
+    """Value at a dotted path such as ``a.b[2].c`` (``[]`` at the end: the whole array)."""
+    cur = obj
+    for part in path.replace("[", ".[").split("."):
+        if not part:
+            continue
+        if part == "[]":
+            return cur
+        if part.startswith("["):
+            cur = cur[int(part[1:-1])]
+        elif isinstance(cur, dict):
+            cur = cur[part]
+        else:
+            cur = getattr(cur, part)
+    return cur
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """Samples of one field with their times [s] (not yet uniform) and the rate hint of the source."""
+
+    t: np.ndarray
+    values: np.ndarray
+
+
+def numeric_1d(values: Any, where: str, expected: str) -> np.ndarray:
+    """``values`` as a 1-D float64 array, or a SignalError saying what was expected."""
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        msg = f"{where}: expected {expected}, got non-numeric values"
+        raise SignalError(msg) from None
+    if arr.ndim != 1:
+        msg = f"{where}: expected {expected}, got arrays of shape {arr.shape[1:]}"
+        raise SignalError(msg)
+    return arr
+
+
+def time_scale(unit: str, path: Path, topic: str) -> float:
+    """Seconds per unit of a time field (``ns``, ``us``, ``ms`` or ``s``)."""
+    scales = {"ns": 1e-9, "us": 1e-6, "ms": 1e-3, "s": 1.0}
+    if unit not in scales:
+        msg = f"{path}: topic {topic!r}: time_unit must be one of ns, us, ms, s, got {unit!r}"
+        raise SignalError(msg)
+    return scales[unit]
+
+
+# --------------------------------------------------------------------------------------------- HDF5

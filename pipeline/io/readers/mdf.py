@@ -1,0 +1,84 @@
+"""ASAM MDF4 logs (asammdf): channel groups, each on its own time base."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import FormatError, SignalError
+from pipeline.io.readers.base import Samples, numeric_1d
+
+
+def _open_mdf(path: Path) -> Any:
+    from asammdf import MDF
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return MDF(str(path))
+    except Exception as err:
+        msg = f"{path}: not a readable MDF file: {type(err).__name__}: {err}"
+        raise FormatError(msg) from None
+
+
+def inspect_mdf(path: Path) -> dict[str, Any]:
+    """Channel groups of an MDF4 file: channels with units, sample counts, rates and time spans."""
+    mdf = _open_mdf(path)
+    groups = []
+    try:
+        for gi, group in enumerate(mdf.groups):
+            n = int(group.channel_group.cycles_nr)
+            try:
+                t = mdf.get_master(gi)
+                span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+            except Exception:
+                span = 0.0
+            chans = []
+            for ci, ch in enumerate(group.channels):
+                if ci == 0 and ch.name == "time":
+                    continue
+                unit = getattr(ch, "unit", "") or ""
+                conv = getattr(ch, "conversion", None)
+                if conv is not None and getattr(conv, "unit", None):
+                    unit = conv.unit
+                chans.append({"name": ch.name, "unit": unit})
+            groups.append({"group": gi, "samples": n, "span_s": span,
+                           "rate_hz": (n - 1) / span if span > 0 else None, "channels": chans})
+    finally:
+        mdf.close()
+    return {"file": str(path), "format": "mdf", "version": str(mdf.version), "groups": groups, "warnings": []}
+
+
+def read_mdf(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],
+             optional: frozenset[tuple[str, str]] = frozenset()) -> dict[tuple[str, str], Samples]:
+    """Read channels: topic = channel group index as a string ("" or "*": any group), field = channel name.
+
+    Values are the physical values (asammdf applies the channel's conversion).
+    """
+    del layouts
+    mdf = _open_mdf(path)
+    out = {}
+    try:
+        for topic, fields in requests.items():
+            group = None if topic in ("", "*") else int(topic) if topic.lstrip("/").isdigit() else None
+            for fld in fields:
+                if fld not in mdf.channels_db:
+                    if (topic, fld) in optional:
+                        continue
+                    msg = f"{path}: channel {fld!r} not found"
+                    raise SignalError(msg)
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        sig = mdf.get(fld, group=group) if group is not None else mdf.get(fld)
+                except Exception as err:
+                    msg = f"{path}: channel {fld!r}: {type(err).__name__}: {err}"
+                    raise SignalError(msg) from None
+                v = numeric_1d(sig.samples, f"{path}: channel {fld!r}", "a numeric scalar channel")
+                out[(topic, fld)] = Samples(np.asarray(sig.timestamps, dtype=np.float64), v)
+    finally:
+        mdf.close()
+    return out
