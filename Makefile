@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lock clean
+.PHONY: demo test lint bench lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,8 +17,13 @@ demo: $(STAMP)
 	$(BIN)/benchcal synth raw/demo --force
 	$(BIN)/benchcal run raw/demo
 
-test: $(STAMP)
+test: lint
 	$(BIN)/python -m pytest
+
+# the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
+lint: $(STAMP)
+	$(BIN)/ruff check pipeline tests benchmarks
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

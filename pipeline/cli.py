@@ -25,6 +25,7 @@ from pipeline.errors import BenchcalError
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params, load_requirements
+from pipeline.io.manifest import MANIFEST_NAME
 from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
 from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, make_plant, open_loop_frf
 from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
@@ -628,7 +629,7 @@ def tune_cmd(
         grid_file=grid,
         evaluator=dask_evaluator(dask) if dask else process_evaluator(jobs),
     )
-    cal, _ = stage.analyse(params, settings, out)
+    cal, files = stage.analyse(params, settings, out)
     res, doc = cal.result, cal.doc
     if fmt is ReportFormat.json:
         typer.echo(to_json(doc), nl=False)
@@ -645,7 +646,7 @@ def tune_cmd(
             f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']} s"
         )
     typer.echo("all requirements met on every pair" if res.feasible else f"NOT FEASIBLE: {res.notes[0]}")
-    typer.echo(f"wrote {out / 'tuning.json'}")
+    typer.echo(f"wrote {files[0]}")
 
 
 @app.command()
@@ -699,7 +700,7 @@ def hil_simulate(
         seed=seed,
         force=force,
     )
-    typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / 'campaign.toml'}")
+    typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / MANIFEST_NAME}")
 
 
 @model_app.command("modes")

@@ -303,8 +303,13 @@ class CampaignStore:
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 
     def load_fit(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
-        """The fit's arrays and attributes, or None before the fit."""
-        return read_arrays_h5(self.fit_path) if self.fit_path.is_file() else None
+        """The fit's arrays and attributes (its JSON attributes decoded: ``per_frf``, ``starts``), or None."""
+        if not self.fit_path.is_file():
+            return None
+        arrays, attrs = read_arrays_h5(self.fit_path)
+        for key in ("per_frf", "starts"):
+            attrs[key] = json.loads(attrs.get(f"{key}_json", "[]"))
+        return arrays, attrs
 
     def save_validation(self, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
         """Write ``validation.h5`` (the summary as strict JSON: NaN and infinities as null)."""

@@ -120,3 +120,63 @@ def require_dir(path: Path, what: str) -> Path:
         msg = f"{path}: {what} does not exist"
         raise ConfigError(msg)
     return Path(path)
+
+
+class PathKeys:
+    """Stable names for the files of a campaign: ``raw:``, ``processed:`` or ``report:`` and the path below."""
+
+    def __init__(self, roots: dict[str, Path]) -> None:
+        self.roots = tuple((name, Path(root).resolve()) for name, root in roots.items())
+
+    def key(self, p: Path) -> str:
+        """The name of ``p`` relative to the first root that holds it (``abs:`` and the path otherwise)."""
+        rp = Path(p).resolve()
+        for name, root in self.roots:
+            if rp.is_relative_to(root):
+                return f"{name}:{rp.relative_to(root).as_posix()}"
+        return f"abs:{rp.as_posix()}"
+
+
+def content_digests(paths: list[Path], keys: PathKeys, hashes: HashCache) -> dict[str, str]:
+    """The SHA-256 of each existing file of ``paths`` by its stable name."""
+    return {keys.key(p): hashes.sha256(p) for p in paths if Path(p).is_file()}
+
+
+def files_of(owned: list[Path]) -> list[Path]:
+    """The files below owned folders, and the owned files themselves (existing or not)."""
+    return [f for o in owned for f in (files_under(o) if Path(o).is_dir() else [Path(o)])]
+
+
+def intact(outputs: dict[str, str], owned: list[Path], keys: PathKeys, hashes: HashCache) -> bool:
+    """Every recorded output (stable name -> SHA-256) still exists among the owned files with that content."""
+    files = {keys.key(f): f for f in files_of(owned)}
+    return all(k in files and files[k].is_file() and hashes.sha256(files[k]) == v for k, v in outputs.items())
+
+
+def prune(owned: list[Path], written: list[Path]) -> list[Path]:
+    """Remove the owned files that were not written this time (stale results); the files removed."""
+    keep = {Path(p).resolve() for p in written}
+    removed = []
+    for f in files_of(owned):
+        if f.is_file() and f.resolve() not in keep:
+            f.unlink()
+            removed.append(f)
+    return removed
+
+
+def digest(doc: Any) -> str:
+    """SHA-256 of a JSON-able document (keys sorted)."""
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def absolute(path: Path) -> str:
+    """The absolute, resolved path (for work sent to other processes)."""
+    return str(Path(path).resolve())
+
+
+def require_file(path: Path, what: str) -> Path:
+    """``path`` if it is a file, else a one-line error naming ``what``."""
+    if not Path(path).is_file():
+        msg = f"{what}: {path} does not exist"
+        raise ConfigError(msg)
+    return Path(path)

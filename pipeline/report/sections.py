@@ -167,7 +167,7 @@ def _identification(r: CampaignResults) -> Section:
                  "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
                 caption="Identified parameters (N m s/rad for dampings); cost rise [%] with the parameter a decade "
                         "down or up and the others refitted"))
-    per = json.loads(attrs.get("per_frf_json", "[]"))
+    per = attrs["per_frf"]
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
                  "worst_peak_shift_pct"], per, caption="Fit quality per FRF"))
     curves = []
@@ -322,7 +322,7 @@ def _provenance(r: CampaignResults) -> Section:
     if r.fit is not None:
         a = r.fit[1]
         settings.append({"stage": "fit", "test_id": "all", "settings": f"free: {a['free']}; starts: "
-                                                                     f"{len(json.loads(a.get('starts_json', '[]')))}"})
+                                                                     f"{len(a['starts'])}"})
     if val:
         settings.append({"stage": "validate", "test_id": "all", "settings": f"model: {val['params_source']}"})
     if tuning:

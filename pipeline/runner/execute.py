@@ -9,9 +9,6 @@ previous ones stay intact until each is replaced.
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 import time
 import traceback
 from collections.abc import Callable
@@ -24,10 +21,16 @@ from typing import Any
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
+from pipeline.io.cluster import scheduler_kwargs
 from pipeline.io.fingerprint import (
     HashCache,
+    PathKeys,
+    absolute,
     campaign_lock,
-    files_under,
+    content_digests,
+    digest,
+    intact,
+    prune,
     read_state,
     remove_stale_temporaries,
     write_state,
@@ -70,20 +73,6 @@ class CampaignResult:
         return self.error is None and all(s.status in (UP_TO_DATE, NOT_SELECTED) for s in self.stages)
 
 
-class _Paths:
-    """Stable names for the files of a campaign (relative to its raw, processed or report folder)."""
-
-    def __init__(self, c: CampaignStore) -> None:
-        self.roots = (("raw", c.raw.resolve()), ("processed", c.processed.resolve()), ("report", c.report.resolve()))
-
-    def key(self, p: Path) -> str:
-        rp = Path(p).resolve()
-        for name, root in self.roots:
-            if rp.is_relative_to(root):
-                return f"{name}:{rp.relative_to(root).as_posix()}"
-        return f"abs:{rp.as_posix()}"
-
-
 def stage_inputs(stage: Stage, c: CampaignStore, s: RunSettings) -> list[Path]:
     """The files whose content decides whether ``stage`` is up to date: what it reads and uses."""
     return [p for a in (*stage.reads, *stage.uses) for p in c.files(a)] + stage.extra_inputs(s)
@@ -94,28 +83,11 @@ def stage_owned(stage: Stage, c: CampaignStore) -> list[Path]:
     return [p for a in stage.writes for p in c.owned(a)]
 
 
-def fingerprint(stage: Stage, c: CampaignStore, s: RunSettings, paths: _Paths, hashes: HashCache) -> str:
+def fingerprint(stage: Stage, c: CampaignStore, s: RunSettings, keys: PathKeys, hashes: HashCache) -> str:
     """SHA-256 of the stage's name, the tool version, its settings and its inputs' content."""
-    inputs = sorted((paths.key(p), hashes.sha256(p)) for p in stage_inputs(stage, c, s) if Path(p).is_file())
-    doc = {"stage": stage.name, "tool": __version__, "settings": stage.fingerprint(s), "inputs": inputs}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def _intact(outputs: dict[str, str], files: dict[str, Path], hashes: HashCache) -> bool:
-    return all(k in files and files[k].is_file() and hashes.sha256(files[k]) == v for k, v in outputs.items())
-
-
-def _prune(stage: Stage, c: CampaignStore, written: list[Path]) -> list[Path]:
-    """Remove the files the stage owns but did not write this time (stale results)."""
-    keep = {Path(p).resolve() for p in written}
-    removed = []
-    for owned in stage_owned(stage, c):
-        candidates = files_under(owned) if owned.is_dir() else ([owned] if owned.is_file() else [])
-        for f in candidates:
-            if f.resolve() not in keep:
-                f.unlink()
-                removed.append(f)
-    return removed
+    inputs = sorted(content_digests(stage_inputs(stage, c, s), keys, hashes).items())
+    return digest({"stage": stage.name, "tool": __version__, "settings": stage.fingerprint(s),
+                   "inputs": [list(i) for i in inputs]})
 
 
 def _run_stage(stage: Stage, c: CampaignStore, s: RunSettings, progress: Progress | None) -> StageOutcome:
@@ -159,7 +131,7 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
     state = read_state(c.state_path)
     hashes = HashCache(state.get("hashes"))
     stages_state: dict[str, Any] = state.get("stages", {})
-    paths = _Paths(c)
+    paths = PathKeys({"raw": c.raw, "processed": c.processed, "report": c.report})
     fatal: set[str] = set()
 
     def save() -> None:
@@ -180,8 +152,8 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
         t0 = time.perf_counter()
         fp = fingerprint(stage, c, settings, paths, hashes)
         prev = stages_state.get(stage.name, {})
-        owned_files = {paths.key(f): f for o in stage_owned(stage, c) for f in (files_under(o) if o.is_dir() else [o])}
-        if not force and prev.get("fingerprint") == fp and _intact(prev.get("outputs", {}), owned_files, hashes):
+        if not force and prev.get("fingerprint") == fp and intact(prev.get("outputs", {}), stage_owned(stage, c),
+                                                                  paths, hashes):
             result.stages.append(StageRecord(stage.name, UP_TO_DATE, time.perf_counter() - t0, prev.get("note", ""),
                                              dict(prev.get("failed", {}))))
             continue
@@ -198,8 +170,8 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
             continue
         if progress:
             progress("done", 1, 1)
-        _prune(stage, c, out.files)
-        outputs = {paths.key(p): hashes.sha256(p) for p in out.files if Path(p).is_file()}
+        prune(stage_owned(stage, c), out.files)
+        outputs = content_digests(out.files, paths, hashes)
         stages_state[stage.name] = {"fingerprint": fp, "outputs": outputs, "failed": out.failed, "note": out.note,
                                     "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         save()
@@ -245,13 +217,13 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
     parallel = dask is not None or (jobs > 1 and len(raws) > 1)
     if parallel and settings.tune_workers is None:
         settings = replace(settings, tune_workers=1)
-    args = [(str(Path(r).resolve()), str(Path(processed_root).resolve()), str(Path(reports_root).resolve()),
-             settings_doc(settings), force, only) for r in raws]
+    args = [(absolute(r), absolute(processed_root), absolute(reports_root), settings_doc(settings), force, only)
+            for r in raws]
     results: list[CampaignResult] = []
     if dask is not None:
         from distributed import Client, as_completed
 
-        kw = {"scheduler_file": dask} if os.path.isfile(dask) else {"address": dask}
+        kw = scheduler_kwargs(dask)
         with Client(**kw) as client:
             futures = client.map(_task, args, pure=False)
             index = {f.key: i for i, f in enumerate(futures)}

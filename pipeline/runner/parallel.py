@@ -12,6 +12,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from pipeline.io.cluster import scheduler_kwargs
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
 from pipeline.tune.grid import evaluate_pairs
@@ -53,7 +54,7 @@ def dask_evaluator(scheduler: str) -> Callable[..., np.ndarray]:
     from distributed import Client
 
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements) -> np.ndarray:
-        kw = {"scheduler_file": scheduler} if os.path.isfile(scheduler) else {"address": scheduler}
+        kw = scheduler_kwargs(scheduler)
         out = np.empty((len(pairs), len(req.limits()), gains.shape[0]))
         with Client(**kw) as client:
             tasks = _tasks(pairs, gains)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import ConfigError
+from pipeline.io.fingerprint import require_file
 from pipeline.stages import fit, frf, ingest, modal, report, sensitivity, steps, tune, validate
 from pipeline.stages.base import StageOutcome
 from pipeline.stages.tune import TUNE_MODES
@@ -35,9 +36,8 @@ class RunSettings:
         if self.tune_mode not in TUNE_MODES:
             msg = f"--tune-mode: expected one of {', '.join(TUNE_MODES)}, got {self.tune_mode!r}"
             raise ConfigError(msg)
-        if self.requirements is not None and not Path(self.requirements).is_file():
-            msg = f"--requirements: {self.requirements} does not exist"
-            raise ConfigError(msg)
+        if self.requirements is not None:
+            require_file(self.requirements, "--requirements")
 
 
 @dataclass(frozen=True)

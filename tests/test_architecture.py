@@ -1,0 +1,153 @@
+"""The architecture holds: file access only in io/, pure cores, stages that do not import each other, small
+stage modules and functions, one table of FRFs, CLI choices from the library's tables."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import tomli_w
+
+from pipeline.cli import Estimator, Maneuver, TuneMode
+from pipeline.hil.simulate import MANEUVER_NAMES
+from pipeline.identify.fit import KNOWN_FRFS
+from pipeline.model.responses import CHIRP_FRFS
+from pipeline.signals.frfest import FRF_ESTIMATORS
+from pipeline.stages.tune import TUNE_MODES
+from tests.stagecalls import fit_stage, frf_campaign, ingest_campaign, store, validate_campaign
+
+PACKAGE = Path(__file__).resolve().parents[1] / "pipeline"
+#: Calls on paths that read, write, list or stat files.
+FILE_METHODS = {"read_text", "write_text", "read_bytes", "write_bytes", "glob", "rglob", "iterdir", "is_file",
+                "is_dir", "exists", "stat", "mkdir", "unlink", "rmdir", "touch", "open", "rename"}
+#: Modules that touch files or formats; only io/ imports them.
+FILE_MODULES = {"h5py", "shutil", "tempfile", "hashlib", "fcntl", "csv", "tomllib", "tomli_w", "mcap", "asammdf",
+                "pandas", "mcap_ros2", "mcap_protobuf"}
+CORES = ("model", "signals", "identify", "tune", "validate", "hil")
+
+
+def _modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def _file_access(path: Path) -> list[str]:
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        where = f"{path.name}:{getattr(node, 'lineno', 0)}"
+        if isinstance(node, ast.Call):
+            fn = node.func
+            if isinstance(fn, ast.Name) and fn.id == "open":
+                out.append(f"{where}: open()")
+            if isinstance(fn, ast.Attribute) and fn.attr in FILE_METHODS:
+                out.append(f"{where}: .{fn.attr}()")
+            if isinstance(fn, ast.Attribute) and fn.attr in ("load", "loads") and \
+                    isinstance(fn.value, ast.Name) and fn.value.id == "json":
+                out.append(f"{where}: json.{fn.attr}")
+        elif isinstance(node, ast.Import | ast.ImportFrom):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            out += [f"{where}: import {n}" for n in names if n.split(".")[0] in FILE_MODULES]
+        elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div) and (
+                isinstance(node.right, ast.JoinedStr)
+                or (isinstance(node.right, ast.Constant) and isinstance(node.right.value, str))):
+            out.append(f"{where}: a path spelled as '/ \"...\"'")
+    return out
+
+
+def test_no_file_access_outside_io() -> None:
+    found = [hit for p in _modules() if p.relative_to(PACKAGE).parts[0] != "io" for hit in _file_access(p)]
+    assert found == []
+
+
+def test_the_check_sees_file_access(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.py"
+    bad.write_text('import h5py\nfrom pathlib import Path\np = Path("x") / "tests"\nopen(p)\np.glob("*")\n'
+                   'import json\njson.loads("1")\n')
+    assert len(_file_access(bad)) == 5
+
+
+def test_no_stage_imports_another_stage() -> None:
+    for p in sorted((PACKAGE / "stages").glob("*.py")):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                mod = node.module
+                if mod == "pipeline.stages":
+                    pytest.fail(f"{p.name} imports stages {[a.name for a in node.names]}")
+                if mod.startswith("pipeline.stages.") and mod != "pipeline.stages.base":
+                    pytest.fail(f"{p.name} imports {mod}")
+
+
+def test_cores_import_no_io_plotting_cli_or_cluster_library() -> None:
+    code = ("import sys\n" + "".join(f"import pipeline.{c}\n" for c in CORES)
+            + "".join(f"import pipeline.{c}.{m.stem}\n" for c in CORES for m in sorted((PACKAGE / c).glob('*.py'))
+                      if m.stem != "__init__")
+            + "print(sorted({m.split('.')[0] for m in sys.modules}))")
+    loaded = set(json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                                           text=True).stdout.replace("'", '"')))
+    assert loaded.isdisjoint({"matplotlib", "h5py", "mcap", "typer", "dask", "distributed", "asammdf", "pandas"})
+
+
+def test_sizes_say_the_split_happened() -> None:
+    for p in sorted((PACKAGE / "stages").glob("*.py")):
+        assert len(p.read_text().splitlines()) <= 150, p.name
+    for p in _modules():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                assert node.end_lineno - node.lineno + 1 <= 80, f"{p.name}: {node.name}"
+
+
+def test_cli_choices_are_the_library_tables() -> None:
+    assert tuple(e.value for e in Estimator) == FRF_ESTIMATORS
+    assert tuple(m.value for m in TuneMode) == TUNE_MODES
+    assert tuple(m.value for m in Maneuver) == MANEUVER_NAMES
+    # the fit knows every default FRF of every chirp kind by its name
+    for spec in CHIRP_FRFS.values():
+        for out, name in zip(spec.outputs, spec.names, strict=True):
+            assert KNOWN_FRFS[name] == (spec.loop, spec.input, out)
+
+
+def test_frf_pairs_reach_the_fit_and_the_validation(tmp_path: Path) -> None:
+    """A campaign that names extra FRFs (``frf_pairs``) is estimated, fitted and validated with them."""
+    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+
+    raw = tmp_path / "raw" / "c"
+    synth_campaign(raw, seed=3, duration=8.0)
+    manifest = raw / "campaign.toml"
+    doc = tomllib.loads(manifest.read_text())
+    for t in doc["tests"]:
+        if t["kind"] == "rst_chirp":
+            t["frf_pairs"] = [["w_ref", "w1"]]
+    manifest.write_text(tomli_w.dumps(doc))
+    assert not ingest_campaign(raw, tmp_path / "processed").failed
+    processed = tmp_path / "processed" / "c"
+    assert not frf_campaign(processed).failed
+    assert set(store(processed).load_frf("rst_chirp")) == {"G6_RST", "w1_w_ref"}
+    res, _, _ = fit_stage(processed, n_starts=1, correct_estimator=False)
+    assert "w1_w_ref" in {r["name"] for r in res.per_frf}
+    v, path = validate_campaign(processed)
+    assert "w1_w_ref" in {r["name"] for r in v.frf}
+    with h5py.File(path) as f:
+        assert np.all(np.isfinite(f["frf/rst_chirp/w1_w_ref/model"][...]))
+
+
+def test_compare_outputs_finds_a_changed_number_and_nothing_else(tmp_path: Path) -> None:
+    from benchmarks.compare_outputs import compare  # noqa: PLC0415
+
+    for name, value in (("a", 1.0), ("b", 1.0 + 1e-13), ("c", 1.001)):
+        d = tmp_path / name
+        d.mkdir()
+        with h5py.File(d / "x.h5", "w") as f:
+            f.attrs["tool_version"] = name
+            f.create_dataset("v", data=np.array([value, 2.0]))
+        (d / "y.json").write_text(json.dumps({"k": value, "seconds": len(name)}))
+    assert compare(tmp_path / "a", tmp_path / "b") == []
+    diffs = compare(tmp_path / "a", tmp_path / "c")
+    assert len(diffs) == 2
+    assert any("x.h5:v" in d for d in diffs)
+    assert any("y.json/k" in d for d in diffs)
