@@ -114,7 +114,7 @@ def test_cli_choices_are_the_library_tables() -> None:
 
 def test_frf_pairs_reach_the_fit_and_the_validation(tmp_path: Path) -> None:
     """A campaign that names extra FRFs (``frf_pairs``) is estimated, fitted and validated with them."""
-    from pipeline.stages.synth import synth_campaign  # noqa: PLC0415
+    from pipeline.stages.synth import synth_campaign
 
     raw = tmp_path / "raw" / "c"
     synth_campaign(raw, seed=3, duration=8.0)
@@ -137,7 +137,7 @@ def test_frf_pairs_reach_the_fit_and_the_validation(tmp_path: Path) -> None:
 
 
 def test_compare_outputs_finds_a_changed_number_and_nothing_else(tmp_path: Path) -> None:
-    from benchmarks.compare_outputs import compare  # noqa: PLC0415
+    from benchmarks.compare_outputs import compare
 
     for name, value in (("a", 1.0), ("b", 1.0 + 1e-13), ("c", 1.001)):
         d = tmp_path / name
