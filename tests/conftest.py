@@ -6,16 +6,14 @@ from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+#: Log files written by other tools, shipped with the tests (``tests/data/thirdparty``, see its README).
+THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
 
 
 @pytest.fixture
 def thirdparty() -> Path:
-    """Folder of third-party log files (``../shared/data/thirdparty``)."""
-    path = SHARED / "data" / "thirdparty"
-    if not path.is_dir():
-        pytest.fail(f"third-party data not found at {path}")
-    return path
+    """Folder of third-party log files (``tests/data/thirdparty``)."""
+    return THIRDPARTY
 
 
 @pytest.fixture(scope="session")

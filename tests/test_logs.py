@@ -1,4 +1,4 @@
-"""Readers against logs written by other tools (../shared/data/thirdparty) and damaged files."""
+"""Readers against logs written by other tools (tests/data/thirdparty) and damaged files."""
 
 from __future__ import annotations
 
