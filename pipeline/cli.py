@@ -158,6 +158,18 @@ def synth(
     ] = 4,
     jitter_us: Annotated[float, typer.Option("--jitter-us", help="RMS latency of the CAN arrival stamps [us].")] = 20.0,
     drop: Annotated[float, typer.Option(help="Fraction of drive messages lost (0 to <1).")] = 0.0,
+    stamp_jitter_us: Annotated[
+        float, typer.Option("--stamp-jitter-us", help="RMS noise on the drive's own sample stamps [us].")
+    ] = 0.0,
+    clock_ppm: Annotated[
+        float, typer.Option("--clock-ppm", help="Rate offset of the drive's clock from the DAQ's [ppm].")
+    ] = 0.0,
+    reference_on_daq: Annotated[
+        bool, typer.Option("--reference-on-daq", help="Log the speed reference on the DAQ, not the drive topic.")
+    ] = False,
+    torque_volts: Annotated[
+        bool, typer.Option("--torque-volts", help="Log the torque meters as ADC volts (scale and offset in the map).")
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
@@ -180,6 +192,10 @@ def synth(
             quadrature=quadrature,
             jitter_ns=1e3 * jitter_us,
             drop_fraction=drop,
+            stamp_jitter_ns=1e3 * stamp_jitter_us,
+            drive_clock_ppm=clock_ppm,
+            reference_on_daq=reference_on_daq,
+            torque_volts=torque_volts,
         )
     for f in result.files:
         typer.echo(f"wrote {f}")

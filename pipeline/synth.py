@@ -30,6 +30,10 @@ from pipeline.signals.sensors import (
 )
 
 RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)
+#: The torque meters' ADC scaling when logged as volts (``LoggerConfig.torque_volts``): N m per volt, and the
+#: voltage at zero torque.
+TORQUE_N_M_PER_V = 50.0
+TORQUE_OFFSET_V = 0.012
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +54,15 @@ class LoggerConfig:
         Fraction of drive messages lost.
     quadrature : int
         Edges counted per pulse of the square-wave encoders (EM1, EM2; ED has its interpolator).
+    stamp_jitter_ns : float
+        RMS noise on the drive's own sample stamps ``stamp_ns`` [ns] (an Ethernet or EtherCAT logger's).
+    drive_clock_ppm : float
+        Rate offset of the drive's clock from the DAQ's [ppm]: its stamps run ``1 + ppm 1e-6`` times as fast.
+    reference_on_daq : bool
+        Log the M2 speed reference on the DAQ (an analogue copy, at the DAQ's rate) instead of the drive topic.
+    torque_volts : bool
+        Log the torque meters as ADC volts (``TORQUE_N_M_PER_V`` N m per volt, ``TORQUE_OFFSET_V`` at zero
+        torque); the channel map converts them with ``scale`` and ``offset``.
     """
 
     daq_rate_hz: float = 10_000.0
@@ -58,6 +71,10 @@ class LoggerConfig:
     jitter_ns: float = 20_000.0
     drop_fraction: float = 0.0
     quadrature: int = 4
+    stamp_jitter_ns: float = 0.0
+    drive_clock_ppm: float = 0.0
+    reference_on_daq: bool = False
+    torque_volts: bool = False
 
     def __post_init__(self) -> None:
         if not self.daq_rate_hz > 0 or not self.drive_rate_hz > 0:
@@ -71,8 +88,11 @@ class LoggerConfig:
         if self.quadrature not in (1, 2, 4):
             msg = f"quadrature: expected 1, 2 or 4 edges per pulse, got {self.quadrature}"
             raise ParameterError(msg)
-        if not 0.0 <= self.drop_fraction < 1.0 or self.jitter_ns < 0:
+        if not 0.0 <= self.drop_fraction < 1.0 or self.jitter_ns < 0 or self.stamp_jitter_ns < 0:
             msg = "drop fraction must be in [0, 1) and jitter >= 0"
+            raise ParameterError(msg)
+        if abs(self.drive_clock_ppm) > 1000.0:
+            msg = f"drive clock offset: expected at most 1000 ppm either way, got {self.drive_clock_ppm}"
             raise ParameterError(msg)
         if abs(1e9 / self.daq_rate_hz - round(1e9 / self.daq_rate_hz)) > 1e-6:
             msg = f"rate: the DAQ sample interval must be a whole number of ns, got {1e9 / self.daq_rate_hz} ns"
@@ -189,6 +209,14 @@ def _daq_topic(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
         "T2": T2_METER.measure(sim.T6, dt, rng),
     }
     units = {"T1": "N*m", "T2": "N*m"}
+    if log.torque_volts:                 # the ADC's volts
+        for k in ("T1", "T2"):
+            cols[f"{k}_V"] = np.round(cols.pop(k) / TORQUE_N_M_PER_V + TORQUE_OFFSET_V, 5)
+            units[f"{k}_V"] = "V"
+            del units[k]
+    if log.reference_on_daq and sim.omega_ref is not None:
+        cols["speed_ref_rpm"] = np.round(sim.omega_ref * RPM_PER_RAD_S, 6)
+        units["speed_ref_rpm"] = "rpm"
     for name, dof in _ENCODERS:
         cols[f"{name}_counts"] = encoders[name].counts(sim.theta[:, dof])
         units[f"{name}_counts"] = "counts"
@@ -212,9 +240,12 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
         keep = drop_mask(idx.size, log.drop_fraction, rng)
         t_ns = idx.astype(np.int64) * dt_ns
         log_ns = arrival_times_ns(t_ns, log.jitter_ns, rng)
+        if log.drive_clock_ppm or log.stamp_jitter_ns:     # the drive's own clock: offset and jittery
+            t_ns = np.maximum(np.round(t_ns * (1.0 + 1e-6 * log.drive_clock_ppm)
+                                       + rng.normal(0.0, log.stamp_jitter_ns, t_ns.size)), 0).astype(np.int64)
         if motor == "m2":
             cols = {"speed_rpm": np.round(speed * RPM_PER_RAD_S, 4)}
-            if sim.omega_ref is not None:       # in torque mode (open loop) the drive has no speed reference
+            if sim.omega_ref is not None and not log.reference_on_daq:   # none in torque mode (open loop)
                 cols["speed_ref_rpm"] = np.round(sim.omega_ref[idx] * RPM_PER_RAD_S, 6)
             cols["torque_nm"] = np.round(sim.T6[idx], 3)
             units = {"speed_rpm": "rpm", "speed_ref_rpm": "rpm", "torque_nm": "N*m"}
@@ -270,7 +301,7 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
 def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
     """The channel map of a synthetic campaign: each model signal from its topic and field, with its unit."""
     q = log.quadrature
-    return {
+    out: dict[str, dict[str, Any]] = {
         "T1": {"topic": "/daq", "field": "T1", "unit": "N*m", "bandwidth_hz": T1_METER.bandwidth_hz},
         "T6": {"topic": "/daq", "field": "T2", "unit": "N*m", "bandwidth_hz": T2_METER.bandwidth_hz},
         "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
@@ -286,6 +317,12 @@ def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
         "w1_drive": {"topic": "/drive/m1", "field": "speed_rpm", "unit": "rpm"},
         "T1_set": {"topic": "/drive/m1", "field": "torque_setpoint_nm", "unit": "N*m", "command": True},
     }
+    if log.torque_volts:                 # SI = volts * scale + offset
+        for name, fld in (("T1", "T1_V"), ("T6", "T2_V")):
+            out[name].update({"field": fld, "scale": TORQUE_N_M_PER_V, "offset": -TORQUE_N_M_PER_V * TORQUE_OFFSET_V})
+    if log.reference_on_daq:
+        out["w_ref"] = {"topic": "/daq", "field": "speed_ref_rpm", "unit": "rpm", "command": True}
+    return out
 
 
 def topic_layouts(log: LoggerConfig) -> dict[str, dict[str, Any]]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
@@ -60,16 +61,49 @@ def to_si(values: np.ndarray, unit: str, *, scale: float = 1.0, offset: float = 
     return v * factor, kind
 
 
-def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 5.0,
-                  valid_range: tuple[float, float] | None = None) -> float:
-    """Check times and values; return the nominal sample interval [s] (median spacing).
+#: The largest RMS jitter of a channel's stamps about their straight line, as a fraction of the period.
+MAX_JITTER = 0.25
+#: How far [ppm] a channel's rate (the slope of its stamps) may lie from a whole number of hertz and still be
+#: that nominal rate: a logger's clock offset.  Farther, the measured rate itself is the channel's rate.
+RATE_SNAP_PPM = 500.0
 
-    Raises
-    ------
-    SignalError
-        Fewer than 2 samples, non-monotonic or duplicated times, a gap longer than ``max_gap`` nominal
-        intervals, NaN/inf values, or samples at or beyond ``valid_range`` (saturation).
+
+@dataclass(frozen=True)
+class TimeBase:
+    """A channel's time base as its stamps show it.
+
+    Attributes
+    ----------
+    fs : float
+        Nominal rate [Hz]: the measured one snapped to whole hertz within :data:`RATE_SNAP_PPM`.
+    fs_measured : float
+        The stamps' own rate [Hz]: the slope of a straight line through stamp against sample index.
+    ppm : float
+        ``(fs_measured / fs - 1) * 1e6``: the logger clock's offset from the nominal rate.
+    jitter_rms : float
+        RMS deviation of the stamps from that line [s].
+    dropped : int
+        Samples missing between the first and the last (index gaps of the line).
+    longest_gap : int
+        The longest run of missing samples.
     """
+
+    fs: float
+    fs_measured: float
+    ppm: float
+    jitter_rms: float
+    dropped: int
+    longest_gap: int
+
+    def describe(self) -> str:
+        """One phrase for the channel's method string."""
+        out = f"{self.fs:g} Hz ({self.ppm:+.1f} ppm, jitter {1e6 * self.jitter_rms:.3g} us rms"
+        if self.dropped:
+            out += f", {self.dropped} samples dropped, longest gap {self.longest_gap}"
+        return out + ")"
+
+
+def _check_order(t: np.ndarray, where: str) -> np.ndarray:
     if t.size < 2:
         msg = f"{where}: only {t.size} samples (need at least 2)"
         raise SignalError(msg)
@@ -82,12 +116,54 @@ def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 
         k = int(np.argmax(d == 0))
         msg = f"{where}: duplicated timestamp at sample {k + 1} (t = {t[k]:.9f} s)"
         raise SignalError(msg)
-    dt = float(np.median(d))
-    if np.any(d > max_gap * dt):
-        k = int(np.argmax(d > max_gap * dt))
-        msg = (f"{where}: gap of {d[k]:.6g} s at t = {t[k]:.6f} s, more than {max_gap:g} sample intervals "
-               f"({dt:.6g} s)")
+    return d
+
+
+def time_base(t: np.ndarray, *, where: str, max_gap: float = 5.0) -> TimeBase:
+    """The time base of a channel's stamps ``t`` [s]: nominal and measured rate, jitter, drops.
+
+    Each spacing counts as the whole number of median spacings nearest to it (1, or n + 1 across n dropped
+    samples), which numbers the stamps; a straight line through stamp against number gives the rate from
+    every stamp (the median of jittered spacings is off by ppm, a line is not), and the numbers skipped
+    are the dropped samples.
+
+    Raises
+    ------
+    SignalError
+        Fewer than 2 samples, stamps that go backwards or repeat (with the index), jitter over
+        :data:`MAX_JITTER` of the period, or a gap longer than ``max_gap`` periods (with its time and size).
+    """
+    d = _check_order(t, where)
+    dt0 = float(np.median(d))
+    steps = np.rint(d / dt0)          # 1 per sample, n + 1 across n dropped ones: robust to the median's error
+    k = np.concatenate([[0.0], np.cumsum(steps)])
+    if np.any(steps < 1):
+        i = int(np.argmax(steps < 1))
+        msg = (f"{where}: stamps at {t[i]:.9f} s and {t[i + 1]:.9f} s are closer than half a period "
+               f"({dt0:.6g} s): jitter over 50 % of the period")
         raise SignalError(msg)
+    kc, tc = k - k.mean(), t - t.mean()
+    dt = float(np.dot(kc, tc) / np.dot(kc, kc))
+    jitter = float(np.sqrt(np.mean((tc - dt * kc) ** 2)))
+    if jitter > MAX_JITTER * dt:
+        msg = (f"{where}: the stamps jitter by {1e6 * jitter:.3g} us rms, more than {MAX_JITTER:.0%} of the "
+               f"period ({1e6 * dt:.6g} us)")
+        raise SignalError(msg)
+    gaps = steps - 1
+    if np.any(gaps + 1 > max_gap):
+        i = int(np.argmax(gaps + 1 > max_gap))
+        msg = (f"{where}: gap of {d[i]:.6g} s at t = {t[i]:.6f} s ({int(gaps[i])} samples missing), more than "
+               f"{max_gap:g} sample intervals ({dt:.6g} s)")
+        raise SignalError(msg)
+    fs_m = 1.0 / dt
+    fs = float(round(fs_m)) if round(fs_m) > 0 and abs(fs_m - round(fs_m)) <= RATE_SNAP_PPM * 1e-6 * fs_m else fs_m
+    return TimeBase(fs=fs, fs_measured=fs_m, ppm=(fs_m / fs - 1.0) * 1e6, jitter_rms=jitter,
+                    dropped=int(gaps.sum()), longest_gap=int(gaps.max(initial=0)))
+
+
+def check_values(t: np.ndarray, v: np.ndarray, *, where: str,
+                 valid_range: tuple[float, float] | None = None) -> None:
+    """Refuse NaN or infinite samples, and samples at or beyond ``valid_range`` (saturation)."""
     bad = ~np.isfinite(v)
     if bad.any():
         k = int(np.argmax(bad))
@@ -101,24 +177,30 @@ def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 
             msg = (f"{where}: {int(sat.sum())} saturated samples (at or beyond the range [{lo:g}, {hi:g}]; "
                    f"first at t = {t[k]:.6f} s)")
             raise SignalError(msg)
-    return dt
 
 
-def regularise(t: np.ndarray, v: np.ndarray, dt: float) -> tuple[float, float, np.ndarray, str]:
-    """Samples on a uniform grid: (t0, fs, values, method).
+def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 5.0,
+                  valid_range: tuple[float, float] | None = None) -> TimeBase:
+    """Check times (:func:`time_base`) and values (:func:`check_values`); return the time base."""
+    tb = time_base(t, where=where, max_gap=max_gap)
+    check_values(t, v, where=where, valid_range=valid_range)
+    return tb
 
-    (t0, fs, values on a uniform grid, method): stamps within 1 % of uniform are taken as they are, jittered ones are
-    interpolated linearly onto the nominal grid.
+
+def regularise(t: np.ndarray, v: np.ndarray, tb: TimeBase) -> tuple[float, float, np.ndarray, str]:
+    """Samples on a uniform grid at the nominal rate: (t0, fs, values, method).
+
+    Stamps within 1 % of a period of the grid are taken as they are; jittered, drifting or gapped ones are
+    interpolated linearly onto the grid from the first stamp.
     """
-    fs = 1.0 / dt
-    fs_r = float(round(fs)) if abs(fs - round(fs)) < 1e-6 * fs else fs     # snap 9999.9999... to 10 kHz
-    dt = 1.0 / fs_r
-    grid = t[0] + np.arange(t.size) * dt
-    if np.max(np.abs(t - grid)) <= 0.01 * dt:
-        return float(t[0]), fs_r, v, "uniform stamps"
-    n = int(np.floor((t[-1] - t[0]) / dt)) + 1
+    dt = 1.0 / tb.fs
+    if t.size == round((t[-1] - t[0]) * tb.fs) + 1:
+        grid = t[0] + np.arange(t.size) * dt
+        if np.max(np.abs(t - grid)) <= 0.01 * dt:
+            return float(t[0]), tb.fs, v, "uniform stamps"
+    n = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
     g = t[0] + np.arange(n) * dt
-    return float(t[0]), fs_r, np.interp(g, t, v), f"jittered stamps interpolated linearly onto {fs_r:g} Hz"
+    return float(t[0]), tb.fs, np.interp(g, t, v), f"stamps interpolated linearly onto {tb.describe()}"
 
 
 def differentiate(values: np.ndarray, fs: float) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from pipeline import __version__
@@ -118,8 +118,12 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
     return Requests(fields, frozenset(optional), needed)
 
 
-def condition(name: str, spec: dict[str, Any], samples: Any, where: str, settings: IngestSettings) -> Channel:
-    """One channel: units to SI, checks, uniform grid, an angle differentiated to a speed."""
+def condition(name: str, spec: dict[str, Any], samples: Any, where: str, settings: IngestSettings, *,
+              nominal_clock: bool = False) -> tuple[Channel, float]:
+    """One channel: units to SI, checks, uniform grid, an angle differentiated to a speed; and its clock [ppm].
+
+    With ``nominal_clock`` the stamps are rescaled about the first to the nominal rate before the grid.
+    """
     key = _key(spec)
     where = f"{where}: channel {name!r} ({key[0]}/{key[1]})"
     values, kind_u = to_si(samples.values, str(spec["unit"]), scale=float(spec.get("scale", 1.0)),
@@ -127,33 +131,72 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
                            quadrature=int(spec.get("quadrature", 4)), interpolation=spec.get("interpolation"),
                            where=where)
     rng = spec.get("range")
-    dt = check_samples(samples.t, samples.values, where=where, max_gap=settings.max_gap,
+    tb = check_samples(samples.t, samples.values, where=where, max_gap=settings.max_gap,
                        valid_range=(float(rng[0]), float(rng[1])) if rng else None)
-    t0, fs, v, method = regularise(samples.t, values, dt)
+    t = samples.t
+    if nominal_clock and tb.ppm:
+        t = t[0] + (t - t[0]) * (tb.fs_measured / tb.fs)
+        tb = replace(tb, fs_measured=tb.fs, ppm=0.0)
+    t0, fs, v, method = regularise(t, values, tb)
     if kind_u == "angle":
         v = differentiate(v, fs)
         method += "; angle differentiated by central differences"
-    return Channel(name, t0, fs, v, SI_UNIT[kind_u], f"{key[0]}/{key[1]} [{spec['unit']}]: {method}")
+    if nominal_clock:
+        method += "; stamps rescaled to the nominal rate (clock = nominal)"
+    return Channel(name, t0, fs, v, SI_UNIT[kind_u], f"{key[0]}/{key[1]} [{spec['unit']}]: {method}"), tb.ppm
+
+
+#: Two topics whose stamps' rates differ by more than this [ppm] get a warning: their clocks disagree, and an
+#: FRF across them drifts in phase over the record (``clock = "nominal"`` on a topic rescales its stamps).
+CLOCK_WARNING_PPM = 20.0
+
+
+def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str], Any], req: Requests,
+                   where: str, settings: IngestSettings, topics: dict[str, dict[str, Any]]
+                   ) -> tuple[dict[str, Channel], dict[str, str], dict[str, float]]:
+    """Every mapped channel the file holds, conditioned, and each topic's clock offset [ppm].
+
+    A topic whose table says ``clock = "nominal"`` has its stamps rescaled about the first to its nominal
+    rate (its sampling clock is trusted, its stamps' clock is not).  A needed channel that fails raises;
+    an optional one is left out, with the reason.
+    """
+    own: dict[str, Channel] = {}
+    skipped: dict[str, str] = {}
+    ppm: dict[str, float] = {}
+    for name, spec in channels.items():
+        key = _key(spec)
+        if key not in raw:
+            continue
+        try:
+            own[name], offset = condition(name, spec, raw[key], where, settings,
+                                          nominal_clock=topics.get(key[0], {}).get("clock") == "nominal")
+            ppm.setdefault(key[0], offset)
+        except SignalError as err:
+            if name in req.needed:
+                raise
+            skipped[name] = str(err)          # an optional channel: left out, and said so in provenance
+    return own, skipped, ppm
+
+
+def clock_warnings(ppm: dict[str, float]) -> list[str]:
+    """A warning for each topic whose stamps' rate differs from the first topic's by more than the limit."""
+    if not ppm:
+        return []
+    ref, ref_ppm = next(iter(ppm.items()))
+    return [f"topic {topic!r}: its stamps run {p - ref_ppm:+.1f} ppm against {ref!r}'s: an FRF across the two "
+            f"drifts in phase over the record (set clock = \"nominal\" on the topic whose stamps are off)"
+            for topic, p in ppm.items() if abs(p - ref_ppm) > CLOCK_WARNING_PPM]
 
 
 def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str], Any],
-                 req: Requests, settings: IngestSettings, *, where: str, provenance: dict[str, Any]) -> TestRecord:
+                 req: Requests, settings: IngestSettings, *, where: str, provenance: dict[str, Any],
+                 topics: dict[str, dict[str, Any]] | None = None) -> TestRecord:
     """The record of one test from the samples a reader returned (``raw``, by (topic, field)).
 
     A needed channel that fails its checks fails the test; an optional one is left out and said so in the
     provenance (``skipped_channels``).  The base grid is the lowest rate of the needed channels.
     """
-    own: dict[str, Channel] = {}
-    skipped: dict[str, str] = {}
-    for name, spec in channels.items():
-        if _key(spec) not in raw:
-            continue
-        try:
-            own[name] = condition(name, spec, raw[_key(spec)], where, settings)
-        except SignalError as err:
-            if name in req.needed:
-                raise
-            skipped[name] = str(err)          # an optional channel: left out, and said so in provenance
+    own, skipped, ppm = _condition_all(channels, raw, req, where, settings, topics or {})
     t0, fs, n = common_base([own[c] for c in req.needed])
     signals = {}
     for name, ch in own.items():
@@ -165,6 +208,8 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
             skipped[name] = str(err)
     prov = {**provenance, "tool_version": __version__, "settings": json.dumps(settings.__dict__, sort_keys=True),
             "base": f"{fs:g} Hz from t = {t0:.9f} s, {n} samples (the lowest rate of the needed channels)",
-            "skipped_channels": json.dumps(skipped, sort_keys=True)}
+            "skipped_channels": json.dumps(skipped, sort_keys=True),
+            "clock_ppm": json.dumps(ppm, sort_keys=True),
+            "warnings": [*provenance.get("warnings", []), *clock_warnings(ppm)]}
     return TestRecord(test_id=entry["id"], kind=str(entry["kind"]), entry=entry, fs=fs, t0=t0, signals=signals,
                       provenance=prov)

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import scipy.signal
 
 from pipeline.errors import ConfigError, SignalError
 from pipeline.records import TestRecord
@@ -129,31 +130,67 @@ def disturbance_info(t: np.ndarray, y: np.ndarray, *, band: float) -> Disturbanc
 
 #: The kinds of test that step metrics apply to.
 STEP_KINDS = ("rst_step", "step_disturbance")
+#: Every speed is low-passed to this [Hz] before its step metrics, whatever its rate: a zero-phase
+#: 4th-order Butterworth (forward and back).  The speed loop's responses lie below 10 Hz; what a 50 Hz
+#: filter removes is sensor noise (a counter's speed at 10 kHz carries about 0.8 rad/s rms of it) and the
+#: torsional ringing above 50 Hz, so that the metrics do not depend on where and how fast a test was logged.
+STEP_FILTER_HZ = 50.0
+#: The settling and recovery bands are at least this many times the filtered speed's noise (its RMS
+#: about the mean before the step), so that noise alone never keeps a response from settling.
+NOISE_BAND_FACTOR = 4.0
+
+
+def metric_speed(y: np.ndarray, fs: float) -> np.ndarray:
+    """A speed as the step metrics see it: low-passed to :data:`STEP_FILTER_HZ`, zero phase.
+
+    A record sampled at four times that rate or less is taken as it is.
+    """
+    if fs <= 4.0 * STEP_FILTER_HZ or y.size < 30:
+        return np.asarray(y, dtype=float)
+    sos = scipy.signal.butter(4, STEP_FILTER_HZ, fs=fs, output="sos")
+    return np.asarray(scipy.signal.sosfiltfilt(sos, y), dtype=float)
+
+
+def noise_rms(t: np.ndarray, y: np.ndarray, t_step: float) -> float:
+    """RMS of ``y`` about its mean before ``t_step`` (the last second at most); 0 without such samples."""
+    before = y[(t < t_step) & (t >= t_step - 1.0)]
+    return float(np.std(before)) if before.size >= 3 else 0.0
 
 
 def record_step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict[str, Any]:
-    """Step metrics of θ̇6 (and every other mapped speed) for one step test."""
+    """Step metrics of θ̇6 (and every other mapped speed) for one step test.
+
+    Each speed is first :func:`metric_speed`; the settling band is ``settling_band`` of the step or
+    :data:`NOISE_BAND_FACTOR` times the filtered speed's noise before the step, the larger (the band used
+    is in the result, with the noise).
+    """
     ref = find_excitation(rec.entry, "w_ref", "step")
     if ref is None:
         msg = f"test {rec.test_id!r}: no step excitation of 'w_ref' in the manifest entry"
         raise ConfigError(msg)
     t = rec.time()
     t_ref = float(ref["t_step_s"])
+    height = abs(float(ref["height"]))
     dist = find_excitation(rec.entry, "T1", "step") if rec.kind == "step_disturbance" else None
     t_end = float(dist["t_step_s"]) if dist else math.inf
     window = t < t_end
     target = float(ref["initial"]) + float(ref["height"])
-    out: dict[str, Any] = {"test_id": rec.test_id, "kind": rec.kind, "t_step_s": t_ref, "signals": {}}
+    out: dict[str, Any] = {"test_id": rec.test_id, "kind": rec.kind, "t_step_s": t_ref, "filter_hz": STEP_FILTER_HZ,
+                           "signals": {}}
     for name in ("w6", "w1", "w3", "w6_drive"):
         if name not in rec.signals:
             continue
-        y = rec.signals[name].values
-        info = stepinfo(t[window] - t_ref, y[window], settling_band=settling_band,
+        y = metric_speed(rec.signals[name].values, rec.fs)
+        noise = noise_rms(t, y, t_ref)
+        band = max(settling_band, NOISE_BAND_FACTOR * noise / height) if height else settling_band
+        info = stepinfo(t[window] - t_ref, y[window], settling_band=band,
                         target=target if name in ("w6", "w6_drive") else None)
-        out["signals"][name] = asdict(info)
+        out["signals"][name] = {**asdict(info), "noise_rms": noise, "settling_band": band}
     if dist:
-        band = settling_band * abs(float(ref["height"]))
-        y = rec.signals["w6"].values
-        out["disturbance"] = {"t_step_s": float(dist["t_step_s"]), "height": float(dist["height"]),
-                              **asdict(disturbance_info(t - float(dist["t_step_s"]), y, band=band))}
+        y = metric_speed(rec.signals["w6"].values, rec.fs)
+        t_d = float(dist["t_step_s"])
+        noise = noise_rms(t, y, t_d)
+        band = max(settling_band * height, NOISE_BAND_FACTOR * noise)
+        out["disturbance"] = {"t_step_s": t_d, "height": float(dist["height"]), "noise_rms": noise,
+                              **asdict(disturbance_info(t - t_d, y, band=band))}
     return out

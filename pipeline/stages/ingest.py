@@ -26,8 +26,9 @@ def ingest_test(store: CampaignStore, doc: dict[str, Any], entry: dict[str, Any]
     notes = [f"{path.name}: {w.message}" for w in caught if issubclass(w.category, LogWarning)]
     prov = {"source_file": relative_to_campaign(store.raw, path), "source_sha256": source_sha256(path),
             "warnings": notes}
-    rec = build_record(entry, channels, raw, req, settings, where=path.name, provenance=prov)
-    return rec, notes
+    rec = build_record(entry, channels, raw, req, settings, where=path.name, provenance=prov,
+                       topics=doc.get("topics", {}))
+    return rec, list(rec.provenance["warnings"])
 
 
 def run(store: CampaignStore, settings: IngestSettings | None = None, progress: Progress | None = None

@@ -58,6 +58,8 @@ def _manifest(name: str, seed: int, fmt: str, encoding: str, log: LoggerConfig,
                    "input_hold_hz": log.daq_rate_hz,
                    "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
                    "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
+                   "stamp_jitter_ns": log.stamp_jitter_ns, "drive_clock_ppm": log.drive_clock_ppm,
+                   "reference_on_daq": log.reference_on_daq, "torque_volts": log.torque_volts,
                    "quadrature": log.quadrature},
         "topics": topics,
         "channels": channel_map(log),
@@ -69,7 +71,8 @@ def synth_campaign(
     folder: Path, *, params_file: Path | None = None, seed: int = 0, fmt: str = "mcap",
     encoding: str = "json", duration: float = 60.0, rate: float = 10_000.0, backlash: float = 0.0,
     force: bool = False, progress: Progress | None = None, drive_rate: float = 1000.0, quadrature: int = 4,
-    jitter_ns: float = 20_000.0, drop_fraction: float = 0.0,
+    jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
+    drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
 ) -> SynthResult:
     """Simulate the default programme and write it as a campaign folder.
 
@@ -85,7 +88,8 @@ def synth_campaign(
     folder = Path(folder)
     params = load_params(params_file)
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
-                       drop_fraction=drop_fraction)
+                       drop_fraction=drop_fraction, stamp_jitter_ns=stamp_jitter_ns, drive_clock_ppm=drive_clock_ppm,
+                       reference_on_daq=reference_on_daq, torque_volts=torque_volts)
     specs = default_programme(params, duration=duration)
     rng = np.random.default_rng(seed)
     with atomic_folder(folder, force=force) as tmp:

@@ -31,26 +31,39 @@ def _decoder_factories() -> list[Any]:
     return [ProtobufDecoderFactory(), Ros2DecoderFactory()]
 
 
+def _schema_label(schema: Any) -> str:
+    return f"{schema.name!r} ({schema.encoding})" if schema else "none"
+
+
+def _decoder(schema: Any, channel: Any) -> Any:
+    """The decoder of a channel's messages; any failure of a decoding library becomes a FormatError."""
+    enc = channel.message_encoding
+    if enc not in KNOWN_ENCODINGS:
+        msg = f"unknown message encoding {enc!r} (expected one of {', '.join(KNOWN_ENCODINGS)})"
+        raise FormatError(msg)
+    for factory in _decoder_factories():
+        try:
+            dec = factory.decoder_for(enc, schema)
+        except Exception as err:  # a schema the library cannot parse (bad field, bad bytes)
+            msg = f"schema {_schema_label(schema)} cannot be parsed: {type(err).__name__}: {err}"
+            raise FormatError(msg) from None
+        if dec is not None:
+            return dec
+    msg = f"no decoder for message encoding {enc!r} with schema {_schema_label(schema)}"
+    raise FormatError(msg)
+
+
 def _decode(schema: Any, channel: Any, data: bytes, cache: dict[int, Any]) -> Any:
     """Decode one message to a dict (JSON) or an object (protobuf, ROS 2)."""
-    enc = channel.message_encoding
-    if enc == "json":
-        return json.loads(data)
+    if channel.message_encoding == "json":
+        try:
+            return json.loads(data)
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            msg = f"a message is not JSON: {err}"
+            raise FormatError(msg) from None
     dec = cache.get(channel.id)
     if dec is None:
-        if enc not in KNOWN_ENCODINGS:
-            msg = f"unknown message encoding {enc!r} (expected one of {', '.join(KNOWN_ENCODINGS)})"
-            raise FormatError(msg)
-        for factory in _decoder_factories():
-            dec = factory.decoder_for(enc, schema)
-            if dec is not None:
-                break
-        if dec is None:
-            name = schema.name if schema else "none"
-            enc_s = schema.encoding if schema else "none"
-            msg = f"no decoder for message encoding {enc!r} with schema {name!r} ({enc_s})"
-            raise FormatError(msg)
-        cache[channel.id] = dec
+        dec = cache[channel.id] = _decoder(schema, channel)
     try:
         return dec(data)
     except Exception as err:  # a decoder's own failure: bad schema or corrupt payload

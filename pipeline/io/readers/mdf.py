@@ -13,6 +13,15 @@ from pipeline.io.readers.base import Samples, numeric_1d
 
 
 def _open_mdf(path: Path) -> Any:
+    """The file opened by asammdf, or a FormatError naming it.
+
+    A damaged file can leave asammdf's half-built object raising in its destructor ("Exception ignored
+    in MDF4.__del__"); that object is collected here, with the interpreter's unraisable hook silenced,
+    so that the one error line is all the user sees.
+    """
+    import gc
+    import sys
+
     from asammdf import MDF
 
     try:
@@ -21,7 +30,13 @@ def _open_mdf(path: Path) -> Any:
             return MDF(str(path))
     except Exception as err:
         msg = f"{path}: not a readable MDF file: {type(err).__name__}: {err}"
-        raise FormatError(msg) from None
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    raise FormatError(msg)
 
 
 def inspect_mdf(path: Path) -> dict[str, Any]:
