@@ -127,6 +127,7 @@ class LogFormat(StrEnum):
     mcap = "mcap"
     hdf5 = "hdf5"
     csv = "csv"
+    tdms = "tdms"
 
 
 class Encoding(StrEnum):

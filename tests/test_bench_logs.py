@@ -140,3 +140,18 @@ def test_the_fit_does_not_notice_a_real_loggers_imperfections(tmp_path: Path) ->
     np.testing.assert_array_equal(clean.identifiable, imp.identifiable)
     for i in np.flatnonzero(clean.identifiable):
         assert imp.ci_low[i] <= clean.values[i] <= imp.ci_high[i], clean.free[i]
+
+
+def test_tdms_logs_ingest_as_mcap_logs_do(tmp_path: Path) -> None:
+    """The same campaign written as MCAP and as NI TDMS (waveform groups, drives with their stamps, jittery):
+    every ingested signal is the same."""
+    for fmt in ("mcap", "tdms"):
+        synth_campaign(tmp_path / "raw" / fmt, seed=4, duration=1.0, fmt=fmt, stamp_jitter_ns=2000.0)
+        assert not ingest_campaign(tmp_path / "raw" / fmt, tmp_path / "processed").failed
+    a, b = store(tmp_path / "processed" / "mcap"), store(tmp_path / "processed" / "tdms")
+    for tid in a.test_ids():
+        ra, rb = a.load_test(tid), b.load_test(tid)
+        assert (ra.fs, ra.t0) == (rb.fs, rb.t0)
+        assert set(ra.signals) == set(rb.signals)
+        for name, ch in ra.signals.items():
+            np.testing.assert_array_equal(rb.signals[name].values, ch.values, err_msg=f"{tid}/{name}")

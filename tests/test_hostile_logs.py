@@ -15,7 +15,7 @@ import pytest
 from mcap.writer import Writer
 
 from pipeline.cli import main
-from pipeline.errors import FormatError
+from pipeline.errors import FormatError, SignalError
 from pipeline.io.logs import inspect_log, read_signals
 
 THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
@@ -54,11 +54,11 @@ def hostile_files(folder: Path) -> dict[str, Path]:
     return {name: _mcap(folder / f"{name}.mcap", [good, case]) for name, case in cases.items()}
 
 
-def damaged_copies(folder: Path) -> list[Path]:
-    """Truncated and bit-flipped copies of every third-party log."""
+def damaged_copies(folder: Path, sources: list[Path] | None = None) -> list[Path]:
+    """Truncated and bit-flipped copies of every third-party log (or of ``sources``)."""
     out = []
     rng = np.random.default_rng(0)
-    for src in sorted(p for p in THIRDPARTY.rglob("*") if p.suffix in (".mcap", ".mf4")):
+    for src in sources or sorted(p for p in THIRDPARTY.rglob("*") if p.suffix in (".mcap", ".mf4")):
         data = bytearray(src.read_bytes())
         for frac in (0.5, 0.9):
             p = folder / f"{src.stem}.cut{int(frac * 100)}{src.suffix}"
@@ -96,11 +96,26 @@ def test_reading_an_undecodable_topic_names_file_topic_and_schema(tmp_path: Path
     np.testing.assert_array_equal(got[("/good", "x")].values, np.arange(5.0))
 
 
+def tdms_files(folder: Path) -> list[Path]:
+    """A TDMS log as synth writes it, damaged copies of it, and one whose channels have no time base."""
+    from nptdms import ChannelObject, TdmsWriter
+
+    from pipeline.stages.synth import synth_campaign
+
+    synth_campaign(folder / "t", seed=0, duration=0.5, fmt="tdms")
+    good = folder / "t" / "rst_step.tdms"
+    out = [good, *damaged_copies(folder, [good])]
+    bare = folder / "no_time_base.tdms"
+    with TdmsWriter(str(bare)) as w:
+        w.write_segment([ChannelObject("daq", "T1", np.arange(10.0))])
+    return [*out, bare]
+
+
 def test_inspect_never_prints_a_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Every log the tests hold, good, damaged or hostile: a listing (exit 0) or one error line (exit 2)."""
     files = sorted(p for p in THIRDPARTY.rglob("*") if p.suffix in (".mcap", ".mf4"))
-    files += list(hostile_files(tmp_path).values()) + damaged_copies(tmp_path)
-    assert len(files) > 40
+    files += list(hostile_files(tmp_path).values()) + damaged_copies(tmp_path) + tdms_files(tmp_path)
+    assert len(files) > 45
     for path in files:
         rc = main(["inspect", str(path)])
         out, err = capsys.readouterr()
@@ -113,3 +128,10 @@ def test_inspect_never_prints_a_traceback(tmp_path: Path, capsys: pytest.Capture
             assert path.name in lines[0]
         else:
             assert out.startswith(f"{path}: "), path.name
+
+
+def test_a_tdms_channel_without_a_time_base_is_a_clear_error(tmp_path: Path) -> None:
+    bare = tdms_files(tmp_path)[-1]
+    assert inspect_log(bare)["groups"][0]["channels"][0]["rate_hz"] is None
+    with pytest.raises(SignalError, match=r"daq/T1: no time base"):
+        read_signals(bare, {"/daq": ["T1"]}, {})

@@ -33,6 +33,15 @@ def _mdf(info: dict[str, Any]) -> list[str]:
     return out
 
 
+def _tdms(info: dict[str, Any]) -> list[str]:
+    out = []
+    for g in info["groups"]:
+        out.append(f"group {g['group']}")
+        out += [f"    {c['name']}  samples {c['samples']}{_rate(c['rate_hz'], '  rate ')}"
+                + (f"  [{c['unit']}]" if c["unit"] else "") for c in g["channels"]]
+    return out
+
+
 def _hdf5(info: dict[str, Any]) -> list[str]:
     out = []
     for name, g in info["groups"].items():
@@ -50,5 +59,5 @@ def _csv(info: dict[str, Any]) -> list[str]:
 
 def inspect_lines(info: dict[str, Any]) -> list[str]:
     """The listing of a log, first line ``FILE: FORMAT``."""
-    body = {"mcap": _mcap, "mdf": _mdf, "hdf5": _hdf5}.get(info["format"], _csv)(info)
+    body = {"mcap": _mcap, "mdf": _mdf, "hdf5": _hdf5, "tdms": _tdms}.get(info["format"], _csv)(info)
     return [f"{info['file']}: {info['format']}", *body]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -21,9 +22,11 @@ from pipeline.errors import ParameterError
 from pipeline.io.atomic import atomic_path
 from pipeline.records import RawTest, Topic
 
-FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv")
+FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv", "tdms")
 ENCODINGS: tuple[str, ...] = ("json", "protobuf")
-SUFFIX = {"mcap": ".mcap", "hdf5": ".h5", "csv": ".csv"}
+SUFFIX = {"mcap": ".mcap", "hdf5": ".h5", "csv": ".csv", "tdms": ".tdms"}
+#: The waveform start of every TDMS channel a test writes (the groups start together).
+TDMS_START = np.datetime64("2026-01-01T00:00:00", "ns")
 
 
 def _is_int(a: np.ndarray) -> bool:
@@ -201,4 +204,37 @@ def write_test(folder: Path, test: RawTest, *, fmt: str = "mcap", encoding: str 
         return write_mcap(path, test, encoding=encoding)
     if fmt == "hdf5":
         return write_hdf5(path, test)
+    if fmt == "tdms":
+        return write_tdms(path, test)
     return write_csv(path, test)
+
+
+def tdms_group(topic: str) -> str:
+    """The TDMS group of a topic: its name without the leading '/', '/' as '.'."""
+    return topic.strip("/").replace("/", ".")
+
+
+def write_tdms(path: Path, test: RawTest) -> Path:
+    """Write a test as NI TDMS: a group per topic, a channel per field with its ``unit_string``.
+
+    A block topic (uniform samples) is a waveform: ``wf_start_time``, ``wf_start_offset`` [s] and
+    ``wf_increment`` [s] on each channel.  A sample topic (one stamp per sample) also gets its stamps as a
+    channel ``stamp_ns``, which the topics table names as its time.
+    """
+    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
+
+    objects: list[Any] = [RootObject(properties={"writer": f"benchcal {__version__}"})]
+    for topic in test.topics:
+        g = tdms_group(topic.name)
+        objects.append(GroupObject(g, properties={"schema": topic.schema, "layout": topic.layout}))
+        wave = {"wf_start_time": TDMS_START, "wf_start_offset": float(topic.t_ns[0]) * 1e-9,
+                "wf_increment": float(topic.dt_ns) * 1e-9} if topic.layout == "block" else {}
+        for name, col in topic.columns.items():
+            objects.append(ChannelObject(g, name, np.asarray(col, dtype=np.float64),
+                                         properties={"unit_string": topic.units[name], **wave}))
+        if topic.layout != "block":
+            objects.append(ChannelObject(g, "stamp_ns", np.asarray(topic.t_ns, dtype=np.int64),
+                                         properties={"unit_string": "ns"}))
+    with atomic_path(path) as tmp, TdmsWriter(str(tmp)) as w:
+        w.write_segment(objects)
+    return Path(path)

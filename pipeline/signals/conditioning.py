@@ -275,7 +275,9 @@ def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
         ratio = Fraction(fs / src_fs).limit_denominator(1000)
         if src_fs > fs:
             if abs(float(ratio) - fs / src_fs) > 1e-9:
-                msg = f"channel {ch.name!r}: cannot resample {src_fs:g} Hz to {fs:g} Hz (no small rational ratio)"
+                source = ch.method.split(":")[0]
+                msg = (f"channel {ch.name!r} ({source}): cannot resample {src_fs:g} Hz to {fs:g} Hz (no small "
+                       "rational ratio)")
                 raise SignalError(msg)
             x = decimate(x, ratio.numerator, ratio.denominator)
             method += (f"; anti-alias FIR ({decimation_filter(ratio.numerator, ratio.denominator).size} taps, "

@@ -12,7 +12,7 @@ from pipeline import __version__
 from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
-from pipeline.io.rawlog import write_test
+from pipeline.io.rawlog import tdms_group, write_test
 from pipeline.records import RawTest
 from pipeline.stages.base import Progress
 from pipeline.synth import LoggerConfig, channel_map, default_programme, run_test, topic_layouts
@@ -32,6 +32,9 @@ def _topics_table(fmt: str, log: LoggerConfig, test: RawTest) -> dict[str, dict[
         return topic_layouts(log)
     if fmt == "hdf5":
         return {t.name: {"layout": "columns", "time": "time_ns", "time_unit": "ns"} for t in test.topics}
+    if fmt == "tdms":      # a group per topic: the DAQ a waveform, the drives with their stamps
+        return {t.name: {"group": tdms_group(t.name)} if t.layout == "block" else
+                {"group": tdms_group(t.name), "time": "stamp_ns", "time_unit": "ns"} for t in test.topics}
     return {t.name: {"layout": "columns", "prefix": t.name.strip("/").replace("/", "."), "time": "time_s",
                      "time_unit": "s"} for t in test.topics}
 

@@ -18,6 +18,7 @@ from pipeline.errors import FormatError, SignalError
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 MDF_MAGIC = b"MDF     "
+TDMS_MAGIC = b"TDSm"
 KNOWN_ENCODINGS = ("json", "protobuf", "cdr")
 _LIST_ELEMENTS = 16        # arrays up to this length list every element in `inspect`
 
@@ -27,7 +28,7 @@ class LogWarning(UserWarning):
 
 
 def detect_format(path: Path) -> str:
-    """``mcap``, ``hdf5``, ``mdf`` or ``csv``, from the file's first bytes (the extension for CSV).
+    """``mcap``, ``hdf5``, ``mdf``, ``tdms`` or ``csv``, from the file's first bytes (the extension for CSV).
 
     Raises
     ------
@@ -50,12 +51,14 @@ def detect_format(path: Path) -> str:
         return "hdf5"
     if head.startswith(MDF_MAGIC):
         return "mdf"
+    if head.startswith(TDMS_MAGIC):
+        return "tdms"
     if p.suffix.lower() == ".csv":
         return "csv"
     if not head:
         msg = f"{p}: empty file"
         raise FormatError(msg)
-    msg = f"{p}: unknown format (not MCAP, HDF5, MDF4 or .csv; first bytes {head!r})"
+    msg = f"{p}: unknown format (not MCAP, HDF5, MDF4, TDMS or .csv; first bytes {head!r})"
     raise FormatError(msg)
 
 
