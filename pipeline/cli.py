@@ -25,7 +25,7 @@ from pipeline.errors import BenchcalError
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params, load_requirements
-from pipeline.io.manifest import MANIFEST_NAME
+from pipeline.io.manifest import MANIFEST_NAME, require_campaign_folders, require_output_folder
 from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
 from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, make_plant, open_loop_frf
 from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
@@ -222,6 +222,15 @@ def _progress_bar(label: str) -> tuple[Any, Callable[[str, int, int], None]]:
     return bar, report
 
 
+def _label(test_id: str) -> str:
+    """A test id as printed: as it is when printable and short, else quoted and cut (one line whatever it holds)."""
+    return test_id if test_id.isprintable() and len(test_id) <= 64 else repr(test_id[:64])
+
+
+def _one_line(text: str) -> str:
+    return text.replace("\n", "\\n")
+
+
 def _report_stage(out: StageOutcome, *, per_test: bool = True) -> int:
     """Print a stage's outcome, a line per test; the exit code (1 when a test failed)."""
     for tid, notes in out.warnings.items():
@@ -229,11 +238,11 @@ def _report_stage(out: StageOutcome, *, per_test: bool = True) -> int:
             typer.echo(f"warning {tid}: {note}", err=True)
     if per_test:
         for tid, path in out.written.items():
-            typer.echo(f"ok      {tid:<24} {path}")
+            typer.echo(f"ok      {_label(tid):<24} {path}")
         for tid in out.skipped:
-            typer.echo(f"skipped {tid:<24} (not a kind this stage handles)")
+            typer.echo(f"skipped {_label(tid):<24} (not a kind this stage handles)")
     for tid, err in out.failed.items():
-        typer.echo(f"FAILED  {tid:<24} {err}", err=True)
+        typer.echo(f"FAILED  {_label(tid):<24} {_one_line(err)}", err=True)
     return 1 if out.failed else 0
 
 
@@ -502,6 +511,9 @@ def run_cmd(
         str | None,
         typer.Option("--dask", help="Run the campaigns on this Dask scheduler (tcp://HOST:PORT or a scheduler file)."),
     ] = None,
+    dask_timeout: Annotated[
+        float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
+    ] = 10.0,
     force: Annotated[bool, typer.Option("--force", help="Rerun every stage, up to date or not.")] = False,
     only: Annotated[str | None, typer.Option("--only", help="Comma list of stages to run (default: all).")] = None,
     requirements: Annotated[
@@ -527,6 +539,9 @@ def run_cmd(
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, terminate)
+    require_campaign_folders(campaigns)
+    require_output_folder(processed, "--processed")
+    require_output_folder(reports, "--reports")
     settings = RunSettings(
         requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts, tune_workers=None
     )
@@ -538,11 +553,14 @@ def run_cmd(
         return lambda name, done, total: bar.update(task, description=f"{stage}: {name}", completed=done, total=total)
 
     def done(r: Any) -> None:  # a runner.execute.CampaignResult
+        for w in r.warnings:
+            typer.echo(f"warning {r.campaign}: {w}", err=True)
         typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
 
     with bar:
         results = run_campaigns(campaigns, processed, reports, settings, force=force, only=stages, jobs=jobs,
-                                dask=dask, stage_progress=stage_progress, on_done=done)
+                                dask=dask, dask_timeout=dask_timeout, stage_progress=stage_progress,
+                                on_done=done)
     typer.echo(to_table(summary_rows(results), ["campaign", "stage", "status", "seconds", "note"], digits=3), nl=False)
     for line in failure_lines(results):
         typer.echo(line, err=True)
@@ -628,6 +646,9 @@ def tune_cmd(
         TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")
     ] = TuneMode.robust,
     dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
+    dask_timeout: Annotated[
+        float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
+    ] = 10.0,
     jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
     out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path(
         "reports/tuning"
@@ -644,7 +665,7 @@ def tune_cmd(
         gears=tuple(parse_gears(gears)) if gears else None,
         requirements_file=requirements,
         grid_file=grid,
-        evaluator=dask_evaluator(dask) if dask else process_evaluator(jobs),
+        evaluator=dask_evaluator(dask, dask_timeout) if dask else process_evaluator(jobs),
     )
     cal, files = stage.analyse(params, settings, out)
     res, doc = cal.result, cal.doc
@@ -844,7 +865,11 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo("error: aborted", err=True)
         return 130
     except BenchcalError as err:
-        typer.echo(f"error: {err}", err=True)
+        typer.echo(f"error: {_one_line(str(err))}", err=True)
+        return 2
+    except OSError as err:       # the file system refused (read-only, not a folder, no space, name too long)
+        where = f"{err.filename}: " if err.filename else ""
+        typer.echo(f"error: {where}{err.strerror or err}", err=True)
         return 2
     except _cx.ClickException as err:
         typer.echo(f"error: {err.format_message()}", err=True)

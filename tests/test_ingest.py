@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import re
 import shutil
 import tomllib
 import warnings
@@ -17,6 +18,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.cli import main
+from pipeline.errors import ConfigError
 from pipeline.io.store import read_test_record
 from pipeline.stages.synth import synth_campaign
 from tests.stagecalls import ingest_campaign
@@ -119,14 +121,14 @@ def test_bad_tests_are_reported_and_the_others_go_on(tmp_path: Path, capsys: pyt
 
 
 @pytest.mark.parametrize(("edit", "needle"), [
-    (lambda d: d["channels"]["w6"].update(unit="furlongs"), "unknown unit 'furlongs'"),
+    (lambda d: d["channels"]["w6"].update(unit="furlongs"), "channels.w6.unit: unknown unit"),
     (lambda d: d["channels"].pop("w6"), "no channel 'w6'"),
     (lambda d: d["channels"]["w6"].update(field="EM9_counts"), "EM9_counts"),
-    (lambda d: d["tests"][1].update(kind="sine_dwell"), "unknown kind 'sine_dwell'"),
+    (lambda d: d["tests"][1].update(kind="sine_dwell"), "unknown kind"),
     (lambda d: d["tests"][1].update(g1="9"), "gear"),
-    (lambda d: d["channels"]["w_ref"].update(command="yes"), "'command' must be true or false"),
-    (lambda d: d["channels"]["T6"].update(bandwidth_hz=-1.0), "'bandwidth_hz' must be a number > 0"),
-    (lambda d: d["channels"]["w3"].update(interpolation=0), "'interpolation' (counts per signal period)"),
+    (lambda d: d["channels"]["w_ref"].update(command="yes"), "channels.w_ref.command: Input should be a valid boolean"),
+    (lambda d: d["channels"]["T6"].update(bandwidth_hz=-1.0), "channels.T6.bandwidth_hz: Input should be greater"),
+    (lambda d: d["channels"]["w3"].update(interpolation=0), "channels.w3.interpolation: Input should be greater than"),
 ])
 def test_manifest_mistakes_name_what_is_wrong(tmp_path: Path, edit, needle: str) -> None:
     raw = tmp_path / "raw" / "m"
@@ -134,9 +136,13 @@ def test_manifest_mistakes_name_what_is_wrong(tmp_path: Path, edit, needle: str)
     doc = tomllib.loads((raw / "campaign.toml").read_text())
     edit(doc)
     (raw / "campaign.toml").write_text(tomli_w.dumps(doc))
+    # a broken channel map is refused before any test is read; a broken test entry fails that test alone
+    if needle.startswith("channels."):
+        with pytest.raises(ConfigError, match=re.escape(f"campaign.toml: {needle}")):
+            ingest_campaign(raw, tmp_path / "processed")
+        return
     res = ingest_campaign(raw, tmp_path / "processed")
-    assert (res.failed and all(needle in e for e in list(res.failed.values())[:1])) or \
-        any(needle in e for e in res.failed.values())
+    assert any(needle in e for e in res.failed.values())
 
 
 def test_gap_is_an_error(tmp_path: Path) -> None:
@@ -196,14 +202,14 @@ def test_a_campaign_around_thirdparty_files(thirdparty: Path, tmp_path: Path) ->
     _write_manifest(raw2, {"w_ref": {"topic": "/test_topic", "field": "int32_value", "unit": "rad/s"},
                            "w6": {"topic": "/test_topic", "field": "float64_value", "unit": "rad/s"}},
                     [{"id": "cdr_step", "file": "cdr.mcap", "kind": "rst_step", "g1": "5", "g2": "5"}], lay)
+    # its fields hold one value each (int32_value = 123 in all three messages): a step test whose reference
+    # and speed never move is refused, naming the channel, rather than analysed
     res = ingest_campaign(raw2, tmp_path / "processed")
-    assert not res.failed, res.failed
-    rec = read_test_record(res.written["cdr_step"])
+    assert "channel 'w_ref' (/test_topic/int32_value) is flat: all 3 samples are 123" in res.failed["cdr_step"]
     with open(raw2 / "cdr.mcap", "rb") as fh:
         vals = [d.int32_value for _, _, _, d in make_reader(fh, decoder_factories=[DecoderFactory()])
                 .iter_decoded_messages(topics=["/test_topic"])]
-    # three stamps 50 ms apart, regularised and resampled: the values are those the ROS 2 decoder reads
-    assert set(np.round(rec.signals["w_ref"].values, 9)) == set(vals) == {123}
+    assert set(vals) == {123}
 
 
 def test_truncated_log_is_ingested_up_to_the_damage_with_a_warning(tmp_path: Path,

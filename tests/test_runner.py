@@ -205,7 +205,7 @@ def test_bad_arguments(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "unknown stage 'fft'" in capsys.readouterr().err
     assert main(["run", str(raw), "--tune-mode", "best", "--processed", str(tmp_path)]) == 2
     assert "--tune-mode" in capsys.readouterr().err
-    assert main(["run", str(tmp_path / "nope"), "--processed", str(tmp_path / "p")]) == 1
+    assert main(["run", str(tmp_path / "nope"), "--processed", str(tmp_path / "p")]) == 2     # bad input
     captured = capsys.readouterr()
-    assert "not a campaign folder" in captured.err
+    assert captured.err.strip() == f"error: {tmp_path / 'nope'}: no such folder"
     assert "nothing to do" not in captured.out

@@ -48,12 +48,23 @@ class HashCache:
         return digest
 
 
-def read_state(path: Path) -> dict[str, Any]:
-    """The runner's state file (``{}`` if there is none, or if it is unreadable: then everything reruns)."""
+def read_state(path: Path) -> tuple[dict[str, Any], str | None]:
+    """The runner's state file, and a warning where it could not be used.
+
+    ``{}`` if there is none (no warning), or if it is unreadable or not a state: then everything reruns, and
+    the warning says why.
+    """
+    p = Path(path)
+    if not p.exists():
+        return {}, None
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        return {}, f"{p}: unreadable ({type(err).__name__}: {err}); every stage reruns"
+    if not isinstance(doc, dict) or not isinstance(doc.get("stages", {}), dict) or \
+            not isinstance(doc.get("hashes", {}), dict):
+        return {}, f"{p}: not a benchcal run state; every stage reruns"
+    return doc, None
 
 
 def write_state(path: Path, state: dict[str, Any]) -> None:

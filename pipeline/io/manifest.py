@@ -24,8 +24,9 @@ def load_manifest(folder: Path) -> dict[str, Any]:
     """Read and check ``folder/campaign.toml``.
 
     Read and check ``folder/campaign.toml``: the format header, and that ``topics``, ``channels`` and ``tests`` have
-    the right shape.  Per-test problems (a missing file, a bad gear) are left to the stage, so that one bad test does
-    not stop the others.
+    the right shape, and every campaign-wide key against the schema (:mod:`pipeline.io.schema`).  Per-test problems
+    (a missing file, a bad gear: :func:`check_entry`) are left to the stage, so that one bad test does not stop the
+    others.
 
     Raises
     ------
@@ -67,8 +68,41 @@ def load_manifest(folder: Path) -> dict[str, Any]:
     if not ids:
         msg = f"{path}: no [[tests]] entries"
         raise ConfigError(msg)
+    from pipeline.io.schema import check_manifest
+
+    check_manifest(doc, path)
     doc["_folder"] = str(Path(folder))
     return doc
+
+
+def check_entry(folder: Path, doc: dict[str, Any], index: int) -> dict[str, Any]:
+    """Test entry ``index`` of a loaded manifest, checked against the schema (a bad entry fails alone)."""
+    from pipeline.io.schema import check_test
+
+    entry: dict[str, Any] = doc["tests"][index]
+    check_test(entry, Path(folder) / MANIFEST_NAME, index)
+    return entry
+
+
+def confined_file(folder: Path, name: str, what: str) -> Path:
+    """The file ``name`` (relative to the campaign ``folder``), inside the folder once symlinks are resolved.
+
+    Raises
+    ------
+    ConfigError
+        ``name`` leads outside the folder (``..``, an absolute path, a symlink out), or names no file.
+    """
+    from pipeline.errors import ConfigError
+
+    root = Path(folder).resolve()
+    path = (Path(folder) / name).resolve()
+    if root not in path.parents:
+        msg = f"{what} {name!r} lies outside the campaign folder {folder}"
+        raise ConfigError(msg)
+    if not path.is_file():
+        msg = f"{what} {Path(folder) / name} does not exist"
+        raise ConfigError(msg)
+    return path
 
 
 def test_log_path(folder: Path, entry: dict[str, Any]) -> Path:
@@ -79,29 +113,15 @@ def test_log_path(folder: Path, entry: dict[str, Any]) -> Path:
     if not isinstance(name, str) or not name:
         msg = f"test {entry['id']!r}: key 'file' must name the test's log file"
         raise ConfigError(msg)
-    root = Path(folder).resolve()
-    path = (Path(folder) / name).resolve()
-    if root not in path.parents:
-        msg = f"test {entry['id']!r}: file {name!r} lies outside the campaign folder {folder}"
-        raise ConfigError(msg)
-    if not path.is_file():
-        msg = f"test {entry['id']!r}: file {Path(folder) / name} does not exist"
-        raise ConfigError(msg)
-    return path
+    return confined_file(folder, name, f"test {entry['id']!r}: file")
 
 
 def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
     """The bench parameter file the manifest's ``campaign.bench_params`` names, or None."""
-    from pipeline.errors import ConfigError
-
     bench = doc.get("campaign", {}).get("bench_params")
     if not bench:
         return None
-    src = Path(folder) / bench
-    if not src.is_file():
-        msg = f"{Path(folder) / MANIFEST_NAME}: campaign.bench_params file {src} does not exist"
-        raise ConfigError(msg)
-    return src
+    return confined_file(folder, str(bench), f"{Path(folder) / MANIFEST_NAME}: campaign.bench_params")
 
 
 def relative_to_campaign(folder: Path, path: Path) -> str:
@@ -132,3 +152,23 @@ def write_bench(folder: Path, toml_text: str) -> Path:
 def figure_beside(folder: Path, test_id: str) -> Path:
     """Where the figure of a test lies beside its log (``<test_id>.svg``)."""
     return Path(folder) / f"{test_id}.svg"
+
+
+def require_campaign_folders(folders: list[Path]) -> None:
+    """Refuse, before anything runs, a campaign argument that is not a folder with a manifest."""
+    from pipeline.errors import ConfigError
+
+    for f in folders:
+        if not (Path(f) / MANIFEST_NAME).is_file():
+            what = "no such folder" if not Path(f).exists() else f"not a campaign folder (no {MANIFEST_NAME})"
+            msg = f"{f}: {what}"
+            raise ConfigError(msg)
+
+
+def require_output_folder(folder: Path, option: str) -> None:
+    """Refuse an output root that exists but is not a folder (``option`` names it in the message)."""
+    from pipeline.errors import ConfigError
+
+    if Path(folder).exists() and not Path(folder).is_dir():
+        msg = f"{option}: {folder} is not a folder"
+        raise ConfigError(msg)

@@ -76,10 +76,15 @@ def check_freq(freq_hz: np.ndarray | list[float]) -> np.ndarray:
     return f
 
 
+#: The most points a frequency grid may have (a million: 16 MB per complex FRF).
+MAX_POINTS = 1_000_000
+
+
 def log_grid(f_min: float = 0.1, f_max: float = 300.0, points: int = 2000) -> np.ndarray:
     """Logarithmic frequency grid [Hz] from ``f_min`` to ``f_max`` with ``points`` points."""
-    if not (0.0 < f_min < f_max) or points < 2:
-        msg = f"frequency grid: need 0 < f_min < f_max and points >= 2, got {f_min}, {f_max}, {points}"
+    if not (0.0 < f_min < f_max) or not 2 <= points <= MAX_POINTS:
+        msg = (f"frequency grid: need 0 < f_min < f_max and 2 <= points <= {MAX_POINTS}, got {f_min}, {f_max}, "
+               f"{points}")
         raise ParameterError(msg)
     return np.geomspace(f_min, f_max, int(points))
 

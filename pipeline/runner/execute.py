@@ -21,7 +21,6 @@ from typing import Any
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.cluster import scheduler_kwargs
 from pipeline.io.fingerprint import (
     HashCache,
     PathKeys,
@@ -61,6 +60,7 @@ class CampaignResult:
     campaign: str
     stages: list[StageRecord] = field(default_factory=list)
     error: str | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -96,6 +96,9 @@ def _run_stage(stage: Stage, c: CampaignStore, s: RunSettings, progress: Progres
         return stage.run(c, settings, progress) if settings is not None else stage.run(c, progress=progress)
     except BenchcalError:
         raise
+    except OSError as err:      # the file system refused: a read-only or full disk, a file where a folder goes
+        msg = f"stage {stage.name}: {err.filename or ''}: {err.strerror or err}"
+        raise BenchcalError(msg) from None
     except Exception as err:
         where = traceback.extract_tb(err.__traceback__)[-1]
         msg = (f"internal error in stage {stage.name}: {type(err).__name__}: {err} "
@@ -121,6 +124,8 @@ def run_campaign(raw: Path, processed_root: Path, reports_root: Path, settings: 
             _run_locked(c, settings, force, only, stage_progress, result)
     except BenchcalError as err:
         result.error = str(err)
+    except OSError as err:       # the processed or report folder cannot be written
+        result.error = f"{err.filename or c.processed}: {err.strerror or err}"
     return result
 
 
@@ -128,7 +133,9 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
                 stage_progress: StageProgress | None, result: CampaignResult) -> None:
     for folder in (c.processed, c.report):
         remove_stale_temporaries(folder)
-    state = read_state(c.state_path)
+    state, warning = read_state(c.state_path)
+    if warning:
+        result.warnings.append(warning)
     hashes = HashCache(state.get("hashes"))
     stages_state: dict[str, Any] = state.get("stages", {})
     paths = PathKeys({"raw": c.raw, "processed": c.processed, "report": c.report})
@@ -196,7 +203,7 @@ def _task(args: tuple[str, str, str, dict[str, Any], bool, tuple[str, ...] | Non
 
 def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, settings: RunSettings | None = None,
                   *, force: bool = False, only: tuple[str, ...] | None = None, jobs: int = 1,
-                  dask: str | None = None, stage_progress: StageProgress | None = None,
+                  dask: str | None = None, dask_timeout: float = 10.0, stage_progress: StageProgress | None = None,
                   on_done: Callable[[CampaignResult], None] | None = None) -> list[CampaignResult]:
     """Run many campaigns, serially, over local processes or on a Dask cluster.
 
@@ -221,10 +228,11 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
             for r in raws]
     results: list[CampaignResult] = []
     if dask is not None:
-        from distributed import Client, as_completed
+        from distributed import as_completed
 
-        kw = scheduler_kwargs(dask)
-        with Client(**kw) as client:
+        from pipeline.runner.parallel import connect
+
+        with connect(dask, dask_timeout) as client:
             futures = client.map(_task, args, pure=False)
             index = {f.key: i for i, f in enumerate(futures)}
             done: dict[int, CampaignResult] = {}

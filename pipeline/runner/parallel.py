@@ -9,9 +9,11 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 
+from pipeline.errors import ConfigError
 from pipeline.io.cluster import scheduler_kwargs
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
@@ -46,17 +48,44 @@ def process_evaluator(workers: int | None = None) -> Callable[..., np.ndarray]:
     return evaluate
 
 
-def dask_evaluator(scheduler: str) -> Callable[..., np.ndarray]:
+#: Seconds a Dask client waits for its scheduler before giving up.
+DASK_TIMEOUT_S = 10.0
+
+
+def connect(scheduler: str, timeout_s: float = DASK_TIMEOUT_S) -> Any:
+    """A ``distributed.Client`` of the scheduler at an address (``tcp://host:port``) or in a scheduler file.
+
+    Raises
+    ------
+    ConfigError
+        A scheduler file that does not exist, or a scheduler that does not answer within ``timeout_s``.
+    """
+    if not timeout_s > 0:
+        msg = f"--dask-timeout: expected a number of seconds > 0, got {timeout_s}"
+        raise ConfigError(msg)
+    kw = scheduler_kwargs(scheduler)
+    if "address" in kw and "://" not in scheduler:
+        msg = f"--dask {scheduler}: neither a scheduler address (tcp://HOST:PORT) nor an existing scheduler file"
+        raise ConfigError(msg)
+    from distributed import Client
+
+    try:
+        return Client(**kw, timeout=timeout_s)
+    except Exception as err:  # distributed raises OSError, TimeoutError or its own errors for a dead scheduler
+        msg = f"--dask {scheduler}: no scheduler answered within {timeout_s:g} s ({type(err).__name__}: {err})"
+        raise ConfigError(msg) from None
+
+
+def dask_evaluator(scheduler: str, timeout_s: float = DASK_TIMEOUT_S) -> Callable[..., np.ndarray]:
     """An evaluator that runs the (pair, chunk) tasks on a Dask distributed cluster.
 
     ``scheduler`` is an address (``tcp://host:port``) or a scheduler file path.
     """
-    from distributed import Client
+    connect(scheduler, timeout_s).close()        # fail now, in one line, if nobody answers
 
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements) -> np.ndarray:
-        kw = scheduler_kwargs(scheduler)
         out = np.empty((len(pairs), len(req.limits()), gains.shape[0]))
-        with Client(**kw) as client:
+        with connect(scheduler, timeout_s) as client:
             tasks = _tasks(pairs, gains)
             futs = [client.submit(_task, params, pairs[i], gains[a:b], req, pure=False) for i, a, b in tasks]
             for fut, (i, a, b) in zip(futs, tasks, strict=True):

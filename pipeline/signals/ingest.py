@@ -11,6 +11,8 @@ import re
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from pipeline import __version__
 from pipeline.errors import ConfigError, SignalError
 from pipeline.model.params import GearPair
@@ -18,6 +20,7 @@ from pipeline.records import Channel, TestRecord
 from pipeline.signals.conditioning import (
     SI_UNIT,
     check_samples,
+    check_values,
     common_base,
     differentiate,
     regularise,
@@ -133,6 +136,7 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
     rng = spec.get("range")
     tb = check_samples(samples.t, samples.values, where=where, max_gap=settings.max_gap,
                        valid_range=(float(rng[0]), float(rng[1])) if rng else None)
+    check_values(samples.t, values, where=f"{where} after scale, offset and unit")
     t = samples.t
     if nominal_clock and tb.ppm:
         t = t[0] + (t - t[0]) * (tb.fs_measured / tb.fs)
@@ -167,6 +171,10 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
         key = _key(spec)
         if key not in raw:
             continue
+        if name in req.needed and raw[key].values.size and np.ptp(raw[key].values) == 0:
+            msg = (f"{where}: channel {name!r} ({key[0]}/{key[1]}) is flat: all {raw[key].values.size} samples "
+                   f"are {float(raw[key].values[0]):g} (a sensor not connected?)")
+            raise SignalError(msg)
         try:
             own[name], offset = condition(name, spec, raw[key], where, settings,
                                           nominal_clock=topics.get(key[0], {}).get("clock") == "nominal")
@@ -188,6 +196,26 @@ def clock_warnings(ppm: dict[str, float]) -> list[str]:
             for topic, p in ppm.items() if abs(p - ref_ppm) > CLOCK_WARNING_PPM]
 
 
+#: A record shorter than this fraction of its manifest's duration, or of its chirp, gets a warning.
+MIN_COVERAGE = 0.95
+
+
+def coverage_warnings(entry: dict[str, Any], span: float, where: str) -> list[str]:
+    """A warning where a record covers less than its entry's ``duration_s`` or its chirps' sweep.
+
+    What it holds is kept (a truncated log up to its damage); the FRF stage refuses an FRF with no valid bin.
+    """
+    out = []
+    want = [("duration_s", float(entry["duration_s"]))] if entry.get("duration_s") else []
+    want += [(f"the chirp on {e.get('signal')!r}", float(e["t1_s"])) for e in entry.get("excitation", [])
+             if e.get("type") == "log_chirp" and "t1_s" in e]
+    for what, need in want:
+        if span < MIN_COVERAGE * need:
+            out.append(f"{where}: the record covers {span:.4g} s, shorter than {what} ({need:.4g} s): a cut or "
+                       "incomplete log")
+    return out
+
+
 def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str], Any],
                  req: Requests, settings: IngestSettings, *, where: str, provenance: dict[str, Any],
                  topics: dict[str, dict[str, Any]] | None = None) -> TestRecord:
@@ -198,6 +226,7 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
     """
     own, skipped, ppm = _condition_all(channels, raw, req, where, settings, topics or {})
     t0, fs, n = common_base([own[c] for c in req.needed])
+    short = coverage_warnings(entry, (n - 1) / fs, where)
     signals = {}
     for name, ch in own.items():
         try:
@@ -210,6 +239,6 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
             "base": f"{fs:g} Hz from t = {t0:.9f} s, {n} samples (the lowest rate of the needed channels)",
             "skipped_channels": json.dumps(skipped, sort_keys=True),
             "clock_ppm": json.dumps(ppm, sort_keys=True),
-            "warnings": [*provenance.get("warnings", []), *clock_warnings(ppm)]}
+            "warnings": [*provenance.get("warnings", []), *clock_warnings(ppm), *short]}
     return TestRecord(test_id=entry["id"], kind=str(entry["kind"]), entry=entry, fs=fs, t0=t0, signals=signals,
                       provenance=prov)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from pipeline.errors import ParameterError
+from pipeline.errors import ConfigError, ParameterError
 
 ESTIMATORS = ("H1", "H2", "Hv")
 
@@ -27,6 +27,27 @@ class WelchSettings:
     window: str = "hann"
     detrend: str | bool = "constant"
     average: str = "mean"
+
+    def __post_init__(self) -> None:
+        """Check the segment length (at least 8 samples), the overlap, the window (a scipy name) and the rest."""
+        if self.nperseg is not None and self.nperseg < 8:
+            msg = f"nperseg: expected at least 8 samples per segment, got {self.nperseg}"
+            raise ConfigError(msg)
+        if self.noverlap is not None and not (0 <= self.noverlap and (self.nperseg is None or
+                                                                      self.noverlap < self.nperseg)):
+            msg = f"noverlap: expected 0 <= noverlap < nperseg, got {self.noverlap}"
+            raise ConfigError(msg)
+        try:
+            scipy.signal.get_window(self.window, 16)
+        except (ValueError, TypeError) as err:
+            msg = f"window: {self.window!r} is not a window scipy.signal.get_window knows ({err})"
+            raise ConfigError(msg) from None
+        if self.detrend not in ("constant", "linear", False):
+            msg = f"detrend: expected 'constant', 'linear' or false, got {self.detrend!r}"
+            raise ConfigError(msg)
+        if self.average not in ("mean", "median"):
+            msg = f"average: expected 'mean' or 'median', got {self.average!r}"
+            raise ConfigError(msg)
 
 
 def default_nperseg(n: int, fs: float, f_low: float | None) -> int:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from pipeline.errors import BenchcalError
+from pipeline.errors import BenchcalError, SignalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.signals.chain import MeasurementChain
@@ -42,6 +42,14 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
                 out.skipped.append(rec.test_id)
                 continue
             r = estimate_record(rec, params, settings.estimate, chain)
+            empty = [n for n, v in zip(r.names, r.valid, strict=True) if not v.any()]
+            if len(empty) == len(r.names):
+                msg = (f"test {tid!r}: no FRF has a valid bin ({', '.join(empty)}: the coherence stays below "
+                       f"{r.settings['coherence_threshold']:.3g} over the chirp's band; a flat, cut or unexcited "
+                       "record?)")
+                raise SignalError(msg)
+            if empty:
+                out.warnings[tid] = [f"{n}: no valid bin (coherence below the threshold over the band)" for n in empty]
             out.written[rec.test_id] = store.save_frf(r, str(rec.provenance.get("source_sha256", "")))
         except BenchcalError as err:
             out.failed[tid] = str(err)

@@ -8,15 +8,16 @@ from typing import Any
 from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore, source_sha256
 from pipeline.io.logs import LogWarning, read_signals
-from pipeline.io.manifest import bench_params_path, load_manifest, relative_to_campaign, test_log_path
+from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
 from pipeline.stages.base import Progress, StageOutcome
 
 
-def ingest_test(store: CampaignStore, doc: dict[str, Any], entry: dict[str, Any], settings: IngestSettings
+def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings: IngestSettings
                 ) -> tuple[TestRecord, list[str]]:
-    """Read one test's log through the channel map into its record; also the readers' warnings."""
+    """Read test ``index`` of the manifest through the channel map into its record; also the warnings."""
+    entry = check_entry(store.raw, doc, index)
     channels: dict[str, dict[str, Any]] = doc.get("channels", {})
     path = test_log_path(store.raw, entry)
     req = requests_for(entry, channels, str(path))
@@ -49,7 +50,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
         if progress:
             progress(entry["id"], i, len(tests))
         try:
-            rec, notes = ingest_test(store, doc, entry, settings)
+            rec, notes = ingest_test(store, doc, i, settings)
             out.written[entry["id"]] = store.save_test(rec)
             if notes:
                 out.warnings[entry["id"]] = notes

@@ -11,14 +11,55 @@ from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import Samples, time_scale
 
 
+def _ragged_row(path: Path) -> tuple[int, int, int] | None:
+    """The first row whose field count differs from the header's: (row number, its fields, the header's)."""
+    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
+    if data.size == 0:
+        return None
+    ends = np.flatnonzero(data == ord("\n"))
+    if ends.size == 0 or ends[-1] != data.size - 1:
+        ends = np.append(ends, data.size)
+    commas = np.concatenate([[0], np.cumsum(data == ord(","))])
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    per_line = commas[np.minimum(ends, data.size)] - commas[starts]
+    blank = (ends - starts) <= np.where(data[np.maximum(ends - 1, 0)] == ord("\r"), 1, 0)
+    bad = np.flatnonzero((per_line != per_line[0]) & ~blank)
+    return (int(bad[0]) + 1, int(per_line[bad[0]]) + 1, int(per_line[0]) + 1) if bad.size else None
+
+
 def _read_csv_frame(path: Path) -> Any:
+    """The file as text cells (an empty cell is missing: no sample there), its rows checked for their length."""
     import pandas as pd
 
     try:
-        return pd.read_csv(path, low_memory=False)
+        ragged = _ragged_row(path)
+    except OSError as err:
+        msg = f"{path}: cannot read: {err.strerror or err}"
+        raise FormatError(msg) from None
+    if ragged is not None:
+        row, n, header = ragged
+        msg = f"{path}: line {row} has {n} fields, the header has {header}"
+        raise FormatError(msg)
+    try:
+        return pd.read_csv(path, low_memory=False, dtype=str, keep_default_na=False, na_values=[""])
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         msg = f"{path}: not a readable CSV file: {err}"
         raise FormatError(msg) from None
+
+
+def _numbers(path: Path, frame: Any, col: str, mask: Any) -> np.ndarray:
+    """The column's non-empty cells as numbers; a cell that is not a finite number is an error naming its line."""
+    import pandas as pd
+
+    cells = frame[col][mask]
+    v = pd.to_numeric(cells, errors="coerce").to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(v)
+    if bad.any():
+        k = int(np.argmax(bad))
+        msg = (f"{path}: column {col!r}, line {int(cells.index[k]) + 2}: {cells.iloc[k]!r} is not a finite number "
+               f"({int(bad.sum())} such cells)")
+        raise SignalError(msg)
+    return v
 
 
 def inspect_csv(path: Path) -> dict[str, Any]:
@@ -29,9 +70,12 @@ def inspect_csv(path: Path) -> dict[str, Any]:
     for c in frame.columns:
         s = frame[c]
         n = int(s.notna().sum())
-        entry: dict[str, Any] = {"name": c, "samples": n, "numeric": bool(np.issubdtype(s.dtype, np.number))}
+        import pandas as pd
+
+        numeric = bool(pd.to_numeric(s.dropna(), errors="coerce").notna().all())
+        entry: dict[str, Any] = {"name": c, "samples": n, "numeric": numeric}
         if tcol and c != tcol and n > 1:
-            t = frame[tcol][s.notna()].to_numpy(dtype=float)
+            t = pd.to_numeric(frame[tcol][s.notna()], errors="coerce").to_numpy(dtype=float)
             span = float(t[-1] - t[0])
             entry["rate_hz"] = (n - 1) / span if span > 0 else None
         cols.append(entry)
@@ -54,7 +98,9 @@ def read_csv(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
         if tname not in frame.columns:
             msg = f"{path}: time column {tname!r} not found"
             raise SignalError(msg)
-        t_all = frame[tname].to_numpy(dtype=np.float64) * time_scale(lay.get("time_unit", "s"), path, topic)
+        t_all = np.full(len(frame), np.nan)
+        has_t = frame[tname].notna().to_numpy()
+        t_all[has_t] = _numbers(path, frame, tname, has_t) * time_scale(lay.get("time_unit", "s"), path, topic)
         prefix = lay.get("prefix", "")
         for fld in fields:
             col = f"{prefix}.{fld}" if prefix else fld
@@ -63,13 +109,12 @@ def read_csv(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
                     continue
                 msg = f"{path}: column {col!r} not found"
                 raise SignalError(msg)
-            s = frame[col]
-            mask = s.notna().to_numpy()
-            try:
-                v = s[mask].to_numpy(dtype=np.float64)
-            except (TypeError, ValueError):
-                msg = f"{path}: column {col!r}: expected numbers"
-                raise SignalError(msg) from None
+            mask = frame[col].notna().to_numpy()
+            if np.any(mask & ~has_t):
+                k = int(np.argmax(mask & ~has_t))
+                msg = f"{path}: column {col!r}, line {k + 2}: a sample without a time ({tname!r} is empty)"
+                raise SignalError(msg)
+            v = _numbers(path, frame, col, mask)
             if (topic, fld) in optional and v.size == 0:
                 continue
             out[(topic, fld)] = Samples(t_all[mask], v)

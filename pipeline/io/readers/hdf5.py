@@ -58,6 +58,9 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
                 if tname not in f[g]:
                     msg = f"{path}: group {topic!r} has no time dataset {tname!r}"
                     raise SignalError(msg)
+                if f[g][tname].dtype.kind not in "biuf":
+                    msg = f"{path}: {topic}/{tname}: expected times, the dataset holds {f[g][tname].dtype}"
+                    raise SignalError(msg)
                 t = f[g][tname][...].astype(np.float64) * time_scale(lay.get("time_unit", "ns"), path, topic)
                 for fld in fields:
                     if fld not in f[g]:
@@ -65,7 +68,11 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
                             continue
                         msg = f"{path}: group {topic!r}: dataset {fld!r} not found"
                         raise SignalError(msg)
-                    v = f[g][fld][...]
+                    ds = f[g][fld]
+                    if ds.dtype.kind not in "biuf":
+                        msg = f"{path}: {topic}/{fld}: expected numbers, the dataset holds {ds.dtype}"
+                        raise SignalError(msg)
+                    v = ds[...]
                     if v.shape != t.shape:
                         msg = f"{path}: {topic}/{fld}: {v.shape[0] if v.ndim else 0} samples, time has {t.size}"
                         raise SignalError(msg)

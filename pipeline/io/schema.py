@@ -1,0 +1,252 @@
+"""The campaign manifest's schema: every key of ``campaign.toml`` with its type, range and choices (pydantic).
+
+:func:`check_manifest` checks the campaign-wide tables (``campaign``, ``logger``, ``topics``, ``channels``)
+before any stage runs; :func:`check_test` checks one ``[[tests]]`` entry, so that one bad test fails alone.
+Messages name the file, the key path and the value received.  The constraints are listed in
+``docs/raw-format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from pipeline.errors import ConfigError
+from pipeline.model.params import GEAR_LABELS
+from pipeline.signals.conditioning import UNITS
+from pipeline.signals.ingest import KIND_CHANNELS
+
+#: A test id: a letter or digit, then letters, digits, '_', '.' or '-'; 64 characters at most.
+TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow", strict=True)
+
+
+class Topic(_Strict):
+    """A topic's table: where its samples and times are."""
+
+    layout: Literal["block", "sample", "columns"] | None = None
+    time: str | None = None
+    time_unit: Literal["ns", "us", "ms", "s"] | None = None
+    t0: str | None = None
+    dt: str | None = None
+    prefix: str | None = None
+    group: str | None = None
+    clock: Literal["nominal"] | None = None
+
+    @model_validator(mode="after")
+    def _block_fields(self) -> Topic:
+        if self.layout == "block" and not (self.t0 and self.dt):
+            msg = "a block topic needs 't0' and 'dt' (the fields of its first sample's time and its interval)"
+            raise ValueError(msg)
+        return self
+
+
+class Channel(_Strict):
+    """A channel of the map: where a model signal is logged, its unit and its measurement chain."""
+
+    topic: str | None = None
+    field: str
+    unit: str
+    scale: Finite = 1.0
+    offset: Finite = 0.0
+    ppr: Annotated[int, Field(gt=0)] | None = None
+    quadrature: Literal[1, 2, 4] = 4
+    interpolation: Annotated[int, Field(ge=1)] | None = None
+    range: list[Finite] | None = None
+    bandwidth_hz: Positive | None = None
+    command: bool = False
+
+    @field_validator("unit")
+    @classmethod
+    def _known_unit(cls, v: str) -> str:
+        if v not in UNITS:
+            msg = f"unknown unit; expected one of {', '.join(UNITS)}"
+            raise ValueError(msg)
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Channel:
+        if self.unit == "counts" and self.ppr is None:
+            msg = "unit 'counts' needs 'ppr' (pulses per revolution) > 0"
+            raise ValueError(msg)
+        if self.range is not None and not (len(self.range) == 2 and self.range[0] < self.range[1]):
+            msg = f"'range' must be [low, high] with low < high, got {list(self.range)}"
+            raise ValueError(msg)
+        if self.scale == 0.0:
+            msg = "'scale' must not be 0"
+            raise ValueError(msg)
+        return self
+
+
+class Logger(_Open):
+    """The logger's table (free keys beside the one the model uses)."""
+
+    input_hold_hz: Positive | None = None
+
+
+class Campaign(_Open):
+    """The campaign's table."""
+
+    name: str | None = None
+    bench_params: str | None = None
+
+
+class Manifest(_Open):
+    """The campaign-wide tables of a manifest."""
+
+    campaign: Campaign = Field(default_factory=Campaign)
+    logger: Logger = Field(default_factory=Logger)
+    topics: dict[str, Topic] = Field(default_factory=dict)
+    channels: dict[str, Channel] = Field(default_factory=dict)
+
+
+class Gains(_Strict):
+    """The PID gains a closed-loop test ran with."""
+
+    kp: NonNegative = 1.5
+    ki: NonNegative = 75.0
+    kd: NonNegative = 0.75
+    tf: Positive = 100.0
+
+
+class Excitation(_Open):
+    """One excited signal of a test."""
+
+    signal: str
+    type: Literal["log_chirp", "step", "constant"]
+    f0_hz: Positive | None = None
+    f1_hz: Positive | None = None
+    t1_s: Positive | None = None
+    t_start_s: NonNegative | None = None
+    mean: Finite | None = None
+    amplitude: NonNegative | None = None
+    t_step_s: NonNegative | None = None
+    initial: Finite | None = None
+    height: Finite | None = None
+    value: Finite | None = None
+
+    @model_validator(mode="after")
+    def _keys_of_its_type(self) -> Excitation:
+        need = {"log_chirp": ("f0_hz", "f1_hz", "t1_s"), "step": ("t_step_s", "initial", "height"),
+                "constant": ("value",)}[self.type]
+        missing = [k for k in need if getattr(self, k) is None]
+        if missing:
+            msg = f"a {self.type} needs {', '.join(repr(k) for k in missing)}"
+            raise ValueError(msg)
+        if self.type == "log_chirp" and self.f0_hz == self.f1_hz:
+            msg = f"a log chirp needs f0_hz != f1_hz, got {self.f0_hz} twice"
+            raise ValueError(msg)
+        return self
+
+
+class TestEntry(_Open):
+    """One ``[[tests]]`` entry."""
+
+    id: str
+    kind: str
+    g1: str | int
+    g2: str | int
+    file: str
+    duration_s: Positive | None = None
+    gains: Gains | None = None
+    excitation: list[Excitation] = Field(default_factory=list)
+    frf_pairs: list[list[str]] = Field(default_factory=list)
+
+    @field_validator("id")
+    @classmethod
+    def _safe_id(cls, v: str) -> str:
+        if not TEST_ID.match(v):
+            msg = "an id is a letter or digit, then letters, digits, '_', '.' or '-', at most 64 characters"
+            raise ValueError(msg)
+        return v
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        if v not in KIND_CHANNELS:
+            msg = f"unknown kind; expected one of {', '.join(KIND_CHANNELS)}"
+            raise ValueError(msg)
+        return v
+
+    @field_validator("g1", "g2")
+    @classmethod
+    def _gear(cls, v: str | int) -> str | int:
+        if str(v).strip().upper() not in GEAR_LABELS:
+            msg = "gear: expected one of 1, 2, 3, 4, 5, 6, R"
+            raise ValueError(msg)
+        return v
+
+
+def _where(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def _message(path: Path, prefix: str, err: ValidationError) -> str:
+    e = err.errors(include_url=False)[0]
+    loc = _where(tuple(p for p in e["loc"] if not (isinstance(p, str) and p.startswith(("function-", "tuple[")))))
+    text = str(e["msg"]).removeprefix("Value error, ")
+    got = e.get("input")
+    shown = "" if isinstance(got, dict | list) or got is None else f", got {got!r}"
+    key = f"{prefix}{'.' if prefix and loc else ''}{loc}"
+    return f"{path}: {key}: {text}{shown}" if key else f"{path}: {text}{shown}"
+
+
+def check_manifest(doc: dict[str, Any], path: Path) -> None:
+    """Check the campaign-wide tables of a manifest (``path`` names it in messages).
+
+    Raises
+    ------
+    ConfigError
+        The first key that breaks the schema, with its path and the value received.
+    """
+    try:
+        Manifest.model_validate({k: doc[k] for k in ("campaign", "logger", "topics", "channels") if k in doc})
+    except ValidationError as err:
+        raise ConfigError(_message(path, "", err)) from None
+    for name, ch in doc.get("channels", {}).items():
+        topic = ch.get("topic")
+        if topic is not None and doc.get("topics") and topic not in doc["topics"]:
+            msg = f"{path}: channels.{name}.topic: {topic!r} is not in the topics table"
+            raise ConfigError(msg)
+
+
+def check_test(entry: dict[str, Any], path: Path, index: int) -> None:
+    """Check one test entry (``tests[index]``); a broken one fails that test alone.
+
+    Raises
+    ------
+    ConfigError
+        The first key that breaks the schema, with the test's id, the key path and the value received.
+    """
+    try:
+        TestEntry.model_validate(entry)
+    except ValidationError as err:
+        tid = entry.get("id")
+        shown = f" ({tid[:40] + '...' if len(tid) > 40 else tid!r})" if isinstance(tid, str) else ""
+        raise ConfigError(_message(path, f"tests[{index}]{shown}", err)) from None
+    for e in entry.get("excitation", []):
+        if math.isfinite(float(e.get("t1_s", 1.0))) and entry.get("duration_s") and \
+                e.get("type") == "log_chirp" and float(e.get("t_start_s", 0.0)) + float(e["t1_s"]) > \
+                1.001 * float(entry["duration_s"]):
+            msg = (f"{path}: tests[{index}] ({entry['id']!r}).excitation: the chirp on {e['signal']!r} runs to "
+                   f"{float(e.get('t_start_s', 0.0)) + float(e['t1_s']):g} s, past the test's duration_s "
+                   f"{entry['duration_s']:g} s")
+            raise ConfigError(msg)
