@@ -127,7 +127,7 @@ def test_the_fit_does_not_notice_a_real_loggers_imperfections(tmp_path: Path) ->
     fits = {}
     for name, kw in (("clean", {}), ("imperfect", IMPERFECT)):
         raw = tmp_path / "raw" / name
-        synth_campaign(raw, seed=11, duration=20.0, **kw)
+        synth_campaign(raw, seed=11, duration=12.0, **kw)
         if kw:
             doc = tomllib.loads((raw / "campaign.toml").read_text())
             for topic in ("/drive/m1", "/drive/m2"):
