@@ -162,9 +162,9 @@ def time_base(t: np.ndarray, *, where: str, max_gap: float = 5.0) -> TimeBase:
 
 
 def check_values(t: np.ndarray, v: np.ndarray, *, where: str,
-                 valid_range: tuple[float, float] | None = None) -> None:
-    """Refuse NaN or infinite samples, and samples at or beyond ``valid_range`` (saturation)."""
-    bad = ~np.isfinite(v)
+                 valid_range: tuple[float, float] | None = None, finite: bool = True) -> None:
+    """Refuse NaN or infinite samples (with ``finite``), and samples at or beyond ``valid_range`` (saturation)."""
+    bad = ~np.isfinite(v) if finite else np.zeros(0, bool)
     if bad.any():
         k = int(np.argmax(bad))
         msg = f"{where}: {int(bad.sum())} NaN or infinite samples (first at t = {t[k]:.6f} s)"
@@ -179,25 +179,25 @@ def check_values(t: np.ndarray, v: np.ndarray, *, where: str,
             raise SignalError(msg)
 
 
-def check_samples(t: np.ndarray, v: np.ndarray, *, where: str, max_gap: float = 5.0,
-                  valid_range: tuple[float, float] | None = None) -> TimeBase:
-    """Check times (:func:`time_base`) and values (:func:`check_values`); return the time base."""
-    tb = time_base(t, where=where, max_gap=max_gap)
-    check_values(t, v, where=where, valid_range=valid_range)
-    return tb
+def on_grid(t: np.ndarray, tb: TimeBase) -> bool:
+    """Whether stamps ``t`` lie within 1 % of a period of the uniform grid from the first at the nominal rate."""
+    dt = 1.0 / tb.fs
+    if t.size != round((t[-1] - t[0]) * tb.fs) + 1:
+        return False
+    return bool(np.max(np.abs(t - (t[0] + np.arange(t.size) * dt))) <= 0.01 * dt)
 
 
-def regularise(t: np.ndarray, v: np.ndarray, tb: TimeBase) -> tuple[float, float, np.ndarray, str]:
+def regularise(t: np.ndarray, v: np.ndarray, tb: TimeBase, uniform: bool | None = None
+               ) -> tuple[float, float, np.ndarray, str]:
     """Samples on a uniform grid at the nominal rate: (t0, fs, values, method).
 
-    Stamps within 1 % of a period of the grid are taken as they are; jittered, drifting or gapped ones are
-    interpolated linearly onto the grid from the first stamp.
+    Stamps within 1 % of a period of the grid are taken as they are (``uniform``: :func:`on_grid`, computed
+    when not given); jittered, drifting or gapped ones are interpolated linearly onto the grid from the
+    first stamp.
     """
+    if uniform if uniform is not None else on_grid(t, tb):
+        return float(t[0]), tb.fs, v, "uniform stamps"
     dt = 1.0 / tb.fs
-    if t.size == round((t[-1] - t[0]) * tb.fs) + 1:
-        grid = t[0] + np.arange(t.size) * dt
-        if np.max(np.abs(t - grid)) <= 0.01 * dt:
-            return float(t[0]), tb.fs, v, "uniform stamps"
     n = int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
     g = t[0] + np.arange(n) * dt
     return float(t[0]), tb.fs, np.interp(g, t, v), f"stamps interpolated linearly onto {tb.describe()}"

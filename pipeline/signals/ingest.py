@@ -19,12 +19,14 @@ from pipeline.model.params import GearPair
 from pipeline.records import Channel, TestRecord
 from pipeline.signals.conditioning import (
     SI_UNIT,
-    check_samples,
+    TimeBase,
     check_values,
     common_base,
     differentiate,
+    on_grid,
     regularise,
     resample,
+    time_base,
     to_si,
 )
 
@@ -122,10 +124,12 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
 
 
 def condition(name: str, spec: dict[str, Any], samples: Any, where: str, settings: IngestSettings, *,
-              nominal_clock: bool = False) -> tuple[Channel, float]:
+              nominal_clock: bool = False, bases: dict[int, tuple[TimeBase, bool]] | None = None
+              ) -> tuple[Channel, float]:
     """One channel: units to SI, checks, uniform grid, an angle differentiated to a speed; and its clock [ppm].
 
     With ``nominal_clock`` the stamps are rescaled about the first to the nominal rate before the grid.
+    ``bases`` caches the time base of stamps by their array, which the fields of one topic share.
     """
     key = _key(spec)
     where = f"{where}: channel {name!r} ({key[0]}/{key[1]})"
@@ -134,14 +138,25 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
                            quadrature=int(spec.get("quadrature", 4)), interpolation=spec.get("interpolation"),
                            where=where)
     rng = spec.get("range")
-    tb = check_samples(samples.t, samples.values, where=where, max_gap=settings.max_gap,
-                       valid_range=(float(rng[0]), float(rng[1])) if rng else None)
-    check_values(samples.t, values, where=f"{where} after scale, offset and unit")
+    cached = bases.get(id(samples.t)) if bases is not None else None
+    if cached is None:
+        tb0 = time_base(samples.t, where=where, max_gap=settings.max_gap)
+        cached = (tb0, on_grid(samples.t, tb0))
+        if bases is not None:
+            bases[id(samples.t)] = cached
+    tb = cached[0]
+    uniform: bool | None = cached[1]
+    # NaN and infinities survive scale, offset and unit, so one check of the converted values finds both
+    # kinds; saturation is judged on the raw values, in the range's own unit
+    check_values(samples.t, values, where=where)
+    if rng:
+        check_values(samples.t, samples.values, where=where, valid_range=(float(rng[0]), float(rng[1])),
+                     finite=False)
     t = samples.t
     if nominal_clock and tb.ppm:
         t = t[0] + (t - t[0]) * (tb.fs_measured / tb.fs)
-        tb = replace(tb, fs_measured=tb.fs, ppm=0.0)
-    t0, fs, v, method = regularise(t, values, tb)
+        tb, uniform = replace(tb, fs_measured=tb.fs, ppm=0.0), None
+    t0, fs, v, method = regularise(t, values, tb, uniform)
     if kind_u == "angle":
         v = differentiate(v, fs)
         method += "; angle differentiated by central differences"
@@ -167,6 +182,7 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
     own: dict[str, Channel] = {}
     skipped: dict[str, str] = {}
     ppm: dict[str, float] = {}
+    bases: dict[int, tuple[TimeBase, bool]] = {}
     for name, spec in channels.items():
         key = _key(spec)
         if key not in raw:
@@ -177,7 +193,8 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
             raise SignalError(msg)
         try:
             own[name], offset = condition(name, spec, raw[key], where, settings,
-                                          nominal_clock=topics.get(key[0], {}).get("clock") == "nominal")
+                                          nominal_clock=topics.get(key[0], {}).get("clock") == "nominal",
+                                          bases=bases)
             ppm.setdefault(key[0], offset)
         except SignalError as err:
             if name in req.needed:
