@@ -39,7 +39,8 @@ KIND_CHANNELS: dict[str, tuple[str, ...]] = {
     "step_disturbance": ("w_ref", "w6", "T1"),
     "hil_maneuver": ("T1", "w1", "w6"),
 }
-TEST_ID = re.compile(r"^[A-Za-z0-9_.-]+$")
+#: A test id: a letter or digit, then letters, digits, '_', '.' or '-'; 64 characters at most (it names files).
+TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ def check_entry(entry: dict[str, Any]) -> str:
     """Check a test entry's id, kind and gears; return its kind."""
     tid = entry["id"]
     if not TEST_ID.match(tid):
-        msg = f"test {tid!r}: an id may hold only letters, digits, '_', '.' and '-'"
+        msg = f"test {tid!r}: an id is a letter or digit, then letters, digits, '_', '.' or '-', at most 64 characters"
         raise ConfigError(msg)
     kind = entry.get("kind")
     if kind not in KIND_CHANNELS:
