@@ -171,13 +171,6 @@ class CampaignStore:
         """The tests with an FRF file (sorted)."""
         return [p.stem for p in sorted((self.processed / "frf").glob("*.h5"))]
 
-    def has(self, artifact: str) -> bool:
-        """Whether a result exists: ``fit``, ``validation``, ``steps``, ``tuning``, ``modal``, ``sensitivity``."""
-        path = {"fit": self.fit_path, "validation": self.validation_path, "steps": self.steps_path,
-                "tuning": self.folder("tuning") / "tuning.json", "modal": self.folder("modal") / "modal.csv",
-                "sensitivity": self.folder("sensitivity") / "sensitivity.h5"}[artifact]
-        return path.is_file()
-
     def files(self, artifact: str) -> list[Path]:
         """The files of a result kind (:data:`ARTIFACTS`) as they are now: what the runner fingerprints and owns."""
         single = {"logger": [self.logger_path, self.bench_path], "steps": [self.steps_path],

@@ -125,14 +125,6 @@ def files_under(folder: Path, pattern: str = "*") -> list[Path]:
                   if p.is_file() and not any(part.startswith(".") for part in p.relative_to(folder).parts))
 
 
-def require_dir(path: Path, what: str) -> Path:
-    """``path`` if it is a folder, else a one-line error."""
-    if not Path(path).is_dir():
-        msg = f"{path}: {what} does not exist"
-        raise ConfigError(msg)
-    return Path(path)
-
-
 class PathKeys:
     """Stable names for the files of a campaign: ``raw:``, ``processed:`` or ``report:`` and the path below."""
 
