@@ -9,6 +9,7 @@ Messages name the file, the key path and the value received.  The constraints ar
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -17,7 +18,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pipeline.errors import ConfigError
 from pipeline.model.params import GEAR_LABELS
 from pipeline.signals.conditioning import UNITS
-from pipeline.signals.ingest import KIND_CHANNELS, TEST_ID
+from pipeline.signals.ingest import KIND_CHANNELS
+
+#: A test id: a letter or digit, then letters, digits, '_', '.' or '-'; 64 characters at most (it names files).
+TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]

@@ -7,7 +7,6 @@ Pure: the manifest's channel map and the samples a reader returned go in, a
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -15,7 +14,6 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import ConfigError, SignalError
-from pipeline.model.params import GearPair
 from pipeline.records import Channel, TestRecord
 from pipeline.signals.conditioning import (
     SI_UNIT,
@@ -39,8 +37,6 @@ KIND_CHANNELS: dict[str, tuple[str, ...]] = {
     "step_disturbance": ("w_ref", "w6", "T1"),
     "hil_maneuver": ("T1", "w1", "w6"),
 }
-#: A test id: a letter or digit, then letters, digits, '_', '.' or '-'; 64 characters at most (it names files).
-TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 @dataclass(frozen=True)
@@ -65,35 +61,6 @@ class Requests:
     needed: tuple[str, ...]
 
 
-def check_entry(entry: dict[str, Any]) -> str:
-    """Check a test entry's id, kind and gears; return its kind."""
-    tid = entry["id"]
-    if not TEST_ID.match(tid):
-        msg = f"test {tid!r}: an id is a letter or digit, then letters, digits, '_', '.' or '-', at most 64 characters"
-        raise ConfigError(msg)
-    kind = entry.get("kind")
-    if kind not in KIND_CHANNELS:
-        msg = f"test {tid!r}: unknown kind {kind!r}; expected one of {', '.join(KIND_CHANNELS)}"
-        raise ConfigError(msg)
-    GearPair(entry.get("g1", ""), entry.get("g2", ""))          # a clear error for a bad gear
-    return str(kind)
-
-
-def _channel_spec(name: str, spec: dict[str, Any], where: str) -> dict[str, Any]:
-    rng = spec.get("range")
-    if rng is not None and not (isinstance(rng, list) and len(rng) == 2):
-        msg = f"{where}: channel {name!r}: 'range' must be [low, high]"
-        raise ConfigError(msg)
-    if "command" in spec and not isinstance(spec["command"], bool):
-        msg = f"{where}: channel {name!r}: 'command' must be true or false, got {spec['command']!r}"
-        raise ConfigError(msg)
-    bw = spec.get("bandwidth_hz")
-    if bw is not None and (isinstance(bw, bool) or not isinstance(bw, int | float) or not bw > 0):
-        msg = f"{where}: channel {name!r}: 'bandwidth_hz' must be a number > 0 [Hz], got {bw!r}"
-        raise ConfigError(msg)
-    return spec
-
-
 def _key(spec: dict[str, Any]) -> tuple[str, str]:
     return str(spec.get("topic", "")), spec["field"]
 
@@ -102,9 +69,10 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
     """The fields to read for a test of the entry's kind.
 
     The fields to read for a test of the entry's kind: every mapped channel, those the kind does not need as optional
-    (left out when the file lacks them).
+    (left out when the file lacks them).  The entry and the channel map are those the manifest schema passed
+    (:mod:`pipeline.io.schema` checks the kind, the gears and every channel key).
     """
-    kind = check_entry(entry)
+    kind = str(entry["kind"])
     needed = KIND_CHANNELS[kind]
     for name in needed:
         if name not in channels:
@@ -113,7 +81,6 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
     fields: dict[str, list[str]] = {}
     optional: set[tuple[str, str]] = set()
     for name, spec in channels.items():
-        _channel_spec(name, spec, where)
         topic, fld = _key(spec)
         fields.setdefault(topic, [])
         if fld not in fields[topic]:
