@@ -20,7 +20,7 @@ from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, FormatError
 from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.config import load_params, params_to_toml
-from pipeline.io.fingerprint import files_under, sha256_file
+from pipeline.io.fingerprint import files_under
 from pipeline.io.frffile import read_frf, write_frf
 from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs, write_arrays_h5
 from pipeline.io.store import read_test_entry, read_test_provenance, read_test_record, write_test_record
@@ -379,8 +379,3 @@ class CampaignStore:
         except (OSError, json.JSONDecodeError) as err:
             msg = f"{path}: cannot read: {err}"
             raise FormatError(msg) from None
-
-
-def source_sha256(path: Path) -> str:
-    """SHA-256 of a raw log (its provenance)."""
-    return sha256_file(path)

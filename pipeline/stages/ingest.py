@@ -6,7 +6,8 @@ import warnings
 from typing import Any
 
 from pipeline.errors import BenchcalError
-from pipeline.io.campaign import CampaignStore, source_sha256
+from pipeline.io.campaign import CampaignStore
+from pipeline.io.fingerprint import sha256_file
 from pipeline.io.logs import LogWarning, read_signals
 from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
 from pipeline.records import TestRecord
@@ -25,7 +26,7 @@ def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings:
         warnings.simplefilter("always", LogWarning)
         raw = read_signals(path, req.fields, doc.get("topics", {}), req.optional)
     notes = [f"{path.name}: {w.message}" for w in caught if issubclass(w.category, LogWarning)]
-    prov = {"source_file": relative_to_campaign(store.raw, path), "source_sha256": source_sha256(path),
+    prov = {"source_file": relative_to_campaign(store.raw, path), "source_sha256": sha256_file(path),
             "warnings": notes}
     rec = build_record(entry, channels, raw, req, settings, where=path.name, provenance=prov,
                        topics=doc.get("topics", {}))
