@@ -52,10 +52,12 @@ class Stage:
     uses: tuple[str, ...] = ()
     #: what the fingerprint records of the run settings (beyond the input files)
     fingerprint: Callable[[RunSettings], dict[str, Any]] = lambda s: {}
+    #: whether the run's requirements file is an input of the stage
+    reads_requirements: bool = False
 
     def extra_inputs(self, s: RunSettings) -> list[Path]:
-        """Input files beyond the result kinds (the requirements file, for the stages that use it)."""
-        return [Path(s.requirements)] if s.requirements and self.name in ("tune", "validate") else []
+        """Input files beyond the result kinds: the requirements file, for the stages that read it."""
+        return [Path(s.requirements)] if s.requirements and self.reads_requirements else []
 
 
 def _tune_settings(s: RunSettings) -> tune.TuneSettings:
@@ -74,9 +76,9 @@ _DECLARED: tuple[Stage, ...] = (
     Stage("modal", modal.run, ("tests", "logger", "model"), ("modal",)),
     Stage("sensitivity", sensitivity.run, ("logger", "model"), ("sensitivity",)),
     Stage("tune", tune.run, ("tests", "logger", "model"), ("tuning",), _tune_settings,
-          fingerprint=lambda s: {"mode": s.tune_mode}),
+          fingerprint=lambda s: {"mode": s.tune_mode}, reads_requirements=True),
     Stage("validate", validate.run, ("tests", "frf", "logger", "model"), ("validation",),
-          lambda s: validate.ValidateSettings(requirements_file=s.requirements)),
+          lambda s: validate.ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
     Stage("report", report.run, ("tests", "logger"), ("report",),
           uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation")),
 )
