@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -37,8 +38,8 @@ class FitSettings:
     correct_estimator: bool = True
 
 
-def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) -> list[FitData]:
-    """Every FRF of the campaign's chirp tests (or of ``tests``), restricted to its valid bins."""
+def _frf_tests(store: CampaignStore, tests: tuple[str, ...] | None) -> list[str]:
+    """The tests with FRFs to fit: every one, or ``tests`` (each of which must have FRFs)."""
     ids = store.frf_ids()
     if tests:
         missing = set(tests) - set(ids)
@@ -49,9 +50,19 @@ def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) ->
     if not ids:
         msg = f"{store.processed}: no FRFs (run 'benchcal frf' first)"
         raise ConfigError(msg)
-    chain = MeasurementChain.from_logger(store.logger_info())
-    return [d for tid in ids
-            for d in fit_data(tid, store.load_entry(tid), store.load_frf(tid), store.frf_settings(tid), chain)]
+    return ids
+
+
+def _fit_data_of(store: CampaignStore, frf_settings: dict[str, dict[str, Any]], chain: MeasurementChain
+                 ) -> list[FitData]:
+    return [d for tid, s in frf_settings.items()
+            for d in fit_data(tid, store.load_entry(tid), store.load_frf(tid), s, chain)]
+
+
+def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) -> list[FitData]:
+    """Every FRF of the campaign's chirp tests (or of ``tests``), restricted to its valid bins."""
+    frf_settings = {tid: store.frf_settings(tid) for tid in _frf_tests(store, tests)}
+    return _fit_data_of(store, frf_settings, MeasurementChain.from_logger(store.logger_info()))
 
 
 def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
@@ -81,12 +92,13 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     if settings.tests is None and not store.frf_ids() and store.require_tests() and \
             not any(e.get("kind") in CHIRP_FRFS for e in store.entries()):
         return StageOutcome(note="no FRF (no chirp test): nothing to fit")
-    data = load_fit_data(store, settings.tests)
+    frf_settings = {tid: store.frf_settings(tid) for tid in _frf_tests(store, settings.tests)}
+    chain = MeasurementChain.from_logger(store.logger_info())
+    data = _fit_data_of(store, frf_settings, chain)
     records = ({tid: store.load_test(tid) for tid in dict.fromkeys(d.test_id for d in data)}
                if settings.correct_estimator else None)
-    frf_settings = {tid: store.frf_settings(tid) for tid in records} if records else None
-    fit = fit_campaign(data, store.prior_params(), free=settings.free, records=records, frf_settings=frf_settings,
-                       hold_hz=MeasurementChain.from_logger(store.logger_info()).hold_hz,
+    fit = fit_campaign(data, store.prior_params(), free=settings.free, records=records,
+                       frf_settings=frf_settings if records else None, hold_hz=chain.hold_hz,
                        n_starts=settings.n_starts, seed=settings.seed, n_bootstrap=settings.n_bootstrap)
     res = fit.result
     attrs = {"free": ", ".join(res.free), "cost": res.cost, "n_residuals": res.n_residuals,
