@@ -13,9 +13,13 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# `benchcal run` exits 1 when everything ran but a requirement is not met: the demo's drive runs the paper's
+# Table 3 gains, which miss Table 2 on this model (docs/model.md), so 1 is the demo's expected verdict
 demo: $(STAMP)
 	$(BIN)/benchcal synth raw/demo --force
-	$(BIN)/benchcal run raw/demo
+	$(BIN)/benchcal run raw/demo; rc=$$?; \
+	if [ $$rc -eq 1 ]; then echo "demo: done (exit 1: a requirement is not met; the report says which and why)"; \
+	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 
 test: lint
 	$(BIN)/python -m pytest

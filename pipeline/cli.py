@@ -528,7 +528,8 @@ def run_cmd(
     """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
 
     A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0
-    when nothing failed, 1 when a campaign, stage or test failed.
+    when nothing failed and every requirement is met, 1 when all ran but a requirement is not met (with the
+    drive's gains, or by any calibrated set), 3 when a campaign, stage or test failed, 2 for bad input.
     """
     import signal
 
@@ -566,11 +567,30 @@ def run_cmd(
         typer.echo(line, err=True)
     if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
+    unmet = []
     for r, raw in zip(results, campaigns, strict=True):
         store = CampaignStore.at(raw, processed, reports)
         if store.has_report() and not r.error:
             typer.echo(f"report: {store.html_path}")
-    raise typer.Exit(0 if all(r.ok for r in results) else 1)
+        if not r.error:
+            unmet += [f"{r.campaign}: {v}" for v in _verdict(store)]
+    for line in unmet:
+        typer.echo(f"not met: {line}", err=True)
+    raise typer.Exit(3 if not all(r.ok for r in results) else (1 if unmet else 0))
+
+
+def _verdict(store: CampaignStore) -> list[str]:
+    """What a processed campaign does not meet: the validation's requirements, and the calibration's pairs."""
+    out = []
+    val = store.load_validation()
+    if val is not None and not val.get("passed", True):
+        bad = sorted({r["metric"] for r in val.get("requirements", []) if not r.get("passed", True)})
+        out.append("requirements with the drive's gains: " + ", ".join(bad))
+    tuning = store.load_tuning()
+    if tuning is not None and not tuning.get("feasible", True):
+        failing = [p for p, w in tuning["worst_margin"].items() if w is not None and w < 0]
+        out.append("no calibrated gain set passes " + ", ".join(failing))
+    return out
 
 
 GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
@@ -638,27 +658,50 @@ def sensitivity(
 def tune_cmd(
     params: PARAMS = None,
     requirements: Annotated[
-        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")
+        Path | None,
+        typer.Option("--requirements", help="Requirements TOML (Table 2 keys; optional time-domain limits)."),
     ] = None,
     grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ...")] = None,
     gears: GEARS = None,
     mode: Annotated[
         TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")
     ] = TuneMode.robust,
+    max_sets: Annotated[
+        int | None,
+        typer.Option("--max-sets", min=1, help="The drive holds this many gain sets: the fewest (<= N) that pass "
+                     "every feasible pair (overrides the mode's count)."),
+    ] = None,
+    widen: Annotated[
+        int, typer.Option("--widen", min=0, help="Rounds of widening the grid where a chosen gain sits on its edge.")
+    ] = 0,
+    fit: Annotated[
+        Path | None,
+        typer.Option("--fit", help="A fit's model/fit.h5: margins get the damping's spread and P(pass)."),
+    ] = None,
+    draws: Annotated[int, typer.Option("--draws", min=10, help="Monte Carlo draws per pair (with --fit).")] = 400,
+    worst_case: Annotated[
+        bool, typer.Option("--worst-case", help="Tune for the worst margin over the damping's 95 % region (--fit).")
+    ] = False,
     dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
     dask_timeout: Annotated[
         float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
     ] = 10.0,
     jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
-    out: Annotated[Path, typer.Option(help="Folder for tuning.json and the feasible-region map.")] = Path(
+    out: Annotated[Path, typer.Option(help="Folder for tuning.json, gains.csv/json and the map.")] = Path(
         "reports/tuning"
     ),
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
-    """Brute-force PID calibration over a gain grid with local refinement, then a time-domain check (Fig. 24)."""
+    """Brute-force PID calibration over a gain grid with local refinement, per gear pair and per drive gain set.
+
+    Prints every pair's best (feasible or not, its binding requirement, what no grid set can meet), the gain
+    sets chosen and which pair uses which, and the time-domain check (Fig. 24).  Exit code 0 when every pair
+    passes with its set, 1 when some pair does not (the verdict), 2 for bad input.
+    """
     from pipeline.runner.parallel import dask_evaluator, process_evaluator
     from pipeline.stages import tune as stage
     from pipeline.tune.analysis import parse_gears
+    from pipeline.tune.calibration import gain_table
 
     settings = stage.TuneSettings(
         mode=mode.value,
@@ -666,25 +709,54 @@ def tune_cmd(
         requirements_file=requirements,
         grid_file=grid,
         evaluator=dask_evaluator(dask, dask_timeout) if dask else process_evaluator(jobs),
+        max_sets=max_sets,
+        widen=widen,
+        fit_file=fit,
+        draws=draws,
+        worst_case=worst_case,
     )
-    cal, files = stage.analyse(params, settings, out)
+    bar, report = _progress_bar("tune")
+    with bar:
+        cal, files = stage.analyse(params, settings, out, progress=report)
     res, doc = cal.result, cal.doc
     if fmt is ReportFormat.json:
         typer.echo(to_json(doc), nl=False)
-        return
-    for label, g in doc["gains"].items():
-        typer.echo(f"{label}: Kp {g['kp']:.4g}  Ki {g['ki']:.4g}  Kd {g['kd']:.4g}  tF {g['tf']:.4g}")
-    rows = [{"gears": p, "worst_margin": doc["worst_margin"][p], **doc["margins_rel"][p]} for p in doc["pairs"]]
-    typer.echo(to_table(rows, list(rows[0]), digits=3), nl=False)
+        raise typer.Exit(0 if res.feasible else 1)
+    _print_tuning(doc, gain_table(doc))
+    for line in [*res.notes, *res.edges]:
+        typer.echo(f"note: {line}", err=True)
+    passing = sum(w >= 0 for w in res.worst_margin.values())
+    typer.echo(f"{passing} of {len(res.pairs)} gear pairs pass with {len(res.sets)} gain set(s); "
+               f"{len(res.feasible_pairs)} can pass at all, and passing all of those needs {res.cover_size} set(s)"
+               f" ({res.cover_method})")
+    typer.echo(f"wrote {files[0].parent}")
+    raise typer.Exit(0 if res.feasible else 1)
+
+
+def _print_tuning(doc: dict[str, Any], rows: list[dict[str, Any]]) -> None:
+    """The gain sets, then one row per pair: its set, margins, its best alone, and what it cannot meet."""
+    for s in doc["sets"]:
+        typer.echo(f"set {s['set']}: Kp {s['kp']:.4g} N m/(rad/s)  Ki {s['ki']:.4g} N m/rad  Kd {s['kd']:.4g} "
+                   f"N m/(rad/s^2)  tF {s['tf']:.4g} s  -> {', '.join(s['pairs'])}")
+    best = {b["pair"]: b for b in doc["per_pair"]}
+    table = []
+    for r in rows:
+        b = best[r["pair"]]
+        row = {"pair": r["pair"], "set": r["set"], "worst_margin": r["worst_margin"], "binding": r["binding"],
+               "best_alone": b["best_worst_margin"], "feasible": "yes" if b["feasible"] else "no",
+               "cannot_meet": ", ".join(f"{k} {v:+.3g}" for k, v in b["unreachable"].items())
+               or ("-" if b["feasible"] else "not all at once")}
+        if "p_pass" in r:
+            row["p_pass"] = r["p_pass"]
+        table.append(row)
+    typer.echo(to_table(table, list(table[0]), digits=3), nl=False)
     for label, c in doc["time_domain_check"].items():
         w6, d = c["w6"], c["w6_disturbance"]
         typer.echo(
             f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
-            f"{w6['rise_time']} s, settling {w6['settling_time']} s; T1 step: peak "
-            f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']} s"
+            f"{w6['rise_time']:.3g} s, settling {w6['settling_time']:.3g} s; T1 step: peak "
+            f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']:.3g} s"
         )
-    typer.echo("all requirements met on every pair" if res.feasible else f"NOT FEASIBLE: {res.notes[0]}")
-    typer.echo(f"wrote {files[0]}")
 
 
 @app.command()

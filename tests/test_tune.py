@@ -78,15 +78,24 @@ def test_robust_scheduled_and_infeasible() -> None:
     pairs = [GearPair(5, 5), GearPair(3, 4), GearPair(6, 6)]
     rob = tune(TABLE1, pairs, mode="robust", grid=SMALL)
     sch = tune(TABLE1, pairs, mode="scheduled", grid=SMALL)
-    assert set(rob.gains) == {"robust"}
+    assert len(rob.sets) == 1
+    assert set(rob.assignment.values()) == {0}
     assert set(sch.gains) == {"5:5", "3:4", "6:6"}
-    # a set per pair does at least as well, over the pairs, as one set for all of them
-    assert min(sch.worst_margin.values()) >= min(rob.worst_margin.values()) - 1e-6
+    assert sorted(sch.assignment.values()) == [0, 1, 2]
+    # a set per pair does at least as well, on every pair, as one set for all of them
+    for p in sch.worst_margin:
+        assert sch.worst_margin[p] >= rob.worst_margin[p] - 1e-6
+    # the robust set passes every pair that some set passes, and the per-pair best is that pair's own optimum
+    assert rob.feasible_pairs == ["5:5", "6:6"]
+    assert all(rob.worst_margin[p] >= 0 for p in rob.feasible_pairs)
+    assert sch.worst_margin["3:4"] == pytest.approx(sch.best["3:4"].worst_margin)
     impossible = Requirements(G6_RST_bandwidth_hz_min=100.0)
     res = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL, requirements=impossible)
     assert not res.feasible
     assert res.binding == "G6_RST_bandwidth_hz_min"
-    assert "no gain set in the grid" in res.notes[0]
+    best_bw = res.best["5:5"].unreachable["G6_RST_bandwidth_hz_min"]
+    assert best_bw < 0
+    assert "G6_RST_bandwidth_hz_min at best" in res.notes[0]
 
 
 def test_process_and_dask_evaluators_equal_the_serial_one() -> None:
@@ -128,7 +137,8 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     assert rc == 0
     assert doc["feasible"]
     assert set(doc["gains"]) == {"5:5"}
-    check = doc["time_domain_check"]["5:5"]
+    check = doc["time_domain_check"]["set 1"]
+    assert check["gears"] == "5:5"
     assert 0 < check["w6"]["rise_time"] < check["w6"]["settling_time"]
     assert (tmp_path / "t" / "tuning.json").is_file()
     assert (tmp_path / "t" / "tuning_map.svg").is_file()

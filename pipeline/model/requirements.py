@@ -34,6 +34,8 @@ METRIC_UNITS: dict[str, str] = {
     "G6_RST_peak": "-", "G4_RST_peak": "-", "G6_RST_bandwidth_hz": "Hz",
     "G6_DR_band_low_hz": "Hz", "G6_DR_band_high_hz": "Hz", "G6_DR_band_width_hz": "Hz",
     "G6_DR_peak": "(rad/s)/(N m)",
+    "step_overshoot_pct": "%", "step_rise_time_s": "s", "step_settling_time_s": "s",
+    "dist_peak_deviation_pct": "% of the speed", "dist_recovery_time_s": "s",
 }
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
@@ -59,6 +61,12 @@ class Requirements:
         Upper limit of the half-power band width of G6_DR [Hz].
     G6_DR_peak_max : float
         Upper limit of max |G6_DR| [(rad/s)/(N m)].
+    step_overshoot_pct_max, step_rise_time_s_max, step_settling_time_s_max : float or None
+        Optional limits on the reference step of theta6' in the Fig. 24 check: overshoot [%], 10-90 % rise
+        time [s], 2 % settling time [s] (:mod:`pipeline.tune.stepresp`).  None: not required.
+    dist_peak_deviation_pct_max, dist_recovery_time_s_max : float or None
+        Optional limits on the T1 step of the same check: the largest speed deviation [% of the speed] and
+        the time until the speed is back inside the band [s].
     """
 
     G6_RST_peak_max: float = 1.3
@@ -66,10 +74,17 @@ class Requirements:
     G6_RST_bandwidth_hz_min: float = 2.0
     G6_DR_band_width_hz_max: float = 4.0
     G6_DR_peak_max: float = 0.25
+    step_overshoot_pct_max: float | None = None
+    step_rise_time_s_max: float | None = None
+    step_settling_time_s_max: float | None = None
+    dist_peak_deviation_pct_max: float | None = None
+    dist_recovery_time_s_max: float | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name in _TIME_FIELDS:
+                continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
                 msg = f"requirement {f.name!r}: expected a positive number, got {v!r}"
                 raise ParameterError(msg)
@@ -90,12 +105,25 @@ class Requirements:
             raise ParameterError(msg) from None
 
     def limits(self) -> list[tuple[str, str, float]]:
-        """(metric, 'max'|'min', limit) for every requirement."""
-        out = []
-        for f in fields(self):
-            metric, _, kind = f.name.rpartition("_")
-            out.append((metric, kind, getattr(self, f.name)))
-        return out
+        """(metric, 'max'|'min', limit) for every frequency-domain requirement (Table 2)."""
+        return [(*_split(f.name), getattr(self, f.name)) for f in fields(self) if f.name not in _TIME_FIELDS]
+
+    def time_limits(self) -> list[tuple[str, str, float]]:
+        """(metric, 'max', limit) for every time-domain requirement that is set."""
+        return [(*_split(name), getattr(self, name)) for name in _TIME_FIELDS if getattr(self, name) is not None]
+
+    def names(self) -> list[str]:
+        """Every requirement's name (``metric_kind``), frequency-domain first: the rows of a margin table."""
+        return [f"{m}_{k}" for m, k, _ in (*self.limits(), *self.time_limits())]
+
+
+_TIME_FIELDS = ("step_overshoot_pct_max", "step_rise_time_s_max", "step_settling_time_s_max",
+                "dist_peak_deviation_pct_max", "dist_recovery_time_s_max")
+
+
+def _split(name: str) -> tuple[str, str]:
+    metric, _, kind = name.rpartition("_")
+    return metric, kind
 
 
 TABLE2 = Requirements()

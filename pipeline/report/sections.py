@@ -84,10 +84,12 @@ def _summary(r: CampaignResults) -> Section:
     else:
         s.add(_missing("validation", "benchcal validate processed/NAME"))
     if tuning:
-        verdict = "feasible on every pair" if tuning["feasible"] else f"NOT feasible: {'; '.join(tuning['notes'])}"
+        n = len(tuning["pairs"])
+        verdict = (f"every one of the campaign's {n} closed-loop gear pair(s) ({', '.join(tuning['pairs'])}) passes"
+                   if tuning["feasible"] else f"NOT feasible: {'; '.join(tuning['notes'])}")
         gains = "; ".join(f"{k}: Kp {g['kp']:.4g}, Ki {g['ki']:.4g}, Kd {g['kd']:.4g}, tF {g['tf']:.4g}"
                           for k, g in tuning["gains"].items())
-        s.add(Paragraph(f"Calibration ({tuning['mode']}): {verdict}. Gains {gains}."))
+        s.add(Paragraph(f"Calibration ({tuning['mode']}): {verdict}. Recommended gains {gains}."))
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     if val and val["findings"]:
@@ -218,15 +220,47 @@ def _tuning(r: CampaignResults) -> Section:
     s = Section("tuning", "PID calibration")
     if tuning is None:
         return s.add(_missing("the calibration", "benchcal tune --out processed/NAME/tuning"))
-    s.add(Paragraph(f"Mode {tuning['mode']} over {', '.join(tuning['pairs'])}; {tuning['evaluations']} gain sets "
-                    f"evaluated; {'feasible' if tuning['feasible'] else 'not feasible'}; binding requirement "
-                    f"{tuning['binding']}." + (" " + " ".join(tuning["notes"]) if tuning["notes"] else "")))
-    s.add(Table(["label", "kp", "ki", "kd", "tf"], [{"label": k, **g} for k, g in tuning["gains"].items()],
-                ["gains for", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]"], caption="Gains"))
+    s.add(Paragraph(
+        f"Mode {tuning['mode']} over {', '.join(tuning['pairs'])}: {len(tuning['sets'])} gain set(s) for a drive "
+        f"holding {tuning['max_sets']}; {len(tuning['feasible_pairs'])} of {len(tuning['pairs'])} pair(s) can pass, "
+        f"and passing all of them needs {tuning['cover']['size']} set(s) ({tuning['cover']['method']}); "
+        f"{tuning['evaluations']} gain sets evaluated; binding requirement {tuning['binding']}."
+        + "".join(" " + n for n in [*tuning["notes"], *tuning.get("edges", [])])))
+    units = ["set", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]", "gear pairs"]
+    s.add(Table(["set", "kp", "ki", "kd", "tf", "pairs"],
+                [{**g, "pairs": ", ".join(g["pairs"])} for g in tuning["sets"]], units, caption="Gain sets"))
+    unc = tuning.get("uncertainty", {}).get("pairs", {})
+    best = {b["pair"]: b for b in tuning["per_pair"]}
+    rows = [{"pair": p, "set": tuning["assignment"][p], "worst_margin": tuning["worst_margin"][p],
+             "best_alone": best[p]["best_worst_margin"], "feasible": best[p]["feasible"],
+             "cannot_meet": ", ".join(f"{k} {v:+.3g}" for k, v in best[p]["unreachable"].items()) or "-",
+             "p_pass": unc.get(p, {}).get("p_pass"), "sigma": unc.get(p, {}).get("worst_margin_sigma")}
+            for p in tuning["pairs"]]
+    s.add(Table(list(rows[0]), rows, ["pair", "set", "worst margin", "best alone", "feasible", "cannot meet",
+                                      "P(pass)", "sigma of worst margin"],
+                caption="Per gear pair: the set it uses, its worst relative margin there, the best it reaches "
+                        "alone, and the probability of passing given the damping's uncertainty"))
+    cur = tuning.get("current", {})
+    if cur:
+        rows = []
+        for p, c in cur.items():
+            if p in tuning["gains"]:
+                rows += [{"pair": p, "gains": "current", **c["gains"], "worst_margin": c["worst_margin"]},
+                         {"pair": p, "gains": "recommended", **tuning["gains"][p],
+                          "worst_margin": tuning["worst_margin"][p]}]
+        s.add(Table(["pair", "gains", "kp", "ki", "kd", "tf", "worst_margin"], rows,
+                    ["pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]",
+                     "worst margin"], caption="The gains the drive ran with against the recommended ones"))
     margins = [{"gears": p, "worst_margin": tuning["worst_margin"][p], **tuning["margins_rel"][p]}
                for p in tuning["pairs"]]
     if margins:
         s.add(Table(list(margins[0]), margins, caption="Relative margins per gear pair (positive: met)"))
+    if unc:
+        spread = [{"pair": p, "requirement": n, "margin": tuning["margins_rel"][p][n], "sigma_linearised": sig,
+                   "sigma_monte_carlo": u["margin_sigma_mc"][n]}
+                  for p, u in unc.items() for n, sig in u["margin_sigma"].items()]
+        s.add(Table(list(spread[0]), spread, caption="Each margin's spread from the identified damping's uncertainty "
+                    f"({tuning['uncertainty']['method']}; {tuning['uncertainty']['draws']} draws)"))
     checks = [{"label": k, "gears": c["gears"], "overshoot_pct": c["w6"]["overshoot_pct"],
                "rise_time_s": c["w6"]["rise_time"], "settling_time_s": c["w6"]["settling_time"],
                "T1_step_peak_pct": c["w6_disturbance"]["peak_deviation_pct"],
@@ -236,7 +270,7 @@ def _tuning(r: CampaignResults) -> Section:
                                                                            "then a T1 step, Fig. 24)"))
     if r.tuning_grid is not None:
         arrays = r.tuning_grid
-        first = np.array(list(next(iter(tuning["gains"].values())).values()))
+        first = np.array([tuning["sets"][0][k] for k in ("kp", "ki", "kd", "tf")])
         s.add(FigureBlock(figures.tuning_map_figure(arrays["gains"], arrays["worst_margin"], first,
                                                     f"{tuning['mode']}: worst margin over "
                                                     f"{len(tuning['pairs'])} pair(s)"),

@@ -6,18 +6,28 @@ processes, a Dask cluster) is the caller's ``evaluator`` (:mod:`pipeline.runner.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from pipeline.errors import ConfigError
 from pipeline.io.analyses import save_tuning
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params, load_requirements, read_toml
-from pipeline.model.params import GearPair, all_forward_pairs, campaign_pairs
+from pipeline.io.results import read_arrays_h5
+from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
 from pipeline.report import figures
 from pipeline.stages.base import Progress, StageOutcome
-from pipeline.tune.calibration import Calibration, calibrate
+from pipeline.tune.calibration import (
+    GAIN_TABLE_UNITS,
+    Calibration,
+    UncertaintySettings,
+    calibrate,
+    current_table,
+    gain_table,
+)
 from pipeline.tune.grid import Evaluator, grid_from_mapping
+from pipeline.tune.uncertainty import ParameterUncertainty
 
 #: Tuning modes: one pair, one gain set for all pairs, a gain set per pair.
 TUNE_MODES = ("single", "robust", "scheduled")
@@ -28,7 +38,10 @@ class TuneSettings:
     """Settings of the tune stage.
 
     The mode, the gear pairs (None: 5th/5th for ``single``, else all 36), the requirements and grid files (None: Table
-    2 and the default grid), and the gain-set evaluator (None: serial).
+    2 and the default grid), the gain-set evaluator (None: serial), the most gain sets the drive holds (None: the
+    mode's), the rounds of widening the grid at its edges, and the damping's uncertainty: the fit file to take it
+    from (the stage takes the campaign's), Monte Carlo draws, and whether to tune for the worst case over its 95 %
+    region.
     """
 
     mode: str = "robust"
@@ -36,46 +49,84 @@ class TuneSettings:
     requirements_file: Path | None = None
     grid_file: Path | None = None
     evaluator: Evaluator | None = None
+    max_sets: int | None = None
+    widen: int = 0
+    fit_file: Path | None = None
+    draws: int = 400
+    worst_case: bool = False
 
     def __post_init__(self) -> None:
-        """Check the mode."""
+        """Check the mode and the counts."""
         if self.mode not in TUNE_MODES:
             msg = f"mode: expected one of {', '.join(TUNE_MODES)}, got {self.mode!r}"
             raise ConfigError(msg)
+        if self.max_sets is not None and self.max_sets < 1:
+            msg = f"--max-sets: expected at least 1 gain set, got {self.max_sets}"
+            raise ConfigError(msg)
+        if self.draws < 10:
+            msg = f"--draws: expected at least 10 Monte Carlo draws, got {self.draws}"
+            raise ConfigError(msg)
 
 
-def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None) -> tuple[Calibration, list[Path]]:
-    """Calibrate; with ``out``, write ``tuning.json``, the grid's feasibility and the map figure there."""
+def _uncertainty(settings: TuneSettings, fit: tuple[dict[str, Any], dict[str, Any]] | None
+                 ) -> UncertaintySettings | None:
+    if fit is None and settings.fit_file is not None:
+        fit = read_arrays_h5(settings.fit_file)
+    model = ParameterUncertainty.from_fit(*fit) if fit is not None else None
+    if model is None:
+        if settings.worst_case:
+            msg = "--worst-case: needs the fit's intervals (--fit processed/NAME/model/fit.h5, or a fitted campaign)"
+            raise ConfigError(msg)
+        return None
+    return UncertaintySettings(model, draws=settings.draws, worst_case=settings.worst_case)
+
+
+def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, *,
+            fit: tuple[dict[str, Any], dict[str, Any]] | None = None, current: dict[str, Gains] | None = None,
+            progress: Progress | None = None) -> tuple[Calibration, list[Path]]:
+    """Calibrate; with ``out``, write ``tuning.json``, the gain tables, the grid's feasibility and the map there."""
     params = load_params(params_file)
     req = load_requirements(settings.requirements_file)
     grid = grid_from_mapping(read_toml(settings.grid_file), source=str(settings.grid_file)) \
         if settings.grid_file else None
     pairs = list(settings.gears) if settings.gears else \
         ([GearPair(5, 5)] if settings.mode == "single" else list(all_forward_pairs()))
-    cal = calibrate(params, pairs, mode=settings.mode, requirements=req, grid=grid, evaluator=settings.evaluator)
+    cal = calibrate(params, pairs, mode=settings.mode, requirements=req, grid=grid, evaluator=settings.evaluator,
+                    max_sets=settings.max_sets, widen=settings.widen, uncertainty=_uncertainty(settings, fit),
+                    current=current, progress=progress)
     if out is None:
         return cal, []
     res = cal.result
-    first = next(iter(res.gains.values()))
-    fig = figures.tuning_map_figure(res.grid_sets, res.grid_worst, first,
-                                    f"{settings.mode}: worst margin over {len(pairs)} gear pair(s)")
+    fig = figures.tuning_map_figure(res.grid_sets, res.grid_worst, res.sets[0],
+                                    f"{settings.mode}: worst margin over the {len(res.feasible_pairs) or len(pairs)} "
+                                    f"{'feasible ' if res.feasible_pairs else ''}gear pair(s)")
     attrs = {"columns": "kp, ki, kd, tf", "pairs": ", ".join(str(p) for p in pairs), "mode": settings.mode}
-    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, {"tuning_map.svg": fig})
+    rows = gain_table(cal.doc)
+    units = {**GAIN_TABLE_UNITS, **{f"margin_{n}": "-" for n in req.names()}}
+    tables = {"gains.csv": (rows, list(dict.fromkeys(k for r in rows for k in r))),
+              "gains.json": {"units": units, "rows": rows}}
+    cur = current_table(cal.doc)
+    if cur:
+        tables["current_vs_recommended.csv"] = (cur, list(cur[0]))
+    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, {"tuning_map.svg": fig}, tables)
 
 
 def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="scheduled"),
         progress: Progress | None = None) -> StageOutcome:
-    """Calibrate the campaign's closed-loop gear pairs on its best model.
+    """Calibrate the campaign's closed-loop gear pairs on its best model, with the fit's uncertainty.
 
-    Calibrate the campaign's closed-loop gear pairs on its best model (``single`` over several pairs becomes
-    ``scheduled``).
+    ``single`` over several pairs becomes ``scheduled``; the gains each closed-loop test ran with are the
+    current ones that the recommendation is compared with.
     """
-    _, closed, _ = campaign_pairs(store.entries())
+    entries = store.entries()
+    _, closed, _ = campaign_pairs(entries)
     if not closed:
         return StageOutcome(note="no closed-loop test: nothing to tune")
     mode = "scheduled" if settings.mode == "single" and len(closed) > 1 else settings.mode
-    cal, files = analyse(store.model_params_file(),
-                         TuneSettings(mode, tuple(closed), settings.requirements_file, None, settings.evaluator),
-                         store.folder("tuning"))
-    return StageOutcome(written={p.name: p for p in files}, value=cal,
-                        note=("feasible" if cal.result.feasible else "NOT feasible") + f" ({mode})")
+    current = {str(GearPair(e["g1"], e["g2"])): g for e in entries if (g := entry_gains(e)) is not None}
+    cal, files = analyse(store.model_params_file(), replace(settings, mode=mode, gears=tuple(closed), grid_file=None),
+                         store.folder("tuning"), fit=store.load_fit(), current=current, progress=progress)
+    res = cal.result
+    note = (f"every pair passes with {len(res.sets)} gain set(s)" if res.feasible else
+            f"NOT feasible on {sum(w < 0 for w in res.worst_margin.values())} of {len(res.pairs)} pair(s)")
+    return StageOutcome(written={p.name: p for p in files}, value=cal, note=f"{note} ({mode})")

@@ -14,43 +14,204 @@ import numpy as np
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.requirements import METRICS, Requirements, requirement_metrics
-from pipeline.tune.grid import GAIN_NAMES, Axis, Evaluator, TuneResult, tune
+from pipeline.tune.grid import GAIN_NAMES, Axis, Evaluator, Progress, TuneResult, all_margins, evaluate_pairs, tune
+from pipeline.tune.stepresp import time_metrics
 from pipeline.tune.timecheck import TimeCheck, delayed_step_check
+from pipeline.tune.uncertainty import ParameterUncertainty, margin_sigma, monte_carlo, worst_case_evaluator
 
 
 @dataclass(frozen=True, eq=False)
 class Calibration:
-    """A tuning result, its time-domain checks by label, and the document that describes both."""
+    """A tuning result, the time-domain check of each chosen set, and the document that describes both."""
 
     result: TuneResult
     checks: dict[str, TimeCheck]
     doc: dict[str, Any]
 
 
+@dataclass(frozen=True)
+class UncertaintySettings:
+    """How the damping's uncertainty enters the calibration.
+
+    Attributes
+    ----------
+    model : ParameterUncertainty
+        The fit's distribution of the identifiable parameters.
+    draws : int
+        Monte Carlo draws for the probability of passing, per gear pair.
+    worst_case : bool
+        Tune for the first-order worst margin over the 95 % ellipsoid instead of the point estimate, and
+        verify the result on ``verify_draws`` draws from inside it.
+    verify_draws : int
+    seed : int
+    """
+
+    model: ParameterUncertainty
+    draws: int = 400
+    worst_case: bool = False
+    verify_draws: int = 1000
+    seed: int = 0
+
+
 def check_pair(label: str, pairs: list[GearPair]) -> GearPair:
     """The gear pair a gain set's time-domain check runs on.
 
-    The gear pair a gain set's time-domain check runs on: its own, or for the robust set 5th/5th (the paper's case)
-    when among the pairs, else the first pair.
+    ``label`` is a pair ("5:5") or a set ("set 2", whose first pair is given first in ``pairs``); for a set,
+    5th/5th (the paper's case) when among ``pairs``, else the first.
     """
-    if label != "robust":
+    if ":" in label:
         return GearPair.parse(label)
     return GearPair(5, 5) if GearPair(5, 5) in pairs else pairs[0]
 
 
+def _gains_doc(g: np.ndarray) -> dict[str, float]:
+    return dict(zip(GAIN_NAMES, map(float, g), strict=True))
+
+
+def _uncertainty_doc(params: BenchParameters, res: TuneResult, u: UncertaintySettings) -> dict[str, Any]:
+    """Per pair at its set: each margin's linearised sigma and Monte Carlo sigma, and P(every requirement met)."""
+    names = res.requirements.names()
+    offsets = u.model.offsets(u.draws, seed=u.seed)
+    out: dict[str, Any] = {"parameters": list(u.model.names), "draws": u.draws,
+                           "method": "linearised: central differences of +-1 sigma along the Cholesky factor of "
+                                     "the log-parameter covariance; Monte Carlo: draws from that normal", "pairs": {}}
+    for label, g in res.gains.items():
+        gp = GearPair.parse(label)
+        sig = margin_sigma(params, u.model, gp, g[None, :], res.requirements)[:, 0]
+        mc = monte_carlo(params, u.model, gp, g[None, :], res.requirements, offsets)[:, :, 0]
+        ok = np.all(np.nan_to_num(mc, nan=-1.0) >= 0.0, axis=1)
+        out["pairs"][label] = {
+            "p_pass": float(ok.mean()),
+            "margin_sigma": dict(zip(names, map(float, sig), strict=True)),
+            "margin_sigma_mc": dict(zip(names, map(float, np.nanstd(mc, axis=0)), strict=True)),
+            "worst_margin_sigma": float(sig[int(np.nanargmin([res.margins[label][n] for n in names]))]),
+        }
+    return out
+
+
+def _verify_worst_case(params: BenchParameters, res: TuneResult, u: UncertaintySettings) -> dict[str, float]:
+    """The worst margin of each pair over ``verify_draws`` draws from inside the 95 % ellipsoid."""
+    offsets = u.model.offsets(u.verify_draws, seed=u.seed + 1, region=0.95)
+    return {label: float(np.nanmin(monte_carlo(params, u.model, GearPair.parse(label), g[None, :],
+                                               res.requirements, offsets)))
+            for label, g in res.gains.items()}
+
+
 def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requirements: Requirements,
-              grid: dict[str, Axis] | None = None, evaluator: Evaluator | None = None) -> Calibration:
-    """Tune (:func:`~pipeline.tune.grid.tune`) and check every chosen gain set in the time domain (Fig. 24)."""
-    res = tune(params, pairs, mode=mode, requirements=requirements, grid=grid, evaluator=evaluator)
-    checks = {label: delayed_step_check(params, check_pair(label, pairs), Gains(*g)) for label, g in res.gains.items()}
-    doc = {"mode": mode, "pairs": [str(p) for p in pairs], "feasible": res.feasible, "binding": res.binding,
-           "notes": res.notes,
-           "gains": {k: dict(zip(GAIN_NAMES, map(float, v), strict=True)) for k, v in res.gains.items()},
-           "metrics": res.metrics, "margins_rel": res.margins, "worst_margin": res.worst_margin,
-           "requirements": asdict(requirements), "grid": {k: asdict(a) for k, a in res.grid.items()},
-           "evaluations": res.n_evaluated,
-           "time_domain_check": {k: {"gears": str(check_pair(k, pairs)), **c.as_dict()} for k, c in checks.items()}}
+              grid: dict[str, Axis] | None = None, evaluator: Evaluator | None = None, max_sets: int | None = None,
+              widen: int = 0, uncertainty: UncertaintySettings | None = None,
+              current: dict[str, Gains] | None = None, progress: Progress | None = None) -> Calibration:
+    """Tune (:func:`~pipeline.tune.grid.tune`), check every chosen set in the time domain (Fig. 24), and report.
+
+    With ``uncertainty``, every pair's margins get their spread and probability of passing; with its
+    ``worst_case``, the tuning maximises m - k sigma_m (k for the 95 % ellipsoid), and the chosen sets are
+    checked on draws from inside the ellipsoid: where one still fails, k grows by a quarter (twice at most).
+    ``current``: the gains the drive runs with, by pair label, to compare with.
+    """
+    ev = evaluator or evaluate_pairs
+    k = uncertainty.model.k(0.95) if uncertainty is not None and uncertainty.worst_case else 0.0
+    verified: dict[str, float] = {}
+    for attempt in range(3):
+        use = ev if k == 0.0 or uncertainty is None else worst_case_evaluator(ev, uncertainty.model, k)
+        res = tune(params, pairs, mode=mode, requirements=requirements, grid=grid, evaluator=use,
+                   max_sets=max_sets, widen=widen, progress=progress)
+        if k == 0.0 or uncertainty is None:
+            break
+        verified = _verify_worst_case(params, res, uncertainty)
+        if all(verified[p] >= 0.0 for p in res.feasible_pairs) or attempt == 2:
+            break
+        k *= 1.25
+    checks = {}
+    for i, g in enumerate(res.sets):
+        users = [GearPair.parse(p) for p, j in res.assignment.items() if j == i]
+        checks[f"set {i + 1}"] = delayed_step_check(params, check_pair("set", users or pairs), Gains(*g))
+    doc = _document(params, res, checks, users_of(res))
+    if uncertainty is not None:
+        doc["uncertainty"] = _uncertainty_doc(params, res, uncertainty)
+        if k:
+            doc["uncertainty"]["worst_case"] = {"k_sigma": k, "draws": uncertainty.verify_draws, "region": 0.95,
+                                                "worst_margin_over_draws": verified}
+            bad = {p: v for p, v in verified.items() if v < 0}
+            if bad:
+                doc["notes"].append("over the damping's 95 % region some draws fail: " + ", ".join(
+                    f"{p} (worst margin {v:+.3g} over {uncertainty.verify_draws} draws)" for p, v in bad.items()))
+    if current:
+        doc["current"] = {label: _current_doc(params, GearPair.parse(label), g, requirements)
+                          for label, g in current.items()}
     return Calibration(res, checks, doc)
+
+
+def users_of(res: TuneResult) -> list[list[str]]:
+    """The pair labels each chosen set serves."""
+    return [[p for p, j in res.assignment.items() if j == i] for i in range(len(res.sets))]
+
+
+def _current_doc(params: BenchParameters, gp: GearPair, g: Gains, req: Requirements) -> dict[str, Any]:
+    gains = np.array([[g.kp, g.ki, g.kd, g.tf]])
+    m = all_margins(params, gp, gains, req)[:, 0]
+    vals = requirement_metrics(make_plant(params, gp), gains)
+    vals.update(time_metrics(params, gp, gains))
+    margins = dict(zip(req.names(), map(float, m), strict=True))
+    return {"gains": _gains_doc(gains[0]), "metrics": {k: float(v[0]) for k, v in vals.items()},
+            "margins_rel": margins, "worst_margin": float(np.nanmin(m)), "passed": bool(np.nanmin(m) >= 0.0)}
+
+
+def _document(params: BenchParameters, res: TuneResult, checks: dict[str, TimeCheck], users: list[list[str]]
+              ) -> dict[str, Any]:
+    req = res.requirements
+    return {
+        "mode": res.mode, "max_sets": res.max_sets, "pairs": [str(p) for p in res.pairs], "feasible": res.feasible,
+        "binding": res.binding, "notes": res.notes, "edges": res.edges,
+        "sets": [{"set": i + 1, **_gains_doc(g), "pairs": users[i]} for i, g in enumerate(res.sets)],
+        "assignment": {p: i + 1 for p, i in res.assignment.items()},
+        "gains": {p: _gains_doc(g) for p, g in res.gains.items()},
+        "metrics": res.metrics, "margins_rel": res.margins, "worst_margin": res.worst_margin,
+        "per_pair": [{"pair": label, "feasible": b.feasible, "best_worst_margin": b.worst_margin,
+                      "best_gains": _gains_doc(b.gains), "binding": b.binding, "unreachable": b.unreachable}
+                     for label, b in res.best.items()],
+        "feasible_pairs": res.feasible_pairs,
+        "cover": {"size": res.cover_size, "method": res.cover_method},
+        "requirements": asdict(req), "requirement_names": req.names(),
+        "grid": {k: asdict(a) for k, a in res.grid.items()}, "evaluations": res.n_evaluated,
+        "time_domain_check": {k: {"gears": str(check_pair("set", [GearPair.parse(p) for p in users[i]] or res.pairs)),
+                                  **c.as_dict()} for i, (k, c) in enumerate(checks.items())},
+    }
+
+
+#: Columns of the gain table (``gains.csv``), with their units.
+GAIN_TABLE_UNITS: dict[str, str] = {"pair": "g1:g2", "set": "-", "kp": "N m/(rad/s)", "ki": "N m/rad",
+                                    "kd": "N m/(rad/s^2)", "tf": "s", "worst_margin": "-", "passed": "-",
+                                    "binding": "-", "p_pass": "-", "worst_margin_sigma": "-"}
+
+
+def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per gear pair: its set, the gains (SI), the margins, pass, and P(pass) when known."""
+    unc = doc.get("uncertainty", {}).get("pairs", {})
+    rows = []
+    for label in doc["pairs"]:
+        g = doc["gains"][label]
+        row = {"pair": label, "set": doc["assignment"][label], **g, "worst_margin": doc["worst_margin"][label],
+               "passed": doc["worst_margin"][label] >= 0.0, "binding": min(doc["margins_rel"][label].items(),
+                                                                          key=lambda kv: kv[1])[0]}
+        row.update({f"margin_{n}": v for n, v in doc["margins_rel"][label].items()})
+        if label in unc:
+            row["p_pass"] = unc[label]["p_pass"]
+            row["worst_margin_sigma"] = unc[label]["worst_margin_sigma"]
+        rows.append(row)
+    return rows
+
+
+def current_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """Current against recommended gains, per pair the drive ran: two rows each, with every margin."""
+    rows = []
+    for label, cur in doc.get("current", {}).items():
+        if label not in doc["gains"]:
+            continue
+        for which, g, margins in (("current", cur["gains"], cur["margins_rel"]),
+                                  ("recommended", doc["gains"][label], doc["margins_rel"][label])):
+            rows.append({"pair": label, "gains": which, **g, "worst_margin": min(margins.values()),
+                         "passed": min(margins.values()) >= 0.0, **{f"margin_{n}": v for n, v in margins.items()}})
+    return rows
 
 
 #: Quantitative statements of the paper and where they come from.

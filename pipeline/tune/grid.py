@@ -8,8 +8,9 @@ relative margin over pairs and requirements), ``scheduled`` (the best set per pa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,12 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, GearPair
-from pipeline.model.requirements import METRICS, TABLE2, Requirements, assess, requirement_metrics
+from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics
+from pipeline.tune.cover import Cover, min_cover
+from pipeline.tune.stepresp import time_metrics
+
+#: Progress callback: (item, done, total).
+Progress = Callable[[str, int, int], None]
 
 GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "tf")
 MODES: tuple[str, ...] = ("single", "robust", "scheduled")
@@ -80,40 +86,94 @@ def grid_sets(grid: Mapping[str, Axis]) -> np.ndarray:
 
 
 def relative_margins(metrics: Mapping[str, np.ndarray], req: Requirements) -> np.ndarray:
-    """(n_req, n_sets) relative margins (positive = met) in the order of ``req.limits()``."""
+    """(n_req, n_sets) relative margins (positive = met) of the frequency-domain requirements (``req.limits()``)."""
     return np.stack([np.asarray(a.margin_rel, dtype=float) for a in assess(metrics, req)])
 
 
+def time_margins(values: Mapping[str, np.ndarray], req: Requirements) -> np.ndarray:
+    """(n_time_req, n_sets) relative margins (limit - value)/limit of the time-domain requirements that are set."""
+    rows = [(lim - np.asarray(values[m], dtype=float)) / lim for m, _, lim in req.time_limits()]
+    return np.stack(rows) if rows else np.zeros((0, next(iter(values.values())).size))
+
+
 def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray,
-                   req: Requirements = TABLE2) -> np.ndarray:
-    """(n_pairs, n_req, n_sets) relative margins of every gain set on every pair."""
-    out = np.empty((len(pairs), len(req.limits()), gains.shape[0]))
+                   req: Requirements = TABLE2, progress: Progress | None = None) -> np.ndarray:
+    """(n_pairs, n_req, n_sets) relative margins of every gain set on every pair, rows as ``req.names()``.
+
+    The time-domain requirements (if any are set) are evaluated only on the sets that meet every
+    frequency-domain one; elsewhere their margins are nan.
+    """
+    n_f = len(req.limits())
+    out = np.full((len(pairs), len(req.names()), gains.shape[0]), np.nan)
     for i, gp in enumerate(pairs):
-        out[i] = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
+        out[i, :n_f] = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
+        if req.time_limits():
+            ok = np.flatnonzero(out[i, :n_f].min(axis=0) >= 0.0)
+            if ok.size:
+                out[i, n_f:, ok] = time_margins(time_metrics(params, gp, gains[ok]), req).T
+        if progress is not None:
+            progress(str(gp), i + 1, len(pairs))
     return out
 
 
-Evaluator = Callable[[BenchParameters, list[GearPair], np.ndarray, Requirements], np.ndarray]
+def worst_of(margins: np.ndarray) -> np.ndarray:
+    """The worst relative margin over the requirements (axis -2), ignoring the ones not evaluated (nan)."""
+    return np.nanmin(margins, axis=-2)
+
+
+#: ``(params, pairs, gains, requirements, progress=None) -> (n_pairs, n_req, n_sets)`` relative margins.
+Evaluator = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True)
+class PairBest:
+    """The best that the grid and its refinement reach on one gear pair alone.
+
+    ``unreachable``: each requirement that no grid set meets on this pair, with the best margin any reaches.
+    """
+
+    pair: GearPair
+    gains: np.ndarray
+    worst_margin: float
+    binding: str
+    feasible: bool
+    unreachable: dict[str, float]
 
 
 @dataclass
 class TuneResult:
-    """The outcome of a calibration."""
+    """The outcome of a calibration: the gain sets chosen, which pair uses which, and every pair's best."""
 
     mode: str
     pairs: list[GearPair]
     requirements: Requirements
-    gains: dict[str, np.ndarray]              # pair label ("robust": the one set of all pairs) -> [kp, ki, kd, tf]
-    metrics: dict[str, dict[str, float]]      # pair label -> metric -> value (at the chosen gains)
-    margins: dict[str, dict[str, float]]      # pair label -> requirement -> relative margin
-    worst_margin: dict[str, float]            # pair label -> worst relative margin
-    feasible: bool
-    binding: str                              # the requirement with the smallest margin at the optimum
+    sets: list[np.ndarray]                    # the chosen gain sets, rows [kp, ki, kd, tf]
+    assignment: dict[str, int]                # pair label -> index into ``sets``
+    metrics: dict[str, dict[str, float]]      # pair label -> metric -> value at its set
+    margins: dict[str, dict[str, float]]      # pair label -> requirement -> relative margin at its set
+    worst_margin: dict[str, float]            # pair label -> worst relative margin at its set
+    best: dict[str, PairBest]                 # pair label -> the best for that pair alone
+    max_sets: int
+    cover_size: int                           # fewest sets that pass every feasible pair
+    cover_method: str
+    feasible: bool                            # every pair passes with its set
+    binding: str                              # the requirement with the smallest margin at the chosen sets
     grid: dict[str, Axis]
-    grid_worst: np.ndarray                    # (n_sets,) worst margin over the objective's pairs
+    grid_worst: np.ndarray                    # (n_sets,) worst margin over the pairs of the grid
     grid_sets: np.ndarray
     n_evaluated: int
     notes: list[str] = field(default_factory=list)
+    edges: list[str] = field(default_factory=list)
+
+    @property
+    def gains(self) -> dict[str, np.ndarray]:
+        """Pair label -> the gain set it uses."""
+        return {label: self.sets[i] for label, i in self.assignment.items()}
+
+    @property
+    def feasible_pairs(self) -> list[str]:
+        """The pairs some gain set of the grid (or its refinement) passes."""
+        return [k for k, b in self.best.items() if b.feasible]
 
 
 def _zoom(best: np.ndarray, grid: Mapping[str, Axis], factor: float) -> np.ndarray:
@@ -136,10 +196,123 @@ def _zoom(best: np.ndarray, grid: Mapping[str, Axis], factor: float) -> np.ndarr
     return np.unique(np.column_stack([m.ravel() for m in mesh]), axis=0)
 
 
-def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust",
+@dataclass
+class _Search:
+    """What the refinement needs: the model, the grid, the evaluator, and the count of evaluations."""
+
+    params: BenchParameters
+    pairs: list[GearPair]
+    req: Requirements
+    grid: dict[str, Axis]
+    ev: Evaluator
+    rounds: int
+    n_eval: int = 0
+
+    def margins(self, idx: list[int], gains: np.ndarray) -> np.ndarray:
+        self.n_eval += gains.shape[0] * len(idx)
+        return self.ev(self.params, [self.pairs[i] for i in idx], gains, self.req)
+
+    def refine(self, idx: list[int], start: np.ndarray, value: float) -> tuple[np.ndarray, float]:
+        """Zoomed local grids around ``start``, maximising the worst margin over the pairs ``idx``."""
+        cur, cur_val, factor = start, value, 1.0
+        for _ in range(self.rounds):
+            local = _zoom(cur, self.grid, factor)
+            m = worst_of(self.margins(idx, local)).min(axis=0)
+            j = int(np.argmax(m))
+            if m[j] > cur_val:
+                cur, cur_val = local[j], float(m[j])
+            factor *= 0.5
+        return cur, cur_val
+
+    def best_of(self, idx: list[int], objective: np.ndarray, sets: np.ndarray, starts: int
+                ) -> tuple[np.ndarray, float]:
+        """The best of the ``starts`` best grid sets after refinement."""
+        top = np.argsort(-objective)[:starts]
+        best, val = sets[top[0]], float(objective[top[0]])
+        for k in top:
+            cur, cur_val = self.refine(idx, sets[k], float(objective[k]))
+            if cur_val > val:
+                best, val = cur, cur_val
+        return best, val
+
+
+def _pair_best(search: _Search, i: int, margins: np.ndarray, sets: np.ndarray, starts: int) -> PairBest:
+    names = search.req.names()
+    gains, val = search.best_of([i], worst_of(margins), sets, starts)
+    at = search.margins([i], gains[None, :])[0, :, 0]
+    binding = names[int(np.nanargmin(at))]
+    reach = np.nanmax(np.where(np.isnan(margins), -np.inf, margins), axis=1)
+    reach = np.maximum(reach, np.nan_to_num(at, nan=-np.inf))
+    unreachable = {n: float(r) for n, r in zip(names, reach, strict=True) if r < 0}
+    return PairBest(search.pairs[i], gains, val, binding, val >= 0.0, unreachable)
+
+
+def _edges(sets: list[np.ndarray], grid: Mapping[str, Axis]) -> list[str]:
+    """A note for every chosen gain on the edge of its grid axis (kd = 0 is a natural bound, not an edge)."""
+    out = []
+    for k, g in enumerate(sets):
+        for j, key in enumerate(GAIN_NAMES):
+            ax = grid[key]
+            if ax.n == 1 or ax.hi == ax.lo:
+                continue
+            for bound, side in ((ax.lo, "lower"), (ax.hi, "upper")):
+                if key == "kd" and side == "lower" and bound == 0.0:
+                    continue
+                if math.isclose(g[j], bound, rel_tol=1e-9, abs_tol=1e-12):
+                    out.append(f"set {k + 1}: {key} = {g[j]:.4g} sits on the grid's {side} bound; the optimum may "
+                               f"lie beyond it (widen the grid: --widen, or a --grid file)")
+    return out
+
+
+def widen_grid(grid: Mapping[str, Axis], sets: list[np.ndarray]) -> tuple[dict[str, Axis], list[str]]:
+    """The grid extended by half its points beyond every bound a chosen gain sits on, and what changed."""
+    out, changed = dict(grid), []
+    for j, key in enumerate(GAIN_NAMES):
+        ax = grid[key]
+        if ax.n == 1 or ax.hi == ax.lo:
+            continue
+        add = max(2, ax.n // 2)
+        lo, hi, n = ax.lo, ax.hi, ax.n
+        on_lo = any(math.isclose(g[j], ax.lo, rel_tol=1e-9) for g in sets) and not (key == "kd" and ax.lo == 0.0)
+        on_hi = any(math.isclose(g[j], ax.hi, rel_tol=1e-9) for g in sets)
+        step = (ax.hi / ax.lo) ** (1.0 / (ax.n - 1)) if ax.scale == "log" else (ax.hi - ax.lo) / (ax.n - 1)
+        if on_lo:
+            lo = ax.lo / step**add if ax.scale == "log" else max(0.0 if key == "kd" else 1e-9, ax.lo - step * add)
+            n += add
+        if on_hi:
+            hi = ax.hi * step**add if ax.scale == "log" else ax.hi + step * add
+            n += add
+        if (lo, hi) != (ax.lo, ax.hi):
+            out[key] = Axis(lo, hi, n, ax.scale)
+            changed.append(f"{key} [{ax.lo:.4g}, {ax.hi:.4g}] -> [{lo:.4g}, {hi:.4g}]")
+    return out, changed
+
+
+def _choose(search: _Search, table: np.ndarray, cand: np.ndarray, limit: int, sets: np.ndarray, starts: int
+            ) -> tuple[list[np.ndarray], Cover]:
+    """The gain sets for ``limit`` drive parameter sets: a minimum cover of the feasibility table, each refined."""
+    everyone = list(range(len(search.pairs)))
+    passes = table >= 0.0
+    cover = min_cover(passes, limit, score=np.where(passes, table, np.inf).min(axis=0))
+    if not cover.columns:                       # nothing is feasible: the set that fails least, over all pairs
+        g, _ = search.best_of(everyone, table[:, : sets.shape[0]].min(axis=0), sets, starts)
+        return [g], cover
+    cols = list(cover.columns)
+    sub = np.where(passes[:, cols], table[:, cols], -np.inf)
+    owner = np.argmax(sub, axis=1)
+    chosen = []
+    for k, c in enumerate(cols):
+        group = [i for i in everyone if cover.covered[i] and owner[i] == k]
+        g, _ = search.refine(group, cand[c], float(table[group, c].min())) if group else (cand[c], 0.0)
+        chosen.append(g)
+    return chosen, cover
+
+
+def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust", max_sets: int | None = None,
          requirements: Requirements = TABLE2, grid: Mapping[str, Axis] | None = None,
-         evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4) -> TuneResult:
-    """Calibrate the M2 speed PID by brute force plus local refinement.
+         evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4, widen: int = 0,
+         progress: Progress | None = None) -> TuneResult:
+    """Calibrate the M2 speed PID by brute force plus local refinement, for a drive with ``max_sets`` gain sets.
 
     Parameters
     ----------
@@ -148,14 +321,23 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     pairs : list of GearPair
         Gear pairs the requirements must hold on (one for ``single``).
     mode : {"single", "robust", "scheduled"}
+        ``robust``: one gain set (``max_sets`` = 1); ``scheduled``: each pair its own best set.
+    max_sets : int, optional
+        The fewest gain sets, at most this many, that together pass every feasible pair (a minimum set
+        cover of the grid's feasibility table, :mod:`pipeline.tune.cover`); overrides the mode's count.
     requirements : Requirements
+        Table 2 and any time-domain limits.
     grid : dict of Axis, optional
         Default :data:`DEFAULT_GRID`.
     evaluator : callable, optional
-        ``(params, pairs, gains, requirements) -> (n_pairs, n_req, n_sets)`` margins; default
+        ``(params, pairs, gains, requirements, progress=None) -> (n_pairs, n_req, n_sets)`` margins; default
         :func:`evaluate_pairs` in this process (the CLI passes a parallel one).
     refine_rounds, starts : int
         Local zoom rounds, and how many of the best grid sets start one.
+    widen : int
+        Rounds of widening the grid where a chosen gain sits on its edge (:func:`widen_grid`).
+    progress : callable, optional
+        ``(item, done, total)``, called as the grid's gear pairs and the refinements finish.
     """
     if mode not in MODES:
         msg = f"mode: expected one of {', '.join(MODES)}, got {mode!r}"
@@ -167,51 +349,93 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         msg = f"mode 'single' tunes one gear pair, got {len(pairs)}; use robust or scheduled"
         raise ParameterError(msg)
     g = dict(DEFAULT_GRID if grid is None else grid)
-    ev = evaluator or evaluate_pairs
+    search = _Search(params, list(pairs), requirements, g, evaluator or evaluate_pairs, refine_rounds)
+    everyone = list(range(len(pairs)))
     sets = grid_sets(g)
-    margins = ev(params, pairs, sets, requirements)                  # (n_pairs, n_req, n_sets)
-    worst_per_pair = margins.min(axis=1)                             # (n_pairs, n_sets)
-    n_eval = sets.shape[0] * len(pairs)
-    groups = [list(range(len(pairs)))] if mode != "scheduled" else [[i] for i in range(len(pairs))]
-    chosen: dict[str, np.ndarray] = {}
-    grid_worst = worst_per_pair.min(axis=0)
-    for grp in groups:
-        objective = worst_per_pair[grp].min(axis=0)
-        top = np.argsort(-objective)[:starts]
-        best_val, best_set = objective[top[0]], sets[top[0]]
-        for k in top:
-            cur, cur_val = sets[k], objective[k]
-            factor = 1.0
-            for _ in range(refine_rounds):
-                local = _zoom(cur, g, factor)
-                m = ev(params, [pairs[i] for i in grp], local, requirements).min(axis=1).min(axis=0)
-                n_eval += local.shape[0] * len(grp)
-                j = int(np.argmax(m))
-                if m[j] > cur_val:
-                    cur, cur_val = local[j], m[j]
-                factor *= 0.5
-            if cur_val > best_val:
-                best_val, best_set = cur_val, cur
-        label = "robust" if mode == "robust" else str(pairs[grp[0]])
-        chosen[label] = best_set
-    metrics: dict[str, dict[str, float]] = {}
-    marg: dict[str, dict[str, float]] = {}
-    worst: dict[str, float] = {}
-    binding_over: list[tuple[float, str]] = []
-    for gp in pairs:
-        gset = chosen["robust"] if mode == "robust" else chosen[str(gp)]
-        vals = requirement_metrics(make_plant(params, gp), gset[None, :])
-        metrics[str(gp)] = {k: float(vals[k][0]) for k in METRICS}
-        a = assess(vals, requirements)
-        marg[str(gp)] = {f"{x.metric}_{x.kind}": float(x.margin_rel[0]) for x in a}
-        worst[str(gp)] = min(marg[str(gp)].values())
-        binding_over += [(v, k) for k, v in marg[str(gp)].items()]
-    feasible = min(worst.values()) >= 0.0
-    binding = min(binding_over)[1]
+    margins = search.margins(everyone, sets) if progress is None else \
+        search.ev(params, list(pairs), sets, requirements, progress=lambda n, d, t: progress(f"grid {n}", d, t))
+    if progress is not None:
+        search.n_eval += sets.shape[0] * len(pairs)
+    best: dict[str, PairBest] = {}
+    for i, gp in enumerate(pairs):
+        best[str(gp)] = _pair_best(search, i, margins[i], sets, starts)
+        if progress is not None:
+            progress(f"best on {gp}", i + 1, len(pairs))
+    own = np.array([b.gains for b in best.values()])
+    table = np.concatenate([worst_of(margins), worst_of(search.margins(everyone, own))], axis=1)
+    cand = np.concatenate([sets, own])
+    limit = max_sets if max_sets is not None else (len(pairs) if mode == "scheduled" else 1)
+    if mode == "scheduled" and max_sets is None:
+        chosen, cover = list(own), min_cover(table >= 0.0, len(pairs))
+    else:
+        chosen, cover = _choose(search, table, cand, limit, sets, starts)
+    res = _result(search, mode, best, chosen, cover, limit, scheduled=mode == "scheduled" and max_sets is None)
+    res.grid_sets = sets
+    feasible_rows = [i for i, b in enumerate(best.values()) if b.feasible] or everyone
+    res.grid_worst = worst_of(margins)[feasible_rows].min(axis=0)
+    if widen > 0 and res.edges:
+        wider, changed = widen_grid(g, res.sets)
+        if changed:
+            out = tune(params, pairs, mode=mode, max_sets=max_sets, requirements=requirements, grid=wider,
+                       evaluator=evaluator, refine_rounds=refine_rounds, starts=starts, widen=widen - 1,
+                       progress=progress)
+            out.notes.insert(0, "grid widened where a chosen gain sat on its edge: " + "; ".join(changed))
+            out.n_evaluated += search.n_eval
+            return out
+    return res
+
+
+def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[np.ndarray], cover: Cover,
+            limit: int, *, scheduled: bool) -> TuneResult:
+    """Assign every pair its set (its own when scheduled, else the chosen set that passes it best) and report."""
+    req, pairs = search.req, search.pairs
+    names = req.names()
+    at = np.stack([all_margins(search.params, gp, np.array(chosen), req) for gp in pairs])   # (P, R, n)
+    w = np.min(at, axis=1)
+    assign = list(range(len(pairs))) if scheduled else [int(np.argmax(w[i])) for i in range(len(pairs))]
+    metrics, marg, worst = {}, {}, {}
+    for i, gp in enumerate(pairs):
+        k = assign[i]
+        vals = requirement_metrics(make_plant(search.params, gp), chosen[k][None, :])
+        vals.update(time_metrics(search.params, gp, chosen[k][None, :]))
+        metrics[str(gp)] = {m: float(v[0]) for m, v in vals.items()}
+        marg[str(gp)] = {n: float(at[i, r, k]) for r, n in enumerate(names)}
+        worst[str(gp)] = float(w[i, k])
+    flat = [(v, n) for d in marg.values() for n, v in d.items()]
+    for i, gp in enumerate(pairs):              # a shared set's refinement may beat a pair's own local search
+        k = int(np.argmax(w[i]))
+        b = best[str(gp)]
+        if w[i, k] > b.worst_margin:
+            best[str(gp)] = replace(b, gains=chosen[k], worst_margin=float(w[i, k]), feasible=bool(w[i, k] >= 0),
+                                    binding=names[int(np.nanargmin(at[i, :, k]))])
+    infeasible = [b for b in best.values() if not b.feasible]
     notes = []
-    if not feasible:
-        notes.append(f"no gain set in the grid meets every requirement on every chosen gear pair; the binding "
-                     f"requirement is {binding} (worst relative margin {min(worst.values()):.3g})")
-    return TuneResult(mode=mode, pairs=list(pairs), requirements=requirements, gains=chosen, metrics=metrics,
-                      margins=marg, worst_margin=worst, feasible=feasible, binding=binding, grid=g,
-                      grid_worst=grid_worst, grid_sets=sets, n_evaluated=n_eval, notes=notes)
+    if infeasible:
+        notes.append(f"{len(infeasible)} of {len(pairs)} gear pairs cannot meet every requirement with any gain set "
+                     "of the grid: " + "; ".join(_why(b) for b in infeasible))
+    if cover.minimal > limit:
+        failing = [str(gp) for i, gp in enumerate(pairs) if best[str(gp)].feasible and w[i, assign[i]] < 0]
+        notes.append(f"passing every feasible pair needs {cover.minimal} gain sets; with {limit}, these feasible "
+                     f"pairs fail: {', '.join(failing)}")
+    return TuneResult(mode=mode, pairs=list(pairs), requirements=req, sets=chosen,
+                      assignment={str(gp): assign[i] for i, gp in enumerate(pairs)}, metrics=metrics, margins=marg,
+                      worst_margin=worst, best=best, max_sets=limit, cover_size=cover.minimal,
+                      cover_method=cover.method, feasible=min(worst.values()) >= 0.0, binding=min(flat)[1],
+                      grid=search.grid, grid_worst=np.zeros(0), grid_sets=np.zeros((0, 4)),
+                      n_evaluated=search.n_eval, notes=notes, edges=_edges(chosen, search.grid))
+
+
+def _why(b: PairBest) -> str:
+    """Why a pair is infeasible: the requirements no grid set meets (with the best margin), or that none meets all."""
+    if b.unreachable:
+        return f"{b.pair} ({', '.join(f'{n} at best {v:+.3g}' for n, v in b.unreachable.items())})"
+    return f"{b.pair} (each requirement alone can be met, not all at once: best worst margin {b.worst_margin:+.3g}, " \
+           f"binding {b.binding})"
+
+
+def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: Requirements) -> np.ndarray:
+    """(n_req, n_sets) relative margins of every requirement (time-domain ones on every set), rows ``req.names()``."""
+    freq = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
+    if not req.time_limits():
+        return freq
+    return np.concatenate([freq, time_margins(time_metrics(params, gp, gains), req)])
