@@ -54,18 +54,29 @@ def main() -> int:
     print(f"  {'speed-up on one process':<58} {rate_one / rate_loop:12.4g}x")
     missed = check("speed-up with the tool's local processes (default)", rate_all / rate_loop, 200.0, unit="x")
 
+    pairs36 = list(all_forward_pairs())
     t0 = time.perf_counter()
-    res = tune(TABLE1, list(all_forward_pairs()), mode="robust", grid=DEFAULT_GRID, evaluator=process_evaluator())
+    res = tune(TABLE1, pairs36, mode="robust", grid=DEFAULT_GRID, evaluator=process_evaluator())
     t_tune = time.perf_counter() - t0
     print(f"  robust tune: {grid_sets(DEFAULT_GRID).shape[0]} grid sets x 36 pairs, {res.n_evaluated} evaluations, "
-          f"{t_tune:.1f} s; feasible: {res.feasible} (binding {res.binding})")
+          f"{t_tune:.1f} s; {len(res.feasible_pairs)} pairs feasible, a cover of them needs {res.cover_size} sets")
     missed += check("robust tune over 36 gear pairs, default grid", t_tune, 60.0, higher_is_better=False, unit=" s")
+    # the drive's view: time-domain limits and the fewest sets, against the frequency-domain-only run
+    timed = Requirements(step_overshoot_pct_max=25.0, step_settling_time_s_max=1.0, dist_recovery_time_s_max=1.0)
+    t0 = time.perf_counter()
+    res_t = tune(TABLE1, pairs36, mode="robust", max_sets=36, requirements=timed, grid=DEFAULT_GRID,
+                 evaluator=process_evaluator())
+    t_timed = time.perf_counter() - t0
+    print(f"  with time-domain limits and --max-sets 36: {t_timed:.1f} s, {t_timed / t_tune:.2f}x the frequency-only "
+          f"run; {len(res_t.sets)} sets pass {sum(w >= 0 for w in res_t.worst_margin.values())} pairs")
+    missed += check("36 pairs, time-domain limits and the set cover", t_timed, 60.0, higher_is_better=False,
+                    unit=" s")
     # verification: the chosen set re-evaluated with the plain 14-state FRF on a 400k-point grid
     from tests.test_tune import _dense_margins
 
     diff = 0.0
     for p in (GearPair(5, 5), GearPair(1, 6), GearPair(6, 1)):
-        dense = _dense_margins(res.gains["robust"], p, res.requirements)
+        dense = _dense_margins(res.gains[str(p)], p, res.requirements)
         diff = max(diff, max(abs(res.margins[str(p)][k] - v) for k, v in dense.items()))
     missed += check("margins vs the plain FRF on a 400k-point grid (max abs difference)", diff, 1e-3,
                     higher_is_better=False)

@@ -736,8 +736,10 @@ def tune_cmd(
 def _print_tuning(doc: dict[str, Any], rows: list[dict[str, Any]]) -> None:
     """The gain sets, then one row per pair: its set, margins, its best alone, and what it cannot meet."""
     for s in doc["sets"]:
+        passes = [p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0]
         typer.echo(f"set {s['set']}: Kp {s['kp']:.4g} N m/(rad/s)  Ki {s['ki']:.4g} N m/rad  Kd {s['kd']:.4g} "
-                   f"N m/(rad/s^2)  tF {s['tf']:.4g} s  -> {', '.join(s['pairs'])}")
+                   f"N m/(rad/s^2)  tF {s['tf']:.4g} s  -> passes {', '.join(passes) or 'no pair'}"
+                   + (f" (serves {len(s['pairs'])} pairs)" if len(s["pairs"]) > len(passes) else ""))
     best = {b["pair"]: b for b in doc["per_pair"]}
     table = []
     for r in rows:

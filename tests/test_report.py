@@ -83,8 +83,12 @@ def reported(analysed: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[
     ident = str(work / "model" / "identified.toml")
     assert main(["modal", "--params", ident, "--gears", "3:4,5:5", "--out", str(work / "modal")]) == 0
     assert main(["sensitivity", "--params", ident, "--out", str(work / "sensitivity")]) == 0
-    assert main(["tune", "--mode", "scheduled", "--gears", "5:5", "--params", ident, "--out",
-                 str(work / "tuning")]) == 0
+    # the tune stage as `run` calls it: the campaign's closed-loop pair, its fit's uncertainty, its current gains
+    from pipeline.io.campaign import CampaignStore
+    from pipeline.stages import tune
+
+    out = tune.run(CampaignStore.of_processed(work, root / "unused"))
+    assert out.written["tuning.json"].parent == work / "tuning"
     assert main(["validate", str(work)]) in (0, 1)
     lg = json.loads((work / "logger.json").read_text())
     lg["campaign"]["description"] = '<script>alert("description")</script>'
@@ -154,8 +158,15 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
     assert [float(r["model"][1]) for r in rows] == [v["model"] for v in val["requirements"]]
     assert [r["passed"][0] for r in rows] == ["yes" if v["passed"] else "no" for v in val["requirements"]]
     tuning = json.loads((work / "tuning" / "tuning.json").read_text())
-    rows = p.table("Gains")
+    rows = p.table("Gain sets")
     assert float(rows[0]["Kp [N m/(rad/s)]"][1]) == tuning["gains"]["5:5"]["kp"]
+    rows = p.table("Per gear pair")
+    assert [r["pair"][0] for r in rows] == tuning["pairs"]
+    assert float(rows[0]["worst margin"][1]) == tuning["worst_margin"]["5:5"]
+    assert float(rows[0]["P(pass)"][1]) == tuning["uncertainty"]["pairs"]["5:5"]["p_pass"]
+    rows = p.table("The gains the drive ran with against the recommended ones")
+    assert [r["gains"][0] for r in rows] == ["current", "recommended"]
+    assert float(rows[0]["worst margin"][1]) == tuning["current"]["5:5"]["worst_margin"]
     rows = p.table("Inputs")
     prov = {r["test_id"][0]: r["source_sha256"][0] for r in rows}
     with h5py.File(work / "tests" / "ol_chirp.h5") as f:

@@ -90,8 +90,9 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     # a second run with nothing changed does no stage work and says so
     mtimes = {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")}
     rc = main(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent)])
-    out = capsys.readouterr().out
-    assert rc == 0
+    out, err = capsys.readouterr()
+    assert rc == 1                             # all ran; the drive's Table 3 gains miss Table 2 on the model
+    assert "not met: c: requirements with the drive's gains: " in err
     assert "nothing to do: every stage is up to date" in out
     assert out.count(f" {UP_TO_DATE} ") == len(STAGE_NAMES)
     assert {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")} == mtimes
@@ -169,7 +170,7 @@ def test_failures_are_isolated(raw: Path, tmp_path: Path, capsys: pytest.Capture
     rc = main(["run", str(bad), str(part), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
                "--only", "ingest,frf,steps,validate,report"])
     captured = capsys.readouterr()
-    assert rc == 1
+    assert rc == 3                             # a campaign failed: that outranks any verdict
     assert "bad: finished with failures" in captured.err
     assert "FAILED  part ingest rst_step" in captured.err
     [b, p] = json.loads((tmp_path / "p" / "bad" / "run.json").read_text()), \
@@ -195,7 +196,7 @@ def test_dask_cluster_gives_the_local_outputs(raw: Path, reference: tuple[Path, 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         rc = main(["run", str(tmp_path / "raw" / "c"), str(other), "--dask", cluster.scheduler_address,
                    "--processed", str(tmp_path / "processed"), "--reports", str(tmp_path / "reports")])
-    assert rc == 0
+    assert rc == 1                             # nothing failed; a requirement is not met
     assert_same_outputs(processed, tmp_path / "processed" / "c", report, tmp_path / "reports" / "c")
     assert (tmp_path / "reports" / "d" / "index.html").is_file()
 
