@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench lock clean
+.PHONY: demo test test-fast lint bench lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ demo: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest
+
+# the inner loop: every test but the campaign-level ones (`slow`), no lint
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" -q
 
 # the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
 lint: $(STAMP)

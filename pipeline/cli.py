@@ -12,7 +12,6 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 
 try:  # typer >= 0.20 vendors its own click
@@ -24,13 +23,9 @@ from pipeline import __version__
 from pipeline.errors import BenchcalError
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import load_params, load_requirements
 from pipeline.io.manifest import MANIFEST_NAME, require_campaign_folders, require_output_folder
 from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
-from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, make_plant, open_loop_frf
-from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
 from pipeline.model.params import TABLE3, Gains, GearPair
-from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
 from pipeline.stages.base import StageOutcome
 
 app = typer.Typer(
@@ -644,6 +639,7 @@ def sensitivity(
     ),
 ) -> None:
     """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
+    from pipeline.model.requirements import METRICS
     from pipeline.stages import sensitivity as stage
 
     doc, _ = stage.analyse(params, out)
@@ -830,6 +826,9 @@ def model_modes(
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
 ) -> None:
     """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
+    from pipeline.io.config import load_params
+    from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
+
     p = load_params(params)
     gears = GearPair(g1, g2)
     if loop is Loop.open:
@@ -863,6 +862,9 @@ def model_frf(
     out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
 ) -> None:
     """Model FRFs on a log grid as CSV: f_hz, then NAME_re, NAME_im for every FRF."""
+    from pipeline.io.config import load_params
+    from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, open_loop_frf
+
     p = load_params(params)
     gears = GearPair(g1, g2)
     f = log_grid(f_min, f_max, points)
@@ -897,6 +899,12 @@ def model_requirements(
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass."""
+    import numpy as np
+
+    from pipeline.io.config import load_params, load_requirements
+    from pipeline.model.frf import make_plant
+    from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
+
     p = load_params(params)
     req = load_requirements(requirements)
     gains = Gains(kp, ki, kd, tf)

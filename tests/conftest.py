@@ -10,6 +10,13 @@ import pytest
 THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test on the session's analysed campaign is ``slow`` (it costs a whole campaign's fit)."""
+    for item in items:
+        if "analysed" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture
 def thirdparty() -> Path:
     """Folder of third-party log files (``tests/data/thirdparty``)."""

@@ -115,6 +115,7 @@ def test_cli_choices_are_the_library_tables() -> None:
             assert KNOWN_FRFS[name] == (spec.loop, spec.input, out)
 
 
+@pytest.mark.slow
 def test_frf_pairs_reach_the_fit_and_the_validation(tmp_path: Path) -> None:
     """A campaign that names extra FRFs (``frf_pairs``) is estimated, fitted and validated with them."""
     from pipeline.stages.synth import synth_campaign
@@ -154,3 +155,21 @@ def test_compare_outputs_finds_a_changed_number_and_nothing_else(tmp_path: Path)
     assert len(diffs) == 2
     assert any("x.h5:v" in d for d in diffs)
     assert any("y.json/k" in d for d in diffs)
+
+
+#: What a command that computes nothing must not import (each costs 0.1-0.6 s).
+HEAVY = ("matplotlib", "dask", "distributed", "mcap", "asammdf", "nptdms", "scipy.signal", "scipy.optimize",
+         "pipeline.stages.fit", "pipeline.stages.report")
+
+
+def heavy_imports(args: list[str], cwd: Path | None = None) -> list[str]:
+    """The heavy modules that ``benchcal ARGS`` imports, run in a fresh interpreter."""
+    code = ("import sys\nfrom pipeline.cli import main\nrc = main(sys.argv[1:])\n"
+            f"print([m for m in {HEAVY!r} if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=False, cwd=cwd)
+    return json.loads(out.stdout.strip().splitlines()[-1].replace("'", '"'))
+
+
+def test_help_imports_nothing_heavy() -> None:
+    assert heavy_imports(["--help"]) == []
+    assert heavy_imports(["run", "--help"]) == []

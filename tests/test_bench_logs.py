@@ -120,6 +120,7 @@ def test_torque_in_adc_volts_reads_as_the_torque(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.signals["T1"].values, a.signals["T1"].values, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_the_fit_does_not_notice_a_real_loggers_imperfections(tmp_path: Path) -> None:
     """Jittery and drifting drive stamps (its clock declared untrusted: ``clock = "nominal"``), dropped drive
     messages and torque in volts: every identifiable coefficient of the clean campaign comes out inside

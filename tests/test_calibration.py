@@ -177,6 +177,7 @@ def test_linearised_margin_spread_agrees_with_monte_carlo() -> None:
     assert np.max(np.sum((inside @ L_inv.T) ** 2, axis=1)) <= unc.k(0.95) ** 2 + 1e-9
 
 
+@pytest.mark.slow
 def test_worst_case_gains_pass_every_draw_of_the_95_percent_region() -> None:
     arrays, attrs = _fit_arrays(["c2", "c5", "c_DMF"], rel=0.08, corr=0.0)
     unc = ParameterUncertainty.from_fit(arrays, attrs)

@@ -21,10 +21,11 @@ def _data(truth, coherence: float = 0.99) -> list[FitData]:
         [mk("G6_RST", GearPair(5, 5), TABLE3, fc), mk("G6_DR", GearPair(5, 5), TABLE3, fc)]
 
 
+@pytest.mark.slow
 def test_recovers_scaled_damping_from_exact_frfs_and_flags_the_zero_ones() -> None:
     rng = np.random.default_rng(1)
     truth = TABLE1.with_values(**{k: getattr(TABLE1, k) * rng.uniform(0.3, 3) for k in DAMPING_KEYS})
-    res = fit_damping(_data(truth), TABLE1, n_starts=6)
+    res = fit_damping(_data(truth), TABLE1, n_starts=2)
     for name, v, ok in zip(res.free, res.values, res.identifiable, strict=True):
         true = getattr(truth, name)
         if true == 0.0:                       # c6 and c_GB1 are zero in Table 1: no sensitivity

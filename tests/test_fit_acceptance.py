@@ -21,6 +21,9 @@ from pipeline.model.params import DAMPING_KEYS, TABLE1
 from pipeline.stages.synth import synth_campaign
 from tests.stagecalls import fit_stage, frf_campaign, ingest_campaign, load_fit_data, with_estimator_bias
 
+#: Campaign-level: `make test-fast` leaves these out.
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_scaled_damping_is_recovered_or_flagged(seed: int, tmp_path: Path) -> None:

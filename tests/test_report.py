@@ -17,6 +17,9 @@ from pipeline.io.results import read_arrays_h5
 from pipeline.report.sections import SECTION_KEYS
 from tests.stagecalls import read_validation, report_campaign
 
+#: Campaign-level: `make test-fast` leaves these out.
+pytestmark = pytest.mark.slow
+
 
 class _Report(HTMLParser):
     """Sections, figures and tables (caption, headings, rows of (text, data-value)) of a report."""

@@ -19,13 +19,16 @@ import pytest
 from pipeline.cli import main
 from pipeline.io.fingerprint import campaign_lock
 from pipeline.runner.execute import BLOCKED, FAILED, RAN, UP_TO_DATE, run_campaign, run_campaigns
-from pipeline.runner.plan import STAGE_NAMES
+from pipeline.runner.plan import STAGE_NAMES, RunSettings
 from pipeline.stages.synth import synth_campaign
 
 #: What every full run writes (relative to processed/NAME, and to reports/NAME).
 OUTPUTS = ("tests/ol_chirp.h5", "tests/rst_step.h5", "frf/rst_chirp.h5", "steps.json", "model/identified.toml",
            "model/fit.h5", "modal/modal.csv", "sensitivity/sensitivity.h5", "tuning/tuning.json",
            "tuning/tuning_grid.h5", "validation.h5", "run.json")
+
+#: Campaign-level: `make test-fast` leaves these out.
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -40,10 +43,15 @@ def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def reference(raw: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """One uninterrupted run of ``raw``: (processed/c, reports/c)."""
     root = tmp_path_factory.mktemp("runner_ref")
-    [r] = run_campaigns([raw], root / "processed", root / "reports")
+    [r] = run_campaigns([raw], root / "processed", root / "reports", FAST)
     assert r.ok, r
     assert [s.status for s in r.stages] == [RAN] * len(STAGE_NAMES)
     return root / "processed" / "c", root / "reports" / "c"
+
+
+#: The runner's tests test the runner: three fit starts instead of twelve (the fit's tests test the fit).
+FAST = RunSettings(fit_starts=3)
+STARTS = ["--fit-starts", "3"]
 
 
 def _h5_equal(a: Path, b: Path) -> None:
@@ -89,13 +97,21 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     assert not run["failed"]
     # a second run with nothing changed does no stage work and says so
     mtimes = {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")}
-    rc = main(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent)])
+    rc = main(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent), *STARTS])
     out, err = capsys.readouterr()
     assert rc == 1                             # all ran; the drive's Table 3 gains miss Table 2 on the model
     assert "not met: c: requirements with the drive's gains: " in err
     assert "nothing to do: every stage is up to date" in out
     assert out.count(f" {UP_TO_DATE} ") == len(STAGE_NAMES)
     assert {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")} == mtimes
+
+
+def test_a_no_op_run_imports_no_stage_and_no_heavy_library(raw: Path, reference: tuple[Path, Path]) -> None:
+    from tests.test_architecture import heavy_imports
+
+    processed, report = reference
+    assert heavy_imports(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent),
+                          *STARTS]) == []
 
 
 def test_a_change_reruns_what_depends_on_it(raw: Path, reference: tuple[Path, Path], tmp_path: Path) -> None:
@@ -106,19 +122,19 @@ def test_a_change_reruns_what_depends_on_it(raw: Path, reference: tuple[Path, Pa
     # a changed output is noticed: the frf file of one test edited by hand
     with h5py.File(p2 / "c" / "frf" / "rst_chirp.h5", "r+") as f:
         f["G6_RST/H"][0] = 0
-    r = run_campaign(raw, p2, r2, only=("ingest", "frf", "steps"))
+    r = run_campaign(raw, p2, r2, FAST, only=("ingest", "frf", "steps"))
     assert [s.status for s in r.stages[:3]] == [UP_TO_DATE, RAN, UP_TO_DATE]
     _h5_equal(p2 / "c" / "frf" / "rst_chirp.h5", processed / "frf" / "rst_chirp.h5")
     # the FRFs were rewritten with the same content, so the fit (whose inputs they are) is still up to date
-    r = run_campaign(raw, p2, r2, only=("fit",))
+    r = run_campaign(raw, p2, r2, FAST, only=("fit",))
     assert r.stages[STAGE_NAMES.index("fit")].status == UP_TO_DATE
     # --force reruns a stage that is up to date
-    r = run_campaign(raw, p2, r2, only=("steps",), force=True)
+    r = run_campaign(raw, p2, r2, FAST, only=("steps",), force=True)
     assert r.stages[STAGE_NAMES.index("steps")].status == RAN
     # a different setting (the requirements) reruns tune and validate only
     req = tmp_path / "req.toml"
     req.write_text("G6_RST_peak_max = 1.4\n")
-    rc = main(["run", str(raw), "--processed", str(p2), "--reports", str(r2), "--requirements", str(req),
+    rc = main(["run", str(raw), "--processed", str(p2), "--reports", str(r2), *STARTS, "--requirements", str(req),
                "--only", "tune,validate"])
     state = json.loads((p2 / "c" / "run.json").read_text())
     statuses = {s["stage"]: s["status"] for s in state["stages"]}
@@ -130,7 +146,7 @@ def test_a_change_reruns_what_depends_on_it(raw: Path, reference: tuple[Path, Pa
 def test_killed_run_continues_to_the_same_outputs(raw: Path, reference: tuple[Path, Path], tmp_path: Path) -> None:
     processed, report = reference
     cmd = [sys.executable, "-m", "pipeline.cli", "run", str(raw), "--processed", str(tmp_path / "processed"),
-           "--reports", str(tmp_path / "reports")]
+           "--reports", str(tmp_path / "reports"), *STARTS]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = tmp_path / "processed" / "c" / ".benchcal" / "state.json"
     deadline = time.monotonic() + 120
@@ -142,7 +158,7 @@ def test_killed_run_continues_to_the_same_outputs(raw: Path, reference: tuple[Pa
     os.kill(proc.pid, signal.SIGKILL)            # no clean-up at all: the harshest interruption
     proc.wait()
     assert not (tmp_path / "processed" / "c" / "validation.h5").exists()
-    r = run_campaign(raw, tmp_path / "processed", tmp_path / "reports")
+    r = run_campaign(raw, tmp_path / "processed", tmp_path / "reports", FAST)
     assert r.ok
     status = {s.stage: s.status for s in r.stages}
     assert status["ingest"] == status["frf"] == status["fit"] == UP_TO_DATE
@@ -194,7 +210,7 @@ def test_dask_cluster_gives_the_local_outputs(raw: Path, reference: tuple[Path, 
     shutil.copytree(raw, tmp_path / "raw" / "c")
     synth_campaign(other, seed=6, duration=5.0)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        rc = main(["run", str(tmp_path / "raw" / "c"), str(other), "--dask", cluster.scheduler_address,
+        rc = main(["run", str(tmp_path / "raw" / "c"), str(other), "--dask", cluster.scheduler_address, *STARTS,
                    "--processed", str(tmp_path / "processed"), "--reports", str(tmp_path / "reports")])
     assert rc == 1                             # nothing failed; a requirement is not met
     assert_same_outputs(processed, tmp_path / "processed" / "c", report, tmp_path / "reports" / "c")

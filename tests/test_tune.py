@@ -106,6 +106,7 @@ def test_process_and_dask_evaluators_equal_the_serial_one() -> None:
 
 
 @pytest.mark.filterwarnings("ignore")
+@pytest.mark.slow
 def test_dask_evaluator_on_a_local_cluster() -> None:
     from distributed import LocalCluster
 
@@ -127,6 +128,7 @@ def test_grid_file_errors() -> None:
         tune(TABLE1, [GearPair(5, 5)], mode="greedy", grid=SMALL)
 
 
+@pytest.mark.slow
 def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     grid = tmp_path / "grid.toml"
     grid.write_text("[kp]\nmin = 0.5\nmax = 3\nn = 4\n[ki]\nmin = 20\nmax = 150\nn = 4\n"

@@ -21,7 +21,13 @@ from scipy.optimize import least_squares
 
 from pipeline.errors import ParameterError
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
-from pipeline.model.responses import CHIRP_FRFS, model_response
+from pipeline.model.responses import (
+    AFFINE_PREFIXES,
+    CHIRP_FRFS,
+    affine_derivatives,
+    model_response,
+    response_sensitivity,
+)
 
 #: The FRFs the fit knows by name alone, as (loop, input, output): every default FRF of a chirp kind
 #: (:data:`~pipeline.model.responses.CHIRP_FRFS`) and G4_DR.  Any other FRF gives its loop, input and output.
@@ -204,6 +210,7 @@ class _Objective:
     base: BenchParameters
     free: tuple[str, ...]
     n_eval: int = 0
+    _dA: list[np.ndarray] | None = None
 
     def params_at(self, theta: np.ndarray) -> BenchParameters:
         return self.base.with_values(**{n: float(np.exp(t)) for n, t in zip(self.free, theta, strict=True)})
@@ -211,6 +218,30 @@ class _Objective:
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         self.n_eval += 1
         return residuals(self.params_at(theta), self.data)
+
+    @property
+    def analytic(self) -> bool:
+        """Whether the Jacobian is analytic: every free parameter a damping or stiffness coefficient."""
+        return all(n.startswith(AFFINE_PREFIXES) for n in self.free)
+
+    def jac(self, theta: np.ndarray) -> np.ndarray:
+        """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`)."""
+        params = self.params_at(theta)
+        p = np.exp(theta)
+        rows = []
+        if self._dA is None:              # dA/dp does not depend on the free parameters' values: once per fit
+            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, self.free) for d in self.data]
+        for d, dA in zip(self.data, self._dA, strict=True):
+            H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, self.free,
+                                         dA)
+            g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_free) d ln H / d ln p
+            w = _weights(d.coherence)[:, None]
+            rows += [w * g.real, w * g.imag]
+        return np.concatenate(rows)
+
+    def jac_arg(self) -> Any:
+        """What least_squares takes as ``jac``: the analytic Jacobian where there is one, else differences."""
+        return self.jac if self.analytic else "2-point"
 
 
 def _multistart(fun: _Objective, centre: np.ndarray, n_starts: int, seed: int, lo: float, hi: float,
@@ -227,7 +258,8 @@ def _multistart(fun: _Objective, centre: np.ndarray, n_starts: int, seed: int, l
     for k, i in enumerate(order):
         if progress:
             progress(k, len(order))
-        sol = least_squares(fun, cands[i], bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-10,
+        sol = least_squares(fun, cands[i], jac=fun.jac_arg(), bounds=(lo, hi), method="trf", x_scale="jac",
+                            xtol=1e-10,
                             ftol=1e-12, gtol=1e-12, max_nfev=200 * (n_free + 1))
         record.append({"start": np.exp(cands[i]).tolist(), "cost": float(sol.cost), "nfev": int(sol.nfev),
                        "status": int(sol.status), "message": str(sol.message)})
@@ -272,14 +304,21 @@ def _profile(fun: _Objective, best: Any, identifiable: np.ndarray, lo: float, hi
         for j, step in enumerate((-np.log(10.0), np.log(10.0))):
             fixed = float(np.clip(theta[i] + step, lo, hi))
 
-            def fun_i(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
-                full = np.empty(n_free)
-                full[i], full[rest] = fixed, t
-                return fun(full)
+            def full(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
+                out = np.empty(n_free)
+                out[i], out[rest] = fixed, t
+                return out
+
+            def fun_i(t: np.ndarray, full: Callable[[np.ndarray], np.ndarray] = full) -> np.ndarray:
+                return fun(full(t))
+
+            def jac_i(t: np.ndarray, full: Callable[[np.ndarray], np.ndarray] = full,
+                      rest: np.ndarray = rest) -> np.ndarray:
+                return fun.jac(full(t))[:, rest]
 
             # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
-            sol_i = least_squares(fun_i, theta[rest], bounds=(lo, hi), method="trf", x_scale="jac",
-                                  ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
+            sol_i = least_squares(fun_i, theta[rest], jac=jac_i if fun.analytic else "2-point", bounds=(lo, hi),
+                                  method="trf", x_scale="jac", ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
             prof[i, j] = (sol_i.cost - best.cost) / best.cost if best.cost > 0 else np.inf
     return prof
 

@@ -12,22 +12,21 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, FormatError
 from pipeline.io.atomic import atomic_path, write_text_atomic
-from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.fingerprint import files_under
-from pipeline.io.frffile import read_frf, write_frf
 from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs, write_arrays_h5
-from pipeline.io.store import read_test_entry, read_test_provenance, read_test_record, write_test_record
 from pipeline.io.tables import to_json
-from pipeline.model.params import BenchParameters
-from pipeline.records import TestRecord
-from pipeline.signals.frfest import FrfResult
+
+if TYPE_CHECKING:                 # the store is imported by every command: its heavy readers load on first use
+    from pipeline.model.params import BenchParameters
+    from pipeline.records import TestRecord
+    from pipeline.signals.frfest import FrfResult
 
 #: The result kinds of a campaign (what a stage reads and writes), as the runner's graph names them.
 ARTIFACTS = ("raw", "tests", "logger", "frf", "steps", "model", "modal", "sensitivity", "tuning", "validation",
@@ -204,6 +203,8 @@ class CampaignStore:
 
     def prior_params(self) -> BenchParameters:
         """The parameters the campaign declares: the FRF stage's model and the fit's start."""
+        from pipeline.io.config import load_params
+
         return load_params(self.prior_params_file())
 
     def model_params_file(self) -> Path | None:
@@ -212,6 +213,8 @@ class CampaignStore:
 
     def model_params(self) -> BenchParameters:
         """The parameters of :meth:`model_params_file` (Table 1 without a file)."""
+        from pipeline.io.config import load_params
+
         return load_params(self.model_params_file())
 
     def params_source(self, params_file: Path | None) -> str:
@@ -239,14 +242,20 @@ class CampaignStore:
 
     def save_test(self, rec: TestRecord) -> Path:
         """Write an ingested test."""
+        from pipeline.io.store import write_test_record
+
         return write_test_record(self.test_path(rec.test_id), rec)
 
     def load_test(self, test_id: str) -> TestRecord:
         """An ingested test with its signals."""
+        from pipeline.io.store import read_test_record
+
         return read_test_record(self.test_path(test_id))
 
     def load_entry(self, test_id: str) -> dict[str, Any]:
         """An ingested test's manifest entry, without its signals."""
+        from pipeline.io.store import read_test_entry
+
         return read_test_entry(self.test_path(test_id))
 
     def entries(self) -> list[dict[str, Any]]:
@@ -261,6 +270,8 @@ class CampaignStore:
 
     def load_provenance(self, test_id: str) -> dict[str, Any]:
         """An ingested test's provenance (source file, its SHA-256, settings)."""
+        from pipeline.io.store import read_test_provenance
+
         return read_test_provenance(self.test_path(test_id))
 
     def iter_tests(self) -> Iterator[tuple[str, TestRecord | BenchcalError]]:
@@ -274,10 +285,14 @@ class CampaignStore:
     # ---- frf ----------------------------------------------------------------------------------------
     def save_frf(self, r: FrfResult, source_sha256: str) -> Path:
         """Write one test's FRFs."""
+        from pipeline.io.frffile import write_frf
+
         return write_frf(self.frf_path(r.test_id), r, source_sha256)
 
     def load_frf(self, test_id: str) -> dict[str, dict[str, Any]]:
         """One test's FRFs by name (freq, H, coherence, valid, model, band, input, output, sigma)."""
+        from pipeline.io.frffile import read_frf
+
         return read_frf(self.frf_path(test_id))
 
     def frf_settings(self, test_id: str) -> dict[str, Any]:
@@ -292,6 +307,8 @@ class CampaignStore:
     def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any]
                  ) -> tuple[Path, Path]:
         """Write ``model/identified.toml`` and ``model/fit.h5``."""
+        from pipeline.io.config import params_to_toml
+
         toml = write_text_atomic(self.identified_path, params_to_toml(params))
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 

@@ -7,11 +7,13 @@ it was measured in; :func:`model_response` is the model side of every such pair.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.frf import closed_loop_frf, open_loop_frf, speed_frf
+from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.statespace import closed_loop, open_loop
 
@@ -115,3 +117,83 @@ def _response(params: BenchParameters, loop: str, inp: str, outputs: tuple[str, 
             return np.stack([frf[{"w4": "G4_DR", "w6": "G6_DR"}[o]] for o in outputs])
         return speed_frf(closed_loop(params, gears, gains), outputs, inp, f)
     return speed_frf(open_loop(params, gears), outputs, inp, f)
+
+
+def _input_vector(sys_inputs: tuple[str, ...], inp: str, jw: np.ndarray) -> np.ndarray:
+    """The input weights (n_in, n_freq) that make ``inp`` from a state space's inputs (the RST vector for w_ref)."""
+    u = np.zeros((len(sys_inputs), jw.size), dtype=complex)
+    if inp in sys_inputs:
+        u[sys_inputs.index(inp)] = 1.0
+        return u
+    if inp == "w_ref" and sys_inputs[1:] == ("theta_ref", "omega_ref", "alpha_ref"):
+        u[1], u[2], u[3] = 1.0 / jw, 1.0, jw
+        return u
+    msg = f"input: {inp!r} is not an input of this system ({', '.join(sys_inputs)})"
+    raise ParameterError(msg)
+
+
+#: Parameters that A is affine in, with B, C, D independent of them: their derivative is exact by a unit step.
+AFFINE_PREFIXES = ("c", "k")
+
+
+def _system(params: BenchParameters, loop: str, gears: GearPair, gains: Gains | None) -> Any:
+    return closed_loop(params, gears, gains) if loop == "closed" and gains is not None else open_loop(params, gears)
+
+
+def affine_derivatives(params: BenchParameters, loop: str, gears: GearPair, gains: Gains | None,
+                       names: tuple[str, ...]) -> np.ndarray:
+    """dA/dp (len(names), n, n) for damping or stiffness parameters: A(p + 1) - A(p), exact since A is affine in p.
+
+    It does not depend on the value of any of them, so a fit computes it once per FRF.
+    """
+    bad = [n for n in names if not n.startswith(AFFINE_PREFIXES)]
+    if bad:
+        msg = f"response_sensitivity: {bad[0]!r} is not a damping or stiffness parameter"
+        raise ParameterError(msg)
+    A = _system(params, loop, gears, gains).A
+    if not names:
+        return np.zeros((0, *A.shape))
+    return np.stack([_system(params.with_values(**{n: getattr(params, n) + 1.0}), loop, gears, gains).A - A
+                     for n in names])
+
+
+def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: str, gears: GearPair,
+                         gains: Gains | None, freq: np.ndarray, names: tuple[str, ...],
+                         dA: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A speed's FRF and its derivatives with respect to damping or stiffness parameters, analytically.
+
+    With H(s) = c (sI - A)^-1 B u(s) and A affine in each parameter p (a damping or stiffness coefficient
+    enters A linearly and leaves B, C, D alone; :func:`affine_derivatives`, or ``dA`` when given),
+
+        dH/dp (s) = c (sI - A)^-1 (dA/dp) (sI - A)^-1 B u(s) = sum_kl a_k G_kl b_l(s) / ((s - lam_k)(s - lam_l))
+
+    in the eigenbasis of A (a = c V, b = V^-1 B u, G = V^-1 dA/dp V): one eigendecomposition for every
+    parameter and frequency.  ``freq`` [Hz] > 0.
+
+    Returns
+    -------
+    H : (n_freq,) complex ndarray
+    dH : (len(names), n_freq) complex ndarray
+        dH/dp per unit of each parameter [SI].
+    """
+    if loop == "closed" and gains is None:
+        msg = "a closed-loop FRF needs the drive's gains (kp, ki, kd, tf)"
+        raise ParameterError(msg)
+    if dA is None:
+        dA = affine_derivatives(params, loop, gears, gains, names)
+    sys = _system(params, loop, gears, gains)
+    row = sys.states.index("omega" + output[1:])
+    jw = 2j * np.pi * np.asarray(freq, dtype=float)
+    e = balanced_eig(sys.A)
+    W = e.scale[:, None] * e.V                                   # A = W diag(lam) W^-1
+    Winv = e.Vinv / e.scale[None, :]
+    u = _input_vector(sys.inputs, inp, jw)
+    a = sys.C[row] @ W                                           # (n,)
+    b = Winv @ (sys.B @ u)                                       # (n, n_f)
+    T = 1.0 / (jw[:, None] - e.lam[None, :])                     # (n_f, n)
+    aT = a[None, :] * T
+    Tb = T * b.T
+    H = np.sum(aT * b.T, axis=1) + sys.D[row] @ u
+    G = Winv @ dA @ W                                            # (n_p, n, n)
+    dH = np.sum(np.matmul(aT[None, :, :], G) * Tb[None, :, :], axis=2)
+    return H, dH

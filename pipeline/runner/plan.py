@@ -10,16 +10,22 @@ failure).  A stage owns what it writes, and removes what it did not write this t
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from pipeline.errors import ConfigError
 from pipeline.io.fingerprint import require_file
-from pipeline.stages import fit, frf, ingest, modal, report, sensitivity, steps, tune, validate
 from pipeline.stages.base import StageOutcome
-from pipeline.stages.tune import TUNE_MODES
+from pipeline.tune import MODES as TUNE_MODES
+
+
+def _stage(name: str) -> ModuleType:
+    """A stage module, imported when first needed: a run that finds every stage up to date imports none."""
+    return importlib.import_module(f"pipeline.stages.{name}")
 
 
 @dataclass(frozen=True)
@@ -45,7 +51,6 @@ class Stage:
     """One stage of the run: its module's ``run``, the settings it takes from a run, and its edges."""
 
     name: str
-    run: Callable[..., StageOutcome]
     reads: tuple[str, ...]
     writes: tuple[str, ...]
     settings: Callable[[RunSettings], Any] = lambda s: None
@@ -55,31 +60,37 @@ class Stage:
     #: whether the run's requirements file is an input of the stage
     reads_requirements: bool = False
 
+    @property
+    def run(self) -> Callable[..., StageOutcome]:
+        """The stage module's ``run`` (the module ``pipeline.stages.NAME``, imported now)."""
+        fn: Callable[..., StageOutcome] = _stage(self.name).run
+        return fn
+
     def extra_inputs(self, s: RunSettings) -> list[Path]:
         """Input files beyond the result kinds: the requirements file, for the stages that read it."""
         return [Path(s.requirements)] if s.requirements and self.reads_requirements else []
 
 
-def _tune_settings(s: RunSettings) -> tune.TuneSettings:
+def _tune_settings(s: RunSettings) -> Any:
     from pipeline.runner.parallel import process_evaluator
 
-    return tune.TuneSettings(mode=s.tune_mode, requirements_file=s.requirements,
-                             evaluator=process_evaluator(s.tune_workers))
+    return _stage("tune").TuneSettings(mode=s.tune_mode, requirements_file=s.requirements,
+                                       evaluator=process_evaluator(s.tune_workers))
 
 
 _DECLARED: tuple[Stage, ...] = (
-    Stage("ingest", ingest.run, ("raw",), ("tests", "logger")),
-    Stage("frf", frf.run, ("tests", "logger"), ("frf",)),
-    Stage("steps", steps.run, ("tests",), ("steps",)),
-    Stage("fit", fit.run, ("frf", "tests", "logger"), ("model",),
-          lambda s: fit.FitSettings(n_starts=s.fit_starts), fingerprint=lambda s: {"starts": s.fit_starts}),
-    Stage("modal", modal.run, ("tests", "logger", "model"), ("modal",)),
-    Stage("sensitivity", sensitivity.run, ("logger", "model"), ("sensitivity",)),
-    Stage("tune", tune.run, ("tests", "logger", "model"), ("tuning",), _tune_settings,
+    Stage("ingest", ("raw",), ("tests", "logger")),
+    Stage("frf", ("tests", "logger"), ("frf",)),
+    Stage("steps", ("tests",), ("steps",)),
+    Stage("fit", ("frf", "tests", "logger"), ("model",),
+          lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts), fingerprint=lambda s: {"starts": s.fit_starts}),
+    Stage("modal", ("tests", "logger", "model"), ("modal",)),
+    Stage("sensitivity", ("logger", "model"), ("sensitivity",)),
+    Stage("tune", ("tests", "logger", "model"), ("tuning",), _tune_settings,
           fingerprint=lambda s: {"mode": s.tune_mode}, reads_requirements=True),
-    Stage("validate", validate.run, ("tests", "frf", "logger", "model"), ("validation",),
-          lambda s: validate.ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
-    Stage("report", report.run, ("tests", "logger"), ("report",),
+    Stage("validate", ("tests", "frf", "logger", "model"), ("validation",),
+          lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
+    Stage("report", ("tests", "logger"), ("report",),
           uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation")),
 )
 

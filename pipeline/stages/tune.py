@@ -18,6 +18,7 @@ from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
 from pipeline.report import figures
 from pipeline.stages.base import Progress, StageOutcome
+from pipeline.tune import MODES as TUNE_MODES
 from pipeline.tune.calibration import (
     GAIN_TABLE_UNITS,
     Calibration,
@@ -28,9 +29,6 @@ from pipeline.tune.calibration import (
 )
 from pipeline.tune.grid import Evaluator, grid_from_mapping
 from pipeline.tune.uncertainty import ParameterUncertainty
-
-#: Tuning modes: one pair, one gain set for all pairs, a gain set per pair.
-TUNE_MODES = ("single", "robust", "scheduled")
 
 
 @dataclass(frozen=True)

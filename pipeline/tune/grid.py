@@ -19,6 +19,7 @@ from pipeline.errors import ParameterError
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics
+from pipeline.tune import MODES
 from pipeline.tune.cover import Cover, min_cover
 from pipeline.tune.stepresp import time_metrics
 
@@ -26,7 +27,6 @@ from pipeline.tune.stepresp import time_metrics
 Progress = Callable[[str, int, int], None]
 
 GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "tf")
-MODES: tuple[str, ...] = ("single", "robust", "scheduled")
 
 
 @dataclass(frozen=True, slots=True)
