@@ -21,12 +21,14 @@ demo: $(STAMP)
 	if [ $$rc -eq 1 ]; then echo "demo: done (exit 1: a requirement is not met; the report says which and why)"; \
 	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 
+# every test, over one worker process per CPU (pytest-xdist; a module's tests stay on one worker, so that its
+# fixtures are built once)
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # the inner loop: every test but the campaign-level ones (`slow`), no lint
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow" -q
+	$(BIN)/python -m pytest -m "not slow" -q -n auto --dist loadfile
 
 # the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
 lint: $(STAMP)

@@ -34,12 +34,27 @@ def main() -> int:
         assert results[0].ok, results[0]
         for s in results[0].stages:
             print(f"    {s.stage:<12} {s.seconds:7.2f} s  {s.note}")
-        missed += check("default campaign, raw logs to report [s]", full, 120.0, higher_is_better=False, unit=" s")
+        missed += check("default campaign, raw logs to report [s]", full, 25.0, higher_is_better=False, unit=" s")
+        seconds = {s.stage: s.seconds for s in results[0].stages}
+        missed += check("the fit stage of the default campaign [s]", seconds["fit"], 5.0, higher_is_better=False,
+                        unit=" s")
+        missed += check("the report stage of the default campaign [s]", seconds["report"], 5.0,
+                        higher_is_better=False, unit=" s")
         cmd = [sys.executable, "-m", "pipeline.cli", "run", str(root / "raw" / "default"),
                "--processed", str(root / "processed"), "--reports", str(root / "reports")]
-        again = _timed(lambda: subprocess.run(cmd, check=True, capture_output=True))
-        missed += check("second `benchcal run`, nothing changed (whole process) [s]", again, 3.0,
+        # exit 1 is the verdict (the drive's Table 3 gains miss Table 2 on the model), not a failure
+        again = min(_timed(lambda: subprocess.run(cmd, check=False, capture_output=True)) for _ in range(3))
+        numpy = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import numpy"], check=True))
+                    for _ in range(3))
+        helps = min(_timed(lambda: subprocess.run([sys.executable, "-m", "pipeline.cli", "--help"], check=True,
+                                                  capture_output=True)) for _ in range(3))
+        print(f"    no-op run {again:.2f} s, `python -c 'import numpy'` {numpy:.2f} s, --help {helps:.2f} s "
+              "(best of 3 each)")
+        missed += check("second `benchcal run`, nothing changed (whole process) [s]", again, 1.0,
                         higher_is_better=False, unit=" s")
+        missed += check("  the same, over `python -c 'import numpy'`", again / numpy, 3.0, higher_is_better=False,
+                        unit="x")
+        missed += check("`benchcal --help` (whole process) [s]", helps, 0.5, higher_is_better=False, unit=" s")
 
         raws = []
         for i in range(8):

@@ -14,6 +14,7 @@ from pypdf import PdfReader
 
 from pipeline.cli import main
 from pipeline.io.results import read_arrays_h5
+from pipeline.model.params import TABLE1
 from pipeline.report.sections import SECTION_KEYS
 from tests.stagecalls import read_validation, report_campaign
 
@@ -146,10 +147,23 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
     free = [x.strip() for x in str(attrs["free"]).split(",")]
     rows = p.table("Identified parameters")
     assert [r["parameter"][0] for r in rows] == free
+    toml = (work / "model" / "identified.toml").read_text()
+    prior = TABLE1
+    flagged = 0
     for i, r in enumerate(rows):
-        assert float(r["value"][1]) == float(arrays["values"][i])
-        assert float(r["ci95_low"][1]) == float(arrays["ci_low"][i])
         assert r["identifiable"][0] == ("yes" if arrays["identifiable"][i] else "no")
+        if arrays["identifiable"][i]:
+            assert float(r["value"][1]) == float(arrays["values"][i])
+            assert float(r["ci95_low"][1]) == float(arrays["ci_low"][i])
+            continue
+        # a parameter the data cannot see: no number, no interval, and the parameter file keeps the prior
+        flagged += 1
+        assert r["value"] == ("not identified", None)
+        assert r["ci95_low"][1] is None
+        assert r["ci95_high"][1] is None
+        assert f"# {free[i]}: not identified by this campaign's data" in toml
+        assert f"\n{free[i]} = {float(getattr(prior, free[i]))!r}\n" in toml
+    assert flagged >= 1
     val = read_validation(work)
     rows = p.table("FRF error inside the validity band")
     assert len(rows) == len(val["frf"])

@@ -148,6 +148,16 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
     return CampaignFit(res, data, factors, boot, correct)
 
 
+def kept_priors(fitted: BenchParameters, prior: BenchParameters, free: tuple[str, ...], identifiable: np.ndarray,
+                values: np.ndarray) -> tuple[BenchParameters, dict[str, str]]:
+    """The parameters every later stage uses: the fitted ones, but the prior for each one not identified."""
+    keep = {n: getattr(prior, n) for n, ok in zip(free, identifiable, strict=True) if not ok}
+    comments = {n: f"not identified by this campaign's data: the prior value is kept (the fit's value was "
+                   f"{float(v):.4g}, which the data do not constrain)"
+                for n, ok, v in zip(free, identifiable, values, strict=True) if not ok}
+    return fitted.with_values(**keep), comments
+
+
 def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
     """One row per free parameter of a campaign's fit.
 
@@ -156,7 +166,8 @@ def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
     """
     res = fit.result
     profile = res.profile if res.profile is not None else np.full((len(res.free), 2), np.nan)
-    rows = [{"parameter": n, "value": float(v), "ci95_low": float(lo), "ci95_high": float(hi),
+    rows = [{"parameter": n, "value": float(v) if ok else "not identified", "ci95_low": float(lo) if ok else None,
+             "ci95_high": float(hi) if ok else None,
              "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
              "cost_rise_up10_pct": 100 * float(pr[1])}
             for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,

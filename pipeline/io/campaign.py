@@ -304,12 +304,12 @@ class CampaignStore:
         """Write ``steps.json``."""
         return write_text_atomic(self.steps_path, to_json(doc))
 
-    def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any]
-                 ) -> tuple[Path, Path]:
-        """Write ``model/identified.toml`` and ``model/fit.h5``."""
+    def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
+                 comments: dict[str, str] | None = None) -> tuple[Path, Path]:
+        """Write ``model/identified.toml`` (with a comment above each key in ``comments``) and ``model/fit.h5``."""
         from pipeline.io.config import params_to_toml
 
-        toml = write_text_atomic(self.identified_path, params_to_toml(params))
+        toml = write_text_atomic(self.identified_path, params_to_toml(params, comments))
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 
     def load_fit(self) -> tuple[dict[str, Any], dict[str, Any]] | None:

@@ -59,10 +59,15 @@ def load_requirements(path: Path | None) -> Requirements:
     return Requirements.from_mapping(table, source=str(path))
 
 
-def params_to_toml(params: BenchParameters) -> str:
-    """Serialise parameters as a complete bench parameter TOML file (round-trips exactly)."""
+def params_to_toml(params: BenchParameters, comments: dict[str, str] | None = None) -> str:
+    """Serialise parameters as a complete bench parameter TOML file (round-trips exactly).
+
+    ``comments``: a line of comment above a key (why its value is what it is).
+    """
     lines = ["# benchcal bench parameters (Table 1 symbols, SI units)"]
     for key, value in params.to_mapping().items():
+        if comments and key in comments:
+            lines.append(f"# {key}: {comments[key]}")
         if isinstance(value, list):
             lines.append(f"{key} = [{', '.join(repr(float(v)) for v in value)}]")
         else:

@@ -28,6 +28,8 @@ def to_json(data: Any) -> str:
 
 
 def _fmt(v: Any, digits: int) -> str:
+    if v is None:
+        return "-"
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, float):

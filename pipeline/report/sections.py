@@ -152,8 +152,10 @@ def _identification(r: CampaignResults) -> Section:
     arrays, attrs = r.fit
     free = [x.strip() for x in str(attrs["free"]).split(",")]
     base = r.prior
-    rows = [{"parameter": n, "value": float(arrays["values"][i]), "ci95_low": float(arrays["ci_low"][i]),
-             "ci95_high": float(arrays["ci_high"][i]), "identifiable": bool(arrays["identifiable"][i]),
+    seen = [bool(x) for x in arrays["identifiable"]]
+    rows = [{"parameter": n, "value": float(arrays["values"][i]) if seen[i] else "not identified",
+             "ci95_low": float(arrays["ci_low"][i]) if seen[i] else None,
+             "ci95_high": float(arrays["ci_high"][i]) if seen[i] else None, "identifiable": seen[i],
              "sensitivity": float(arrays["sensitivity"][i]),
              "cost_rise_down10_pct": 100 * float(arrays["profile"][i, 0]) if "profile" in arrays else None,
              "cost_rise_up10_pct": 100 * float(arrays["profile"][i, 1]) if "profile" in arrays else None,
@@ -164,7 +166,9 @@ def _identification(r: CampaignResults) -> Section:
                     "95 % from the Jacobian, allowing for residuals correlated along frequency. A parameter the "
                     "data cannot see is flagged, not given a number to trust: no "
                     "sensitivity, an interval wider than a factor 3, pinned at a bound, or a decade's change that "
-                    "raises the cost by less than 5 % once the others are refitted."))
+                    "raises the cost by less than 5 % once the others are refitted. Such a parameter is shown as not "
+                    "identified, with no interval, and the parameter file that every later stage uses keeps its "
+                    "prior value (campaign_value)."))
     s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "cost_rise_down10_pct",
                  "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
                 caption="Identified parameters (N m s/rad for dampings); cost rise [%] with the parameter a decade "

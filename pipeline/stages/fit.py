@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data
+from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept_priors
 from pipeline.identify.fit import FitData, model_of
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import DAMPING_KEYS
@@ -67,7 +67,10 @@ def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) ->
 
 def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
     res = fit.result
-    arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": res.ci_low, "ci_high": res.ci_high,
+    # a parameter the data cannot see has no interval (its fitted value stays in "values", for the record)
+    no = ~np.asarray(res.identifiable, dtype=bool)
+    arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": np.where(no, np.nan, res.ci_low),
+                                     "ci_high": np.where(no, np.nan, res.ci_high),
                                      "correlation": res.correlation, "identifiable": res.identifiable,
                                      "sensitivity": res.sensitivity}
     if res.profile is not None:
@@ -105,7 +108,8 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
              "n_evaluations": res.n_evaluations, "per_frf_json": json.dumps(res.per_frf),
              "starts_json": json.dumps(res.starts),
              "estimator_bias": "corrected at the first fit's optimum" if fit.correct_estimator else "not corrected"}
-    toml, h5 = store.save_fit(res.params, _arrays(fit), attrs)
+    model, comments = kept_priors(res.params, store.prior_params(), res.free, res.identifiable, res.values)
+    toml, h5 = store.save_fit(model, _arrays(fit), attrs, comments)
     n_id = int(res.identifiable.sum())
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
                         note=f"{n_id} of {len(res.free)} parameters identifiable, cost {res.cost:.4g}")
