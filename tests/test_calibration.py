@@ -232,3 +232,4 @@ def test_cli_tune_per_pair_outputs_exit_codes_and_the_fit(tmp_path: Path, capsys
     assert main(["tune", "--gears", "5:5", "--mode", "single", "--worst-case", "--out", str(out)]) == 2
     assert "--worst-case: needs the fit's intervals" in capsys.readouterr().err
     assert main(["tune", "--gears", "5:5", "--mode", "single", "--fit", str(grid), "--out", str(out)]) == 2
+

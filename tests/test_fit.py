@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -183,3 +185,23 @@ def test_correlated_covariance_matches_the_spread_of_estimates() -> None:
     r = rng.standard_normal(n)
     np.testing.assert_allclose(correlated_covariance(J, r, [n], lags=0),
                                r @ r / (n - 3) * np.linalg.inv(J.T @ J), rtol=1e-10)
+
+
+def test_margin_spread_on_a_fitted_campaign_agrees_with_monte_carlo(analysed: Path) -> None:
+    """On a campaign's own fit (the session's analysed campaign): linearised against Monte Carlo, within 20 %."""
+    from pipeline.io.config import load_params
+    from pipeline.io.results import read_arrays_h5
+    from pipeline.model.requirements import Requirements
+    from pipeline.tune.uncertainty import ParameterUncertainty, margin_sigma, monte_carlo
+
+    arrays, attrs = read_arrays_h5(analysed / "model" / "fit.h5")
+    unc = ParameterUncertainty.from_fit(arrays, attrs)
+    assert unc is not None
+    assert unc.dim == int(np.sum(arrays["identifiable"]))
+    params = load_params(analysed / "model" / "identified.toml")
+    g = np.array([[1.5, 75.0, 0.75, 100.0]])
+    lin = margin_sigma(params, unc, GearPair(5, 5), g, Requirements())[:, 0]
+    mc = monte_carlo(params, unc, GearPair(5, 5), g, Requirements(), unc.offsets(400, seed=3))[:, :, 0]
+    finite = lin > 0
+    assert finite.sum() >= 4
+    np.testing.assert_allclose(lin[finite], mc.std(axis=0)[finite], rtol=0.2)

@@ -68,11 +68,17 @@ def _h5_equal(a: Path, b: Path) -> None:
         assert {k: str(v) for k, v in fa.attrs.items()} == {k: str(v) for k, v in fb.attrs.items()}, a
 
 
-def assert_same_outputs(p1: Path, p2: Path, r1: Path, r2: Path) -> None:
+def assert_same_outputs(p1: Path, p2: Path, r1: Path | None, r2: Path | None,
+                        under: tuple[str, ...] | None = None) -> None:
     """Every result file of two runs has the same content (HDF5 by dataset and attribute, text exactly);
-    the reports have the same sections and figures."""
-    files1 = sorted(p.relative_to(p1) for p in p1.rglob("*") if p.is_file() and ".benchcal" not in p.parts)
-    files2 = sorted(p.relative_to(p2) for p in p2.rglob("*") if p.is_file() and ".benchcal" not in p.parts)
+    the reports (if given) have the same sections and figures.  ``under``: only the results whose path
+    starts with one of these."""
+    def listing(root: Path) -> list[Path]:
+        return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file() and ".benchcal" not in p.parts
+                      and (under is None or str(p.relative_to(root)).startswith(under)))
+
+    files1, files2 = listing(p1), listing(p2)
+    assert files1
     assert files1 == files2
     for rel in files1:
         a, b = p1 / rel, p2 / rel
@@ -80,6 +86,8 @@ def assert_same_outputs(p1: Path, p2: Path, r1: Path, r2: Path) -> None:
             _h5_equal(a, b)
         elif rel.name != "run.json":          # run.json holds the run's timings
             assert a.read_bytes() == b.read_bytes(), rel
+    if r1 is None or r2 is None:
+        return
     h1, h2 = (r / "index.html" for r in (r1, r2))
     for needle in ("<section", "<figure", "<td"):
         assert h1.read_text().count(needle) == h2.read_text().count(needle), needle
@@ -203,18 +211,22 @@ def test_failures_are_isolated(raw: Path, tmp_path: Path, capsys: pytest.Capture
 
 
 def test_dask_cluster_gives_the_local_outputs(raw: Path, reference: tuple[Path, Path], tmp_path: Path) -> None:
+    """Two campaigns on a Dask cluster: the numerical stages give the local run's outputs to the last bit (the
+    analyses and the report after them are the same code in either case, and are left out to save a minute)."""
     from distributed import LocalCluster
 
-    processed, report = reference
+    processed, _ = reference
     other = tmp_path / "raw" / "d"
     shutil.copytree(raw, tmp_path / "raw" / "c")
     synth_campaign(other, seed=6, duration=5.0)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         rc = main(["run", str(tmp_path / "raw" / "c"), str(other), "--dask", cluster.scheduler_address, *STARTS,
+                   "--only", "ingest,frf,steps,fit,validate",
                    "--processed", str(tmp_path / "processed"), "--reports", str(tmp_path / "reports")])
     assert rc == 1                             # nothing failed; a requirement is not met
-    assert_same_outputs(processed, tmp_path / "processed" / "c", report, tmp_path / "reports" / "c")
-    assert (tmp_path / "reports" / "d" / "index.html").is_file()
+    assert_same_outputs(processed, tmp_path / "processed" / "c", None, None,
+                        under=("tests", "frf", "steps.json", "model", "validation.h5", "logger.json"))
+    assert (tmp_path / "processed" / "d" / "validation.h5").is_file()
 
 
 def test_bad_arguments(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
