@@ -9,6 +9,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 from pypdf import PdfReader
 
@@ -217,3 +218,29 @@ def test_report_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "not a processed campaign" in err
+
+
+def test_bode_figures_draw_the_limits_and_shade_only_valid_bins() -> None:
+    """Unit level: the limit lines on |G6_RST| and the shading from the runs of valid bins, not the band's hull."""
+    from pipeline.report.figures import bode_figure, valid_runs
+
+    f = np.geomspace(0.1, 100.0, 400)
+    H = 1.0 / (1.0 + 1j * f / 2.0)
+    valid = (f > 0.5) & (f < 40.0) & ~((f > 5.0) & (f < 8.0))           # a hole of low coherence inside the band
+    runs = valid_runs(f, valid)
+    assert len(runs) == 2
+    assert runs[0][1] < 5.0 < 8.0 < runs[1][0]
+    fig = bode_figure(f, H, H, np.where(valid, 0.99, 0.1), valid, (0.5, 40.0), 0.9, "G6_RST", "-",
+                      limits=[(1.3, "peak limit"), (1 / np.sqrt(2), "-3 dB (bandwidth)")])
+    mag = fig.axes[0]
+    labels = [ln.get_label() for ln in mag.get_lines()]
+    assert "peak limit (1.3)" in labels
+    assert "-3 dB (bandwidth) (0.707)" in labels
+    level = next(ln for ln in mag.get_lines() if ln.get_label() == "peak limit (1.3)").get_ydata()[0]
+    assert level == pytest.approx(20 * np.log10(1.3))
+    # the shaded spans are the valid runs: nothing shaded over the hole
+    spans = [p.get_x() for p in mag.patches]
+    assert len(spans) == 2
+    # the measured line is drawn over the model's
+    z = {ln.get_label(): ln.get_zorder() for ln in mag.get_lines()}
+    assert z["measured (valid)"] > z["model"]

@@ -125,13 +125,33 @@ def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
     return np.unique(np.clip(np.searchsorted(f, grid), 0, f.size - 1))
 
 
+def valid_runs(freq: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
+    """The frequency spans [Hz] of the runs of consecutive valid bins (a lone valid bin is a span of one bin)."""
+    v = np.asarray(valid, dtype=bool)
+    if not v.any():
+        return []
+    edges = np.diff(np.concatenate([[0], v.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(freq[a]), float(freq[b])) for a, b in zip(starts, ends, strict=True)]
+
+
+#: The Table 2 limits drawn on an FRF's magnitude: FRF name -> (|G| limit, label) pairs.
+FRF_LIMITS: dict[str, tuple[tuple[str, str], ...]] = {
+    "G6_RST": (("G6_RST_peak_max", "peak limit"), ("bandwidth", "-3 dB (bandwidth)")),
+    "G4_RST": (("G4_RST_peak_max", "peak limit"),),
+    "G6_DR": (("G6_DR_peak_max", "peak limit"),),
+}
+
+
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
                 band: tuple[float, float], threshold: float, title: str, unit: str,
-                coherence_label: str = "coherence [-]") -> Figure:
+                coherence_label: str = "coherence [-]", limits: list[tuple[float, str]] | None = None) -> Figure:
     """Bode plot of a measured FRF with the model overlaid and the coherence below.
 
-    Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below; the validity band
-    shaded and the bins outside it drawn faint.
+    Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below. The bins that
+    are valid are shaded (their runs, not the band's hull) and the others drawn faint; the measured line is drawn
+    over the model's.  ``limits``: horizontal lines on the magnitude at |H| = value, with their labels (the
+    requirements of Table 2 that apply to this FRF).
     """
     fig, (a1, a2, a3) = _subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained",
                                      gridspec_kw={"height_ratios": [3, 2, 1.3]})
@@ -140,17 +160,22 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     f, Hm, Hs, c, v = freq[pos], H[pos], model[pos], coherence[pos], valid[pos]
     db = 20 * np.log10(np.abs(Hm))
     ph = np.degrees(np.angle(Hm))
+    runs = valid_runs(freq, valid)
     for ax in (a1, a2, a3):
-        ax.axvspan(band[0], band[1], color="C2", alpha=0.08, lw=0, label="validity band")
+        for k, (lo, hi) in enumerate(runs):
+            ax.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="valid bins" if k == 0 and ax is a1 else None)
         ax.grid(True, which="both", alpha=0.3)
-    a1.semilogx(f, np.where(v, np.nan, db), color="0.7", lw=0.8, label="measured (not valid)")
-    a1.semilogx(f, np.where(v, db, np.nan), color="C0", lw=1.0, label="measured (valid)")
-    a1.semilogx(f, 20 * np.log10(np.abs(Hs)), color="C3", lw=1.2, ls="--", label="model")
+    a1.semilogx(f, 20 * np.log10(np.abs(Hs)), color="C3", lw=1.0, ls="--", label="model", zorder=2)
+    a1.semilogx(f, np.where(v, np.nan, db), color="0.7", lw=0.8, label="measured (not valid)", zorder=3)
+    a1.semilogx(f, np.where(v, db, np.nan), color="C0", lw=1.6, label="measured (valid)", zorder=4)
+    for value, label in limits or []:
+        a1.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if "dB" in label else ":",
+                   label=f"{label} ({value:.3g})", zorder=5)
     a1.set(ylabel=f"magnitude [dB re 1 {unit}]", title=title)
     a1.legend(fontsize=8, loc="best")
-    a2.semilogx(f, np.where(v, np.nan, ph), color="0.7", lw=0.8)
-    a2.semilogx(f, np.where(v, ph, np.nan), color="C0", lw=1.0)
-    a2.semilogx(f, np.degrees(np.angle(Hs)), color="C3", lw=1.2, ls="--")
+    a2.semilogx(f, np.degrees(np.angle(Hs)), color="C3", lw=1.0, ls="--", zorder=2)
+    a2.semilogx(f, np.where(v, np.nan, ph), color="0.7", lw=0.8, zorder=3)
+    a2.semilogx(f, np.where(v, ph, np.nan), color="C0", lw=1.6, zorder=4)
     a2.set(ylabel="phase [deg]", ylim=(-185, 185), yticks=[-180, -90, 0, 90, 180])
     # show up to three times the band's upper edge, and the magnitudes seen there (the model can fall to
     # -300 dB past the sensors' bandwidth, which would flatten everything else)

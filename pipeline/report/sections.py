@@ -133,16 +133,37 @@ def _frf(r: CampaignResults) -> Section:
                          "valid_bins": int(np.count_nonzero(x["valid"])),
                          "segment": settings["welch"]["nperseg"] if "welch" in settings else
                          f"LPM, {2 * settings['lpm']['half_width'] + 1} bins"})
+            limits = _limits(name, r.validation)
             s.add(FigureBlock(figures.bode_figure(x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
                                                   x["band"], thr, f"{test_id}: {name}",
                                                   figures.frf_unit(x["input"], x["output"]),
                                                   coherence_label="equivalent coherence [-]"
-                                                  if settings.get("estimator") == "lpm" else "coherence [-]"),
+                                                  if settings.get("estimator") == "lpm" else "coherence [-]",
+                                                  limits=limits),
                               f"{test_id}: {name} = {x['output']}/{x['input']}, measured against the model; "
-                              f"coherence below (threshold {thr:g})."))
+                              f"coherence below (threshold {thr:g}); the valid bins shaded"
+                              + ("; " + ", ".join(f"{lab} |{name}| = {v:.3g} ({20 * np.log10(v):+.2f} dB)"
+                                                  for v, lab in limits) if limits else "") + "."))
     s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "band_high_hz", "valid_bins", "segment"],
                              rows, caption="Validity bands"))
     return s
+
+
+def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
+    """The Table 2 limits on the magnitude of FRF ``name``, as (|G| value, label).
+
+    The limits are those the validation used, else Table 2's.
+    """
+    from pipeline.model.requirements import TABLE2
+
+    used = {f"{row['metric']}_{row['kind']}": float(row["limit"]) for row in (val or {}).get("requirements", [])}
+    out = []
+    for key, label in figures.FRF_LIMITS.get(name, ()):
+        if key == "bandwidth":
+            out.append((1.0 / np.sqrt(2.0), label))
+        else:
+            out.append((used.get(key, float(getattr(TABLE2, key))), label))
+    return out
 
 
 def _identification(r: CampaignResults) -> Section:
