@@ -244,3 +244,19 @@ def test_bode_figures_draw_the_limits_and_shade_only_valid_bins() -> None:
     # the measured line is drawn over the model's
     z = {ln.get_label(): ln.get_zorder() for ln in mag.get_lines()}
     assert z["measured (valid)"] > z["model"]
+
+
+def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Path]) -> None:
+    """The first section answers the question: the drive's gains and the recommended ones, with margins."""
+    work, out = reported
+    _, p = _parse(out)
+    assert p.sections[0] == "summary"
+    summary_tables = [t["caption"] for t in p.tables[:3]]
+    assert any(c.startswith("Current against recommended gains") for c in summary_tables)
+    tuning = json.loads((work / "tuning" / "tuning.json").read_text())
+    rows = p.table("Current against recommended gains")
+    assert [r["gains"][0] for r in rows] == ["current", "recommended"]
+    assert float(rows[0]["Kp [N m/(rad/s)]"][1]) == tuning["current"]["5:5"]["gains"]["kp"]
+    assert float(rows[1]["G6_RST_peak ≤ 1.3"][1]) == tuning["margins_rel"]["5:5"]["G6_RST_peak_max"]
+    assert "G6_RST_bandwidth_hz ≥ 2 Hz" in rows[0]
+    assert rows[0]["passed"][0] == ("yes" if tuning["current"]["5:5"]["passed"] else "no")

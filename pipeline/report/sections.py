@@ -90,6 +90,9 @@ def _summary(r: CampaignResults) -> Section:
         gains = "; ".join(f"{k}: Kp {g['kp']:.4g}, Ki {g['ki']:.4g}, Kd {g['kd']:.4g}, tF {g['tf']:.4g}"
                           for k, g in tuning["gains"].items())
         s.add(Paragraph(f"Calibration ({tuning['mode']}): {verdict}. Recommended gains {gains}."))
+        table = _current_against_recommended(tuning)
+        if table is not None:
+            s.add(table)
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     if val and val["findings"]:
@@ -147,6 +150,35 @@ def _frf(r: CampaignResults) -> Section:
     s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "band_high_hz", "valid_bins", "segment"],
                              rows, caption="Validity bands"))
     return s
+
+
+def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:
+    """A requirement as a column heading: ``G6_RST_peak <= 1.3``, ``G6_RST_bandwidth_hz >= 2 Hz``."""
+    metric, _, kind = name.rpartition("_")
+    unit = units.get(metric, "")
+    return f"{metric} {'≤' if kind == 'max' else '≥'} {limit:g}" + (f" {unit}" if unit not in ("", "-") else "")
+
+
+def _current_against_recommended(tuning: dict[str, Any]) -> Table | None:
+    """Per gear pair the drive ran: its gains and the recommended ones, each requirement's relative margin."""
+    from pipeline.model.requirements import METRIC_UNITS
+
+    cur = {p: c for p, c in tuning.get("current", {}).items() if p in tuning["gains"]}
+    if not cur:
+        return None
+    names = list(tuning.get("requirement_names", []))
+    rows = []
+    for p, c in cur.items():
+        for which, g, m in (("current", c["gains"], c["margins_rel"]),
+                            ("recommended", tuning["gains"][p], tuning["margins_rel"][p])):
+            rows.append({"pair": p, "gains": which, **g, **{n: m.get(n) for n in names},
+                         "worst_margin": min(v for v in m.values() if v is not None),
+                         "passed": min(v for v in m.values() if v is not None) >= 0.0})
+    heads = ["pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]",
+             *[_limit_heading(n, tuning["requirements"][n], METRIC_UNITS) for n in names], "worst margin", "passed"]
+    return Table(["pair", "gains", "kp", "ki", "kd", "tf", *names, "worst_margin", "passed"], rows, heads,
+                 caption="Current against recommended gains: each requirement's relative margin (limit - value)/"
+                         "limit, positive when met, with the limit and its unit")
 
 
 def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
