@@ -105,8 +105,8 @@ def render_pdf(doc: Document, path: Path) -> int:
                 elif isinstance(b, Table):
                     lines = _table_lines(b)
                     size = min(7.5, _WIDTH_IN * 72.0 / (0.61 * max(len(x) for x in lines)))
-                    if b.caption:
-                        tp.line(b.caption, size=9, weight="bold")
+                    for ln in _wrap(b.caption, 9) if b.caption else []:
+                        tp.line(ln, size=9, weight="bold")
                     for ln in lines:
                         tp.line(ln, size=size, family="monospace", gap=1.3)
                     tp.space(0.1)
