@@ -168,3 +168,25 @@ def test_backlash_shows_impact_peaks(tmp_path: Path) -> None:
     assert {x["test_id"] for x in pre} == {"rst_step", "step_disturbance"}
     assert all("impact peaks (dead band" in x["message"] for x in pre)
     assert json.loads(h5py.File(path)["/"].attrs["summary_json"])["failed"] == v.failed
+
+
+def test_time_limits_hold_measured_reference_steps() -> None:
+    """A step test's measured overshoot and settling time are held to the requirements TOML's time limits."""
+    from pipeline.model.requirements import Requirements
+    from pipeline.validate.checks import step_requirement_rows
+
+    steps = [{"test_id": "s1", "kind": "rst_step", "gears": "5:5", "response": "w6 step", "metric": m,
+              "measured": v, "simulated": v * 1.01, "difference": None}
+             for m, v in (("overshoot_pct", 12.0), ("settling_time", 0.7), ("rise_time", 0.15))]
+    steps.append({"test_id": "s2", "kind": "step_disturbance", "gears": "5:5", "response": "T1 step",
+                  "metric": "peak_deviation_pct", "measured": 9.0, "simulated": 9.0, "difference": 0.0})
+    entries = {"s1": {"gains": {"kp": 1.5, "ki": 75.0, "kd": 0.75, "tf": 100.0}}, "s2": {}}
+    req = Requirements(step_overshoot_pct_max=10.0, step_settling_time_s_max=1.0, dist_peak_deviation_pct_max=5.0)
+    rows = step_requirement_rows(req, steps, entries)
+    got = {(r["metric"], r["test_id"]): r for r in rows}
+    assert set(got) == {("step_overshoot_pct", "s1"), ("step_settling_time_s", "s1")}   # T1 limits: tuning only
+    assert got["step_overshoot_pct", "s1"]["passed"] is False
+    assert got["step_overshoot_pct", "s1"]["measured"] == 12.0
+    assert got["step_settling_time_s", "s1"]["passed"] is True
+    assert got["step_settling_time_s", "s1"]["gains"]["kp"] == 1.5
+    assert step_requirement_rows(Requirements(), steps, entries) == []

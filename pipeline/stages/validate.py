@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
@@ -62,15 +63,17 @@ def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), p
     frf_ids = set(store.frf_ids())
     checks: list[TestCheck] = []
     failed: dict[str, str] = {}
+    entries: dict[str, Any] = {}
     for tid, rec in store.iter_tests():
         try:
             if isinstance(rec, BenchcalError):
                 raise rec
+            entries[tid] = rec.entry
             if rec.kind in CHIRP_FRFS or rec.kind in STEP_KINDS:
                 checks += _check(store, rec, params, chain, frf_ids)
         except BenchcalError as err:
             failed[tid] = str(err)
-    v = combine(store.params_source(params_file), params, req, checks, failed)
+    v = combine(store.params_source(params_file), params, req, checks, failed, entries)
     path = store.save_validation(dict(v.arrays), v.summary())
     bad = sorted({r["metric"] for r in v.requirements if not r["passed"]})
     note = "every requirement passed" if v.passed else "requirements failed: " + ", ".join(bad)

@@ -241,6 +241,31 @@ def requirement_rows(params: BenchParameters, req: Requirements, measured: list[
     return rows
 
 
+#: The time-domain requirements a measured reference step can be held to (they do not depend on the step's
+#: height in a linear loop), and the step metric each reads.  The T1-step limits are defined on the Fig. 24
+#: scenario's 20 N m at 30 rad/s, so only the tuning evaluates them (on the model).
+STEP_REQUIREMENTS: dict[str, str] = {"step_overshoot_pct": "overshoot_pct", "step_rise_time_s": "rise_time",
+                                     "step_settling_time_s": "settling_time"}
+
+
+def step_requirement_rows(req: Requirements, steps: list[dict[str, Any]], entries: Mapping[str, Mapping[str, Any]]
+                          ) -> list[dict[str, Any]]:
+    """The time-domain limits of ``req`` on every measured reference step (rows as :func:`requirement_rows`)."""
+    rows = []
+    for metric, kind, limit in req.time_limits():
+        key = STEP_REQUIREMENTS.get(metric)
+        for r in (x for x in steps if key and x["response"] == "w6 step" and x["metric"] == key):
+            g = entry_gains(entries[r["test_id"]]) or Gains()
+            value = r["measured"]
+            rows.append({"gears": r["gears"], "gains": {"kp": g.kp, "ki": g.ki, "kd": g.kd, "tf": g.tf},
+                         "metric": metric, "kind": kind, "limit": limit, "model": r["simulated"],
+                         "model_as_estimated": None, "measured": value, "test_id": r["test_id"],
+                         "note": "the step test's theta6', filtered as for its step metrics",
+                         "source": "measured" if value is not None else "model",
+                         "passed": bool(value is not None and value <= limit)})
+    return rows
+
+
 def check_step_test(rec: TestRecord, sim: TestSimulation, m: int) -> TestCheck:
     """One step test's metrics against its simulation's, and the RMS error of theta6' over the test."""
     if "w6" not in rec.signals:
@@ -257,8 +282,9 @@ def check_step_test(rec: TestRecord, sim: TestSimulation, m: int) -> TestCheck:
             continue
         ms = measured[part]["w6"] if part == "signals" else measured[part]
         ss = simulated[part]["w6"] if part == "signals" else simulated[part]
-        rows += [{"test_id": rec.test_id, "kind": rec.kind, "response": response, "metric": k, "measured": ms[k],
-                  "simulated": ss[k], "difference": None if ms[k] is None or ss[k] is None else ms[k] - ss[k]}
+        rows += [{"test_id": rec.test_id, "kind": rec.kind, "gears": str(GearPair(rec.entry["g1"], rec.entry["g2"])),
+                  "response": response, "metric": k, "measured": ms[k], "simulated": ss[k],
+                  "difference": None if ms[k] is None or ss[k] is None else ms[k] - ss[k]}
                  for k in keys]
     w_meas, w_sim = rec.signals["w6"].values, sim.omega[::m, 5]
     ref = find_excitation(rec.entry, "w_ref", "step")
@@ -273,13 +299,15 @@ def check_step_test(rec: TestRecord, sim: TestSimulation, m: int) -> TestCheck:
 
 
 def combine(params_source: str, params: BenchParameters, req: Requirements, checks: list[TestCheck],
-            failed: Mapping[str, str]) -> Validation:
-    """The campaign's validation from its tests' checks, in test order."""
+            failed: Mapping[str, str], entries: Mapping[str, Mapping[str, Any]] | None = None) -> Validation:
+    """The campaign's validation from its tests' checks, in test order (``entries``: the tests' manifest entries)."""
     arrays: dict[str, np.ndarray] = {}
     for c in checks:
         arrays.update(c.arrays)
+    steps = [r for c in checks for r in c.steps]
     return Validation(params_source=params_source, frf=tuple(r for c in checks for r in c.frf),
-                      requirements=tuple(requirement_rows(params, req, [m for c in checks for m in c.measured])),
-                      steps=tuple(r for c in checks for r in c.steps),
+                      requirements=tuple(requirement_rows(params, req, [m for c in checks for m in c.measured])
+                                         + step_requirement_rows(req, steps, entries or {})),
+                      steps=tuple(steps),
                       step_errors=tuple(r for c in checks for r in c.step_errors),
                       findings=tuple(f for c in checks for f in c.findings), failed=dict(failed), arrays=arrays)
