@@ -198,8 +198,26 @@ def synth(
     typer.echo(f"wrote {result.manifest}")
 
 
+class _NoBar:
+    """What a progress bar offers, doing nothing: stderr is not a terminal (and rich need not be imported)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, *args: Any, **kwargs: Any) -> int:
+        return 0
+
+    def update(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
 def _progress_bar(label: str) -> tuple[Any, Callable[[str, int, int], None]]:
-    """A rich progress bar on stderr (off when stderr is not a terminal) and its (item, done, total) callback."""
+    """A rich progress bar on stderr (none when stderr is not a terminal) and its (item, done, total) callback."""
+    if not sys.stderr.isatty():
+        return _NoBar(), lambda name, done, total: None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = (
