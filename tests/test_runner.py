@@ -219,7 +219,7 @@ def test_dask_cluster_gives_the_local_outputs(raw: Path, reference: tuple[Path, 
     other = tmp_path / "raw" / "d"
     shutil.copytree(raw, tmp_path / "raw" / "c")
     synth_campaign(other, seed=6, duration=5.0)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         rc = main(["run", str(tmp_path / "raw" / "c"), str(other), "--dask", cluster.scheduler_address, *STARTS,
                    "--only", "ingest,frf,steps,fit,validate",
                    "--processed", str(tmp_path / "processed"), "--reports", str(tmp_path / "reports")])

@@ -113,7 +113,7 @@ def test_dask_evaluator_on_a_local_cluster() -> None:
     sets = grid_sets(SMALL)
     pairs = [GearPair(5, 5), GearPair(2, 3)]
     serial = evaluate_pairs(TABLE1, pairs, sets, Requirements())
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         got = dask_evaluator(cluster.scheduler_address)(TABLE1, pairs, sets, Requirements())
     np.testing.assert_array_equal(got, serial)
 
