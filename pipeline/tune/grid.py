@@ -391,7 +391,7 @@ def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[
     req, pairs = search.req, search.pairs
     names = req.names()
     at = np.stack([all_margins(search.params, gp, np.array(chosen), req) for gp in pairs])   # (P, R, n)
-    w = np.min(at, axis=1)
+    w = worst_of(at)
     assign = list(range(len(pairs))) if scheduled else [int(np.argmax(w[i])) for i in range(len(pairs))]
     metrics, marg, worst = {}, {}, {}
     for i, gp in enumerate(pairs):
