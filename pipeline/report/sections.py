@@ -23,6 +23,7 @@ from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
 from pipeline.tune.analysis import Family
+from pipeline.tune.calibration import current_table
 
 #: The libraries whose versions the provenance lists.
 LIBRARIES = ("numpy", "scipy", "pandas", "h5py", "matplotlib", "mcap", "asammdf", "typer", "dask")
@@ -159,24 +160,22 @@ def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:
     return f"{metric} {'≤' if kind == 'max' else '≥'} {limit:g}" + (f" {unit}" if unit not in ("", "-") else "")
 
 
+#: The leading columns of a current-against-recommended table (``tune.calibration.current_table``) and headings.
+_GAIN_KEYS = ("pair", "gains", "kp", "ki", "kd", "tf")
+_GAIN_HEADS = ("pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]")
+
+
 def _current_against_recommended(tuning: dict[str, Any]) -> Table | None:
     """Per gear pair the drive ran: its gains and the recommended ones, each requirement's relative margin."""
     from pipeline.model.requirements import METRIC_UNITS
 
-    cur = {p: c for p, c in tuning.get("current", {}).items() if p in tuning["gains"]}
-    if not cur:
+    rows = current_table(tuning)
+    if not rows:
         return None
     names = list(tuning.get("requirement_names", []))
-    rows = []
-    for p, c in cur.items():
-        for which, g, m in (("current", c["gains"], c["margins_rel"]),
-                            ("recommended", tuning["gains"][p], tuning["margins_rel"][p])):
-            rows.append({"pair": p, "gains": which, **g, **{n: m.get(n) for n in names},
-                         "worst_margin": min(v for v in m.values() if v is not None),
-                         "passed": min(v for v in m.values() if v is not None) >= 0.0})
-    heads = ["pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]",
-             *[_limit_heading(n, tuning["requirements"][n], METRIC_UNITS) for n in names], "worst margin", "passed"]
-    return Table(["pair", "gains", "kp", "ki", "kd", "tf", *names, "worst_margin", "passed"], rows, heads,
+    heads = [*_GAIN_HEADS, *[_limit_heading(n, tuning["requirements"][n], METRIC_UNITS) for n in names],
+             "worst margin", "passed"]
+    return Table([*_GAIN_KEYS, *[f"margin_{n}" for n in names], "worst_margin", "passed"], rows, heads,
                  caption="Current against recommended gains: each requirement's relative margin (limit - value)/"
                          "limit, positive when met, with the limit and its unit")
 
@@ -297,17 +296,10 @@ def _tuning(r: CampaignResults) -> Section:
                                       "P(pass)", "sigma of worst margin"],
                 caption="Per gear pair: the set it uses, its worst relative margin there, the best it reaches "
                         "alone, and the probability of passing given the damping's uncertainty"))
-    cur = tuning.get("current", {})
+    cur = current_table(tuning)
     if cur:
-        rows = []
-        for p, c in cur.items():
-            if p in tuning["gains"]:
-                rows += [{"pair": p, "gains": "current", **c["gains"], "worst_margin": c["worst_margin"]},
-                         {"pair": p, "gains": "recommended", **tuning["gains"][p],
-                          "worst_margin": tuning["worst_margin"][p]}]
-        s.add(Table(["pair", "gains", "kp", "ki", "kd", "tf", "worst_margin"], rows,
-                    ["pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]",
-                     "worst margin"], caption="The gains the drive ran with against the recommended ones"))
+        s.add(Table([*_GAIN_KEYS, "worst_margin"], cur, [*_GAIN_HEADS, "worst margin"],
+                    caption="The gains the drive ran with against the recommended ones"))
     margins = [{"gears": p, "worst_margin": tuning["worst_margin"][p], **tuning["margins_rel"][p]}
                for p in tuning["pairs"]]
     if margins:

@@ -202,15 +202,20 @@ def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def current_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """Current against recommended gains, per pair the drive ran: two rows each, with every margin."""
+    """Current against recommended gains, per pair the drive ran: two rows each, with every margin.
+
+    ``doc`` is ``tuning.json`` as written or as read back; a margin that is not a number (null in the JSON)
+    does not count towards the worst.
+    """
     rows = []
     for label, cur in doc.get("current", {}).items():
         if label not in doc["gains"]:
             continue
         for which, g, margins in (("current", cur["gains"], cur["margins_rel"]),
                                   ("recommended", doc["gains"][label], doc["margins_rel"][label])):
-            rows.append({"pair": label, "gains": which, **g, "worst_margin": min(margins.values()),
-                         "passed": min(margins.values()) >= 0.0, **{f"margin_{n}": v for n, v in margins.items()}})
+            worst = min(v for v in margins.values() if v is not None and v == v)
+            rows.append({"pair": label, "gains": which, **g, "worst_margin": worst, "passed": worst >= 0.0,
+                         **{f"margin_{n}": v for n, v in margins.items()}})
     return rows
 
 
