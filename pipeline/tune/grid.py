@@ -208,9 +208,12 @@ class _Search:
     rounds: int
     n_eval: int = 0
 
-    def margins(self, idx: list[int], gains: np.ndarray) -> np.ndarray:
+    def margins(self, idx: list[int], gains: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         self.n_eval += gains.shape[0] * len(idx)
-        return self.ev(self.params, [self.pairs[i] for i in idx], gains, self.req)
+        pairs = [self.pairs[i] for i in idx]
+        if progress is None:                  # an evaluator need not take a progress callback
+            return self.ev(self.params, pairs, gains, self.req)
+        return self.ev(self.params, pairs, gains, self.req, progress=progress)
 
     def refine(self, idx: list[int], start: np.ndarray, value: float) -> tuple[np.ndarray, float]:
         """Zoomed local grids around ``start``, maximising the worst margin over the pairs ``idx``."""
@@ -352,10 +355,8 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     search = _Search(params, list(pairs), requirements, g, evaluator or evaluate_pairs, refine_rounds)
     everyone = list(range(len(pairs)))
     sets = grid_sets(g)
-    margins = search.margins(everyone, sets) if progress is None else \
-        search.ev(params, list(pairs), sets, requirements, progress=lambda n, d, t: progress(f"grid {n}", d, t))
-    if progress is not None:
-        search.n_eval += sets.shape[0] * len(pairs)
+    margins = search.margins(everyone, sets, None if progress is None else
+                             lambda n, d, t: progress(f"grid {n}", d, t))
     best: dict[str, PairBest] = {}
     for i, gp in enumerate(pairs):
         best[str(gp)] = _pair_best(search, i, margins[i], sets, starts)

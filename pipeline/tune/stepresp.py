@@ -26,15 +26,12 @@ from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.statespace import open_loop
 
-#: The time-domain metrics (reference step of theta6', then its response to the T1 step).
+#: The time-domain metrics (reference step of theta6', then its response to the T1 step); their units are
+#: in :data:`pipeline.model.requirements.METRIC_UNITS`.
 TIME_METRICS: tuple[str, ...] = (
     "step_overshoot_pct", "step_rise_time_s", "step_settling_time_s", "dist_peak_deviation_pct",
     "dist_recovery_time_s",
 )
-TIME_UNITS: dict[str, str] = {
-    "step_overshoot_pct": "%", "step_rise_time_s": "s", "step_settling_time_s": "s",
-    "dist_peak_deviation_pct": "% of the speed", "dist_recovery_time_s": "s",
-}
 _CHUNK_ELEMENTS = 2_000_000      # complex elements of one (sets, times, modes) block: 32 MB
 
 
