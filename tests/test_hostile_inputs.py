@@ -173,16 +173,21 @@ TEST_CASES: list[tuple[str, Edit, str, str]] = [
 ]
 
 
+def assert_one_failure(err: str, label: str, needle: str) -> None:
+    """Exactly one ``FAILED`` line on stderr, naming ``label`` and saying ``needle``."""
+    failed = [line for line in err.splitlines() if line.startswith("FAILED")]
+    assert len(failed) == 1, err
+    assert label in failed[0]
+    assert needle in failed[0]
+
+
 @pytest.mark.parametrize(("name", "edit", "label", "needle"), TEST_CASES, ids=[c[0] for c in TEST_CASES])
 def test_one_bad_test_fails_alone(templates: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                   name: str, edit: Edit, label: str, needle: str) -> None:
     raw = _campaign(templates, tmp_path, edit=edit)
     rc, out, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "processed"))
     assert rc == 1
-    failed = [line for line in err.splitlines() if line.startswith("FAILED")]
-    assert len(failed) == 1, err
-    assert label in failed[0]
-    assert needle in failed[0]
+    assert_one_failure(err, label, needle)
     assert len([line for line in out.splitlines() if line.startswith("ok ")]) == 4
     _no_temporaries(tmp_path)
 
@@ -275,10 +280,7 @@ def test_a_bad_log_fails_its_test_in_one_line(templates: dict[str, Path], tmp_pa
     damage(raw)
     rc, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "processed"))
     assert rc == 1
-    failed = [line for line in err.splitlines() if line.startswith("FAILED")]
-    assert len(failed) == 1, err
-    assert label in failed[0]
-    assert needle in failed[0]
+    assert_one_failure(err, label, needle)
     _no_temporaries(tmp_path)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -26,6 +27,15 @@ TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+def _one_of(v: str, choices: Iterable[str], what: str) -> str:
+    """``v`` if it is one of ``choices``, else the schema's one-line error naming them."""
+    known = list(choices)
+    if v not in known:
+        msg = f"unknown {what}; expected one of {', '.join(known)}"
+        raise ValueError(msg)
+    return v
 
 
 class _Strict(BaseModel):
@@ -74,10 +84,7 @@ class Channel(_Strict):
     @field_validator("unit")
     @classmethod
     def _known_unit(cls, v: str) -> str:
-        if v not in UNITS:
-            msg = f"unknown unit; expected one of {', '.join(UNITS)}"
-            raise ValueError(msg)
-        return v
+        return _one_of(v, UNITS, "unit")
 
     @model_validator(mode="after")
     def _consistent(self) -> Channel:
@@ -178,10 +185,7 @@ class TestEntry(_Open):
     @field_validator("kind")
     @classmethod
     def _known_kind(cls, v: str) -> str:
-        if v not in KIND_CHANNELS:
-            msg = f"unknown kind; expected one of {', '.join(KIND_CHANNELS)}"
-            raise ValueError(msg)
-        return v
+        return _one_of(v, KIND_CHANNELS, "kind")
 
     @field_validator("g1", "g2")
     @classmethod
