@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover - older typer on plain click
     from click import exceptions as _cx  # type: ignore[no-redef]
 
 from pipeline import __version__
-from pipeline.errors import BenchcalError
+from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.atomic import write_text_atomic
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.manifest import MANIFEST_NAME, require_campaign_folders, require_output_folder
@@ -788,16 +788,24 @@ def reproduce(
     typer.echo(f"wrote {out}")
 
 
+ENGINE = Annotated[
+    str | None, typer.Option("--engine", help="Engine: gasoline, diesel, or a TOML file (docs/hil.md).")
+]
+VEHICLE = Annotated[str | None, typer.Option("--vehicle", help="Vehicle: midsize, or a TOML file (docs/hil.md).")]
+LOSSES = Annotated[
+    str | None, typer.Option("--losses", help="Driveline losses: wet-dct, none, or a TOML file (docs/hil.md).")
+]
+
+
 @hil_app.command("simulate")
 def hil_simulate(
     maneuver: Annotated[Maneuver, typer.Option(help="The manoeuvre (Sect. 2.2).")],
     g1: G1 = "2",
     g2: G2 = "2",
     params: PARAMS = None,
-    vehicle: Annotated[
-        Path | None, typer.Option(help="Vehicle TOML (mass, wheel_radius, drag_coefficient, ...).")
-    ] = None,
-    engine: Annotated[Path | None, typer.Option(help="Engine TOML (preset = gasoline|diesel, then overrides).")] = None,
+    vehicle: VEHICLE = None,
+    engine: ENGINE = None,
+    losses: LOSSES = None,
     kp: KP = TABLE3.kp,
     ki: KI = TABLE3.ki,
     kd: KD = TABLE3.kd,
@@ -813,20 +821,70 @@ def hil_simulate(
     """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
     from pipeline.stages.hil import hil_stage
 
-    path, entry = hil_stage(
+    path, entry, summary = hil_stage(
         maneuver=maneuver.value,
         gears=GearPair(g1, g2),
         folder=out,
         params_file=params,
-        vehicle_file=vehicle,
-        engine_file=engine,
+        vehicle=vehicle,
+        engine=engine,
+        losses=losses,
         gains=Gains(kp, ki, kd, tf),
         backlash=backlash,
         rate=rate,
         seed=seed,
         force=force,
     )
-    typer.echo(f"wrote {path} ({entry['notes']}); manifest {out / MANIFEST_NAME}")
+    typer.echo(f"{entry['maneuver']} ({entry['engine_kind']}, gears {entry['g1']}:{entry['g2']}): {entry['notes']}")
+    typer.echo(f"  {summary}")
+    typer.echo(f"wrote {path}; manifest {out / MANIFEST_NAME}")
+
+
+@hil_app.command("preset")
+def hil_preset(
+    name: Annotated[str, typer.Argument(help="gasoline, diesel (engines), midsize (vehicle), wet-dct, none (losses).")],
+) -> None:
+    """Print a shipped preset file, to copy and edit (benchcal hil preset diesel > my-engine.toml)."""
+    from pipeline.io.hilpresets import PRESETS, preset_text
+
+    names = [n for kind in PRESETS.values() for n in kind]
+    if name not in names:
+        msg = f"preset: expected one of {', '.join(names)}, got {name!r}"
+        raise ConfigError(msg)
+    typer.echo(preset_text(name), nl=False)
+
+
+@hil_app.command("compare")
+def hil_compare(
+    processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign, e.g. processed/demo (after tune).")],
+    maneuvers: Annotated[
+        str, typer.Option(help="Comma-separated manoeuvres to run with each gain set.")
+    ] = "tip-in,tip-out",
+    engine: ENGINE = None,
+    vehicle: VEHICLE = None,
+    losses: LOSSES = None,
+) -> None:
+    """HiL manoeuvres with the gains the drive ran and the recommended ones, per closed-loop gear pair.
+
+    Reads processed/NAME/tuning/tuning.json and the campaign's model; writes processed/NAME/hil
+    (hil_compare.json, .csv and .h5), which the report shows.
+    """
+    from pipeline.stages import hil_compare as stage
+
+    settings = stage.HilCompareSettings(tuple(m.strip() for m in maneuvers.split(",") if m.strip()), engine, vehicle,
+                                        losses)
+    bar, progress = _progress_bar("hil compare")
+    with bar:
+        out = stage.run(CampaignStore.of_processed(processed_campaign), settings, progress)
+    if not out.value:
+        typer.echo(out.note)
+        return
+    typer.echo(to_table(out.value, ["pair", "maneuver", "gains", "kp", "ki", "speed_error_rms", "speed_error_max",
+                                    "shuffle_ptp", "shuffle_freq", "shuffle_damping", "peak_SA1", "peak_MT"],
+                        digits=4), nl=False)
+    typer.echo("speed errors [rad/s at M2], shuffle of T6 (peak-to-peak [N m], [Hz], damping ratio), peaks [N m]")
+    for p in out.written.values():
+        typer.echo(f"wrote {p}")
 
 
 @model_app.command("modes")

@@ -16,10 +16,9 @@ import pytest
 import tomli_w
 
 from pipeline.cli import Estimator, Maneuver, TuneMode
-from pipeline.hil.models import EngineParams, VehicleParams
+from pipeline.hil.models import EngineParams
 from pipeline.hil.simulate import MANEUVER_NAMES, maneuvers
 from pipeline.identify.fit import KNOWN_FRFS
-from pipeline.model.params import TABLE1, GearPair
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.signals.frfest import FRF_ESTIMATORS
 from pipeline.stages.tune import TUNE_MODES
@@ -108,7 +107,7 @@ def test_cli_choices_are_the_library_tables() -> None:
     assert tuple(e.value for e in Estimator) == FRF_ESTIMATORS
     assert tuple(m.value for m in TuneMode) == TUNE_MODES
     assert tuple(m.value for m in Maneuver) == MANEUVER_NAMES
-    assert tuple(maneuvers(EngineParams(), VehicleParams(), GearPair(2, 2), TABLE1)) == MANEUVER_NAMES
+    assert tuple(maneuvers(EngineParams())) == MANEUVER_NAMES
     # the fit knows every default FRF of every chirp kind by its name
     for spec in CHIRP_FRFS.values():
         for out, name in zip(spec.outputs, spec.names, strict=True):

@@ -1,30 +1,72 @@
-"""The HiL engine and vehicle models, alone and in the loop with the bench: physics checks that can fail."""
+"""The HiL engine and vehicle models, alone and in the loop with the bench: physics checks that can fail.
+
+The closed forms are independent of the time stepping: the acceleration of a rigid driveline under the engine
+torque, the road load and the documented loss law; the coast-down under the engine's drag; the road-load ODE
+integrated by scipy with the logged wheel torque.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pipeline.errors import ParameterError
-from pipeline.hil.models import PRESETS, RPM, Engine, EngineParams, Vehicle, VehicleParams, road_load
-from pipeline.hil.simulate import Maneuver, maneuvers, simulate_hil
-from pipeline.model.params import TABLE1, TABLE3, GearPair, stage_values
+from pipeline.errors import BenchcalError, ParameterError
+from pipeline.hil.compare import compare_gains, oscillation, shaft_torques
+from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParams, road_load
+from pipeline.hil.plant import NO_LOSSES, LossParams, ground_damping, rigid_modes, vibration_mck
+from pipeline.hil.simulate import MANEUVER_NAMES, HilResult, Maneuver, Phase, maneuvers, simulate_hil
+from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
+from pipeline.model.params import TABLE1, TABLE3, Gains, GearPair, stage_values
 from pipeline.model.statespace import mck
 
-# a bench whose drag to ground is small: Table 1's absolute damping, read as steady drag, would take
-# hundreds of N m at the wheels (c2 = 2 N m s/rad at the DCT input), which is vibration damping, not drag
-LOW_DRAG = TABLE1.with_values(c1=0.01, c2=0.01, c3=0.01, c4=0.01, c5=0.01, c6=0.0, c_GB1=0.0, c_GB2=0.01)
 GEARS = GearPair(2, 2)
+VEH = VehicleParams()
+ENGINES = {"gasoline": load_engine("gasoline"), "diesel": load_engine("diesel")}
 
 
+def _run(engine: str, gear: int, name: str, **kw: object) -> HilResult:
+    eng = ENGINES[engine]
+    return simulate_hil(TABLE1, GearPair(gear, gear), TABLE3, VEH, eng, maneuvers(eng)[name], **kw)  # type: ignore[arg-type]
+
+
+# ---- presets ---------------------------------------------------------------------------------------------
+def test_the_shipped_presets_are_the_documented_defaults_and_files_override_them(tmp_path) -> None:
+    assert load_engine("gasoline") == EngineParams()
+    assert load_vehicle("midsize") == VehicleParams()
+    assert load_losses("wet-dct") == LossParams()
+    assert load_losses("none") == NO_LOSSES
+    diesel = load_engine("diesel")
+    assert (diesel.kind, diesel.idle_rpm, diesel.redline_rpm) == ("diesel", 750.0, 4600.0)
+    assert max(t for _, t in diesel.torque_max) == 350.0
+    mine = tmp_path / "mine.toml"
+    mine.write_text('preset = "diesel"\nidle_rpm = 700.0\n')
+    e = load_engine(mine)
+    assert (e.idle_rpm, e.redline_rpm, e.kind) == (700.0, 4600.0, "diesel")
+    car = tmp_path / "car.toml"
+    car.write_text("mass = 1800.0\n")
+    assert load_vehicle(car).mass == 1800.0
+    assert load_vehicle(car).wheel_radius == VEH.wheel_radius
+    bad = tmp_path / "bad.toml"
+    bad.write_text("idle_rmp = 700.0\n")
+    with pytest.raises(BenchcalError, match=r"bad\.toml.*idle_rmp"):
+        load_engine(bad)
+    with pytest.raises(BenchcalError, match="--vehicle: expected midsize or a TOML file"):
+        load_vehicle("lorry")
+    with pytest.raises(ParameterError, match="stall_rpm < firing_rpm"):
+        EngineParams(stall_rpm=500.0)
+
+
+# ---- the engine and vehicle models alone -------------------------------------------------------------------
 def test_turbo_lag_delays_the_torque_rise_by_its_time_constant() -> None:
-    for p in PRESETS.values():
+    for p in ENGINES.values():
         dt = 1e-3
         e = Engine(p, dt)
         w = 2500 * RPM
         T = np.array([e.step(0.1 if k < 1000 else 1.0, w, True) for k in range(4000)])
-        tmin, tmax = p.map_min(w), p.map_max(w)
+        tmin, tmax = p.drag(w), p.map_max(w)
         span = tmax - tmin
         k0 = 1000 + round(p.combustion_delay / dt)            # the step, after the combustion delay
         assert T[k0 - 1] == pytest.approx(tmin + 0.1 * span)
@@ -35,12 +77,13 @@ def test_turbo_lag_delays_the_torque_rise_by_its_time_constant() -> None:
         assert T[-1] == pytest.approx(tmax, rel=0.01)
 
 
-def test_fuel_cut_off_redline_and_starter() -> None:
+def test_fuel_cut_off_redline_starter_stall_and_drag_through_standstill() -> None:
     p = EngineParams()
     e = Engine(p, 1e-3)
     for _ in range(50):
         T = e.step(0.0, 3000 * RPM, True)
-    assert T == pytest.approx(p.map_min(3000 * RPM))          # foot off above idle: drag only
+    assert T == pytest.approx(p.map_min(3000 * RPM))
+    assert T < 0
     for _ in range(50):
         T = e.step(1.0, (p.redline_rpm + 50) * RPM, True)
     assert T == pytest.approx(p.map_min((p.redline_rpm + 50) * RPM))
@@ -48,10 +91,21 @@ def test_fuel_cut_off_redline_and_starter() -> None:
     assert cold.step(0.0, 100 * RPM, True) == 0.0              # the delay line still empty
     for _ in range(30):
         T = cold.step(0.0, 100 * RPM, True)
-    assert T == pytest.approx(p.map_min(100 * RPM) + p.starter_torque)
+    assert T == pytest.approx(p.drag(100 * RPM) + p.starter_torque)
+    # the drag opposes the rotation and vanishes at standstill (a stopped engine is not driven backwards)
+    assert p.drag(0.0) == 0.0
+    assert p.drag(-50 * RPM) > 0 > p.drag(50 * RPM)
+    # running below the stall speed, it stalls and does not crank again until the key has been off
+    warm = Engine(p, 1e-3)
+    for _ in range(30):
+        warm.step(0.0, (p.stall_rpm - 10) * RPM, True)
+    assert warm.stalled
+    assert not warm.running
+    for _ in range(30):
+        T = warm.step(0.0, (p.stall_rpm - 10) * RPM, True)
+    assert T == pytest.approx(p.drag((p.stall_rpm - 10) * RPM))
     with pytest.raises(ParameterError, match="kind"):
         EngineParams(kind="steam")
-    assert EngineParams.from_mapping({"preset": "diesel", "idle_rpm": 700.0}).redline_rpm == 4600.0
 
 
 def test_vehicle_road_load_and_integration() -> None:
@@ -68,68 +122,225 @@ def test_vehicle_road_load_and_integration() -> None:
         VehicleParams(mass=0.0)
 
 
-def test_constant_speed_engine_torque_balances_road_load_through_the_ratios() -> None:
-    veh = VehicleParams(mass=300.0, rotating_inertia=0.5)
-    eng = EngineParams()
-    first = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, Maneuver("cruise", 60.0, 8.0, lambda t: 0.12,
-                                                                     lambda t: True))
-    # again from where it settled, so that the whole run is at the equilibrium speed
-    r = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, Maneuver("cruise", 10.0, float(first.v[-1]),
-                                                                 lambda t: 0.12, lambda t: True))
-    sv = stage_values(LOW_DRAG, GEARS)
-    tail = slice(-2000, None)
-    acc = np.gradient(r.v, r.t)[tail]
-    assert np.max(np.abs(acc)) < 2e-3                          # steady
-    w_wheel = r.omega[tail, 3].mean()
-    m = mck(LOW_DRAG, GEARS)
-    up = np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0, 0.0])       # the rigid motion of the engine side
-    losses = up @ m.C[:, :5] @ up[:5] * w_wheel                  # drag of the driveline upstream of the MT
-    lhs = r.T1[tail].mean() * sv.tau1
-    rhs = float(road_load(r.v[tail].mean(), veh)) * veh.wheel_radius + losses
-    assert lhs == pytest.approx(rhs, rel=0.01)
-    assert r.wheel_torque[tail].mean() == pytest.approx(float(road_load(r.v[tail].mean(), veh)) * veh.wheel_radius,
-                                                       rel=0.01)
+# ---- the vibration damping and the losses ------------------------------------------------------------------
+def test_vibration_damping_vanishes_on_rigid_motion_and_keeps_the_dampers_between_bodies() -> None:
+    for gears in (GearPair(2, 2), GearPair(5, 1)):
+        for engaged in (True, False):
+            m = vibration_mck(TABLE1, gears, dct_engaged=engaged)
+            phi = rigid_modes(m)
+            assert phi.shape[1] == (1 if engaged else 2)
+            np.testing.assert_allclose(m.C, m.C.T, atol=1e-12)               # a Rayleigh dissipation function
+            assert np.linalg.eigvalsh(m.C).min() > -1e-9                     # that dissipates
+            np.testing.assert_allclose(m.C @ phi, 0.0, atol=1e-9)            # no drag on any rigid motion
+        sv = stage_values(TABLE1, gears)
+        rigid = np.array([sv.tau1, sv.tau1, 1, 1, 1, sv.tau2])
+        small = mck(TABLE1, gears)
+        # the small-signal model reads the same damping as drag: c^T r w at steady speed
+        assert rigid @ small.C @ rigid > 0.5 * ground_damping(TABLE1, gears)[1] * sv.tau1**2
+        # between the bodies nothing changes: the relative motion of the DMF's two masses is damped by c_DMF
+        a = np.array([1.0, -1.0, 0, 0, 0, 0])
+        assert a @ vibration_mck(TABLE1, gears).C @ a >= TABLE1.c_DMF
 
 
-def test_coast_down_follows_the_road_load_equation() -> None:
-    veh, eng = VehicleParams(), EngineParams()
-    man = maneuvers(eng, veh, GEARS, LOW_DRAG)["coast-down"]
-    r = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man)
-    assert np.all(np.diff(r.v) < 0)                            # it slows all the time
+def test_loss_law_is_drag_and_efficiency_against_the_rotation() -> None:
+    p = LossParams()
+    w = 2000 * RPM
+    assert p.loss(w, 0.0, dct=True) == pytest.approx(-(2.0 + 0.01 * w), rel=1e-6)
+    assert p.loss(w, 100.0, dct=True) - p.loss(w, 0.0, dct=True) == pytest.approx(-(1 / 0.96 - 1) * 100.0, rel=1e-6)
+    assert p.loss(-w, 100.0, dct=False) > 0                                   # against the rotation
+    assert p.loss(0.0, 100.0, dct=True) == 0.0
+    with pytest.raises(ParameterError, match="dct_efficiency"):
+        LossParams(dct_efficiency=1.2)
+
+
+# ---- manoeuvres ------------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", list(ENGINES))
+def test_every_maneuver_starts_in_equilibrium(engine: str) -> None:
+    eng = ENGINES[engine]
+    for gear in (2, 5):
+        for name, man in maneuvers(eng).items():
+            first = min(ph.t for ph in man.phases[1:])
+            r = simulate_hil(TABLE1, GearPair(gear, gear), TABLE3, VEH, eng, man)
+            before = r.t < first
+            w = r.omega[before]
+            # the state's derivatives at t = 0 are ~0: nothing moves before the first phase change
+            drift = np.max(np.abs(w - w[0]))
+            assert drift < 2e-3 * max(1.0, float(np.abs(w[0]).max())), (engine, gear, name, drift)
+            assert np.ptp(r.v[before]) < 1e-4 * first, (engine, gear, name)
+            assert np.ptp(r.T1[before]) < 1e-3 * abs(r.T1[0]) + 1e-9, (engine, gear, name)
+            if not man.neutral:                 # the wheel torque holds the road load at the start speed
+                assert r.wheel_torque[0] == pytest.approx(float(road_load(r.v[0], VEH)) * VEH.wheel_radius, rel=1e-6)
+
+
+def _rigid_acceleration(r: HilResult, sl: np.ndarray, gears: GearPair, losses: LossParams) -> np.ndarray:
+    """The closed form: a rigid driveline under the engine torque, the DCT's loss law and the road load [m/s^2].
+
+    At the DCT input the mesh torque is eta (T1 - spin - (I1 + I2) tau1 a/r) in drive and
+    (T1 - spin - ...)/(2 - 1/eta) in coast; at the wheel it is tau1 times that, less (I3 + I4 + I5) a/r, and it
+    drives m_eq a = T_wheel/r - F_road.
+    """
+    p, sv, rw = TABLE1, stage_values(TABLE1, gears), VEH.wheel_radius
+    we, T1 = r.omega[sl, 1], r.T1[sl]
+    spin = losses.dct_drag + losses.dct_drag_per_speed * we
+    eta = np.where(T1 - spin > 0, losses.dct_efficiency, 1 / (2 - 1 / losses.dct_efficiency))
+    F = road_load(r.v[sl], VEH)
+    J = (eta * sv.tau1**2 * (p.I1 + p.I2) + p.I3 + p.I4 + p.I5) / rw**2
+    return np.asarray((sv.tau1 * eta * (T1 - spin) / rw - F) / (VEH.equivalent_mass + J))
+
+
+def test_full_load_acceleration_in_second_gear_matches_the_closed_form() -> None:
+    r = _run("gasoline", 2, "run-up")
+    sl = (r.t >= 3.0) & (r.t < 4.0)                          # transients settled, below the limiter
+    a_sim = np.polyfit(r.t[sl], r.v[sl], 1)[0]
+    a = _rigid_acceleration(r, sl, GEARS, LossParams()).mean()
+    assert a_sim == pytest.approx(a, rel=0.02)
+    assert 2.5 < a_sim < 5.0                                 # a mid-size car in 2nd at full load, m/s^2
+    # without the losses it would be quicker, by about the efficiency
+    bare = _run("gasoline", 2, "run-up", losses=NO_LOSSES)
+    assert np.polyfit(bare.t[sl], bare.v[sl], 1)[0] > 1.02 * a_sim
+
+
+@pytest.mark.parametrize("gear", [2, 5])
+def test_coast_down_decelerates_by_road_load_and_engine_drag(gear: int) -> None:
+    r = _run("gasoline", gear, "coast-down")
+    off = r.t > 1.2
+    assert np.all(np.diff(r.v[off]) < 0)                      # it slows all the time
+    assert np.all(r.T1[r.t > 1.1] < 0)                        # fuel cut off: the engine brakes
+    sl = (r.t >= 4.0) & (r.t < 8.0)
+    a_sim = np.polyfit(r.t[sl], r.v[sl], 1)[0]
+    assert a_sim == pytest.approx(_rigid_acceleration(r, sl, GearPair(gear, gear), LossParams()).mean(), rel=0.01)
     # an independent integration of m dv/dt = T_wheel/r - F(v) with the logged wheel torque
-    sol = solve_ivp(lambda t, v: (np.interp(t, r.t, r.wheel_torque) / veh.wheel_radius
-                                  - road_load(v, veh)) / veh.equivalent_mass,
+    sol = solve_ivp(lambda t, v: (np.interp(t, r.t, r.wheel_torque) / VEH.wheel_radius
+                                  - road_load(v, VEH)) / VEH.equivalent_mass,
                     (0.0, r.t[-1]), [r.v[0]], t_eval=r.t[::100], rtol=1e-8, max_step=1e-3)
     np.testing.assert_allclose(r.v[::100], sol.y[0], rtol=2e-3)
 
 
-def test_redline_limiter_and_idle_governor() -> None:
-    veh, eng = VehicleParams(), EngineParams()
-    mans = maneuvers(eng, veh, GEARS, LOW_DRAG)
-    run = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, mans["run-up"])
-    rpm = run.omega[:, 0] / RPM
-    assert rpm.max() > eng.redline_rpm - eng.redline_band_rpm   # it gets there
-    assert rpm.max() < eng.redline_rpm * 1.03                  # and is held there
-    start = Maneuver("start", 20.0, mans["engine-start"].v0, lambda t: 0.0, lambda t: t >= 1.0,
-                     engine_running=False)
-    r = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, start)
-    rpm = r.omega[:, 0] / RPM
-    assert rpm[:900].max() < eng.firing_rpm                    # nothing before the key
-    tail = rpm[-3000:]
-    assert np.all(np.abs(tail - eng.idle_rpm) < 0.05 * eng.idle_rpm), (tail.min(), tail.max())
+def test_tip_out_brakes_with_negative_torque_then_the_governor_holds_idle() -> None:
+    for engine, eng in ENGINES.items():
+        r = _run(engine, 2, "tip-out")
+        rpm = r.omega[:, 0] / RPM
+        cut = (r.t > 2.7) & (rpm > eng.idle_rpm + 150)
+        assert cut.sum() > 3000, engine
+        assert np.all(r.T1[cut] < 0), engine                          # engine braking while above idle
+        tail = r.t > r.t[-1] - 3.0
+        assert np.all(np.abs(rpm[tail] - eng.idle_rpm) < 0.05 * eng.idle_rpm), (engine, rpm[tail].min())
+        assert rpm.min() > eng.stall_rpm
 
 
-def test_every_maneuver_runs_and_backlash_shows_in_tip_out() -> None:
-    veh, eng = VehicleParams(), EngineParams()
-    for name, man in maneuvers(eng, veh, GEARS, LOW_DRAG).items():
-        r = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man)
-        assert np.all(np.isfinite(r.omega)), name
-    man = maneuvers(eng, veh, GEARS, LOW_DRAG)["tip-out"]
-    lin = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man)
-    bl = simulate_hil(LOW_DRAG, GEARS, TABLE3, veh, eng, man, backlash=0.01)
+def test_redline_limiter_caps_the_speed_and_engine_start_and_stop() -> None:
+    for engine, eng in ENGINES.items():
+        run = _run(engine, 2, "run-up")
+        rpm = run.omega[:, 0] / RPM
+        assert rpm.max() > eng.redline_rpm - eng.redline_band_rpm   # it gets there
+        assert rpm.max() < eng.redline_rpm + 250.0                # and is held there (the DMF swings the engine)
+        tail = rpm[run.t > run.t[-1] - 2.0]
+        assert np.all(tail > eng.redline_rpm - 3 * eng.redline_band_rpm)
+        start = _run(engine, 2, "engine-start")
+        rpm = start.omega[:, 0] / RPM
+        assert np.all(rpm[start.t < 0.5] == 0.0)                   # nothing before the key
+        assert start.running[-1]
+        assert np.all(np.abs(rpm[-1000:] - eng.idle_rpm) < 0.02 * eng.idle_rpm)
+        assert np.all(start.v == 0.0)                              # in neutral the car stands
+        stop = _run(engine, 2, "engine-stop")
+        rpm = stop.omega[:, 0] / RPM
+        assert not stop.running[-1]
+        assert abs(rpm[-1]) < 5.0
+        assert rpm.min() > -1.0
+
+
+@pytest.mark.slow
+def test_seven_maneuvers_gasoline_and_diesel_in_second_and_fifth_are_plausible() -> None:
+    for engine, eng in ENGINES.items():
+        for gear in (2, 5):
+            for name in MANEUVER_NAMES:
+                man = maneuvers(eng)[name]
+                r = _run(engine, gear, name)
+                rpm = r.omega[:, 0] / RPM
+                where = (engine, gear, name)
+                assert np.all(np.isfinite(r.omega)), where
+                assert rpm.max() < eng.redline_rpm + 250.0, where
+                assert rpm.min() > -1.0, where
+                assert np.all(rpm[r.running] > eng.stall_rpm), where      # never stalls in a default manoeuvre
+                assert r.running.any(), where
+                assert r.running[0] == man.engine_running, where
+                drag = min(t for _, t in eng.torque_min)
+                peak = max(t for _, t in eng.torque_max)
+                assert np.all(r.T1 >= drag - 1e-9), where
+                assert np.all(r.T1 <= peak + eng.starter_torque + 1e-9), where
+                assert np.all(r.v >= 0), where
+                assert r.v.max() < 70.0, where
+                end = man.phases[-1].t + man.phases[-1].ramp
+                after = (r.t > end + 0.5) & (np.arange(r.t.size) % 100 == 0)    # every 0.1 s
+                dv = np.diff(r.v[after])
+                if name in ("tip-in", "run-up", "start-up"):
+                    limiter = rpm[after][1:] > eng.redline_rpm - 3 * eng.redline_band_rpm
+                    assert np.all((dv > 0) | limiter), where                # accelerates until the limiter
+                if name == "coast-down":
+                    assert np.all(dv < 0), where
+                if man.neutral:
+                    assert np.all(r.v == 0.0), where
+                    assert np.all(r.wheel_torque == 0.0), where
+
+
+def test_backlash_shows_in_tip_out() -> None:
+    lin = _run("gasoline", 2, "tip-out")
+    bl = _run("gasoline", 2, "tip-out", backlash=0.01)
     assert lin.wheel_torque.min() < 0 < lin.wheel_torque.max()  # the tip-out reverses the MT torque
     assert (bl.contact == 0).any()
     assert np.all(bl.wheel_torque[bl.contact == 0] == 0.0)
+
+
+def test_a_start_the_engine_cannot_hold_is_a_clear_error() -> None:
+    eng = ENGINES["gasoline"]
+    fast = Maneuver("fast", 1.0, 6000.0, (Phase(0.0, "cruise"),))   # 6000 rpm in 2nd needs more than full load?
+    slow = Maneuver("crawl", 1.0, 900.0, (Phase(0.0, "idle", 0.0),))  # the governor holds idle, not 900 rpm
+    with pytest.raises(ParameterError, match="idle governor holds 800 rpm"):
+        simulate_hil(TABLE1, GearPair(1, 1), TABLE3, VEH, eng, slow)
+    r = simulate_hil(TABLE1, GearPair(1, 1), TABLE3, VEH, eng, fast)   # 6000 rpm in 1st is a slow cruise
+    assert r.pedal[0] < 0.5
+    with pytest.raises(ParameterError, match="first phase must start at t = 0"):
+        Maneuver("late", 1.0, 1500.0, (Phase(1.0, "cruise"),))
+
+
+# ---- the gains judged in the manoeuvres --------------------------------------------------------------------
+def test_oscillation_metrics_of_a_damped_sinusoid_after_a_step() -> None:
+    t = np.arange(0.0, 5.0, 1e-3)
+    f, z = 3.0, 0.05
+    wd = 2 * math.pi * f
+    decay = np.exp(-z * wd / math.sqrt(1 - z * z) * (t - 1.0))
+    y = np.where(t < 1.0, 0.0, 100.0 * (1.0 - decay * np.cos(wd * (t - 1))))
+    osc = oscillation(t, y, 1.0)
+    assert osc.freq_hz == pytest.approx(f, rel=1e-3)
+    assert osc.damping_ratio == pytest.approx(z, rel=0.02)
+    # the largest swing is the first, from the first overshoot to the first undershoot
+    k = np.exp(-z / math.sqrt(1 - z * z) * math.pi)
+    assert osc.ptp == pytest.approx(100.0 * (k + k * k), rel=0.01)
+    flat = oscillation(t, np.ones_like(t), 1.0)
+    assert flat.ptp == 0.0
+    assert math.isnan(flat.freq_hz)
+
+
+def test_compare_runs_each_gain_set_and_stiffer_gains_track_the_vehicle_closer() -> None:
+    eng = ENGINES["gasoline"]
+    sets = {"current": TABLE3, "stiff": Gains(kp=6.0, ki=150.0, kd=0.0, tf=100.0)}
+    runs = compare_gains(TABLE1, GearPair(5, 5), sets, VEH, eng)
+    assert [(c.maneuver, c.gains_label) for c in runs] == [("tip-in", "current"), ("tip-in", "stiff"),
+                                                           ("tip-out", "current"), ("tip-out", "stiff")]
+    by = {(c.maneuver, c.gains_label): c for c in runs}
+    for man in ("tip-in", "tip-out"):
+        cur, stiff = by[(man, "current")], by[(man, "stiff")]
+        err = cur.result.omega[:, 5] - cur.result.omega_ref
+        assert cur.metrics["speed_error_max"] == pytest.approx(np.abs(err).max())
+        assert stiff.metrics["speed_error_rms"] < cur.metrics["speed_error_rms"]
+        assert cur.metrics["peak_MT"] == pytest.approx(np.abs(shaft_torques(cur.result, TABLE1)["MT"]).max())
+        assert 0.5 < cur.metrics["shuffle_freq"] < 10.0
+        assert 0 < cur.metrics["shuffle_damping"] < 1
+        cut = min(maneuvers(eng)[man].duration, cur.t_event + 4.0)              # cut 4 s after the event
+        assert cur.result.t[-1] == pytest.approx(cut, abs=2e-3)
+    same = compare_gains(TABLE1, GearPair(5, 5), {"a": TABLE3, "b": TABLE3}, VEH, eng, names=("tip-in",))
+    assert same[0].metrics == same[1].metrics
 
 
 def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:
@@ -141,19 +352,26 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:
 
     out = tmp_path / "raw" / "hil"
     assert main(["hil", "simulate", "--maneuver", "tip-in", "--out", str(out)]) == 0
-    assert main(["hil", "simulate", "--maneuver", "coast-down", "--out", str(out), "--backlash", "0.005"]) == 0
+    assert "engine 1500 ->" in capsys.readouterr().out
+    assert main(["hil", "simulate", "--maneuver", "coast-down", "--out", str(out), "--backlash", "0.005",
+                 "--engine", "diesel"]) == 0
     assert main(["hil", "simulate", "--maneuver", "tip-in", "--out", str(out)]) == 2      # exists: --force
     assert "--force" in capsys.readouterr().err
+    assert main(["hil", "simulate", "--maneuver", "tip-in", "--out", str(out), "--engine", "steam"]) == 2
+    assert "--engine: expected gasoline, diesel or a TOML file, got 'steam'" in capsys.readouterr().err
     doc = tomllib.loads((out / "campaign.toml").read_text())
     assert [t["id"] for t in doc["tests"]] == ["hil_tip_in", "hil_coast_down"]
     assert doc["tests"][1]["backlash_rad"] == 0.005
+    assert doc["tests"][1]["engine_kind"] == "diesel"
     assert (out / "hil_tip_in.svg").is_file()
     res = ingest_campaign(out, tmp_path / "processed")
     assert not res.failed, res.failed
     rec = read_test_record(res.written["hil_tip_in"])
     assert {"pedal", "T_engine", "T_wheel", "v_vehicle", "w1", "w6"} <= set(rec.signals)
     t = rec.time()
-    assert rec.signals["pedal"].values[t < 1.9].max() == pytest.approx(0.15)
+    cruise = rec.signals["pedal"].values[t < 1.9]
+    assert cruise.min() == pytest.approx(cruise.max())
+    assert 0.05 < cruise.min() < 0.5
     assert rec.signals["pedal"].values[t > 2.1].min() == pytest.approx(0.8)
     # the runner takes a HiL-only campaign to a report with the manoeuvres plotted; nothing to fit is no
     # failure

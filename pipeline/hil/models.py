@@ -19,6 +19,8 @@ import numpy as np
 from pipeline.errors import ParameterError
 
 RPM = 2.0 * math.pi / 60.0
+#: The speed [rad/s] over which the engine's drag changes sign through standstill.
+DRAG_SMOOTHING = 5.0
 
 
 def _from_mapping(cls: type, data: Mapping[str, Any], source: str) -> Any:
@@ -136,6 +138,7 @@ class EngineParams:
     idle_pedal: float = 0.05             # below this pedal the idle governor acts
     starter_torque: float = 60.0
     firing_rpm: float = 400.0
+    stall_rpm: float = 300.0             # running below this, the engine stalls
 
     def __post_init__(self) -> None:
         if self.kind not in ("gasoline", "diesel"):
@@ -149,21 +152,16 @@ class EngineParams:
         if not 0 <= self.turbo_fraction <= 1 or self.turbo_lag < 0 or self.combustion_delay < 0:
             msg = "engine parameters: turbo_fraction in [0, 1], turbo_lag and combustion_delay >= 0"
             raise ParameterError(msg)
-        if not self.idle_rpm < self.redline_rpm:
-            msg = "engine parameters: idle_rpm must be below redline_rpm"
+        if not self.stall_rpm < self.firing_rpm < self.idle_rpm < self.redline_rpm:
+            msg = "engine parameters: expected stall_rpm < firing_rpm < idle_rpm < redline_rpm"
             raise ParameterError(msg)
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "engine") -> EngineParams:
-        """From a TOML mapping: ``preset = "gasoline"|"diesel"`` then any attribute to override."""
-        data = dict(data)
-        preset = data.pop("preset", data.get("kind", "gasoline"))
-        if preset not in PRESETS:
-            msg = f"{source}: preset must be 'gasoline' or 'diesel', got {preset!r}"
-            raise ParameterError(msg)
-        base = {f.name: getattr(PRESETS[preset], f.name) for f in fields(cls)}
-        base.update(data)
-        return _from_mapping(cls, base, source)
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "engine", base: EngineParams | None = None
+                     ) -> EngineParams:
+        """From a TOML mapping of the attribute names; omitted keys take ``base`` (default: the gasoline engine)."""
+        start = {f.name: getattr(base or cls(), f.name) for f in fields(cls)}
+        return _from_mapping(cls, {**start, **data}, source)
 
     def map_max(self, omega: float) -> float:
         """Full-load torque [N m] at ``omega`` [rad/s]."""
@@ -171,69 +169,114 @@ class EngineParams:
         return float(np.interp(omega / RPM, r, t))
 
     def map_min(self, omega: float) -> float:
-        """Drag torque with fuel cut off [N m] at ``omega`` [rad/s] (negative)."""
+        """Drag torque with fuel cut off [N m] at ``omega`` [rad/s] (negative), as the map gives it."""
         r, t = zip(*self.torque_min, strict=True)
         return float(np.interp(omega / RPM, r, t))
 
+    def drag(self, omega: float) -> float:
+        """The engine's drag [N m] at ``omega`` [rad/s]: the drag map, against the rotation, 0 at standstill.
 
-PRESETS: dict[str, EngineParams] = {
-    "gasoline": EngineParams(),
-    "diesel": EngineParams(kind="diesel", idle_rpm=750.0, redline_rpm=4600.0,
-                           torque_max=((0.0, 120.0), (1000.0, 200.0), (1750.0, 350.0), (3000.0, 340.0),
-                                       (4500.0, 220.0), (5000.0, 150.0)),
-                           torque_min=((0.0, -10.0), (1000.0, -18.0), (3000.0, -35.0), (5000.0, -50.0)),
-                           combustion_delay=0.03, turbo_lag=0.6, turbo_fraction=0.6, idle_kp=3.0,
-                           idle_ki=10.0, starter_torque=80.0, firing_rpm=300.0),
-}
+        The sign is smoothed over :data:`DRAG_SMOOTHING` rad/s so that a stopped engine is not driven backwards.
+        """
+        return self.map_min(abs(omega)) * math.tanh(omega / DRAG_SMOOTHING)
 
 
 class Engine:
-    """The engine model: pedal, engine speed and key in, M1 torque setpoint out (one drive step at a time)."""
+    """The engine model: pedal, engine speed and key in, M1 torque setpoint out (one drive step at a time).
+
+    The idle governor is a PI on the speed below idle; its integrator runs while the pedal is released
+    (below ``idle_pedal``, never below 0) and holds otherwise, and the demand is the larger of the pedal's
+    and the governor's, so that the driver takes over from the governor without a jump.  Fuel is cut with
+    the pedal released while the governor asks for nothing (above idle) and at the redline.  Running below
+    ``stall_rpm`` the engine stalls; it restarts only after the key has been off.
+    """
 
     def __init__(self, p: EngineParams, dt: float, *, running: bool = True) -> None:
         self.p = p
         self.dt = dt
         self.running = running
+        self.stalled = False
         self.limiting = False
         self.boost = 0.0                       # 0..1, the turbo's state
-        self.idle_int = 0.0
+        self.idle_int = 0.0                    # the idle governor's integral [N m]
         n = round(p.combustion_delay / dt)          # the torque of step k comes out at step k + n
         self.delay: deque[float] = deque([0.0] * (n + 1), maxlen=n + 1)
 
+    def settle(self, omega: float, torque: float, *, pedal_released: bool) -> float:
+        """Start in the steady state that delivers ``torque`` [N m] at ``omega`` [rad/s]; return its pedal.
+
+        With ``pedal_released`` the idle governor delivers it (``omega`` must be the idle speed); otherwise
+        the pedal does.  The turbo's boost, the governor's integral and the combustion delay line take their
+        steady values.
+
+        Raises
+        ------
+        ParameterError
+            If no pedal in [idle_pedal, 1] (or no governor torque >= 0) delivers the torque there.
+        """
+        p = self.p
+        tmin, tmax = self.drag(omega), p.map_max(omega)
+        span = max(tmax - tmin, 1e-9)
+        rpm = omega / RPM
+        if pedal_released:
+            if abs(rpm - p.idle_rpm) > 1.0 or torque < tmin:
+                msg = (f"engine: with the pedal released the idle governor holds {p.idle_rpm:.0f} rpm, "
+                       f"not {torque:.1f} N m at {rpm:.0f} rpm")
+                raise ParameterError(msg)
+            self.idle_int, pedal, want = torque - tmin, 0.0, (torque - tmin) / span
+        else:
+            pedal = want = (torque - tmin) / span
+            if not p.idle_pedal <= pedal <= 1.0:
+                msg = (f"engine: {torque:.1f} N m at {rpm:.0f} rpm needs the pedal at {pedal:.2f}, outside "
+                       f"[{p.idle_pedal}, 1]; choose another start speed or gear")
+                raise ParameterError(msg)
+        self.boost = min(1.0, max(0.0, want))
+        n = self.delay.maxlen or 1
+        self.delay = deque([torque] * n, maxlen=n)
+        return pedal
+
+    def drag(self, omega: float) -> float:
+        """The engine's drag [N m] at ``omega`` [rad/s] (:meth:`EngineParams.drag`)."""
+        return self.p.drag(omega)
+
     def step(self, pedal: float, omega: float, key: bool) -> float:
         """One step: pedal in [0, 1], engine speed [rad/s], key on/off -> torque setpoint [N m]."""
-        p, dt = self.p, self.dt
+        p = self.p
         rpm = omega / RPM
         starter = 0.0
         if not key:
-            self.running = False
-        elif not self.running:
+            self.running = self.stalled = False
+        elif self.running and rpm < p.stall_rpm:
+            self.running, self.stalled = False, True
+        elif not self.running and not self.stalled:
             starter = p.starter_torque                        # cranking
             if rpm >= p.firing_rpm:
                 self.running = True
         if self.running:
-            if rpm > p.redline_rpm:
-                self.limiting = True
-            elif rpm < p.redline_rpm - p.redline_band_rpm:
-                self.limiting = False
-            tmax, tmin = p.map_max(omega), p.map_min(omega)
-            span = max(tmax - tmin, 1e-9)
-            # the idle governor: a PI on the speed below idle, active with the foot off the pedal
-            err = p.idle_rpm * RPM - omega
-            if pedal < p.idle_pedal:
-                self.idle_int = max(0.0, self.idle_int + p.idle_ki * err * dt)
-                idle = max(0.0, p.idle_kp * err + self.idle_int)
-            else:
-                self.idle_int = 0.0
-                idle = 0.0
-            demand = tmin + pedal * span + idle
-            # the turbo: the boosted share of the torque follows the demand with a first-order lag
-            want = min(1.0, max(0.0, (demand - tmin) / span))
-            self.boost += (want - self.boost) * (min(1.0, dt / p.turbo_lag) if p.turbo_lag > 0 else 1.0)
-            available = tmin + ((1.0 - p.turbo_fraction) + p.turbo_fraction * self.boost) * span
-            cut = self.limiting or (pedal < p.idle_pedal and idle <= 0.0)   # fuel cut-off, redline
-            torque = tmin if cut else min(demand, available)
+            torque = self._running_torque(pedal, omega)
         else:
-            torque = p.map_min(omega) + starter
+            torque = self.drag(omega) + starter
         self.delay.append(torque)
         return self.delay[0]
+
+    def _running_torque(self, pedal: float, omega: float) -> float:
+        p, dt = self.p, self.dt
+        rpm = omega / RPM
+        if rpm > p.redline_rpm:
+            self.limiting = True
+        elif rpm < p.redline_rpm - p.redline_band_rpm:
+            self.limiting = False
+        tmin, tmax = self.drag(omega), p.map_max(omega)
+        span = max(tmax - tmin, 1e-9)
+        err = p.idle_rpm * RPM - omega
+        released = pedal < p.idle_pedal
+        if released:
+            self.idle_int = max(0.0, self.idle_int + p.idle_ki * err * dt)
+        governor = max(0.0, p.idle_kp * err + self.idle_int)
+        demand = min(tmax, tmin + max(pedal * span, governor))
+        # the turbo: the boosted share of the torque follows the demand with a first-order lag
+        want = min(1.0, max(0.0, (demand - tmin) / span))
+        self.boost += (want - self.boost) * (min(1.0, dt / p.turbo_lag) if p.turbo_lag > 0 else 1.0)
+        available = tmin + ((1.0 - p.turbo_fraction) + p.turbo_fraction * self.boost) * span
+        cut = self.limiting or (released and governor <= 0.0)   # fuel cut-off, redline
+        return tmin if cut else min(demand, available)

@@ -3,69 +3,117 @@
 The HiL software runs at the drive's rate: every step it reads the engine speed (EM1) and the MT output
 torque (the wheel torque), steps the engine and vehicle models, and hands the M1 torque setpoint and the
 M2 speed reference to the drives.  Between two steps the 14-state bench with M2's PID is advanced exactly
-(its ZOH discretisation); the MT backlash, if any, switches between the contact and free-flight
-discretisations at the steps.  The loop over drive steps is the HiL itself (a real-time loop of nonlinear
-models), not a loop over a signal that could be vectorised.
+(its ZOH discretisation), with the identified damping acting on the vibration and the driveline's losses
+as torques held over the step (:mod:`pipeline.hil.plant`); the MT backlash, if any, switches between the
+contact and free-flight discretisations at the steps.  Every manoeuvre starts in equilibrium at its start
+speed.  The loop over drive steps is the HiL itself (a real-time loop of nonlinear models), not a loop over
+a signal that could be vectorised.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParams
+from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParams, road_load
+from pipeline.hil.plant import LossParams, large_signal_loop, torque_columns
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
-from pipeline.model.statespace import closed_loop, pid_torque
+from pipeline.model.statespace import pid_torque
 from pipeline.signals.benchtest import _flank_force, steady_state
 from pipeline.signals.simulate import zoh
 
 
 @dataclass(frozen=True)
+class Phase:
+    """A phase of a manoeuvre from time ``t`` [s]: the pedal it moves to (over ``ramp`` s) and the key.
+
+    ``pedal=None`` leaves the pedal where it was; in the first phase it is the pedal that holds the start
+    speed (a cruise).  A first phase with ``pedal=0`` starts at idle, held by the idle governor.
+    """
+
+    t: float
+    label: str
+    pedal: float | None = None
+    ramp: float = 0.0
+    key: bool = True
+
+
+@dataclass(frozen=True)
 class Maneuver:
-    """A manoeuvre: pedal [0..1] and key as functions of time [s], the start speed and the duration."""
+    """A manoeuvre: its phases, the engine speed at t = 0 [rpm] and the duration [s].
+
+    ``neutral``: the DCT's clutches are open (the engine turns on its own, the vehicle stands still).
+    ``engine_running``: whether the engine runs at t = 0 (otherwise it stands, at 0 rpm).
+    """
 
     name: str
     duration: float
-    v0: float                              # vehicle speed at t = 0 [m/s]
-    pedal: Callable[[float], float]
-    key: Callable[[float], bool]
+    start_rpm: float
+    phases: tuple[Phase, ...]
+    neutral: bool = False
     engine_running: bool = True
     description: str = ""
 
+    def __post_init__(self) -> None:
+        if not self.phases or self.phases[0].t != 0.0:
+            msg = f"manoeuvre {self.name!r}: the first phase must start at t = 0"
+            raise ParameterError(msg)
+        if any(b.t < a.t for a, b in zip(self.phases, self.phases[1:], strict=False)):
+            msg = f"manoeuvre {self.name!r}: the phases must be in time order"
+            raise ParameterError(msg)
 
-def _ramp(t0: float, t1: float, a: float, b: float) -> Callable[[float], float]:
-    return lambda t: a if t < t0 else (b if t >= t1 else a + (b - a) * (t - t0) / (t1 - t0))
+    def pedal(self, t: float, hold: float) -> float:
+        """The pedal [0..1] at ``t`` [s], with ``hold`` the first phase's pedal."""
+        value = hold if self.phases[0].pedal is None else self.phases[0].pedal
+        for ph in self.phases[1:]:
+            if t < ph.t or ph.pedal is None:
+                continue
+            if ph.ramp > 0 and t < ph.t + ph.ramp:
+                value += (ph.pedal - value) * (t - ph.t) / ph.ramp
+            else:
+                value = ph.pedal
+        return value
+
+    def key(self, t: float) -> bool:
+        """The ignition key at ``t`` [s]."""
+        return next(ph.key for ph in reversed(self.phases) if ph.t <= t)
 
 
-def maneuvers(engine: EngineParams, vehicle: VehicleParams, gears: GearPair, params: BenchParameters
-              ) -> dict[str, Maneuver]:
-    """The manoeuvres of Sect. 2.2 for a gear pair (start speeds follow from the engine's idle speed)."""
-    sv = stage_values(params, gears)
-    # engine speed = tau1 * wheel speed (the DCT's overall ratio), wheel speed = v / r
-    v_idle = engine.idle_rpm * RPM / sv.tau1 * vehicle.wheel_radius
-    def on(t: float) -> bool:
-        return True
-
+def maneuvers(engine: EngineParams) -> dict[str, Maneuver]:
+    """The default manoeuvres of Sect. 2.2 (start speeds in the engine's speed range, any gear)."""
+    idle = engine.idle_rpm
     return {
-        "start-up": Maneuver("start-up", 10.0, v_idle, _ramp(1.0, 4.0, 0.0, 0.3), on,
-                             description="pulling away from idle: the pedal ramps to 30 % over 3 s"),
-        "tip-in": Maneuver("tip-in", 6.0, 2.0 * v_idle, lambda t: 0.15 if t < 2.0 else 0.8, on,
-                           description="accelerator tip-in from 15 % to 80 % at 2 s"),
-        "tip-out": Maneuver("tip-out", 6.0, 2.5 * v_idle, lambda t: 0.6 if t < 2.0 else 0.0, on,
-                            description="accelerator released at 2 s: fuel cut-off, engine braking"),
-        "run-up": Maneuver("run-up", 12.0, 1.5 * v_idle, lambda t: 1.0 if t >= 0.5 else 0.1, on,
-                           description="full load from 0.5 s up to the redline limiter"),
-        "coast-down": Maneuver("coast-down", 12.0, 5.0 * v_idle, lambda t: 0.0, on,
-                               description="foot off at speed: coasting with fuel cut off"),
-        "engine-start": Maneuver("engine-start", 6.0, 0.2 * v_idle, lambda t: 0.0, lambda t: t >= 1.0,
-                                 engine_running=False,
-                                 description="key on at 1 s: the starter cranks until the engine fires, then idle"),
-        "engine-stop": Maneuver("engine-stop", 6.0, 1.2 * v_idle, lambda t: 0.0, lambda t: t < 2.0,
-                                description="key off at 2 s: the engine's drag slows the driveline"),
+        "start-up": Maneuver("start-up", 10.0, idle, (
+            Phase(0.0, "idle", 0.0), Phase(1.0, "pull away", 0.3, ramp=2.0)),
+            description="from idle in gear (the governor holds it), the pedal ramps to 30 % over 2 s"),
+        "tip-in": Maneuver("tip-in", 6.0, 1500.0, (
+            Phase(0.0, "cruise"), Phase(2.0, "tip-in", 0.8, ramp=0.05)),
+            description="cruising at 1500 rpm, the pedal steps to 80 % at 2 s"),
+        "tip-out": Maneuver("tip-out", 20.0, 1500.0, (
+            Phase(0.0, "cruise"), Phase(1.0, "load", 0.5, ramp=0.2), Phase(2.5, "tip-out", 0.0, ramp=0.05)),
+            description="cruising at 1500 rpm, 50 % pedal at 1 s, released at 2.5 s: fuel cut-off, engine braking "
+                        "down to idle, where the governor takes over"),
+        "run-up": Maneuver("run-up", 12.0, 1500.0, (
+            Phase(0.0, "cruise"), Phase(0.5, "full load", 1.0, ramp=0.1)),
+            description="cruising at 1500 rpm, full load from 0.5 s up to the redline limiter"),
+        "coast-down": Maneuver("coast-down", 12.0, 3000.0, (
+            Phase(0.0, "cruise"), Phase(1.0, "foot off", 0.0, ramp=0.05)),
+            description="cruising at 3000 rpm, foot off at 1 s: coasting with fuel cut off"),
+        "engine-start": Maneuver("engine-start", 4.0, 0.0, (
+            Phase(0.0, "key off", 0.0, key=False), Phase(0.5, "key on", key=True)),
+            neutral=True, engine_running=False,
+            description="standing in neutral, key on at 0.5 s: the starter cranks until the engine fires, then idle"),
+        "engine-stop": Maneuver("engine-stop", 5.0, idle, (
+            Phase(0.0, "idle", 0.0), Phase(1.0, "key off", key=False)),
+            neutral=True,
+            description="standing in neutral at idle, key off at 1 s: the engine's drag stops it"),
     }
+
+
+#: The manoeuvres :func:`maneuvers` defines, in order.
+MANEUVER_NAMES = ("start-up", "tip-in", "tip-out", "run-up", "coast-down", "engine-start", "engine-stop")
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,67 +131,159 @@ class HilResult:
     theta: np.ndarray          # (N, 6) [rad]
     omega: np.ndarray          # (N, 6) [rad/s]
     contact: np.ndarray        # MT teeth contact (+1, 0, -1)
+    running: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))   # the engine runs
+    losses: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))     # (N, 2): DCT, MT loss torques [N m]
+    phases: tuple[tuple[float, str], ...] = ()                               # (start [s], label)
+
+
+class _Plant:
+    """The bench's discretised loop for one configuration, and what the HiL reads from its state."""
+
+    def __init__(self, params: BenchParameters, gears: GearPair, gains: Gains, losses: LossParams,
+                 dt: float, backlash: float, neutral: bool) -> None:
+        sv = stage_values(params, gears)
+        self.sv, self.params, self.losses, self.neutral = sv, params, losses, neutral
+        self.half = 0.5 * backlash
+        inertia = np.array([params.I1, params.I2, params.I3, params.I4, params.I5, params.I6])
+        f = _flank_force(params, sv.tau2, 14, gains.tf) * (params.k_GB2 * self.half)
+        # inputs: T1, theta_ref, omega_ref, alpha_ref, the contact flank (+1/-1), the DCT and MT losses
+        cols = torque_columns(inertia, gains.tf, (1, 5))
+        cl = large_signal_loop(params, gears, gains, dct_engaged=not neutral)
+        self.A, self.B = cl.A, np.column_stack([cl.B, f, cols])
+        self.Ad, self.Bd = zoh(self.A, self.B, dt)
+        if backlash > 0:
+            free = large_signal_loop(params, gears, gains, mt_contact=False, dct_engaged=not neutral)
+            self.Ad0, self.Bd0 = zoh(free.A, np.column_stack([free.B, np.zeros(14), cols]), dt)
+        self.F, self.G = pid_torque(gains)
+        self.twist = np.zeros(14)
+        self.twist[4], self.twist[5] = 1.0, -1.0 / sv.tau2
+
+    def contact(self, x: np.ndarray) -> tuple[int, float]:
+        """The MT contact (+1, 0, -1) and the MT output torque [N m] at state ``x``."""
+        delta = float(x @ self.twist)
+        h = self.half
+        reg = 1 if delta > h else (-1 if delta < -h else (0 if h > 0 else (1 if delta >= 0 else -1)))
+        return reg, (self.params.k_GB2 * (delta - reg * h) if reg != 0 else 0.0)
+
+    def loss_torques(self, x: np.ndarray, wheel_torque: float) -> np.ndarray:
+        """The DCT's loss on theta2 and the MT's on theta6 [N m] at state ``x``."""
+        sv = self.sv
+        t_dct = 0.0 if self.neutral else sv.k_GB1 / sv.tau1 * (x[1] / sv.tau1 - x[2])
+        return np.array([self.losses.loss(float(x[7]), t_dct, dct=True),
+                         self.losses.loss(float(x[11]), wheel_torque / sv.tau2, dct=False)])
+
+    def step(self, x: np.ndarray, u: np.ndarray, reg: int, loss: np.ndarray) -> np.ndarray:
+        """The state one drive step on."""
+        if reg == 0:
+            return self.Ad0 @ x + self.Bd0 @ np.concatenate([u, [0.0], loss])
+        return self.Ad @ x + self.Bd @ np.concatenate([u, [float(reg)], loss])
+
+
+def _cruise(plant: _Plant, w_ref: float, target_wheel_torque: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """The steady state at M2 speed ``w_ref`` [rad/s] where the MT output torque is the target [N m].
+
+    The engine torque T1 is affine in the state's steady solution for given losses; the losses depend on
+    that state, so the two are iterated to a fixed point (the losses are a few per cent of the torque).
+    """
+    u1 = np.array([0.0, w_ref, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def solve(T1: float, loss: np.ndarray) -> np.ndarray:
+        return steady_state(plant.A, plant.B, np.array([T1, 0.0, w_ref, 0.0, 0.0, *loss]), u1)[0]
+
+    loss = np.zeros(2)
+    for _ in range(50):
+        x_a = solve(0.0, loss)
+        x_b = solve(1.0, loss) - x_a
+        T1 = (target_wheel_torque - plant.params.k_GB2 * float(x_a @ plant.twist)) / (
+            plant.params.k_GB2 * float(x_b @ plant.twist))
+        x = x_a + T1 * x_b
+        new = plant.loss_torques(x, target_wheel_torque)
+        if np.max(np.abs(new - loss)) < 1e-10:
+            break
+        loss = new
+    return x, T1, new
+
+
+def _neutral_state(plant: _Plant, omega_e: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """The steady state in neutral with the engine side at ``omega_e`` [rad/s] and the vehicle at rest."""
+    x = np.zeros(14)
+    x[6] = x[7] = omega_e
+    loss = plant.loss_torques(x, 0.0)
+    T1 = -float(loss[0])                       # the engine holds its speed against the DCT's spin loss
+    x[0] = T1 / plant.params.k_DMF             # the DMF's static twist
+    return x, T1, loss
 
 
 def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle: VehicleParams,
-                 engine: EngineParams, man: Maneuver, *, rate: float = 1000.0, backlash: float = 0.0
-                 ) -> HilResult:
-    """Run a manoeuvre with the engine and vehicle models closing the loop around the bench."""
+                 engine: EngineParams, man: Maneuver, *, losses: LossParams | None = None, rate: float = 1000.0,
+                 backlash: float = 0.0) -> HilResult:
+    """Run a manoeuvre with the engine and vehicle models closing the loop around the bench.
+
+    Raises
+    ------
+    ParameterError
+        A rate or duration <= 0, or a start speed the engine cannot hold in that gear.
+    """
     if rate <= 0 or man.duration <= 0:
         msg = "hil: the rate and the duration must be > 0"
         raise ParameterError(msg)
+    losses = LossParams() if losses is None else losses
     dt = 1.0 / rate
     n = round(man.duration * rate)
-    sv = stage_values(params, gears)
-    cl = closed_loop(params, gears, gains)
-    f = _flank_force(params, sv.tau2, 14, gains.tf) * (params.k_GB2 * 0.5 * backlash)
-    # discretisations with a constant-force input column: contact (+f or -f) and, with a clearance, free flight
-    B_ext = np.column_stack([cl.B, f])
-    Ad, Bd = zoh(cl.A, B_ext, dt)
-    if backlash > 0:
-        free = closed_loop(params, gears, gains, mt_contact=False)
-        Ad0, Bd0 = zoh(free.A, np.column_stack([free.B, np.zeros(14)]), dt)
-    F, G = pid_torque(gains)
-    twist = np.zeros(14)
-    twist[4], twist[5] = 1.0, -1.0 / sv.tau2
-    veh = Vehicle(vehicle, man.v0)
+    plant = _Plant(params, gears, gains, losses, dt, backlash, man.neutral)
+    sv = plant.sv
     eng = Engine(engine, dt, running=man.engine_running)
+    omega_e = man.start_rpm * RPM if man.engine_running else 0.0
+    v0 = 0.0 if man.neutral else omega_e / sv.tau1 * vehicle.wheel_radius
+    veh = Vehicle(vehicle, v0)
     w_ref = veh.m2_speed(sv.tau2)
-    # start in the steady state of the initial speeds with the engine torque that holds them
-    T1_0 = eng.step(man.pedal(0.0), w_ref * sv.tau1 / sv.tau2, man.key(0.0))
-    x, _ = steady_state(cl.A, cl.B, np.array([T1_0, 0.0, w_ref, 0.0]), np.array([0.0, w_ref, 0.0, 0.0]))
-    side = 1.0 if x @ twist >= 0 else -1.0
+    if man.neutral:
+        x, T1_0, loss = _neutral_state(plant, omega_e)
+    else:
+        x, T1_0, loss = _cruise(plant, w_ref, float(road_load(v0, vehicle)) * vehicle.wheel_radius)
+    if man.engine_running:
+        hold = eng.settle(omega_e, T1_0, pedal_released=man.phases[0].pedal == 0.0)
+    else:
+        hold = 0.0
+        if abs(T1_0) > 1e-9:
+            msg = f"manoeuvre {man.name!r}: a stopped engine cannot start in gear at speed"
+            raise ParameterError(msg)
     if backlash > 0:
-        x[:5] += side * 0.5 * backlash * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
-    out = {k: np.empty(n) for k in ("pedal", "key", "T1", "T6", "Tw", "v", "wref", "contact")}
+        side = 1.0 if x @ plant.twist >= 0 else -1.0
+        x[:5] += side * plant.half * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
+    names = ("pedal", "key", "T1", "T6", "Tw", "v", "wref", "contact", "running")
+    out = {k: np.empty(n) for k in names}
     X = np.empty((n, 14))
+    L = np.empty((n, 2))
     th_ref, w_prev = 0.0, w_ref
     for k in range(n):
         t = k * dt
-        delta = x @ twist
-        half = 0.5 * backlash
-        reg = 1 if delta > half else (-1 if delta < -half else (0 if backlash > 0 else (1 if delta >= 0 else -1)))
-        Tw = params.k_GB2 * (delta - reg * half) if reg != 0 else 0.0           # the MT output torque
-        pedal, key = float(man.pedal(t)), bool(man.key(t))
+        reg, Tw = plant.contact(x)
+        loss = plant.loss_torques(x, Tw)
+        pedal, key = float(man.pedal(t, hold)), bool(man.key(t))
         T1 = eng.step(pedal, float(x[6]), key)
         veh.step(float(Tw), dt, actual_speed=float(x[11]) / sv.tau2 * vehicle.wheel_radius)
         w_ref = veh.m2_speed(sv.tau2)
         a_ref = (w_ref - w_prev) / dt
-        th_ref += 0.5 * (w_ref + w_prev) * dt
+        # the reference angle held over the step is the ramp's mean there (held at its start it would lag
+        # by half a step, and Ki times that lag is a torque that no equilibrium has)
+        u = np.array([T1, th_ref + 0.5 * w_ref * dt, w_ref, a_ref])
+        th_ref += w_ref * dt
         w_prev = w_ref
-        u = np.array([T1, th_ref, w_ref, a_ref])
-        X[k] = x
-        for key_name, val in (("pedal", pedal), ("key", float(key)), ("T1", T1), ("T6", float(F @ x + G @ u)),
-                              ("Tw", Tw), ("v", veh.v), ("wref", w_ref), ("contact", float(reg))):
-            out[key_name][k] = val
-        if reg == 0:
-            x = Ad0 @ x + Bd0 @ np.append(u, 0.0)
-        else:
-            x = Ad @ x + Bd @ np.append(u, float(reg))
+        X[k], L[k] = x, loss
+        for name, val in zip(names, (pedal, float(key), T1, float(plant.F @ x + plant.G @ u), Tw, veh.v, w_ref,
+                                     float(reg), float(eng.running)), strict=True):
+            out[name][k] = val
+        x = plant.step(x, u, reg, loss)
     return HilResult(t=np.arange(n) * dt, pedal=out["pedal"], key=out["key"], T1=out["T1"], T6=out["T6"],
                      wheel_torque=out["Tw"], v=out["v"], omega_ref=out["wref"], theta=X[:, :6], omega=X[:, 6:12],
-                     contact=out["contact"].astype(np.int8))
+                     contact=out["contact"].astype(np.int8), running=out["running"].astype(bool), losses=L,
+                     phases=tuple((ph.t, ph.label) for ph in man.phases))
 
 
-#: The manoeuvres :func:`maneuvers` defines, in order.
-MANEUVER_NAMES = ("start-up", "tip-in", "tip-out", "run-up", "coast-down", "engine-start", "engine-stop")
+def describe(r: HilResult) -> str:
+    """One line of what a run did: engine speed, vehicle speed and the torques (rpm, km/h, N m)."""
+    rpm = r.omega[:, 0] / RPM
+    return (f"engine {rpm[0]:.0f} -> {rpm[-1]:.0f} rpm (range {rpm.min():.0f}-{rpm.max():.0f}), vehicle "
+            f"{r.v[0] * 3.6:.1f} -> {r.v[-1] * 3.6:.1f} km/h, engine torque {r.T1.min():.0f} to {r.T1.max():.0f} N m, "
+            f"wheel torque {r.wheel_torque.min():.0f} to {r.wheel_torque.max():.0f} N m")

@@ -20,7 +20,14 @@ from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, FormatError
 from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.fingerprint import files_under
-from pipeline.io.results import read_arrays_h5, read_csv_rows, read_h5_attrs, write_arrays_h5
+from pipeline.io.results import (
+    read_arrays_h5,
+    read_csv_rows,
+    read_h5_attrs,
+    write_arrays_h5,
+    write_csv_rows,
+    write_json,
+)
 from pipeline.io.tables import to_json
 
 if TYPE_CHECKING:                 # the store is imported by every command: its heavy readers load on first use
@@ -30,7 +37,7 @@ if TYPE_CHECKING:                 # the store is imported by every command: its 
 
 #: The result kinds of a campaign (what a stage reads and writes), as the runner's graph names them.
 ARTIFACTS = ("raw", "tests", "logger", "frf", "steps", "model", "modal", "sensitivity", "tuning", "validation",
-             "run", "report")
+             "hil", "run", "report")
 
 
 @dataclass(frozen=True)
@@ -183,7 +190,7 @@ class CampaignStore:
             return files_under(self.processed / "frf", "*.h5")
         if artifact in single:
             return [p for p in single[artifact] if p.is_file()]
-        if artifact in ("model", "modal", "sensitivity", "tuning"):
+        if artifact in ("model", "modal", "sensitivity", "tuning", "hil"):
             return files_under(self.folder(artifact))
         msg = f"unknown result kind {artifact!r}; expected one of {', '.join(ARTIFACTS)}"
         raise ConfigError(msg)
@@ -193,7 +200,7 @@ class CampaignStore:
         return {"tests": [self.tests_dir], "logger": [self.logger_path, self.bench_path],
                 "frf": [self.processed / "frf"], "steps": [self.steps_path], "model": [self.folder("model")],
                 "modal": [self.folder("modal")], "sensitivity": [self.folder("sensitivity")],
-                "tuning": [self.folder("tuning")], "validation": [self.validation_path],
+                "tuning": [self.folder("tuning")], "validation": [self.validation_path], "hil": [self.folder("hil")],
                 "report": [self.html_path, self.pdf_path]}[artifact]
 
     # ---- bench parameters: one policy ----------------------------------------------------------------
@@ -367,6 +374,20 @@ class CampaignStore:
         """The calibration's grid and worst margins, or None."""
         path = self.folder("tuning") / "tuning_grid.h5"
         return read_arrays_h5(path)[0] if path.is_file() else None
+
+    def save_hil_compare(self, doc: dict[str, Any], rows: list[dict[str, Any]], columns: list[str],
+                         arrays: dict[str, np.ndarray]) -> list[Path]:
+        """The HiL comparison: ``hil/hil_compare.json`` (metrics and units), ``.csv`` and ``.h5`` (time histories)."""
+        folder = self.folder("hil")
+        return [write_json(folder / "hil_compare.json", doc), write_csv_rows(folder / "hil_compare.csv", rows, columns),
+                write_arrays_h5(folder / "hil_compare.h5", arrays, {"benchcal_file": "hil_compare"})]
+
+    def load_hil_compare(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
+        """The HiL comparison's document and time histories, or None before the stage."""
+        doc = self._json(self.folder("hil") / "hil_compare.json")
+        if doc is None:
+            return None
+        return doc, read_arrays_h5(self.folder("hil") / "hil_compare.h5", kind="hil_compare")[0]
 
     def load_run(self) -> dict[str, Any] | None:
         """What the last run did (``run.json``), or None."""

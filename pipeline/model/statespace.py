@@ -113,7 +113,11 @@ def open_loop(params: BenchParameters, gears: GearPair, *, mt_contact: bool = Tr
 
     ``B_OL = [0; +M^-1 E]`` (the printed minus sign is an erratum).  ``mt_contact=False``: see :func:`mck`.
     """
-    m = mck(params, gears, mt_contact=mt_contact)
+    return second_order_state_space(mck(params, gears, mt_contact=mt_contact))
+
+
+def second_order_state_space(m: MCK) -> StateSpace:
+    """The state space of M q'' + C q' + K q = E [T1, T6]: x = [q, q'], u = [T1, T6] (Eq. 4's form)."""
     Minv = np.diag(1.0 / np.diag(m.M))
     A = np.zeros((12, 12))
     A[:6, 6:] = np.eye(6)

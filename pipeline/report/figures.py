@@ -87,21 +87,65 @@ def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, t
     return fig
 
 
+def _mark_phases(axes: Any, phases: Any) -> None:
+    """Dashed lines at the starts of a manoeuvre's phases, labelled on the top axis."""
+    for t0, label in phases:
+        for a in axes:
+            if t0 > 0:
+                a.axvline(t0, color="0.4", ls="--", lw=0.8)
+        axes[0].annotate(label, (t0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+                         textcoords="offset points", va="top", fontsize=8, color="0.25")
+
+
 def maneuver_figure(r: Any, title: str) -> Figure:
-    """Pedal, engine torque, speeds and the MT output torque (T2) of a HiL manoeuvre."""
-    fig, axes = _subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
-    axes[0].plot(r.t, r.pedal)
-    axes[0].set(ylabel="pedal [-]", title=title)
+    """Pedal, engine torque, engine and vehicle speeds and the wheel torque of a HiL manoeuvre, phases marked."""
+    fig, axes = _subplots(4, 1, figsize=(9, 9.5), sharex=True, layout="constrained")
+    axes[0].plot(r.t, r.pedal, label="pedal")
+    axes[0].step(r.t, r.key, where="post", color="C7", lw=1, label="key")
+    axes[0].set(ylabel="pedal, key [-]", title=title, ylim=(-0.05, 1.15))
+    axes[0].legend(loc="center right", fontsize=8)
     axes[1].plot(r.t, r.T1)
+    axes[1].axhline(0.0, color="k", lw=0.6)
     axes[1].set(ylabel="engine torque T1 [N m]")
     axes[2].plot(r.t, r.omega[:, 0] * 60 / (2 * np.pi), label="engine (theta1')")
-    axes[2].plot(r.t, r.omega[:, 5] * 60 / (2 * np.pi), label="M2 (theta6')")
-    axes[2].set(ylabel="speed [rpm]")
-    axes[2].legend()
-    axes[3].plot(r.t, r.wheel_torque)
-    axes[3].set(xlabel="time [s]", ylabel="MT output torque [N m]")
+    axes[2].set(ylabel="engine speed [rpm]")
+    vel = axes[2].twinx()
+    vel.plot(r.t, r.v * 3.6, color="C1", label="vehicle model")
+    vel.set_ylabel("vehicle speed [km/h]", color="C1")
+    vel.tick_params(axis="y", colors="C1")
+    axes[2].legend(handles=axes[2].get_lines() + vel.get_lines(), fontsize=8, loc="lower right")
+    axes[3].plot(r.t, r.wheel_torque, label="wheel torque (MT output, T2)")
+    axes[3].plot(r.t, r.T6, color="C2", lw=0.9, label="M2 torque T6")
+    axes[3].axhline(0.0, color="k", lw=0.6)
+    axes[3].set(xlabel="time [s]", ylabel="torque [N m]")
+    axes[3].legend(fontsize=8, loc="lower right")
     for a in axes:
         a.grid(True, alpha=0.3)
+    _mark_phases(axes, getattr(r, "phases", ()))
+    return fig
+
+
+def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], events: dict[str, float]) -> Figure:
+    """Per manoeuvre: the M2 torque T6 and M2's speed error, current against recommended gains."""
+    fig, axes = _subplots(len(maneuvers), 2, figsize=(10, 2.8 * len(maneuvers) + 0.6), layout="constrained",
+                          squeeze=False)
+    for row, man in zip(axes, maneuvers, strict=True):
+        for label, style in (("current", {"color": "C3", "lw": 1.6}), ("recommended", {"color": "C0", "lw": 1.0})):
+            key = f"{pair}/{man}/{label}"
+            if f"{key}/t" not in arrays:
+                continue
+            t = arrays[f"{key}/t"]
+            row[0].plot(t, arrays[f"{key}/T6"], label=label, **style)
+            row[1].plot(t, arrays[f"{key}/speed_error"], label=label, **style)
+        for a in row:
+            if man in events:
+                a.axvline(events[man], color="0.4", ls="--", lw=0.8)
+            a.grid(True, alpha=0.3)
+        row[0].set(ylabel="T6 [N m]", title=f"{man}, gears {pair}: M2 torque")
+        row[1].set(ylabel="omega6 - omega_ref [rad/s]", title=f"{man}: M2 speed error")
+        row[0].legend(fontsize=8)
+    for a in axes[-1]:
+        a.set_xlabel("time [s]")
     return fig
 
 

@@ -55,6 +55,7 @@ class CampaignResults:
     validation_arrays: dict[str, Any] = field(default_factory=dict)
     run: dict[str, Any] | None = None
     hil: dict[str, TestRecord] = field(default_factory=dict)
+    hil_compare: tuple[dict[str, Any], dict[str, Any]] | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -365,8 +366,35 @@ def _steps(r: CampaignResults) -> Section:
     return s
 
 
+#: The HiL comparison's columns in the report, and their headings.
+_HIL_COLUMNS = ("maneuver", "gains", "kp", "ki", "speed_error_rms", "speed_error_max", "shuffle_ptp", "shuffle_freq",
+                "shuffle_damping", "peak_SA1", "peak_MT")
+
+
+def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -> None:
+    if hc is None:
+        s.add(Paragraph("The HiL comparison of the current and recommended gains has not run (benchcal run, or "
+                        "benchcal hil compare processed/NAME)."))
+        return
+    doc, arrays = hc
+    units = doc["units"]
+    heads = [f"{c} [{units[c]}]" if c in units else c for c in _HIL_COLUMNS]
+    s.add(Paragraph(
+        f"The gains the drive ran with against the recommended ones, in HiL manoeuvres ({', '.join(doc['maneuvers'])}; "
+        f"{doc['engine']} engine) on the campaign's model: M2's speed error against the vehicle model, the shuffle "
+        "(the oscillation of the M2 torque T6 after the manoeuvre's last phase change: its largest peak-to-peak "
+        "swing, frequency and damping ratio) and the torque peaks at the half shaft SA1 and the MT output."))
+    for pair in doc["pairs"]:
+        rows = [row for row in doc["rows"] if row["pair"] == pair]
+        s.add(Table(list(_HIL_COLUMNS), rows, heads, caption=f"HiL comparison, gears {pair}"))
+        s.add(FigureBlock(figures.hil_compare_figure(arrays, pair, doc["maneuvers"], doc["events"]),
+                          f"Gears {pair}: M2 torque T6 and M2's speed error in each manoeuvre, current against "
+                          "recommended gains; the dashed line is the last phase change."))
+
+
 def _hil(r: CampaignResults) -> Section:
     s = Section("hil", "HiL manoeuvres")
+    _hil_compare(s, r.hil_compare)
     if not r.hil:
         return s.add(Paragraph("No HiL manoeuvre test in this campaign (benchcal hil simulate adds them)."))
     for tid, rec in r.hil.items():

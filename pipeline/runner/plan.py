@@ -90,8 +90,9 @@ _DECLARED: tuple[Stage, ...] = (
           fingerprint=lambda s: {"mode": s.tune_mode}, reads_requirements=True),
     Stage("validate", ("tests", "frf", "logger", "model"), ("validation",),
           lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
+    Stage("hil_compare", ("model", "tuning"), ("hil",)),
     Stage("report", ("tests", "logger"), ("report",),
-          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation")),
+          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "hil")),
 )
 
 

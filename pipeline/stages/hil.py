@@ -9,9 +9,9 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.hil.logging import HIL_CHANNELS, hil_raw_test
-from pipeline.hil.models import EngineParams, VehicleParams
-from pipeline.hil.simulate import maneuvers, simulate_hil
-from pipeline.io.config import load_params, params_to_toml, read_toml
+from pipeline.hil.simulate import describe, maneuvers, simulate_hil
+from pipeline.io.config import load_params, params_to_toml
+from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
 from pipeline.io.manifest import figure_beside, load_manifest_doc, write_bench, write_manifest
 from pipeline.io.rawlog import write_test
 from pipeline.io.results import save_figure
@@ -29,26 +29,24 @@ def _new_manifest(name: str, rate: float, log: LoggerConfig) -> dict[str, Any]:
 
 
 def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path | None = None,
-              vehicle_file: Path | None = None, engine_file: Path | None = None, gains: Gains | None = None,
-              backlash: float = 0.0, rate: float = 1000.0, seed: int = 0, force: bool = False
-              ) -> tuple[Path, dict[str, Any]]:
+              vehicle: str | Path | None = None, engine: str | Path | None = None, losses: str | Path | None = None,
+              gains: Gains | None = None, backlash: float = 0.0, rate: float = 1000.0, seed: int = 0,
+              force: bool = False) -> tuple[Path, dict[str, Any], str]:
     """Simulate ``maneuver`` and add it to the campaign in ``folder`` as an MCAP test.
 
     Simulate ``maneuver`` and add it to the campaign in ``folder`` (created if need be) as an MCAP test
-    ``hil_<maneuver>``, with a figure of the manoeuvre beside the log.
+    ``hil_<maneuver>``, with a figure of the manoeuvre beside the log.  ``engine``, ``vehicle`` and ``losses``
+    are preset names or TOML files (:mod:`pipeline.io.hilpresets`).
     """
     gains = Gains() if gains is None else gains
     params = load_params(params_file)
-    vehicle = VehicleParams.from_mapping(read_toml(vehicle_file), source=str(vehicle_file)) if vehicle_file \
-        else VehicleParams()
-    engine = EngineParams.from_mapping(read_toml(engine_file), source=str(engine_file)) if engine_file \
-        else EngineParams()
-    mans = maneuvers(engine, vehicle, gears, params)
+    veh, eng, loss = load_vehicle(vehicle), load_engine(engine), load_losses(losses)
+    mans = maneuvers(eng)
     if maneuver not in mans:
         msg = f"maneuver: expected one of {', '.join(mans)}, got {maneuver!r}"
         raise ConfigError(msg)
     man = mans[maneuver]
-    r = simulate_hil(params, gears, gains, vehicle, engine, man, rate=rate, backlash=backlash)
+    r = simulate_hil(params, gears, gains, veh, eng, man, losses=loss, rate=rate, backlash=backlash)
     folder = Path(folder)
     tid = f"hil_{maneuver.replace('-', '_')}"
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=rate, block_size=max(1, int(rate // 10)))
@@ -62,10 +60,10 @@ def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path
     doc["topics"]["/hil"] = {"layout": "sample", "time": "stamp_ns", "time_unit": "ns"}
     doc["channels"].update(HIL_CHANNELS)
     raw = hil_raw_test(r, params, test_id=tid, maneuver=maneuver, man=man, gears=gears, gains=gains,
-                       vehicle=vehicle, engine=engine, log=log, rng=np.random.default_rng(seed), backlash=backlash)
+                       vehicle=veh, engine=eng, log=log, rng=np.random.default_rng(seed), backlash=backlash)
     path = write_test(folder, raw)
     entry = {**raw.entry, "file": path.name}
     doc["tests"] = [t for t in doc.get("tests", []) if t.get("id") != tid] + [entry]
     write_manifest(folder, doc)
-    save_figure(maneuver_figure(r, f"{maneuver}, gears {gears}"), figure_beside(folder, tid))
-    return path, entry
+    save_figure(maneuver_figure(r, f"{maneuver}, gears {gears}, {eng.kind}"), figure_beside(folder, tid))
+    return path, entry, describe(r)
