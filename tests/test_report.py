@@ -95,6 +95,7 @@ def reported(analysed: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[
     out = tune.run(CampaignStore.of_processed(work, root / "unused"))
     assert out.written["tuning.json"].parent == work / "tuning"
     assert main(["validate", str(work)]) in (0, 1)
+    assert main(["hil", "compare", str(work)]) == 0
     lg = json.loads((work / "logger.json").read_text())
     lg["campaign"]["description"] = '<script>alert("description")</script>'
     (work / "logger.json").write_text(json.dumps(lg))
@@ -120,9 +121,9 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     assert p.sections == list(SECTION_KEYS)
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
-    # FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps
+    # FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps, the HiL comparison
     assert n_frf == 5
-    assert p.figures == p.svgs == n_frf + 1 + 4 + 6 + 1 + 2
+    assert p.figures == p.svgs == n_frf + 1 + 4 + 6 + 1 + 2 + 1
     assert "script" not in p.tags
     assert "link" not in p.tags
     assert "img" not in p.tags
@@ -260,3 +261,21 @@ def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Pat
     assert float(rows[1]["G6_RST_peak ≤ 1.3"][1]) == tuning["margins_rel"]["5:5"]["G6_RST_peak_max"]
     assert "G6_RST_bandwidth_hz ≥ 2 Hz" in rows[0]
     assert rows[0]["passed"][0] == ("yes" if tuning["current"]["5:5"]["passed"] else "no")
+
+
+def test_the_hil_comparison_is_in_the_report_per_pair(reported: tuple[Path, Path]) -> None:
+    """The current and recommended gains in the HiL manoeuvres: a table of the metrics and a figure per pair."""
+    work, out = reported
+    text, p = _parse(out)
+    doc = json.loads((work / "hil" / "hil_compare.json").read_text())
+    assert doc["pairs"] == ["5:5"]
+    rows = p.table("HiL comparison, gears 5:5")
+    assert [(r["maneuver"][0], r["gains"][0]) for r in rows] == [
+        ("tip-in", "current"), ("tip-in", "recommended"), ("tip-out", "current"), ("tip-out", "recommended")]
+    for shown, row in zip(rows, doc["rows"], strict=True):
+        assert float(shown["speed_error_rms [rad/s]"][1]) == row["speed_error_rms"]
+        assert float(shown["shuffle_ptp [N m]"][1]) == row["shuffle_ptp"]
+    hil = text[text.index('<section id="hil">'):text.index('<section id="provenance">')]
+    assert hil.count("<figure") == 1
+    assert "Gears 5:5, recommended against current gains: tip-in: M2&#x27;s RMS speed error" in hil or \
+        "Gears 5:5, recommended against current gains: tip-in: M2's RMS speed error" in hil

@@ -50,7 +50,8 @@ def hil_raw_test(r: HilResult, params: BenchParameters, *, test_id: str, maneuve
                              "duration_s": man.duration, "maneuver": maneuver, "notes": man.description,
                              "gains": {"kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "tf": gains.tf},
                              "vehicle": {k: getattr(vehicle, k) for k in VehicleParams.__dataclass_fields__},
-                             "engine_kind": engine.kind}
+                             "engine_kind": engine.kind,
+                             "phases": [{"t_s": t0, "label": label} for t0, label in r.phases]}
     if backlash:
         entry["backlash_rad"] = backlash
     return RawTest(entry=entry, topics=(daq, m2, m1, hil_topic(r)), simulation=sim)

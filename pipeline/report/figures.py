@@ -89,11 +89,12 @@ def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, t
 
 def _mark_phases(axes: Any, phases: Any) -> None:
     """Dashed lines at the starts of a manoeuvre's phases, labelled on the top axis."""
-    for t0, label in phases:
+    for i, (t0, label) in enumerate(phases):
         for a in axes:
             if t0 > 0:
                 a.axvline(t0, color="0.4", ls="--", lw=0.8)
-        axes[0].annotate(label, (t0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+        # alternate heights, so that the labels of phases close in time do not overlap
+        axes[0].annotate(label, (t0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3 - 10 * (i % 2)),
                          textcoords="offset points", va="top", fontsize=8, color="0.25")
 
 
@@ -294,16 +295,18 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
     return fig
 
 
-def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], title: str) -> Figure:
-    """Time histories of a test, one panel per signal (values, unit)."""
+def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], title: str,
+                   phases: Any = ()) -> Figure:
+    """Time histories of a test, one panel per signal (values, unit); ``phases``: (start [s], label) marked."""
     n = len(signals)
     fig, axes = _subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, layout="constrained", squeeze=False)
     for ax, (name, (y, unit)) in zip(axes[:, 0], signals.items(), strict=True):
         ax.plot(t, y, lw=0.9)
         ax.set(ylabel=f"{name} [{unit}]")
         ax.grid(True, alpha=0.3)
-    axes[0, 0].set_title(title)
+    axes[0, 0].set_title(title, pad=14 if phases else None)
     axes[-1, 0].set_xlabel("time [s]")
+    _mark_phases(axes[:, 0], phases)
     return fig
 
 

@@ -371,6 +371,26 @@ _HIL_COLUMNS = ("maneuver", "gains", "kp", "ki", "speed_error_rms", "speed_error
                 "shuffle_damping", "peak_SA1", "peak_MT")
 
 
+def _hil_verdict(pair: str, rows: list[dict[str, Any]]) -> str:
+    """One sentence per manoeuvre: the recommended gains' speed error and shuffle against the current ones."""
+    by = {(r["maneuver"], r["gains"]): r for r in rows}
+    parts = []
+    for man in dict.fromkeys(r["maneuver"] for r in rows):
+        cur, rec = by.get((man, "current")), by.get((man, "recommended"))
+        if cur is None or rec is None:
+            continue
+        words = []
+        for key, what in (("speed_error_rms", "M2's RMS speed error"), ("shuffle_ptp", "the shuffle")):
+            a, b = cur[key], rec[key]
+            if a and a == a and b == b:
+                change = (b - a) / a
+                side = "larger" if change > 0 else "smaller"
+                trend = "the same" if abs(change) < 0.02 else f"{abs(change):.0%} {side}"
+                words.append(f"{what} {trend} ({b:.3g} against {a:.3g})")
+        parts.append(f"{man}: " + ", ".join(words))
+    return f"Gears {pair}, recommended against current gains: " + "; ".join(parts) + "."
+
+
 def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -> None:
     if hc is None:
         s.add(Paragraph("The HiL comparison of the current and recommended gains has not run (benchcal run, or "
@@ -386,6 +406,7 @@ def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -
         "swing, frequency and damping ratio) and the torque peaks at the half shaft SA1 and the MT output."))
     for pair in doc["pairs"]:
         rows = [row for row in doc["rows"] if row["pair"] == pair]
+        s.add(Paragraph(_hil_verdict(pair, rows)))
         s.add(Table(list(_HIL_COLUMNS), rows, heads, caption=f"HiL comparison, gears {pair}"))
         s.add(FigureBlock(figures.hil_compare_figure(arrays, pair, doc["maneuvers"], doc["events"]),
                           f"Gears {pair}: M2 torque T6 and M2's speed error in each manoeuvre, current against "
@@ -405,8 +426,11 @@ def _hil(r: CampaignResults) -> Section:
                 scale, unit = {"rad/s": (60 / (2 * np.pi), "rpm"), "m/s": (3.6, "km/h")}.get(ch.unit, (1.0, ch.unit))
                 sig[name] = (ch.values * scale, unit)
         s.add(Paragraph(f"{tid}: {rec.entry.get('notes', '')}"))
-        s.add(FigureBlock(figures.signals_figure(rec.time(), sig, f"{tid} (gears {rec.entry['g1']}:{rec.entry['g2']})"),
-                          f"{tid}: the engine and vehicle models in the loop with the bench (measured signals)."))
+        phases = [(float(p["t_s"]), str(p["label"])) for p in rec.entry.get("phases", [])]
+        title = f"{tid} (gears {rec.entry['g1']}:{rec.entry['g2']})"
+        s.add(FigureBlock(figures.signals_figure(rec.time(), sig, title, phases),
+                          f"{tid}: the engine and vehicle models in the loop with the bench (measured signals; "
+                          "the dashed lines start the manoeuvre's phases)."))
     return s
 
 

@@ -37,6 +37,8 @@ KIND_CHANNELS: dict[str, tuple[str, ...]] = {
     "step_disturbance": ("w_ref", "w6", "T1"),
     "hil_maneuver": ("T1", "w1", "w6"),
 }
+#: Needed channels that may be flat for a kind (a HiL manoeuvre in neutral: the vehicle, and M2, stand still).
+MAY_BE_FLAT: dict[str, tuple[str, ...]] = {"hil_maneuver": ("w6",)}
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,7 @@ class Requests:
     fields: dict[str, list[str]]
     optional: frozenset[tuple[str, str]]
     needed: tuple[str, ...]
+    may_be_flat: tuple[str, ...] = ()
 
 
 def _key(spec: dict[str, Any]) -> tuple[str, str]:
@@ -88,7 +91,7 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
         if name not in needed:
             optional.add((topic, fld))
     optional -= {_key(channels[n]) for n in needed}
-    return Requests(fields, frozenset(optional), needed)
+    return Requests(fields, frozenset(optional), needed, MAY_BE_FLAT.get(kind, ()))
 
 
 def condition(name: str, spec: dict[str, Any], samples: Any, where: str, settings: IngestSettings, *,
@@ -155,7 +158,8 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
         key = _key(spec)
         if key not in raw:
             continue
-        if name in req.needed and raw[key].values.size and np.ptp(raw[key].values) == 0:
+        if name in req.needed and name not in req.may_be_flat and raw[key].values.size \
+                and np.ptp(raw[key].values) == 0:
             msg = (f"{where}: channel {name!r} ({key[0]}/{key[1]}) is flat: all {raw[key].values.size} samples "
                    f"are {float(raw[key].values[0]):g} (a sensor not connected?)")
             raise SignalError(msg)
