@@ -41,6 +41,6 @@ def main() -> int:
     compare_gains(TABLE1, GearPair(5, 5), {"current": TABLE3, "recommended": Gains(0.87, 58.0, 0.0, 100.0)}, veh, eng)
     t_cmp = time.perf_counter() - t0
     print(f"  hil compare of one gear pair (tip-in, tip-out, two gain sets): {t_cmp:.2f} s")
-    missed = check("HiL simulation, simulated s per wall s", simulated / wall, 20.0, unit="x")
-    missed += check("per-step cost against the bare update loop", wall / bare, 15.0, higher_is_better=False, unit="x")
-    return missed + check("hil compare, one gear pair", t_cmp, 2.0, higher_is_better=False, unit=" s")
+    missed = check("HiL simulation, simulated s per wall s", simulated / wall, 40.0, unit="x")
+    missed += check("per-step cost against the bare update loop", wall / bare, 10.0, higher_is_better=False, unit="x")
+    return missed + check("hil compare, one gear pair", t_cmp, 1.0, higher_is_better=False, unit=" s")

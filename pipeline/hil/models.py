@@ -7,6 +7,8 @@ parameter names that say so.
 
 from __future__ import annotations
 
+import bisect
+import functools
 import itertools
 import math
 from collections import deque
@@ -78,12 +80,32 @@ class VehicleParams:
         return self.mass + self.rotating_inertia / self.wheel_radius**2
 
 
+@functools.lru_cache(maxsize=64)
+def _breakpoints(points: tuple[tuple[float, float], ...]) -> tuple[list[float], list[float]]:
+    return [float(a) for a, _ in points], [float(b) for _, b in points]
+
+
+def _interp(points: tuple[tuple[float, float], ...], x: float) -> float:
+    """Piecewise-linear ``points`` at ``x``, held constant beyond the ends (as :func:`numpy.interp`, for one x)."""
+    xs, ys = _breakpoints(points)
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[-1]:
+        return ys[-1]
+    i = bisect.bisect_right(xs, x)
+    return ys[i - 1] + (ys[i] - ys[i - 1]) * (x - xs[i - 1]) / (xs[i] - xs[i - 1])
+
+
 def road_load(v: np.ndarray | float, p: VehicleParams) -> np.ndarray | float:
     """Road load [N] at speed ``v`` [m/s].
 
     Road load [N] at speed ``v`` [m/s]: aerodynamic drag, rolling resistance (smoothed through 0) and the slope's
-    weight component.
+    weight component.  One speed (a float) is evaluated without numpy, as the HiL loop calls it every step.
     """
+    if isinstance(v, float | int):
+        return (0.5 * p.air_density * p.drag_coefficient * p.frontal_area * v * abs(v)
+                + p.rolling_resistance * p.mass * p.gravity * math.cos(p.slope) * math.tanh(v / 0.1)
+                + p.mass * p.gravity * math.sin(p.slope))
     aero = 0.5 * p.air_density * p.drag_coefficient * p.frontal_area * v * np.abs(v)
     roll = p.rolling_resistance * p.mass * p.gravity * math.cos(p.slope) * np.tanh(np.asarray(v) / 0.1)
     return aero + roll + p.mass * p.gravity * math.sin(p.slope)
@@ -165,13 +187,11 @@ class EngineParams:
 
     def map_max(self, omega: float) -> float:
         """Full-load torque [N m] at ``omega`` [rad/s]."""
-        r, t = zip(*self.torque_max, strict=True)
-        return float(np.interp(omega / RPM, r, t))
+        return _interp(self.torque_max, omega / RPM)
 
     def map_min(self, omega: float) -> float:
         """Drag torque with fuel cut off [N m] at ``omega`` [rad/s] (negative), as the map gives it."""
-        r, t = zip(*self.torque_min, strict=True)
-        return float(np.interp(omega / RPM, r, t))
+        return _interp(self.torque_min, omega / RPM)
 
     def drag(self, omega: float) -> float:
         """The engine's drag [N m] at ``omega`` [rad/s]: the drag map, against the rotation, 0 at standstill.

@@ -165,18 +165,18 @@ class _Plant:
         reg = 1 if delta > h else (-1 if delta < -h else (0 if h > 0 else (1 if delta >= 0 else -1)))
         return reg, (self.params.k_GB2 * (delta - reg * h) if reg != 0 else 0.0)
 
-    def loss_torques(self, x: np.ndarray, wheel_torque: float) -> np.ndarray:
+    def loss_torques(self, x: np.ndarray, wheel_torque: float) -> tuple[float, float]:
         """The DCT's loss on theta2 and the MT's on theta6 [N m] at state ``x``."""
         sv = self.sv
-        t_dct = 0.0 if self.neutral else sv.k_GB1 / sv.tau1 * (x[1] / sv.tau1 - x[2])
-        return np.array([self.losses.loss(float(x[7]), t_dct, dct=True),
-                         self.losses.loss(float(x[11]), wheel_torque / sv.tau2, dct=False)])
+        t_dct = 0.0 if self.neutral else sv.k_GB1 / sv.tau1 * (float(x[1]) / sv.tau1 - float(x[2]))
+        return (self.losses.loss(float(x[7]), t_dct, dct=True),
+                self.losses.loss(float(x[11]), wheel_torque / sv.tau2, dct=False))
 
-    def step(self, x: np.ndarray, u: np.ndarray, reg: int, loss: np.ndarray) -> np.ndarray:
-        """The state one drive step on."""
-        if reg == 0:
-            return self.Ad0 @ x + self.Bd0 @ np.concatenate([u, [0.0], loss])
-        return self.Ad @ x + self.Bd @ np.concatenate([u, [float(reg)], loss])
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state one drive step on; ``u`` = [T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses]."""
+        if u[4] == 0.0:
+            return self.Ad0 @ x + self.Bd0 @ u
+        return self.Ad @ x + self.Bd @ u
 
 
 def _cruise(plant: _Plant, w_ref: float, target_wheel_torque: float) -> tuple[np.ndarray, float, np.ndarray]:
@@ -197,7 +197,7 @@ def _cruise(plant: _Plant, w_ref: float, target_wheel_torque: float) -> tuple[np
         T1 = (target_wheel_torque - plant.params.k_GB2 * float(x_a @ plant.twist)) / (
             plant.params.k_GB2 * float(x_b @ plant.twist))
         x = x_a + T1 * x_b
-        new = plant.loss_torques(x, target_wheel_torque)
+        new = np.array(plant.loss_torques(x, target_wheel_torque))
         if np.max(np.abs(new - loss)) < 1e-10:
             break
         loss = new
@@ -208,7 +208,7 @@ def _neutral_state(plant: _Plant, omega_e: float) -> tuple[np.ndarray, float, np
     """The steady state in neutral with the engine side at ``omega_e`` [rad/s] and the vehicle at rest."""
     x = np.zeros(14)
     x[6] = x[7] = omega_e
-    loss = plant.loss_torques(x, 0.0)
+    loss = np.array(plant.loss_torques(x, 0.0))
     T1 = -float(loss[0])                       # the engine holds its speed against the DCT's spin loss
     x[0] = T1 / plant.params.k_DMF             # the DMF's static twist
     return x, T1, loss
@@ -238,9 +238,9 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
     veh = Vehicle(vehicle, v0)
     w_ref = veh.m2_speed(sv.tau2)
     if man.neutral:
-        x, T1_0, loss = _neutral_state(plant, omega_e)
+        x, T1_0, _ = _neutral_state(plant, omega_e)
     else:
-        x, T1_0, loss = _cruise(plant, w_ref, float(road_load(v0, vehicle)) * vehicle.wheel_radius)
+        x, T1_0, _ = _cruise(plant, w_ref, float(road_load(v0, vehicle)) * vehicle.wheel_radius)
     if man.engine_running:
         hold = eng.settle(omega_e, T1_0, pedal_released=man.phases[0].pedal == 0.0)
     else:
@@ -252,32 +252,35 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         side = 1.0 if x @ plant.twist >= 0 else -1.0
         x[:5] += side * plant.half * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
     names = ("pedal", "key", "T1", "T6", "Tw", "v", "wref", "contact", "running")
-    out = {k: np.empty(n) for k in names}
+    out = np.empty((n, len(names)))
     X = np.empty((n, 14))
     L = np.empty((n, 2))
     th_ref, w_prev = 0.0, w_ref
+    u = np.zeros(7)                  # T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses
+    F, G = plant.F, plant.G
+    act = sv.tau2 / vehicle.wheel_radius
     for k in range(n):
         t = k * dt
         reg, Tw = plant.contact(x)
-        loss = plant.loss_torques(x, Tw)
-        pedal, key = float(man.pedal(t, hold)), bool(man.key(t))
+        l_dct, l_mt = plant.loss_torques(x, Tw)
+        pedal, key = man.pedal(t, hold), man.key(t)
         T1 = eng.step(pedal, float(x[6]), key)
-        veh.step(float(Tw), dt, actual_speed=float(x[11]) / sv.tau2 * vehicle.wheel_radius)
+        veh.step(Tw, dt, actual_speed=float(x[11]) / act)
         w_ref = veh.m2_speed(sv.tau2)
-        a_ref = (w_ref - w_prev) / dt
         # the reference angle held over the step is the ramp's mean there (held at its start it would lag
         # by half a step, and Ki times that lag is a torque that no equilibrium has)
-        u = np.array([T1, th_ref + 0.5 * w_ref * dt, w_ref, a_ref])
+        u[:] = (T1, th_ref + 0.5 * w_ref * dt, w_ref, (w_ref - w_prev) / dt, reg, l_dct, l_mt)
         th_ref += w_ref * dt
         w_prev = w_ref
-        X[k], L[k] = x, loss
-        for name, val in zip(names, (pedal, float(key), T1, float(plant.F @ x + plant.G @ u), Tw, veh.v, w_ref,
-                                     float(reg), float(eng.running)), strict=True):
-            out[name][k] = val
-        x = plant.step(x, u, reg, loss)
-    return HilResult(t=np.arange(n) * dt, pedal=out["pedal"], key=out["key"], T1=out["T1"], T6=out["T6"],
-                     wheel_torque=out["Tw"], v=out["v"], omega_ref=out["wref"], theta=X[:, :6], omega=X[:, 6:12],
-                     contact=out["contact"].astype(np.int8), running=out["running"].astype(bool), losses=L,
+        X[k] = x
+        L[k] = (l_dct, l_mt)
+        out[k] = (pedal, key, T1, F @ x + G @ u[:4], Tw, veh.v, w_ref, reg, eng.running)
+        x = plant.step(x, u)
+    out_d = {name: out[:, i] for i, name in enumerate(names)}
+    return HilResult(t=np.arange(n) * dt, pedal=out_d["pedal"], key=out_d["key"], T1=out_d["T1"], T6=out_d["T6"],
+                     wheel_torque=out_d["Tw"], v=out_d["v"], omega_ref=out_d["wref"], theta=X[:, :6],
+                     omega=X[:, 6:12], contact=out_d["contact"].astype(np.int8),
+                     running=out_d["running"].astype(bool), losses=L,
                      phases=tuple((ph.t, ph.label) for ph in man.phases))
 
 
