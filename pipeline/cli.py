@@ -166,6 +166,9 @@ def synth(
     torque_volts: Annotated[
         bool, typer.Option("--torque-volts", help="Log the torque meters as ADC volts (scale and offset in the map).")
     ] = False,
+    date: Annotated[
+        str | None, typer.Option("--date", help="The campaign's date in its manifest (ISO 8601, e.g. 2026-12-16).")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
@@ -192,6 +195,7 @@ def synth(
             drive_clock_ppm=clock_ppm,
             reference_on_daq=reference_on_daq,
             torque_volts=torque_volts,
+            date=date,
         )
     for f in result.files:
         typer.echo(f"wrote {f}")
@@ -537,8 +541,13 @@ def run_cmd(
         typer.Option("--tune-mode", help="single, robust or scheduled over the campaign's closed-loop gear pairs."),
     ] = TuneMode.scheduled,
     fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
+    fail_on_drift: Annotated[
+        bool, typer.Option("--fail-on-drift", help="Exit 4 when the index flags a drift (and nothing else failed).")
+    ] = False,
 ) -> None:
     """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
+
+    Over several campaigns it also writes the cross-campaign index (reports/index.html; see benchcal index).
 
     A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0
     when nothing failed and every requirement is met, 1 when all ran but a requirement is not met (with the
@@ -589,7 +598,61 @@ def run_cmd(
             unmet += [f"{r.campaign}: {v}" for v in _verdict(store)]
     for line in unmet:
         typer.echo(f"not met: {line}", err=True)
-    raise typer.Exit(3 if not all(r.ok for r in results) else (1 if unmet else 0))
+    done_folders = [CampaignStore.at(raw, processed, reports).processed for r, raw in zip(results, campaigns,
+                                                                                         strict=True)
+                    if not r.error and CampaignStore.at(raw, processed, reports).logger_info()]
+    drifted = _write_index(done_folders, reports, reports, None, 3.0) if len(done_folders) > 1 else []
+    code = 3 if not all(r.ok for r in results) else (1 if unmet else 0)
+    raise typer.Exit(EXIT_DRIFT if code == 0 and drifted and fail_on_drift else code)
+
+
+#: Exit code of ``benchcal index`` (and of ``run --index``) when a coefficient has drifted beyond the threshold.
+EXIT_DRIFT = 4
+
+
+def _write_index(processed: list[Path], out: Path, reports: Path, reference: str | None, threshold: float
+                 ) -> list[str]:
+    """Write the cross-campaign index; print where and its drift flags; return the flag lines."""
+    from pipeline.stages.index import build_index
+
+    bar, progress = _progress_bar("index")
+    with bar:
+        res = build_index(processed, out, reports=reports, reference=reference, threshold=threshold,
+                          progress=progress)
+    typer.echo(f"index: {res.files[0]} ({len(res.rows)} campaigns, reference {res.reference}); "
+               f"{', '.join(p.name for p in res.files[1:])} beside it")
+    lines = [f"{c}: {name} changed by z = {z:+.1f} against {res.reference}" for c, name, z in res.flags]
+    for line in lines:
+        typer.echo(f"drift: {line}", err=True)
+    return lines
+
+
+@app.command("index")
+def index_cmd(
+    processed: Annotated[
+        list[Path], typer.Argument(help="Processed campaigns (processed/a processed/b ...), or a root of them.")
+    ],
+    reports: Annotated[Path, typer.Option(help="Root of the campaign reports the index links to.")] = Path("reports"),
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Folder of the index (index.html, .pdf, .csv, .json, drift.csv); default --reports."),
+    ] = None,
+    reference: Annotated[
+        str | None, typer.Option("--reference", help="The campaign drift is judged against (default: the oldest).")
+    ] = None,
+    drift_threshold: Annotated[
+        float, typer.Option("--drift-threshold", help="Flag a change beyond this many combined standard errors.")
+    ] = 3.0,
+) -> None:
+    """Many campaigns at a glance: verdicts, gains, identified damping, its trends and drift.
+
+    Exit code 0, or 4 when a coefficient has drifted beyond the threshold (for a nightly job to alert on),
+    2 for bad input.
+    """
+    out = out or reports
+    require_output_folder(out, "--out")
+    if _write_index(processed, out, reports, reference, drift_threshold):
+        raise typer.Exit(EXIT_DRIFT)
 
 
 def _verdict(store: CampaignStore) -> list[str]:

@@ -8,6 +8,7 @@ Messages name the file, the key path and the value received.  The constraints ar
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import re
 from collections.abc import Iterable
@@ -107,10 +108,26 @@ class Logger(_Open):
 
 
 class Campaign(_Open):
-    """The campaign's table."""
+    """The campaign's table (``date``: when it was run, ISO 8601, e.g. 2026-12-16 or 2026-12-16T09:30)."""
 
     name: str | None = None
     bench_params: str | None = None
+    date: str | None = None
+
+    @field_validator("date", mode="before")
+    @classmethod
+    def _iso_date(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        if not isinstance(v, str):
+            msg = f'expected an ISO 8601 date as a string, such as "2026-12-16", got {v!r}'
+            raise ValueError(msg)
+        try:
+            dt.datetime.fromisoformat(v)
+        except ValueError:
+            msg = f'expected an ISO 8601 date such as "2026-12-16", got {v!r}'
+            raise ValueError(msg) from None
+        return v
 
 
 class Manifest(_Open):

@@ -21,6 +21,17 @@ class Paragraph:
 
 
 @dataclass(frozen=True)
+class Link:
+    """A table cell that links to another page (``href`` relative to the page; None: plain text)."""
+
+    text: str
+    href: str | None = None
+
+    def __str__(self) -> str:
+        return self.text
+
+
+@dataclass(frozen=True)
 class Table:
     """A table: column keys, their headings, and rows of values.
 
@@ -33,6 +44,8 @@ class Table:
     headings: list[str] | None = None
     caption: str = ""
     digits: int = 4
+    #: sortable by a click on a heading and filtered by a text box (the HTML page's own script)
+    interactive: bool = False
 
     def heads(self) -> list[str]:
         """The column headings."""
@@ -88,6 +101,8 @@ def format_value(v: Any, digits: int = 4) -> str:
     """A cell's text: numbers to ``digits`` significant digits, None as an en dash, booleans yes/no."""
     if v is None:
         return "–"  # noqa: RUF001 - an en dash for "no value"
+    if isinstance(v, Link):
+        return v.text
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):

@@ -1,4 +1,7 @@
-"""The report as one self-contained HTML file: inline CSS, figures inline as SVG, no script, no link.
+"""The report as one self-contained HTML file: inline CSS, figures inline as SVG, no link outside the page.
+
+A campaign report has no script.  A page with an interactive table (the cross-campaign index) carries its
+own short inline script to sort and filter it, and nothing else.
 
 Every string from the document (and so from a log or a manifest) is escaped; a number in a table keeps
 its full value in ``data-value`` so that a test (or a script) can read it back exactly.
@@ -11,7 +14,7 @@ import io
 import re
 from typing import Any
 
-from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table, format_value
+from pipeline.report.document import Document, FigureBlock, Findings, Link, Paragraph, Section, Table, format_value
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0 auto; max-width: 70rem;
@@ -28,6 +31,33 @@ figure { margin: 1rem 0 1.6rem; } figure svg { max-width: 100%; height: auto; }
 figcaption { color: #586069; font-size: 0.9rem; }
 ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight: 600; }
 .sev-error, .sev-failed { color: #cf222e; font-weight: 600; } .sev-info { color: #57606a; }
+input.filter { margin: 0.4rem 0; padding: 0.2rem 0.4rem; width: 18rem; max-width: 100%; }
+table.sortable th { cursor: pointer; } table.sortable th:hover { background: #eaeef2; }
+div.scroll { overflow-x: auto; max-width: 100%; } td.num, td a { white-space: nowrap; }
+"""
+
+#: Sorting (a click on a heading; numbers by their full value) and filtering (rows holding the text) of the
+#: page's interactive tables.
+_SCRIPT = """
+document.querySelectorAll('input.filter').forEach(function (inp) {
+  inp.addEventListener('input', function () {
+    var q = inp.value.toLowerCase();
+    document.getElementById(inp.dataset.table).querySelectorAll('tbody tr').forEach(function (tr) {
+      tr.style.display = tr.textContent.toLowerCase().indexOf(q) >= 0 ? '' : 'none';
+    });
+  });
+});
+document.querySelectorAll('table.sortable th').forEach(function (th) {
+  th.addEventListener('click', function () {
+    var i = th.cellIndex, body = th.closest('table').tBodies[0], asc = th.dataset.dir !== 'asc';
+    th.dataset.dir = asc ? 'asc' : 'desc';
+    Array.from(body.rows).sort(function (a, b) {
+      var x = a.cells[i], y = b.cells[i], p = parseFloat(x.dataset.value), q = parseFloat(y.dataset.value);
+      var c = (!isNaN(p) && !isNaN(q)) ? p - q : x.textContent.localeCompare(y.textContent);
+      return asc ? c : -c;
+    }).forEach(function (r) { body.appendChild(r); });
+  });
+});
 """
 
 
@@ -40,13 +70,21 @@ def _svg(fig: Any) -> str:
 
 def _cell(v: Any, digits: int) -> str:
     text = html.escape(format_value(v, digits))
+    if isinstance(v, Link) and v.href:
+        return f'<td><a href="{html.escape(v.href)}">{text}</a></td>'
     if isinstance(v, int | float) and not isinstance(v, bool):
         return f'<td class="num" data-value="{html.escape(repr(v))}">{text}</td>'
     return f"<td>{text}</td>"
 
 
-def _table(t: Table) -> str:
-    out = ["<table>"]
+def _table(t: Table, number: int = 0) -> str:
+    out = []
+    if t.interactive:
+        out.append(f'<input class="filter" type="search" data-table="table{number}" '
+                   f'placeholder="filter the rows" aria-label="filter the rows">')
+        out.append(f'<div class="scroll"><table class="sortable" id="table{number}">')
+    else:
+        out.append("<table>")
     if t.caption:
         out.append(f"<caption>{html.escape(t.caption)}</caption>")
     out.append("<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in t.heads()) + "</tr></thead><tbody>")
@@ -55,7 +93,7 @@ def _table(t: Table) -> str:
         if "passed" in r:
             cls = ' class="pass"' if r["passed"] else ' class="fail"'
         out.append(f"<tr{cls}>" + "".join(_cell(r.get(c), t.digits) for c in t.columns) + "</tr>")
-    out.append("</tbody></table>")
+    out.append("</tbody></table></div>" if t.interactive else "</tbody></table>")
     return "".join(out)
 
 
@@ -65,7 +103,8 @@ def _section(s: Section, fig_no: list[int]) -> str:
         if isinstance(b, Paragraph):
             out.append(f"<p>{html.escape(b.text)}</p>")
         elif isinstance(b, Table):
-            out.append(_table(b))
+            fig_no[1] += 1
+            out.append(_table(b, fig_no[1]))
         elif isinstance(b, Findings):
             items = "".join(f'<li><span class="sev-{html.escape(sev)}">{html.escape(sev)}</span> '
                             f"<b>{html.escape(tid)}</b>: {html.escape(msg)}</li>" for sev, tid, msg in b.items)
@@ -81,13 +120,15 @@ def _section(s: Section, fig_no: list[int]) -> str:
 def render_html(doc: Document) -> str:
     """The document as one HTML page (the figures stay open: the PDF draws them next)."""
     nav = "".join(f'<li><a href="#{html.escape(s.key)}">{html.escape(s.title)}</a></li>' for s in doc.sections)
-    fig_no = [0]
+    fig_no = [0, 0]                  # figures, tables
     body = "\n".join(_section(s, fig_no) for s in doc.sections)
+    interactive = any(isinstance(b, Table) and b.interactive for s in doc.sections for b in s.blocks)
+    script = f"<script>{_SCRIPT}</script>" if interactive else ""
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f'<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{html.escape(doc.title)}</title><style>{_CSS}</style></head><body>"
             f"<h1>{html.escape(doc.title)}</h1><p class=\"subtitle\">{html.escape(doc.subtitle)}</p>"
-            f"<nav><ol>{nav}</ol></nav>\n{body}\n</body></html>\n")
+            f"<nav><ol>{nav}</ol></nav>\n{body}\n{script}</body></html>\n")
 
 
 def strip_tags(text: str) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -9,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.errors import ConfigError
 from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
@@ -50,12 +52,14 @@ def _topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
 
 
 def _manifest(name: str, seed: int, fmt: str, encoding: str, log: LoggerConfig,
-              topics: dict[str, dict[str, object]], entries: list[dict[str, Any]]) -> dict[str, Any]:
+              topics: dict[str, dict[str, object]], entries: list[dict[str, Any]], date: str | None = None
+              ) -> dict[str, Any]:
     return {
         "campaign": {
             "name": name, "description": "Synthetic campaign: the paper's experimental programme "
             "simulated with the 6-DOF model and logged through the sensor models",
             "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
+            **({"date": date} if date else {}),
         },
         "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
                    "input_hold_hz": log.daq_rate_hz,
@@ -76,6 +80,7 @@ def synth_campaign(
     force: bool = False, progress: Progress | None = None, drive_rate: float = 1000.0, quadrature: int = 4,
     jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
     drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
+    date: str | None = None,
 ) -> SynthResult:
     """Simulate the default programme and write it as a campaign folder.
 
@@ -89,6 +94,12 @@ def synth_campaign(
         If ``folder`` holds a campaign (or any file) and ``force`` is not set.
     """
     folder = Path(folder)
+    if date is not None:
+        try:
+            dt.datetime.fromisoformat(date)
+        except ValueError:
+            msg = f"--date: expected an ISO 8601 date such as 2026-12-16, got {date!r}"
+            raise ConfigError(msg) from None
     params = load_params(params_file)
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
                        drop_fraction=drop_fraction, stamp_jitter_ns=stamp_jitter_ns, drive_clock_ppm=drive_clock_ppm,
@@ -110,5 +121,5 @@ def synth_campaign(
             topics.update(_topics_table(fmt, log, test))
         if progress:
             progress("manifest", len(specs), len(specs))
-        write_manifest(tmp, _manifest(folder.name, seed, fmt, encoding, log, topics, entries))
+        write_manifest(tmp, _manifest(folder.name, seed, fmt, encoding, log, topics, entries, date))
     return SynthResult(folder=folder, manifest=folder / MANIFEST_NAME, files=tuple(files))

@@ -1,0 +1,143 @@
+"""``benchcal index`` (and ``benchcal run`` over several campaigns): many processed campaigns at a glance.
+
+Loads each campaign's results through its store, then computes the drift of the identified bench against
+a reference campaign (:mod:`pipeline.identify.drift`) and writes ``reports/index.html``, ``index.pdf``,
+``index.csv``, ``index.json`` and ``drift.csv`` (:func:`pipeline.io.indexfiles.save_index`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import ConfigError
+from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, coefficient_drift, joint_drift, modal_shift
+from pipeline.io.campaign import CampaignStore
+from pipeline.model.params import campaign_pairs
+
+
+@dataclass(frozen=True)
+class CampaignSummary:
+    """What the index shows of one processed campaign."""
+
+    name: str
+    date: str | None
+    folder: Path
+    report: Path | None                 # the campaign report, when it exists
+    tests: int
+    pairs: list[str]
+    gains: dict[str, float] | None      # the drive's (the first closed-loop test's)
+    recommended: dict[str, dict[str, float]]
+    passed: bool | None                 # every requirement with the drive's gains (None: not validated)
+    failed: list[str]
+    margins: dict[str, float]           # requirement -> worst relative margin over the pairs (positive: met)
+    identified: IdentifiedSet | None
+    modal: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _margin(row: dict[str, Any]) -> float | None:
+    value = row["measured"] if row.get("measured") is not None else row.get("model")
+    limit = row.get("limit")
+    if value is None or not limit:
+        return None
+    return (limit - value) / abs(limit) if row.get("kind") == "max" else (value - limit) / abs(limit)
+
+
+def summarise(store: CampaignStore) -> CampaignSummary:
+    """A campaign's summary from its processed results (what has not run is None or empty)."""
+    info = store.logger_info()
+    if not info:
+        msg = f"{store.processed}: not a processed campaign (no logger.json; run benchcal ingest first)"
+        raise ConfigError(msg)
+    camp = info.get("campaign", {})
+    entries = store.entries()
+    pairs, closed, gains = campaign_pairs(entries)
+    val = store.load_validation()
+    margins: dict[str, float] = {}
+    for row in (val or {}).get("requirements", []):
+        m = _margin(row)
+        if m is not None:
+            margins[row["metric"]] = min(margins.get(row["metric"], m), m)
+    tuning = store.load_tuning() or {}
+    fit = store.load_fit()
+    date = camp.get("date")
+    return CampaignSummary(
+        name=str(camp.get("name") or store.name), date=None if date is None else str(date), folder=store.processed,
+        report=store.html_path if store.has_report() else None, tests=len(entries), pairs=[str(p) for p in pairs],
+        gains={"kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "tf": gains.tf} if closed else None,
+        recommended={p: g for p, g in tuning.get("gains", {}).items() if p in [str(c) for c in closed]},
+        passed=None if val is None else bool(val.get("passed")),
+        failed=sorted({r["metric"] for r in (val or {}).get("requirements", []) if not r.get("passed", True)}),
+        margins=margins, identified=None if fit is None else IdentifiedSet.from_fit(*fit),
+        modal=store.load_modal_rows() or [])
+
+
+def ordered(summaries: list[CampaignSummary]) -> list[CampaignSummary]:
+    """Oldest first: dated campaigns by date, then the undated ones by name."""
+    return sorted(summaries, key=lambda s: (s.date is None, s.date or "", s.name))
+
+
+@dataclass(frozen=True)
+class IndexResult:
+    """The index's files, its rows and the drift flags (campaign, coefficient, z)."""
+
+    files: list[Path]
+    rows: list[dict[str, Any]]
+    drift: list[dict[str, Any]]
+    reference: str
+    flags: list[tuple[str, str, float]]
+
+
+def drift_rows(summaries: list[CampaignSummary], reference: CampaignSummary, threshold: float
+               ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Per campaign against the reference: the coefficients' drift, the joint test, and the modal shifts."""
+    coeff, joint, modal = [], [], []
+    for s in summaries:
+        if s is reference or s.identified is None or reference.identified is None:
+            continue
+        for r in coefficient_drift(reference.identified, s.identified, threshold):
+            coeff.append({"campaign": s.name, **r, "passed": not r["flagged"]})
+        j = joint_drift(reference.identified, s.identified)
+        joint.append({"campaign": s.name, "coefficients": len(j["coefficients"]), "d2": j["d2"],
+                      "p_value": j["p_value"]})
+        modal += [{"campaign": s.name, **m} for m in modal_shift(reference.modal, s.modal)]
+    return coeff, joint, modal
+
+
+def build_index(processed: list[Path], out: Path, *, reports: Path | None = None, reference: str | None = None,
+                threshold: float = DRIFT_THRESHOLD, progress: Any = None) -> IndexResult:
+    """The index over the processed campaigns ``processed``, written to the folder ``out`` (e.g. ``reports``).
+
+    ``reports``: the root of the campaign reports the index links to (``reports/NAME/index.html``; default
+    ``out``).
+    """
+    from pipeline.io.indexfiles import campaign_folders, save_index
+    from pipeline.report.index import build_index_document, index_columns, index_rows
+    from pipeline.report.pdf import render_pdf
+
+    if threshold <= 0:
+        msg = f"--drift-threshold: expected a significance > 0, got {threshold!r}"
+        raise ConfigError(msg)
+    folders = campaign_folders(processed)
+    summaries = []
+    for i, f in enumerate(folders):
+        summaries.append(summarise(CampaignStore.of_processed(f, Path(reports or out) / f.name)))
+        if progress is not None:
+            progress(f.name, i + 1, len(folders))
+    summaries = ordered(summaries)
+    names = [s.name for s in summaries]
+    if reference is not None and reference not in names:
+        msg = f"--reference: expected one of the campaigns {', '.join(names)}, got {reference!r}"
+        raise ConfigError(msg)
+    ref = summaries[names.index(reference)] if reference else summaries[0]
+    coeff, joint, modal = drift_rows(summaries, ref, threshold)
+    links = {s.name: os.path.relpath(s.report, Path(out)) if s.report else None for s in summaries}
+    rows = index_rows(summaries, links, coeff)
+    doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal)
+    files = save_index(Path(out), doc, lambda path: render_pdf(doc, path), rows, index_columns(rows), coeff,
+                       {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
+                        "joint": joint, "modal_shift": modal})
+    flags = [(r["campaign"], r["coefficient"], float(r["z"])) for r in coeff if r["flagged"]]
+    return IndexResult(files, rows, coeff, ref.name, flags)
