@@ -84,6 +84,18 @@ def test_modal_shift_pairs_modes_of_the_same_pair_loop_and_index() -> None:
     (row,) = modal_shift(ref, cur)
     assert row["shift_hz"] == pytest.approx(0.5)
     assert row["shift_pct"] == pytest.approx(5.0)
+    # with shapes, modes pair by MAC, not by index: a renumbered mode still meets its reference
+    def shape(mags: list[float]) -> dict[str, float]:
+        return {**{f"psi{k + 1}_abs": m for k, m in enumerate(mags)}, **{f"psi{k + 1}_deg": 0.0 for k in range(6)}}
+    a, b = [1, 0.5, 0.1, 0, 0, 0], [0, 0, 0.2, 1, 0.8, 0.3]
+    ref = [{"g1": "5", "g2": "5", "loop": "open", "mode": "2", "kind": "oscillating", "f_natural_hz": 10.0, **shape(a)},
+           {"g1": "5", "g2": "5", "loop": "open", "mode": "3", "kind": "oscillating", "f_natural_hz": 50.0, **shape(b)}]
+    cur = [{"g1": "5", "g2": "5", "loop": "open", "mode": "2", "kind": "oscillating", "f_natural_hz": 49.0, **shape(b)},
+           {"g1": "5", "g2": "5", "loop": "open", "mode": "3", "kind": "oscillating", "f_natural_hz": 60.0,
+            **shape([0, 1, 0, 0, 0, 1])}]
+    (row,) = modal_shift(ref, cur)            # the second has no shape like any reference mode: unpaired
+    assert (row["mode"], row["reference_mode"], row["mac"]) == (2, 3, pytest.approx(1.0))
+    assert row["shift_pct"] == pytest.approx(-2.0)
 
 
 class _Page(HTMLParser):

@@ -85,7 +85,7 @@ def coefficient_drift(ref: IdentifiedSet, cur: IdentifiedSet, threshold: float =
 
 def joint_drift(ref: IdentifiedSet, cur: IdentifiedSet) -> dict[str, Any]:
     """The joint change over the coefficients both identify: d^2, its degrees of freedom and p-value."""
-    from scipy.stats import chi2
+    from scipy.special import gammaincc  # chi2.sf(x, k) = Q(k/2, x/2), without importing scipy.stats
 
     common = [n for n in ref.identified() if n in cur.identified()]
     if not common:
@@ -93,21 +93,60 @@ def joint_drift(ref: IdentifiedSet, cur: IdentifiedSet) -> dict[str, Any]:
     d = np.array([math.log(cur.identified()[n]) - math.log(ref.identified()[n]) for n in common])
     S = ref.log_covariance(common) + cur.log_covariance(common)
     d2 = float(d @ np.linalg.lstsq(S, d, rcond=None)[0])
-    return {"coefficients": common, "d2": d2, "dof": len(common), "p_value": float(chi2.sf(d2, len(common)))}
+    p_value = float(gammaincc(len(common) / 2.0, d2 / 2.0))
+    return {"coefficients": common, "d2": d2, "dof": len(common), "p_value": p_value}
+
+
+def _shape(r: Mapping[str, Any]) -> np.ndarray | None:
+    try:
+        mag = np.array([float(r[f"psi{k}_abs"]) for k in range(1, 7)])
+        deg = np.array([float(r[f"psi{k}_deg"]) for k in range(1, 7)])
+    except (KeyError, TypeError, ValueError):
+        return None
+    shape = mag * np.exp(1j * np.deg2rad(deg))
+    return shape if np.all(np.isfinite(shape)) and np.any(shape != 0) else None
+
+
+def _mac(a: np.ndarray, b: np.ndarray) -> float:
+    return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
+
+
+#: A mode is paired with the reference's mode of the same pair and loop whose shape is closest, if its MAC is
+#: at least this (a change of damping can renumber the modes, so their index does not pair them).
+MAC_MIN = 0.8
 
 
 def modal_shift(ref_rows: list[dict[str, Any]], cur_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The natural frequencies' shift [Hz, %] of the oscillating modes both campaigns list (same pair, loop, mode)."""
-    def key(r: Mapping[str, Any]) -> tuple[str, str, str, str]:
-        return str(r["g1"]), str(r["g2"]), str(r["loop"]), str(r["mode"])
+    """The natural frequencies' shift [Hz, %] of the oscillating modes, paired by shape (MAC) per pair and loop.
 
-    base = {key(r): r for r in ref_rows if r.get("kind") == "oscillating"}
+    Rows without mode shapes pair by mode index instead.
+    """
+    def group(r: Mapping[str, Any]) -> tuple[str, str, str]:
+        return str(r["g1"]), str(r["g2"]), str(r["loop"])
+
+    base: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in ref_rows:
+        if r.get("kind") == "oscillating" and r.get("f_natural_hz"):
+            base.setdefault(group(r), []).append(r)
     out = []
     for r in cur_rows:
-        b = base.get(key(r))
-        if r.get("kind") != "oscillating" or b is None or not b.get("f_natural_hz"):
+        cands = base.get(group(r), [])
+        if r.get("kind") != "oscillating" or not cands:
             continue
+        shape = _shape(r)
+        if shape is not None and all(_shape(c) is not None for c in cands):
+            macs = [_mac(shape, _shape(c)) for c in cands]  # type: ignore[arg-type]
+            k = int(np.argmax(macs))
+            if macs[k] < MAC_MIN:
+                continue
+            b, mac = cands[k], macs[k]
+        else:
+            same = [c for c in cands if str(c["mode"]) == str(r["mode"])]
+            if not same:
+                continue
+            b, mac = same[0], math.nan
         f0, f1 = float(b["f_natural_hz"]), float(r["f_natural_hz"])
-        out.append({"gears": f"{r['g1']}:{r['g2']}", "loop": r["loop"], "mode": int(r["mode"]), "f_reference_hz": f0,
-                    "f_hz": f1, "shift_hz": f1 - f0, "shift_pct": 100.0 * (f1 / f0 - 1.0)})
+        out.append({"gears": f"{r['g1']}:{r['g2']}", "loop": r["loop"], "mode": int(r["mode"]),
+                    "reference_mode": int(b["mode"]), "mac": mac, "f_reference_hz": f0, "f_hz": f1,
+                    "shift_hz": f1 - f0, "shift_pct": 100.0 * (f1 / f0 - 1.0)})
     return out

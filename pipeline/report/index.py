@@ -83,11 +83,21 @@ def trend_figure(summaries: list[CampaignSummary], reference: str) -> Figure:
         if ref and ok[ref[0]]:
             ax.axhspan(lo[ref[0]], hi[ref[0]], color="C0", alpha=0.12, lw=0)
         ax.set(title=name, ylabel="N m s/rad")
-        ax.set_xticks(x, _labels(summaries), fontsize=7)
         ax.grid(True, alpha=0.3)
+    _campaign_ticks(axes[: len(names)], summaries, cols)
     for ax in axes[len(names):]:
         ax.set_visible(False)
     return fig
+
+
+def _campaign_ticks(axes: Any, summaries: list[CampaignSummary], cols: int) -> None:
+    """Campaign names (and dates) under the bottom row of axes only, at most 12 of them."""
+    x = np.arange(len(summaries))
+    step = max(1, -(-len(summaries) // 12))
+    labels = _labels(summaries)
+    for i, ax in enumerate(axes):
+        ax.set_xticks(x[::step], [labels[j] for j in x[::step]] if i >= len(axes) - cols else [], fontsize=7,
+                      rotation=90 if len(summaries) > 6 else 0)
 
 
 def margin_figure(summaries: list[CampaignSummary]) -> Figure:
@@ -99,17 +109,25 @@ def margin_figure(summaries: list[CampaignSummary]) -> Figure:
         y = np.array([s.margins.get(name, np.nan) for s in summaries], dtype=float)
         ax.plot(x, y, "o-", label=name)
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xticks(x, _labels(summaries), fontsize=7)
+    _campaign_ticks([ax], summaries, 1)
     ax.set(ylabel="relative margin (positive: met)", title="Requirement margins with the drive's gains")
     ax.legend(fontsize=7, ncols=2)
     ax.grid(True, alpha=0.3)
     return fig
 
 
+#: In the PDF, the drift and modal tables hold the flagged rows and at least this many of the largest.
+PDF_ROWS = 20
+
+
 def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, Any]], reference: CampaignSummary,
                          threshold: float, drift: list[dict[str, Any]], joint: list[dict[str, Any]],
-                         modal: list[dict[str, Any]]) -> Document:
-    """The index page: campaigns, identified coefficients, trends and drift."""
+                         modal: list[dict[str, Any]], *, brief: bool = False) -> Document:
+    """The index page: campaigns, identified coefficients, trends and drift.
+
+    ``brief`` (the PDF): the drift and modal tables keep the flagged rows and the :data:`PDF_ROWS` largest;
+    ``drift.csv`` and the HTML page hold them all.
+    """
     doc = Document(title="benchcal: campaigns at a glance",
                    subtitle=f"{len(summaries)} campaigns - reference {reference.name} - benchcal {__version__}")
     flags = [d for d in drift if d["flagged"]]
@@ -159,16 +177,20 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
         "chi-square with that many degrees of freedom."))
     # flagged first, then the judged ones by |z|, then those not judged (no interval on one side)
     ranked = sorted(drift, key=lambda r: (not r["flagged"], r["z"] is None, -abs(r["z"] or 0.0)))
-    s.add(Table(["campaign", "coefficient", "reference", "value", "change_pct", "z", "flagged", "note"], ranked,
-                ["campaign", "coefficient", "reference [N m s/rad]", "value [N m s/rad]", "change [%]", "z",
-                 "flagged", "note"], caption="Each coefficient against the reference (flagged rows highlighted)",
+    keep = max(PDF_ROWS, len(flags)) if brief else len(ranked)
+    more = f"; the {keep} largest of {len(ranked)} rows (drift.csv has them all)" if keep < len(ranked) else ""
+    s.add(Table(["campaign", "coefficient", "reference", "value", "change_pct", "z", "flagged", "note"],
+                ranked[:keep], ["campaign", "coefficient", "reference [N m s/rad]", "value [N m s/rad]", "change [%]",
+                                "z", "flagged", "note"],
+                caption=f"Each coefficient against the reference (flagged rows first, highlighted{more})",
                 interactive=True))
     s.add(Table(["campaign", "coefficients", "d2", "p_value"], joint,
                 caption="The joint change of the coefficients both campaigns identify"))
     if modal:
-        top = sorted(modal, key=lambda r: -abs(r["shift_pct"]))[:30]
-        s.add(Table(["campaign", "gears", "loop", "mode", "f_reference_hz", "f_hz", "shift_hz", "shift_pct"], top,
-                    caption="The largest shifts of the natural frequencies (modes of the same pair, loop and index)",
-                    interactive=True))
+        top = sorted(modal, key=lambda r: -abs(r["shift_pct"]))[:PDF_ROWS if brief else 60]
+        s.add(Table(["campaign", "gears", "loop", "mode", "reference_mode", "mac", "f_reference_hz", "f_hz",
+                     "shift_hz", "shift_pct"], top,
+                    caption="The largest shifts of the natural frequencies (each mode paired with the reference's "
+                            "mode of the same pair and loop whose shape is closest, MAC >= 0.8)", interactive=True))
     doc.sections.append(s)
     return doc

@@ -136,7 +136,8 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     links = {s.name: os.path.relpath(s.report, Path(out)) if s.report else None for s in summaries}
     rows = index_rows(summaries, links, coeff)
     doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal)
-    files = save_index(Path(out), doc, lambda path: render_pdf(doc, path), rows, index_columns(rows), coeff,
+    brief = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, brief=True)
+    files = save_index(Path(out), doc, lambda path: render_pdf(brief, path), rows, index_columns(rows), coeff,
                        {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
                         "joint": joint, "modal_shift": modal})
     flags = [(r["campaign"], r["coefficient"], float(r["z"])) for r in coeff if r["flagged"]]
