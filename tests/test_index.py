@@ -211,3 +211,21 @@ def test_index_command_links_reports_and_exits_4_on_drift(campaigns: Path, tmp_p
         assert "Traceback" not in err
     assert main(["index", str(tmp_path / "nothere")]) == 2
     assert "no such folder" in capsys.readouterr().err
+
+
+def test_the_manifest_date_must_be_an_iso_string(tmp_path: Path) -> None:
+    import datetime as dt
+
+    from pipeline.errors import BenchcalError
+    from pipeline.io.schema import check_manifest
+
+    doc = {"format": "benchcal-campaign", "version": 1, "campaign": {"name": "x", "date": "2026-12-16"}}
+    check_manifest(doc, tmp_path / "campaign.toml")
+    for bad, says in ((dt.date(2026, 12, 16), "as a string"), ("16/12/2026", "ISO 8601")):
+        doc["campaign"]["date"] = bad
+        with pytest.raises(BenchcalError, match=rf"campaign\.toml.*campaign\.date.*{says}"):
+            check_manifest(doc, tmp_path / "campaign.toml")
+    from pipeline.stages.synth import synth_campaign
+
+    with pytest.raises(BenchcalError, match="--date: expected an ISO 8601 date"):
+        synth_campaign(tmp_path / "raw" / "x", date="yesterday")
