@@ -33,6 +33,7 @@ ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight:
 .sev-error, .sev-failed { color: #cf222e; font-weight: 600; } .sev-info { color: #57606a; }
 input.filter { margin: 0.4rem 0; padding: 0.2rem 0.4rem; width: 18rem; max-width: 100%; }
 table.sortable th { cursor: pointer; } table.sortable th:hover { background: #eaeef2; }
+table.sortable td { white-space: nowrap; }
 div.scroll { overflow-x: auto; max-width: 100%; } td.num, td a { white-space: nowrap; }
 """
 
