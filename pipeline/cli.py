@@ -589,21 +589,27 @@ def run_cmd(
         typer.echo(line, err=True)
     if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
+    raise typer.Exit(_finish_run(results, campaigns, processed, reports, fail_on_drift=fail_on_drift))
+
+
+def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, reports: Path, *,
+                fail_on_drift: bool) -> int:
+    """Print each campaign's report and verdict, write the index over several; the run's exit code."""
     unmet = []
+    done_folders = []
     for r, raw in zip(results, campaigns, strict=True):
         store = CampaignStore.at(raw, processed, reports)
         if store.has_report() and not r.error:
             typer.echo(f"report: {store.html_path}")
         if not r.error:
             unmet += [f"{r.campaign}: {v}" for v in _verdict(store)]
+            if store.logger_info():
+                done_folders.append(store.processed)
     for line in unmet:
         typer.echo(f"not met: {line}", err=True)
-    done_folders = [CampaignStore.at(raw, processed, reports).processed for r, raw in zip(results, campaigns,
-                                                                                         strict=True)
-                    if not r.error and CampaignStore.at(raw, processed, reports).logger_info()]
     drifted = _write_index(done_folders, reports, reports, None, 3.0) if len(done_folders) > 1 else []
     code = 3 if not all(r.ok for r in results) else (1 if unmet else 0)
-    raise typer.Exit(EXIT_DRIFT if code == 0 and drifted and fail_on_drift else code)
+    return EXIT_DRIFT if code == 0 and drifted and fail_on_drift else code
 
 
 #: Exit code of ``benchcal index`` (and of ``run --index``) when a coefficient has drifted beyond the threshold.

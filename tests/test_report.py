@@ -192,16 +192,38 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
         assert prov["ol_chirp"] == f["provenance"].attrs["source_sha256"]
 
 
-def test_pdf_has_the_pages_it_should(reported: tuple[Path, Path]) -> None:
+def test_pdf_prints_a4_with_no_lone_heading_and_every_table_whole(reported: tuple[Path, Path]) -> None:
+    """Read back with pypdf: one page size (A4 portrait), no page that holds only a heading, every figure
+    placed, and the text of every table cell of the HTML present (wrapped, never cut)."""
     _, out = reported
     reader = PdfReader(out / "report.pdf")
     _, p = _parse(out)
-    # every figure has a page of its own, and the text needs at least two more
-    assert len(reader.pages) >= p.figures + 2
-    first = reader.pages[0].extract_text()
-    assert "benchcal report" in first
-    assert "Summary and findings" in first
-    assert any("Provenance" in pg.extract_text() for pg in reader.pages[-3:])
+    sizes = {(round(float(pg.mediabox.width)), round(float(pg.mediabox.height))) for pg in reader.pages}
+    assert sizes == {(595, 842)}
+    texts = [pg.extract_text() for pg in reader.pages]
+    assert "benchcal report" in texts[0]
+    assert "Summary and findings" in texts[0]
+    assert any("Provenance" in t for t in texts[-3:])
+    titles = {"Summary and findings", "Tests", "Frequency responses", "Identified parameters", "Modal analysis",
+              "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance"}
+    for i, t in enumerate(texts):
+        body = [ln for ln in t.splitlines() if ln.strip() and not ln.startswith("benchcal report:")
+                and not ln.startswith("page ")]
+        assert not (body and set(body) <= titles), f"page {i + 1} holds only {body}"
+    images = sum(len(pg.images) for pg in reader.pages)
+    assert images == p.figures
+    # every word of every table cell is in the PDF's text (cells wrap, so compare words, not lines; a word
+    # longer than its column, such as a SHA-256, is split over lines into pieces that are each there)
+    words = set(" ".join(texts).split())
+
+    def present(w: str) -> bool:
+        if w in words or w.rstrip(".,;") in words:
+            return True
+        return any(w.startswith(t) and len(t) >= 4 and present(w[len(t):]) for t in words if len(t) < len(w))
+
+    missing = [(t["caption"], w) for t in p.tables for row in t["rows"] for cell in row
+               for w in cell[0].split() if len(w) > 2 and not present(w)]
+    assert not missing[:5], f"{len(missing)} cell words missing from the PDF, e.g. {missing[:5]}"
 
 
 def test_report_of_an_ingested_only_campaign_names_what_is_missing(analysed: Path, tmp_path: Path) -> None:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.io.atomic import write_text_atomic
+from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, write_json
 
 
@@ -50,7 +50,16 @@ def save_tuning(folder: Path, doc: dict[str, Any], grid_sets: np.ndarray, grid_w
 
 
 def save_paper(folder: Path, table: list[dict[str, Any]], columns: list[str], markdown: str,
-               figures: dict[str, Any]) -> list[Path]:
-    """The paper comparison (``comparison.csv``, ``comparison.md``) and its figures."""
-    return [*save_figures(folder, figures), write_csv_rows(Path(folder) / "comparison.csv", table, columns),
-            write_text_atomic(Path(folder) / "comparison.md", markdown)]
+               figures: dict[str, Any], page: tuple[str, Any] | None = None) -> list[Path]:
+    """The paper comparison (``comparison.csv``, ``comparison.md``), its figures, and its page.
+
+    ``page``: the HTML text and a ``write_pdf(path)`` of the page (``index.html``, ``report.pdf``).
+    """
+    out = [*save_figures(folder, figures), write_csv_rows(Path(folder) / "comparison.csv", table, columns),
+           write_text_atomic(Path(folder) / "comparison.md", markdown)]
+    if page is not None:
+        out.append(write_text_atomic(Path(folder) / "index.html", page[0]))
+        with atomic_path(Path(folder) / "report.pdf") as tmp:
+            page[1](tmp)
+        out.append(Path(folder) / "report.pdf")
+    return out

@@ -1,128 +1,148 @@
-"""The report as a PDF drawn with matplotlib.
+"""The report as a PDF laid out with reportlab's platypus.
 
-The report as a PDF drawn with matplotlib: text pages (A4) for paragraphs, tables and findings, and a page per figure,
-in the order of the document.
+A4 portrait throughout, tables that wrap and repeat their header across pages, figures scaled to the text
+width with their captions, headings kept with what follows, failing rows highlighted as in the HTML.
+
+Figures are drawn by matplotlib's Agg renderer into PNG at :data:`DPI` and placed as images (the HTML keeps
+them as vector SVG).
 """
 
 from __future__ import annotations
 
-import textwrap
+import html
+import io
 from pathlib import Path
 from typing import Any
 
-from matplotlib.backends.backend_pdf import PdfPages
-from matplotlib.figure import Figure
-
-from pipeline.report.document import (
-    Document,
-    FigureBlock,
-    Findings,
-    Paragraph,
-    Table,
-    format_value,
+from reportlab.lib import colors
+from reportlab.lib.pagesizes import A4
+from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
+from reportlab.lib.units import mm
+from reportlab.platypus import (
+    CondPageBreak,
+    Flowable,
+    Image,
+    KeepTogether,
+    LongTable,
+    SimpleDocTemplate,
+    Spacer,
+    TableStyle,
 )
+from reportlab.platypus import Paragraph as RLParagraph
 
-_PAGE = (8.27, 11.69)           # A4 portrait [in]
-_MARGIN = 0.6                   # [in]
-_WIDTH_IN = _PAGE[0] - 2 * _MARGIN
+from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Table, format_value
 
-
-class _TextPages:
-    """Lays out lines of text top to bottom on A4 pages."""
-
-    def __init__(self, pdf: PdfPages) -> None:
-        self.pdf = pdf
-        self.fig: Any = None
-        self.y = 0.0
-        self.pages = 0
-
-    def _new(self) -> None:
-        self.flush()
-        self.fig = Figure(figsize=_PAGE)
-        self.y = _PAGE[1] - _MARGIN
-
-    def flush(self) -> None:
-        if self.fig is not None:
-            self.pdf.savefig(self.fig)
-            self.fig = None
-            self.pages += 1
-
-    def line(self, text: str, *, size: float = 9.0, weight: str = "normal", family: str = "sans-serif",
-             color: str = "black", gap: float = 1.35) -> None:
-        h = size * gap / 72.0
-        if self.fig is None or self.y - h < _MARGIN:
-            self._new()
-        self.y -= h
-        self.fig.text(_MARGIN / _PAGE[0], self.y / _PAGE[1], text, fontsize=size, fontweight=weight,
-                      family=family, color=color, va="baseline", parse_math=False)   # a "$" is text
-
-    def space(self, inches: float) -> None:
-        self.y -= inches
+#: Resolution of the figures' images [dots per inch].
+DPI = 130
+_MARGIN = 16 * mm
+_WIDTH = A4[0] - 2 * _MARGIN
+_STYLES = getSampleStyleSheet()
+_BODY = ParagraphStyle("body", parent=_STYLES["BodyText"], fontSize=9, leading=11.5, spaceAfter=4)
+_H1 = ParagraphStyle("h1", parent=_STYLES["Title"], fontSize=17, leading=21, alignment=0, spaceAfter=2)
+_SUB = ParagraphStyle("sub", parent=_BODY, textColor=colors.HexColor("#586069"), spaceAfter=10)
+_H2 = ParagraphStyle("h2", parent=_STYLES["Heading2"], fontSize=13, leading=16, spaceBefore=10, spaceAfter=5,
+                     keepWithNext=1)
+_CAPTION = ParagraphStyle("caption", parent=_BODY, fontSize=8.5, leading=10.5, fontName="Helvetica-Bold",
+                          spaceBefore=4, spaceAfter=3, keepWithNext=1)
+_FIGCAPTION = ParagraphStyle("figcaption", parent=_BODY, fontSize=8, leading=10,
+                             textColor=colors.HexColor("#586069"), spaceAfter=8)
+_SEVERITY = {"warning": "#9a6700", "failed": "#cf222e", "error": "#cf222e"}
+_FAIL = colors.HexColor("#ffebe9")
+_HEAD = colors.HexColor("#f6f8fa")
+_GRID = colors.HexColor("#d0d7de")
 
 
-def _wrap(text: str, size: float) -> list[str]:
-    chars = int(_WIDTH_IN * 72.0 / (0.58 * size))
-    return textwrap.wrap(text, chars) or [""]
+def _text(s: str) -> str:
+    """Plain text as platypus markup (escaped)."""
+    return html.escape(s, quote=False)
 
 
-_CELL = 40                      # longest cell text in a PDF table [characters]; longer is cut with an ellipsis
+def _cell_style(size: float, *, bold: bool = False, right: bool = False) -> ParagraphStyle:
+    return ParagraphStyle(f"cell{size}{bold}{right}", parent=_BODY, fontSize=size, leading=size * 1.22,
+                          spaceAfter=0, fontName="Helvetica-Bold" if bold else "Helvetica",
+                          alignment=2 if right else 0, splitLongWords=1)
 
 
-def _cut(text: str) -> str:
-    return text if len(text) <= _CELL else text[: _CELL - 1] + "…"
+def _table(t: Table) -> list[Flowable]:
+    """A table whose cells wrap, whose header repeats on every page, and whose failing rows are highlighted."""
+    ncol = max(1, len(t.columns))
+    size = 7.5 if ncol <= 8 else (6.5 if ncol <= 12 else 5.5)
+    head = _cell_style(size, bold=True)
+    body, num = _cell_style(size), _cell_style(size, right=True)
+    data: list[list[Any]] = [[RLParagraph(_text(h), head) for h in t.heads()]]
+    style: list[tuple[Any, ...]] = [("GRID", (0, 0), (-1, -1), 0.4, _GRID), ("BACKGROUND", (0, 0), (-1, 0), _HEAD),
+                                    ("VALIGN", (0, 0), (-1, -1), "TOP"),
+                                    ("LEFTPADDING", (0, 0), (-1, -1), 2.5), ("RIGHTPADDING", (0, 0), (-1, -1), 2.5),
+                                    ("TOPPADDING", (0, 0), (-1, -1), 1.5), ("BOTTOMPADDING", (0, 0), (-1, -1), 1.5)]
+    for i, r in enumerate(t.rows, start=1):
+        row = []
+        for c in t.columns:
+            v = r.get(c)
+            is_num = isinstance(v, int | float) and not isinstance(v, bool)
+            row.append(RLParagraph(_text(format_value(v, t.digits)), num if is_num else body))
+        data.append(row)
+        if r.get("passed") is False:
+            style.append(("BACKGROUND", (0, i), (-1, i), _FAIL))
+    # column widths: each column's longest value and the longest word of its heading (so that numbers and
+    # words do not break), two characters of padding, within bounds; scaled to the text width
+    longest = [max([len(w) for w in str(h).split()] + [len(format_value(r.get(c), t.digits)) for r in t.rows])
+               for c, h in zip(t.columns, t.heads(), strict=True)]
+    weights = [min(max(n, 3), 40) + 2 for n in longest]
+    widths = [_WIDTH * w / sum(weights) for w in weights]
+    out: list[Flowable] = []
+    if t.caption:
+        out.append(RLParagraph(_text(t.caption), _CAPTION))
+    table = LongTable(data, colWidths=widths, repeatRows=1, hAlign="LEFT")
+    table.setStyle(TableStyle(style))
+    out.append(table)
+    out.append(Spacer(1, 6))
+    return out
 
 
-def _table_lines(t: Table) -> list[str]:
-    cells = [[_cut(format_value(r.get(c), t.digits)) for c in t.columns] for r in t.rows]
-    heads = t.heads()
-    widths = [max([len(h)] + [len(row[i]) for row in cells]) for i, h in enumerate(heads)]
-    fmt = "  ".join(f"{{:>{w}}}" for w in widths)
-    return [fmt.format(*heads), "  ".join("-" * w for w in widths), *(fmt.format(*row) for row in cells)]
+def _figure(b: FigureBlock, number: int) -> Flowable:
+    buf = io.BytesIO()
+    b.figure.savefig(buf, format="png", dpi=DPI)
+    w_in, h_in = b.figure.get_size_inches()
+    width = min(_WIDTH, w_in * 72.0)
+    height = width * h_in / w_in
+    limit = A4[1] - 2 * _MARGIN - 60           # leave room for the caption on the page
+    if height > limit:
+        width, height = width * limit / height, limit
+    buf.seek(0)
+    img = Image(buf, width=width, height=height, hAlign="CENTER")
+    return KeepTogether([img, RLParagraph(_text(f"Figure {number}: {b.caption}"), _FIGCAPTION)])
+
+
+def _footer(canvas: Any, doc: Any) -> None:
+    canvas.saveState()
+    canvas.setFont("Helvetica", 7.5)
+    canvas.setFillColor(colors.HexColor("#586069"))
+    canvas.drawString(_MARGIN, 9 * mm, doc.title)
+    canvas.drawRightString(A4[0] - _MARGIN, 9 * mm, f"page {doc.page}")
+    canvas.restoreState()
 
 
 def render_pdf(doc: Document, path: Path) -> int:
-    """Write the document as a PDF at ``path``; returns the number of pages.
-
-    Render the HTML first: each figure gets its caption drawn under its axes here.  Table cells longer than 40
-    characters are cut (the HTML has them whole).
-    """
+    """Write the document as an A4 PDF at ``path``; returns the number of pages."""
+    story: list[Flowable] = [RLParagraph(_text(doc.title), _H1), RLParagraph(_text(doc.subtitle), _SUB)]
     fig_no = 0
-    with PdfPages(path, metadata={"Title": doc.title, "Creator": "benchcal"}) as pdf:
-        tp = _TextPages(pdf)
-        tp.line(doc.title, size=18, weight="bold")
-        for ln in _wrap(doc.subtitle, 10):
-            tp.line(ln, size=10, color="0.35")
-        for s in doc.sections:
-            if tp.fig is not None and tp.y < _MARGIN + 1.5:
-                tp.flush()                   # no section title alone at the foot of a page
-            tp.space(0.15)
-            tp.line(s.title, size=14, weight="bold", gap=1.6)
-            for b in s.blocks:
-                if isinstance(b, Paragraph):
-                    for ln in _wrap(b.text, 9):
-                        tp.line(ln)
-                    tp.space(0.06)
-                elif isinstance(b, Table):
-                    lines = _table_lines(b)
-                    size = min(7.5, _WIDTH_IN * 72.0 / (0.61 * max(len(x) for x in lines)))
-                    for ln in _wrap(b.caption, 9) if b.caption else []:
-                        tp.line(ln, size=9, weight="bold")
-                    for ln in lines:
-                        tp.line(ln, size=size, family="monospace", gap=1.3)
-                    tp.space(0.1)
-                elif isinstance(b, Findings):
-                    for sev, tid, msg in b.items:
-                        for k, ln in enumerate(_wrap(f"{sev}  {tid}: {msg}", 8.5)):
-                            tp.line(("   " if k else "") + ln, size=8.5,
-                                    color={"warning": "#9a6700", "failed": "#cf222e"}.get(sev, "black"))
-                    tp.space(0.06)
-                elif isinstance(b, FigureBlock):
-                    fig_no += 1
-                    tp.flush()
-                    # the caption under the axes (constrained layout makes room for a supxlabel)
-                    b.figure.supxlabel("\n".join(textwrap.wrap(f"Figure {fig_no}: {b.caption}", 120)),
-                                       fontsize=8, color="0.3", parse_math=False)
-                    pdf.savefig(b.figure)
-                    tp.pages += 1
-        tp.flush()
-        return tp.pages
+    for s in doc.sections:
+        story.append(CondPageBreak(60 * mm))     # a section starts on a new page unless 60 mm are left
+        story.append(RLParagraph(_text(s.title), _H2))
+        for b in s.blocks:
+            if isinstance(b, Paragraph):
+                story.append(RLParagraph(_text(b.text), _BODY))
+            elif isinstance(b, Table):
+                story += _table(b)
+            elif isinstance(b, Findings):
+                for sev, tid, msg in b.items:
+                    color = _SEVERITY.get(sev, "#57606a")
+                    story.append(RLParagraph(f'<font color="{color}"><b>{_text(sev)}</b></font> <b>{_text(tid)}</b>: '
+                                             f"{_text(msg)}", _BODY))
+            elif isinstance(b, FigureBlock):
+                fig_no += 1
+                story.append(_figure(b, fig_no))
+    pdf = SimpleDocTemplate(str(path), pagesize=A4, leftMargin=_MARGIN, rightMargin=_MARGIN, topMargin=_MARGIN,
+                            bottomMargin=_MARGIN + 4 * mm, title=doc.title, author="benchcal", creator="benchcal")
+    pdf.build(story, onFirstPage=_footer, onLaterPages=_footer)
+    return int(pdf.page)

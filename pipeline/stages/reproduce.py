@@ -1,7 +1,8 @@
 """Stage ``reproduce``: the paper's figures and numbers beside the model's.
 
 Stage ``reproduce``: the model's versions of the paper's figures and its numbers beside the paper's
-(:func:`pipeline.tune.calibration.paper_comparison`) -> ``reports/paper``.
+(:func:`pipeline.tune.calibration.paper_comparison`) -> ``reports/paper``, with a page to open
+(``index.html`` and ``report.pdf``: the comparison, disagreements first, and every figure beside the paper's).
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from pipeline.io.analyses import save_modal, save_paper, save_sensitivity
 from pipeline.io.config import load_params
 from pipeline.model.params import TABLE3, GearPair
 from pipeline.report import figures
+from pipeline.report.html import render_html
+from pipeline.report.paper import build_paper_document
+from pipeline.report.pdf import render_pdf
 from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table, sensitivity_tables
 from pipeline.tune.calibration import comparison_markdown, paper_comparison
 from pipeline.tune.timecheck import delayed_step_check
@@ -24,12 +28,16 @@ def analyse(params_file: Path | None, out: Path) -> list[dict[str, Any]]:
     """Modal sweeps, sensitivity families, the Fig. 24 step and the comparison table, written to ``out``."""
     params = load_params(params_file)
     rows = modal_table(params, default_sweep(), TABLE3)
-    save_modal(out, rows, MODAL_COLUMNS, figures.modal_sweep_figures(rows))
+    modal_figs = figures.modal_sweep_figures(rows)
+    save_modal(out, rows, MODAL_COLUMNS, modal_figs)
     doc, arrays, families = sensitivity_tables(params)
-    save_sensitivity(out, doc, arrays, figures.family_figures(families))
+    family_figs = figures.family_figures(families)
+    save_sensitivity(out, doc, arrays, family_figs)
     tc = delayed_step_check(params, GearPair(5, 5), TABLE3)
     fig = figures.step_figure(tc.t, tc.omega6, tc.omega4_reduced, tc.T6,
                               "reference step, then a T1 step 2 s later (5th/5th, Table 3)")
     table = paper_comparison(params, rows, tc)
-    save_paper(out, table, COLUMNS, comparison_markdown(table), {"fig24_step.svg": fig})
+    page = build_paper_document(table, {**modal_figs, **family_figs, "fig24_step.svg": fig})
+    save_paper(out, table, COLUMNS, comparison_markdown(table), {"fig24_step.svg": fig},
+               page=(render_html(page), lambda path: render_pdf(page, path)))
     return table
