@@ -160,3 +160,16 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "G6_RST peak" in text
     assert (tmp_path / "paper" / "fig24_step.svg").is_file()
     assert len(list((tmp_path / "paper").glob("sensitivity_*.svg"))) == 6
+    # a page to open: the comparison with the disagreements first, and every figure beside the paper's
+    from pypdf import PdfReader
+
+    page = (tmp_path / "paper" / "index.html").read_text()
+    assert page.count("<figure") == 11
+    for fig in ("Fig. 7", "Fig. 13", "Fig. 18", "Fig. 23", "Fig. 24"):
+        assert f"the paper&#x27;s {fig} (" in page
+    body = page[page.index("<tbody>"):page.index("</tbody>")]
+    assert body.count("DISAGREES") >= 5
+    assert body.index("agrees") > body.rindex("DISAGREES")   # every disagreement before the first agreement
+    reader = PdfReader(tmp_path / "paper" / "report.pdf")
+    assert {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in reader.pages} == {(595, 842)}
+    assert sum(len(p.images) for p in reader.pages) == 11
