@@ -267,6 +267,18 @@ def test_bode_figures_draw_the_limits_and_shade_only_valid_bins() -> None:
     # the measured line is drawn over the model's
     z = {ln.get_label(): ln.get_zorder() for ln in mag.get_lines()}
     assert z["measured (valid)"] > z["model"]
+    # the error panel: measured against model in dB and degrees, on the valid bins only
+    H_meas = H * 1.1 * np.exp(0.05j)                     # +0.83 dB, +2.9 degrees
+    fig = bode_figure(f, H_meas, H, np.where(valid, 0.99, 0.1), valid, (0.5, 40.0), 0.9, "G6_RST", "-")
+    err_ax = fig.axes[2]
+    (db_line,) = [ln for ln in err_ax.get_lines() if ln.get_label() == "magnitude [dB]"]
+    y = np.asarray(db_line.get_ydata(), dtype=float)
+    x = np.asarray(db_line.get_xdata(), dtype=float)
+    np.testing.assert_allclose(y[np.isfinite(y)], 20 * np.log10(1.1), rtol=1e-9)
+    assert np.all(np.isnan(y[(x > 5.5) & (x < 7.5)]))     # nothing drawn over the hole
+    phase = next(ln for a in fig.axes for ln in a.get_lines() if ln.get_label() == "phase [deg]")
+    ph = np.asarray(phase.get_ydata(), dtype=float)
+    np.testing.assert_allclose(ph[np.isfinite(ph)], np.degrees(0.05), rtol=1e-9)
 
 
 def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Path]) -> None:

@@ -61,10 +61,11 @@ class Findings:
 
 @dataclass(frozen=True, eq=False)
 class FigureBlock:
-    """A matplotlib figure with its caption."""
+    """A matplotlib figure with its caption; ``rendered`` holds its SVG and PNG once drawn (``render.prerender``)."""
 
     figure: Figure
     caption: str
+    rendered: dict[str, Any] = field(default_factory=dict)
 
 
 Block = Paragraph | Table | Findings | FigureBlock

@@ -191,22 +191,23 @@ FRF_LIMITS: dict[str, tuple[tuple[str, str], ...]] = {
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
                 band: tuple[float, float], threshold: float, title: str, unit: str,
                 coherence_label: str = "coherence [-]", limits: list[tuple[float, str]] | None = None) -> Figure:
-    """Bode plot of a measured FRF with the model overlaid and the coherence below.
+    """Bode plot of a measured FRF with the model overlaid, the error against it and the coherence below.
 
-    Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid, the coherence below. The bins that
+    Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid; its error against the model (dB and
+    degrees, on the valid bins); the coherence below. The bins that
     are valid are shaded (their runs, not the band's hull) and the others drawn faint; the measured line is drawn
     over the model's.  ``limits``: horizontal lines on the magnitude at |H| = value, with their labels (the
     requirements of Table 2 that apply to this FRF).
     """
-    fig, (a1, a2, a3) = _subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained",
-                                     gridspec_kw={"height_ratios": [3, 2, 1.3]})
+    fig, (a1, a2, a4, a3) = _subplots(4, 1, figsize=(9, 9.6), sharex=True, layout="constrained",
+                                         gridspec_kw={"height_ratios": [3, 2, 1.5, 1.3]})
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
     f, Hm, Hs, c, v = freq[pos], H[pos], model[pos], coherence[pos], valid[pos]
     db = 20 * np.log10(np.abs(Hm))
     ph = np.degrees(np.angle(Hm))
     runs = valid_runs(freq, valid)
-    for ax in (a1, a2, a3):
+    for ax in (a1, a2, a4, a3):
         for k, (lo, hi) in enumerate(runs):
             ax.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="valid bins" if k == 0 and ax is a1 else None)
         ax.grid(True, which="both", alpha=0.3)
@@ -222,6 +223,25 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     a2.semilogx(f, np.where(v, np.nan, ph), color="0.7", lw=0.8, zorder=3)
     a2.semilogx(f, np.where(v, ph, np.nan), color="C0", lw=1.6, zorder=4)
     a2.set(ylabel="phase [deg]", ylim=(-185, 185), yticks=[-180, -90, 0, 90, 180])
+    # the error of the measurement against the model, on the valid bins only
+    ok = v & (np.abs(Hs) > 0) & (np.abs(Hm) > 0)
+    err_db = np.where(ok, db - 20 * np.log10(np.where(ok, np.abs(Hs), 1.0)), np.nan)
+    err_deg = np.where(ok, np.degrees(np.angle(Hm / np.where(ok, Hs, 1.0))), np.nan)
+    a4.semilogx(f, err_db, color="C0", lw=1.0, label="magnitude [dB]")
+    a4.axhline(0.0, color="k", lw=0.6)
+    a4.set(ylabel="error [dB]")
+    twin = a4.twinx()
+    twin.semilogx(f, err_deg, color="C4", lw=0.9, label="phase [deg]")
+    twin.set_ylabel("error [deg]", color="C4")
+    twin.tick_params(axis="y", colors="C4")
+    if np.isfinite(err_db).any():
+        lim = max(1.0, float(np.nanpercentile(np.abs(err_db), 99)) * 1.2)
+        a4.set_ylim(-lim, lim)
+    if np.isfinite(err_deg).any():
+        lim = max(5.0, float(np.nanpercentile(np.abs(err_deg), 99)) * 1.2)
+        twin.set_ylim(-lim, lim)
+    a4.legend(handles=a4.get_lines()[:1] + twin.get_lines(), fontsize=8, loc="lower left",
+              title="measured against model", title_fontsize=8)
     # show up to three times the band's upper edge, and the magnitudes seen there (the model can fall to
     # -300 dB past the sensors' bandwidth, which would flatten everything else)
     f_hi = min(f[-1], 3.0 * band[1]) if np.isfinite(band[1]) and band[1] > 0 else f[-1]

@@ -10,11 +10,11 @@ its full value in ``data-value`` so that a test (or a script) can read it back e
 from __future__ import annotations
 
 import html
-import io
 import re
 from typing import Any
 
 from pipeline.report.document import Document, FigureBlock, Findings, Link, Paragraph, Section, Table, format_value
+from pipeline.report.render import render_svg
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0 auto; max-width: 70rem;
@@ -23,11 +23,13 @@ h1 { margin-bottom: 0.2rem; } .subtitle { color: #586069; margin-top: 0; }
 h2 { border-bottom: 1px solid #d0d7de; padding-bottom: 0.2rem; margin-top: 2.2rem; }
 nav ol { columns: 2; }
 table { border-collapse: collapse; margin: 0.6rem 0 1.2rem; font-size: 0.86rem; }
-caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; }
+caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; position: sticky; left: 0;
+          max-width: calc(100vw - 3rem); }
 th, td { border: 1px solid #d0d7de; padding: 0.2rem 0.5rem; }
 th { background: #f6f8fa; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.fail td { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
 figure { margin: 1rem 0 1.6rem; } figure svg { max-width: 100%; height: auto; }
+@media (max-width: 40rem) { body { padding: 0.5rem 0.8rem; } nav ol { columns: 1; } }
 figcaption { color: #586069; font-size: 0.9rem; }
 ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight: 600; }
 .sev-error, .sev-failed { color: #cf222e; font-weight: 600; } .sev-info { color: #57606a; }
@@ -62,11 +64,8 @@ document.querySelectorAll('table.sortable th').forEach(function (th) {
 """
 
 
-def _svg(fig: Any) -> str:
-    buf = io.StringIO()
-    fig.savefig(buf, format="svg", metadata={"Date": None})
-    text = buf.getvalue()
-    return text[text.index("<svg"):]          # drop the XML declaration and the DOCTYPE
+def _svg(b: FigureBlock) -> str:
+    return str(b.rendered["svg"]) if "svg" in b.rendered else render_svg(b.figure)
 
 
 def _cell(v: Any, digits: int) -> str:
@@ -85,7 +84,7 @@ def _table(t: Table, number: int = 0) -> str:
                    f'placeholder="filter the rows" aria-label="filter the rows">')
         out.append(f'<div class="scroll"><table class="sortable" id="table{number}">')
     else:
-        out.append("<table>")
+        out.append('<div class="scroll"><table>')
     if t.caption:
         out.append(f"<caption>{html.escape(t.caption)}</caption>")
     out.append("<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in t.heads()) + "</tr></thead><tbody>")
@@ -94,7 +93,7 @@ def _table(t: Table, number: int = 0) -> str:
         if "passed" in r:
             cls = ' class="pass"' if r["passed"] else ' class="fail"'
         out.append(f"<tr{cls}>" + "".join(_cell(r.get(c), t.digits) for c in t.columns) + "</tr>")
-    out.append("</tbody></table></div>" if t.interactive else "</tbody></table>")
+    out.append("</tbody></table></div>")
     return "".join(out)
 
 
@@ -112,7 +111,7 @@ def _section(s: Section, fig_no: list[int]) -> str:
             out.append(f'<ul class="findings">{items}</ul>')
         elif isinstance(b, FigureBlock):
             fig_no[0] += 1
-            out.append(f'<figure id="fig{fig_no[0]}">{_svg(b.figure)}<figcaption>Figure {fig_no[0]}: '
+            out.append(f'<figure id="fig{fig_no[0]}">{_svg(b)}<figcaption>Figure {fig_no[0]}: '
                        f"{html.escape(b.caption)}</figcaption></figure>")
     out.append("</section>")
     return "\n".join(out)

@@ -3,8 +3,8 @@
 A4 portrait throughout, tables that wrap and repeat their header across pages, figures scaled to the text
 width with their captions, headings kept with what follows, failing rows highlighted as in the HTML.
 
-Figures are drawn by matplotlib's Agg renderer into PNG at :data:`DPI` and placed as images (the HTML keeps
-them as vector SVG).
+Figures are drawn by matplotlib's Agg renderer into PNG (:func:`pipeline.report.render.render_png`) and placed
+as images (the HTML keeps them as vector SVG).
 """
 
 from __future__ import annotations
@@ -31,9 +31,8 @@ from reportlab.platypus import (
 from reportlab.platypus import Paragraph as RLParagraph
 
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Table, format_value
+from pipeline.report.render import render_png
 
-#: Resolution of the figures' images [dots per inch].
-DPI = 130
 _MARGIN = 16 * mm
 _WIDTH = A4[0] - 2 * _MARGIN
 _STYLES = getSampleStyleSheet()
@@ -100,15 +99,13 @@ def _table(t: Table) -> list[Flowable]:
 
 
 def _figure(b: FigureBlock, number: int) -> Flowable:
-    buf = io.BytesIO()
-    b.figure.savefig(buf, format="png", dpi=DPI)
+    buf = io.BytesIO(b.rendered["png"] if "png" in b.rendered else render_png(b.figure))
     w_in, h_in = b.figure.get_size_inches()
     width = min(_WIDTH, w_in * 72.0)
     height = width * h_in / w_in
     limit = A4[1] - 2 * _MARGIN - 60           # leave room for the caption on the page
     if height > limit:
         width, height = width * limit / height, limit
-    buf.seek(0)
     img = Image(buf, width=width, height=height, hAlign="CENTER")
     return KeepTogether([img, RLParagraph(_text(f"Figure {number}: {b.caption}"), _FIGCAPTION)])
 

@@ -116,6 +116,7 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     from pipeline.io.indexfiles import campaign_folders, save_index
     from pipeline.report.index import build_index_document, index_columns, index_rows
     from pipeline.report.pdf import render_pdf
+    from pipeline.report.render import prerender
 
     if threshold <= 0:
         msg = f"--drift-threshold: expected a significance > 0, got {threshold!r}"
@@ -137,6 +138,8 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     rows = index_rows(summaries, links, coeff)
     doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal)
     brief = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, brief=True)
+    prerender(doc)
+    prerender(brief)
     files = save_index(Path(out), doc, lambda path: render_pdf(brief, path), rows, index_columns(rows), coeff,
                        {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
                         "joint": joint, "modal_shift": modal})

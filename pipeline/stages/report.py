@@ -13,6 +13,7 @@ from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.report.html import render_html
 from pipeline.report.pdf import render_pdf
+from pipeline.report.render import prerender
 from pipeline.report.sections import CampaignResults, build_document
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -55,7 +56,10 @@ def run(store: CampaignStore, settings: None = None, progress: Progress | None =
         progress("loading results", 0, 3)
     doc = build_document(load_results(store))
     if progress:
-        progress("rendering", 1, 3)
+        progress(f"rendering {len(doc.figures())} figures", 1, 3)
+    prerender(doc)
+    if progress:
+        progress("writing the HTML and the PDF", 2, 3)
     html, pdf, pages = store.save_report(render_html(doc), lambda path: render_pdf(doc, path))
     r = ReportResult(html=html, pdf=pdf, pages=pages, sections=tuple(s.key for s in doc.sections),
                      figures=len(doc.figures()))

@@ -17,6 +17,7 @@ from pipeline.report import figures
 from pipeline.report.html import render_html
 from pipeline.report.paper import build_paper_document
 from pipeline.report.pdf import render_pdf
+from pipeline.report.render import prerender
 from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table, sensitivity_tables
 from pipeline.tune.calibration import comparison_markdown, paper_comparison
 from pipeline.tune.timecheck import delayed_step_check
@@ -38,6 +39,7 @@ def analyse(params_file: Path | None, out: Path) -> list[dict[str, Any]]:
                               "reference step, then a T1 step 2 s later (5th/5th, Table 3)")
     table = paper_comparison(params, rows, tc)
     page = build_paper_document(table, {**modal_figs, **family_figs, "fig24_step.svg": fig})
+    prerender(page)
     save_paper(out, table, COLUMNS, comparison_markdown(table), {"fig24_step.svg": fig},
                page=(render_html(page), lambda path: render_pdf(page, path)))
     return table
