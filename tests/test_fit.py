@@ -205,3 +205,19 @@ def test_margin_spread_on_a_fitted_campaign_agrees_with_monte_carlo(analysed: Pa
     finite = lin > 0
     assert finite.sum() >= 4
     np.testing.assert_allclose(lin[finite], mc.std(axis=0)[finite], rtol=0.2)
+
+
+def test_fit_file_holds_the_fitted_model_on_a_continuous_grid(analysed: Path) -> None:
+    """The report's continuous curve: the fitted model over each FRF's fitted range, equal at the ends to the
+    fitted model at the bins without the estimator's bias (which exists only on the bins)."""
+    from pipeline.io.results import read_arrays_h5
+
+    arrays, _ = read_arrays_h5(analysed / "model" / "fit.h5")
+    stems = sorted(k[: -len("/dense_freq")] for k in arrays if k.endswith("/dense_freq"))
+    assert len(stems) == 5
+    for stem in stems:
+        f, fd, md = arrays[f"{stem}/freq"], arrays[f"{stem}/dense_freq"], arrays[f"{stem}/dense_model"]
+        assert fd.size == 600
+        assert (fd[0], fd[-1]) == pytest.approx((f[0], f[-1]))
+        plain = arrays[f"{stem}/fitted"] / arrays.get(f"{stem}/estimator_bias", np.ones(f.size))
+        np.testing.assert_allclose(md[[0, -1]], plain[[0, -1]], rtol=1e-9)

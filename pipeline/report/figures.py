@@ -258,19 +258,33 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     return fig
 
 
-def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]) -> Figure:
-    """Measured against fitted FRFs on the fitted bins: one magnitude panel per (label, f, measured, fitted, unit)."""
+def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]],
+               dense: list[tuple[np.ndarray, np.ndarray] | None] | None = None) -> Figure:
+    """Measured FRFs on the fitted bins against the fitted model, magnitude and phase.
+
+    One row per (label, f, measured, fitted, unit): the measured points, and the fitted model drawn as a
+    continuous line where ``dense`` gives it (frequency, model) on a fine grid, else at the fitted bins.
+    """
     n = len(curves)
-    fig, axes = _subplots(n, 1, figsize=(9, 2.3 * n + 0.6), layout="constrained", squeeze=False)
-    for ax, (label, f, meas, fit, unit) in zip(axes[:, 0], curves, strict=True):
+    fig, axes = _subplots(n, 2, figsize=(10, 2.4 * n + 0.6), layout="constrained", squeeze=False,
+                          gridspec_kw={"width_ratios": [3, 2]})
+    for i, (label, f, meas, fit, unit) in enumerate(curves):
         k = plot_indices(f)
         f, meas, fit = f[k], meas[k], fit[k]
-        ax.semilogx(f, 20 * np.log10(np.abs(meas)), ".", ms=2.5, color="C0", label="measured")
-        ax.semilogx(f, 20 * np.log10(np.abs(fit)), color="C3", lw=1.2, label="fitted model")
-        ax.set(ylabel=f"|H| [dB re 1 {unit}]", title=label)
-        ax.grid(True, which="both", alpha=0.3)
+        given = dense[i] if dense else None
+        fd, md = given if given is not None else (f, fit)
+        am, ap = axes[i]
+        am.semilogx(f, 20 * np.log10(np.abs(meas)), ".", ms=2.5, color="C0", label="measured (fitted bins)")
+        am.semilogx(fd, 20 * np.log10(np.abs(md)), color="C3", lw=1.1, label="fitted model")
+        am.set(ylabel=f"|H| [dB re 1 {unit}]", title=label)
+        ap.semilogx(f, np.degrees(np.angle(meas)), ".", ms=2.5, color="C0")
+        ap.semilogx(fd, np.degrees(np.angle(md)), color="C3", lw=1.1)
+        ap.set(ylabel="phase [deg]", ylim=(-185, 185), yticks=[-180, -90, 0, 90, 180], title=f"{label}: phase")
+        for ax in (am, ap):
+            ax.grid(True, which="both", alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    axes[-1, 0].set_xlabel("frequency [Hz]")
+    for ax in axes[-1]:
+        ax.set_xlabel("frequency [Hz]")
     return fig
 
 

@@ -229,14 +229,19 @@ def _identification(r: CampaignResults) -> Section:
     per = attrs["per_frf"]
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
                  "worst_peak_shift_pct"], per, caption="Fit quality per FRF"))
-    curves = []
-    for key in sorted(k for k in arrays if k.startswith("frf/") and k.endswith("/freq")):
+    curves, dense = [], []
+    for key in sorted(k for k in arrays if k.startswith("frf/") and k.endswith("/freq") and "/dense_" not in k):
         stem = key[: -len("/freq")]
         _, test, name = stem.split("/")
         unit = "-" if name.startswith("G6_RST") else "(rad/s)/(N m)"
         curves.append((f"{test}: {name}", arrays[key], arrays[f"{stem}/measured"], arrays[f"{stem}/fitted"], unit))
+        dense.append((arrays[f"{stem}/dense_freq"], arrays[f"{stem}/dense_model"])
+                     if f"{stem}/dense_freq" in arrays else None)
     if curves:
-        s.add(FigureBlock(figures.fit_figure(curves), "Measured FRFs on the fitted bins against the fitted model."))
+        s.add(FigureBlock(figures.fit_figure(curves, dense),
+                          "Measured FRFs on the fitted bins against the fitted model, magnitude and phase; the "
+                          "model is drawn continuously over the fitted range, through the measurement chain but "
+                          "not through the estimator (whose bias exists only on the estimate's bins)."))
     return s
 
 

@@ -17,7 +17,7 @@ from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept
 from pipeline.identify.fit import FitData, model_of
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import DAMPING_KEYS
-from pipeline.model.responses import CHIRP_FRFS
+from pipeline.model.responses import CHIRP_FRFS, model_response
 from pipeline.signals.chain import MeasurementChain
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -65,7 +65,11 @@ def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) ->
     return _fit_data_of(store, frf_settings, MeasurementChain.from_logger(store.logger_info()))
 
 
-def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
+#: Points of the fitted model's continuous curve over each FRF's fitted range (for the report's figure).
+DENSE_POINTS = 600
+
+
+def _arrays(fit: CampaignFit, chain: MeasurementChain) -> dict[str, np.ndarray]:
     res = fit.result
     # a parameter the data cannot see has no interval (its fitted value stays in "values", for the record)
     no = ~np.asarray(res.identifiable, dtype=bool)
@@ -80,6 +84,12 @@ def _arrays(fit: CampaignFit) -> dict[str, np.ndarray]:
     for i, d in enumerate(fit.data):
         key = f"frf/{d.test_id}/{d.name}"
         arrays.update({f"{key}/freq": d.freq, f"{key}/measured": d.H, f"{key}/fitted": model_of(res.params, d)})
+        # the fitted model on a continuous grid over the fitted range, through the measurement chain (not
+        # through the estimator: its bias is defined on the estimate's bins only)
+        dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
+        arrays[f"{key}/dense_freq"] = dense
+        arrays[f"{key}/dense_model"] = model_response(res.params, d.loop, d.input, (d.output,), d.gears, d.gains,
+                                                      dense)[0] * chain.response(dense, d.input, d.output)
         if fit.factors:
             arrays[f"{key}/estimator_bias"] = fit.factors[i]
     return arrays
@@ -109,7 +119,7 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
              "starts_json": json.dumps(res.starts),
              "estimator_bias": "corrected at the first fit's optimum" if fit.correct_estimator else "not corrected"}
     model, comments = kept_priors(res.params, store.prior_params(), res.free, res.identifiable, res.values)
-    toml, h5 = store.save_fit(model, _arrays(fit), attrs, comments)
+    toml, h5 = store.save_fit(model, _arrays(fit, chain), attrs, comments)
     n_id = int(res.identifiable.sum())
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
                         note=f"{n_id} of {len(res.free)} parameters identifiable, cost {res.cost:.4g}")
