@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import platform
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -17,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
-from pipeline.model.params import TABLE1, BenchParameters
-from pipeline.model.requirements import METRICS
+from pipeline.model.params import TABLE1, TABLE3, BenchParameters
+from pipeline.model.requirements import METRICS, TABLE2
 from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
@@ -79,6 +80,9 @@ def _summary(r: CampaignResults) -> Section:
             s.add(Paragraph("REQUIREMENTS FAILED: " + "; ".join(
                 f"{r['metric']} on {r['gears']} = {r['measured'] if r['source'] == 'measured' else r['model']:.4g} "
                 f"({r['source']}), limit {r['limit']:g}" for r in bad) + "."))
+            paper = _paper_gains_note(bad)
+            if paper:
+                s.add(Paragraph(paper))
         else:
             s.add(Paragraph(f"Every requirement passed ({len(val['requirements'])} checked)."))
         s.add(Table(["gears", "metric", "kind", "limit", "measured", "model", "source", "passed"],
@@ -103,6 +107,24 @@ def _summary(r: CampaignResults) -> Section:
         s.add(Paragraph("What to look at (warnings first):"))
         s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in items]))
     return s
+
+
+def _paper_gains_note(bad: list[dict[str, Any]]) -> str | None:
+    """A word on failures with the paper's own Table 3 gains, which the paper reports as meeting Table 2."""
+    table3 = {"kp": TABLE3.kp, "ki": TABLE3.ki, "kd": TABLE3.kd, "tf": TABLE3.tf}
+    mine = [r for r in bad if all(abs(float(r["gains"].get(k, math.nan)) - v) <= 1e-9 * max(1.0, v)
+                                  for k, v in table3.items())]
+    if not mine:
+        return None
+    def value(r: dict[str, Any]) -> float:
+        return float(r["measured"] if r["source"] == "measured" else r["model"])
+
+    misses = "; ".join(f"{r['metric']} by {abs(value(r) - r['limit']):.3g} ({value(r):.4g} against {r['limit']:g}, "
+                       f"{r['source']})" for r in mine)
+    return ("The drive ran the paper's Table 3 gains, which the paper reports as meeting Table 2. On this "
+            f"model (Eq. 1 with the campaign's identified damping) they miss {misses}. The model is not bent to "
+            "the paper's numbers: docs/model.md explains the difference, and `benchcal reproduce` "
+            "(reports/paper/index.html) sets every number of the paper beside the model's.")
 
 
 def _tests(r: CampaignResults) -> Section:
@@ -186,8 +208,6 @@ def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
 
     The limits are those the validation used, else Table 2's.
     """
-    from pipeline.model.requirements import TABLE2
-
     used = {f"{row['metric']}_{row['kind']}": float(row["limit"]) for row in (val or {}).get("requirements", [])}
     out = []
     for key, label in figures.FRF_LIMITS.get(name, ()):
@@ -273,8 +293,33 @@ def _sensitivity(r: CampaignResults) -> Section:
                           f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3)."))
         d = doc.get(parameter, {})
         rows = [{"value": v, **{k: d[k][i] for k in METRICS if k in d}} for i, v in enumerate(d.get("values", []))]
-        s.add(Table(["value", *METRICS], rows, caption=f"Table 2 metrics against {figures.LABELS[parameter]}"))
+        for row in rows:
+            row["passed"] = all(_meets(row.get(m), kind, lim) for m, kind, lim in TABLE2.limits())
+        s.add(Table(["value", *METRICS, "passed"], rows, ["value", *_metric_heads(), "meets Table 2"],
+                    caption=f"Table 2 metrics against {figures.LABELS[parameter]} (rows that miss a limit "
+                            "highlighted)"))
     return s
+
+
+def _meets(v: Any, kind: str, limit: float) -> bool:
+    if v is None or v != v:
+        return False
+    return bool(v <= limit) if kind == "max" else bool(v >= limit)
+
+
+def _metric_heads() -> list[str]:
+    """Each metric's heading: with its Table 2 limit and unit where it has one, else its unit."""
+    from pipeline.model.requirements import METRIC_UNITS
+
+    limits = {m: (kind, lim) for m, kind, lim in TABLE2.limits()}
+    out = []
+    for m in METRICS:
+        if m in limits:
+            out.append(_limit_heading(f"{m}_{limits[m][0]}", limits[m][1], METRIC_UNITS))
+        else:
+            unit = METRIC_UNITS.get(m, "")
+            out.append(m + (f" [{unit}]" if unit not in ("", "-") else ""))
+    return out
 
 
 def _tuning(r: CampaignResults) -> Section:
