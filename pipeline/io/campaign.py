@@ -311,6 +311,10 @@ class CampaignStore:
         """Write ``steps.json``."""
         return write_text_atomic(self.steps_path, to_json(doc))
 
+    def load_steps(self) -> dict[str, Any] | None:
+        """The step metrics (``steps.json``), or None before the steps stage."""
+        return self._json(self.steps_path)
+
     def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
                  comments: dict[str, str] | None = None) -> tuple[Path, Path]:
         """Write ``model/identified.toml`` (with a comment above each key in ``comments``) and ``model/fit.h5``."""

@@ -289,14 +289,41 @@ def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]
 
 
 def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarray, w_ref: np.ndarray,
-                        title: str) -> Figure:
-    """A measured step response of theta6' against its simulation with the same input."""
+                        title: str, metrics: dict[str, Any] | None = None) -> Figure:
+    """A measured step response of theta6' against its simulation with the same input.
+
+    ``metrics`` (the steps stage's of the measured theta6': ``t_step_s``, ``initial``, ``final``, ``rise_time``,
+    ``settling_time``, ``peak_time``, ``overshoot_pct``, ``settling_band``) marks the settling band around the
+    final value, the peak with its overshoot, and the rise and settling times.
+    """
     fig, (a1, a2) = _subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained",
                                  gridspec_kw={"height_ratios": [3, 1.4]})
     a1.plot(t, measured, color="C0", lw=0.9, label="measured theta6'")
     a1.plot(t, simulated, color="C3", lw=1.2, ls="--", label="simulated theta6' (model)")
     if np.isfinite(w_ref).any():
         a1.plot(t, w_ref, color="0.5", lw=0.9, label="reference")
+    m = metrics or {}
+    if all(isinstance(m.get(k), int | float) for k in ("t_step_s", "initial", "final", "settling_band")):
+        t0, y0, y1, band = m["t_step_s"], m["initial"], m["final"], m["settling_band"]
+        half = band * abs(y1 - y0)
+        a1.axhspan(y1 - half, y1 + half, color="C2", alpha=0.15, lw=0, label=f"settling band ±{band:.0%} of the step")
+        if isinstance(m.get("settling_time"), int | float):
+            a1.axvline(t0 + m["settling_time"], color="0.3", ls="--", lw=0.9,
+                       label=f"settled {m['settling_time']:.3g} s after the step")
+        if isinstance(m.get("rise_time"), int | float) and y1 != y0:
+            # the rise time runs from the 10 % to the 90 % crossing of the step: drawn between them
+            z = (np.asarray(measured) - y0) / (y1 - y0)
+            after = np.asarray(t) >= t0
+            hits = [np.flatnonzero(after & (z >= q)) for q in (0.1, 0.9)]
+            if all(h.size for h in hits):
+                ta, tb = float(t[hits[0][0]]), float(t[hits[1][0]])
+                ya = y0 + 0.5 * (y1 - y0)
+                a1.annotate("", (tb, ya), (ta, ya), arrowprops={"arrowstyle": "<->", "color": "0.2", "lw": 1.0})
+                a1.plot([], [], color="0.2", lw=1.0, label=f"rise (10-90 %) {m['rise_time']:.3g} s")
+        if isinstance(m.get("peak_time"), int | float) and isinstance(m.get("overshoot_pct"), int | float):
+            tp = t0 + m["peak_time"]
+            yp = float(np.interp(tp, t, measured))
+            a1.plot([tp], [yp], "v", color="k", ms=6, label=f"peak: overshoot {m['overshoot_pct']:.3g} %")
     a1.set(ylabel="speed [rad/s]", title=title)
     a1.legend(fontsize=8)
     a2.plot(t, measured - simulated, color="C1", lw=0.8)

@@ -57,6 +57,7 @@ class CampaignResults:
     run: dict[str, Any] | None = None
     hil: dict[str, TestRecord] = field(default_factory=dict)
     hil_compare: tuple[dict[str, Any], dict[str, Any]] | None = None
+    steps: dict[str, Any] | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -410,9 +411,13 @@ def _steps(r: CampaignResults) -> Section:
         return s.add(Paragraph("No step test in this campaign."))
     for tid in tests:
         a = {k: arrays[f"steps/{tid}/{k}"] for k in ("t", "measured_w6", "simulated_w6", "w_ref")}
+        test = (r.steps or {}).get("tests", {}).get(tid, {})
+        metrics = dict(test.get("signals", {}).get("w6", {}), t_step_s=test.get("t_step_s")) if test else None
         s.add(FigureBlock(figures.step_compare_figure(a["t"], a["measured_w6"], a["simulated_w6"], a["w_ref"],
-                                                      f"{tid}: theta6', measured and simulated"),
-                          f"{tid}: measured theta6' against the model's simulation with the same input."))
+                                                      f"{tid}: theta6', measured and simulated", metrics),
+                          f"{tid}: measured theta6' against the model's simulation with the same input"
+                          + ("; the measured response's peak, rise and settling times are marked, with its "
+                             "settling band" if metrics else "") + "."))
     return s
 
 

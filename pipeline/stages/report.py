@@ -46,7 +46,7 @@ def load_results(store: CampaignStore) -> CampaignResults:
         tuning=store.load_tuning(), tuning_grid=store.load_tuning_grid(), validation=store.load_validation(),
         validation_arrays=store.load_validation_arrays(), run=store.load_run(),
         hil={e["id"]: store.load_test(e["id"]) for e in entries if e.get("kind") == "hil_maneuver"},
-        hil_compare=store.load_hil_compare(),
+        hil_compare=store.load_hil_compare(), steps=store.load_steps(),
         provenance=provenance)
 
 
