@@ -233,3 +233,22 @@ def test_cli_tune_per_pair_outputs_exit_codes_and_the_fit(tmp_path: Path, capsys
     assert "--worst-case: needs the fit's intervals" in capsys.readouterr().err
     assert main(["tune", "--gears", "5:5", "--mode", "single", "--fit", str(grid), "--out", str(out)]) == 2
 
+
+
+def test_comparison_curves_equal_the_plant_algebra() -> None:
+    """The report's current-against-recommended FRFs (the 14-state loop) equal the plant-algebra closed loop."""
+    from pipeline.model.frf import closed_loop_from_plant, make_plant, pid_response
+    from pipeline.model.params import TABLE1, Gains, GearPair
+    from pipeline.tune.calibration import comparison_curves
+
+    doc = {"gains": {"5:5": {"kp": 0.87, "ki": 58.0, "kd": 2.75, "tf": 5.6}},
+           "current": {"5:5": {"gains": {"kp": 1.5, "ki": 75.0, "kd": 0.75, "tf": 100.0}}, "3:4": {"gains": {}}}}
+    arrays = comparison_curves(TABLE1, doc, points=200)
+    assert {k.split("/")[0] for k in arrays} == {"5:5"}               # a pair without a recommendation is left out
+    f = arrays["5:5/freq"]
+    plant = make_plant(TABLE1, GearPair(5, 5))
+    w = 2 * np.pi * f
+    for which, g in (("current", doc["current"]["5:5"]["gains"]), ("recommended", doc["gains"]["5:5"])):
+        cl = closed_loop_from_plant(plant.evaluate(w), pid_response(Gains(**g), w), plant.tau2)
+        for name in ("G6_RST", "G4_RST", "G6_DR", "G4_DR"):
+            np.testing.assert_allclose(arrays[f"5:5/{which}/{name}"], cl[name], rtol=1e-6)

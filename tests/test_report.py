@@ -121,9 +121,10 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     assert p.sections == list(SECTION_KEYS)
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
-    # FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps, the HiL comparison
+    # the current-against-recommended FRFs, the FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity
+    # families, the map, 2 steps, the HiL comparison
     assert n_frf == 5
-    assert p.figures == p.svgs == n_frf + 1 + 4 + 6 + 1 + 2 + 1
+    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1
     assert "script" not in p.tags
     assert "link" not in p.tags
     assert "img" not in p.tags
@@ -294,6 +295,11 @@ def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Pat
     assert float(rows[0]["Kp [N m/(rad/s)]"][1]) == tuning["current"]["5:5"]["gains"]["kp"]
     assert float(rows[1]["G6_RST_peak ≤ 1.3"][1]) == tuning["margins_rel"]["5:5"]["G6_RST_peak_max"]
     assert "G6_RST_bandwidth_hz ≥ 2 Hz" in rows[0]
+    # with the closed-loop FRFs of both gain sets drawn against the limits, and the word on the paper's gains
+    text, _ = _parse(out)
+    summary = text[text.index('<section id="summary">'):text.index('<section id="tests">')]
+    assert "Gears 5:5: the closed-loop FRFs on the campaign&#x27;s model with the gains the drive ran" in summary
+    assert "The drive ran the paper&#x27;s Table 3 gains" in summary
     assert rows[0]["passed"][0] == ("yes" if tuning["current"]["5:5"]["passed"] else "no")
 
 

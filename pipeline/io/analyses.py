@@ -34,15 +34,18 @@ def save_sensitivity(folder: Path, doc: dict[str, Any], arrays: dict[str, np.nda
 
 
 def save_tuning(folder: Path, doc: dict[str, Any], grid_sets: np.ndarray, grid_worst: np.ndarray,
-                grid_attrs: dict[str, Any], figures: dict[str, Any], tables: dict[str, Any] | None = None
-                ) -> list[Path]:
+                grid_attrs: dict[str, Any], figures: dict[str, Any], tables: dict[str, Any] | None = None,
+                curves: dict[str, np.ndarray] | None = None) -> list[Path]:
     """``tuning.json``, the grid's feasibility (``tuning_grid.h5``), the map figure, and the tables.
 
-    ``tables``: file name -> rows for a ``.json``, or (rows, columns) for a ``.csv``.
+    ``tables``: file name -> rows for a ``.json``, or (rows, columns) for a ``.csv``.  ``curves``: the
+    closed-loop FRFs with the current and recommended gains (``tuning_curves.h5``).
     """
     out = [write_json(Path(folder) / "tuning.json", doc),
            write_arrays_h5(Path(folder) / "tuning_grid.h5", {"gains": grid_sets, "worst_margin": grid_worst},
                            grid_attrs), *save_figures(folder, figures)]
+    if curves:
+        out.append(write_arrays_h5(Path(folder) / "tuning_curves.h5", curves, {"benchcal_file": "tuning_curves"}))
     for name, table in (tables or {}).items():
         out.append(write_json(Path(folder) / name, table) if name.endswith(".json")
                    else write_csv_rows(Path(folder) / name, *table))

@@ -374,6 +374,11 @@ class CampaignStore:
         """The calibration's document, or None before tuning."""
         return self._json(self.folder("tuning") / "tuning.json")
 
+    def load_tuning_curves(self) -> dict[str, Any] | None:
+        """The closed-loop FRFs with the current and recommended gains, or None."""
+        path = self.folder("tuning") / "tuning_curves.h5"
+        return read_arrays_h5(path, kind="tuning_curves")[0] if path.is_file() else None
+
     def load_tuning_grid(self) -> dict[str, Any] | None:
         """The calibration's grid and worst margins, or None."""
         path = self.folder("tuning") / "tuning_grid.h5"

@@ -150,6 +150,32 @@ def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], 
     return fig
 
 
+def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[str, float]) -> Figure:
+    """|G6_RST|, |G4_RST|, |G6_DR|, |G4_DR| with the current and the recommended gains, with the limits drawn."""
+    fig, axes = _subplots(2, 2, figsize=(10, 6.5), sharex=True, layout="constrained")
+    f = arrays[f"{pair}/freq"]
+    limits = {"G6_RST": [("G6_RST_peak_max", "peak limit"), ("-3dB", "-3 dB (bandwidth)")],
+              "G4_RST": [("G4_RST_peak_max", "peak limit")], "G6_DR": [("G6_DR_peak_max", "peak limit")],
+              "G4_DR": []}
+    for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
+        for which, style in (("current", {"color": "C3", "lw": 1.8}), ("recommended", {"color": "C0", "lw": 1.1})):
+            key = f"{pair}/{which}/{name}"
+            if key in arrays:
+                ax.semilogx(f, 20 * np.log10(np.abs(arrays[key])), label=f"{which} gains", **style)
+        for key, label in limits[name]:
+            value = 1 / np.sqrt(2) if key == "-3dB" else requirements.get(key)
+            if value is not None:
+                ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if key == "-3dB" else ":",
+                           label=f"{label} ({value:.3g})")
+        unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
+        ax.set(title=f"{name}, gears {pair}", ylabel=f"|{name}| [{unit}]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("frequency [Hz]")
+    return fig
+
+
 def frf_unit(inp: str, out: str) -> str:
     """Unit of an FRF out/inp of the bench's signals (speeds in rad/s, torques in N m)."""
     unit = {"T": "N m", "w": "rad/s"}

@@ -52,6 +52,7 @@ class CampaignResults:
     sensitivity: tuple[dict[str, Any], dict[str, Any]] | None = None
     tuning: dict[str, Any] | None = None
     tuning_grid: dict[str, Any] | None = None
+    tuning_curves: dict[str, Any] | None = None
     validation: dict[str, Any] | None = None
     validation_arrays: dict[str, Any] = field(default_factory=dict)
     run: dict[str, Any] | None = None
@@ -100,6 +101,10 @@ def _summary(r: CampaignResults) -> Section:
         table = _current_against_recommended(tuning)
         if table is not None:
             s.add(table)
+        for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
+            s.add(FigureBlock(figures.gains_compare_figure(r.tuning_curves or {}, pair, tuning["requirements"]),
+                              f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
+                              "ran and with the recommended ones, and the Table 2 limits that apply."))
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     if val and val["findings"]:

@@ -24,6 +24,7 @@ from pipeline.tune.calibration import (
     Calibration,
     UncertaintySettings,
     calibrate,
+    comparison_curves,
     current_table,
     gain_table,
 )
@@ -106,7 +107,8 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, 
     cur = current_table(cal.doc)
     if cur:
         tables["current_vs_recommended.csv"] = (cur, list(cur[0]))
-    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, {"tuning_map.svg": fig}, tables)
+    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, {"tuning_map.svg": fig}, tables,
+                            comparison_curves(params, cal.doc))
 
 
 def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="scheduled"),

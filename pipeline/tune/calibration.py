@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.model.frf import make_plant
+from pipeline.model.frf import closed_loop_frf, log_grid, make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.requirements import METRICS, Requirements, requirement_metrics
 from pipeline.tune.grid import GAIN_NAMES, Axis, Evaluator, Progress, TuneResult, all_margins, evaluate_pairs, tune
@@ -217,6 +217,28 @@ def current_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
             rows.append({"pair": label, "gains": which, **g, "worst_margin": worst, "passed": worst >= 0.0,
                          **{f"margin_{n}": v for n, v in margins.items()}})
     return rows
+
+
+def comparison_curves(params: BenchParameters, doc: dict[str, Any], points: int = 800) -> dict[str, np.ndarray]:
+    """The closed-loop FRFs with the current and the recommended gains, per pair the drive ran (the report's overlay).
+
+    Arrays ``<pair>/freq`` [Hz] and ``<pair>/<current|recommended>/<G4_RST|G6_RST|G4_DR|G6_DR>`` (complex) on a
+    log grid of 0.1-100 Hz.
+    """
+    out: dict[str, np.ndarray] = {}
+    f = log_grid(0.1, 100.0, points)
+    for label, cur in doc.get("current", {}).items():
+        if label not in doc["gains"]:
+            continue
+        gears = GearPair.parse(label)
+        out[f"{label}/freq"] = f
+        for which, g in (("current", cur["gains"]), ("recommended", doc["gains"][label])):
+            gains = Gains(**{k: g[k] for k in GAIN_NAMES})
+            for response in ("rst", "dr"):
+                frf = closed_loop_frf(params, gears, gains, f, response)
+                for i, name in enumerate(frf.outputs):
+                    out[f"{label}/{which}/{name}"] = frf.H[i, 0, :]
+    return out
 
 
 #: Quantitative statements of the paper and where they come from.
