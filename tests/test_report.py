@@ -122,9 +122,9 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
     # the current-against-recommended FRFs, the FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity
-    # families, the map, 2 steps, the HiL comparison
+    # families, the map, 2 steps, the HiL comparison, and the time histories of the 3 chirp tests
     assert n_frf == 5
-    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1
+    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1 + 3
     assert "script" not in p.tags
     assert "link" not in p.tags
     assert "img" not in p.tags
@@ -204,9 +204,11 @@ def test_pdf_prints_a4_with_no_lone_heading_and_every_table_whole(reported: tupl
     texts = [pg.extract_text() for pg in reader.pages]
     assert "benchcal report" in texts[0]
     assert "Summary and findings" in texts[0]
-    assert any("Provenance" in t for t in texts[-3:])
+    assert any("Provenance" in t for t in texts)
+    assert "Appendix" in " ".join(texts[-4:])
     titles = {"Summary and findings", "Tests", "Frequency responses", "Identified parameters", "Modal analysis",
-              "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance"}
+              "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance",
+              "Appendix: the chirp tests' time histories"}
     for i, t in enumerate(texts):
         body = [ln for ln in t.splitlines() if ln.strip() and not ln.startswith("benchcal report:")
                 and not ln.startswith("page ")]

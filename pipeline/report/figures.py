@@ -176,6 +176,31 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     return fig
 
 
+def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], title: str,
+                    points: int = 1500) -> Figure:
+    """A record's channels as min-max envelopes over about ``points`` blocks (saturation, dropouts, drift show).
+
+    ``channels``: name -> (t0 [s], fs [Hz], values, unit), each on its own grid.
+    """
+    n = len(channels)
+    fig, axes = _subplots(n, 1, figsize=(9, 1.35 * n + 0.7), sharex=True, layout="constrained", squeeze=False)
+    for ax, (name, (t0, fs, y, unit)) in zip(axes[:, 0], channels.items(), strict=True):
+        y = np.asarray(y, dtype=float)
+        block = max(1, -(-y.size // points))
+        m = y.size // block
+        if m:
+            blocks = y[: m * block].reshape(m, block)
+            t = t0 + (np.arange(m) * block + 0.5 * block) / fs
+            ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7)
+            ax.plot(t, blocks.mean(axis=1), color="C0", lw=0.5)
+        ax.set_ylabel(f"{name}\n[{unit}]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig
+
+
 def frf_unit(inp: str, out: str) -> str:
     """Unit of an FRF out/inp of the bench's signals (speeds in rad/s, torques in N m)."""
     unit = {"T": "N m", "w": "rad/s"}

@@ -30,7 +30,7 @@ from pipeline.tune.calibration import current_table
 LIBRARIES = ("numpy", "scipy", "pandas", "h5py", "matplotlib", "mcap", "asammdf", "typer", "dask")
 #: The sections, in order (HTML ids).
 SECTION_KEYS = ("summary", "tests", "frf", "identification", "modal", "sensitivity", "tuning", "validation",
-                "steps", "hil", "provenance")
+                "steps", "hil", "provenance", "appendix")
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +60,8 @@ class CampaignResults:
     hil_compare: tuple[dict[str, Any], dict[str, Any]] | None = None
     steps: dict[str, Any] | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the chirp tests' records (the appendix plots their raw time histories)
+    records: dict[str, TestRecord] = field(default_factory=dict)
 
 
 def _missing(what: str, command: str) -> Paragraph:
@@ -527,11 +529,26 @@ def _provenance(r: CampaignResults) -> Section:
     return s
 
 
+def _appendix(r: CampaignResults) -> Section:
+    s = Section("appendix", "Appendix: the chirp tests' time histories")
+    if not r.records:
+        return s.add(Paragraph("No chirp test record to show."))
+    s.add(Paragraph("Each channel of each chirp test as ingested (SI units), drawn as its minimum-maximum envelope "
+                    "over short blocks: clipping shows as a flat edge, a dropout as a gap or a spike, a drift as a "
+                    "slope of the mean line."))
+    for tid, rec in r.records.items():
+        chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items()}
+        s.add(FigureBlock(figures.envelope_figure(chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
+                                                         f"{rec.entry['g2']})"),
+                          f"{tid}: every channel's envelope against time."))
+    return s
+
+
 def build_document(r: CampaignResults) -> Document:
     """The report of a processed campaign as a :class:`~pipeline.report.document.Document`."""
     name = r.logger.get("campaign", {}).get("name") or r.label
     doc = Document(title=f"benchcal report: {name}",
                    subtitle=f"{r.label} - {len(r.entries)} tests - benchcal {__version__}")
     doc.sections = [_summary(r), _tests(r), _frf(r), _identification(r), _modal(r), _sensitivity(r), _tuning(r),
-                    _validation(r.validation), _steps(r), _hil(r), _provenance(r)]
+                    _validation(r.validation), _steps(r), _hil(r), _provenance(r), _appendix(r)]
     return doc
