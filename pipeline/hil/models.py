@@ -25,7 +25,14 @@ RPM = 2.0 * math.pi / 60.0
 DRAG_SMOOTHING = 5.0
 
 
-def _from_mapping(cls: type, data: Mapping[str, Any], source: str) -> Any:
+def from_mapping_of(cls: type, data: Mapping[str, Any], source: str) -> Any:
+    """An instance of the dataclass ``cls`` from a TOML mapping of its field names (lists become tuples).
+
+    Raises
+    ------
+    ParameterError
+        On an unknown key or a value the class refuses, naming ``source``.
+    """
     known = {f.name: f for f in fields(cls)}
     for k in data:
         if k not in known:
@@ -33,7 +40,7 @@ def _from_mapping(cls: type, data: Mapping[str, Any], source: str) -> Any:
             raise ParameterError(msg)
     try:
         return cls(**{k: (tuple(tuple(p) for p in v) if isinstance(v, list) else v) for k, v in data.items()})
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, ParameterError) as err:
         msg = f"{source}: {err}"
         raise ParameterError(msg) from None
 
@@ -72,7 +79,7 @@ class VehicleParams:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "vehicle") -> VehicleParams:
         """From a TOML mapping of the attribute names; omitted keys take the defaults."""
-        return _from_mapping(cls, data, source)
+        return from_mapping_of(cls, data, source)
 
     @property
     def equivalent_mass(self) -> float:
@@ -183,7 +190,7 @@ class EngineParams:
                      ) -> EngineParams:
         """From a TOML mapping of the attribute names; omitted keys take ``base`` (default: the gasoline engine)."""
         start = {f.name: getattr(base or cls(), f.name) for f in fields(cls)}
-        return _from_mapping(cls, {**start, **data}, source)
+        return from_mapping_of(cls, {**start, **data}, source)
 
     def map_max(self, omega: float) -> float:
         """Full-load torque [N m] at ``omega`` [rad/s]."""

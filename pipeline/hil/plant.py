@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from pipeline.errors import ParameterError
+from pipeline.hil.models import from_mapping_of
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import MCK, StateSpace, close_speed_loop, mck, second_order_state_space
 
@@ -66,16 +67,8 @@ class LossParams:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "losses") -> LossParams:
         """From a TOML mapping of the attribute names; omitted keys take the defaults."""
-        known = {f.name for f in fields(cls)}
-        for k in data:
-            if k not in known:
-                msg = f"{source}: unknown key {k!r}; expected one of {', '.join(sorted(known))}"
-                raise ParameterError(msg)
-        try:
-            return cls(**dict(data))
-        except ParameterError as err:
-            msg = f"{source}: {err}"
-            raise ParameterError(msg) from None
+        out: LossParams = from_mapping_of(cls, data, source)
+        return out
 
     def loss(self, omega: float, torque: float, *, dct: bool) -> float:
         """The loss torque [N m] on a gearbox input turning at ``omega`` [rad/s] transmitting ``torque`` [N m]."""
