@@ -122,9 +122,9 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
     # the current-against-recommended FRFs, the FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity
-    # families, the map, 2 steps, the HiL comparison, and the time histories of the 3 chirp tests
+    # families, the map, 2 steps, the HiL comparison, and the time histories and auto-spectra of the 3 chirp tests
     assert n_frf == 5
-    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1 + 3
+    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1 + 3 + 3
     assert "script" not in p.tags
     assert "link" not in p.tags
     assert "img" not in p.tags

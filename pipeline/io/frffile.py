@@ -37,13 +37,18 @@ def write_frf(path: Path, r: FrfResult, source_sha256: str) -> Path:
 
 
 def read_frf(path: Path) -> dict[str, dict[str, Any]]:
-    """The FRFs of a file written by :func:`write_frf`, by name (freq, H, coherence, valid, model, band)."""
+    """The FRFs of a file written by :func:`write_frf`, by name.
+
+    Each holds freq, H, coherence, valid, model, band, sigma, and the auto-spectra Puu of the input and Pyy of
+    the output.
+    """
     try:
         with h5py.File(path, "r") as f:
             if f.attrs.get("benchcal_file") != "frf":
                 msg = f"{path}: not a benchcal FRF file"
                 raise FormatError(msg)
             freq = f["freq"][...]
+            puu = f["Puu"][...] if "Puu" in f else None
             out = {}
             for name, g in f.items():
                 if isinstance(g, h5py.Group):
@@ -51,7 +56,8 @@ def read_frf(path: Path) -> dict[str, dict[str, Any]]:
                                  "valid": g["valid"][...], "model": g["model"][...],
                                  "band": (float(g.attrs["band_low_hz"]), float(g.attrs["band_high_hz"])),
                                  "input": str(g.attrs["input"]), "output": str(g.attrs["output"]),
-                                 "sigma": g["sigma"][...] if "sigma" in g else None}
+                                 "sigma": g["sigma"][...] if "sigma" in g else None,
+                                 "Puu": puu, "Pyy": g["Pyy"][...] if "Pyy" in g else None}
             return out
     except OSError as err:
         msg = f"{path}: cannot read the FRF file: {err}"

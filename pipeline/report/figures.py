@@ -201,6 +201,23 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
     return fig
 
 
+def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]], valid: list[tuple[float, float]],
+                   title: str) -> Figure:
+    """Auto-spectra of a chirp test's input and outputs [dB re 1 unit^2/Hz] against frequency, valid runs shaded."""
+    fig, ax = _subplots(figsize=(9, 4), layout="constrained")
+    pos = np.flatnonzero(freq > 0)
+    pos = pos[plot_indices(freq[pos])]
+    for k, (lo, hi) in enumerate(valid):
+        ax.axvspan(lo, hi, color="C2", alpha=0.08, lw=0, label="valid bins (any FRF)" if k == 0 else None)
+    for name, (P, unit) in spectra.items():
+        with np.errstate(divide="ignore"):
+            ax.semilogx(freq[pos], 10 * np.log10(np.abs(P[pos])), lw=1.0, label=f"{name} [dB re 1 ({unit})^2/Hz]")
+    ax.set(xlabel="frequency [Hz]", ylabel="auto-spectrum [dB]", title=title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
 def frf_unit(inp: str, out: str) -> str:
     """Unit of an FRF out/inp of the bench's signals (speeds in rad/s, torques in N m)."""
     unit = {"T": "N m", "w": "rad/s"}

@@ -536,11 +536,26 @@ def _appendix(r: CampaignResults) -> Section:
     s.add(Paragraph("Each channel of each chirp test as ingested (SI units), drawn as its minimum-maximum envelope "
                     "over short blocks: clipping shows as a flat edge, a dropout as a gap or a spike, a drift as a "
                     "slope of the mean line."))
+    unit = {"T": "N m", "w": "rad/s"}
     for tid, rec in r.records.items():
         chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items()}
         s.add(FigureBlock(figures.envelope_figure(chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
                                                          f"{rec.entry['g2']})"),
                           f"{tid}: every channel's envelope against time."))
+        frfs = r.frfs.get(tid, ({}, {}))[1]
+        spectra: dict[str, tuple[np.ndarray, str]] = {}
+        runs: list[tuple[float, float]] = []
+        for x in frfs.values():
+            if x.get("Puu") is not None:
+                spectra.setdefault(x["input"], (x["Puu"], unit.get(x["input"][0], "?")))
+            if x.get("Pyy") is not None:
+                spectra[x["output"]] = (x["Pyy"], unit.get(x["output"][0], "?"))
+            runs += figures.valid_runs(x["freq"], x["valid"])
+        if spectra:
+            freq = next(iter(frfs.values()))["freq"]
+            s.add(FigureBlock(figures.spectra_figure(freq, spectra, runs, f"{tid}: auto-spectra"),
+                              f"{tid}: the auto-spectra of the input and the outputs (Welch, as the FRFs used them); "
+                              "a flat floor is the noise, a band with no input power is no excitation."))
     return s
 
 
