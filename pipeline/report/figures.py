@@ -191,7 +191,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
         if m:
             blocks = y[: m * block].reshape(m, block)
             t = t0 + (np.arange(m) * block + 0.5 * block) / fs
-            ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7)
+            ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7, rasterized=True)
             ax.plot(t, blocks.mean(axis=1), color="C0", lw=0.5)
         ax.set_ylabel(f"{name}\n[{unit}]", fontsize=8)
         ax.tick_params(labelsize=7)

@@ -533,16 +533,17 @@ def _appendix(r: CampaignResults) -> Section:
     s = Section("appendix", "Appendix: the chirp tests' time histories")
     if not r.records:
         return s.add(Paragraph("No chirp test record to show."))
-    s.add(Paragraph("Each channel of each chirp test as ingested (SI units), drawn as its minimum-maximum envelope "
-                    "over short blocks: clipping shows as a flat edge, a dropout as a gap or a spike, a drift as a "
-                    "slope of the mean line."))
+    s.add(Paragraph("Each channel that a chirp test's FRFs use, as ingested (SI units), drawn as its "
+                    "minimum-maximum envelope over short blocks: clipping shows as a flat edge, a dropout as a gap "
+                    "or a spike, a drift as a slope of the mean line."))
     unit = {"T": "N m", "w": "rad/s"}
     for tid, rec in r.records.items():
-        chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items()}
+        frfs = r.frfs.get(tid, ({}, {}))[1]
+        used = {n for x in frfs.values() for n in (x["input"], x["output"])} or set(rec.signals)
+        chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items() if name in used}
         s.add(FigureBlock(figures.envelope_figure(chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
                                                          f"{rec.entry['g2']})"),
-                          f"{tid}: every channel's envelope against time."))
-        frfs = r.frfs.get(tid, ({}, {}))[1]
+                          f"{tid}: the envelope against time of each channel its FRFs use."))
         spectra: dict[str, tuple[np.ndarray, str]] = {}
         runs: list[tuple[float, float]] = []
         for x in frfs.values():
