@@ -252,3 +252,8 @@ def test_comparison_curves_equal_the_plant_algebra() -> None:
         cl = closed_loop_from_plant(plant.evaluate(w), pid_response(Gains(**g), w), plant.tau2)
         for name in ("G6_RST", "G4_RST", "G6_DR", "G4_DR"):
             np.testing.assert_allclose(arrays[f"5:5/{which}/{name}"], cl[name], rtol=1e-6)
+        # the Fig. 24 scenario: 20 -> 30 rad/s at 1 s, held against the T1 step at 3 s
+        t, w6 = arrays[f"5:5/{which}/step_t"], arrays[f"5:5/{which}/step_w6"]
+        assert w6[t < 0.99] == pytest.approx(20.0, abs=0.05)
+        assert w6[(t > 2.8) & (t < 3.0)] == pytest.approx(30.0, abs=0.05)
+        assert w6[t > 5.8] == pytest.approx(30.0, abs=0.05)

@@ -150,9 +150,17 @@ def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], 
     return fig
 
 
-def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[str, float]) -> Figure:
-    """|G6_RST|, |G4_RST|, |G6_DR|, |G4_DR| with the current and the recommended gains, with the limits drawn."""
-    fig, axes = _subplots(2, 2, figsize=(10, 6.5), sharex=True, layout="constrained")
+def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[str, float],
+                         band: tuple[float, float] | None = None) -> Figure:
+    """|G6_RST|, |G4_RST|, |G6_DR|, |G4_DR| with the current and the recommended gains, with the limits drawn.
+
+    Below them, theta6' in the Fig. 24 scenario with both gain sets, where the arrays hold it.  ``band``: the
+    G6_DR half-power band [Hz] with the drive's gains, shaded, with the limit on its width in the legend.
+    """
+    steps = f"{pair}/current/step_t" in arrays
+    fig = Figure(figsize=(10, 9.3 if steps else 6.5), layout="constrained")
+    grid = fig.add_gridspec(3 if steps else 2, 2, height_ratios=[1, 1, 0.9] if steps else [1, 1])
+    axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
     f = arrays[f"{pair}/freq"]
     limits = {"G6_RST": [("G6_RST_peak_max", "peak limit"), ("-3dB", "-3 dB (bandwidth)")],
               "G4_RST": [("G4_RST_peak_max", "peak limit")], "G6_DR": [("G6_DR_peak_max", "peak limit")],
@@ -167,12 +175,25 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
             if value is not None:
                 ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if key == "-3dB" else ":",
                            label=f"{label} ({value:.3g})")
+        if name == "G6_DR" and band is not None and np.all(np.isfinite(band)):
+            width = requirements.get("G6_DR_band_width_hz_max")
+            ax.axvspan(band[0], band[1], color="C1", alpha=0.12, lw=0,
+                       label=f"half-power band {band[1] - band[0]:.3g} Hz" + (f" (limit {width:g})" if width else ""))
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
-        ax.set(title=f"{name}, gears {pair}", ylabel=f"|{name}| [{unit}]")
+        ax.set(title=f"{name}, gears {pair}", ylabel=f"|{name}| [{unit}]", xscale="log")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
+    if steps:
+        ax = fig.add_subplot(grid[2, :])
+        for which, color, lw in (("current", "C3", 1.6), ("recommended", "C0", 1.0)):
+            ax.plot(arrays[f"{pair}/{which}/step_t"], arrays[f"{pair}/{which}/step_w6"], label=f"{which} gains",
+                    color=color, lw=lw)
+        ax.set(xlabel="time [s]", ylabel="theta6' [rad/s]",
+               title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
     return fig
 
 

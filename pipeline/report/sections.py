@@ -104,9 +104,14 @@ def _summary(r: CampaignResults) -> Section:
         if table is not None:
             s.add(table)
         for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
-            s.add(FigureBlock(figures.gains_compare_figure(r.tuning_curves or {}, pair, tuning["requirements"]),
+            band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
+            dr = (band.get("G6_DR_band_low_hz"), band.get("G6_DR_band_high_hz"))
+            s.add(FigureBlock(figures.gains_compare_figure(r.tuning_curves or {}, pair, tuning["requirements"],
+                                                           dr if None not in dr else None),
                               f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
-                              "ran and with the recommended ones, and the Table 2 limits that apply."))
+                              "ran and with the recommended ones, and the Table 2 limits that apply (the shaded band "
+                              "on G6_DR is its half-power band with the drive's gains); below, theta6' in the Fig. 24 "
+                              "scenario with both."))
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     if val and val["findings"]:

@@ -223,7 +223,8 @@ def comparison_curves(params: BenchParameters, doc: dict[str, Any], points: int 
     """The closed-loop FRFs with the current and the recommended gains, per pair the drive ran (the report's overlay).
 
     Arrays ``<pair>/freq`` [Hz] and ``<pair>/<current|recommended>/<G4_RST|G6_RST|G4_DR|G6_DR>`` (complex) on a
-    log grid of 0.1-100 Hz.
+    log grid of 0.1-100 Hz, and ``.../step_t`` [s], ``.../step_w6`` [rad/s]: theta6' in the Fig. 24 scenario (a
+    10 rad/s reference step at 1 s from 20 rad/s, then a 20 N m T1 step at 3 s).
     """
     out: dict[str, np.ndarray] = {}
     f = log_grid(0.1, 100.0, points)
@@ -238,6 +239,10 @@ def comparison_curves(params: BenchParameters, doc: dict[str, Any], points: int 
                 frf = closed_loop_frf(params, gears, gains, f, response)
                 for i, name in enumerate(frf.outputs):
                     out[f"{label}/{which}/{name}"] = frf.H[i, 0, :]
+            # the Fig. 24 scenario: a reference step, then a T1 step 2 s later
+            tc = delayed_step_check(params, gears, gains, fs=500.0)
+            out[f"{label}/{which}/step_t"] = tc.t
+            out[f"{label}/{which}/step_w6"] = tc.omega6
     return out
 
 
