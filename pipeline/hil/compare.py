@@ -93,10 +93,11 @@ def run_metrics(r: HilResult, params: BenchParameters, gears: GearPair, vehicle:
     """The metrics of :data:`METRIC_UNITS` of one run."""
     sv = stage_values(params, gears)
     err = r.omega[:, 5] - r.omega_ref
+    err_max = float(np.max(np.abs(err)))
     osc = oscillation(r.t, r.T6, t_event)
     peaks = {f"peak_{k}": float(np.max(np.abs(v))) for k, v in shaft_torques(r, params).items()}
-    return {"speed_error_rms": float(np.sqrt(np.mean(err**2))), "speed_error_max": float(np.max(np.abs(err))),
-            "vehicle_speed_error_max": float(np.max(np.abs(err))) / sv.tau2 * vehicle.wheel_radius * 3.6,
+    return {"speed_error_rms": float(np.sqrt(np.mean(err**2))), "speed_error_max": err_max,
+            "vehicle_speed_error_max": err_max / sv.tau2 * vehicle.wheel_radius * 3.6,
             "shuffle_ptp": osc.ptp, "shuffle_freq": osc.freq_hz, "shuffle_damping": osc.damping_ratio, **peaks}
 
 

@@ -146,13 +146,18 @@ class Assessment:
     passed: np.ndarray
 
 
+def margin(value: Any, limit: float, kind: str) -> Any:
+    """A requirement's margin in the metric's unit: limit - value for a maximum, value - limit for a minimum."""
+    return limit - value if kind == "max" else value - limit
+
+
 def assess(metrics: Mapping[str, np.ndarray], requirements: Requirements = TABLE2) -> list[Assessment]:
     """Compare metric values with the limits of ``requirements``."""
     out = []
     for metric, kind, limit in requirements.limits():
         v = np.asarray(metrics[metric], dtype=float)
-        margin = limit - v if kind == "max" else v - limit
-        out.append(Assessment(metric, kind, limit, v, margin, margin / limit, margin >= 0.0))
+        m = margin(v, limit, kind)
+        out.append(Assessment(metric, kind, limit, v, m, m / limit, m >= 0.0))
     return out
 
 

@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pipeline import __version__
+from pipeline.identify.drift import Z95
 from pipeline.report.document import Document, FigureBlock, Link, Paragraph, Section, Table
 
 if TYPE_CHECKING:
@@ -75,7 +76,7 @@ def trend_figure(summaries: list[CampaignSummary], reference: str) -> Figure:
                 continue
             j = s.identified.names.index(name)
             v[i] = s.identified.values[j]
-            half = 1.959963984540054 * s.identified.log_se[j]
+            half = Z95 * s.identified.log_se[j]
             lo[i], hi[i] = v[i] * np.exp(-half), v[i] * np.exp(half)
         ok = np.isfinite(v)
         ax.errorbar(x[ok], v[ok], yerr=[v[ok] - lo[ok], hi[ok] - v[ok]], fmt="o-", capsize=3, lw=1)
@@ -122,11 +123,13 @@ PDF_ROWS = 20
 
 def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, Any]], reference: CampaignSummary,
                          threshold: float, drift: list[dict[str, Any]], joint: list[dict[str, Any]],
-                         modal: list[dict[str, Any]], *, brief: bool = False) -> Document:
+                         modal: list[dict[str, Any]], *, brief: bool = False,
+                         figures: list[FigureBlock] | None = None) -> Document:
     """The index page: campaigns, identified coefficients, trends and drift.
 
     ``brief`` (the PDF): the drift and modal tables keep the flagged rows and the :data:`PDF_ROWS` largest;
-    ``drift.csv`` and the HTML page hold them all.
+    ``drift.csv`` and the HTML page hold them all.  ``figures``: another index document's figures (built and
+    rendered once for both), else they are built here.
     """
     doc = Document(title="benchcal: campaigns at a glance",
                    subtitle=f"{len(summaries)} campaigns - reference {reference.name} - benchcal {__version__}")
@@ -158,16 +161,20 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
                 continue
             j = c.identified.names.index(n)
             v, se = c.identified.values[j], c.identified.log_se[j]
-            row[n] = (f"{v:.4g} [{v * np.exp(-1.96 * se):.4g}, {v * np.exp(1.96 * se):.4g}]" if se == se
+            row[n] = (f"{v:.4g} [{v * np.exp(-Z95 * se):.4g}, {v * np.exp(Z95 * se):.4g}]" if se == se
                       else "not identified")
         ident_rows.append(row)
     s.add(Table(["campaign", *names], ident_rows, caption="Identified coefficients [N m s/rad] with their 95 % "
                 "intervals", interactive=True))
-    s.add(FigureBlock(trend_figure(summaries, reference.name),
-                      f"Each coefficient against the campaign (oldest first), with its 95 % interval; the band is "
-                      f"the reference {reference.name}'s interval."))
-    if metrics:
-        s.add(FigureBlock(margin_figure(summaries), "Each requirement's worst relative margin per campaign."))
+    if figures is None:
+        figures = [FigureBlock(trend_figure(summaries, reference.name),
+                               f"Each coefficient against the campaign (oldest first), with its 95 % interval; "
+                               f"the band is the reference {reference.name}'s interval.")]
+        if metrics:
+            figures.append(FigureBlock(margin_figure(summaries),
+                                       "Each requirement's worst relative margin per campaign."))
+    for block in figures:
+        s.add(block)
     doc.sections.append(s)
     s = Section("drift", f"Drift against {reference.name}")
     s.add(Paragraph(

@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
-from pipeline.model.requirements import METRICS, TABLE2
+from pipeline.model.requirements import METRICS, TABLE2, margin
 from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
@@ -82,8 +82,8 @@ def _summary(r: CampaignResults) -> Section:
             s.add(Paragraph("No closed-loop chirp test: no requirement was evaluated."))
         elif bad:
             s.add(Paragraph("REQUIREMENTS FAILED: " + "; ".join(
-                f"{r['metric']} on {r['gears']} = {r['measured'] if r['source'] == 'measured' else r['model']:.4g} "
-                f"({r['source']}), limit {r['limit']:g}" for r in bad) + "."))
+                f"{r['metric']} on {r['gears']} = {_value(r):.4g} ({r['source']}), limit {r['limit']:g}"
+                for r in bad) + "."))
             paper = _paper_gains_note(bad)
             if paper:
                 s.add(Paragraph(paper))
@@ -122,6 +122,11 @@ def _summary(r: CampaignResults) -> Section:
     return s
 
 
+def _value(r: dict[str, Any]) -> float:
+    """A validated requirement's value: the measured one where it was measured, else the model's."""
+    return float(r["measured"] if r["source"] == "measured" else r["model"])
+
+
 def _paper_gains_note(bad: list[dict[str, Any]]) -> str | None:
     """A word on failures with the paper's own Table 3 gains, which the paper reports as meeting Table 2."""
     table3 = {"kp": TABLE3.kp, "ki": TABLE3.ki, "kd": TABLE3.kd, "tf": TABLE3.tf}
@@ -129,10 +134,7 @@ def _paper_gains_note(bad: list[dict[str, Any]]) -> str | None:
                                   for k, v in table3.items())]
     if not mine:
         return None
-    def value(r: dict[str, Any]) -> float:
-        return float(r["measured"] if r["source"] == "measured" else r["model"])
-
-    misses = "; ".join(f"{r['metric']} by {abs(value(r) - r['limit']):.3g} ({value(r):.4g} against {r['limit']:g}, "
+    misses = "; ".join(f"{r['metric']} by {abs(_value(r) - r['limit']):.3g} ({_value(r):.4g} against {r['limit']:g}, "
                        f"{r['source']})" for r in mine)
     return ("The drive ran the paper's Table 3 gains, which the paper reports as meeting Table 2. On this "
             f"model (Eq. 1 with the campaign's identified damping) they miss {misses}. The model is not bent to "
@@ -317,7 +319,7 @@ def _sensitivity(r: CampaignResults) -> Section:
 def _meets(v: Any, kind: str, limit: float) -> bool:
     if v is None or v != v:
         return False
-    return bool(v <= limit) if kind == "max" else bool(v >= limit)
+    return bool(margin(v, limit, kind) >= 0.0)
 
 
 def _metric_heads() -> list[str]:

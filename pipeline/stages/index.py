@@ -16,6 +16,7 @@ from pipeline.errors import ConfigError
 from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, coefficient_drift, joint_drift, modal_shift
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import campaign_pairs
+from pipeline.model.requirements import margin
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ def _margin(row: dict[str, Any]) -> float | None:
     limit = row.get("limit")
     if value is None or not limit:
         return None
-    return (limit - value) / abs(limit) if row.get("kind") == "max" else (value - limit) / abs(limit)
+    return float(margin(value, limit, str(row.get("kind")))) / abs(limit)
 
 
 def summarise(store: CampaignStore) -> CampaignSummary:
@@ -137,9 +138,10 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     links = {s.name: os.path.relpath(s.report, Path(out)) if s.report else None for s in summaries}
     rows = index_rows(summaries, links, coeff)
     doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal)
-    brief = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, brief=True)
+    # the PDF's document shares the page's figures: each is drawn once, in both formats
+    brief = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, brief=True,
+                                 figures=doc.figures())
     prerender(doc)
-    prerender(brief)
     files = save_index(Path(out), doc, lambda path: render_pdf(brief, path), rows, index_columns(rows), coeff,
                        {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
                         "joint": joint, "modal_shift": modal})
