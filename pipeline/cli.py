@@ -169,10 +169,21 @@ def synth(
     date: Annotated[
         str | None, typer.Option("--date", help="The campaign's date in its manifest (ISO 8601, e.g. 2026-12-16).")
     ] = None,
+    plan: Annotated[
+        Path | None,
+        typer.Option("--plan", help="Simulate this plan's tests (benchcal plan) with its sensors, not the paper's "
+                     "programme (--duration then does not apply)."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
-    """Write a synthetic campaign: the paper's test programme simulated and logged as the bench would."""
+    """Write a synthetic campaign: the paper's test programme (or a plan's) simulated and logged as the bench would."""
     from pipeline.stages.synth import synth_campaign
+
+    plan_doc = None
+    if plan is not None:
+        from pipeline.io.planfile import load_plan
+
+        plan_doc = load_plan(plan)
 
     bar, report = _progress_bar("synth")
     with bar:
@@ -196,10 +207,76 @@ def synth(
             reference_on_daq=reference_on_daq,
             torque_volts=torque_volts,
             date=date,
+            plan=plan_doc,
+            plan_name=str(plan),
         )
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")
+
+
+@app.command("plan")
+def plan_cmd(
+    out: Annotated[Path, typer.Argument(help="The plan file to write (TOML), e.g. plan.toml.")] = Path("plan.toml"),
+    params: PARAMS = None,
+    pairs: Annotated[str, typer.Option("--pairs", help="Gear pairs the lab can run: 'all' or e.g. 3:4,5:5.")] = "all",
+    kinds: Annotated[
+        str, typer.Option("--kinds", help="Chirp kinds to choose from (comma list).")
+    ] = "ol_chirp,rst_chirp,dr_chirp",
+    budget: Annotated[float, typer.Option("--budget", help="Test time the lab has [s].")] = 600.0,
+    duration: Annotated[float, typer.Option("--duration", help="Duration of each chirp test [s].")] = 60.0,
+    max_pairs: Annotated[
+        int | None, typer.Option("--max-pairs", help="Gear pairs the plan may use at most (default: any).")
+    ] = None,
+    noise: Annotated[
+        list[str] | None,
+        typer.Option("--noise", help="A sensor's noise, repeatable: T1=0.05 / T6=0.05 (torque meter, N m rms), "
+                     "w1=1024 / w3=9600 / w6=4096 (encoder pulses per revolution).  Default: the bench's sensors."),
+    ] = None,
+    kp: Annotated[float | None, typer.Option("--kp", help="The drive's Kp for the closed-loop tests.")] = None,
+    ki: Annotated[float | None, typer.Option("--ki", help="The drive's Ki [N m/rad].")] = None,
+    kd: Annotated[float | None, typer.Option("--kd", help="The drive's Kd [N m/(rad/s^2)].")] = None,
+    tf: Annotated[float | None, typer.Option("--tf", help="The drive's derivative filter tF [s].")] = None,
+) -> None:
+    """Plan a campaign: which chirp tests identify which damping coefficients, and how well, before the bench is booked.
+
+    From the bench's parameters and sensors it predicts each candidate test's FRFs, coherence and valid band,
+    and the fit's intervals from their Fisher information; it chooses tests greedily within the budget and
+    writes them as campaign.toml test entries (run them with 'benchcal synth FOLDER --plan PLAN').  It says
+    which coefficients no test can identify and why.  Method: docs/plan.md.
+    """
+    from pipeline.model.params import TABLE3, Gains
+    from pipeline.stages.plan import parse_noise, parse_pairs, plan_campaign
+
+    given = {k: v for k, v in (("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf)) if v is not None}
+    gains = Gains(**{**{k: getattr(TABLE3, k) for k in ("kp", "ki", "kd", "tf")}, **given})
+    bar, report = _progress_bar("plan")
+    with bar:
+        res = plan_campaign(out, params_file=params, pairs=parse_pairs(pairs),
+                            kinds=[k.strip() for k in kinds.split(",") if k.strip()], budget_s=budget,
+                            duration_s=duration, max_pairs=max_pairs, noise=parse_noise(noise or []), gains=gains,
+                            progress=report)
+    _print_plan(res.document)
+    typer.echo(f"wrote {res.path}")
+
+
+def _print_plan(doc: dict[str, Any]) -> None:
+    p = doc["plan"]
+    typer.echo(f"{p['tests']} test(s), {p['duration_s']:g} s of {p['budget_s']:g} s, from {p['candidates']} candidates")
+    for t in doc["tests"]:
+        e = t["expected"]
+        bands = ", ".join(f"{n} {f['valid_from_hz']:.3g}-{f['valid_to_hz']:.3g} Hz" for n, f in e["frfs"].items())
+        typer.echo(f"  {t['id']:<16} {t['duration_s']:g} s, preload {e['preload_T1_Nm']:g} N m; valid: {bands}")
+    typer.echo(f"identifiable: {p['identifiable']} of {len(doc['predicted'])} "
+               f"({p['reachable']} with every candidate)")
+    for r in doc["predicted"]:
+        note = (f" (marginal: a tenfold change raises the cost by {r['cost_rise_tenfold_pct']:.3g} %, near the "
+                "fit's 5 %; the campaign's noise decides)") if r["marginal"] else ""
+        if r["identifiable"]:
+            typer.echo(f"  {r['parameter']:<6} 95 % interval x/÷ {r['ci95_factor']:.4g} "
+                       f"(width {100 * r['ci95_relative_width']:.3g} % of the value){note}")
+        else:
+            typer.echo(f"  {r['parameter']:<6} not identifiable{note}: {r['reason']}")
 
 
 class _NoBar:

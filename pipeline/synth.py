@@ -18,12 +18,9 @@ from pipeline.records import RawTest, Topic
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
 from pipeline.signals.excitation import Constant, LogChirp, Step, excitation_entry
 from pipeline.signals.sensors import (
-    ED,
-    EM1,
-    EM2,
-    T1_METER,
-    T2_METER,
+    BENCH_SENSORS,
     Encoder,
+    Sensors,
     arrival_times_ns,
     drop_mask,
     speed_from_counts,
@@ -75,6 +72,7 @@ class LoggerConfig:
     drive_clock_ppm: float = 0.0
     reference_on_daq: bool = False
     torque_volts: bool = False
+    sensors: Sensors = BENCH_SENSORS
 
     def __post_init__(self) -> None:
         if not self.daq_rate_hz > 0 or not self.drive_rate_hz > 0:
@@ -182,6 +180,38 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
     ]
 
 
+def programme_from_entries(entries: list[dict[str, Any]], where: str) -> list[TestSpec]:
+    """The tests of manifest-style entries (a plan's ``[[tests]]``): kind, gears, duration, excitations, gains."""
+    from pipeline.model.params import entry_gains
+    from pipeline.signals.excitation import excitation_from_entry
+
+    specs = []
+    for i, e in enumerate(entries):
+        at = f"{where}: test {e.get('id', i)!r}"
+        ex = {}
+        for j, x in enumerate(e.get("excitation", [])):
+            if not isinstance(x, dict) or x.get("signal") not in ("T1", "T6", "w_ref"):
+                msg = f"{at}: excitation {j} needs a 'signal' of T1, T6 or w_ref"
+                raise ParameterError(msg)
+            ex[x["signal"]] = excitation_from_entry(x, where=f"{at}: excitation of {x['signal']!r}")
+        if "T1" not in ex or ("T6" in ex) == ("w_ref" in ex):
+            msg = f"{at}: needs a T1 excitation and one of T6 (open loop) or w_ref (closed loop)"
+            raise ParameterError(msg)
+        try:
+            gears = GearPair(int(e["g1"]), int(e["g2"]))
+            duration = float(e["duration_s"])
+        except (KeyError, TypeError, ValueError):
+            msg = f"{at}: needs whole gears 'g1', 'g2' and a 'duration_s' in s"
+            raise ParameterError(msg) from None
+        gains = entry_gains(e)
+        if "w_ref" in ex and gains is None:
+            gains = TABLE3
+        specs.append(TestSpec(str(e["id"]), str(e["kind"]), gears, duration, T1=ex["T1"], T6=ex.get("T6"),
+                              omega_ref=ex.get("w_ref"), gains=gains if "w_ref" in ex else None,
+                              notes=str(e.get("notes", ""))))
+    return specs
+
+
 def _encoder_speed(sim: TestSimulation, enc: Encoder, dof: int, dt: float, window: int) -> np.ndarray:
     """Speed [rad/s] from an encoder's counts over the last ``window`` samples.
 
@@ -205,8 +235,8 @@ def _daq_topic(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
     n = sim.t.size
     window = max(1, round(log.daq_rate_hz / 1000.0))            # the DAQ's speeds: counts over 1 ms
     cols: dict[str, np.ndarray] = {
-        "T1": T1_METER.measure(sim.T1, dt, rng),
-        "T2": T2_METER.measure(sim.T6, dt, rng),
+        "T1": log.sensors.t1.measure(sim.T1, dt, rng),
+        "T2": log.sensors.t6.measure(sim.T6, dt, rng),
     }
     units = {"T1": "N*m", "T2": "N*m"}
     if log.torque_volts:                 # the ADC's volts
@@ -261,7 +291,9 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
 
 def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator) -> tuple[Topic, Topic, Topic]:
     """The DAQ, M2-drive and M1-drive topics of a simulated test, through the sensor and logger models."""
-    encoders = {e.name: replace(e, quadrature=log.quadrature) for e in (EM1, EM2, ED)}
+    sn = log.sensors
+    encoders = {name: replace(e, name=name, quadrature=log.quadrature)
+                for name, e in (("EM1", sn.em1), ("EM2", sn.em2), ("ED", sn.ed))}
     daq = _daq_topic(sim, log, rng, encoders)
     m2, m1 = _drive_topics(sim, log, rng, encoders)
     return daq, m2, m1
@@ -300,14 +332,16 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
 
 def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
     """The channel map of a synthetic campaign: each model signal from its topic and field, with its unit."""
-    q = log.quadrature
+    q, sn = log.quadrature, log.sensors
+
+    def counts(fld: str, enc: Encoder) -> dict[str, Any]:
+        resolution = {"interpolation": enc.interpolation} if enc.interpolation else {"quadrature": q}
+        return {"topic": "/daq", "field": fld, "unit": "counts", "ppr": enc.ppr, **resolution}
+
     out: dict[str, dict[str, Any]] = {
-        "T1": {"topic": "/daq", "field": "T1", "unit": "N*m", "bandwidth_hz": T1_METER.bandwidth_hz},
-        "T6": {"topic": "/daq", "field": "T2", "unit": "N*m", "bandwidth_hz": T2_METER.bandwidth_hz},
-        "w1": {"topic": "/daq", "field": "EM1_counts", "unit": "counts", "ppr": EM1.ppr, "quadrature": q},
-        "w3": {"topic": "/daq", "field": "ED_counts", "unit": "counts", "ppr": ED.ppr,
-               "interpolation": ED.interpolation},
-        "w6": {"topic": "/daq", "field": "EM2_counts", "unit": "counts", "ppr": EM2.ppr, "quadrature": q},
+        "T1": {"topic": "/daq", "field": "T1", "unit": "N*m", "bandwidth_hz": sn.t1.bandwidth_hz},
+        "T6": {"topic": "/daq", "field": "T2", "unit": "N*m", "bandwidth_hz": sn.t6.bandwidth_hz},
+        "w1": counts("EM1_counts", sn.em1), "w3": counts("ED_counts", sn.ed), "w6": counts("EM2_counts", sn.em2),
         "w1_daq": {"topic": "/daq", "field": "EM1_speed_rpm", "unit": "rpm"},
         "w3_daq": {"topic": "/daq", "field": "ED_speed_rpm", "unit": "rpm"},
         "w6_daq": {"topic": "/daq", "field": "EM2_speed_rpm", "unit": "rpm"},

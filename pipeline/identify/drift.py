@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-#: The two-sided 95 % normal quantile the fit's intervals use.
+#: The two-sided 95 % normal quantile the fit's intervals use (:data:`pipeline.identify.fit.Z95`, repeated here
+#: so that the index does not import the fit's scipy).
 Z95 = 1.959963984540054
 #: The default significance beyond which a change is flagged (|z| > 3: about 0.3 % false alarms per coefficient).
 DRIFT_THRESHOLD = 3.0

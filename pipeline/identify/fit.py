@@ -159,6 +159,13 @@ def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarra
     return out
 
 
+#: The standard normal's 97.5 % quantile: a 95 % interval is +-Z95 standard deviations.
+Z95 = 1.959963984540054
+#: A parameter is not identified when its sensitivity is below this fraction of the largest one, or its 95 %
+#: interval wider than this factor either way.
+SENSITIVITY_FLOOR = 1e-3
+MAX_INTERVAL_FACTOR = 3.0
+
 #: A parameter whose tenfold change (either way, the others refitted) raises the cost by less than this
 #: fraction is not identified: the data barely see it, whatever its Jacobian interval says.
 PROFILE_THRESHOLD = 0.05
@@ -203,7 +210,7 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
 
 
 @dataclass
-class _Objective:
+class Objective:
     """The weighted residuals as a function of the log of the free parameters, counting its evaluations."""
 
     data: list[FitData]
@@ -213,9 +220,11 @@ class _Objective:
     _dA: list[np.ndarray] | None = None
 
     def params_at(self, theta: np.ndarray) -> BenchParameters:
+        """The base parameters with the free ones at exp(``theta``)."""
         return self.base.with_values(**{n: float(np.exp(t)) for n, t in zip(self.free, theta, strict=True)})
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
+        """The weighted residuals at the log parameters ``theta``."""
         self.n_eval += 1
         return residuals(self.params_at(theta), self.data)
 
@@ -244,7 +253,7 @@ class _Objective:
         return self.jac if self.analytic else "2-point"
 
 
-def _multistart(fun: _Objective, centre: np.ndarray, n_starts: int, seed: int, lo: float, hi: float,
+def _multistart(fun: Objective, centre: np.ndarray, n_starts: int, seed: int, lo: float, hi: float,
                 progress: Callable[[int, int], None] | None) -> tuple[Any, list[dict[str, Any]]]:
     """The global stage (random starts a decade either side of ``centre``) and local fits from the best three."""
     n_free = len(fun.free)
@@ -286,20 +295,20 @@ def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float
         corr = cov / np.outer(sig, sig)
     sens = np.sqrt(np.sum(J**2, axis=0) / J.shape[0])
     at_bound = (theta <= lo + 1e-6) | (theta >= hi - 1e-6)
-    identifiable = (sens > 1e-3 * sens.max()) & (1.96 * sig < np.log(3.0)) & ~at_bound
+    identifiable = (sens > SENSITIVITY_FLOOR * sens.max()) & (Z95 * sig < np.log(MAX_INTERVAL_FACTOR)) & ~at_bound
     return sig, corr, sens, identifiable
 
 
-def _profile(fun: _Objective, best: Any, identifiable: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """The cost's relative rise with each identifiable parameter fixed a decade down and up, the others refitted.
+def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The cost with each parameter of ``mask`` fixed a decade down and up from ``theta``, the others refitted.
 
-    The Jacobian interval assumes independent residuals; correlated and systematic ones (bins of one
-    estimate, a noisy channel) make it far too narrow, the profile does not.
+    Returns the (n_free, 2) costs (nan where not computed).  The Jacobian interval assumes independent
+    residuals; correlated and systematic ones (bins of one estimate, a noisy channel) make it far too
+    narrow, the profile does not.
     """
     n_free = len(fun.free)
-    theta = best.x
     prof = np.full((n_free, 2), np.nan)
-    for i in np.flatnonzero(identifiable):
+    for i in np.flatnonzero(mask):
         rest = np.delete(np.arange(n_free), i)
         for j, step in enumerate((-np.log(10.0), np.log(10.0))):
             fixed = float(np.clip(theta[i] + step, lo, hi))
@@ -319,8 +328,14 @@ def _profile(fun: _Objective, best: Any, identifiable: np.ndarray, lo: float, hi
             # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
             sol_i = least_squares(fun_i, theta[rest], jac=jac_i if fun.analytic else "2-point", bounds=(lo, hi),
                                   method="trf", x_scale="jac", ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
-            prof[i, j] = (sol_i.cost - best.cost) / best.cost if best.cost > 0 else np.inf
+            prof[i, j] = sol_i.cost
     return prof
+
+
+def _profile(fun: Objective, best: Any, identifiable: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The cost's relative rise with each identifiable parameter fixed a decade down and up (:func:`profile_costs`)."""
+    costs = profile_costs(fun, best.x, identifiable, lo, hi)
+    return (costs - best.cost) / best.cost if best.cost > 0 else np.where(np.isnan(costs), np.nan, np.inf)
 
 
 def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any]]:
@@ -376,7 +391,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
         raise ParameterError(msg)
     centre = np.array([max(float((start or {}).get(n, getattr(base, n))), _FLOOR) for n in free])
     lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
-    fun = _Objective(data, base, free)
+    fun = Objective(data, base, free)
     best, record = _multistart(fun, centre, n_starts, seed, lo, hi, progress)
     theta = best.x
     sig, corr, sens, identifiable = _uncertainty(best, data, lo, hi)
@@ -386,7 +401,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
         identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
     params = fun.params_at(theta)
     with np.errstate(over="ignore"):     # an unidentifiable parameter's interval is (0, inf)
-        ci_low, ci_high = np.exp(theta - 1.96 * sig), np.exp(theta + 1.96 * sig)
+        ci_low, ci_high = np.exp(theta - Z95 * sig), np.exp(theta + Z95 * sig)
     return FitResult(free=tuple(free), params=params, values=np.exp(theta), ci_low=ci_low,
                      ci_high=ci_high, correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=int(best.jac.shape[0]),

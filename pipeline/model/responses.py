@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import closed_loop_frf, open_loop_frf, speed_frf
+from pipeline.model.frf import closed_loop_frf, freqresp, open_loop_frf, speed_frf
 from pipeline.model.linalg import balanced_eig
-from pipeline.model.params import BenchParameters, Gains, GearPair
+from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import closed_loop, open_loop
 
 #: Loops an FRF can be measured in.
@@ -197,3 +197,20 @@ def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: s
     G = Winv @ dA @ W                                            # (n_p, n, n)
     dH = np.sum(np.matmul(aT[None, :, :], G) * Tb[None, :, :], axis=2)
     return H, dH
+
+
+def mt_torque_row(params: BenchParameters, gears: GearPair, n_states: int) -> np.ndarray:
+    """The output row of the MT stage's torque k_GB2 (theta5 - theta6/tau2) [N m] over a state vector."""
+    c = np.zeros(n_states)
+    c[4], c[5] = params.k_GB2, -params.k_GB2 / stage_values(params, gears).tau2
+    return c
+
+
+def mt_torque_response(params: BenchParameters, loop: str, inp: str, gears: GearPair, gains: Gains | None,
+                       freq: np.ndarray) -> np.ndarray:
+    """The MT stage torque's FRF to ``inp`` [N m per unit of the input] at ``freq`` [Hz] > 0."""
+    sys = _system(params, loop, gears, gains)
+    f = np.asarray(freq, dtype=float)
+    c = mt_torque_row(params, gears, sys.A.shape[0])[None, :]
+    G = freqresp(sys.A, sys.B, c, np.zeros((1, sys.B.shape[1])), f)[0]      # (n_in, n_f)
+    return np.sum(G * _input_vector(sys.inputs, inp, 2j * np.pi * f), axis=0)

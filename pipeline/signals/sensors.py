@@ -5,7 +5,7 @@ All random effects draw from a ``numpy.random.Generator`` passed in, so a seed f
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.signal
@@ -96,6 +96,59 @@ class TorqueMeter:
 #: T1 (3 kHz, Sect. 2.1) and T2.
 T1_METER = TorqueMeter("T1", 3000.0, 0.02, 0.01)
 T2_METER = TorqueMeter("T2", 1000.0, 0.05, 0.01)
+
+
+@dataclass(frozen=True, slots=True)
+class Sensors:
+    """The bench's sensors, by the signal each measures.
+
+    The torque meters on M1 (``T1``) and M2 (``T6``, the meter named T2) and the encoders of M1 (``w1``),
+    the DCT differential (``w3``) and M2 (``w6``).
+    """
+
+    t1: TorqueMeter = T1_METER
+    t6: TorqueMeter = T2_METER
+    em1: Encoder = EM1
+    ed: Encoder = ED
+    em2: Encoder = EM2
+
+    def torque_meter(self, signal: str) -> TorqueMeter:
+        """The meter of ``T1`` or ``T6``."""
+        return {"T1": self.t1, "T6": self.t6}[signal]
+
+    def encoder(self, signal: str) -> Encoder:
+        """The encoder of ``w1``, ``w3`` or ``w6``."""
+        return {"w1": self.em1, "w3": self.ed, "w6": self.em2}[signal]
+
+    def with_noise(self, **values: float) -> Sensors:
+        """These sensors with other noise levels.
+
+        ``T1``/``T6``: a meter's white noise [N m rms]; ``w1``/``w3``/``w6``: an encoder's pulses (signal
+        periods) per revolution, counted as before (quadrature or interpolator).
+        """
+        out = self
+        for key, v in values.items():
+            if key in ("T1", "T6"):
+                if not v >= 0:
+                    msg = f"noise {key}: expected a torque noise >= 0 N m rms, got {v}"
+                    raise ParameterError(msg)
+                meter = replace(out.torque_meter(key), noise_rms=float(v))
+                out = replace(out, t1=meter) if key == "T1" else replace(out, t6=meter)
+            elif key in ("w1", "w3", "w6"):
+                if not (v >= 1 and float(v).is_integer()):
+                    msg = f"noise {key}: expected a whole number of encoder pulses per revolution >= 1, got {v}"
+                    raise ParameterError(msg)
+                enc = replace(out.encoder(key), ppr=int(v))
+                out = (replace(out, em1=enc) if key == "w1" else replace(out, ed=enc) if key == "w3"
+                       else replace(out, em2=enc))
+            else:
+                msg = f"noise: unknown signal {key!r} (expected T1, T6, w1, w3 or w6)"
+                raise ParameterError(msg)
+        return out
+
+
+#: The bench's sensors (Sect. 2.1).
+BENCH_SENSORS = Sensors()
 
 
 def arrival_times_ns(t_ns: np.ndarray, jitter_ns: float, rng: np.random.Generator) -> np.ndarray:

@@ -16,8 +16,16 @@ from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
 from pipeline.io.rawlog import tdms_group, write_test
 from pipeline.records import RawTest
+from pipeline.signals.sensors import BENCH_SENSORS
 from pipeline.stages.base import Progress
-from pipeline.synth import LoggerConfig, channel_map, default_programme, run_test, topic_layouts
+from pipeline.synth import (
+    LoggerConfig,
+    channel_map,
+    default_programme,
+    programme_from_entries,
+    run_test,
+    topic_layouts,
+)
 
 
 @dataclass(frozen=True)
@@ -80,9 +88,9 @@ def synth_campaign(
     force: bool = False, progress: Progress | None = None, drive_rate: float = 1000.0, quadrature: int = 4,
     jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
     drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
-    date: str | None = None,
+    date: str | None = None, plan: dict[str, Any] | None = None, plan_name: str = "plan",
 ) -> SynthResult:
-    """Simulate the default programme and write it as a campaign folder.
+    """Simulate the default programme (or a plan's tests, with its sensors) and write it as a campaign folder.
 
     The campaign is assembled in a temporary folder beside ``folder`` and moved into place at the end, so
     an interrupted run leaves no half-written campaign and ``--force`` replaces the old one only once the
@@ -101,10 +109,16 @@ def synth_campaign(
             msg = f"--date: expected an ISO 8601 date such as 2026-12-16, got {date!r}"
             raise ConfigError(msg) from None
     params = load_params(params_file)
+    sensors = BENCH_SENSORS
+    if plan is not None:
+        from pipeline.identify.plan import noise_from_document
+
+        sensors = noise_from_document(plan, plan_name).sensors
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
                        drop_fraction=drop_fraction, stamp_jitter_ns=stamp_jitter_ns, drive_clock_ppm=drive_clock_ppm,
-                       reference_on_daq=reference_on_daq, torque_volts=torque_volts)
-    specs = default_programme(params, duration=duration)
+                       reference_on_daq=reference_on_daq, torque_volts=torque_volts, sensors=sensors)
+    specs = (programme_from_entries(plan["tests"], plan_name) if plan is not None
+             else default_programme(params, duration=duration))
     rng = np.random.default_rng(seed)
     with atomic_folder(folder, force=force) as tmp:
         write_bench(tmp, params_to_toml(params))

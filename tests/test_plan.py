@@ -1,0 +1,125 @@
+"""``benchcal plan`` (#21): the predicted identifiable set and intervals against a fit of the planned campaign.
+
+The plan's prediction shares no code path with the campaign it is checked on: the campaign is simulated
+with the sensor and logger models, written as MCAP, ingested, estimated and fitted; the plan only ran the
+model, the chirp's law and the sensors' noise figures.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ParameterError
+from pipeline.identify.plan import Candidate, NoiseModel, assess, choose, predict, welch_equivalent_segments
+from pipeline.io.planfile import load_plan
+from pipeline.model.params import TABLE1, GearPair
+from pipeline.signals.sensors import BENCH_SENSORS
+from pipeline.stages.plan import parse_noise, parse_pairs, plan_campaign
+from pipeline.stages.synth import synth_campaign
+from tests.stagecalls import fit_stage, frf_campaign, ingest_campaign
+
+
+def test_welch_equivalent_segments_by_simulation() -> None:
+    """K_eff: the variance of an H1 estimate with a deterministic input, Hann, 75 % overlap (Monte Carlo)."""
+    import scipy.signal
+
+    n, nper = 8192, 1024
+    k, k_eff = welch_equivalent_segments(n, nper)
+    assert k == 29
+    rng = np.random.default_rng(3)
+    t = np.arange(n)
+    bins = np.arange(20, 400, 7)
+    u = np.sum(np.cos(2 * np.pi * bins[:, None] * t / nper + rng.uniform(0, 2 * np.pi, (bins.size, 1))), axis=0)
+    y = u + 0.3 * rng.standard_normal((300, n))
+    kw = {"nperseg": nper, "noverlap": 768, "window": "hann"}
+    _, puu = scipy.signal.welch(u, **kw)
+    _, puy = scipy.signal.csd(u, y, axis=-1, **kw)
+    H = puy[:, bins] / puu[bins]
+    var = np.var(H.real, axis=0) + np.var(H.imag, axis=0)
+    predicted = 2 * 0.3**2 / puu[bins] / k_eff                  # S_nn / (S_uu K_eff), one-sided at fs = 1
+    assert np.median(var / predicted) == pytest.approx(1.0, rel=0.15)
+
+
+def test_noise_model_follows_the_sensors() -> None:
+    f = np.array([10.0, 20.0])
+    base = NoiseModel()
+    assert base.psd("T1", f) == pytest.approx(2 * (0.02**2 + 0.01**2 / 12) / 1e4)
+    q = 2 * np.pi / (4096 * 4)
+    assert base.psd("w6", f) == pytest.approx((2 * np.pi * f) ** 2 * 2 * q**2 / 12 / 1e4)
+    coarse = NoiseModel(BENCH_SENSORS.with_noise(w6=1024))
+    assert coarse.psd("w6", f) == pytest.approx(16 * base.psd("w6", f))
+    assert not base.psd("w_ref", f).any()
+    with pytest.raises(ParameterError, match="noise"):
+        BENCH_SENSORS.with_noise(w7=1)
+
+
+def test_one_gear_pair_cannot_tell_apart_dampings_on_one_inertia() -> None:
+    """c2 and c_GB1/tau1^2 (c6 and c_GB2/tau2^2) act on the same inertia: one gear pair sees only the sum."""
+    one = [predict(TABLE1, Candidate("ol_chirp", GearPair(5, 5), 20.0))]
+    a = assess(one)
+    ident = dict(zip(a.free, a.identifiable, strict=True))
+    assert not ident["c2"]
+    assert not ident["c_GB1"]
+    assert not ident["c_GB2"]
+    assert not ident["c6"]
+    assert ident["c_DMF"]
+    assert ident["c5"]
+    two = [*one, predict(TABLE1, Candidate("ol_chirp", GearPair(3, 4), 20.0))]
+    ident2 = dict(zip(assess(two).free, assess(two).identifiable, strict=True))
+    assert ident2["c2"]
+    assert ident2["c_GB2"]
+    assert not ident2["c_GB1"]
+    assert not ident2["c6"]
+
+
+def test_choose_respects_budget_and_pairs() -> None:
+    cands = [Candidate(k, g, 20.0) for g in (GearPair(3, 4), GearPair(5, 5), GearPair(2, 6))
+             for k in ("ol_chirp", "dr_chirp")]
+    plan = choose(TABLE1, cands, 40.0, max_pairs=1)
+    assert plan.duration_s <= 40.0
+    assert len({p.candidate.gears for p in plan.tests}) == 1
+    assert set(plan.assessment.reasons) == {k for k, ok in zip(plan.assessment.free, plan.assessment.identifiable,
+                                                                strict=True) if not ok}
+    with pytest.raises(ParameterError, match="budget"):
+        choose(TABLE1, cands, 0.0)
+
+
+def test_parsers_name_the_option() -> None:
+    assert len(parse_pairs("all")) == 36
+    assert parse_pairs("3:4, 5:5") == [GearPair(3, 4), GearPair(5, 5)]
+    with pytest.raises(ParameterError, match="--pairs"):
+        parse_pairs("3-4")
+    assert parse_noise(["T1=0.1", "w6=2048"]) == {"T1": 0.1, "w6": 2048.0}
+    with pytest.raises(ParameterError, match="--noise"):
+        parse_noise(["T1"])
+
+
+@pytest.mark.slow
+def test_planned_campaign_identifies_what_the_plan_predicts(tmp_path: Path) -> None:
+    """Plan one open-loop chirp on 3:4 and one on 5:5, synthesise the plan, fit it: same set, widths within 1.5.
+
+    The sets are compared on the coefficients the plan does not call marginal (a predicted cost rise near the
+    fit's threshold, where the campaign's noise decides).
+    """
+    res = plan_campaign(tmp_path / "plan.toml", pairs=[GearPair(3, 4), GearPair(5, 5)], kinds=["ol_chirp"],
+                        budget_s=40.0, duration_s=20.0)
+    doc = load_plan(res.path)
+    assert [t["id"] for t in doc["tests"]]
+    assert all(t["kind"] == "ol_chirp" for t in doc["tests"])
+    synth_campaign(tmp_path / "raw" / "p", seed=5, plan=doc, plan_name="plan.toml")
+    assert not ingest_campaign(tmp_path / "raw" / "p", tmp_path / "processed").failed
+    processed = tmp_path / "processed" / "p"
+    assert not frf_campaign(processed).failed
+    fit, _, _ = fit_stage(processed, n_starts=4)
+    predicted = {r["parameter"]: r for r in doc["predicted"]}
+    clear = {k for k, r in predicted.items() if not r["marginal"]}
+    assert len(clear) >= 7
+    assert {k for k in clear if predicted[k]["identifiable"]} == \
+        {k for k, ok in zip(fit.free, fit.identifiable, strict=True) if ok and k in clear}
+    for i, k in enumerate(fit.free):
+        if fit.identifiable[i] and k in clear:
+            achieved = (fit.ci_high[i] - fit.ci_low[i]) / fit.values[i]
+            assert achieved / predicted[k]["ci95_relative_width"] == pytest.approx(1.0, rel=0.5), k
