@@ -245,11 +245,10 @@ def plan_cmd(
     writes them as campaign.toml test entries (run them with 'benchcal synth FOLDER --plan PLAN').  It says
     which coefficients no test can identify and why.  Method: docs/plan.md.
     """
-    from pipeline.model.params import TABLE3, Gains
+    from pipeline.model.params import Gains
     from pipeline.stages.plan import parse_noise, parse_pairs, plan_campaign
 
-    given = {k: v for k, v in (("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf)) if v is not None}
-    gains = Gains(**{**{k: getattr(TABLE3, k) for k in ("kp", "ki", "kd", "tf")}, **given})
+    gains = Gains(**{k: v for k, v in (("kp", kp), ("ki", ki), ("kd", kd), ("tf", tf)) if v is not None})
     bar, report = _progress_bar("plan")
     with bar:
         res = plan_campaign(out, params_file=params, pairs=parse_pairs(pairs),

@@ -122,14 +122,12 @@ def shaped_profile(params: BenchParameters, gears: GearPair, T6_mean: float, T1:
     ``amplitude``.  A test engineer designs a shaped chirp the same way from the nominal model.
     """
     from pipeline.model.frf import freqresp
-    from pipeline.model.params import stage_values
+    from pipeline.model.responses import mt_torque_row
     from pipeline.model.statespace import open_loop
     from pipeline.signals.benchtest import steady_state
 
     ol = open_loop(params, gears)
-    tau2 = stage_values(params, gears).tau2
-    C = np.zeros((1, 12))
-    C[0, 4], C[0, 5] = params.k_GB2, -params.k_GB2 / tau2
+    C = mt_torque_row(params, gears, ol.A.shape[0])[None, :]
     x0, _ = steady_state(ol.A, ol.B, np.array([T1, T6_mean]), np.zeros(2))
     mean_mt = abs(float(C[0] @ x0))
     fine = np.geomspace(f0 / 1.1, f1 * 1.1, 4000)
@@ -140,8 +138,46 @@ def shaped_profile(params: BenchParameters, gears: GearPair, T6_mean: float, T1:
     return tuple((float(a), float(round(b, 4))) for a, b in zip(f, rel, strict=True))
 
 
-def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6: float = 20.0,
-                      preload_T1: float = 100.0, gains: Gains = TABLE3) -> list[TestSpec]:
+#: The default programme's chirps by kind: (f0 [Hz], f1 [Hz], amplitude: N m for a torque, rad/s for the
+#: speed reference), M2's mean speed [rad/s], M1's preload [N m], and the open-loop torque chirp's shaping
+#: margin (:func:`shaped_profile`).
+DEFAULT_CHIRPS: dict[str, tuple[float, float, float]] = {"ol_chirp": (0.5, 250.0, 110.0),
+                                                         "rst_chirp": (0.2, 100.0, 2.0),
+                                                         "dr_chirp": (0.2, 100.0, 15.0)}
+DEFAULT_OMEGA6 = 20.0
+DEFAULT_PRELOAD_T1 = 100.0
+OL_PROFILE_MARGIN = 0.6
+
+
+def chirp_test(params: BenchParameters, test_id: str, kind: str, gears: GearPair, duration: float, *, f0: float,
+               f1: float, amplitude: float, omega6: float = DEFAULT_OMEGA6, preload_T1: float = DEFAULT_PRELOAD_T1,
+               gains: Gains = TABLE3, notes: str = "") -> TestSpec:
+    """One chirp test as the programme runs it.
+
+    ``ol_chirp``: a torque chirp on T6 about the torque that balances the open-loop bench at ``omega6``,
+    shaped to keep the MT torque one-signed; ``rst_chirp``: a chirp of M2's speed reference about
+    ``omega6``; ``dr_chirp``: a torque chirp on T1 about ``preload_T1``.  M1 holds ``preload_T1`` otherwise.
+    """
+    if kind == "ol_chirp":
+        T6_mean = open_loop_balance_T6(params, gears, omega6, preload_T1)
+        profile = shaped_profile(params, gears, T6_mean, preload_T1, f0=f0, f1=f1, amplitude=amplitude,
+                                 margin=OL_PROFILE_MARGIN)
+        return TestSpec(test_id, kind, gears, duration, T1=Constant(preload_T1),
+                        T6=LogChirp(f0, f1, duration, mean=T6_mean, amplitude=amplitude, profile=profile), notes=notes)
+    if kind == "rst_chirp":
+        return TestSpec(test_id, kind, gears, duration, T1=Constant(preload_T1),
+                        omega_ref=LogChirp(f0, f1, duration, mean=omega6, amplitude=amplitude), gains=gains,
+                        notes=notes)
+    if kind == "dr_chirp":
+        return TestSpec(test_id, kind, gears, duration, T1=LogChirp(f0, f1, duration, mean=preload_T1,
+                                                                    amplitude=amplitude),
+                        omega_ref=Constant(omega6), gains=gains, notes=notes)
+    msg = f"test {test_id!r}: kind {kind!r} is not a chirp kind ({', '.join(DEFAULT_CHIRPS)})"
+    raise ParameterError(msg)
+
+
+def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6: float = DEFAULT_OMEGA6,
+                      preload_T1: float = DEFAULT_PRELOAD_T1, gains: Gains = TABLE3) -> list[TestSpec]:
     """The paper's experimental programme (Sect. 3.3 and 5) with the gains of Table 3.
 
     - ``ol_chirp``: torque chirp on T6 (Eq. 10), open loop, g1 = 3rd, g2 = 4th (Fig. 15-17);
@@ -159,19 +195,14 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
         raise ParameterError(msg)
     ol = GearPair(3, 4)
     cl = GearPair(5, 5)
-    T6_mean = open_loop_balance_T6(params, ol, omega6, preload_T1)
+    notes = {"ol_chirp": "torsional test: shaped torque chirp on M2 (up to 110 N m), open loop",
+             "rst_chirp": "reference-tracking chirp on the M2 speed reference",
+             "dr_chirp": "disturbance-rejection chirp on M1"}
+    chirps = [chirp_test(params, kind, kind, ol if kind == "ol_chirp" else cl, duration, f0=f0, f1=f1,
+                         amplitude=amp, omega6=omega6, preload_T1=preload_T1, gains=gains, notes=notes[kind])
+              for kind, (f0, f1, amp) in DEFAULT_CHIRPS.items()]
     return [
-        TestSpec("ol_chirp", "ol_chirp", ol, duration, T1=Constant(preload_T1),
-                 T6=LogChirp(0.5, 250.0, duration, mean=T6_mean, amplitude=110.0,
-                             profile=shaped_profile(params, ol, T6_mean, preload_T1, f0=0.5, f1=250.0,
-                                                    amplitude=110.0, margin=0.6)),
-                 notes="torsional test: shaped torque chirp on M2 (up to 110 N m), open loop"),
-        TestSpec("rst_chirp", "rst_chirp", cl, duration, T1=Constant(preload_T1),
-                 omega_ref=LogChirp(0.2, 100.0, duration, mean=omega6, amplitude=2.0), gains=gains,
-                 notes="reference-tracking chirp on the M2 speed reference"),
-        TestSpec("dr_chirp", "dr_chirp", cl, duration,
-                 T1=LogChirp(0.2, 100.0, duration, mean=preload_T1, amplitude=15.0),
-                 omega_ref=Constant(omega6), gains=gains, notes="disturbance-rejection chirp on M1"),
+        *chirps,
         TestSpec("rst_step", "rst_step", cl, 5.0, T1=Constant(preload_T1),
                  omega_ref=Step(1.0, 10.0, omega6), gains=gains, notes="reference step"),
         TestSpec("step_disturbance", "step_disturbance", cl, 6.0, T1=Step(3.0, 20.0, preload_T1),
@@ -299,20 +330,24 @@ def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Genera
     return daq, m2, m1
 
 
+def simulate_spec(params: BenchParameters, spec: TestSpec, t: np.ndarray, *, backlash: float = 0.0
+                  ) -> TestSimulation:
+    """The bench's response to a test's excitations at times ``t`` [s] (no sensors, no noise)."""
+    if spec.T6 is not None:
+        return simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
+    if spec.omega_ref is not None:
+        return simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
+                             backlash=backlash)
+    msg = f"test {spec.id!r}: needs a T6 (open loop) or a speed reference (closed loop)"
+    raise ParameterError(msg)
+
+
 def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
              backlash: float = 0.0) -> RawTest:
     """Simulate and log one test."""
     dt = 1.0 / log.daq_rate_hz
     n = round(spec.duration * log.daq_rate_hz)
-    t = np.arange(n) * dt
-    if spec.T6 is not None:
-        sim = simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
-    elif spec.omega_ref is not None:
-        sim = simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
-                            backlash=backlash)
-    else:
-        msg = f"test {spec.id!r}: needs a T6 (open loop) or a speed reference (closed loop)"
-        raise ParameterError(msg)
+    sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash)
     daq, m2, m1 = log_simulation(sim, log, rng)
     excitations = [excitation_entry("T1", spec.T1)]
     if spec.T6 is not None:

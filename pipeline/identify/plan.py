@@ -27,7 +27,7 @@ no candidate identifies gets a reason: the coefficient whose effect on every pla
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -45,27 +45,27 @@ from pipeline.identify.fit import (
     _weights,
 )
 from pipeline.model.params import DAMPING_KEYS, TABLE3, BenchParameters, Gains, GearPair
-from pipeline.model.responses import CHIRP_FRFS, model_response, mt_torque_response
-from pipeline.signals.benchtest import open_loop_balance_T6, steady_state
-from pipeline.signals.excitation import Constant, LogChirp
+from pipeline.model.responses import CHIRP_FRFS, model_response, mt_torque_response, mt_torque_row
+from pipeline.model.statespace import closed_loop
+from pipeline.signals.benchtest import steady_state
+from pipeline.signals.excitation import LogChirp
 from pipeline.signals.sensors import BENCH_SENSORS, Sensors
 from pipeline.signals.spectral import default_nperseg, validity_band
-from pipeline.synth import TestSpec, shaped_profile
+from pipeline.synth import (
+    DEFAULT_CHIRPS,
+    DEFAULT_OMEGA6,
+    DEFAULT_PRELOAD_T1,
+    TestSpec,
+    chirp_test,
+    simulate_spec,
+)
 
-#: Chirp kinds a plan chooses from, with each one's excited signal and its unit.
-PLAN_KINDS: dict[str, tuple[str, str]] = {"ol_chirp": ("T6", "N*m"), "rst_chirp": ("w_ref", "rad/s"),
-                                          "dr_chirp": ("T1", "N*m")}
-#: The default chirps of :func:`pipeline.synth.default_programme`: (f0 [Hz], f1 [Hz], amplitude).
-DEFAULT_CHIRPS: dict[str, tuple[float, float, float]] = {"ol_chirp": (0.5, 250.0, 110.0),
-                                                         "rst_chirp": (0.2, 100.0, 2.0),
-                                                         "dr_chirp": (0.2, 100.0, 15.0)}
-#: M2's mean speed [rad/s] and M1's least preload [N m] of every planned test (the default programme's).
-OMEGA6 = 20.0
-PRELOAD_T1 = 100.0
+#: Chirp kinds a plan chooses from (each one's excited signal is its FRFs' input, :data:`CHIRP_FRFS`).
+PLAN_KINDS: tuple[str, ...] = tuple(DEFAULT_CHIRPS)
 #: The MT torque's oscillation a closed-loop chirp may reach, as a fraction of its mean (one-signed: no backlash
-#: impact), and the open-loop torque chirp's shaping margin (:func:`pipeline.synth.shaped_profile`).
+#: impact).  A planned test's chirp, M2 mean speed and least M1 preload are the default programme's
+#: (:data:`pipeline.synth.DEFAULT_CHIRPS`, ``DEFAULT_OMEGA6``, ``DEFAULT_PRELOAD_T1``).
 MT_MARGIN = 0.5
-OL_PROFILE_MARGIN = 0.6
 #: The FRF stage's defaults the prediction follows: coherence threshold and Welch overlap (Hann window).
 COHERENCE_THRESHOLD = 0.9
 OVERLAP = 0.75
@@ -81,9 +81,9 @@ class Candidate:
     f0_hz: float = 0.0
     f1_hz: float = 0.0
     amplitude: float = 0.0
-    preload_T1: float = PRELOAD_T1
+    preload_T1: float = DEFAULT_PRELOAD_T1
     gains: Gains | None = None
-    omega6: float = OMEGA6
+    omega6: float = DEFAULT_OMEGA6
 
     def __post_init__(self) -> None:
         """Fill the default chirp of the kind; check the values."""
@@ -111,19 +111,20 @@ class Candidate:
         """``open`` or ``closed``."""
         return CHIRP_FRFS[self.kind].loop
 
+    @property
+    def input(self) -> str:
+        """The excited signal: ``T6``, ``w_ref`` or ``T1``."""
+        return CHIRP_FRFS[self.kind].input
+
 
 def mt_torque_swing(params: BenchParameters, c: Candidate) -> float:
     """The largest MT torque amplitude [N m] of the chirp over its band (the FRF's peak within +-10 %)."""
-    signal = PLAN_KINDS[c.kind][0]
     fine = np.geomspace(c.f0_hz / 1.1, c.f1_hz * 1.1, 2000)
-    return float(c.amplitude * np.max(np.abs(mt_torque_response(params, c.loop, signal, c.gears, c.gains, fine))))
+    return float(c.amplitude * np.max(np.abs(mt_torque_response(params, c.loop, c.input, c.gears, c.gains, fine))))
 
 
 def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> float:
     """The MT stage's mean torque [N m] at M2 speed ``c.omega6`` with M1's ``preload_T1`` (closed loop)."""
-    from pipeline.model.responses import mt_torque_row
-    from pipeline.model.statespace import closed_loop
-
     if c.gains is None:
         msg = f"test {c.id}: a closed-loop test needs gains"
         raise ParameterError(msg)
@@ -132,15 +133,15 @@ def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> 
     return float(mt_torque_row(params, c.gears, sys.A.shape[0]) @ x0)
 
 
-def required_preload(params: BenchParameters, c: Candidate) -> float:
-    """M1's preload [N m] that keeps the MT torque one-signed with :data:`MT_MARGIN` (at least :data:`PRELOAD_T1`).
+def required_preload(params: BenchParameters, c: Candidate, swing: float) -> float:
+    """M1's preload [N m] that keeps the MT torque one-signed with :data:`MT_MARGIN` (at least ``c.preload_T1``).
 
     The open-loop torque chirp keeps it by its amplitude profile instead (:func:`pipeline.synth.shaped_profile`).
-    A closed-loop chirp's MT torque swings by :func:`mt_torque_swing`; its mean is affine in the preload.
+    A closed-loop chirp's MT torque swings by ``swing`` (:func:`mt_torque_swing`); its mean is affine in the
+    preload.
     """
     if c.loop == "open":
         return c.preload_T1
-    swing = mt_torque_swing(params, c)
     m0, m1 = mt_torque_mean(params, c, 0.0), mt_torque_mean(params, c, 1.0)
     slope = m1 - m0
     need = (swing / MT_MARGIN * np.sign(slope) - m0) / slope if slope else math.inf
@@ -148,21 +149,10 @@ def required_preload(params: BenchParameters, c: Candidate) -> float:
 
 
 def planned_spec(params: BenchParameters, c: Candidate) -> TestSpec:
-    """The test of a candidate as the synthetic campaign runs it (the default programme's excitations)."""
-    notes = f"planned {c.kind} on {c.gears.g1}:{c.gears.g2}"
-    if c.kind == "ol_chirp":
-        T6_mean = open_loop_balance_T6(params, c.gears, c.omega6, c.preload_T1)
-        prof = shaped_profile(params, c.gears, T6_mean, c.preload_T1, f0=c.f0_hz, f1=c.f1_hz, amplitude=c.amplitude,
-                              margin=OL_PROFILE_MARGIN)
-        chirp = LogChirp(c.f0_hz, c.f1_hz, c.duration_s, mean=T6_mean, amplitude=c.amplitude, profile=prof)
-        return TestSpec(c.id, c.kind, c.gears, c.duration_s, T1=Constant(c.preload_T1), T6=chirp, notes=notes)
-    if c.kind == "rst_chirp":
-        chirp = LogChirp(c.f0_hz, c.f1_hz, c.duration_s, mean=c.omega6, amplitude=c.amplitude)
-        return TestSpec(c.id, c.kind, c.gears, c.duration_s, T1=Constant(c.preload_T1), omega_ref=chirp,
-                        gains=c.gains, notes=notes)
-    chirp = LogChirp(c.f0_hz, c.f1_hz, c.duration_s, mean=c.preload_T1, amplitude=c.amplitude)
-    return TestSpec(c.id, c.kind, c.gears, c.duration_s, T1=chirp, omega_ref=Constant(c.omega6), gains=c.gains,
-                    notes=notes)
+    """The test of a candidate as the synthetic campaign runs it (:func:`pipeline.synth.chirp_test`)."""
+    return chirp_test(params, c.id, c.kind, c.gears, c.duration_s, f0=c.f0_hz, f1=c.f1_hz, amplitude=c.amplitude,
+                      omega6=c.omega6, preload_T1=c.preload_T1, gains=c.gains or TABLE3,
+                      notes=f"planned {c.kind} on {c.gears.g1}:{c.gears.g2}")
 
 
 @dataclass(frozen=True)
@@ -191,7 +181,7 @@ class NoiseModel:
 
 def chirp_psd(c: Candidate, spec: TestSpec, freq: np.ndarray) -> np.ndarray:
     """The Welch PSD [unit^2/Hz] of the candidate's chirp: a(f)^2 / (2 f ln(f1/f0)) inside its band."""
-    chirp = {"T6": spec.T6, "w_ref": spec.omega_ref, "T1": spec.T1}[PLAN_KINDS[c.kind][0]]
+    chirp = {"T6": spec.T6, "w_ref": spec.omega_ref, "T1": spec.T1}[c.input]
     assert isinstance(chirp, LogChirp)
     f = np.asarray(freq, dtype=float)
     inside = (f >= c.f0_hz) & (f <= c.f1_hz)
@@ -210,20 +200,14 @@ def estimator_coherence(params: BenchParameters, c: Candidate, spec: TestSpec, f
     at a rate a power of two below ``fs`` that still holds 8 times its top frequency, and estimated with
     segments of the same duration, so that its bins are the record's.
     """
-    from pipeline.signals.benchtest import simulate_test
     from pipeline.signals.spectral import WelchSettings, welch_frf
 
     d = 1
     while fs / (2 * d) >= max(8.0 * c.f1_hz, 1000.0) and nperseg % (2 * d) == 0 and nperseg // (2 * d) >= 64:
         d *= 2
     rate, nper = fs / d, nperseg // d
-    t = np.arange(round(c.duration_s * rate)) / rate
-    if spec.T6 is not None:
-        sim = simulate_test(params, c.gears, t, spec.T1(t), T6=spec.T6(t))
-    else:
-        assert spec.omega_ref is not None
-        sim = simulate_test(params, c.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=c.gains)
-    u = {"T6": sim.T6, "w_ref": sim.omega_ref, "T1": sim.T1}[PLAN_KINDS[c.kind][0]]
+    sim = simulate_spec(params, spec, np.arange(round(c.duration_s * rate)) / rate)
+    u = {"T6": sim.T6, "w_ref": sim.omega_ref, "T1": sim.T1}[c.input]
     assert u is not None
     ys = [sim.omega[:, int(o[1]) - 1] for o in CHIRP_FRFS[c.kind].outputs]
     est = welch_frf(u, ys, rate, WelchSettings(nperseg=nper, noverlap=round(OVERLAP * nper)))
@@ -289,10 +273,9 @@ def _evaluation_point(params: BenchParameters, free: tuple[str, ...]) -> np.ndar
 def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseModel(),
             free: tuple[str, ...] = DAMPING_KEYS) -> Prediction:
     """The predicted FRFs, coherence, valid bins and Fisher information of one candidate test."""
-    preload = required_preload(params, c)
+    swing = mt_torque_swing(params, c)
+    preload = required_preload(params, c, swing)
     if preload != c.preload_T1:
-        from dataclasses import replace
-
         c = replace(c, preload_T1=preload)
     spec = planned_spec(params, c)
     fs = noise.record_rate(c.kind)
@@ -300,7 +283,7 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     nper = default_nperseg(n, fs, c.f0_hz)
     k, k_eff = welch_equivalent_segments(n, nper)
     freq = np.fft.rfftfreq(nper, 1.0 / fs)[1:]
-    inp = PLAN_KINDS[c.kind][0]
+    inp = c.input
     suu = chirp_psd(c, spec, freq)
     smm = noise.psd(inp, freq)
     frfs = CHIRP_FRFS[c.kind]
@@ -326,14 +309,14 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
         var += [v, v]
     if not data:
         z = np.zeros((len(free), len(free)))
-        return Prediction(c, [], np.zeros(0), z, z, k, k_eff, preload, mt_torque_swing(params, c))
+        return Prediction(c, [], np.zeros(0), z, z, k, k_eff, preload, swing)
     J = Objective(data, params, free).jac(_evaluation_point(params, free))
     probe = probe_params(params, free)
     G = Objective(data, probe, free).jac(_evaluation_point(probe, free))
     # the fit's covariance takes one residual variance per FRF and part (correlated_covariance): so does this
     variance = np.concatenate([np.full(v.size, v.mean()) for v in var])
     return Prediction(c, data, np.concatenate(var), J.T @ J, J.T @ (variance[:, None] * J), k, k_eff, preload,
-                      mt_torque_swing(params, c), G.T @ G)
+                      swing, G.T @ G)
 
 
 #: A predicted cost rise within this factor of the profile threshold is marginal (:attr:`Assessment.marginal`).
