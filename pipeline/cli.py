@@ -267,7 +267,7 @@ def _print_plan(doc: dict[str, Any]) -> None:
         bands = ", ".join(f"{n} {f['valid_from_hz']:.3g}-{f['valid_to_hz']:.3g} Hz" for n, f in e["frfs"].items())
         typer.echo(f"  {t['id']:<16} {t['duration_s']:g} s, preload {e['preload_T1_Nm']:g} N m; valid: {bands}")
     typer.echo(f"identifiable: {p['identifiable']} of {len(doc['predicted'])} "
-               f"({p['reachable']} with every candidate)")
+               f"({p['reachable']} by the plan or every candidate together)")
     for r in doc["predicted"]:
         note = (f" (marginal: a tenfold change raises the cost by {r['cost_rise_tenfold_pct']:.3g} %, near the "
                 "fit's 5 %; the campaign's noise decides)") if r["marginal"] else ""

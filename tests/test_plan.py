@@ -83,6 +83,10 @@ def test_choose_respects_budget_and_pairs() -> None:
     assert len({p.candidate.gears for p in plan.tests}) == 1
     assert set(plan.assessment.reasons) == {k for k, ok in zip(plan.assessment.free, plan.assessment.identifiable,
                                                                 strict=True) if not ok}
+    # a coefficient at zero in Table 1 is below the sensitivity floor, and says so
+    assert "strongest coefficient's" in plan.assessment.reasons["c_GB1"] or \
+        "same inertia" in plan.assessment.reasons["c_GB1"]
+    assert "factor 1 either way" not in " ".join(plan.assessment.reasons.values())
     with pytest.raises(ParameterError, match="budget"):
         choose(TABLE1, cands, 0.0)
 

@@ -336,6 +336,8 @@ class Assessment:
     rise: np.ndarray
     identifiable: np.ndarray
     residuals: int
+    #: each coefficient's sensitivity over the largest one's (the fit's floor is SENSITIVITY_FLOOR)
+    sensitivity: np.ndarray | None = None
     reasons: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -390,7 +392,7 @@ def assess(preds: list[Prediction], free: tuple[str, ...] = DAMPING_KEYS) -> Ass
         rise = 0.5 * 0.9**2 / np.diag(np.linalg.pinv(A, rcond=1e-12)) / cost0
     ok = (sens > SENSITIVITY_FLOOR * sens.max()) & (Z95 * sigma < np.log(MAX_INTERVAL_FACTOR))
     ok &= ~collinear(preds)
-    return Assessment(free, sigma, rise, ok & (rise >= PROFILE_THRESHOLD), m)
+    return Assessment(free, sigma, rise, ok & (rise >= PROFILE_THRESHOLD), m, sens / sens.max())
 
 
 #: Two coefficients whose effects on the planned FRFs have a cosine above this act alike: neither is identified.
@@ -439,6 +441,9 @@ def explain(preds: list[Prediction], a: Assessment, params: BenchParameters) -> 
             out[k] = (f"{k} and {free[j]} act on the same inertia: their effects on every planned FRF are "
                       f"proportional (cosine {cos[i, j]:.5f}), so only their combination can be identified "
                       f"(tests in other gears tell them apart).{zero}")
+        elif a.sensitivity is not None and a.sensitivity[i] <= SENSITIVITY_FLOOR:
+            out[k] = (f"{k} barely moves any FRF in the planned bands: its effect is {a.sensitivity[i]:.2g} of the "
+                      f"strongest coefficient's (the fit needs {SENSITIVITY_FLOOR:g}).{zero}")
         elif a.rise[i] < PROFILE_THRESHOLD:
             out[k] = (f"a tenfold change of {k} raises the fit's cost by {100 * a.rise[i]:.2g} % (below "
                       f"{100 * PROFILE_THRESHOLD:g} %): it barely moves any FRF in the planned bands.{zero}")
@@ -513,7 +518,9 @@ def choose(params: BenchParameters, candidates: list[Candidate], budget_s: float
         current = assess(chosen, free)
     final = assess(chosen, free)
     final.reasons = explain(chosen, final, params)
-    return Plan(chosen, final, reachable, budget_s, len(candidates), noise)
+    # what some set of candidates identifies: all of them together, or the plan (more tests can widen the
+    # fit's intervals, so the plan may see a coefficient that every candidate together does not)
+    return Plan(chosen, final, reachable | final.identifiable, budget_s, len(candidates), noise)
 
 
 def _test_entry(params: BenchParameters, p: Prediction) -> dict[str, Any]:
