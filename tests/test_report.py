@@ -4,6 +4,7 @@ files) and the PDF read back with pypdf."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from html.parser import HTMLParser
 from pathlib import Path
@@ -244,6 +245,49 @@ def test_report_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "not a processed campaign" in err
+
+
+class _Shading(HTMLParser):
+    """Per inline SVG: the x extents of the shaded runs of valid bins and the x of the measured (valid) vertices.
+
+    Both in the SVG's own coordinates, so the check needs no axis transform; the figures give the magnitude
+    axes' spans the ids ``valid-run-K`` and its valid line the id ``measured-valid``.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.figures: list[dict[str, list]] = []
+        self._group: str | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if tag == "svg":
+            self.figures.append({"runs": [], "valid": []})
+        elif tag == "g":
+            self._group = a.get("id")
+        elif tag == "path" and self._group and self.figures:
+            xs = [float(x) for x in re.findall(r"[ML]\s*(-?[\d.]+(?:e[-+]?\d+)?)\s", (a.get("d") or "") + " ")]
+            if self._group.startswith("valid-run-"):
+                self.figures[-1]["runs"].append((min(xs), max(xs)))
+            elif self._group == "measured-valid":
+                self.figures[-1]["valid"].extend(xs)
+            self._group = None
+
+
+def test_no_measured_valid_point_lies_outside_a_shaded_valid_bin(reported: tuple[Path, Path]) -> None:
+    """Parsed from the page's SVG: every vertex of each FRF's "measured (valid)" line lies in a shaded run."""
+    _, out = reported
+    p = _Shading()
+    p.feed((out / "index.html").read_text())
+    bode = [f for f in p.figures if f["valid"]]
+    assert len(bode) == 5                                  # the campaign's five measured FRFs
+    for f in bode:
+        assert f["runs"]
+        x = np.asarray(f["valid"])
+        inside = np.zeros(x.size, dtype=bool)
+        for lo, hi in f["runs"]:
+            inside |= (x >= lo - 1e-3) & (x <= hi + 1e-3)
+        assert inside.all(), f"{np.count_nonzero(~inside)} measured (valid) vertices outside the shaded runs"
 
 
 def test_bode_figures_draw_the_limits_and_shade_only_valid_bins() -> None:

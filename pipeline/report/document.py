@@ -7,6 +7,7 @@ the PDF have the same content.  Every string is plain text; the renderers escape
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,11 +62,33 @@ class Findings:
 
 @dataclass(frozen=True, eq=False)
 class FigureBlock:
-    """A matplotlib figure with its caption; ``rendered`` holds its SVG and PNG once drawn (``render.prerender``)."""
+    """A matplotlib figure with its caption.
 
-    figure: Figure
+    ``source`` is the figure, or a function of no arguments that draws it: then the figure is made where it is
+    first needed, which with :func:`pipeline.report.render.prerender` is in the worker process that renders it,
+    so that the figures are drawn in parallel as well as rendered.  ``rendered`` holds its SVG, PNG and size
+    [in] once rendered.
+    """
+
+    source: Figure | Callable[[], Figure]
     caption: str
     rendered: dict[str, Any] = field(default_factory=dict)
+    _made: list[Figure] = field(default_factory=list, repr=False)
+
+    @property
+    def figure(self) -> Figure:
+        """The figure (drawn on first use when ``source`` is a function)."""
+        if not self._made:
+            self._made.append(self.source if isinstance(self.source, Figure) else self.source())
+        return self._made[0]
+
+    def size_inches(self) -> tuple[float, float]:
+        """The figure's width and height [in], from its rendering when it has one (without drawing it here)."""
+        if "size" in self.rendered:
+            w, h = self.rendered["size"]
+        else:
+            w, h = self.figure.get_size_inches()
+        return float(w), float(h)
 
 
 Block = Paragraph | Table | Findings | FigureBlock

@@ -2,19 +2,61 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
+import matplotlib
 import numpy as np
+from matplotlib import ticker
 from matplotlib.figure import Figure
 
 from pipeline.tune.analysis import Family
 
 
+def margins(figsize: tuple[float, float], nrows: int = 1, ncols: int = 1, *, left: float = 0.9,
+            right: float = 0.25, top: float = 0.4, bottom: float = 0.55, hgap: float = 0.15,
+            wgap: float = 0.9) -> dict[str, float]:
+    """A grid's fixed margins and gaps, given in inches, as :class:`matplotlib.gridspec.GridSpec` arguments.
+
+    Figures are laid out with fixed margins rather than by a layout engine: the constrained layout measured
+    every tick label of every axes and took a third of the report's time.  The defaults leave room for y tick
+    labels and a y label on the left, an x label below and a title above; ``hgap`` is the room between rows
+    (a title, or tick labels where the rows do not share x), ``wgap`` between columns (the next y label).
+    """
+    w, h = figsize
+    lo, hi = bottom / h, 1.0 - top / h
+    le, ri = left / w, 1.0 - right / w
+    cell_h = (h * (hi - lo) - hgap * (nrows - 1)) / nrows
+    cell_w = (w * (ri - le) - wgap * (ncols - 1)) / ncols
+    return {"left": le, "right": ri, "bottom": lo, "top": hi, "hspace": hgap / cell_h, "wspace": wgap / cell_w}
+
+
 def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
-              layout: Literal["constrained", "compressed", "tight"] = "constrained", **kw: Any) -> tuple[Figure, Any]:
-    """A figure and its axes, made without pyplot (no global backend, no figure manager to close)."""
-    fig = Figure(figsize=figsize, layout=layout)
-    return fig, fig.subplots(nrows, ncols, **kw)
+              gridspec_kw: dict[str, Any] | None = None, pad: dict[str, float] | None = None,
+              **kw: Any) -> tuple[Figure, Any]:
+    """A figure and its axes with fixed margins (:func:`margins` with ``pad``), made without pyplot.
+
+    No global backend and no figure manager to close.  Titles sit at a fixed height (no search for tick labels
+    above the axes, which these figures do not have).
+    """
+    fig = Figure(figsize=figsize)
+    grid = margins(figsize, nrows, ncols, **(pad or {})) | (gridspec_kw or {})
+    with matplotlib.rc_context({"axes.titley": 1.0}):
+        return fig, fig.subplots(nrows, ncols, gridspec_kw=grid, **kw)
+
+
+def plain_log_ticks(fig: Figure) -> Figure:
+    """Every log axis of ``fig`` on a 1-2-5 grid, its decades labelled as plain numbers (0.1, 1, 10, 100).
+
+    Plain numbers read off a frequency axis more easily than 10^k, and need no mathtext typeset per label;
+    minor ticks at 2 and 5 only (not 2 to 9) are a quarter of the ticks, which were most of a Bode plot's
+    drawing time.
+    """
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() == "log":
+                axis.set_major_formatter(ticker.FuncFormatter(lambda x, _pos: f"{x:g}"))
+                axis.set_minor_locator(ticker.LogLocator(subs=(2.0, 5.0)))
+    return fig
 
 LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki": "Ki [N m/rad]",
           "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]"}
@@ -22,7 +64,8 @@ LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki
 
 def family_figure(fam: Family, title: str) -> Figure:
     """|G4_RST|, |G6_RST|, |G4_DR|, |G6_DR| in dB against frequency, one curve per parameter value."""
-    fig, axes = _subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
+    fig, axes = _subplots(2, 2, figsize=(11, 7), sharex=True,
+                          pad={"top": 0.75, "hgap": 0.4, "wgap": 1.0})
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for v, h in zip(fam.values, fam.curves[name], strict=True):
             ax.semilogx(fam.freq, 20 * np.log10(np.abs(h)), label=f"{fam.parameter} = {v}")
@@ -33,14 +76,14 @@ def family_figure(fam: Family, title: str) -> Figure:
         ax.set_xlabel("frequency [Hz]")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
-    return fig
+    return plain_log_ticks(fig)
 
 
 def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop: str) -> Figure:
     """Natural frequency and damping ratio of each oscillating mode against the swept gear (Fig. 7/9/11/13)."""
     sel = [r for r in rows if r["loop"] == loop and r["kind"] == "oscillating" and r[fixed] == "5"]
     gears = sorted({r[sweep] for r in sel})
-    fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4), layout="constrained")
+    fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4), pad={"wgap": 0.95})
     by_mode: dict[int, list[tuple[str, float, float]]] = {}
     for r in sel:
         by_mode.setdefault(int(r["mode"]), []).append((r[sweep], r["f_natural_hz"], r["damping_ratio"]))
@@ -54,7 +97,7 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
         a.grid(True, alpha=0.3)
     a1.legend(fontsize=8)
     del gears
-    return fig
+    return plain_log_ticks(fig)
 
 
 def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, title: str) -> Figure:
@@ -63,19 +106,19 @@ def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, t
     Z = np.full((ki.size, kp.size), -np.inf)
     ip, ii = np.searchsorted(kp, sets[:, 0]), np.searchsorted(ki, sets[:, 1])
     np.maximum.at(Z, (ii, ip), worst)
-    fig, ax = _subplots(figsize=(7, 5.5), layout="constrained")
+    fig, ax = _subplots(figsize=(7, 5.5), pad={"right": 0.8})
     m = ax.pcolormesh(kp, ki, np.clip(Z, -1, 1), shading="nearest", cmap="RdYlGn", vmin=-1, vmax=1)
     ax.contour(kp, ki, Z, levels=[0.0], colors="k", linewidths=1.5)
     ax.plot(chosen[0], chosen[1], "k*", ms=14, label="chosen")
     ax.set(xscale="log", yscale="log", xlabel=LABELS["kp"], ylabel=LABELS["ki"], title=title)
     fig.colorbar(m, ax=ax, label="worst relative margin (best over Kd, tF)")
     ax.legend()
-    return fig
+    return plain_log_ticks(fig)
 
 
 def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, title: str) -> Figure:
     """theta6' and tau2 theta4' (and T6) of the delayed-step check (Fig. 24)."""
-    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 6), sharex=True, layout="constrained")
+    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 6), sharex=True)
     a1.plot(t, w6, label="theta6' (M2)")
     a1.plot(t, w4, label="tau2 theta4' (brake disk, reduced to M2)")
     a1.set(ylabel="speed [rad/s]", title=title)
@@ -100,7 +143,7 @@ def _mark_phases(axes: Any, phases: Any) -> None:
 
 def maneuver_figure(r: Any, title: str) -> Figure:
     """Pedal, engine torque, engine and vehicle speeds and the wheel torque of a HiL manoeuvre, phases marked."""
-    fig, axes = _subplots(4, 1, figsize=(9, 9.5), sharex=True, layout="constrained")
+    fig, axes = _subplots(4, 1, figsize=(9, 9.5), sharex=True, pad={"right": 0.8})
     axes[0].plot(r.t, r.pedal, label="pedal")
     axes[0].step(r.t, r.key, where="post", color="C7", lw=1, label="key")
     axes[0].set(ylabel="pedal, key [-]", title=title, ylim=(-0.05, 1.15))
@@ -128,7 +171,8 @@ def maneuver_figure(r: Any, title: str) -> Figure:
 
 def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], events: dict[str, float]) -> Figure:
     """Per manoeuvre: the M2 torque T6 and M2's speed error, current against recommended gains."""
-    fig, axes = _subplots(len(maneuvers), 2, figsize=(10, 2.8 * len(maneuvers) + 0.6), layout="constrained",
+    fig, axes = _subplots(len(maneuvers), 2, figsize=(10, 2.8 * len(maneuvers) + 0.6),
+                          pad={"hgap": 0.7, "wgap": 1.0},
                           squeeze=False)
     for row, man in zip(axes, maneuvers, strict=True):
         for label, style in (("current", {"color": "C3", "lw": 1.6}), ("recommended", {"color": "C0", "lw": 1.0})):
@@ -158,9 +202,13 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     G6_DR half-power band [Hz] with the drive's gains, shaded, with the limit on its width in the legend.
     """
     steps = f"{pair}/current/step_t" in arrays
-    fig = Figure(figsize=(10, 9.3 if steps else 6.5), layout="constrained")
-    grid = fig.add_gridspec(3 if steps else 2, 2, height_ratios=[1, 1, 0.9] if steps else [1, 1])
-    axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
+    size = (10.0, 9.3 if steps else 6.5)
+    fig = Figure(figsize=size)
+    rows = 3 if steps else 2
+    grid = fig.add_gridspec(rows, 2, height_ratios=[1, 1, 0.9][:rows],
+                            **margins(size, rows, 2, hgap=0.75, wgap=1.0))
+    with matplotlib.rc_context({"axes.titley": 1.0}):
+        axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
     f = arrays[f"{pair}/freq"]
     limits = {"G6_RST": [("G6_RST_peak_max", "peak limit"), ("-3dB", "-3 dB (bandwidth)")],
               "G4_RST": [("G4_RST_peak_max", "peak limit")], "G6_DR": [("G6_DR_peak_max", "peak limit")],
@@ -186,7 +234,8 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
     if steps:
-        ax = fig.add_subplot(grid[2, :])
+        with matplotlib.rc_context({"axes.titley": 1.0}):
+            ax = fig.add_subplot(grid[2, :])
         for which, color, lw in (("current", "C3", 1.6), ("recommended", "C0", 1.0)):
             ax.plot(arrays[f"{pair}/{which}/step_t"], arrays[f"{pair}/{which}/step_w6"], label=f"{which} gains",
                     color=color, lw=lw)
@@ -194,7 +243,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
                title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    return fig
+    return plain_log_ticks(fig)
 
 
 def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], title: str,
@@ -204,7 +253,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
     ``channels``: name -> (t0 [s], fs [Hz], values, unit), each on its own grid.
     """
     n = len(channels)
-    fig, axes = _subplots(n, 1, figsize=(9, 1.35 * n + 0.7), sharex=True, layout="constrained", squeeze=False)
+    fig, axes = _subplots(n, 1, figsize=(9, 1.35 * n + 0.7), sharex=True, squeeze=False)
     for ax, (name, (t0, fs, y, unit)) in zip(axes[:, 0], channels.items(), strict=True):
         y = np.asarray(y, dtype=float)
         block = max(1, -(-y.size // points))
@@ -225,7 +274,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
 def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]], valid: list[tuple[float, float]],
                    title: str) -> Figure:
     """Auto-spectra of a chirp test's input and outputs [dB re 1 unit^2/Hz] against frequency, valid runs shaded."""
-    fig, ax = _subplots(figsize=(9, 4), layout="constrained")
+    fig, ax = _subplots(figsize=(9, 4))
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
     for k, (lo, hi) in enumerate(valid):
@@ -236,7 +285,7 @@ def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]],
     ax.set(xlabel="frequency [Hz]", ylabel="auto-spectrum [dB]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    return fig
+    return plain_log_ticks(fig)
 
 
 def frf_unit(inp: str, out: str) -> str:
@@ -288,7 +337,7 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     over the model's.  ``limits``: horizontal lines on the magnitude at |H| = value, with their labels (the
     requirements of Table 2 that apply to this FRF).
     """
-    fig, (a1, a2, a4, a3) = _subplots(4, 1, figsize=(9, 9.6), sharex=True, layout="constrained",
+    fig, (a1, a2, a4, a3) = _subplots(4, 1, figsize=(9, 9.6), sharex=True, pad={"right": 0.8},
                                          gridspec_kw={"height_ratios": [3, 2, 1.5, 1.3]})
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
@@ -298,11 +347,14 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     runs = valid_runs(freq, valid)
     for ax in (a1, a2, a4, a3):
         for k, (lo, hi) in enumerate(runs):
-            ax.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="valid bins" if k == 0 and ax is a1 else None)
+            # ids in the SVG (the magnitude's spans and valid line) let a reader or a test check the shading
+            ax.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="valid bins" if k == 0 and ax is a1 else None,
+                       gid=f"valid-run-{k}" if ax is a1 else None)
         ax.grid(True, which="both", alpha=0.3)
     a1.semilogx(f, 20 * np.log10(np.abs(Hs)), color="C3", lw=1.0, ls="--", label="model", zorder=2)
     a1.semilogx(f, np.where(v, np.nan, db), color="0.7", lw=0.8, label="measured (not valid)", zorder=3)
-    a1.semilogx(f, np.where(v, db, np.nan), color="C0", lw=1.6, label="measured (valid)", zorder=4)
+    a1.semilogx(f, np.where(v, db, np.nan), color="C0", lw=1.6, label="measured (valid)", zorder=4,
+                gid="measured-valid")
     for value, label in limits or []:
         a1.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if "dB" in label else ":",
                    label=f"{label} ({value:.3g})", zorder=5)
@@ -344,21 +396,22 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:.4g}")
     a3.set(xlabel="frequency [Hz]", ylabel=coherence_label, ylim=(0, 1.05))
     a3.legend(fontsize=8, loc="lower left")
-    return fig
+    return plain_log_ticks(fig)
 
 
 def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]],
                dense: list[tuple[np.ndarray, np.ndarray] | None] | None = None) -> Figure:
     """Measured FRFs on the fitted bins against the fitted model, magnitude and phase.
 
-    One row per (label, f, measured, fitted, unit): the measured points, and the fitted model drawn as a
-    continuous line where ``dense`` gives it (frequency, model) on a fine grid, else at the fitted bins.
+    One row per (label, f, measured, fitted, unit): the measured points (at most about 500 fitted bins, evenly
+    spaced in log frequency), and the fitted model drawn as a continuous line where ``dense`` gives it
+    (frequency, model) on a fine grid, else at those bins.
     """
     n = len(curves)
-    fig, axes = _subplots(n, 2, figsize=(10, 2.4 * n + 0.6), layout="constrained", squeeze=False,
+    fig, axes = _subplots(n, 2, figsize=(10, 2.4 * n + 0.6), squeeze=False, pad={"hgap": 0.7, "wgap": 0.9},
                           gridspec_kw={"width_ratios": [3, 2]})
     for i, (label, f, meas, fit, unit) in enumerate(curves):
-        k = plot_indices(f)
+        k = plot_indices(f, 500)          # markers: 500 log-spaced bins show the fit as well as every bin
         f, meas, fit = f[k], meas[k], fit[k]
         given = dense[i] if dense else None
         fd, md = given if given is not None else (f, fit)
@@ -374,7 +427,7 @@ def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]
     axes[0, 0].legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz]")
-    return fig
+    return plain_log_ticks(fig)
 
 
 def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarray, w_ref: np.ndarray,
@@ -385,7 +438,7 @@ def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarr
     ``settling_time``, ``peak_time``, ``overshoot_pct``, ``settling_band``) marks the settling band around the
     final value, the peak with its overshoot, and the rise and settling times.
     """
-    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 5.5), sharex=True, layout="constrained",
+    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 5.5), sharex=True,
                                  gridspec_kw={"height_ratios": [3, 1.4]})
     a1.plot(t, measured, color="C0", lw=0.9, label="measured theta6'")
     a1.plot(t, simulated, color="C3", lw=1.2, ls="--", label="simulated theta6' (model)")
@@ -429,7 +482,7 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
     one bar group per inertia.
     """
     modes = [r for r in rows if r["kind"] == "oscillating"]
-    fig, ax = _subplots(figsize=(9, 4), layout="constrained")
+    fig, ax = _subplots(figsize=(9, 4))
     x = np.arange(1, 7)
     width = 0.8 / max(len(modes), 1)
     for k, r in enumerate(modes):
@@ -449,7 +502,8 @@ def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], ti
                    phases: Any = ()) -> Figure:
     """Time histories of a test, one panel per signal (values, unit); ``phases``: (start [s], label) marked."""
     n = len(signals)
-    fig, axes = _subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, layout="constrained", squeeze=False)
+    fig, axes = _subplots(n, 1, figsize=(9, 1.8 * n + 0.8), sharex=True, squeeze=False,
+                          pad={"top": 0.55 if phases else 0.4})
     for ax, (name, (y, unit)) in zip(axes[:, 0], signals.items(), strict=True):
         ax.plot(t, y, lw=0.9)
         ax.set(ylabel=f"{name} [{unit}]")

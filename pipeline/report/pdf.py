@@ -3,25 +3,25 @@
 A4 portrait throughout, tables that wrap and repeat their header across pages, figures scaled to the text
 width with their captions, headings kept with what follows, failing rows highlighted as in the HTML.
 
-Figures are drawn by matplotlib's Agg renderer into PNG (:func:`pipeline.report.render.render_png`) and placed
-as images (the HTML keeps them as vector SVG).
+Figures are drawn by matplotlib's Agg renderer (:func:`pipeline.report.render.render_raster`) and placed as
+images, their compressed pixels written as they are (the HTML keeps them as vector SVG).
 """
 
 from __future__ import annotations
 
 import html
-import io
 from pathlib import Path
 from typing import Any
 
+from reportlab import rl_config
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
 from reportlab.lib.units import mm
+from reportlab.pdfbase import pdfdoc
 from reportlab.platypus import (
     CondPageBreak,
     Flowable,
-    Image,
     KeepTogether,
     LongTable,
     SimpleDocTemplate,
@@ -31,7 +31,7 @@ from reportlab.platypus import (
 from reportlab.platypus import Paragraph as RLParagraph
 
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Table, format_value
-from pipeline.report.render import render_png
+from pipeline.report.render import Raster, render_raster
 
 _MARGIN = 16 * mm
 _WIDTH = A4[0] - 2 * _MARGIN
@@ -98,15 +98,48 @@ def _table(t: Table) -> list[Flowable]:
     return out
 
 
+class _RasterImage(Flowable):
+    """A :class:`Raster` placed at ``width`` x ``height`` [pt], its Flate stream written without re-encoding.
+
+    reportlab's own image flowable decodes an image, hashes its pixels and compresses them again in this
+    process; this registers the stream as an image XObject the way ``Canvas.drawImage`` does.
+    """
+
+    def __init__(self, raster: Raster, width: float, height: float) -> None:
+        super().__init__()
+        self.raster, self.width, self.height, self.hAlign = raster, width, height, "CENTER"
+
+    def wrap(self, avail_width: float, avail_height: float) -> tuple[float, float]:
+        return self.width, self.height
+
+    def draw(self) -> None:
+        canv = self.canv
+        name = f"benchcal_raster_{id(self.raster):x}"    # one per raster (the same raster drawn twice: once)
+        reg = canv._doc.getXObjectName(name)
+        if canv._doc.idToObject.get(reg) is None:
+            obj = pdfdoc.PDFImageXObject(name)
+            obj.width, obj.height = self.raster.pixels
+            obj.bitsPerComponent, obj.colorSpace, obj.mask = 8, "DeviceRGB", None
+            obj._filters, obj.streamContent = ("FlateDecode",), self.raster.flate
+            canv._setXObjects(obj)
+            canv._doc.Reference(obj, reg)
+            canv._doc.addForm(name, obj)
+        canv.saveState()
+        canv.scale(self.width, self.height)
+        canv._code.append(f"/{reg} Do")
+        canv.restoreState()
+        canv._formsinuse.append(name)              # the page's resources list the image
+
+
 def _figure(b: FigureBlock, number: int) -> Flowable:
-    buf = io.BytesIO(b.rendered["png"] if "png" in b.rendered else render_png(b.figure))
-    w_in, h_in = b.figure.get_size_inches()
+    raster = b.rendered["raster"] if "raster" in b.rendered else render_raster(b.figure)
+    w_in, h_in = b.size_inches()
     width = min(_WIDTH, w_in * 72.0)
     height = width * h_in / w_in
     limit = A4[1] - 2 * _MARGIN - 60           # leave room for the caption on the page
     if height > limit:
         width, height = width * limit / height, limit
-    img = Image(buf, width=width, height=height, hAlign="CENTER")
+    img = _RasterImage(raster, width, height)
     return KeepTogether([img, RLParagraph(_text(f"Figure {number}: {b.caption}"), _FIGCAPTION)])
 
 
@@ -141,5 +174,11 @@ def render_pdf(doc: Document, path: Path) -> int:
                 story.append(_figure(b, fig_no))
     pdf = SimpleDocTemplate(str(path), pagesize=A4, leftMargin=_MARGIN, rightMargin=_MARGIN, topMargin=_MARGIN,
                             bottomMargin=_MARGIN + 4 * mm, title=doc.title, author="benchcal", creator="benchcal")
-    pdf.build(story, onFirstPage=_footer, onLaterPages=_footer)
+    # streams as binary Flate: reportlab's default ASCII85 text encoding of them, in pure Python, is slow and
+    # makes the file a quarter larger
+    a85, rl_config.useA85 = rl_config.useA85, 0
+    try:
+        pdf.build(story, onFirstPage=_footer, onLaterPages=_footer)
+    finally:
+        rl_config.useA85 = a85
     return int(pdf.page)

@@ -1,10 +1,11 @@
-"""The figures of a document rendered once each, in parallel: SVG for the HTML and PNG for the PDF.
+"""The figures of a document drawn and rendered once each, in parallel: SVG for the HTML, a raster for the PDF.
 
-Rendering is most of a report's time (a Bode plot takes about half a second in each format).  The document
-is built first; then a pool of forked processes, which inherit the figures, renders each one in both
-formats, and the HTML and PDF renderers take the results from :attr:`FigureBlock.rendered`.  Where the
-platform cannot fork, or the process may not have children (a daemonic worker), the figures are rendered
-in this process, as before.
+Drawing and rendering the figures is most of a report's time (a Bode plot took about half a second in each
+format with matplotlib's constrained layout; with fixed margins a fifth of a second).  The document is built
+first, its figures as functions that draw them; then a pool of forked processes, which inherit them, draws
+each figure and renders it in both formats, and the HTML and PDF renderers take the results from
+:attr:`FigureBlock.rendered`.  Where the platform cannot fork, or the process may not have children (a
+daemonic worker), the figures are drawn and rendered in this process.
 """
 
 from __future__ import annotations
@@ -12,28 +13,63 @@ from __future__ import annotations
 import io
 import multiprocessing
 import os
+import zlib
+from dataclasses import dataclass
 from typing import Any
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from pipeline.report.document import Document, FigureBlock
 
-#: Resolution of the figures' PNG images in the PDF [dots per inch].
-PNG_DPI = 110
+#: Resolution of the figures' images in the PDF [dots per inch].
+RASTER_DPI = 110
 _FIGURES: list[FigureBlock] = []
 
 
 def render_svg(fig: Any) -> str:
-    """The figure as an inline SVG element (no XML declaration, no DOCTYPE, no date)."""
+    """The figure as an inline SVG element (no XML declaration, no DOCTYPE, no date).
+
+    Text stays text (``<text>`` elements, not glyph outlines): selectable and searchable in the page, a
+    third smaller, and faster to write.
+    """
     buf = io.StringIO()
-    fig.savefig(buf, format="svg", metadata={"Date": None})
+    with matplotlib.rc_context({"svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
     text = buf.getvalue()
     return text[text.index("<svg"):]
 
 
-def render_png(fig: Any) -> bytes:
-    """The figure as PNG bytes at :data:`PNG_DPI`."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=PNG_DPI)
-    return buf.getvalue()
+@dataclass(frozen=True)
+class Raster:
+    """A figure drawn by Agg at :data:`RASTER_DPI`: ``pixels`` (width, height) of 8-bit RGB, zlib-compressed.
+
+    That is a PDF image stream as it is (``/FlateDecode``, ``/DeviceRGB``), so the PDF places it without
+    decoding or compressing it again, and the compression runs in the worker that drew the figure.
+    """
+
+    pixels: tuple[int, int]
+    flate: bytes
+
+    def rgb(self) -> np.ndarray:
+        """The pixels as an array (rows, columns, 3) of uint8."""
+        w, h = self.pixels
+        return np.frombuffer(zlib.decompress(self.flate), dtype=np.uint8).reshape(h, w, 3)
+
+
+def render_raster(fig: Any) -> Raster:
+    """The figure drawn by Agg at :data:`RASTER_DPI` on its own (opaque) background, as a :class:`Raster`."""
+    dpi = fig.dpi
+    try:
+        fig.dpi = RASTER_DPI
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+    finally:
+        fig.dpi = dpi
+    h, w = rgba.shape[:2]
+    return Raster((w, h), zlib.compress(np.ascontiguousarray(rgba[..., :3]).tobytes(), 6))
 
 
 def _freeze_layout(fig: Any) -> None:
@@ -44,10 +80,15 @@ def _freeze_layout(fig: Any) -> None:
         fig.set_layout_engine("none")
 
 
-def _both(i: int) -> tuple[int, str, bytes]:
-    fig = _FIGURES[i].figure
+def _render(block: FigureBlock) -> dict[str, Any]:
+    """Draw the block's figure (where it is a function) and render it: SVG, raster and its size [in]."""
+    fig = block.figure
     _freeze_layout(fig)
-    return i, render_svg(fig), render_png(fig)
+    return {"svg": render_svg(fig), "raster": render_raster(fig), "size": tuple(map(float, fig.get_size_inches()))}
+
+
+def _both(i: int) -> tuple[int, dict[str, Any]]:
+    return i, _render(_FIGURES[i])
 
 
 def prerender(doc: Document, workers: int | None = None) -> int:
@@ -59,14 +100,13 @@ def prerender(doc: Document, workers: int | None = None) -> int:
         _FIGURES = blocks
         try:
             with multiprocessing.get_context("fork").Pool(n) as pool:
-                for i, svg, png in pool.imap_unordered(_both, range(len(blocks))):
-                    blocks[i].rendered.update(svg=svg, png=png)
+                for i, rendered in pool.imap_unordered(_both, range(len(blocks))):
+                    blocks[i].rendered.update(rendered)
             return n
         except (OSError, AssertionError):
             pass                                  # no children here: render in this process
         finally:
             _FIGURES = []
     for b in blocks:
-        _freeze_layout(b.figure)
-        b.rendered.update(svg=render_svg(b.figure), png=render_png(b.figure))
+        b.rendered.update(_render(b))
     return 1

@@ -12,6 +12,7 @@ import json
 import math
 import platform
 from dataclasses import dataclass, field
+from functools import partial
 from importlib import metadata
 from typing import Any
 
@@ -106,7 +107,7 @@ def _summary(r: CampaignResults) -> Section:
         for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
             band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
             dr = (band.get("G6_DR_band_low_hz"), band.get("G6_DR_band_high_hz"))
-            s.add(FigureBlock(figures.gains_compare_figure(r.tuning_curves or {}, pair, tuning["requirements"],
+            s.add(FigureBlock(partial(figures.gains_compare_figure, r.tuning_curves or {}, pair, tuning["requirements"],
                                                            dr if None not in dr else None),
                               f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
                               "ran and with the recommended ones, and the Table 2 limits that apply (the shaded band "
@@ -176,7 +177,7 @@ def _frf(r: CampaignResults) -> Section:
                          "segment": settings["welch"]["nperseg"] if "welch" in settings else
                          f"LPM, {2 * settings['lpm']['half_width'] + 1} bins"})
             limits = _limits(name, r.validation)
-            s.add(FigureBlock(figures.bode_figure(x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
+            s.add(FigureBlock(partial(figures.bode_figure, x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
                                                   x["band"], thr, f"{test_id}: {name}",
                                                   figures.frf_unit(x["input"], x["output"]),
                                                   coherence_label="equivalent coherence [-]"
@@ -273,7 +274,7 @@ def _identification(r: CampaignResults) -> Section:
         dense.append((arrays[f"{stem}/dense_freq"], arrays[f"{stem}/dense_model"])
                      if f"{stem}/dense_freq" in arrays else None)
     if curves:
-        s.add(FigureBlock(figures.fit_figure(curves, dense),
+        s.add(FigureBlock(partial(figures.fit_figure, curves, dense),
                           "Measured FRFs on the fitted bins against the fitted model, magnitude and phase; the "
                           "model is drawn continuously over the fitted range, through the measurement chain but "
                           "not through the estimator (whose bias exists only on the estimate's bins)."))
@@ -290,7 +291,7 @@ def _modal(r: CampaignResults) -> Section:
     for key in sorted({(row["g1"], row["g2"], row["loop"]) for row in rows}):
         sel = [row for row in rows if (row["g1"], row["g2"], row["loop"]) == key]
         if any(row["kind"] == "oscillating" for row in sel):
-            s.add(FigureBlock(figures.mode_shape_figure(sel, f"mode shapes, {key[0]}:{key[1]}, {key[2]} loop"),
+            s.add(FigureBlock(partial(figures.mode_shape_figure, sel, f"mode shapes, {key[0]}:{key[1]}, {key[2]} loop"),
                               f"Mode shapes of the oscillating modes, gears {key[0]}:{key[1]}, {key[2]} loop."))
     return s
 
@@ -304,7 +305,7 @@ def _sensitivity(r: CampaignResults) -> Section:
         values = [str(v) for v in arrays[f"{parameter}/values"]]
         curves = {n: arrays[f"{parameter}/{n}"] for n in ("G6_RST", "G4_RST", "G6_DR", "G4_DR")}
         fam = Family(parameter, values, arrays[f"{parameter}/freq"], curves, {})
-        s.add(FigureBlock(figures.family_figure(fam, f"closed-loop FRFs against {figures.LABELS[parameter]}"),
+        s.add(FigureBlock(partial(figures.family_figure, fam, f"closed-loop FRFs against {figures.LABELS[parameter]}"),
                           f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3)."))
         d = doc.get(parameter, {})
         rows = [{"value": v, **{k: d[k][i] for k in METRICS if k in d}} for i, v in enumerate(d.get("values", []))]
@@ -386,7 +387,7 @@ def _tuning(r: CampaignResults) -> Section:
     if r.tuning_grid is not None:
         arrays = r.tuning_grid
         first = np.array([tuning["sets"][0][k] for k in ("kp", "ki", "kd", "tf")])
-        s.add(FigureBlock(figures.tuning_map_figure(arrays["gains"], arrays["worst_margin"], first,
+        s.add(FigureBlock(partial(figures.tuning_map_figure, arrays["gains"], arrays["worst_margin"], first,
                                                     f"{tuning['mode']}: worst margin over "
                                                     f"{len(tuning['pairs'])} pair(s)"),
                           "Feasible region: worst relative margin over the Kp-Ki plane (best over Kd and tF); "
@@ -427,7 +428,7 @@ def _steps(r: CampaignResults) -> Section:
         a = {k: arrays[f"steps/{tid}/{k}"] for k in ("t", "measured_w6", "simulated_w6", "w_ref")}
         test = (r.steps or {}).get("tests", {}).get(tid, {})
         metrics = dict(test.get("signals", {}).get("w6", {}), t_step_s=test.get("t_step_s")) if test else None
-        s.add(FigureBlock(figures.step_compare_figure(a["t"], a["measured_w6"], a["simulated_w6"], a["w_ref"],
+        s.add(FigureBlock(partial(figures.step_compare_figure, a["t"], a["measured_w6"], a["simulated_w6"], a["w_ref"],
                                                       f"{tid}: theta6', measured and simulated", metrics),
                           f"{tid}: measured theta6' against the model's simulation with the same input"
                           + ("; the measured response's peak, rise and settling times are marked, with its "
@@ -477,7 +478,7 @@ def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -
         rows = [row for row in doc["rows"] if row["pair"] == pair]
         s.add(Paragraph(_hil_verdict(pair, rows)))
         s.add(Table(list(_HIL_COLUMNS), rows, heads, caption=f"HiL comparison, gears {pair}"))
-        s.add(FigureBlock(figures.hil_compare_figure(arrays, pair, doc["maneuvers"], doc["events"]),
+        s.add(FigureBlock(partial(figures.hil_compare_figure, arrays, pair, doc["maneuvers"], doc["events"]),
                           f"Gears {pair}: M2 torque T6 and M2's speed error in each manoeuvre, current against "
                           "recommended gains; the dashed line is the last phase change."))
 
@@ -497,7 +498,7 @@ def _hil(r: CampaignResults) -> Section:
         s.add(Paragraph(f"{tid}: {rec.entry.get('notes', '')}"))
         phases = [(float(p["t_s"]), str(p["label"])) for p in rec.entry.get("phases", [])]
         title = f"{tid} (gears {rec.entry['g1']}:{rec.entry['g2']})"
-        s.add(FigureBlock(figures.signals_figure(rec.time(), sig, title, phases),
+        s.add(FigureBlock(partial(figures.signals_figure, rec.time(), sig, title, phases),
                           f"{tid}: the engine and vehicle models in the loop with the bench (measured signals; "
                           "the dashed lines start the manoeuvre's phases)."))
     return s
@@ -548,7 +549,7 @@ def _appendix(r: CampaignResults) -> Section:
         frfs = r.frfs.get(tid, ({}, {}))[1]
         used = {n for x in frfs.values() for n in (x["input"], x["output"])} or set(rec.signals)
         chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items() if name in used}
-        s.add(FigureBlock(figures.envelope_figure(chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
+        s.add(FigureBlock(partial(figures.envelope_figure, chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
                                                          f"{rec.entry['g2']})"),
                           f"{tid}: the envelope against time of each channel its FRFs use."))
         spectra: dict[str, tuple[np.ndarray, str]] = {}
@@ -561,7 +562,7 @@ def _appendix(r: CampaignResults) -> Section:
             runs += figures.valid_runs(x["freq"], x["valid"])
         if spectra:
             freq = next(iter(frfs.values()))["freq"]
-            s.add(FigureBlock(figures.spectra_figure(freq, spectra, runs, f"{tid}: auto-spectra"),
+            s.add(FigureBlock(partial(figures.spectra_figure, freq, spectra, runs, f"{tid}: auto-spectra"),
                               f"{tid}: the auto-spectra of the input and the outputs (Welch, as the FRFs used them); "
                               "a flat floor is the noise, a band with no input power is no excitation."))
     return s
