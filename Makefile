@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench lock clean
+.PHONY: demo test test-fast lint bench coverage lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,11 +32,15 @@ test-fast: $(STAMP)
 
 # the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
 lint: $(STAMP)
-	$(BIN)/ruff check pipeline tests benchmarks
+	$(BIN)/ruff check pipeline tests benchmarks studies
 	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
+
+# the coverage of the fit's 95 % intervals over 24 seeded synthetic campaigns (docs/plan.md), about 6 min
+coverage: $(STAMP)
+	$(BIN)/python -m studies.coverage --campaigns 24
 
 lock:
 	rm -rf .lockenv

@@ -211,6 +211,22 @@ def default_programme(params: BenchParameters, *, duration: float = 60.0, omega6
     ]
 
 
+def spec_entry(spec: TestSpec) -> dict[str, Any]:
+    """A test as a manifest ``[[tests]]`` entry (``docs/raw-format.md``): what :func:`programme_from_entries` reads."""
+    excitations = [excitation_entry("T1", spec.T1)]
+    if spec.T6 is not None:
+        excitations.append(excitation_entry("T6", spec.T6))
+    if spec.omega_ref is not None:
+        excitations.append(excitation_entry("w_ref", spec.omega_ref))
+    entry: dict[str, Any] = {
+        "id": spec.id, "kind": spec.kind, "g1": spec.gears.g1, "g2": spec.gears.g2,
+        "duration_s": spec.duration, "excitation": excitations, "notes": spec.notes,
+    }
+    if spec.gains is not None:
+        entry["gains"] = {"kp": spec.gains.kp, "ki": spec.gains.ki, "kd": spec.gains.kd, "tf": spec.gains.tf}
+    return entry
+
+
 def programme_from_entries(entries: list[dict[str, Any]], where: str) -> list[TestSpec]:
     """The tests of manifest-style entries (a plan's ``[[tests]]``): kind, gears, duration, excitations, gains."""
     from pipeline.model.params import entry_gains
@@ -349,17 +365,7 @@ def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np
     n = round(spec.duration * log.daq_rate_hz)
     sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash)
     daq, m2, m1 = log_simulation(sim, log, rng)
-    excitations = [excitation_entry("T1", spec.T1)]
-    if spec.T6 is not None:
-        excitations.append(excitation_entry("T6", spec.T6))
-    if spec.omega_ref is not None:
-        excitations.append(excitation_entry("w_ref", spec.omega_ref))
-    entry: dict[str, Any] = {
-        "id": spec.id, "kind": spec.kind, "g1": spec.gears.g1, "g2": spec.gears.g2,
-        "duration_s": spec.duration, "excitation": excitations, "notes": spec.notes,
-    }
-    if spec.gains is not None:
-        entry["gains"] = {"kp": spec.gains.kp, "ki": spec.gains.ki, "kd": spec.gains.kd, "tf": spec.gains.tf}
+    entry = spec_entry(spec)
     if backlash:
         entry["backlash_rad"] = backlash
     return RawTest(entry=entry, topics=(daq, m2, m1), simulation=sim)

@@ -525,20 +525,10 @@ def choose(params: BenchParameters, candidates: list[Candidate], budget_s: float
 
 def _test_entry(params: BenchParameters, p: Prediction) -> dict[str, Any]:
     """A planned test as a manifest ``[[tests]]`` entry (``docs/raw-format.md``), with what the plan expects of it."""
-    from pipeline.signals.excitation import excitation_entry
+    from pipeline.synth import spec_entry
 
     c = p.candidate
-    spec = planned_spec(params, c)
-    ex = [excitation_entry("T1", spec.T1)]
-    if spec.T6 is not None:
-        ex.append(excitation_entry("T6", spec.T6))
-    if spec.omega_ref is not None:
-        ex.append(excitation_entry("w_ref", spec.omega_ref))
-    entry: dict[str, Any] = {"id": c.id, "kind": c.kind, "g1": c.gears.g1, "g2": c.gears.g2,
-                             "duration_s": c.duration_s, "file": f"{c.id}.mcap", "notes": spec.notes,
-                             "excitation": ex}
-    if c.gains is not None:
-        entry["gains"] = {"kp": c.gains.kp, "ki": c.gains.ki, "kd": c.gains.kd, "tf": c.gains.tf}
+    entry = spec_entry(planned_spec(params, c)) | {"file": f"{c.id}.mcap"}
     entry["expected"] = {"preload_T1_Nm": p.preload_T1, "mt_torque_swing_Nm": round(p.mt_swing, 3),
                          "frfs": {d.name: {"valid_from_hz": round(float(d.freq[0]), 4),
                                            "valid_to_hz": round(float(d.freq[-1]), 4), "bins": int(d.freq.size)}

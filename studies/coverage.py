@@ -1,0 +1,151 @@
+"""Coverage of the damping fit's 95 % intervals over seeded synthetic campaigns (#21).
+
+Each campaign draws its own truth and bench: every damping coefficient of Table 1 scaled by a factor
+log-uniform in [0.3, 3] (Table 1's zeros stay zero, and are never identifiable), an open-loop gear pair and a
+closed-loop one out of the 36, and sensor noise scaled by a factor log-uniform in [0.5, 2] (torque noise
+times it, encoder lines divided by it).  It runs the three chirps of the paper's programme (``ol_chirp`` on
+the open-loop pair, ``rst_chirp`` and ``dr_chirp`` on the closed-loop one, the default bands and
+amplitudes) for ``duration`` seconds each, and goes through the tool as a lab would: ``synth`` (the
+campaign as plan.toml would describe it), ``ingest``, ``frf`` and ``fit`` with their defaults.
+
+For every coefficient the fit calls identifiable, the study records whether its 95 % interval holds the
+truth.  ``python -m studies.coverage --campaigns 24`` prints the coverage table that ``docs/plan.md`` shows
+(about 15 s a campaign here); ``tests/test_coverage.py`` holds a smaller version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.identify.fit import Z95
+from pipeline.io.campaign import CampaignStore
+from pipeline.io.config import params_to_toml
+from pipeline.model.params import DAMPING_KEYS, TABLE1, BenchParameters, GearPair
+from pipeline.signals.frfest import FrfSettings
+from pipeline.signals.sensors import BENCH_SENSORS
+from pipeline.stages import fit, frf, ingest
+from pipeline.stages.synth import synth_campaign
+from pipeline.synth import DEFAULT_CHIRPS, chirp_test, spec_entry
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """One seeded campaign of the study: its truth, gear pairs and noise scale."""
+
+    seed: int
+    truth: BenchParameters
+    open_pair: GearPair
+    closed_pair: GearPair
+    noise_scale: float
+    duration_s: float
+
+    def plan(self) -> dict:
+        """The campaign as a plan document (``benchcal synth --plan``): its tests and its sensors' noise."""
+        tests = []
+        for kind in DEFAULT_CHIRPS:
+            f0, f1, amplitude = DEFAULT_CHIRPS[kind]
+            pair = self.open_pair if kind == "ol_chirp" else self.closed_pair
+            spec = chirp_test(self.truth, kind, kind, pair, self.duration_s, f0=f0, f1=f1, amplitude=amplitude)
+            tests.append(spec_entry(spec) | {"file": f"{kind}.mcap"})
+        s, b = self.noise_scale, BENCH_SENSORS
+        noise = {"T1": b.t1.noise_rms * s, "T6": b.t6.noise_rms * s, "w1": max(1, round(b.em1.ppr / s)),
+                 "w3": max(1, round(b.ed.ppr / s)), "w6": max(1, round(b.em2.ppr / s))}
+        return {"tests": tests, "noise": noise}
+
+
+def draw(seed: int, duration_s: float) -> Campaign:
+    """The campaign of ``seed``: its damping, gear pairs and noise, drawn from ``seed`` alone."""
+    rng = np.random.default_rng(seed)
+    factors = np.exp(rng.uniform(np.log(0.3), np.log(3.0), len(DAMPING_KEYS)))
+    truth = TABLE1.with_values(**{k: getattr(TABLE1, k) * f for k, f in zip(DAMPING_KEYS, factors, strict=True)})
+    pairs = [GearPair(int(a), int(b)) for a, b in rng.integers(1, 7, size=(2, 2))]
+    return Campaign(seed, truth, pairs[0], pairs[1], float(np.exp(rng.uniform(np.log(0.5), np.log(2.0)))),
+                    duration_s)
+
+
+def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
+    """Simulate, ingest, estimate and fit one campaign; a row per identifiable coefficient."""
+    bench = root / f"bench_{c.seed}.toml"
+    bench.write_text(params_to_toml(c.truth))
+    raw = root / "raw" / f"c{c.seed}"
+    synth_campaign(raw, params_file=bench, seed=c.seed, plan=c.plan(), plan_name=f"campaign {c.seed}")
+    ingested = ingest.run(CampaignStore.at(raw, root / "processed"))
+    if ingested.failed:
+        msg = f"campaign {c.seed}: ingest failed: {ingested.note}"
+        raise RuntimeError(msg)
+    store = CampaignStore.of_processed(root / "processed" / f"c{c.seed}", None)
+    frf.run(store, frf.FrfStageSettings(FrfSettings(), None))
+    res = fit.run(store, fit.FitSettings(n_starts=n_starts)).value.result
+    rows = []
+    for i, k in enumerate(res.free):
+        if not res.identifiable[i]:
+            continue
+        true = float(getattr(c.truth, k))
+        sigma = float(np.log(res.ci_high[i] / res.values[i])) / Z95        # the log standard deviation
+        rows.append({"seed": c.seed, "parameter": k, "truth": true, "value": float(res.values[i]),
+                     "z": float(np.log(res.values[i] / true)) / sigma,
+                     "ci_low": float(res.ci_low[i]), "ci_high": float(res.ci_high[i]),
+                     "covered": bool(res.ci_low[i] <= true <= res.ci_high[i]),
+                     "pairs": f"{c.open_pair.g1}:{c.open_pair.g2} / {c.closed_pair.g1}:{c.closed_pair.g2}",
+                     "noise_scale": c.noise_scale})
+    return rows
+
+
+def study(seeds: list[int], duration_s: float = 20.0, n_starts: int = 12,
+          progress: Callable[[str], None] | None = None) -> list[dict]:
+    """The rows of :func:`run_campaign` over the campaigns of ``seeds``, in a temporary folder."""
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="benchcal-coverage-") as tmp:
+        for seed in seeds:
+            got = run_campaign(draw(seed, duration_s), Path(tmp), n_starts)
+            rows += got
+            if progress:
+                progress(f"campaign {seed}: {sum(r['covered'] for r in got)} of {len(got)} intervals cover the truth")
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """The coverage per coefficient and overall, as markdown.
+
+    With the median relative width of the intervals, the RMS of each estimate's error in its own standard
+    deviations (about 1 where the intervals are honest), and the worst miss in half-widths of its interval.
+    """
+    out = ["| coefficient | identified in | covered | coverage | median 95 % width | RMS error / sigma | worst miss |",
+           "|---|---|---|---|---|---|---|"]
+    for k in [*DAMPING_KEYS, None]:
+        sel = [r for r in rows if k is None or r["parameter"] == k]
+        if not sel:
+            continue
+        hits = sum(r["covered"] for r in sel)
+        width = np.median([(r["ci_high"] - r["ci_low"]) / r["truth"] for r in sel])
+        miss = [abs(np.log(r["value"] / r["truth"])) / abs(np.log(r["ci_high" if r["value"] < r["truth"] else "ci_low"]
+                                                                    / r["value"])) for r in sel if not r["covered"]]
+        worst = f"{max(miss):.2f} × half-width" if miss else "–"  # noqa: RUF001 - an en dash for "none"
+        name = "**all**" if k is None else k
+        rms_z = float(np.sqrt(np.mean([r["z"] ** 2 for r in sel])))
+        out.append(f"| {name} | {len(sel)} | {hits} | {100 * hits / len(sel):.0f} % | {100 * width:.2g} % "
+                   f"| {rms_z:.2f} | {worst} |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the study and print its table (progress on stderr)."""
+    ap = argparse.ArgumentParser(prog="python -m studies.coverage", description=(__doc__ or "").split("\n")[0])
+    ap.add_argument("--campaigns", type=int, default=24, help="number of seeded campaigns (seeds 1..N)")
+    ap.add_argument("--duration", type=float, default=20.0, help="each chirp's duration [s]")
+    ap.add_argument("--starts", type=int, default=12, help="the fit's random starts")
+    a = ap.parse_args(argv)
+    rows = study(list(range(1, a.campaigns + 1)), a.duration, a.starts, progress=lambda m: print(m, file=sys.stderr))
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
