@@ -6,7 +6,8 @@ closed-loop one out of the 36, and sensor noise scaled by a factor log-uniform i
 times it, encoder lines divided by it).  It runs the three chirps of the paper's programme (``ol_chirp`` on
 the open-loop pair, ``rst_chirp`` and ``dr_chirp`` on the closed-loop one, the default bands and
 amplitudes) for ``duration`` seconds each, and goes through the tool as a lab would: ``synth`` (the
-campaign as plan.toml would describe it), ``ingest``, ``frf`` and ``fit`` with their defaults.
+campaign as plan.toml would describe it), ``ingest``, ``frf`` and ``fit`` with their defaults.  The
+campaign declares Table 1 (the simulation's truth is not in it), so the fit starts from Table 1.
 
 For every coefficient the fit calls identifiable, the study records whether its 95 % interval holds the
 truth.  ``python -m studies.coverage --campaigns 24`` prints the coverage table that ``docs/plan.md`` shows
@@ -76,6 +77,7 @@ def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
     bench.write_text(params_to_toml(c.truth))
     raw = root / "raw" / f"c{c.seed}"
     synth_campaign(raw, params_file=bench, seed=c.seed, plan=c.plan(), plan_name=f"campaign {c.seed}")
+    (raw / "bench.toml").write_text(params_to_toml(TABLE1))   # the lab does not know the truth: Table 1
     ingested = ingest.run(CampaignStore.at(raw, root / "processed"))
     if ingested.failed:
         msg = f"campaign {c.seed}: ingest failed: {ingested.note}"

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.fit import FitData, FitResult, bootstrap, fit_damping
+from pipeline.identify.fit import FLOOR, LOWER_BOUND, FitData, FitResult, bootstrap, fit_damping
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -25,6 +25,11 @@ from pipeline.signals.frfest import estimator_bias
 
 #: Bins along frequency that share data with each Welch bin (a Hann window's reach).
 WELCH_CORRELATED_BINS = 10
+#: The estimator's bias depends on the parameters it is simulated at: the bias-corrected fit is repeated
+#: with the bias at its own result until no identifiable coefficient moves by more than BIAS_TOLERANCE in
+#: ln p (1 %), at most BIAS_PASSES times.  One pass left c3, c5 and c_SA1 up to 20 % off on short records.
+BIAS_PASSES = 6
+BIAS_TOLERANCE = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +116,19 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
     return {tid: estimator_bias(rec, params, frf_settings[tid], hold_hz) for tid, rec in records.items()}
 
 
+def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:
+    """The next pass's start: ``res``'s values, but the prior's for any pinned at the lower bound.
+
+    A coefficient pinned at the bound is often a neighbour's damping taken over by another coefficient (c3,
+    c_SA1 and c_SA2 act on neighbouring inertias); starting it again from the prior lets the fit leave that
+    valley when the data allow.
+    """
+    out = {}
+    for n, v in zip(res.free, res.values, strict=True):
+        out[n] = max(float(getattr(base, n)), FLOOR) if v <= LOWER_BOUND * (1 + 1e-3) else float(v)
+    return out
+
+
 def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str, ...] = DAMPING_KEYS,
                  records: Mapping[str, TestRecord] | None = None,
                  frf_settings: Mapping[str, dict[str, Any]] | None = None, hold_hz: float | None = None,
@@ -138,12 +156,21 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
     res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct)
     factors: list[np.ndarray] = []
     if records is not None:
-        biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz)
-        data, factors = with_estimator_bias(data, biases)
-        first = res
+        raw, evaluations, starts = data, res.n_evaluations, list(res.starts)
+        for _ in range(BIAS_PASSES):
+            biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz)
+            data, factors = with_estimator_bias(raw, biases)
+            new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
+            evaluations += new.n_evaluations
+            starts += new.starts
+            moved = np.abs(np.log(new.values / res.values))[new.identifiable]
+            res = new
+            if not moved.size or moved.max() < BIAS_TOLERANCE:
+                break
+        # the result's intervals, flags and profile, on the data seen through the estimator at the result
         res = fit_damping(data, base, free, start=dict(zip(res.free, map(float, res.values), strict=True)),
                           n_starts=1, seed=seed)
-        res = replace(res, n_evaluations=res.n_evaluations + first.n_evaluations, starts=first.starts + res.starts)
+        res = replace(res, n_evaluations=res.n_evaluations + evaluations, starts=starts + res.starts)
     boot = bootstrap(data, res, n_bootstrap, seed=seed) if n_bootstrap else None
     return CampaignFit(res, data, factors, boot, correct)
 

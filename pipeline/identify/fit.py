@@ -36,7 +36,8 @@ KNOWN_FRFS: dict[str, tuple[str, str, str]] = {
     "G4_DR": ("closed", "T1", "w4"),
 }
 _BOUNDS = (1e-6, 1e7)            # any parameter [SI]; the log is fitted
-_FLOOR = 1e-4                    # start value for a parameter that is zero in the base set
+LOWER_BOUND = _BOUNDS[0]
+FLOOR = 1e-4                     # start value for a parameter that is zero in the base set
 
 
 @dataclass(frozen=True, eq=False)
@@ -389,7 +390,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     if not data:
         msg = "fit: no FRF to fit"
         raise ParameterError(msg)
-    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), _FLOOR) for n in free])
+    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), FLOOR) for n in free])
     lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
     fun = Objective(data, base, free)
     best, record = _multistart(fun, centre, n_starts, seed, lo, hi, progress)

@@ -35,7 +35,7 @@ import scipy.signal
 
 from pipeline.errors import ParameterError
 from pipeline.identify.fit import (
-    _FLOOR,
+    FLOOR,
     MAX_INTERVAL_FACTOR,
     PROFILE_THRESHOLD,
     SENSITIVITY_FLOOR,
@@ -267,7 +267,7 @@ def probe_params(params: BenchParameters, free: tuple[str, ...]) -> BenchParamet
 
 def _evaluation_point(params: BenchParameters, free: tuple[str, ...]) -> np.ndarray:
     """The log parameters the Jacobian is taken at (a zero value at the fit's start floor)."""
-    return np.log([max(float(getattr(params, n)), _FLOOR) for n in free])
+    return np.log([max(float(getattr(params, n)), FLOOR) for n in free])
 
 
 def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseModel(),
