@@ -8,6 +8,7 @@ import matplotlib
 import numpy as np
 from matplotlib import ticker
 from matplotlib.figure import Figure
+from matplotlib.transforms import ScaledTranslation
 
 from pipeline.tune.analysis import Family
 
@@ -44,6 +45,38 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
         return fig, fig.subplots(nrows, ncols, gridspec_kw=grid, **kw)
 
 
+#: Where the axis labels sit [in]: the y label's edge beside its axis, the x label's top below it (beyond
+#: tick labels of up to five characters at 10 pt).
+YLABEL_OFFSET_IN = 0.52
+XLABEL_OFFSET_IN = 0.30
+
+
+def fixed_labels(fig: Figure) -> Figure:
+    """Put every axis label of ``fig`` at a fixed distance from its axis.
+
+    Matplotlib otherwise measures the tick labels of the axis and of every axis sharing it, at each draw,
+    to place the label; with fixed margins the distance is known, and the measuring was a tenth of the
+    report's drawing time.
+    """
+    for ax in fig.axes:
+        for axis, off in ((ax.yaxis, YLABEL_OFFSET_IN), (ax.xaxis, XLABEL_OFFSET_IN)):
+            if not axis.label.get_text():
+                continue
+            if axis is ax.yaxis:
+                right = axis.get_label_position() == "right"
+                shift = ScaledTranslation(off if right else -off, 0.0, fig.dpi_scale_trans)
+                axis.set_label_coords(1.0 if right else 0.0, 0.5, transform=ax.transAxes + shift)
+            else:
+                shift = ScaledTranslation(0.0, -off, fig.dpi_scale_trans)
+                axis.set_label_coords(0.5, 0.0, transform=ax.transAxes + shift)
+    return fig
+
+
+def _finish(fig: Figure) -> Figure:
+    """Every figure's last step: plain log-axis ticks (:func:`plain_log_ticks`), fixed labels (:func:`fixed_labels`)."""
+    return fixed_labels(plain_log_ticks(fig))
+
+
 def plain_log_ticks(fig: Figure) -> Figure:
     """Every log axis of ``fig`` on a 1-2-5 grid, its decades labelled as plain numbers (0.1, 1, 10, 100).
 
@@ -76,7 +109,7 @@ def family_figure(fam: Family, title: str) -> Figure:
         ax.set_xlabel("frequency [Hz]")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop: str) -> Figure:
@@ -97,7 +130,7 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
         a.grid(True, alpha=0.3)
     a1.legend(fontsize=8)
     del gears
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, title: str) -> Figure:
@@ -113,7 +146,7 @@ def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, t
     ax.set(xscale="log", yscale="log", xlabel=LABELS["kp"], ylabel=LABELS["ki"], title=title)
     fig.colorbar(m, ax=ax, label="worst relative margin (best over Kd, tF)")
     ax.legend()
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, title: str) -> Figure:
@@ -127,7 +160,7 @@ def step_figure(t: np.ndarray, w6: np.ndarray, w4: np.ndarray, T6: np.ndarray, t
     a2.set(xlabel="time [s]", ylabel="T6 [N m]")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
-    return fig
+    return _finish(fig)
 
 
 def _mark_phases(axes: Any, phases: Any) -> None:
@@ -166,7 +199,7 @@ def maneuver_figure(r: Any, title: str) -> Figure:
     for a in axes:
         a.grid(True, alpha=0.3)
     _mark_phases(axes, getattr(r, "phases", ()))
-    return fig
+    return _finish(fig)
 
 
 def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], events: dict[str, float]) -> Figure:
@@ -191,7 +224,7 @@ def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], 
         row[0].legend(fontsize=8)
     for a in axes[-1]:
         a.set_xlabel("time [s]")
-    return fig
+    return _finish(fig)
 
 
 def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[str, float],
@@ -243,7 +276,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
                title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], title: str,
@@ -268,7 +301,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
         ax.grid(True, alpha=0.3)
     axes[0, 0].set_title(title)
     axes[-1, 0].set_xlabel("time [s]")
-    return fig
+    return _finish(fig)
 
 
 def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]], valid: list[tuple[float, float]],
@@ -285,7 +318,7 @@ def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]],
     ax.set(xlabel="frequency [Hz]", ylabel="auto-spectrum [dB]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def frf_unit(inp: str, out: str) -> str:
@@ -396,7 +429,7 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:.4g}")
     a3.set(xlabel="frequency [Hz]", ylabel=coherence_label, ylim=(0, 1.05))
     a3.legend(fontsize=8, loc="lower left")
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]],
@@ -427,7 +460,7 @@ def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]]
     axes[0, 0].legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz]")
-    return plain_log_ticks(fig)
+    return _finish(fig)
 
 
 def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarray, w_ref: np.ndarray,
@@ -472,7 +505,7 @@ def step_compare_figure(t: np.ndarray, measured: np.ndarray, simulated: np.ndarr
     a2.set(xlabel="time [s]", ylabel="measured - model [rad/s]")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
-    return fig
+    return _finish(fig)
 
 
 def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
@@ -495,7 +528,7 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
     ax.axhline(0, color="k", lw=0.6)
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    return fig
+    return _finish(fig)
 
 
 def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], title: str,
@@ -511,7 +544,7 @@ def signals_figure(t: np.ndarray, signals: dict[str, tuple[np.ndarray, str]], ti
     axes[0, 0].set_title(title, pad=14 if phases else None)
     axes[-1, 0].set_xlabel("time [s]")
     _mark_phases(axes[:, 0], phases)
-    return fig
+    return _finish(fig)
 
 
 def modal_sweep_figures(rows: list[dict[str, Any]]) -> dict[str, Figure]:
