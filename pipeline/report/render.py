@@ -2,17 +2,14 @@
 
 Drawing and rendering the figures is most of a report's time (a Bode plot took about half a second in each
 format with matplotlib's constrained layout; with fixed margins a fifth of a second).  The document is built
-first, its figures as functions that draw them; then a pool of forked processes, which inherit them, draws
-each figure and renders it in both formats, and the HTML and PDF renderers take the results from
-:attr:`FigureBlock.rendered`.  Where the platform cannot fork, or the process may not have children (a
-daemonic worker), the figures are drawn and rendered in this process.
+first, its figures as functions that draw them; then forked processes (:func:`pipeline.parallel.fork_map`),
+which inherit them, draw each figure and render it in both formats, and the HTML and PDF renderers take
+the results from :attr:`FigureBlock.rendered`.
 """
 
 from __future__ import annotations
 
 import io
-import multiprocessing
-import os
 import zlib
 from dataclasses import dataclass
 from typing import Any
@@ -21,11 +18,11 @@ import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+from pipeline.parallel import fork_map
 from pipeline.report.document import Document, FigureBlock
 
 #: Resolution of the figures' images in the PDF [dots per inch].
 RASTER_DPI = 110
-_FIGURES: list[FigureBlock] = []
 
 
 def render_svg(fig: Any) -> str:
@@ -87,26 +84,10 @@ def _render(block: FigureBlock) -> dict[str, Any]:
     return {"svg": render_svg(fig), "raster": render_raster(fig), "size": tuple(map(float, fig.get_size_inches()))}
 
 
-def _both(i: int) -> tuple[int, dict[str, Any]]:
-    return i, _render(_FIGURES[i])
-
-
-def prerender(doc: Document, workers: int | None = None) -> int:
-    """Render every figure of ``doc`` in both formats into its ``rendered``; returns the processes used."""
-    global _FIGURES
+def prerender(doc: Document, workers: int | None = None) -> None:
+    """Draw and render every figure of ``doc`` not yet rendered, into its ``rendered`` (in parallel)."""
     blocks = [b for b in doc.figures() if not b.rendered]
-    n = min(len(blocks), workers if workers is not None else min(4, os.cpu_count() or 1))
-    if n > 1 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
-        _FIGURES = blocks
-        try:
-            with multiprocessing.get_context("fork").Pool(n) as pool:
-                for i, rendered in pool.imap_unordered(_both, range(len(blocks))):
-                    blocks[i].rendered.update(rendered)
-            return n
-        except (OSError, AssertionError):
-            pass                                  # no children here: render in this process
-        finally:
-            _FIGURES = []
-    for b in blocks:
-        b.rendered.update(_render(b))
-    return 1
+    for i, ok, result in fork_map(lambda i: _render(blocks[i]), len(blocks), workers):
+        if not ok:
+            raise result
+        blocks[i].rendered.update(result)

@@ -10,6 +10,7 @@ from pipeline.io.campaign import CampaignStore
 from pipeline.io.fingerprint import sha256_file
 from pipeline.io.logs import LogWarning, read_signals
 from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
+from pipeline.parallel import fork_map
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
 from pipeline.stages.base import Progress, StageOutcome
@@ -47,16 +48,23 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     info = store.save_campaign_info(doc, bench_params_path(store.raw, doc))
     out = StageOutcome()
     tests = doc["tests"]
-    for i, entry in enumerate(tests):
+    # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
+    results: dict[int, tuple[bool, Any]] = {}
+    for done, (i, ok, result) in enumerate(fork_map(lambda i: ingest_test(store, doc, i, settings), len(tests))):
+        if not ok and not isinstance(result, BenchcalError):
+            raise result
+        results[i] = (ok, result)
         if progress:
-            progress(entry["id"], i, len(tests))
-        try:
-            rec, notes = ingest_test(store, doc, i, settings)
-            out.written[entry["id"]] = store.save_test(rec)
-            if notes:
-                out.warnings[entry["id"]] = notes
-        except BenchcalError as err:
-            out.failed[entry["id"]] = str(err)
+            progress(tests[i]["id"], done + 1, len(tests))
+    for i, entry in enumerate(tests):
+        ok, result = results[i]
+        if not ok:
+            out.failed[entry["id"]] = str(result)
+            continue
+        rec, notes = result
+        out.written[entry["id"]] = store.save_test(rec)
+        if notes:
+            out.warnings[entry["id"]] = notes
     if progress:
         progress("done", len(tests), len(tests))
     out.note = f"{len(out.written)} tests ingested"

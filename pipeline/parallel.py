@@ -1,0 +1,60 @@
+"""Independent work items spread over forked processes, which inherit what the parent holds.
+
+A stage with items that do not depend on each other (the tests of a campaign to ingest, the figures of a
+report to draw) hands :func:`fork_map` a function of the item's index.  Forked children need nothing
+pickled but the results, so the function may close over anything (records, figures, settings).  Where the
+platform cannot fork, or this process may not have children (a daemonic worker), or there is one item,
+the items are done here, in order.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
+from typing import Any
+
+_WORK: Callable[[int], Any] | None = None
+
+
+def _call(i: int) -> tuple[int, bool, Any]:
+    """Item ``i``'s result, or the exception it raised (handed back for the parent to deal with)."""
+    if _WORK is None:  # pragma: no cover - only a child started without fork_map would get here
+        msg = "fork_map: no work in this process"
+        raise RuntimeError(msg)
+    try:
+        return i, True, _WORK(i)
+    except Exception as err:
+        return i, False, err
+
+
+def default_workers() -> int:
+    """One process per CPU, at most 4."""
+    return min(4, os.cpu_count() or 1)
+
+
+def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:
+    """``(i, ok, result or exception)`` for i in 0..n-1, in the order they finish.
+
+    ``fn(i)`` runs in forked processes (``workers``, default :func:`default_workers`) when there are two
+    items or more; an exception it raises comes back as the result with ``ok`` False.
+    """
+    global _WORK
+    k = min(n, workers if workers is not None else default_workers())
+    pool = None
+    if k > 1 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
+        _WORK = fn
+        try:
+            pool = multiprocessing.get_context("fork").Pool(k)
+        except (OSError, AssertionError):          # no children here: do the work in this process
+            pool = None
+    try:
+        if pool is not None:
+            with pool:
+                yield from pool.imap_unordered(_call, range(n))
+            return
+        _WORK = fn
+        for i in range(n):
+            yield _call(i)
+    finally:
+        _WORK = None

@@ -1,0 +1,43 @@
+"""fork_map: the same results in forked processes as here, exceptions handed back, nothing left behind."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from pipeline import parallel
+from pipeline.errors import SignalError
+from pipeline.parallel import fork_map
+
+
+def _work(data: list[np.ndarray]):
+    def fn(i: int) -> tuple[int, float]:
+        if i == 3:
+            msg = f"item {i}: bad"
+            raise SignalError(msg)
+        return os.getpid(), float(np.sum(data[i] ** 2))
+    return fn
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_results_equal_the_serial_ones_and_errors_come_back(workers: int) -> None:
+    data = [np.arange(k + 1.0) for k in range(7)]           # closed over: a forked child inherits it
+    got = {i: (ok, r) for i, ok, r in fork_map(_work(data), len(data), workers)}
+    assert sorted(got) == list(range(7))
+    ok, err = got[3]
+    assert not ok
+    assert isinstance(err, SignalError)
+    assert str(err) == "item 3: bad"
+    for i in set(got) - {3}:
+        assert got[i][0]
+        assert got[i][1][1] == float(np.sum(data[i] ** 2))
+    pids = {r[0] for i, (ok, r) in got.items() if ok}
+    assert (os.getpid() in pids) == (workers == 1)
+    assert parallel._WORK is None
+
+
+def test_one_item_is_done_here() -> None:
+    ((i, ok, r),) = list(fork_map(lambda i: os.getpid(), 1))
+    assert (i, ok, r) == (0, True, os.getpid())
