@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.fit import FLOOR, LOWER_BOUND, FitData, FitResult, bootstrap, fit_damping
+from pipeline.identify.fit import FLOOR, LOWER_BOUND, Z95, FitData, FitResult, bootstrap, fit_damping
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -26,10 +26,11 @@ from pipeline.signals.frfest import estimator_bias
 #: Bins along frequency that share data with each Welch bin (a Hann window's reach).
 WELCH_CORRELATED_BINS = 10
 #: The estimator's bias depends on the parameters it is simulated at: the bias-corrected fit is repeated
-#: with the bias at its own result until no identifiable coefficient moves by more than BIAS_TOLERANCE in
-#: ln p (1 %), at most BIAS_PASSES times.  One pass left c3, c5 and c_SA1 up to 20 % off on short records.
+#: with the bias at its own result until no identifiable coefficient moves by more than BIAS_TOLERANCE of
+#: its own standard deviation (in ln p), at most BIAS_PASSES times.  One pass left c3, c5 and c_SA1 up to
+#: 20 % off on short records, with intervals of a few per cent.
 BIAS_PASSES = 6
-BIAS_TOLERANCE = 0.01
+BIAS_TOLERANCE = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,7 +164,8 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
             new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
             evaluations += new.n_evaluations
             starts += new.starts
-            moved = np.abs(np.log(new.values / res.values))[new.identifiable]
+            sigma = np.log(new.ci_high / new.values) / Z95
+            moved = (np.abs(np.log(new.values / res.values)) / sigma)[new.identifiable]
             res = new
             if not moved.size or moved.max() < BIAS_TOLERANCE:
                 break
