@@ -164,8 +164,9 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
             new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
             evaluations += new.n_evaluations
             starts += new.starts
-            sigma = np.log(new.ci_high / new.values) / Z95
-            moved = (np.abs(np.log(new.values / res.values)) / sigma)[new.identifiable]
+            with np.errstate(divide="ignore", invalid="ignore"):     # unidentifiable: sigma 0 or inf
+                sigma = np.log(new.ci_high / new.values) / Z95
+                moved = (np.abs(np.log(new.values / res.values)) / sigma)[new.identifiable]
             res = new
             if not moved.size or moved.max() < BIAS_TOLERANCE:
                 break
