@@ -66,8 +66,8 @@ class FigureBlock:
 
     ``source`` is the figure, or a function of no arguments that draws it: then the figure is made where it is
     first needed, which with :func:`pipeline.report.render.prerender` is in the worker process that renders it,
-    so that the figures are drawn in parallel as well as rendered.  ``rendered`` holds its SVG, PNG and size
-    [in] once rendered.
+    so that the figures are drawn in parallel as well as rendered.  ``rendered`` holds its SVG, its raster
+    (:class:`pipeline.report.render.Raster`) and its size [in] once rendered.
     """
 
     source: Figure | Callable[[], Figure]
