@@ -306,11 +306,13 @@ def _progress_bar(label: str) -> tuple[Any, Callable[[str, int, int], None]]:
         TextColumn("{task.completed}/{task.total}"),
         TimeElapsedColumn(),
     )
-    bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty())
+    # no refresh thread: a stage forks workers (pipeline.parallel) only where no other thread runs, so the bar
+    # is redrawn at each progress call instead
+    bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty(), auto_refresh=False)
     task = bar.add_task("", total=None)
 
     def report(name: str, done: int, total: int) -> None:
-        bar.update(task, description=name, completed=done, total=total)
+        bar.update(task, description=name, completed=done, total=total, refresh=True)
 
     return bar, report
 

@@ -3,14 +3,16 @@
 A stage with items that do not depend on each other (the tests of a campaign to ingest, the figures of a
 report to draw) hands :func:`fork_map` a function of the item's index.  Forked children need nothing
 pickled but the results, so the function may close over anything (records, figures, settings).  Where the
-platform cannot fork, or this process may not have children (a daemonic worker), or there is one item,
-the items are done here, in order.
+platform cannot fork, or this process may not have children (a daemonic worker), or it runs other
+threads, or there is one item, the items are done here, in order.  (A child forked while another thread
+holds a lock, a Dask client's event loop for one, waits on that lock forever: a test run hung so.)
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -33,16 +35,22 @@ def default_workers() -> int:
     return min(4, os.cpu_count() or 1)
 
 
+def can_fork() -> bool:
+    """Whether this process may fork workers safely: the platform forks, it is not daemonic, no other thread."""
+    return ("fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
+            and threading.active_count() == 1)
+
+
 def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:
     """``(i, ok, result or exception)`` for i in 0..n-1, in the order they finish.
 
     ``fn(i)`` runs in forked processes (``workers``, default :func:`default_workers`) when there are two
-    items or more; an exception it raises comes back as the result with ``ok`` False.
+    items or more and :func:`can_fork`; an exception it raises comes back as the result with ``ok`` False.
     """
     global _WORK
     k = min(n, workers if workers is not None else default_workers())
     pool = None
-    if k > 1 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
+    if k > 1 and can_fork():
         _WORK = fn
         try:
             pool = multiprocessing.get_context("fork").Pool(k)

@@ -41,3 +41,20 @@ def test_results_equal_the_serial_ones_and_errors_come_back(workers: int) -> Non
 def test_one_item_is_done_here() -> None:
     ((i, ok, r),) = list(fork_map(lambda i: os.getpid(), 1))
     assert (i, ok, r) == (0, True, os.getpid())
+
+
+def test_a_process_with_other_threads_does_the_work_itself() -> None:
+    """A child forked while another thread holds a lock would wait on it forever: no fork then."""
+    import threading
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        assert not parallel.can_fork()
+        pids = {r for _, ok, r in fork_map(lambda i: os.getpid(), 4, 2) if ok}
+        assert pids == {os.getpid()}
+    finally:
+        stop.set()
+        other.join()
+    assert parallel.can_fork() == ("fork" in __import__("multiprocessing").get_all_start_methods())
