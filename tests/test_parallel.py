@@ -24,6 +24,8 @@ def _work(data: list[np.ndarray]):
 @pytest.mark.parametrize("workers", [1, 2])
 def test_results_equal_the_serial_ones_and_errors_come_back(workers: int) -> None:
     data = [np.arange(k + 1.0) for k in range(7)]           # closed over: a forked child inherits it
+    # forked only where this process may fork (in a full run an earlier test may leave a thread behind)
+    forked = workers > 1 and parallel.can_fork()
     got = {i: (ok, r) for i, ok, r in fork_map(_work(data), len(data), workers)}
     assert sorted(got) == list(range(7))
     ok, err = got[3]
@@ -34,7 +36,7 @@ def test_results_equal_the_serial_ones_and_errors_come_back(workers: int) -> Non
         assert got[i][0]
         assert got[i][1][1] == float(np.sum(data[i] ** 2))
     pids = {r[0] for i, (ok, r) in got.items() if ok}
-    assert (os.getpid() in pids) == (workers == 1)
+    assert (os.getpid() in pids) == (not forked)
     assert parallel._WORK is None
 
 
@@ -47,6 +49,7 @@ def test_a_process_with_other_threads_does_the_work_itself() -> None:
     """A child forked while another thread holds a lock would wait on it forever: no fork then."""
     import threading
 
+    before = parallel.can_fork()
     stop = threading.Event()
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
@@ -57,4 +60,4 @@ def test_a_process_with_other_threads_does_the_work_itself() -> None:
     finally:
         stop.set()
         other.join()
-    assert parallel.can_fork() == ("fork" in __import__("multiprocessing").get_all_start_methods())
+    assert parallel.can_fork() == before
