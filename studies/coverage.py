@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.identify.fit import Z95
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import params_to_toml
 from pipeline.model.params import DAMPING_KEYS, TABLE1, BenchParameters, GearPair
@@ -90,9 +89,8 @@ def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
         if not res.identifiable[i]:
             continue
         true = float(getattr(c.truth, k))
-        sigma = float(np.log(res.ci_high[i] / res.values[i])) / Z95        # the log standard deviation
         rows.append({"seed": c.seed, "parameter": k, "truth": true, "value": float(res.values[i]),
-                     "z": float(np.log(res.values[i] / true)) / sigma,
+                     "z": float(np.log(res.values[i] / true) / res.log_sigma[i]),
                      "ci_low": float(res.ci_low[i]), "ci_high": float(res.ci_high[i]),
                      "covered": bool(res.ci_low[i] <= true <= res.ci_high[i]),
                      "pairs": f"{c.open_pair.g1}:{c.open_pair.g2} / {c.closed_pair.g1}:{c.closed_pair.g2}",

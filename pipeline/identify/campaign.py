@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.fit import FLOOR, LOWER_BOUND, Z95, FitData, FitResult, bootstrap, fit_damping
+from pipeline.identify.fit import FLOOR, LOWER_BOUND, FitData, FitResult, bootstrap, fit_damping
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -165,8 +165,7 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
             evaluations += new.n_evaluations
             starts += new.starts
             with np.errstate(divide="ignore", invalid="ignore"):     # unidentifiable: sigma 0 or inf
-                sigma = np.log(new.ci_high / new.values) / Z95
-                moved = (np.abs(np.log(new.values / res.values)) / sigma)[new.identifiable]
+                moved = (np.abs(np.log(new.values / res.values)) / new.log_sigma)[new.identifiable]
             res = new
             if not moved.size or moved.max() < BIAS_TOLERANCE:
                 break

@@ -120,6 +120,12 @@ class FitResult:
     #: and the others refitted (nan where not computed)
     profile: np.ndarray | None = None
 
+    @property
+    def log_sigma(self) -> np.ndarray:
+        """The standard deviation of each ln estimate, from its 95 % interval (inf where it is unbounded)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (np.log(self.ci_high) - np.log(self.ci_low)) / (2.0 * Z95)
+
 
 def _weights(coh: np.ndarray) -> np.ndarray:
     c = np.clip(coh, 0.0, 0.999)

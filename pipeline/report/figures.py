@@ -242,6 +242,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
                             **margins(size, rows, 2, hgap=0.75, wgap=1.0))
     with matplotlib.rc_context({"axes.titley": 1.0}):
         axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
+        step_ax = fig.add_subplot(grid[2, :]) if steps else None
     f = arrays[f"{pair}/freq"]
     limits = {"G6_RST": [("G6_RST_peak_max", "peak limit"), ("-3dB", "-3 dB (bandwidth)")],
               "G4_RST": [("G4_RST_peak_max", "peak limit")], "G6_DR": [("G6_DR_peak_max", "peak limit")],
@@ -266,16 +267,14 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         ax.legend(fontsize=7)
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
-    if steps:
-        with matplotlib.rc_context({"axes.titley": 1.0}):
-            ax = fig.add_subplot(grid[2, :])
+    if step_ax is not None:
         for which, color, lw in (("current", "C3", 1.6), ("recommended", "C0", 1.0)):
-            ax.plot(arrays[f"{pair}/{which}/step_t"], arrays[f"{pair}/{which}/step_w6"], label=f"{which} gains",
-                    color=color, lw=lw)
-        ax.set(xlabel="time [s]", ylabel="theta6' [rad/s]",
-               title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
+            step_ax.plot(arrays[f"{pair}/{which}/step_t"], arrays[f"{pair}/{which}/step_w6"],
+                         label=f"{which} gains", color=color, lw=lw)
+        step_ax.set(xlabel="time [s]", ylabel="theta6' [rad/s]",
+                    title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
+        step_ax.grid(True, alpha=0.3)
+        step_ax.legend(fontsize=7)
     return _finish(fig)
 
 
