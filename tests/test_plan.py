@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ParameterError
-from pipeline.identify.plan import Candidate, NoiseModel, assess, choose, predict, welch_equivalent_segments
+from pipeline.identify.plan import (
+    Candidate,
+    NoiseModel,
+    assess,
+    choose,
+    counter_error,
+    predict,
+    welch_equivalent_segments,
+)
 from pipeline.io.planfile import load_plan
 from pipeline.model.params import TABLE1, GearPair
 from pipeline.signals.sensors import BENCH_SENSORS
@@ -47,13 +55,66 @@ def test_noise_model_follows_the_sensors() -> None:
     f = np.array([10.0, 20.0])
     base = NoiseModel()
     assert base.psd("T1", f) == pytest.approx(2 * (0.02**2 + 0.01**2 / 12) / 1e4)
-    q = 2 * np.pi / (4096 * 4)
-    assert base.psd("w6", f) == pytest.approx((2 * np.pi * f) ** 2 * 2 * q**2 / 12 / 1e4)
-    coarse = NoiseModel(BENCH_SENSORS.with_noise(w6=1024))
-    assert coarse.psd("w6", f) == pytest.approx(16 * base.psd("w6", f))
     assert not base.psd("w_ref", f).any()
+    assert not base.psd("w6", f).any()                    # a counter is simulated (noise_free), not white
+    assert NoiseModel(BENCH_SENSORS.with_noise(w6=1024)).sensors.encoder("w6").counts_per_rev == 4096
     with pytest.raises(ParameterError, match="noise"):
         BENCH_SENSORS.with_noise(w7=1)
+
+
+def test_counter_error_is_white_only_where_the_angle_is_random() -> None:
+    """A counter's error is white only where the angle moves by random amounts of several counts per sample.
+
+    Then it is uniform and independent from sample to sample, and central differences of white noise of
+    variance q^2/12 at fs have the closed-form PSD 4 sin^2(2 pi f / fs) (fs / 2)^2 2 (q^2 / 12) / fs.  On a
+    shaft at a steady speed the same counter's error is a sawtooth of the angle: its power sits in lines.
+    """
+    import scipy.signal
+
+    fs, cpr = 10_000.0, 4096
+    q = 2 * np.pi / cpr
+    rng = np.random.default_rng(4)
+    steps = 10.3 * q + 3.0 * q * rng.standard_normal(200_000)
+    f, p = scipy.signal.welch(counter_error(np.cumsum(steps), cpr, fs), fs, nperseg=4096)
+    sel = (f > 50) & (f < 2000)
+    closed = 4 * np.sin(2 * np.pi * f[sel] / fs) ** 2 * (fs / 2) ** 2 * 2 * (q**2 / 12) / fs
+    assert np.mean(p[sel]) / np.mean(closed) == pytest.approx(1.0, rel=0.05)
+    _, steady = scipy.signal.welch(counter_error(np.sqrt(2.0) * 7.3 * q * np.arange(200_000), cpr, fs), fs,
+                                   nperseg=4096)
+    top = np.sort(steady)[::-1]
+    assert top[: top.size // 100].sum() > 0.5 * top.sum()           # half the power in 1 % of the bins
+
+
+def test_counter_error_of_the_plan_equals_a_direct_simulation() -> None:
+    """noise_free's counter error (angles splined to the DAQ's rate, the error's own H1) against the campaign's way.
+
+    The direct way: the test simulated at the DAQ's rate, counted by the synthetic logger's encoder, the
+    speed differentiated by ingest's central differences, and the FRF estimated with and without the counter.
+    On a closed-loop chirp (a near-steady shaft) the error is up to ten times below white noise of its PSD.
+    """
+    from pipeline.identify.plan import noise_free, planned_spec
+    from pipeline.signals.conditioning import differentiate
+    from pipeline.signals.sensors import EM2
+    from pipeline.signals.spectral import WelchSettings, default_nperseg, welch_frf
+    from pipeline.synth import simulate_spec
+
+    c = Candidate("dr_chirp", GearPair(5, 5), 20.0)
+    spec, noise = planned_spec(TABLE1, c), NoiseModel()
+    fs = noise.daq_rate_hz
+    n = round(c.duration_s * fs)
+    nper = default_nperseg(n, fs, c.f0_hz)
+    nf = noise_free(TABLE1, c, spec, fs, nper, noise)
+    sim = simulate_spec(TABLE1, spec, np.arange(n) / fs)
+    counted = differentiate(EM2.counts(sim.theta[:, 5]) * (2 * np.pi / EM2.counts_per_rev), fs)
+    ws = WelchSettings(nperseg=nper, noverlap=3 * nper // 4)
+    error = counted - counted[0] + sim.omega[0, 5] - sim.omega[:, 5]
+    est = welch_frf(sim.T1, [sim.omega[:, 5], sim.omega[:, 5] + error, error], fs, ws)
+    H0, Hq, _ = est.frf()[:, 1 : nper // 2 + 1]
+    direct = 0.5 * np.abs(np.log(Hq / H0)) ** 2
+    band = (est.freq[1 : nper // 2 + 1] > 5.0) & (est.freq[1 : nper // 2 + 1] < 35.0)
+    ratio = np.median(nf.counter_error[0][band]) / np.median(direct[band])
+    assert ratio == pytest.approx(1.0, rel=0.5)
+    assert np.median(nf.counter_psd[0][band] / est.Pyy[2, 1 : nper // 2 + 1][band]) == pytest.approx(1.0, rel=0.3)
 
 
 def test_one_gear_pair_cannot_tell_apart_dampings_on_one_inertia() -> None:
@@ -118,6 +179,8 @@ def test_planned_campaign_identifies_what_the_plan_predicts(tmp_path: Path) -> N
     processed = tmp_path / "processed" / "p"
     assert not frf_campaign(processed).failed
     fit, _, _ = fit_stage(processed, n_starts=4)
+    # the residuals the plan expects, counters and meters: the fit's cost at its optimum
+    assert fit.cost / doc["plan"]["expected_fit_cost"] == pytest.approx(1.0, rel=0.4)
     predicted = {r["parameter"]: r for r in doc["predicted"]}
     clear = {k for k, r in predicted.items() if not r["marginal"]}
     assert len(clear) >= 7

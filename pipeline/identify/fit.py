@@ -178,20 +178,8 @@ MAX_INTERVAL_FACTOR = 3.0
 PROFILE_THRESHOLD = 0.05
 
 
-def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
-    """Covariance of least-squares parameters whose residuals ``r`` are correlated along frequency.
-
-    (J'J)^-1 S (J'J)^-1, where S is J' Sigma J for residuals of a variance s_b^2 and an autocorrelation
-    rho_b(l) of their own in each block (``sizes``: one block per FRF and part, in the order of ``r``):
-    S = sum_b s_b^2 [J_b'J_b + sum_{l=1..L} w_l rho_b(l) (J_b[:-l]'J_b[l:] + its transpose)], with
-    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins (one number, or one per block).
-    Neighbouring bins of one estimate share data
-    (a Hann window spreads each frequency over four bins; adjacent residuals correlate by about 0.5 on the
-    synthetic campaign), and the small errors left by the model and the chain are smooth in frequency:
-    assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
-    whose sensitivity is smooth along frequency gains the most.  With uncorrelated residuals of one
-    variance s^2 this is s^2 (J'J)^-1.
-    """
+def correlated_meat(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
+    """The middle of :func:`correlated_covariance`'s sandwich, S = J' Sigma J from the residuals' own correlation."""
     m, p = J.shape
     if sum(sizes) != m or r.shape != (m,):
         msg = f"covariance: blocks of {sum(sizes)} residuals for a {m}-row Jacobian and {r.size} residuals"
@@ -212,6 +200,25 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
             G = Jb[:-lag].T @ Jb[lag:]
             Sb += (1.0 - lag / (L + 1.0)) * rho * (G + G.T)
         S += (ss / n) * Sb
+    return S
+
+
+def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
+    """Covariance of least-squares parameters whose residuals ``r`` are correlated along frequency.
+
+    (J'J)^-1 S (J'J)^-1, where S is J' Sigma J for residuals of a variance s_b^2 and an autocorrelation
+    rho_b(l) of their own in each block (``sizes``: one block per FRF and part, in the order of ``r``):
+    S = sum_b s_b^2 [J_b'J_b + sum_{l=1..L} w_l rho_b(l) (J_b[:-l]'J_b[l:] + its transpose)], with
+    Bartlett weights w_l = 1 - l/(L+1) and L = ``lags`` bins (one number, or one per block)
+    (:func:`correlated_meat`).  Neighbouring bins of one estimate share data
+    (a Hann window spreads each frequency over four bins; adjacent residuals correlate by about 0.5 on the
+    synthetic campaign), and the small errors left by the model and the chain are smooth in frequency:
+    assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
+    whose sensitivity is smooth along frequency gains the most.  With uncorrelated residuals of one
+    variance s^2 this is s^2 (J'J)^-1.
+    """
+    m, p = J.shape
+    S = correlated_meat(J, r, sizes, lags)
     inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
     return m / max(m - p, 1) * inv @ S @ inv
 

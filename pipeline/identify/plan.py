@@ -35,7 +35,7 @@ import scipy.signal
 
 from pipeline.errors import ParameterError
 from pipeline.identify.fit import (
-    FLOOR,
+    LOWER_BOUND,
     MAX_INTERVAL_FACTOR,
     PROFILE_THRESHOLD,
     SENSITIVITY_FLOOR,
@@ -43,6 +43,7 @@ from pipeline.identify.fit import (
     FitData,
     Objective,
     _weights,
+    correlated_meat,
 )
 from pipeline.model.params import DAMPING_KEYS, TABLE3, BenchParameters, Gains, GearPair
 from pipeline.model.responses import CHIRP_FRFS, model_response, mt_torque_response, mt_torque_row
@@ -168,14 +169,15 @@ class NoiseModel:
         return self.drive_rate_hz if kind == "rst_chirp" else self.daq_rate_hz
 
     def psd(self, signal: str, freq: np.ndarray) -> np.ndarray:
-        """One-sided noise PSD of a channel [unit^2/Hz] at ``freq`` [Hz] (0 for a logged command)."""
+        """One-sided white-noise PSD of a channel [unit^2/Hz] at ``freq`` [Hz]: a torque meter's; 0 for the rest.
+
+        A logged command has no noise; an encoder counter's error is not white and is simulated instead
+        (:func:`noise_free`).
+        """
         f = np.asarray(freq, dtype=float)
         if signal in ("T1", "T6"):
             m = self.sensors.torque_meter(signal)
             return np.full(f.shape, 2.0 * (m.noise_rms**2 + m.resolution**2 / 12.0) / self.daq_rate_hz)
-        if signal in ("w1", "w3", "w6"):
-            q = 2.0 * np.pi / self.sensors.encoder(signal).counts_per_rev
-            return (2.0 * np.pi * f) ** 2 * 2.0 * (q**2 / 12.0) / self.daq_rate_hz
         return np.zeros(f.shape)
 
 
@@ -190,31 +192,117 @@ def chirp_psd(c: Candidate, spec: TestSpec, freq: np.ndarray) -> np.ndarray:
         return np.where(inside, a**2 / (2.0 * np.maximum(f, 1e-12) * math.log(c.f1_hz / c.f0_hz)), 0.0)
 
 
-def estimator_coherence(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float, nperseg: int
-                        ) -> np.ndarray:
-    """The coherence the Welch estimator itself leaves on the noise-free test, (n_out, nperseg/2) from the first bin.
+#: The counter's error variance of a bin is its squared estimate error averaged over this relative band either way.
+COUNTER_SMOOTHING = 0.1
+
+
+@dataclass(frozen=True, eq=False)
+class NoiseFree:
+    """What the noise-free simulation of a candidate gives the prediction, on bins 1..nperseg/2.
+
+    ``input_psd``: the Welch PSD of the chirp [unit^2/Hz]; per FRF output, ``coherence``: the coherence the
+    Welch estimator itself leaves; ``counter_psd``: the PSD of the speed error [(rad/s)^2/Hz] the output's
+    encoder counter adds; ``counter_log_error``: the log error ``ln(H_counted / H)`` that error leaves in the
+    H1 estimate at each bin (nan outside the chirp's band); ``white_pattern``: the relative error white noise
+    on the output leaves, scaled to a unit variance (its pattern along frequency: neighbouring bins of one
+    Welch estimate share data).
+    """
+
+    input_psd: np.ndarray
+    coherence: np.ndarray
+    counter_psd: np.ndarray
+    counter_log_error: np.ndarray
+    white_pattern: np.ndarray
+
+    @property
+    def counter_error(self) -> np.ndarray:
+        """Half the squared log error of the counter, |ln(H_counted / H)|^2 / 2, each component's variance."""
+        return 0.5 * np.abs(self.counter_log_error) ** 2
+
+
+def counter_error(theta: np.ndarray, counts_per_rev: int, fs: float) -> np.ndarray:
+    """The speed error [rad/s] of a counter sampled at ``fs`` [Hz] on angles ``theta`` [rad], as ingest derives it.
+
+    The counts are the encoder's (:meth:`~pipeline.signals.sensors.Encoder.counts`: zeroed at the first
+    sample), and ingest differentiates the counted angle by central differences
+    (:func:`~pipeline.signals.conditioning.differentiate`), so the error is the counted angle's error
+    differentiated the same way.
+    """
+    from pipeline.signals.conditioning import differentiate
+
+    q = 2.0 * np.pi / counts_per_rev
+    x = np.asarray(theta, dtype=float) - theta[0]
+    return differentiate(q * np.floor(x / q + 1e-9) - x, fs)
+
+
+def _band_mean(v: np.ndarray, ok: np.ndarray, rel: float) -> np.ndarray:
+    """The mean of ``v`` (bins 1..n at equal spacing) where ``ok``, over bins k(1 - rel)..k(1 + rel) of each bin k."""
+    k = np.arange(1, v.size + 1)
+    lo = np.clip(np.floor(k * (1.0 - rel)).astype(int) - 1, 0, v.size - 1)
+    hi = np.clip(np.ceil(k * (1.0 + rel)).astype(int), lo + 1, v.size)
+    total = np.concatenate([[0.0], np.cumsum(np.where(ok, v, 0.0))])
+    count = np.concatenate([[0], np.cumsum(ok)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(ok, (total[hi] - total[lo]) / (count[hi] - count[lo]), 0.0)
+
+
+def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float, nperseg: int,
+               noise: NoiseModel) -> NoiseFree:
+    """The estimator's own coherence and the encoder counters' errors of a candidate's noise-free test.
 
     Even without noise a swept test's estimate is not exact: each segment cuts the response to what came
     before it (most at the low bins and the lightly damped modes), and the coherence falls short of 1 there
     (by 0.3-0.5 % at 1 Hz on the default open-loop chirp, as measured).  The test is simulated without noise
     at a rate a power of two below ``fs`` that still holds 8 times its top frequency, and estimated with
     segments of the same duration, so that its bins are the record's.
+
+    An encoder counter's error is not white noise: on a shaft turning at a near-steady speed it is a
+    function of the angle, and it leaves an FRF error up to ten times smaller at 10-80 Hz than white
+    noise of its PSD would (measured on the demo's closed-loop tests).  So the simulated angles are
+    interpolated (cubic) to the DAQ's rate, counted by each output's encoder, and the error's PSD and
+    its H1 estimate (with segments of the same duration) give the counter's coherence and variance.
     """
+    from scipy.interpolate import CubicSpline
+
     from pipeline.signals.spectral import WelchSettings, welch_frf
 
     d = 1
     while fs / (2 * d) >= max(8.0 * c.f1_hz, 1000.0) and nperseg % (2 * d) == 0 and nperseg // (2 * d) >= 64:
         d *= 2
     rate, nper = fs / d, nperseg // d
-    sim = simulate_spec(params, spec, np.arange(round(c.duration_s * rate)) / rate)
+    t = np.arange(round(c.duration_s * rate)) / rate
+    sim = simulate_spec(params, spec, t)
     u = {"T6": sim.T6, "w_ref": sim.omega_ref, "T1": sim.T1}[c.input]
     assert u is not None
-    ys = [sim.omega[:, int(o[1]) - 1] for o in CHIRP_FRFS[c.kind].outputs]
-    est = welch_frf(u, ys, rate, WelchSettings(nperseg=nper, noverlap=round(OVERLAP * nper)))
-    out = np.ones((len(ys), nperseg // 2))
-    k = min(nperseg // 2, est.freq.size - 1)
-    out[:, :k] = np.nan_to_num(est.coherence()[:, 1:k + 1], nan=0.0)
-    return out
+    dofs = [int(o[1]) - 1 for o in CHIRP_FRFS[c.kind].outputs]
+    ws = WelchSettings(nperseg=nper, noverlap=round(OVERLAP * nper))
+    est = welch_frf(u, [sim.omega[:, i] for i in dofs], rate, ws)
+    nb = nperseg // 2
+    coherence = np.ones((len(dofs), nb))
+    k = min(nb, est.freq.size - 1)
+    coherence[:, :k] = np.nan_to_num(est.coherence()[:, 1:k + 1], nan=0.0)
+    # the counters, at the DAQ's rate
+    daq = noise.daq_rate_hz
+    td = np.arange(round(c.duration_s * daq)) / daq
+    errors = [counter_error(CubicSpline(t, sim.theta[:, i])(td), noise.sensors.encoder(o).counts_per_rev, daq)
+              for o, i in zip(CHIRP_FRFS[c.kind].outputs, dofs, strict=True)]
+    nd = round(nperseg * daq / fs)
+    chirp = {"T6": spec.T6, "w_ref": spec.omega_ref, "T1": spec.T1}[c.input]
+    assert chirp is not None
+    white = np.random.default_rng(0).standard_normal(td.size)
+    q = welch_frf(chirp(td), [*errors, white], daq, WelchSettings(nperseg=nd, noverlap=round(OVERLAP * nd)))
+    freq = np.arange(1, nb + 1) * fs / nperseg
+    H = model_response(params, c.loop, c.input, CHIRP_FRFS[c.kind].outputs, c.gears, c.gains, freq)
+    on_bins = [np.interp(freq, q.freq, e.real) + 1j * np.interp(freq, q.freq, e.imag) for e in q.Puy / q.Puu]
+    puu = np.interp(freq, q.freq, q.Puu)
+    _, k_eff = welch_equivalent_segments(round(c.duration_s * fs), nperseg)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        log_error = np.log1p(np.array(on_bins[:-1]) / H)
+        pattern = on_bins[-1] / np.sqrt(np.interp(freq, q.freq, q.Pyy[-1]) / (puu * k_eff)) * (np.abs(H) / H)
+    inside = (freq >= c.f0_hz) & (freq <= c.f1_hz)          # outside the chirp's band there is no estimate
+    return NoiseFree(puu, coherence, np.array([np.interp(freq, q.freq, p) for p in q.Pyy[:-1]]),
+                     np.where(inside & np.isfinite(log_error), log_error, np.nan),
+                     np.where(inside, np.nan_to_num(pattern), 0.0))
 
 
 def welch_equivalent_segments(n: int, nperseg: int, overlap: float = OVERLAP) -> tuple[int, float]:
@@ -251,6 +339,8 @@ class Prediction:
     mt_swing: float
     #: G'G of the Jacobian at :func:`probe_params` (every damping positive): which coefficients act alike
     gram: np.ndarray | None = None
+    #: each coefficient's tenfold change, down and up (:func:`decade_changes`): J' dr, (2, p, p), and |dr|^2, (2, p)
+    decade: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def probe_params(params: BenchParameters, free: tuple[str, ...]) -> BenchParameters:
@@ -266,8 +356,33 @@ def probe_params(params: BenchParameters, free: tuple[str, ...]) -> BenchParamet
 
 
 def _evaluation_point(params: BenchParameters, free: tuple[str, ...]) -> np.ndarray:
-    """The log parameters the Jacobian is taken at (a zero value at the fit's start floor)."""
-    return np.log([max(float(getattr(params, n)), FLOOR) for n in free])
+    """The log parameters the Jacobian is taken at: a zero value at the fit's lower bound.
+
+    The fit starts a zero coefficient at its floor, and where the data do not see it, it ends at the lower
+    bound: there its Jacobian column is so small that the covariance leaves it out, and the interval of
+    its partner on the same inertia (c6's c_GB2) is the one given that it is zero.  The plan takes the
+    Jacobian there too.
+    """
+    return np.log([max(float(getattr(params, n)), LOWER_BOUND) for n in free])
+
+
+def white_variance(g2: np.ndarray, k_eff: float) -> np.ndarray:
+    """(1 - g2) / (2 g2 K_eff): the variance of each log-FRF component under white noise of coherence ``g2``."""
+    g = np.maximum(g2, 1e-12)
+    return (1.0 - g) / (2.0 * g * k_eff)
+
+
+def counter_variance(error: np.ndarray, g2: np.ndarray, k_eff: float, sel: np.ndarray) -> np.ndarray:
+    """The variance the counter leaves on each bin of ``sel``: its simulated ``error`` (:class:`NoiseFree`), smoothed.
+
+    One estimate's squared error scatters from bin to bin like the noise it is; the expected variance is
+    taken as the white-noise variance of the counter's coherence ``g2`` (which follows |H| and the input
+    from bin to bin) times the ratio of the simulated error to it, averaged over :data:`COUNTER_SMOOTHING`.
+    """
+    base = white_variance(g2, k_eff)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = error / base
+    return (base * _band_mean(ratio, sel & np.isfinite(ratio) & (base > 0), COUNTER_SMOOTHING))[sel]
 
 
 def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseModel(),
@@ -284,17 +399,18 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     k, k_eff = welch_equivalent_segments(n, nper)
     freq = np.fft.rfftfreq(nper, 1.0 / fs)[1:]
     inp = c.input
-    suu = chirp_psd(c, spec, freq)
-    smm = noise.psd(inp, freq)
+    nf = noise_free(params, c, spec, fs, nper, noise)
+    suu, smm = nf.input_psd, noise.psd(inp, freq)
     frfs = CHIRP_FRFS[c.kind]
     H = model_response(params, c.loop, inp, frfs.outputs, c.gears, c.gains, freq)
-    g2_est = estimator_coherence(params, c, spec, fs, nper)
-    data, var = [], []
-    for out, name, h, ge in zip(frfs.outputs, frfs.names, H, g2_est, strict=True):
+    data, var, realised = [], [], []
+    for i, (out, name, h) in enumerate(zip(frfs.outputs, frfs.names, H, strict=True)):
         sig = np.abs(h) ** 2 * suu
         with np.errstate(invalid="ignore", divide="ignore"):
-            g2_noise = np.nan_to_num(suu / (suu + smm) * sig / (sig + noise.psd(out, freq)))
-        g2 = ge * g2_noise
+            g2_in = np.nan_to_num(suu / (suu + smm))                                  # the input's meter
+            g2_white = g2_in * np.nan_to_num(sig / (sig + noise.psd(out, freq)))
+            g2_counter = np.nan_to_num(sig / (sig + nf.counter_psd[i]))
+        g2 = nf.coherence[i] * g2_white * g2_counter
         mask, lo, hi = validity_band(freq, g2, COHERENCE_THRESHOLD, c.f0_hz, c.f1_hz)
         sel = mask & (freq >= lo) & (freq <= hi)
         if not sel.any():
@@ -302,21 +418,42 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
         fd = FitData(test_id=c.id, name=name, gears=c.gears, gains=c.gains, freq=freq[sel], H=h[sel],
                      coherence=g2[sel], chain=np.ones(int(sel.sum()), complex), loop=c.loop, input=inp, output=out)
         data.append(fd)
-        # the fit weighs by the measured coherence (noise and estimator both), but its second pass corrects
-        # the estimator's error: what is left to scatter is the noise's
-        gn = np.maximum(g2_noise[sel], 1e-12)
-        v = _weights(g2[sel]) ** 2 * (1.0 - gn) / (2.0 * gn * k_eff)
+        # the fit weighs by the measured coherence (noise, counter and estimator), but its second pass corrects
+        # the estimator's error: what is left to scatter is the white noise's, by the closed form, and the
+        # counter's, as its simulated estimate shows it
+        w, vw = _weights(g2[sel]), white_variance(g2_white[sel], k_eff)
+        v = w**2 * (vw + counter_variance(nf.counter_error[i], g2_counter, k_eff, sel))
         var += [v, v]
+        # one realisation of the residuals, for their correlation along frequency: the counter's own error
+        # and a white noise's pattern at its closed-form variance
+        r = np.nan_to_num(nf.counter_log_error[i][sel]) + nf.white_pattern[i][sel] * np.sqrt(2.0 * vw)
+        realised += [w * r.real, w * r.imag]
     if not data:
         z = np.zeros((len(free), len(free)))
         return Prediction(c, [], np.zeros(0), z, z, k, k_eff, preload, swing)
-    J = Objective(data, params, free).jac(_evaluation_point(params, free))
+    fun = Objective(data, params, free)
+    J = fun.jac(_evaluation_point(params, free))
     probe = probe_params(params, free)
     G = Objective(data, probe, free).jac(_evaluation_point(probe, free))
-    # the fit's covariance takes one residual variance per FRF and part (correlated_covariance): so does this
-    variance = np.concatenate([np.full(v.size, v.mean()) for v in var])
-    return Prediction(c, data, np.concatenate(var), J.T @ J, J.T @ (variance[:, None] * J), k, k_eff, preload,
-                      swing, G.T @ G)
+    # the fit's covariance takes one residual variance and correlation per FRF and part from its residuals
+    # (correlated_covariance): so does this, from the realisation
+    S = correlated_meat(J, np.concatenate(realised), [v.size for v in var],
+                        [d.correlated_bins for d in data for _ in range(2)])
+    return Prediction(c, data, np.concatenate(var), J.T @ J, S, k, k_eff, preload, swing, G.T @ G,
+                      decade_changes(fun, _evaluation_point(params, free), J))
+
+
+def decade_changes(fun: Objective, theta: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each coefficient's tenfold change down and up: (J' dr, |dr|^2) of the residuals' exact change dr.
+
+    dr_i = r(theta with coefficient i a decade off) - r(theta), evaluated through the model (the change of a
+    lightly damped mode's peak with its damping is far from linear over a decade).  Both parts add over
+    tests, so that :func:`assess` can refit the other coefficients to the change linearly, over every test.
+    """
+    r0 = fun(theta)
+    eye = np.eye(theta.size)
+    d = np.array([[fun(theta + s * np.log(10.0) * eye[i]) - r0 for i in range(theta.size)] for s in (-1.0, 1.0)])
+    return d @ J, np.sum(d**2, axis=-1)
 
 
 #: A predicted cost rise within this factor of the profile threshold is marginal (:attr:`Assessment.marginal`).
@@ -339,6 +476,8 @@ class Assessment:
     #: each coefficient's sensitivity over the largest one's (the fit's floor is SENSITIVITY_FLOOR)
     sensitivity: np.ndarray | None = None
     reasons: dict[str, str] = field(default_factory=dict)
+    #: the fit's expected cost at its optimum, half the sum of the predicted residual variances
+    expected_cost: float = 0.0
 
     @property
     def marginal(self) -> np.ndarray:
@@ -368,13 +507,36 @@ def _covariance(A: np.ndarray, S: np.ndarray, m: int) -> np.ndarray:
     return m / max(m - p, 1) * inv @ S @ inv
 
 
+def decade_rise(preds: list[Prediction], A: np.ndarray) -> np.ndarray:
+    """The profile's cost rise [cost units] with each coefficient a decade down or up, the smaller of the two.
+
+    The change of the residuals dr is exact in the coefficient itself (:func:`decade_changes`); the others
+    are refitted to it linearly: the rise is (|dr|^2 - b' A_rr^-1 b) / 2 with b = J_r' dr, the least-squares
+    remainder of dr after the other coefficients' columns J_r take up what they can.
+    """
+    n = A.shape[0]
+    parts = [p.decade for p in preds if p.decade is not None]
+    if not parts:
+        return np.zeros(n)
+    B = np.sum([b for b, _ in parts], axis=0)
+    N = np.sum([q for _, q in parts], axis=0)
+    rise = np.empty((2, n))
+    for i in range(n):
+        rest = np.delete(np.arange(n), i)
+        inv = np.linalg.pinv(A[np.ix_(rest, rest)], rcond=1e-12)
+        for s in range(2):
+            b = B[s, i, rest]
+            rise[s, i] = 0.5 * max(N[s, i] - b @ inv @ b, 0.0)
+    return rise.min(axis=0)
+
+
 def assess(preds: list[Prediction], free: tuple[str, ...] = DAMPING_KEYS) -> Assessment:
     """The predicted intervals and identifiability of the tests ``preds`` together.
 
     The fit's rules on the prediction: the sensitivity floor, the interval factor, and the profile's cost
-    rise at a tenfold change, linearised: 0.9^2 / (2 [A^-1]_ii) over the expected cost at the optimum;
-    and no coefficient whose effect another repeats (:func:`collinear`: the fit's profile lets that one
-    take up a decade's change, even from zero).
+    rise at a tenfold change (:func:`decade_rise`) over the expected cost at the optimum; and no coefficient
+    whose effect another repeats (:func:`collinear`: the fit's profile lets that one take up a decade's
+    change, even from zero).
     """
     n = len(free)
     m = sum(2 * d.freq.size for p in preds for d in p.data)
@@ -385,14 +547,11 @@ def assess(preds: list[Prediction], free: tuple[str, ...] = DAMPING_KEYS) -> Ass
     cost0 = 0.5 * float(np.concatenate([p.variance for p in preds]).sum())
     sigma = np.sqrt(np.clip(np.diag(_covariance(A, S, m)), 0.0, None))
     sens = np.sqrt(np.diag(A) / m)
-    # a decade down takes 90 % of the coefficient away: linearised in the coefficient itself (not its log,
-    # which would extrapolate the effect to ln 10 and overstate it), the refitted cost rises by
-    # 0.9^2 / (2 [A^-1]_ii); a decade up rises more, so the smaller is this
-    with np.errstate(divide="ignore"):
-        rise = 0.5 * 0.9**2 / np.diag(np.linalg.pinv(A, rcond=1e-12)) / cost0
+    rise = decade_rise(preds, A) / cost0
     ok = (sens > SENSITIVITY_FLOOR * sens.max()) & (Z95 * sigma < np.log(MAX_INTERVAL_FACTOR))
     ok &= ~collinear(preds)
-    return Assessment(free, sigma, rise, ok & (rise >= PROFILE_THRESHOLD), m, sens / sens.max())
+    return Assessment(free, sigma, rise, ok & (rise >= PROFILE_THRESHOLD), m, sens / sens.max(),
+                      expected_cost=cost0)
 
 
 #: Two coefficients whose effects on the planned FRFs have a cosine above this act alike: neither is identified.
@@ -491,11 +650,16 @@ def choose(params: BenchParameters, candidates: list[Candidate], budget_s: float
     if not budget_s > 0:
         msg = f"--budget: expected a time budget > 0 s, got {budget_s:g}"
         raise ParameterError(msg)
-    preds = []
-    for i, c in enumerate(candidates):
+    from pipeline.parallel import fork_map
+
+    done: dict[int, Prediction] = {}
+    for i, ok, out in fork_map(lambda i: predict(params, candidates[i], noise, free), len(candidates)):
+        if not ok:
+            raise out
+        done[i] = out
         if progress:
-            progress(f"predicting {c.id}", i, len(candidates))
-        preds.append(predict(params, c, noise, free))
+            progress(f"predicted {candidates[i].id}", len(done), len(candidates))
+    preds = [done[i] for i in range(len(candidates))]
     reachable = assess(preds, free).identifiable
     chosen: list[Prediction] = []
     current = assess([], free)
@@ -561,7 +725,8 @@ def plan_document(params: BenchParameters, plan: Plan, settings: dict[str, Any])
     return {
         "plan": {"generator": f"benchcal {__version__} plan", **settings, "budget_s": plan.budget_s,
                  "duration_s": plan.duration_s, "candidates": plan.candidates, "tests": len(plan.tests),
-                 "identifiable": int(a.identifiable.sum()), "reachable": int(plan.reachable.sum())},
+                 "identifiable": int(a.identifiable.sum()), "reachable": int(plan.reachable.sum()),
+                 "expected_fit_cost": round(a.expected_cost, 4), "residuals": a.residuals},
         "noise": {"T1": s.t1.noise_rms, "T6": s.t6.noise_rms, "w1": s.em1.ppr, "w3": s.ed.ppr, "w6": s.em2.ppr,
                   "daq_rate_hz": plan.noise.daq_rate_hz, "drive_rate_hz": plan.noise.drive_rate_hz},
         "tests": [_test_entry(params, p) for p in plan.tests],
