@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from pipeline.identify.fit import PROFILE_THRESHOLD, residuals
+from pipeline.identify.plan import Assessment
 from pipeline.io.config import params_to_toml
-from pipeline.model.params import DAMPING_KEYS, TABLE1
+from pipeline.model.params import DAMPING_KEYS, TABLE1, BenchParameters, GearPair
 from pipeline.stages.synth import synth_campaign
 from tests.stagecalls import fit_stage, frf_campaign, ingest_campaign, load_fit_data, with_estimator_bias
 
@@ -53,3 +54,21 @@ def test_scaled_damping_is_recovered_or_flagged(seed: int, tmp_path: Path) -> No
     for k in hidden:
         rise = cost(res.params.with_values(**{k: getattr(truth, k)})) / best - 1.0
         assert rise < PROFILE_THRESHOLD, (k, rise)
+    # what `benchcal plan` predicts of the campaign's own chirp tests, from the truth and the sensors alone:
+    # the fit's identified set, on every coefficient the plan does not call marginal
+    a = planned_assessment(truth, tmp_path / "raw" / "c" / "campaign.toml")
+    clear = ~a.marginal
+    assert clear.sum() >= 6
+    assert list(a.identifiable[clear]) == list(np.asarray(res.identifiable, bool)[clear])
+    assert a.expected_cost == pytest.approx(res.cost, rel=0.4)
+
+
+def planned_assessment(params: BenchParameters, manifest: Path) -> Assessment:
+    """The plan's prediction for the chirp tests of a campaign's manifest."""
+    import tomllib
+
+    from pipeline.identify.plan import PLAN_KINDS, Candidate, assess, predict
+
+    tests = tomllib.loads(manifest.read_text())["tests"]
+    return assess([predict(params, Candidate(t["kind"], GearPair(int(t["g1"]), int(t["g2"])), t["duration_s"]))
+                   for t in tests if t["kind"] in PLAN_KINDS])

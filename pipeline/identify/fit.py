@@ -313,6 +313,55 @@ def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float
     return sig, corr, sens, identifiable
 
 
+def _refit_given(fun: Objective, best: Any, fixed: np.ndarray, lo: float, hi: float) -> Any:
+    """The local fit from ``best`` with the ``fixed`` parameters at the lower bound ``lo``, the others free."""
+    from scipy.optimize import OptimizeResult
+
+    theta = best.x.copy()
+    theta[fixed] = lo
+    rest = np.flatnonzero(~fixed)
+
+    def full(t: np.ndarray) -> np.ndarray:
+        out = theta.copy()
+        out[rest] = t
+        return out
+
+    def jac(t: np.ndarray) -> np.ndarray:
+        return fun.jac(full(t))[:, rest]
+
+    sol = least_squares(lambda t: fun(full(t)), theta[rest], jac=jac if fun.analytic else "2-point", bounds=(lo, hi),
+                        method="trf", x_scale="jac", xtol=1e-10, ftol=1e-12, gtol=1e-12,
+                        max_nfev=200 * (rest.size + 1))
+    x = full(sol.x)
+    return OptimizeResult(x=x, cost=float(sol.cost), fun=sol.fun, jac=fun.jac(x) if fun.analytic else best.jac,
+                          nfev=best.nfev + sol.nfev, status=sol.status, message=sol.message)
+
+
+def _given_zero(best: Any, data: list[FitData], keep: np.ndarray, sig: np.ndarray, corr: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The standard deviations and correlation of the ``keep`` parameters, the others fixed.
+
+    The others are the coefficients the parameter file holds at zero that the data do not see: the file
+    keeps their zero, the rest are refitted given it (:func:`_refit_given`), and their intervals are those
+    given it.  Left free instead, an identified coefficient's value and interval would depend on where its
+    unseen partner happened to end: c2's interval is twice as wide when c_GB1, which acts on the same
+    inertia, ends at 0.01 instead of the lower bound (where its column is too small for the covariance's
+    pseudo-inverse to count), and its value is off by what c_GB1 took.  An unseen coefficient with a value
+    (c3) stays free: fixing it at its prior when the truth differs made a fifth of the intervals miss over
+    the coverage study's campaigns.
+    """
+    if keep.all() or not keep.any():
+        return sig, corr
+    cov = correlated_covariance(best.jac[:, keep], best.fun, [d.freq.size for d in data for _ in range(2)],
+                                [d.correlated_bins for d in data for _ in range(2)])
+    s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sig, corr = sig.copy(), corr.copy()
+    sig[keep] = s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr[np.ix_(keep, keep)] = cov / np.outer(s, s)
+    return sig, corr
+
+
 def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """The cost with each parameter of ``mask`` fixed a decade down and up from ``theta``, the others refitted.
 
@@ -413,6 +462,13 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     if profile and len(free) > 1:
         prof = _profile(fun, best, identifiable, lo, hi)
         identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
+    # a coefficient the file holds at zero that the data do not see stays zero: the rest are refitted given it
+    unseen_zero = np.array([float(getattr(base, n)) == 0.0 for n in free]) & ~identifiable
+    if unseen_zero.any() and (~unseen_zero).any():
+        best = _refit_given(fun, best, unseen_zero, lo, hi)
+        theta = best.x
+        sig, corr, sens, _ = _uncertainty(best, data, lo, hi)
+        sig, corr = _given_zero(best, data, ~unseen_zero, sig, corr)
     params = fun.params_at(theta)
     with np.errstate(over="ignore"):     # an unidentifiable parameter's interval is (0, inf)
         ci_low, ci_high = np.exp(theta - Z95 * sig), np.exp(theta + Z95 * sig)

@@ -341,6 +341,8 @@ class Prediction:
     gram: np.ndarray | None = None
     #: each coefficient's tenfold change, down and up (:func:`decade_changes`): J' dr, (2, p, p), and |dr|^2, (2, p)
     decade: tuple[np.ndarray, np.ndarray] | None = None
+    #: which free coefficients are zero in the parameters predicted with
+    zero: np.ndarray | None = None
 
 
 def probe_params(params: BenchParameters, free: tuple[str, ...]) -> BenchParameters:
@@ -440,7 +442,8 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     S = correlated_meat(J, np.concatenate(realised), [v.size for v in var],
                         [d.correlated_bins for d in data for _ in range(2)])
     return Prediction(c, data, np.concatenate(var), J.T @ J, S, k, k_eff, preload, swing, G.T @ G,
-                      decade_changes(fun, _evaluation_point(params, free), J))
+                      decade_changes(fun, _evaluation_point(params, free), J),
+                      np.array([float(getattr(params, n)) == 0.0 for n in free]))
 
 
 def decade_changes(fun: Objective, theta: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -549,9 +552,13 @@ def assess(preds: list[Prediction], free: tuple[str, ...] = DAMPING_KEYS) -> Ass
     sens = np.sqrt(np.diag(A) / m)
     rise = decade_rise(preds, A) / cost0
     ok = (sens > SENSITIVITY_FLOOR * sens.max()) & (Z95 * sigma < np.log(MAX_INTERVAL_FACTOR))
-    ok &= ~collinear(preds)
-    return Assessment(free, sigma, rise, ok & (rise >= PROFILE_THRESHOLD), m, sens / sens.max(),
-                      expected_cost=cost0)
+    ok &= ~collinear(preds) & (rise >= PROFILE_THRESHOLD)
+    # the fit's intervals are those given the coefficients at zero that it does not see (fit._given_zero)
+    keep = ok | ~np.any([p.zero for p in preds if p.zero is not None], axis=0)
+    if not keep.all() and keep.any():
+        sub = np.ix_(keep, keep)
+        sigma[keep] = np.sqrt(np.clip(np.diag(_covariance(A[sub], S[sub], m)), 0.0, None))
+    return Assessment(free, sigma, rise, ok, m, sens / sens.max(), expected_cost=cost0)
 
 
 #: Two coefficients whose effects on the planned FRFs have a cosine above this act alike: neither is identified.
