@@ -138,6 +138,27 @@ def test_estimator_bias_and_the_fit_that_corrects_it(analysed, tmp_path) -> None
         assert np.abs(b - 1).max() > 0.02
 
 
+@pytest.mark.slow
+def test_plan_on_the_campaigns_two_pairs_predicts_its_fit(analysed: Path, tmp_path: Path) -> None:
+    """`benchcal plan --pairs 3:4,5:5 --budget 180` from Table 1 and the sensors alone: the set the fit identifies.
+
+    The default programme (the demo's: ol_chirp on 3:4, rst_chirp and dr_chirp on 5:5) was fitted; the plan
+    chooses its own three tests over those two pairs and is not told the campaign's.
+    """
+    import h5py
+
+    from pipeline.io.planfile import load_plan
+    from pipeline.stages.plan import plan_campaign
+
+    doc = load_plan(plan_campaign(tmp_path / "plan.toml", pairs=[GearPair(3, 4), GearPair(5, 5)],
+                                  kinds=["ol_chirp", "rst_chirp", "dr_chirp"], budget_s=180.0).path)
+    with h5py.File(analysed / "model" / "fit.h5") as f:
+        free = [x.strip() for x in str(f.attrs["free"]).split(",")]
+        ident = dict(zip(free, map(bool, f["identifiable"][...]), strict=True))
+    predicted = {r["parameter"]: r["identifiable"] for r in doc["predicted"]}
+    assert predicted == ident
+    assert sum(ident.values()) == 8
+
 def test_profile_flags_what_the_data_barely_see(analysed) -> None:
     """c3 (0.02 N m s/rad to ground at the DCT differential, Table 1) has a narrow Jacobian interval on the
     campaign, but dividing it by ten costs the fit under 5 % once the others are refitted: flagged.  The
