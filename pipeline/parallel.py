@@ -30,6 +30,18 @@ def _call(i: int) -> tuple[int, bool, Any]:
         return i, False, err
 
 
+def _one_thread() -> None:
+    """A worker's start: its BLAS on one thread.
+
+    The workers share the cores already; OpenBLAS's own threads in each forked child (two on this 2-core
+    machine) made the fit's profile 2.6 times slower in two workers than in one process, and 1.9 times
+    faster with one thread each.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def default_workers() -> int:
     """One process per CPU, at most 4."""
     return min(4, os.cpu_count() or 1)
@@ -53,7 +65,7 @@ def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> It
     if k > 1 and can_fork():
         _WORK = fn
         try:
-            pool = multiprocessing.get_context("fork").Pool(k)
+            pool = multiprocessing.get_context("fork").Pool(k, initializer=_one_thread)
         except (OSError, AssertionError):          # no children here: do the work in this process
             pool = None
     try:

@@ -113,8 +113,20 @@ def with_estimator_bias(data: list[FitData], biases: Mapping[str, Mapping[str, t
 def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
                     frf_settings: Mapping[str, dict[str, Any]], hold_hz: float | None
                     ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """The estimator's bias of every chirp test at ``params`` (:func:`~pipeline.signals.frfest.estimator_bias`)."""
-    return {tid: estimator_bias(rec, params, frf_settings[tid], hold_hz) for tid, rec in records.items()}
+    """The estimator's bias of every chirp test at ``params`` (:func:`~pipeline.signals.frfest.estimator_bias`).
+
+    Each test is simulated and estimated in a worker of its own (:func:`~pipeline.parallel.fork_map`).
+    """
+    from pipeline.parallel import fork_map
+
+    ids = list(records)
+    out = {}
+    for i, ok, bias in fork_map(lambda i: estimator_bias(records[ids[i]], params, frf_settings[ids[i]], hold_hz),
+                                len(ids)):
+        if not ok:
+            raise bias
+        out[ids[i]] = bias
+    return {tid: out[tid] for tid in ids}
 
 
 def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:

@@ -369,30 +369,41 @@ def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float
     residuals; correlated and systematic ones (bins of one estimate, a noisy channel) make it far too
     narrow, the profile does not.
     """
+    from pipeline.parallel import fork_map
+
     n_free = len(fun.free)
     prof = np.full((n_free, 2), np.nan)
-    for i in np.flatnonzero(mask):
-        rest = np.delete(np.arange(n_free), i)
-        for j, step in enumerate((-np.log(10.0), np.log(10.0))):
-            fixed = float(np.clip(theta[i] + step, lo, hi))
-
-            def full(t: np.ndarray, i: int = int(i), fixed: float = fixed, rest: np.ndarray = rest) -> np.ndarray:
-                out = np.empty(n_free)
-                out[i], out[rest] = fixed, t
-                return out
-
-            def fun_i(t: np.ndarray, full: Callable[[np.ndarray], np.ndarray] = full) -> np.ndarray:
-                return fun(full(t))
-
-            def jac_i(t: np.ndarray, full: Callable[[np.ndarray], np.ndarray] = full,
-                      rest: np.ndarray = rest) -> np.ndarray:
-                return fun.jac(full(t))[:, rest]
-
-            # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
-            sol_i = least_squares(fun_i, theta[rest], jac=jac_i if fun.analytic else "2-point", bounds=(lo, hi),
-                                  method="trf", x_scale="jac", ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
-            prof[i, j] = sol_i.cost
+    tasks = [(int(i), j) for i in np.flatnonzero(mask) for j in range(2)]
+    if tasks:
+        fun.jac(theta)                  # dA/dp once, here, for every worker to inherit
+    for k, ok, out in fork_map(lambda k: _profile_point(fun, theta, *tasks[k], lo, hi), len(tasks)):
+        if not ok:
+            raise out
+        prof[tasks[k]] = out[0]
+        fun.n_eval += out[1]
     return prof
+
+
+def _profile_point(fun: Objective, theta: np.ndarray, i: int, j: int, lo: float, hi: float) -> tuple[float, int]:
+    """The refitted cost with parameter ``i`` a decade down (``j`` 0) or up (1), and the evaluations it took."""
+    n_free = len(fun.free)
+    rest = np.delete(np.arange(n_free), i)
+    fixed = float(np.clip(theta[i] + (-1.0, 1.0)[j] * np.log(10.0), lo, hi))
+
+    def full(t: np.ndarray) -> np.ndarray:
+        out = np.empty(n_free)
+        out[i], out[rest] = fixed, t
+        return out
+
+    def jac_i(t: np.ndarray) -> np.ndarray:
+        return fun.jac(full(t))[:, rest]
+
+    start = fun.n_eval
+    # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
+    sol = least_squares(lambda t: fun(full(t)), theta[rest], jac=jac_i if fun.analytic else "2-point",
+                        bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
+    used, fun.n_eval = fun.n_eval - start, start        # the caller counts them, wherever this ran
+    return float(sol.cost), used
 
 
 def _profile(fun: Objective, best: Any, identifiable: np.ndarray, lo: float, hi: float) -> np.ndarray:
