@@ -89,7 +89,40 @@ def plain_log_ticks(fig: Figure) -> Figure:
             if axis.get_scale() == "log":
                 axis.set_major_formatter(ticker.FuncFormatter(lambda x, _pos: f"{x:g}"))
                 axis.set_minor_locator(ticker.LogLocator(subs=(2.0, 5.0)))
+    return minor_grid_as_lines(fig)
+
+
+def minor_grid_as_lines(fig: Figure) -> Figure:
+    """Each minor grid of ``fig`` drawn as one set of lines instead of minor ticks (no minor tick marks).
+
+    matplotlib makes every tick an object of three lines, created and styled at each draw: the minor
+    ticks of the report's log axes were a quarter of its drawing time.  The grid lines sit where the
+    ticks were (the axis's limits as they are now, so this is a figure's last step), styled as its grid.
+    """
+    from matplotlib.collections import LineCollection
+
+    grids = []
+    for ax in fig.axes:                 # every axis first: shared axes share their locator
+        for axis, vertical in ((ax.xaxis, True), (ax.yaxis, False)):
+            if axis.get_scale() != "log" or isinstance(axis.get_minor_locator(), ticker.NullLocator):
+                continue
+            lo, hi = sorted(ax.get_xlim() if vertical else ax.get_ylim())
+            grids.append((ax, axis, vertical, [v for v in axis.get_minor_locator()() if lo <= v <= hi]))
+    rc = matplotlib.rcParams
+    for ax, axis, vertical, locs in grids:
+        kw = getattr(axis, "_minor_tick_kw", {})
+        axis.set_minor_locator(ticker.NullLocator())
+        if not (kw.get("gridOn") and locs):
+            continue
+        segs = [[(v, 0.0), (v, 1.0)] if vertical else [(0.0, v), (1.0, v)] for v in locs]
+        ax.add_collection(LineCollection(segs, transform=ax.get_xaxis_transform() if vertical else
+                                         ax.get_yaxis_transform(), colors=kw.get("grid_color", rc["grid.color"]),
+                                         linewidths=kw.get("grid_linewidth", rc["grid.linewidth"]),
+                                         linestyles=kw.get("grid_linestyle", rc["grid.linestyle"]),
+                                         alpha=kw.get("grid_alpha", rc["grid.alpha"]), zorder=0.5,
+                                         gid="minor-grid"), autolim=False)
     return fig
+
 
 LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki": "Ki [N m/rad]",
           "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]"}
