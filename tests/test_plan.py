@@ -92,7 +92,7 @@ def test_counter_error_of_the_plan_equals_a_direct_simulation() -> None:
     speed differentiated by ingest's central differences, and the FRF estimated with and without the counter.
     On a closed-loop chirp (a near-steady shaft) the error is up to ten times below white noise of its PSD.
     """
-    from pipeline.identify.plan import noise_free, planned_spec
+    from pipeline.identify.plan import chirp_psd, noise_free, planned_spec
     from pipeline.signals.conditioning import differentiate
     from pipeline.signals.sensors import EM2
     from pipeline.signals.spectral import WelchSettings, default_nperseg, welch_frf
@@ -115,6 +115,12 @@ def test_counter_error_of_the_plan_equals_a_direct_simulation() -> None:
     ratio = np.median(nf.counter_error[0][band]) / np.median(direct[band])
     assert ratio == pytest.approx(1.0, rel=0.5)
     assert np.median(nf.counter_psd[0][band] / est.Pyy[2, 1 : nper // 2 + 1][band]) == pytest.approx(1.0, rel=0.3)
+    # the input's PSD: the log sweep's law inside the band, away from its ends (the last segments' taper)
+    freq = est.freq[1 : nper // 2 + 1]
+    mid = (freq > 2 * c.f0_hz) & (freq < c.f1_hz / 4)
+    assert np.median(nf.input_psd[mid] / chirp_psd(c, spec, freq)[mid]) == pytest.approx(1.0, rel=0.2)
+    top = (freq > 0.85 * c.f1_hz) & (freq < c.f1_hz)
+    assert np.median(nf.input_psd[top] / chirp_psd(c, spec, freq)[top]) < 0.5
 
 
 def test_one_gear_pair_cannot_tell_apart_dampings_on_one_inertia() -> None:

@@ -3,20 +3,23 @@
 For a candidate test (a chirp kind on a gear pair, with its band, amplitude, duration and preload) the
 plan predicts what the FRF stage will estimate and the fit will do with it:
 
-- the input's auto-spectrum from the chirp's law (a log sweep of amplitude a(f) spends T/(f ln(f1/f0))
-  seconds per hertz, so its Welch PSD is a(f)^2 / (2 f ln(f1/f0))), and the output's, |H|^2 times it;
-- each channel's noise spectrum from the sensor models: a torque meter's white noise and resolution,
-  2 (sigma^2 + r^2/12) / fs; an encoder speed's quantisation, differentiated, (2 pi f)^2 2 (q^2/12) / fs
-  with q = 2 pi / counts per revolution;
-- the coherence gamma^2 = Suu/(Suu + Smm) x |H|^2 Suu / (|H|^2 Suu + Snn), its valid bins by the FRF
-  stage's own rule (:func:`~pipeline.signals.spectral.validity_band`);
-- the variance of each bin's log-FRF error, (1 - gamma^2) / (gamma^2 K_eff), with K_eff the Welch
-  segments' equivalent independent count under the window's overlap;
+- the test simulated without noise (:func:`noise_free`): the coherence the Welch estimator itself
+  leaves, the input's Welch PSD (the chirp's law, a(f)^2 / (2 f ln(f1/f0)) for a log sweep
+  (:func:`chirp_psd`), does not hold at the band's top, swept under the last segments' taper), and each
+  encoder counter's error, counted and differentiated as ingest does: its PSD and the log error it
+  leaves in the H1 estimate (not white noise: on a near-steady shaft it is a sawtooth of the angle);
+- a torque meter's white noise and resolution, 2 (sigma^2 + r^2/12) / fs;
+- the coherence gamma^2 = gamma^2_est x Suu/(Suu + Smm) x |H|^2 Suu / (|H|^2 Suu + Snn + Scounter), its
+  valid bins by the FRF stage's own rule (:func:`~pipeline.signals.spectral.validity_band`);
+- the variance of each bin's log-FRF error: (1 - gamma^2) / (2 gamma^2 K_eff) for the white noise, with
+  K_eff the Welch segments' equivalent independent count under the window's overlap, plus the counter's
+  simulated error, smoothed (:func:`counter_variance`);
 - the Fisher information of the fit's weighted residuals over those bins, J'J with J the fit's own
   Jacobian (:class:`~pipeline.identify.fit.Objective`), and the fit's covariance of the log parameters
-  with the residual variance it will see;
+  with the residual variance and correlation along frequency it will see (from a realisation);
 - identifiability by the fit's own rules (sensitivity, interval factor, and the profile's cost rise at a
-  tenfold change, linearised), and no coefficient whose effect another repeats on every planned FRF.
+  tenfold change: exact in the coefficient, the others refitted linearly), and no coefficient whose
+  effect another repeats on every planned FRF.
 
 The plan is then chosen greedily (each step adds the candidate that identifies the most coefficients,
 then narrows their intervals the most), within a time budget and a number of gear pairs.  A coefficient
