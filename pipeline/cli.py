@@ -6,8 +6,9 @@ Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one 
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -631,15 +632,9 @@ def run_cmd(
     when nothing failed and every requirement is met, 1 when all ran but a requirement is not met (with the
     drive's gains, or by any calibrated set), 3 when a campaign, stage or test failed, 2 for bad input.
     """
-    import signal
-
     from pipeline.runner.execute import failure_lines, run_campaigns, summary_rows
     from pipeline.runner.plan import RunSettings
 
-    def terminate(signum: int, frame: object) -> None:  # unwind, so that temporary files are removed
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, terminate)
     require_campaign_folders(campaigns)
     require_output_folder(processed, "--processed")
     require_output_folder(reports, "--reports")
@@ -658,7 +653,7 @@ def run_cmd(
             typer.echo(f"warning {r.campaign}: {w}", err=True)
         typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
 
-    with bar:
+    with _unwind_on_sigterm(), bar:
         results = run_campaigns(campaigns, processed, reports, settings, force=force, only=stages, jobs=jobs,
                                 dask=dask, dask_timeout=dask_timeout, stage_progress=stage_progress,
                                 on_done=done)
@@ -668,6 +663,25 @@ def run_cmd(
     if all(r.nothing_to_do for r in results):
         typer.echo("nothing to do: every stage is up to date")
     raise typer.Exit(_finish_run(results, campaigns, processed, reports, fail_on_drift=fail_on_drift))
+
+
+@contextlib.contextmanager
+def _unwind_on_sigterm() -> Iterator[None]:
+    """SIGTERM raises SystemExit while the block runs, so that temporary files are removed on the way out.
+
+    The previous handler comes back after it: a caller in this process (a test) keeps its own, and the
+    worker processes forked later do not inherit this one (:func:`pipeline.parallel.fork_map` resets it).
+    """
+    import signal
+
+    def terminate(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, reports: Path, *,

@@ -30,15 +30,22 @@ def _call(i: int) -> tuple[int, bool, Any]:
         return i, False, err
 
 
-def _one_thread() -> None:
-    """A worker's start: its BLAS on one thread.
+def _worker_start() -> None:
+    """A worker's start: default signals, and its BLAS on one thread.
 
-    The workers share the cores already; OpenBLAS's own threads in each forked child (two on this 2-core
-    machine) made the fit's profile 2.6 times slower in two workers than in one process, and 1.9 times
-    faster with one thread each.
+    SIGTERM is the pool's way to stop a worker: a handler inherited from the parent (``benchcal run``
+    unwinds on SIGTERM) would run only in the main thread, and a worker blocked waiting for work while
+    the signal went to its BLAS thread never stopped (a test run hung so).  SIGINT is the parent's to
+    handle: it stops the pool.  The workers share the cores already; OpenBLAS's own threads in each
+    forked child (two on this 2-core machine) made the fit's profile 2.6 times slower in two workers
+    than in one process, and 1.9 times faster with one thread each.
     """
+    import signal
+
     from threadpoolctl import threadpool_limits
 
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threadpool_limits(1)
 
 
@@ -65,7 +72,7 @@ def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> It
     if k > 1 and can_fork():
         _WORK = fn
         try:
-            pool = multiprocessing.get_context("fork").Pool(k, initializer=_one_thread)
+            pool = multiprocessing.get_context("fork").Pool(k, initializer=_worker_start)
         except (OSError, AssertionError):          # no children here: do the work in this process
             pool = None
     try:

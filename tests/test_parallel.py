@@ -61,3 +61,32 @@ def test_a_process_with_other_threads_does_the_work_itself() -> None:
         stop.set()
         other.join()
     assert parallel.can_fork() == before
+
+
+def test_workers_die_on_sigterm_whatever_the_parent_handles() -> None:
+    """A worker has SIGTERM's default action, one BLAS thread, and leaves SIGINT to the parent.
+
+    `benchcal run` unwinds on SIGTERM with a Python handler; a forked worker that inherited it, blocked
+    waiting for work while the pool's SIGTERM went to its BLAS thread, never stopped (a full test run
+    hung on it for 8 minutes).  The CLI's handler is also back to the caller's after the run.
+    """
+    import signal
+
+    from threadpoolctl import threadpool_info
+
+    from pipeline.cli import _unwind_on_sigterm
+
+    before = signal.getsignal(signal.SIGTERM)
+    forks = parallel.can_fork()
+    with _unwind_on_sigterm():
+        assert signal.getsignal(signal.SIGTERM) not in (before, signal.SIG_DFL)
+        got = [r for _, ok, r in fork_map(lambda i: (os.getpid(), signal.getsignal(signal.SIGTERM),
+                                                      signal.getsignal(signal.SIGINT),
+                                                      [p["num_threads"] for p in threadpool_info()]), 4, 2)]
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert forks == any(pid != os.getpid() for pid, *_ in got)
+    for pid, term, intr, threads in got:
+        if pid != os.getpid():               # forked (not where another thread runs)
+            assert term == signal.SIG_DFL
+            assert intr == signal.SIG_IGN
+            assert set(threads) <= {1}
