@@ -120,6 +120,11 @@ class CampaignStore:
         return self.processed / "validation.h5"
 
     @property
+    def validation_summary_path(self) -> Path:
+        """``validation.json``: the validation's summary tables, beside ``validation.h5`` (read without h5py)."""
+        return self.processed / "validation.json"
+
+    @property
     def run_path(self) -> Path:
         """``run.json``: what the last ``benchcal run`` did."""
         return self.processed / "run.json"
@@ -180,7 +185,7 @@ class CampaignStore:
     def files(self, artifact: str) -> list[Path]:
         """The files of a result kind (:data:`ARTIFACTS`) as they are now: what the runner fingerprints and owns."""
         single = {"logger": [self.logger_path, self.bench_path], "steps": [self.steps_path],
-                  "validation": [self.validation_path], "run": [self.run_path],
+                  "validation": [self.validation_path, self.validation_summary_path], "run": [self.run_path],
                   "report": [self.html_path, self.pdf_path]}
         if artifact == "raw":
             return files_under(self.raw)
@@ -200,7 +205,8 @@ class CampaignStore:
         return {"tests": [self.tests_dir], "logger": [self.logger_path, self.bench_path],
                 "frf": [self.processed / "frf"], "steps": [self.steps_path], "model": [self.folder("model")],
                 "modal": [self.folder("modal")], "sensitivity": [self.folder("sensitivity")],
-                "tuning": [self.folder("tuning")], "validation": [self.validation_path], "hil": [self.folder("hil")],
+                "tuning": [self.folder("tuning")], "validation": [self.validation_path, self.validation_summary_path],
+                "hil": [self.folder("hil")],
                 "report": [self.html_path, self.pdf_path]}[artifact]
 
     # ---- bench parameters: one policy ----------------------------------------------------------------
@@ -333,15 +339,28 @@ class CampaignStore:
         return arrays, attrs
 
     def save_validation(self, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
-        """Write ``validation.h5`` (the summary as strict JSON: NaN and infinities as null)."""
-        return write_arrays_h5(self.validation_path, arrays, {"benchcal_file": "validation",
-                                                              "tool_version": __version__,
-                                                              "summary_json": to_json(summary)})
+        """Write ``validation.h5`` (the summary as strict JSON: NaN and infinities as null) and ``validation.json``.
+
+        The summary is also a file of its own, so that the verdict of a rerun with nothing to do reads it
+        without importing h5py (a tenth of that run's time).
+        """
+        text = to_json(summary)
+        path = write_arrays_h5(self.validation_path, arrays, {"benchcal_file": "validation",
+                                                              "tool_version": __version__, "summary_json": text})
+        write_text_atomic(self.validation_summary_path, text)
+        return path
 
     def load_validation(self) -> dict[str, Any] | None:
         """The validation's summary tables, or None before validation."""
         if not self.validation_path.is_file():
             return None
+        summary = self.validation_summary_path
+        # written after validation.h5: an older one is another run's (the stage stopped between the two)
+        if summary.is_file() and summary.stat().st_mtime_ns >= self.validation_path.stat().st_mtime_ns:
+            try:
+                return dict(json.loads(summary.read_text(encoding="utf-8")))
+            except (OSError, ValueError, TypeError):
+                pass                         # unreadable: the copy in validation.h5 says the same
         return json.loads(read_h5_attrs(self.validation_path, kind="validation")["summary_json"])
 
     def load_validation_arrays(self) -> dict[str, Any]:

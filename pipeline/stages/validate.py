@@ -77,4 +77,5 @@ def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), p
     path = store.save_validation(dict(v.arrays), v.summary())
     bad = sorted({r["metric"] for r in v.requirements if not r["passed"]})
     note = "every requirement passed" if v.passed else "requirements failed: " + ", ".join(bad)
-    return StageOutcome(written={"validation": path}, failed=dict(failed), note=note, value=v)
+    return StageOutcome(written={"validation": path, "summary": store.validation_summary_path}, failed=dict(failed),
+                        note=note, value=v)
