@@ -60,6 +60,22 @@ def can_fork() -> bool:
             and threading.active_count() == 1)
 
 
+def fork_results(fn: Callable[[int], Any], n: int, workers: int | None = None,
+                 done: Callable[[int, int], None] | None = None) -> list[Any]:
+    """``[fn(0), ..., fn(n - 1)]`` by :func:`fork_map`; the first exception an item raised is raised here.
+
+    ``done(i, count)`` is called as each item comes back (``count`` of ``n`` so far), for a progress bar.
+    """
+    out: dict[int, Any] = {}
+    for i, ok, result in fork_map(fn, n, workers):
+        if not ok:
+            raise result
+        out[i] = result
+        if done:
+            done(i, len(out))
+    return [out[i] for i in range(n)]
+
+
 def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:
     """``(i, ok, result or exception)`` for i in 0..n-1, in the order they finish.
 

@@ -90,3 +90,12 @@ def test_workers_die_on_sigterm_whatever_the_parent_handles() -> None:
             assert term == signal.SIG_DFL
             assert intr == signal.SIG_IGN
             assert set(threads) <= {1}
+
+
+def test_fork_results_are_in_order_and_raise_the_failure() -> None:
+    seen: list[tuple[int, int]] = []
+    assert parallel.fork_results(lambda i: i * i, 5, 2, done=lambda i, c: seen.append((i, c))) == [0, 1, 4, 9, 16]
+    assert sorted(i for i, _ in seen) == list(range(5))
+    assert [c for _, c in seen] == [1, 2, 3, 4, 5]
+    with pytest.raises(SignalError, match="item 3: bad"):
+        parallel.fork_results(_work([np.ones(2)] * 5), 5, 2)

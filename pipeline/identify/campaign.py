@@ -117,16 +117,11 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
 
     Each test is simulated and estimated in a worker of its own (:func:`~pipeline.parallel.fork_map`).
     """
-    from pipeline.parallel import fork_map
+    from pipeline.parallel import fork_results
 
     ids = list(records)
-    out = {}
-    for i, ok, bias in fork_map(lambda i: estimator_bias(records[ids[i]], params, frf_settings[ids[i]], hold_hz),
-                                len(ids)):
-        if not ok:
-            raise bias
-        out[ids[i]] = bias
-    return {tid: out[tid] for tid in ids}
+    biases = fork_results(lambda i: estimator_bias(records[ids[i]], params, frf_settings[ids[i]], hold_hz), len(ids))
+    return dict(zip(ids, biases, strict=True))
 
 
 def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:

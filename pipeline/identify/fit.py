@@ -369,18 +369,17 @@ def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float
     residuals; correlated and systematic ones (bins of one estimate, a noisy channel) make it far too
     narrow, the profile does not.
     """
-    from pipeline.parallel import fork_map
+    from pipeline.parallel import fork_results
 
     n_free = len(fun.free)
     prof = np.full((n_free, 2), np.nan)
     tasks = [(int(i), j) for i in np.flatnonzero(mask) for j in range(2)]
     if tasks:
         fun.jac(theta)                  # dA/dp once, here, for every worker to inherit
-    for k, ok, out in fork_map(lambda k: _profile_point(fun, theta, *tasks[k], lo, hi), len(tasks)):
-        if not ok:
-            raise out
-        prof[tasks[k]] = out[0]
-        fun.n_eval += out[1]
+    for task, (cost, used) in zip(tasks, fork_results(lambda k: _profile_point(fun, theta, *tasks[k], lo, hi),
+                                                     len(tasks)), strict=True):
+        prof[task] = cost
+        fun.n_eval += used
     return prof
 
 

@@ -660,16 +660,11 @@ def choose(params: BenchParameters, candidates: list[Candidate], budget_s: float
     if not budget_s > 0:
         msg = f"--budget: expected a time budget > 0 s, got {budget_s:g}"
         raise ParameterError(msg)
-    from pipeline.parallel import fork_map
+    from pipeline.parallel import fork_results
 
-    done: dict[int, Prediction] = {}
-    for i, ok, out in fork_map(lambda i: predict(params, candidates[i], noise, free), len(candidates)):
-        if not ok:
-            raise out
-        done[i] = out
-        if progress:
-            progress(f"predicted {candidates[i].id}", len(done), len(candidates))
-    preds = [done[i] for i in range(len(candidates))]
+    preds: list[Prediction] = fork_results(
+        lambda i: predict(params, candidates[i], noise, free), len(candidates),
+        done=(lambda i, count: progress(f"predicted {candidates[i].id}", count, len(candidates))) if progress else None)
     reachable = assess(preds, free).identifiable
     chosen: list[Prediction] = []
     current = assess([], free)

@@ -2,7 +2,7 @@
 
 Drawing and rendering the figures is most of a report's time (a Bode plot took about half a second in each
 format with matplotlib's constrained layout; with fixed margins a fifth of a second).  The document is built
-first, its figures as functions that draw them; then forked processes (:func:`pipeline.parallel.fork_map`),
+first, its figures as functions that draw them; then forked processes (:func:`pipeline.parallel.fork_results`),
 which inherit them, draw each figure and render it in both formats, and the HTML and PDF renderers take
 the results from :attr:`FigureBlock.rendered`.
 """
@@ -18,7 +18,7 @@ import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-from pipeline.parallel import fork_map
+from pipeline.parallel import fork_results
 from pipeline.report.document import Document, FigureBlock
 
 #: Resolution of the figures' images in the PDF [dots per inch].
@@ -87,7 +87,5 @@ def _render(block: FigureBlock) -> dict[str, Any]:
 def prerender(doc: Document, workers: int | None = None) -> None:
     """Draw and render every figure of ``doc`` not yet rendered, into its ``rendered`` (in parallel)."""
     blocks = [b for b in doc.figures() if not b.rendered]
-    for i, ok, result in fork_map(lambda i: _render(blocks[i]), len(blocks), workers):
-        if not ok:
-            raise result
-        blocks[i].rendered.update(result)
+    for block, rendered in zip(blocks, fork_results(lambda i: _render(blocks[i]), len(blocks), workers), strict=True):
+        block.rendered.update(rendered)

@@ -118,16 +118,11 @@ def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPai
 def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair, gains: np.ndarray,
                 req: Requirements, offsets: np.ndarray) -> np.ndarray:
     """Relative margins (n_draws, n_req, n_sets) at every drawn parameter set, the draws split over workers."""
-    from pipeline.parallel import default_workers, fork_map
+    from pipeline.parallel import default_workers, fork_results
 
     chunks = np.array_split(np.arange(len(offsets)), max(1, min(len(offsets), default_workers())))
-    parts: dict[int, np.ndarray] = {}
-    for k, ok, out in fork_map(lambda k: np.stack([all_margins(unc.at(params, offsets[i]), gp, gains, req)
-                                                   for i in chunks[k]]), len(chunks)):
-        if not ok:
-            raise out
-        parts[k] = out
-    return np.concatenate([parts[k] for k in range(len(chunks))])
+    return np.concatenate(fork_results(lambda k: np.stack([all_margins(unc.at(params, offsets[i]), gp, gains, req)
+                                                           for i in chunks[k]]), len(chunks)))
 
 
 #: Most sets per pair and call whose worst case is computed although they fail at the point estimate.
