@@ -436,8 +436,8 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     if not data:
         z = np.zeros((len(free), len(free)))
         return Prediction(c, [], np.zeros(0), z, z, k, k_eff, preload, swing)
-    fun = Objective(data, params, free)
-    J = fun.jac(_evaluation_point(params, free))
+    fun, theta = Objective(data, params, free), _evaluation_point(params, free)
+    J = fun.jac(theta)
     probe = probe_params(params, free)
     G = Objective(data, probe, free).jac(_evaluation_point(probe, free))
     # the fit's covariance takes one residual variance and correlation per FRF and part from its residuals
@@ -445,7 +445,7 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     S = correlated_meat(J, np.concatenate(realised), [v.size for v in var],
                         [d.correlated_bins for d in data for _ in range(2)])
     return Prediction(c, data, np.concatenate(var), J.T @ J, S, k, k_eff, preload, swing, G.T @ G,
-                      decade_changes(fun, _evaluation_point(params, free), J),
+                      decade_changes(fun, theta, J),
                       np.array([float(getattr(params, n)) == 0.0 for n in free]))
 
 
