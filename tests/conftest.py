@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import fcntl
+import os
 from pathlib import Path
 
 import pytest
@@ -26,7 +28,28 @@ def thirdparty() -> Path:
 @pytest.fixture(scope="session")
 def analysed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The default synthetic campaign taken through ingest, frf, steps and fit: ``processed/c`` (its ``raw/c``
-    beside, under the same root).  Tests must not modify it."""
+    beside, under the same root).  Tests must not modify it.
+
+    Under pytest-xdist the workers share one copy: the first to need it builds it under a lock in the
+    session's common temporary folder, the others wait for it and read it (it costs a whole campaign's fit).
+    """
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return _analyse(tmp_path_factory.mktemp("analysed"))
+    shared = tmp_path_factory.getbasetemp().parent / "analysed"
+    shared.mkdir(exist_ok=True)
+    with open(shared / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not (shared / ".done").is_file():
+                _analyse(shared)
+                (shared / ".done").touch()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return shared / "processed" / "c"
+
+
+def _analyse(root: Path) -> Path:
+    """Synthesise the default campaign under ``root/raw/c`` and take it through the fit: ``root/processed/c``."""
     from pipeline.stages.synth import synth_campaign
     from tests.stagecalls import (
         fit_stage,
@@ -35,8 +58,7 @@ def analysed(tmp_path_factory: pytest.TempPathFactory) -> Path:
         steps_campaign,
     )
 
-    root = tmp_path_factory.mktemp("analysed")
-    synth_campaign(root / "raw" / "c", seed=4)
+    synth_campaign(root / "raw" / "c", seed=4, force=True)
     assert not ingest_campaign(root / "raw" / "c", root / "processed").failed
     processed = root / "processed" / "c"
     assert not frf_campaign(processed).failed

@@ -94,7 +94,7 @@ def test_steps_stage(processed: Path, capsys: pytest.CaptureFixture[str]) -> Non
 def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, tmp_path: Path) -> None:
     """The FRF acceptance (#4) with --estimator lpm: every estimate within 5 % and 5 deg of the model on
     every valid bin, a standard error stored per bin, the w3_T6 and w6_T6 bands over 1-100 Hz; and the
-    fit finds the visible dampings on these estimates.  (Welch cannot meet 5 % here: without any noise its
+    fit finds the visible dampings on these estimates as they are (no estimator correction).  (Welch cannot meet 5 % here: without any noise its
     estimate of the log chirp is 8 % low at the 60 Hz mode (zeta 0.45 %) and 19 % at 151 Hz (zeta 0.13 %),
     see test_welch_bias_at_lightly_damped_modes.)"""
     import shutil
@@ -132,7 +132,8 @@ def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, t
         assert bands[name][1] >= 100.0, name
         # no bin whose 49-bin window reaches below the chirp's 0.5 Hz start (60 s: 1/60 Hz bins)
         assert bands[name][0] >= 0.5 + 24 / 60 - 1e-9, name
-    fit_stage(work, n_starts=1)          # one local fit from the campaign file: the LPM data must hold it
+    # one local fit from the campaign file, with no estimator correction: the LPM data must hold it as they are
+    fit_stage(work, n_starts=1, correct_estimator=False)
     got, truth = load_params(work / "model" / "identified.toml"), campaign_params(work)
     for k in ("c1", "c2", "c5", "c_DMF", "c_GB2"):
         assert getattr(got, k) == pytest.approx(getattr(truth, k), rel=0.10), k

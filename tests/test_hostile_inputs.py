@@ -39,6 +39,16 @@ def templates(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
+@pytest.fixture(scope="module")
+def long_processed(templates: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The "long" template ingested and its FRFs estimated (``processed/c``), for the cases that need a
+    processed campaign: each takes a copy."""
+    root = tmp_path_factory.mktemp("long_processed")
+    assert main(["ingest", str(templates["long"]), "--processed", str(root)]) == 0
+    assert main(["frf", str(root / "long")]) == 0
+    return root / "long"
+
+
 def _campaign(templates: dict[str, Path], tmp_path: Path, fmt: str = "mcap", edit: Edit | None = None) -> Path:
     raw = tmp_path / "raw" / "c"
     shutil.copytree(templates[fmt], raw)
@@ -322,13 +332,11 @@ def test_a_cut_record_is_said_so_and_its_frfs_refused(templates: dict[str, Path]
     (["ingest", "{raw}", "--processed", "{tmp}/afile"], "afile"),
     (["report", "{p}", "--out", "{tmp}/afile"], "afile"),
 ])
-def test_a_bad_option_is_one_error_line(templates: dict[str, Path], tmp_path: Path,
+def test_a_bad_option_is_one_error_line(templates: dict[str, Path], long_processed: Path, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str], args: list[str], needle: str) -> None:
     raw = _campaign(templates, tmp_path, "long")
     processed = tmp_path / "processed"
-    assert main(["ingest", str(raw), "--processed", str(processed)]) == 0
-    assert main(["frf", str(processed / "c")]) == 0
-    capsys.readouterr()
+    shutil.copytree(long_processed, processed / "c")
     (tmp_path / "afile").write_text("a file where a folder goes")
     subst = {"{p}": str(processed / "c"), "{raw}": str(raw), "{tmp}": str(tmp_path)}
     argv = [a for a in args]

@@ -150,7 +150,7 @@ def campaigns(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (root / "doubled.toml").write_text("c_DMF = 15.0\n")
     for name, seed, date, params in (("a", 1, "2026-01-10", None), ("b", 2, "2026-03-02", None),
                                      ("c", 3, "2026-06-20", "within.toml"), ("d", 4, "2026-09-15", "doubled.toml")):
-        args = ["synth", str(root / "raw" / name), "--seed", str(seed), "--duration", "20", "--date", date]
+        args = ["synth", str(root / "raw" / name), "--seed", str(seed), "--duration", "10", "--date", date]
         assert main(args + (["--params", str(root / params)] if params else [])) == 0
     rc = main(["run", *[str(root / "raw" / n) for n in "abcd"], "--processed", str(root / "processed"),
                "--reports", str(root / "reports"), "--only", "ingest,frf,fit,modal,validate", "--fit-starts", "3",

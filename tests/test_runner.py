@@ -33,9 +33,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A short synthetic campaign (20 s chirps)."""
+    """A short synthetic campaign (10 s chirps)."""
     root = tmp_path_factory.mktemp("runner_raw")
-    synth_campaign(root / "c", seed=5, duration=20.0)
+    synth_campaign(root / "c", seed=5, duration=10.0)
     return root / "c"
 
 
