@@ -1,4 +1,5 @@
-"""The campaign runner: raw logs to report, a rerun with nothing changed, 8 campaigns over 1 and 2 processes."""
+"""The campaign runner: raw logs to report, a rerun with nothing changed, a one-pair campaign in another
+logger's layout, 8 campaigns over 1 and 2 processes."""
 
 from __future__ import annotations
 
@@ -10,9 +11,17 @@ import time
 from pathlib import Path
 
 from benchmarks.common import check
+from pipeline.io.planfile import load_plan
+from pipeline.model.params import GearPair
 from pipeline.runner.execute import run_campaigns
 from pipeline.runner.plan import RunSettings
+from pipeline.stages.plan import plan_campaign
 from pipeline.stages.synth import synth_campaign
+
+#: How another logger writes (tests/test_bench_logs.py): TDMS, jittery and drifting stamps, 1 % of the
+#: samples dropped, the speed reference logged on the DAQ, torque in ADC volts.
+OTHER_LOGGER = {"fmt": "tdms", "stamp_jitter_ns": 2000.0, "drive_clock_ppm": 30.0, "drop_fraction": 0.01,
+                "reference_on_daq": True, "torque_volts": True}
 
 
 def _timed(fn) -> float:
@@ -56,6 +65,8 @@ def main() -> int:
                         unit="x")
         missed += check("`benchcal --help` (whole process) [s]", helps, 0.5, higher_is_better=False, unit=" s")
 
+        missed += _one_pair(root)
+
         raws = []
         for i in range(8):
             synth_campaign(root / "batch" / f"c{i}", seed=10 + i, duration=10.0)
@@ -66,3 +77,18 @@ def main() -> int:
         missed += check("8 campaigns: speed-up of --jobs 2 over --jobs 1", one / two, 1.5)
         shutil.rmtree(root / "p1", ignore_errors=True)
     return missed
+
+
+def _one_pair(root: Path) -> int:
+    """A one-pair campaign (the plan's three 60 s chirps on 5:6 at 10 kHz) as another logger writes it, raw
+    logs to report; return the number of missed targets."""
+    plan = plan_campaign(root / "plan.toml", pairs=[GearPair(5, 6)], kinds=["ol_chirp", "rst_chirp", "dr_chirp"],
+                         budget_s=180.0, duration_s=60.0)
+    raw = root / "raw" / "one_pair"
+    synth_campaign(raw, seed=1, plan=load_plan(plan.path), plan_name="plan.toml", **OTHER_LOGGER)
+    results: list = []
+    took = _timed(lambda: results.extend(run_campaigns([raw], root / "processed", root / "reports", RunSettings())))
+    assert results[0].ok, results[0]
+    print("    one pair, " + ", ".join(f"{s.stage} {s.seconds:.1f} s" for s in results[0].stages))
+    return check("one-pair 60 s campaign (TDMS, jittery), raw logs to report [s]", took, 60.0,
+                 higher_is_better=False, unit=" s")

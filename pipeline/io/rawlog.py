@@ -15,11 +15,11 @@ import h5py
 import numpy as np
 import pandas as pd
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.writer import CompressionType, Writer
 
 from pipeline import __version__
 from pipeline.errors import ParameterError
 from pipeline.io.atomic import atomic_path
+from pipeline.io.mcapbulk import CHUNK_SIZE, Messages, Pieces, json_objects, write_bulk
 from pipeline.records import RawTest, Topic
 
 FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv", "tdms")
@@ -50,7 +50,12 @@ def _json_schema(topic: Topic) -> dict[str, object]:
             "type": "object", "properties": props, "required": list(props)}
 
 
-def _json_payloads(topic: Topic) -> list[bytes]:
+def _json_payloads(topic: Topic) -> Pieces:
+    """The topic's messages as JSON.
+
+    A block per message (``json.dumps`` per block), or one object per sample, assembled by numpy
+    (:func:`pipeline.io.mcapbulk.json_objects`, the bytes ``json.dumps`` writes).
+    """
     names = list(topic.columns)
     if topic.layout == "block":
         out = []
@@ -60,11 +65,8 @@ def _json_payloads(topic: Topic) -> list[bytes]:
             for name in names:
                 doc[name] = topic.columns[name][start:stop].tolist()
             out.append(json.dumps(doc, separators=(",", ":")).encode())
-        return out
-    cols = [topic.t_ns.tolist()] + [topic.columns[n].tolist() for n in names]
-    keys = ["stamp_ns", *names]
-    return [json.dumps(dict(zip(keys, row, strict=True)), separators=(",", ":")).encode()
-            for row in zip(*cols, strict=True)]
+        return Pieces.of_list(out)
+    return json_objects(["stamp_ns", *names], [topic.t_ns, *(topic.columns[n] for n in names)])
 
 
 def _proto_file(topics: tuple[Topic, ...]) -> descriptor_pb2.FileDescriptorProto:
@@ -113,43 +115,39 @@ def _message_times(topic: Topic) -> tuple[np.ndarray, np.ndarray]:
     return topic.log_ns, topic.t_ns
 
 
-def write_mcap(path: Path, test: RawTest, *, encoding: str = "json") -> Path:
-    """Write a test as MCAP: one channel per topic, messages in log-time order, zstd chunks."""
+def write_mcap(path: Path, test: RawTest, *, encoding: str = "json", chunk_size: int = CHUNK_SIZE) -> Path:
+    """Write a test as MCAP: one channel per topic, messages in log-time order, zstd chunks.
+
+    Written in bulk by :func:`pipeline.io.mcapbulk.write_bulk`: the bytes ``mcap.writer.Writer`` writes.
+    """
     if encoding not in ENCODINGS:
         msg = f"encoding: expected one of {', '.join(ENCODINGS)}, got {encoding!r}"
         raise ParameterError(msg)
-    payloads: list[list[bytes]] = []
     if encoding == "json":
         schemas = [("jsonschema", json.dumps(_json_schema(t), sort_keys=True).encode()) for t in test.topics]
         payloads = [_json_payloads(t) for t in test.topics]
-        msg_encoding = "json"
     else:
         fdp = _proto_file(test.topics)
         pool = descriptor_pool.DescriptorPool()
         pool.Add(fdp)
         data = descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
         schemas = [("protobuf", data) for _ in test.topics]
-        for t in test.topics:
-            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(t.schema))
-            payloads.append(_proto_payloads(t, cls))
-        msg_encoding = "protobuf"
+        payloads = [Pieces.of_list(_proto_payloads(t, message_factory.GetMessageClass(
+            pool.FindMessageTypeByName(t.schema)))) for t in test.topics]
     times = [_message_times(t) for t in test.topics]
     order_t = np.concatenate([lt for lt, _ in times])
     order_c = np.concatenate([np.full(lt.size, i) for i, (lt, _) in enumerate(times)])
     order_k = np.concatenate([np.arange(lt.size) for lt, _ in times])
     order = np.lexsort((order_k, order_c, order_t))
+    which, k = order_c[order], order_k[order]
+    channels = []
+    for i, (t, (enc, d), (lt, pt), data) in enumerate(zip(test.topics, schemas, times, payloads, strict=True)):
+        mine = k[which == i]                    # this topic's messages in the order they are written
+        if np.any(np.diff(mine) < 0):
+            data = data.take(mine)
+        channels.append((t.name, encoding, (t.schema, enc, d), Messages(mine, lt[mine], pt[mine], data)))
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD)
-        w.start(profile="", library=f"benchcal {__version__}")
-        channels = []
-        for topic, (enc, data) in zip(test.topics, schemas, strict=True):
-            sid = w.register_schema(name=topic.schema, encoding=enc, data=data)
-            channels.append(w.register_channel(topic=topic.name, message_encoding=msg_encoding, schema_id=sid))
-        for c, k in zip(order_c[order].tolist(), order_k[order].tolist(), strict=True):
-            lt, pt = times[c]
-            w.add_message(channel_id=channels[c], log_time=int(lt[k]), data=payloads[c][k],
-                          publish_time=int(pt[k]), sequence=k)
-        w.finish()
+        write_bulk(fh, library=f"benchcal {__version__}", channels=channels, which=which, chunk_size=chunk_size)
     return Path(path)
 
 

@@ -1,0 +1,113 @@
+"""The bulk MCAP writer against the library's own: the same bytes, message by message through
+``mcap.writer.Writer.add_message``, for JSON and protobuf, over several chunks, and where a topic's messages
+arrive out of their own order."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from pipeline import __version__
+from pipeline.io import rawlog
+from pipeline.io.mcapbulk import Pieces, concat, interleave, json_objects
+from pipeline.records import RawTest, Topic
+
+
+def _library_mcap(test: RawTest, encoding: str, chunk_size: int) -> bytes:
+    """The test written by mcap's Writer, one ``add_message`` per message (what rawlog did before)."""
+    if encoding == "json":
+        schemas = [("jsonschema", json.dumps(rawlog._json_schema(t), sort_keys=True).encode()) for t in test.topics]
+        payloads = [_json_messages(t) for t in test.topics]
+    else:
+        fdp = rawlog._proto_file(test.topics)
+        pool = descriptor_pool.DescriptorPool()
+        pool.Add(fdp)
+        data = descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
+        schemas = [("protobuf", data) for _ in test.topics]
+        payloads = [rawlog._proto_payloads(t, message_factory.GetMessageClass(pool.FindMessageTypeByName(t.schema)))
+                    for t in test.topics]
+    times = [rawlog._message_times(t) for t in test.topics]
+    stamps = [(int(lt[k]), c, k) for c, (lt, _) in enumerate(times) for k in range(lt.size)]
+    fh = io.BytesIO()
+    w = Writer(fh, compression=CompressionType.ZSTD, chunk_size=chunk_size)
+    w.start(profile="", library=f"benchcal {__version__}")
+    ids = []
+    for topic, (enc, data) in zip(test.topics, schemas, strict=True):
+        sid = w.register_schema(name=topic.schema, encoding=enc, data=data)
+        ids.append(w.register_channel(topic=topic.name, message_encoding=encoding, schema_id=sid))
+    for lt, c, k in sorted(stamps):
+        w.add_message(channel_id=ids[c], log_time=lt, data=payloads[c][k], publish_time=int(times[c][1][k]),
+                      sequence=k)
+    w.finish()
+    return fh.getvalue()
+
+
+def _json_messages(topic: Topic) -> list[bytes]:
+    """``json.dumps`` of every message, block or sample."""
+    names = list(topic.columns)
+    if topic.layout == "block":
+        return [json.dumps({"t0_ns": int(topic.t_ns[s]), "dt_ns": int(topic.dt_ns),
+                            **{n: topic.columns[n][s:s + topic.block_size].tolist() for n in names}},
+                           separators=(",", ":")).encode() for s in range(0, topic.t_ns.size, topic.block_size)]
+    return [json.dumps({"stamp_ns": int(topic.t_ns[i]), **{n: topic.columns[n][i].item() for n in names}},
+                       separators=(",", ":")).encode() for i in range(topic.t_ns.size)]
+
+
+def _test(rng: np.random.Generator) -> RawTest:
+    """A DAQ in blocks, a drive whose messages arrive out of order (its log stamps jitter past the next
+    sample's) and a counter topic of integers."""
+    n = 3000
+    t = np.arange(n, dtype=np.int64) * 100_000
+    daq = Topic("/daq", "benchcal.Daq", "block", {"T1": np.round(rng.normal(50, 20, n), 2),
+                                               "EM_counts": np.cumsum(rng.integers(0, 9, n))},
+                {"T1": "N*m", "EM_counts": "counts"}, t, t, dt_ns=100_000, block_size=250)
+    m = n // 10
+    ts = np.arange(m, dtype=np.int64) * 1_000_000 + 37
+    arrival = ts + rng.integers(0, 2_500_000, m)                    # later than the next sample's, at times
+    speed = rng.normal(1000, 30, m)
+    speed[[3, 7, 11]] = [np.nan, np.inf, -np.inf]
+    drive = Topic("/drive/m2", "benchcal.Drive", "sample", {"speed_rpm": speed, "torque_nm": 1e-7 * rng.normal(size=m),
+                                                         "big": rng.normal(size=m) * 1e300},
+                  {"speed_rpm": "rpm", "torque_nm": "N*m", "big": "1"}, ts, arrival)
+    counts = Topic("/enc", "benchcal.Enc", "sample", {"c": rng.integers(-2**40, 2**40, m)}, {"c": "counts"}, ts, ts + 5)
+    return RawTest(entry={}, topics=(daq, drive, counts), simulation=None)
+
+
+@pytest.mark.parametrize("encoding", ["json", "protobuf"])
+@pytest.mark.parametrize("chunk_size", [4096, 1024 * 1024])
+def test_bulk_mcap_is_the_library_writers_bytes(tmp_path: Path, encoding: str, chunk_size: int) -> None:
+    test = _test(np.random.default_rng(3))
+    lt = rawlog._message_times(test.topics[1])[0]
+    assert np.any(np.diff(lt) < 0), "the drive's messages must arrive out of their own order"
+    path = rawlog.write_mcap(tmp_path / "t.mcap", test, encoding=encoding, chunk_size=chunk_size)
+    expected = _library_mcap(test, encoding, chunk_size)
+    assert path.read_bytes() == expected
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    assert len(summary.chunk_indexes) > (10 if chunk_size == 4096 else 0)
+
+
+def test_json_payloads_are_json_dumps() -> None:
+    test = _test(np.random.default_rng(4))
+    for topic in test.topics:
+        p = rawlog._json_payloads(topic)
+        got = [p.buffer[s:s + n].tobytes() for s, n in zip(p.start, p.length, strict=True)]
+        assert got == _json_messages(topic), topic.name
+
+
+def test_interleave_and_concat() -> None:
+    a, b = Pieces.of_list([b"a1", b"", b"a333"]), Pieces.of_list([b"bb", b"b"])
+    merged = interleave([a, b], np.array([1, 0, 0, 1, 0]))
+    assert merged.buffer.tobytes() == b"bba1ba333"
+    assert merged.length.tolist() == [2, 2, 0, 1, 4]
+    both = concat([a, Pieces.constant(b"-", 3), json_objects(["x"], [np.array([1.5, -2.0, 1e-5])])])
+    assert both.buffer.tobytes() == b'a1-{"x":1.5}-{"x":-2.0}a333-{"x":1e-05}'
+    assert Pieces.of_list([b"x", b"yy", b"zzz"]).take(np.array([2, 0])).buffer.tobytes() == b"zzzx"
