@@ -94,9 +94,9 @@ def test_steps_stage(processed: Path, capsys: pytest.CaptureFixture[str]) -> Non
 def test_lpm_estimates_agree_with_the_model_inside_their_bands(analysed: Path, tmp_path: Path) -> None:
     """The FRF acceptance (#4) with --estimator lpm: every estimate within 5 % and 5 deg of the model on
     every valid bin, a standard error stored per bin, the w3_T6 and w6_T6 bands over 1-100 Hz; and the
-    fit finds the visible dampings on these estimates as they are (no estimator correction).  (Welch cannot meet 5 % here: without any noise its
-    estimate of the log chirp is 8 % low at the 60 Hz mode (zeta 0.45 %) and 19 % at 151 Hz (zeta 0.13 %),
-    see test_welch_bias_at_lightly_damped_modes.)"""
+    fit finds the visible dampings on these estimates as they are (no estimator correction).  (Welch
+    cannot meet 5 % here: without any noise its estimate of the log chirp is 8 % low at the 60 Hz mode
+    (zeta 0.45 %) and 19 % at 151 Hz (zeta 0.13 %), see test_welch_bias_at_lightly_damped_modes.)"""
     import shutil
 
     from pipeline.io.config import load_params

@@ -203,48 +203,107 @@ def read_mcap(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
 def _collect(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],
              optional: frozenset[tuple[str, str]]
              ) -> tuple[dict[str, dict[str, list[Any]]], dict[str, list[Any]], dict[str, list[Any]], set[str]]:
-    """The requested fields' values, the time stamps (and block intervals) per topic, and the topics seen."""
+    """The requested fields' values, the time stamps (and block intervals) per topic, and the topics seen.
+
+    JSON channels are read through the file's index where it allows (:mod:`pipeline.io.readers.mcapindex`),
+    the others (and every channel of a file without a usable index) message by message.
+    """
     found: dict[str, dict[str, list[Any]]] = {t: {f: [] for f in fs} for t, fs in requests.items()}
-    resolved: set[str] = set()
     times: dict[str, list[Any]] = {t: [] for t in requests}
     dts: dict[str, list[Any]] = {t: [] for t in requests}
-    cache: dict[int, Any] = {}
     seen: set[str] = set()
     with open(path, "rb") as fh:
-        for schema, channel, message in _iter_mcap(fh, requests):
-            topic = channel.topic
+        bulk = _indexed_json(fh, set(requests))
+        for topic, ch in bulk.items():
             seen.add(topic)
+            _resolve_fields(path, topic, found[topic], ch.objects[0], optional)
             lay = layouts.get(topic, {})
             try:
-                d = _decode(schema, channel, message.data, cache)
-            except FormatError as err:
-                msg = f"{path}: topic {topic!r}: {err}"
-                raise FormatError(msg) from None
-            if topic not in resolved:           # first message: drop optional fields it does not have
-                resolved.add(topic)
-                for f in list(found[topic]):
-                    try:
-                        get_path(d, f)
-                    except (KeyError, AttributeError, IndexError, TypeError):
-                        if (topic, f) in optional:
-                            del found[topic][f]
-                        else:
-                            msg = f"{path}: topic {topic!r}: no field {f!r} in its messages"
-                            raise SignalError(msg) from None
-            try:
                 if lay.get("layout") == "block":
-                    times[topic].append(get_path(d, lay["t0"]))
-                    dts[topic].append(get_path(d, lay["dt"]))
+                    times[topic] = _values(ch.objects, lay["t0"])
+                    dts[topic] = _values(ch.objects, lay["dt"])
                 else:
                     tkey = lay.get("time", "log_time")
-                    times[topic].append(message.log_time if tkey == "log_time" else
-                                        message.publish_time if tkey == "publish_time" else get_path(d, tkey))
-                for f, acc in found[topic].items():
-                    acc.append(get_path(d, f))
+                    times[topic] = (ch.log_time.tolist() if tkey == "log_time" else ch.publish_time.tolist()
+                                    if tkey == "publish_time" else _values(ch.objects, tkey))
+                for f in found[topic]:
+                    found[topic][f] = _values(ch.objects, f)
             except (KeyError, AttributeError, IndexError, TypeError) as err:
                 msg = f"{path}: topic {topic!r}: field not found in a message: {err}"
                 raise SignalError(msg) from None
+        rest = [t for t in requests if t not in bulk]
+        if rest:
+            fh.seek(0)
+            _collect_messages(path, fh, rest, layouts, optional, found, times, dts, seen)
     return found, times, dts, seen
+
+
+def _indexed_json(fh: Any, topics: set[str]) -> dict[str, Any]:
+    """The JSON channels of ``topics`` read through the index ({} where the file does not allow it)."""
+    from mcap.reader import make_reader
+
+    from pipeline.io.readers.mcapindex import json_channels
+
+    try:
+        summary = make_reader(fh).get_summary()
+        got = json_channels(fh, summary, topics) if summary is not None else None
+    except Exception:                 # a damaged index or summary: the message-by-message reader copes
+        got = None
+    return got or {}
+
+
+def _values(objects: list[Any], field: str) -> list[Any]:
+    """The field of every decoded message (a top-level key of a JSON object without a path walk)."""
+    if field.isidentifier() and isinstance(objects[0], dict):
+        return [d[field] for d in objects]
+    return [get_path(d, field) for d in objects]
+
+
+def _resolve_fields(path: Path, topic: str, fields: dict[str, list[Any]], first: Any,
+                    optional: frozenset[tuple[str, str]]) -> None:
+    """Drop the optional fields the topic's first message does not have; a missing required one is an error."""
+    for f in list(fields):
+        try:
+            get_path(first, f)
+        except (KeyError, AttributeError, IndexError, TypeError):
+            if (topic, f) in optional:
+                del fields[f]
+            else:
+                msg = f"{path}: topic {topic!r}: no field {f!r} in its messages"
+                raise SignalError(msg) from None
+
+
+def _collect_messages(path: Path, fh: Any, topics: list[str], layouts: dict[str, dict[str, Any]],
+                      optional: frozenset[tuple[str, str]], found: dict[str, dict[str, list[Any]]],
+                      times: dict[str, list[Any]], dts: dict[str, list[Any]], seen: set[str]) -> None:
+    """:func:`_collect` for ``topics``, one message at a time."""
+    resolved: set[str] = set()
+    cache: dict[int, Any] = {}
+    for schema, channel, message in _iter_mcap(fh, topics):
+        topic = channel.topic
+        seen.add(topic)
+        lay = layouts.get(topic, {})
+        try:
+            d = _decode(schema, channel, message.data, cache)
+        except FormatError as err:
+            msg = f"{path}: topic {topic!r}: {err}"
+            raise FormatError(msg) from None
+        if topic not in resolved:           # first message: drop optional fields it does not have
+            resolved.add(topic)
+            _resolve_fields(path, topic, found[topic], d, optional)
+        try:
+            if lay.get("layout") == "block":
+                times[topic].append(get_path(d, lay["t0"]))
+                dts[topic].append(get_path(d, lay["dt"]))
+            else:
+                tkey = lay.get("time", "log_time")
+                times[topic].append(message.log_time if tkey == "log_time" else
+                                    message.publish_time if tkey == "publish_time" else get_path(d, tkey))
+            for f, acc in found[topic].items():
+                acc.append(get_path(d, f))
+        except (KeyError, AttributeError, IndexError, TypeError) as err:
+            msg = f"{path}: topic {topic!r}: field not found in a message: {err}"
+            raise SignalError(msg) from None
 
 
 def _assemble(path: Path, topic: str, fields: dict[str, list[Any]], lay: dict[str, Any], times: list[Any],

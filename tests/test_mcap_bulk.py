@@ -1,6 +1,7 @@
-"""The bulk MCAP writer against the library's own: the same bytes, message by message through
-``mcap.writer.Writer.add_message``, for JSON and protobuf, over several chunks, and where a topic's messages
-arrive out of their own order."""
+"""MCAP in bulk.  The writer against the library's own: the same bytes as ``mcap.writer.Writer.add_message``
+message by message, for JSON and protobuf, over several chunks, and where a topic's messages arrive out of
+their own order.  The indexed JSON reader against the record-by-record one: the same samples, on our files
+and on a third-party one, and the record-by-record reader wherever the index cannot be trusted."""
 
 from __future__ import annotations
 
@@ -12,11 +13,14 @@ import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from pipeline import __version__
+from pipeline.errors import FormatError
 from pipeline.io import rawlog
 from pipeline.io.mcapbulk import Pieces, concat, interleave, json_objects
+from pipeline.io.readers import mcap as mcap_reader
+from pipeline.io.readers.mcapindex import json_channels
 from pipeline.records import RawTest, Topic
 
 
@@ -111,3 +115,91 @@ def test_interleave_and_concat() -> None:
     both = concat([a, Pieces.constant(b"-", 3), json_objects(["x"], [np.array([1.5, -2.0, 1e-5])])])
     assert both.buffer.tobytes() == b'a1-{"x":1.5}-{"x":-2.0}a333-{"x":1e-05}'
     assert Pieces.of_list([b"x", b"yy", b"zzz"]).take(np.array([2, 0])).buffer.tobytes() == b"zzzx"
+
+
+def _read_both(monkeypatch: pytest.MonkeyPatch, path: Path, requests: dict[str, list[str]],
+               layouts: dict[str, dict[str, object]]) -> tuple[dict, dict]:
+    """``read_mcap`` through the index and record by record."""
+    indexed = mcap_reader.read_mcap(path, requests, layouts)
+    with monkeypatch.context() as m:
+        m.setattr(mcap_reader, "_indexed_json", lambda fh, topics: {})
+        plain = mcap_reader.read_mcap(path, requests, layouts)
+    return indexed, plain
+
+
+def _same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k].t, b[k].t, err_msg=str(k))
+        np.testing.assert_array_equal(a[k].values, b[k].values, err_msg=str(k))
+
+
+@pytest.mark.parametrize("chunk_size", [4096, 1024 * 1024])
+def test_indexed_json_read_equals_the_record_by_record_read(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                            chunk_size: int) -> None:
+    test = _test(np.random.default_rng(5))
+    path = rawlog.write_mcap(tmp_path / "t.mcap", test, chunk_size=chunk_size)
+    with path.open("rb") as fh:
+        got = json_channels(fh, make_reader(fh).get_summary(), {"/daq", "/drive/m2", "/enc"})
+    assert got is not None
+    assert set(got) == {"/daq", "/drive/m2", "/enc"}
+    requests = {"/daq": ["T1", "EM_counts"], "/drive/m2": ["speed_rpm", "torque_nm", "big"], "/enc": ["c"]}
+    layouts = {"/daq": {"layout": "block", "t0": "t0_ns", "dt": "dt_ns"}, "/drive/m2": {"time": "stamp_ns"},
+               "/enc": {"time": "log_time"}}
+    indexed, plain = _read_both(monkeypatch, path, requests, layouts)
+    _same(indexed, plain)
+    assert indexed[("/daq", "T1")].values.size == 3000
+    # the drive's samples in file order (its messages arrive out of their own order)
+    assert np.any(np.diff(indexed[("/drive/m2", "speed_rpm")].t) < 0)
+
+
+def test_indexed_json_read_of_a_third_party_file(thirdparty: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The web demo's ``example.mcap`` (two chunks of JSON mouse events, written by another library)."""
+    path = thirdparty / "mcap" / "example.mcap"
+    with path.open("rb") as fh:
+        got = json_channels(fh, make_reader(fh).get_summary(), {"mouse"})
+    assert got is not None
+    assert len(got["mouse"].objects) == 111
+    indexed, plain = _read_both(monkeypatch, path, {"mouse": ["clientX", "clientY"]}, {})
+    _same(indexed, plain)
+
+
+def _json_file(path: Path, payloads: list[bytes], **writer: object) -> Path:
+    with path.open("wb") as fh:
+        w = Writer(fh, **writer)                                       # type: ignore[arg-type]
+        w.start()
+        cid = w.register_channel("x", "json", w.register_schema("X", "jsonschema", b"{}"))
+        for i, data in enumerate(payloads):
+            w.add_message(cid, log_time=i, data=data, publish_time=i)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize(("payloads", "writer"), [
+    ([b'{"a":1}', b'{"a":2},{"a":3}'], {}),                     # a payload that is a run of values
+    ([b'{"a":1}', b'{"a":'], {}),                               # a payload that is not JSON
+    ([b'{"a":1}', b'{"a":2}'], {"index_types": IndexType.CHUNK}),  # chunks without message indexes
+    ([b'{"a":1}', b'{"a":2}'], {"compression": CompressionType.LZ4}),
+    ([b'{"a":1}', b'{"a":2}'], {"compression": CompressionType.NONE}),
+])
+def test_the_index_is_used_only_where_it_can_be_trusted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                       payloads: list[bytes], writer: dict[str, object]) -> None:
+    path = _json_file(tmp_path / "x.mcap", payloads, **writer)
+    with path.open("rb") as fh:
+        got = json_channels(fh, make_reader(fh).get_summary(), {"x"})
+    def parses(p: bytes) -> bool:
+        try:
+            json.loads(p)
+        except json.JSONDecodeError:
+            return False
+        return True
+
+    valid = all(parses(p) for p in payloads)
+    assert (got is not None) == (valid and writer.get("index_types") is None)
+    if not valid:
+        with pytest.raises(FormatError, match="topic 'x': a message is not JSON"):
+            mcap_reader.read_mcap(path, {"x": ["a"]}, {})
+    else:
+        indexed, plain = _read_both(monkeypatch, path, {"x": ["a"]}, {})
+        _same(indexed, plain)
+        assert indexed[("x", "a")].values.tolist() == [1.0, 2.0]
