@@ -66,7 +66,7 @@ def render_raster(fig: Any) -> Raster:
     finally:
         fig.dpi = dpi
     h, w = rgba.shape[:2]
-    return Raster((w, h), zlib.compress(np.ascontiguousarray(rgba[..., :3]).tobytes(), 6))
+    return Raster((w, h), zlib.compress(np.ascontiguousarray(rgba[..., :3]).tobytes(), 3))
 
 
 def _freeze_layout(fig: Any) -> None:
