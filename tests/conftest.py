@@ -8,6 +8,13 @@ from pathlib import Path
 
 import pytest
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one BLAS thread per test process: the workers already take every core, and OpenBLAS's own threads,
+    # spinning beside another worker's, made a BLAS-heavy test five times slower than alone
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
 #: Log files written by other tools, shipped with the tests (``tests/data/thirdparty``, see its README).
 THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
 
