@@ -49,9 +49,27 @@ def _worker_start() -> None:
     threadpool_limits(1)
 
 
+#: How many processes share this machine's cores (:func:`share_cores`): each takes its part.
+_SHARERS = 1
+
+
+def share_cores(processes: int) -> None:
+    """Take ``1/processes`` of the cores: this process is one of ``processes`` that run at once.
+
+    ``benchcal run --jobs N`` runs N campaigns at once; each one's forked workers and BLAS threads then
+    take its share of the cores instead of every core each.
+    """
+    import numpy  # noqa: F401 - the BLAS must be loaded for the limit to hold it
+    from threadpoolctl import threadpool_limits
+
+    global _SHARERS
+    _SHARERS = max(1, processes)
+    threadpool_limits(max(1, (os.cpu_count() or 1) // _SHARERS))
+
+
 def default_workers() -> int:
-    """One process per CPU, at most 4."""
-    return min(4, os.cpu_count() or 1)
+    """One process per CPU, at most 4 (divided among the processes that share the cores)."""
+    return max(1, min(4, os.cpu_count() or 1) // _SHARERS)
 
 
 def can_fork() -> bool:

@@ -99,3 +99,22 @@ def test_fork_results_are_in_order_and_raise_the_failure() -> None:
     assert [c for _, c in seen] == [1, 2, 3, 4, 5]
     with pytest.raises(SignalError, match="item 3: bad"):
         parallel.fork_results(_work([np.ones(2)] * 5), 5, 2)
+
+
+def test_campaigns_run_at_once_share_the_cores() -> None:
+    """``run --jobs N``: each campaign process takes 1/N of the cores for its forked workers and its BLAS."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, os\nfrom threadpoolctl import threadpool_info\nfrom pipeline import parallel\n"
+            "before = parallel.default_workers()\nparallel.share_cores(2)\n"
+            "print(json.dumps([os.cpu_count(), before, parallel.default_workers(),"
+            " [p['num_threads'] for p in threadpool_info()]]))")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    cpus, before, after, threads = json.loads(out.stdout)
+    assert before == min(4, cpus)
+    assert after == max(1, min(4, cpus) // 2)
+    assert threads
+    assert set(threads) == {max(1, cpus // 2)}

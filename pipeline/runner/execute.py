@@ -34,6 +34,7 @@ from pipeline.io.fingerprint import (
     remove_stale_temporaries,
     write_state,
 )
+from pipeline.parallel import share_cores
 from pipeline.runner.plan import STAGE_NAMES, STAGES, RunSettings, Stage, needs, settings_doc
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -242,7 +243,8 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
                     on_done(done[index[fut.key]])
             results = [done[i] for i in range(len(args))]
     elif parallel:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=share_cores,
+                                 initargs=(min(jobs, len(raws)),)) as pool:
             futs = [pool.submit(_task, a) for a in args]
             for f in futs:
                 results.append(f.result())
