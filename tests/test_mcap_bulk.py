@@ -85,7 +85,7 @@ def _test(rng: np.random.Generator) -> RawTest:
 
 
 @pytest.mark.parametrize("encoding", ["json", "protobuf"])
-@pytest.mark.parametrize("chunk_size", [4096, 1024 * 1024])
+@pytest.mark.parametrize("chunk_size", [256, 4096, 1024 * 1024])        # 256: less than the schemas take
 def test_bulk_mcap_is_the_library_writers_bytes(tmp_path: Path, encoding: str, chunk_size: int) -> None:
     test = _test(np.random.default_rng(3))
     lt = rawlog._message_times(test.topics[1])[0]
@@ -96,7 +96,7 @@ def test_bulk_mcap_is_the_library_writers_bytes(tmp_path: Path, encoding: str, c
     with path.open("rb") as fh:
         summary = make_reader(fh).get_summary()
     assert summary is not None
-    assert len(summary.chunk_indexes) > (10 if chunk_size == 4096 else 0)
+    assert len(summary.chunk_indexes) > (10 if chunk_size <= 4096 else 0)
 
 
 def test_json_payloads_are_json_dumps() -> None:

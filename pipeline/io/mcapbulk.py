@@ -1,15 +1,19 @@
 """MCAP written in bulk: every message record of a chunk assembled by numpy, not one Python call per message.
 
-``mcap.writer.Writer.add_message`` costs some 20 us per message in Python; a synthetic test has two drives
-publishing one message per sample at 1 kHz, so the default campaign's 384 000 messages took 9 s to write.
-:func:`write_bulk` writes the same file, byte for byte (``tests/test_synth.py`` holds it to the library's
-writer): magic, header, the schemas and channels at the head of the first chunk, zstd chunks cut where the
+``mcap.writer.Writer.add_message`` and ``json.dumps`` run once per message in Python; a synthetic test
+has two drives publishing one message per sample at 1 kHz, 384 000 messages in the default campaign.
+Written in bulk, the default campaign's synthesis takes 7.3 s instead of 8.0-9.2 s (most of what is left
+is the ``json.dumps`` of the DAQ's blocks, a few floats per microsecond).
+
+:func:`write_bulk` writes the same file, byte for byte (``tests/test_mcap_bulk.py`` holds it to the
+library's writer): magic, header, the schemas and channels at the head of the first chunk, zstd chunks cut where the
 library cuts them (after the record that takes the chunk past ``chunk_size``), a message index per channel
 after each chunk, and the summary (schemas, channels, statistics, chunk indexes, summary offsets, footer with
 its CRC).  The records other than messages and message indexes are the library's own record classes.
 
-:func:`concat` is the one tool underneath: per item, the concatenation of a fixed sequence of byte pieces,
-each piece a slice of some buffer; it builds the message records and the per-sample JSON payloads alike.
+Underneath, :class:`Pieces` are byte strings one after another in one buffer, and :func:`interleave` merges
+lists of them by labelling every output byte with its source (:func:`concat` joins them item by item): it
+builds the message records, merges the channels in log-time order and writes the per-sample JSON alike.
 """
 
 from __future__ import annotations

@@ -86,8 +86,10 @@ def _chunk_messages(fh: BinaryIO, index: Any, channel_ids: list[int]
         if cid not in index.message_index_offsets:
             continue
         at = _index_offsets(fh, index.message_index_offsets[cid])
-        if at is None or at.size == 0 or at.max() + _HEAD > buf.size:
+        if at is None or (at.size and at.max() + _HEAD > buf.size):
             return None
+        if not at.size:                       # an empty index: none of the channel's messages in this chunk
+            continue
         length = _gather(buf, at + 1, 8, "<u8").astype(np.int64) - (_HEAD - 9)
         if (np.any(buf[at] != _MESSAGE) or np.any(_gather(buf, at + 9, 2, "<u2") != cid) or np.any(length < 0)
                 or np.any(at + _HEAD + length > buf.size)):
