@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench coverage lock clean
+.PHONY: demo test test-fast lint bench coverage lock clean bytecode
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,9 +13,15 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# the project's bytecode, written ahead: where PYTHONDONTWRITEBYTECODE is set (as on this machine), every
+# benchcal process would otherwise compile the modules it imports (30 ms of a 0.26 s no-op run); up to date,
+# this takes some 50 ms
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q pipeline
+
 # `benchcal run` exits 1 when everything ran but a requirement is not met: the demo's drive runs the paper's
 # Table 3 gains, which miss Table 2 on this model (docs/model.md), so 1 is the demo's expected verdict
-demo: $(STAMP)
+demo: bytecode
 	$(BIN)/benchcal synth raw/demo --force
 	$(BIN)/benchcal run raw/demo; rc=$$?; \
 	if [ $$rc -eq 1 ]; then echo "demo: done (exit 1: a requirement is not met; the report says which and why)"; \
@@ -27,15 +33,15 @@ test: lint
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # the inner loop: every test but the campaign-level ones (`slow`), no lint
-test-fast: $(STAMP)
+test-fast: bytecode
 	$(BIN)/python -m pytest -m "not slow" -q -n auto --dist loadfile
 
 # the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
-lint: $(STAMP)
+lint: bytecode
 	$(BIN)/ruff check pipeline tests benchmarks studies
 	$(BIN)/mypy
 
-bench: $(STAMP)
+bench: bytecode
 	$(BIN)/python -m benchmarks
 
 # the coverage of the fit's 95 % intervals over 24 seeded synthetic campaigns (docs/plan.md), about 6 min
