@@ -80,7 +80,8 @@ def _test(rng: np.random.Generator) -> RawTest:
     drive = Topic("/drive/m2", "benchcal.Drive", "sample", {"speed_rpm": speed, "torque_nm": 1e-7 * rng.normal(size=m),
                                                          "big": rng.normal(size=m) * 1e300},
                   {"speed_rpm": "rpm", "torque_nm": "N*m", "big": "1"}, ts, arrival)
-    counts = Topic("/enc", "benchcal.Enc", "sample", {"c": rng.integers(-2**40, 2**40, m)}, {"c": "counts"}, ts, ts + 5)
+    counts = Topic("/enc", "benchcal.Enc", "sample", {"c": rng.integers(-2**40, 2**40, m), "ok": rng.random(m) < 0.5},
+                   {"c": "counts", "ok": "1"}, ts, ts + 5)
     return RawTest(entry={}, topics=(daq, drive, counts), simulation=None)
 
 

@@ -83,10 +83,13 @@ class Pieces:
     def of_numbers(values: np.ndarray) -> Pieces:
         """Numbers as ``json.dumps`` writes them.
 
-        Integers in decimal, floats as Python's ``repr`` (the shortest text that reads back the same double,
-        which numpy writes alike), non-finite ones as ``NaN``, ``Infinity``, ``-Infinity``.
+        Booleans as ``true``/``false``, integers in decimal, floats as Python's ``repr`` (the shortest text
+        that reads back the same double, which numpy writes alike), non-finite ones as ``NaN``, ``Infinity``,
+        ``-Infinity``.
         """
         values = np.asarray(values)
+        if values.dtype == np.bool_:
+            return Pieces.of_strings(np.where(values, b"true", b"false"))
         if not np.issubdtype(values.dtype, np.floating):
             return Pieces.of_strings(values.astype(np.int64).astype("S"))
         text = values.astype(np.float64).astype("S")
