@@ -1,12 +1,13 @@
 """An MCAP file's JSON messages read through its index, a channel at a time, instead of one Python call each.
 
 ``mcap.reader.McapReader.iter_messages`` walks every record in Python and ``json.loads`` each message; a
-synthetic test (two drives at one message per sample) took some 3 s per 60 s test that way.  Where the file
-has a summary with chunk indexes and every chunk has message indexes, :func:`json_channels` reads each chunk
-once, finds a channel's messages from its message index, takes their headers (log and publish time) with
-numpy, and decodes all of a channel's payloads with one ``json.loads`` of ``[payload,payload,...]``.  The
-messages come in the order ``iter_messages(log_time_order=False)`` yields them: the chunks in the order of
-their indexes, and within a chunk in the order the records were written.
+60 s synthetic test (two drives at one message per sample) took 2.3-2.5 s to read that way, 1.4 s this way.
+
+Where the file has a summary with chunk indexes and every chunk has message indexes, :func:`json_channels`
+reads each chunk once, finds a channel's messages from its message index, takes their headers (log and
+publish time) with numpy, and decodes all of a channel's payloads with one ``json.loads`` of
+``[payload,payload,...]``.  The messages come in the order ``iter_messages(log_time_order=False)`` yields
+them: the chunks in the order of their indexes, and within a chunk in the order the records were written.
 
 Whatever this path cannot vouch for it leaves to the record-by-record reader (it returns ``None``): no
 summary or indexes, a compression it does not know, a record that is not a message where the index points,
