@@ -43,8 +43,9 @@ from mcap.records import (
 MAGIC = b"\x89MCAP0\r\n"
 #: The library writer's default chunk size [bytes of uncompressed records].
 CHUNK_SIZE = 1024 * 1024
-#: A message record's fixed part: opcode, record length, channel id, sequence, log time, publish time.
-_MESSAGE_HEAD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+#: A message record's fixed part: opcode, record length, channel id, sequence, log time, publish time (the
+#: record length counts what follows its own field: the rest of this head, 22 bytes, and the payload).
+MESSAGE_HEAD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                           ("log_time", "<u8"), ("publish_time", "<u8")])
 
 
@@ -106,9 +107,13 @@ class Pieces:
 
     def take(self, order: np.ndarray) -> Pieces:
         """The items in ``order``: one gather of every byte."""
-        length = self.length[order]
+        return Pieces.gather(self.buffer, self.start[order], self.length[order])
+
+    @staticmethod
+    def gather(buffer: np.ndarray, start: np.ndarray, length: np.ndarray) -> Pieces:
+        """The pieces ``buffer[start[i]:start[i] + length[i]]``, wherever they lie: one gather of every byte."""
         within = np.arange(int(length.sum()), dtype=np.int64) - np.repeat(_starts(length), length)
-        return Pieces(self.buffer[np.repeat(self.start[order], length) + within], length)
+        return Pieces(buffer[np.repeat(start, length) + within], length)
 
 
 def _starts(length: np.ndarray) -> np.ndarray:
@@ -162,9 +167,9 @@ class Messages:
 
 
 def _records(channel: int, msgs: Messages) -> Pieces:
-    head = np.zeros(msgs.sequence.size, _MESSAGE_HEAD)
+    head = np.zeros(msgs.sequence.size, MESSAGE_HEAD)
     head["op"] = Opcode.MESSAGE
-    head["length"] = _MESSAGE_HEAD.itemsize - 9 + msgs.data.length
+    head["length"] = MESSAGE_HEAD.itemsize - 9 + msgs.data.length
     head["channel"], head["sequence"] = channel, msgs.sequence
     head["log_time"], head["publish_time"] = msgs.log_time, msgs.publish_time
     return concat([Pieces.of_records(head), msgs.data])

@@ -23,11 +23,9 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
+from mcap.opcode import Opcode
 
-_MESSAGE = 0x05
-_MESSAGE_INDEX = 0x07
-#: A message record's head: opcode, record length, channel id, sequence, log time, publish time [bytes].
-_HEAD = 31
+from pipeline.io.mcapbulk import MESSAGE_HEAD, Pieces, concat
 
 
 @dataclass(frozen=True)
@@ -37,11 +35,6 @@ class JsonChannel:
     log_time: np.ndarray
     publish_time: np.ndarray
     objects: list[Any]
-
-
-def _gather(buf: np.ndarray, at: np.ndarray, width: int, dtype: str) -> np.ndarray:
-    """The little-endian ``dtype`` of ``width`` bytes at each offset ``at`` of ``buf``."""
-    return buf[at[:, None] + np.arange(width)].view(dtype).ravel()
 
 
 def _decompress(chunk: Any) -> bytes | None:
@@ -62,7 +55,7 @@ def _index_offsets(fh: BinaryIO, at: int) -> np.ndarray | None:
     """The message offsets (into the chunk's records) of the message index record at file offset ``at``."""
     fh.seek(at)
     head = fh.read(15)
-    if len(head) < 15 or head[0] != _MESSAGE_INDEX:
+    if len(head) < 15 or head[0] != Opcode.MESSAGE_INDEX:
         return None
     _, _, _, size = struct.unpack("<BQHI", head)
     entries = np.frombuffer(fh.read(size), "<u8")
@@ -87,22 +80,19 @@ def _chunk_messages(fh: BinaryIO, index: Any, channel_ids: list[int]
         if cid not in index.message_index_offsets:
             continue
         at = _index_offsets(fh, index.message_index_offsets[cid])
-        if at is None or (at.size and at.max() + _HEAD > buf.size):
+        if at is None or (at.size and at.max() + MESSAGE_HEAD.itemsize > buf.size):
             return None
         if not at.size:                       # an empty index: none of the channel's messages in this chunk
             continue
-        length = _gather(buf, at + 1, 8, "<u8").astype(np.int64) - (_HEAD - 9)
-        if (np.any(buf[at] != _MESSAGE) or np.any(_gather(buf, at + 9, 2, "<u2") != cid) or np.any(length < 0)
-                or np.any(at + _HEAD + length > buf.size)):
+        head = buf[at[:, None] + np.arange(MESSAGE_HEAD.itemsize)].view(MESSAGE_HEAD).ravel()
+        length = head["length"].astype(np.int64) - (MESSAGE_HEAD.itemsize - 9)
+        if (np.any(head["op"] != Opcode.MESSAGE) or np.any(head["channel"] != cid) or np.any(length < 0)
+                or np.any(at + MESSAGE_HEAD.itemsize + length > buf.size)):
             return None
-        # the payloads, a comma after each: one gather of every byte
-        start = np.zeros(at.size, np.int64)
-        np.cumsum(length[:-1] + 1, out=start[1:])
-        joined = np.full(int(length.sum()) + at.size, ord(","), np.uint8)
-        within = np.arange(int(length.sum()), dtype=np.int64) - np.repeat(np.cumsum(length) - length, length)
-        joined[np.repeat(start, length) + within] = buf[np.repeat(at + _HEAD, length) + within]
-        out[cid] = (_gather(buf, at + 15, 8, "<u8").astype(np.int64), _gather(buf, at + 23, 8, "<u8").astype(np.int64),
-                    joined)
+        # the payloads, a comma after each
+        payloads = Pieces.gather(buf, at + MESSAGE_HEAD.itemsize, length)
+        joined = concat([payloads, Pieces.constant(b",", at.size)]).buffer
+        out[cid] = (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64), joined)
     return out
 
 
