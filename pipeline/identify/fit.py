@@ -313,14 +313,13 @@ def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float
     return sig, corr, sens, identifiable
 
 
-def _refit_given(fun: Objective, best: Any, fixed: np.ndarray, lo: float, hi: float) -> Any:
-    """The local fit from ``best`` with the ``fixed`` parameters at the lower bound ``lo``, the others free."""
-    from scipy.optimize import OptimizeResult
+def _fit_rest(fun: Objective, theta: np.ndarray, rest: np.ndarray, lo: float, hi: float, **tol: Any
+              ) -> tuple[Any, np.ndarray]:
+    """The local fit of the parameters ``rest`` from ``theta``, the others held at ``theta``'s values.
 
-    theta = best.x.copy()
-    theta[fixed] = lo
-    rest = np.flatnonzero(~fixed)
-
+    ``tol``: least_squares' tolerances and evaluation budget.  Returns the solution and the full parameter
+    vector at it.
+    """
     def full(t: np.ndarray) -> np.ndarray:
         out = theta.copy()
         out[rest] = t
@@ -330,9 +329,18 @@ def _refit_given(fun: Objective, best: Any, fixed: np.ndarray, lo: float, hi: fl
         return fun.jac(full(t))[:, rest]
 
     sol = least_squares(lambda t: fun(full(t)), theta[rest], jac=jac if fun.analytic else "2-point", bounds=(lo, hi),
-                        method="trf", x_scale="jac", xtol=1e-10, ftol=1e-12, gtol=1e-12,
-                        max_nfev=200 * (rest.size + 1))
-    x = full(sol.x)
+                        method="trf", x_scale="jac", **tol)
+    return sol, full(sol.x)
+
+
+def _refit_given(fun: Objective, best: Any, fixed: np.ndarray, lo: float, hi: float) -> Any:
+    """The local fit from ``best`` with the ``fixed`` parameters at the lower bound ``lo``, the others free."""
+    from scipy.optimize import OptimizeResult
+
+    theta = best.x.copy()
+    theta[fixed] = lo
+    rest = np.flatnonzero(~fixed)
+    sol, x = _fit_rest(fun, theta, rest, lo, hi, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=200 * (rest.size + 1))
     return OptimizeResult(x=x, cost=float(sol.cost), fun=sol.fun, jac=fun.jac(x) if fun.analytic else best.jac,
                           nfev=best.nfev + sol.nfev, status=sol.status, message=sol.message)
 
@@ -386,21 +394,11 @@ def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float
 def _profile_point(fun: Objective, theta: np.ndarray, i: int, j: int, lo: float, hi: float) -> tuple[float, int]:
     """The refitted cost with parameter ``i`` a decade down (``j`` 0) or up (1), and the evaluations it took."""
     n_free = len(fun.free)
-    rest = np.delete(np.arange(n_free), i)
-    fixed = float(np.clip(theta[i] + (-1.0, 1.0)[j] * np.log(10.0), lo, hi))
-
-    def full(t: np.ndarray) -> np.ndarray:
-        out = np.empty(n_free)
-        out[i], out[rest] = fixed, t
-        return out
-
-    def jac_i(t: np.ndarray) -> np.ndarray:
-        return fun.jac(full(t))[:, rest]
-
+    at = theta.copy()
+    at[i] = float(np.clip(theta[i] + (-1.0, 1.0)[j] * np.log(10.0), lo, hi))
     start = fun.n_eval
     # the rise is compared with a 5 % threshold: a per-mille of cost is precision enough
-    sol = least_squares(lambda t: fun(full(t)), theta[rest], jac=jac_i if fun.analytic else "2-point",
-                        bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
+    sol, _ = _fit_rest(fun, at, np.delete(np.arange(n_free), i), lo, hi, ftol=1e-4, xtol=1e-4, max_nfev=20 * n_free)
     used, fun.n_eval = fun.n_eval - start, start        # the caller counts them, wherever this ran
     return float(sol.cost), used
 
