@@ -20,7 +20,7 @@ from pipeline.model.statespace import closed_loop
 from pipeline.signals.stepinfo import disturbance_info, stepinfo
 from pipeline.tune.calibration import UncertaintySettings, calibrate
 from pipeline.tune.cover import min_cover
-from pipeline.tune.grid import Axis, evaluate_pairs, grid_sets, tune, widen_grid, worst_of
+from pipeline.tune.grid import Axis, all_margins, evaluate_pairs, grid_sets, tune, widen_grid, worst_of
 from pipeline.tune.stepresp import FIG24, time_metrics
 from pipeline.tune.timecheck import delayed_step_check
 from pipeline.tune.uncertainty import ParameterUncertainty, margin_sigma, monte_carlo
@@ -175,6 +175,29 @@ def test_linearised_margin_spread_agrees_with_monte_carlo() -> None:
     inside = unc.offsets(500, seed=1, region=0.95)
     L_inv = np.linalg.inv(np.linalg.cholesky(unc.cov))
     assert np.max(np.sum((inside @ L_inv.T) ** 2, axis=1)) <= unc.k(0.95) ** 2 + 1e-9
+
+
+def test_draws_evaluated_together_equal_one_at_a_time() -> None:
+    """Monte Carlo and the linearised spread evaluate their parameter sets together: the margins equal
+    :func:`all_margins` called at each draw, and the spread its central-difference definition, with few gain
+    sets (all rows at once) and with many (a parameter set at a time)."""
+    arrays, attrs = _fit_arrays(["c2", "c5", "c_DMF"], rel=0.3, corr=0.2)
+    unc = ParameterUncertainty.from_fit(arrays, attrs)
+    assert unc is not None
+    gp, req = GearPair(5, 6), Requirements()
+    offsets = unc.offsets(12, seed=4)
+    few = np.array([[1.5, 75.0, 0.75, 100.0], [2.5, 40.0, 0.1, 1.0]])
+    many = grid_sets(SMALL)[::9]
+    mc = monte_carlo(TABLE1, unc, gp, few, req, offsets)
+    assert mc.shape == (12, len(req.names()), 2)
+    for i, o in enumerate(offsets):
+        np.testing.assert_allclose(mc[i], all_margins(unc.at(TABLE1, o), gp, few, req), rtol=1e-12, atol=0.0)
+    L = unc.factor()
+    for g in (few, many):
+        half = [0.5 * (all_margins(unc.at(TABLE1, L[:, j]), gp, g, req)
+                       - all_margins(unc.at(TABLE1, -L[:, j]), gp, g, req)) for j in range(unc.dim)]
+        want = np.sqrt(np.sum(np.nan_to_num(np.array(half), nan=0.0, posinf=0.0, neginf=0.0) ** 2, axis=0))
+        np.testing.assert_allclose(margin_sigma(TABLE1, unc, gp, g, req), want, rtol=1e-9, atol=1e-15)
 
 
 @pytest.mark.slow

@@ -11,7 +11,15 @@ from hypothesis import given, settings
 from pipeline.errors import ParameterError
 from pipeline.model.frf import closed_loop_frf, make_plant
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters, Gains, GearPair
-from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics, worst_margin
+from pipeline.model.requirements import (
+    TABLE2,
+    Requirements,
+    assess,
+    metric_grid,
+    requirement_metrics,
+    requirement_metrics_each,
+    worst_margin,
+)
 from tests.strategies import bench_params, gain_sets, gear_pairs
 
 
@@ -62,6 +70,31 @@ def test_batch_equals_one_by_one() -> None:
         one = requirement_metrics(plant, G[i : i + 1])
         for k, v in one.items():
             assert batch[k][i] == pytest.approx(v[0], rel=1e-12), k
+
+
+def test_a_plant_per_row_equals_a_call_per_plant() -> None:
+    """Rows on their own plants (damping draws on three gear pairs, in mixed order, across the block
+    boundary; every fifth with the DMF mode overdamped, so that its grid holds one modal frequency fewer):
+    each row's metrics are those of its own one-set call."""
+    rng = np.random.default_rng(3)
+    pairs = [GearPair(5, 5), GearPair(1, 1), GearPair(3, 4)]
+    plants, rows = [], []
+    for i in range(150):
+        p = TABLE1.with_values(**{n: getattr(TABLE1, n) * float(np.exp(0.3 * rng.standard_normal()))
+                                  for n in ("c1", "c3", "c5", "c_GB2")})
+        if i % 5 == 0:
+            p = p.with_values(c_DMF=100.0 * p.c_DMF)
+        plants.append(make_plant(p, pairs[i % 3]))
+        rows.append([rng.uniform(0.5, 5), rng.uniform(10, 200), rng.uniform(0, 0.05), rng.choice([0.002, 0.01])])
+    G = np.array(rows)
+    assert len({metric_grid(pl).size for pl in plants}) == 2
+    each = requirement_metrics_each(plants, G)
+    for i, plant in enumerate(plants):
+        one = requirement_metrics(plant, G[i : i + 1])
+        for k, v in one.items():
+            assert each[k][i] == pytest.approx(v[0], rel=1e-13, abs=0.0), (i, k)
+    with pytest.raises(ParameterError, match="one row per plant"):
+        requirement_metrics_each(plants[:2], G[:3])
 
 
 def test_table3_on_table1_model_values() -> None:

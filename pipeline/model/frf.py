@@ -336,7 +336,7 @@ CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
 }
 
 
-def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float) -> np.ndarray:
+def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float | np.ndarray) -> np.ndarray:
     """One closed-loop curve from its plant channels (``CURVE_CHANNELS[name]``, P66 last) and the PID response.
 
     With L = P66 Cs: G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L),

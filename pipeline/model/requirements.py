@@ -17,7 +17,7 @@ bisection, all vectorised over gain sets: a finer grid cannot raise a peak by mo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -43,6 +43,7 @@ _PEAK_ITER = 14          # golden steps: the bracket shrinks by 0.618**14 = 1.2e
 _BISECT_ITER = 28       # bracket shrinks by 2**-28 = 4e-9 (of a 1.8 % grid step: 7e-11 in frequency)
 _CANDIDATES = 3          # grid local maxima refined per curve and gain set
 _CHUNK = 2048            # gain sets per vectorised block (fewer, larger numpy calls: 26 % faster than 512)
+_ROWS_CHUNK = 128        # rows per block when each has its own plant (its grid is (rows, n_f, 2n) floats)
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,31 +174,68 @@ def metric_grid(plant: Plant, f_min: float = 0.05, f_max: float = 300.0, points:
     return 2.0 * np.pi * np.unique(np.concatenate([f, extra]))
 
 
-def _plant_channels(plant: Plant, chans: tuple[tuple[int, int], ...], omega: np.ndarray) -> list[np.ndarray]:
-    """Plant FRF channels at angular frequencies ``omega`` (any shape), in real arithmetic."""
-    lam = plant.modal.lam
-    lr, li = lam.real, lam.imag
-    n = lam.size
-    d = omega.reshape(-1, 1) - li
-    inv = 1.0 / (lr * lr + d * d)
-    T = np.concatenate([-lr * inv, -d * inv], axis=1)      # [Re, Im] of 1/(jw - lam), (m, 2n)
-    # one real product for every channel: columns [Re P, Im P] per channel
-    M = np.empty((2 * n, 2 * len(chans)))
-    for c, (o, i) in enumerate(chans):
-        R = plant.modal.R[o, i]
-        M[:n, 2 * c], M[n:, 2 * c] = R.real, -R.imag
-        M[:n, 2 * c + 1], M[n:, 2 * c + 1] = R.imag, R.real
-    PQ = T @ M
-    return [(PQ[:, 2 * c] + 1j * PQ[:, 2 * c + 1]).reshape(omega.shape) for c in range(len(chans))]
+@dataclass(frozen=True)
+class _Bench:
+    """The plant(s) a block of rows is evaluated on, in the real arithmetic of the metrics.
+
+    Every array has a leading axis of 1 (one plant shared by every row, the gain sets of a grid) or of
+    the rows (row i on its own plant: Monte Carlo draws of the parameters).
+    """
+
+    lr: np.ndarray                  # (p, n) real parts of the poles [rad/s]
+    li: np.ndarray                  # (p, n) imaginary parts [rad/s]
+    M: dict[str, np.ndarray]        # curve name -> (p, 2n, 2c): [Re, Im] of 1/(jw - lam) -> [Re P, Im P] per channel
+    tau2: np.ndarray                # (p, 1) speed ratio of the second stage
+
+    @classmethod
+    def of(cls, plants: Sequence[Plant]) -> _Bench:
+        """The plants stacked (each must have as many poles as the first)."""
+        lam = np.stack([p.modal.lam for p in plants])
+        R = np.stack([p.modal.R for p in plants])                # (p, 2, 2, n)
+        n = lam.shape[1]
+        M = {}
+        for name in ("G6_RST", "G4_RST", "G6_DR"):
+            m = np.empty((len(plants), 2 * n, 2 * len(CURVE_CHANNELS[name])))
+            for c, (o, i) in enumerate(CURVE_CHANNELS[name]):
+                r = R[:, o, i, :]
+                m[:, :n, 2 * c], m[:, n:, 2 * c] = r.real, -r.imag
+                m[:, :n, 2 * c + 1], m[:, n:, 2 * c + 1] = r.imag, r.real
+            M[name] = m
+        return cls(lam.real, lam.imag, M, np.array([[p.tau2] for p in plants]))
+
+    def curves(self, gains: np.ndarray, names: tuple[str, ...], omega: np.ndarray) -> list[np.ndarray]:
+        """|closed-loop curves ``names``| (rows, k) at angular frequencies ``omega`` (rows or 1, k) [rad/s]."""
+        lr = self.lr[:, None, :]
+        d = omega[..., None] - self.li[:, None, :]
+        inv = 1.0 / (lr * lr + d * d)
+        T = np.concatenate([-lr * inv, -d * inv], axis=-1)    # [Re, Im] of 1/(jw - lam), (rows, k, 2n)
+        Cs = pid_response(gains, omega)
+        out = []
+        for name in names:
+            M = self.M[name]
+            # one real product for every channel: columns [Re P, Im P] per channel
+            PQ = (T.reshape(-1, T.shape[-1]) @ M[0]).reshape(*T.shape[:-1], M.shape[-1]) if M.shape[0] == 1 \
+                else T @ M
+            P = [PQ[..., 2 * c] + 1j * PQ[..., 2 * c + 1] for c in range(M.shape[-1] // 2)]
+            out.append(np.abs(closed_loop_curve(name, P, Cs, self.tau2)))
+        return out
+
+    def curve(self, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
+        """|closed-loop curve ``name``| (rows, k) at angular frequencies ``omega`` (rows or 1, k) [rad/s]."""
+        return self.curves(gains, (name,), omega)[0]
 
 
-def _curve(plant: Plant, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:
-    """|closed-loop curve ``name``| at per-set angular frequencies ``omega`` (n_sets, k)."""
-    P = _plant_channels(plant, CURVE_CHANNELS[name], omega)
-    return np.abs(closed_loop_curve(name, P, pid_response(gains, omega), plant.tau2))
+def _take(w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``w`` (rows or 1, n_f) at per-row grid indices ``idx`` (rows, k) -> (rows, k)."""
+    return np.take_along_axis(w, idx, axis=1)
 
 
-def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
+def _at(w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``w`` (rows or 1, n_f) at one grid index per row (rows,) -> (rows,)."""
+    return np.take_along_axis(w, idx[:, None], axis=1)[:, 0]
+
+
+def _refine_candidates(bench: _Bench, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
                        sign: float = 1.0, allowed: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
@@ -229,32 +267,32 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
     cand[rows[keep], rank[keep]] = cols[keep]
     exists[rows[keep], rank[keep]] = True
     if not exists.any():
-        return np.full(cand.shape, np.nan), w[cand], cand
-    a = w[np.maximum(cand - 1, 0)]
-    b = w[np.minimum(cand + 1, n_f - 1)]
+        return np.full(cand.shape, np.nan), _take(w, cand), cand
+    a = _take(w, np.maximum(cand - 1, 0))
+    b = _take(w, np.minimum(cand + 1, n_f - 1))
     c = b - _GOLDEN * (b - a)
     d = a + _GOLDEN * (b - a)
-    fc = sign * _curve(plant, gains, name, c)
-    fd = sign * _curve(plant, gains, name, d)
+    fc = sign * bench.curve(gains, name, c)
+    fd = sign * bench.curve(gains, name, d)
     for _ in range(_PEAK_ITER):
         go_right = fc < fd
         a = np.where(go_right, c, a)
         b = np.where(go_right, b, d)
         c_new = np.where(go_right, d, b - _GOLDEN * (b - a))
         d_new = np.where(go_right, a + _GOLDEN * (b - a), c)
-        f_new = sign * _curve(plant, gains, name, np.where(go_right, d_new, c_new))
+        f_new = sign * bench.curve(gains, name, np.where(go_right, d_new, c_new))
         fc, fd = np.where(go_right, fd, f_new), np.where(go_right, f_new, fc)
         c, d = c_new, d_new
     # a parabola through c, the midpoint m and d, and the curve at its vertex: near a smooth maximum the
     # vertex is within O(h^3) of it, so 16 evaluations reach what 30 golden steps alone would
     m = 0.5 * (c + d)
-    fm = sign * _curve(plant, gains, name, m)
+    fm = sign * bench.curve(gains, name, m)
     den = (m - c) * (fm - fd) - (m - d) * (fm - fc)
     num = (m - c) ** 2 * (fm - fd) - (m - d) ** 2 * (fm - fc)
     with np.errstate(divide="ignore", invalid="ignore"):
         v = m - 0.5 * num / den
     v = np.where(np.isfinite(v) & (v > a) & (v < b), v, m)
-    fv = sign * _curve(plant, gains, name, v)
+    fv = sign * bench.curve(gains, name, v)
     pts = np.stack([c, d, m, v])
     vals = np.stack([fc, fd, fm, fv])
     i = np.argmax(vals, axis=0)
@@ -262,87 +300,98 @@ def _refine_candidates(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray
     best_w = np.take_along_axis(pts, i[None], axis=0)[0]
     # the refined value can never be worse than the grid sample it started from
     grid_val = np.take_along_axis(z, cand, axis=1)
-    best_w = np.where(grid_val > best, w[cand], best_w)
+    best_w = np.where(grid_val > best, _take(w, cand), best_w)
     best = np.maximum(best, grid_val)
     return np.where(exists, sign * best, np.nan), best_w, cand
 
 
-def _refine_max(plant: Plant, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray
+def _refine_max(bench: _Bench, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The refined global maximum of each row: value, angular frequency, grid index of its candidate."""
-    vals, ws, cand = _refine_candidates(plant, gains, name, w, mag)
+    vals, ws, cand = _refine_candidates(bench, gains, name, w, mag)
     j = np.nanargmax(vals, axis=1)
     rows = np.arange(mag.shape[0])
     return vals[rows, j], ws[rows, j], cand[rows, j]
 
 
-def _bisect(plant: Plant, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.ndarray,
+def _bisect(bench: _Bench, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.ndarray,
             level: np.ndarray, lo_above: bool) -> np.ndarray:
     """Crossing of |curve| = level between ``lo`` and ``hi`` (per set); ``lo_above``: |G(lo)| >= level."""
     for _ in range(_BISECT_ITER):
         mid = 0.5 * (lo + hi)
-        above = _curve(plant, gains, name, mid[:, None])[:, 0] >= level
+        above = bench.curve(gains, name, mid[:, None])[:, 0] >= level
         move_lo = above == lo_above
         lo = np.where(move_lo, mid, lo)
         hi = np.where(move_lo, hi, mid)
     return 0.5 * (lo + hi)
 
 
-def _metrics_chunk(plant: Plant, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
-    n_sets = gains.shape[0]
-    P = plant.evaluate(w)                                     # (2, 2, n_f)
-    Cs = pid_response(gains, w)
-    G = {name: closed_loop_curve(name, [P[o, i] for o, i in CURVE_CHANNELS[name]], Cs, plant.tau2)
-         for name in ("G6_RST", "G4_RST", "G6_DR")}
+def _metrics_chunk(bench: _Bench, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
+    """The metrics of a block of rows: ``gains`` (rows, 4) on ``bench``, sampled on ``w`` (rows or 1, n_f)."""
+    n_sets, n_f = gains.shape[0], w.shape[1]
+    names = ("G6_RST", "G4_RST", "G6_DR")
+    mags = dict(zip(names, bench.curves(gains, names, w), strict=True))
     out: dict[str, np.ndarray] = {}
     for name in ("G6_RST", "G4_RST"):
-        out[f"{name}_peak"] = _refine_max(plant, gains, name, w, np.abs(G[name]))[0]
+        out[f"{name}_peak"] = _refine_max(bench, gains, name, w, mags[name])[0]
     # -3 dB bandwidth of G6_RST: first grid point below 1/sqrt2, then bisection in its bracket
     thr = 1.0 / math.sqrt(2.0)
-    below = np.abs(G["G6_RST"]) < thr
+    mag6 = mags["G6_RST"]
+    below = mag6 < thr
     has = below.any(axis=1)
     i = np.argmax(below, axis=1)
-    lo = w[np.maximum(i - 1, 0)]
-    hi = w[i]
+    lo = _at(w, np.maximum(i - 1, 0))
+    hi = _at(w, i)
     # a dip below -3 dB between grid points before the first grid point below: the true first crossing
-    mag6 = np.abs(G["G6_RST"])
-    before = np.arange(w.size)[None, :] < np.where(has, i, w.size)[:, None]
-    dips, w_dip, c_dip = _refine_candidates(plant, gains, "G6_RST", w, mag6, sign=-1.0, allowed=before)
+    before = np.arange(n_f)[None, :] < np.where(has, i, n_f)[:, None]
+    dips, w_dip, c_dip = _refine_candidates(bench, gains, "G6_RST", w, mag6, sign=-1.0, allowed=before)
     deep = np.nan_to_num(dips, nan=np.inf) < thr
-    first = np.where(deep, c_dip, w.size)
+    first = np.where(deep, c_dip, n_f)
     j = np.argmin(first, axis=1)
     rows = np.arange(n_sets)
     dipped = deep[rows, j]
-    lo = np.where(dipped, w[np.maximum(c_dip[rows, j] - 1, 0)], lo)
+    lo = np.where(dipped, _at(w, np.maximum(c_dip[rows, j] - 1, 0)), lo)
     hi = np.where(dipped, w_dip[rows, j], hi)
     has = has | dipped
     i = np.where(dipped, np.maximum(c_dip[rows, j], 1), i)
-    bw = _bisect(plant, gains, "G6_RST", lo, hi, np.full(n_sets, thr), lo_above=True)
-    bw = np.where(i == 0, w[0], bw)
+    bw = _bisect(bench, gains, "G6_RST", lo, hi, np.full(n_sets, thr), lo_above=True)
+    bw = np.where(i == 0, w[:, 0], bw)
     out["G6_RST_bandwidth_hz"] = np.where(has, bw, np.inf) / (2.0 * np.pi)
     # half-power band around the main peak of G6_DR
-    mag = np.abs(G["G6_DR"])
-    peak, w_peak, _ = _refine_max(plant, gains, "G6_DR", w, mag)
+    mag = mags["G6_DR"]
+    peak, w_peak, _ = _refine_max(bench, gains, "G6_DR", w, mag)
     out["G6_DR_peak"] = peak
     level = peak / math.sqrt(2.0)
-    low_mask = (mag < level[:, None]) & (w[None, :] < w_peak[:, None])
+    low_mask = (mag < level[:, None]) & (w < w_peak[:, None])
     has_low = low_mask.any(axis=1)
-    i_low = w.size - 1 - np.argmax(low_mask[:, ::-1], axis=1)          # last grid point below, left of peak
-    lo = w[i_low]
-    hi = np.minimum(w[np.minimum(i_low + 1, w.size - 1)], w_peak)
-    edge_lo = _bisect(plant, gains, "G6_DR", lo, hi, level, lo_above=False)
-    edge_lo = np.where(has_low, edge_lo, w[0])
-    high_mask = (mag < level[:, None]) & (w[None, :] > w_peak[:, None])
+    i_low = n_f - 1 - np.argmax(low_mask[:, ::-1], axis=1)            # last grid point below, left of peak
+    lo = _at(w, i_low)
+    hi = np.minimum(_at(w, np.minimum(i_low + 1, n_f - 1)), w_peak)
+    edge_lo = _bisect(bench, gains, "G6_DR", lo, hi, level, lo_above=False)
+    edge_lo = np.where(has_low, edge_lo, w[:, 0])
+    high_mask = (mag < level[:, None]) & (w > w_peak[:, None])
     has_high = high_mask.any(axis=1)
     i_high = np.argmax(high_mask, axis=1)                              # first grid point below, right of peak
-    lo = np.maximum(w[np.maximum(i_high - 1, 0)], w_peak)
-    hi = w[i_high]
-    edge_hi = _bisect(plant, gains, "G6_DR", lo, hi, level, lo_above=True)
-    edge_hi = np.where(has_high, edge_hi, w[-1])
+    lo = np.maximum(_at(w, np.maximum(i_high - 1, 0)), w_peak)
+    hi = _at(w, i_high)
+    edge_hi = _bisect(bench, gains, "G6_DR", lo, hi, level, lo_above=True)
+    edge_hi = np.where(has_high, edge_hi, w[:, -1])
     out["G6_DR_band_low_hz"] = edge_lo / (2.0 * np.pi)
     out["G6_DR_band_high_hz"] = edge_hi / (2.0 * np.pi)
     out["G6_DR_band_width_hz"] = (edge_hi - edge_lo) / (2.0 * np.pi)
     return out
+
+
+def _gain_rows(gains: np.ndarray) -> np.ndarray:
+    """``gains`` as checked (n, 4) rows of [kp, ki, kd, tf]."""
+    g = np.atleast_2d(np.asarray(gains, dtype=float))
+    if g.ndim != 2 or g.shape[1] != 4:
+        msg = f"gains: expected an (n, 4) array of [kp, ki, kd, tf], got shape {g.shape}"
+        raise ParameterError(msg)
+    if np.any(g < 0) or np.any(g[:, 3] <= 0) or not np.all(np.isfinite(g)):
+        msg = "gains: kp, ki, kd must be >= 0 and tf > 0 (finite)"
+        raise ParameterError(msg)
+    return g
 
 
 def requirement_metrics(plant: Plant, gains: np.ndarray, *, omega: np.ndarray | None = None
@@ -364,16 +413,34 @@ def requirement_metrics(plant: Plant, gains: np.ndarray, *, omega: np.ndarray | 
         Every metric of :data:`METRICS`; frequencies in Hz.  A bandwidth that never falls below -3 dB
         inside the grid is ``inf``; a half-power edge beyond the grid is the grid end.
     """
-    g = np.atleast_2d(np.asarray(gains, dtype=float))
-    if g.ndim != 2 or g.shape[1] != 4:
-        msg = f"gains: expected an (n, 4) array of [kp, ki, kd, tf], got shape {g.shape}"
-        raise ParameterError(msg)
-    if np.any(g < 0) or np.any(g[:, 3] <= 0) or not np.all(np.isfinite(g)):
-        msg = "gains: kp, ki, kd must be >= 0 and tf > 0 (finite)"
-        raise ParameterError(msg)
-    w = metric_grid(plant) if omega is None else np.asarray(omega, dtype=float)
-    parts = [_metrics_chunk(plant, g[s : s + _CHUNK], w) for s in range(0, g.shape[0], _CHUNK)]
+    g = _gain_rows(gains)
+    w = (metric_grid(plant) if omega is None else np.asarray(omega, dtype=float))[None, :]
+    bench = _Bench.of([plant])
+    parts = [_metrics_chunk(bench, g[s : s + _CHUNK], w) for s in range(0, g.shape[0], _CHUNK)]
     return {k: np.concatenate([p[k] for p in parts]) for k in METRICS}
+
+
+def requirement_metrics_each(plants: Sequence[Plant], gains: np.ndarray) -> dict[str, np.ndarray]:
+    """Table 2 metrics of row i of ``gains`` (n, 4) on ``plants[i]``, each on its own :func:`metric_grid`.
+
+    The same numbers as ``requirement_metrics(plants[i], gains[i])`` for every i, in one vectorised
+    evaluation over the rows (Monte Carlo draws of the parameters: a plant each) instead of a call each.
+    """
+    g = _gain_rows(gains)
+    if g.shape[0] != len(plants):
+        msg = f"gains: expected one row per plant ({len(plants)}), got {g.shape[0]}"
+        raise ParameterError(msg)
+    grids = [metric_grid(p) for p in plants]
+    out = {k: np.empty(len(plants)) for k in METRICS}
+    shape = np.array([(w.size, p.modal.lam.size) for w, p in zip(grids, plants, strict=True)]).reshape(-1, 2)
+    for key in np.unique(shape, axis=0):           # rows stack where their grids and pole counts agree
+        rows = np.flatnonzero(np.all(shape == key, axis=1))
+        for s in range(0, rows.size, _ROWS_CHUNK):
+            sel = rows[s : s + _ROWS_CHUNK]
+            part = _metrics_chunk(_Bench.of([plants[i] for i in sel]), g[sel], np.stack([grids[i] for i in sel]))
+            for k in METRICS:
+                out[k][sel] = part[k]
+    return out
 
 
 def requirements_doc(gears: str, gains: Mapping[str, float], metrics: Mapping[str, float],

@@ -9,7 +9,7 @@ relative margin over pairs and requirements), ``scheduled`` (the best set per pa
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, GearPair
-from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics
+from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics, requirement_metrics_each
 from pipeline.tune import MODES
 from pipeline.tune.cover import Cover, min_cover
 from pipeline.tune.stepresp import time_metrics
@@ -440,3 +440,20 @@ def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: R
     if not req.time_limits():
         return freq
     return np.concatenate([freq, time_margins(time_metrics(params, gp, gains), req)])
+
+
+def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np.ndarray, req: Requirements
+                 ) -> np.ndarray:
+    """(n_params, n_req, n_sets): :func:`all_margins` at each of several parameter sets (draws of the damping).
+
+    The frequency-domain metrics of every (parameter set, gain set) are one vectorised evaluation
+    (:func:`~pipeline.model.requirements.requirement_metrics_each`) instead of a call per parameter set.
+    """
+    n_sets = gains.shape[0]
+    plants = [make_plant(p, gp) for p in params_each]
+    rows = requirement_metrics_each([pl for pl in plants for _ in range(n_sets)], np.tile(gains, (len(plants), 1)))
+    freq = relative_margins(rows, req).reshape(-1, len(plants), n_sets).transpose(1, 0, 2)
+    if not req.time_limits():
+        return freq
+    return np.concatenate([freq, np.stack([time_margins(time_metrics(p, gp, gains), req) for p in params_each])],
+                          axis=1)

@@ -25,7 +25,7 @@ from scipy.stats import chi2
 from pipeline.errors import FormatError
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
-from pipeline.tune.grid import Evaluator, all_margins, worst_of
+from pipeline.tune.grid import Evaluator, all_margins, margins_each, worst_of
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,24 +105,40 @@ class ParameterUncertainty:
 
 def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair, gains: np.ndarray,
                  req: Requirements) -> np.ndarray:
-    """Linearised standard deviation (n_req, n_sets) of every relative margin (0 where a margin is not finite)."""
+    """Linearised standard deviation (n_req, n_sets) of every relative margin (0 where a margin is not finite).
+
+    The 2 d parameter sets are evaluated together (:func:`margins_each`) where the gain sets are few; where
+    they are many, one parameter set at a time, vectorised over the gain sets (its plant shared by them).
+    """
     L = unc.factor()
-    acc = np.zeros((len(req.names()), gains.shape[0]))
-    for j in range(unc.dim):
-        up = all_margins(unc.at(params, L[:, j]), gp, gains, req)
-        down = all_margins(unc.at(params, -L[:, j]), gp, gains, req)
-        acc += np.nan_to_num(0.5 * (up - down), nan=0.0, posinf=0.0, neginf=0.0) ** 2
-    return np.sqrt(acc)
+    steps = [unc.at(params, s * L[:, j]) for j in range(unc.dim) for s in (1.0, -1.0)]
+    if gains.shape[0] <= _FEW_SETS:
+        m = margins_each(steps, gp, gains, req)
+    else:
+        m = np.stack([all_margins(p, gp, gains, req) for p in steps])
+    half = 0.5 * (m[0::2] - m[1::2])                                  # (d, n_req, n_sets)
+    return np.sqrt(np.sum(np.nan_to_num(half, nan=0.0, posinf=0.0, neginf=0.0) ** 2, axis=0))
+
+
+#: Most gain sets for which :func:`margin_sigma` evaluates its parameter sets together (a plant per row).
+_FEW_SETS = 8
 
 
 def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair, gains: np.ndarray,
                 req: Requirements, offsets: np.ndarray) -> np.ndarray:
-    """Relative margins (n_draws, n_req, n_sets) at every drawn parameter set, the draws split over workers."""
+    """Relative margins (n_draws, n_req, n_sets) at every drawn parameter set.
+
+    The frequency-domain margins of every draw are one vectorised evaluation (:func:`margins_each`); the
+    time-domain ones, where set, are simulations, and the draws are then split over worker processes.
+    """
     from pipeline.parallel import default_workers, fork_results
 
-    chunks = np.array_split(np.arange(len(offsets)), max(1, min(len(offsets), default_workers())))
-    return np.concatenate(fork_results(lambda k: np.stack([all_margins(unc.at(params, offsets[i]), gp, gains, req)
-                                                           for i in chunks[k]]), len(chunks)))
+    draws = [unc.at(params, o) for o in offsets]
+    if not req.time_limits():
+        return margins_each(draws, gp, gains, req)
+    chunks = np.array_split(np.arange(len(draws)), max(1, min(len(draws), default_workers())))
+    return np.concatenate(fork_results(lambda k: margins_each([draws[i] for i in chunks[k]], gp, gains, req),
+                                       len(chunks)))
 
 
 #: Most sets per pair and call whose worst case is computed although they fail at the point estimate.
