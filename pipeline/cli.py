@@ -589,9 +589,11 @@ def report(
     """The campaign's report: reports/NAME/index.html (self-contained, SVG figures) and report.pdf."""
     from pipeline.stages import report as stage
 
+    store = CampaignStore.of_processed(processed_campaign, out)
+    require_output_folder(store.report, "--out")               # before the figures are drawn, not after
     bar, progress = _progress_bar("report")
     with bar:
-        r = stage.run(CampaignStore.of_processed(processed_campaign, out), None, progress).value
+        r = stage.run(store, None, progress).value
     typer.echo(f"{len(r.sections)} sections, {r.figures} figures, {r.pages} PDF pages")
     typer.echo(f"wrote {r.pdf}")
     typer.echo(f"wrote {r.html}")
