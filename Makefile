@@ -28,13 +28,13 @@ demo: bytecode
 	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 
 # every test, over one worker process per CPU (pytest-xdist; a module's tests stay on one worker, so that its
-# fixtures are built once)
+# fixtures are built once; the longest modules first, in the order tests/conftest.py gives them)
 test: lint
-	$(BIN)/python -m pytest -n auto --dist loadfile
+	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
 # the inner loop: every test but the campaign-level ones (`slow`), no lint
 test-fast: bytecode
-	$(BIN)/python -m pytest -m "not slow" -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -m "not slow" -q -n auto --dist loadfile --no-loadscope-reorder
 
 # the style guide's tools, on the project's own configuration (pyproject.toml); make test runs them first
 lint: bytecode

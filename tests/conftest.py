@@ -19,11 +19,25 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
 
 
+#: The modules that take longest (measured, whole suite), longest first.  pytest-xdist hands a worker a
+#: whole module at a time (``--dist loadfile``) in collection order (``--no-loadscope-reorder``, as the
+#: Makefile runs it); starting the long ones first keeps one worker from running the longest module alone
+#: at the end while the other idles.  Only the order changes, never what runs; a module not named keeps its
+#: place after these.
+LONGEST_FIRST = ("test_runner.py", "test_report.py", "test_fit_acceptance.py", "test_calibration.py",
+                 "test_index.py", "test_fit.py", "test_frf_stage.py", "test_bench_logs.py", "test_plan.py",
+                 "test_hil.py", "test_coverage.py", "test_hostile_inputs.py", "test_ingest.py", "test_tune.py",
+                 "test_synth.py")
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Every test on the session's analysed campaign is ``slow`` (it costs a whole campaign's fit)."""
+    """Every test on the session's analysed campaign is ``slow`` (it costs a whole campaign's fit); the
+    modules of :data:`LONGEST_FIRST` go first, in its order (a stable sort: each module's own order kept)."""
     for item in items:
         if "analysed" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.slow)
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 @pytest.fixture
