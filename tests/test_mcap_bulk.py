@@ -118,6 +118,21 @@ def test_interleave_and_concat() -> None:
     assert Pieces.of_list([b"x", b"yy", b"zzz"]).take(np.array([2, 0])).buffer.tobytes() == b"zzzx"
 
 
+@pytest.mark.parametrize("mean_length", [3, 2000])
+def test_interleave_of_short_and_of_long_items(mean_length: int) -> None:
+    """Both ways of merging (labelled bytes for short items, joined runs for long ones: the DAQ's blocks)
+    give the items in the order ``which`` says, runs of one list and empty items included."""
+    rng = np.random.default_rng(mean_length)
+    which = np.repeat(rng.integers(0, 3, 60), rng.integers(1, 5, 60))
+    items = [[rng.integers(0, 256, int(rng.integers(0, 2 * mean_length))).astype(np.uint8).tobytes()
+              for _ in range(int(np.sum(which == k)))] for k in range(3)]
+    merged = interleave([Pieces.of_list(i) for i in items], which)
+    nxt = [iter(i) for i in items]
+    want = [next(nxt[k]) for k in which.tolist()]
+    assert merged.buffer.tobytes() == b"".join(want)
+    assert merged.length.tolist() == [len(w) for w in want]
+
+
 def _read_both(monkeypatch: pytest.MonkeyPatch, path: Path, requests: dict[str, list[str]],
                layouts: dict[str, dict[str, object]]) -> tuple[dict, dict]:
     """``read_mcap`` through the index and record by record."""

@@ -12,8 +12,9 @@ after each chunk, and the summary (schemas, channels, statistics, chunk indexes,
 its CRC).  The records other than messages and message indexes are the library's own record classes.
 
 Underneath, :class:`Pieces` are byte strings one after another in one buffer, and :func:`interleave` merges
-lists of them by labelling every output byte with its source (:func:`concat` joins them item by item): it
-builds the message records, merges the channels in log-time order and writes the per-sample JSON alike.
+lists of them, short items by labelling every output byte with its source, long ones by joining runs of
+slices (:func:`concat` joins them item by item): it builds the message records, merges the channels in
+log-time order and writes the per-sample JSON alike.
 """
 
 from __future__ import annotations
@@ -125,17 +126,46 @@ def _starts(length: np.ndarray) -> np.ndarray:
 def interleave(parts: Sequence[Pieces], which: np.ndarray) -> Pieces:
     """The items of several lists merged: output item ``j`` is the next item of ``parts[which[j]]``.
 
-    Every byte is labelled with the list it comes from, and each list's bytes, already in order, are copied
-    to its labels at once (two passes over the output, never one per item).
+    Short items (per-sample JSON, record heads) by labels: every byte is labelled with the list it comes
+    from, and each list's bytes, already in order, are copied to its labels at once (a pass over the output
+    per list).  Long items (the DAQ's blocks) by runs: each run of consecutive items from one list is one
+    slice of its buffer, and the slices are joined (a copy of each byte, once).
     """
     length = np.empty(which.size, np.int64)
     for k, p in enumerate(parts):
         length[which == k] = p.length
+    if which.size and int(length.sum()) >= _LONG_ITEM * which.size:
+        return Pieces(_join_runs(parts, which), length)
     labels = np.repeat(which.astype(np.uint8 if len(parts) < 256 else np.int64), length)
     out = np.empty(labels.size, np.uint8)
     for k, p in enumerate(parts):
         out[labels == k] = p.buffer
     return Pieces(out, length)
+
+
+#: Mean item length [bytes] from which :func:`interleave` joins runs of items instead of labelling bytes.
+_LONG_ITEM = 256
+
+
+def _join_runs(parts: Sequence[Pieces], which: np.ndarray) -> np.ndarray:
+    """The bytes of :func:`interleave`, as the joined slices of the runs of items from one list each."""
+    rank = np.empty(which.size, np.int64)                   # the item's place in its own list
+    for k in range(len(parts)):
+        sel = which == k
+        rank[sel] = np.arange(int(sel.sum()))
+    first = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
+    last = np.concatenate([first[1:], [which.size]]) - 1
+    src = [np.concatenate([p.start, [p.buffer.size]]) for p in parts]
+    views = [np.ascontiguousarray(p.buffer).data for p in parts]
+    k_run = which[first]
+    lo = np.empty(first.size, np.int64)
+    hi = np.empty(first.size, np.int64)
+    for k in range(len(parts)):
+        sel = k_run == k
+        lo[sel] = src[k][rank[first[sel]]]
+        hi[sel] = src[k][rank[last[sel]] + 1]
+    joined = b"".join([views[k][a:b] for k, a, b in zip(k_run.tolist(), lo.tolist(), hi.tolist(), strict=True)])
+    return np.frombuffer(joined, np.uint8)                  # read-only: Pieces are never written to
 
 
 def concat(parts: Sequence[Pieces]) -> Pieces:
