@@ -20,7 +20,7 @@ from pipeline.errors import FormatError
 from pipeline.io import rawlog
 from pipeline.io.mcapbulk import Pieces, concat, interleave, json_objects
 from pipeline.io.readers import mcap as mcap_reader
-from pipeline.io.readers.mcapindex import json_channels
+from pipeline.io.readers.mcapindex import json_channels, loads_json
 from pipeline.records import RawTest, Topic
 
 
@@ -100,12 +100,31 @@ def test_bulk_mcap_is_the_library_writers_bytes(tmp_path: Path, encoding: str, c
     assert len(summary.chunk_indexes) > (10 if chunk_size <= 4096 else 0)
 
 
-def test_json_payloads_are_json_dumps() -> None:
+def test_json_payloads_read_as_json_dumps_writes_them() -> None:
+    """Per-sample payloads are ``json.dumps``'s bytes; a DAQ block (orjson's, or ``json.dumps``'s where it holds a
+    non-finite value) parses to the same numbers, awkward ones included, in strict JSON where it can."""
     test = _test(np.random.default_rng(4))
     for topic in test.topics:
         p = rawlog._json_payloads(topic)
         got = [p.buffer[s:s + n].tobytes() for s, n in zip(p.start, p.length, strict=True)]
-        assert got == _json_messages(topic), topic.name
+        if topic.layout == "sample":
+            assert got == _json_messages(topic), topic.name
+        assert [json.loads(g) for g in got] == [json.loads(m) for m in _json_messages(topic)], topic.name
+    n = 8
+    t = np.arange(n, dtype=np.int64) * 1000
+    awkward = np.array([1e-5, 1e16, 0.1, 123456789.0, 5e-324, 1.7976931348623157e308, -0.0, 2.5])
+    for col, strict in ((awkward, True), (np.where(np.arange(n) == 3, np.nan, awkward), False)):
+        daq = Topic("/daq", "benchcal.Daq", "block", {"x": col, "k": np.arange(n) - 4, "b": np.arange(n) % 2 == 0},
+                    {"x": "1", "k": "counts", "b": "1"}, t, t, dt_ns=1000, block_size=3)
+        p = rawlog._json_payloads(daq)
+        got = [p.buffer[s:s + m].tobytes() for s, m in zip(p.start, p.length, strict=True)]
+        want = _json_messages(daq)
+        parsed = [json.loads(g) for g in got]
+        assert json.dumps(parsed) == json.dumps([json.loads(w) for w in want])     # NaN == NaN, -0.0 kept
+        assert all(type(a) is type(b) for g, w in zip(parsed, want, strict=True)
+                   for a, b in zip(g["k"] + g["b"], json.loads(w)["k"] + json.loads(w)["b"], strict=True))
+        assert (b"NaN" not in b"".join(got)) is strict
+        assert json.dumps([loads_json(g) for g in got]) == json.dumps(parsed)        # orjson, or Python's reader
 
 
 def test_interleave_and_concat() -> None:

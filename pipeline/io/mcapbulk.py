@@ -2,8 +2,8 @@
 
 ``mcap.writer.Writer.add_message`` and ``json.dumps`` run once per message in Python; a synthetic test
 has two drives publishing one message per sample at 1 kHz, 384 000 messages in the default campaign.
-Written in bulk, the default campaign's synthesis takes 7.3 s instead of 8.0-9.2 s (most of what is left
-is the ``json.dumps`` of the DAQ's blocks, a few floats per microsecond).
+Written in bulk, the default campaign's synthesis took 7.3 s instead of 8.0-9.2 s; with long items merged
+by runs (:func:`interleave`) and the DAQ's blocks written by orjson (``pipeline.io.rawlog``), 6.7 s.
 
 :func:`write_bulk` writes the same file, byte for byte (``tests/test_mcap_bulk.py`` holds it to the
 library's writer): magic, header, the schemas and channels at the head of the first chunk, zstd chunks cut where the

@@ -13,6 +13,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+import orjson
 import pandas as pd
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
@@ -53,18 +54,26 @@ def _json_schema(topic: Topic) -> dict[str, object]:
 def _json_payloads(topic: Topic) -> Pieces:
     """The topic's messages as JSON.
 
-    A block per message (``json.dumps`` per block), or one object per sample, assembled by numpy
-    (:func:`pipeline.io.mcapbulk.json_objects`, the bytes ``json.dumps`` writes).
+    A block per message, by orjson from the numpy columns as they are (16 times ``json.dumps``'s speed; a
+    block with a non-finite value, which orjson would write as ``null``, by ``json.dumps``, as ``NaN``), or
+    one object per sample, assembled by numpy (:func:`pipeline.io.mcapbulk.json_objects`, the bytes
+    ``json.dumps`` writes).  Either parses to the same numbers.
     """
     names = list(topic.columns)
     if topic.layout == "block":
+        cols = {n: np.ascontiguousarray(topic.columns[n]) for n in names}
+        fast = all(c.dtype.kind in "iub" or (c.dtype.kind == "f" and bool(np.isfinite(c).all()))
+                   for c in cols.values()) and all(c.dtype.isnative for c in cols.values())
         out = []
         for start in range(0, topic.t_ns.size, topic.block_size):
             stop = start + topic.block_size
-            doc: dict[str, object] = {"t0_ns": int(topic.t_ns[start]), "dt_ns": int(topic.dt_ns)}
-            for name in names:
-                doc[name] = topic.columns[name][start:stop].tolist()
-            out.append(json.dumps(doc, separators=(",", ":")).encode())
+            head: dict[str, object] = {"t0_ns": int(topic.t_ns[start]), "dt_ns": int(topic.dt_ns)}
+            if fast:
+                out.append(orjson.dumps(head | {n: c[start:stop] for n, c in cols.items()},
+                                        option=orjson.OPT_SERIALIZE_NUMPY))
+            else:
+                out.append(json.dumps(head | {n: c[start:stop].tolist() for n, c in cols.items()},
+                                      separators=(",", ":")).encode())
         return Pieces.of_list(out)
     return json_objects(["stamp_ns", *names], [topic.t_ns, *(topic.columns[n] for n in names)])
 

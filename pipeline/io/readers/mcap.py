@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import (
@@ -56,6 +57,10 @@ def _decoder(schema: Any, channel: Any) -> Any:
 def _decode(schema: Any, channel: Any, data: bytes, cache: dict[int, Any]) -> Any:
     """Decode one message to a dict (JSON) or an object (protobuf, ROS 2)."""
     if channel.message_encoding == "json":
+        try:
+            return orjson.loads(data)             # strict JSON, fast; Python's reader for the rest and the error
+        except orjson.JSONDecodeError:
+            pass
         try:
             return json.loads(data)
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
