@@ -217,26 +217,30 @@ class _Search:
 
     def refine(self, idx: list[int], start: np.ndarray, value: float) -> tuple[np.ndarray, float]:
         """Zoomed local grids around ``start``, maximising the worst margin over the pairs ``idx``."""
-        cur, cur_val, factor = start, value, 1.0
+        [(best, val)] = self._refine_all(idx, [start], [value])
+        return best, val
+
+    def _refine_all(self, idx: list[int], starts: list[np.ndarray], values: list[float]
+                    ) -> list[tuple[np.ndarray, float]]:
+        """:meth:`refine` from each start, every start's local grid of a round evaluated in one call."""
+        cur, cur_val, factor = list(starts), list(values), 1.0
         for _ in range(self.rounds):
-            local = _zoom(cur, self.grid, factor)
-            m = worst_of(self.margins(idx, local)).min(axis=0)
-            j = int(np.argmax(m))
-            if m[j] > cur_val:
-                cur, cur_val = local[j], float(m[j])
+            local = [_zoom(c, self.grid, factor) for c in cur]
+            m = worst_of(self.margins(idx, np.concatenate(local))).min(axis=0)
+            for s, (sets, ms) in enumerate(zip(local, np.split(m, np.cumsum([len(x) for x in local])[:-1]),
+                                               strict=True)):
+                j = int(np.argmax(ms))
+                if ms[j] > cur_val[s]:
+                    cur[s], cur_val[s] = sets[j], float(ms[j])
             factor *= 0.5
-        return cur, cur_val
+        return list(zip(cur, cur_val, strict=True))
 
     def best_of(self, idx: list[int], objective: np.ndarray, sets: np.ndarray, starts: int
                 ) -> tuple[np.ndarray, float]:
-        """The best of the ``starts`` best grid sets after refinement."""
+        """The best of the ``starts`` best grid sets after refinement (the first of equals)."""
         top = np.argsort(-objective)[:starts]
-        best, val = sets[top[0]], float(objective[top[0]])
-        for k in top:
-            cur, cur_val = self.refine(idx, sets[k], float(objective[k]))
-            if cur_val > val:
-                best, val = cur, cur_val
-        return best, val
+        refined = self._refine_all(idx, [sets[k] for k in top], [float(objective[k]) for k in top])
+        return refined[int(np.argmax([v for _, v in refined]))]
 
 
 def _pair_best(search: _Search, i: int, margins: np.ndarray, sets: np.ndarray, starts: int) -> PairBest:
