@@ -231,6 +231,11 @@ LOG_CASES: list[tuple[str, str, Callable[[Path], None], str, str]] = [
     ("csv text", "csv", lambda raw: _csv_cell(raw / "rst_step.csv", 10, "daq.T1", "oops"), "rst_step",
      "'oops' is not a finite number"),
     ("csv ragged", "csv", lambda raw: _csv_ragged(raw / "rst_step.csv", 20), "rst_step", "line 21 has"),
+    # plain digits, but no double holds it: the fast float parse hands the file to the cell-by-cell one
+    ("csv overflow", "csv", lambda raw: _csv_cell(raw / "rst_step.csv", 10, "daq.T1", "1e999"), "rst_step",
+     "line 11: '1e999' is not a finite number"),
+    ("csv lone sign", "csv", lambda raw: _csv_cell(raw / "rst_step.csv", 10, "daq.T1", "-"), "rst_step",
+     "line 11: '-' is not a finite number"),
     ("mcap not json", "mcap", lambda raw: _mcap_corrupt(raw / "rst_step.mcap", "/drive/m2", 3), "rst_step",
      "a message is not JSON"),
     ("truncated", "mcap", lambda raw: (raw / "rst_step.mcap").write_bytes(b"\x89MCAP0\r\n"), "rst_step", ""),

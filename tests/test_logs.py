@@ -163,3 +163,24 @@ def test_inspect_our_hdf5_and_csv_logs(tmp_path: Path, capsys: pytest.CaptureFix
     out = capsys.readouterr().out
     assert "group /drive/m2" in out
     assert "daq.EM2_counts" in out
+
+
+def test_csv_numbers_read_as_python_reads_them(tmp_path: Path) -> None:
+    """A body of plain numbers takes the fast float parse; every cell reads as ``float(cell)`` (17 digits,
+    exponents, signs, blanks as missing), the same as when a word elsewhere sends the file cell by cell."""
+    from pipeline.io.readers.csv import read_csv
+
+    rng = np.random.default_rng(7)
+    t = np.arange(200) * 1e-4
+    x = rng.normal(size=200) * 10.0 ** rng.integers(-12, 12, 200)
+    cells = [repr(float(v)) if i % 7 else "" for i, v in enumerate(x)]
+    rows = [f"{float(ti)!r},{c},{i}" for i, (ti, c) in enumerate(zip(t, cells, strict=True))]
+    fast, slow = tmp_path / "fast.csv", tmp_path / "slow.csv"
+    fast.write_text("time_s,x,n\n" + "\n".join(rows) + "\n")
+    slow.write_text("time_s,x,n,note\n" + "\n".join(r + ",word" for r in rows) + "\n")
+    want = np.array([float(c) for c in cells if c])
+    for path in (fast, slow):
+        got = read_csv(path, {"/a": ["x", "n"]}, {"/a": {}})
+        np.testing.assert_array_equal(got[("/a", "x")].values, want)
+        np.testing.assert_array_equal(got[("/a", "x")].t, t[[bool(c) for c in cells]])
+        np.testing.assert_array_equal(got[("/a", "n")].values, np.arange(200.0))

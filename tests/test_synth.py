@@ -194,3 +194,39 @@ def test_logger_options_daq_speeds_and_drops(tmp_path: Path) -> None:
     levels = np.array(speeds) / step
     np.testing.assert_allclose(levels, np.round(levels), atol=1e-3)
     assert main(["synth", str(tmp_path / "p"), "--quadrature", "3", "--duration", "0.2"]) == 2
+
+
+@pytest.mark.parametrize("awkward", [False, True])
+def test_csv_writes_every_number_exactly_and_blanks_where_no_sample(tmp_path: Path, awkward: bool) -> None:
+    """Two topics at their own rates in one CSV: each cell reads back the exact double or integer (the
+    shortest text, numpy-assembled), a blank where the topic has no sample; with a NaN in a column the file
+    is written by pandas instead (``%.15g``), the NaN as a blank, the rest to 15 digits."""
+    from pipeline.io.rawlog import write_csv
+    from pipeline.io.readers.csv import read_csv
+    from pipeline.records import RawTest, Topic
+
+    rng = np.random.default_rng(2)
+    n = 40
+    t = np.arange(n, dtype=np.int64) * 100_000
+    x = np.array([12345678.123456789, 1e-5, -0.0, 99.99000000000001] * (n // 4)) * rng.uniform(0.5, 2, n)
+    if awkward:
+        x[5] = np.nan
+    counts = rng.integers(-2**60, 2**60, n // 4)
+    daq = Topic("/daq", "benchcal.Daq", "block", {"x": x}, {"x": "1"}, t, t, dt_ns=100_000, block_size=10)
+    drive = Topic("/drive/m2", "benchcal.Drive", "sample", {"c": counts}, {"c": "counts"}, t[::4] + 7, t[::4] + 7)
+    path = write_csv(tmp_path / "t.csv", RawTest(entry={}, topics=(daq, drive), simulation=None))
+    got = read_csv(path, {"/daq": ["x"], "/drive/m2": ["c"]},
+                   {"/daq": {"prefix": "daq"}, "/drive/m2": {"prefix": "drive.m2"}})
+    keep = np.isfinite(x)
+    np.testing.assert_array_equal(got[("/daq", "x")].t, t[keep] / 1e9)
+    if awkward:
+        np.testing.assert_allclose(got[("/daq", "x")].values, x[keep], rtol=1e-14)
+    else:
+        np.testing.assert_array_equal(got[("/daq", "x")].values, x)
+    np.testing.assert_array_equal(got[("/drive/m2", "c")].t, (t[::4] + 7) / 1e9)
+    # read as doubles, as every CSV cell is: exact where the double holds the integer
+    np.testing.assert_array_equal(got[("/drive/m2", "c")].values, counts.astype(np.float64))
+    lines = path.read_text().splitlines()
+    assert lines[0] == "time_s,daq.x,drive.m2.c"
+    assert lines[2].split(",")[1] == ""                        # no DAQ sample at 7 ns
+    assert lines[3].endswith(",")                               # no drive sample at 0.1 ms

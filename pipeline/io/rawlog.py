@@ -20,7 +20,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from pipeline import __version__
 from pipeline.errors import ParameterError
 from pipeline.io.atomic import atomic_path
-from pipeline.io.mcapbulk import CHUNK_SIZE, Messages, Pieces, json_objects, write_bulk
+from pipeline.io.mcapbulk import CHUNK_SIZE, Messages, Pieces, concat, json_objects, write_bulk
 from pipeline.records import RawTest, Topic
 
 FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv", "tdms")
@@ -179,25 +179,60 @@ def write_hdf5(path: Path, test: RawTest) -> Path:
     return Path(path)
 
 
+def _number_texts(values: np.ndarray) -> Pieces:
+    """Finite numbers as text, one piece each (orjson's).
+
+    Integers in decimal, doubles as the shortest text that reads back the same double (``0.00001``,
+    ``12345678.123456789``).
+    """
+    raw = np.frombuffer(orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY), np.uint8)
+    raw = raw[1:-1]                                              # the array's brackets
+    comma = raw == ord(",")
+    length = np.diff(np.concatenate([[-1], np.flatnonzero(comma), [raw.size]])) - 1
+    return Pieces(raw[~comma], length if values.size else np.zeros(0, np.int64))
+
+
 def write_csv(path: Path, test: RawTest) -> Path:
     """Write a test as one CSV file.
 
     Write a test as one CSV: a ``time_s`` column and one column ``topic.field`` per field (topic name without the
     leading '/', '/' as '.'), empty where the field has no sample at that time: every topic keeps its own rate and
-    stamps.
+    stamps.  Numbers are written as the shortest text that reads back the same double, assembled by numpy
+    (:func:`_number_texts`, :func:`pipeline.io.mcapbulk.concat`).
     """
     times = np.unique(np.concatenate([t.t_ns for t in test.topics]))
-    data: dict[str, object] = {"time_s": times / 1e9}
+    names, columns = ["time_s"], [(times / 1e9, np.arange(times.size))]
     for topic in test.topics:
         pos = np.searchsorted(times, topic.t_ns)
         for name, col in topic.columns.items():
-            key = f"{topic.name.strip('/').replace('/', '.')}.{name}"
-            full = pd.array([pd.NA] * times.size, dtype="Int64" if _is_int(col) else "Float64")
-            full[pos] = col
-            data[key] = full
-    frame = pd.DataFrame(data)
+            names.append(f"{topic.name.strip('/').replace('/', '.')}.{name}")
+            columns.append((np.asarray(col), pos))
+    parts = []
+    for k, (values, pos) in enumerate(columns):
+        if values.dtype.kind not in "iuf" or not np.isfinite(values).all() or np.any(np.diff(pos) <= 0):
+            return _write_csv_pandas(path, names, columns, times.size)
+        cells = _number_texts(values)
+        length = np.zeros(times.size, np.int64)
+        length[pos] = cells.length
+        parts += [Pieces.constant(b"," if k else b"", times.size), Pieces(cells.buffer, length)]
+    rows = concat([*parts, Pieces.constant(b"\n", times.size)])
     with atomic_path(path) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.15g", na_rep="", lineterminator="\n")
+        tmp.write_bytes(",".join(names).encode() + b"\n" + rows.buffer.tobytes())
+    return Path(path)
+
+
+def _write_csv_pandas(path: Path, names: list[str], columns: list[tuple[np.ndarray, np.ndarray]], n: int) -> Path:
+    """:func:`write_csv` by pandas: ``%.15g``, empty where missing.
+
+    For the columns numpy does not assemble: a non-finite value, two samples at one time.
+    """
+    data: dict[str, object] = {}
+    for name, (values, pos) in zip(names, columns, strict=True):
+        full = pd.array([pd.NA] * n, dtype="Int64" if _is_int(values) else "Float64")
+        full[pos] = values
+        data[name] = full
+    with atomic_path(path) as tmp:
+        pd.DataFrame(data).to_csv(tmp, index=False, float_format="%.15g", na_rep="", lineterminator="\n")
     return Path(path)
 
 

@@ -11,35 +11,54 @@ from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import Samples, time_scale
 
 
-def _ragged_row(path: Path) -> tuple[int, int, int] | None:
+def _ragged_row(data: np.ndarray) -> tuple[int, int, int] | None:
     """The first row whose field count differs from the header's: (row number, its fields, the header's)."""
-    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
     if data.size == 0:
         return None
     ends = np.flatnonzero(data == ord("\n"))
     if ends.size == 0 or ends[-1] != data.size - 1:
         ends = np.append(ends, data.size)
-    commas = np.concatenate([[0], np.cumsum(data == ord(","))])
+    commas = np.flatnonzero(data == ord(","))
     starts = np.concatenate([[0], ends[:-1] + 1])
-    per_line = commas[np.minimum(ends, data.size)] - commas[starts]
+    per_line = np.searchsorted(commas, ends) - np.searchsorted(commas, starts)
     blank = (ends - starts) <= np.where(data[np.maximum(ends - 1, 0)] == ord("\r"), 1, 0)
     bad = np.flatnonzero((per_line != per_line[0]) & ~blank)
     return (int(bad[0]) + 1, int(per_line[bad[0]]) + 1, int(per_line[0]) + 1) if bad.size else None
 
 
+#: The bytes a body of plain decimal numbers is made of (digits, signs, point, exponent, separators).
+_PLAIN = np.zeros(256, dtype=bool)
+_PLAIN[np.frombuffer(b"0123456789+-.eE,\r\n ", dtype=np.uint8)] = True
+
+
 def _read_csv_frame(path: Path) -> Any:
-    """The file as text cells (an empty cell is missing: no sample there), its rows checked for their length."""
+    """The file's cells, an empty cell missing (no sample there), its rows checked for their length.
+
+    A body of plain decimal numbers is parsed as float64 by pandas' C parser (an empty cell is NaN: nothing
+    else can be), some thirty times faster than cells read as text; anything else (a word, ``nan``, a number
+    too large for a double) is read as text, so that :func:`_numbers` can name the cell that is wrong.
+    """
     import pandas as pd
 
     try:
-        ragged = _ragged_row(path)
+        raw = path.read_bytes()
     except OSError as err:
         msg = f"{path}: cannot read: {err.strerror or err}"
         raise FormatError(msg) from None
+    data = np.frombuffer(raw, dtype=np.uint8)
+    ragged = _ragged_row(data)
     if ragged is not None:
         row, n, header = ragged
         msg = f"{path}: line {row} has {n} fields, the header has {header}"
         raise FormatError(msg)
+    body = raw.find(b"\n") + 1
+    if body and _PLAIN[data[body:]].all():
+        try:
+            frame = pd.read_csv(path, dtype=np.float64, keep_default_na=False, na_values=[""])
+        except (ValueError, pd.errors.ParserError):
+            frame = None
+        if frame is not None and not np.isinf(frame.to_numpy()).any():
+            return frame
     try:
         return pd.read_csv(path, low_memory=False, dtype=str, keep_default_na=False, na_values=[""])
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
@@ -52,6 +71,8 @@ def _numbers(path: Path, frame: Any, col: str, mask: Any) -> np.ndarray:
     import pandas as pd
 
     cells = frame[col][mask]
+    if cells.dtype == np.float64:                  # the fast path: plain numbers, all finite
+        return cells.to_numpy()
     v = pd.to_numeric(cells, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(v)
     if bad.any():
