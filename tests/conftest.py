@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+import pipeline  # noqa: F401  (first: its process defaults, one BLAS thread and no huge pages, before numpy loads)
+
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # one BLAS thread per test process: the workers already take every core, and OpenBLAS's own threads,
     # spinning beside another worker's, made a BLAS-heavy test five times slower than alone

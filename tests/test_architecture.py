@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -92,6 +93,17 @@ def test_cores_import_no_io_plotting_cli_or_cluster_library() -> None:
     loaded = set(json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                            text=True).stdout.replace("'", '"')))
     assert loaded.isdisjoint({"matplotlib", "h5py", "mcap", "typer", "dask", "distributed", "asammdf", "pandas"})
+
+
+def test_the_package_sets_its_process_defaults_before_numpy_and_yields_to_the_user() -> None:
+    """``import pipeline`` before numpy: one BLAS thread, no madvised huge pages; what the user set wins."""
+    code = ("import os, json\nimport pipeline\nimport numpy as np\nhuge = np._core.multiarray._get_madvise_hugepage()\n"
+            "print(json.dumps([os.environ['OPENBLAS_NUM_THREADS'], bool(huge)]))")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "NUMPY_MADVISE_HUGEPAGE")}
+    run = [sys.executable, "-c", code]
+    assert json.loads(subprocess.run(run, check=True, capture_output=True, text=True, env=env).stdout) == ["1", False]
+    env |= {"OPENBLAS_NUM_THREADS": "2", "NUMPY_MADVISE_HUGEPAGE": "1"}
+    assert json.loads(subprocess.run(run, check=True, capture_output=True, text=True, env=env).stdout) == ["2", True]
 
 
 def test_sizes_say_the_split_happened() -> None:
