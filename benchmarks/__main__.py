@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import os
+import importlib
+import pkgutil
+import sys
 
-# one core, as the targets are stated (set before numpy is imported anywhere)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import benchmarks
 
-import importlib  # noqa: E402 - after the thread settings
-import pkgutil  # noqa: E402
-import sys  # noqa: E402
-
-import benchmarks  # noqa: E402
+# before numpy is imported anywhere (benchmarks/__init__.py imports nothing): the package's process defaults
+# (pipeline/__init__.py), one BLAS thread as the targets are stated and no madvised huge pages, as the
+# benchcal command runs
+import pipeline  # noqa: F401
 
 
 def main() -> int:
