@@ -15,4 +15,28 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # against 17.0-17.6 s in all, the fit 5.0 s against 3.7 s, the validation 2.3-3.1 s against 1.2-1.5 s.
 os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
+
+def _keep_freed_memory() -> None:
+    """Keep what the process frees for its next arrays (glibc's malloc), instead of handing it back.
+
+    By default a block of more than some MB is mapped fresh and unmapped when freed, so that every large
+    array of a stage (600 000 samples x 14 states is 67 MB) is faulted in page by page again: on the
+    machine the project is measured on, a 60 s simulation took 200-220 ms that way and 106-122 ms with the
+    freed memory reused.  Left alone where the user tunes malloc (``MALLOC_*_THRESHOLD_``), and where the C
+    library is not glibc (no ``mallopt``).
+    """
+    if any(k in os.environ for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")):
+        return
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    for option in (-3, -1):                       # M_MMAP_THRESHOLD, M_TRIM_THRESHOLD
+        mallopt(option, ctypes.c_int(2**31 - 1))
+
+
+_keep_freed_memory()
+
 __version__ = "0.2.0"

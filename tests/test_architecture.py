@@ -106,6 +106,23 @@ def test_the_package_sets_its_process_defaults_before_numpy_and_yields_to_the_us
     assert json.loads(subprocess.run(run, check=True, capture_output=True, text=True, env=env).stdout) == ["2", True]
 
 
+def test_freed_arrays_are_reused_not_faulted_in_again() -> None:
+    """After ``import pipeline`` a freed 64 MB array's memory serves the next one (glibc's malloc keeps it):
+    the first is faulted in page by page, the next two not; where the user tunes malloc, it is left alone."""
+    code = ("import json, resource\nimport pipeline\nimport numpy as np\nout = []\nfor _ in range(3):\n"
+            "    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n    a = np.ones(8_000_000)\n    del a\n"
+            "    out.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\nprint(json.dumps(out))")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    first, *again = json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                                              text=True, env=env).stdout)
+    assert first > 10_000                       # 64 MB in 4 KB pages
+    assert max(again) < first / 20
+    env["MALLOC_MMAP_THRESHOLD_"] = str(128 * 1024)
+    user = json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                                     env=env).stdout)
+    assert min(user) > 10_000                   # mapped fresh each time, as the user asked
+
+
 def test_sizes_say_the_split_happened() -> None:
     for p in sorted((PACKAGE / "stages").glob("*.py")):
         assert len(p.read_text().splitlines()) <= 150, p.name
