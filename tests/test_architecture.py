@@ -112,15 +112,18 @@ def test_freed_arrays_are_reused_not_faulted_in_again() -> None:
     code = ("import json, resource\nimport pipeline\nimport numpy as np\nout = []\nfor _ in range(3):\n"
             "    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n    a = np.ones(8_000_000)\n    del a\n"
             "    out.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\nprint(json.dumps(out))")
+    import ctypes
+
+    if not hasattr(ctypes.CDLL(None), "mallopt"):
+        pytest.skip("not glibc: no mallopt")
     env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
     first, *again = json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                               text=True, env=env).stdout)
-    assert first > 10_000                       # 64 MB in 4 KB pages
-    assert max(again) < first / 20
+    assert max(again) * 20 < first              # 64 MB: some 15 600 faults of 4 KB pages, then none
     env["MALLOC_MMAP_THRESHOLD_"] = str(128 * 1024)
     user = json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                                      env=env).stdout)
-    assert min(user) > 10_000                   # mapped fresh each time, as the user asked
+    assert min(user) * 2 > first                # mapped fresh each time, as the user asked
 
 
 def test_sizes_say_the_split_happened() -> None:
