@@ -20,7 +20,8 @@ from pipeline.errors import FormatError
 from pipeline.io import rawlog
 from pipeline.io.mcapbulk import Pieces, concat, interleave, json_objects
 from pipeline.io.readers import mcap as mcap_reader
-from pipeline.io.readers.mcapindex import json_channels, loads_json
+from pipeline.io.readers.base import json_loads
+from pipeline.io.readers.mcapindex import json_channels
 from pipeline.records import RawTest, Topic
 
 
@@ -124,7 +125,7 @@ def test_json_payloads_read_as_json_dumps_writes_them() -> None:
         assert all(type(a) is type(b) for g, w in zip(parsed, want, strict=True)
                    for a, b in zip(g["k"] + g["b"], json.loads(w)["k"] + json.loads(w)["b"], strict=True))
         assert (b"NaN" not in b"".join(got)) is strict
-        assert json.dumps([loads_json(g) for g in got]) == json.dumps(parsed)        # orjson, or Python's reader
+        assert json.dumps([json_loads(g) for g in got]) == json.dumps(parsed)        # orjson, or Python's reader
 
 
 def test_interleave_and_concat() -> None:

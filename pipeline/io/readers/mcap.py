@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import orjson
 
 from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import (
@@ -17,6 +16,7 @@ from pipeline.io.readers.base import (
     LogWarning,
     Samples,
     get_path,
+    json_loads,
     numeric_1d,
     numeric_paths,
     time_scale,
@@ -58,11 +58,7 @@ def _decode(schema: Any, channel: Any, data: bytes, cache: dict[int, Any]) -> An
     """Decode one message to a dict (JSON) or an object (protobuf, ROS 2)."""
     if channel.message_encoding == "json":
         try:
-            return orjson.loads(data)             # strict JSON, fast; Python's reader for the rest and the error
-        except orjson.JSONDecodeError:
-            pass
-        try:
-            return json.loads(data)
+            return json_loads(data)
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             msg = f"a message is not JSON: {err}"
             raise FormatError(msg) from None

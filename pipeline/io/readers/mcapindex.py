@@ -5,10 +5,10 @@
 
 Where the file has a summary with chunk indexes and every chunk has message indexes, :func:`json_channels`
 reads each chunk once, finds a channel's messages from its message index, takes their headers (log and
-publish time) with numpy, and decodes all of a channel's payloads with one :func:`loads_json` of
-``[payload,payload,...]`` (orjson, or Python's reader for what only it accepts).  The messages come in the
-order ``iter_messages(log_time_order=False)`` yields them: the chunks in the order of their indexes, and
-within a chunk in the order the records were written.
+publish time) with numpy, and decodes all of a channel's payloads with one
+:func:`~pipeline.io.readers.base.json_loads` of ``[payload,payload,...]`` (orjson, or Python's reader for
+what only it accepts).  The messages come in the order ``iter_messages(log_time_order=False)`` yields them:
+the chunks in the order of their indexes, and within a chunk in the order the records were written.
 
 Whatever this path cannot vouch for it leaves to the record-by-record reader (it returns ``None``): no
 summary or indexes, a compression it does not know, a record that is not a message where the index points,
@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
-import orjson
 from mcap.opcode import Opcode
 
 from pipeline.io.mcapbulk import MESSAGE_HEAD, Pieces, concat
+from pipeline.io.readers.base import json_loads
 
 
 @dataclass(frozen=True)
@@ -98,22 +98,6 @@ def _chunk_messages(fh: BinaryIO, index: Any, channel_ids: list[int]
     return out
 
 
-def loads_json(text: bytes) -> Any:
-    """``json.loads(text)`` (None where ``text`` is not JSON), by orjson where it can: 1.6 times the speed.
-
-    orjson reads strict JSON only; what Python's reader also accepts (``NaN``, ``Infinity``, integers past
-    64 bits, as other tools' logs may hold) is read by Python's, to the same values.
-    """
-    try:
-        return orjson.loads(text)
-    except orjson.JSONDecodeError:
-        pass
-    try:
-        return json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        return None
-
-
 def json_channels(fh: BinaryIO, summary: Any, topics: set[str]) -> dict[str, JsonChannel] | None:
     """Every JSON channel of ``topics`` (one channel per topic) read through the index, or None."""
     by_topic: dict[str, list[int]] = {}
@@ -137,8 +121,9 @@ def json_channels(fh: BinaryIO, summary: Any, topics: set[str]) -> dict[str, Jso
         n = sum(p[0].size for p in ps)
         if not n or (cid in counts and counts[cid] != n):
             return None
-        objects = loads_json(b"[" + np.concatenate([p[2] for p in ps])[:-1].tobytes() + b"]")
-        if objects is None:
+        try:
+            objects = json_loads(b"[" + np.concatenate([p[2] for p in ps])[:-1].tobytes() + b"]")
+        except (json.JSONDecodeError, UnicodeDecodeError):
             return None
         if len(objects) != n:                 # a payload that holds a comma-separated run of values
             return None
