@@ -41,7 +41,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
-MAGIC = b"\x89MCAP0\r\n"
+from pipeline.io.readers.base import MCAP_MAGIC
+
 #: The library writer's default chunk size [bytes of uncompressed records].
 CHUNK_SIZE = 1024 * 1024
 #: A message record's fixed part: opcode, record length, channel id, sequence, log time, publish time (the
@@ -123,6 +124,17 @@ def _starts(length: np.ndarray) -> np.ndarray:
     return out
 
 
+def merged_column(which: np.ndarray, columns: Sequence[np.ndarray]) -> np.ndarray:
+    """A value per item of several lists, merged as :func:`interleave` merges the items (int64).
+
+    Item ``j`` takes the next value of ``columns[which[j]]``.
+    """
+    out = np.empty(which.size, np.int64)
+    for k, col in enumerate(columns):
+        out[which == k] = col
+    return out
+
+
 def interleave(parts: Sequence[Pieces], which: np.ndarray) -> Pieces:
     """The items of several lists merged: output item ``j`` is the next item of ``parts[which[j]]``.
 
@@ -131,9 +143,7 @@ def interleave(parts: Sequence[Pieces], which: np.ndarray) -> Pieces:
     per list).  Long items (the DAQ's blocks) by runs: each run of consecutive items from one list is one
     slice of its buffer, and the slices are joined (a copy of each byte, once).
     """
-    length = np.empty(which.size, np.int64)
-    for k, p in enumerate(parts):
-        length[which == k] = p.length
+    length = merged_column(which, [p.length for p in parts])
     if which.size and int(length.sum()) >= _LONG_ITEM * which.size:
         return Pieces(_join_runs(parts, which), length)
     labels = np.repeat(which.astype(np.uint8 if len(parts) < 256 else np.int64), length)
@@ -149,10 +159,7 @@ _LONG_ITEM = 256
 
 def _join_runs(parts: Sequence[Pieces], which: np.ndarray) -> np.ndarray:
     """The bytes of :func:`interleave`, as the joined slices of the runs of items from one list each."""
-    rank = np.empty(which.size, np.int64)                   # the item's place in its own list
-    for k in range(len(parts)):
-        sel = which == k
-        rank[sel] = np.arange(int(sel.sum()))
+    rank = merged_column(which, [np.arange(p.length.size) for p in parts])     # each item's place in its list
     first = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
     last = np.concatenate([first[1:], [which.size]]) - 1
     src = [np.concatenate([p.start, [p.buffer.size]]) for p in parts]
@@ -261,12 +268,10 @@ def write_bulk(fh: BinaryIO, *, library: str, channels: Sequence[tuple[str, str,
                        for i, (t, e, _, _) in enumerate(channels, start=1)]
     lead = _record(*(r for pair in zip(schema_records, channel_records, strict=True) for r in pair))
     recs = interleave([_records(i, m) for i, (_, _, _, m) in enumerate(channels, start=1)], which)
-    log_time = np.empty(which.size, np.int64)
-    for k, (_, _, _, m) in enumerate(channels):
-        log_time[which == k] = m.log_time
+    log_time = merged_column(which, [m.log_time for _, _, _, m in channels])
     channel = which.astype(np.int64) + 1
     starts = recs.start
-    header = MAGIC + _record(Header(profile="", library=library))
+    header = MCAP_MAGIC + _record(Header(profile="", library=library))
     fh.write(header)
     pos = len(header)
     indexes = []
@@ -312,4 +317,4 @@ def write_bulk(fh: BinaryIO, *, library: str, channels: Sequence[tuple[str, str,
     summary += _record(*offsets)
     crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(summary))
     fh.write(summary + _record(Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                                      summary_crc=crc)) + MAGIC)
+                                      summary_crc=crc)) + MCAP_MAGIC)
