@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -54,13 +55,13 @@ def _read_csv_frame(path: Path) -> Any:
     body = raw.find(b"\n") + 1
     if body and _PLAIN[data[body:]].all():
         try:
-            frame = pd.read_csv(path, dtype=np.float64, keep_default_na=False, na_values=[""])
+            frame = pd.read_csv(io.BytesIO(raw), dtype=np.float64, keep_default_na=False, na_values=[""])
         except (ValueError, pd.errors.ParserError):
             frame = None
         if frame is not None and not np.isinf(frame.to_numpy()).any():
             return frame
     try:
-        return pd.read_csv(path, low_memory=False, dtype=str, keep_default_na=False, na_values=[""])
+        return pd.read_csv(io.BytesIO(raw), low_memory=False, dtype=str, keep_default_na=False, na_values=[""])
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         msg = f"{path}: not a readable CSV file: {err}"
         raise FormatError(msg) from None
