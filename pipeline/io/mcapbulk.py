@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 import numpy as np
+import orjson
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -101,6 +102,19 @@ class Pieces:
             for numpy_text, json_text in ((b"nan", b"NaN"), (b"inf", b"Infinity"), (b"-inf", b"-Infinity")):
                 text[text == numpy_text] = json_text
         return Pieces.of_strings(text)
+
+    @staticmethod
+    def of_finite_numbers(values: np.ndarray) -> Pieces:
+        """Finite numbers as orjson writes them, a fast :meth:`of_numbers` in another spelling.
+
+        Integers in decimal, doubles as the shortest text that reads back the same double, spelt as orjson
+        spells it (``0.00001`` where ``json.dumps`` writes ``1e-05``).
+        """
+        raw = np.frombuffer(orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY), np.uint8)
+        raw = raw[1:-1]                                              # the array's brackets
+        comma = raw == ord(",")
+        length = np.diff(np.concatenate([[-1], np.flatnonzero(comma), [raw.size]])) - 1
+        return Pieces(raw[~comma], length if values.size else np.zeros(0, np.int64))
 
     @staticmethod
     def of_list(items: Sequence[bytes]) -> Pieces:

@@ -179,26 +179,13 @@ def write_hdf5(path: Path, test: RawTest) -> Path:
     return Path(path)
 
 
-def _number_texts(values: np.ndarray) -> Pieces:
-    """Finite numbers as text, one piece each (orjson's).
-
-    Integers in decimal, doubles as the shortest text that reads back the same double (``0.00001``,
-    ``12345678.123456789``).
-    """
-    raw = np.frombuffer(orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY), np.uint8)
-    raw = raw[1:-1]                                              # the array's brackets
-    comma = raw == ord(",")
-    length = np.diff(np.concatenate([[-1], np.flatnonzero(comma), [raw.size]])) - 1
-    return Pieces(raw[~comma], length if values.size else np.zeros(0, np.int64))
-
-
 def write_csv(path: Path, test: RawTest) -> Path:
     """Write a test as one CSV file.
 
     Write a test as one CSV: a ``time_s`` column and one column ``topic.field`` per field (topic name without the
     leading '/', '/' as '.'), empty where the field has no sample at that time: every topic keeps its own rate and
     stamps.  Numbers are written as the shortest text that reads back the same double, assembled by numpy
-    (:func:`_number_texts`, :func:`pipeline.io.mcapbulk.concat`).
+    (:meth:`pipeline.io.mcapbulk.Pieces.of_finite_numbers`, :func:`pipeline.io.mcapbulk.concat`).
     """
     times = np.unique(np.concatenate([t.t_ns for t in test.topics]))
     names, columns = ["time_s"], [(times / 1e9, np.arange(times.size))]
@@ -211,7 +198,7 @@ def write_csv(path: Path, test: RawTest) -> Path:
     for k, (values, pos) in enumerate(columns):
         if values.dtype.kind not in "iuf" or not np.isfinite(values).all() or np.any(np.diff(pos) <= 0):
             return _write_csv_pandas(path, names, columns, times.size)
-        cells = _number_texts(values)
+        cells = Pieces.of_finite_numbers(values)
         length = np.zeros(times.size, np.int64)
         length[pos] = cells.length
         parts += [Pieces.constant(b"," if k else b"", times.size), Pieces(cells.buffer, length)]
