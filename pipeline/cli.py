@@ -7,6 +7,7 @@ Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one 
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 from collections.abc import Callable, Iterator
 from enum import StrEnum
@@ -41,6 +42,68 @@ model_app = typer.Typer(no_args_is_help=True, help="The 6-DOF bench model: modes
 app.add_typer(model_app, name="model")
 hil_app = typer.Typer(no_args_is_help=True, help="HiL software models: engine and vehicle in the loop with the bench.")
 app.add_typer(hil_app, name="hil")
+
+
+@app.callback()
+def _root(
+    follow_symlinks: Annotated[
+        bool, typer.Option("--follow-symlinks", help="Read logs, manifests, parameter files and campaign folders that "
+                           "are symlinks resolving outside their campaign (refused by default).")
+    ] = False,
+) -> None:
+    """Identify a transmission HiL bench's driveline model and calibrate its M2 speed-controller gains."""
+    if follow_symlinks:
+        from pipeline.io.guard import set_follow_symlinks
+
+        set_follow_symlinks(True)
+
+
+#: Options that make sense only above zero (``pos``) or at zero and above (``nonneg``); every float option is
+#: also refused when it is NaN or infinite (:func:`_checked_options`).
+OPTION_SIGNS: dict[str, str] = {
+    "--duration": "pos", "--rate": "pos", "--drive-rate": "pos", "--budget": "pos", "--max-gap": "pos",
+    "--dask-timeout": "pos", "--drift-threshold": "pos", "--max-rel-error": "pos", "--tf": "pos",
+    "--jobs": "pos", "--starts": "pos", "--fit-starts": "pos", "--max-pairs": "pos", "--points": "pos",
+    "--jitter-us": "nonneg", "--stamp-jitter-us": "nonneg", "--backlash": "nonneg", "--kp": "nonneg",
+    "--ki": "nonneg", "--kd": "nonneg", "--bootstrap": "nonneg", "--seed": "nonneg", "--lpm-order": "nonneg",
+    "--drop": "nonneg",
+}
+
+
+def _checked_options(command: Any) -> None:
+    """Give every numeric option of ``command`` (and its subcommands) the checks of :data:`OPTION_SIGNS`."""
+    import math
+
+    try:
+        from typer._click import types as click_types
+    except ImportError:  # pragma: no cover - older typer on plain click
+        from click import types as click_types  # type: ignore[no-redef]
+
+    def wrap(param: Any) -> None:
+        inner = param.callback
+        name = max(param.opts, key=len) if param.opts else param.name
+        sign = OPTION_SIGNS.get(name)
+
+        def check(ctx: Any, p: Any, value: Any) -> Any:
+            for v in value if isinstance(value, list | tuple) else [value]:
+                if isinstance(v, float) and not math.isfinite(v):
+                    msg = f"{name}: expected a finite number, got {v}"
+                    raise ConfigError(msg)
+                if sign == "pos" and isinstance(v, int | float) and not v > 0:
+                    msg = f"{name}: expected a number > 0, got {v:g}"
+                    raise ConfigError(msg)
+                if sign == "nonneg" and isinstance(v, int | float) and v < 0:
+                    msg = f"{name}: expected a number >= 0, got {v:g}"
+                    raise ConfigError(msg)
+            return inner(ctx, p, value) if inner else value
+
+        param.callback = check
+
+    for param in getattr(command, "params", []):
+        if isinstance(param.type, click_types.FloatParamType | click_types.IntParamType):
+            wrap(param)
+    for sub in getattr(command, "commands", {}).values():
+        _checked_options(sub)
 
 
 class Loop(StrEnum):
@@ -209,7 +272,7 @@ def synth(
             torque_volts=torque_volts,
             date=date,
             plan=plan_doc,
-            plan_name=str(plan),
+            plan_name=str(plan) if plan is not None else "synth",
         )
     for f in result.files:
         typer.echo(f"wrote {f}")
@@ -702,7 +765,8 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
     for line in unmet:
         typer.echo(f"not met: {line}", err=True)
     drifted = _write_index(done_folders, reports, reports, None, 3.0) if len(done_folders) > 1 else []
-    code = 3 if not all(r.ok for r in results) else (1 if unmet else 0)
+    code = 3 if not all(r.ok for r in results) or "unreadable" in drifted else (1 if unmet else 0)
+    drifted = [d for d in drifted if d != "unreadable"]
     return EXIT_DRIFT if code == 0 and drifted and fail_on_drift else code
 
 
@@ -721,9 +785,13 @@ def _write_index(processed: list[Path], out: Path, reports: Path, reference: str
                           progress=progress)
     typer.echo(f"index: {res.files[0]} ({len(res.rows)} campaigns, reference {res.reference}); "
                f"{', '.join(p.name for p in res.files[1:])} beside it")
+    for folder, why in res.unreadable:
+        typer.echo(f"unreadable {folder}: {_one_line(why)} (left out of the index)", err=True)
     lines = [f"{c}: {name} changed by z = {z:+.1f} against {res.reference}" for c, name, z in res.flags]
     for line in lines:
         typer.echo(f"drift: {line}", err=True)
+    if res.unreadable:
+        lines.append("unreadable")
     return lines
 
 
@@ -747,11 +815,14 @@ def index_cmd(
     """Many campaigns at a glance: verdicts, gains, identified damping, its trends and drift.
 
     Exit code 0, or 4 when a coefficient has drifted beyond the threshold (for a nightly job to alert on),
-    2 for bad input.
+    1 when a campaign could not be read (each named on its own line, left out of the index), 2 for bad input.
     """
     out = out or reports
     require_output_folder(out, "--out")
-    if _write_index(processed, out, reports, reference, drift_threshold):
+    lines = _write_index(processed, out, reports, reference, drift_threshold)
+    if "unreadable" in lines:
+        raise typer.Exit(1)
+    if lines:
         raise typer.Exit(EXIT_DRIFT)
 
 
@@ -1174,6 +1245,20 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``benchcal`` console script; returns the exit code."""
     args = sys.argv[1:] if argv is None else argv
     command = typer.main.get_command(app)
+    _checked_options(command)
+    from pipeline.io.guard import FOLLOW_SYMLINKS_ENV
+
+    before = os.environ.get(FOLLOW_SYMLINKS_ENV)
+    try:
+        return _main(command, args)
+    finally:                      # --follow-symlinks holds for this command only (main is called in-process too)
+        if before is None:
+            os.environ.pop(FOLLOW_SYMLINKS_ENV, None)
+        else:
+            os.environ[FOLLOW_SYMLINKS_ENV] = before
+
+
+def _main(command: Any, args: list[str]) -> int:
     try:
         rc = command.main(args=args, prog_name="benchcal", standalone_mode=False)
     except _cx.UsageError as err:

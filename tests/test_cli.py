@@ -85,7 +85,7 @@ def test_requirements_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     (["model", "modes", "--params", "/no/such.toml"], "/no/such.toml"),
     (["model", "frf", "--g1", "R"], "k_GB1"),
     (["model", "frf", "--f-min", "0"], "f_min"),
-    (["model", "requirements", "--tf", "0"], "'tf'"),
+    (["model", "requirements", "--tf", "0"], "--tf: expected a number > 0"),
     (["model", "requirements", "--format", "xml"], "--format"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys: pytest.CaptureFixture[str], args: list[str], needle: str) -> None:

@@ -45,6 +45,11 @@ def from_mapping_of(cls: type, data: Mapping[str, Any], source: str) -> Any:
         raise ParameterError(msg) from None
 
 
+def _finite_number(v: Any) -> bool:
+    """A finite int or float that is not a boolean."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 @dataclass(frozen=True, slots=True)
 class VehicleParams:
     """1-DOF longitudinal vehicle, pure rolling (a documented default mid-size car).
@@ -173,11 +178,29 @@ class EngineParams:
         if self.kind not in ("gasoline", "diesel"):
             msg = f"engine parameter 'kind': expected 'gasoline' or 'diesel', got {self.kind!r}"
             raise ParameterError(msg)
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("kind", "torque_max", "torque_min"):
+                continue
+            if not _finite_number(v):
+                msg = f"engine parameter {f.name!r}: expected a finite number, got {v!r}"
+                raise ParameterError(msg)
         for name in ("torque_max", "torque_min"):
             m = getattr(self, name)
+            bad = next((p for p in m if not (isinstance(p, tuple | list) and len(p) == 2
+                                             and all(_finite_number(x) for x in p))), None)
+            if bad is not None:
+                msg = f"engine parameter {name!r}: expected (rpm, N m) pairs of finite numbers, got {bad!r}"
+                raise ParameterError(msg)
             if len(m) < 2 or any(b[0] <= a[0] for a, b in itertools.pairwise(m)):
                 msg = f"engine parameter {name!r}: expected (rpm, N m) points with increasing rpm"
                 raise ParameterError(msg)
+            if m[0][0] < 0:
+                msg = f"engine parameter {name!r}: expected rpm >= 0, got {m[0][0]!r}"
+                raise ParameterError(msg)
+        if any(t < 0 for _, t in self.torque_max) or any(t > 0 for _, t in self.torque_min):
+            msg = "engine parameters: 'torque_max' must be >= 0 N m and 'torque_min' (the drag map) <= 0 N m"
+            raise ParameterError(msg)
         if not 0 <= self.turbo_fraction <= 1 or self.turbo_lag < 0 or self.combustion_delay < 0:
             msg = "engine parameters: turbo_fraction in [0, 1], turbo_lag and combustion_delay >= 0"
             raise ParameterError(msg)

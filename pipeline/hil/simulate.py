@@ -214,6 +214,10 @@ def _neutral_state(plant: _Plant, omega_e: float) -> tuple[np.ndarray, float, np
     return x, T1, loss
 
 
+#: The highest HiL rate [Hz]: a drive's speed loop runs at 1-20 kHz, and the HiL steps one at a time.
+MAX_RATE_HZ = 100_000.0
+
+
 def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle: VehicleParams,
                  engine: EngineParams, man: Maneuver, *, losses: LossParams | None = None, rate: float = 1000.0,
                  backlash: float = 0.0) -> HilResult:
@@ -224,8 +228,9 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
     ParameterError
         A rate or duration <= 0, or a start speed the engine cannot hold in that gear.
     """
-    if rate <= 0 or man.duration <= 0:
-        msg = "hil: the rate and the duration must be > 0"
+    if not (0 < rate <= MAX_RATE_HZ) or man.duration <= 0:
+        msg = (f"hil: the rate must be in (0, {MAX_RATE_HZ:g}] Hz (a drive's loop) and the duration > 0, got "
+               f"{rate:g} Hz")
         raise ParameterError(msg)
     losses = LossParams() if losses is None else losses
     dt = 1.0 / rate

@@ -151,3 +151,23 @@ def modal_shift(ref_rows: list[dict[str, Any]], cur_rows: list[dict[str, Any]]) 
                     "reference_mode": int(b["mode"]), "mac": mac, "f_reference_hz": f0, "f_hz": f1,
                     "shift_hz": f1 - f0, "shift_pct": 100.0 * (f1 / f0 - 1.0)})
     return out
+
+
+def drift_rows(summaries: list[Any], reference: Any, threshold: float
+               ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Per campaign against the reference: the coefficients' drift, the joint test, and the modal shifts.
+
+    ``summaries`` and ``reference`` are the index's campaign summaries (``name``, ``identified``: an
+    :class:`IdentifiedSet` or None, ``modal``: the modal table's rows).
+    """
+    coeff, joint, modal = [], [], []
+    for s in summaries:
+        if s is reference or s.identified is None or reference.identified is None:
+            continue
+        for r in coefficient_drift(reference.identified, s.identified, threshold):
+            coeff.append({"campaign": s.name, **r, "passed": not r["flagged"]})
+        j = joint_drift(reference.identified, s.identified)
+        joint.append({"campaign": s.name, "coefficients": len(j["coefficients"]), "d2": j["d2"],
+                      "p_value": j["p_value"]})
+        modal += [{"campaign": s.name, **m} for m in modal_shift(reference.modal, s.modal)]
+    return coeff, joint, modal

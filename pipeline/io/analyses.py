@@ -16,8 +16,10 @@ from pipeline.io.results import save_figure, write_arrays_h5, write_csv_rows, wr
 
 
 def save_figures(folder: Path, figures: dict[str, Any]) -> list[Path]:
-    """Save figures by file name (``NAME.svg``) in ``folder``."""
-    return [save_figure(fig, Path(folder) / name) for name, fig in figures.items()]
+    """Save figures by file name (``NAME.svg``) in ``folder`` (each checked to stay inside it)."""
+    from pipeline.io.guard import inside
+
+    return [save_figure(fig, inside(folder, Path(folder) / name)) for name, fig in figures.items()]
 
 
 def save_modal(folder: Path, rows: list[dict[str, Any]], columns: list[str], figures: dict[str, Any]) -> list[Path]:

@@ -1,4 +1,9 @@
-"""Atomic file writes: write to a temporary file beside the target, then rename over it."""
+"""Atomic file writes: write to a temporary file beside the target, then rename over it.
+
+A temporary file or folder is named ``.{target}.{pid}.{random}.tmp``: a run killed before its rename leaves
+one behind, and the next write of the same target removes those whose process is gone
+(:func:`remove_stale`), so that a killed run leaves nothing that lasts.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +21,54 @@ def current_umask() -> int:
     return mask
 
 
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:              # another user's process: alive
+        return True
+    return True
+
+
+def remove_stale(target: Path) -> int:
+    """Remove the temporaries of ``target`` left by processes that no longer run; return how many.
+
+    Only names of the form ``.{name}.{pid}.{random}.tmp`` are touched, and only where ``pid`` is not a
+    running process (a concurrent writer's temporary stays).
+    """
+    import shutil
+
+    target = Path(target)
+    n = 0
+    try:
+        candidates = list(target.parent.glob(f".{glob_escape(target.name)}.*.tmp"))
+    except OSError:
+        return 0
+    for p in candidates:
+        pid = p.name[len(target.name) + 2:].split(".", 1)[0]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        try:
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+            n += 1
+        except OSError:
+            continue
+    return n
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with the glob's special characters escaped."""
+    import glob
+
+    return glob.escape(name)
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; on success rename it to ``path``.
@@ -24,7 +77,8 @@ def atomic_path(path: Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    remove_stale(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~current_umask())    # mkstemp makes 0600; give the file normal permissions
@@ -64,7 +118,8 @@ def atomic_folder(folder: Path, *, force: bool) -> Iterator[Path]:
         msg = f"{folder}: already holds a campaign; use --force to replace it"
         raise ConfigError(msg)
     folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+    remove_stale(folder)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.{os.getpid()}.", suffix=".tmp", dir=folder.parent))
     os.chmod(tmp, 0o777 & ~current_umask())
     try:
         yield tmp

@@ -20,6 +20,7 @@ from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, FormatError
 from pipeline.io.atomic import atomic_path, write_text_atomic
 from pipeline.io.fingerprint import files_under
+from pipeline.io.guard import check_name, inside
 from pipeline.io.results import (
     read_arrays_h5,
     read_csv_rows,
@@ -66,73 +67,83 @@ class CampaignStore:
            ) -> CampaignStore:
         """The store of the raw campaign folder ``raw`` (its name is the folder's name)."""
         raw = Path(raw)
-        return cls(raw.name, raw, Path(processed_root) / raw.name, Path(reports_root) / raw.name)
+        name = check_name(raw.name if raw.name not in ("", ".", "..") else raw.resolve().name, "campaign name")
+        return cls(name, raw, Path(processed_root) / name, Path(reports_root) / name)
 
     @classmethod
     def of_processed(cls, processed: Path, report: Path | None = None) -> CampaignStore:
         """The store of a processed campaign folder (``processed/NAME``); the report defaults to ``reports/NAME``."""
         processed = Path(processed)
-        return cls(processed.name, Path("raw") / processed.name, processed,
-                   Path(report) if report is not None else Path("reports") / processed.name)
+        name = processed.name if processed.name not in ("", ".", "..") else processed.resolve().name
+        check_name(name, "campaign name")
+        return cls(name, Path("raw") / name, processed,
+                   Path(report) if report is not None else Path("reports") / name)
 
     # ---- layout -------------------------------------------------------------------------------------
+    def _p(self, *parts: str) -> Path:
+        """``processed/NAME/parts...``, refused if it resolves outside the campaign's processed folder.
+
+        A symlink planted in a processed folder someone sent would otherwise be read or written through.
+        """
+        return inside(self.processed, self.processed.joinpath(*parts))
+
     @property
     def tests_dir(self) -> Path:
         """``tests/``: one HDF5 file per ingested test."""
-        return self.processed / "tests"
+        return self._p("tests")
 
     def test_path(self, test_id: str) -> Path:
         """The ingested test's file."""
-        return self.tests_dir / f"{test_id}.h5"
+        return self._p("tests", f"{check_name(test_id, 'test id')}.h5")
 
     def frf_path(self, test_id: str) -> Path:
         """The chirp test's FRF file."""
-        return self.processed / "frf" / f"{test_id}.h5"
+        return self._p("frf", f"{check_name(test_id, 'test id')}.h5")
 
     @property
     def bench_path(self) -> Path:
         """``bench.toml``: the bench parameters the manifest names, copied by ingest."""
-        return self.processed / "bench.toml"
+        return self._p("bench.toml")
 
     @property
     def logger_path(self) -> Path:
         """``logger.json``: what ingest kept of the manifest's [logger], [campaign] and [channels]."""
-        return self.processed / "logger.json"
+        return self._p("logger.json")
 
     @property
     def identified_path(self) -> Path:
         """``model/identified.toml``: the fitted bench parameter file."""
-        return self.processed / "model" / "identified.toml"
+        return self._p("model", "identified.toml")
 
     @property
     def fit_path(self) -> Path:
         """``model/fit.h5``: the fit's values, intervals and per-FRF curves."""
-        return self.processed / "model" / "fit.h5"
+        return self._p("model", "fit.h5")
 
     @property
     def steps_path(self) -> Path:
         """``steps.json``: the step metrics."""
-        return self.processed / "steps.json"
+        return self._p("steps.json")
 
     @property
     def validation_path(self) -> Path:
         """``validation.h5``: measured against the model."""
-        return self.processed / "validation.h5"
+        return self._p("validation.h5")
 
     @property
     def validation_summary_path(self) -> Path:
         """``validation.json``: the validation's summary tables, beside ``validation.h5`` (read without h5py)."""
-        return self.processed / "validation.json"
+        return self._p("validation.json")
 
     @property
     def run_path(self) -> Path:
         """``run.json``: what the last ``benchcal run`` did."""
-        return self.processed / "run.json"
+        return self._p("run.json")
 
     @property
     def meta_dir(self) -> Path:
         """``.benchcal/``: the runner's state and lock."""
-        return self.processed / ".benchcal"
+        return self._p(".benchcal")
 
     @property
     def lock_path(self) -> Path:
@@ -146,17 +157,17 @@ class CampaignStore:
 
     def folder(self, artifact: str) -> Path:
         """The folder of a folder-shaped result (``modal``, ``sensitivity``, ``tuning``, ``frf``, ``model``)."""
-        return self.processed / artifact
+        return self._p(artifact)
 
     @property
     def html_path(self) -> Path:
         """The report's HTML page."""
-        return self.report / "index.html"
+        return inside(self.report, self.report / "index.html")
 
     @property
     def pdf_path(self) -> Path:
         """The report's PDF."""
-        return self.report / "report.pdf"
+        return inside(self.report, self.report / "report.pdf")
 
     # ---- listings -----------------------------------------------------------------------------------
     def is_raw_campaign(self) -> bool:
@@ -334,8 +345,13 @@ class CampaignStore:
         if not self.fit_path.is_file():
             return None
         arrays, attrs = read_arrays_h5(self.fit_path)
+        check_fit(arrays, attrs, self.fit_path)
         for key in ("per_frf", "starts"):
-            attrs[key] = json.loads(attrs.get(f"{key}_json", "[]"))
+            try:
+                attrs[key] = json.loads(attrs.get(f"{key}_json", "[]"))
+            except (TypeError, json.JSONDecodeError) as err:
+                msg = f"{self.fit_path}: attribute {key}_json is not JSON: {err}"
+                raise FormatError(msg) from None
         return arrays, attrs
 
     def save_validation(self, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
@@ -390,8 +406,12 @@ class CampaignStore:
         return read_arrays_h5(path, kind="sensitivity")[0], doc
 
     def load_tuning(self) -> dict[str, Any] | None:
-        """The calibration's document, or None before tuning."""
-        return self._json(self.folder("tuning") / "tuning.json")
+        """The calibration's document (its gains checked: :func:`check_tuning`), or None before tuning."""
+        path = self.folder("tuning") / "tuning.json"
+        doc = self._json(path)
+        if doc is not None:
+            check_tuning(doc, path)
+        return doc
 
     def load_tuning_curves(self) -> dict[str, Any] | None:
         """The closed-loop FRFs with the current and recommended gains, or None."""
@@ -441,7 +461,71 @@ class CampaignStore:
         if not path.is_file():
             return None
         try:
-            return json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+            doc = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             msg = f"{path}: cannot read: {err}"
             raise FormatError(msg) from None
+        if not isinstance(doc, dict):
+            msg = f"{path}: cannot read: expected a JSON object, got {type(doc).__name__}"
+            raise FormatError(msg)
+        return doc
+
+
+def _finite(v: Any) -> bool:
+    import math
+
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_gains(g: Any, path: Path, key: str) -> None:
+    if not isinstance(g, dict):
+        msg = f"{path}: key {key!r}: expected a table of kp, ki, kd, tf, got {type(g).__name__}"
+        raise FormatError(msg)
+    for k in ("kp", "ki", "kd", "tf"):
+        v: Any = g.get(k)
+        if not _finite(v) or float(v) < 0 or (k == "tf" and v == 0):
+            msg = f"{path}: key '{key}.{k}': expected a finite number {'> 0' if k == 'tf' else '>= 0'}, got {v!r}"
+            raise FormatError(msg)
+
+
+def check_tuning(doc: dict[str, Any], path: Path) -> None:
+    """Refuse a tuning result whose gains are missing, not numbers, NaN or out of range (naming the key).
+
+    Raises
+    ------
+    FormatError
+        ``gains`` is not a table of pairs, or a pair's ``kp``, ``ki``, ``kd``, ``tf`` (or a ``current`` pair's
+        ``gains``) is not a finite number in range.
+    """
+    gains = doc.get("gains", {})
+    if not isinstance(gains, dict):
+        msg = f"{path}: key 'gains': expected a table of gear pairs, got {type(gains).__name__}"
+        raise FormatError(msg)
+    for pair, g in gains.items():
+        _check_gains(g, path, f"gains.{pair}")
+    current = doc.get("current", {})
+    if not isinstance(current, dict):
+        msg = f"{path}: key 'current': expected a table of gear pairs, got {type(current).__name__}"
+        raise FormatError(msg)
+    for pair, c in current.items():
+        _check_gains(c.get("gains") if isinstance(c, dict) else c, path, f"current.{pair}.gains")
+
+
+def check_fit(arrays: dict[str, Any], attrs: dict[str, Any], path: Path) -> None:
+    """Refuse a ``fit.h5`` that cannot be a fit's result.
+
+    Its values and intervals missing, values that are not finite and >= 0, or arrays whose lengths disagree
+    with its free parameters.
+    """
+    names = [n for n in str(attrs.get("free", "")).split(",") if n.strip()]
+    for key in ("values", "ci_low", "ci_high"):
+        if key not in arrays:
+            msg = f"{path}: no dataset {key!r} (a truncated or foreign fit file)"
+            raise FormatError(msg)
+        if np.shape(arrays[key]) != (len(names),):
+            msg = f"{path}: dataset {key!r} has shape {np.shape(arrays[key])}, the fit frees {len(names)} parameters"
+            raise FormatError(msg)
+    values = np.asarray(arrays["values"], dtype=float)
+    if not names or not np.all(np.isfinite(values)) or np.any(values < 0):
+        msg = f"{path}: dataset 'values' must hold a finite value >= 0 per free parameter, got {values.tolist()}"
+        raise FormatError(msg)

@@ -6,9 +6,12 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import ConfigError, ParameterError
+from pipeline.errors import BenchcalError, ConfigError, ParameterError
 from pipeline.model.params import TABLE1, BenchParameters
 from pipeline.model.requirements import TABLE2, Requirements
+
+#: The largest TOML file read (a manifest of thousands of tests is a few MB).
+MAX_TOML_BYTES = 64 << 20
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -17,15 +20,22 @@ def read_toml(path: Path) -> dict[str, Any]:
     Raises
     ------
     ConfigError
-        If the file does not exist, cannot be read, or is not valid TOML (the message names the file).
+        If the file does not exist, is not a regular file (a FIFO, a device), cannot be read, or is not valid
+        TOML (the message names the file).
     """
+    from pipeline.io.guard import regular_file
+
     p = Path(path)
     try:
+        size = regular_file(p).stat().st_size
+    except BenchcalError as err:
+        raise ConfigError(str(err)) from None
+    if size > MAX_TOML_BYTES:
+        msg = f"{p}: {size:,} bytes, more than a TOML file of benchcal may hold ({MAX_TOML_BYTES:,})"
+        raise ConfigError(msg)
+    try:
         text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        msg = f"{p}: no such file"
-        raise ConfigError(msg) from None
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, UnicodeDecodeError) as err:      # a missing file is said by regular_file
         msg = f"{p}: cannot read: {err}"
         raise ConfigError(msg) from None
     try:

@@ -11,6 +11,7 @@ import h5py
 from pipeline import __version__
 from pipeline.errors import FormatError
 from pipeline.io.atomic import atomic_path
+from pipeline.io.h5guard import open_checked
 from pipeline.signals.frfest import FrfResult
 
 
@@ -43,7 +44,7 @@ def read_frf(path: Path) -> dict[str, dict[str, Any]]:
     the output.
     """
     try:
-        with h5py.File(path, "r") as f:
+        with open_checked(path) as f:
             if f.attrs.get("benchcal_file") != "frf":
                 msg = f"{path}: not a benchcal FRF file"
                 raise FormatError(msg)
@@ -59,6 +60,8 @@ def read_frf(path: Path) -> dict[str, dict[str, Any]]:
                                  "sigma": g["sigma"][...] if "sigma" in g else None,
                                  "Puu": puu, "Pyy": g["Pyy"][...] if "Pyy" in g else None}
             return out
-    except OSError as err:
-        msg = f"{path}: cannot read the FRF file: {err}"
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        if isinstance(err, FormatError):
+            raise
+        msg = f"{path}: cannot read the FRF file: {type(err).__name__}: {err}"
         raise FormatError(msg) from None

@@ -36,7 +36,7 @@ def _load(kind: str, spec: str | Path | None, build: Callable[[dict[str, Any], s
     if name in PRESETS[kind]:
         return build(tomllib.loads(preset_text(name)), f"{kind} preset {name!r}", None)
     path = Path(name)
-    if not path.is_file():
+    if not path.exists():
         msg = f"--{kind}: expected {', '.join(PRESETS[kind])} or a TOML file, got {name!r} (no such file)"
         raise ConfigError(msg)
     data = read_toml(path)

@@ -12,30 +12,64 @@ from typing import Any
 
 from pipeline.errors import ConfigError
 from pipeline.io.atomic import atomic_path, write_text_atomic
-from pipeline.io.campaign import CampaignStore
 from pipeline.io.results import write_csv_rows, write_json
 
 #: The columns of ``drift.csv``.
 DRIFT_COLUMNS = ["campaign", "coefficient", "reference", "value", "change_pct", "z", "flagged", "note"]
 
 
-def campaign_folders(paths: list[Path]) -> list[Path]:
-    """The processed campaigns named: each folder, or the campaigns inside a root that holds several."""
+def campaign_folders(paths: list[Path]) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The processed campaigns named, and the folders inside a root that are not campaigns.
+
+    Each path is a processed campaign, or a root that holds several; a folder inside a root that is no
+    campaign is returned with the reason (said, not skipped in silence).
+
+    A campaign folder inside a root that is a symlink resolving outside the root is refused unless
+    ``--follow-symlinks``; two campaigns of the same name (from two roots) are refused, since their
+    reports and rows would be confused.
+
+    Raises
+    ------
+    ConfigError
+        A path that is no folder, a root with no campaign, a symlink out of its root, or a name twice.
+    """
+    from pipeline.io.guard import follow_symlinks
+
     out: list[Path] = []
+    unreadable: list[tuple[Path, str]] = []
     for p in paths:
         p = Path(p)
         if not p.is_dir():
             msg = f"{p}: no such folder (expected a processed campaign such as processed/demo, or processed/)"
             raise ConfigError(msg)
-        if CampaignStore.of_processed(p).logger_info():
+        if (p / "logger.json").exists() or (p / "tests").is_dir():
             out.append(p)
             continue
-        inner = sorted(q for q in p.iterdir() if q.is_dir() and CampaignStore.of_processed(q).logger_info())
+        inner = []
+        for q in sorted(p.iterdir()):
+            if q.name.startswith(".") or not q.is_dir():
+                continue
+            if q.is_symlink() and not follow_symlinks() and p.resolve() not in q.resolve().parents:
+                msg = f"{q}: a symlink to {q.resolve()}, outside {p}; pass --follow-symlinks to allow it"
+                raise ConfigError(msg)
+            if (q / "logger.json").is_file():
+                inner.append(q)
+            else:
+                unreadable.append((q, "not a processed campaign (no logger.json)"))
         if not inner:
             msg = f"{p}: neither a processed campaign nor a folder of them (no logger.json)"
             raise ConfigError(msg)
         out += inner
-    return list(dict.fromkeys(out))
+    out = list(dict.fromkeys(out))
+    seen: dict[str, Path] = {}
+    for q in out:
+        name = q.resolve().name if q.name in ("", ".", "..") else q.name
+        if name in seen:
+            msg = (f"two campaigns named {name!r}: {seen[name]} and {q} (their reports would overwrite each other); "
+                   "index them separately or rename one")
+            raise ConfigError(msg)
+        seen[name] = q
+    return out, unreadable
 
 
 def save_index(folder: Path, doc: Any, write_pdf: Callable[[Path], int], rows: list[dict[str, Any]],

@@ -21,9 +21,27 @@ def _reader(fmt: str) -> Any:
     return importlib.import_module(f"pipeline.io.readers.{fmt}")
 
 
+def verify_log(path: Path, fmt: str) -> None:
+    """Check a log's integrity and declarations before it is read (the format's ``verify_{fmt}``, if any).
+
+    MCAP: chunk and data-section CRCs, chunk sizes and compression ratios, chunk indexes; TDMS: every
+    segment's lead-in against the file; MDF4: every compressed (DZ) block's declared size and ratio.  HDF5
+    files are audited as they are opened (:mod:`pipeline.io.h5guard`).
+
+    Raises
+    ------
+    FormatError
+        The file is damaged or declares more than the limits allow (one line naming the file and where).
+    """
+    check = getattr(_reader(fmt), f"verify_{fmt}", None)
+    if check is not None:
+        check(Path(path))
+
+
 def inspect_log(path: Path) -> dict[str, Any]:
-    """List what a log holds (any supported format)."""
+    """List what a log holds (any supported format); a damaged file is refused, not listed as whole."""
     fmt = detect_format(path)
+    verify_log(path, fmt)
     return dict(getattr(_reader(fmt), f"inspect_{fmt}")(Path(path)))
 
 
@@ -34,5 +52,6 @@ def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, 
     A field in ``optional`` that the file does not have is left out instead of raising.
     """
     fmt = detect_format(path)
+    verify_log(path, fmt)
     out: dict[tuple[str, str], Samples] = getattr(_reader(fmt), f"read_{fmt}")(Path(path), requests, layouts, optional)
     return out

@@ -35,11 +35,15 @@ def load_manifest(folder: Path) -> dict[str, Any]:
     """
     from pipeline.errors import ConfigError
     from pipeline.io.config import read_toml
+    from pipeline.io.guard import confined, folder_not_escaping
 
     path = Path(folder) / MANIFEST_NAME
     if not Path(folder).is_dir():
         msg = f"{folder}: no such campaign folder"
         raise ConfigError(msg)
+    folder_not_escaping(Path(folder), "campaign folder")
+    if path.is_symlink():
+        confined(Path(folder), MANIFEST_NAME, "the manifest")
     doc = read_toml(path)
     if doc.get("format") != FORMAT_NAME:
         msg = f"{path}: key 'format' must be {FORMAT_NAME!r}, got {doc.get('format')!r}"
@@ -61,6 +65,13 @@ def load_manifest(folder: Path) -> dict[str, Any]:
             msg = f"{path}: tests[{i}] needs an 'id' (a non-empty string)"
             raise ConfigError(msg)
         ids.append(t["id"])
+    first: dict[str, str] = {}
+    for x in ids:
+        other = first.setdefault(x.casefold(), x)
+        if other != x:
+            msg = (f"{path}: test ids {other!r} and {x!r} differ only in case: their files would overwrite each "
+                   "other on a case-insensitive file system")
+            raise ConfigError(msg)
     dup = {x for x in ids if ids.count(x) > 1}
     if dup:
         msg = f"{path}: duplicate test id {sorted(dup)[0]!r}"
@@ -90,18 +101,21 @@ def confined_file(folder: Path, name: str, what: str) -> Path:
     Raises
     ------
     ConfigError
-        ``name`` leads outside the folder (``..``, an absolute path, a symlink out), or names no file.
+        ``name`` leads outside the folder (``..``, an absolute path, a symlink out without
+        ``--follow-symlinks``), names no file, or names a FIFO, a device or a socket.
     """
-    from pipeline.errors import ConfigError
+    from pipeline.errors import ConfigError, FormatError
+    from pipeline.io.guard import confined, regular_file
 
-    root = Path(folder).resolve()
-    path = (Path(folder) / name).resolve()
-    if root not in path.parents:
-        msg = f"{what} {name!r} lies outside the campaign folder {folder}"
-        raise ConfigError(msg)
-    if not path.is_file():
+    path = confined(Path(folder), name, what)
+    if not path.exists():
         msg = f"{what} {Path(folder) / name} does not exist"
         raise ConfigError(msg)
+    try:
+        regular_file(path)
+    except FormatError as err:
+        msg = f"{what} {Path(folder) / name}: {str(err).split(': ', 1)[-1]}"
+        raise ConfigError(msg) from None
     return path
 
 
@@ -125,8 +139,15 @@ def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
 
 
 def relative_to_campaign(folder: Path, path: Path) -> str:
-    """``path`` relative to the campaign folder (as provenance names a log)."""
-    return str(Path(path).relative_to(Path(folder).resolve()))
+    """``path`` relative to the campaign folder (as provenance names a log).
+
+    A log the user let a symlink take outside the campaign (``--follow-symlinks``) is named by its resolved
+    path.
+    """
+    try:
+        return str(Path(path).relative_to(Path(folder).resolve()))
+    except ValueError:
+        return str(Path(path))
 
 
 def load_manifest_doc(folder: Path) -> dict[str, Any] | None:
@@ -157,8 +178,10 @@ def figure_beside(folder: Path, test_id: str) -> Path:
 def require_campaign_folders(folders: list[Path]) -> None:
     """Refuse, before anything runs, a campaign argument that is not a folder with a manifest."""
     from pipeline.errors import ConfigError
+    from pipeline.io.guard import folder_not_escaping
 
     for f in folders:
+        folder_not_escaping(Path(f), "campaign folder")
         if not (Path(f) / MANIFEST_NAME).is_file():
             what = "no such folder" if not Path(f).exists() else f"not a campaign folder (no {MANIFEST_NAME})"
             msg = f"{f}: {what}"

@@ -71,11 +71,12 @@ def read_arrays_h5(path: Path, *, kind: str | None = None, datasets: bool = True
     import numpy as np
 
     from pipeline.errors import FormatError
+    from pipeline.io.h5guard import open_checked
 
     path = Path(path)
     arrays: dict[str, Any] = {}
     try:
-        with h5py.File(path, "r") as f:
+        with open_checked(path) as f:
             if kind is not None and f.attrs.get("benchcal_file") != kind:
                 msg = f"{path}: not a benchcal {kind} file"
                 raise FormatError(msg)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime as dt
 import math
-import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -18,12 +17,13 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pipeline.errors import ConfigError
+from pipeline.io.guard import IDENTIFIER
 from pipeline.model.params import GEAR_LABELS
 from pipeline.signals.conditioning import UNITS
 from pipeline.signals.ingest import KIND_CHANNELS
 
-#: A test id: a letter or digit, then letters, digits, '_', '.' or '-'; 64 characters at most (it names files).
-TEST_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+#: A test id: the one rule of every name that becomes a path (:data:`pipeline.io.guard.IDENTIFIER`).
+TEST_ID = IDENTIFIER
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -79,6 +79,7 @@ class Channel(_Strict):
     quadrature: Literal[1, 2, 4] = 4
     interpolation: Annotated[int, Field(ge=1)] | None = None
     range: list[Finite] | None = None
+    resolution: Positive | None = None
     bandwidth_hz: Positive | None = None
     command: bool = False
 

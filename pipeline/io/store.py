@@ -12,6 +12,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import FormatError
 from pipeline.io.atomic import atomic_path
+from pipeline.io.h5guard import open_checked
 from pipeline.io.results import read_h5_attrs
 from pipeline.records import Channel, TestRecord
 
@@ -40,7 +41,7 @@ def write_test_record(path: Path, rec: TestRecord) -> Path:
 def read_test_record(path: Path) -> TestRecord:
     """Read an ingested test written by :func:`write_test_record`."""
     try:
-        with h5py.File(path, "r") as f:
+        with open_checked(path) as f:
             if f.attrs.get("benchcal_file") != "test":
                 msg = f"{path}: not a benchcal processed test file"
                 raise FormatError(msg)
@@ -51,8 +52,10 @@ def read_test_record(path: Path) -> TestRecord:
             return TestRecord(test_id=str(f.attrs["test_id"]), kind=str(f.attrs["kind"]),
                               entry=json.loads(f.attrs["entry_json"]), fs=fs, t0=t0, signals=signals,
                               provenance=_provenance(f))
-    except (OSError, KeyError) as err:
-        msg = f"{path}: cannot read the processed test: {err}"
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        if isinstance(err, FormatError):
+            raise
+        msg = f"{path}: cannot read the processed test: {type(err).__name__}: {err}"
         raise FormatError(msg) from None
 
 

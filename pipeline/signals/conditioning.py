@@ -170,13 +170,80 @@ def check_values(t: np.ndarray, v: np.ndarray, *, where: str,
         msg = f"{where}: {int(bad.sum())} NaN or infinite samples (first at t = {t[k]:.6f} s)"
         raise SignalError(msg)
     if valid_range is not None:
-        lo, hi = valid_range
-        sat = (v <= lo) | (v >= hi)
-        if sat.any():
-            k = int(np.argmax(sat))
-            msg = (f"{where}: {int(sat.sum())} saturated samples (at or beyond the range [{lo:g}, {hi:g}]; "
-                   f"first at t = {t[k]:.6f} s)")
+        found = saturation(t, v, valid_range=valid_range)
+        if found:
+            msg = f"{where}: {found}"
             raise SignalError(msg)
+
+
+#: A torque meter is taken as saturated at its own extreme when at least this share of its samples holds
+#: exactly its largest (or smallest) value, in a run of at least :data:`SATURATION_RUN` samples, while the
+#: channel takes at least :data:`SATURATION_LEVELS` distinct values (it moves: not flat, not a two-level
+#: quantisation of a quiet signal).  A live meter's noise never holds one code that long.
+SATURATION_SHARE = 0.05
+SATURATION_RUN = 20
+SATURATION_LEVELS = 16
+
+
+def quantum(v: np.ndarray) -> float:
+    """One LSB of quantised samples: the smallest step between their distinct values (0 if not quantised)."""
+    u = np.unique(v[np.isfinite(v)])
+    if u.size < 2 or u.size > v.size // 2:
+        return 0.0
+    return float(np.min(np.diff(u)))
+
+
+def _longest_run(mask: np.ndarray) -> tuple[int, int, int]:
+    """The longest run of True in ``mask``: (length, first index, last index); (0, 0, 0) if none."""
+    if not mask.any():
+        return 0, 0, 0
+    edges = np.diff(np.concatenate([[0], mask.view(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    k = int(np.argmax(ends - starts))
+    return int(ends[k] - starts[k]), int(starts[k]), int(ends[k] - 1)
+
+
+def saturation(t: np.ndarray, v: np.ndarray, *, valid_range: tuple[float, float] | None = None,
+               resolution: float | None = None, codes: tuple[float, float] | None = None,
+               own_extremes: bool = False) -> str | None:
+    """Why the samples ``v`` (at times ``t`` [s]) are saturated, or None.
+
+    Saturated are samples at, beyond, or within one LSB of ``valid_range`` (the ADC's or the meter's declared
+    range, in the samples' raw unit; the LSB is ``resolution`` when declared, else the samples' own
+    quantum); samples at the extreme ``codes`` of an integer ADC's data type; and, with ``own_extremes`` (a
+    torque meter), a channel that holds exactly its own largest or smallest value for
+    :data:`SATURATION_SHARE` of its samples in a run of :data:`SATURATION_RUN` or more while it moves.
+    The reason names the number and share of samples, the level and the time span.  A flat channel (every
+    sample equal) is not saturated here: the caller reports it as flat.
+    """
+    n = v.size
+    if n == 0 or np.ptp(v) == 0:
+        return None
+
+    def said(mask: np.ndarray, what: str) -> str:
+        k = np.flatnonzero(mask)
+        return (f"saturated: {k.size} of {n} samples ({100.0 * k.size / n:.3g} %) {what}, between t = "
+                f"{t[k[0]]:.6g} s and {t[k[-1]]:.6g} s")
+
+    if valid_range is not None:
+        lo, hi = valid_range
+        lsb = float(resolution) if resolution else quantum(v)
+        sat = (v <= lo + lsb) | (v >= hi - lsb)
+        if sat.any():
+            return said(sat, f"at or within one LSB ({lsb:.3g}) of the range [{lo:g}, {hi:g}]")
+    if codes is not None:
+        sat = (v <= codes[0]) | (v >= codes[1])
+        if sat.any():
+            return said(sat, f"at the extreme codes {codes[0]:g} or {codes[1]:g} of the ADC's data type")
+    if own_extremes and n >= SATURATION_RUN:
+        for level in (float(np.max(v)), float(np.min(v))):
+            at = v == level
+            run, a, b = _longest_run(at)
+            if at.sum() >= SATURATION_SHARE * n and run >= SATURATION_RUN and \
+                    np.unique(v).size >= SATURATION_LEVELS:
+                return said(at, f"held at the channel's own extreme {level:g} (the longest run {run} samples, "
+                                f"t = {t[a]:.6g}-{t[b]:.6g} s): a meter at its full scale")
+    return None
 
 
 def on_grid(t: np.ndarray, tb: TimeBase) -> bool:

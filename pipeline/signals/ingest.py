@@ -24,6 +24,7 @@ from pipeline.signals.conditioning import (
     on_grid,
     regularise,
     resample,
+    saturation,
     time_base,
     to_si,
 )
@@ -95,12 +96,14 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
 
 
 def condition(name: str, spec: dict[str, Any], samples: Any, where: str, settings: IngestSettings, *,
-              nominal_clock: bool = False, bases: dict[int, tuple[TimeBase, bool]] | None = None
-              ) -> tuple[Channel, float]:
+              nominal_clock: bool = False, bases: dict[int, tuple[TimeBase, bool]] | None = None,
+              needed: bool = False) -> tuple[Channel, float]:
     """One channel: units to SI, checks, uniform grid, an angle differentiated to a speed; and its clock [ppm].
 
     With ``nominal_clock`` the stamps are rescaled about the first to the nominal rate before the grid.
-    ``bases`` caches the time base of stamps by their array, which the fields of one topic share.
+    ``bases`` caches the time base of stamps by their array, which the fields of one topic share.  A
+    ``needed`` torque channel that is not a command (a torque meter the test's FRFs or steps read) is also
+    checked for a meter held at its own full scale (:func:`~pipeline.signals.conditioning.saturation`).
     """
     key = _key(spec)
     where = f"{where}: channel {name!r} ({key[0]}/{key[1]})"
@@ -120,9 +123,12 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
     # NaN and infinities survive scale, offset and unit, so one check of the converted values finds both
     # kinds; saturation is judged on the raw values, in the range's own unit
     check_values(samples.t, values, where=where)
-    if rng:
-        check_values(samples.t, samples.values, where=where, valid_range=(float(rng[0]), float(rng[1])),
-                     finite=False)
+    found = saturation(samples.t, samples.values, valid_range=(float(rng[0]), float(rng[1])) if rng else None,
+                       resolution=spec.get("resolution"), codes=samples.codes if kind_u != "angle" else None,
+                       own_extremes=needed and kind_u == "torque" and not spec.get("command", False))
+    if found:
+        msg = f"{where}: {found}"
+        raise SignalError(msg)
     t = samples.t
     if nominal_clock and tb.ppm:
         t = t[0] + (t - t[0]) * (tb.fs_measured / tb.fs)
@@ -166,7 +172,7 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
         try:
             own[name], offset = condition(name, spec, raw[key], where, settings,
                                           nominal_clock=topics.get(key[0], {}).get("clock") == "nominal",
-                                          bases=bases)
+                                          bases=bases, needed=name in req.needed)
             ppm.setdefault(key[0], offset)
         except SignalError as err:
             if name in req.needed:

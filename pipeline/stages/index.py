@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import ConfigError
-from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, coefficient_drift, joint_drift, modal_shift
+from pipeline.errors import BenchcalError, ConfigError
+from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, drift_rows
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import campaign_pairs
 from pipeline.model.requirements import margin
@@ -63,6 +63,8 @@ def summarise(store: CampaignStore) -> CampaignSummary:
             margins[row["metric"]] = min(margins.get(row["metric"], m), m)
     tuning = store.load_tuning() or {}
     fit = store.load_fit()
+    if fit is not None:
+        store.model_params()              # identified.toml beside fit.h5: readable, finite, in range
     date = camp.get("date")
     return CampaignSummary(
         name=str(camp.get("name") or store.name), date=None if date is None else str(date), folder=store.processed,
@@ -89,22 +91,27 @@ class IndexResult:
     drift: list[dict[str, Any]]
     reference: str
     flags: list[tuple[str, str, float]]
+    unreadable: list[tuple[Path, str]] = field(default_factory=list)
 
 
-def drift_rows(summaries: list[CampaignSummary], reference: CampaignSummary, threshold: float
-               ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
-    """Per campaign against the reference: the coefficients' drift, the joint test, and the modal shifts."""
-    coeff, joint, modal = [], [], []
-    for s in summaries:
-        if s is reference or s.identified is None or reference.identified is None:
-            continue
-        for r in coefficient_drift(reference.identified, s.identified, threshold):
-            coeff.append({"campaign": s.name, **r, "passed": not r["flagged"]})
-        j = joint_drift(reference.identified, s.identified)
-        joint.append({"campaign": s.name, "coefficients": len(j["coefficients"]), "d2": j["d2"],
-                      "p_value": j["p_value"]})
-        modal += [{"campaign": s.name, **m} for m in modal_shift(reference.modal, s.modal)]
-    return coeff, joint, modal
+def _readable(processed: list[Path], reports: Path, progress: Any
+              ) -> tuple[list[CampaignSummary], list[tuple[Path, str]]]:
+    """The summaries of the campaigns that read, oldest first, and those that do not, each with the reason."""
+    from pipeline.io.indexfiles import campaign_folders
+
+    folders, unreadable = campaign_folders(processed)
+    summaries = []
+    for i, f in enumerate(folders):
+        try:
+            summaries.append(summarise(CampaignStore.of_processed(f, reports / f.name)))
+        except BenchcalError as err:          # named, left out of the trends, the others go on
+            unreadable.append((f, str(err)))
+        if progress is not None:
+            progress(f.name, i + 1, len(folders))
+    if not summaries:
+        msg = f"no readable campaign: {unreadable[0][0]}: {unreadable[0][1]}"
+        raise ConfigError(msg)
+    return ordered(summaries), unreadable
 
 
 def build_index(processed: list[Path], out: Path, *, reports: Path | None = None, reference: str | None = None,
@@ -114,7 +121,7 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     ``reports``: the root of the campaign reports the index links to (``reports/NAME/index.html``; default
     ``out``).
     """
-    from pipeline.io.indexfiles import campaign_folders, save_index
+    from pipeline.io.indexfiles import save_index
     from pipeline.report.index import build_index_document, index_columns, index_rows
     from pipeline.report.pdf import render_pdf
     from pipeline.report.render import prerender
@@ -122,13 +129,7 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     if threshold <= 0:
         msg = f"--drift-threshold: expected a significance > 0, got {threshold!r}"
         raise ConfigError(msg)
-    folders = campaign_folders(processed)
-    summaries = []
-    for i, f in enumerate(folders):
-        summaries.append(summarise(CampaignStore.of_processed(f, Path(reports or out) / f.name)))
-        if progress is not None:
-            progress(f.name, i + 1, len(folders))
-    summaries = ordered(summaries)
+    summaries, unreadable = _readable(processed, Path(reports or out), progress)
     names = [s.name for s in summaries]
     if reference is not None and reference not in names:
         msg = f"--reference: expected one of the campaigns {', '.join(names)}, got {reference!r}"
@@ -146,4 +147,4 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
                        {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
                         "joint": joint, "modal_shift": modal})
     flags = [(r["campaign"], r["coefficient"], float(r["z"])) for r in coeff if r["flagged"]]
-    return IndexResult(files, rows, coeff, ref.name, flags)
+    return IndexResult(files, rows, coeff, ref.name, flags, unreadable)

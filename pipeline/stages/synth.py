@@ -14,6 +14,7 @@ from pipeline.errors import ConfigError
 from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
+from pipeline.io.planfile import check_programme
 from pipeline.io.rawlog import tdms_group, write_test
 from pipeline.records import RawTest
 from pipeline.signals.sensors import BENCH_SENSORS
@@ -119,6 +120,7 @@ def synth_campaign(
                        reference_on_daq=reference_on_daq, torque_volts=torque_volts, sensors=sensors)
     specs = (programme_from_entries(plan["tests"], plan_name) if plan is not None
              else default_programme(params, duration=duration))
+    check_programme(specs, plan, plan_name if plan is not None else "synth", rate, drive_rate)
     rng = np.random.default_rng(seed)
     with atomic_folder(folder, force=force) as tmp:
         write_bench(tmp, params_to_toml(params))

@@ -54,6 +54,10 @@ DEFAULT_GRID: dict[str, Axis] = {
 }
 
 
+#: The most gain sets a grid may hold (each evaluated over every pair's frequency grid).
+MAX_GRID_SETS = 5_000_000
+
+
 def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[str, Axis]:
     """A gain grid from a TOML mapping.
 
@@ -68,6 +72,12 @@ def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[
         if not isinstance(spec, Mapping) or not {"min", "max", "n"} <= set(spec):
             msg = f"{source}: [{key}] needs min, max and n (and optionally scale = 'log' or 'lin')"
             raise ParameterError(msg)
+        raw = [spec["min"], spec["max"]]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in raw) \
+                or not isinstance(spec["n"], int) or isinstance(spec["n"], bool):
+            msg = (f"{source}: [{key}] min and max must be finite numbers and n an integer, got "
+                   f"min = {spec['min']!r}, max = {spec['max']!r}, n = {spec['n']!r}")
+            raise ParameterError(msg)
         lo, hi, n, scale = float(spec["min"]), float(spec["max"]), int(spec["n"]), str(spec.get("scale", "log"))
         if scale not in ("log", "lin") or n < 1 or hi < lo or lo < 0 or (scale == "log" and lo <= 0):
             msg = f"{source}: [{key}] needs 0 <= min <= max (min > 0 on a log scale), n >= 1, scale log|lin"
@@ -76,6 +86,11 @@ def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[
             msg = f"{source}: [tf] min must be > 0 s"
             raise ParameterError(msg)
         out[key] = Axis(lo, hi, n, scale)
+    total = math.prod(a.n for a in out.values())
+    if total > MAX_GRID_SETS:
+        msg = (f"{source}: the grid holds {total:,} gain sets, more than {MAX_GRID_SETS:,} (a refined grid of "
+               "20 x 20 x 10 x 5 finds what a finer one does: benchcal tune refines around the best sets itself)")
+        raise ParameterError(msg)
     return out
 
 

@@ -49,16 +49,16 @@ def detect_format(path: Path) -> str:
     Raises
     ------
     FormatError
-        If the file is missing, empty or of no known format.
+        If the file is missing, not a regular file (a FIFO, a device: refused before it is opened), empty or
+        of no known format.
     """
-    p = Path(path)
+    from pipeline.io.guard import regular_file
+
+    p = regular_file(Path(path))
     try:
         with open(p, "rb") as fh:
             head = fh.read(8)
-    except FileNotFoundError:
-        msg = f"{p}: no such file"
-        raise FormatError(msg) from None
-    except OSError as err:
+    except OSError as err:        # missing or unreadable: said by regular_file, unless it changed since
         msg = f"{p}: cannot read: {err.strerror or err}"
         raise FormatError(msg) from None
     if head.startswith(MCAP_MAGIC):
@@ -148,10 +148,15 @@ def get_path(obj: Any, path: str) -> Any:
 
 @dataclass(frozen=True, eq=False)
 class Samples:
-    """Samples of one field with their times [s] (not yet uniform) and the rate hint of the source."""
+    """Samples of one field with their times [s] (not yet uniform).
+
+    ``codes``: the smallest and largest value of the integer type the source stored them in (an ADC's
+    extreme codes), or None for floating-point data.
+    """
 
     t: np.ndarray
     values: np.ndarray
+    codes: tuple[float, float] | None = None
 
 
 def numeric_1d(values: Any, where: str, expected: str) -> np.ndarray:
@@ -174,6 +179,15 @@ def time_scale(unit: str, path: Path, topic: str) -> float:
         msg = f"{path}: topic {topic!r}: time_unit must be one of ns, us, ms, s, got {unit!r}"
         raise SignalError(msg)
     return scales[unit]
+
+
+def integer_codes(dtype: Any) -> tuple[float, float] | None:
+    """The extreme codes of an integer data type (None for any other)."""
+    dt = np.dtype(dtype)
+    if dt.kind not in "iu" or dt.itemsize > 4:
+        return None
+    info = np.iinfo(dt)
+    return float(info.min), float(info.max)
 
 
 # --------------------------------------------------------------------------------------------- HDF5

@@ -39,8 +39,17 @@ def _read_csv_frame(path: Path) -> Any:
     else can be), some thirty times faster than cells read as text; anything else (a word, ``nan``, a number
     too large for a double) is read as text, so that :func:`_numbers` can name the cell that is wrong.
     """
+    import os
+
     import pandas as pd
 
+    from pipeline.io.guard import Limits
+
+    limits = Limits.from_env()         # a CSV is read whole, and its table takes some 3 times its text
+    if 3 * os.stat(path).st_size > limits.memory_bytes:
+        msg = (f"{path}: {os.stat(path).st_size:,} bytes of CSV need more than the memory limit of "
+               f"{limits.memory_bytes:,.0f} bytes (BENCHCAL_MEMORY_LIMIT_GB); log such a test as MCAP, HDF5 or MDF4")
+        raise FormatError(msg)
     try:
         raw = path.read_bytes()
     except OSError as err:

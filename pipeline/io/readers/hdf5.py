@@ -9,14 +9,29 @@ import h5py
 import numpy as np
 
 from pipeline.errors import FormatError, SignalError
-from pipeline.io.readers.base import Samples, time_scale
+from pipeline.io.h5guard import open_checked
+from pipeline.io.readers.base import Samples, integer_codes, time_scale
+
+
+def _read(ds: Any, path: Path, name: str) -> np.ndarray:
+    """A dataset's values.
+
+    A chunk that fails its checksum (Fletcher32) or its filter (deflate, ...) is a FormatError naming the
+    dataset, not data.
+    """
+    try:
+        return np.asarray(ds[...])
+    except OSError as err:
+        msg = f"{path}: dataset {name!r} is damaged (a chunk failed its checksum or its filter): {err}"
+        raise FormatError(msg) from None
 
 
 def inspect_hdf5(path: Path) -> dict[str, Any]:
     """Datasets of an HDF5 file with shape, dtype, unit and, beside a time dataset, the rate."""
     groups: dict[str, dict[str, Any]] = {}
     try:
-        with h5py.File(path, "r") as f:
+        with open_checked(path) as f:
+
             def visit(name: str, obj: Any) -> None:
                 if isinstance(obj, h5py.Dataset):
                     g, _, ds = name.rpartition("/")
@@ -29,7 +44,7 @@ def inspect_hdf5(path: Path) -> dict[str, Any]:
                 names = [d["name"] for d in entry["datasets"]]
                 tname = next((n for n in ("time_ns", "time_s", "time", "t") if n in names), None)
                 if tname:
-                    t = f[g.lstrip("/") + "/" + tname][...].astype(np.float64)
+                    t = _read(f[g.lstrip("/") + "/" + tname], path, f"{g}/{tname}").astype(np.float64)
                     t = t * (1e-9 if tname.endswith("_ns") else 1.0)
                     span = float(t[-1] - t[0]) if t.size > 1 else 0.0
                     entry.update(time=tname, samples=int(t.size), span_s=span,
@@ -45,7 +60,7 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
     """Read fields: topic = group path, field = dataset, the topic's ``time`` = its time dataset."""
     out = {}
     try:
-        with h5py.File(path, "r") as f:
+        with open_checked(path) as f:
             for topic, fields in requests.items():
                 g = topic.strip("/")
                 lay = layouts.get(topic, {})
@@ -61,7 +76,8 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
                 if f[g][tname].dtype.kind not in "biuf":
                     msg = f"{path}: {topic}/{tname}: expected times, the dataset holds {f[g][tname].dtype}"
                     raise SignalError(msg)
-                t = f[g][tname][...].astype(np.float64) * time_scale(lay.get("time_unit", "ns"), path, topic)
+                scale = time_scale(lay.get("time_unit", "ns"), path, topic)
+                t = _read(f[g][tname], path, f"{topic}/{tname}").astype(np.float64) * scale
                 for fld in fields:
                     if fld not in f[g]:
                         if (topic, fld) in optional:
@@ -72,11 +88,11 @@ def read_hdf5(path: Path, requests: dict[str, list[str]], layouts: dict[str, dic
                     if ds.dtype.kind not in "biuf":
                         msg = f"{path}: {topic}/{fld}: expected numbers, the dataset holds {ds.dtype}"
                         raise SignalError(msg)
-                    v = ds[...]
+                    v = _read(ds, path, f"{topic}/{fld}")
                     if v.shape != t.shape:
                         msg = f"{path}: {topic}/{fld}: {v.shape[0] if v.ndim else 0} samples, time has {t.size}"
                         raise SignalError(msg)
-                    out[(topic, fld)] = Samples(t, v.astype(np.float64))
+                    out[(topic, fld)] = Samples(t, v.astype(np.float64), integer_codes(v.dtype))
     except OSError as err:
         msg = f"{path}: not a readable HDF5 file: {err}"
         raise FormatError(msg) from None

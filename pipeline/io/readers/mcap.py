@@ -118,6 +118,13 @@ def _iter_mcap(fh: Any, topics: Iterable[str] | None = None) -> Iterator[tuple[A
                       f"({type(err).__name__}: {err})", LogWarning, stacklevel=3)
 
 
+def verify_mcap(path: Path) -> None:
+    """Chunk CRCs and sizes, the data-section CRC and the chunk indexes (:mod:`pipeline.io.readers.mcapcheck`)."""
+    from pipeline.io.readers.mcapcheck import verify
+
+    verify(path)
+
+
 def inspect_mcap(path: Path) -> dict[str, Any]:
     """Topics, schemas, encodings, numeric fields, message counts, rates and time spans of an MCAP file."""
     topics: dict[str, dict[str, Any]] = {}

@@ -40,17 +40,17 @@ class JsonChannel:
 
 
 def _decompress(chunk: Any) -> bytes | None:
-    if chunk.compression == "":
-        return bytes(chunk.data)
-    if chunk.compression == "zstd":
-        import zstandard
+    """A chunk's records, decompressed to at most its declared size (None: what this path does not read)."""
+    from pipeline.io.guard import Limits
+    from pipeline.io.readers.mcapcheck import decompress_bounded
 
-        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
-        import lz4.frame
-
-        return bytes(lz4.frame.decompress(chunk.data))
-    return None
+    if chunk.compression not in ("", "zstd", "lz4"):
+        return None
+    Limits.from_env().check_block("an MCAP chunk", int(chunk.uncompressed_size), len(chunk.data))
+    try:
+        return decompress_bounded(chunk.data, chunk.compression, int(chunk.uncompressed_size))
+    except Exception:
+        return None
 
 
 def _index_offsets(fh: BinaryIO, at: int) -> np.ndarray | None:

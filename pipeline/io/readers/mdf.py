@@ -12,6 +12,34 @@ from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import Samples, numeric_1d
 
 
+def verify_mdf(path: Path) -> None:
+    """Every compressed (``##DZ``) block's declared size checked before asammdf inflates it.
+
+    A DZ block declares the length of the data it inflates to; one over the memory limit, or over the
+    compression ratio limit of its stored length (:class:`pipeline.io.guard.Limits`), is refused before
+    anything is inflated.  Blocks are found by their ``##DZ`` id with a consistent block length.
+
+    Raises
+    ------
+    FormatError
+        Naming the file and the block's offset.
+    """
+    import struct
+
+    from pipeline.io.guard import Limits, mapped
+
+    limits = Limits.from_env()
+    with mapped(path) as buf:
+        at = -1 if buf is None else buf.find(b"##DZ")
+        while at >= 0:
+            if at + 48 <= len(buf):
+                length, links = struct.unpack_from("<QQ", buf, at + 8)
+                org, stored = struct.unpack_from("<QQ", buf, at + 32)
+                if links == 0 and length == 48 + stored:
+                    limits.check_block(f"{path}: MDF DZ block at offset {at}", int(org), int(stored))
+            at = buf.find(b"##DZ", at + 4)
+
+
 def _open_mdf(path: Path) -> Any:
     """The file opened by asammdf, or a FormatError naming it.
 
@@ -74,9 +102,17 @@ def read_mdf(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
     Values are the physical values (asammdf applies the channel's conversion).
     """
     del layouts
+    from pipeline.io.guard import Limits
+
     mdf = _open_mdf(path)
     out = {}
     try:
+        limits, stored = Limits.from_env(), Path(path).stat().st_size
+        for gi, group in enumerate(mdf.groups):          # the records a group declares lie in this file
+            cg = group.channel_group
+            record = int(getattr(cg, "samples_byte_nr", 0)) + int(getattr(cg, "invalidation_bytes_nr", 0))
+            limits.check_block(f"{path}: MDF channel group {gi} ({int(cg.cycles_nr)} cycles of {record} bytes)",
+                               int(cg.cycles_nr) * record, stored)
         for topic, fields in requests.items():
             group = None if topic in ("", "*") else int(topic) if topic.lstrip("/").isdigit() else None
             for fld in fields:

@@ -17,6 +17,53 @@ import numpy as np
 from pipeline.errors import FormatError, SignalError
 from pipeline.io.readers.base import Samples, numeric_1d, time_scale
 
+_LEAD_IN = 28
+_INCOMPLETE = 0xFFFFFFFFFFFFFFFF      # the next-segment offset of a segment its writer never closed
+
+
+def verify_tdms(path: Path) -> None:
+    """Every segment's lead-in checked against the file before npTDMS reads it.
+
+    Each segment starts with ``TDSm``, a known version (4712 or 4713), a raw-data offset inside its
+    segment and a next-segment offset inside the file (a last segment its writer never closed, or one cut
+    short, is left to npTDMS, which reads what it holds).  A lead-in that fails is a damaged segment.
+
+    Raises
+    ------
+    FormatError
+        Naming the file and the segment's offset.
+    """
+    import os
+    import struct
+
+    size = os.stat(path).st_size
+    with open(path, "rb") as fh:
+        pos = 0
+        while pos + _LEAD_IN <= size:
+            fh.seek(pos)
+            head = fh.read(_LEAD_IN)
+            where = f"{path}: TDMS segment at offset {pos}"
+            if head[:4] != b"TDSm":
+                msg = f"{where}: no 'TDSm' tag (got {head[:4]!r}): a damaged segment"
+                raise FormatError(msg)
+            (toc,) = struct.unpack_from("<I", head, 4)
+            order = ">" if toc & (1 << 6) else "<"
+            version, nxt, raw = struct.unpack_from(f"{order}IQQ", head, 8)
+            if version not in (4712, 4713):
+                msg = f"{where}: unknown version {version} (expected 4712 or 4713): a damaged segment"
+                raise FormatError(msg)
+            if nxt == _INCOMPLETE:
+                return
+            if raw > nxt:
+                msg = f"{where}: its raw data starts at {raw}, past its own end {nxt}: a damaged segment"
+                raise FormatError(msg)
+            if pos + _LEAD_IN + nxt > size:
+                return                       # cut short: npTDMS reads what the file holds, with a warning
+            pos += _LEAD_IN + nxt
+        if 0 < size - pos:
+            msg = f"{path}: {size - pos} bytes after the last TDMS segment (offset {pos}) are not a segment"
+            raise FormatError(msg)
+
 
 def _open(path: Path) -> Any:
     from nptdms import TdmsFile
