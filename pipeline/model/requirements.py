@@ -353,9 +353,8 @@ def _metrics_chunk(bench: _Bench, gains: np.ndarray, w: np.ndarray) -> dict[str,
     lo = np.where(dipped, _at(w, np.maximum(c_dip[rows, j] - 1, 0)), lo)
     hi = np.where(dipped, w_dip[rows, j], hi)
     has = has | dipped
-    i = np.where(dipped, np.maximum(c_dip[rows, j], 1), i)
+    # below at the grid's first point (i = 0): lo = hi = w[0], and the bisection returns w[0] itself
     bw = _bisect(bench, gains, "G6_RST", lo, hi, np.full(n_sets, thr), lo_above=True)
-    bw = np.where(i == 0, w[:, 0], bw)
     out["G6_RST_bandwidth_hz"] = np.where(has, bw, np.inf) / (2.0 * np.pi)
     # half-power band around the main peak of G6_DR
     mag = mags["G6_DR"]

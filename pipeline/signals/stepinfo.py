@@ -81,10 +81,10 @@ def stepinfo(t: np.ndarray, y: np.ndarray, *, y0: float | None = None, yfinal: f
         k = int(np.flatnonzero(outside)[-1])
         if k + 1 >= t.size:
             ts = math.nan                  # never settles within the record
-        else:                             # interpolate the last exit from the band
+        else:                             # interpolate the last exit from the band (e0 > b >= e1)
             e0, e1 = abs(y[k] - yf), abs(y[k + 1] - yf)
             b = settling_band * span
-            ts = float(t[k] + (e0 - b) / (e0 - e1) * (t[k + 1] - t[k])) if e0 != e1 else float(t[k + 1])
+            ts = float(t[k] + (e0 - b) / (e0 - e1) * (t[k + 1] - t[k]))
     kp = int(np.argmax(np.abs(y - y0)))
     peak = float(np.abs(y - y0)[kp])
     over = max(0.0, 100.0 * (z.max() - span) / span)
