@@ -8,10 +8,12 @@ import sys
 
 import benchmarks
 
-# before numpy is imported anywhere (benchmarks/__init__.py imports nothing): the package's process defaults
-# (pipeline/__init__.py), one BLAS thread as the targets are stated and no madvised huge pages, as the
-# benchcal command runs
-import pipeline  # noqa: F401
+# before numpy is imported anywhere (benchmarks/__init__.py imports nothing): the command's process defaults
+# (pipeline/process.py), one BLAS thread as the targets are stated, no madvised huge pages and freed memory
+# kept, as the benchcal command runs
+from pipeline.process import apply_process_defaults
+
+apply_process_defaults()
 
 
 def main() -> int:

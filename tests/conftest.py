@@ -8,7 +8,11 @@ from pathlib import Path
 
 import pytest
 
-import pipeline  # noqa: F401  (first: its process defaults, one BLAS thread and no huge pages, before numpy loads)
+from pipeline.process import apply_process_defaults
+
+# first, before numpy loads: the tests run with the command's process defaults (one BLAS thread, no madvised
+# huge pages, freed memory kept), as `benchcal` itself does
+apply_process_defaults()
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # one BLAS thread per test process: the workers already take every core, and OpenBLAS's own threads,

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from pipeline.cli import Estimator, Maneuver, TuneMode
+from pipeline.cli.common import Estimator, Maneuver, TuneMode
 from pipeline.hil.models import EngineParams
 from pipeline.hil.simulate import MANEUVER_NAMES, maneuvers
 from pipeline.identify.fit import KNOWN_FRFS
@@ -95,28 +95,68 @@ def test_cores_import_no_io_plotting_cli_or_cluster_library() -> None:
     assert loaded.isdisjoint({"matplotlib", "h5py", "mcap", "typer", "dask", "distributed", "asammdf", "pandas"})
 
 
-def test_the_package_sets_its_process_defaults_before_numpy_and_yields_to_the_user() -> None:
-    """``import pipeline`` before numpy: one BLAS thread, no madvised huge pages; what the user set wins."""
-    code = ("import os, json\nimport pipeline\nimport numpy as np\nhuge = np._core.multiarray._get_madvise_hugepage()\n"
-            "print(json.dumps([os.environ['OPENBLAS_NUM_THREADS'], bool(huge)]))")
-    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "NUMPY_MADVISE_HUGEPAGE")}
-    run = [sys.executable, "-c", code]
-    assert json.loads(subprocess.run(run, check=True, capture_output=True, text=True, env=env).stdout) == ["1", False]
-    env |= {"OPENBLAS_NUM_THREADS": "2", "NUMPY_MADVISE_HUGEPAGE": "1"}
-    assert json.loads(subprocess.run(run, check=True, capture_output=True, text=True, env=env).stdout) == ["2", True]
+#: Counts the page faults of three 64 MB arrays allocated and freed in turn (printed as JSON).
+_FAULTS = ("import json, resource\nimport numpy as np\nout = []\nfor _ in range(3):\n"
+           "    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n    a = np.ones(8_000_000)\n    del a\n"
+           "    out.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\nprint(json.dumps(out))\n")
+
+#: What the process defaults touch, removed from the environment the subprocesses below start with.
+_TUNED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMPY_MADVISE_HUGEPAGE",
+          "BENCHCAL_PROCESS_DEFAULTS")
+
+
+def _untuned_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k not in _TUNED and not k.startswith("MALLOC_")}
+
+
+def _has_mallopt() -> bool:
+    import ctypes
+
+    return hasattr(ctypes.CDLL(None), "mallopt")
+
+
+def test_importing_the_package_changes_nothing_in_the_process() -> None:
+    """Every module of the package imported: the environment is as it was, and malloc hands freed memory back
+    (each 64 MB array is faulted in afresh, the default), so a program that imports the library keeps its own."""
+    code = ("import os, pkgutil, importlib, json\nbefore = dict(os.environ)\nimport pipeline\n"
+            "for m in pkgutil.walk_packages(pipeline.__path__, 'pipeline.'):\n"
+            "    if not m.name.endswith('__main__'):\n        importlib.import_module(m.name)\n"
+            "print(json.dumps(sorted(set(os.environ.items()) ^ set(before.items()))))\n" + _FAULTS)
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env=_untuned_env()).stdout.splitlines()
+    assert json.loads(out[0]) == []
+    first, *again = json.loads(out[1])
+    if _has_mallopt():
+        assert min(again) * 2 > first            # mapped fresh each time: nothing tuned malloc
+
+
+def test_the_command_sets_its_process_defaults_before_numpy_and_yields_to_the_user() -> None:
+    """The console script (``pipeline.cli:run``) before numpy: one BLAS thread, no madvised huge pages; what the
+    user set wins, and ``BENCHCAL_PROCESS_DEFAULTS=0`` leaves the process alone."""
+    code = ("import atexit, json, os, sys\nfrom pipeline.cli import run\n"
+            "def report():\n    import numpy as np\n"
+            "    print(json.dumps([os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('NUMPY_MADVISE_HUGEPAGE'),"
+            " bool(np._core.multiarray._get_madvise_hugepage())]))\n"
+            "atexit.register(report)\nsys.argv = ['benchcal', 'version']\nrun()\n")
+
+    def command(**extra: str) -> list[object]:
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              env=_untuned_env() | extra)
+        assert proc.returncode == 0, proc.stderr
+        return list(json.loads(proc.stdout.splitlines()[-1]))
+
+    assert command() == ["1", "0", False]
+    assert command(OPENBLAS_NUM_THREADS="2", NUMPY_MADVISE_HUGEPAGE="1") == ["2", "1", True]
+    assert command(BENCHCAL_PROCESS_DEFAULTS="0")[:2] == [None, None]
 
 
 def test_freed_arrays_are_reused_not_faulted_in_again() -> None:
-    """After ``import pipeline`` a freed 64 MB array's memory serves the next one (glibc's malloc keeps it):
+    """After the process defaults a freed 64 MB array's memory serves the next one (glibc's malloc keeps it):
     the first is faulted in page by page, the next two not; where the user tunes malloc, it is left alone."""
-    code = ("import json, resource\nimport pipeline\nimport numpy as np\nout = []\nfor _ in range(3):\n"
-            "    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n    a = np.ones(8_000_000)\n    del a\n"
-            "    out.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\nprint(json.dumps(out))")
-    import ctypes
-
-    if not hasattr(ctypes.CDLL(None), "mallopt"):
+    if not _has_mallopt():
         pytest.skip("not glibc: no mallopt")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    code = "from pipeline.process import apply_process_defaults\napply_process_defaults()\n" + _FAULTS
+    env = _untuned_env()
     first, *again = json.loads(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                               text=True, env=env).stdout)
     assert max(again) * 20 < first              # 64 MB: some 15 600 faults of 4 KB pages, then none

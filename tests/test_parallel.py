@@ -74,7 +74,7 @@ def test_workers_die_on_sigterm_whatever_the_parent_handles() -> None:
 
     from threadpoolctl import threadpool_info
 
-    from pipeline.cli import _unwind_on_sigterm
+    from pipeline.cli.campaigns import _unwind_on_sigterm
 
     before = signal.getsignal(signal.SIGTERM)
     forks = parallel.can_fork()

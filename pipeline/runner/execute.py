@@ -35,6 +35,7 @@ from pipeline.io.fingerprint import (
     write_state,
 )
 from pipeline.parallel import share_cores
+from pipeline.process import apply_process_defaults
 from pipeline.runner.plan import STAGE_NAMES, STAGES, RunSettings, Stage, needs, settings_doc
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -202,6 +203,12 @@ def _task(args: tuple[str, str, str, dict[str, Any], bool, tuple[str, ...] | Non
     return run_campaign(Path(raw), Path(processed), Path(reports), settings, force=force, only=only)
 
 
+def _worker_start(processes: int) -> None:
+    """A campaign worker process of ``run --jobs``: the command's process defaults, and its share of the cores."""
+    apply_process_defaults()
+    share_cores(processes)
+
+
 def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, settings: RunSettings | None = None,
                   *, force: bool = False, only: tuple[str, ...] | None = None, jobs: int = 1,
                   dask: str | None = None, dask_timeout: float = 10.0, stage_progress: StageProgress | None = None,
@@ -243,7 +250,7 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
                     on_done(done[index[fut.key]])
             results = [done[i] for i in range(len(args))]
     elif parallel:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=share_cores,
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_start,
                                  initargs=(min(jobs, len(raws)),)) as pool:
             futs = [pool.submit(_task, a) for a in args]
             for f in futs:

@@ -1,0 +1,173 @@
+"""What the command modules share: the choices as Enums, the common options, progress bars and the per-test lines."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from pipeline.stages.base import StageOutcome
+
+
+class Loop(StrEnum):
+    """Which system to analyse."""
+
+    open = "open"
+    closed = "closed"
+
+
+class Response(StrEnum):
+    """Which FRFs to evaluate."""
+
+    ol = "ol"
+    rst = "rst"
+    dr = "dr"
+
+
+class TableFormat(StrEnum):
+    """Output format of tables."""
+
+    table = "table"
+    csv = "csv"
+    json = "json"
+
+
+class ReportFormat(StrEnum):
+    """Output format of reports."""
+
+    table = "table"
+    json = "json"
+
+
+class Estimator(StrEnum):
+    """FRF estimator: H1, H2, Hv (Welch) or lpm (local polynomial method on the full record)."""
+
+    H1 = "H1"
+    H2 = "H2"
+    Hv = "Hv"
+    lpm = "lpm"
+
+
+class TuneMode(StrEnum):
+    """Tuning mode: one pair, one gain set for all pairs, or a gain set per pair."""
+
+    single = "single"
+    robust = "robust"
+    scheduled = "scheduled"
+
+
+class Maneuver(StrEnum):
+    """A HiL manoeuvre of Sect. 2.2."""
+
+    start_up = "start-up"
+    tip_in = "tip-in"
+    tip_out = "tip-out"
+    run_up = "run-up"
+    coast_down = "coast-down"
+    engine_start = "engine-start"
+    engine_stop = "engine-stop"
+
+
+G1 = Annotated[str, typer.Option("--g1", help="DCT gear: 1-6 or R.")]
+G2 = Annotated[str, typer.Option("--g2", help="MT gear: 1-6 or R.")]
+KP = Annotated[float, typer.Option("--kp", help="Proportional gain Kp [N m/(rad/s)] (default: Table 3).")]
+KI = Annotated[float, typer.Option("--ki", help="Integral gain Ki [N m/rad].")]
+KD = Annotated[float, typer.Option("--kd", help="Derivative gain Kd [N m/(rad/s^2)].")]
+TF = Annotated[float, typer.Option("--tf", help="Derivative filter time constant tF [s].")]
+PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
+
+
+GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
+
+ENGINE = Annotated[
+    str | None, typer.Option("--engine", help="Engine: gasoline, diesel, or a TOML file (docs/hil.md).")
+]
+VEHICLE = Annotated[str | None, typer.Option("--vehicle", help="Vehicle: midsize, or a TOML file (docs/hil.md).")]
+LOSSES = Annotated[
+    str | None, typer.Option("--losses", help="Driveline losses: wet-dct, none, or a TOML file (docs/hil.md).")
+]
+
+
+class LogFormat(StrEnum):
+    """Raw log file format."""
+
+    mcap = "mcap"
+    hdf5 = "hdf5"
+    csv = "csv"
+    tdms = "tdms"
+
+
+class Encoding(StrEnum):
+    """MCAP message encoding."""
+
+    json = "json"
+    protobuf = "protobuf"
+
+
+class _NoBar:
+    """What a progress bar offers, doing nothing: stderr is not a terminal (and rich need not be imported)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, *args: Any, **kwargs: Any) -> int:
+        return 0
+
+    def update(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def progress_bar(title: str) -> tuple[Any, Callable[[str, int, int], None]]:
+    """A rich progress bar on stderr (none when stderr is not a terminal) and its (item, done, total) callback."""
+    if not sys.stderr.isatty():
+        return _NoBar(), lambda name, done, total: None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (
+        TextColumn(title + " {task.description:<18}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+    )
+    # no refresh thread: a stage forks workers (pipeline.parallel) only where no other thread runs, so the bar
+    # is redrawn at each progress call instead
+    bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty(), auto_refresh=False)
+    task = bar.add_task("", total=None)
+
+    def report(name: str, done: int, total: int) -> None:
+        bar.update(task, description=name, completed=done, total=total, refresh=True)
+
+    return bar, report
+
+
+def label(test_id: str) -> str:
+    """A test id as printed: as it is when printable and short, else quoted and cut (one line whatever it holds)."""
+    return test_id if test_id.isprintable() and len(test_id) <= 64 else repr(test_id[:64])
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line, each line break written as a backslash and an ``n``."""
+    return text.replace("\n", "\\n")
+
+
+def report_stage(out: StageOutcome, *, per_test: bool = True) -> int:
+    """Print a stage's outcome, a line per test; the exit code (1 when a test failed)."""
+    for tid, notes in out.warnings.items():
+        for note in notes:
+            typer.echo(f"warning {tid}: {note}", err=True)
+    if per_test:
+        for tid, path in out.written.items():
+            typer.echo(f"ok      {label(tid):<24} {path}")
+        for tid in out.skipped:
+            typer.echo(f"skipped {label(tid):<24} (not a kind this stage handles)")
+    for tid, err in out.failed.items():
+        typer.echo(f"FAILED  {label(tid):<24} {one_line(err)}", err=True)
+    return 1 if out.failed else 0
+

@@ -1,0 +1,143 @@
+"""``benchcal model modes``, ``frf`` and ``requirements``: the 6-DOF model of one gear pair and gain set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.cli.common import (
+    G1,
+    G2,
+    KD,
+    KI,
+    KP,
+    PARAMS,
+    TF,
+    Loop,
+    ReportFormat,
+    Response,
+    TableFormat,
+)
+from pipeline.io.atomic import write_text_atomic
+from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
+from pipeline.model.params import TABLE3, Gains, GearPair
+
+
+def model_modes(
+    g1: G1 = "5",
+    g2: G2 = "5",
+    loop: Annotated[
+        Loop, typer.Option(help="Open loop (Eq. 4) or closed loop with the drive PID (Eq. 9).")
+    ] = Loop.open,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+) -> None:
+    """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
+    from pipeline.io.config import load_params
+    from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
+
+    p = load_params(params)
+    gears = GearPair(g1, g2)
+    if loop is Loop.open:
+        modes = open_loop_modes(p, gears)
+    else:
+        modes = closed_loop_modes(p, gears, Gains(kp, ki, kd, tf))
+    rows = mode_rows(modes)
+    if fmt is TableFormat.json:
+        typer.echo(to_json(rows), nl=False)
+    elif fmt is TableFormat.csv:
+        typer.echo(to_csv(rows, MODE_COLUMNS), nl=False)
+    else:
+        typer.echo(to_table(rows, MODE_COLUMNS, digits=5), nl=False)
+
+
+def model_frf(
+    g1: G1 = "5",
+    g2: G2 = "5",
+    response: Annotated[
+        Response, typer.Option(help="ol: w1_T6, w3_T6, w6_T6; rst: G4_RST, G6_RST; dr: G4_DR, G6_DR.")
+    ] = Response.rst,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
+    f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
+    points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
+    out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
+) -> None:
+    """Model FRFs on a log grid as CSV: f_hz, then NAME_re, NAME_im for every FRF."""
+    from pipeline.io.config import load_params
+    from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, open_loop_frf
+
+    p = load_params(params)
+    gears = GearPair(g1, g2)
+    f = log_grid(f_min, f_max, points)
+    if response is Response.ol:
+        frf = open_loop_frf(p, gears, f)
+    else:
+        frf = closed_loop_frf(p, gears, Gains(kp, ki, kd, tf), f, response.value)
+    cols, data = ["f_hz"], [f]
+    for i, name in enumerate(RESPONSES[response.value]):
+        cols += [f"{name}_re", f"{name}_im"]
+        data += [frf.H[i, 0].real, frf.H[i, 0].imag]
+    text = columns_csv(cols, data)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        write_text_atomic(out, text)
+        typer.echo(f"wrote {out}", err=True)
+
+
+def model_requirements(
+    g1: G1 = "5",
+    g2: G2 = "5",
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")
+    ] = None,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass."""
+    import numpy as np
+
+    from pipeline.io.config import load_params, load_requirements
+    from pipeline.model.frf import make_plant
+    from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
+
+    p = load_params(params)
+    req = load_requirements(requirements)
+    gains = Gains(kp, ki, kd, tf)
+    gears = GearPair(g1, g2)
+    values = requirement_metrics(make_plant(p, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+    metrics = {k: float(values[k][0]) for k in METRICS}
+    checks = assess(values, req)
+    if fmt is ReportFormat.json:
+        doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
+        typer.echo(to_json(doc), nl=False)
+        return
+    rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
+    typer.echo(f"gears {gears}, Kp {kp:g}, Ki {ki:g}, Kd {kd:g}, tF {tf:g}")
+    typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
+    rows = [
+        {
+            "requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
+            "value": float(a.value[0]),
+            "margin": float(a.margin[0]),
+            "pass": bool(a.passed[0]),
+        }
+        for a in checks
+    ]
+    typer.echo(to_table(rows, ["requirement", "value", "margin", "pass"]), nl=False)
+

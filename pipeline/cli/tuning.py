@@ -1,0 +1,196 @@
+"""The bench model over gears and gains: ``benchcal modal``, ``sensitivity``, ``tune`` and ``reproduce``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from pipeline.cli.common import (
+    GEARS,
+    KD,
+    KI,
+    KP,
+    PARAMS,
+    TF,
+    ReportFormat,
+    TableFormat,
+    TuneMode,
+    progress_bar,
+)
+from pipeline.io.tables import to_csv, to_json, to_table
+from pipeline.model.params import TABLE3, Gains
+
+
+def modal(
+    params: PARAMS = None,
+    gears: GEARS = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+    out: Annotated[Path | None, typer.Option(help="Folder for modal.csv and the sweep figures.")] = None,
+) -> None:
+    """Open- and closed-loop modes over gear pairs, closed-loop modes paired to open-loop ones by MAC.
+
+    Default gears: the g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14).
+    """
+    from pipeline.stages import modal as stage
+    from pipeline.tune.analysis import MODAL_COLUMNS, parse_gears
+
+    settings = stage.ModalSettings(tuple(parse_gears(gears)) if gears else None, Gains(kp, ki, kd, tf))
+    rows, _ = stage.analyse(params, settings, out)
+    if fmt is TableFormat.json:
+        typer.echo(to_json(rows), nl=False)
+    elif fmt is TableFormat.csv:
+        typer.echo(to_csv(rows, MODAL_COLUMNS), nl=False)
+    else:
+        cols = [
+            "g1",
+            "g2",
+            "loop",
+            "mode",
+            "kind",
+            "f_damped_hz",
+            "f_natural_hz",
+            "damping_ratio",
+            "paired_open_mode",
+            "mac",
+        ]
+        typer.echo(to_table(rows, cols, digits=5), nl=False)
+
+
+def sensitivity(
+    params: PARAMS = None,
+    out: Annotated[Path, typer.Option(help="Folder for the figures and sensitivity.json.")] = Path(
+        "reports/sensitivity"
+    ),
+) -> None:
+    """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
+    from pipeline.model.requirements import METRICS
+    from pipeline.stages import sensitivity as stage
+
+    doc, _ = stage.analyse(params, out)
+    for parameter, d in doc.items():
+        rows = [{"value": v, **{k: d[k][i] for k in METRICS}} for i, v in enumerate(d["values"])]
+        typer.echo(f"{parameter}:")
+        typer.echo(to_table(rows, ["value", *METRICS], digits=4), nl=False)
+    typer.echo(f"wrote {out}")
+
+
+def tune_cmd(
+    params: PARAMS = None,
+    requirements: Annotated[
+        Path | None,
+        typer.Option("--requirements", help="Requirements TOML (Table 2 keys; optional time-domain limits)."),
+    ] = None,
+    grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ...")] = None,
+    gears: GEARS = None,
+    mode: Annotated[
+        TuneMode, typer.Option(help="single (one pair), robust (one set for all pairs), scheduled (per pair).")
+    ] = TuneMode.robust,
+    max_sets: Annotated[
+        int | None,
+        typer.Option("--max-sets", min=1, help="The drive holds this many gain sets: the fewest (<= N) that pass "
+                     "every feasible pair (overrides the mode's count)."),
+    ] = None,
+    widen: Annotated[
+        int, typer.Option("--widen", min=0, help="Rounds of widening the grid where a chosen gain sits on its edge.")
+    ] = 0,
+    fit: Annotated[
+        Path | None,
+        typer.Option("--fit", help="A fit's model/fit.h5: margins get the damping's spread and P(pass)."),
+    ] = None,
+    draws: Annotated[int, typer.Option("--draws", min=10, help="Monte Carlo draws per pair (with --fit).")] = 400,
+    worst_case: Annotated[
+        bool, typer.Option("--worst-case", help="Tune for the worst margin over the damping's 95 % region (--fit).")
+    ] = False,
+    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
+    dask_timeout: Annotated[
+        float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
+    ] = 10.0,
+    jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
+    out: Annotated[Path, typer.Option(help="Folder for tuning.json, gains.csv/json and the map.")] = Path(
+        "reports/tuning"
+    ),
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Brute-force PID calibration over a gain grid with local refinement, per gear pair and per drive gain set.
+
+    Prints every pair's best (feasible or not, its binding requirement, what no grid set can meet), the gain
+    sets chosen and which pair uses which, and the time-domain check (Fig. 24).  Exit code 0 when every pair
+    passes with its set, 1 when some pair does not (the verdict), 2 for bad input.
+    """
+    from pipeline.runner.parallel import dask_evaluator, process_evaluator
+    from pipeline.stages import tune as stage
+    from pipeline.tune.analysis import parse_gears
+
+    settings = stage.TuneSettings(
+        mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
+        grid_file=grid, evaluator=dask_evaluator(dask, dask_timeout) if dask else process_evaluator(jobs),
+        max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case)
+    bar, report = progress_bar("tune")
+    with bar:
+        cal, files = stage.analyse(params, settings, out, progress=report)
+    if fmt is ReportFormat.json:
+        typer.echo(to_json(cal.doc), nl=False)
+    else:
+        _print_tuning(cal.doc)
+        _print_tuning_verdict(cal.result, files)
+    raise typer.Exit(0 if cal.result.feasible else 1)
+
+
+def _print_tuning_verdict(res: Any, files: list[Path]) -> None:
+    """The calibration's notes (on stderr), its one-line count of the pairs that pass, and where it wrote."""
+    for line in [*res.notes, *res.edges]:
+        typer.echo(f"note: {line}", err=True)
+    passing = sum(w >= 0 for w in res.worst_margin.values())
+    typer.echo(f"{passing} of {len(res.pairs)} gear pairs pass with {len(res.sets)} gain set(s); "
+               f"{len(res.feasible_pairs)} can pass at all, and passing all of those needs {res.cover_size} set(s)"
+               f" ({res.cover_method})")
+    typer.echo(f"wrote {files[0].parent}")
+
+
+def _print_tuning(doc: dict[str, Any]) -> None:
+    """The gain sets, then one row per pair: its set, margins, its best alone, and what it cannot meet."""
+    from pipeline.tune.calibration import gain_table
+
+    rows = gain_table(doc)
+    for s in doc["sets"]:
+        passes = [p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0]
+        typer.echo(f"set {s['set']}: Kp {s['kp']:.4g} N m/(rad/s)  Ki {s['ki']:.4g} N m/rad  Kd {s['kd']:.4g} "
+                   f"N m/(rad/s^2)  tF {s['tf']:.4g} s  -> passes {', '.join(passes) or 'no pair'}"
+                   + (f" (serves {len(s['pairs'])} pairs)" if len(s["pairs"]) > len(passes) else ""))
+    best = {b["pair"]: b for b in doc["per_pair"]}
+    table = []
+    for r in rows:
+        b = best[r["pair"]]
+        row = {"pair": r["pair"], "set": r["set"], "worst_margin": r["worst_margin"], "binding": r["binding"],
+               "best_alone": b["best_worst_margin"], "feasible": "yes" if b["feasible"] else "no",
+               "cannot_meet": ", ".join(f"{k} {v:+.3g}" for k, v in b["unreachable"].items())
+               or ("-" if b["feasible"] else "not all at once")}
+        if "p_pass" in r:
+            row["p_pass"] = r["p_pass"]
+        table.append(row)
+    typer.echo(to_table(table, list(table[0]), digits=3), nl=False)
+    for label, c in doc["time_domain_check"].items():
+        w6, d = c["w6"], c["w6_disturbance"]
+        typer.echo(
+            f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
+            f"{w6['rise_time']:.3g} s, settling {w6['settling_time']:.3g} s; T1 step: peak "
+            f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']:.3g} s"
+        )
+
+
+def reproduce(
+    params: PARAMS = None,
+    out: Annotated[Path, typer.Option(help="Folder for the figures and the comparison table.")] = Path("reports/paper"),
+) -> None:
+    """The model's versions of Fig. 7-14 and 18-24 and its numbers beside every quantitative statement of the paper."""
+    from pipeline.stages import reproduce as stage
+
+    table = stage.analyse(params, out)
+    typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
+    typer.echo(f"wrote {out}")
