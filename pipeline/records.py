@@ -1,7 +1,8 @@
-"""The values that cross layers: logged topics, raw tests, channels and ingested test records.
+"""The values that cross layers: logged topics, raw tests, channels, ingested test records, campaign summaries.
 
-The values that cross layers: a logged topic and a raw test (what ``synth`` and a logger write), a channel and an
-ingested test record (what ``ingest`` writes and every later stage reads).
+A logged topic and a raw test (what ``synth`` and a logger write), a channel and an ingested test record (what
+``ingest`` writes and every later stage reads), and a processed campaign's summary (what ``index`` loads and
+the index report shows).
 
 Plain frozen containers of arrays with no behaviour beyond derived properties, so that the readers and
 writers in :mod:`pipeline.io` and the numerical cores can share them without importing each other.
@@ -10,9 +11,13 @@ writers in :mod:`pipeline.io` and the numerical cores can share them without imp
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pipeline.identify.drift import IdentifiedSet
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,3 +82,22 @@ class RawTest:
     topics: tuple[Topic, ...]
     #: the simulation the test was made from (a :class:`~pipeline.signals.benchtest.TestSimulation`)
     simulation: Any = field(repr=False)
+
+
+@dataclass(frozen=True)
+class CampaignSummary:
+    """What the index shows of one processed campaign."""
+
+    name: str
+    date: str | None
+    folder: Path
+    report: Path | None                 # the campaign report, when it exists
+    tests: int
+    pairs: list[str]
+    gains: dict[str, float] | None      # the drive's (the first closed-loop test's)
+    recommended: dict[str, dict[str, float]]
+    passed: bool | None                 # every requirement with the drive's gains (None: not validated)
+    failed: list[str]
+    margins: dict[str, float]           # requirement -> worst relative margin over the pairs (positive: met)
+    identified: IdentifiedSet | None
+    modal: list[dict[str, Any]] = field(default_factory=list)

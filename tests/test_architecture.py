@@ -167,12 +167,97 @@ def test_freed_arrays_are_reused_not_faulted_in_again() -> None:
 
 
 def test_sizes_say_the_split_happened() -> None:
+    """A stage module at most 150 lines, a CLI module at most 300, and no function anywhere over 60."""
     for p in sorted((PACKAGE / "stages").glob("*.py")):
         assert len(p.read_text().splitlines()) <= 150, p.name
+    for p in sorted((PACKAGE / "cli").glob("*.py")):
+        assert len(p.read_text().splitlines()) <= 300, p.name
     for p in _modules():
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                assert node.end_lineno - node.lineno + 1 <= 80, f"{p.name}: {node.name}"
+                assert node.end_lineno - node.lineno + 1 <= 60, f"{p.relative_to(PACKAGE)}: {node.name}"
+
+
+def import_graph(package: Path) -> dict[str, set[str]]:
+    """Module -> the package's modules it imports anywhere (top level, inside functions, for type checking).
+
+    ``from a.b import c`` is an import of ``a.b.c`` when that is a module, else of ``a.b``; the implicit import
+    of a module's parent packages is not an edge (it holds for every module and says nothing of its design).
+    """
+    names = {}
+    for p in package.rglob("*.py"):
+        parts = list(p.relative_to(package.parent).with_suffix("").parts)
+        names[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    graph: dict[str, set[str]] = {m: set() for m in names}
+    for mod, p in names.items():
+        here = mod.split(".") if p.name == "__init__.py" else mod.split(".")[:-1]
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                base = ".".join([*here[:len(here) - node.level + 1], node.module or ""]).strip(".") \
+                    if node.level else node.module or ""
+                for alias in node.names:
+                    target = f"{base}.{alias.name}" if f"{base}.{alias.name}" in names else base
+                    if target in names and target != mod:
+                        graph[mod].add(target)
+            elif isinstance(node, ast.Import):
+                graph[mod] |= {a.name for a in node.names if a.name in names and a.name != mod}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iteratively)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    found.append(sorted(comp))
+    return found
+
+
+def test_the_import_graph_has_no_circle() -> None:
+    assert cycles(import_graph(PACKAGE)) == []
+
+
+def test_the_circle_check_sees_a_circle(tmp_path: Path) -> None:
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from pkg.sub import b\n")
+    (pkg / "sub" / "b.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .. import a\n")
+    (pkg / "c.py").write_text("import pkg.a\n")
+    graph = import_graph(pkg)
+    assert graph["pkg.a"] == {"pkg.sub.b"}
+    assert graph["pkg.sub.b"] == {"pkg.a"}
+    assert cycles(graph) == [["pkg.a", "pkg.sub.b"]]
 
 
 def test_cli_choices_are_the_library_tables() -> None:

@@ -234,18 +234,23 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         raise ParameterError(msg)
     losses = LossParams() if losses is None else losses
     dt = 1.0 / rate
-    n = round(man.duration * rate)
     plant = _Plant(params, gears, gains, losses, dt, backlash, man.neutral)
-    sv = plant.sv
     eng = Engine(engine, dt, running=man.engine_running)
+    veh, x, hold = _start(plant, eng, vehicle, man, backlash)
+    return _run(plant, eng, veh, man, x, hold, round(man.duration * rate), dt, vehicle.wheel_radius)
+
+
+def _start(plant: _Plant, eng: Engine, vehicle: VehicleParams, man: Maneuver, backlash: float
+           ) -> tuple[Vehicle, np.ndarray, float]:
+    """The vehicle, the bench's state (14) and the engine's holding pedal (0-1) at the manoeuvre's start."""
+    sv = plant.sv
     omega_e = man.start_rpm * RPM if man.engine_running else 0.0
     v0 = 0.0 if man.neutral else omega_e / sv.tau1 * vehicle.wheel_radius
     veh = Vehicle(vehicle, v0)
-    w_ref = veh.m2_speed(sv.tau2)
     if man.neutral:
         x, T1_0, _ = _neutral_state(plant, omega_e)
     else:
-        x, T1_0, _ = _cruise(plant, w_ref, float(road_load(v0, vehicle)) * vehicle.wheel_radius)
+        x, T1_0, _ = _cruise(plant, veh.m2_speed(sv.tau2), float(road_load(v0, vehicle)) * vehicle.wheel_radius)
     if man.engine_running:
         hold = eng.settle(omega_e, T1_0, pedal_released=man.phases[0].pedal == 0.0)
     else:
@@ -256,14 +261,22 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
     if backlash > 0:
         side = 1.0 if x @ plant.twist >= 0 else -1.0
         x[:5] += side * plant.half * np.array([sv.tau1, sv.tau1, 1.0, 1.0, 1.0])
+    return veh, x, hold
+
+
+def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray, hold: float, n: int, dt: float,
+         wheel_radius: float) -> HilResult:
+    """``n`` steps of ``dt`` [s] of the bench, the engine and the vehicle in the loop, from the state ``x``."""
+    sv = plant.sv
     names = ("pedal", "key", "T1", "T6", "Tw", "v", "wref", "contact", "running")
     out = np.empty((n, len(names)))
     X = np.empty((n, 14))
     L = np.empty((n, 2))
+    w_ref = veh.m2_speed(sv.tau2)
     th_ref, w_prev = 0.0, w_ref
     u = np.zeros(7)                  # T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses
     F, G = plant.F, plant.G
-    act = sv.tau2 / vehicle.wheel_radius
+    act = sv.tau2 / wheel_radius
     for k in range(n):
         t = k * dt
         reg, Tw = plant.contact(x)

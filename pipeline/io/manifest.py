@@ -23,10 +23,9 @@ def write_manifest(folder: Path, doc: dict[str, Any]) -> Path:
 def load_manifest(folder: Path) -> dict[str, Any]:
     """Read and check ``folder/campaign.toml``.
 
-    Read and check ``folder/campaign.toml``: the format header, and that ``topics``, ``channels`` and ``tests`` have
-    the right shape, and every campaign-wide key against the schema (:mod:`pipeline.io.schema`).  Per-test problems
-    (a missing file, a bad gear: :func:`check_entry`) are left to the stage, so that one bad test does not stop the
-    others.
+    Checks the format header, that ``topics``, ``channels`` and ``tests`` have the right shape, and every campaign-
+    wide key against the schema (:mod:`pipeline.io.schema`). Per-test problems (a missing file, a bad gear:
+    :func:`check_entry`) are left to the stage, so that one bad test does not stop the others.
 
     Raises
     ------
@@ -59,8 +58,20 @@ def load_manifest(folder: Path) -> dict[str, Any]:
         if not isinstance(ch, dict) or not isinstance(ch.get("field"), str) or "unit" not in ch:
             msg = f"{path}: channel {name!r} needs 'field' (a string) and 'unit' ('topic' too, except for CSV)"
             raise ConfigError(msg)
+    _check_test_ids(path, doc.get("tests", []))
+    from pipeline.io.schema import check_manifest
+
+    check_manifest(doc, path)
+    doc["_folder"] = str(Path(folder))
+    return doc
+
+
+def _check_test_ids(path: Path, tests: list[Any]) -> None:
+    """Raise ConfigError unless every test entry has an id, unique even ignoring case, and there is one at least."""
+    from pipeline.errors import ConfigError
+
     ids = []
-    for i, t in enumerate(doc.get("tests", [])):
+    for i, t in enumerate(tests):
         if not isinstance(t, dict) or not isinstance(t.get("id"), str) or not t["id"]:
             msg = f"{path}: tests[{i}] needs an 'id' (a non-empty string)"
             raise ConfigError(msg)
@@ -79,11 +90,6 @@ def load_manifest(folder: Path) -> dict[str, Any]:
     if not ids:
         msg = f"{path}: no [[tests]] entries"
         raise ConfigError(msg)
-    from pipeline.io.schema import check_manifest
-
-    check_manifest(doc, path)
-    doc["_folder"] = str(Path(folder))
-    return doc
 
 
 def check_entry(folder: Path, doc: dict[str, Any], index: int) -> dict[str, Any]:

@@ -235,19 +235,12 @@ def _at(w: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.take_along_axis(w, idx[:, None], axis=1)[:, 0]
 
 
-def _refine_candidates(bench: _Bench, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
-                       sign: float = 1.0, allowed: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
+def _grid_extrema(z: np.ndarray, allowed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The grid indices of the highest local maxima of each row of ``z`` (n_sets, n_f), at most ``_CANDIDATES``.
 
-    Candidates are the grid's local extrema (where ``allowed``, if given); each is refined by a
-    golden-section search inside its grid bracket and a final parabolic step.
-    Returns, per row and candidate (n_sets, k), the
-    refined value (of |G|, not signed), its angular frequency and the candidate's grid index; candidates
-    that do not exist have value nan.
+    Returns the indices (n_sets, k) and whether each exists (a row may have fewer maxima, or none ``allowed``).
     """
-    n_sets, n_f = mag.shape
-    z = sign * mag
+    n_sets, n_f = z.shape
     ok = np.ones((n_sets, n_f), dtype=bool)
     ok[:, 1:] &= z[:, 1:] >= z[:, :-1]
     ok[:, :-1] &= z[:, :-1] >= z[:, 1:]
@@ -266,6 +259,23 @@ def _refine_candidates(bench: _Bench, gains: np.ndarray, name: str, w: np.ndarra
     exists = np.zeros((n_sets, k), dtype=bool)
     cand[rows[keep], rank[keep]] = cols[keep]
     exists[rows[keep], rank[keep]] = True
+    return cand, exists
+
+
+def _refine_candidates(bench: _Bench, gains: np.ndarray, name: str, w: np.ndarray, mag: np.ndarray,
+                       sign: float = 1.0, allowed: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Refine the highest grid maxima (``sign`` = 1) or the lowest minima (-1) of each row of ``mag``.
+
+    Candidates are the grid's local extrema (where ``allowed``, if given); each is refined by a
+    golden-section search inside its grid bracket and a final parabolic step.
+    Returns, per row and candidate (n_sets, k), the
+    refined value (of |G|, not signed), its angular frequency and the candidate's grid index; candidates
+    that do not exist have value nan.
+    """
+    n_f = mag.shape[1]
+    z = sign * mag
+    cand, exists = _grid_extrema(z, allowed)
     if not exists.any():
         return np.full(cand.shape, np.nan), _take(w, cand), cand
     a = _take(w, np.maximum(cand - 1, 0))

@@ -429,7 +429,28 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     a2.semilogx(f, np.where(v, np.nan, ph), color="0.7", lw=0.8, zorder=3)
     a2.semilogx(f, np.where(v, ph, np.nan), color="C0", lw=1.6, zorder=4)
     a2.set(ylabel="phase [deg]", ylim=(-185, 185), yticks=[-180, -90, 0, 90, 180])
-    # the error of the measurement against the model, on the valid bins only
+    _error_panel(a4, f, Hm, Hs, db, v)
+    # show up to three times the band's upper edge, and the magnitudes seen there (the model can fall to
+    # -300 dB past the sensors' bandwidth, which would flatten everything else)
+    f_hi = min(f[-1], 3.0 * band[1]) if np.isfinite(band[1]) and band[1] > 0 else f[-1]
+    shown = f <= f_hi
+    seen = np.concatenate([db[shown & v], 20 * np.log10(np.abs(Hs[shown]))])
+    seen = seen[np.isfinite(seen)]
+    if seen.size:
+        a1.set_ylim(seen.min() - 10.0, seen.max() + 10.0)
+    a3.set_xlim(f[0], f_hi)
+    a3.semilogx(f, c, color="C1", lw=1.0)
+    a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:.4g}")
+    a3.set(xlabel="frequency [Hz]", ylabel=coherence_label, ylim=(0, 1.05))
+    a3.legend(fontsize=8, loc="lower left")
+    return _finish(fig)
+
+
+def _error_panel(a4: Any, f: np.ndarray, Hm: np.ndarray, Hs: np.ndarray, db: np.ndarray, v: np.ndarray) -> None:
+    """The error of the measured FRF ``Hm`` against the model ``Hs`` on the valid bins ``v``, on the panel ``a4``.
+
+    In dB on ``a4`` (``db``: the measurement's magnitude [dB]), in degrees on its twin axis.
+    """
     ok = v & (np.abs(Hs) > 0) & (np.abs(Hm) > 0)
     err_db = np.where(ok, db - 20 * np.log10(np.where(ok, np.abs(Hs), 1.0)), np.nan)
     err_deg = np.where(ok, np.degrees(np.angle(Hm / np.where(ok, Hs, 1.0))), np.nan)
@@ -448,20 +469,6 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
         twin.set_ylim(-lim, lim)
     a4.legend(handles=a4.get_lines()[:1] + twin.get_lines(), fontsize=8, loc="lower left",
               title="measured against model", title_fontsize=8)
-    # show up to three times the band's upper edge, and the magnitudes seen there (the model can fall to
-    # -300 dB past the sensors' bandwidth, which would flatten everything else)
-    f_hi = min(f[-1], 3.0 * band[1]) if np.isfinite(band[1]) and band[1] > 0 else f[-1]
-    shown = f <= f_hi
-    seen = np.concatenate([db[shown & v], 20 * np.log10(np.abs(Hs[shown]))])
-    seen = seen[np.isfinite(seen)]
-    if seen.size:
-        a1.set_ylim(seen.min() - 10.0, seen.max() + 10.0)
-    a3.set_xlim(f[0], f_hi)
-    a3.semilogx(f, c, color="C1", lw=1.0)
-    a3.axhline(threshold, color="k", lw=0.8, ls=":", label=f"threshold {threshold:.4g}")
-    a3.set(xlabel="frequency [Hz]", ylabel=coherence_label, ylim=(0, 1.05))
-    a3.legend(fontsize=8, loc="lower left")
-    return _finish(fig)
 
 
 def fit_figure(curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]],

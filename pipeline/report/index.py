@@ -12,7 +12,7 @@ from pipeline.identify.drift import Z95
 from pipeline.report.document import Document, FigureBlock, Link, Paragraph, Section, Table
 
 if TYPE_CHECKING:
-    from pipeline.stages.index import CampaignSummary
+    from pipeline.records import CampaignSummary
 
 #: The index's columns before the requirements' margins (``margin_<metric>``, in the order first seen).
 INDEX_COLUMNS = ["campaign", "date", "tests", "pairs", "verdict", "kp", "ki", "kd", "tf", "recommended",
@@ -133,6 +133,16 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
     """
     doc = Document(title="benchcal: campaigns at a glance",
                    subtitle=f"{len(summaries)} campaigns - reference {reference.name} - benchcal {__version__}")
+    metrics = margin_names(summaries)
+    doc.sections += [_campaigns_section(summaries, rows, reference, threshold, drift, metrics),
+                     _identified_section(summaries, reference, metrics, figures),
+                     _drift_section(drift, joint, modal, reference, brief=brief)]
+    return doc
+
+
+def _campaigns_section(summaries: list[CampaignSummary], rows: list[dict[str, Any]], reference: CampaignSummary,
+                       threshold: float, drift: list[dict[str, Any]], metrics: list[str]) -> Section:
+    """The index's first section: one row per campaign, and the drift flags in words."""
     flags = [d for d in drift if d["flagged"]]
     s = Section("campaigns", "Campaigns")
     s.add(Paragraph(
@@ -141,7 +151,6 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
         + (f"{len(flags)} flag(s): " + "; ".join(f"{d['campaign']} {d['coefficient']} ({d['change_pct']:+.1f} %, "
                                                   f"z {d['z']:+.1f})" for d in flags) + "."
            if flags else "No coefficient has drifted beyond that.")))
-    metrics = margin_names(summaries)
     shown = [{**r, "campaign": Link(r["campaign"], r["report"])} for r in rows]
     s.add(Table([*INDEX_COLUMNS, *[f"margin_{m}" for m in metrics]], shown,
                 [*["campaign", "date", "tests", "gear pairs", "verdict", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
@@ -149,7 +158,12 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
                  *[f"margin {m}" for m in metrics]],
                 caption="One row per campaign: click a heading to sort, type to filter; the name links to the "
                         "campaign's report", interactive=True))
-    doc.sections.append(s)
+    return s
+
+
+def _identified_section(summaries: list[CampaignSummary], reference: CampaignSummary, metrics: list[str],
+                        figures: list[FigureBlock] | None) -> Section:
+    """The identified coefficients per campaign with their 95 % intervals, and the trend figures."""
     s = Section("identified", "Identified damping")
     names = list(dict.fromkeys(n for c in summaries if c.identified for n in c.identified.names))
     ident_rows = []
@@ -175,7 +189,13 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
                                        "Each requirement's worst relative margin per campaign."))
     for block in figures:
         s.add(block)
-    doc.sections.append(s)
+    return s
+
+
+def _drift_section(drift: list[dict[str, Any]], joint: list[dict[str, Any]], modal: list[dict[str, Any]],
+                   reference: CampaignSummary, *, brief: bool) -> Section:
+    """Each coefficient's change against the reference, the joint test, and the largest modal shifts."""
+    flags = [d for d in drift if d["flagged"]]
     s = Section("drift", f"Drift against {reference.name}")
     s.add(Paragraph(
         "z is the change of the log estimate over the standard error of the difference, sqrt(se_ref^2 + se^2): "
@@ -199,5 +219,4 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
                      "shift_hz", "shift_pct"], top,
                     caption="The largest shifts of the natural frequencies (each mode paired with the reference's "
                             "mode of the same pair and loop whose shape is closest, MAC >= 0.8)", interactive=True))
-    doc.sections.append(s)
-    return doc
+    return s

@@ -159,6 +159,26 @@ def _states(params: BenchParameters, tau1: float, tau2: float, lin: StateSpace,
     return x, contact, params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
 
 
+def _check_test_inputs(T6: np.ndarray | None, omega_ref: np.ndarray | None, gains: Gains | None,
+                       backlash: float) -> None:
+    """Raise ParameterError unless the inputs name one loop (T6, or omega_ref with gains) and backlash >= 0."""
+    if backlash < 0:
+        msg = f"backlash: the clearance must be >= 0 rad, got {backlash}"
+        raise ParameterError(msg)
+    closed = omega_ref is not None
+    if closed == (T6 is not None) or (closed and gains is None):
+        msg = "simulate_test: give either T6 (open loop) or omega_ref and gains (closed loop)"
+        raise ParameterError(msg)
+
+
+def _m2_torque(gains: Gains | None, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """M2's torque [N m] at each sample: the PID's from the states ``x`` (closed loop), else the input's."""
+    if gains is None:
+        return u[:, 1]
+    F, G = pid_torque(gains)
+    return x @ F + u @ G
+
+
 def simulate_test(
     params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, *,
     T6: np.ndarray | None = None, omega_ref: np.ndarray | None = None, gains: Gains | None = None,
@@ -196,13 +216,8 @@ def simulate_test(
     t = np.asarray(t, dtype=float)
     N = t.size
     dt = _check_times(t)
-    if backlash < 0:
-        msg = f"backlash: the clearance must be >= 0 rad, got {backlash}"
-        raise ParameterError(msg)
+    _check_test_inputs(T6, omega_ref, gains, backlash)
     closed = omega_ref is not None
-    if closed == (T6 is not None) or (closed and gains is None):
-        msg = "simulate_test: give either T6 (open loop) or omega_ref and gains (closed loop)"
-        raise ParameterError(msg)
     sv = stage_values(params, gears)
     T1 = np.broadcast_to(np.asarray(T1, dtype=float), (N,))
 
@@ -217,11 +232,7 @@ def simulate_test(
     x0, _ = steady_state(lin.A, lin.B, u0, u1)
     x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, u, dt, x0, backlash)
     theta, omega = x[:, :6], x[:, 6:12]
-    if gains is not None:
-        F, G = pid_torque(gains)
-        T6_out = x @ F + u @ G
-    else:
-        T6_out = u[:, 1]
+    T6_out = _m2_torque(gains, x, u)
     T_SA2 = params.k_SA2 * (theta[:, 3] - theta[:, 4]) + params.c_SA2 * (omega[:, 3] - omega[:, 4])
     return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
                           omega_ref=np.array(w_ref) if w_ref is not None else None, T_GB2=T_GB2, T_SA2=T_SA2,

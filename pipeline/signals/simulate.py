@@ -234,28 +234,34 @@ def simulate_deadband(regimes: dict[int, Regime], twist: np.ndarray, clearance: 
     where the twist has crossed the flank, so the switching instant is resolved to one step.
     """
     u = np.asarray(u, dtype=float)
-    N = u.shape[0]
-    half = 0.5 * clearance
     mds = {r: modal_discrete(g.A, np.column_stack([g.B, g.f]), dt) for r, g in regimes.items()}
-    u1 = np.column_stack([u, np.ones(N)])
+    return _deadband_run(mds, np.column_stack([u, np.ones(u.shape[0])]), twist, clearance,
+                         np.asarray(x0, dtype=float), window)
 
-    def regime_of(delta: np.ndarray, current: np.ndarray) -> np.ndarray:
-        out = np.where(delta > half, 1, np.where(delta < -half, -1, 0))
-        if clearance == 0.0:       # no free band: stay on the current flank at delta == 0
-            out = np.where(delta == 0.0, current, out)
-        return out
 
-    x = np.empty((N, x0.size))
+def _regime_of(delta: np.ndarray, current: np.ndarray, clearance: float) -> np.ndarray:
+    """The regime (+1, 0, -1) of each twist ``delta`` [rad]; ``current`` where no free band decides (b = 0)."""
+    half = 0.5 * clearance
+    out = np.where(delta > half, 1, np.where(delta < -half, -1, 0))
+    if clearance == 0.0:       # no free band: stay on the current flank at delta == 0
+        out = np.where(delta == 0.0, current, out)
+    return out
+
+
+def _deadband_run(mds: dict[int, ModalDiscrete], u1: np.ndarray, twist: np.ndarray, clearance: float, state: np.ndarray,
+                  window: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simulate_deadband` on the regimes' discretisations ``mds``, inputs ``u1`` (N, n_in + 1)."""
+    N = u1.shape[0]
+    x = np.empty((N, state.size))
     reg = np.empty(N, dtype=np.int8)
     k = 0
-    state = np.asarray(x0, dtype=float)
-    r = int(regime_of(np.array([twist @ state]), np.array([1]))[0])
+    r = int(_regime_of(np.array([twist @ state]), np.array([1]), clearance)[0])
     w = window
     while k < N:
         end = min(N, k + w + 1)                 # simulate states k .. end-1
         seg = _modal_run(mds[r], u1[k:end], state)
         d = seg @ twist
-        other = regime_of(d, np.full(d.shape, r)) != r
+        other = _regime_of(d, np.full(d.shape, r), clearance) != r
         other[0] = False
         hits = np.flatnonzero(other)
         if hits.size:
@@ -264,7 +270,7 @@ def simulate_deadband(regimes: dict[int, Regime], twist: np.ndarray, clearance: 
             reg[k:k + j] = r
             k += j
             state = seg[j]
-            r = int(regime_of(d[j : j + 1], np.array([r]))[0])
+            r = int(_regime_of(d[j : j + 1], np.array([r]), clearance)[0])
             w = window
         elif end == N:
             x[k:] = seg

@@ -17,25 +17,7 @@ from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, drift_rows
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import campaign_pairs
 from pipeline.model.requirements import margin
-
-
-@dataclass(frozen=True)
-class CampaignSummary:
-    """What the index shows of one processed campaign."""
-
-    name: str
-    date: str | None
-    folder: Path
-    report: Path | None                 # the campaign report, when it exists
-    tests: int
-    pairs: list[str]
-    gains: dict[str, float] | None      # the drive's (the first closed-loop test's)
-    recommended: dict[str, dict[str, float]]
-    passed: bool | None                 # every requirement with the drive's gains (None: not validated)
-    failed: list[str]
-    margins: dict[str, float]           # requirement -> worst relative margin over the pairs (positive: met)
-    identified: IdentifiedSet | None
-    modal: list[dict[str, Any]] = field(default_factory=list)
+from pipeline.records import CampaignSummary
 
 
 def _margin(row: dict[str, Any]) -> float | None:

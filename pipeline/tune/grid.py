@@ -361,26 +361,14 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     progress : callable, optional
         ``(item, done, total)``, called as the grid's gear pairs and the refinements finish.
     """
-    if mode not in MODES:
-        msg = f"mode: expected one of {', '.join(MODES)}, got {mode!r}"
-        raise ParameterError(msg)
-    if not pairs:
-        msg = "gears: no gear pair to tune on"
-        raise ParameterError(msg)
-    if mode == "single" and len(pairs) != 1:
-        msg = f"mode 'single' tunes one gear pair, got {len(pairs)}; use robust or scheduled"
-        raise ParameterError(msg)
+    _check_mode(mode, pairs)
     g = dict(DEFAULT_GRID if grid is None else grid)
     search = _Search(params, list(pairs), requirements, g, evaluator or evaluate_pairs, refine_rounds)
     everyone = list(range(len(pairs)))
     sets = grid_sets(g)
     margins = search.margins(everyone, sets, None if progress is None else
                              lambda n, d, t: progress(f"grid {n}", d, t))
-    best: dict[str, PairBest] = {}
-    for i, gp in enumerate(pairs):
-        best[str(gp)] = _pair_best(search, i, margins[i], sets, starts)
-        if progress is not None:
-            progress(f"best on {gp}", i + 1, len(pairs))
+    best = _best_per_pair(search, pairs, margins, sets, starts, progress)
     own = np.array([b.gains for b in best.values()])
     table = np.concatenate([worst_of(margins), worst_of(search.margins(everyone, own))], axis=1)
     cand = np.concatenate([sets, own])
@@ -391,8 +379,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         chosen, cover = _choose(search, table, cand, limit, sets, starts)
     res = _result(search, mode, best, chosen, cover, limit, scheduled=mode == "scheduled" and max_sets is None)
     res.grid_sets = sets
-    feasible_rows = [i for i, b in enumerate(best.values()) if b.feasible] or everyone
-    res.grid_worst = worst_of(margins)[feasible_rows].min(axis=0)
+    res.grid_worst = worst_of(margins)[[i for i, b in enumerate(best.values()) if b.feasible] or everyone].min(axis=0)
     if widen > 0 and res.edges:
         wider, changed = widen_grid(g, res.sets)
         if changed:
@@ -403,6 +390,30 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
             out.n_evaluated += search.n_eval
             return out
     return res
+
+
+def _check_mode(mode: str, pairs: list[GearPair]) -> None:
+    """Raise ParameterError for an unknown mode, no gear pair, or ``single`` on other than one pair."""
+    if mode not in MODES:
+        msg = f"mode: expected one of {', '.join(MODES)}, got {mode!r}"
+        raise ParameterError(msg)
+    if not pairs:
+        msg = "gears: no gear pair to tune on"
+        raise ParameterError(msg)
+    if mode == "single" and len(pairs) != 1:
+        msg = f"mode 'single' tunes one gear pair, got {len(pairs)}; use robust or scheduled"
+        raise ParameterError(msg)
+
+
+def _best_per_pair(search: _Search, pairs: list[GearPair], margins: np.ndarray, sets: np.ndarray, starts: int,
+                   progress: Progress | None) -> dict[str, PairBest]:
+    """Each pair's best gain set alone, refined from its ``starts`` best grid sets (margins: pairs x req x sets)."""
+    best: dict[str, PairBest] = {}
+    for i, gp in enumerate(pairs):
+        best[str(gp)] = _pair_best(search, i, margins[i], sets, starts)
+        if progress is not None:
+            progress(f"best on {gp}", i + 1, len(pairs))
+    return best
 
 
 def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[np.ndarray], cover: Cover,
