@@ -6,10 +6,11 @@ import sys
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from pipeline.io.formats import WRITABLE
 from pipeline.stages.base import StageOutcome
 
 
@@ -92,13 +93,11 @@ LOSSES = Annotated[
 ]
 
 
-class LogFormat(StrEnum):
-    """Raw log file format."""
-
-    mcap = "mcap"
-    hdf5 = "hdf5"
-    csv = "csv"
-    tdms = "tdms"
+if TYPE_CHECKING:
+    LogFormat = str
+else:
+    #: The formats ``synth`` writes, as choices: the registry's (:data:`pipeline.io.formats.WRITABLE`).
+    LogFormat = StrEnum("LogFormat", {name: name for name in WRITABLE})
 
 
 class Encoding(StrEnum):

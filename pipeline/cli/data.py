@@ -17,6 +17,7 @@ from pipeline.cli.common import (
     report_stage,
 )
 from pipeline.io.campaign import CampaignStore
+from pipeline.io.formats import titles
 from pipeline.io.tables import to_json
 from pipeline.model.params import Gains
 
@@ -30,7 +31,7 @@ def synth(
     folder: Annotated[Path, typer.Argument(help="Campaign folder to create, e.g. raw/demo.")],
     params: PARAMS = None,
     seed: Annotated[int, typer.Option(help="Seed of every random effect (noise, jitter, drops).")] = 0,
-    fmt: Annotated[LogFormat, typer.Option("--format", help="Log file format.")] = LogFormat.mcap,
+    fmt: Annotated[LogFormat, typer.Option("--format", help="Log file format.")] = "mcap",
     encoding: Annotated[
         Encoding, typer.Option(help="MCAP message encoding (JSON with a JSON schema, or protobuf).")
     ] = Encoding.json,
@@ -76,7 +77,7 @@ def synth(
     bar, report = progress_bar("synth")
     with bar:
         result = synth_campaign(
-            folder, params_file=params, seed=seed, fmt=fmt.value, encoding=encoding.value, duration=duration,
+            folder, params_file=params, seed=seed, fmt=str(fmt), encoding=encoding.value, duration=duration,
             rate=rate, backlash=backlash, force=force, progress=report, drive_rate=drive_rate, quadrature=quadrature,
             jitter_ns=1e3 * jitter_us, drop_fraction=drop, stamp_jitter_ns=1e3 * stamp_jitter_us,
             drive_clock_ppm=clock_ppm, reference_on_daq=reference_on_daq, torque_volts=torque_volts, date=date,
@@ -157,7 +158,7 @@ def _print_plan(doc: dict[str, Any]) -> None:
 
 
 def inspect(
-    file: Annotated[Path, typer.Argument(help="A log file: MCAP, HDF5, CSV or MDF4.")],
+    file: Annotated[Path, typer.Argument(help=f"A log file: {titles()}.")],
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """List what a log holds, to write a channel map: topics or groups, fields, units, counts, rates."""

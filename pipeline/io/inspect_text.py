@@ -1,7 +1,7 @@
 """The text listing of ``benchcal inspect``.
 
-The text listing of ``benchcal inspect``: what :func:`pipeline.io.logs.inspect_log` found, one line a topic, group or
-column and one a field.
+What :func:`pipeline.io.logs.inspect_log` found, one line a topic, group or column and one a field; each format's
+printer is named in its entry of :data:`pipeline.io.formats.FORMATS`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ def _rate(r: float | None, prefix: str = "") -> str:
     return f"{prefix}{r:.4g} Hz" if r else ("" if prefix else "-")
 
 
-def _mcap(info: dict[str, Any]) -> list[str]:
+def mcap_lines(info: dict[str, Any]) -> list[str]:
+    """The listing of an MCAP file: its topics, each with its fields."""
     out = []
     for topic, t in info["topics"].items():
         out.append(f"topic {topic}  schema {t['schema']} ({t['schema_encoding']})  encoding "
@@ -25,7 +26,8 @@ def _mcap(info: dict[str, Any]) -> list[str]:
     return out
 
 
-def _mdf(info: dict[str, Any]) -> list[str]:
+def mdf_lines(info: dict[str, Any]) -> list[str]:
+    """The listing of an MDF4 file: its channel groups, each with its fields."""
     out = []
     for g in info["groups"]:
         out.append(f"group {g['group']}  samples {g['samples']}  rate {_rate(g['rate_hz'])}  span {g['span_s']:.6g} s")
@@ -33,7 +35,8 @@ def _mdf(info: dict[str, Any]) -> list[str]:
     return out
 
 
-def _tdms(info: dict[str, Any]) -> list[str]:
+def tdms_lines(info: dict[str, Any]) -> list[str]:
+    """The listing of a TDMS file: its groups, each with its fields."""
     out = []
     for g in info["groups"]:
         out.append(f"group {g['group']}")
@@ -42,7 +45,8 @@ def _tdms(info: dict[str, Any]) -> list[str]:
     return out
 
 
-def _hdf5(info: dict[str, Any]) -> list[str]:
+def hdf5_lines(info: dict[str, Any]) -> list[str]:
+    """The listing of an HDF5 file: its groups, each with its fields."""
     out = []
     for name, g in info["groups"].items():
         out.append(f"group {name}{_rate(g.get('rate_hz'), '  rate ')}")
@@ -51,7 +55,8 @@ def _hdf5(info: dict[str, Any]) -> list[str]:
     return out
 
 
-def _csv(info: dict[str, Any]) -> list[str]:
+def csv_lines(info: dict[str, Any]) -> list[str]:
+    """The listing of a CSV file: its columns, each with its fields."""
     out = [f"rows {info['rows']}, time column {info['time_column']}"]
     out += [f"    {c['name']}  samples {c['samples']}{_rate(c.get('rate_hz'), '  rate ')}" for c in info["columns"]]
     return out
@@ -59,5 +64,7 @@ def _csv(info: dict[str, Any]) -> list[str]:
 
 def inspect_lines(info: dict[str, Any]) -> list[str]:
     """The listing of a log, first line ``FILE: FORMAT``."""
-    body = {"mcap": _mcap, "mdf": _mdf, "hdf5": _hdf5, "tdms": _tdms}.get(info["format"], _csv)(info)
+    from pipeline.io.formats import log_format
+
+    body = log_format(info["format"]).function("printer")(info)
     return [f"{info['file']}: {info['format']}", *body]

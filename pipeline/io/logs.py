@@ -1,28 +1,24 @@
-"""Readers of raw logs: MCAP (JSON, protobuf, ROS 2 CDR), HDF5, CSV and ASAM MDF4.
+"""Raw logs of every format of :mod:`pipeline.io.formats`: inspected, verified and read.
 
 Two entry points: :func:`inspect_log` lists what a file holds (for writing a channel map), and
-:func:`read_signals` pulls the requested ``(topic, field)`` samples with their times.  Each format has its
-module in :mod:`pipeline.io.readers` (imported when a file of that format is read); a reader never knows
-what the signals mean (:mod:`pipeline.signals.ingest` does).
+:func:`read_signals` pulls the requested ``(topic, field)`` samples with their times.  Each format's functions
+are named in its entry of :data:`pipeline.io.formats.FORMATS` (imported when a file of that format is read); a
+reader never knows what the signals mean (:mod:`pipeline.signals.ingest` does).
 """
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Any
 
-from pipeline.io.readers.base import LogWarning, Samples, detect_format
+from pipeline.io.formats import detect_format, log_format
+from pipeline.io.readers.base import LogWarning, Samples
 
 __all__ = ["LogWarning", "Samples", "detect_format", "inspect_log", "read_signals"]
 
 
-def _reader(fmt: str) -> Any:
-    return importlib.import_module(f"pipeline.io.readers.{fmt}")
-
-
 def verify_log(path: Path, fmt: str) -> None:
-    """Check a log's integrity and declarations before it is read (the format's ``verify_{fmt}``, if any).
+    """Check a log's integrity and declarations before it is read (the format's ``verify``, if it has one).
 
     MCAP: chunk and data-section CRCs, chunk sizes and compression ratios, chunk indexes; TDMS: every
     segment's lead-in against the file; MDF4: every compressed (DZ) block's declared size and ratio.  HDF5
@@ -33,7 +29,7 @@ def verify_log(path: Path, fmt: str) -> None:
     FormatError
         The file is damaged or declares more than the limits allow (one line naming the file and where).
     """
-    check = getattr(_reader(fmt), f"verify_{fmt}", None)
+    check = log_format(fmt).function("verify")
     if check is not None:
         check(Path(path))
 
@@ -42,7 +38,7 @@ def inspect_log(path: Path) -> dict[str, Any]:
     """List what a log holds (any supported format); a damaged file is refused, not listed as whole."""
     fmt = detect_format(path)
     verify_log(path, fmt)
-    return dict(getattr(_reader(fmt), f"inspect_{fmt}")(Path(path)))
+    return dict(log_format(fmt).function("inspect")(Path(path)))
 
 
 def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],
@@ -53,5 +49,5 @@ def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, 
     """
     fmt = detect_format(path)
     verify_log(path, fmt)
-    out: dict[tuple[str, str], Samples] = getattr(_reader(fmt), f"read_{fmt}")(Path(path), requests, layouts, optional)
+    out: dict[tuple[str, str], Samples] = log_format(fmt).function("read")(Path(path), requests, layouts, optional)
     return out

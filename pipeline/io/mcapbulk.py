@@ -42,7 +42,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
-from pipeline.io.readers.base import MCAP_MAGIC
+from pipeline.io.formats import MCAP_MAGIC
 
 #: The library writer's default chunk size [bytes of uncompressed records].
 CHUNK_SIZE = 1024 * 1024
@@ -284,10 +284,22 @@ def write_bulk(fh: BinaryIO, *, library: str, channels: Sequence[tuple[str, str,
     recs = interleave([_records(i, m) for i, (_, _, _, m) in enumerate(channels, start=1)], which)
     log_time = merged_column(which, [m.log_time for _, _, _, m in channels])
     channel = which.astype(np.int64) + 1
-    starts = recs.start
     header = MCAP_MAGIC + _record(Header(profile="", library=library))
     fh.write(header)
-    pos = len(header)
+    indexes, pos = _write_chunks(fh, recs, lead, log_time, channel, chunk_size, len(header))
+    data_end = _record(DataEnd(data_section_crc=0))
+    fh.write(data_end)
+    fh.write(_summary(pos + len(data_end), schema_records, channel_records, indexes, channel, log_time))
+
+
+def _write_chunks(fh: BinaryIO, recs: Pieces, lead: bytes, log_time: np.ndarray, channel: np.ndarray, chunk_size: int,
+                  pos: int) -> tuple[list[ChunkIndex], int]:
+    """Write the messages' records ``recs`` as zstd chunks, each with its message indexes, from offset ``pos``.
+
+    ``lead``: the schema and channel records, at the start of the first chunk.  Returns the chunk indexes and
+    the offset after the last chunk.
+    """
+    starts = recs.start
     indexes = []
     for start, stop in _cuts(recs.length, len(lead), chunk_size):
         a, b = int(starts[start]), int(starts[stop - 1] + recs.length[stop - 1])
@@ -307,14 +319,21 @@ def write_bulk(fh: BinaryIO, *, library: str, channels: Sequence[tuple[str, str,
                                   compressed_size=len(chunk.data), uncompressed_size=len(data)))
         fh.write(chunk_bytes + index_bytes)
         pos += len(chunk_bytes) + len(index_bytes)
-    data_end = _record(DataEnd(data_section_crc=0))
-    fh.write(data_end)
-    summary_start = pos + len(data_end)
+    return indexes, pos
+
+
+def _summary(summary_start: int, schema_records: list[Schema], channel_records: list[Channel],
+             indexes: list[ChunkIndex], channel: np.ndarray, log_time: np.ndarray) -> bytes:
+    """The summary section from ``summary_start`` on, the footer and the closing magic.
+
+    Its groups: schemas, channels, statistics, chunk indexes, then the summary offsets.
+    """
     # the library counts per channel in the order the channels first send
     ids, first, n = np.unique(channel, return_index=True, return_counts=True)
     order = np.argsort(first)
     counts = dict(zip(ids[order].tolist(), n[order].tolist(), strict=True))
-    stats = Statistics(message_count=int(which.size), schema_count=len(channels), channel_count=len(channels),
+    stats = Statistics(message_count=int(channel.size), schema_count=len(schema_records),
+                       channel_count=len(channel_records),
                        attachment_count=0, metadata_count=0, chunk_count=len(indexes),
                        message_start_time=int(log_time.min()) if log_time.size else 0,
                        message_end_time=int(log_time.max()) if log_time.size else 0,
@@ -330,5 +349,5 @@ def write_bulk(fh: BinaryIO, *, library: str, channels: Sequence[tuple[str, str,
     offset_start = summary_start + len(summary)
     summary += _record(*offsets)
     crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(summary))
-    fh.write(summary + _record(Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                                      summary_crc=crc)) + MCAP_MAGIC)
+    return summary + _record(Footer(summary_start=summary_start, summary_offset_start=offset_start,
+                                    summary_crc=crc)) + MCAP_MAGIC

@@ -23,9 +23,7 @@ from pipeline.io.atomic import atomic_path
 from pipeline.io.mcapbulk import CHUNK_SIZE, Messages, Pieces, concat, json_objects, write_bulk
 from pipeline.records import RawTest, Topic
 
-FORMATS: tuple[str, ...] = ("mcap", "hdf5", "csv", "tdms")
 ENCODINGS: tuple[str, ...] = ("json", "protobuf")
-SUFFIX = {"mcap": ".mcap", "hdf5": ".h5", "csv": ".csv", "tdms": ".tdms"}
 #: The waveform start of every TDMS channel a test writes (the groups start together).
 TDMS_START = np.datetime64("2026-01-01T00:00:00", "ns")
 
@@ -224,18 +222,19 @@ def _write_csv_pandas(path: Path, names: list[str], columns: list[tuple[np.ndarr
 
 
 def write_test(folder: Path, test: RawTest, *, fmt: str = "mcap", encoding: str = "json") -> Path:
-    """Write ``test`` into ``folder`` as ``<id><suffix>``; return the file's path."""
-    if fmt not in FORMATS:
-        msg = f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}"
+    """Write ``test`` into ``folder`` as ``<id><suffix>`` in a format of :data:`pipeline.io.formats.WRITABLE`.
+
+    ``encoding`` goes to the writers that take it (MCAP).  Returns the file's path.
+    """
+    from pipeline.io.formats import BY_NAME, WRITABLE
+
+    if fmt not in WRITABLE:
+        msg = f"format: expected one of {', '.join(WRITABLE)}, got {fmt!r}"
         raise ParameterError(msg)
-    path = Path(folder) / f"{test.entry['id']}{SUFFIX[fmt]}"
-    if fmt == "mcap":
-        return write_mcap(path, test, encoding=encoding)
-    if fmt == "hdf5":
-        return write_hdf5(path, test)
-    if fmt == "tdms":
-        return write_tdms(path, test)
-    return write_csv(path, test)
+    spec = BY_NAME[fmt]
+    options = {k: v for k, v in {"encoding": encoding}.items() if k in spec.options}
+    path: Path = spec.function("writer")(Path(folder) / f"{test.entry['id']}{spec.suffix}", test, **options)
+    return path
 
 
 def tdms_group(topic: str) -> str:

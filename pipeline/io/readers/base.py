@@ -15,12 +15,8 @@ from typing import Any
 import numpy as np
 import orjson
 
-from pipeline.errors import FormatError, SignalError
+from pipeline.errors import SignalError
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-MDF_MAGIC = b"MDF     "
-TDMS_MAGIC = b"TDSm"
 KNOWN_ENCODINGS = ("json", "protobuf", "cdr")
 _LIST_ELEMENTS = 16        # arrays up to this length list every element in `inspect`
 
@@ -41,41 +37,6 @@ def json_loads(text: bytes) -> Any:
 
 class LogWarning(UserWarning):
     """A log could be read only in part (e.g. a truncated MCAP)."""
-
-
-def detect_format(path: Path) -> str:
-    """``mcap``, ``hdf5``, ``mdf``, ``tdms`` or ``csv``, from the file's first bytes (the extension for CSV).
-
-    Raises
-    ------
-    FormatError
-        If the file is missing, not a regular file (a FIFO, a device: refused before it is opened), empty or
-        of no known format.
-    """
-    from pipeline.io.guard import regular_file
-
-    p = regular_file(Path(path))
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(8)
-    except OSError as err:        # missing or unreadable: said by regular_file, unless it changed since
-        msg = f"{p}: cannot read: {err.strerror or err}"
-        raise FormatError(msg) from None
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(HDF5_MAGIC):
-        return "hdf5"
-    if head.startswith(MDF_MAGIC):
-        return "mdf"
-    if head.startswith(TDMS_MAGIC):
-        return "tdms"
-    if p.suffix.lower() == ".csv":
-        return "csv"
-    if not head:
-        msg = f"{p}: empty file"
-        raise FormatError(msg)
-    msg = f"{p}: unknown format (not MCAP, HDF5, MDF4, TDMS or .csv; first bytes {head!r})"
-    raise FormatError(msg)
 
 
 def is_number(v: Any) -> bool:
