@@ -19,6 +19,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError, FormatError
 from pipeline.io.atomic import atomic_path, write_text_atomic
+from pipeline.io.catalogue import artifact, path_of
 from pipeline.io.fingerprint import files_under
 from pipeline.io.guard import check_name, inside
 from pipeline.io.results import (
@@ -36,9 +37,6 @@ if TYPE_CHECKING:                 # the store is imported by every command: its 
     from pipeline.records import TestRecord
     from pipeline.signals.frfest import FrfResult
 
-#: The result kinds of a campaign (what a stage reads and writes), as the runner's graph names them.
-ARTIFACTS = ("raw", "tests", "logger", "frf", "steps", "model", "modal", "sensitivity", "tuning", "validation",
-             "hil", "run", "report")
 
 
 @dataclass(frozen=True)
@@ -87,58 +85,68 @@ class CampaignStore:
         """
         return inside(self.processed, self.processed.joinpath(*parts))
 
+    def _file(self, name: str, index: int = 0) -> Path:
+        """The ``index``-th file of an artifact (its catalogue entry), checked to lie inside its root."""
+        root = {"raw": self.raw, "processed": self.processed, "report": self.report}[artifact(name).root]
+        return inside(root, root.joinpath(*path_of(name, index)))
+
+    def _per_test(self, name: str, test_id: str) -> Path:
+        """A per-test artifact's file of ``test_id`` (the catalogue's ``folder/*.suffix``)."""
+        *folder, pattern = path_of(name)
+        return self._p(*folder, f"{check_name(test_id, 'test id')}{pattern.lstrip('*')}")
+
     @property
     def tests_dir(self) -> Path:
         """``tests/``: one HDF5 file per ingested test."""
-        return self._p("tests")
+        return self._p(*path_of("tests")[:-1])
 
     def test_path(self, test_id: str) -> Path:
         """The ingested test's file."""
-        return self._p("tests", f"{check_name(test_id, 'test id')}.h5")
+        return self._per_test("tests", test_id)
 
     def frf_path(self, test_id: str) -> Path:
         """The chirp test's FRF file."""
-        return self._p("frf", f"{check_name(test_id, 'test id')}.h5")
+        return self._per_test("frf", test_id)
 
     @property
     def bench_path(self) -> Path:
         """``bench.toml``: the bench parameters the manifest names, copied by ingest."""
-        return self._p("bench.toml")
+        return self._file("logger", 1)
 
     @property
     def logger_path(self) -> Path:
         """``logger.json``: what ingest kept of the manifest's [logger], [campaign] and [channels]."""
-        return self._p("logger.json")
+        return self._file("logger", 0)
 
     @property
     def identified_path(self) -> Path:
         """``model/identified.toml``: the fitted bench parameter file."""
-        return self._p("model", "identified.toml")
+        return self.folder("model") / "identified.toml"
 
     @property
     def fit_path(self) -> Path:
         """``model/fit.h5``: the fit's values, intervals and per-FRF curves."""
-        return self._p("model", "fit.h5")
+        return self.folder("model") / "fit.h5"
 
     @property
     def steps_path(self) -> Path:
         """``steps.json``: the step metrics."""
-        return self._p("steps.json")
+        return self._file("steps")
 
     @property
     def validation_path(self) -> Path:
         """``validation.h5``: measured against the model."""
-        return self._p("validation.h5")
+        return self._file("validation", 0)
 
     @property
     def validation_summary_path(self) -> Path:
         """``validation.json``: the validation's summary tables, beside ``validation.h5`` (read without h5py)."""
-        return self._p("validation.json")
+        return self._file("validation", 1)
 
     @property
     def run_path(self) -> Path:
         """``run.json``: what the last ``benchcal run`` did."""
-        return self._p("run.json")
+        return self._file("run")
 
     @property
     def meta_dir(self) -> Path:
@@ -155,19 +163,19 @@ class CampaignStore:
         """The runner's state: fingerprints, outputs and content hashes of each stage."""
         return self.meta_dir / "state.json"
 
-    def folder(self, artifact: str) -> Path:
-        """The folder of a folder-shaped result (``modal``, ``sensitivity``, ``tuning``, ``frf``, ``model``)."""
-        return self._p(artifact)
+    def folder(self, name: str) -> Path:
+        """The folder of a folder-shaped artifact (``model``, ``modal``, ``sensitivity``, ``tuning``, ``hil``)."""
+        return self._p(*path_of(name))
 
     @property
     def html_path(self) -> Path:
         """The report's HTML page."""
-        return inside(self.report, self.report / "index.html")
+        return self._file("report", 0)
 
     @property
     def pdf_path(self) -> Path:
         """The report's PDF."""
-        return inside(self.report, self.report / "report.pdf")
+        return self._file("report", 1)
 
     # ---- listings -----------------------------------------------------------------------------------
     def is_raw_campaign(self) -> bool:
@@ -191,34 +199,28 @@ class CampaignStore:
 
     def frf_ids(self) -> list[str]:
         """The tests with an FRF file (sorted)."""
-        return [p.stem for p in sorted((self.processed / "frf").glob("*.h5"))]
+        return [p.stem for p in self.files("frf")]
 
-    def files(self, artifact: str) -> list[Path]:
-        """The files of a result kind (:data:`ARTIFACTS`) as they are now: what the runner fingerprints and owns."""
-        single = {"logger": [self.logger_path, self.bench_path], "steps": [self.steps_path],
-                  "validation": [self.validation_path, self.validation_summary_path], "run": [self.run_path],
-                  "report": [self.html_path, self.pdf_path]}
-        if artifact == "raw":
-            return files_under(self.raw)
-        if artifact == "tests":
-            return files_under(self.tests_dir, "*.h5")
-        if artifact == "frf":
-            return files_under(self.processed / "frf", "*.h5")
-        if artifact in single:
-            return [p for p in single[artifact] if p.is_file()]
-        if artifact in ("model", "modal", "sensitivity", "tuning", "hil"):
-            return files_under(self.folder(artifact))
-        msg = f"unknown result kind {artifact!r}; expected one of {', '.join(ARTIFACTS)}"
-        raise ConfigError(msg)
+    def files(self, name: str) -> list[Path]:
+        """The files of an artifact (:data:`~pipeline.io.catalogue.ARTIFACTS`) as they are now.
 
-    def owned(self, artifact: str) -> list[Path]:
-        """The paths a stage that writes ``artifact`` owns (folders or files), stale files of which it removes."""
-        return {"tests": [self.tests_dir], "logger": [self.logger_path, self.bench_path],
-                "frf": [self.processed / "frf"], "steps": [self.steps_path], "model": [self.folder("model")],
-                "modal": [self.folder("modal")], "sensitivity": [self.folder("sensitivity")],
-                "tuning": [self.folder("tuning")], "validation": [self.validation_path, self.validation_summary_path],
-                "hil": [self.folder("hil")],
-                "report": [self.html_path, self.pdf_path]}[artifact]
+        Each of its catalogue paths in turn (a folder's files sorted): what the runner fingerprints.
+        """
+        out: list[Path] = []
+        for i, spec in enumerate(artifact(name).paths):
+            parts = path_of(name, i)
+            if spec.endswith("/") or not parts:
+                out += files_under(self._file(name, i))
+            elif "*" in parts[-1]:
+                out += files_under(self._file(name, i).parent, parts[-1])
+            elif self._file(name, i).is_file():
+                out.append(self._file(name, i))
+        return out
+
+    def owned(self, name: str) -> list[Path]:
+        """The paths a stage that writes an artifact owns (folders or files), stale files of which it removes."""
+        return [self._file(name, i).parent if "*" in spec else self._file(name, i)
+                for i, spec in enumerate(artifact(name).paths)]
 
     # ---- bench parameters: one policy ----------------------------------------------------------------
     def prior_params_file(self) -> Path | None:

@@ -2,7 +2,7 @@
 
 Every stage is a module of :mod:`pipeline.stages` with the one contract
 ``run(store, settings, progress) -> StageOutcome``.  A stage *reads* result kinds (the artifacts of
-:class:`~pipeline.io.campaign.CampaignStore`): their files decide whether it is up to date, and a failed
+:mod:`pipeline.io.catalogue`): their files decide whether it is up to date, and a failed
 stage blocks every stage that reads what it writes.  The report also *uses* every other result, optionally:
 those order it last and enter its fingerprint, but a failure there does not block it (the report lists the
 failure).  A stage owns what it writes, and removes what it did not write this time.
@@ -97,9 +97,15 @@ _DECLARED: tuple[Stage, ...] = (
 
 
 def _writers(stages: tuple[Stage, ...]) -> dict[str, str]:
+    """Artifact -> the one stage that writes it; ConfigError for an artifact not in the catalogue or written twice."""
+    from pipeline.io.catalogue import artifact
+
     out: dict[str, str] = {}
     for st in stages:
+        for a in (*st.reads, *st.uses):
+            artifact(a)
         for a in st.writes:
+            artifact(a)
             if a in out:
                 msg = f"stages {out[a]!r} and {st.name!r} both write {a!r}"
                 raise ConfigError(msg)

@@ -1,0 +1,84 @@
+"""The artifact catalogue: each result kind of a campaign declared once, with where it lives and how it is kept.
+
+An *artifact* is what a stage reads or writes (``docs/architecture.md``): the raw logs, the ingested tests,
+the FRFs, the fit, the report.  Its entry here is the one place its name and its files are spelled; the
+campaign store (:class:`pipeline.io.campaign.CampaignStore`) resolves the paths, lists the files the runner
+fingerprints and the paths a stage owns from it, and the runner's stage graph (:mod:`pipeline.runner.plan`)
+names artifacts only from it.  ``tests/test_catalogue.py`` checks that the store, the graph and the docs
+agree with it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """One result kind of a campaign.
+
+    Attributes
+    ----------
+    name : str
+        What the stage graph calls it.
+    root : {"raw", "processed", "report"}
+        The campaign folder it lives in.
+    paths : tuple of str
+        Its files and folders, relative to the root and ``/``-separated: ``"steps.json"`` (a file),
+        ``"modal/"`` (a folder: every file under it), ``"tests/*.h5"`` (the files of a folder that match, the
+        folder owned), ``""`` (the whole root).
+    holds : str
+        What it holds, in a few words (the docs' listing).
+    load, save : str or None
+        The store's methods that read and write it (``CampaignStore.<name>``), where it has them.
+    """
+
+    name: str
+    root: str
+    paths: tuple[str, ...]
+    holds: str
+    load: str | None = None
+    save: str | None = None
+
+
+#: Every artifact, in the order of the data flow.
+CATALOGUE: tuple[Artifact, ...] = (
+    Artifact("raw", "raw", ("",), "the manifest and one log per test"),
+    Artifact("tests", "processed", ("tests/*.h5",), "one ingested test per HDF5 file", "load_test", "save_test"),
+    Artifact("logger", "processed", ("logger.json", "bench.toml"), "what later stages need of the manifest",
+             "logger_info", "save_campaign_info"),
+    Artifact("frf", "processed", ("frf/*.h5",), "the FRFs of each chirp test", "load_frf", "save_frf"),
+    Artifact("steps", "processed", ("steps.json",), "the step metrics", "load_steps", "save_steps"),
+    Artifact("model", "processed", ("model/",), "the identified bench and the fit (identified.toml, fit.h5)",
+             "load_fit", "save_fit"),
+    Artifact("modal", "processed", ("modal/",), "the modes of the campaign's gear pairs", "load_modal_rows"),
+    Artifact("sensitivity", "processed", ("sensitivity/",), "the FRF families over gears and gains",
+             "load_sensitivity"),
+    Artifact("tuning", "processed", ("tuning/",), "the calibration: gain sets, margins, curves", "load_tuning"),
+    Artifact("validation", "processed", ("validation.h5", "validation.json"), "measured against the model",
+             "load_validation", "save_validation"),
+    Artifact("hil", "processed", ("hil/",), "the HiL manoeuvres with the current and recommended gains",
+             "load_hil_compare", "save_hil_compare"),
+    Artifact("run", "processed", ("run.json",), "what the last benchcal run did", "load_run", "save_run"),
+    Artifact("report", "report", ("index.html", "report.pdf"), "the campaign's report", save="save_report"),
+)
+
+BY_NAME: dict[str, Artifact] = {a.name: a for a in CATALOGUE}
+
+#: The artifacts' names, in the catalogue's order.
+ARTIFACTS: tuple[str, ...] = tuple(BY_NAME)
+
+
+def artifact(name: str) -> Artifact:
+    """The artifact called ``name``; ConfigError naming the known ones otherwise."""
+    if name not in BY_NAME:
+        from pipeline.errors import ConfigError
+
+        msg = f"unknown result kind {name!r}; expected one of {', '.join(ARTIFACTS)}"
+        raise ConfigError(msg)
+    return BY_NAME[name]
+
+
+def path_of(name: str, index: int = 0) -> tuple[str, ...]:
+    """The parts of an artifact's ``index``-th file (``path_of("validation", 1) == ("validation.json",)``)."""
+    return tuple(p for p in artifact(name).paths[index].split("/") if p)

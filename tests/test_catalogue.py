@@ -1,0 +1,81 @@
+"""The artifact catalogue (pipeline/io/catalogue.py): the store, the runner's graph and the docs agree with it."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from pipeline.errors import ConfigError
+from pipeline.io.campaign import CampaignStore
+from pipeline.io.catalogue import ARTIFACTS, CATALOGUE, Artifact
+from pipeline.runner.plan import STAGES, Stage, ordered
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def _table(text: str, header: str) -> list[list[str]]:
+    """The rows of the Markdown table whose header line starts with ``header``, cells stripped."""
+    lines = text.split(header, 1)[1].splitlines()[2:]
+    rows = []
+    for line in lines:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+@pytest.mark.parametrize("art", CATALOGUE, ids=lambda a: a.name)
+def test_every_method_the_catalogue_names_is_the_store_s(art: Artifact) -> None:
+    for method in (art.load, art.save):
+        assert method is None or callable(getattr(CampaignStore, method, None)), f"{art.name}: {method}"
+
+
+def test_the_stage_graph_names_only_catalogue_artifacts_and_each_is_written_once() -> None:
+    written = [a for s in STAGES for a in s.writes]
+    assert sorted(written) == sorted(set(written))
+    assert set(written) | {"raw", "run"} == set(ARTIFACTS)          # raw is the input, run the runner's own
+    assert {a for s in STAGES for a in (*s.reads, *s.uses)} <= set(ARTIFACTS)
+    with pytest.raises(ConfigError, match="unknown result kind 'frfs'"):
+        ordered((Stage("x", ("frfs",), ()),))
+
+
+def test_the_store_lists_and_owns_what_the_catalogue_says(tmp_path: Path) -> None:
+    store = CampaignStore.at(tmp_path / "raw" / "c", tmp_path / "processed", tmp_path / "reports")
+    made = {"tests/a.h5", "tests/b.h5", "tests/notes.txt", "frf/a.h5", "logger.json", "steps.json",
+            "model/fit.h5", "model/identified.toml", "tuning/tuning.json", "validation.json", "run.json"}
+    for rel in made:
+        (store.processed / rel).parent.mkdir(parents=True, exist_ok=True)
+        (store.processed / rel).write_text("x")
+    listed = {a: [p.relative_to(store.processed).as_posix() for p in store.files(a)] for a in ARTIFACTS
+              if a not in ("raw", "report")}
+    assert listed["tests"] == ["tests/a.h5", "tests/b.h5"]                  # the pattern, not every file
+    assert listed["logger"] == ["logger.json"]                              # bench.toml absent
+    assert listed["model"] == ["model/fit.h5", "model/identified.toml"]
+    assert listed["validation"] == ["validation.json"]
+    assert listed["modal"] == []
+    assert store.owned("tests") == [store.tests_dir]
+    assert store.owned("validation") == [store.validation_path, store.validation_summary_path]
+    assert store.test_path("a") == store.processed / "tests" / "a.h5"
+    assert store.frf_ids() == ["a"]
+
+
+def test_the_docs_list_the_catalogue_and_the_graph() -> None:
+    arch = (DOCS / "architecture.md").read_text()
+    rows = _table(arch, "| artifact | where | holds |")
+    assert [r[0].strip("`") for r in rows] == list(ARTIFACTS)
+    for row, art in zip(rows, CATALOGUE, strict=True):
+        assert row[2] == art.holds
+        for spec in art.paths:
+            assert Path(spec).name.replace("*", "") in row[1] if spec else row[1].endswith("NAME/`")
+    stages = _table(arch, "| stage | reads | writes |")
+    assert [r[0] for r in stages] == [s.name for s in STAGES]
+    for row, s in zip(stages, STAGES, strict=True):
+        assert re.findall(r"[a-z_]+", row[1].split(";")[0].split("(")[0]) == list(s.reads), s.name
+        assert [w.strip() for w in row[2].split(",")] == list(s.writes), s.name
+    layout = (DOCS / "processed-format.md").read_text().split("```", 2)[1]
+    for art in CATALOGUE:
+        if art.root == "processed":
+            for spec in art.paths:
+                assert spec.split("*")[0] in layout, spec
