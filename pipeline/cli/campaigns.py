@@ -45,8 +45,9 @@ def run_cmd(
         bool, typer.Option("--fail-on-drift", help="Exit 4 when the index flags a drift (and nothing else failed).")
     ] = False,
 ) -> None:
-    """Raw logs to report for each campaign: ingest, frf, steps, fit, modal, sensitivity, tune, validate, report.
+    """Raw logs to report for each campaign, every stage in turn.
 
+    The stages: ingest, frf, steps, fit, modal, sensitivity, tune, validate, verdict, hil_compare, report.
     Over several campaigns it also writes the cross-campaign index (reports/index.html; see benchcal index).
 
     A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0
@@ -188,16 +189,7 @@ def index_cmd(
 
 
 def _verdict(store: CampaignStore) -> list[str]:
-    """What a processed campaign does not meet: the validation's requirements, and the calibration's pairs."""
-    out = []
-    val = store.load_validation()
-    if val is not None and not val.get("passed", True):
-        bad = sorted({r["metric"] for r in val.get("requirements", []) if not r.get("passed", True)})
-        out.append("requirements with the drive's gains: " + ", ".join(bad))
-    tuning = store.load_tuning()
-    if tuning is not None and not tuning.get("feasible", True):
-        failing = [p for p, w in tuning["worst_margin"].items() if w is not None and w < 0]
-        out.append("no calibrated gain set passes " + ", ".join(failing))
-    return out
+    """What a processed campaign does not meet, as its verdict says (:meth:`CampaignStore.verdict`)."""
+    return list(store.verdict()["unmet"])
 
 

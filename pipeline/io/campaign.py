@@ -387,6 +387,28 @@ class CampaignStore:
             return {}
         return read_arrays_h5(self.validation_path, kind="validation")[0]
 
+    def save_verdict(self, doc: dict[str, Any]) -> Path:
+        """Write ``verdict.json`` (:func:`pipeline.validate.verdict.campaign_verdict`)."""
+        return write_text_atomic(self._file("verdict"), to_json(doc))
+
+    def load_verdict(self) -> dict[str, Any] | None:
+        """The campaign's verdict, or None before the verdict stage."""
+        return self._json(self._file("verdict"))
+
+    def verdict(self) -> dict[str, Any]:
+        """The campaign's verdict: the stored one (``verdict.json``), else derived from what is stored.
+
+        Where the verdict stage has not run (a campaign processed stage by stage, or by an older benchcal),
+        the same derivation (:func:`pipeline.validate.verdict.campaign_verdict`) on the stored validation and
+        calibration, not stored.
+        """
+        stored = self.load_verdict()
+        if stored is not None:
+            return stored
+        from pipeline.validate.verdict import campaign_verdict
+
+        return campaign_verdict(self.load_validation(), self.load_tuning())
+
     # ---- analyses -----------------------------------------------------------------------------------
     def load_modal_rows(self) -> list[dict[str, Any]] | None:
         """The modal table (numbers as floats), or None before the modal stage."""

@@ -57,6 +57,8 @@ CATALOGUE: tuple[Artifact, ...] = (
     Artifact("tuning", "processed", ("tuning/",), "the calibration: gain sets, margins, curves", "load_tuning"),
     Artifact("validation", "processed", ("validation.h5", "validation.json"), "measured against the model",
              "load_validation", "save_validation"),
+    Artifact("verdict", "processed", ("verdict.json",), "the verdict: requirements met, pairs a set passes",
+             "load_verdict", "save_verdict"),
     Artifact("hil", "processed", ("hil/",), "the HiL manoeuvres with the current and recommended gains",
              "load_hil_compare", "save_hil_compare"),
     Artifact("run", "processed", ("run.json",), "what the last benchcal run did", "load_run", "save_run"),

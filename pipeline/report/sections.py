@@ -61,6 +61,8 @@ class CampaignResults:
     hil_compare: tuple[dict[str, Any], dict[str, Any]] | None = None
     steps: dict[str, Any] | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the campaign's verdict (:func:`pipeline.validate.verdict.campaign_verdict`), as ``verdict.json`` holds it
+    verdict: dict[str, Any] = field(default_factory=dict)
     #: the chirp tests' records (the appendix plots their raw time histories)
     records: dict[str, TestRecord] = field(default_factory=dict)
 
@@ -78,14 +80,14 @@ def _summary(r: CampaignResults) -> Section:
     failed = dict(run.get("failed", {})) if run else {}
     if val:
         failed.update({f"validate {k}": v for k, v in val["failed"].items()})
-        bad = [r for r in val["requirements"] if not r["passed"]]
+        bad = r.verdict.get("failed", [])
         if not val["requirements"]:
             s.add(Paragraph("No closed-loop chirp test: no requirement was evaluated."))
         elif bad:
             s.add(Paragraph("REQUIREMENTS FAILED: " + "; ".join(
-                f"{r['metric']} on {r['gears']} = {_value(r):.4g} ({r['source']}), limit {r['limit']:g}"
-                for r in bad) + "."))
-            paper = _paper_gains_note(bad)
+                f"{b['metric']} on {b['gears']} = {b['value']:.4g} ({b['source']}), limit {b['limit']:g}"
+                for b in bad) + "."))
+            paper = _paper_gains_note([row for row in val["requirements"] if not row["passed"]])
             if paper:
                 s.add(Paragraph(paper))
         else:
@@ -97,7 +99,7 @@ def _summary(r: CampaignResults) -> Section:
     if tuning:
         n = len(tuning["pairs"])
         verdict = (f"every one of the campaign's {n} closed-loop gear pair(s) ({', '.join(tuning['pairs'])}) passes"
-                   if tuning["feasible"] else f"NOT feasible: {'; '.join(tuning['notes'])}")
+                   if r.verdict.get("feasible", tuning["feasible"]) else f"NOT feasible: {'; '.join(tuning['notes'])}")
         gains = "; ".join(f"{k}: Kp {g['kp']:.4g}, Ki {g['ki']:.4g}, Kd {g['kd']:.4g}, tF {g['tf']:.4g}"
                           for k, g in tuning["gains"].items())
         s.add(Paragraph(f"Calibration ({tuning['mode']}): {verdict}. Recommended gains {gains}."))

@@ -90,9 +90,11 @@ _DECLARED: tuple[Stage, ...] = (
           fingerprint=lambda s: {"mode": s.tune_mode}, reads_requirements=True),
     Stage("validate", ("tests", "frf", "logger", "model"), ("validation",),
           lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
+    # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
+    Stage("verdict", (), ("verdict",), uses=("validation", "tuning")),
     Stage("hil_compare", ("model", "tuning"), ("hil",)),
     Stage("report", ("tests", "logger"), ("report",),
-          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "hil")),
+          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil")),
 )
 
 

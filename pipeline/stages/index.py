@@ -16,16 +16,7 @@ from pipeline.errors import BenchcalError, ConfigError
 from pipeline.identify.drift import DRIFT_THRESHOLD, IdentifiedSet, drift_rows
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import campaign_pairs
-from pipeline.model.requirements import margin
 from pipeline.records import CampaignSummary
-
-
-def _margin(row: dict[str, Any]) -> float | None:
-    value = row["measured"] if row.get("measured") is not None else row.get("model")
-    limit = row.get("limit")
-    if value is None or not limit:
-        return None
-    return float(margin(value, limit, str(row.get("kind")))) / abs(limit)
 
 
 def summarise(store: CampaignStore) -> CampaignSummary:
@@ -37,12 +28,7 @@ def summarise(store: CampaignStore) -> CampaignSummary:
     camp = info.get("campaign", {})
     entries = store.entries()
     pairs, closed, gains = campaign_pairs(entries)
-    val = store.load_validation()
-    margins: dict[str, float] = {}
-    for row in (val or {}).get("requirements", []):
-        m = _margin(row)
-        if m is not None:
-            margins[row["metric"]] = min(margins.get(row["metric"], m), m)
+    verdict = store.verdict()
     tuning = store.load_tuning() or {}
     fit = store.load_fit()
     if fit is not None:
@@ -53,9 +39,8 @@ def summarise(store: CampaignStore) -> CampaignSummary:
         report=store.html_path if store.has_report() else None, tests=len(entries), pairs=[str(p) for p in pairs],
         gains={"kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "tf": gains.tf} if closed else None,
         recommended={p: g for p, g in tuning.get("gains", {}).items() if p in [str(c) for c in closed]},
-        passed=None if val is None else bool(val.get("passed")),
-        failed=sorted({r["metric"] for r in (val or {}).get("requirements", []) if not r.get("passed", True)}),
-        margins=margins, identified=None if fit is None else IdentifiedSet.from_fit(*fit),
+        passed=verdict.get("passed"), failed=sorted({r["metric"] for r in verdict.get("failed", [])}),
+        margins=dict(verdict.get("margins", {})), identified=None if fit is None else IdentifiedSet.from_fit(*fit),
         modal=store.load_modal_rows() or [])
 
 
