@@ -129,3 +129,32 @@ def test_bad_gain_arrays() -> None:
         requirement_metrics(plant, np.ones((2, 3)))
     with pytest.raises(ParameterError, match="tf > 0"):
         requirement_metrics(plant, [[1.0, 1.0, 1.0, 0.0]])
+
+
+def test_the_metric_table_is_what_the_requirements_the_evaluation_and_the_docs_use() -> None:
+    """One declaration (METRIC_TABLE): the requirement keys and Table 2's values, the evaluated metrics, the
+    time-domain metrics, the units, the limit lines of a figure and the table in docs/model.md follow it."""
+    from dataclasses import fields
+    from pathlib import Path
+
+    from pipeline.model.requirements import METRIC_TABLE, METRIC_UNITS, METRICS, Requirements, limit_lines
+    from pipeline.tune.stepresp import TIME_METRICS
+
+    keys = [m.key for m in METRIC_TABLE if m.key]
+    assert [f.name for f in fields(Requirements)] == keys
+    assert {f.name: f.default for f in fields(Requirements)} == {m.key: m.table2 for m in METRIC_TABLE if m.key}
+    plant = make_plant(TABLE1, GearPair(5, 5))
+    values = requirement_metrics(plant, np.array([[TABLE3.kp, TABLE3.ki, TABLE3.kd, TABLE3.tf]]))
+    assert tuple(values) == METRICS
+    assert TIME_METRICS == tuple(m.name for m in METRIC_TABLE if m.time_domain)
+    assert set(METRIC_UNITS) == {m.name for m in METRIC_TABLE}
+    assert limit_lines("G6_RST", {}) == [(1.3, "peak limit", "limit"), (pytest.approx(2**-0.5), "-3 dB (bandwidth)",
+                                                                         "-3dB")]
+    assert limit_lines("G6_DR", {"G6_DR_peak_max": 0.3}) == [(0.3, "peak limit", "limit")]
+    assert limit_lines("G4_DR", {}) == []
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "model.md").read_text()
+    for m in METRIC_TABLE:
+        none = "–"  # noqa: RUF001 - the en dash of no requirement
+        req = none if m.kind is None else (f"`{m.key}` = {m.table2:g}" if m.table2 is not None
+                                           else f"`{m.key}` (optional, no default)")
+        assert f"| `{m.name}` | {m.unit} | {m.curve} | {m.measured} | {req} |" in doc, m.name

@@ -26,17 +26,95 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.frf import CURVE_CHANNELS, Plant, closed_loop_curve, pid_response
 
-METRICS: tuple[str, ...] = (
-    "G6_RST_peak", "G4_RST_peak", "G6_RST_bandwidth_hz",
-    "G6_DR_band_low_hz", "G6_DR_band_high_hz", "G6_DR_band_width_hz", "G6_DR_peak",
+
+@dataclass(frozen=True)
+class Metric:
+    """One requirement metric: what it is, in which unit, how it is measured and how a figure draws its limit.
+
+    This table (:data:`METRIC_TABLE`) is the one place a metric is declared; the requirement keys of
+    :class:`Requirements`, :data:`METRICS`, :data:`METRIC_UNITS`, the limits a figure draws and the docs' list
+    follow it (``tests/test_requirements.py`` checks that they agree).
+
+    Attributes
+    ----------
+    name : str
+        The metric, ``FRF_quantity[_unit]``.
+    unit : str
+        Its unit ("-" for a ratio of magnitudes).
+    curve : str
+        The FRF it is measured on (``G6_RST``, ...), or the time response (``step``: theta6' after a reference
+        step; ``disturbance``: after a T1 step).
+    measured : str
+        How, in a few words.
+    kind : {"max", "min"} or None
+        The requirement a limit puts on it (the key is ``name_kind``); None: a metric without a requirement.
+    table2 : float or None
+        Table 2's limit, the default; None: no default (an optional time-domain limit).
+    drawn : {"level", "band"} or None
+        How a figure of ``curve`` draws the limit: ``level``, a horizontal line at |G| = limit on the
+        magnitude; ``band``, the half-power band shaded with its width's limit in the legend; None: not drawn.
+    """
+
+    name: str
+    unit: str
+    curve: str
+    measured: str
+    kind: str | None = None
+    table2: float | None = None
+    drawn: str | None = None
+
+    @property
+    def key(self) -> str | None:
+        """The requirement's key (``G6_RST_peak_max``), or None for a metric without a requirement."""
+        return None if self.kind is None else f"{self.name}_{self.kind}"
+
+    @property
+    def time_domain(self) -> bool:
+        """Whether it is measured on a time response (a simulation), not on an FRF."""
+        return self.curve in ("step", "disturbance")
+
+
+#: Every requirement metric, frequency domain (Table 2, measured on the closed-loop FRFs) first.
+METRIC_TABLE: tuple[Metric, ...] = (
+    Metric("G6_RST_peak", "-", "G6_RST", "the largest magnitude of G6_RST", "max", 1.3, "level"),
+    Metric("G4_RST_peak", "-", "G4_RST", "the largest magnitude of G4_RST", "max", 1.5, "level"),
+    Metric("G6_RST_bandwidth_hz", "Hz", "G6_RST", "the lowest frequency where G6_RST falls to -3 dB", "min", 2.0),
+    Metric("G6_DR_band_low_hz", "Hz", "G6_DR", "the lower edge of the half-power band around the main peak"),
+    Metric("G6_DR_band_high_hz", "Hz", "G6_DR", "the upper edge of that band"),
+    Metric("G6_DR_band_width_hz", "Hz", "G6_DR", "the width of that band", "max", 4.0, "band"),
+    Metric("G6_DR_peak", "(rad/s)/(N m)", "G6_DR", "the largest magnitude of G6_DR", "max", 0.25, "level"),
+    Metric("step_overshoot_pct", "%", "step", "the overshoot of theta6' over its final value", "max"),
+    Metric("step_rise_time_s", "s", "step", "the 10-90 % rise time of theta6'", "max"),
+    Metric("step_settling_time_s", "s", "step", "the time theta6' takes to stay within 2 % of its final value",
+           "max"),
+    Metric("dist_peak_deviation_pct", "% of the speed", "disturbance", "the largest deviation of theta6'", "max"),
+    Metric("dist_recovery_time_s", "s", "disturbance", "the time until theta6' is back inside the band", "max"),
 )
-METRIC_UNITS: dict[str, str] = {
-    "G6_RST_peak": "-", "G4_RST_peak": "-", "G6_RST_bandwidth_hz": "Hz",
-    "G6_DR_band_low_hz": "Hz", "G6_DR_band_high_hz": "Hz", "G6_DR_band_width_hz": "Hz",
-    "G6_DR_peak": "(rad/s)/(N m)",
-    "step_overshoot_pct": "%", "step_rise_time_s": "s", "step_settling_time_s": "s",
-    "dist_peak_deviation_pct": "% of the speed", "dist_recovery_time_s": "s",
-}
+METRIC_BY_NAME: dict[str, Metric] = {m.name: m for m in METRIC_TABLE}
+#: The frequency-domain metrics, which :func:`requirement_metrics` evaluates.
+METRICS: tuple[str, ...] = tuple(m.name for m in METRIC_TABLE if not m.time_domain)
+METRIC_UNITS: dict[str, str] = {m.name: m.unit for m in METRIC_TABLE}
+
+
+def limit_lines(curve: str, limits: Mapping[str, float | None]) -> list[tuple[float, str, str]]:
+    """The limits a figure of FRF ``curve`` draws on its magnitude: (|G| value, label, style) each.
+
+    ``limits``: the requirements in force, by key (a missing key: Table 2's).  ``level`` limits are drawn at
+    their value (style ``limit``); the -3 dB line of a bandwidth requirement on ``curve`` at 1/sqrt(2)
+    (style ``-3dB``).
+    """
+    out = []
+    for m in METRIC_TABLE:
+        if m.curve != curve or m.key is None:
+            continue
+        if m.drawn == "level":
+            value = limits.get(m.key, m.table2)
+            if value is not None:
+                out.append((float(value), "peak limit", "limit"))
+        elif m.name.endswith("_bandwidth_hz"):
+            out.append((1.0 / math.sqrt(2.0), "-3 dB (bandwidth)", "-3dB"))
+    return out
+
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 _PEAK_ITER = 14          # golden steps: the bracket shrinks by 0.618**14 = 1.2e-3, then one parabolic step
@@ -118,8 +196,7 @@ class Requirements:
         return [f"{m}_{k}" for m, k, _ in (*self.limits(), *self.time_limits())]
 
 
-_TIME_FIELDS = ("step_overshoot_pct_max", "step_rise_time_s_max", "step_settling_time_s_max",
-                "dist_peak_deviation_pct_max", "dist_recovery_time_s_max")
+_TIME_FIELDS = tuple(m.key for m in METRIC_TABLE if m.time_domain and m.key is not None)
 
 
 def _split(name: str) -> tuple[str, str]:

@@ -10,6 +10,7 @@ from matplotlib import ticker
 from matplotlib.figure import Figure
 from matplotlib.transforms import ScaledTranslation
 
+from pipeline.model.requirements import METRIC_TABLE, limit_lines
 from pipeline.tune.analysis import Family
 
 
@@ -277,21 +278,17 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
         step_ax = fig.add_subplot(grid[2, :]) if steps else None
     f = arrays[f"{pair}/freq"]
-    limits = {"G6_RST": [("G6_RST_peak_max", "peak limit"), ("-3dB", "-3 dB (bandwidth)")],
-              "G4_RST": [("G4_RST_peak_max", "peak limit")], "G6_DR": [("G6_DR_peak_max", "peak limit")],
-              "G4_DR": []}
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for which, style in (("current", {"color": "C3", "lw": 1.8}), ("recommended", {"color": "C0", "lw": 1.1})):
             key = f"{pair}/{which}/{name}"
             if key in arrays:
                 ax.semilogx(f, 20 * np.log10(np.abs(arrays[key])), label=f"{which} gains", **style)
-        for key, label in limits[name]:
-            value = 1 / np.sqrt(2) if key == "-3dB" else requirements.get(key)
-            if value is not None:
-                ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if key == "-3dB" else ":",
-                           label=f"{label} ({value:.3g})")
-        if name == "G6_DR" and band is not None and np.all(np.isfinite(band)):
-            width = requirements.get("G6_DR_band_width_hz_max")
+        for value, label, how in limit_lines(name, requirements):
+            ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if how == "-3dB" else ":",
+                       label=f"{label} ({value:.3g})")
+        banded = [m.key for m in METRIC_TABLE if m.curve == name and m.drawn == "band" and m.key]
+        if banded and band is not None and np.all(np.isfinite(band)):
+            width = requirements.get(banded[0])
             ax.axvspan(band[0], band[1], color="C1", alpha=0.12, lw=0,
                        label=f"half-power band {band[1] - band[0]:.3g} Hz" + (f" (limit {width:g})" if width else ""))
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
@@ -381,14 +378,6 @@ def valid_runs(freq: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]
     edges = np.diff(np.concatenate([[0], v.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     return [(float(freq[a]), float(freq[b])) for a, b in zip(starts, ends, strict=True)]
-
-
-#: The Table 2 limits drawn on an FRF's magnitude: FRF name -> (|G| limit, label) pairs.
-FRF_LIMITS: dict[str, tuple[tuple[str, str], ...]] = {
-    "G6_RST": (("G6_RST_peak_max", "peak limit"), ("bandwidth", "-3 dB (bandwidth)")),
-    "G4_RST": (("G4_RST_peak_max", "peak limit"),),
-    "G6_DR": (("G6_DR_peak_max", "peak limit"),),
-}
 
 
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,

@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
-from pipeline.model.requirements import METRICS, TABLE2, margin
+from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin
 from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
@@ -227,13 +227,7 @@ def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
     The limits are those the validation used, else Table 2's.
     """
     used = {f"{row['metric']}_{row['kind']}": float(row["limit"]) for row in (val or {}).get("requirements", [])}
-    out = []
-    for key, label in figures.FRF_LIMITS.get(name, ()):
-        if key == "bandwidth":
-            out.append((1.0 / np.sqrt(2.0), label))
-        else:
-            out.append((used.get(key, float(getattr(TABLE2, key))), label))
-    return out
+    return [(value, label) for value, label, _ in limit_lines(name, used)]
 
 
 def _identification(r: CampaignResults) -> Section:
