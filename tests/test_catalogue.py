@@ -79,3 +79,15 @@ def test_the_docs_list_the_catalogue_and_the_graph() -> None:
         if art.root == "processed":
             for spec in art.paths:
                 assert spec.split("*")[0] in layout, spec
+
+
+def test_every_report_section_needs_catalogue_artifacts_and_the_report_uses_them() -> None:
+    from pipeline.report.sections import SECTIONS
+
+    assert len({s.key for s in SECTIONS}) == len(SECTIONS)
+    needed = {a for s in SECTIONS for a in s.needs}
+    assert needed <= set(ARTIFACTS)
+    [report] = [s for s in STAGES if s.name == "report"]
+    # what a section shows is in the report's fingerprint, except run.json: the runner writes it after the
+    # report, every run (as input it would make every report out of date); the summary lists its failures
+    assert needed - {"run"} <= {*report.reads, *report.uses}

@@ -31,6 +31,8 @@ class _Report(HTMLParser):
         super().__init__()
         self.sections: list[str] = []
         self.figures = 0
+        #: figures per section id
+        self.section_figures: dict[str, int] = {}
         self.svgs = 0
         self.tags: set[str] = set()
         self.attrs: list[tuple[str, str | None]] = []
@@ -47,6 +49,8 @@ class _Report(HTMLParser):
             self.sections.append(a["id"] or "")
         elif tag == "figure":
             self.figures += 1
+            if self.sections:
+                self.section_figures[self.sections[-1]] = self.section_figures.get(self.sections[-1], 0) + 1
         elif tag == "svg" and "figure" in self._in:
             self.svgs += 1
         elif tag == "table":
@@ -122,10 +126,14 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     assert p.sections == list(SECTION_KEYS)
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
-    # the current-against-recommended FRFs, the FRFs, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity
-    # families, the map, 2 steps, the HiL comparison, and the time histories and auto-spectra of the 3 chirp tests
+    # what each section draws of this campaign: the current-against-recommended FRFs (1 closed-loop pair), an
+    # FRF figure each, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps, the
+    # HiL comparison, and the time histories and auto-spectra of the 3 chirp tests
     assert n_frf == 5
-    assert p.figures == p.svgs == 1 + n_frf + 1 + 4 + 6 + 1 + 2 + 1 + 3 + 3
+    expected = {"summary": 1, "frf": n_frf, "identification": 1, "modal": 4, "sensitivity": 6, "tuning": 1,
+                "steps": 2, "hil": 1, "appendix": 3 + 3}
+    assert p.section_figures == expected
+    assert p.figures == p.svgs == sum(expected.values())
     assert "script" not in p.tags
     assert "link" not in p.tags
     assert "img" not in p.tags

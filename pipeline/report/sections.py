@@ -11,6 +11,7 @@ import datetime as dt
 import json
 import math
 import platform
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from importlib import metadata
@@ -29,9 +30,6 @@ from pipeline.tune.calibration import current_table
 
 #: The libraries whose versions the provenance lists.
 LIBRARIES = ("numpy", "scipy", "pandas", "h5py", "matplotlib", "mcap", "asammdf", "typer", "dask")
-#: The sections, in order (HTML ids).
-SECTION_KEYS = ("summary", "tests", "frf", "identification", "modal", "sensitivity", "tuning", "validation",
-                "steps", "hil", "provenance", "appendix")
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,9 +69,8 @@ def _missing(what: str, command: str) -> Paragraph:
     return Paragraph(f"Not available: {what} has not been run for this campaign ({command}).")
 
 
-def _summary(r: CampaignResults) -> Section:
+def _summary(r: CampaignResults, s: Section) -> Section:
     val, tuning, run, entries = r.validation, r.tuning, r.run, r.entries
-    s = Section("summary", "Summary and findings")
     n_frf = len(r.frfs)
     s.add(Paragraph(f"{len(entries)} tests ingested, {n_frf} with FRFs. "
                     + (f"Model: {val['params_source']}." if val else "")))
@@ -145,9 +142,8 @@ def _paper_gains_note(bad: list[dict[str, Any]]) -> str | None:
             "(reports/paper/index.html) sets every number of the paper beside the model's.")
 
 
-def _tests(r: CampaignResults) -> Section:
+def _tests(r: CampaignResults, s: Section) -> Section:
     entries = r.entries
-    s = Section("tests", "Tests")
     rows = []
     for e in entries:
         g = e.get("gains")
@@ -163,8 +159,7 @@ def _tests(r: CampaignResults) -> Section:
     return s
 
 
-def _frf(r: CampaignResults) -> Section:
-    s = Section("frf", "Frequency responses")
+def _frf(r: CampaignResults, s: Section) -> Section:
     if not r.frfs:
         return s.add(_missing("the FRF stage", "benchcal frf processed/NAME"))
     s.add(Paragraph("Welch estimates with the model FRF (campaign parameters, seen through the measurement chain) "
@@ -230,8 +225,7 @@ def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
     return [(value, label) for value, label, _ in limit_lines(name, used)]
 
 
-def _identification(r: CampaignResults) -> Section:
-    s = Section("identification", "Identified parameters")
+def _identification(r: CampaignResults, s: Section) -> Section:
     if r.fit is None:
         return s.add(_missing("the damping fit", "benchcal fit processed/NAME"))
     arrays, attrs = r.fit
@@ -277,8 +271,7 @@ def _identification(r: CampaignResults) -> Section:
     return s
 
 
-def _modal(r: CampaignResults) -> Section:
-    s = Section("modal", "Modal analysis")
+def _modal(r: CampaignResults, s: Section) -> Section:
     if r.modal is None:
         return s.add(_missing("the modal analysis", "benchcal modal --out processed/NAME/modal"))
     rows = r.modal
@@ -292,8 +285,7 @@ def _modal(r: CampaignResults) -> Section:
     return s
 
 
-def _sensitivity(r: CampaignResults) -> Section:
-    s = Section("sensitivity", "Sensitivity of the closed-loop FRFs")
+def _sensitivity(r: CampaignResults, s: Section) -> Section:
     if r.sensitivity is None:
         return s.add(_missing("the sensitivity analysis", "benchcal sensitivity --out processed/NAME/sensitivity"))
     arrays, doc = r.sensitivity
@@ -334,9 +326,8 @@ def _metric_heads() -> list[str]:
     return out
 
 
-def _tuning(r: CampaignResults) -> Section:
+def _tuning(r: CampaignResults, s: Section) -> Section:
     tuning = r.tuning
-    s = Section("tuning", "PID calibration")
     if tuning is None:
         return s.add(_missing("the calibration", "benchcal tune --out processed/NAME/tuning"))
     s.add(Paragraph(
@@ -391,8 +382,8 @@ def _tuning(r: CampaignResults) -> Section:
     return s
 
 
-def _validation(val: dict[str, Any] | None) -> Section:
-    s = Section("validation", "Validation: measured against the model")
+def _validation(r: CampaignResults, s: Section) -> Section:
+    val = r.validation
     if val is None:
         return s.add(_missing("validation", "benchcal validate processed/NAME"))
     s.add(Table(["test_id", "name", "band_low_hz", "band_high_hz", "bins", "mag_db_worst", "f_mag_worst_hz",
@@ -412,8 +403,7 @@ def _validation(val: dict[str, Any] | None) -> Section:
     return s
 
 
-def _steps(r: CampaignResults) -> Section:
-    s = Section("steps", "Step responses")
+def _steps(r: CampaignResults, s: Section) -> Section:
     if r.validation is None:
         return s.add(_missing("validation", "benchcal validate processed/NAME"))
     arrays = r.validation_arrays
@@ -479,8 +469,7 @@ def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -
                           "recommended gains; the dashed line is the last phase change."))
 
 
-def _hil(r: CampaignResults) -> Section:
-    s = Section("hil", "HiL manoeuvres")
+def _hil(r: CampaignResults, s: Section) -> Section:
     _hil_compare(s, r.hil_compare)
     if not r.hil:
         return s.add(Paragraph("No HiL manoeuvre test in this campaign (benchcal hil simulate adds them)."))
@@ -500,9 +489,8 @@ def _hil(r: CampaignResults) -> Section:
     return s
 
 
-def _provenance(r: CampaignResults) -> Section:
+def _provenance(r: CampaignResults, s: Section) -> Section:
     val, tuning = r.validation, r.tuning
-    s = Section("provenance", "Provenance")
     libs = []
     for name in LIBRARIES:
         try:
@@ -533,8 +521,7 @@ def _provenance(r: CampaignResults) -> Section:
     return s
 
 
-def _appendix(r: CampaignResults) -> Section:
-    s = Section("appendix", "Appendix: the chirp tests' time histories")
+def _appendix(r: CampaignResults, s: Section) -> Section:
     if not r.records:
         return s.add(Paragraph("No chirp test record to show."))
     s.add(Paragraph("Each channel that a chirp test's FRFs use, as ingested (SI units), drawn as its "
@@ -564,11 +551,52 @@ def _appendix(r: CampaignResults) -> Section:
     return s
 
 
+@dataclass(frozen=True)
+class ReportSection:
+    """One section of the campaign report.
+
+    Attributes
+    ----------
+    key : str
+        Its HTML id.
+    title : str
+        Its heading.
+    needs : tuple of str
+        The artifacts (:mod:`pipeline.io.catalogue`) it shows; without them it says what to run.
+    render : callable
+        ``render(results, section) -> section``: fills the empty section with its blocks.
+    """
+
+    key: str
+    title: str
+    needs: tuple[str, ...]
+    render: Callable[[CampaignResults, Section], Section]
+
+
+#: The report's sections, in order: the one place a section is added.
+SECTIONS: tuple[ReportSection, ...] = (
+    ReportSection("summary", "Summary and findings", ("tests", "frf", "validation", "tuning", "verdict", "run"),
+                  _summary),
+    ReportSection("tests", "Tests", ("tests", "logger"), _tests),
+    ReportSection("frf", "Frequency responses", ("frf", "validation"), _frf),
+    ReportSection("identification", "Identified parameters", ("model",), _identification),
+    ReportSection("modal", "Modal analysis", ("modal",), _modal),
+    ReportSection("sensitivity", "Sensitivity of the closed-loop FRFs", ("sensitivity",), _sensitivity),
+    ReportSection("tuning", "PID calibration", ("tuning",), _tuning),
+    ReportSection("validation", "Validation: measured against the model", ("validation",), _validation),
+    ReportSection("steps", "Step responses", ("steps", "validation"), _steps),
+    ReportSection("hil", "HiL manoeuvres", ("tests", "hil"), _hil),
+    ReportSection("provenance", "Provenance", ("tests", "frf", "model", "tuning", "validation"), _provenance),
+    ReportSection("appendix", "Appendix: the chirp tests' time histories", ("tests", "frf"), _appendix),
+)
+#: The sections' HTML ids, in order.
+SECTION_KEYS: tuple[str, ...] = tuple(s.key for s in SECTIONS)
+
+
 def build_document(r: CampaignResults) -> Document:
     """The report of a processed campaign as a :class:`~pipeline.report.document.Document`."""
     name = r.logger.get("campaign", {}).get("name") or r.label
     doc = Document(title=f"benchcal report: {name}",
                    subtitle=f"{r.label} - {len(r.entries)} tests - benchcal {__version__}")
-    doc.sections = [_summary(r), _tests(r), _frf(r), _identification(r), _modal(r), _sensitivity(r), _tuning(r),
-                    _validation(r.validation), _steps(r), _hil(r), _provenance(r), _appendix(r)]
+    doc.sections = [spec.render(r, Section(spec.key, spec.title)) for spec in SECTIONS]
     return doc
