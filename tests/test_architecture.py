@@ -330,3 +330,24 @@ def heavy_imports(args: list[str], cwd: Path | None = None) -> list[str]:
 def test_help_imports_nothing_heavy() -> None:
     assert heavy_imports(["--help"]) == []
     assert heavy_imports(["run", "--help"]) == []
+
+
+#: The stages whose product is a document: they alone build figures (through the report layer).
+DOCUMENT_STAGES = ("report", "reproduce", "index")
+
+
+def test_figures_are_drawn_only_in_the_report_layer() -> None:
+    """A stage stores data; only the stages that write a document import the report layer, and nothing
+    outside ``report/`` (and ``io``, which saves a figure it is given) imports matplotlib."""
+    graph = import_graph(PACKAGE)
+    for mod, targets in graph.items():
+        if mod.startswith("pipeline.stages.") and mod.rsplit(".", 1)[1] not in DOCUMENT_STAGES:
+            assert not [t for t in targets if t.startswith("pipeline.report")], mod
+    for p in _modules():
+        rel = p.relative_to(PACKAGE).parts
+        if rel[0] in ("report", "io"):
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Import | ast.ImportFrom):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+                assert not [n for n in names if n.startswith("matplotlib")], p

@@ -49,25 +49,20 @@ def hil_simulate(
     force: Annotated[bool, typer.Option("--force", help="Replace a test of the same manoeuvre.")] = False,
 ) -> None:
     """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
+    from pipeline.hil.simulate import describe
+    from pipeline.io.analyses import save_figures
+    from pipeline.report.standalone import maneuver_figures
     from pipeline.stages.hil import hil_stage
 
-    path, entry, summary = hil_stage(
-        maneuver=maneuver.value,
-        gears=GearPair(g1, g2),
-        folder=out,
-        params_file=params,
-        vehicle=vehicle,
-        engine=engine,
-        losses=losses,
-        gains=Gains(kp, ki, kd, tf),
-        backlash=backlash,
-        rate=rate,
-        seed=seed,
-        force=force,
-    )
+    path, entry, result, title = hil_stage(
+        maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params, vehicle=vehicle,
+        engine=engine, losses=losses, gains=Gains(kp, ki, kd, tf), backlash=backlash, rate=rate, seed=seed,
+        force=force)
+    [figure] = save_figures(out, maneuver_figures(result, entry["id"], title))
     typer.echo(f"{entry['maneuver']} ({entry['engine_kind']}, gears {entry['g1']}:{entry['g2']}): {entry['notes']}")
-    typer.echo(f"  {summary}")
+    typer.echo(f"  {describe(result)}")
     typer.echo(f"wrote {path}; manifest {out / MANIFEST_NAME}")
+    typer.echo(f"wrote {figure}")
 
 
 def hil_preset(

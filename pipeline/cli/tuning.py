@@ -42,6 +42,11 @@ def modal(
 
     settings = stage.ModalSettings(tuple(parse_gears(gears)) if gears else None, Gains(kp, ki, kd, tf))
     rows, _ = stage.analyse(params, settings, out)
+    if out is not None and settings.gears is None:         # the default sweeps: Fig. 7-14
+        from pipeline.io.analyses import save_figures
+        from pipeline.report.standalone import modal_figures
+
+        save_figures(out, modal_figures(rows))
     if fmt is TableFormat.json:
         typer.echo(to_json(rows), nl=False)
     elif fmt is TableFormat.csv:
@@ -69,10 +74,13 @@ def sensitivity(
     ),
 ) -> None:
     """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
+    from pipeline.io.analyses import save_figures
     from pipeline.model.requirements import METRICS
+    from pipeline.report.standalone import sensitivity_figures
     from pipeline.stages import sensitivity as stage
 
-    doc, _ = stage.analyse(params, out)
+    doc, _, families = stage.analyse(params, out)
+    save_figures(out, sensitivity_figures(families))
     for parameter, d in doc.items():
         rows = [{"value": v, **{k: d[k][i] for k in METRICS}} for i, v in enumerate(d["values"])]
         typer.echo(f"{parameter}:")
@@ -126,7 +134,6 @@ def tune_cmd(
     from pipeline.runner.parallel import dask_evaluator, process_evaluator
     from pipeline.stages import tune as stage
     from pipeline.tune.analysis import parse_gears
-
     settings = stage.TuneSettings(
         mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
         grid_file=grid, evaluator=dask_evaluator(dask, dask_timeout) if dask else process_evaluator(jobs),
@@ -134,12 +141,21 @@ def tune_cmd(
     bar, report = progress_bar("tune")
     with bar:
         cal, files = stage.analyse(params, settings, out, progress=report)
+        files += _tuning_figures(cal, settings, out)
     if fmt is ReportFormat.json:
         typer.echo(to_json(cal.doc), nl=False)
     else:
         _print_tuning(cal.doc)
         _print_tuning_verdict(cal.result, files)
     raise typer.Exit(0 if cal.result.feasible else 1)
+
+
+def _tuning_figures(cal: Any, settings: Any, out: Path) -> list[Path]:
+    """The map of the grid beside ``tuning.json`` (the campaign's tune stage leaves it to the report)."""
+    from pipeline.io.analyses import save_figures
+    from pipeline.report.standalone import tuning_figures
+
+    return save_figures(out, tuning_figures(cal.result, settings.mode, len(cal.result.pairs)))
 
 
 def _print_tuning_verdict(res: Any, files: list[Path]) -> None:

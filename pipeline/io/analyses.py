@@ -1,7 +1,8 @@
 """Writers of the model analyses' result folders: modal, sensitivity, tuning and the paper comparison.
 
-Each takes the folder (a campaign's ``processed/NAME/<analysis>`` or any folder the CLI names), the
-results and the figures to save beside them, and returns the files written.
+Each takes the folder (a campaign's ``processed/NAME/<analysis>`` or any folder the CLI names) and the
+results, and returns the files written.  Figures are drawn by the report layer; :func:`save_figures` saves
+those a stand-alone command writes beside its tables.
 """
 
 from __future__ import annotations
@@ -22,30 +23,28 @@ def save_figures(folder: Path, figures: dict[str, Any]) -> list[Path]:
     return [save_figure(fig, inside(folder, Path(folder) / name)) for name, fig in figures.items()]
 
 
-def save_modal(folder: Path, rows: list[dict[str, Any]], columns: list[str], figures: dict[str, Any]) -> list[Path]:
-    """``modal.csv`` and the sweep figures."""
-    return [write_csv_rows(Path(folder) / "modal.csv", rows, columns), *save_figures(folder, figures)]
+def save_modal(folder: Path, rows: list[dict[str, Any]], columns: list[str]) -> list[Path]:
+    """``modal.csv``."""
+    return [write_csv_rows(Path(folder) / "modal.csv", rows, columns)]
 
 
-def save_sensitivity(folder: Path, doc: dict[str, Any], arrays: dict[str, np.ndarray], figures: dict[str, Any]
-                     ) -> list[Path]:
-    """The family figures, ``sensitivity.json`` (metrics) and ``sensitivity.h5`` (curves)."""
-    figs = save_figures(folder, figures)
-    return [*figs, write_json(Path(folder) / "sensitivity.json", doc),
+def save_sensitivity(folder: Path, doc: dict[str, Any], arrays: dict[str, np.ndarray]) -> list[Path]:
+    """``sensitivity.json`` (metrics) and ``sensitivity.h5`` (curves)."""
+    return [write_json(Path(folder) / "sensitivity.json", doc),
             write_arrays_h5(Path(folder) / "sensitivity.h5", arrays, {"benchcal_file": "sensitivity"})]
 
 
 def save_tuning(folder: Path, doc: dict[str, Any], grid_sets: np.ndarray, grid_worst: np.ndarray,
-                grid_attrs: dict[str, Any], figures: dict[str, Any], tables: dict[str, Any] | None = None,
+                grid_attrs: dict[str, Any], tables: dict[str, Any] | None = None,
                 curves: dict[str, np.ndarray] | None = None) -> list[Path]:
-    """``tuning.json``, the grid's feasibility (``tuning_grid.h5``), the map figure, and the tables.
+    """``tuning.json``, the grid's feasibility (``tuning_grid.h5``), and the tables.
 
     ``tables``: file name -> rows for a ``.json``, or (rows, columns) for a ``.csv``.  ``curves``: the
     closed-loop FRFs with the current and recommended gains (``tuning_curves.h5``).
     """
     out = [write_json(Path(folder) / "tuning.json", doc),
            write_arrays_h5(Path(folder) / "tuning_grid.h5", {"gains": grid_sets, "worst_margin": grid_worst},
-                           grid_attrs), *save_figures(folder, figures)]
+                           grid_attrs)]
     if curves:
         out.append(write_arrays_h5(Path(folder) / "tuning_curves.h5", curves, {"benchcal_file": "tuning_curves"}))
     for name, table in (tables or {}).items():

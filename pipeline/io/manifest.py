@@ -176,11 +176,6 @@ def write_bench(folder: Path, toml_text: str) -> Path:
     return write_text_atomic(Path(folder) / "bench.toml", toml_text)
 
 
-def figure_beside(folder: Path, test_id: str) -> Path:
-    """Where the figure of a test lies beside its log (``<test_id>.svg``)."""
-    return Path(folder) / f"{test_id}.svg"
-
-
 def require_campaign_folders(folders: list[Path]) -> None:
     """Refuse, before anything runs, a campaign argument that is not a folder with a manifest."""
     from pipeline.errors import ConfigError

@@ -9,14 +9,12 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.hil.logging import HIL_CHANNELS, hil_raw_test
-from pipeline.hil.simulate import describe, maneuvers, simulate_hil
+from pipeline.hil.simulate import HilResult, maneuvers, simulate_hil
 from pipeline.io.config import load_params, params_to_toml
 from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
-from pipeline.io.manifest import figure_beside, load_manifest_doc, write_bench, write_manifest
+from pipeline.io.manifest import load_manifest_doc, write_bench, write_manifest
 from pipeline.io.rawlog import write_test
-from pipeline.io.results import save_figure
 from pipeline.model.params import Gains, GearPair
-from pipeline.report.figures import maneuver_figure
 from pipeline.synth import LoggerConfig, channel_map, topic_layouts
 
 
@@ -31,12 +29,12 @@ def _new_manifest(name: str, rate: float, log: LoggerConfig) -> dict[str, Any]:
 def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path | None = None,
               vehicle: str | Path | None = None, engine: str | Path | None = None, losses: str | Path | None = None,
               gains: Gains | None = None, backlash: float = 0.0, rate: float = 1000.0, seed: int = 0,
-              force: bool = False) -> tuple[Path, dict[str, Any], str]:
+              force: bool = False) -> tuple[Path, dict[str, Any], HilResult, str]:
     """Simulate ``maneuver`` and add it to the campaign in ``folder`` as an MCAP test.
 
-    Simulate ``maneuver`` and add it to the campaign in ``folder`` (created if need be) as an MCAP test
-    ``hil_<maneuver>``, with a figure of the manoeuvre beside the log.  ``engine``, ``vehicle`` and ``losses``
-    are preset names or TOML files (:mod:`pipeline.io.hilpresets`).
+    The campaign is created if need be; the test is ``hil_<maneuver>``.  ``engine``, ``vehicle`` and
+    ``losses`` are preset names or TOML files (:mod:`pipeline.io.hilpresets`).  Returns the log's path, its
+    manifest entry, the simulation (``benchcal hil simulate`` draws it beside the log) and a figure title.
     """
     gains = Gains() if gains is None else gains
     params = load_params(params_file)
@@ -65,5 +63,4 @@ def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path
     entry = {**raw.entry, "file": path.name}
     doc["tests"] = [t for t in doc.get("tests", []) if t.get("id") != tid] + [entry]
     write_manifest(folder, doc)
-    save_figure(maneuver_figure(r, f"{maneuver}, gears {gears}, {eng.kind}"), figure_beside(folder, tid))
-    return path, entry, describe(r)
+    return path, entry, r, f"{maneuver}, gears {gears}, {eng.kind}"

@@ -13,14 +13,13 @@ from pipeline.io.analyses import save_modal
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params
 from pipeline.model.params import TABLE3, Gains, GearPair, campaign_pairs
-from pipeline.report.figures import modal_sweep_figures
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table
 
 
 @dataclass(frozen=True)
 class ModalSettings:
-    """The gear pairs (None: the default sweeps, with their figures) and the gains of the closed loop."""
+    """The gear pairs (None: the default sweeps of Fig. 7-14) and the gains of the closed loop."""
 
     gears: tuple[GearPair, ...] | None = None
     gains: Gains = field(default=TABLE3)
@@ -28,12 +27,12 @@ class ModalSettings:
 
 def analyse(params_file: Path | None, settings: ModalSettings, out: Path | None
             ) -> tuple[list[dict[str, Any]], list[Path]]:
-    """The modal table; with ``out``, ``modal.csv`` and (for the default sweeps) the sweep figures there."""
+    """The modal table; with ``out``, ``modal.csv`` there (``benchcal modal --out`` adds the sweep figures)."""
     pairs = list(settings.gears) if settings.gears is not None else default_sweep()
     rows = modal_table(load_params(params_file), pairs, settings.gains)
     if out is None:
         return rows, []
-    return rows, save_modal(out, rows, MODAL_COLUMNS, {} if settings.gears is not None else modal_sweep_figures(rows))
+    return rows, save_modal(out, rows, MODAL_COLUMNS)
 
 
 def run(store: CampaignStore, settings: ModalSettings | None = None, progress: Progress | None = None

@@ -30,16 +30,16 @@ def analyse(params_file: Path | None, out: Path) -> list[dict[str, Any]]:
     params = load_params(params_file)
     rows = modal_table(params, default_sweep(), TABLE3)
     modal_figs = figures.modal_sweep_figures(rows)
-    save_modal(out, rows, MODAL_COLUMNS, modal_figs)
+    save_modal(out, rows, MODAL_COLUMNS)
     doc, arrays, families = sensitivity_tables(params)
     family_figs = figures.family_figures(families)
-    save_sensitivity(out, doc, arrays, family_figs)
+    save_sensitivity(out, doc, arrays)
     tc = delayed_step_check(params, GearPair(5, 5), TABLE3)
     fig = figures.step_figure(tc.t, tc.omega6, tc.omega4_reduced, tc.T6,
                               "reference step, then a T1 step 2 s later (5th/5th, Table 3)")
     table = paper_comparison(params, rows, tc)
     page = build_paper_document(table, {**modal_figs, **family_figs, "fig24_step.svg": fig})
     prerender(page)
-    save_paper(out, table, COLUMNS, comparison_markdown(table), {"fig24_step.svg": fig},
+    save_paper(out, table, COLUMNS, comparison_markdown(table), {**modal_figs, **family_figs, "fig24_step.svg": fig},
                page=(render_html(page), lambda path: render_pdf(page, path)))
     return table

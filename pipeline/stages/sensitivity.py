@@ -12,18 +12,20 @@ from typing import Any
 from pipeline.io.analyses import save_sensitivity
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params
-from pipeline.report.figures import family_figures
 from pipeline.stages.base import Progress, StageOutcome
-from pipeline.tune.analysis import sensitivity_tables
+from pipeline.tune.analysis import Family, sensitivity_tables
 
 
-def analyse(params_file: Path | None, out: Path) -> tuple[dict[str, dict[str, Any]], list[Path]]:
-    """Every family with its metrics (the document), written with its figures and curves to ``out``."""
+def analyse(params_file: Path | None, out: Path) -> tuple[dict[str, dict[str, Any]], list[Path], list[Family]]:
+    """Every family with its metrics (the document), written with its curves to ``out``, and the families.
+
+    The figures are the report's (and ``benchcal sensitivity`` draws them from the families it returns).
+    """
     doc, arrays, families = sensitivity_tables(load_params(params_file))
-    return doc, save_sensitivity(out, doc, arrays, family_figures(families))
+    return doc, save_sensitivity(out, doc, arrays), families
 
 
 def run(store: CampaignStore, settings: None = None, progress: Progress | None = None) -> StageOutcome:
     """The families on the campaign's best model."""
-    doc, files = analyse(store.model_params_file(), store.folder("sensitivity"))
+    doc, files, _ = analyse(store.model_params_file(), store.folder("sensitivity"))
     return StageOutcome(written={p.name: p for p in files}, value=doc, note=f"{len(doc)} families")

@@ -16,7 +16,6 @@ from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_params, load_requirements, read_toml
 from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
-from pipeline.report import figures
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune import MODES as TUNE_MODES
 from pipeline.tune.calibration import (
@@ -83,7 +82,10 @@ def _uncertainty(settings: TuneSettings, fit: tuple[dict[str, Any], dict[str, An
 def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, *,
             fit: tuple[dict[str, Any], dict[str, Any]] | None = None, current: dict[str, Gains] | None = None,
             progress: Progress | None = None) -> tuple[Calibration, list[Path]]:
-    """Calibrate; with ``out``, write ``tuning.json``, the gain tables, the grid's feasibility and the map there."""
+    """Calibrate; with ``out``, write ``tuning.json``, the gain tables and the grid's feasibility there.
+
+    The map of the grid is the report's figure (``benchcal tune`` draws it beside these files).
+    """
     params = load_params(params_file)
     req = load_requirements(settings.requirements_file)
     grid = grid_from_mapping(read_toml(settings.grid_file), source=str(settings.grid_file)) \
@@ -96,9 +98,6 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, 
     if out is None:
         return cal, []
     res = cal.result
-    fig = figures.tuning_map_figure(res.grid_sets, res.grid_worst, res.sets[0],
-                                    f"{settings.mode}: worst margin over the {len(res.feasible_pairs) or len(pairs)} "
-                                    f"{'feasible ' if res.feasible_pairs else ''}gear pair(s)")
     attrs = {"columns": "kp, ki, kd, tf", "pairs": ", ".join(str(p) for p in pairs), "mode": settings.mode}
     rows = gain_table(cal.doc)
     units = {**GAIN_TABLE_UNITS, **{f"margin_{n}": "-" for n in req.names()}}
@@ -107,7 +106,7 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, 
     cur = current_table(cal.doc)
     if cur:
         tables["current_vs_recommended.csv"] = (cur, list(cur[0]))
-    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, {"tuning_map.svg": fig}, tables,
+    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, tables,
                             comparison_curves(params, cal.doc))
 
 
