@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -11,7 +12,8 @@ from pipeline.model.frf import make_plant
 from pipeline.model.params import TABLE1, Gains, GearPair, all_forward_pairs
 from pipeline.model.requirements import Requirements, requirement_metrics
 from pipeline.model.statespace import closed_loop
-from pipeline.runner.parallel import process_evaluator
+from pipeline.parallel import Executor
+from pipeline.runner.parallel import grid_evaluator
 from pipeline.tune.grid import DEFAULT_GRID, grid_sets, tune
 
 
@@ -41,7 +43,7 @@ def main() -> int:
     requirement_metrics(plant, G)
     rate_one = n_sets / (time.perf_counter() - t0)
     pairs = [GearPair(5, 5), GearPair(5, 5)]
-    ev = process_evaluator()
+    ev = grid_evaluator(Executor(jobs=os.cpu_count()))
     t0 = time.perf_counter()
     ev(TABLE1, pairs, G, Requirements())
     rate_all = 2 * n_sets / (time.perf_counter() - t0)
@@ -56,7 +58,8 @@ def main() -> int:
 
     pairs36 = list(all_forward_pairs())
     t0 = time.perf_counter()
-    res = tune(TABLE1, pairs36, mode="robust", grid=DEFAULT_GRID, evaluator=process_evaluator())
+    res = tune(TABLE1, pairs36, mode="robust", grid=DEFAULT_GRID,
+               evaluator=grid_evaluator(Executor(jobs=os.cpu_count())))
     t_tune = time.perf_counter() - t0
     print(f"  robust tune: {grid_sets(DEFAULT_GRID).shape[0]} grid sets x 36 pairs, {res.n_evaluated} evaluations, "
           f"{t_tune:.1f} s; {len(res.feasible_pairs)} pairs feasible, a cover of them needs {res.cover_size} sets")
@@ -65,7 +68,7 @@ def main() -> int:
     timed = Requirements(step_overshoot_pct_max=25.0, step_settling_time_s_max=1.0, dist_recovery_time_s_max=1.0)
     t0 = time.perf_counter()
     res_t = tune(TABLE1, pairs36, mode="robust", max_sets=36, requirements=timed, grid=DEFAULT_GRID,
-                 evaluator=process_evaluator())
+                 evaluator=grid_evaluator(Executor(jobs=os.cpu_count())))
     t_timed = time.perf_counter() - t0
     print(f"  with time-domain limits and --max-sets 36: {t_timed:.1f} s, {t_timed / t_tune:.2f}x the frequency-only "
           f"run; {len(res_t.sets)} sets pass {sum(w >= 0 for w in res_t.worst_margin.values())} pairs")

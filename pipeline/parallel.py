@@ -1,11 +1,18 @@
-"""Independent work items spread over forked processes, which inherit what the parent holds.
+"""The one executor of independent work: here, over local processes, or on a Dask cluster.
 
-A stage with items that do not depend on each other (the tests of a campaign to ingest, the figures of a
-report to draw) hands :func:`fork_map` a function of the item's index.  Forked children need nothing
-pickled but the results, so the function may close over anything (records, figures, settings).  Where the
+:class:`Executor` is where every piece of parallel work in benchcal runs: the tests of a campaign to ingest,
+the figures of a report to draw, the fit's profile refits, the tune stage's gain-grid chunks, the campaigns
+of ``benchcal run``.  ``--jobs N`` and ``--dask SCHEDULER`` build one (:meth:`Executor.of_options`) and mean
+the same in every command: the command's independent items over N local processes, or as tasks on that
+scheduler.
+
+Local workers are forked by default (:func:`fork_map`): they inherit what the parent holds, so the work may
+close over anything (records, figures, settings) and nothing is pickled but the results.  Where the
 platform cannot fork, or this process may not have children (a daemonic worker), or it runs other
 threads, or there is one item, the items are done here, in order.  (A child forked while another thread
-holds a lock, a Dask client's event loop for one, waits on that lock forever: a test run hung so.)
+holds a lock, a Dask client's event loop for one, waits on that lock forever: a test run hung so.)  Work
+that must start from a fresh interpreter (a whole campaign per worker) asks for ``fresh`` workers (spawned,
+with a picklable function); on Dask every task is pickled.
 """
 
 from __future__ import annotations
@@ -13,8 +20,12 @@ from __future__ import annotations
 import multiprocessing
 import os
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
+
+#: Seconds a Dask client waits for its scheduler before giving up.
+DASK_TIMEOUT_S = 10.0
 
 _WORK: Callable[[int], Any] | None = None
 
@@ -80,18 +91,18 @@ def can_fork() -> bool:
 
 def fork_results(fn: Callable[[int], Any], n: int, workers: int | None = None,
                  done: Callable[[int, int], None] | None = None) -> list[Any]:
-    """``[fn(0), ..., fn(n - 1)]`` by :func:`fork_map`; the first exception an item raised is raised here.
+    """``[fn(0), ..., fn(n - 1)]`` on local workers (:meth:`Executor.map`); the first exception raised here.
 
     ``done(i, count)`` is called as each item comes back (``count`` of ``n`` so far), for a progress bar.
     """
-    out: dict[int, Any] = {}
-    for i, ok, result in fork_map(fn, n, workers):
-        if not ok:
-            raise result
-        out[i] = result
+    seen = [0]
+
+    def counted(i: int, _: Any) -> None:
+        seen[0] += 1
         if done:
-            done(i, len(out))
-    return [out[i] for i in range(n)]
+            done(i, seen[0])
+
+    return Executor(jobs=workers).map(fn, [(i,) for i in range(n)], done=counted)
 
 
 def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:
@@ -119,3 +130,117 @@ def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> It
             yield _call(i)
     finally:
         _WORK = None
+
+
+@dataclass(frozen=True)
+class Executor:
+    """Where independent work items run: in this process or ``jobs`` local processes, or on a Dask cluster.
+
+    Attributes
+    ----------
+    jobs : int or None
+        Local worker processes (None: :func:`default_workers`; 1: here, in order).  Not used with ``dask``.
+    dask : str or None
+        A Dask scheduler's address (``tcp://HOST:PORT``) or scheduler file: every item is a task there.
+    dask_timeout : float
+        Seconds to wait for the scheduler to answer [s].
+    fresh : bool
+        Local workers are fresh interpreters (spawned) instead of forks: ``fn`` and its arguments are pickled,
+        and ``initializer(*initargs)`` runs first in each.
+    initializer, initargs
+        What a fresh worker runs at its start (``fresh`` only).
+    """
+
+    jobs: int | None = None
+    dask: str | None = None
+    dask_timeout: float = DASK_TIMEOUT_S
+    fresh: bool = False
+    initializer: Callable[..., None] | None = None
+    initargs: tuple[Any, ...] = ()
+
+    @classmethod
+    def of_options(cls, jobs: int | None, dask: str | None, dask_timeout: float = DASK_TIMEOUT_S) -> Executor:
+        """The executor of a command's ``--jobs`` and ``--dask`` (checked: a Dask scheduler must answer now)."""
+        ex = cls(jobs=jobs, dask=dask, dask_timeout=dask_timeout)
+        if dask is not None:
+            connect(dask, dask_timeout).close()          # fail now, in one line, if nobody answers
+        return ex
+
+    @property
+    def parallel(self) -> bool:
+        """Whether items may run anywhere but here, one after the other."""
+        return self.dask is not None or (self.jobs or default_workers()) > 1
+
+    def imap(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[tuple[int, bool, Any]]:
+        """``(i, ok, fn(*args[i]) or the exception it raised)`` for every item, in the order they finish."""
+        if self.dask is not None:
+            yield from self._dask(fn, args)
+        elif self.fresh and len(args) > 1 and (self.jobs or default_workers()) > 1:
+            yield from self._spawned(fn, args)
+        else:
+            yield from fork_map(lambda i: fn(*args[i]), len(args), self.jobs)
+
+    def map(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]],
+            done: Callable[[int, Any], None] | None = None) -> list[Any]:
+        """``[fn(*a) for a in args]``; ``done(i, result)`` as each finishes; the first exception raised here."""
+        out: dict[int, Any] = {}
+        for i, ok, result in self.imap(fn, args):
+            if not ok:
+                raise result
+            out[i] = result
+            if done:
+                done(i, result)
+        return [out[i] for i in range(len(args))]
+
+    def _spawned(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[tuple[int, bool, Any]]:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        workers = min(len(args), self.jobs or default_workers())
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=self.initializer, initargs=self.initargs) as pool:
+            futures = {pool.submit(fn, *a): i for i, a in enumerate(args)}
+            for fut in as_completed(futures):
+                yield _outcome(futures[fut], fut)
+
+    def _dask(self, fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> Iterator[tuple[int, bool, Any]]:
+        from distributed import as_completed
+
+        with connect(str(self.dask), self.dask_timeout) as client:
+            futures = {client.submit(fn, *a, pure=False): i for i, a in enumerate(args)}
+            for fut in as_completed(list(futures)):
+                yield _outcome(futures[fut], fut)
+
+
+def _outcome(i: int, fut: Any) -> tuple[int, bool, Any]:
+    """``(i, ok, result or exception)`` of a finished future."""
+    try:
+        return i, True, fut.result()
+    except Exception as err:
+        return i, False, err
+
+
+def connect(scheduler: str, timeout_s: float = DASK_TIMEOUT_S) -> Any:
+    """A ``distributed.Client`` of the scheduler at an address (``tcp://host:port``) or in a scheduler file.
+
+    Raises
+    ------
+    ConfigError
+        A scheduler file that does not exist, or a scheduler that does not answer within ``timeout_s``.
+    """
+    from pipeline.errors import ConfigError
+    from pipeline.io.cluster import scheduler_kwargs
+
+    if not timeout_s > 0:
+        msg = f"--dask-timeout: expected a number of seconds > 0, got {timeout_s}"
+        raise ConfigError(msg)
+    kw = scheduler_kwargs(scheduler)
+    if "address" in kw and "://" not in scheduler:
+        msg = f"--dask {scheduler}: neither a scheduler address (tcp://HOST:PORT) nor an existing scheduler file"
+        raise ConfigError(msg)
+    from distributed import Client
+
+    try:
+        return Client(**kw, timeout=timeout_s)
+    except Exception as err:  # distributed raises OSError, TimeoutError or its own errors for a dead scheduler
+        msg = f"--dask {scheduler}: no scheduler answered within {timeout_s:g} s ({type(err).__name__}: {err})"
+        raise ConfigError(msg) from None

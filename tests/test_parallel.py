@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,3 +119,39 @@ def test_campaigns_run_at_once_share_the_cores() -> None:
     assert after == max(1, min(4, cpus) // 2)
     assert threads
     assert set(threads) == {max(1, cpus // 2)}
+
+
+def _square_or_fail(x: int) -> int:
+    if x == 3:
+        msg = "three"
+        raise ValueError(msg)
+    return x * x
+
+
+def test_the_executor_runs_here_forked_or_fresh_with_the_same_results() -> None:
+    """The one executor: in order with map, the failure raised; imap hands each exception back; fresh
+    (spawned) workers run a picklable function as forked ones run a closure."""
+    from pipeline.parallel import Executor
+
+    args = [(i,) for i in range(6)]
+    for ex in (Executor(jobs=1), Executor(jobs=2), Executor(jobs=2, fresh=True)):
+        got = {i: (ok, r if ok else str(r)) for i, ok, r in ex.imap(_square_or_fail, args)}
+        assert got == {i: (i != 3, i * i if i != 3 else "three") for i in range(6)}, ex
+        assert ex.map(_square_or_fail, [(i,) for i in (0, 1, 2, 4)]) == [0, 1, 4, 16]
+        with pytest.raises(ValueError, match="three"):
+            ex.map(_square_or_fail, args)
+    seen: list[int] = []
+    assert Executor(jobs=2).map(lambda i: -i, args, done=lambda i, r: seen.append(r)) == [0, -1, -2, -3, -4, -5]
+    assert sorted(seen) == [-5, -4, -3, -2, -1, 0]
+    assert not Executor(jobs=1).parallel
+    assert Executor(dask="tcp://nowhere:1").parallel
+
+
+def test_a_dask_scheduler_that_does_not_answer_is_one_line(tmp_path: Path) -> None:
+    from pipeline.errors import ConfigError
+    from pipeline.parallel import Executor
+
+    with pytest.raises(ConfigError, match="neither a scheduler address"):
+        Executor.of_options(2, str(tmp_path / "no-such-file"))
+    with pytest.raises(ConfigError, match="--dask-timeout"):
+        Executor.of_options(2, "tcp://127.0.0.1:9", 0.0)

@@ -14,7 +14,8 @@ from pipeline.model.frf import closed_loop_frf
 from pipeline.model.modal import closed_loop_modes, open_loop_modes
 from pipeline.model.params import TABLE1, TABLE3, GearPair
 from pipeline.model.requirements import Requirements
-from pipeline.runner.parallel import dask_evaluator, process_evaluator
+from pipeline.parallel import Executor
+from pipeline.runner.parallel import grid_evaluator
 from pipeline.tune.analysis import mac, modal_table, pair_modes
 from pipeline.tune.grid import Axis, evaluate_pairs, grid_from_mapping, grid_sets, tune
 
@@ -102,7 +103,7 @@ def test_process_and_dask_evaluators_equal_the_serial_one() -> None:
     sets = grid_sets(SMALL)
     pairs = [GearPair(5, 5), GearPair(2, 3)]
     serial = evaluate_pairs(TABLE1, pairs, sets, Requirements())
-    np.testing.assert_array_equal(process_evaluator(2)(TABLE1, pairs, sets, Requirements()), serial)
+    np.testing.assert_array_equal(grid_evaluator(Executor(jobs=2))(TABLE1, pairs, sets, Requirements()), serial)
 
 
 @pytest.mark.filterwarnings("ignore")
@@ -114,7 +115,7 @@ def test_dask_evaluator_on_a_local_cluster() -> None:
     pairs = [GearPair(5, 5), GearPair(2, 3)]
     serial = evaluate_pairs(TABLE1, pairs, sets, Requirements())
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
-        got = dask_evaluator(cluster.scheduler_address)(TABLE1, pairs, sets, Requirements())
+        got = grid_evaluator(Executor.of_options(None, cluster.scheduler_address))(TABLE1, pairs, sets, Requirements())
     np.testing.assert_array_equal(got, serial)
 
 

@@ -10,7 +10,10 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.cli.common import (
+    DASK_TIMEOUT,
     TuneMode,
+    dask_help,
+    jobs_help,
     one_line,
     progress_bar,
 )
@@ -23,14 +26,9 @@ def run_cmd(
     campaigns: Annotated[list[Path], typer.Argument(help="Raw campaign folders, e.g. raw/demo raw/other.")],
     processed: Annotated[Path, typer.Option(help="Root of the processed store.")] = Path("processed"),
     reports: Annotated[Path, typer.Option(help="Root of the reports.")] = Path("reports"),
-    jobs: Annotated[int, typer.Option("--jobs", min=1, help="Campaigns run in parallel (local processes).")] = 1,
-    dask: Annotated[
-        str | None,
-        typer.Option("--dask", help="Run the campaigns on this Dask scheduler (tcp://HOST:PORT or a scheduler file)."),
-    ] = None,
-    dask_timeout: Annotated[
-        float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
-    ] = 10.0,
+    jobs: Annotated[int, typer.Option("--jobs", min=1, help=jobs_help("the campaigns", "1, one after the other"))] = 1,
+    dask: Annotated[str | None, typer.Option("--dask", help=dask_help("the campaigns"))] = None,
+    dask_timeout: DASK_TIMEOUT = 10.0,
     force: Annotated[bool, typer.Option("--force", help="Rerun every stage, up to date or not.")] = False,
     only: Annotated[str | None, typer.Option("--only", help="Comma list of stages to run (default: all).")] = None,
     requirements: Annotated[

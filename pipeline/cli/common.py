@@ -82,6 +82,21 @@ TF = Annotated[float, typer.Option("--tf", help="Derivative filter time constant
 PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
 
 
+#: ``--dask-timeout``, the same in every command that takes ``--dask``.
+DASK_TIMEOUT = Annotated[float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer "
+                                                                   "[s].")]
+
+
+def jobs_help(work: str, default: str) -> str:
+    """The help of ``--jobs``: one meaning in every command (the command's independent ``work``, locally)."""
+    return f"Local worker processes for {work} (default: {default}); not used with --dask."
+
+
+def dask_help(work: str) -> str:
+    """The help of ``--dask``: one meaning in every command (the command's independent ``work``, as Dask tasks)."""
+    return f"Run {work} as tasks on this Dask scheduler (tcp://HOST:PORT or a scheduler file)."
+
+
 GEARS = Annotated[str | None, typer.Option("--gears", help="'all', or g1:g2 pairs such as 5:5,3:4.")]
 
 ENGINE = Annotated[

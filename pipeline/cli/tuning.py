@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from pipeline.cli.common import (
+    DASK_TIMEOUT,
     GEARS,
     KD,
     KI,
@@ -17,6 +19,8 @@ from pipeline.cli.common import (
     ReportFormat,
     TableFormat,
     TuneMode,
+    dask_help,
+    jobs_help,
     progress_bar,
 )
 from pipeline.io.tables import to_csv, to_json, to_table
@@ -115,11 +119,9 @@ def tune_cmd(
     worst_case: Annotated[
         bool, typer.Option("--worst-case", help="Tune for the worst margin over the damping's 95 % region (--fit).")
     ] = False,
-    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler address or scheduler file.")] = None,
-    dask_timeout: Annotated[
-        float, typer.Option("--dask-timeout", help="Seconds to wait for the Dask scheduler to answer.")
-    ] = 10.0,
-    jobs: Annotated[int | None, typer.Option("--jobs", help="Local worker processes (default: all CPUs).")] = None,
+    dask: Annotated[str | None, typer.Option("--dask", help=dask_help("the gain grid's chunks"))] = None,
+    dask_timeout: DASK_TIMEOUT = 10.0,
+    jobs: Annotated[int | None, typer.Option("--jobs", help=jobs_help("the gain grid's chunks", "one per CPU"))] = None,
     out: Annotated[Path, typer.Option(help="Folder for tuning.json, gains.csv/json and the map.")] = Path(
         "reports/tuning"
     ),
@@ -131,12 +133,13 @@ def tune_cmd(
     sets chosen and which pair uses which, and the time-domain check (Fig. 24).  Exit code 0 when every pair
     passes with its set, 1 when some pair does not (the verdict), 2 for bad input.
     """
-    from pipeline.runner.parallel import dask_evaluator, process_evaluator
+    from pipeline.parallel import Executor
+    from pipeline.runner.parallel import grid_evaluator
     from pipeline.stages import tune as stage
     from pipeline.tune.analysis import parse_gears
     settings = stage.TuneSettings(
         mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
-        grid_file=grid, evaluator=dask_evaluator(dask, dask_timeout) if dask else process_evaluator(jobs),
+        grid_file=grid, evaluator=grid_evaluator(Executor.of_options(jobs or os.cpu_count(), dask, dask_timeout)),
         max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case)
     bar, report = progress_bar("tune")
     with bar:

@@ -12,9 +12,7 @@ from __future__ import annotations
 import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +32,7 @@ from pipeline.io.fingerprint import (
     remove_stale_temporaries,
     write_state,
 )
-from pipeline.parallel import share_cores
+from pipeline.parallel import Executor, share_cores
 from pipeline.process import apply_process_defaults
 from pipeline.runner.plan import STAGE_NAMES, STAGES, RunSettings, Stage, needs, settings_doc
 from pipeline.stages.base import Progress, StageOutcome
@@ -234,36 +232,18 @@ def run_campaigns(raws: list[Path], processed_root: Path, reports_root: Path, se
         settings = replace(settings, tune_workers=1)
     args = [(absolute(r), absolute(processed_root), absolute(reports_root), settings_doc(settings), force, only)
             for r in raws]
-    results: list[CampaignResult] = []
-    if dask is not None:
-        from distributed import as_completed
-
-        from pipeline.runner.parallel import connect
-
-        with connect(dask, dask_timeout) as client:
-            futures = client.map(_task, args, pure=False)
-            index = {f.key: i for i, f in enumerate(futures)}
-            done: dict[int, CampaignResult] = {}
-            for fut in as_completed(futures):
-                done[index[fut.key]] = fut.result()
-                if on_done:
-                    on_done(done[index[fut.key]])
-            results = [done[i] for i in range(len(args))]
-    elif parallel:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_start,
-                                 initargs=(min(jobs, len(raws)),)) as pool:
-            futs = [pool.submit(_task, a) for a in args]
-            for f in futs:
-                results.append(f.result())
-                if on_done:
-                    on_done(results[-1])
-    else:
+    if not parallel:
+        results: list[CampaignResult] = []
         for a in args:
             results.append(run_campaign(Path(a[0]), Path(a[1]), Path(a[2]), settings, force=force, only=only,
                                         stage_progress=stage_progress))
             if on_done:
                 on_done(results[-1])
-    return results
+        return results
+    # each campaign in a fresh interpreter (or a Dask task) of its own, with its share of the cores
+    executor = Executor(jobs=jobs, dask=dask, dask_timeout=dask_timeout, fresh=True, initializer=_worker_start,
+                        initargs=(min(jobs, len(raws)),))
+    return executor.map(_task, [(a,) for a in args], done=(lambda i, r: on_done(r)) if on_done else None)
 
 
 def summary_rows(results: list[CampaignResult]) -> list[dict[str, Any]]:

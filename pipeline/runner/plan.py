@@ -72,10 +72,14 @@ class Stage:
 
 
 def _tune_settings(s: RunSettings) -> Any:
-    from pipeline.runner.parallel import process_evaluator
+    import os
 
+    from pipeline.parallel import Executor
+    from pipeline.runner.parallel import grid_evaluator
+
+    jobs = s.tune_workers if s.tune_workers is not None else os.cpu_count()
     return _stage("tune").TuneSettings(mode=s.tune_mode, requirements_file=s.requirements,
-                                       evaluator=process_evaluator(s.tune_workers))
+                                       evaluator=grid_evaluator(Executor(jobs=jobs)))
 
 
 _DECLARED: tuple[Stage, ...] = (

@@ -10,7 +10,7 @@ from pipeline.io.campaign import CampaignStore
 from pipeline.io.fingerprint import sha256_file
 from pipeline.io.logs import LogWarning, read_signals
 from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
-from pipeline.parallel import fork_map
+from pipeline.parallel import Executor
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
 from pipeline.stages.base import Progress, StageOutcome
@@ -50,7 +50,8 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     tests = doc["tests"]
     # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
     results: dict[int, tuple[bool, Any]] = {}
-    for done, (i, ok, result) in enumerate(fork_map(lambda i: ingest_test(store, doc, i, settings), len(tests))):
+    items = Executor().imap(lambda i: ingest_test(store, doc, i, settings), [(i,) for i in range(len(tests))])
+    for done, (i, ok, result) in enumerate(items):
         if not ok and not isinstance(result, BenchcalError):
             raise result
         results[i] = (ok, result)
