@@ -91,3 +91,16 @@ def test_every_report_section_needs_catalogue_artifacts_and_the_report_uses_them
     # what a section shows is in the report's fingerprint, except run.json: the runner writes it after the
     # report, every run (as input it would make every report out of date); the summary lists its failures
     assert needed - {"run"} <= {*report.reads, *report.uses}
+
+
+def test_the_run_settings_hooks_name_stages_of_the_flow_and_one_file_documents_round_trip(tmp_path: Path) -> None:
+    from pipeline.io.catalogue import FLOWS
+    from pipeline.runner.plan import _FROM_RUN
+
+    assert set(_FROM_RUN) <= {f.stage for f in FLOWS}
+    assert [s.name for s in STAGES] == [f.stage for f in FLOWS]          # declared in data-flow order already
+    store = CampaignStore.at(tmp_path / "raw" / "c", tmp_path / "processed", tmp_path / "reports")
+    assert store.load_doc("verdict") is None
+    path = store.save_doc("verdict", {"met": True, "margin": float("nan")})
+    assert path == store.processed / "verdict.json"
+    assert store.load_doc("verdict") == {"met": True, "margin": None}      # strict JSON: NaN as null

@@ -387,13 +387,21 @@ class CampaignStore:
             return {}
         return read_arrays_h5(self.validation_path, kind="validation")[0]
 
+    def save_doc(self, name: str, doc: dict[str, Any]) -> Path:
+        """Write the JSON document of a one-file artifact (``verdict``, or a new stage's), atomically."""
+        return write_text_atomic(self._file(name), to_json(doc))
+
+    def load_doc(self, name: str) -> dict[str, Any] | None:
+        """The JSON document of a one-file artifact, or None before its stage has run."""
+        return self._json(self._file(name))
+
     def save_verdict(self, doc: dict[str, Any]) -> Path:
         """Write ``verdict.json`` (:func:`pipeline.validate.verdict.campaign_verdict`)."""
-        return write_text_atomic(self._file("verdict"), to_json(doc))
+        return self.save_doc("verdict", doc)
 
     def load_verdict(self) -> dict[str, Any] | None:
         """The campaign's verdict, or None before the verdict stage."""
-        return self._json(self._file("verdict"))
+        return self.load_doc("verdict")
 
     def verdict(self) -> dict[str, Any]:
         """The campaign's verdict: the stored one (``verdict.json``), else derived from what is stored.

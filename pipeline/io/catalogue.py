@@ -1,11 +1,12 @@
-"""The artifact catalogue: each result kind of a campaign declared once, with where it lives and how it is kept.
+"""The artifact catalogue and the data flow: each result kind and each stage's edges declared once.
 
 An *artifact* is what a stage reads or writes (``docs/architecture.md``): the raw logs, the ingested tests,
-the FRFs, the fit, the report.  Its entry here is the one place its name and its files are spelled; the
-campaign store (:class:`pipeline.io.campaign.CampaignStore`) resolves the paths, lists the files the runner
-fingerprints and the paths a stage owns from it, and the runner's stage graph (:mod:`pipeline.runner.plan`)
-names artifacts only from it.  ``tests/test_catalogue.py`` checks that the store, the graph and the docs
-agree with it.
+the FRFs, the fit, the report.  Its entry in :data:`CATALOGUE` is the one place its name and its files are
+spelled; the campaign store (:class:`pipeline.io.campaign.CampaignStore`) resolves the paths, lists the files
+the runner fingerprints and the paths a stage owns from it.  :data:`FLOWS` says, for every stage of a run,
+which artifacts it reads, uses and writes; the runner's stage graph (:mod:`pipeline.runner.plan`) is built
+from it.  Adding a stage is a module in :mod:`pipeline.stages` and its lines here.
+``tests/test_catalogue.py`` checks that the store, the graph and the docs agree with both.
 """
 
 from __future__ import annotations
@@ -84,3 +85,47 @@ def artifact(name: str) -> Artifact:
 def path_of(name: str, index: int = 0) -> tuple[str, ...]:
     """The parts of an artifact's ``index``-th file (``path_of("validation", 1) == ("validation.json",)``)."""
     return tuple(p for p in artifact(name).paths[index].split("/") if p)
+
+
+@dataclass(frozen=True)
+class Flow:
+    """One stage's edges in a run: the artifacts it reads, uses and writes.
+
+    Attributes
+    ----------
+    stage : str
+        The stage (its module ``pipeline.stages.<stage>``).
+    reads : tuple of str
+        Artifacts it needs: their files enter its fingerprint, and a failure of their writer blocks it.
+    writes : tuple of str
+        Artifacts it writes (each artifact has one writer), and owns: stale files of them are removed.
+    uses : tuple of str
+        Artifacts it shows if they are there: they order it after their writers and enter its fingerprint,
+        but a failure there does not block it.
+    reads_requirements : bool
+        Whether the run's requirements file is one of its inputs.
+    """
+
+    stage: str
+    reads: tuple[str, ...]
+    writes: tuple[str, ...]
+    uses: tuple[str, ...] = ()
+    reads_requirements: bool = False
+
+
+#: Every stage of a run, in the order they are declared (the runner orders them by their edges).
+FLOWS: tuple[Flow, ...] = (
+    Flow("ingest", ("raw",), ("tests", "logger")),
+    Flow("frf", ("tests", "logger"), ("frf",)),
+    Flow("steps", ("tests",), ("steps",)),
+    Flow("fit", ("frf", "tests", "logger"), ("model",)),
+    Flow("modal", ("tests", "logger", "model"), ("modal",)),
+    Flow("sensitivity", ("logger", "model"), ("sensitivity",)),
+    Flow("tune", ("tests", "logger", "model"), ("tuning",), reads_requirements=True),
+    Flow("validate", ("tests", "frf", "logger", "model"), ("validation",), reads_requirements=True),
+    # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
+    Flow("verdict", (), ("verdict",), uses=("validation", "tuning")),
+    Flow("hil_compare", ("model", "tuning"), ("hil",)),
+    Flow("report", ("tests", "logger"), ("report",),
+         uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil")),
+)

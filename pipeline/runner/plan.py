@@ -82,24 +82,27 @@ def _tune_settings(s: RunSettings) -> Any:
                                        evaluator=grid_evaluator(Executor(jobs=jobs)))
 
 
-_DECLARED: tuple[Stage, ...] = (
-    Stage("ingest", ("raw",), ("tests", "logger")),
-    Stage("frf", ("tests", "logger"), ("frf",)),
-    Stage("steps", ("tests",), ("steps",)),
-    Stage("fit", ("frf", "tests", "logger"), ("model",),
-          lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts), fingerprint=lambda s: {"starts": s.fit_starts}),
-    Stage("modal", ("tests", "logger", "model"), ("modal",)),
-    Stage("sensitivity", ("logger", "model"), ("sensitivity",)),
-    Stage("tune", ("tests", "logger", "model"), ("tuning",), _tune_settings,
-          fingerprint=lambda s: {"mode": s.tune_mode}, reads_requirements=True),
-    Stage("validate", ("tests", "frf", "logger", "model"), ("validation",),
-          lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), reads_requirements=True),
-    # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
-    Stage("verdict", (), ("verdict",), uses=("validation", "tuning")),
-    Stage("hil_compare", ("model", "tuning"), ("hil",)),
-    Stage("report", ("tests", "logger"), ("report",),
-          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil")),
-)
+#: The stages that take something of a run's settings: (their settings, what their fingerprint records of them).
+_FROM_RUN: dict[str, tuple[Callable[[RunSettings], Any], Callable[[RunSettings], dict[str, Any]]]] = {
+    "fit": (lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts), lambda s: {"starts": s.fit_starts}),
+    "tune": (_tune_settings, lambda s: {"mode": s.tune_mode}),
+    "validate": (lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), lambda s: {}),
+}
+
+
+def _declared() -> tuple[Stage, ...]:
+    """The stages of the catalogue's data flow (:data:`pipeline.io.catalogue.FLOWS`), with their run settings."""
+    from pipeline.io.catalogue import FLOWS
+
+    out = []
+    for f in FLOWS:
+        hooks = _FROM_RUN.get(f.stage)
+        extra: dict[str, Any] = {"settings": hooks[0], "fingerprint": hooks[1]} if hooks else {}
+        out.append(Stage(f.stage, f.reads, f.writes, uses=f.uses, reads_requirements=f.reads_requirements, **extra))
+    return tuple(out)
+
+
+_DECLARED: tuple[Stage, ...] = _declared()
 
 
 def _writers(stages: tuple[Stage, ...]) -> dict[str, str]:
