@@ -94,6 +94,8 @@ METRIC_BY_NAME: dict[str, Metric] = {m.name: m for m in METRIC_TABLE}
 #: The frequency-domain metrics, which :func:`requirement_metrics` evaluates.
 METRICS: tuple[str, ...] = tuple(m.name for m in METRIC_TABLE if not m.time_domain)
 METRIC_UNITS: dict[str, str] = {m.name: m.unit for m in METRIC_TABLE}
+#: The closed-loop curves the frequency-domain metrics are measured on.
+_FREQUENCY_CURVES: tuple[str, ...] = tuple(dict.fromkeys(m.curve for m in METRIC_TABLE if not m.time_domain))
 
 
 def limit_lines(curve: str, limits: Mapping[str, float | None]) -> list[tuple[float, str, str]]:
@@ -271,7 +273,7 @@ class _Bench:
         R = np.stack([p.modal.R for p in plants])                # (p, 2, 2, n)
         n = lam.shape[1]
         M = {}
-        for name in ("G6_RST", "G4_RST", "G6_DR"):
+        for name in _FREQUENCY_CURVES:
             m = np.empty((len(plants), 2 * n, 2 * len(CURVE_CHANNELS[name])))
             for c, (o, i) in enumerate(CURVE_CHANNELS[name]):
                 r = R[:, o, i, :]
@@ -416,8 +418,7 @@ def _bisect(bench: _Bench, gains: np.ndarray, name: str, lo: np.ndarray, hi: np.
 def _metrics_chunk(bench: _Bench, gains: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
     """The metrics of a block of rows: ``gains`` (rows, 4) on ``bench``, sampled on ``w`` (rows or 1, n_f)."""
     n_sets, n_f = gains.shape[0], w.shape[1]
-    names = ("G6_RST", "G4_RST", "G6_DR")
-    mags = dict(zip(names, bench.curves(gains, names, w), strict=True))
+    mags = dict(zip(_FREQUENCY_CURVES, bench.curves(gains, _FREQUENCY_CURVES, w), strict=True))
     out: dict[str, np.ndarray] = {}
     for name in ("G6_RST", "G4_RST"):
         out[f"{name}_peak"] = _refine_max(bench, gains, name, w, mags[name])[0]
