@@ -351,3 +351,34 @@ def test_figures_are_drawn_only_in_the_report_layer() -> None:
             if isinstance(node, ast.Import | ast.ImportFrom):
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
                 assert not [n for n in names if n.startswith("matplotlib")], p
+
+
+#: The numerical cores whose public functions document their parameters and returns (numpydoc).
+DOCUMENTED_CORES = ("model", "signals", "identify", "tune")
+
+
+def _public_functions(path: Path) -> list[ast.FunctionDef]:
+    """The public functions of a module and the public methods of its public classes (properties aside)."""
+    out = []
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.FunctionDef) and not node.name.startswith("_"):
+            out.append(node)
+        elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            out += [m for m in node.body if isinstance(m, ast.FunctionDef) and not m.name.startswith("_")
+                    and not any(isinstance(d, ast.Name) and d.id == "property" for d in m.decorator_list)]
+    return out
+
+
+def _documented(f: ast.FunctionDef) -> bool:
+    """A ``Parameters`` section (unless it takes none) and a ``Returns`` (unless it returns None)."""
+    doc = (ast.get_docstring(f) or "") + "\n"
+    takes = [a for a in f.args.args + f.args.kwonlyargs if a.arg not in ("self", "cls")] or f.args.kwarg
+    gives = not (isinstance(f.returns, ast.Constant) and f.returns.value is None)
+    return (not takes or "Parameters\n" in doc) and (not gives or "Returns\n" in doc or "Yields\n" in doc)
+
+
+def test_the_cores_public_functions_document_their_parameters_and_returns() -> None:
+    functions = [(p, f) for c in DOCUMENTED_CORES for p in sorted((PACKAGE / c).glob("*.py"))
+                 for f in _public_functions(p)]
+    missing = [f"{p.relative_to(PACKAGE)}: {f.name}" for p, f in functions if not _documented(f)]
+    assert len(missing) <= 0.1 * len(functions), missing

@@ -58,7 +58,13 @@ class CampaignFit:
     correct_estimator: bool
 
     def bootstrap_interval(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The bootstrap's 2.5 and 97.5 percentiles per free parameter, or None without resamples."""
+        """The bootstrap's 2.5 and 97.5 percentiles per free parameter, or None without resamples.
+
+        Returns
+        -------
+        (ndarray, ndarray) or None
+            The low and high ends (n_free,), in the parameters' SI units.
+        """
         if self.bootstrap is None:
             return None
         lo, hi = np.percentile(self.bootstrap, [2.5, 97.5], axis=0)
@@ -71,6 +77,24 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
 
     ``frfs`` are the test's FRFs by name (``freq``, ``H``, ``coherence``, ``valid``, ``band``, ``input``,
     ``output``), ``settings`` the estimator's (its ``estimator`` and, for the LPM, ``lpm.half_width``).
+
+    Parameters
+    ----------
+    test_id : str
+        The test.
+    entry : dict
+        Its manifest entry (gears, gains).
+    frfs : mapping
+        Its FRFs by name.
+    settings : dict
+        The estimator's settings.
+    chain : MeasurementChain
+        The holds and sensors the model is seen through.
+
+    Returns
+    -------
+    list of FitData
+        One per FRF with a valid bin: frequencies [Hz], measured H, weights, model chain.
     """
     gains = entry_gains(entry)
     kind = entry.get("kind")
@@ -97,6 +121,20 @@ def with_estimator_bias(data: list[FitData], biases: Mapping[str, Mapping[str, t
 
     The fit data with each model seen through the FRF estimator too: every chain times the bias
     (``biases[test_id][name]``, as ``(freq, factor)``) on its bins.
+
+    Parameters
+    ----------
+    data : list of FitData
+        The fit data.
+    biases : mapping
+        Test id -> FRF name -> (frequencies [Hz], factor).
+
+    Returns
+    -------
+    data : list of FitData
+        With the bias in each chain.
+    factors : list of complex ndarray
+        The bias on each FitData's bins.
     """
     out, factors = [], []
     for d in data:
@@ -116,6 +154,22 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
     """The estimator's bias of every chirp test at ``params`` (:func:`~pipeline.signals.frfest.estimator_bias`).
 
     Each test is simulated and estimated in a worker of its own (:func:`~pipeline.parallel.fork_map`).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model simulated.
+    records : mapping
+        Test id -> the chirp test's record.
+    frf_settings : mapping
+        Test id -> its FRF settings.
+    hold_hz : float or None
+        The input hold's rate [Hz].
+
+    Returns
+    -------
+    dict
+        Test id -> FRF name -> (frequencies [Hz], factor).
     """
     from pipeline.parallel import fork_results
 
@@ -159,6 +213,12 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
         Random starts of the global stage and their seed.
     n_bootstrap : int
         Bootstrap resamples over the FRFs (0: none).
+
+    Returns
+    -------
+    CampaignFit
+        The fit (values, 95 % intervals, identifiability, per-FRF residuals), the bias factors and the
+        bootstrap's values.
     """
     correct = records is not None
     res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct)
@@ -186,7 +246,25 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
 
 def kept_priors(fitted: BenchParameters, prior: BenchParameters, free: tuple[str, ...], identifiable: np.ndarray,
                 values: np.ndarray) -> tuple[BenchParameters, dict[str, str]]:
-    """The parameters every later stage uses: the fitted ones, but the prior for each one not identified."""
+    """The parameters every later stage uses: the fitted ones, but the prior for each one not identified.
+
+    Parameters
+    ----------
+    fitted, prior : BenchParameters
+        The fit's parameters and those it started from.
+    free : tuple of str
+        The fitted parameters.
+    identifiable : (n_free,) bool ndarray
+        Which are identified.
+    values : (n_free,) ndarray
+        Their fitted values (SI).
+
+    Returns
+    -------
+    params : BenchParameters
+    comments : dict of str to str
+        A note per parameter kept at its prior, for ``identified.toml``.
+    """
     keep = {n: getattr(prior, n) for n, ok in zip(free, identifiable, strict=True) if not ok}
     comments = {n: f"not identified by this campaign's data: the prior value is kept (the fit's value was "
                    f"{float(v):.4g}, which the data do not constrain)"
@@ -199,6 +277,16 @@ def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
 
     One row per free parameter: value, 95 % interval, identifiable, sensitivity, the profile's cost rise [%] a decade
     down and up, and the bootstrap interval when there is one.
+
+    Parameters
+    ----------
+    fit : CampaignFit
+        A campaign's fit.
+
+    Returns
+    -------
+    list of dict
+        Values in SI (N m s/rad for a damping coefficient).
     """
     res = fit.result
     profile = res.profile if res.profile is not None else np.full((len(res.free), 2), np.nan)

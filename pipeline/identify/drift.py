@@ -36,7 +36,17 @@ class IdentifiedSet:
 
     @classmethod
     def from_fit(cls, arrays: Mapping[str, Any], attrs: Mapping[str, Any]) -> IdentifiedSet:
-        """From ``fit.h5`` as the store loads it: ``values``, ``ci_low``/``ci_high`` (95 %), ``correlation``."""
+        """From ``fit.h5`` as the store loads it: ``values``, ``ci_low``/``ci_high`` (95 %), ``correlation``.
+
+        Parameters
+        ----------
+        arrays, attrs : mapping
+            The fit file's datasets and attributes.
+
+        Returns
+        -------
+        IdentifiedSet
+        """
         names = tuple(n.strip() for n in str(attrs["free"]).split(",") if n.strip())
         values = np.asarray(arrays["values"], dtype=float)
         lo, hi = np.asarray(arrays["ci_low"], dtype=float), np.asarray(arrays["ci_high"], dtype=float)
@@ -49,11 +59,27 @@ class IdentifiedSet:
         return cls(names, values, se, corr)
 
     def identified(self) -> dict[str, float]:
-        """The identified coefficients by name."""
+        """The identified coefficients by name.
+
+        Returns
+        -------
+        dict of str to float
+            Name -> value (SI).
+        """
         return {n: float(v) for n, v, s in zip(self.names, self.values, self.log_se, strict=True) if s == s}
 
     def log_covariance(self, names: list[str]) -> np.ndarray:
-        """The covariance of the log estimates of ``names``."""
+        """The covariance of the log estimates of ``names``.
+
+        Parameters
+        ----------
+        names : list of str
+            Coefficients of this set.
+
+        Returns
+        -------
+        (len(names), len(names)) ndarray
+        """
         idx = [self.names.index(n) for n in names]
         se = self.log_se[idx]
         R = self.correlation[np.ix_(idx, idx)]
@@ -64,7 +90,19 @@ class IdentifiedSet:
 
 def coefficient_drift(ref: IdentifiedSet, cur: IdentifiedSet, threshold: float = DRIFT_THRESHOLD
                       ) -> list[dict[str, Any]]:
-    """Per coefficient of both: the reference and current value, change [%], z and whether it is flagged."""
+    """Per coefficient of both: the reference and current value, change [%], z and whether it is flagged.
+
+    Parameters
+    ----------
+    ref, cur : IdentifiedSet
+        The reference campaign's coefficients and another's.
+    threshold : float
+        |z| beyond which a change is flagged.
+
+    Returns
+    -------
+    list of dict
+    """
     rows = []
     for name in ref.names:
         if name not in cur.names:
@@ -85,7 +123,18 @@ def coefficient_drift(ref: IdentifiedSet, cur: IdentifiedSet, threshold: float =
 
 
 def joint_drift(ref: IdentifiedSet, cur: IdentifiedSet) -> dict[str, Any]:
-    """The joint change over the coefficients both identify: d^2, its degrees of freedom and p-value."""
+    """The joint change over the coefficients both identify: d^2, its degrees of freedom and p-value.
+
+    Parameters
+    ----------
+    ref, cur : IdentifiedSet
+        The reference campaign's coefficients and another's.
+
+    Returns
+    -------
+    dict
+        ``coefficients``, ``d2``, ``dof``, ``p_value``.
+    """
     from scipy.special import gammaincc  # chi2.sf(x, k) = Q(k/2, x/2), without importing scipy.stats
 
     common = [n for n in ref.identified() if n in cur.identified()]
@@ -121,6 +170,16 @@ def modal_shift(ref_rows: list[dict[str, Any]], cur_rows: list[dict[str, Any]]) 
     """The natural frequencies' shift [Hz, %] of the oscillating modes, paired by shape (MAC) per pair and loop.
 
     Rows without mode shapes pair by mode index instead.
+
+    Parameters
+    ----------
+    ref_rows, cur_rows : list of dict
+        The modal tables (:data:`pipeline.tune.analysis.MODAL_COLUMNS`) of the reference and another campaign.
+
+    Returns
+    -------
+    list of dict
+        Per paired mode: gears, loop, mode, MAC, both frequencies [Hz], the shift [Hz] and [%].
     """
     def group(r: Mapping[str, Any]) -> tuple[str, str, str]:
         return str(r["g1"]), str(r["g2"]), str(r["loop"])
@@ -159,6 +218,20 @@ def drift_rows(summaries: list[Any], reference: Any, threshold: float
 
     ``summaries`` and ``reference`` are the index's campaign summaries (``name``, ``identified``: an
     :class:`IdentifiedSet` or None, ``modal``: the modal table's rows).
+
+    Parameters
+    ----------
+    summaries : list
+        Every campaign's summary.
+    reference : object
+        The reference campaign's summary.
+    threshold : float
+        |z| beyond which a change is flagged.
+
+    Returns
+    -------
+    drift, joint, modal : list of dict
+        The rows of :func:`coefficient_drift`, :func:`joint_drift` and :func:`modal_shift`, each with its campaign.
     """
     coeff, joint, modal = [], [], []
     for s in summaries:

@@ -80,7 +80,19 @@ class FitData:
 
 
 def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
-    """The model FRF of ``d`` for ``params`` (times its measurement chain), on ``d.freq``."""
+    """The model FRF of ``d`` for ``params`` (times its measurement chain), on ``d.freq``.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    d : FitData
+        An FRF's fit data.
+
+    Returns
+    -------
+    (n,) complex ndarray
+    """
     if d.loop == "closed" and d.gains is None:
         msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
         raise ParameterError(msg)
@@ -133,7 +145,20 @@ def _weights(coh: np.ndarray) -> np.ndarray:
 
 
 def residuals(params: BenchParameters, data: list[FitData]) -> np.ndarray:
-    """Weighted log-magnitude and phase residuals of every FRF, concatenated."""
+    """Weighted log-magnitude and phase residuals of every FRF, concatenated.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    data : list of FitData
+        The FRFs.
+
+    Returns
+    -------
+    (sum of 2 n_bins,) ndarray
+        Dimensionless (log magnitude, phase in rad, each times its weight).
+    """
     out = []
     for d in data:
         r = np.log(model_of(params, d) / d.H)            # ln|Hm/H| + j angle(Hm/H), wrapped
@@ -148,6 +173,20 @@ def resonance_agreement(freq: np.ndarray, measured: np.ndarray, model: np.ndarra
 
     Measured resonance peaks (|H| maxima standing ``prominence_db`` above their surroundings) with the nearest peak of
     the model over the same bins, and the frequency shift [%] between them.
+
+    Parameters
+    ----------
+    freq : (n,) ndarray
+        [Hz]
+    measured, model : (n,) complex ndarray
+        The FRFs.
+    prominence_db : float
+        How far a peak stands above its surroundings [dB].
+
+    Returns
+    -------
+    list of dict
+        Per peak: both frequencies [Hz] and the shift [%].
     """
     from scipy.signal import find_peaks
 
@@ -179,7 +218,23 @@ PROFILE_THRESHOLD = 0.05
 
 
 def correlated_meat(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
-    """The middle of :func:`correlated_covariance`'s sandwich, S = J' Sigma J from the residuals' own correlation."""
+    """The middle of :func:`correlated_covariance`'s sandwich, S = J' Sigma J from the residuals' own correlation.
+
+    Parameters
+    ----------
+    J : (m, p) ndarray
+        The Jacobian.
+    r : (m,) ndarray
+        The residuals.
+    sizes : list of int
+        The blocks' lengths.
+    lags : int or list of int
+        L, per block or for all.
+
+    Returns
+    -------
+    (p, p) ndarray
+    """
     m, p = J.shape
     if sum(sizes) != m or r.shape != (m,):
         msg = f"covariance: blocks of {sum(sizes)} residuals for a {m}-row Jacobian and {r.size} residuals"
@@ -216,6 +271,22 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
     assuming independent residuals makes the interval too narrow by a factor of about 1.5.  A parameter
     whose sensitivity is smooth along frequency gains the most.  With uncorrelated residuals of one
     variance s^2 this is s^2 (J'J)^-1.
+
+    Parameters
+    ----------
+    J : (m, p) ndarray
+        The Jacobian of the residuals in the log parameters.
+    r : (m,) ndarray
+        The residuals.
+    sizes : list of int
+        The blocks' lengths (sum m).
+    lags : int or list of int
+        L.
+
+    Returns
+    -------
+    (p, p) ndarray
+        The covariance of the log parameters.
     """
     m, p = J.shape
     S = correlated_meat(J, r, sizes, lags)
@@ -234,7 +305,17 @@ class Objective:
     _dA: list[np.ndarray] | None = None
 
     def params_at(self, theta: np.ndarray) -> BenchParameters:
-        """The base parameters with the free ones at exp(``theta``)."""
+        """The base parameters with the free ones at exp(``theta``).
+
+        Parameters
+        ----------
+        theta : (n_free,) ndarray
+            Log values.
+
+        Returns
+        -------
+        BenchParameters
+        """
         return self.base.with_values(**{n: float(np.exp(t)) for n, t in zip(self.free, theta, strict=True)})
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
@@ -248,7 +329,17 @@ class Objective:
         return all(n.startswith(AFFINE_PREFIXES) for n in self.free)
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
-        """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`)."""
+        """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`).
+
+        Parameters
+        ----------
+        theta : (n_free,) ndarray
+            Log values.
+
+        Returns
+        -------
+        (n_residuals, n_free) ndarray
+        """
         params = self.params_at(theta)
         p = np.exp(theta)
         rows = []
@@ -263,7 +354,13 @@ class Objective:
         return np.concatenate(rows)
 
     def jac_arg(self) -> Any:
-        """What least_squares takes as ``jac``: the analytic Jacobian where there is one, else differences."""
+        """What least_squares takes as ``jac``: the analytic Jacobian where there is one, else differences.
+
+        Returns
+        -------
+        callable or str
+            The Jacobian, or ``"2-point"``.
+        """
         return self.jac if self.analytic else "2-point"
 
 
@@ -376,6 +473,22 @@ def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float
     Returns the (n_free, 2) costs (nan where not computed).  The Jacobian interval assumes independent
     residuals; correlated and systematic ones (bins of one estimate, a noisy channel) make it far too
     narrow, the profile does not.
+
+    Parameters
+    ----------
+    fun : Objective
+        The objective.
+    theta : (n_free,) ndarray
+        The optimum (log values).
+    mask : (n_free,) bool ndarray
+        The parameters to profile.
+    lo, hi : float
+        Bounds of the log values.
+
+    Returns
+    -------
+    (n_free, 2) ndarray
+        Cost units.
     """
     from pipeline.parallel import fork_results
 
@@ -491,6 +604,22 @@ def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) 
 
     Returns the (n, n_free) refitted values; their 2.5 and 97.5 percentiles are a 95 % interval that
     carries the spread between tests and gear pairs, which the Jacobian interval does not see.
+
+    Parameters
+    ----------
+    data : list of FitData
+        The FRFs.
+    result : FitResult
+        The fit.
+    n : int
+        Resamples.
+    seed : int
+        The draws' seed.
+
+    Returns
+    -------
+    (n, n_free) ndarray
+        SI.
     """
     if n < 1:
         msg = f"bootstrap: expected at least 1 resample, got {n}"

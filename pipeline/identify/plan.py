@@ -122,13 +122,41 @@ class Candidate:
 
 
 def mt_torque_swing(params: BenchParameters, c: Candidate) -> float:
-    """The largest MT torque amplitude [N m] of the chirp over its band (the FRF's peak within +-10 %)."""
+    """The largest MT torque amplitude [N m] of the chirp over its band (the FRF's peak within +-10 %).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+
+    Returns
+    -------
+    float
+        [N m]
+    """
     fine = np.geomspace(c.f0_hz / 1.1, c.f1_hz * 1.1, 2000)
     return float(c.amplitude * np.max(np.abs(mt_torque_response(params, c.loop, c.input, c.gears, c.gains, fine))))
 
 
 def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> float:
-    """The MT stage's mean torque [N m] at M2 speed ``c.omega6`` with M1's ``preload_T1`` (closed loop)."""
+    """The MT stage's mean torque [N m] at M2 speed ``c.omega6`` with M1's ``preload_T1`` (closed loop).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+    preload_T1 : float
+        [N m]
+
+    Returns
+    -------
+    float
+        [N m]
+    """
     if c.gains is None:
         msg = f"test {c.id}: a closed-loop test needs gains"
         raise ParameterError(msg)
@@ -143,6 +171,20 @@ def required_preload(params: BenchParameters, c: Candidate, swing: float) -> flo
     The open-loop torque chirp keeps it by its amplitude profile instead (:func:`pipeline.synth.shaped_profile`).
     A closed-loop chirp's MT torque swings by ``swing`` (:func:`mt_torque_swing`); its mean is affine in the
     preload.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+    swing : float
+        Its MT torque swing [N m].
+
+    Returns
+    -------
+    float
+        [N m]
     """
     if c.loop == "open":
         return c.preload_T1
@@ -153,7 +195,19 @@ def required_preload(params: BenchParameters, c: Candidate, swing: float) -> flo
 
 
 def planned_spec(params: BenchParameters, c: Candidate) -> TestSpec:
-    """The test of a candidate as the synthetic campaign runs it (:func:`pipeline.synth.chirp_test`)."""
+    """The test of a candidate as the synthetic campaign runs it (:func:`pipeline.synth.chirp_test`).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+
+    Returns
+    -------
+    TestSpec
+    """
     return chirp_test(params, c.id, c.kind, c.gears, c.duration_s, f0=c.f0_hz, f1=c.f1_hz, amplitude=c.amplitude,
                       omega6=c.omega6, preload_T1=c.preload_T1, gains=c.gains or TABLE3,
                       notes=f"planned {c.kind} on {c.gears.g1}:{c.gears.g2}")
@@ -168,7 +222,18 @@ class NoiseModel:
     drive_rate_hz: float = 1_000.0
 
     def record_rate(self, kind: str) -> float:
-        """The record's rate [Hz]: the lowest of its channels' (a speed reference logged by the drive)."""
+        """The record's rate [Hz]: the lowest of its channels' (a speed reference logged by the drive).
+
+        Parameters
+        ----------
+        kind : str
+            The test's kind.
+
+        Returns
+        -------
+        float
+            [Hz]
+        """
         return self.drive_rate_hz if kind == "rst_chirp" else self.daq_rate_hz
 
     def psd(self, signal: str, freq: np.ndarray) -> np.ndarray:
@@ -176,6 +241,17 @@ class NoiseModel:
 
         A logged command has no noise; an encoder counter's error is not white and is simulated instead
         (:func:`noise_free`).
+
+        Parameters
+        ----------
+        signal : str
+            The channel.
+        freq : (n,) ndarray
+            [Hz]
+
+        Returns
+        -------
+        (n,) ndarray
         """
         f = np.asarray(freq, dtype=float)
         if signal in ("T1", "T6"):
@@ -185,7 +261,21 @@ class NoiseModel:
 
 
 def chirp_psd(c: Candidate, spec: TestSpec, freq: np.ndarray) -> np.ndarray:
-    """The Welch PSD [unit^2/Hz] of the candidate's chirp: a(f)^2 / (2 f ln(f1/f0)) inside its band."""
+    """The Welch PSD [unit^2/Hz] of the candidate's chirp: a(f)^2 / (2 f ln(f1/f0)) inside its band.
+
+    Parameters
+    ----------
+    c : Candidate
+        The candidate test.
+    spec : TestSpec
+        Its test.
+    freq : (n,) ndarray
+        [Hz]
+
+    Returns
+    -------
+    (n,) ndarray
+    """
     chirp = {"T6": spec.T6, "w_ref": spec.omega_ref, "T1": spec.T1}[c.input]
     assert isinstance(chirp, LogChirp)
     f = np.asarray(freq, dtype=float)
@@ -230,6 +320,20 @@ def counter_error(theta: np.ndarray, counts_per_rev: int, fs: float) -> np.ndarr
     sample), and ingest differentiates the counted angle by central differences
     (:func:`~pipeline.signals.conditioning.differentiate`), so the error is the counted angle's error
     differentiated the same way.
+
+    Parameters
+    ----------
+    theta : (n,) ndarray
+        [rad]
+    counts_per_rev : int
+        The counter's counts per revolution.
+    fs : float
+        [Hz]
+
+    Returns
+    -------
+    (n,) ndarray
+        [rad/s]
     """
     from pipeline.signals.conditioning import differentiate
 
@@ -264,6 +368,25 @@ def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float,
     noise of its PSD would (measured on the demo's closed-loop tests).  So the simulated angles are
     interpolated (cubic) to the DAQ's rate, counted by each output's encoder, and the error's PSD and
     its H1 estimate (with segments of the same duration) give the counter's coherence and variance.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+    spec : TestSpec
+        Its test.
+    fs : float
+        The record's rate [Hz].
+    nperseg : int
+        The Welch segment length at ``fs`` [samples].
+    noise : NoiseModel
+        The sensors.
+
+    Returns
+    -------
+    NoiseFree
     """
     from scipy.interpolate import CubicSpline
 
@@ -313,6 +436,20 @@ def welch_equivalent_segments(n: int, nperseg: int, overlap: float = OVERLAP) ->
 
     Overlapping segments share noise: the variance of an averaged estimate is that of
     K / (1 + 2 sum_j (1 - j/K) rho(j)) independent ones, rho(j) the window's overlap correlation at j steps.
+
+    Parameters
+    ----------
+    n : int
+        Record length [samples].
+    nperseg : int
+        Segment length [samples].
+    overlap : float
+        A fraction.
+
+    Returns
+    -------
+    segments : int
+    equivalent : float
     """
     step = nperseg - round(overlap * nperseg)
     k = 1 + (n - nperseg) // step
@@ -353,6 +490,17 @@ def probe_params(params: BenchParameters, free: tuple[str, ...]) -> BenchParamet
 
     A coefficient at zero has no effect on the fit's log scale, yet the fit may raise it to take up another's
     change: compared at this point, two coefficients that act on the same inertia show proportional effects.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    free : tuple of str
+        The coefficients.
+
+    Returns
+    -------
+    BenchParameters
     """
     vals = [float(getattr(params, k)) for k in free]
     pos = [v for v in vals if v > 0]
@@ -372,7 +520,20 @@ def _evaluation_point(params: BenchParameters, free: tuple[str, ...]) -> np.ndar
 
 
 def white_variance(g2: np.ndarray, k_eff: float) -> np.ndarray:
-    """(1 - g2) / (2 g2 K_eff): the variance of each log-FRF component under white noise of coherence ``g2``."""
+    """(1 - g2) / (2 g2 K_eff): the variance of each log-FRF component under white noise of coherence ``g2``.
+
+    Parameters
+    ----------
+    g2 : ndarray
+        Coherence.
+    k_eff : float
+        Equivalent independent averages.
+
+    Returns
+    -------
+    ndarray
+        Of the shape of ``g2``.
+    """
     g = np.maximum(g2, 1e-12)
     return (1.0 - g) / (2.0 * g * k_eff)
 
@@ -383,6 +544,22 @@ def counter_variance(error: np.ndarray, g2: np.ndarray, k_eff: float, sel: np.nd
     One estimate's squared error scatters from bin to bin like the noise it is; the expected variance is
     taken as the white-noise variance of the counter's coherence ``g2`` (which follows |H| and the input
     from bin to bin) times the ratio of the simulated error to it, averaged over :data:`COUNTER_SMOOTHING`.
+
+    Parameters
+    ----------
+    error : ndarray
+        The counter's simulated error on the bins.
+    g2 : ndarray
+        Its coherence.
+    k_eff : float
+        Equivalent independent averages.
+    sel : bool ndarray
+        The bins.
+
+    Returns
+    -------
+    ndarray
+        On the bins of ``sel``.
     """
     base = white_variance(g2, k_eff)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -392,7 +569,23 @@ def counter_variance(error: np.ndarray, g2: np.ndarray, k_eff: float, sel: np.nd
 
 def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseModel(),
             free: tuple[str, ...] = DAMPING_KEYS) -> Prediction:
-    """The predicted FRFs, coherence, valid bins and Fisher information of one candidate test."""
+    """The predicted FRFs, coherence, valid bins and Fisher information of one candidate test.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+    noise : NoiseModel
+        The sensors.
+    free : tuple of str
+        The coefficients.
+
+    Returns
+    -------
+    Prediction
+    """
     swing = mt_torque_swing(params, c)
     preload = required_preload(params, c, swing)
     if preload != c.preload_T1:
@@ -455,6 +648,22 @@ def decade_changes(fun: Objective, theta: np.ndarray, J: np.ndarray) -> tuple[np
     dr_i = r(theta with coefficient i a decade off) - r(theta), evaluated through the model (the change of a
     lightly damped mode's peak with its damping is far from linear over a decade).  Both parts add over
     tests, so that :func:`assess` can refit the other coefficients to the change linearly, over every test.
+
+    Parameters
+    ----------
+    fun : Objective
+        The objective of the predicted FRFs.
+    theta : (n_free,) ndarray
+        Log values.
+    J : (m, n_free) ndarray
+        The Jacobian.
+
+    Returns
+    -------
+    Jdr : (2, n_free, n_free) ndarray
+        J' dr per direction (down, up) and coefficient.
+    dr2 : (2, n_free) ndarray
+        |dr|^2 per direction and coefficient.
     """
     r0 = fun(theta)
     eye = np.eye(theta.size)
@@ -519,6 +728,17 @@ def decade_rise(preds: list[Prediction], A: np.ndarray) -> np.ndarray:
     The change of the residuals dr is exact in the coefficient itself (:func:`decade_changes`); the others
     are refitted to it linearly: the rise is (|dr|^2 - b' A_rr^-1 b) / 2 with b = J_r' dr, the least-squares
     remainder of dr after the other coefficients' columns J_r take up what they can.
+
+    Parameters
+    ----------
+    preds : list of Prediction
+        The tests.
+    A : (n_free, n_free) ndarray
+        Their Fisher information.
+
+    Returns
+    -------
+    (n_free,) ndarray
     """
     n = A.shape[0]
     parts = [p.decade for p in preds if p.decade is not None]
@@ -543,6 +763,18 @@ def assess(preds: list[Prediction], free: tuple[str, ...] = DAMPING_KEYS) -> Ass
     rise at a tenfold change (:func:`decade_rise`) over the expected cost at the optimum; and no coefficient
     whose effect another repeats (:func:`collinear`: the fit's profile lets that one take up a decade's
     change, even from zero).
+
+    Parameters
+    ----------
+    preds : list of Prediction
+        The tests.
+    free : tuple of str
+        The coefficients.
+
+    Returns
+    -------
+    Assessment
+        Intervals and identifiability.
     """
     n = len(free)
     m = sum(2 * d.freq.size for p in preds for d in p.data)
@@ -569,7 +801,17 @@ COLLINEAR_COSINE = 0.999
 
 
 def cosines(preds: list[Prediction]) -> np.ndarray:
-    """The cosine between each two coefficients' effects over every planned FRF (at :func:`probe_params`)."""
+    """The cosine between each two coefficients' effects over every planned FRF (at :func:`probe_params`).
+
+    Parameters
+    ----------
+    preds : list of Prediction
+        The tests.
+
+    Returns
+    -------
+    (n_free, n_free) ndarray
+    """
     grams = [p.gram for p in preds if p.gram is not None]
     if not grams:
         return np.zeros((0, 0))
@@ -582,7 +824,17 @@ def cosines(preds: list[Prediction]) -> np.ndarray:
 
 
 def collinear(preds: list[Prediction]) -> np.ndarray:
-    """Whether each coefficient acts like another on every planned FRF (cosine above :data:`COLLINEAR_COSINE`)."""
+    """Whether each coefficient acts like another on every planned FRF (cosine above :data:`COLLINEAR_COSINE`).
+
+    Parameters
+    ----------
+    preds : list of Prediction
+        The tests.
+
+    Returns
+    -------
+    (n_free,) bool ndarray
+    """
     c = cosines(preds)
     return c.max(axis=1) > COLLINEAR_COSINE if c.size else np.zeros(0, bool)
 
@@ -592,6 +844,19 @@ def explain(preds: list[Prediction], a: Assessment, params: BenchParameters) -> 
 
     Its effect is compared with every other coefficient's over the planned FRFs at :func:`probe_params`: a
     cosine near 1 means the two act on the same inertia the same way and only their combination shows.
+
+    Parameters
+    ----------
+    preds : list of Prediction
+        The tests.
+    a : Assessment
+        Their assessment.
+    params : BenchParameters
+        The bench.
+
+    Returns
+    -------
+    dict of str to str
     """
     free = a.free
     vals = [float(getattr(params, k)) for k in free]
@@ -653,6 +918,27 @@ def choose(params: BenchParameters, candidates: list[Candidate], budget_s: float
     Each step adds the candidate that identifies the most coefficients, then (on a tie) narrows their
     intervals the most (the sum of the log variances, capped at the identifiability limit); it stops when
     no candidate that fits the budget improves either.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    candidates : list of Candidate
+        The tests to choose from.
+    budget_s : float
+        Test time [s].
+    noise : NoiseModel
+        The sensors.
+    max_pairs : int, optional
+        Gear pairs at most.
+    free : tuple of str
+        The coefficients.
+    progress : callable, optional
+        ``(item, done, total)``.
+
+    Returns
+    -------
+    Plan
     """
     if not candidates:
         msg = "plan: no candidate test (give at least one gear pair and one kind)"
@@ -710,6 +996,19 @@ def plan_document(params: BenchParameters, plan: Plan, settings: dict[str, Any])
 
     ``[plan]`` (settings, totals), ``[noise]``, ``[[tests]]`` (manifest entries a campaign.toml takes as
     they are) and ``[[predicted]]`` (per coefficient: identifiable, interval, reason).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    plan : Plan
+        The plan.
+    settings : dict
+        What it was made with.
+
+    Returns
+    -------
+    dict
     """
     from pipeline import __version__
 
@@ -740,7 +1039,19 @@ def plan_document(params: BenchParameters, plan: Plan, settings: dict[str, Any])
 
 
 def noise_from_document(doc: dict[str, Any], where: str) -> NoiseModel:
-    """The noise model of a plan document's ``[noise]`` table (the bench's sensors for a key not given)."""
+    """The noise model of a plan document's ``[noise]`` table (the bench's sensors for a key not given).
+
+    Parameters
+    ----------
+    doc : dict
+        The plan document.
+    where : str
+        The file, for the error messages.
+
+    Returns
+    -------
+    NoiseModel
+    """
     n = doc.get("noise", {})
     if not isinstance(n, dict):
         msg = f"{where}: [noise] must be a table"

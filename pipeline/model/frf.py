@@ -59,13 +59,41 @@ def zoh_factor(freq_hz: np.ndarray, fs: float) -> np.ndarray:
 
     A signal held over each sample reaches the system half a sample late: multiply a continuous model FRF
     by this factor to compare it with an FRF estimated from the samples of a held input.
+
+    Parameters
+    ----------
+    freq_hz : (n,) ndarray
+        Frequencies [Hz].
+    fs : float
+        The hold's rate [Hz].
+
+    Returns
+    -------
+    (n,) complex ndarray
+        The factor (dimensionless).
     """
     r = np.asarray(freq_hz, dtype=float) / fs
     return np.exp(-1j * np.pi * r) * np.sinc(r)
 
 
 def check_freq(freq_hz: np.ndarray | list[float]) -> np.ndarray:
-    """Validate a frequency grid [Hz]: 1-D, finite, > 0."""
+    """Validate a frequency grid [Hz]: 1-D, finite, > 0.
+
+    Parameters
+    ----------
+    freq_hz : array_like
+        The grid [Hz].
+
+    Returns
+    -------
+    (n,) ndarray
+        The grid as float64.
+
+    Raises
+    ------
+    ParameterError
+        Not 1-D, not finite, or a frequency <= 0.
+    """
     f = np.asarray(freq_hz, dtype=float)
     if f.ndim != 1 or f.size == 0:
         msg = f"freq: expected a non-empty 1-D array of frequencies in Hz, got shape {f.shape}"
@@ -81,7 +109,20 @@ MAX_POINTS = 1_000_000
 
 
 def log_grid(f_min: float = 0.1, f_max: float = 300.0, points: int = 2000) -> np.ndarray:
-    """Logarithmic frequency grid [Hz] from ``f_min`` to ``f_max`` with ``points`` points."""
+    """Logarithmic frequency grid [Hz] from ``f_min`` to ``f_max`` with ``points`` points.
+
+    Parameters
+    ----------
+    f_min, f_max : float
+        The ends [Hz], 0 < f_min < f_max.
+    points : int
+        How many (>= 2).
+
+    Returns
+    -------
+    (points,) ndarray
+        The frequencies [Hz].
+    """
     if not (0.0 < f_min < f_max) or not 2 <= points <= MAX_POINTS:
         msg = (f"frequency grid: need 0 < f_min < f_max and 2 <= points <= {MAX_POINTS}, got {f_min}, {f_max}, "
                f"{points}")
@@ -112,6 +153,22 @@ def modal_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> Mo
     ``A`` is first balanced by an exact power-of-two diagonal similarity (LAPACK ``dgebal``: positions
     and speeds differ by the modal frequencies, up to 1e3 here), which improves the conditioning of the
     eigenbasis ten-fold.  ``cond`` is the 1-norm condition number of the eigenbasis.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    C : (p, n) ndarray
+        Output matrix.
+    D : (p, m) ndarray
+        Feedthrough.
+
+    Returns
+    -------
+    ModalForm
+        The poles ``lam`` (n,), the residues ``R`` (p, m, n), ``D`` and ``cond``.
     """
     e = balanced_eig(A)
     WB = e.Vinv @ (B / e.scale[:, None])        # (n, n_in)
@@ -224,12 +281,41 @@ def freqresp(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, freq_hz
     """Frequency response (n_out, n_in, n_freq) of a state space on a grid [Hz], exact to round-off.
 
     See :func:`freqresp_certified`, which also says where the modal sum needed a direct solve.
+
+    Parameters
+    ----------
+    A, B, C, D : ndarray
+        The state space, (n, n), (n, m), (p, n), (p, m).
+    freq_hz : (k,) ndarray
+        Frequencies [Hz].
+    rtol : float
+        Relative accuracy the modal sum must reach before a direct solve replaces it.
+
+    Returns
+    -------
+    (p, m, k) complex ndarray
+        H(j 2 pi f), in the units of the outputs per unit of the inputs.
     """
     return freqresp_certified(A, B, C, D, freq_hz, rtol=rtol)[0]
 
 
 def open_loop_frf(params: BenchParameters, gears: GearPair, freq_hz: np.ndarray) -> FRF:
-    """Open-loop FRFs of the speeds omega1, omega3, omega6 to the M2 torque T6 [(rad/s)/(N m)] (Fig. 15-17)."""
+    """Open-loop FRFs of the speeds omega1, omega3, omega6 to the M2 torque T6 [(rad/s)/(N m)] (Fig. 15-17).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+
+    Returns
+    -------
+    FRF
+        ``H`` (3, 1, k): w1_T6, w3_T6, w6_T6 [(rad/s)/(N m)], with ``freq_hz`` and their names.
+    """
     sys = open_loop(params, gears).select_outputs(("omega1", "omega3", "omega6"))
     f = check_freq(freq_hz)
     H = freqresp(sys.A, sys.B[:, 1:2], sys.C, sys.D[:, 1:2], f)
@@ -243,6 +329,24 @@ def closed_loop_frf(
 
     ``"rst"``: G4_RST = tau2 omega4/omega_ref, G6_RST = omega6/omega_ref (dimensionless), input vector
     [0, 1/(jW), 1, jW].  ``"dr"``: G4_DR = omega4/T1, G6_DR = omega6/T1 [(rad/s)/(N m)], input [1, 0, 0, 0].
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : Gains
+        The drive PID: Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s].
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+    response : {"rst", "dr"}
+        Reference tracking or disturbance rejection.
+
+    Returns
+    -------
+    FRF
+        ``H`` (2, 1, k): G4 and G6 of ``response``.
     """
     if response not in ("rst", "dr"):
         msg = f"response: expected 'rst' or 'dr', got {response!r}"
@@ -278,12 +382,35 @@ class Plant:
     ol_freq_hz: np.ndarray  # damped natural frequencies of the oscillating open-loop modes [Hz]
 
     def evaluate(self, omega: np.ndarray) -> np.ndarray:
-        """Plant FRF at angular frequencies ``omega`` [rad/s] -> (2, 2, *omega.shape)."""
+        """Plant FRF at angular frequencies ``omega`` [rad/s] -> (2, 2, *omega.shape).
+
+        Parameters
+        ----------
+        omega : ndarray
+            Angular frequencies [rad/s], any shape.
+
+        Returns
+        -------
+        (2, 2, *omega.shape) complex ndarray
+            Rows omega4, omega6 [rad/s]; columns T1, T6 [N m].
+        """
         return self.modal(omega)
 
 
 def make_plant(params: BenchParameters, gears: GearPair) -> Plant:
-    """Build the :class:`Plant` of a gear pair (one 12x12 eigendecomposition)."""
+    """Build the :class:`Plant` of a gear pair (one 12x12 eigendecomposition).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+
+    Returns
+    -------
+    Plant
+    """
     sys = open_loop(params, gears).select_outputs(("omega4", "omega6"))
     mf = modal_form(sys.A, sys.B, sys.C, sys.D)
     lam = mf.lam
@@ -341,6 +468,22 @@ def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: floa
 
     With L = P66 Cs: G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L),
     G4_DR = P14 - P46 Cs P16/(1+L).
+
+    Parameters
+    ----------
+    name : {"G6_RST", "G4_RST", "G6_DR", "G4_DR"}
+        The curve.
+    P : list of ndarray
+        The plant channels of ``CURVE_CHANNELS[name]`` at the frequencies, P66 last.
+    Cs : ndarray
+        The PID's response C(j omega) [N m/(rad/s)], broadcasting against the channels.
+    tau2 : float or ndarray
+        The MT stage's overall ratio.
+
+    Returns
+    -------
+    complex ndarray
+        The curve at the frequencies (G*_RST dimensionless, G*_DR [(rad/s)/(N m)]).
     """
     L = P[-1] * Cs
     if name == "G6_RST":
@@ -360,6 +503,20 @@ def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[s
 
     ``P[0]`` is omega4, ``P[1]`` omega6; ``P[:, 0]`` from T1, ``P[:, 1]`` from T6.  ``Cs`` broadcasts
     against ``P[i, j]``.  Returns G4_RST, G6_RST, G4_DR, G6_DR (see :func:`closed_loop_curve`).
+
+    Parameters
+    ----------
+    P : (2, 2, ...) complex ndarray
+        The plant FRF (rows omega4, omega6; columns T1, T6).
+    Cs : complex ndarray
+        The PID's response [N m/(rad/s)].
+    tau2 : float
+        The MT stage's overall ratio.
+
+    Returns
+    -------
+    dict of str to complex ndarray
+        ``G4_RST``, ``G6_RST``, ``G4_DR``, ``G6_DR``, each of the shape of ``P[0, 0]``.
     """
     return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2)
             for name, chans in CURVE_CHANNELS.items()}
@@ -369,6 +526,22 @@ def speed_frf(sys: StateSpace, outputs: tuple[str, ...], inp: str, freq_hz: np.n
     """FRFs of speeds ``outputs`` (``w1``..``w6``) to ``inp`` (``T1``, ``T6`` or, closed loop, ``w_ref``).
 
     ``w_ref`` drives the closed loop with the RST input vector [0, 1/(jW), 1, jW] of Eq. (12).
+
+    Parameters
+    ----------
+    sys : StateSpace
+        The open or closed loop.
+    outputs : tuple of str
+        Speed names, ``w1`` .. ``w6``.
+    inp : {"T1", "T6", "w_ref"}
+        The input.
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+
+    Returns
+    -------
+    (len(outputs), k) complex ndarray
+        [(rad/s)/(N m)] from a torque, dimensionless from ``w_ref``.
     """
     f = check_freq(freq_hz)
     names = tuple("omega" + o[1:] for o in outputs)

@@ -37,6 +37,16 @@ def balanced_eig(A: np.ndarray) -> BalancedEig:
     Positions and speeds differ by the modal frequencies (up to 1e3 here); balancing improves the
     conditioning of the eigenbasis ten-fold.
 
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        The matrix.
+
+    Returns
+    -------
+    BalancedEig
+        Eigenvalues (n,), eigenvectors (n, n) of ``A`` (not of the balanced matrix) and their inverse.
+
     Raises
     ------
     numpy.linalg.LinAlgError

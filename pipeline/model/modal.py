@@ -114,18 +114,58 @@ def modes_of(A: np.ndarray, reduction: np.ndarray) -> list[Mode]:
 
 
 def m1_reduction(params: BenchParameters, gears: GearPair) -> np.ndarray:
-    """Factors of Eq. (5) that reduce theta1..theta6 to the M1 shaft: [1, 1, tau1, tau1, tau1, tau1/tau2]."""
+    """Factors of Eq. (5) that reduce theta1..theta6 to the M1 shaft: [1, 1, tau1, tau1, tau1, tau1/tau2].
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+
+    Returns
+    -------
+    (6,) ndarray
+        The factors (dimensionless).
+    """
     sv = stage_values(params, gears)
     return np.array([1.0, 1.0, sv.tau1, sv.tau1, sv.tau1, sv.tau1 / sv.tau2])
 
 
 def open_loop_modes(params: BenchParameters, gears: GearPair) -> list[Mode]:
-    """Modes of the open-loop bench, Eq. (4): the rigid-body mode, then 5 torsional modes."""
+    """Modes of the open-loop bench, Eq. (4): the rigid-body mode, then 5 torsional modes.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+
+    Returns
+    -------
+    list of Mode
+        Each with its frequencies [Hz], damping ratio and shape reduced to the M1 shaft.
+    """
     return modes_of(open_loop(params, gears).A, m1_reduction(params, gears))
 
 
 def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains) -> list[Mode]:
-    """Modes of the closed-loop bench, Eq. (9): the derivative-filter poles, then 6 oscillating modes."""
+    """Modes of the closed-loop bench, Eq. (9): the derivative-filter poles, then 6 oscillating modes.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : Gains
+        The drive PID.
+
+    Returns
+    -------
+    list of Mode
+    """
     return modes_of(closed_loop(params, gears, gains).A, m1_reduction(params, gears))
 
 
@@ -137,7 +177,18 @@ MODE_COLUMNS: tuple[str, ...] = (
 
 
 def mode_rows(modes: list[Mode]) -> list[dict[str, float | int | str]]:
-    """One flat row per mode with the columns of :data:`MODE_COLUMNS` (phase in degrees)."""
+    """One flat row per mode with the columns of :data:`MODE_COLUMNS` (phase in degrees).
+
+    Parameters
+    ----------
+    modes : list of Mode
+        From :func:`open_loop_modes` or :func:`closed_loop_modes`.
+
+    Returns
+    -------
+    list of dict
+        One row per mode (frequencies [Hz], damping ratio, shape magnitudes and phases [deg]).
+    """
     rows: list[dict[str, float | int | str]] = []
     for i, m in enumerate(modes, start=1):
         row: dict[str, float | int | str] = {

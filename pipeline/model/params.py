@@ -120,6 +120,18 @@ class BenchParameters:
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "parameters") -> BenchParameters:
         """Build parameters from a mapping keyed by Table 1 symbols; omitted keys take Table 1 values.
 
+        Parameters
+        ----------
+        data : mapping
+            Table 1 symbols to values (SI units: kg m^2, N m/rad, N m s/rad; ratios dimensionless); ``k_GB1``,
+            ``tau_G1`` and ``tau_G2`` are per-gear lists.
+        source : str
+            What the mapping came from, for the error messages (a file name).
+
+        Returns
+        -------
+        BenchParameters
+
         Raises
         ------
         ParameterError
@@ -140,7 +152,13 @@ class BenchParameters:
             raise ParameterError(msg) from None
 
     def to_mapping(self) -> dict[str, float | list[float]]:
-        """Return the parameters as a plain dict (TOML-ready), keyed by Table 1 symbols."""
+        """Return the parameters as a plain dict (TOML-ready), keyed by Table 1 symbols.
+
+        Returns
+        -------
+        dict
+            Table 1 symbol -> value (SI), the per-gear entries as lists.
+        """
         out: dict[str, float | list[float]] = {}
         for f in fields(self):
             value = getattr(self, f.name)
@@ -148,12 +166,32 @@ class BenchParameters:
         return out
 
     def with_values(self, **values: float) -> BenchParameters:
-        """Return a copy with some scalar parameters replaced (validated again)."""
+        """Return a copy with some scalar parameters replaced (validated again).
+
+        Parameters
+        ----------
+        **values : float
+            Table 1 symbols of scalar parameters and their new values (SI).
+
+        Returns
+        -------
+        BenchParameters
+        """
         return replace(self, **values)  # type: ignore[arg-type]  # scalar keys only; checked in __post_init__
 
 
 def parse_gear(value: str | int) -> str:
     """Normalise a gear label: 1-6 (int or str) or 'R'.
+
+    Parameters
+    ----------
+    value : str or int
+        A gear: 1-6 or ``"R"`` (case-insensitive, surrounding spaces ignored).
+
+    Returns
+    -------
+    str
+        ``"1"`` .. ``"6"`` or ``"R"``.
 
     Raises
     ------
@@ -181,7 +219,22 @@ class GearPair:
 
     @classmethod
     def parse(cls, text: str) -> GearPair:
-        """Parse ``"g1:g2"``, e.g. ``"5:5"`` or ``"R:1"``."""
+        """Parse ``"g1:g2"``, e.g. ``"5:5"`` or ``"R:1"``.
+
+        Parameters
+        ----------
+        text : str
+            ``"g1:g2"``, each gear 1-6 or R.
+
+        Returns
+        -------
+        GearPair
+
+        Raises
+        ------
+        ParameterError
+            Not two gears separated by ``:``.
+        """
         parts = text.split(":")
         if len(parts) != 2:
             msg = f"gear pair: expected 'g1:g2' such as '5:5', got {text!r}"
@@ -193,7 +246,13 @@ class GearPair:
 
 
 def all_forward_pairs() -> tuple[GearPair, ...]:
-    """The 36 forward gear pairs (g1, g2) with g1, g2 in 1-6."""
+    """The 36 forward gear pairs (g1, g2) with g1, g2 in 1-6.
+
+    Returns
+    -------
+    tuple of GearPair
+        (1:1), (1:2), ... (6:6), g1 major.
+    """
     return tuple(GearPair(a, b) for a in FORWARD_GEARS for b in FORWARD_GEARS)
 
 
@@ -208,6 +267,18 @@ class StageValues:
 
 def stage_values(params: BenchParameters, gears: GearPair) -> StageValues:
     """Overall ratios tau1 = tau_G1*tau_F1, tau2 = tau_G2*tau_F2 and the DCT stiffness of ``gears``.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        DCT gear g1 and MT gear g2.
+
+    Returns
+    -------
+    StageValues
+        ``tau1``, ``tau2`` (dimensionless) and ``k_GB1`` [N m/rad] of that gear.
 
     Raises
     ------
@@ -268,6 +339,16 @@ def entry_gains(entry: Mapping[str, Any]) -> Gains | None:
 
     The gains a manifest test entry ran with (its ``gains`` table; omitted keys: Table 3), or None for a test without
     one (open loop).
+
+    Parameters
+    ----------
+    entry : mapping
+        A test entry of ``campaign.toml``.
+
+    Returns
+    -------
+    Gains or None
+        Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s]; None for an open-loop test.
     """
     g = entry.get("gains")
     if not isinstance(g, Mapping):
@@ -280,6 +361,20 @@ def campaign_pairs(entries: Sequence[Mapping[str, Any]]) -> tuple[list[GearPair]
 
     Every gear pair of a campaign's test entries, those of its closed-loop tests, and the gains the drive ran with
     (the first closed-loop test's; Table 3 without one).
+
+    Parameters
+    ----------
+    entries : sequence of mapping
+        The campaign's test entries (each with ``g1``, ``g2`` and, closed loop, ``gains``).
+
+    Returns
+    -------
+    pairs : list of GearPair
+        Every pair, in the order first met.
+    closed : list of GearPair
+        The pairs of the closed-loop tests.
+    gains : Gains
+        The drive's gains (the first closed-loop test's, else Table 3).
     """
     pairs: list[GearPair] = []
     closed: list[GearPair] = []

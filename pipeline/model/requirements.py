@@ -104,6 +104,17 @@ def limit_lines(curve: str, limits: Mapping[str, float | None]) -> list[tuple[fl
     ``limits``: the requirements in force, by key (a missing key: Table 2's).  ``level`` limits are drawn at
     their value (style ``limit``); the -3 dB line of a bandwidth requirement on ``curve`` at 1/sqrt(2)
     (style ``-3dB``).
+
+    Parameters
+    ----------
+    curve : str
+        The FRF (``G6_RST``, ``G4_RST``, ``G6_DR``, ``G4_DR``).
+    limits : mapping of str to float or None
+        Requirement key -> limit.
+
+    Returns
+    -------
+    list of (float, str, str)
     """
     out = []
     for m in METRIC_TABLE:
@@ -173,7 +184,24 @@ class Requirements:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "requirements") -> Requirements:
-        """Build from a mapping; omitted keys take Table 2 values, unknown keys are an error."""
+        """Build from a mapping; omitted keys take Table 2 values, unknown keys are an error.
+
+        Parameters
+        ----------
+        data : mapping
+            Requirement key -> limit (``G6_RST_peak_max``, ...).
+        source : str
+            The file, for the error messages.
+
+        Returns
+        -------
+        Requirements
+
+        Raises
+        ------
+        ParameterError
+            An unknown key, or a limit that is not a positive number.
+        """
         known = [f.name for f in fields(cls)]
         unknown = sorted(set(data) - set(known))
         if unknown:
@@ -186,15 +214,31 @@ class Requirements:
             raise ParameterError(msg) from None
 
     def limits(self) -> list[tuple[str, str, float]]:
-        """(metric, 'max'|'min', limit) for every frequency-domain requirement (Table 2)."""
+        """(metric, 'max'|'min', limit) for every frequency-domain requirement (Table 2).
+
+        Returns
+        -------
+        list of (str, str, float)
+            The limit in the metric's unit (:data:`METRIC_UNITS`).
+        """
         return [(*_split(f.name), getattr(self, f.name)) for f in fields(self) if f.name not in _TIME_FIELDS]
 
     def time_limits(self) -> list[tuple[str, str, float]]:
-        """(metric, 'max', limit) for every time-domain requirement that is set."""
+        """(metric, 'max', limit) for every time-domain requirement that is set.
+
+        Returns
+        -------
+        list of (str, str, float)
+        """
         return [(*_split(name), getattr(self, name)) for name in _TIME_FIELDS if getattr(self, name) is not None]
 
     def names(self) -> list[str]:
-        """Every requirement's name (``metric_kind``), frequency-domain first: the rows of a margin table."""
+        """Every requirement's name (``metric_kind``), frequency-domain first: the rows of a margin table.
+
+        Returns
+        -------
+        list of str
+        """
         return [f"{m}_{k}" for m, k, _ in (*self.limits(), *self.time_limits())]
 
 
@@ -227,12 +271,40 @@ class Assessment:
 
 
 def margin(value: Any, limit: float, kind: str) -> Any:
-    """A requirement's margin in the metric's unit: limit - value for a maximum, value - limit for a minimum."""
+    """A requirement's margin in the metric's unit: limit - value for a maximum, value - limit for a minimum.
+
+    Parameters
+    ----------
+    value : float or ndarray
+        The metric.
+    limit : float
+        The requirement's limit, in the metric's unit.
+    kind : {"max", "min"}
+        Which side is met.
+
+    Returns
+    -------
+    float or ndarray
+        Positive when met, in the metric's unit.
+    """
     return limit - value if kind == "max" else value - limit
 
 
 def assess(metrics: Mapping[str, np.ndarray], requirements: Requirements = TABLE2) -> list[Assessment]:
-    """Compare metric values with the limits of ``requirements``."""
+    """Compare metric values with the limits of ``requirements``.
+
+    Parameters
+    ----------
+    metrics : mapping of str to ndarray
+        Metric -> values (n_sets,), as :func:`requirement_metrics` gives them.
+    requirements : Requirements
+        The limits.
+
+    Returns
+    -------
+    list of Assessment
+        One per frequency-domain requirement: values, limit, margin, relative margin, passed (each (n_sets,)).
+    """
     out = []
     for metric, kind, limit in requirements.limits():
         v = np.asarray(metrics[metric], dtype=float)
@@ -242,12 +314,37 @@ def assess(metrics: Mapping[str, np.ndarray], requirements: Requirements = TABLE
 
 
 def worst_margin(assessments: list[Assessment]) -> np.ndarray:
-    """The smallest relative margin over the requirements (per gain set)."""
+    """The smallest relative margin over the requirements (per gain set).
+
+    Parameters
+    ----------
+    assessments : list of Assessment
+        From :func:`assess`.
+
+    Returns
+    -------
+    (n_sets,) ndarray
+    """
     return np.min(np.stack([np.asarray(a.margin_rel, dtype=float) for a in assessments]), axis=0)
 
 
 def metric_grid(plant: Plant, f_min: float = 0.05, f_max: float = 300.0, points: int = 500) -> np.ndarray:
-    """Angular-frequency grid [rad/s] used for the metrics: log grid plus the open-loop modal frequencies."""
+    """Angular-frequency grid [rad/s] used for the metrics: log grid plus the open-loop modal frequencies.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant of a gear pair.
+    f_min, f_max : float
+        The log grid's ends [Hz].
+    points : int
+        Its points.
+
+    Returns
+    -------
+    (n,) ndarray
+        [rad/s], sorted.
+    """
     f = np.geomspace(f_min, f_max, points)
     extra = plant.ol_freq_hz[(plant.ol_freq_hz > f_min) & (plant.ol_freq_hz < f_max)]
     return 2.0 * np.pi * np.unique(np.concatenate([f, extra]))
@@ -512,6 +609,18 @@ def requirement_metrics_each(plants: Sequence[Plant], gains: np.ndarray) -> dict
 
     The same numbers as ``requirement_metrics(plants[i], gains[i])`` for every i, in one vectorised
     evaluation over the rows (Monte Carlo draws of the parameters: a plant each) instead of a call each.
+
+    Parameters
+    ----------
+    plants : sequence of Plant
+        One per row.
+    gains : (n, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+
+    Returns
+    -------
+    dict of str to (n,) ndarray
+        :data:`METRICS`, in their units.
     """
     g = _gain_rows(gains)
     if g.shape[0] != len(plants):
@@ -532,7 +641,24 @@ def requirement_metrics_each(plants: Sequence[Plant], gains: np.ndarray) -> dict
 
 def requirements_doc(gears: str, gains: Mapping[str, float], metrics: Mapping[str, float],
                      checks: list[Assessment]) -> dict[str, Any]:
-    """One gain set's metrics and requirement checks as a document (``benchcal model requirements --format json``)."""
+    """One gain set's metrics and requirement checks as a document (``benchcal model requirements --format json``).
+
+    Parameters
+    ----------
+    gears : str
+        The pair's label.
+    gains : mapping
+        ``kp``, ``ki``, ``kd``, ``tf``.
+    metrics : mapping of str to float
+        The metrics.
+    checks : list of Assessment
+        The assessment of one gain set.
+
+    Returns
+    -------
+    dict
+        The JSON document of ``benchcal model requirements --format json``.
+    """
     doc: dict[str, Any] = {"gears": gears, "gains": dict(gains), **metrics}
     doc["requirements"] = {
         f"{a.metric}_{a.kind}": {"metric": a.metric, "limit": a.limit, "value": float(a.value[0]),

@@ -145,6 +145,24 @@ def affine_derivatives(params: BenchParameters, loop: str, gears: GearPair, gain
     """dA/dp (len(names), n, n) for damping or stiffness parameters: A(p + 1) - A(p), exact since A is affine in p.
 
     It does not depend on the value of any of them, so a fit computes it once per FRF.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    loop : {"open", "closed"}
+        Which state space.
+    gears : GearPair
+        The gear pair.
+    gains : Gains or None
+        The drive PID (closed loop).
+    names : tuple of str
+        Table 1 damping or stiffness symbols.
+
+    Returns
+    -------
+    (len(names), n, n) ndarray
+        dA/dp per unit of each parameter [SI].
     """
     bad = [n for n in names if not n.startswith(AFFINE_PREFIXES)]
     if bad:
@@ -169,6 +187,27 @@ def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: s
 
     in the eigenbasis of A (a = c V, b = V^-1 B u, G = V^-1 dA/dp V): one eigendecomposition for every
     parameter and frequency.  ``freq`` [Hz] > 0.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    loop : {"open", "closed"}
+        Which state space.
+    inp : str
+        The input (``T1``, ``T6`` or ``w_ref``).
+    output : str
+        The speed (``w1`` .. ``w6``).
+    gears : GearPair
+        The gear pair.
+    gains : Gains or None
+        The drive PID (closed loop).
+    freq : (n_freq,) ndarray
+        Frequencies [Hz] > 0.
+    names : tuple of str
+        Table 1 damping or stiffness symbols.
+    dA : ndarray, optional
+        :func:`affine_derivatives` for these, when already computed.
 
     Returns
     -------
@@ -200,7 +239,22 @@ def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: s
 
 
 def mt_torque_row(params: BenchParameters, gears: GearPair, n_states: int) -> np.ndarray:
-    """The output row of the MT stage's torque k_GB2 (theta5 - theta6/tau2) [N m] over a state vector."""
+    """The output row of the MT stage's torque k_GB2 (theta5 - theta6/tau2) [N m] over a state vector.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    n_states : int
+        12 (open loop) or 14 (closed loop).
+
+    Returns
+    -------
+    (n_states,) ndarray
+        [N m/rad] over the angles, 0 elsewhere.
+    """
     c = np.zeros(n_states)
     c[4], c[5] = params.k_GB2, -params.k_GB2 / stage_values(params, gears).tau2
     return c
@@ -208,7 +262,27 @@ def mt_torque_row(params: BenchParameters, gears: GearPair, n_states: int) -> np
 
 def mt_torque_response(params: BenchParameters, loop: str, inp: str, gears: GearPair, gains: Gains | None,
                        freq: np.ndarray) -> np.ndarray:
-    """The MT stage torque's FRF to ``inp`` [N m per unit of the input] at ``freq`` [Hz] > 0."""
+    """The MT stage torque's FRF to ``inp`` [N m per unit of the input] at ``freq`` [Hz] > 0.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    loop : {"open", "closed"}
+        Which state space.
+    inp : str
+        ``T1``, ``T6`` or ``w_ref``.
+    gears : GearPair
+        The gear pair.
+    gains : Gains or None
+        The drive PID (closed loop).
+    freq : (n,) ndarray
+        Frequencies [Hz] > 0.
+
+    Returns
+    -------
+    (n,) complex ndarray
+    """
     sys = _system(params, loop, gears, gains)
     f = np.asarray(freq, dtype=float)
     c = mt_torque_row(params, gears, sys.A.shape[0])[None, :]

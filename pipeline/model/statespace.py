@@ -42,7 +42,19 @@ class StateSpace:
         return self.A.shape[0]
 
     def select_outputs(self, names: tuple[str, ...], scale: tuple[float, ...] | None = None) -> StateSpace:
-        """Return the system whose outputs are the named states (each optionally scaled)."""
+        """Return the system whose outputs are the named states (each optionally scaled).
+
+        Parameters
+        ----------
+        names : tuple of str
+            State names (``theta1`` .. ``omega6``, and the closed loop's filter states).
+        scale : tuple of float, optional
+            A factor per output (default 1).
+
+        Returns
+        -------
+        StateSpace
+        """
         idx = [self.states.index(n) for n in names]
         C = np.zeros((len(names), self.n_states))
         C[np.arange(len(names)), idx] = 1.0 if scale is None else np.asarray(scale, dtype=float)
@@ -112,12 +124,37 @@ def open_loop(params: BenchParameters, gears: GearPair, *, mt_contact: bool = Tr
     """Open-loop state space of Eq. (4), x = [theta1..6, omega1..6], u = [T1, T6] [N m].
 
     ``B_OL = [0; +M^-1 E]`` (the printed minus sign is an erratum).  ``mt_contact=False``: see :func:`mck`.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    mt_contact : bool
+        Whether the MT stage's teeth are in contact (its spring acts).
+
+    Returns
+    -------
+    StateSpace
+        12 states, 2 inputs, the states as outputs.
     """
     return second_order_state_space(mck(params, gears, mt_contact=mt_contact))
 
 
 def second_order_state_space(m: MCK) -> StateSpace:
-    """The state space of M q'' + C q' + K q = E [T1, T6]: x = [q, q'], u = [T1, T6] (Eq. 4's form)."""
+    """The state space of M q'' + C q' + K q = E [T1, T6]: x = [q, q'], u = [T1, T6] (Eq. 4's form).
+
+    Parameters
+    ----------
+    m : MCK
+        Inertia, damping and stiffness matrices (6, 6) and the input map E (6, 2).
+
+    Returns
+    -------
+    StateSpace
+        12 states, 2 inputs.
+    """
     Minv = np.diag(1.0 / np.diag(m.M))
     A = np.zeros((12, 12))
     A[:6, 6:] = np.eye(6)
@@ -137,6 +174,22 @@ def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_co
     acceleration [rad/s^2]); inputs ``u_a = [T1 (N m), theta_ref (rad), omega_ref (rad/s),
     alpha_ref (rad/s^2)]``.
 
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : Gains
+        Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s].
+    mt_contact : bool
+        Whether the MT stage's teeth are in contact.
+
+    Returns
+    -------
+    StateSpace
+        14 states, 4 inputs.
+
     Notes
     -----
     T6 = Kp (omega_ref - omega6) + Ki (theta_ref - theta6) + Kd (alpha_ref_F - alpha6_F), and
@@ -148,7 +201,20 @@ def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_co
 
 
 def pid_torque(gains: Gains) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (F, G) of the M2 torque in the closed loop: T6 = F x_a + G u_a [N m] (Eq. 6)."""
+    """Rows (F, G) of the M2 torque in the closed loop: T6 = F x_a + G u_a [N m] (Eq. 6).
+
+    Parameters
+    ----------
+    gains : Gains
+        The drive PID.
+
+    Returns
+    -------
+    F : (14,) ndarray
+        Over the closed loop's states.
+    G : (4,) ndarray
+        Over its inputs.
+    """
     F = np.zeros(14)
     F[5], F[11], F[12], F[13] = -gains.ki, -gains.kp, -gains.kd, gains.kd
     G = np.array([0.0, gains.ki, gains.kp, 0.0])
@@ -156,7 +222,20 @@ def pid_torque(gains: Gains) -> tuple[np.ndarray, np.ndarray]:
 
 
 def close_speed_loop(ol: StateSpace, gains: Gains) -> StateSpace:
-    """Close the M2 drive's speed PID (Eq. 6-7) around an open-loop bench state space (Eq. 4)."""
+    """Close the M2 drive's speed PID (Eq. 6-7) around an open-loop bench state space (Eq. 4).
+
+    Parameters
+    ----------
+    ol : StateSpace
+        The open loop of Eq. (4): 12 states, inputs [T1, T6].
+    gains : Gains
+        The drive PID.
+
+    Returns
+    -------
+    StateSpace
+        The closed loop of Eq. (9): 14 states, inputs [T1, theta_ref, omega_ref, alpha_ref].
+    """
     n = 14
     A = np.zeros((n, n))
     B = np.zeros((n, 4))

@@ -60,6 +60,21 @@ def steady_state(A: np.ndarray, B: np.ndarray, u0: np.ndarray, u1: np.ndarray) -
     Solves A x1 + B u1 = 0 and A x0 + B u0 = x1 jointly (least squares where A is singular, as with the
     open loop's rigid-body mode).
 
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    u0, u1 : (m,) ndarray
+        The input's value at t = 0 and its slope [per s].
+
+    Returns
+    -------
+    x0 : (n,) ndarray
+    x1 : (n,) ndarray
+        The state's slope [per s].
+
     Raises
     ------
     ParameterError
@@ -86,6 +101,22 @@ def open_loop_balance_T6(params: BenchParameters, gears: GearPair, omega6: float
 
     At a steady rigid rotation the torques balance the damping to ground: r^T E u = r^T C r omega,
     with r the rigid-body shape.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    omega6 : float
+        [rad/s]
+    T1 : float
+        [N m]
+
+    Returns
+    -------
+    float
+        [N m]
     """
     m = mck(params, gears)
     r = np.array([m.tau1, m.tau1, 1.0, 1.0, 1.0, m.tau2]) / m.tau2    # theta6 = 1
@@ -258,6 +289,22 @@ def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | N
     the record's rate; the record's rate without one).
 
     Returns the simulation and m: ``sim.omega[::m]`` lies on the record's time base.
+
+    Parameters
+    ----------
+    rec : TestRecord
+        The ingested test.
+    params : BenchParameters
+        The model.
+    hold_hz : float or None
+        The input hold's rate [Hz].
+
+    Returns
+    -------
+    sim : TestSimulation
+        The states, torques and speeds at the hold's rate.
+    m : int
+        The hold's multiple of the record's rate.
     """
     m = max(1, round(hold_hz / rec.fs)) if hold_hz else 1
     t = rec.t0 + np.arange(rec.n * m) / (rec.fs * m)

@@ -16,7 +16,19 @@ from pipeline.model.frf import zoh_factor
 
 
 def sensor_response(bandwidth_hz: float | None, freq: np.ndarray) -> np.ndarray:
-    """First-order response 1/(1 + j f/fc) of a sensor of bandwidth ``fc`` [Hz] (1 without one)."""
+    """First-order response 1/(1 + j f/fc) of a sensor of bandwidth ``fc`` [Hz] (1 without one).
+
+    Parameters
+    ----------
+    bandwidth_hz : float or None
+        fc [Hz].
+    freq : (n,) ndarray
+        [Hz]
+
+    Returns
+    -------
+    (n,) complex ndarray
+    """
     if not bandwidth_hz:
         return np.ones(freq.shape, dtype=complex)
     return 1.0 / (1.0 + 1j * freq / float(bandwidth_hz))
@@ -30,6 +42,19 @@ def held_sensor_response(bandwidth_hz: float | None, hold_hz: float, freq: np.nd
     exp(j 2 pi f T), T = 1/hold_hz, divided by the hold's :func:`~pipeline.model.frf.zoh_factor` (which the plant sees
     as well).  It tends to 1/(1 + j f/fc) for f << hold_hz; the difference is the sensor's aliasing of the hold's
     steps.
+
+    Parameters
+    ----------
+    bandwidth_hz : float or None
+        fc [Hz] (None: an ideal sensor, 1).
+    hold_hz : float
+        The hold's rate [Hz].
+    freq : (n,) ndarray
+        [Hz]
+
+    Returns
+    -------
+    (n,) complex ndarray
     """
     if not bandwidth_hz:
         return np.ones(np.shape(freq), dtype=complex)
@@ -60,6 +85,15 @@ class MeasurementChain:
 
         The chain described by what ingest kept of a manifest (``logger.json``: ``input_hold_hz`` and ``channels``);
         none for an empty document.
+
+        Parameters
+        ----------
+        logger : dict
+            ``logger.json``.
+
+        Returns
+        -------
+        MeasurementChain
         """
         channels = logger.get("channels", {})
         bandwidths = {k: float(v["bandwidth_hz"]) for k, v in channels.items()
@@ -68,7 +102,18 @@ class MeasurementChain:
         return cls(logger.get("input_hold_hz"), bandwidths, commands)
 
     def input_hold_hz(self, inp: str) -> float | None:
-        """The hold that enters FRFs of input ``inp``: ``hold_hz`` for a logged command, else None."""
+        """The hold that enters FRFs of input ``inp``: ``hold_hz`` for a logged command, else None.
+
+        Parameters
+        ----------
+        inp : str
+            The input signal.
+
+        Returns
+        -------
+        float or None
+            [Hz]
+        """
         return self.hold_hz if inp in self.commands else None
 
     def response(self, freq: np.ndarray, inp: str, out: str) -> np.ndarray:
@@ -80,6 +125,17 @@ class MeasurementChain:
         A sensor on a held input (a torque meter on a motor whose drive holds its torque at ``hold_hz``)
         sees a staircase: its samples are those of :func:`held_sensor_response`, not of the continuous
         first-order S (0.19 deg apart at 100 Hz for a 1 kHz meter held at 10 kHz).
+
+        Parameters
+        ----------
+        freq : (n,) ndarray
+            [Hz]
+        inp, out : str
+            The FRF's input and output signals.
+
+        Returns
+        -------
+        (n,) complex ndarray
         """
         hold = self.input_hold_hz(inp)
         chain = zoh_factor(freq, hold) if hold else np.ones(np.shape(freq), complex)

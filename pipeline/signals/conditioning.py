@@ -42,6 +42,27 @@ def to_si(values: np.ndarray, unit: str, *, scale: float = 1.0, offset: float = 
 
     Encoder ``counts`` are ``ppr`` x ``quadrature`` per revolution, or ``ppr`` x ``interpolation`` for a
     sinusoidal encoder read by an interpolator (counts per signal period).
+
+    Parameters
+    ----------
+    values : (n,) ndarray
+        The raw samples.
+    unit : str
+        Their unit after ``scale`` and ``offset`` (``docs/raw-format.md``: ``N*m``, ``rad/s``, ``rpm``, ``deg``,
+        ``counts``, ...).
+    scale, offset : float
+        raw * scale + offset, before the unit.
+    ppr, quadrature, interpolation : int, optional
+        An encoder's pulses per revolution, and edges per pulse or an interpolator's counts per period.
+    where : str
+        The channel, for the error messages.
+
+    Returns
+    -------
+    values : (n,) ndarray
+        In SI: N m, rad/s, rad (an angle), m/s, or as they were (a ratio).
+    kind : str
+        What the unit measures: ``torque``, ``speed``, ``angle``, ``ratio``, ``velocity``, ... (:data:`UNITS`).
     """
     if unit not in UNITS:
         msg = f"{where}: unknown unit {unit!r}; expected one of {', '.join(UNITS)}"
@@ -96,7 +117,13 @@ class TimeBase:
     longest_gap: int
 
     def describe(self) -> str:
-        """One phrase for the channel's method string."""
+        """One phrase for the channel's method string.
+
+        Returns
+        -------
+        str
+            The rate [Hz], its offset [ppm], the jitter [us rms] and any dropped samples.
+        """
         out = f"{self.fs:g} Hz ({self.ppm:+.1f} ppm, jitter {1e6 * self.jitter_rms:.3g} us rms"
         if self.dropped:
             out += f", {self.dropped} samples dropped, longest gap {self.longest_gap}"
@@ -126,6 +153,20 @@ def time_base(t: np.ndarray, *, where: str, max_gap: float = 5.0) -> TimeBase:
     samples), which numbers the stamps; a straight line through stamp against number gives the rate from
     every stamp (the median of jittered spacings is off by ppm, a line is not), and the numbers skipped
     are the dropped samples.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Stamps [s].
+    where : str
+        The channel, for the error messages.
+    max_gap : float
+        The longest gap allowed [periods].
+
+    Returns
+    -------
+    TimeBase
+        Nominal and fitted rate [Hz], jitter [fraction of a period], dropped samples.
 
     Raises
     ------
@@ -163,7 +204,21 @@ def time_base(t: np.ndarray, *, where: str, max_gap: float = 5.0) -> TimeBase:
 
 def check_values(t: np.ndarray, v: np.ndarray, *, where: str,
                  valid_range: tuple[float, float] | None = None, finite: bool = True) -> None:
-    """Refuse NaN or infinite samples (with ``finite``), and samples at or beyond ``valid_range`` (saturation)."""
+    """Refuse NaN or infinite samples (with ``finite``), and samples at or beyond ``valid_range`` (saturation).
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Stamps [s] (to say when a bad sample is).
+    v : (n,) ndarray
+        Samples.
+    where : str
+        The channel, for the error messages.
+    valid_range : (float, float), optional
+        The declared range, in the samples' unit.
+    finite : bool
+        Whether NaN and infinities are refused.
+    """
     bad = ~np.isfinite(v) if finite else np.zeros(0, bool)
     if bad.any():
         k = int(np.argmax(bad))
@@ -186,7 +241,18 @@ SATURATION_LEVELS = 16
 
 
 def quantum(v: np.ndarray) -> float:
-    """One LSB of quantised samples: the smallest step between their distinct values (0 if not quantised)."""
+    """One LSB of quantised samples: the smallest step between their distinct values (0 if not quantised).
+
+    Parameters
+    ----------
+    v : (n,) ndarray
+        Samples.
+
+    Returns
+    -------
+    float
+        The LSB, in the samples' unit.
+    """
     u = np.unique(v[np.isfinite(v)])
     if u.size < 2 or u.size > v.size // 2:
         return 0.0
@@ -215,6 +281,26 @@ def saturation(t: np.ndarray, v: np.ndarray, *, valid_range: tuple[float, float]
     :data:`SATURATION_SHARE` of its samples in a run of :data:`SATURATION_RUN` or more while it moves.
     The reason names the number and share of samples, the level and the time span.  A flat channel (every
     sample equal) is not saturated here: the caller reports it as flat.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Stamps [s].
+    v : (n,) ndarray
+        Samples, in their raw unit.
+    valid_range : (float, float), optional
+        The declared range.
+    resolution : float, optional
+        The declared LSB.
+    codes : (float, float), optional
+        The smallest and largest code of the integer type the samples were stored in.
+    own_extremes : bool
+        Also look for a channel held at its own extreme (torque meters).
+
+    Returns
+    -------
+    str or None
+        The reason, or None when nothing is saturated.
     """
     n = v.size
     if n == 0 or np.ptp(v) == 0:
@@ -247,7 +333,19 @@ def saturation(t: np.ndarray, v: np.ndarray, *, valid_range: tuple[float, float]
 
 
 def on_grid(t: np.ndarray, tb: TimeBase) -> bool:
-    """Whether stamps ``t`` lie within 1 % of a period of the uniform grid from the first at the nominal rate."""
+    """Whether stamps ``t`` lie within 1 % of a period of the uniform grid from the first at the nominal rate.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Stamps [s].
+    tb : TimeBase
+        Their time base.
+
+    Returns
+    -------
+    bool
+    """
     dt = 1.0 / tb.fs
     if t.size != round((t[-1] - t[0]) * tb.fs) + 1:
         return False
@@ -261,6 +359,28 @@ def regularise(t: np.ndarray, v: np.ndarray, tb: TimeBase, uniform: bool | None 
     Stamps within 1 % of a period of the grid are taken as they are (``uniform``: :func:`on_grid`, computed
     when not given); jittered, drifting or gapped ones are interpolated linearly onto the grid from the
     first stamp.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Stamps [s].
+    v : (n,) ndarray
+        Samples.
+    tb : TimeBase
+        Their time base.
+    uniform : bool, optional
+        Whether the stamps are on the grid already.
+
+    Returns
+    -------
+    t0 : float
+        Time of the first sample [s].
+    fs : float
+        The rate [Hz].
+    values : (m,) ndarray
+        On ``t0 + k/fs``.
+    method : str
+        How, for the channel's provenance.
     """
     if uniform if uniform is not None else on_grid(t, tb):
         return float(t[0]), tb.fs, v, "uniform stamps"
@@ -276,6 +396,18 @@ def differentiate(values: np.ndarray, fs: float) -> np.ndarray:
     Speed from angle samples [rad] at ``fs`` [Hz]: central differences, the end samples taking their neighbours' (both
     exact on a ramp).  A one-sided difference at an end would double a counter's quantisation noise there, and a
     decimation filter weighs the first sample fully.
+
+    Parameters
+    ----------
+    values : (n,) ndarray
+        Angles [rad], n >= 2.
+    fs : float
+        Sample rate [Hz].
+
+    Returns
+    -------
+    (n,) ndarray
+        Speeds [rad/s].
     """
     w = np.gradient(np.asarray(values, dtype=float), 1.0 / fs)
     if w.size >= 3:
@@ -297,6 +429,16 @@ def decimation_filter(up: int, down: int) -> np.ndarray:
     for 10 kHz -> 1 kHz the passband is flat to 1e-5 up to 400 Hz (scipy's default ripples by +0.13 % at
     45 Hz, ten standard errors of a good FRF estimate there) and everything above 600 Hz is 110 dB down
     (the default: 55-70 dB), which matters for encoder speeds, whose quantisation noise grows with f^2.
+
+    Parameters
+    ----------
+    up, down : int
+        The rational factor (up < down).
+
+    Returns
+    -------
+    (2 * 20 * max(up, down) + 1,) ndarray
+        The FIR taps.
     """
     m = max(up, down)
     h = scipy.signal.firwin(2 * DECIMATION_HALF_LENGTH * m + 1, 1.0 / m, window=("kaiser", DECIMATION_BETA)) * up
@@ -313,6 +455,17 @@ def decimate(x: np.ndarray, up: int, down: int) -> np.ndarray:
     ``padtype="line"`` extends the line through the first and last samples, and an encoder speed's
     samples carry up to a count per sample interval of quantisation noise each).  A record shorter than
     that uses scipy's padding.
+
+    Parameters
+    ----------
+    x : (n,) ndarray
+        Samples.
+    up, down : int
+        The factor (up < down).
+
+    Returns
+    -------
+    (ceil(n * up / down),) ndarray
     """
     x = np.asarray(x, dtype=float)
     h = decimation_filter(up, down)
@@ -336,7 +489,24 @@ def decimate(x: np.ndarray, up: int, down: int) -> np.ndarray:
 
 
 def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
-    """Bring a channel onto the base grid ``t0 + k/fs`` (k < n)."""
+    """Bring a channel onto the base grid ``t0 + k/fs`` (k < n).
+
+    Parameters
+    ----------
+    ch : Channel
+        A channel on its own uniform grid.
+    fs : float
+        The base rate [Hz].
+    t0 : float
+        The base's first time [s].
+    n : int
+        Its samples.
+
+    Returns
+    -------
+    Channel
+        On the base grid; its method says how it got there.
+    """
     x, src_fs, method = ch.values, ch.fs, ch.method
     if abs(src_fs - fs) > 1e-9 * fs:
         ratio = Fraction(fs / src_fs).limit_denominator(1000)
@@ -367,7 +537,22 @@ def resample(ch: Channel, fs: float, t0: float, n: int) -> Channel:
 
 
 def common_base(channels: list[Channel]) -> tuple[float, float, int]:
-    """(t0, fs, n) of the base grid: the overlap of the channels at the lowest of their rates."""
+    """(t0, fs, n) of the base grid: the overlap of the channels at the lowest of their rates.
+
+    Parameters
+    ----------
+    channels : list of Channel
+        The channels the test's kind needs.
+
+    Returns
+    -------
+    t0 : float
+        [s]
+    fs : float
+        [Hz]
+    n : int
+        Samples.
+    """
     fs = min(c.fs for c in channels)
     start = max(c.t0 for c in channels)
     end = min(c.t0 + (c.values.size - 1) / c.fs for c in channels)

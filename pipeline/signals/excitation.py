@@ -64,13 +64,35 @@ class LogChirp:
             raise ParameterError(msg)
 
     def phase(self, t: np.ndarray) -> np.ndarray:
-        """Phase phi(t) [rad] (0 outside the sweep window)."""
+        """Phase phi(t) [rad] (0 outside the sweep window).
+
+        Parameters
+        ----------
+        t : (n,) ndarray
+            Times [s].
+
+        Returns
+        -------
+        (n,) ndarray
+            [rad]
+        """
         tau = np.clip(np.asarray(t, dtype=float) - self.t_start, 0.0, self.t1)
         r = math.log(self.f1 / self.f0)
         return 2.0 * np.pi * self.f0 * self.t1 / r * np.expm1(r * tau / self.t1)
 
     def frequency(self, t: np.ndarray) -> np.ndarray:
-        """Instantaneous frequency f(t) [Hz] inside the sweep (Eq. 11)."""
+        """Instantaneous frequency f(t) [Hz] inside the sweep (Eq. 11).
+
+        Parameters
+        ----------
+        t : (n,) ndarray
+            Times [s] inside the sweep.
+
+        Returns
+        -------
+        (n,) ndarray
+            [Hz]
+        """
         tau = np.clip(np.asarray(t, dtype=float) - self.t_start, 0.0, self.t1)
         return self.f0 * (self.f1 / self.f0) ** (tau / self.t1)
 
@@ -82,7 +104,18 @@ class LogChirp:
         return self.mean + amp * np.where(inside, np.sin(self.phase(t)), 0.0)
 
     def envelope(self, freq: np.ndarray) -> np.ndarray:
-        """Relative amplitude at instantaneous frequencies ``freq`` [Hz] (1 without a profile)."""
+        """Relative amplitude at instantaneous frequencies ``freq`` [Hz] (1 without a profile).
+
+        Parameters
+        ----------
+        freq : (n,) ndarray
+            Instantaneous frequencies [Hz].
+
+        Returns
+        -------
+        (n,) ndarray
+            The amplitude relative to the chirp's (dimensionless).
+        """
         if not self.profile:
             return np.ones(np.shape(freq))
         fr = np.log([p[0] for p in self.profile])
@@ -118,7 +151,20 @@ Excitation = LogChirp | Step | Constant
 
 
 def excitation_entry(signal: str, ex: Excitation) -> dict[str, Any]:
-    """The manifest form of an excitation (a ``[[tests.excitation]]`` table, ``docs/raw-format.md``)."""
+    """The manifest form of an excitation (a ``[[tests.excitation]]`` table, ``docs/raw-format.md``).
+
+    Parameters
+    ----------
+    signal : str
+        The excited signal (``T1``, ``T6``, ``w_ref``).
+    ex : Excitation
+        The excitation.
+
+    Returns
+    -------
+    dict
+        The table's keys and values (SI: N m, rad/s, s, Hz).
+    """
     if isinstance(ex, LogChirp):
         out: dict[str, Any] = {"signal": signal, "type": "log_chirp", "f0_hz": ex.f0, "f1_hz": ex.f1,
                                "t1_s": ex.t1, "t_start_s": ex.t_start, "mean": ex.mean, "amplitude": ex.amplitude}
@@ -133,6 +179,17 @@ def excitation_entry(signal: str, ex: Excitation) -> dict[str, Any]:
 
 def excitation_from_entry(d: dict[str, Any], *, where: str = "excitation") -> Excitation:
     """The excitation of a manifest ``[[tests.excitation]]`` table (the inverse of :func:`excitation_entry`).
+
+    Parameters
+    ----------
+    d : dict
+        The table.
+    where : str
+        Where it is, for the error messages.
+
+    Returns
+    -------
+    Excitation
 
     Raises
     ------
@@ -159,6 +216,21 @@ def excitation_from_entry(d: dict[str, Any], *, where: str = "excitation") -> Ex
 
 
 def find_excitation(entry: dict[str, Any], signal: str, kind: str) -> dict[str, Any] | None:
-    """The test entry's excitation of ``signal`` of type ``kind`` (``log_chirp``, ``step``, ...), if any."""
+    """The test entry's excitation of ``signal`` of type ``kind`` (``log_chirp``, ``step``, ...), if any.
+
+    Parameters
+    ----------
+    entry : dict
+        A test's manifest entry.
+    signal : str
+        The signal.
+    kind : str
+        The excitation's ``type``.
+
+    Returns
+    -------
+    dict or None
+        The ``[[tests.excitation]]`` table.
+    """
     return next((e for e in entry.get("excitation", []) if e.get("signal") == signal and e.get("type") == kind),
                 None)

@@ -141,7 +141,20 @@ class _Estimate:
 
 
 def excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, float | None]:
-    """The band [Hz] of the entry's log chirp on ``signal`` (low, high), or (None, None) without one."""
+    """The band [Hz] of the entry's log chirp on ``signal`` (low, high), or (None, None) without one.
+
+    Parameters
+    ----------
+    entry : dict
+        A test's manifest entry.
+    signal : str
+        The excited signal (``T1``, ``T6``, ``w_ref``).
+
+    Returns
+    -------
+    (float or None, float or None)
+        [Hz]
+    """
     ex = find_excitation(entry, signal, "log_chirp")
     if ex is None:
         return None, None
@@ -150,7 +163,20 @@ def excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, f
 
 
 def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:
-    """The gains of a test entry; required (a clear error) for a closed-loop test."""
+    """The gains of a test entry; required (a clear error) for a closed-loop test.
+
+    Parameters
+    ----------
+    entry : dict
+        A test's manifest entry.
+    loop : {"open", "closed"}
+        The test's loop.
+
+    Returns
+    -------
+    Gains or None
+        None for an open-loop test.
+    """
     gains = entry_gains(entry)
     if gains is None and loop == "closed":
         msg = f"test {entry['id']!r}: a closed-loop test needs its [tests.gains] (kp, ki, kd, tf)"
@@ -160,7 +186,25 @@ def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:
 
 def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tuple[str, ...],
                  freq: np.ndarray) -> np.ndarray:
-    """The model FRF (n_out, n_f) of a chirp record's ``outputs`` to ``inp``, for its gears and gains."""
+    """The model FRF (n_out, n_f) of a chirp record's ``outputs`` to ``inp``, for its gears and gains.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    rec : TestRecord
+        The chirp test.
+    inp : str
+        Its input signal.
+    outputs : tuple of str
+        Output signals.
+    freq : (n_f,) ndarray
+        Frequencies [Hz] > 0.
+
+    Returns
+    -------
+    (n_out, n_f) complex ndarray
+    """
     loop = CHIRP_FRFS[rec.kind].loop
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
     return model_response(params, loop, inp, outputs, gears, test_gains(rec.entry, loop), freq)
@@ -171,6 +215,18 @@ def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
 
     The input of a chirp test's FRFs and its (output, FRF name) pairs: the kind's, then the entry's ``frf_pairs``
     (named ``<out>_<in>``).
+
+    Parameters
+    ----------
+    rec : TestRecord
+        A chirp test.
+
+    Returns
+    -------
+    inp : str
+        The input signal.
+    pairs : list of (str, str)
+        (output signal, FRF name).
 
     Raises
     ------
@@ -227,6 +283,11 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
     chain : MeasurementChain, optional
         The holds and sensors the model is seen through (none by default).
 
+    Returns
+    -------
+    FrfResult
+        The FRFs by name (frequencies [Hz], H, coherence, validity band, model), and the settings used.
+
     Raises
     ------
     ConfigError
@@ -278,6 +339,24 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
     the Welch estimate is biased even without noise (the windows cut the ringing that outlasts the
     excitation): multiplying the model by the factor compares like with like.  ``simulated`` is the
     test's :func:`~pipeline.signals.benchtest.simulate_record` when already at hand.
+
+    Parameters
+    ----------
+    rec : TestRecord
+        A chirp test.
+    params : BenchParameters
+        The model to simulate.
+    settings : dict
+        The FRF file's settings.
+    input_hold_hz : float or None
+        The rate the input is held at [Hz].
+    simulated : (TestSimulation, int), optional
+        The simulation, with its decimation, when already at hand.
+
+    Returns
+    -------
+    dict of str to (ndarray, complex ndarray)
+        FRF name -> (frequencies [Hz], factor).
     """
     inp, outputs = frf_outputs(rec)
     pairs = [(o, n) for o, n in outputs if o in _SPEED_DOF]

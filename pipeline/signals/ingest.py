@@ -75,6 +75,20 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
     The fields to read for a test of the entry's kind: every mapped channel, those the kind does not need as optional
     (left out when the file lacks them).  The entry and the channel map are those the manifest schema passed
     (:mod:`pipeline.io.schema` checks the kind, the gears and every channel key).
+
+    Parameters
+    ----------
+    entry : dict
+        The test's manifest entry.
+    channels : dict
+        The manifest's channel map.
+    where : str
+        The test, for the error messages.
+
+    Returns
+    -------
+    Requests
+        The (topic, field) pairs to read by topic, and those optional.
     """
     kind = str(entry["kind"])
     needed = KIND_CHANNELS[kind]
@@ -104,6 +118,28 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
     ``bases`` caches the time base of stamps by their array, which the fields of one topic share.  A
     ``needed`` torque channel that is not a command (a torque meter the test's FRFs or steps read) is also
     checked for a meter held at its own full scale (:func:`~pipeline.signals.conditioning.saturation`).
+
+    Parameters
+    ----------
+    name : str
+        The model signal (``T1``, ``w6``, ...).
+    spec : dict
+        Its channel map entry.
+    samples : Samples
+        What the reader returned.
+    where : str
+        The test and channel, for the error messages.
+    settings : IngestSettings
+        The checks' settings.
+    nominal_clock, bases, needed
+        See above.
+
+    Returns
+    -------
+    channel : Channel
+        In SI units on its own uniform grid.
+    ppm : float
+        Its stamps' rate offset from nominal [ppm].
     """
     key = _key(spec)
     where = f"{where}: channel {name!r} ({key[0]}/{key[1]})"
@@ -182,7 +218,17 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
 
 
 def clock_warnings(ppm: dict[str, float]) -> list[str]:
-    """A warning for each topic whose stamps' rate differs from the first topic's by more than the limit."""
+    """A warning for each topic whose stamps' rate differs from the first topic's by more than the limit.
+
+    Parameters
+    ----------
+    ppm : dict of str to float
+        Each topic's rate offset [ppm].
+
+    Returns
+    -------
+    list of str
+    """
     if not ppm:
         return []
     ref, ref_ppm = next(iter(ppm.items()))
@@ -199,6 +245,19 @@ def coverage_warnings(entry: dict[str, Any], span: float, where: str) -> list[st
     """A warning where a record covers less than its entry's ``duration_s`` or its chirps' sweep.
 
     What it holds is kept (a truncated log up to its damage); the FRF stage refuses an FRF with no valid bin.
+
+    Parameters
+    ----------
+    entry : dict
+        The test's manifest entry.
+    span : float
+        The record's span [s].
+    where : str
+        The test, for the warnings.
+
+    Returns
+    -------
+    list of str
     """
     out = []
     want = [("duration_s", float(entry["duration_s"]))] if entry.get("duration_s") else []
@@ -218,6 +277,30 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
 
     A needed channel that fails its checks fails the test; an optional one is left out and said so in the
     provenance (``skipped_channels``).  The base grid is the lowest rate of the needed channels.
+
+    Parameters
+    ----------
+    entry : dict
+        The test's manifest entry.
+    channels : dict
+        The channel map.
+    raw : dict
+        (topic, field) -> Samples.
+    req : Requests
+        What was asked of the reader.
+    settings : IngestSettings
+        The checks' settings.
+    where : str
+        The test, for the error messages.
+    provenance : dict
+        The source file, its SHA-256 and the settings.
+    topics : dict, optional
+        The manifest's topic tables.
+
+    Returns
+    -------
+    TestRecord
+        Every signal in SI on one base grid.
     """
     own, skipped, ppm = _condition_all(channels, raw, req, where, settings, topics or {})
     t0, fs, n = common_base([own[c] for c in req.needed])

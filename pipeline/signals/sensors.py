@@ -33,12 +33,33 @@ class Encoder:
         return self.ppr * (self.interpolation or self.quadrature)
 
     def counts(self, theta: np.ndarray) -> np.ndarray:
-        """Counter value (int64) for angles ``theta`` [rad], zeroed at the first sample."""
+        """Counter value (int64) for angles ``theta`` [rad], zeroed at the first sample.
+
+        Parameters
+        ----------
+        theta : (n,) ndarray
+            Angles [rad].
+
+        Returns
+        -------
+        (n,) int64 ndarray
+        """
         theta = np.asarray(theta, dtype=float)
         return np.floor((theta - theta[0]) * (self.counts_per_rev / (2.0 * np.pi)) + 1e-9).astype(np.int64)
 
     def resolution(self, window: float) -> float:
-        """Speed resolution [rad/s] of a count difference over ``window`` [s]."""
+        """Speed resolution [rad/s] of a count difference over ``window`` [s].
+
+        Parameters
+        ----------
+        window : float
+            The counting window [s].
+
+        Returns
+        -------
+        float
+            [rad/s]
+        """
         return 2.0 * np.pi / (self.counts_per_rev * window)
 
 
@@ -58,6 +79,22 @@ def speed_from_counts(counts: np.ndarray, counts_per_rev: int, dt: float, window
 
     The first ``window`` samples use the counts since the start.  The result is a staircase of multiples
     of 2 pi / (counts_per_rev * window * dt).
+
+    Parameters
+    ----------
+    counts : (n,) int ndarray
+        Counter values.
+    counts_per_rev : int
+        Counts per revolution.
+    dt : float
+        Sample interval [s].
+    window : int
+        Samples counted over.
+
+    Returns
+    -------
+    (n,) ndarray
+        [rad/s]
     """
     c = np.asarray(counts, dtype=np.int64)
     if window < 1:
@@ -85,6 +122,20 @@ class TorqueMeter:
         y[k] = a y[k-1] + (1 - a) x[k-1], a = exp(-2 pi fc dt), so its FRF is the continuous meter's times
         the hold's, as for every other measured signal.  (Driven by x[k] instead it would lead by one
         sample, 1.8 deg at 50 Hz at 10 kHz.)
+
+        Parameters
+        ----------
+        torque : (n,) ndarray
+            The true torque [N m], held over each interval.
+        dt : float
+            Sample interval [s].
+        rng : numpy.random.Generator
+            For the meter's white noise.
+
+        Returns
+        -------
+        (n,) ndarray
+            [N m]
         """
         x = np.asarray(torque, dtype=float)
         a = np.exp(-2.0 * np.pi * self.bandwidth_hz * dt)
@@ -113,11 +164,31 @@ class Sensors:
     em2: Encoder = EM2
 
     def torque_meter(self, signal: str) -> TorqueMeter:
-        """The meter of ``T1`` or ``T6``."""
+        """The meter of ``T1`` or ``T6``.
+
+        Parameters
+        ----------
+        signal : {"T1", "T6"}
+            The torque.
+
+        Returns
+        -------
+        TorqueMeter
+        """
         return {"T1": self.t1, "T6": self.t6}[signal]
 
     def encoder(self, signal: str) -> Encoder:
-        """The encoder of ``w1``, ``w3`` or ``w6``."""
+        """The encoder of ``w1``, ``w3`` or ``w6``.
+
+        Parameters
+        ----------
+        signal : {"w1", "w3", "w6"}
+            The speed.
+
+        Returns
+        -------
+        Encoder
+        """
         return {"w1": self.em1, "w3": self.ed, "w6": self.em2}[signal]
 
     def with_noise(self, **values: float) -> Sensors:
@@ -125,6 +196,15 @@ class Sensors:
 
         ``T1``/``T6``: a meter's white noise [N m rms]; ``w1``/``w3``/``w6``: an encoder's pulses (signal
         periods) per revolution, counted as before (quadrature or interpolator).
+
+        Parameters
+        ----------
+        **values : float
+            Signal -> its noise level.
+
+        Returns
+        -------
+        Sensors
         """
         out = self
         for key, v in values.items():
@@ -152,7 +232,22 @@ BENCH_SENSORS = Sensors()
 
 
 def arrival_times_ns(t_ns: np.ndarray, jitter_ns: float, rng: np.random.Generator) -> np.ndarray:
-    """Logger arrival stamps [ns]: true times plus a non-negative latency jitter, kept strictly increasing."""
+    """Logger arrival stamps [ns]: true times plus a non-negative latency jitter, kept strictly increasing.
+
+    Parameters
+    ----------
+    t_ns : (n,) int ndarray
+        True sample times [ns].
+    jitter_ns : float
+        RMS latency [ns].
+    rng : numpy.random.Generator
+        The noise.
+
+    Returns
+    -------
+    (n,) int64 ndarray
+        [ns]
+    """
     t_ns = np.asarray(t_ns, dtype=np.int64)
     lat = np.abs(rng.normal(0.0, jitter_ns, t_ns.size)).astype(np.int64) if jitter_ns > 0 else 0
     out = t_ns + lat
@@ -162,7 +257,22 @@ def arrival_times_ns(t_ns: np.ndarray, jitter_ns: float, rng: np.random.Generato
 
 
 def drop_mask(n: int, fraction: float, rng: np.random.Generator) -> np.ndarray:
-    """Boolean mask of the samples kept when ``fraction`` of them are dropped at random."""
+    """Boolean mask of the samples kept when ``fraction`` of them are dropped at random.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+    fraction : float
+        The share dropped, in [0, 1).
+    rng : numpy.random.Generator
+        The draws.
+
+    Returns
+    -------
+    (n,) bool ndarray
+        True where kept.
+    """
     if not 0.0 <= fraction < 1.0:
         msg = f"drop fraction: expected 0 <= f < 1, got {fraction}"
         raise ParameterError(msg)

@@ -24,7 +24,22 @@ MODAL_COND_MAX = 1e8
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation: Ad = exp(A dt), Bd = int_0^dt exp(A s) ds B."""
+    """Zero-order-hold discretisation: Ad = exp(A dt), Bd = int_0^dt exp(A s) ds B.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    dt : float
+        The step [s].
+
+    Returns
+    -------
+    Ad : (n, n) ndarray
+    Bd : (n, m) ndarray
+    """
     n, m = A.shape[0], B.shape[1]
     Z = np.zeros((n + m, n + m))
     Z[:n, :n] = A * dt
@@ -63,7 +78,22 @@ class ModalDiscrete:
 
 
 def modal_discrete(A: np.ndarray, B: np.ndarray, dt: float) -> ModalDiscrete:
-    """Diagonalise (A, B) for simulation at step ``dt`` [s]."""
+    """Diagonalise (A, B) for simulation at step ``dt`` [s].
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        State matrix.
+    B : (n, m) ndarray
+        Input matrix.
+    dt : float
+        The step [s].
+
+    Returns
+    -------
+    ModalDiscrete
+        Eigenvalues, eigenbasis and the discretised input, for :func:`simulate`.
+    """
     e = balanced_eig(A)
     lam, V, Winv, s, cond = e.lam, e.V, e.Vinv, e.scale, e.cond
     tol = 1e-12 * max(1.0, float(np.abs(lam).max()))

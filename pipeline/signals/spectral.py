@@ -55,6 +55,19 @@ def default_nperseg(n: int, fs: float, f_low: float | None) -> int:
 
     A power of two that resolves half the chirp's start frequency where the record allows, keeping at least 8 segments
     (50 % overlap).
+
+    Parameters
+    ----------
+    n : int
+        Record length [samples].
+    fs : float
+        Sample rate [Hz].
+    f_low : float or None
+        The chirp's start frequency [Hz] (None: unknown).
+
+    Returns
+    -------
+    int
     """
     longest = max(16, int(2 * n / 9))
     want = 2.0 * fs / f_low if f_low else longest
@@ -64,7 +77,28 @@ def default_nperseg(n: int, fs: float, f_low: float | None) -> int:
 
 
 def segment_ffts(x: np.ndarray, fs: float, ws: WelchSettings, nperseg: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """(freq [Hz], FFTs of the windowed, detrended segments (n_seg, n_freq), density scale)."""
+    """(freq [Hz], FFTs of the windowed, detrended segments (n_seg, n_freq), density scale).
+
+    Parameters
+    ----------
+    x : (n,) ndarray
+        Samples.
+    fs : float
+        Sample rate [Hz].
+    ws : WelchSettings
+        Window and overlap.
+    nperseg : int
+        Segment length [samples].
+
+    Returns
+    -------
+    freq : (nperseg // 2 + 1,) ndarray
+        [Hz]
+    ffts : (n_seg, nperseg // 2 + 1) complex ndarray
+        The segments' one-sided FFTs.
+    scale : float
+        The density scale of a cross-spectrum [1/Hz].
+    """
     noverlap = nperseg // 2 if ws.noverlap is None else ws.noverlap
     if not 0 <= noverlap < nperseg:
         msg = f"noverlap: expected 0 <= noverlap < nperseg ({nperseg}), got {noverlap}"
@@ -118,7 +152,18 @@ class SpectralEstimate:
     n_segments: int
 
     def frf(self, estimator: str = "H1") -> np.ndarray:
-        """(n_out, n_f) FRF estimate: H1 = Puy/Puu, H2 = Pyy/Pyu, Hv = geometric mean with H1's phase."""
+        """(n_out, n_f) FRF estimate: H1 = Puy/Puu, H2 = Pyy/Pyu, Hv = geometric mean with H1's phase.
+
+        Parameters
+        ----------
+        estimator : {"H1", "H2", "Hv"}
+            The estimator.
+
+        Returns
+        -------
+        (n_out, n_f) complex ndarray
+            In the outputs' units per unit of the input.
+        """
         if estimator not in ESTIMATORS:
             msg = f"estimator: expected one of {', '.join(ESTIMATORS)}, got {estimator!r}"
             raise ParameterError(msg)
@@ -132,7 +177,13 @@ class SpectralEstimate:
             return np.sqrt(np.abs(H1) * np.abs(H2)) * np.exp(1j * np.angle(H1))
 
     def coherence(self) -> np.ndarray:
-        """(n_out, n_f) magnitude-squared coherence |Puy|^2 / (Puu Pyy)."""
+        """(n_out, n_f) magnitude-squared coherence |Puy|^2 / (Puu Pyy).
+
+        Returns
+        -------
+        (n_out, n_f) ndarray
+            In [0, 1].
+        """
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.abs(self.Puy) ** 2 / (self.Puu * self.Pyy)
 
@@ -142,6 +193,24 @@ def welch_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, ws: WelchSettings 
     """Welch spectra of input ``u`` against each of ``ys`` (same length, sampled at ``fs`` [Hz]).
 
     Each channel's segment FFTs are computed once and reused for every pair.
+
+    Parameters
+    ----------
+    u : (n,) ndarray
+        Input samples.
+    ys : list of (n,) ndarray
+        Output samples.
+    fs : float
+        Sample rate [Hz].
+    ws : WelchSettings
+        Window, overlap, detrending.
+    nperseg : int, optional
+        Segment length [samples] (default from the settings or the record).
+
+    Returns
+    -------
+    SpectralEstimate
+        Frequencies [Hz], auto- and cross-spectra, averages.
     """
     nper = nperseg or ws.nperseg
     if nper is None:
@@ -166,6 +235,25 @@ def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: flo
     The band is the widest group of valid bins, where a dip (an anti-resonance, a notch of the
     excitation) narrower than a factor ``bridge`` in frequency does not split a group; the bins of such a
     dip stay out of ``mask``.  (nan, nan) if no bin is valid.
+
+    Parameters
+    ----------
+    freq : (n,) ndarray
+        Bin frequencies [Hz].
+    coh : (n,) ndarray
+        Coherence, or an equivalent coherence.
+    threshold : float
+        The lowest coherence of a valid bin.
+    f_lo, f_hi : float, optional
+        The excitation band [Hz].
+    bridge : float
+        The widest dip ratio that does not split the band.
+
+    Returns
+    -------
+    mask : (n,) bool ndarray
+    f_low, f_high : float
+        The band's edges [Hz].
     """
     mask = coh >= threshold
     if f_lo is not None:
@@ -207,6 +295,11 @@ class LpmEstimate:
 
         1/(1 + 2 (sigma/|H|)^2): the coherence a one-average estimate with this random error would have, so that
         coherence thresholds and the fit's weights sqrt(g/(1-g)) = |H|/(sqrt 2 sigma) carry over.
+
+        Returns
+        -------
+        (n_out, n_f) ndarray
+            In [0, 1].
         """
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = self.sigma / np.abs(self.H)
@@ -218,6 +311,17 @@ def lpm_dof(half_width: int, order: int) -> int:
 
     Degrees of freedom left to the noise at one bin of :func:`lpm_frf`: 2n+1 bins less the 2(R+1) coefficients of the
     FRF's and the transient's polynomials.
+
+    Parameters
+    ----------
+    half_width : int
+        n, the local window's half width [bins].
+    order : int
+        R, the polynomials' degree.
+
+    Returns
+    -------
+    int
     """
     return 2 * int(half_width) + 1 - 2 * (int(order) + 1)
 
@@ -233,6 +337,26 @@ def lpm_frf(u: np.ndarray, ys: list[np.ndarray], fs: float, f_lo: float, f_hi: f
     gives the noise variance with 2n+1 - 2(order+1) degrees of freedom, and with it the standard error of
     H(k).  Unlike Welch's, the estimate has no windowing bias on a swept excitation, and its error bar is
     estimated from the record itself rather than implied by a coherence of a few effective averages.
+
+    Parameters
+    ----------
+    u : (N,) ndarray
+        Input samples.
+    ys : list of (N,) ndarray
+        Output samples.
+    fs : float
+        Sample rate [Hz].
+    f_lo, f_hi : float
+        The band estimated [Hz].
+    half_width : int
+        n [bins].
+    order : int
+        R.
+
+    Returns
+    -------
+    LpmEstimate
+        Frequencies [Hz], H (n_out, n_f), its standard error, degrees of freedom.
     """
     u = np.asarray(u, dtype=float)
     n, R = int(half_width), int(order)

@@ -52,6 +52,26 @@ def stepinfo(t: np.ndarray, y: np.ndarray, *, y0: float | None = None, yfinal: f
 
     ``y0`` defaults to y at the first t >= 0 sample, ``yfinal`` to the mean of the last 5 % of the record.
 
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Times [s], the step at 0.
+    y : (n,) ndarray
+        The response.
+    y0, yfinal : float, optional
+        The levels before and after.
+    settling_band : float
+        The band, a fraction of the step.
+    rise_limits : (float, float)
+        The rise time's fractions of the step.
+    target : float, optional
+        The level the overshoot is measured against (default ``yfinal``).
+
+    Returns
+    -------
+    StepInfo
+        Rise and settling times [s] (nan where not reached), overshoot [%], peak and its time [s].
+
     Raises
     ------
     SignalError
@@ -111,6 +131,20 @@ def disturbance_info(t: np.ndarray, y: np.ndarray, *, band: float) -> Disturbanc
 
     Metrics of samples ``y`` at ``t`` [s] (t = 0 at the disturbance): the level is the mean of the samples just before
     it (t < 0, at most the last 5 % of them); recovery is the last exit from ``level +- band``.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Times [s], the disturbance at 0.
+    y : (n,) ndarray
+        The response.
+    band : float
+        The recovery band, in the unit of ``y``.
+
+    Returns
+    -------
+    DisturbanceInfo
+        The level, the peak deviation (and in % of the level), its time [s] and the recovery time [s].
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -144,6 +178,18 @@ def metric_speed(y: np.ndarray, fs: float) -> np.ndarray:
     """A speed as the step metrics see it: low-passed to :data:`STEP_FILTER_HZ`, zero phase.
 
     A record sampled at four times that rate or less is taken as it is.
+
+    Parameters
+    ----------
+    y : (n,) ndarray
+        Speed samples [rad/s].
+    fs : float
+        Their rate [Hz].
+
+    Returns
+    -------
+    (n,) ndarray
+        [rad/s]
     """
     if fs <= 4.0 * STEP_FILTER_HZ or y.size < 30:
         return np.asarray(y, dtype=float)
@@ -152,7 +198,22 @@ def metric_speed(y: np.ndarray, fs: float) -> np.ndarray:
 
 
 def noise_rms(t: np.ndarray, y: np.ndarray, t_step: float) -> float:
-    """RMS of ``y`` about its mean before ``t_step`` (the last second at most); 0 without such samples."""
+    """RMS of ``y`` about its mean before ``t_step`` (the last second at most); 0 without such samples.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Times [s].
+    y : (n,) ndarray
+        Samples.
+    t_step : float
+        The step's time [s].
+
+    Returns
+    -------
+    float
+        In the unit of ``y``.
+    """
     before = y[(t < t_step) & (t >= t_step - 1.0)]
     return float(np.std(before)) if before.size >= 3 else 0.0
 
@@ -163,6 +224,19 @@ def record_step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict
     Each speed is first :func:`metric_speed`; the settling band is ``settling_band`` of the step or
     :data:`NOISE_BAND_FACTOR` times the filtered speed's noise before the step, the larger (the band used
     is in the result, with the noise).
+
+    Parameters
+    ----------
+    rec : TestRecord
+        A step test (``rst_step`` or ``step_disturbance``).
+    settling_band : float
+        A fraction of the step.
+
+    Returns
+    -------
+    dict
+        Per signal the metrics of :func:`stepinfo` (times [s], overshoot [%]), and for a disturbance step
+        those of :func:`disturbance_info`.
     """
     ref = find_excitation(rec.entry, "w_ref", "step")
     if ref is None:

@@ -15,7 +15,18 @@ from pipeline.model.requirements import METRICS, requirement_metrics
 
 
 def mac(a: np.ndarray, b: np.ndarray) -> float:
-    """Modal assurance criterion |a^H b|^2 / ((a^H a)(b^H b)) of two complex shapes (0..1)."""
+    """Modal assurance criterion |a^H b|^2 / ((a^H a)(b^H b)) of two complex shapes (0..1).
+
+    Parameters
+    ----------
+    a, b : (n,) complex ndarray
+        Mode shapes.
+
+    Returns
+    -------
+    float
+        In [0, 1]; nan for a shape that is not finite.
+    """
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         return float("nan")
     return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
@@ -25,6 +36,11 @@ def pair_modes(closed: list[Mode], opened: list[Mode]) -> dict[int, tuple[int, f
     """Pair closed-loop oscillating modes with open-loop ones by MAC (an optimal one-to-one assignment).
 
     Returns {closed index: (open index, MAC)} over the oscillating modes (indices into the given lists).
+
+    Parameters
+    ----------
+    closed, opened : list of Mode
+        The closed- and open-loop modes of one pair.
     """
     ci = [i for i, m in enumerate(closed) if m.kind == "oscillating"]
     oi = [i for i, m in enumerate(opened) if m.kind in ("oscillating", "rigid")]
@@ -35,13 +51,34 @@ def pair_modes(closed: list[Mode], opened: list[Mode]) -> dict[int, tuple[int, f
 
 
 def default_sweep() -> list[GearPair]:
-    """The g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14): 11 distinct pairs."""
+    """The g2 sweep at g1 = 5th and the g1 sweep at g2 = 5th (Fig. 7-14): 11 distinct pairs.
+
+    Returns
+    -------
+    list of GearPair
+        g2 = 1..6 at g1 = 5, then g1 = 1..6 at g2 = 5.
+    """
     pairs = [GearPair("5", g) for g in FORWARD_GEARS] + [GearPair(g, "5") for g in FORWARD_GEARS if g != "5"]
     return pairs
 
 
 def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains) -> list[dict]:
-    """Rows of the open- and closed-loop modes of every pair, closed-loop modes paired to open-loop ones."""
+    """Rows of the open- and closed-loop modes of every pair, closed-loop modes paired to open-loop ones.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    pairs : list of GearPair
+        The gear pairs.
+    gains : Gains
+        The drive PID of the closed loop.
+
+    Returns
+    -------
+    list of dict
+        Rows of :data:`MODAL_COLUMNS` (frequencies [Hz], damping ratio, paired open-loop mode and MAC).
+    """
     out: list[dict] = []
     for gp in pairs:
         ol, cl = open_loop_modes(params, gp), closed_loop_modes(params, gp, gains)
@@ -81,6 +118,24 @@ def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: G
 
     The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base: 5th/5th and Table
     3 by default).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    parameter : str
+        ``g1``, ``g2``, ``kp``, ``ki``, ``kd`` or ``tf``.
+    base_gears : GearPair, optional
+        The others' gears (default 5th/5th).
+    base_gains : Gains, optional
+        The others' gains (default Table 3).
+    freq : (n_f,) ndarray, optional
+        Frequencies [Hz] (default a log grid).
+
+    Returns
+    -------
+    Family
+        The values, the frequencies [Hz], the curves (n_values, n_f) by name and the metrics by name.
     """
     base_gears = GearPair(5, 5) if base_gears is None else base_gears
     base_gains = Gains() if base_gains is None else base_gains
@@ -109,7 +164,17 @@ def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: G
 
 
 def parse_gears(text: str | None) -> list[GearPair]:
-    """``all`` (36 forward pairs), a comma list of ``g1:g2``, or None (the default sweeps, :func:`default_sweep`)."""
+    """``all`` (36 forward pairs), a comma list of ``g1:g2``, or None (the default sweeps, :func:`default_sweep`).
+
+    Parameters
+    ----------
+    text : str or None
+        ``all``, or comma-separated ``g1:g2`` pairs.
+
+    Returns
+    -------
+    list of GearPair
+    """
     if text is None:
         return default_sweep()
     if text.strip().lower() == "all":
@@ -127,6 +192,19 @@ def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any
 
     Every family of :data:`FAMILY_VALUES` (Fig. 18-23): its metrics by parameter (the document), its curves by path
     (``<parameter>/{freq, values, G6_RST, G4_RST, G6_DR, G4_DR}``), and the families.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+
+    Returns
+    -------
+    doc : dict
+        Parameter -> its values and each metric's values.
+    arrays : dict of str to ndarray
+        The curves by path.
+    families : list of Family
     """
     doc: dict[str, dict[str, Any]] = {}
     arrays: dict[str, np.ndarray] = {}

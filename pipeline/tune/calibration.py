@@ -58,6 +58,17 @@ def check_pair(label: str, pairs: list[GearPair]) -> GearPair:
 
     ``label`` is a pair ("5:5") or a set ("set 2", whose first pair is given first in ``pairs``); for a set,
     5th/5th (the paper's case) when among ``pairs``, else the first.
+
+    Parameters
+    ----------
+    label : str
+        A pair or a set label.
+    pairs : list of GearPair
+        The calibration's pairs.
+
+    Returns
+    -------
+    GearPair
     """
     if ":" in label:
         return GearPair.parse(label)
@@ -107,6 +118,36 @@ def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requ
     ``worst_case``, the tuning maximises m - k sigma_m (k for the 95 % ellipsoid), and the chosen sets are
     checked on draws from inside the ellipsoid: where one still fails, k grows by a quarter (twice at most).
     ``current``: the gains the drive runs with, by pair label, to compare with.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model calibrated on.
+    pairs : list of GearPair
+        The gear pairs.
+    mode : {"single", "robust", "scheduled"}
+        See :func:`pipeline.tune.grid.tune`.
+    requirements : Requirements
+        Table 2 and any time-domain limits.
+    grid : dict of Axis, optional
+        The gain grid.
+    evaluator : callable, optional
+        Where the grid is evaluated (:func:`pipeline.runner.parallel.grid_evaluator`).
+    max_sets : int, optional
+        The drive's gain sets.
+    widen : int
+        Rounds of widening the grid.
+    uncertainty : UncertaintySettings, optional
+        The fit's covariance and the draws.
+    current : dict of str to Gains, optional
+        The drive's gains by pair.
+    progress : callable, optional
+        ``(item, done, total)``.
+
+    Returns
+    -------
+    Calibration
+        The result and its document (``tuning.json``).
     """
     ev = evaluator or evaluate_pairs
     k = uncertainty.model.k(0.95) if uncertainty is not None and uncertainty.worst_case else 0.0
@@ -142,7 +183,18 @@ def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requ
 
 
 def users_of(res: TuneResult) -> list[list[str]]:
-    """The pair labels each chosen set serves."""
+    """The pair labels each chosen set serves.
+
+    Parameters
+    ----------
+    res : TuneResult
+        A calibration.
+
+    Returns
+    -------
+    list of list of str
+        Per set, its pairs.
+    """
     return [[p for p, j in res.assignment.items() if j == i] for i in range(len(res.sets))]
 
 
@@ -185,7 +237,19 @@ GAIN_TABLE_UNITS: dict[str, str] = {"pair": "g1:g2", "set": "-", "kp": "N m/(rad
 
 
 def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per gear pair: its set, the gains (SI), the margins, pass, and P(pass) when known."""
+    """One row per gear pair: its set, the gains (SI), the margins, pass, and P(pass) when known.
+
+    Parameters
+    ----------
+    doc : dict
+        ``tuning.json``.
+
+    Returns
+    -------
+    list of dict
+        Per pair: its set, the gains (Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s]), each
+        requirement's relative margin, the worst and the binding requirement.
+    """
     unc = doc.get("uncertainty", {}).get("pairs", {})
     rows = []
     for label in doc["pairs"]:
@@ -206,6 +270,17 @@ def current_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
 
     ``doc`` is ``tuning.json`` as written or as read back; a margin that is not a number (null in the JSON)
     does not count towards the worst.
+
+    Parameters
+    ----------
+    doc : dict
+        ``tuning.json``.
+
+    Returns
+    -------
+    list of dict
+        Per pair, a row with the drive's gains and one with the recommended, each requirement's relative
+        margin, the worst and whether all pass.
     """
     rows = []
     for label, cur in doc.get("current", {}).items():
@@ -225,6 +300,19 @@ def comparison_curves(params: BenchParameters, doc: dict[str, Any], points: int 
     Arrays ``<pair>/freq`` [Hz] and ``<pair>/<current|recommended>/<G4_RST|G6_RST|G4_DR|G6_DR>`` (complex) on a
     log grid of 0.1-100 Hz, and ``.../step_t`` [s], ``.../step_w6`` [rad/s]: theta6' in the Fig. 24 scenario (a
     10 rad/s reference step at 1 s from 20 rad/s, then a 20 N m T1 step at 3 s).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    doc : dict
+        ``tuning.json`` with its ``current`` gains.
+    points : int
+        Frequencies on the grid.
+
+    Returns
+    -------
+    dict of str to ndarray
     """
     out: dict[str, np.ndarray] = {}
     f = log_grid(0.1, 100.0, points)
@@ -285,6 +373,20 @@ def paper_comparison(params: BenchParameters, modal_rows: list[dict[str, Any]], 
     """Every quantitative statement of the paper beside the model's value (Table 3 gains, 5th/5th).
 
     ``modal_rows`` is the modal table of the default sweeps, ``check`` the Fig. 24 time-domain check.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    modal_rows : list of dict
+        The default sweeps' modal table.
+    check : TimeCheck
+        The Fig. 24 check.
+
+    Returns
+    -------
+    list of dict
+        Per statement: quantity, the paper's value, the model's, the difference and a verdict.
     """
     gains = Gains()
     m = requirement_metrics(make_plant(params, GearPair(5, 5)), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
@@ -305,7 +407,18 @@ def paper_comparison(params: BenchParameters, modal_rows: list[dict[str, Any]], 
 
 
 def comparison_markdown(table: list[dict[str, Any]]) -> str:
-    """The paper comparison as a Markdown page."""
+    """The paper comparison as a Markdown page.
+
+    Parameters
+    ----------
+    table : list of dict
+        :func:`paper_comparison`.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
     lines = ["# The paper's numbers against this model", "",
              "Table 1 parameters, Table 3 gains, 5th/5th; the model is Eq. (1) as written (docs/model.md), "
              "not adjusted to the paper.", "", "| quantity | paper | model | difference | verdict |",

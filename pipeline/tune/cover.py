@@ -85,6 +85,20 @@ def min_cover(passes: np.ndarray, limit: int, score: np.ndarray | None = None) -
     A pair that no column passes is left out.  With ``limit`` below the minimum, the ``limit`` columns that
     pass the most pairs.  ``score`` (n_sets,) picks the column that stands for a coverage pattern (higher
     is better: the worst margin over the pairs it passes, say).
+
+    Parameters
+    ----------
+    passes : (n_pairs, n_sets) bool ndarray
+        Whether each set passes each pair.
+    limit : int
+        The most columns wanted.
+    score : (n_sets,) ndarray, optional
+        Which of equivalent columns to prefer.
+
+    Returns
+    -------
+    Cover
+        The columns chosen, the pairs each serves, and whether the cover is exact or greedy.
     """
     if limit < 1:
         msg = f"max sets: expected at least 1 gain set, got {limit}"

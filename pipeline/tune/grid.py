@@ -39,7 +39,13 @@ class Axis:
     scale: str = "log"
 
     def values(self) -> np.ndarray:
-        """The grid values."""
+        """The grid values.
+
+        Returns
+        -------
+        (n,) ndarray
+            In the gain's unit.
+        """
         if self.n == 1:
             return np.array([self.lo])
         if self.scale == "log":
@@ -63,6 +69,17 @@ def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[
 
     A gain grid from a TOML mapping: ``[kp] min = .., max = .., n = .., scale = "log"|"lin"``; omitted gains take the
     default axis.
+
+    Parameters
+    ----------
+    data : mapping
+        Gain name -> its axis table.
+    source : str
+        The file, for the error messages.
+
+    Returns
+    -------
+    dict of str to Axis
     """
     out = dict(DEFAULT_GRID)
     for key, spec in data.items():
@@ -95,18 +112,53 @@ def grid_from_mapping(data: Mapping[str, Any], *, source: str = "grid") -> dict[
 
 
 def grid_sets(grid: Mapping[str, Axis]) -> np.ndarray:
-    """All combinations of the grid as rows [kp, ki, kd, tf] (n_sets, 4)."""
+    """All combinations of the grid as rows [kp, ki, kd, tf] (n_sets, 4).
+
+    Parameters
+    ----------
+    grid : mapping of str to Axis
+        The axes of Kp, Ki, Kd and tF.
+
+    Returns
+    -------
+    (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF], every combination.
+    """
     mesh = np.meshgrid(*(grid[k].values() for k in GAIN_NAMES), indexing="ij")
     return np.column_stack([m.ravel() for m in mesh])
 
 
 def relative_margins(metrics: Mapping[str, np.ndarray], req: Requirements) -> np.ndarray:
-    """(n_req, n_sets) relative margins (positive = met) of the frequency-domain requirements (``req.limits()``)."""
+    """(n_req, n_sets) relative margins (positive = met) of the frequency-domain requirements (``req.limits()``).
+
+    Parameters
+    ----------
+    metrics : mapping of str to (n_sets,) ndarray
+        :func:`pipeline.model.requirements.requirement_metrics`.
+    req : Requirements
+        The limits.
+
+    Returns
+    -------
+    (n_req, n_sets) ndarray
+    """
     return np.stack([np.asarray(a.margin_rel, dtype=float) for a in assess(metrics, req)])
 
 
 def time_margins(values: Mapping[str, np.ndarray], req: Requirements) -> np.ndarray:
-    """(n_time_req, n_sets) relative margins (limit - value)/limit of the time-domain requirements that are set."""
+    """(n_time_req, n_sets) relative margins (limit - value)/limit of the time-domain requirements that are set.
+
+    Parameters
+    ----------
+    values : mapping of str to (n_sets,) ndarray
+        The time-domain metrics.
+    req : Requirements
+        The limits.
+
+    Returns
+    -------
+    (n_time_req, n_sets) ndarray
+    """
     rows = [(lim - np.asarray(values[m], dtype=float)) / lim for m, _, lim in req.time_limits()]
     return np.stack(rows) if rows else np.zeros((0, next(iter(values.values())).size))
 
@@ -117,6 +169,24 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
 
     The time-domain requirements (if any are set) are evaluated only on the sets that meet every
     frequency-domain one; elsewhere their margins are nan.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    pairs : list of GearPair
+        The gear pairs.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    req : Requirements
+        The limits.
+    progress : callable, optional
+        ``(item, done, total)``, per pair.
+
+    Returns
+    -------
+    (n_pairs, n_req, n_sets) ndarray
+        Relative margins, rows ``req.names()``.
     """
     n_f = len(req.limits())
     out = np.full((len(pairs), len(req.names()), gains.shape[0]), np.nan)
@@ -132,7 +202,17 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
 
 
 def worst_of(margins: np.ndarray) -> np.ndarray:
-    """The worst relative margin over the requirements (axis -2), ignoring the ones not evaluated (nan)."""
+    """The worst relative margin over the requirements (axis -2), ignoring the ones not evaluated (nan).
+
+    Parameters
+    ----------
+    margins : (..., n_req, n_sets) ndarray
+        Relative margins.
+
+    Returns
+    -------
+    (..., n_sets) ndarray
+    """
     return np.nanmin(margins, axis=-2)
 
 
@@ -287,7 +367,21 @@ def _edges(sets: list[np.ndarray], grid: Mapping[str, Axis]) -> list[str]:
 
 
 def widen_grid(grid: Mapping[str, Axis], sets: list[np.ndarray]) -> tuple[dict[str, Axis], list[str]]:
-    """The grid extended by half its points beyond every bound a chosen gain sits on, and what changed."""
+    """The grid extended by half its points beyond every bound a chosen gain sits on, and what changed.
+
+    Parameters
+    ----------
+    grid : mapping of str to Axis
+        The grid.
+    sets : list of (4,) ndarray
+        The chosen gain sets.
+
+    Returns
+    -------
+    grid : dict of str to Axis
+    changed : list of str
+        What was widened, in words.
+    """
     out, changed = dict(grid), []
     for j, key in enumerate(GAIN_NAMES):
         ax = grid[key]
@@ -360,6 +454,12 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         Rounds of widening the grid where a chosen gain sits on its edge (:func:`widen_grid`).
     progress : callable, optional
         ``(item, done, total)``, called as the grid's gear pairs and the refinements finish.
+
+    Returns
+    -------
+    TuneResult
+        The chosen sets (rows [Kp, Ki, Kd, tF]), the pair each serves, every pair's worst relative margin and
+        best alone, the binding requirements, notes.
     """
     _check_mode(mode, pairs)
     g = dict(DEFAULT_GRID if grid is None else grid)
@@ -465,7 +565,23 @@ def _why(b: PairBest) -> str:
 
 
 def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: Requirements) -> np.ndarray:
-    """(n_req, n_sets) relative margins of every requirement (time-domain ones on every set), rows ``req.names()``."""
+    """(n_req, n_sets) relative margins of every requirement (time-domain ones on every set), rows ``req.names()``.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The model.
+    gp : GearPair
+        The gear pair.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    req : Requirements
+        The limits.
+
+    Returns
+    -------
+    (n_req, n_sets) ndarray
+    """
     freq = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
     if not req.time_limits():
         return freq
@@ -478,6 +594,21 @@ def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np
 
     The frequency-domain metrics of every (parameter set, gain set) are one vectorised evaluation
     (:func:`~pipeline.model.requirements.requirement_metrics_each`) instead of a call per parameter set.
+
+    Parameters
+    ----------
+    params_each : sequence of BenchParameters
+        The parameter sets.
+    gp : GearPair
+        The gear pair.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    req : Requirements
+        The limits.
+
+    Returns
+    -------
+    (n_params, n_req, n_sets) ndarray
     """
     n_sets = gains.shape[0]
     plants = [make_plant(p, gp) for p in params_each]

@@ -75,6 +75,20 @@ def closed_loop_batch(params: BenchParameters, gears: GearPair, gains: np.ndarra
 
     The same matrices as :func:`pipeline.model.statespace.closed_loop`, built for all rows of ``gains``
     ([kp, ki, kd, tf]) at once.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : (n, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+
+    Returns
+    -------
+    A : (n, 14, 14) ndarray
+    B : (n, 14, 4) ndarray
     """
     ol = open_loop(params, gears)
     g = np.atleast_2d(np.asarray(gains, dtype=float))
@@ -208,6 +222,17 @@ def _responses(lam: np.ndarray, c: np.ndarray, W: np.ndarray, tf: np.ndarray, t:
 def time_metrics(params: BenchParameters, gears: GearPair, gains: np.ndarray, scenario: Scenario = FIG24
                  ) -> dict[str, np.ndarray]:
     """The :data:`TIME_METRICS` of theta6' for every gain set (rows [kp, ki, kd, tf]) on one gear pair.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : (n, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    scenario : Scenario
+        The steps (default Fig. 24's).
 
     Returns
     -------

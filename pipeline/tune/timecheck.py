@@ -26,7 +26,13 @@ class TimeCheck:
     T6: np.ndarray
 
     def as_dict(self) -> dict:
-        """Metrics only (no time histories)."""
+        """Metrics only (no time histories).
+
+        Returns
+        -------
+        dict
+            The check's metrics (times [s], overshoot [%], deviations).
+        """
         return {"w6": asdict(self.w6), "w4": asdict(self.w4), "w6_disturbance": asdict(self.w6_disturbance),
                 "w4_disturbance": asdict(self.w4_disturbance)}
 
@@ -35,7 +41,29 @@ def delayed_step_check(params: BenchParameters, gears: GearPair, gains: Gains, *
                        step: float = 10.0, preload: float = 100.0, torque_step: float = 20.0,
                        t_ref: float = 1.0, delay: float = 2.0, duration: float = 6.0, fs: float = 2000.0
                        ) -> TimeCheck:
-    """Simulate Fig. 24 around an operating point and measure it (SI units; times from each step)."""
+    """Simulate Fig. 24 around an operating point and measure it (SI units; times from each step).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    gains : Gains
+        The drive PID.
+    speed, step : float
+        The reference's start and step [rad/s].
+    preload, torque_step : float
+        T1's preload and step [N m].
+    t_ref, delay, duration : float
+        The reference step's time, the T1 step's delay after it, and the record's length [s].
+    fs : float
+        The simulation's rate [Hz].
+
+    Returns
+    -------
+    TimeCheck
+    """
     t = np.arange(0.0, duration, 1.0 / fs)
     sim = simulate_test(params, gears, t, Step(t_ref + delay, torque_step, preload)(t),
                         omega_ref=Step(t_ref, step, speed)(t), gains=gains)

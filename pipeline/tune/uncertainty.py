@@ -47,6 +47,15 @@ class ParameterUncertainty:
     def from_fit(cls, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> ParameterUncertainty | None:
         """From a fit's arrays and attributes (``model/fit.h5``): its identifiable parameters, or None if none.
 
+        Parameters
+        ----------
+        arrays, attrs : mapping
+            The fit file's datasets and attributes.
+
+        Returns
+        -------
+        ParameterUncertainty or None
+
         Raises
         ------
         FormatError
@@ -76,16 +85,45 @@ class ParameterUncertainty:
         return len(self.names)
 
     def factor(self) -> np.ndarray:
-        """L with L L^T = cov (the covariance nudged to positive definite where round-off needs it)."""
+        """L with L L^T = cov (the covariance nudged to positive definite where round-off needs it).
+
+        Returns
+        -------
+        (d, d) ndarray
+        """
         w, v = np.linalg.eigh(self.cov)
         return v * np.sqrt(np.clip(w, 0.0, None))
 
     def k(self, level: float = 0.95) -> float:
-        """The radius of the ``level`` ellipsoid in standard deviations: sqrt(chi2_level(d))."""
+        """The radius of the ``level`` ellipsoid in standard deviations: sqrt(chi2_level(d)).
+
+        Parameters
+        ----------
+        level : float
+            The probability inside the ellipsoid.
+
+        Returns
+        -------
+        float
+        """
         return float(np.sqrt(chi2.ppf(level, self.dim)))
 
     def offsets(self, n: int, *, seed: int = 0, region: float | None = None) -> np.ndarray:
-        """``n`` draws of ln p - ln p_hat (n, d); with ``region``, only from inside that probability ellipsoid."""
+        """``n`` draws of ln p - ln p_hat (n, d); with ``region``, only from inside that probability ellipsoid.
+
+        Parameters
+        ----------
+        n : int
+            Draws.
+        seed : int
+            Their seed.
+        region : float, optional
+            A probability: draw only inside its ellipsoid.
+
+        Returns
+        -------
+        (n, d) ndarray
+        """
         rng = np.random.default_rng(seed)
         L = self.factor()
         out: list[np.ndarray] = []
@@ -98,7 +136,19 @@ class ParameterUncertainty:
         return np.concatenate(out)[:n] @ L.T
 
     def at(self, params: BenchParameters, offset: np.ndarray) -> BenchParameters:
-        """The parameters moved by a log offset (d,)."""
+        """The parameters moved by a log offset (d,).
+
+        Parameters
+        ----------
+        params : BenchParameters
+            The fitted parameters.
+        offset : (d,) ndarray
+            Log offsets.
+
+        Returns
+        -------
+        BenchParameters
+        """
         return params.with_values(**{n: float(getattr(params, n) * np.exp(o))
                                      for n, o in zip(self.names, offset, strict=True)})
 
@@ -109,6 +159,23 @@ def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPai
 
     The 2 d parameter sets are evaluated together (:func:`margins_each`) where the gain sets are few; where
     they are many, one parameter set at a time, vectorised over the gain sets (its plant shared by them).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The fitted parameters.
+    unc : ParameterUncertainty
+        Their covariance.
+    gp : GearPair
+        The gear pair.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    req : Requirements
+        The limits.
+
+    Returns
+    -------
+    (n_req, n_sets) ndarray
     """
     L = unc.factor()
     steps = [unc.at(params, s * L[:, j]) for j in range(unc.dim) for s in (1.0, -1.0)]
@@ -130,6 +197,25 @@ def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair
 
     The frequency-domain margins of every draw are one vectorised evaluation (:func:`margins_each`); the
     time-domain ones, where set, are simulations, and the draws are then split over worker processes.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The fitted parameters.
+    unc : ParameterUncertainty
+        Their covariance.
+    gp : GearPair
+        The gear pair.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    req : Requirements
+        The limits.
+    offsets : (n_draws, d) ndarray
+        :meth:`ParameterUncertainty.offsets`.
+
+    Returns
+    -------
+    (n_draws, n_req, n_sets) ndarray
     """
     from pipeline.parallel import default_workers, fork_results
 
@@ -151,6 +237,20 @@ def worst_case_evaluator(ev: Evaluator, unc: ParameterUncertainty, k: float) -> 
     The correction is computed for every set that meets every requirement at the point estimate; its best
     worst case r* bounds the rest: a set whose point margin is below r* cannot do better, so only those at
     or above r* (the best :data:`_EXTRA` of them) are corrected too, and the others are held below r*.
+
+    Parameters
+    ----------
+    ev : callable
+        An evaluator of the margins.
+    unc : ParameterUncertainty
+        The covariance.
+    k : float
+        Standard deviations.
+
+    Returns
+    -------
+    callable
+        An evaluator of the same signature.
     """
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements,
                  progress: Any = None) -> np.ndarray:
