@@ -167,7 +167,8 @@ def test_freed_arrays_are_reused_not_faulted_in_again() -> None:
 
 
 def test_sizes_say_the_split_happened() -> None:
-    """A stage module at most 150 lines, a CLI module at most 300, and no function anywhere over 60."""
+    """A stage module at most 150 lines, a CLI module at most 300, and no function anywhere over 60 lines of
+    code (its signature and body; the docstring, which numpydoc makes long on purpose, is not counted)."""
     for p in sorted((PACKAGE / "stages").glob("*.py")):
         assert len(p.read_text().splitlines()) <= 150, p.name
     for p in sorted((PACKAGE / "cli").glob("*.py")):
@@ -175,7 +176,16 @@ def test_sizes_say_the_split_happened() -> None:
     for p in _modules():
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                assert node.end_lineno - node.lineno + 1 <= 60, f"{p.relative_to(PACKAGE)}: {node.name}"
+                assert _code_lines(node) <= 60, f"{p.relative_to(PACKAGE)}: {node.name}"
+
+
+def _code_lines(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    """A function's lines, its docstring's left out."""
+    lines = node.end_lineno - node.lineno + 1
+    first = node.body[0]
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+        lines -= first.end_lineno - first.lineno + 1
+    return lines
 
 
 def import_graph(package: Path) -> dict[str, set[str]]:
@@ -382,3 +392,20 @@ def test_the_cores_public_functions_document_their_parameters_and_returns() -> N
                  for f in _public_functions(p)]
     missing = [f"{p.relative_to(PACKAGE)}: {f.name}" for p, f in functions if not _documented(f)]
     assert len(missing) <= 0.1 * len(functions), missing
+
+
+def test_one_formatter_renders_every_table_cell() -> None:
+    """The terminal's, the reports' and the CSV files' cells come from pipeline.formatting.format_value."""
+    from pipeline.formatting import NO_VALUE, format_value
+    from pipeline.io.tables import to_csv, to_table
+
+    rows = [{"a": 1.23456789, "b": None, "c": float("nan"), "d": True, "e": float("inf"), "f": np.float64(0.1)}]
+    cols = list(rows[0])
+    assert to_table(rows, cols, digits=3).splitlines()[1].split() == ["1.23", NO_VALUE, NO_VALUE, "yes", "∞", "0.1"]
+    assert to_csv(rows, cols).splitlines()[1] == "1.23456789,,nan,True,inf,0.1"
+    assert [format_value(v) for v in rows[0].values()] == ["1.235", NO_VALUE, NO_VALUE, "yes", "∞", "0.1"]
+    for p in _modules():
+        if p.name != "formatting.py":
+            tree = ast.parse(p.read_text())
+            assert not [n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)
+                        and n.name in ("format_value", "_fmt")], p

@@ -10,6 +10,7 @@ import pytest
 from pipeline.cli.campaigns import _verdict
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.params import TABLE1
+from pipeline.report.document import Section
 from pipeline.report.sections import CampaignResults, _summary
 from pipeline.stages import verdict as stage
 from pipeline.stages.index import summarise
@@ -75,11 +76,11 @@ def test_the_stage_stores_the_verdict_and_every_reader_takes_the_stored_one(tmp_
     assert (summary.passed, summary.failed, summary.margins) == (None, [], {"G4_RST_peak": 0.3})
     results = CampaignResults(label="c", entries=[], logger={}, prior=TABLE1, validation=VALIDATION,
                               verdict=store.verdict())
-    text = " ".join(p.text for p in _summary(results).blocks if hasattr(p, "text"))
+    text = " ".join(p.text for p in _summary(results, Section("summary", "Summary")).blocks if hasattr(p, "text"))
     assert "REQUIREMENTS FAILED" not in text                 # the stored verdict has no failed requirement
     results = CampaignResults(label="c", entries=[], logger={}, prior=TABLE1, validation=VALIDATION,
                               verdict=campaign_verdict(VALIDATION, None))
-    text = " ".join(p.text for p in _summary(results).blocks if hasattr(p, "text"))
+    text = " ".join(p.text for p in _summary(results, Section("summary", "Summary")).blocks if hasattr(p, "text"))
     assert "REQUIREMENTS FAILED: G6_RST_peak on 5:5 = 1.43 (measured), limit 1.3." in text
 
 

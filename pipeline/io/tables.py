@@ -1,4 +1,7 @@
-"""Render rows of values as an aligned text table, CSV or JSON (for the terminal and for files)."""
+"""Render rows of values as an aligned text table, CSV or JSON (for the terminal and for files).
+
+Every cell goes through :func:`pipeline.formatting.format_value`, as the reports' cells do.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +11,8 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+from pipeline.formatting import format_value
 
 
 def _jsonable(v: Any) -> Any:
@@ -27,31 +32,19 @@ def to_json(data: Any) -> str:
     return json.dumps(_jsonable(data), indent=2) + "\n"
 
 
-def _fmt(v: Any, digits: int) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        return f"{v:.{digits}g}"
-    return str(v)
-
-
 def to_csv(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
     """CSV text with a header; floats written with full precision (repr)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
     for r in rows:
-        w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
+        w.writerow([format_value(r[c], exact=True) for c in columns])
     return buf.getvalue()
 
 
 def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: int = 6) -> str:
     """Aligned plain-text table (right-aligned numbers)."""
-    cells = [[_fmt(r[c], digits) for c in columns] for r in rows]
+    cells = [[format_value(r[c], digits) for c in columns] for r in rows]
     widths = [max([len(c)] + [len(row[i]) for row in cells]) for i, c in enumerate(columns)]
     lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
@@ -63,5 +56,5 @@ def columns_csv(columns: Sequence[str], data: Sequence[Any]) -> str:
     import numpy as np
 
     table = np.column_stack([np.asarray(d, dtype=float) for d in data])
-    lines = [",".join(columns)] + [",".join(repr(float(v)) for v in row) for row in table]
+    lines = [",".join(columns)] + [",".join(format_value(float(v), exact=True) for v in row) for row in table]
     return "\n".join(lines) + "\n"

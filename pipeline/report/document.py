@@ -6,7 +6,6 @@ the PDF have the same content.  Every string is plain text; the renderers escape
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -119,22 +118,3 @@ class Document:
     def figures(self) -> list[FigureBlock]:
         """Every figure, in order."""
         return [b for s in self.sections for b in s.blocks if isinstance(b, FigureBlock)]
-
-
-def format_value(v: Any, digits: int = 4) -> str:
-    """A cell's text: numbers to ``digits`` significant digits, None as an en dash, booleans yes/no."""
-    if v is None:
-        return "–"  # noqa: RUF001 - an en dash for "no value"
-    if isinstance(v, Link):
-        return v.text
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "–"  # noqa: RUF001 - an en dash for "no value"
-        if math.isinf(v):
-            return "∞" if v > 0 else "−∞"  # noqa: RUF001 - the minus sign
-        return f"{v:.{digits}g}"
-    return str(v)

@@ -13,7 +13,8 @@ import html
 import re
 from typing import Any
 
-from pipeline.report.document import Document, FigureBlock, Findings, Link, Paragraph, Section, Table, format_value
+from pipeline.formatting import format_value
+from pipeline.report.document import Document, FigureBlock, Findings, Link, Paragraph, Section, Table
 from pipeline.report.render import render_svg
 
 _CSS = """

@@ -30,7 +30,8 @@ from reportlab.platypus import (
 )
 from reportlab.platypus import Paragraph as RLParagraph
 
-from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Table, format_value
+from pipeline.formatting import format_value
+from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Table
 from pipeline.report.render import Raster, render_raster
 
 _MARGIN = 16 * mm
