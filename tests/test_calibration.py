@@ -230,15 +230,22 @@ def test_cli_tune_per_pair_outputs_exit_codes_and_the_fit(tmp_path: Path, capsys
                "--out", str(out)])
     text = capsys.readouterr()
     assert rc == 1                                        # 5:1 cannot pass: the verdict is "not met"
-    assert "set 1: Kp" in text.out
-    assert "set 2: Kp" in text.out
+    sets = text.out.split("gain sets:\n", 1)[1].splitlines()
+    assert sets[0].split()[:3] == ["set", "Kp", "[N"]
+    assert [line.split()[0] for line in sets[1:3]] == ["1", "2"]
     assert "3 of 4 gear pairs pass with 2 gain set(s)" in text.out
-    assert "5:1 (G4_RST_peak_max at best" in text.err
+    assert "no gain set meets 5:1: " in text.out                  # one line, with its binding requirement
+    assert "G4_RST_peak_max at best" in text.out
+    assert "nan" not in text.out
+    assert "cannot meet every requirement" not in text.err        # not again as one long note
     with (out / "gains.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [r["pair"] for r in rows] == ["5:5", "6:6", "5:6", "5:1"]
-    assert {r["set"] for r in rows} <= {"1", "2"}
+    assert {r["set"] for r in rows[:3]} <= {"1", "2"}
     assert rows[3]["passed"] == "False"
+    assert (rows[3]["set"], rows[3]["kp"], rows[3]["tf"]) == ("", "", "")   # no gains to load by mistake
+    assert rows[3]["binding"]
+    assert float(rows[3]["worst_margin"]) < 0
     assert float(rows[0]["worst_margin"]) >= 0
     doc = json.loads((out / "gains.json").read_text())
     assert doc["units"]["kp"] == "N m/(rad/s)"

@@ -106,3 +106,16 @@ def test_console_script_exit_code(tmp_path: Path) -> None:
     assert proc.stderr.strip() == f"error: {bad}: unknown parameter 'I9'; expected one of " + \
         proc.stderr.split("expected one of ")[1].strip()
     assert "Traceback" not in proc.stderr
+
+
+def test_requirements_table_exits_1_when_not_met_with_relative_margins(capsys: pytest.CaptureFixture[str]) -> None:
+    """Table 3 on Table 1 misses G6_RST_peak (1.327 against 1.3): exit 1, and every margin relative."""
+    rc, out, _ = run(capsys, "model", "requirements")
+    assert rc == 1
+    assert "NOT MET: G6_RST_peak, G4_RST_peak" in out
+    [row] = [line.split() for line in out.splitlines() if line.strip().startswith("G6_RST_peak <=")]
+    value, margin_rel = float(row[3]), float(row[4])
+    assert margin_rel == pytest.approx((1.3 - value) / 1.3, abs=1e-5)      # the value is printed to 6 digits
+    rc, out, _ = run(capsys, "model", "requirements", "--format", "json")
+    assert rc == 1
+    assert json.loads(out)["pass"] is False

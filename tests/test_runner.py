@@ -3,6 +3,7 @@ over local processes and over a real Dask cluster."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shutil
@@ -111,6 +112,18 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     assert "not met: c: requirements with the drive's gains: " in err
     assert "nothing to do: every stage is up to date" in out
     assert out.count(f" {UP_TO_DATE} ") == len(STAGE_NAMES)
+    # the closing lines: the verdict per pair, the gains to set with units and where they are, the report
+    assert "c: 5:5 with the drive's gains: " in out
+    assert "G4_RST_peak 1.5" in out
+    assert "> limit 1.5 (model)" in out
+    [line] = [x for x in out.splitlines() if x.startswith("c: 5:5 set on the drive: ")]
+    with (processed / "tuning" / "gains.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if r["pair"] == "5:5")
+    assert f"Kp {float(row['kp']):.4g} N m/(rad/s), Ki {float(row['ki']):.4g} N m/rad" in line
+    assert f"c: gains table: {processed / 'tuning' / 'gains.csv'}" in out
+    assert f"c: report {report / 'index.html'}" in out
+    assert "c: next: " in out
+    assert "c: ok" not in out + err
     assert {p: p.stat().st_mtime_ns for p in processed.rglob("*.h5")} == mtimes
 
 

@@ -174,3 +174,18 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     reader = PdfReader(tmp_path / "paper" / "report.pdf")
     assert {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in reader.pages} == {(595, 842)}
     assert sum(len(p.images) for p in reader.pages) == 11
+
+
+def test_tune_s_default_folder_is_named_by_mode_so_runs_do_not_replace_each_other(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    grid = tmp_path / "grid.toml"
+    grid.write_text("[kp]\nmin = 0.5\nmax = 3\nn = 3\n[ki]\nmin = 20\nmax = 150\nn = 3\n"
+                    "[kd]\nmin = 0\nmax = 1\nn = 2\nscale = 'lin'\n[tf]\nmin = 1\nmax = 100\nn = 2\n")
+    monkeypatch.chdir(tmp_path)
+    base = ["tune", "--gears", "5:5", "--grid", str(grid), "--jobs", "1"]
+    main([*base, "--mode", "single"])
+    main([*base, "--max-sets", "1"])
+    out = capsys.readouterr().out
+    assert (tmp_path / "reports" / "tuning" / "single" / "gains.csv").is_file()
+    assert (tmp_path / "reports" / "tuning" / "max-sets-1" / "gains.csv").is_file()
+    assert "wrote reports/tuning/max-sets-1" in out

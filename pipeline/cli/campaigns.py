@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
+from pipeline.cli.closing import print_closing
 from pipeline.cli.common import (
     DASK_TIMEOUT,
     TuneMode,
@@ -88,7 +89,8 @@ def _campaign_done(r: Any) -> None:
     """A campaign's warnings and its one-line outcome, as it finishes (``r``: a runner.execute.CampaignResult)."""
     for w in r.warnings:
         typer.echo(f"warning {r.campaign}: {w}", err=True)
-    typer.echo(f"{r.campaign}: " + (r.error or ("ok" if r.ok else "finished with failures")), err=not r.ok)
+    typer.echo(f"{r.campaign}: " + (r.error or ("every stage finished" if r.ok else "finished with failures")),
+               err=not r.ok)
 
 
 @contextlib.contextmanager
@@ -117,9 +119,8 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
     done_folders = []
     for r, raw in zip(results, campaigns, strict=True):
         store = CampaignStore.at(raw, processed, reports)
-        if store.has_report() and not r.error:
-            typer.echo(f"report: {store.html_path}")
         if not r.error:
+            print_closing(store)
             unmet += [f"{r.campaign}: {v}" for v in _verdict(store)]
             if store.logger_info():
                 done_folders.append(store.processed)

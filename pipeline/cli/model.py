@@ -109,7 +109,11 @@ def model_requirements(
     ] = None,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
-    """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass."""
+    """Table 2 metrics of one gain set on one gear pair, each requirement with its limit, margin and pass.
+
+    The margin is relative, (limit - value)/limit, positive when met.  Exit code 0 when every requirement is
+    met, 1 when one is not (the verdict), 2 for bad input.
+    """
     import numpy as np
 
     from pipeline.io.config import load_params, load_requirements
@@ -123,21 +127,19 @@ def model_requirements(
     values = requirement_metrics(make_plant(p, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
     metrics = {k: float(values[k][0]) for k in METRICS}
     checks = assess(values, req)
+    met = all(bool(a.passed[0]) for a in checks)
     if fmt is ReportFormat.json:
         doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
         typer.echo(to_json(doc), nl=False)
-        return
+        raise typer.Exit(0 if met else 1)
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
-    typer.echo(f"gears {gears}, Kp {kp:g}, Ki {ki:g}, Kd {kd:g}, tF {tf:g}")
+    typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s")
     typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
-    rows = [
-        {
-            "requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
-            "value": float(a.value[0]),
-            "margin": float(a.margin[0]),
-            "pass": bool(a.passed[0]),
-        }
-        for a in checks
-    ]
+    rows = [{"requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
+             "value": float(a.value[0]), "margin": float(a.margin_rel[0]), "pass": bool(a.passed[0])}
+            for a in checks]
     typer.echo(to_table(rows, ["requirement", "value", "margin", "pass"]), nl=False)
-
+    typer.echo("margin: (limit - value)/limit for a maximum, (value - limit)/limit for a minimum; positive when met")
+    typer.echo("every requirement met" if met else
+               "NOT MET: " + ", ".join(a.metric for a in checks if not bool(a.passed[0])))
+    raise typer.Exit(0 if met else 1)

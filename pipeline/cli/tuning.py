@@ -122,9 +122,8 @@ def tune_cmd(
     dask: Annotated[str | None, typer.Option("--dask", help=dask_help("the gain grid's chunks"))] = None,
     dask_timeout: DASK_TIMEOUT = 10.0,
     jobs: Annotated[int | None, typer.Option("--jobs", help=jobs_help("the gain grid's chunks", "one per CPU"))] = None,
-    out: Annotated[Path, typer.Option(help="Folder for tuning.json, gains.csv/json and the map.")] = Path(
-        "reports/tuning"
-    ),
+    out: Annotated[Path | None, typer.Option(help="Folder for tuning.json, gains.csv/json and the map (default "
+                                               "reports/tuning/MODE, or reports/tuning/max-sets-N).")] = None,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
     """Brute-force PID calibration over a gain grid with local refinement, per gear pair and per drive gain set.
@@ -137,6 +136,7 @@ def tune_cmd(
     from pipeline.runner.parallel import grid_evaluator
     from pipeline.stages import tune as stage
     from pipeline.tune.analysis import parse_gears
+    out = out or Path("reports/tuning") / (f"max-sets-{max_sets}" if max_sets else mode.value)
     settings = stage.TuneSettings(
         mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
         grid_file=grid, evaluator=grid_evaluator(Executor.of_options(jobs or os.cpu_count(), dask, dask_timeout)),
@@ -163,8 +163,11 @@ def _tuning_figures(cal: Any, settings: Any, out: Path) -> list[Path]:
 
 def _print_tuning_verdict(res: Any, files: list[Path]) -> None:
     """The calibration's notes (on stderr), its one-line count of the pairs that pass, and where it wrote."""
+    from pipeline.tune.grid import INFEASIBLE_NOTE
+
     for line in [*res.notes, *res.edges]:
-        typer.echo(f"note: {line}", err=True)
+        if INFEASIBLE_NOTE not in line:                   # those pairs are printed one to a line already
+            typer.echo(f"note: {line}", err=True)
     passing = sum(w >= 0 for w in res.worst_margin.values())
     typer.echo(f"{passing} of {len(res.pairs)} gear pairs pass with {len(res.sets)} gain set(s); "
                f"{len(res.feasible_pairs)} can pass at all, and passing all of those needs {res.cover_size} set(s)"
@@ -173,34 +176,50 @@ def _print_tuning_verdict(res: Any, files: list[Path]) -> None:
 
 
 def _print_tuning(doc: dict[str, Any]) -> None:
-    """The gain sets, then one row per pair: its set, margins, its best alone, and what it cannot meet."""
+    """The gain sets and the pairs each passes, then the pairs they pass, then each pair that fails.
+
+    A pair that fails is one line: the binding requirement and the best margin any gain set reaches.
+    """
     from pipeline.tune.calibration import gain_table
 
+    sets = [{"set": s["set"], "kp": s["kp"], "ki": s["ki"], "kd": s["kd"], "tf": s["tf"],
+             "passes": ", ".join(p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0) or "none"}
+            for s in doc["sets"]]
+    typer.echo("gain sets:")
+    typer.echo(to_table(sets, list(sets[0]), digits=4, headings=["set", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
+                                                                 "Kd [N m/(rad/s^2)]", "tF [s]", "passes"]),
+               nl=False)
     rows = gain_table(doc)
-    for s in doc["sets"]:
-        passes = [p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0]
-        typer.echo(f"set {s['set']}: Kp {s['kp']:.4g} N m/(rad/s)  Ki {s['ki']:.4g} N m/rad  Kd {s['kd']:.4g} "
-                   f"N m/(rad/s^2)  tF {s['tf']:.4g} s  -> passes {', '.join(passes) or 'no pair'}"
-                   + (f" (serves {len(s['pairs'])} pairs)" if len(s["pairs"]) > len(passes) else ""))
+    passing: list[dict[str, Any]] = [{k: r[k] for k in ("pair", "set", "worst_margin", "binding", "p_pass") if k in r}
+                                     for r in rows if r["passed"]]
+    if passing:
+        typer.echo("pairs that pass (worst relative margin, the requirement closest to failing):")
+        typer.echo(to_table(passing, list(passing[0]), digits=3), nl=False)
     best = {b["pair"]: b for b in doc["per_pair"]}
-    table = []
     for r in rows:
+        if r["passed"]:
+            continue
         b = best[r["pair"]]
-        row = {"pair": r["pair"], "set": r["set"], "worst_margin": r["worst_margin"], "binding": r["binding"],
-               "best_alone": b["best_worst_margin"], "feasible": "yes" if b["feasible"] else "no",
-               "cannot_meet": ", ".join(f"{k} {v:+.3g}" for k, v in b["unreachable"].items())
-               or ("-" if b["feasible"] else "not all at once")}
-        if "p_pass" in r:
-            row["p_pass"] = r["p_pass"]
-        table.append(row)
-    typer.echo(to_table(table, list(table[0]), digits=3), nl=False)
+        if b["feasible"]:
+            typer.echo(f"fails {r['pair']} with the drive's {len(doc['sets'])} set(s): {r['binding']} at "
+                       f"{r['worst_margin']:+.3g}; a set of its own passes it (margin {b['best_worst_margin']:+.3g})")
+        else:
+            why = (", ".join(f"{k} at best {v:+.3g}" for k, v in b["unreachable"].items())
+                   or "each requirement alone can be met, not all at once")
+            typer.echo(f"no gain set meets {r['pair']}: {b['binding']}, best margin {b['best_worst_margin']:+.3g} "
+                       f"({why})")
     for label, c in doc["time_domain_check"].items():
         w6, d = c["w6"], c["w6_disturbance"]
         typer.echo(
             f"time check {label} ({c['gears']}): overshoot {w6['overshoot_pct']:.3g} %, rise "
-            f"{w6['rise_time']:.3g} s, settling {w6['settling_time']:.3g} s; T1 step: peak "
-            f"{d['peak_deviation_pct']:.3g} %, rejected after {d['recovery_time']:.3g} s"
+            f"{_seconds(w6['rise_time'])}, settling {_seconds(w6['settling_time'])}; T1 step: peak "
+            f"{d['peak_deviation_pct']:.3g} %, rejected after {_seconds(d['recovery_time'])}"
         )
+
+
+def _seconds(v: Any) -> str:
+    """A time [s] as printed, or "not reached" where the response never got there (None or NaN)."""
+    return "not reached" if v is None or v != v else f"{v:.3g} s"
 
 
 def reproduce(

@@ -42,11 +42,13 @@ def to_csv(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
     return buf.getvalue()
 
 
-def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: int = 6) -> str:
-    """Aligned plain-text table (right-aligned numbers)."""
+def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: int = 6,
+             headings: Sequence[str] | None = None) -> str:
+    """Aligned plain-text table (right-aligned numbers); ``headings`` replace the column names on top."""
     cells = [[format_value(r[c], digits) for c in columns] for r in rows]
-    widths = [max([len(c)] + [len(row[i]) for row in cells]) for i, c in enumerate(columns)]
-    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
+    heads = list(headings) if headings is not None else list(columns)
+    widths = [max([len(h)] + [len(row[i]) for row in cells]) for i, h in enumerate(heads)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(heads, widths, strict=True))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
     return "\n".join(lines) + "\n"
 

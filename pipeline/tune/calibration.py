@@ -239,6 +239,9 @@ GAIN_TABLE_UNITS: dict[str, str] = {"pair": "g1:g2", "set": "-", "kp": "N m/(rad
 def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
     """One row per gear pair: its set, the gains (SI), the margins, pass, and P(pass) when known.
 
+    A pair its set does not pass gets no set and no gains (None), so that a failing set cannot be loaded onto
+    the drive from ``gains.csv`` by mistake: only its margins, the binding requirement and the worst margin.
+
     Parameters
     ----------
     doc : dict
@@ -253,10 +256,11 @@ def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
     unc = doc.get("uncertainty", {}).get("pairs", {})
     rows = []
     for label in doc["pairs"]:
-        g = doc["gains"][label]
-        row = {"pair": label, "set": doc["assignment"][label], **g, "worst_margin": doc["worst_margin"][label],
-               "passed": doc["worst_margin"][label] >= 0.0, "binding": min(doc["margins_rel"][label].items(),
-                                                                          key=lambda kv: kv[1])[0]}
+        passed = doc["worst_margin"][label] >= 0.0
+        g = doc["gains"][label] if passed else dict.fromkeys(doc["gains"][label])
+        row = {"pair": label, "set": doc["assignment"][label] if passed else None, **g,
+               "worst_margin": doc["worst_margin"][label], "passed": passed,
+               "binding": min(doc["margins_rel"][label].items(), key=lambda kv: kv[1])[0]}
         row.update({f"margin_{n}": v for n, v in doc["margins_rel"][label].items()})
         if label in unc:
             row["p_pass"] = unc[label]["p_pass"]

@@ -424,6 +424,10 @@ def _choose(search: _Search, table: np.ndarray, cand: np.ndarray, limit: int, se
     return chosen, cover
 
 
+#: What the note on the pairs no gain set of the grid meets says (``benchcal tune`` prints them pair by pair).
+INFEASIBLE_NOTE = "cannot meet every requirement with any gain set of the grid"
+
+
 def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust", max_sets: int | None = None,
          requirements: Requirements = TABLE2, grid: Mapping[str, Axis] | None = None,
          evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4, widen: int = 0,
@@ -542,8 +546,8 @@ def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[
     infeasible = [b for b in best.values() if not b.feasible]
     notes = []
     if infeasible:
-        notes.append(f"{len(infeasible)} of {len(pairs)} gear pairs cannot meet every requirement with any gain set "
-                     "of the grid: " + "; ".join(_why(b) for b in infeasible))
+        notes.append(f"{len(infeasible)} of {len(pairs)} gear pairs {INFEASIBLE_NOTE}: "
+                     + "; ".join(_why(b) for b in infeasible))
     if cover.minimal > limit:
         failing = [str(gp) for i, gp in enumerate(pairs) if best[str(gp)].feasible and w[i, assign[i]] < 0]
         notes.append(f"passing every feasible pair needs {cover.minimal} gain sets; with {limit}, these feasible "
