@@ -17,6 +17,7 @@ with a picklable function); on Dask every task is pickled.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import threading
@@ -89,6 +90,32 @@ def can_fork() -> bool:
             and threading.active_count() == 1)
 
 
+#: Context managers that make this process's own threads step aside while workers are forked.
+_FORK_GUARDS: list[Callable[[], Any]] = []
+
+
+@contextlib.contextmanager
+def fork_guard(paused: Callable[[], Any]) -> Iterator[None]:
+    """While the block runs, ``paused()`` (a context manager) is entered around every fork of workers.
+
+    A thread of this process (a progress bar's clock) registers the pause that stops it, so that workers are
+    forked from a process with no other thread (:func:`can_fork`), and it starts again once they are.
+    """
+    _FORK_GUARDS.append(paused)
+    try:
+        yield
+    finally:
+        _FORK_GUARDS.remove(paused)
+
+
+@contextlib.contextmanager
+def _guards_stepped_aside() -> Iterator[None]:
+    with contextlib.ExitStack() as stack:
+        for paused in list(_FORK_GUARDS):
+            stack.enter_context(paused())
+        yield
+
+
 def fork_results(fn: Callable[[int], Any], n: int, workers: int | None = None,
                  done: Callable[[int, int], None] | None = None) -> list[Any]:
     """``[fn(0), ..., fn(n - 1)]`` on local workers (:meth:`Executor.map`); the first exception raised here.
@@ -114,12 +141,14 @@ def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> It
     global _WORK
     k = min(n, workers if workers is not None else default_workers())
     pool = None
-    if k > 1 and can_fork():
-        _WORK = fn
-        try:
-            pool = multiprocessing.get_context("fork").Pool(k, initializer=_worker_start)
-        except (OSError, AssertionError):          # no children here: do the work in this process
-            pool = None
+    if k > 1:
+        with _guards_stepped_aside():              # a progress bar's clock thread stops while the workers fork
+            if can_fork():
+                _WORK = fn
+                try:
+                    pool = multiprocessing.get_context("fork").Pool(k, initializer=_worker_start)
+                except (OSError, AssertionError):  # no children here: do the work in this process
+                    pool = None
     try:
         if pool is not None:
             with pool:

@@ -120,7 +120,7 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     with (processed / "tuning" / "gains.csv").open() as f:
         row = next(r for r in csv.DictReader(f) if r["pair"] == "5:5")
     assert f"Kp {float(row['kp']):.4g} N m/(rad/s), Ki {float(row['ki']):.4g} N m/rad" in line
-    assert f"c: gains table: {processed / 'tuning' / 'gains.csv'}" in out
+    assert f"c: gains table: {processed / 'tuning' / 'gains.csv'} (units" in out
     assert f"c: report {report / 'index.html'}" in out
     assert "c: next: " in out
     assert "c: ok" not in out + err

@@ -80,6 +80,7 @@ def _stage_progress(bar: Any) -> Callable[[str], Callable[[str, int, int], None]
     """For each stage the runner starts, a task on ``bar`` and its (item, done, total) callback."""
     def start(stage: str) -> Callable[[str, int, int], None]:
         task = bar.add_task(stage, total=None)
+        bar.update(task, description=stage, completed=0, total=None)        # the stage shows from its start
         return lambda name, done, total: bar.update(task, description=f"{stage}: {name}", completed=done, total=total)
 
     return start

@@ -55,7 +55,7 @@ def gains_lines(store: CampaignStore) -> list[str]:
             best = "not evaluated" if worst is None else f"{worst:+.3g}"
             lines.append(f"{pair} no gain set meets every requirement: {binding} binds (worst margin {best}); "
                          "nothing to set")
-    lines.append(f"gains table: {store.folder('tuning') / 'gains.csv'} (units in gains.json)")
+    lines.append(f"gains table: {store.gains_table_path} (units in gains.json beside it)")
     return lines
 
 

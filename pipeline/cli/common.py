@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
@@ -122,43 +121,11 @@ class Encoding(StrEnum):
     protobuf = "protobuf"
 
 
-class _NoBar:
-    """What a progress bar offers, doing nothing: stderr is not a terminal (and rich need not be imported)."""
-
-    def __enter__(self) -> _NoBar:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def add_task(self, *args: Any, **kwargs: Any) -> int:
-        return 0
-
-    def update(self, *args: Any, **kwargs: Any) -> None:
-        return None
-
-
 def progress_bar(title: str) -> tuple[Any, Callable[[str, int, int], None]]:
-    """A rich progress bar on stderr (none when stderr is not a terminal) and its (item, done, total) callback."""
-    if not sys.stderr.isatty():
-        return _NoBar(), lambda name, done, total: None
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    """A progress display and its ``(item, done, total)`` callback (:func:`pipeline.cli.progress.progress_bar`)."""
+    from pipeline.cli.progress import progress_bar as bar
 
-    columns = (
-        TextColumn(title + " {task.description:<18}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-    )
-    # no refresh thread: a stage forks workers (pipeline.parallel) only where no other thread runs, so the bar
-    # is redrawn at each progress call instead
-    bar = Progress(*columns, transient=True, disable=not sys.stderr.isatty(), auto_refresh=False)
-    task = bar.add_task("", total=None)
-
-    def report(name: str, done: int, total: int) -> None:
-        bar.update(task, description=name, completed=done, total=total, refresh=True)
-
-    return bar, report
+    return bar(title)
 
 
 def label(test_id: str) -> str:

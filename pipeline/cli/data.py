@@ -85,6 +85,7 @@ def synth(
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")
+    typer.echo(f"next: benchcal run {folder}")
 
 
 def _plan_document(plan: Path | None) -> dict[str, Any] | None:
@@ -136,6 +137,7 @@ def plan_cmd(
                             progress=report)
     _print_plan(res.document)
     typer.echo(f"wrote {res.path}")
+    typer.echo(f"next: benchcal synth raw/NAME --plan {res.path} (or run its tests on the bench)")
 
 
 def _print_plan(doc: dict[str, Any]) -> None:

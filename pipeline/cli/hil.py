@@ -54,15 +54,19 @@ def hil_simulate(
     from pipeline.report.standalone import maneuver_figures
     from pipeline.stages.hil import hil_stage
 
-    path, entry, result, title = hil_stage(
-        maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params, vehicle=vehicle,
-        engine=engine, losses=losses, gains=Gains(kp, ki, kd, tf), backlash=backlash, rate=rate, seed=seed,
-        force=force)
+    bar, report = progress_bar("hil simulate")
+    with bar:
+        report(f"simulating {maneuver.value} at {rate:g} Hz", 0, 1)
+        path, entry, result, title = hil_stage(
+            maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params, vehicle=vehicle,
+            engine=engine, losses=losses, gains=Gains(kp, ki, kd, tf), backlash=backlash, rate=rate, seed=seed,
+            force=force)
     [figure] = save_figures(out, maneuver_figures(result, entry["id"], title))
     typer.echo(f"{entry['maneuver']} ({entry['engine_kind']}, gears {entry['g1']}:{entry['g2']}): {entry['notes']}")
     typer.echo(f"  {describe(result)}")
     typer.echo(f"wrote {path}; manifest {out / MANIFEST_NAME}")
     typer.echo(f"wrote {figure}")
+    typer.echo(f"next: benchcal ingest {out}, or benchcal hil compare processed/NAME after a run")
 
 
 def hil_preset(

@@ -97,7 +97,9 @@ def fit(
         n_bootstrap=bootstrap,
         correct_estimator=correct_estimator,
     )
-    out = stage.run(CampaignStore.of_processed(processed_campaign), settings)
+    bar, report = progress_bar("fit")
+    with bar:
+        out = stage.run(CampaignStore.of_processed(processed_campaign), settings, report)
     if out.value is None:
         typer.echo(out.note)
         return
@@ -156,7 +158,11 @@ def validate(
     """
     from pipeline.stages import validate as stage
 
-    outcome = stage.run(CampaignStore.of_processed(processed_campaign), stage.ValidateSettings(params, requirements))
+    bar, report = progress_bar("validate")
+    with bar:
+        report("comparing the tests with the model", 0, 0)
+        outcome = stage.run(CampaignStore.of_processed(processed_campaign),
+                            stage.ValidateSettings(params, requirements), report)
     v, out = outcome.value, outcome.written["validation"]
     _print_validation(v)
     typer.echo(f"wrote {out}")

@@ -229,6 +229,8 @@ def reproduce(
     """The model's versions of Fig. 7-14 and 18-24 and its numbers beside every quantitative statement of the paper."""
     from pipeline.stages import reproduce as stage
 
-    table = stage.analyse(params, out)
+    bar, report = progress_bar("reproduce")
+    with bar:
+        table = stage.analyse(params, out, report)
     typer.echo(to_table(table, ["quantity", "paper", "model", "difference", "verdict"], digits=4), nl=False)
-    typer.echo(f"wrote {out}")
+    typer.echo(f"wrote {out}: index.html (open it), report.pdf, comparison.md and .csv, the figures")

@@ -9,7 +9,7 @@ Welch estimator's bias at lightly damped modes.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -194,7 +194,8 @@ def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:
 def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str, ...] = DAMPING_KEYS,
                  records: Mapping[str, TestRecord] | None = None,
                  frf_settings: Mapping[str, dict[str, Any]] | None = None, hold_hz: float | None = None,
-                 n_starts: int = 12, seed: int = 0, n_bootstrap: int = 0) -> CampaignFit:
+                 n_starts: int = 12, seed: int = 0, n_bootstrap: int = 0,
+                 progress: Callable[[str, int, int], None] | None = None) -> CampaignFit:
     """Fit a campaign's FRFs; with ``records`` (the chirp tests) and their ``frf_settings``, in two passes.
 
     Parameters
@@ -213,6 +214,8 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
         Random starts of the global stage and their seed.
     n_bootstrap : int
         Bootstrap resamples over the FRFs (0: none).
+    progress : callable, optional
+        ``(step, done, total)``: the global stage's starts, then each estimator-bias pass.
 
     Returns
     -------
@@ -221,11 +224,14 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
         bootstrap's values.
     """
     correct = records is not None
-    res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct)
+    starts_done = (lambda k, n: progress("random starts of the global fit", k, n)) if progress else None
+    res = fit_damping(data, base, free, n_starts=n_starts, seed=seed, profile=not correct, progress=starts_done)
     factors: list[np.ndarray] = []
     if records is not None:
         raw, evaluations, starts = data, res.n_evaluations, list(res.starts)
-        for _ in range(BIAS_PASSES):
+        for i in range(BIAS_PASSES):
+            if progress:
+                progress("estimator-bias passes (simulated tests)", i, BIAS_PASSES)
             biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz)
             data, factors = with_estimator_bias(raw, biases)
             new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
@@ -237,6 +243,8 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
             if not moved.size or moved.max() < BIAS_TOLERANCE:
                 break
         # the result's intervals, flags and profile, on the data seen through the estimator at the result
+        if progress:
+            progress("intervals and profile", 0, 1)
         res = fit_damping(data, base, free, start=dict(zip(res.free, map(float, res.values), strict=True)),
                           n_starts=1, seed=seed)
         res = replace(res, n_evaluations=res.n_evaluations + evaluations, starts=starts + res.starts)

@@ -168,6 +168,11 @@ class CampaignStore:
         return self._p(*path_of(name))
 
     @property
+    def gains_table_path(self) -> Path:
+        """``tuning/gains.csv``: the gains to set on the drive, per gear pair (units in ``gains.json``)."""
+        return self.folder("tuning") / "gains.csv"
+
+    @property
     def html_path(self) -> Path:
         """The report's HTML page."""
         return self._file("report", 0)

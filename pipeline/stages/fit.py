@@ -112,7 +112,8 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
                if settings.correct_estimator else None)
     fit = fit_campaign(data, store.prior_params(), free=settings.free, records=records,
                        frf_settings=frf_settings if records else None, hold_hz=chain.hold_hz,
-                       n_starts=settings.n_starts, seed=settings.seed, n_bootstrap=settings.n_bootstrap)
+                       n_starts=settings.n_starts, seed=settings.seed, n_bootstrap=settings.n_bootstrap,
+                       progress=progress)
     res = fit.result
     attrs = {"free": ", ".join(res.free), "cost": res.cost, "n_residuals": res.n_residuals,
              "n_evaluations": res.n_evaluations, "per_frf_json": json.dumps(res.per_frf),

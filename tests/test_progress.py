@@ -1,0 +1,55 @@
+"""Progress that moves: a ticking clock that steps aside for forks, no 'None', log lines off a terminal."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+from pipeline.cli import progress
+from pipeline.parallel import fork_map
+
+
+def test_the_clock_thread_steps_aside_while_workers_fork() -> None:
+    bar = progress._Bar("test")
+    with bar:
+        assert any(t.name == "benchcal-progress" for t in threading.enumerate())
+        pids = {r for _, ok, r in fork_map(lambda i: os.getpid(), 4, 2) if ok}
+        assert pids                                               # forked, not run here for want of a fork:
+        assert os.getpid() not in pids
+        assert any(t.name == "benchcal-progress" for t in threading.enumerate())    # ticking again
+    assert not any(t.name == "benchcal-progress" for t in threading.enumerate())
+
+
+def test_the_count_never_says_none() -> None:
+    bar = progress._Bar("test")
+    with bar:
+        task = bar.add_task("x")
+        column = progress._count_column()
+        assert str(column.render(bar.progress.tasks[task])) == ""
+        bar.update(task, description="tests", completed=2, total=5)
+        assert str(column.render(bar.progress.tasks[task])) == "2/5"
+
+
+def test_off_a_terminal_one_line_per_step_once_done(capsys: pytest.CaptureFixture[str]) -> None:
+    bar, report = progress.progress_bar("ingest")             # stderr is captured: not a terminal
+    with bar:
+        report("rst_chirp", 1, 3)
+        report("rst_chirp", 2, 3)
+        report("rst_chirp", 3, 3)
+        report("writing", 0, 0)
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.rsplit(",", 1)[0] for line in lines] == ["ingest: rst_chirp (3 of 3)", "ingest: writing"]
+    assert all(line.endswith(" s") for line in lines)
+    bar, report = progress.progress_bar("hil simulate")
+
+    def fail() -> None:
+        with bar:
+            report("simulating", 0, 1)
+            msg = "bad engine"
+            raise ValueError(msg)
+
+    with pytest.raises(ValueError, match="bad engine"):
+        fail()
+    assert capsys.readouterr().err == ""                      # a failure's one error line stands alone
