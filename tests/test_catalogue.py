@@ -87,10 +87,13 @@ def test_every_report_section_needs_catalogue_artifacts_and_the_report_uses_them
     assert len({s.key for s in SECTIONS}) == len(SECTIONS)
     needed = {a for s in SECTIONS for a in s.needs}
     assert needed <= set(ARTIFACTS)
-    [report] = [s for s in STAGES if s.name == "report"]
-    # what a section shows is in the report's fingerprint, except run.json: the runner writes it after the
-    # report, every run (as input it would make every report out of date); the summary lists its failures
-    assert needed - {"run"} <= {*report.reads, *report.uses}
+    from pipeline.io.catalogue import flow_of
+
+    report = flow_of("report")
+    # what a section shows is in the report's fingerprint, except what it only sees (run.json, which the runner
+    # writes anew every run; the summary lists its failures)
+    assert needed <= {*report.reads, *report.uses, *report.sees}
+    assert needed - set(report.sees) <= {*report.reads, *report.uses}
 
 
 def test_the_run_settings_hooks_name_stages_of_the_flow_and_one_file_documents_round_trip(tmp_path: Path) -> None:
@@ -104,3 +107,23 @@ def test_the_run_settings_hooks_name_stages_of_the_flow_and_one_file_documents_r
     path = store.save_doc("verdict", {"met": True, "margin": float("nan")})
     assert path == store.processed / "verdict.json"
     assert store.load_doc("verdict") == {"met": True, "margin": None}      # strict JSON: NaN as null
+
+
+def test_a_stage_reads_and_writes_only_what_its_flow_declares(tmp_path: Path) -> None:
+    """The runner's view of the store refuses an undeclared read or write, naming stage, member and artifact."""
+    from pipeline.io.catalogue import MEMBERS, DeclaredStore, artifacts_of, flow_of
+
+    store = CampaignStore.at(tmp_path / "raw" / "c", tmp_path / "processed", tmp_path / "reports")
+    steps = DeclaredStore(store, flow_of("steps"))                       # reads tests, writes steps
+    assert steps.name == "c"
+    assert steps.test_ids() == []
+    with pytest.raises(ConfigError, match="stage steps: load_fit reads 'model', which its flow"):
+        steps.load_fit()
+    with pytest.raises(ConfigError, match="stage steps: save_test writes 'tests'"):
+        steps.save_test(None)
+    with pytest.raises(ConfigError, match="folder 'tuning'"):
+        steps.folder("tuning")
+    assert artifacts_of("model_params") == ("model", "logger")
+    members = [m for names in MEMBERS.values() for m in names]
+    assert len(members) == len(set(members))
+    assert {m for m in members if not hasattr(CampaignStore, m) and m not in ("raw",)} == set()

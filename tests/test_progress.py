@@ -2,24 +2,30 @@
 
 from __future__ import annotations
 
-import os
-import threading
+import json
+import subprocess
+import sys
 
 import pytest
 
 from pipeline.cli import progress
-from pipeline.parallel import fork_map
 
 
 def test_the_clock_thread_steps_aside_while_workers_fork() -> None:
-    bar = progress._Bar("test")
-    with bar:
-        assert any(t.name == "benchcal-progress" for t in threading.enumerate())
-        pids = {r for _, ok, r in fork_map(lambda i: os.getpid(), 4, 2) if ok}
-        assert pids                                               # forked, not run here for want of a fork:
-        assert os.getpid() not in pids
-        assert any(t.name == "benchcal-progress" for t in threading.enumerate())    # ticking again
-    assert not any(t.name == "benchcal-progress" for t in threading.enumerate())
+    """In a process of its own (a test worker may hold threads of other tests): the bar's clock is ticking,
+    the workers fork all the same, and it ticks again after."""
+    code = ("import os, threading, json\nfrom pipeline.cli import progress\nfrom pipeline.parallel import fork_map\n"
+            "names = lambda: [t.name for t in threading.enumerate()]\n"
+            "with progress._Bar('test'):\n    before = names()\n"
+            "    pids = {r for _, ok, r in fork_map(lambda i: os.getpid(), 4, 2) if ok}\n    after = names()\n"
+            "print(json.dumps([before, sorted(pids), os.getpid(), after, names()]))\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    before, pids, me, after, done = json.loads(out.splitlines()[-1])
+    assert "benchcal-progress" in before
+    assert pids
+    assert me not in pids                                     # forked, not run here for want of a fork
+    assert "benchcal-progress" in after                       # ticking again
+    assert "benchcal-progress" not in done
 
 
 def test_the_count_never_says_none() -> None:

@@ -104,6 +104,9 @@ class Flow:
         but a failure there does not block it.
     reads_requirements : bool
         Whether the run's requirements file is one of its inputs.
+    sees : tuple of str
+        Artifacts it reads that do not enter its fingerprint: the report sees ``run.json``, which the runner
+        writes anew every run (as an input it would put every report out of date).
     """
 
     stage: str
@@ -111,6 +114,7 @@ class Flow:
     writes: tuple[str, ...]
     uses: tuple[str, ...] = ()
     reads_requirements: bool = False
+    sees: tuple[str, ...] = ()
 
 
 #: Every stage of a run, in the order they are declared (the runner orders them by their edges).
@@ -125,7 +129,81 @@ FLOWS: tuple[Flow, ...] = (
     Flow("validate", ("tests", "frf", "logger", "model"), ("validation",), reads_requirements=True),
     # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
     Flow("verdict", (), ("verdict",), uses=("validation", "tuning")),
-    Flow("hil_compare", ("model", "tuning"), ("hil",)),
+    Flow("hil_compare", ("logger", "model", "tuning"), ("hil",)),
     Flow("report", ("tests", "logger"), ("report",),
-         uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil")),
+         uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil"),
+         sees=("run",)),
 )
+
+
+def flow_of(stage: str) -> Flow:
+    """The flow of ``stage``."""
+    return next(f for f in FLOWS if f.stage == stage)
+
+
+#: The store's members by the artifact they read or write (beyond each artifact's ``load`` and ``save``), so
+#: that a stage's access can be held to its flow (:class:`DeclaredStore`).  Members not named here touch no
+#: artifact (the campaign's name and folders, ``params_source``).
+MEMBERS: dict[str, tuple[str, ...]] = {
+    "raw": ("raw", "is_raw_campaign"),
+    "tests": ("load_test", "save_test", "load_entry", "entries", "load_provenance", "iter_tests", "test_ids",
+              "require_tests", "tests_dir", "test_path"),
+    "logger": ("logger_info", "save_campaign_info", "prior_params", "prior_params_file", "bench_path",
+               "logger_path"),
+    "frf": ("load_frf", "save_frf", "frf_settings", "frf_ids", "frf_path"),
+    "steps": ("load_steps", "save_steps", "steps_path"),
+    "model": ("load_fit", "save_fit", "model_params", "model_params_file", "identified_path", "fit_path"),
+    "modal": ("load_modal_rows",),
+    "sensitivity": ("load_sensitivity",),
+    "tuning": ("load_tuning", "load_tuning_curves", "load_tuning_grid", "gains_table_path"),
+    "validation": ("load_validation", "save_validation", "load_validation_arrays", "validation_path",
+                   "validation_summary_path"),
+    "verdict": ("load_verdict", "save_verdict", "verdict"),
+    "hil": ("load_hil_compare", "save_hil_compare"),
+    "run": ("load_run", "save_run", "run_path"),
+    "report": ("save_report", "has_report", "html_path", "pdf_path"),
+}
+#: Members that read more than their own artifact: what else they need.
+_ALSO: dict[str, tuple[str, ...]] = {"model_params": ("logger",), "model_params_file": ("logger",),
+                                     "verdict": ("validation", "tuning")}
+
+
+def artifacts_of(member: str) -> tuple[str, ...]:
+    """The artifacts a store member touches (empty: none)."""
+    own = tuple(a for a, names in MEMBERS.items() if member in names)
+    return own + _ALSO.get(member, ())
+
+
+class DeclaredStore:
+    """A campaign store held to a stage's flow: what the stage reads, uses and writes, and nothing else.
+
+    Reading an artifact needs it among the flow's reads, uses, sees or writes; saving needs it among the writes;
+    anything else is refused, naming the stage, the member and the artifact.  The runner hands each stage
+    this view, so that a stage that reads an artifact its flow does not declare (and its fingerprint would
+    not see) fails at once, instead of being skipped as up to date when that artifact changes.
+    """
+
+    def __init__(self, store: object, flow: Flow) -> None:
+        self._store, self._flow = store, flow
+        self._readable = {*flow.reads, *flow.uses, *flow.writes, *flow.sees}
+
+    def __getattr__(self, member: str) -> object:
+        from pipeline.errors import ConfigError
+
+        touched = artifacts_of(member)
+        writing = member.startswith("save_")
+        allowed = set(self._flow.writes) if writing else self._readable
+        for a in touched:
+            if a not in allowed:
+                msg = (f"stage {self._flow.stage}: {member} {'writes' if writing else 'reads'} {a!r}, which its "
+                       f"flow in pipeline/io/catalogue.py does not declare")
+                raise ConfigError(msg)
+        value = getattr(self._store, member)
+        if member == "folder":
+            def folder(name: str) -> object:
+                if name not in self._readable:
+                    msg = f"stage {self._flow.stage}: folder {name!r} is not an artifact its flow declares"
+                    raise ConfigError(msg)
+                return value(name)
+            return folder
+        return value

@@ -19,6 +19,7 @@ from typing import Any
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
+from pipeline.io.catalogue import DeclaredStore, flow_of
 from pipeline.io.fingerprint import (
     HashCache,
     PathKeys,
@@ -93,7 +94,8 @@ def fingerprint(stage: Stage, c: CampaignStore, s: RunSettings, keys: PathKeys, 
 def _run_stage(stage: Stage, c: CampaignStore, s: RunSettings, progress: Progress | None) -> StageOutcome:
     try:
         settings = stage.settings(s)    # None: the stage's own defaults
-        return stage.run(c, settings, progress) if settings is not None else stage.run(c, progress=progress)
+        view: Any = DeclaredStore(c, flow_of(stage.name))   # the stage reads and writes what its flow declares
+        return stage.run(view, settings, progress) if settings is not None else stage.run(view, progress=progress)
     except BenchcalError:
         raise
     except OSError as err:      # the file system refused: a read-only or full disk, a file where a folder goes
