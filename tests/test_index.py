@@ -16,6 +16,8 @@ from scipy.stats import chi2
 
 from pipeline.cli import main
 from pipeline.identify.drift import Z95, IdentifiedSet, coefficient_drift, joint_drift, modal_shift
+from pipeline.records import CampaignSummary
+from pipeline.stages.index import choose_reference, ordered
 
 
 def _set(values: list[float], se: list[float], corr: np.ndarray | None = None) -> IdentifiedSet:
@@ -211,6 +213,12 @@ def test_index_command_links_reports_and_exits_4_on_drift(campaigns: Path, tmp_p
         assert "Traceback" not in err
     assert main(["index", str(tmp_path / "nothere")]) == 2
     assert "no such folder" in capsys.readouterr().err
+    # the index says which reference and why, and that it replaces an index of other campaigns
+    assert main(["index", str(campaigns / "processed" / "b"), str(campaigns / "processed" / "c"),
+                 "--reports", str(campaigns / "reports"), "--out", str(out)]) == 0
+    text = capsys.readouterr()
+    assert "reference b: the oldest dated campaign (2026-03-02)" in text.out
+    assert "index: replaced the index of a, d in " in text.err
 
 
 def test_the_manifest_date_must_be_an_iso_string(tmp_path: Path) -> None:
@@ -229,3 +237,23 @@ def test_the_manifest_date_must_be_an_iso_string(tmp_path: Path) -> None:
 
     with pytest.raises(BenchcalError, match="--date: expected an ISO 8601 date"):
         synth_campaign(tmp_path / "raw" / "x", date="yesterday")
+
+
+def _summary(name: str, date: str | None) -> CampaignSummary:
+    return CampaignSummary(name=name, date=date, folder=Path(name), report=None, tests=1, pairs=[], gains=None,
+                           recommended={}, passed=None, failed=[], margins={}, identified=None)
+
+
+def test_the_reference_is_the_oldest_dated_campaign_not_one_dated_after_today() -> None:
+    s = [_summary("b", "2026-03-02"), _summary("z", None), _summary("a", "2027-01-10"), _summary("c", "2026-06-20")]
+    ref, why = choose_reference(s, None, "2026-12-21")
+    assert ref.name == "b"
+    assert why == "the oldest dated campaign (2026-03-02); a dated after today (2026-12-21), not taken"
+    ref, why = choose_reference(s, "c", "2026-12-21")
+    assert (ref.name, why) == ("c", "named by --reference")
+    ref, why = choose_reference([_summary("y", None), _summary("x", None)], None, "2026-12-21")
+    assert (ref.name, why) == ("x", "no campaign dated by today: the first by name")
+    ref, why = choose_reference([_summary("g", "2030-01-01"), _summary("f", None)], None, "2026-12-21")
+    assert (ref.name, why) == ("f", "no campaign dated by today: the first by name; g dated after today "
+                                    "(2026-12-21), not taken")
+    assert [x.name for x in ordered(s)] == ["b", "c", "a", "z"]

@@ -146,8 +146,11 @@ def _write_index(processed: list[Path], out: Path, reports: Path, reference: str
     with bar:
         res = build_index(processed, out, reports=reports, reference=reference, threshold=threshold,
                           progress=progress)
-    typer.echo(f"index: {res.files[0]} ({len(res.rows)} campaigns, reference {res.reference}); "
+    typer.echo(f"index: {res.files[0]} ({len(res.rows)} campaigns, reference {res.reference}: {res.reference_why}); "
                f"{', '.join(p.name for p in res.files[1:])} beside it")
+    if res.replaced:
+        typer.echo(f"index: replaced the index of {', '.join(res.replaced)} in {out}, which this one leaves out",
+                   err=True)
     for folder, why in res.unreadable:
         typer.echo(f"unreadable {folder}: {one_line(why)} (left out of the index)", err=True)
     lines = [f"{c}: {name} changed by z = {z:+.1f} against {res.reference}" for c, name, z in res.flags]

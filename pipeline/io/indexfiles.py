@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -70,6 +71,19 @@ def campaign_folders(paths: list[Path]) -> tuple[list[Path], list[tuple[Path, st
             raise ConfigError(msg)
         seen[name] = q
     return out, unreadable
+
+
+def indexed_campaigns(folder: Path) -> list[str]:
+    """The campaigns of the index already in ``folder`` (its ``index.json``).
+
+    [] where there is none, or it does not read (it is about to be replaced either way).
+    """
+    path = Path(folder) / "index.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+        return [str(c["campaign"]) for c in doc.get("campaigns", []) if isinstance(c, dict) and "campaign" in c]
+    except (OSError, ValueError, TypeError, AttributeError):
+        return []
 
 
 def save_index(folder: Path, doc: Any, write_pdf: Callable[[Path], int], rows: list[dict[str, Any]],

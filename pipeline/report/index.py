@@ -124,7 +124,7 @@ PDF_ROWS = 20
 def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, Any]], reference: CampaignSummary,
                          threshold: float, drift: list[dict[str, Any]], joint: list[dict[str, Any]],
                          modal: list[dict[str, Any]], *, brief: bool = False,
-                         figures: list[FigureBlock] | None = None) -> Document:
+                         figures: list[FigureBlock] | None = None, reference_why: str = "") -> Document:
     """The index page: campaigns, identified coefficients, trends and drift.
 
     ``brief`` (the PDF): the drift and modal tables keep the flagged rows and the :data:`PDF_ROWS` largest;
@@ -134,19 +134,20 @@ def build_index_document(summaries: list[CampaignSummary], rows: list[dict[str, 
     doc = Document(title="benchcal: campaigns at a glance",
                    subtitle=f"{len(summaries)} campaigns - reference {reference.name} - benchcal {__version__}")
     metrics = margin_names(summaries)
-    doc.sections += [_campaigns_section(summaries, rows, reference, threshold, drift, metrics),
+    doc.sections += [_campaigns_section(summaries, rows, reference, threshold, drift, metrics, reference_why),
                      _identified_section(summaries, reference, metrics, figures),
                      _drift_section(drift, joint, modal, reference, brief=brief)]
     return doc
 
 
 def _campaigns_section(summaries: list[CampaignSummary], rows: list[dict[str, Any]], reference: CampaignSummary,
-                       threshold: float, drift: list[dict[str, Any]], metrics: list[str]) -> Section:
+                       threshold: float, drift: list[dict[str, Any]], metrics: list[str], why: str) -> Section:
     """The index's first section: one row per campaign, and the drift flags in words."""
     flags = [d for d in drift if d["flagged"]]
     s = Section("campaigns", "Campaigns")
     s.add(Paragraph(
-        f"{len(summaries)} campaigns, oldest first. Drift is judged against {reference.name}: a coefficient is "
+        f"{len(summaries)} campaigns, the dated ones oldest first, then the undated ones by name. Drift is judged "
+        f"against {reference.name} ({why or 'the reference'}): a coefficient is "
         f"flagged when its change exceeds {threshold:g} combined standard errors. "
         + (f"{len(flags)} flag(s): " + "; ".join(f"{d['campaign']} {d['coefficient']} ({d['change_pct']:+.1f} %, "
                                                   f"z {d['z']:+.1f})" for d in flags) + "."

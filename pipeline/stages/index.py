@@ -8,6 +8,7 @@ a reference campaign (:mod:`pipeline.identify.drift`) and writes ``reports/index
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,8 +46,30 @@ def summarise(store: CampaignStore) -> CampaignSummary:
 
 
 def ordered(summaries: list[CampaignSummary]) -> list[CampaignSummary]:
-    """Oldest first: dated campaigns by date, then the undated ones by name."""
+    """Dated campaigns oldest first, then the undated ones by name."""
     return sorted(summaries, key=lambda s: (s.date is None, s.date or "", s.name))
+
+
+def choose_reference(summaries: list[CampaignSummary], reference: str | None, today: str
+                     ) -> tuple[CampaignSummary, str]:
+    """The campaign drift is judged against, and why it is that one.
+
+    ``--reference`` when given; else the oldest campaign dated no later than ``today`` (an ISO date: a date
+    in the future is a typing error or a clock's, not a baseline); else the first by name.
+    """
+    names = [s.name for s in summaries]
+    if reference is not None:
+        if reference not in names:
+            msg = f"--reference: expected one of the campaigns {', '.join(names)}, got {reference!r}"
+            raise ConfigError(msg)
+        return summaries[names.index(reference)], "named by --reference"
+    future = [s.name for s in summaries if s.date is not None and s.date[:10] > today]
+    dated = [s for s in ordered(summaries) if s.date is not None and s.name not in future]
+    later = f"; {', '.join(future)} dated after today ({today}), not taken" if future else ""
+    if dated:
+        return dated[0], f"the oldest dated campaign ({dated[0].date}){later}"
+    first = sorted(summaries, key=lambda s: s.name)[0]
+    return first, f"no campaign dated by today: the first by name{later}"
 
 
 @dataclass(frozen=True)
@@ -59,6 +82,10 @@ class IndexResult:
     reference: str
     flags: list[tuple[str, str, float]]
     unreadable: list[tuple[Path, str]] = field(default_factory=list)
+    #: why the reference is the one it is
+    reference_why: str = ""
+    #: the campaigns of the index this one replaced that are not in it
+    replaced: list[str] = field(default_factory=list)
 
 
 def _readable(processed: list[Path], reports: Path, progress: Any
@@ -88,7 +115,7 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     ``reports``: the root of the campaign reports the index links to (``reports/NAME/index.html``; default
     ``out``).
     """
-    from pipeline.io.indexfiles import save_index
+    from pipeline.io.indexfiles import indexed_campaigns, save_index
     from pipeline.report.index import build_index_document, index_columns, index_rows
     from pipeline.report.pdf import render_pdf
     from pipeline.report.render import prerender
@@ -97,21 +124,18 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
         msg = f"--drift-threshold: expected a significance > 0, got {threshold!r}"
         raise ConfigError(msg)
     summaries, unreadable = _readable(processed, Path(reports or out), progress)
-    names = [s.name for s in summaries]
-    if reference is not None and reference not in names:
-        msg = f"--reference: expected one of the campaigns {', '.join(names)}, got {reference!r}"
-        raise ConfigError(msg)
-    ref = summaries[names.index(reference)] if reference else summaries[0]
+    ref, why = choose_reference(summaries, reference, time.strftime("%Y-%m-%d"))
+    replaced = [n for n in indexed_campaigns(Path(out)) if n not in {s.name for s in summaries}]
     coeff, joint, modal = drift_rows(summaries, ref, threshold)
     links = {s.name: os.path.relpath(s.report, Path(out)) if s.report else None for s in summaries}
     rows = index_rows(summaries, links, coeff)
-    doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal)
+    doc = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, reference_why=why)
     # the PDF's document shares the page's figures: each is drawn once, in both formats
     brief = build_index_document(summaries, rows, ref, threshold, coeff, joint, modal, brief=True,
-                                 figures=doc.figures())
+                                 figures=doc.figures(), reference_why=why)
     prerender(doc)
     files = save_index(Path(out), doc, lambda path: render_pdf(brief, path), rows, index_columns(rows), coeff,
-                       {"reference": ref.name, "threshold": threshold, "campaigns": rows, "drift": coeff,
-                        "joint": joint, "modal_shift": modal})
+                       {"reference": ref.name, "reference_why": why, "threshold": threshold, "campaigns": rows,
+                        "drift": coeff, "joint": joint, "modal_shift": modal})
     flags = [(r["campaign"], r["coefficient"], float(r["z"])) for r in coeff if r["flagged"]]
-    return IndexResult(files, rows, coeff, ref.name, flags, unreadable)
+    return IndexResult(files, rows, coeff, ref.name, flags, unreadable, why, replaced)
