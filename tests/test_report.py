@@ -140,6 +140,11 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     assert "iframe" not in p.tags
     assert not [a for a in p.attrs if a[0] in ("src", "href") and a[1] and not a[1].startswith("#")]
     assert "Not available" not in text
+    [bands] = [tb for tb in p.tables if tb["caption"].startswith("Validity bands: each edge and what sets it")]
+    reasons = [cell[0] for row in bands["rows"][1:] for cell in row[4:5] + row[6:7]]
+    assert reasons
+    assert all(r.startswith(("the excitation's band", "the coherence falls below", "the frequency resolution",
+                             "the lowest bin", "the highest bin")) for r in reasons), reasons
 
 
 def test_strings_from_logs_and_manifests_are_escaped(reported: tuple[Path, Path]) -> None:

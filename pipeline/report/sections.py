@@ -163,14 +163,18 @@ def _frf(r: CampaignResults, s: Section) -> Section:
     if not r.frfs:
         return s.add(_missing("the FRF stage", "benchcal frf processed/NAME"))
     s.add(Paragraph("Welch estimates with the model FRF (campaign parameters, seen through the measurement chain) "
-                    "overlaid; the validity band from the coherence threshold is shaded."))
+                    "overlaid; the valid bins inside the validity band, those the fit uses, are shaded. The table "
+                    "says what sets each edge of the band."))
     rows = []
+    entries = {e["id"]: e for e in r.entries}
     for test_id, (settings, frfs) in r.frfs.items():
         thr = float(settings.get("coherence_threshold", 0.9))
         for name, x in frfs.items():
+            low, high = _band_reasons(x, thr, settings, entries.get(test_id, {}))
+            inside = x["valid"] & (x["freq"] >= x["band"][0]) & (x["freq"] <= x["band"][1])
             rows.append({"test_id": test_id, "name": name, "estimator": settings.get("estimator"),
-                         "band_low_hz": x["band"][0], "band_high_hz": x["band"][1],
-                         "valid_bins": int(np.count_nonzero(x["valid"])),
+                         "band_low_hz": x["band"][0], "low_edge": low, "band_high_hz": x["band"][1],
+                         "high_edge": high, "valid_bins": int(np.count_nonzero(inside)),
                          "segment": settings["welch"]["nperseg"] if "welch" in settings else
                          f"LPM, {2 * settings['lpm']['half_width'] + 1} bins"})
             limits = _limits(name, r.validation)
@@ -184,9 +188,25 @@ def _frf(r: CampaignResults, s: Section) -> Section:
                               f"coherence below (threshold {thr:g}); the valid bins shaded"
                               + ("; " + ", ".join(f"{lab} |{name}| = {v:.3g} ({20 * np.log10(v):+.2f} dB)"
                                                   for v, lab in limits) if limits else "") + "."))
-    s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "band_high_hz", "valid_bins", "segment"],
-                             rows, caption="Validity bands"))
+    s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "low_edge", "band_high_hz", "high_edge",
+                              "valid_bins", "segment"], rows,
+                             ["test", "FRF", "estimator", "from [Hz]", "set by", "to [Hz]", "set by", "valid bins",
+                              "segment [samples]"], caption="Validity bands: each edge and what sets it"))
     return s
+
+
+def _band_reasons(x: dict[str, Any], threshold: float, settings: dict[str, Any], entry: dict[str, Any]
+                  ) -> tuple[str, str]:
+    """What sets each edge of an FRF's validity band (:func:`pipeline.signals.spectral.band_reasons`)."""
+    from pipeline.signals.frfest import excitation_band
+    from pipeline.signals.spectral import band_reasons
+
+    f_lo, f_hi = excitation_band(entry, str(x["input"])) if entry else (None, None)
+    if "lpm" in settings and x["freq"].size > 1:        # the LPM's window may not reach past the excitation
+        reach = settings["lpm"]["half_width"] * float(x["freq"][1] - x["freq"][0])
+        f_lo = f_lo + reach if f_lo is not None else None
+        f_hi = f_hi - reach if f_hi is not None else None
+    return band_reasons(x["freq"], x["coherence"], threshold, (float(x["band"][0]), float(x["band"][1])), f_lo, f_hi)
 
 
 def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:

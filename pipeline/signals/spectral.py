@@ -272,6 +272,53 @@ def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: flo
     return mask, float(f[starts[k]]), float(f[stops[k]])
 
 
+def band_reasons(freq: np.ndarray, coh: np.ndarray, threshold: float, band: tuple[float, float],
+                 f_lo: float | None = None, f_hi: float | None = None, *, bridge: float = 1.15) -> tuple[str, str]:
+    """What sets each edge of a validity band (:func:`validity_band`): the cause, in words.
+
+    Below the low edge (above the high edge) the next bin is outside the excitation band; or its coherence is
+    below ``threshold``; or it is valid but too far in frequency to join the band (the next bin is more than
+    a factor ``bridge`` away: the frequency resolution, at the lowest bins); or there is no bin beyond.
+
+    Parameters
+    ----------
+    freq : (n,) ndarray
+        Bin frequencies [Hz].
+    coh : (n,) ndarray
+        Coherence (or equivalent coherence) of the FRF.
+    threshold : float
+        The validity threshold it was held to.
+    band : (float, float)
+        The band's edges [Hz], bins of ``freq``.
+    f_lo, f_hi : float, optional
+        The excitation band the estimate's bins were held to [Hz].
+    bridge : float
+        :func:`validity_band`'s bridge.
+
+    Returns
+    -------
+    low, high : str
+    """
+    lo, hi = band
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "no valid bin", "no valid bin"
+    df = float(freq[1] - freq[0]) if freq.size > 1 else float("nan")
+    i, j = int(np.argmin(np.abs(freq - lo))), int(np.argmin(np.abs(freq - hi)))
+
+    def cause(k: int, edge: float, limit: float | None, below: bool) -> str:
+        if k < 0 or k >= freq.size or freq[k] <= 0:
+            return (f"the lowest bin: the frequency resolution, {df:.3g} Hz" if below else
+                    "the highest bin of the estimate")
+        if limit is not None and (freq[k] < limit if below else freq[k] > limit):
+            return f"the excitation's band ({'from' if below else 'to'} {limit:.3g} Hz)"
+        if coh[k] < threshold:
+            return f"the coherence falls below {threshold:.3g} ({coh[k]:.3g} at {freq[k]:.3g} Hz)"
+        return (f"the frequency resolution: the next bin, {freq[k]:.3g} Hz, is more than {bridge:g} times "
+                f"{'below' if below else 'above'} {edge:.3g} Hz")
+
+    return cause(i - 1, lo, f_lo, True), cause(j + 1, hi, f_hi, False)
+
+
 @dataclass(frozen=True, eq=False)
 class LpmEstimate:
     """FRFs by the local polynomial method, with the standard error of each bin.

@@ -1,0 +1,44 @@
+"""What sets each edge of a validity band: said as the real cause, and the figure shades what the table states."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.signals.spectral import band_reasons, validity_band
+
+
+def test_each_edge_names_its_cause() -> None:
+    freq = np.arange(0.0, 101.0, 0.5)                          # 0.5 Hz bins
+    coh = np.full(freq.size, 0.99)
+    coh[freq > 60.0] = 0.5                                     # the coherence falls above 60 Hz
+    # an excitation from 5 Hz: the band starts there, and the coherence ends it
+    _, lo, hi = validity_band(freq, coh, 0.9, 5.0, 90.0)
+    assert (lo, hi) == (5.0, 60.0)
+    low, high = band_reasons(freq, coh, 0.9, (lo, hi), 5.0, 90.0)
+    assert low == "the excitation's band (from 5 Hz)"
+    assert high == "the coherence falls below 0.9 (0.5 at 60.5 Hz)"
+    # no excitation limit: the lowest bins are too far apart to join (0.5 -> 1 -> ... 3.5 -> 4 Hz)
+    _, lo, hi = validity_band(freq, coh, 0.9)
+    low, _ = band_reasons(freq, coh, 0.9, (lo, hi))
+    assert lo == 3.5                                           # 4/3.5 < 1.15 < 3.5/3
+    assert low == "the frequency resolution: the next bin, 3 Hz, is more than 1.15 times below 3.5 Hz"
+    # the excitation's top and the last bin
+    full = np.full(freq.size, 0.99)
+    _, lo, hi = validity_band(freq, full, 0.9, 5.0, 80.0)
+    assert band_reasons(freq, full, 0.9, (lo, hi), 5.0, 80.0)[1] == "the excitation's band (to 80 Hz)"
+    _, lo, hi = validity_band(freq, full, 0.9, 5.0)
+    assert band_reasons(freq, full, 0.9, (lo, hi), 5.0)[1] == "the highest bin of the estimate"
+    assert band_reasons(freq, full, 0.9, (float("nan"), float("nan"))) == ("no valid bin", "no valid bin")
+
+
+def test_the_figure_shades_only_the_valid_bins_inside_the_stated_band() -> None:
+    from pipeline.report.figures import bode_figure
+
+    f = np.geomspace(0.1, 100.0, 400)
+    H = 1.0 / (1.0 + 1j * f / 2.0)
+    valid = (f > 0.5) & (f < 40.0) | (f > 60.0)               # a second valid group outside the band
+    fig = bode_figure(f, H, H, np.where(valid, 0.99, 0.1), valid, (0.5, 40.0), 0.9, "G6_DR", "(rad/s)/(N m)")
+    spans = [(p.get_x(), p.get_x() + p.get_width()) for p in fig.axes[0].patches]
+    assert len(spans) == 1
+    assert spans[0][0] >= 0.5
+    assert spans[0][1] <= 40.0
