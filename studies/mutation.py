@@ -55,7 +55,7 @@ MODULES: dict[str, Target] = {
     "requirements": Target("pipeline/model/requirements.py",
                            ("tests/test_requirements_exact.py", "tests/test_requirements.py")),
     "spectral": Target("pipeline/signals/spectral.py",
-                       ("tests/test_spectral_exact.py", "tests/test_spectral_steps.py")),
+                       ("tests/test_spectral_exact.py", "tests/test_spectral_steps.py", "tests/test_band_reasons.py")),
     "frf": Target("pipeline/model/frf.py", ("tests/test_frf_exact.py", "tests/test_frf.py")),
     # the fit's interval computation: the covariance, the identifiability rules, the weights
     "fit": Target("pipeline/identify/fit.py", ("tests/test_fit_intervals_exact.py", "tests/test_fit.py"),
@@ -66,6 +66,7 @@ MODULES: dict[str, Target] = {
 CONFIG = """
 [tool.mutmut]
 source_paths = ["pipeline"]
+also_copy = ["docs"]
 only_mutate = [{path!r}]
 pytest_add_cli_args_test_selection = [{tests}, "-m", "not slow"]
 pytest_add_cli_args = ["-p", "no:xdist", "-q", "-x", "-p", "no:cacheprovider"]
@@ -73,13 +74,13 @@ pytest_add_cli_args = ["-p", "no:xdist", "-q", "-x", "-p", "no:cacheprovider"]
 
 
 def _scratch(name: str, target: Target) -> Path:
-    """A copy of the package, the tests and the project file, with mutmut's configuration for ``target``."""
+    """A copy of the package, the tests, the docs and the project file, with mutmut's configuration for ``target``."""
     folder = WORK / (name + ("-baseline" if target.baseline else ""))
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
-    for part in ("pipeline", "tests"):
+    for part in ("pipeline", "tests", "docs"):          # some tests hold the docs to the code
         shutil.copytree(ROOT / part, folder / part, ignore=ignore)
     text = (ROOT / "pyproject.toml").read_text()
     tests = ", ".join(repr(t) for t in target.tests if not (target.baseline and t.endswith("_exact.py")))

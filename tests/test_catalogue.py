@@ -121,8 +121,11 @@ def test_a_stage_reads_and_writes_only_what_its_flow_declares(tmp_path: Path) ->
         steps.load_fit()
     with pytest.raises(ConfigError, match="stage steps: save_test writes 'tests'"):
         steps.save_test(None)
-    with pytest.raises(ConfigError, match="folder 'tuning'"):
+    with pytest.raises(ConfigError, match="folder 'tuning', an artifact its flow does not declare"):
         steps.folder("tuning")
+    with pytest.raises(ConfigError, match="save_doc 'verdict'"):
+        steps.save_doc("verdict", {})
+    assert steps.load_doc("steps") is None
     assert artifacts_of("model_params") == ("model", "logger")
     members = [m for names in MEMBERS.values() for m in names]
     assert len(members) == len(set(members))

@@ -51,7 +51,6 @@ def _root(
         set_follow_symlinks(True)
 
 
-
 app.callback()(_root)
 
 
@@ -101,7 +100,6 @@ def _checked_options(command: Any) -> None:
             wrap(param)
     for sub in getattr(command, "commands", {}).values():
         _checked_options(sub)
-
 
 
 # the commands in the order --help lists them

@@ -38,7 +38,6 @@ if TYPE_CHECKING:                 # the store is imported by every command: its 
     from pipeline.signals.frfest import FrfResult
 
 
-
 @dataclass(frozen=True)
 class CampaignStore:
     """Where one campaign's raw logs, processed results and report live, and how each is read and written.

@@ -12,6 +12,7 @@ from it.  Adding a stage is a module in :mod:`pipeline.stages` and its lines her
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -199,11 +200,17 @@ class DeclaredStore:
                        f"flow in pipeline/io/catalogue.py does not declare")
                 raise ConfigError(msg)
         value = getattr(self._store, member)
-        if member == "folder":
-            def folder(name: str) -> object:
-                if name not in self._readable:
-                    msg = f"stage {self._flow.stage}: folder {name!r} is not an artifact its flow declares"
+        if member in _BY_NAME:                        # the artifact is the first argument: check that one
+            allowed = set(self._flow.writes) if member == "save_doc" else self._readable
+
+            def by_name(name: str, *args: Any) -> object:
+                if name not in allowed:
+                    msg = f"stage {self._flow.stage}: {member} {name!r}, an artifact its flow does not declare"
                     raise ConfigError(msg)
-                return value(name)
-            return folder
+                return value(name, *args)
+            return by_name
         return value
+
+
+#: Store members that take the artifact's name as their first argument.
+_BY_NAME = ("folder", "load_doc", "save_doc")

@@ -386,9 +386,9 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     """Bode plot of a measured FRF with the model overlaid, the error against it and the coherence below.
 
     Magnitude [dB] and phase [deg] of a measured FRF with the model overlaid; its error against the model (dB and
-    degrees, on the valid bins); the coherence below. The valid bins inside ``band`` (those the table states
-    and the fit uses) are shaded (their runs, not the band's hull) and the others drawn faint; the measured line is drawn
-    over the model's.  ``limits``: horizontal lines on the magnitude at |H| = value, with their labels (the
+    degrees, on the valid bins); the coherence below. The valid bins inside ``band`` (those the table states and the
+    fit uses) are shaded (their runs, not the band's hull) and the others drawn faint; the measured line is drawn
+    over the model's. ``limits``: horizontal lines on the magnitude at |H| = value, with their labels (the
     requirements of Table 2 that apply to this FRF).
     """
     fig, (a1, a2, a4, a3) = _subplots(4, 1, figsize=(9, 9.6), sharex=True, pad={"right": 0.8},
