@@ -59,3 +59,14 @@ def test_off_a_terminal_one_line_per_step_once_done(capsys: pytest.CaptureFixtur
     with pytest.raises(ValueError, match="bad engine"):
         fail()
     assert capsys.readouterr().err == ""                      # a failure's one error line stands alone
+
+
+def test_a_step_reported_at_its_start_is_counted_done_when_the_next_starts(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    bar, report = progress.progress_bar("synth")
+    with bar:
+        report("ol_chirp", 0, 2)                               # each test reported as it starts
+        report("rst_chirp", 1, 2)
+        report("manifest", 2, 2)
+    lines = [line.rsplit(",", 1)[0] for line in capsys.readouterr().err.splitlines()]
+    assert lines == ["synth: ol_chirp (1 of 2)", "synth: rst_chirp (2 of 2)", "synth: manifest (2 of 2)"]

@@ -127,6 +127,8 @@ class _LogBar:
         step = description.split(": ")[0]
         state = self.tasks[task]
         if step != state[0]:
+            if total and state[2].endswith(f" of {total:g})"):   # the next item's start: this one is done
+                state[2] = f" ({completed:g} of {total:g})"
             self._done(task)
             self.tasks[task] = state = [step, time.perf_counter(), "", False]
         if total:
