@@ -143,7 +143,7 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     [bands] = [tb for tb in p.tables if tb["caption"].startswith("Validity bands: each edge and what sets it")]
     reasons = [cell[0] for row in bands["rows"][1:] for cell in row[4:5] + row[6:7]]
     assert reasons
-    assert all(r.startswith(("the excitation's band", "the coherence falls below", "the frequency resolution",
+    assert all(r.startswith(("the excitation's band", "the coherence, below", "the frequency resolution",
                              "the lowest bin", "the highest bin")) for r in reasons), reasons
 
 

@@ -150,9 +150,13 @@ def test_validate_campaign(analysed: Path, tmp_path: Path, capsys: pytest.Captur
     pre = [x for x in doc["findings"] if x["check"] == "preload"]
     assert {x["test_id"] for x in pre} == {"rst_step", "step_disturbance"}
     assert all("no impact peaks" in x["message"] and x["time_s"] == pytest.approx(1.08, abs=0.02) for x in pre)
-    drops = [x for x in doc["findings"] if x["check"] == "coherence_drop" and x["test_id"] == "dr_chirp"]
+    drops = [x for x in doc["findings"] if x["check"] == "band_edge" and x["test_id"] == "dr_chirp"]
     assert drops
     assert all(x["frequency_hz"] > 0 for x in drops)
+    # each edge names its real cause: the coherence, the excitation, or the frequency resolution
+    assert all(" set by the " in x["message"] for x in drops)
+    assert all(any(c in x["message"] for c in ("the coherence, below", "frequency resolution", "excitation's band",
+                                                "lowest bin", "highest bin")) for x in drops)
 
 
 def test_backlash_shows_impact_peaks(tmp_path: Path) -> None:

@@ -198,14 +198,10 @@ def _frf(r: CampaignResults, s: Section) -> Section:
 def _band_reasons(x: dict[str, Any], threshold: float, settings: dict[str, Any], entry: dict[str, Any]
                   ) -> tuple[str, str]:
     """What sets each edge of an FRF's validity band (:func:`pipeline.signals.spectral.band_reasons`)."""
-    from pipeline.signals.frfest import excitation_band
+    from pipeline.signals.frfest import estimate_band
     from pipeline.signals.spectral import band_reasons
 
-    f_lo, f_hi = excitation_band(entry, str(x["input"])) if entry else (None, None)
-    if "lpm" in settings and x["freq"].size > 1:        # the LPM's window may not reach past the excitation
-        reach = settings["lpm"]["half_width"] * float(x["freq"][1] - x["freq"][0])
-        f_lo = f_lo + reach if f_lo is not None else None
-        f_hi = f_hi - reach if f_hi is not None else None
+    f_lo, f_hi = estimate_band(entry, str(x["input"]), settings, x["freq"])
     return band_reasons(x["freq"], x["coherence"], threshold, (float(x["band"][0]), float(x["band"][1])), f_lo, f_hi)
 
 

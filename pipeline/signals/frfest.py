@@ -162,6 +162,33 @@ def excitation_band(entry: dict[str, Any], signal: str) -> tuple[float | None, f
     return lo, hi
 
 
+def estimate_band(entry: dict[str, Any], inp: str, settings: dict[str, Any], freq: np.ndarray
+                  ) -> tuple[float | None, float | None]:
+    """The band [Hz] an FRF file's bins were held to: the chirp's, less the LPM window's reach at each end.
+
+    Parameters
+    ----------
+    entry : dict
+        The test's manifest entry.
+    inp : str
+        The FRF's input signal.
+    settings : dict
+        The FRF file's settings (``lpm.half_width`` for the LPM).
+    freq : (n,) ndarray
+        Its bin frequencies [Hz].
+
+    Returns
+    -------
+    (float or None, float or None)
+    """
+    f_lo, f_hi = excitation_band(entry, inp) if entry else (None, None)
+    if "lpm" in settings and freq.size > 1:          # the LPM's window may not reach past the excitation
+        reach = settings["lpm"]["half_width"] * float(freq[1] - freq[0])
+        f_lo = f_lo + reach if f_lo is not None else None
+        f_hi = f_hi - reach if f_hi is not None else None
+    return f_lo, f_hi
+
+
 def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:
     """The gains of a test entry; required (a clear error) for a closed-loop test.
 

@@ -307,14 +307,14 @@ def band_reasons(freq: np.ndarray, coh: np.ndarray, threshold: float, band: tupl
 
     def cause(k: int, edge: float, limit: float | None, below: bool) -> str:
         if k < 0 or k >= freq.size or freq[k] <= 0:
-            return (f"the lowest bin: the frequency resolution, {df:.3g} Hz" if below else
+            return (f"the lowest bin (the frequency resolution, {df:.3g} Hz)" if below else
                     "the highest bin of the estimate")
         if limit is not None and (freq[k] < limit if below else freq[k] > limit):
             return f"the excitation's band ({'from' if below else 'to'} {limit:.3g} Hz)"
         if coh[k] < threshold:
-            return f"the coherence falls below {threshold:.3g} ({coh[k]:.3g} at {freq[k]:.3g} Hz)"
-        return (f"the frequency resolution: the next bin, {freq[k]:.3g} Hz, is more than {bridge:g} times "
-                f"{'below' if below else 'above'} {edge:.3g} Hz")
+            return f"the coherence, below {threshold:.3g} ({coh[k]:.3g} at {freq[k]:.3g} Hz)"
+        return (f"the frequency resolution (the next bin, {freq[k]:.3g} Hz, is more than {bridge:g} times "
+                f"{'below' if below else 'above'} {edge:.3g} Hz)")
 
     return cause(i - 1, lo, f_lo, True), cause(j + 1, hi, f_hi, False)
 

@@ -43,8 +43,9 @@ def _check(store: CampaignStore, rec: TestRecord, params: BenchParameters, chain
         raise ConfigError(msg)
     sim, m = simulate_record(rec, params, chain.hold_hz)
     if rec.kind in CHIRP_FRFS:
-        bias = estimator_bias(rec, params, store.frf_settings(rec.test_id), chain.hold_hz, (sim, m))
-        first = check_frf_test(rec, store.load_frf(rec.test_id), bias, params, chain)
+        frf_settings = store.frf_settings(rec.test_id)
+        bias = estimator_bias(rec, params, frf_settings, chain.hold_hz, (sim, m))
+        first = check_frf_test(rec, store.load_frf(rec.test_id), bias, params, chain, frf_settings)
     else:
         first = check_step_test(rec, sim, m)
     return [first, TestCheck(findings=tuple(linearity_findings(rec, sim, m)))]

@@ -25,7 +25,8 @@ from pipeline.records import Channel, TestRecord
 from pipeline.signals.benchtest import TestSimulation
 from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.excitation import LogChirp, excitation_from_entry, find_excitation
-from pipeline.signals.frfest import record_model
+from pipeline.signals.frfest import estimate_band, record_model
+from pipeline.signals.spectral import band_reasons
 from pipeline.signals.stepinfo import record_step_metrics
 from pipeline.validate.core import (
     IMPACT_RATIO,
@@ -145,23 +146,31 @@ def linearity_findings(rec: TestRecord, sim: TestSimulation, m: int) -> list[dic
     return out
 
 
-def _band_findings(test_id: str, name: str, lo: float, hi: float, ex: dict[str, Any] | None) -> list[dict[str, Any]]:
+def _band_findings(rec: TestRecord, name: str, x: Mapping[str, Any], settings: Mapping[str, Any] | None,
+                   ex: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """A finding for each edge of the validity band inside the chirp's sweep, naming what sets it."""
     if ex is None:
         return []
-    out = []
+    lo, hi = (float(v) for v in x["band"])
     f0, f1 = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
+    low, high = ("the coherence", "the coherence")
+    if settings is not None:
+        f_lo, f_hi = estimate_band(rec.entry, str(x["input"]), dict(settings), np.asarray(x["freq"]))
+        low, high = band_reasons(np.asarray(x["freq"]), np.asarray(x["coherence"]),
+                                 float(settings.get("coherence_threshold", 0.9)), (lo, hi), f_lo, f_hi)
+    out = []
     if hi < 0.9 * f1:
-        out.append(finding(test_id, "coherence_drop", "info", f"{name}: coherence falls below the threshold above "
-                           f"{hi:.4g} Hz; the chirp reaches {f1:.4g} Hz", frequency_hz=hi))
+        out.append(finding(rec.test_id, "band_edge", "info", f"{name}: the validity band ends at {hi:.4g} Hz, "
+                           f"set by {high}; the chirp reaches {f1:.4g} Hz", frequency_hz=hi))
     if lo > 1.1 * f0:
-        out.append(finding(test_id, "coherence_drop", "info", f"{name}: coherence reaches the threshold only from "
-                           f"{lo:.4g} Hz; the chirp starts at {f0:.4g} Hz", frequency_hz=lo))
+        out.append(finding(rec.test_id, "band_edge", "info", f"{name}: the validity band starts at {lo:.4g} Hz, "
+                           f"set by {low}; the chirp starts at {f0:.4g} Hz", frequency_hz=lo))
     return out
 
 
 def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                    bias: Mapping[str, tuple[np.ndarray, np.ndarray]], params: BenchParameters,
-                   chain_of: MeasurementChain) -> TestCheck:
+                   chain_of: MeasurementChain, settings: Mapping[str, Any] | None = None) -> TestCheck:
     """One chirp test's FRFs against the model, exact and seen through the estimator.
 
     One chirp test's FRFs (``frfs``, by name, as the FRF file holds them) against the model, exact and seen through
@@ -198,7 +207,7 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                                     f"{err.f_mag_worst_hz:.4g} Hz and {err.phase_deg_worst:+.1f} deg at "
                                     f"{err.f_phase_worst_hz:.4g} Hz (RMS {err.mag_db_rms:.2f} dB, "
                                     f"{err.phase_deg_rms:.1f} deg)", frequency_hz=err.f_mag_worst_hz))
-        findings.extend(_band_findings(rec.test_id, name, lo, hi, ex))
+        findings.extend(_band_findings(rec, name, x, settings, ex))
         if name in ("G6_RST", "G6_DR") and gains is not None:
             as_estimated = measured_metrics(name, f, model_est / chain)
             for metric, mm in measured_metrics(name, f, x["H"][sel] / chain).items():
