@@ -91,3 +91,16 @@ def test_without_a_stored_verdict_the_same_derivation_runs_on_what_is_stored(tmp
     assert store.verdict() == json.loads(json.dumps(campaign_verdict(VALIDATION, None)))
     assert _verdict(store) == ["requirements with the drive's gains: G6_RST_peak"]
     assert summarise(store).failed == ["G6_RST_peak"]
+
+
+def test_the_closing_lines_say_the_verdict_pair_by_pair_and_survive_a_missing_value(tmp_path: Path) -> None:
+    from pipeline.cli.closing import verdict_lines
+
+    store = _store(tmp_path)
+    store.save_validation({}, VALIDATION)
+    assert verdict_lines(store) == ["5:5 with the drive's gains: G6_RST_peak 1.43 > limit 1.3 (measured)",
+                                    "3:4 with the drive's gains: every requirement met"]
+    odd = campaign_verdict(VALIDATION, None)
+    odd["failed"][0]["value"] = None                      # a verdict written by hand, or by another tool
+    store.save_verdict(odd)
+    assert verdict_lines(store)[0] == "5:5 with the drive's gains: G6_RST_peak – > limit 1.3 (measured)"  # noqa: RUF001

@@ -11,6 +11,7 @@ from typing import Any
 
 import typer
 
+from pipeline.formatting import format_value
 from pipeline.io.campaign import CampaignStore
 
 #: The gains as the drive's parameters, with their units.
@@ -34,7 +35,8 @@ def verdict_lines(store: CampaignStore) -> list[str]:
     for f in verdict.get("failed", []):
         sign = ">" if f.get("kind") == "max" else "<"
         failed.setdefault(str(f["gears"]), []).append(
-            f"{f['metric']} {float(f['value']):.4g} {sign} limit {float(f['limit']):g} ({f['source']})")
+            f"{f['metric']} {format_value(f.get('value'))} {sign} limit {format_value(f.get('limit'))} "
+            f"({f.get('source')})")
     return [f"{pair} with the drive's gains: " + ("; ".join(failed[pair]) if pair in failed else
                                                    "every requirement met") for pair in pairs]
 
@@ -51,7 +53,8 @@ def gains_lines(store: CampaignStore) -> list[str]:
             lines.append(f"{pair} set on the drive: {gains_text(tuning['gains'][pair])} "
                          f"(every requirement met, worst margin {worst:+.3g})")
         else:
-            binding = min(tuning["margins_rel"][pair].items(), key=lambda kv: kv[1] if kv[1] is not None else 0)[0]
+            margins = [(v, k) for k, v in tuning["margins_rel"].get(pair, {}).items() if v is not None]
+            binding = min(margins)[1] if margins else "no requirement evaluated"
             best = "not evaluated" if worst is None else f"{worst:+.3g}"
             lines.append(f"{pair} no gain set meets every requirement: {binding} binds (worst margin {best}); "
                          "nothing to set")
