@@ -22,6 +22,7 @@ from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
 from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.frfest import estimator_bias
+from pipeline.signals.spectral import band_bins
 
 #: Bins along frequency that share data with each Welch bin (a Hann window's reach).
 WELCH_CORRELATED_BINS = 10
@@ -105,8 +106,7 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
              else WELCH_CORRELATED_BINS)
     out = []
     for name, x in frfs.items():
-        lo, hi = x["band"]
-        sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
+        sel = band_bins(x["freq"], x["valid"], x["band"])
         fr = x["freq"][sel]
         out.append(FitData(test_id=test_id, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
                            freq=fr, H=x["H"][sel], coherence=x["coherence"][sel],

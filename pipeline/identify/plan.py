@@ -54,7 +54,7 @@ from pipeline.model.statespace import closed_loop
 from pipeline.signals.benchtest import steady_state
 from pipeline.signals.excitation import LogChirp
 from pipeline.signals.sensors import BENCH_SENSORS, Sensors
-from pipeline.signals.spectral import default_nperseg, validity_band
+from pipeline.signals.spectral import band_bins, default_nperseg, validity_band
 from pipeline.synth import (
     DEFAULT_CHIRPS,
     DEFAULT_OMEGA6,
@@ -610,7 +610,7 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
             g2_counter = np.nan_to_num(sig / (sig + nf.counter_psd[i]))
         g2 = nf.coherence[i] * g2_white * g2_counter
         mask, lo, hi = validity_band(freq, g2, COHERENCE_THRESHOLD, c.f0_hz, c.f1_hz)
-        sel = mask & (freq >= lo) & (freq <= hi)
+        sel = band_bins(freq, mask, (lo, hi))
         if not sel.any():
             continue
         fd = FitData(test_id=c.id, name=name, gears=c.gears, gains=c.gains, freq=freq[sel], H=h[sel],

@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import ScaledTranslation
 
 from pipeline.model.requirements import METRIC_TABLE, limit_lines
+from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
 
 
@@ -394,7 +395,7 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     fig, (a1, a2, a4, a3) = _subplots(4, 1, figsize=(9, 9.6), sharex=True, pad={"right": 0.8},
                                          gridspec_kw={"height_ratios": [3, 2, 1.5, 1.3]})
     # the bins shaded and drawn as valid are those inside the band the table states (the fit's bins)
-    valid = valid & (freq >= band[0]) & (freq <= band[1])
+    valid = band_bins(freq, valid, band)
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
     f, Hm, Hs, c, v = freq[pos], H[pos], model[pos], coherence[pos], valid[pos]

@@ -25,6 +25,8 @@ from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin
 from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
+from pipeline.signals.frfest import band_edge_reasons
+from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
 from pipeline.tune.calibration import current_table
 
@@ -170,8 +172,8 @@ def _frf(r: CampaignResults, s: Section) -> Section:
     for test_id, (settings, frfs) in r.frfs.items():
         thr = float(settings.get("coherence_threshold", 0.9))
         for name, x in frfs.items():
-            low, high = _band_reasons(x, thr, settings, entries.get(test_id, {}))
-            inside = x["valid"] & (x["freq"] >= x["band"][0]) & (x["freq"] <= x["band"][1])
+            low, high = band_edge_reasons(entries.get(test_id, {}), x, settings)
+            inside = band_bins(x["freq"], x["valid"], x["band"])
             rows.append({"test_id": test_id, "name": name, "estimator": settings.get("estimator"),
                          "band_low_hz": x["band"][0], "low_edge": low, "band_high_hz": x["band"][1],
                          "high_edge": high, "valid_bins": int(np.count_nonzero(inside)),
@@ -193,16 +195,6 @@ def _frf(r: CampaignResults, s: Section) -> Section:
                              ["test", "FRF", "estimator", "from [Hz]", "set by", "to [Hz]", "set by", "valid bins",
                               "segment [samples]"], caption="Validity bands: each edge and what sets it"))
     return s
-
-
-def _band_reasons(x: dict[str, Any], threshold: float, settings: dict[str, Any], entry: dict[str, Any]
-                  ) -> tuple[str, str]:
-    """What sets each edge of an FRF's validity band (:func:`pipeline.signals.spectral.band_reasons`)."""
-    from pipeline.signals.frfest import estimate_band
-    from pipeline.signals.spectral import band_reasons
-
-    f_lo, f_hi = estimate_band(entry, str(x["input"]), settings, x["freq"])
-    return band_reasons(x["freq"], x["coherence"], threshold, (float(x["band"][0]), float(x["band"][1])), f_lo, f_hi)
 
 
 def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:

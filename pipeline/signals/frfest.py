@@ -7,6 +7,7 @@ FRF beside each estimate is seen through the same :class:`~pipeline.signals.chai
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -23,6 +24,7 @@ from pipeline.signals.excitation import find_excitation
 from pipeline.signals.spectral import (
     ESTIMATORS,
     WelchSettings,
+    band_reasons,
     default_nperseg,
     lpm_dof,
     lpm_frf,
@@ -187,6 +189,28 @@ def estimate_band(entry: dict[str, Any], inp: str, settings: dict[str, Any], fre
         f_lo = f_lo + reach if f_lo is not None else None
         f_hi = f_hi - reach if f_hi is not None else None
     return f_lo, f_hi
+
+
+def band_edge_reasons(entry: dict[str, Any], x: Mapping[str, Any], settings: Mapping[str, Any]) -> tuple[str, str]:
+    """What sets each edge of a stored FRF's validity band (:func:`pipeline.signals.spectral.band_reasons`).
+
+    Parameters
+    ----------
+    entry : dict
+        The test's manifest entry (its excitation).
+    x : mapping
+        The FRF as its file holds it: ``freq``, ``coherence``, ``band``, ``input``.
+    settings : mapping
+        The FRF file's settings (its ``coherence_threshold``; ``lpm`` for the LPM).
+
+    Returns
+    -------
+    low, high : str
+    """
+    freq = np.asarray(x["freq"])
+    f_lo, f_hi = estimate_band(entry, str(x["input"]), dict(settings), freq)
+    return band_reasons(freq, np.asarray(x["coherence"]), float(settings.get("coherence_threshold", 0.9)),
+                        (float(x["band"][0]), float(x["band"][1])), f_lo, f_hi)
 
 
 def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:

@@ -272,6 +272,25 @@ def validity_band(freq: np.ndarray, coh: np.ndarray, threshold: float, f_lo: flo
     return mask, float(f[starts[k]]), float(f[stops[k]])
 
 
+def band_bins(freq: np.ndarray, valid: np.ndarray, band: tuple[float, float] | np.ndarray) -> np.ndarray:
+    """The valid bins inside a validity band: those an FRF's table states, its figure shades and the fit uses.
+
+    Parameters
+    ----------
+    freq : (n,) ndarray
+        Bin frequencies [Hz].
+    valid : (n,) bool ndarray
+        The valid bins (:func:`validity_band`'s mask).
+    band : (float, float)
+        The band's edges [Hz] (nan: none, and no bin).
+
+    Returns
+    -------
+    (n,) bool ndarray
+    """
+    return valid & (freq >= band[0]) & (freq <= band[1])
+
+
 def band_reasons(freq: np.ndarray, coh: np.ndarray, threshold: float, band: tuple[float, float],
                  f_lo: float | None = None, f_hi: float | None = None, *, bridge: float = 1.15) -> tuple[str, str]:
     """What sets each edge of a validity band (:func:`validity_band`): the cause, in words.

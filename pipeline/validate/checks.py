@@ -25,8 +25,8 @@ from pipeline.records import Channel, TestRecord
 from pipeline.signals.benchtest import TestSimulation
 from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.excitation import LogChirp, excitation_from_entry, find_excitation
-from pipeline.signals.frfest import estimate_band, record_model
-from pipeline.signals.spectral import band_reasons
+from pipeline.signals.frfest import band_edge_reasons, record_model
+from pipeline.signals.spectral import band_bins
 from pipeline.signals.stepinfo import record_step_metrics
 from pipeline.validate.core import (
     IMPACT_RATIO,
@@ -153,11 +153,7 @@ def _band_findings(rec: TestRecord, name: str, x: Mapping[str, Any], settings: M
         return []
     lo, hi = (float(v) for v in x["band"])
     f0, f1 = sorted((float(ex["f0_hz"]), float(ex["f1_hz"])))
-    low, high = ("the coherence", "the coherence")
-    if settings is not None:
-        f_lo, f_hi = estimate_band(rec.entry, str(x["input"]), dict(settings), np.asarray(x["freq"]))
-        low, high = band_reasons(np.asarray(x["freq"]), np.asarray(x["coherence"]),
-                                 float(settings.get("coherence_threshold", 0.9)), (lo, hi), f_lo, f_hi)
+    low, high = ("the coherence", "the coherence") if settings is None else band_edge_reasons(rec.entry, x, settings)
     out = []
     if hi < 0.9 * f1:
         out.append(finding(rec.test_id, "band_edge", "info", f"{name}: the validity band ends at {hi:.4g} Hz, "
@@ -182,7 +178,7 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
     rows, findings, measured, arrays = [], [], [], {}
     for name, x in frfs.items():
         lo, hi = x["band"]
-        sel = x["valid"] & (x["freq"] >= lo) & (x["freq"] <= hi)
+        sel = band_bins(x["freq"], x["valid"], x["band"])
         f = x["freq"][sel]
         if f.size == 0:
             findings.append(finding(rec.test_id, "coherence", "warning",
