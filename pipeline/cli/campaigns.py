@@ -121,8 +121,9 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
     for r, raw in zip(results, campaigns, strict=True):
         store = CampaignStore.at(raw, processed, reports)
         if not r.error:
-            print_closing(store)
-            unmet += [f"{r.campaign}: {v}" for v in _verdict(store)]
+            verdict = store.verdict()
+            print_closing(store, verdict)
+            unmet += [f"{r.campaign}: {v}" for v in verdict["unmet"]]
             if store.logger_info():
                 done_folders.append(store.processed)
     for line in unmet:
@@ -189,10 +190,3 @@ def index_cmd(
         raise typer.Exit(1)
     if lines:
         raise typer.Exit(EXIT_DRIFT)
-
-
-def _verdict(store: CampaignStore) -> list[str]:
-    """What a processed campaign does not meet, as its verdict says (:meth:`CampaignStore.verdict`)."""
-    return list(store.verdict()["unmet"])
-
-

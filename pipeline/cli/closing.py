@@ -23,14 +23,11 @@ def gains_text(g: dict[str, Any]) -> str:
     return ", ".join(f"{label} {float(g[key]):.4g} {unit}" for key, label, unit in _GAINS)
 
 
-def verdict_lines(store: CampaignStore) -> list[str]:
-    """One line per gear pair validated with the drive's gains.
+def verdict_lines(verdict: dict[str, Any]) -> list[str]:
+    """One line per gear pair validated with the drive's gains (``verdict``: :meth:`CampaignStore.verdict`).
 
     Either every requirement met, or each failing one with its value, its limit and where the value is from.
     """
-    verdict = store.verdict()
-    validation = store.load_validation() or {}
-    pairs = list(dict.fromkeys(str(r["gears"]) for r in validation.get("requirements", [])))
     failed: dict[str, list[str]] = {}
     for f in verdict.get("failed", []):
         sign = ">" if f.get("kind") == "max" else "<"
@@ -38,7 +35,7 @@ def verdict_lines(store: CampaignStore) -> list[str]:
             f"{f['metric']} {format_value(f.get('value'))} {sign} limit {format_value(f.get('limit'))} "
             f"({f.get('source')})")
     return [f"{pair} with the drive's gains: " + ("; ".join(failed[pair]) if pair in failed else
-                                                   "every requirement met") for pair in pairs]
+                                                   "every requirement met") for pair in verdict.get("pairs", [])]
 
 
 def gains_lines(store: CampaignStore) -> list[str]:
@@ -62,10 +59,10 @@ def gains_lines(store: CampaignStore) -> list[str]:
     return lines
 
 
-def print_closing(store: CampaignStore) -> None:
-    """The campaign's closing lines on stdout."""
+def print_closing(store: CampaignStore, verdict: dict[str, Any]) -> None:
+    """The campaign's closing lines on stdout (``verdict``: its :meth:`CampaignStore.verdict`)."""
     name = store.name
-    for line in [*verdict_lines(store), *gains_lines(store)]:
+    for line in [*verdict_lines(verdict), *gains_lines(store)]:
         typer.echo(f"{name}: {line}")
     if store.has_report():
         typer.echo(f"{name}: report {store.html_path} (and {store.pdf_path.name} beside it)")

@@ -41,6 +41,7 @@ def campaign_verdict(validation: dict[str, Any] | None, tuning: dict[str, Any] |
     -------
     dict
         ``validated`` and ``passed`` (None when not validated): the requirements with the drive's gains;
+        ``pairs``: the gear pairs they were validated on, in the validation's order;
         ``failed``: the requirements not met (metric, gears, value, limit, source, relative margin), sorted;
         ``margins``: each requirement's worst relative margin over the pairs; ``calibrated`` and
         ``feasible`` (None when not calibrated) and ``failing_pairs``: the pairs no calibrated set passes;
@@ -67,6 +68,7 @@ def campaign_verdict(validation: dict[str, Any] | None, tuning: dict[str, Any] |
         unmet.append("requirements with the drive's gains: " + ", ".join(sorted({r["metric"] for r in failed})))
     if feasible is False:
         unmet.append("no calibrated gain set passes " + ", ".join(failing_pairs))
-    return {"validated": validation is not None, "passed": passed, "failed": failed, "margins": margins,
+    return {"validated": validation is not None, "passed": passed,
+            "pairs": list(dict.fromkeys(str(r["gears"]) for r in rows)), "failed": failed, "margins": margins,
             "calibrated": tuning is not None, "feasible": feasible, "failing_pairs": failing_pairs,
             "unmet": unmet, "met": not unmet}
