@@ -16,8 +16,8 @@ from pipeline.cli.common import (
     dask_help,
     jobs_help,
     one_line,
-    progress_bar,
 )
+from pipeline.cli.progress import progress_bar
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.manifest import require_campaign_folders, require_output_folder
 from pipeline.io.tables import to_table

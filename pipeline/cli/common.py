@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -119,13 +118,6 @@ class Encoding(StrEnum):
 
     json = "json"
     protobuf = "protobuf"
-
-
-def progress_bar(title: str) -> tuple[Any, Callable[[str, int, int], None]]:
-    """A progress display and its ``(item, done, total)`` callback (:func:`pipeline.cli.progress.progress_bar`)."""
-    from pipeline.cli.progress import progress_bar as bar
-
-    return bar(title)
 
 
 def label(test_id: str) -> str:

@@ -13,9 +13,9 @@ from pipeline.cli.common import (
     Encoding,
     LogFormat,
     ReportFormat,
-    progress_bar,
     report_stage,
 )
+from pipeline.cli.progress import progress_bar
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.formats import titles
 from pipeline.io.tables import to_json

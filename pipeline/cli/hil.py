@@ -19,8 +19,8 @@ from pipeline.cli.common import (
     TF,
     VEHICLE,
     Maneuver,
-    progress_bar,
 )
+from pipeline.cli.progress import progress_bar
 from pipeline.errors import ConfigError
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.manifest import MANIFEST_NAME

@@ -9,9 +9,9 @@ import typer
 
 from pipeline.cli.common import (
     Estimator,
-    progress_bar,
     report_stage,
 )
+from pipeline.cli.progress import progress_bar
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.manifest import require_output_folder
 from pipeline.io.tables import to_table

@@ -21,8 +21,8 @@ from pipeline.cli.common import (
     TuneMode,
     dask_help,
     jobs_help,
-    progress_bar,
 )
+from pipeline.cli.progress import progress_bar
 from pipeline.io.tables import to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains
 
