@@ -48,9 +48,9 @@ def modal(
     rows, _ = stage.analyse(params, settings, out)
     if out is not None and settings.gears is None:         # the default sweeps: Fig. 7-14
         from pipeline.io.analyses import save_figures
-        from pipeline.report.standalone import modal_figures
+        from pipeline.report.figures import modal_sweep_figures
 
-        save_figures(out, modal_figures(rows))
+        save_figures(out, modal_sweep_figures(rows))
     if fmt is TableFormat.json:
         typer.echo(to_json(rows), nl=False)
     elif fmt is TableFormat.csv:
@@ -80,11 +80,11 @@ def sensitivity(
     """Families of G4_RST, G6_RST, G4_DR, G6_DR against g1, g2, Kp, Ki, Kd and tF (Fig. 18-23) with their metrics."""
     from pipeline.io.analyses import save_figures
     from pipeline.model.requirements import METRICS
-    from pipeline.report.standalone import sensitivity_figures
+    from pipeline.report.figures import family_figures
     from pipeline.stages import sensitivity as stage
 
     doc, _, families = stage.analyse(params, out)
-    save_figures(out, sensitivity_figures(families))
+    save_figures(out, family_figures(families))
     for parameter, d in doc.items():
         rows = [{"value": v, **{k: d[k][i] for k in METRICS}} for i, v in enumerate(d["values"])]
         typer.echo(f"{parameter}:")

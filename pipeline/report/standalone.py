@@ -1,8 +1,9 @@
-"""The figures the stand-alone analysis commands write beside their tables, drawn from what the stages return.
+"""The figures of ``benchcal tune`` and ``hil simulate`` that need more than the report's: a title and a file name.
 
-``benchcal modal --out``, ``sensitivity``, ``tune`` and ``hil simulate`` write figures a reader opens on their
-own; the campaign stages behind them store data only, and the campaign report draws its own figures from that
-data (:mod:`pipeline.report.sections`).  Each function here returns the figures by file name, for
+The stand-alone commands write figures a reader opens on their own; the campaign stages behind them store
+data only, and the campaign report draws its own figures from that data (:mod:`pipeline.report.sections`).
+``modal --out`` and ``sensitivity`` take theirs from :mod:`pipeline.report.figures` as they are
+(``modal_sweep_figures``, ``family_figures``); each function here returns figures by file name, for
 :func:`pipeline.io.analyses.save_figures`.
 """
 
@@ -12,18 +13,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from pipeline.report.figures import family_figures, maneuver_figure, modal_sweep_figures, tuning_map_figure
-from pipeline.tune.analysis import Family
-
-
-def modal_figures(rows: list[dict[str, Any]]) -> dict[str, Figure]:
-    """The four sweep figures of the default modal table (Fig. 7-14)."""
-    return modal_sweep_figures(rows)
-
-
-def sensitivity_figures(families: list[Family]) -> dict[str, Figure]:
-    """A figure per sensitivity family (Fig. 18-23)."""
-    return family_figures(families)
+from pipeline.report.figures import maneuver_figure, tuning_map_figure
 
 
 def tuning_figures(result: Any, mode: str, n_pairs: int) -> dict[str, Figure]:
