@@ -101,3 +101,5 @@ class CampaignSummary:
     margins: dict[str, float]           # requirement -> worst relative margin over the pairs (positive: met)
     identified: IdentifiedSet | None
     modal: list[dict[str, Any]] = field(default_factory=list)
+    #: where ``date`` comes from: "manifest" ([campaign] date), "logs" (the earliest log's recorded start), None
+    date_source: str | None = None

@@ -7,12 +7,13 @@ and :mod:`pipeline.io.manifest` writes the campaign manifest.
 
 from __future__ import annotations
 
+import datetime as _dt
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from pipeline.errors import ParameterError
+from pipeline.errors import ConfigError, ParameterError
 from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
 from pipeline.records import RawTest, Topic
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
@@ -407,3 +408,37 @@ def topic_layouts(log: LoggerConfig) -> dict[str, dict[str, Any]]:
         "/drive/m2": {"layout": "sample", "time": "stamp_ns", "time_unit": "ns"},
         "/drive/m1": {"layout": "sample", "time": "stamp_ns", "time_unit": "ns"},
     }
+
+
+def wall_clock_ns(start_time: str | None) -> int:
+    """``--start-time`` as ns since 1970 (UTC when it names no zone); 0 without one.
+
+    Raises
+    ------
+    ConfigError
+        Not an ISO 8601 time, or one before 2000 (which a log would take for a clock since power-up).
+    """
+    if start_time is None:
+        return 0
+    try:
+        t = _dt.datetime.fromisoformat(start_time.replace("Z", "+00:00"))
+    except ValueError:
+        msg = f"--start-time: expected an ISO 8601 time such as 2026-11-30T08:00:00Z, got {start_time!r}"
+        raise ConfigError(msg) from None
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=_dt.UTC)
+    if t.year < 2000:
+        msg = f"--start-time: expected a time from 2000 on (a wall clock), got {start_time!r}"
+        raise ConfigError(msg)
+    return round(t.timestamp() * 1e9)
+
+
+def on_wall_clock(test: RawTest, clock_ns: int) -> tuple[RawTest, int]:
+    """A test logged by a recorder on wall-clock time from ``clock_ns`` [ns since 1970], and the next test's start.
+
+    Every topic's log times (``log_ns``, the logger's arrival stamps) move by ``clock_ns``; the samples' own
+    stamps stay (the device's clock).  The next test starts 30 s after this one ends.
+    """
+    moved = replace(test, topics=tuple(replace(t, log_ns=t.log_ns + clock_ns) for t in test.topics))
+    end = max(int(t.t_ns[-1]) for t in test.topics if t.t_ns.size)
+    return moved, clock_ns + end + 30_000_000_000

@@ -20,7 +20,16 @@ from pipeline.model.statespace import closed_loop
 from pipeline.signals.stepinfo import disturbance_info, stepinfo
 from pipeline.tune.calibration import UncertaintySettings, calibrate
 from pipeline.tune.cover import min_cover
-from pipeline.tune.grid import Axis, all_margins, evaluate_pairs, grid_sets, tune, widen_grid, worst_of
+from pipeline.tune.grid import (
+    Axis,
+    all_margins,
+    evaluate_pairs,
+    grid_sets,
+    round_gains,
+    tune,
+    widen_grid,
+    worst_of,
+)
 from pipeline.tune.stepresp import FIG24, time_metrics
 from pipeline.tune.timecheck import delayed_step_check
 from pipeline.tune.uncertainty import ParameterUncertainty, margin_sigma, monte_carlo
@@ -83,9 +92,29 @@ def test_per_pair_table_max_sets_robust_and_scheduled() -> None:
     sch = tune(TABLE1, PAIRS, mode="scheduled", grid=SMALL)
     assert len(sch.sets) == len(PAIRS)
     for p in sch.worst_margin:
-        assert sch.worst_margin[p] == pytest.approx(sch.best[p].worst_margin)
+        # its own best, rounded to the drive's 4 digits, and the margin is the rounded set's
+        np.testing.assert_array_equal(sch.gains[p], round_gains(sch.best[p].gains))
+        at = all_margins(TABLE1, GearPair.parse(p), sch.gains[p][None, :], sch.requirements)
+        assert sch.worst_margin[p] == np.nanmin(at)
+        assert sch.worst_margin[p] == pytest.approx(sch.best[p].worst_margin, abs=1e-3)
         assert two.best[p].worst_margin >= two.worst_margin[p]      # a pair's best alone bounds its shared set
         assert sch.worst_margin[p] >= two.worst_margin[p] - 1e-3    # the local searches differ by round-off
+
+
+def test_gains_are_rounded_to_the_drive_resolution() -> None:
+    g = np.array([[0.97294244375, 57.9692868451714, 1.1666666666666667, 3.1622776601683795],
+                  [12345.678, 0.000123456, 0.0, 100.0]])
+    np.testing.assert_array_equal(round_gains(g), [[0.9729, 57.97, 1.167, 3.162], [12350.0, 0.0001235, 0.0, 100.0]])
+    np.testing.assert_array_equal(round_gains(g, 2), [[0.97, 58.0, 1.2, 3.2], [12000.0, 0.00012, 0.0, 100.0]])
+    assert [f"{v:.4g}" for v in round_gains(g)[0]] == ["0.9729", "57.97", "1.167", "3.162"]   # printed as stored
+    with pytest.raises(ParameterError, match="at least 1 significant digit"):
+        round_gains(g, 0)
+    # the chosen set is the rounded one, and its margins are evaluated there: 2 digits give other margins
+    coarse = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL, digits=2)
+    fine = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL)
+    np.testing.assert_array_equal(coarse.sets[0], round_gains(coarse.sets[0], 2))
+    at = all_margins(TABLE1, GearPair(5, 5), coarse.sets[0][None, :], coarse.requirements)
+    assert coarse.worst_margin["5:5"] == np.nanmin(at) != fine.worst_margin["5:5"]
 
 
 def test_edges_are_flagged_and_widened() -> None:

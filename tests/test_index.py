@@ -257,3 +257,60 @@ def test_the_reference_is_the_oldest_dated_campaign_not_one_dated_after_today() 
     assert (ref.name, why) == ("f", "no campaign dated by today: the first by name; g dated after today "
                                     "(2026-12-21), not taken")
     assert [x.name for x in ordered(s)] == ["b", "c", "a", "z"]
+
+
+def test_a_log_start_time_is_the_files_own_and_only_a_wall_clock_counts(thirdparty: Path, tmp_path: Path) -> None:
+    """MCAP: the statistics' first log time (rosbag2 records wall-clock time); MDF4: the header's start; a clock
+    that counts from power-up (synth's default) or a format that records none gives no date."""
+    import datetime as dt
+
+    from pipeline.io.logs import log_start_time
+    from pipeline.stages.synth import synth_campaign
+
+    def utc(path: Path) -> str | None:
+        t = log_start_time(path)
+        return None if t is None else dt.datetime.fromtimestamp(t, dt.UTC).isoformat(timespec="milliseconds")
+
+    # the rosbag2 talker's first /rosout message, and the INCA-style MDF4's HD block (checked with mcap/asammdf)
+    assert utc(thirdparty / "mcap" / "talker.mcap") == "2020-04-02T22:23:55.112+00:00"
+    from asammdf import MDF
+
+    with MDF(str(thirdparty / "mdf" / "ASAP2_Demo_V171.mf4")) as m:
+        header = m.header.start_time.astimezone(dt.UTC).isoformat(timespec="milliseconds")
+    assert utc(thirdparty / "mdf" / "ASAP2_Demo_V171.mf4") == header
+    synth_campaign(tmp_path / "raw" / "p", duration=4.0, fmt="mcap")
+    assert utc(tmp_path / "raw" / "p" / "ol_chirp.mcap") is None                  # log times from 0
+    synth_campaign(tmp_path / "raw" / "c", duration=4.0, fmt="csv")
+    assert utc(tmp_path / "raw" / "c" / "ol_chirp.csv") is None                   # CSV records no start
+    (tmp_path / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\0" * 40)
+    assert log_start_time(tmp_path / "junk.mcap") is None                          # its test fails on its own
+
+
+@pytest.mark.slow
+def test_an_undated_campaign_is_dated_by_its_logs_and_the_index_says_so(tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from pipeline.cli import main
+    from pipeline.io.campaign import CampaignStore
+    from pipeline.stages.index import summarise
+
+    raw, processed = tmp_path / "raw", tmp_path / "processed"
+    assert main(["synth", str(raw / "late"), "--duration", "4", "--date", "2026-12-05"]) == 0
+    assert main(["synth", str(raw / "early"), "--duration", "4", "--start-time", "2026-11-30T08:00:00Z"]) == 0
+    assert main(["synth", str(raw / "both"), "--duration", "4", "--date", "2026-12-10",
+                 "--start-time", "2026-11-01T08:00:00"]) == 0
+    assert main(["synth", str(raw / "bad"), "--start-time", "soon"]) == 2
+    assert "--start-time: expected an ISO 8601 time" in capsys.readouterr().err
+    for name in ("late", "early", "both"):
+        assert main(["ingest", str(raw / name), "--processed", str(processed)]) == 0
+    store = CampaignStore.of_processed(processed / "early", tmp_path / "reports")
+    assert store.logger_info()["log_start_utc"] == "2026-11-30T08:00:00Z"
+    s = {n: summarise(CampaignStore.of_processed(processed / n, tmp_path / "reports")) for n in ("late", "early", "both")}
+    assert (s["early"].date, s["early"].date_source) == ("2026-11-30", "logs")
+    assert (s["both"].date, s["both"].date_source) == ("2026-12-10", "manifest")    # the manifest's date wins
+    ref, why = choose_reference(list(s.values()), None, "2026-12-21")
+    assert (ref.name, why) == ("early", "the oldest dated campaign (2026-11-30 from its logs' start time)")
+    capsys.readouterr()
+    assert main(["index", str(processed), "--out", str(tmp_path / "idx")]) == 0
+    rows = {r["campaign"]: r for r in json.loads((tmp_path / "idx" / "index.json").read_text())["campaigns"]}
+    assert (rows["early"]["date"], rows["early"]["dated_by"]) == ("2026-11-30", "logs' start")
+    assert rows["both"]["dated_by"] == "manifest"

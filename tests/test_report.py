@@ -198,9 +198,24 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
     assert [r["pair"][0] for r in rows] == tuning["pairs"]
     assert float(rows[0]["worst margin"][1]) == tuning["worst_margin"]["5:5"]
     assert float(rows[0]["P(pass)"][1]) == tuning["uncertainty"]["pairs"]["5:5"]["p_pass"]
-    rows = p.table("The gains the drive ran with against the recommended ones")
+    rows = p.table("Current against recommended gains")
     assert [r["gains"][0] for r in rows] == ["current", "recommended"]
     assert float(rows[0]["worst margin"][1]) == tuning["current"]["5:5"]["worst_margin"]
+    assert float(rows[1]["worst margin"][1]) == tuning["worst_margin"]["5:5"]
+    # the verdict with the drive's gains: the validation's value (measured where it could), unit, relative margin
+    rows = p.table("Requirements with the gains the drive ran with")
+    assert [float(r["value"][1]) for r in rows] == [v["measured"] if v["source"] == "measured" else v["model"]
+                                                    for v in val["requirements"]]
+    assert [r["value from"][0] for r in rows] == [v["source"] for v in val["requirements"]]
+    assert [r["unit"][0] for r in rows] == ["-", "-", "Hz", "Hz", "(rad/s)/(N m)"]
+    for r, v in zip(rows, val["requirements"], strict=True):
+        value = v["measured"] if v["source"] == "measured" else v["model"]
+        rel = (v["limit"] - value if v["kind"] == "max" else value - v["limit"]) / v["limit"]
+        assert float(r["margin"][1]) == pytest.approx(rel, rel=1e-12)
+        assert r["met"][0] == ("yes" if v["passed"] else "no")
+    rows = p.table("The gains to set on the drive")
+    assert [float(rows[0][h][1]) for h in ("Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]")] \
+        == [tuning["gains"]["5:5"][k] for k in ("kp", "ki", "kd", "tf")]
     rows = p.table("Inputs")
     prov = {r["test_id"][0]: r["source_sha256"][0] for r in rows}
     with h5py.File(work / "tests" / "ol_chirp.h5") as f:
@@ -346,8 +361,22 @@ def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Pat
     work, out = reported
     _, p = _parse(out)
     assert p.sections[0] == "summary"
-    summary_tables = [t["caption"] for t in p.tables[:3]]
-    assert any(c.startswith("Current against recommended gains") for c in summary_tables)
+    # the answer first: the verdict with the drive's gains, the gains to set, what they change, both on the model
+    summary_tables = [t["caption"] for t in p.tables[:4]]
+    assert [c.split(":")[0].split(" (")[0] for c in summary_tables] == [
+        "Requirements with the gains the drive ran with", "The gains to set on the drive, per gear pair",
+        "What the recommended gains change against the drive's", "Current against recommended gains on the "
+        "campaign's model"]
+    rows = p.table("What the recommended gains change")
+    assert [r["quantity"][0] for r in rows][:3] == ["Fig. 24 step overshoot", "Fig. 24 rise time",
+                                                    "Fig. 24 settling time"]
+    hil = json.loads((work / "hil" / "hil_compare.json").read_text())
+    cur, rec = (next(r for r in hil["rows"] if r["maneuver"] == "tip-in" and r["gains"] == g)
+                for g in ("current", "recommended"))
+    [tip] = [r for r in rows if r["quantity"][0] == "HiL tip-in: M2 speed-error RMS"]
+    assert (float(tip["drive's gains"][1]), float(tip["recommended"][1])) == (cur["speed_error_rms"],
+                                                                                rec["speed_error_rms"])
+    assert tip["change"][0] == f"{(rec['speed_error_rms'] / cur['speed_error_rms'] - 1) * 100:+.1f} %"
     tuning = json.loads((work / "tuning" / "tuning.json").read_text())
     rows = p.table("Current against recommended gains")
     assert [r["gains"][0] for r in rows] == ["current", "recommended"]

@@ -26,7 +26,7 @@ from pipeline.stages.synth import synth_campaign
 #: What every full run writes (relative to processed/NAME, and to reports/NAME).
 OUTPUTS = ("tests/ol_chirp.h5", "tests/rst_step.h5", "frf/rst_chirp.h5", "steps.json", "model/identified.toml",
            "model/fit.h5", "modal/modal.csv", "sensitivity/sensitivity.h5", "tuning/tuning.json",
-           "tuning/tuning_grid.h5", "validation.h5", "run.json")
+           "tuning/tuning_grid.h5", "validation.h5", "recommendation.json", "gains.csv", "gains.json", "run.json")
 
 #: Campaign-level: `make test-fast` leaves these out.
 pytestmark = pytest.mark.slow
@@ -117,10 +117,10 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     assert "G4_RST_peak 1.5" in out
     assert "> limit 1.5 (model)" in out
     [line] = [x for x in out.splitlines() if x.startswith("c: 5:5 set on the drive: ")]
-    with (processed / "tuning" / "gains.csv").open() as f:
+    with (processed / "gains.csv").open() as f:
         row = next(r for r in csv.DictReader(f) if r["pair"] == "5:5")
-    assert f"Kp {float(row['kp']):.4g} N m/(rad/s), Ki {float(row['ki']):.4g} N m/rad" in line
-    assert f"c: gains table: {processed / 'tuning' / 'gains.csv'} (units" in out
+    assert f"Kp {row['kp']} N m/(rad/s), Ki {row['ki']} N m/rad, Kd {row['kd']} N m/(rad/s^2), tF {row['tf']} s" in line
+    assert f"c: gains table: {processed / 'gains.csv'} (units" in out
     assert f"c: report {report / 'index.html'}" in out
     assert "c: next: " in out
     assert "c: ok" not in out + err
@@ -251,3 +251,45 @@ def test_bad_arguments(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[
     captured = capsys.readouterr()
     assert captured.err.strip() == f"error: {tmp_path / 'nope'}: no such folder"
     assert "nothing to do" not in captured.out
+
+
+def test_the_gains_to_set_are_one_answer_everywhere(raw: Path, reference: tuple[Path, Path], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """The recommended gains read the same from the terminal's closing lines, the HTML, the PDF's text,
+    gains.csv, the index and recommendation.json: one stored result, rendered five times."""
+    import re
+
+    from pypdf import PdfReader
+
+    processed, report = reference
+    rec = json.loads((processed / "recommendation.json").read_text())
+    [pair] = [p for p in rec["pairs"] if (p.get("recommended") or {}).get("gains")]
+    stored = pair["recommended"]["gains"]
+    want = [stored[k] for k in ("kp", "ki", "kd", "tf")]
+    assert all(float(f"{v:.4g}") == v for v in want)                 # rounded to the drive's 4 digits
+    # the terminal
+    main(["run", str(raw), "--processed", str(processed.parent), "--reports", str(report.parent), *STARTS])
+    out, _ = capsys.readouterr()
+    [line] = [x for x in out.splitlines() if x.startswith(f"c: {pair['pair']} set on the drive: ")]
+    terminal = [float(v) for v in re.findall(r"(?:Kp|Ki|Kd|tF) (\S+) ", line)]
+    # gains.csv
+    with (processed / "gains.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if r["pair"] == pair["pair"])
+    table = [float(row[k]) for k in ("kp", "ki", "kd", "tf")]
+    # the HTML: the row of the gains to set, by the full values it keeps for machines
+    html = (report / "index.html").read_text()
+    block = html[html.index("The gains to set on the drive"):]
+    block = block[:block.index("</table>")]
+    cells = re.findall(r'data-value="([^"]+)"', block)
+    page = [float(v) for v in cells[1:5]]                             # after the set number
+    # the PDF's text: each gain as printed, whole, on the first pages
+    text = " ".join(p.extract_text() for p in PdfReader(report / "report.pdf").pages[:4])
+    printed = [f"{v:.4g}" for v in want]
+    assert all(re.search(rf"(?<![\d.]){re.escape(t)}(?![\d])", text) for t in printed), (printed, text[:2000])
+    # the index
+    assert main(["index", str(processed), "--reports", str(report.parent), "--out", str(tmp_path / "idx")]) in (0, 4)
+    capsys.readouterr()
+    with (tmp_path / "idx" / "index.csv").open() as f:
+        [irow] = list(csv.DictReader(f))
+    index = [float(v) for v in re.findall(r"(?:Kp|Ki|Kd|tF) ([^,;]+)", irow["recommended"])]
+    assert terminal == table == page == index == want

@@ -72,7 +72,6 @@ def test_the_stage_stores_the_verdict_and_every_reader_takes_the_stored_one(tmp_
     other = {**campaign_verdict(None, TUNING), "margins": {"G4_RST_peak": 0.3}}
     store.save_verdict(other)
     assert store.verdict()["unmet"] == ["no calibrated gain set passes 3:4"]
-    assert verdict_lines(store.verdict()) == []                          # the stored one validated no pair
     summary = summarise(store)
     assert (summary.passed, summary.failed, summary.margins) == (None, [], {"G4_RST_peak": 0.3})
     results = CampaignResults(label="c", entries=[], logger={}, prior=TABLE1, validation=VALIDATION,
@@ -97,9 +96,11 @@ def test_without_a_stored_verdict_the_same_derivation_runs_on_what_is_stored(tmp
 def test_the_closing_lines_say_the_verdict_pair_by_pair_and_survive_a_missing_value(tmp_path: Path) -> None:
     store = _store(tmp_path)
     store.save_validation({}, VALIDATION)
-    assert verdict_lines(store.verdict()) == ["5:5 with the drive's gains: G6_RST_peak 1.43 > limit 1.3 (measured)",
-                                    "3:4 with the drive's gains: every requirement met"]
-    odd = campaign_verdict(VALIDATION, None)
-    odd["failed"][0]["value"] = None                      # a verdict written by hand, or by another tool
-    store.save_verdict(odd)
-    assert verdict_lines(store.verdict())[0] == "5:5 with the drive's gains: G6_RST_peak – > limit 1.3 (measured)"  # noqa: RUF001
+    assert verdict_lines(store.recommendation()) == [
+        "5:5 with the drive's gains: G6_RST_peak 1.43 > limit 1.3 (measured)",
+        "3:4 with the drive's gains: every requirement met"]
+    odd = json.loads(json.dumps(VALIDATION))
+    odd["requirements"][0].update(measured=None, model=None)   # a validation written by hand, or by another tool
+    store.save_validation({}, odd)
+    assert verdict_lines(store.recommendation())[0] == (
+        "5:5 with the drive's gains: G6_RST_peak – > limit 1.3 (measured)")  # noqa: RUF001

@@ -12,6 +12,7 @@ import typer
 from pipeline.cli.closing import print_closing
 from pipeline.cli.common import (
     DASK_TIMEOUT,
+    GAIN_DIGITS,
     TuneMode,
     dask_help,
     jobs_help,
@@ -40,6 +41,7 @@ def run_cmd(
         typer.Option("--tune-mode", help="single, robust or scheduled over the campaign's closed-loop gear pairs."),
     ] = TuneMode.scheduled,
     fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
+    gain_digits: GAIN_DIGITS = 4,
     fail_on_drift: Annotated[
         bool, typer.Option("--fail-on-drift", help="Exit 4 when the index flags a drift (and nothing else failed).")
     ] = False,
@@ -60,8 +62,8 @@ def run_cmd(
     require_output_folder(processed, "--processed")
     require_output_folder(reports, "--reports")
     settings = RunSettings(
-        requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts, tune_workers=None
-    )
+        requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts, tune_workers=None,
+        gain_digits=gain_digits)
     stages = tuple(x.strip() for x in only.split(",") if x.strip()) if only else None
     bar, _ = progress_bar("run")
     with _unwind_on_sigterm(), bar:
@@ -122,7 +124,7 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
         store = CampaignStore.at(raw, processed, reports)
         if not r.error:
             verdict = store.verdict()
-            print_closing(store, verdict)
+            print_closing(store)
             unmet += [f"{r.campaign}: {v}" for v in verdict["unmet"]]
             if store.logger_info():
                 done_folders.append(store.processed)

@@ -77,6 +77,10 @@ KP = Annotated[float, typer.Option("--kp", help="Proportional gain Kp [N m/(rad/
 KI = Annotated[float, typer.Option("--ki", help="Integral gain Ki [N m/rad].")]
 KD = Annotated[float, typer.Option("--kd", help="Derivative gain Kd [N m/(rad/s^2)].")]
 TF = Annotated[float, typer.Option("--tf", help="Derivative filter time constant tF [s].")]
+GAIN_DIGITS = Annotated[int, typer.Option(
+    "--gain-digits", min=1, max=15,
+    help="Significant digits the drive takes a gain to (its parameter resolution): the gains are rounded to "
+         "them before they are checked against the requirements.")]
 PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
 
 

@@ -27,6 +27,15 @@ def version() -> None:
     typer.echo(__version__)
 
 
+_DATE = Annotated[
+    str | None, typer.Option("--date", help="The campaign's date in its manifest (ISO 8601, e.g. 2026-12-16).")]
+_START_TIME = Annotated[
+    str | None,
+    typer.Option("--start-time", help="The logger's clock at the first test (ISO 8601, e.g. 2026-11-30T08:00:00Z): "
+                 "MCAP log times count from it, as a recorder on wall-clock time writes them (default: from 0, a "
+                 "clock since power-up).")]
+
+
 def synth(
     folder: Annotated[Path, typer.Argument(help="Campaign folder to create, e.g. raw/demo.")],
     params: PARAMS = None,
@@ -60,9 +69,8 @@ def synth(
     torque_volts: Annotated[
         bool, typer.Option("--torque-volts", help="Log the torque meters as ADC volts (scale and offset in the map).")
     ] = False,
-    date: Annotated[
-        str | None, typer.Option("--date", help="The campaign's date in its manifest (ISO 8601, e.g. 2026-12-16).")
-    ] = None,
+    date: _DATE = None,
+    start_time: _START_TIME = None,
     plan: Annotated[
         Path | None,
         typer.Option("--plan", help="Simulate this plan's tests (benchcal plan) with its sensors, not the paper's "
@@ -81,7 +89,7 @@ def synth(
             rate=rate, backlash=backlash, force=force, progress=report, drive_rate=drive_rate, quadrature=quadrature,
             jitter_ns=1e3 * jitter_us, drop_fraction=drop, stamp_jitter_ns=1e3 * stamp_jitter_us,
             drive_clock_ppm=clock_ppm, reference_on_daq=reference_on_daq, torque_volts=torque_volts, date=date,
-            plan=plan_doc, plan_name=str(plan) if plan is not None else "synth")
+            start_time=start_time, plan=plan_doc, plan_name=str(plan) if plan is not None else "synth")
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")

@@ -10,6 +10,7 @@ import typer
 
 from pipeline.cli.common import (
     DASK_TIMEOUT,
+    GAIN_DIGITS,
     GEARS,
     KD,
     KI,
@@ -119,6 +120,7 @@ def tune_cmd(
     worst_case: Annotated[
         bool, typer.Option("--worst-case", help="Tune for the worst margin over the damping's 95 % region (--fit).")
     ] = False,
+    gain_digits: GAIN_DIGITS = 4,
     dask: Annotated[str | None, typer.Option("--dask", help=dask_help("the gain grid's chunks"))] = None,
     dask_timeout: DASK_TIMEOUT = 10.0,
     jobs: Annotated[int | None, typer.Option("--jobs", help=jobs_help("the gain grid's chunks", "one per CPU"))] = None,
@@ -140,15 +142,20 @@ def tune_cmd(
     settings = stage.TuneSettings(
         mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
         grid_file=grid, evaluator=grid_evaluator(Executor.of_options(jobs or os.cpu_count(), dask, dask_timeout)),
-        max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case)
+        max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case, digits=gain_digits)
+    from pipeline.io.analyses import save_recommendation
+    from pipeline.validate.recommend import recommendation
+
     bar, report = progress_bar("tune")
     with bar:
         cal, files = stage.analyse(params, settings, out, progress=report)
+        rec = recommendation(cal.doc)
+        files += save_recommendation(out, rec)
         files += _tuning_figures(cal, settings, out)
     if fmt is ReportFormat.json:
         typer.echo(to_json(cal.doc), nl=False)
     else:
-        _print_tuning(cal.doc)
+        _print_tuning(cal.doc, rec)
         _print_tuning_verdict(cal.result, files)
     raise typer.Exit(0 if cal.result.feasible else 1)
 
@@ -175,12 +182,13 @@ def _print_tuning_verdict(res: Any, files: list[Path]) -> None:
     typer.echo(f"wrote {files[0].parent}")
 
 
-def _print_tuning(doc: dict[str, Any]) -> None:
+def _print_tuning(doc: dict[str, Any], rec: dict[str, Any]) -> None:
     """The gain sets and the pairs each passes, then the pairs they pass, then each pair that fails.
 
-    A pair that fails is one line: the binding requirement and the best margin any gain set reaches.
+    A pair that fails is one line: the binding requirement and the best margin any gain set reaches.  The
+    gains are the recommendation's (``rec``), as ``gains.csv`` holds them.
     """
-    from pipeline.tune.calibration import gain_table
+    from pipeline.validate.recommend import gain_rows
 
     sets = [{"set": s["set"], "kp": s["kp"], "ki": s["ki"], "kd": s["kd"], "tf": s["tf"],
              "passes": ", ".join(p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0) or "none"}
@@ -189,7 +197,9 @@ def _print_tuning(doc: dict[str, Any]) -> None:
     typer.echo(to_table(sets, list(sets[0]), digits=4, headings=["set", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
                                                                  "Kd [N m/(rad/s^2)]", "tF [s]", "passes"]),
                nl=False)
-    rows = gain_table(doc)
+    typer.echo(f"plant: {rec['plant']['words']}; gains rounded to {doc['gain_digits']} significant digits, "
+               "the values checked")
+    rows = gain_rows(rec)
     passing: list[dict[str, Any]] = [{k: r[k] for k in ("pair", "set", "worst_margin", "binding", "p_pass") if k in r}
                                      for r in rows if r["passed"]]
     if passing:

@@ -67,3 +67,24 @@ def save_paper(folder: Path, table: list[dict[str, Any]], columns: list[str], ma
             page[1](tmp)
         out.append(Path(folder) / "report.pdf")
     return out
+
+
+def save_recommendation(folder: Path, rec: dict[str, Any]) -> list[Path]:
+    """``recommendation.json`` and the tables that render from it (:mod:`pipeline.validate.recommend`).
+
+    ``gains.csv`` with its units in ``gains.json``, and ``current_vs_recommended.csv`` where the drive's gains
+    are known.  Without a calibration there are no gains to tabulate: the document alone.
+    """
+    from pipeline.validate.recommend import GAIN_TABLE_UNITS, comparison_rows, gain_rows
+
+    folder = Path(folder)
+    out = [write_json(folder / "recommendation.json", rec)]
+    rows = gain_rows(rec)
+    if rows:
+        units = {**GAIN_TABLE_UNITS, **{k: "-" for r in rows for k in r if k.startswith("margin_")}}
+        out += [write_csv_rows(folder / "gains.csv", rows, list(dict.fromkeys(k for r in rows for k in r))),
+                write_json(folder / "gains.json", {"units": units, "rows": rows})]
+    cur = comparison_rows(rec)
+    if cur:
+        out.append(write_csv_rows(folder / "current_vs_recommended.csv", cur, list(cur[0])))
+    return out

@@ -168,8 +168,8 @@ class CampaignStore:
 
     @property
     def gains_table_path(self) -> Path:
-        """``tuning/gains.csv``: the gains to set on the drive, per gear pair (units in ``gains.json``)."""
-        return self.folder("tuning") / "gains.csv"
+        """``gains.csv``: the gains to set on the drive, per gear pair (units in ``gains.json``)."""
+        return self._file("recommendation", 1)
 
     @property
     def html_path(self) -> Path:
@@ -255,15 +255,19 @@ class CampaignStore:
         return pf.relative_to(root).as_posix() if pf.is_relative_to(root) else str(params_file)
 
     # ---- ingest -------------------------------------------------------------------------------------
-    def save_campaign_info(self, doc: dict[str, Any], bench_file: Path | None) -> list[Path]:
-        """Keep what later stages need of the manifest (``logger.json``) and its bench file (``bench.toml``)."""
+    def save_campaign_info(self, doc: dict[str, Any], bench_file: Path | None, *,
+                           log_start_utc: str | None = None) -> list[Path]:
+        """Keep what later stages need of the manifest (``logger.json``) and its bench file (``bench.toml``).
+
+        ``log_start_utc``: when the earliest log's recording started, as the files record it (ISO 8601 UTC).
+        """
         out = []
         if bench_file is not None:
             out.append(write_text_atomic(self.bench_path, Path(bench_file).read_text()))
         logger = doc.get("logger", {})
         out.append(write_text_atomic(self.logger_path, json.dumps(
             {"input_hold_hz": logger.get("input_hold_hz"), "campaign": doc.get("campaign", {}),
-             "channels": doc.get("channels", {})}, sort_keys=True) + "\n"))
+             "channels": doc.get("channels", {}), "log_start_utc": log_start_utc}, sort_keys=True) + "\n"))
         return out
 
     def logger_info(self) -> dict[str, Any]:
@@ -472,6 +476,33 @@ class CampaignStore:
         if doc is None:
             return None
         return doc, read_arrays_h5(self.folder("hil") / "hil_compare.h5", kind="hil_compare")[0]
+
+    def load_hil_summary(self) -> dict[str, Any] | None:
+        """The HiL comparison's document alone (``hil/hil_compare.json``), or None before the stage."""
+        return self._json(self.folder("hil") / "hil_compare.json")
+
+    def save_recommendation(self, doc: dict[str, Any]) -> list[Path]:
+        """Write ``recommendation.json`` and its tables (:func:`pipeline.io.analyses.save_recommendation`)."""
+        from pipeline.io.analyses import save_recommendation
+
+        return save_recommendation(self._file("recommendation").parent, doc)
+
+    def load_recommendation(self) -> dict[str, Any] | None:
+        """The campaign's recommendation (``recommendation.json``), or None before the recommend stage."""
+        return self.load_doc("recommendation")
+
+    def recommendation(self) -> dict[str, Any]:
+        """The campaign's recommendation: the stored one, else derived from what is stored (not stored).
+
+        As :meth:`verdict`: a campaign processed stage by stage, or by an older benchcal, gets the same
+        derivation (:func:`pipeline.validate.recommend.recommendation`) on its stored results.
+        """
+        stored = self.load_recommendation()
+        if stored is not None:
+            return stored
+        from pipeline.validate.recommend import recommendation
+
+        return recommendation(self.load_tuning(), self.load_validation(), self.load_hil_summary())
 
     def load_run(self) -> dict[str, Any] | None:
         """What the last run did (``run.json``), or None."""

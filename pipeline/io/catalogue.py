@@ -63,6 +63,10 @@ CATALOGUE: tuple[Artifact, ...] = (
              "load_verdict", "save_verdict"),
     Artifact("hil", "processed", ("hil/",), "the HiL manoeuvres with the current and recommended gains",
              "load_hil_compare", "save_hil_compare"),
+    Artifact("recommendation", "processed", ("recommendation.json", "gains.csv", "gains.json",
+                                             "current_vs_recommended.csv"),
+             "per gear pair: the verdict with the drive's gains, the gains to set and what they change",
+             "load_recommendation", "save_recommendation"),
     Artifact("run", "processed", ("run.json",), "what the last benchcal run did", "load_run", "save_run"),
     Artifact("report", "report", ("index.html", "report.pdf"), "the campaign's report", save="save_report"),
 )
@@ -131,8 +135,10 @@ FLOWS: tuple[Flow, ...] = (
     # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
     Flow("verdict", (), ("verdict",), uses=("validation", "tuning")),
     Flow("hil_compare", ("logger", "model", "tuning"), ("hil",)),
+    Flow("recommend", (), ("recommendation",), uses=("tuning", "validation", "hil")),
     Flow("report", ("tests", "logger"), ("report",),
-         uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil"),
+         uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil",
+               "recommendation"),
          sees=("run",)),
 )
 
@@ -156,17 +162,19 @@ MEMBERS: dict[str, tuple[str, ...]] = {
     "model": ("load_fit", "save_fit", "model_params", "model_params_file", "identified_path", "fit_path"),
     "modal": ("load_modal_rows",),
     "sensitivity": ("load_sensitivity",),
-    "tuning": ("load_tuning", "load_tuning_curves", "load_tuning_grid", "gains_table_path"),
+    "tuning": ("load_tuning", "load_tuning_curves", "load_tuning_grid"),
     "validation": ("load_validation", "save_validation", "load_validation_arrays", "validation_path",
                    "validation_summary_path"),
     "verdict": ("load_verdict", "save_verdict", "verdict"),
-    "hil": ("load_hil_compare", "save_hil_compare"),
+    "hil": ("load_hil_compare", "save_hil_compare", "load_hil_summary"),
+    "recommendation": ("load_recommendation", "save_recommendation", "gains_table_path", "recommendation"),
     "run": ("load_run", "save_run", "run_path"),
     "report": ("save_report", "has_report", "html_path", "pdf_path"),
 }
 #: Members that read more than their own artifact: what else they need.
 _ALSO: dict[str, tuple[str, ...]] = {"model_params": ("logger",), "model_params_file": ("logger",),
-                                     "verdict": ("validation", "tuning")}
+                                     "verdict": ("validation", "tuning"),
+                                     "recommendation": ("validation", "tuning", "hil")}
 
 
 def artifacts_of(member: str) -> tuple[str, ...]:

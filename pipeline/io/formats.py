@@ -50,6 +50,10 @@ class LogFormat:
         ``"module:function"``: ``writer(path, test, **options) -> Path``, where ``synth`` writes the format.
     options : tuple of str
         The writer's keyword options that ``synth`` passes on (``encoding`` for MCAP).
+    start : str or None
+        ``"module:function"``: ``start(path) -> float | None``, when the recording started [s since 1970] as
+        the file itself records it (an index's campaign date where the manifest has none); None where the
+        format records no start.
     """
 
     name: str
@@ -62,9 +66,10 @@ class LogFormat:
     verify: str | None = None
     writer: str | None = None
     options: tuple[str, ...] = ()
+    start: str | None = None
 
     def function(self, role: str) -> Any:
-        """The function of ``role`` (``read``, ``inspect``, ``printer``, ``verify``, ``writer``), imported; or None."""
+        """The function of ``role`` (``read``, ``inspect``, ``printer``, ``verify``, ``writer``, ``start``), or None."""
         ref = getattr(self, role)
         if ref is None:
             return None
@@ -79,11 +84,12 @@ _W = "pipeline.io.rawlog"
 #: Every format, in the order a file's first bytes are tried (those without magic last).
 FORMATS: tuple[LogFormat, ...] = (
     LogFormat("mcap", "MCAP", ".mcap", MCAP_MAGIC, f"{_R}.mcap:read_mcap", f"{_R}.mcap:inspect_mcap",
-              f"{_P}:mcap_lines", verify=f"{_R}.mcap:verify_mcap", writer=f"{_W}:write_mcap", options=("encoding",)),
+              f"{_P}:mcap_lines", verify=f"{_R}.mcap:verify_mcap", writer=f"{_W}:write_mcap", options=("encoding",),
+              start=f"{_R}.mcap:start_mcap"),
     LogFormat("hdf5", "HDF5", ".h5", HDF5_MAGIC, f"{_R}.hdf5:read_hdf5", f"{_R}.hdf5:inspect_hdf5",
               f"{_P}:hdf5_lines", writer=f"{_W}:write_hdf5"),
     LogFormat("mdf", "MDF4", ".mf4", MDF_MAGIC, f"{_R}.mdf:read_mdf", f"{_R}.mdf:inspect_mdf",
-              f"{_P}:mdf_lines", verify=f"{_R}.mdf:verify_mdf"),
+              f"{_P}:mdf_lines", verify=f"{_R}.mdf:verify_mdf", start=f"{_R}.mdf:start_mdf"),
     LogFormat("tdms", "TDMS", ".tdms", TDMS_MAGIC, f"{_R}.tdms:read_tdms", f"{_R}.tdms:inspect_tdms",
               f"{_P}:tdms_lines", verify=f"{_R}.tdms:verify_tdms", writer=f"{_W}:write_tdms"),
     LogFormat("csv", "CSV", ".csv", None, f"{_R}.csv:read_csv", f"{_R}.csv:inspect_csv",

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from pipeline.errors import FormatError
 from pipeline.io.formats import detect_format, log_format
 from pipeline.io.readers.base import LogWarning, Samples
 
@@ -39,6 +40,31 @@ def inspect_log(path: Path) -> dict[str, Any]:
     fmt = detect_format(path)
     verify_log(path, fmt)
     return dict(log_format(fmt).function("inspect")(Path(path)))
+
+
+#: The earliest start a log's own clock can give as a date [s since 1970]: 2000-01-01 UTC.  Before it, the
+#: clock counts from the logger's power-up or the test's start (as ``synth`` writes by default), not the date.
+DATED_AFTER_S = 946_684_800.0
+
+
+def log_start_time(path: Path) -> float | None:
+    """When a log's recording started [s since 1970, UTC], as the file records it; None where it does not.
+
+    MCAP: the statistics' first log time; MDF4: the header's start time.  A time before 2000 is a clock that
+    counts from power-up, not a date, and gives None.  A file that cannot be read gives None too: its test
+    fails on its own when it is read.
+    """
+    try:
+        start = log_format(detect_format(path)).function("start")
+    except FormatError:
+        return None
+    if start is None:
+        return None
+    try:
+        t = start(Path(path))
+    except (OSError, ValueError, FormatError):
+        return None
+    return t if t is not None and t >= DATED_AFTER_S else None
 
 
 def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],

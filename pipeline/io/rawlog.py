@@ -116,9 +116,9 @@ def _message_times(topic: Topic) -> tuple[np.ndarray, np.ndarray]:
     if topic.layout == "block":
         starts = topic.t_ns[:: topic.block_size]
         # a block is logged when its last sample is in
-        ends = topic.t_ns[np.minimum(np.arange(starts.size) * topic.block_size + topic.block_size - 1,
-                                     topic.t_ns.size - 1)]
-        return ends + topic.dt_ns, starts
+        last = np.minimum(np.arange(starts.size) * topic.block_size + topic.block_size - 1, topic.t_ns.size - 1)
+        # on the logger's clock (``log_ns``; the samples' own stamps where the two are one clock)
+        return topic.log_ns[last] + topic.dt_ns, starts
     return topic.log_ns, topic.t_ns
 
 

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from pipeline.records import CampaignSummary
 
 #: The index's columns before the requirements' margins (``margin_<metric>``, in the order first seen).
-INDEX_COLUMNS = ["campaign", "date", "tests", "pairs", "verdict", "kp", "ki", "kd", "tf", "recommended",
+INDEX_COLUMNS = ["campaign", "date", "dated_by", "tests", "pairs", "verdict", "kp", "ki", "kd", "tf", "recommended",
                  "identified", "drift"]
 
 
@@ -25,7 +25,8 @@ def margin_names(summaries: list[CampaignSummary]) -> list[str]:
 
 
 def _gains_text(g: dict[str, float]) -> str:
-    return f"Kp {g['kp']:.4g}, Ki {g['ki']:.4g}, Kd {g['kd']:.4g}, tF {g['tf']:.4g}"
+    """The gains as the recommendation stores them (rounded to the drive's digits, printed in full)."""
+    return f"Kp {g['kp']:.15g}, Ki {g['ki']:.15g}, Kd {g['kd']:.15g}, tF {g['tf']:.15g}"
 
 
 def index_rows(summaries: list[CampaignSummary], links: dict[str, str | None], drift: list[dict[str, Any]]
@@ -39,7 +40,9 @@ def index_rows(summaries: list[CampaignSummary], links: dict[str, str | None], d
         verdict = "not validated" if s.passed is None else ("met" if s.passed else "not met: " + ", ".join(s.failed))
         ident = s.identified.identified() if s.identified is not None else {}
         row: dict[str, Any] = {
-            "campaign": s.name, "date": s.date, "tests": s.tests, "pairs": " ".join(s.pairs), "verdict": verdict,
+            "campaign": s.name, "date": s.date,
+            "dated_by": {"manifest": "manifest", "logs": "logs' start"}.get(s.date_source or ""),
+            "tests": s.tests, "pairs": " ".join(s.pairs), "verdict": verdict,
             **(s.gains or {"kp": None, "ki": None, "kd": None, "tf": None}),
             "recommended": "; ".join(f"{p}: {_gains_text(g)}" for p, g in s.recommended.items()) or None,
             "identified": None if s.identified is None else f"{len(ident)} of {len(s.identified.names)}",
@@ -154,8 +157,8 @@ def _campaigns_section(summaries: list[CampaignSummary], rows: list[dict[str, An
            if flags else "No coefficient has drifted beyond that.")))
     shown = [{**r, "campaign": Link(r["campaign"], r["report"])} for r in rows]
     s.add(Table([*INDEX_COLUMNS, *[f"margin_{m}" for m in metrics]], shown,
-                [*["campaign", "date", "tests", "gear pairs", "verdict", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
-                   "Kd [N m/(rad/s^2)]", "tF [s]", "recommended", "identified", "drift flags"],
+                [*["campaign", "date", "dated by", "tests", "gear pairs", "verdict", "Kp [N m/(rad/s)]",
+                   "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]", "recommended", "identified", "drift flags"],
                  *[f"margin {m}" for m in metrics]],
                 caption="One row per campaign: click a heading to sort, type to filter; the name links to the "
                         "campaign's report", interactive=True))

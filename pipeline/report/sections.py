@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.formatting import format_value
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
 from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin
 from pipeline.records import TestRecord
@@ -28,7 +29,7 @@ from pipeline.report.document import Document, FigureBlock, Findings, Paragraph,
 from pipeline.signals.frfest import band_edge_reasons
 from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
-from pipeline.tune.calibration import current_table
+from pipeline.validate.recommend import comparison_rows
 
 #: The libraries whose versions the provenance lists.
 LIBRARIES = ("numpy", "scipy", "pandas", "h5py", "matplotlib", "mcap", "asammdf", "typer", "dask")
@@ -63,6 +64,8 @@ class CampaignResults:
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: the campaign's verdict (:func:`pipeline.validate.verdict.campaign_verdict`), as ``verdict.json`` holds it
     verdict: dict[str, Any] = field(default_factory=dict)
+    #: the recommendation (:func:`pipeline.validate.recommend.recommendation`), as ``recommendation.json`` holds it
+    recommendation: dict[str, Any] = field(default_factory=dict)
     #: the chirp tests' records (the appendix plots their raw time histories)
     records: dict[str, TestRecord] = field(default_factory=dict)
 
@@ -72,7 +75,7 @@ def _missing(what: str, command: str) -> Paragraph:
 
 
 def _summary(r: CampaignResults, s: Section) -> Section:
-    val, tuning, run, entries = r.validation, r.tuning, r.run, r.entries
+    val, run, entries = r.validation, r.run, r.entries
     n_frf = len(r.frfs)
     s.add(Paragraph(f"{len(entries)} tests ingested, {n_frf} with FRFs. "
                     + (f"Model: {val['params_source']}." if val else "")))
@@ -91,29 +94,9 @@ def _summary(r: CampaignResults, s: Section) -> Section:
                 s.add(Paragraph(paper))
         else:
             s.add(Paragraph(f"Every requirement passed ({len(val['requirements'])} checked)."))
-        s.add(Table(["gears", "metric", "kind", "limit", "measured", "model", "source", "passed"],
-                    val["requirements"], caption="Requirements with the gains the drive ran with"))
     else:
         s.add(_missing("validation", "benchcal validate processed/NAME"))
-    if tuning:
-        n = len(tuning["pairs"])
-        verdict = (f"every one of the campaign's {n} closed-loop gear pair(s) ({', '.join(tuning['pairs'])}) passes"
-                   if r.verdict.get("feasible", tuning["feasible"]) else f"NOT feasible: {'; '.join(tuning['notes'])}")
-        gains = "; ".join(f"{k}: Kp {g['kp']:.4g}, Ki {g['ki']:.4g}, Kd {g['kd']:.4g}, tF {g['tf']:.4g}"
-                          for k, g in tuning["gains"].items())
-        s.add(Paragraph(f"Calibration ({tuning['mode']}): {verdict}. Recommended gains {gains}."))
-        table = _current_against_recommended(tuning)
-        if table is not None:
-            s.add(table)
-        for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
-            band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
-            dr = (band.get("G6_DR_band_low_hz"), band.get("G6_DR_band_high_hz"))
-            s.add(FigureBlock(partial(figures.gains_compare_figure, r.tuning_curves or {}, pair, tuning["requirements"],
-                                                           dr if None not in dr else None),
-                              f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
-                              "ran and with the recommended ones, and the Table 2 limits that apply (the shaded band "
-                              "on G6_DR is its half-power band with the drive's gains); below, theta6' in the Fig. 24 "
-                              "scenario with both."))
+    _answer(r, s)
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     if val and val["findings"]:
@@ -122,6 +105,127 @@ def _summary(r: CampaignResults, s: Section) -> Section:
         s.add(Paragraph("What to look at (warnings first):"))
         s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in items]))
     return s
+
+
+def _answer(r: CampaignResults, s: Section) -> None:
+    """The recommendation (``recommendation.json``), rendered: the verdict with the drive's gains, the gains to set.
+
+    Then what they change, each a table of the stored document's values.
+    """
+    rec = r.recommendation
+    current = _current_verdict_table(rec)
+    if current is not None:
+        s.add(current)
+    if not rec.get("calibrated"):
+        s.add(_missing("the calibration", "benchcal run, or benchcal tune --out processed/NAME/tuning"))
+        return
+    calibrated = [p for p in rec["pairs"] if p.get("recommended")]
+    failing = [p["pair"] for p in calibrated if not p["recommended"]["gains"]]
+    s.add(Paragraph(f"Calibration ({rec['mode']}): " + (
+        f"every one of the {len(calibrated)} calibrated gear pair(s) passes with the gains below" if not failing else
+        f"NOT every pair: no gain set meets {', '.join(failing)}") + "."))
+    s.add(Paragraph(f"The gains to set were {rec['differs']}. They are rounded to {rec['gain_digits']} significant "
+                    "digits (the drive's parameter resolution), and the requirements were checked at the rounded "
+                    "values."))
+    s.add(_gains_to_set_table(rec))
+    costs = _cost_table(rec)
+    if costs is not None:
+        s.add(costs)
+    comparison = _comparison_table(rec)
+    if comparison is not None:
+        s.add(comparison)
+    tuning = r.tuning or {}
+    for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
+        band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
+        dr = (band.get("G6_DR_band_low_hz"), band.get("G6_DR_band_high_hz"))
+        s.add(FigureBlock(partial(figures.gains_compare_figure, r.tuning_curves or {}, pair, tuning["requirements"],
+                                  dr if None not in dr else None),
+                          f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
+                          "ran and with the recommended ones, and the Table 2 limits that apply (the shaded band "
+                          "on G6_DR is its half-power band with the drive's gains); below, theta6' in the Fig. 24 "
+                          "scenario with both."))
+
+
+def _requirement_label(q: dict[str, Any]) -> str:
+    """``G6_RST_peak ≤ 1.3``, ``G6_RST_bandwidth_hz ≥ 2 Hz``: a requirement with its limit and unit."""
+    unit = q.get("unit") or "-"
+    return f"{q['metric']} {'≤' if q['kind'] == 'max' else '≥'} {q['limit']:g}" + ("" if unit == "-" else f" {unit}")
+
+
+def _current_verdict_table(rec: dict[str, Any]) -> Table | None:
+    """Each requirement with the drive's gains: value and unit, measured or the model's, relative margin."""
+    rows = [{"gears": p["pair"], "requirement": _requirement_label(q), "value": q["value"], "unit": q["unit"],
+             "model": q["model"], "source": q["source"], "margin": q["margin_rel"], "met": q["passed"]}
+            for p in rec.get("pairs", []) if p.get("current") for q in p["current"]["requirements"]]
+    if not rows:
+        return None
+    return Table(list(rows[0]), rows, ["gears", "requirement", "value", "unit", "model's value", "value from",
+                                       "margin", "met"],
+                 caption="Requirements with the gains the drive ran with: the value is measured where the validity "
+                         "band of the FRF holds it, else the model's; the margin is relative, (limit - value)/limit "
+                         "for a maximum, positive when met")
+
+
+def _gains_to_set_table(rec: dict[str, Any]) -> Table:
+    """Per calibrated pair: the set and the gains to set with units, the worst margin with them, P(pass)."""
+    from pipeline.validate.recommend import GAIN_PARAMETERS
+
+    rows = []
+    for p in rec["pairs"]:
+        r = p.get("recommended")
+        if r is None:
+            continue
+        g = r["gains"] or {}
+        binding = next((_requirement_label(q) for q in r["requirements"] if q["name"] == r["binding"]), r["binding"])
+        note = (f"closest to its limit: {binding}" if r["gains"] else
+                f"{r['why']}: {binding} binds, best margin {format_value(r.get('best_alone'), 3)}; nothing to set")
+        rows.append({"pair": p["pair"], "set": r["set"], **{k: g.get(k) for k, _, _ in GAIN_PARAMETERS},
+                     "worst_margin": r["worst_margin"] if r["gains"] else None, "p_pass": r.get("p_pass"),
+                     "note": note})
+    heads = ["pair", "set", *[f"{sym} [{unit}]" for _, sym, unit in GAIN_PARAMETERS], "worst margin", "P(pass)", "note"]
+    return Table(list(rows[0]) if rows else ["pair"], rows, heads, digits=max(4, int(rec.get("gain_digits") or 4)),
+                 caption="The gains to set on the drive, per gear pair (also in gains.csv), with the worst relative "
+                         "margin they leave and the probability of passing given the damping's uncertainty")
+
+
+def _cost_table(rec: dict[str, Any]) -> Table | None:
+    """What the recommended gains change against the drive's: the Fig. 24 step metrics and the HiL tracking."""
+    rows = []
+    for p in rec["pairs"]:
+        r, c = p.get("recommended"), p.get("costs")
+        if r is None or c is None or not r["gains"] or not c["compared"]:
+            continue
+        for st in c["step"].values():
+            rows.append({"pair": p["pair"], "quantity": f"Fig. 24 {st['what']}", "unit": st["unit"],
+                         "current": st["current"], "recommended": st["recommended"],
+                         "change": _change(st["current"], st["recommended"])})
+        for m, h in c["hil_speed_error_rms"].items():
+            rows.append({"pair": p["pair"], "quantity": f"HiL {m}: M2 speed-error RMS", "unit": "rad/s",
+                         "current": h["current"], "recommended": h["recommended"],
+                         "change": None if h["change_rel"] is None else f"{h['change_rel'] * 100:+.1f} %"})
+    if not rows:
+        return None
+    return Table(list(rows[0]), rows, ["pair", "quantity", "unit", "drive's gains", "recommended", "change"],
+                 caption="What the recommended gains change against the drive's (the model; a time that is never "
+                         "reached shows as a dash)")
+
+
+def _comparison_table(rec: dict[str, Any]) -> Table | None:
+    """Per gear pair the drive ran: its gains and the recommended ones on the model, every relative margin."""
+    rows = comparison_rows(rec)
+    if not rows:
+        return None
+    first = next(p for p in rec["pairs"] if p["pair"] == rows[0]["pair"])
+    reqs = first["recommended"]["requirements"]
+    heads = [*_GAIN_HEADS, *[_requirement_label(q) for q in reqs], "worst margin", "passed"]
+    return Table([*_GAIN_KEYS, *[f"margin_{q['name']}" for q in reqs], "worst_margin", "passed"], rows, heads,
+                 caption="Current against recommended gains on the campaign's model (both rows the model's, like "
+                         "for like): each requirement's relative margin (limit - value)/limit, positive when met")
+
+
+def _change(a: float | None, b: float | None) -> str | None:
+    """The relative change from ``a`` to ``b`` as ``+12.3 %``, or None where either is missing or ``a`` is 0."""
+    return None if a is None or b is None or a == 0 else f"{(b / a - 1.0) * 100:+.1f} %"
 
 
 def _value(r: dict[str, Any]) -> float:
@@ -204,24 +308,9 @@ def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:
     return f"{metric} {'≤' if kind == 'max' else '≥'} {limit:g}" + (f" {unit}" if unit not in ("", "-") else "")
 
 
-#: The leading columns of a current-against-recommended table (``tune.calibration.current_table``) and headings.
+#: The leading columns of a current-against-recommended table and their headings.
 _GAIN_KEYS = ("pair", "gains", "kp", "ki", "kd", "tf")
 _GAIN_HEADS = ("pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]")
-
-
-def _current_against_recommended(tuning: dict[str, Any]) -> Table | None:
-    """Per gear pair the drive ran: its gains and the recommended ones, each requirement's relative margin."""
-    from pipeline.model.requirements import METRIC_UNITS
-
-    rows = current_table(tuning)
-    if not rows:
-        return None
-    names = list(tuning.get("requirement_names", []))
-    heads = [*_GAIN_HEADS, *[_limit_heading(n, tuning["requirements"][n], METRIC_UNITS) for n in names],
-             "worst margin", "passed"]
-    return Table([*_GAIN_KEYS, *[f"margin_{n}" for n in names], "worst_margin", "passed"], rows, heads,
-                 caption="Current against recommended gains: each requirement's relative margin (limit - value)/"
-                         "limit, positive when met, with the limit and its unit")
 
 
 def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
@@ -358,10 +447,6 @@ def _tuning(r: CampaignResults, s: Section) -> Section:
                                       "P(pass)", "sigma of worst margin"],
                 caption="Per gear pair: the set it uses, its worst relative margin there, the best it reaches "
                         "alone, and the probability of passing given the damping's uncertainty"))
-    cur = current_table(tuning)
-    if cur:
-        s.add(Table([*_GAIN_KEYS, "worst_margin"], cur, [*_GAIN_HEADS, "worst margin"],
-                    caption="The gains the drive ran with against the recommended ones"))
     margins = [{"gears": p, "worst_margin": tuning["worst_margin"][p], **tuning["margins_rel"][p]}
                for p in tuning["pairs"]]
     if margins:

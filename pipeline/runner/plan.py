@@ -36,6 +36,7 @@ class RunSettings:
     tune_mode: str = "scheduled"
     fit_starts: int = 12
     tune_workers: int | None = 1
+    gain_digits: int = 4
 
     def __post_init__(self) -> None:
         """Check the mode and that the requirements file exists."""
@@ -79,13 +80,13 @@ def _tune_settings(s: RunSettings) -> Any:
 
     jobs = s.tune_workers if s.tune_workers is not None else os.cpu_count()
     return _stage("tune").TuneSettings(mode=s.tune_mode, requirements_file=s.requirements,
-                                       evaluator=grid_evaluator(Executor(jobs=jobs)))
+                                       evaluator=grid_evaluator(Executor(jobs=jobs)), digits=s.gain_digits)
 
 
 #: The stages that take something of a run's settings: (their settings, what their fingerprint records of them).
 _FROM_RUN: dict[str, tuple[Callable[[RunSettings], Any], Callable[[RunSettings], dict[str, Any]]]] = {
     "fit": (lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts), lambda s: {"starts": s.fit_starts}),
-    "tune": (_tune_settings, lambda s: {"mode": s.tune_mode}),
+    "tune": (_tune_settings, lambda s: {"mode": s.tune_mode, "gain_digits": s.gain_digits}),
     "validate": (lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), lambda s: {}),
 }
 

@@ -30,16 +30,20 @@ def summarise(store: CampaignStore) -> CampaignSummary:
     entries = store.entries()
     pairs, closed, gains = campaign_pairs(entries)
     verdict = store.verdict()
-    tuning = store.load_tuning() or {}
+    rec = store.recommendation()
     fit = store.load_fit()
     if fit is not None:
         store.model_params()              # identified.toml beside fit.h5: readable, finite, in range
-    date = camp.get("date")
+    date, source = camp.get("date"), "manifest"
+    if date is None and info.get("log_start_utc"):
+        date, source = str(info["log_start_utc"])[:10], "logs"
     return CampaignSummary(
         name=str(camp.get("name") or store.name), date=None if date is None else str(date), folder=store.processed,
+        date_source=None if date is None else source,
         report=store.html_path if store.has_report() else None, tests=len(entries), pairs=[str(p) for p in pairs],
         gains={"kp": gains.kp, "ki": gains.ki, "kd": gains.kd, "tf": gains.tf} if closed else None,
-        recommended={p: g for p, g in tuning.get("gains", {}).items() if p in [str(c) for c in closed]},
+        recommended={p["pair"]: p["recommended"]["gains"] for p in rec["pairs"]
+                     if (p.get("recommended") or {}).get("gains") and p["pair"] in [str(c) for c in closed]},
         passed=verdict.get("passed"), failed=sorted({r["metric"] for r in verdict.get("failed", [])}),
         margins=dict(verdict.get("margins", {})), identified=None if fit is None else IdentifiedSet.from_fit(*fit),
         modal=store.load_modal_rows() or [])
@@ -67,7 +71,8 @@ def choose_reference(summaries: list[CampaignSummary], reference: str | None, to
     dated = [s for s in ordered(summaries) if s.date is not None and s.name not in future]
     later = f"; {', '.join(future)} dated after today ({today}), not taken" if future else ""
     if dated:
-        return dated[0], f"the oldest dated campaign ({dated[0].date}){later}"
+        how = " from its logs' start time" if dated[0].date_source == "logs" else ""
+        return dated[0], f"the oldest dated campaign ({dated[0].date}{how}){later}"
     first = sorted(summaries, key=lambda s: s.name)[0]
     return first, f"no campaign dated by today: the first by name{later}"
 
@@ -96,12 +101,14 @@ def _readable(processed: list[Path], reports: Path, progress: Any
     folders, unreadable = campaign_folders(processed)
     summaries = []
     for i, f in enumerate(folders):
+        if progress is not None:              # as each campaign starts: the bar counts those read before it
+            progress(f.name, i, len(folders))
         try:
             summaries.append(summarise(CampaignStore.of_processed(f, reports / f.name)))
         except BenchcalError as err:          # named, left out of the trends, the others go on
             unreadable.append((f, str(err)))
-        if progress is not None:
-            progress(f.name, i + 1, len(folders))
+    if progress is not None:
+        progress("every campaign read", len(folders), len(folders))
     if not summaries:
         msg = f"no readable campaign: {unreadable[0][0]}: {unreadable[0][1]}"
         raise ConfigError(msg)

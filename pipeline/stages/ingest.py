@@ -8,12 +8,19 @@ from typing import Any
 from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.fingerprint import sha256_file
-from pipeline.io.logs import LogWarning, read_signals
+from pipeline.io.logs import LogWarning, log_start_time, read_signals
 from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
 from pipeline.parallel import Executor
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
 from pipeline.stages.base import Progress, StageOutcome
+
+
+def utc_text(t: float) -> str:
+    """A time [s since 1970] as ISO 8601 UTC to the second: ``2026-11-30T08:00:00Z``."""
+    import datetime as dt
+
+    return dt.datetime.fromtimestamp(t, dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings: IngestSettings
@@ -27,8 +34,11 @@ def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings:
         warnings.simplefilter("always", LogWarning)
         raw = read_signals(path, req.fields, doc.get("topics", {}), req.optional)
     notes = [f"{path.name}: {w.message}" for w in caught if issubclass(w.category, LogWarning)]
-    prov = {"source_file": relative_to_campaign(store.raw, path), "source_sha256": sha256_file(path),
-            "warnings": notes}
+    prov: dict[str, Any] = {"source_file": relative_to_campaign(store.raw, path), "source_sha256": sha256_file(path),
+                            "warnings": notes}
+    start = log_start_time(path)
+    if start is not None:
+        prov["log_start_utc"] = utc_text(start)
     rec = build_record(entry, channels, raw, req, settings, where=path.name, provenance=prov,
                        topics=doc.get("topics", {}))
     return rec, list(rec.provenance["warnings"])
@@ -45,7 +55,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     """
     settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
-    info = store.save_campaign_info(doc, bench_params_path(store.raw, doc))
+    bench = bench_params_path(store.raw, doc)              # checked before any test is read
     out = StageOutcome()
     tests = doc["tests"]
     # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
@@ -68,6 +78,10 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
             out.warnings[entry["id"]] = notes
     if progress:
         progress("done", len(tests), len(tests))
+    # the campaign's start as its logs record it: the index's date where the manifest gives none
+    records = [result[0] for ok, result in results.values() if ok]
+    starts = [rec.provenance["log_start_utc"] for rec in records if "log_start_utc" in rec.provenance]
+    info = store.save_campaign_info(doc, bench, log_start_utc=min(starts, default=None))
     out.note = f"{len(out.written)} tests ingested"
     out.shared = {p.name: p for p in info}
     return out

@@ -49,6 +49,7 @@ def load_results(store: CampaignStore) -> CampaignResults:
         hil={e["id"]: store.load_test(e["id"]) for e in entries if e.get("kind") == "hil_maneuver"},
         records={tid: store.load_test(tid) for tid in store.frf_ids()},
         hil_compare=store.load_hil_compare(), steps=store.load_steps(), verdict=store.verdict(),
+        recommendation=store.recommendation(),
         provenance=provenance)
 
 

@@ -23,9 +23,11 @@ from pipeline.synth import (
     LoggerConfig,
     channel_map,
     default_programme,
+    on_wall_clock,
     programme_from_entries,
     run_test,
     topic_layouts,
+    wall_clock_ns,
 )
 
 
@@ -90,6 +92,7 @@ def synth_campaign(
     jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
     drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
     date: str | None = None, plan: dict[str, Any] | None = None, plan_name: str = "plan",
+    start_time: str | None = None,
 ) -> SynthResult:
     """Simulate the default programme (or a plan's tests, with its sensors) and write it as a campaign folder.
 
@@ -109,6 +112,7 @@ def synth_campaign(
         except ValueError:
             msg = f"--date: expected an ISO 8601 date such as 2026-12-16, got {date!r}"
             raise ConfigError(msg) from None
+    clock_ns = wall_clock_ns(start_time)
     params = load_params(params_file)
     sensors = BENCH_SENSORS
     if plan is not None:
@@ -131,6 +135,8 @@ def synth_campaign(
             if progress:
                 progress(spec.id, i, len(specs))
             test = run_test(params, spec, log, rng, backlash=backlash)
+            if clock_ns:                # the logger's wall clock: its log times count from the campaign's start
+                test, clock_ns = on_wall_clock(test, clock_ns)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)
             files.append(folder / path.name)
             entries.append({**test.entry, "file": path.name, "topics": _topic_summary(test, fmt)})

@@ -18,16 +18,8 @@ from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune import MODES as TUNE_MODES
-from pipeline.tune.calibration import (
-    GAIN_TABLE_UNITS,
-    Calibration,
-    UncertaintySettings,
-    calibrate,
-    comparison_curves,
-    current_table,
-    gain_table,
-)
-from pipeline.tune.grid import Evaluator, grid_from_mapping
+from pipeline.tune.calibration import Calibration, UncertaintySettings, calibrate, comparison_curves
+from pipeline.tune.grid import GAIN_DIGITS, Evaluator, grid_from_mapping
 from pipeline.tune.uncertainty import ParameterUncertainty
 
 
@@ -39,7 +31,7 @@ class TuneSettings:
     2 and the default grid), the gain-set evaluator (None: serial), the most gain sets the drive holds (None: the
     mode's), the rounds of widening the grid at its edges, and the damping's uncertainty: the fit file to take it
     from (the stage takes the campaign's), Monte Carlo draws, and whether to tune for the worst case over its 95 %
-    region.
+    region; and the drive's parameter resolution in significant digits, which the chosen gains are rounded to.
     """
 
     mode: str = "robust"
@@ -52,6 +44,7 @@ class TuneSettings:
     fit_file: Path | None = None
     draws: int = 400
     worst_case: bool = False
+    digits: int = GAIN_DIGITS
 
     def __post_init__(self) -> None:
         """Check the mode and the counts."""
@@ -81,10 +74,12 @@ def _uncertainty(settings: TuneSettings, fit: tuple[dict[str, Any], dict[str, An
 
 def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, *,
             fit: tuple[dict[str, Any], dict[str, Any]] | None = None, current: dict[str, Gains] | None = None,
-            progress: Progress | None = None) -> tuple[Calibration, list[Path]]:
-    """Calibrate; with ``out``, write ``tuning.json``, the gain tables and the grid's feasibility there.
+            plant: str | None = None, progress: Progress | None = None) -> tuple[Calibration, list[Path]]:
+    """Calibrate; with ``out``, write ``tuning.json``, the grid's feasibility and the comparison curves there.
 
-    The map of the grid is the report's figure (``benchcal tune`` draws it beside these files).
+    ``plant`` names the parameter file in the results (default: its path, or Table 1).  The gain tables are
+    the recommendation's (:func:`pipeline.io.analyses.save_recommendation`); the map of the grid is the
+    report's figure (``benchcal tune`` draws it beside these files).
     """
     params = load_params(params_file)
     req = load_requirements(settings.requirements_file)
@@ -94,20 +89,14 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, 
         ([GearPair(5, 5)] if settings.mode == "single" else list(all_forward_pairs()))
     cal = calibrate(params, pairs, mode=settings.mode, requirements=req, grid=grid, evaluator=settings.evaluator,
                     max_sets=settings.max_sets, widen=settings.widen, uncertainty=_uncertainty(settings, fit),
-                    current=current, progress=progress)
+                    current=current, digits=settings.digits, progress=progress)
+    cal.doc["plant"] = plant or ("Table 1" if params_file is None else str(params_file))
     if out is None:
         return cal, []
     res = cal.result
     attrs = {"columns": "kp, ki, kd, tf", "pairs": ", ".join(str(p) for p in pairs), "mode": settings.mode}
-    rows = gain_table(cal.doc)
-    units = {**GAIN_TABLE_UNITS, **{f"margin_{n}": "-" for n in req.names()}}
-    tables = {"gains.csv": (rows, list(dict.fromkeys(k for r in rows for k in r))),
-              "gains.json": {"units": units, "rows": rows}}
-    cur = current_table(cal.doc)
-    if cur:
-        tables["current_vs_recommended.csv"] = (cur, list(cur[0]))
-    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs, tables,
-                            comparison_curves(params, cal.doc))
+    return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs,
+                            curves=comparison_curves(params, cal.doc))
 
 
 def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="scheduled"),
@@ -123,8 +112,10 @@ def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="schedu
         return StageOutcome(note="no closed-loop test: nothing to tune")
     mode = "scheduled" if settings.mode == "single" and len(closed) > 1 else settings.mode
     current = {str(GearPair(e["g1"], e["g2"])): g for e in entries if (g := entry_gains(e)) is not None}
-    cal, files = analyse(store.model_params_file(), replace(settings, mode=mode, gears=tuple(closed), grid_file=None),
-                         store.folder("tuning"), fit=store.load_fit(), current=current, progress=progress)
+    params_file = store.model_params_file()
+    cal, files = analyse(params_file, replace(settings, mode=mode, gears=tuple(closed), grid_file=None),
+                         store.folder("tuning"), fit=store.load_fit(), current=current,
+                         plant=store.params_source(params_file), progress=progress)
     res = cal.result
     note = (f"every pair passes with {len(res.sets)} gain set(s)" if res.feasible else
             f"NOT feasible on {sum(w < 0 for w in res.worst_margin.values())} of {len(res.pairs)} pair(s)")

@@ -14,7 +14,17 @@ import numpy as np
 from pipeline.model.frf import closed_loop_frf, log_grid, make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair
 from pipeline.model.requirements import METRICS, Requirements, requirement_metrics
-from pipeline.tune.grid import GAIN_NAMES, Axis, Evaluator, Progress, TuneResult, all_margins, evaluate_pairs, tune
+from pipeline.tune.grid import (
+    GAIN_DIGITS,
+    GAIN_NAMES,
+    Axis,
+    Evaluator,
+    Progress,
+    TuneResult,
+    all_margins,
+    evaluate_pairs,
+    tune,
+)
 from pipeline.tune.stepresp import time_metrics
 from pipeline.tune.timecheck import TimeCheck, delayed_step_check
 from pipeline.tune.uncertainty import ParameterUncertainty, margin_sigma, monte_carlo, worst_case_evaluator
@@ -111,7 +121,8 @@ def _verify_worst_case(params: BenchParameters, res: TuneResult, u: UncertaintyS
 def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requirements: Requirements,
               grid: dict[str, Axis] | None = None, evaluator: Evaluator | None = None, max_sets: int | None = None,
               widen: int = 0, uncertainty: UncertaintySettings | None = None,
-              current: dict[str, Gains] | None = None, progress: Progress | None = None) -> Calibration:
+              current: dict[str, Gains] | None = None, digits: int = GAIN_DIGITS,
+              progress: Progress | None = None) -> Calibration:
     """Tune (:func:`~pipeline.tune.grid.tune`), check every chosen set in the time domain (Fig. 24), and report.
 
     With ``uncertainty``, every pair's margins get their spread and probability of passing; with its
@@ -141,6 +152,9 @@ def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requ
         The fit's covariance and the draws.
     current : dict of str to Gains, optional
         The drive's gains by pair.
+    digits : int
+        The drive's parameter resolution: the chosen gains are rounded to this many significant digits before
+        their margins are evaluated (:func:`pipeline.tune.grid.round_gains`).
     progress : callable, optional
         ``(item, done, total)``.
 
@@ -155,7 +169,7 @@ def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requ
     for attempt in range(3):
         use = ev if k == 0.0 or uncertainty is None else worst_case_evaluator(ev, uncertainty.model, k)
         res = tune(params, pairs, mode=mode, requirements=requirements, grid=grid, evaluator=use,
-                   max_sets=max_sets, widen=widen, progress=progress)
+                   max_sets=max_sets, widen=widen, digits=digits, progress=progress)
         if k == 0.0 or uncertainty is None:
             break
         verified = _verify_worst_case(params, res, uncertainty)
@@ -167,6 +181,7 @@ def calibrate(params: BenchParameters, pairs: list[GearPair], *, mode: str, requ
         users = [GearPair.parse(p) for p, j in res.assignment.items() if j == i]
         checks[f"set {i + 1}"] = delayed_step_check(params, check_pair("set", users or pairs), Gains(*g))
     doc = _document(params, res, checks, users_of(res))
+    doc["gain_digits"] = digits
     if uncertainty is not None:
         doc["uncertainty"] = _uncertainty_doc(params, res, uncertainty)
         if k:
@@ -228,74 +243,6 @@ def _document(params: BenchParameters, res: TuneResult, checks: dict[str, TimeCh
         "time_domain_check": {k: {"gears": str(check_pair("set", [GearPair.parse(p) for p in users[i]] or res.pairs)),
                                   **c.as_dict()} for i, (k, c) in enumerate(checks.items())},
     }
-
-
-#: Columns of the gain table (``gains.csv``), with their units.
-GAIN_TABLE_UNITS: dict[str, str] = {"pair": "g1:g2", "set": "-", "kp": "N m/(rad/s)", "ki": "N m/rad",
-                                    "kd": "N m/(rad/s^2)", "tf": "s", "worst_margin": "-", "passed": "-",
-                                    "binding": "-", "p_pass": "-", "worst_margin_sigma": "-"}
-
-
-def gain_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per gear pair: its set, the gains (SI), the margins, pass, and P(pass) when known.
-
-    A pair its set does not pass gets no set and no gains (None), so that a failing set cannot be loaded onto
-    the drive from ``gains.csv`` by mistake: only its margins, the binding requirement and the worst margin.
-
-    Parameters
-    ----------
-    doc : dict
-        ``tuning.json``.
-
-    Returns
-    -------
-    list of dict
-        Per pair: its set, the gains (Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s]), each
-        requirement's relative margin, the worst and the binding requirement.
-    """
-    unc = doc.get("uncertainty", {}).get("pairs", {})
-    rows = []
-    for label in doc["pairs"]:
-        passed = doc["worst_margin"][label] >= 0.0
-        g = doc["gains"][label] if passed else dict.fromkeys(doc["gains"][label])
-        row = {"pair": label, "set": doc["assignment"][label] if passed else None, **g,
-               "worst_margin": doc["worst_margin"][label], "passed": passed,
-               "binding": min(doc["margins_rel"][label].items(), key=lambda kv: kv[1])[0]}
-        row.update({f"margin_{n}": v for n, v in doc["margins_rel"][label].items()})
-        if label in unc:
-            row["p_pass"] = unc[label]["p_pass"]
-            row["worst_margin_sigma"] = unc[label]["worst_margin_sigma"]
-        rows.append(row)
-    return rows
-
-
-def current_table(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """Current against recommended gains, per pair the drive ran: two rows each, with every margin.
-
-    ``doc`` is ``tuning.json`` as written or as read back; a margin that is not a number (null in the JSON)
-    does not count towards the worst.
-
-    Parameters
-    ----------
-    doc : dict
-        ``tuning.json``.
-
-    Returns
-    -------
-    list of dict
-        Per pair, a row with the drive's gains and one with the recommended, each requirement's relative
-        margin, the worst and whether all pass.
-    """
-    rows = []
-    for label, cur in doc.get("current", {}).items():
-        if label not in doc["gains"]:
-            continue
-        for which, g, margins in (("current", cur["gains"], cur["margins_rel"]),
-                                  ("recommended", doc["gains"][label], doc["margins_rel"][label])):
-            worst = min(v for v in margins.values() if v is not None and v == v)
-            rows.append({"pair": label, "gains": which, **g, "worst_margin": worst, "passed": worst >= 0.0,
-                         **{f"margin_{n}": v for n, v in margins.items()}})
-    return rows
 
 
 def comparison_curves(params: BenchParameters, doc: dict[str, Any], points: int = 800) -> dict[str, np.ndarray]:

@@ -60,6 +60,35 @@ DEFAULT_GRID: dict[str, Axis] = {
 }
 
 
+#: Significant digits of a gain the drive takes by default (its parameter resolution).
+GAIN_DIGITS = 4
+
+
+def round_gains(gains: np.ndarray, digits: int = GAIN_DIGITS) -> np.ndarray:
+    """Gain sets rounded to ``digits`` significant digits, as a drive's parameters take them.
+
+    The rounding is the decimal one of ``format(v, ".{digits}g")``, so that the value a report prints and the
+    value the requirements were checked at are the same number.
+
+    Parameters
+    ----------
+    gains : (..., 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    digits : int
+        Significant digits, at least 1.
+
+    Returns
+    -------
+    ndarray
+        Same shape.
+    """
+    if digits < 1:
+        msg = f"gain digits: expected at least 1 significant digit, got {digits}"
+        raise ParameterError(msg)
+    g = np.asarray(gains, dtype=float)
+    return np.array([float(f"{v:.{digits}g}") for v in g.ravel()]).reshape(g.shape)
+
+
 #: The most gain sets a grid may hold (each evaluated over every pair's frequency grid).
 MAX_GRID_SETS = 5_000_000
 
@@ -431,7 +460,7 @@ INFEASIBLE_NOTE = "cannot meet every requirement with any gain set of the grid"
 def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust", max_sets: int | None = None,
          requirements: Requirements = TABLE2, grid: Mapping[str, Axis] | None = None,
          evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4, widen: int = 0,
-         progress: Progress | None = None) -> TuneResult:
+         digits: int = GAIN_DIGITS, progress: Progress | None = None) -> TuneResult:
     """Calibrate the M2 speed PID by brute force plus local refinement, for a drive with ``max_sets`` gain sets.
 
     Parameters
@@ -456,6 +485,10 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         Local zoom rounds, and how many of the best grid sets start one.
     widen : int
         Rounds of widening the grid where a chosen gain sits on its edge (:func:`widen_grid`).
+    digits : int
+        The drive's parameter resolution in significant digits: the chosen sets are rounded to it
+        (:func:`round_gains`) before their margins are evaluated, so that every margin reported is the one of
+        the gains the drive is given.
     progress : callable, optional
         ``(item, done, total)``, called as the grid's gear pairs and the refinements finish.
 
@@ -481,15 +514,18 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         chosen, cover = list(own), min_cover(table >= 0.0, len(pairs))
     else:
         chosen, cover = _choose(search, table, cand, limit, sets, starts)
+    raw = chosen                                # the grid's edges are judged on the values searched
+    chosen = list(round_gains(np.array(chosen), digits))
     res = _result(search, mode, best, chosen, cover, limit, scheduled=mode == "scheduled" and max_sets is None)
+    res.edges = _edges(raw, search.grid)
     res.grid_sets = sets
     res.grid_worst = worst_of(margins)[[i for i, b in enumerate(best.values()) if b.feasible] or everyone].min(axis=0)
     if widen > 0 and res.edges:
-        wider, changed = widen_grid(g, res.sets)
+        wider, changed = widen_grid(g, raw)
         if changed:
             out = tune(params, pairs, mode=mode, max_sets=max_sets, requirements=requirements, grid=wider,
                        evaluator=evaluator, refine_rounds=refine_rounds, starts=starts, widen=widen - 1,
-                       progress=progress)
+                       digits=digits, progress=progress)
             out.notes.insert(0, "grid widened where a chosen gain sat on its edge: " + "; ".join(changed))
             out.n_evaluated += search.n_eval
             return out
@@ -557,7 +593,7 @@ def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[
                       worst_margin=worst, best=best, max_sets=limit, cover_size=cover.minimal,
                       cover_method=cover.method, feasible=min(worst.values()) >= 0.0, binding=min(flat)[1],
                       grid=search.grid, grid_worst=np.zeros(0), grid_sets=np.zeros((0, 4)),
-                      n_evaluated=search.n_eval, notes=notes, edges=_edges(chosen, search.grid))
+                      n_evaluated=search.n_eval, notes=notes, edges=[])
 
 
 def _why(b: PairBest) -> str:

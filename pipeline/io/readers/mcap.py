@@ -336,3 +336,20 @@ def _assemble(path: Path, topic: str, fields: dict[str, list[Any]], lay: dict[st
     for f, vals in fields.items():
         out[(topic, f)] = Samples(t, numeric_1d(vals, f"{path}: topic {topic!r} field {f!r}", "a number per message"))
     return out
+
+
+def start_mcap(path: Path) -> float | None:
+    """The first message's log time [s since 1970, UTC] from the file's statistics, or None without them.
+
+    Only the summary section is read (the footer points at it); a file without statistics has no start here.
+    """
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        try:
+            summary = make_reader(fh).get_summary()
+        except Exception:
+            return None
+    if summary is None or summary.statistics is None or not summary.statistics.message_count:
+        return None
+    return summary.statistics.message_start_time / 1e9

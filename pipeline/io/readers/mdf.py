@@ -133,3 +133,27 @@ def read_mdf(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict
     finally:
         mdf.close()
     return out
+
+
+def start_mdf(path: Path) -> float | None:
+    """The measurement's start [s since 1970] from the file's header block (``##HD`` ``start_time_ns``).
+
+    Read from the block itself (its offset 64, after its links), not through asammdf, so that it costs a
+    few hundred bytes.  The header says whether the time is UTC or local (``time_flags``); a local time
+    is taken as it is, which moves the date by a day at most.  None where the block is not there.
+    """
+    import struct
+
+    with open(path, "rb") as fh:
+        head = fh.read(64 + 24)
+        if len(head) < 88 or head[64:68] != b"##HD":
+            return None
+        (links,) = struct.unpack_from("<Q", head, 64 + 16)
+        if links > 64:
+            return None
+        fh.seek(64 + 24 + 8 * links)
+        data = fh.read(8)
+    if len(data) < 8:
+        return None
+    (start_ns,) = struct.unpack("<Q", data)
+    return start_ns / 1e9
