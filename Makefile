@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench coverage mutation lock clean bytecode
+.PHONY: demo test test-fast lint bench coverage mutation docs-check lock clean bytecode
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,11 @@ coverage: $(STAMP)
 # MODULES=stepinfo (or several) for some, SHOW=1 for the surviving mutants' diffs; minutes per module
 mutation: $(STAMP)
 	$(BIN)/python -m studies.mutation $(MODULES) $(if $(SHOW),--show)
+
+# the numbers the README and docs/hil.md quote, recomputed by the commands they name (about 3 min; runs the
+# demo first when processed/demo has no recommendation)
+docs-check: bytecode
+	$(BIN)/python -m studies.docs_numbers
 
 lock:
 	rm -rf .lockenv

@@ -316,3 +316,16 @@ def test_comparison_curves_equal_the_plant_algebra() -> None:
         assert w6[t < 0.99] == pytest.approx(20.0, abs=0.05)
         assert w6[(t > 2.8) & (t < 3.0)] == pytest.approx(30.0, abs=0.05)
         assert w6[t > 5.8] == pytest.approx(30.0, abs=0.05)
+
+
+def test_a_pair_no_set_meets_is_told_its_real_binding_requirement_with_a_time_limit() -> None:
+    """The search leaves the time-domain margins out where a frequency-domain one fails; the pair's best is then
+    judged on every requirement, so that an overshoot no set meets is named, not hidden behind a near miss."""
+    req = Requirements(step_overshoot_pct_max=10.0)
+    res = tune(TABLE1, [GearPair(5, 5)], mode="single", grid=SMALL, requirements=req)
+    b = res.best["5:5"]
+    assert not b.feasible
+    at = all_margins(TABLE1, GearPair(5, 5), b.gains[None, :], req)[:, 0]
+    assert b.worst_margin == pytest.approx(float(np.nanmin(at)))
+    assert b.binding == "step_overshoot_pct_max"
+    assert b.worst_margin < -0.5                     # every set overshoots by 15 % and more: far from 10 %

@@ -48,7 +48,8 @@ def run_cmd(
 ) -> None:
     """Raw logs to report for each campaign, every stage in turn.
 
-    The stages: ingest, frf, steps, fit, modal, sensitivity, tune, validate, verdict, hil_compare, report.
+    The stages: ingest, frf, steps, fit, modal, sensitivity, tune, validate, verdict, hil_compare, recommend,
+    report.
     Over several campaigns it also writes the cross-campaign index (reports/index.html; see benchcal index).
 
     A stage whose inputs (content hashes), settings and tool version are unchanged is skipped. Exit code 0

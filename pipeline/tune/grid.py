@@ -371,6 +371,12 @@ def _pair_best(search: _Search, i: int, margins: np.ndarray, sets: np.ndarray, s
     names = search.req.names()
     gains, val = search.best_of([i], worst_of(margins), sets, starts)
     at = search.margins([i], gains[None, :])[0, :, 0]
+    if np.isnan(at).any():
+        # the time-domain requirements the search leaves out where a frequency-domain one fails, evaluated at
+        # the best: a pair no set meets is told its real worst margin and what binds there
+        full = all_margins(search.params, search.pairs[i], gains[None, :], search.req)[:, 0]
+        at = np.where(np.isnan(at), full, at)
+        val = min(val, float(np.nanmin(at)))
     binding = names[int(np.nanargmin(at))]
     reach = np.nanmax(np.where(np.isnan(margins), -np.inf, margins), axis=1)
     reach = np.maximum(reach, np.nan_to_num(at, nan=-np.inf))
