@@ -1,4 +1,4 @@
-"""The numbers the README and docs/hil.md quote, recomputed by the commands they name and compared (``make docs-check``).
+"""The numbers the README and docs/hil.md quote, recomputed by the commands they name (``make docs-check``).
 
 Each claim is a sentence the doc must hold, built from what the command writes now: the README's worked
 example (``benchcal tune --gears all --max-sets 6`` on Table 1, its ``--mode robust`` variant and the

@@ -304,7 +304,8 @@ def test_an_undated_campaign_is_dated_by_its_logs_and_the_index_says_so(tmp_path
         assert main(["ingest", str(raw / name), "--processed", str(processed)]) == 0
     store = CampaignStore.of_processed(processed / "early", tmp_path / "reports")
     assert store.logger_info()["log_start_utc"] == "2026-11-30T08:00:00Z"
-    s = {n: summarise(CampaignStore.of_processed(processed / n, tmp_path / "reports")) for n in ("late", "early", "both")}
+    s = {n: summarise(CampaignStore.of_processed(processed / n, tmp_path / "reports"))
+         for n in ("late", "early", "both")}
     assert (s["early"].date, s["early"].date_source) == ("2026-11-30", "logs")
     assert (s["both"].date, s["both"].date_source) == ("2026-12-10", "manifest")    # the manifest's date wins
     ref, why = choose_reference(list(s.values()), None, "2026-12-21")
