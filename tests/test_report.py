@@ -8,6 +8,7 @@ import re
 import shutil
 from html.parser import HTMLParser
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -18,6 +19,7 @@ from pipeline.cli import main
 from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import TABLE1
 from pipeline.report.sections import SECTION_KEYS
+from pipeline.report.typeset import typeset_symbols
 from tests.stagecalls import read_validation, report_campaign
 
 #: Campaign-level: `make test-fast` leaves these out.
@@ -222,39 +224,51 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
         assert prov["ol_chirp"] == f["provenance"].attrs["source_sha256"]
 
 
+def _plain(text: str) -> str:
+    """Text as compared across the HTML and the PDF: a math italic letter or a subscript digit as its plain
+    one (NFKC), the dot of a speed (a combining accent, set over the letter in the PDF) left out."""
+    import unicodedata
+
+    return unicodedata.normalize("NFKC", text).replace("\u0307", "")
+
+
 def test_pdf_prints_a4_with_no_lone_heading_and_every_table_whole(reported: tuple[Path, Path]) -> None:
     """Read back with pypdf: one page size (A4 portrait), no page that holds only a heading, every figure
     placed, and the text of every table cell of the HTML present (wrapped, never cut)."""
     _, out = reported
     reader = PdfReader(out / "report.pdf")
     _, p = _parse(out)
-    sizes = {(round(float(pg.mediabox.width)), round(float(pg.mediabox.height))) for pg in reader.pages}
-    assert sizes == {(595, 842)}
+    sizes = [(round(float(pg.mediabox.width)), round(float(pg.mediabox.height))) for pg in reader.pages]
+    assert set(sizes) <= {(595, 842), (842, 595)}           # A4, a wide table on a landscape page
+    assert sizes[0] == (595, 842)
     texts = [pg.extract_text() for pg in reader.pages]
+    assert texts[0].rstrip().endswith(f"page 1 of {len(reader.pages)}")
     assert "benchcal report" in texts[0]
     assert "Summary and findings" in texts[0]
     assert any("Provenance" in t for t in texts)
     assert "Appendix" in " ".join(texts[-4:])
-    titles = {"Summary and findings", "Tests", "Frequency responses", "Identified parameters", "Modal analysis",
-              "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance",
+    titles = {"Contents", "Summary and findings", "Tests", "Frequency responses", "Identified parameters",
+              "Modal analysis", "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance",
               "Appendix: the chirp tests' time histories"}
     for i, t in enumerate(texts):
-        body = [ln for ln in t.splitlines() if ln.strip() and not ln.startswith("benchcal report:")
-                and not ln.startswith("page ")]
+        body = [re.sub(r"^\d+\.\s*", "", ln) for ln in t.splitlines() if ln.strip()
+                and not ln.startswith("benchcal report:") and not ln.startswith("page ")]
         assert not (body and set(body) <= titles), f"page {i + 1} holds only {body}"
-    images = sum(len(pg.images) for pg in reader.pages)
-    assert images == p.figures
+    # every figure placed as vector graphics (its SVG, text as text): no raster image, one caption each
+    assert sum(len(pg.images) for pg in reader.pages) == 0
+    numbers = {int(m) for t in texts for m in re.findall(r"Figure\s(\d+):", t)}
+    assert numbers == set(range(1, p.figures + 1))
     # every word of every table cell is in the PDF's text (cells wrap, so compare words, not lines; a word
     # longer than its column, such as a SHA-256, is split over lines into pieces that are each there)
-    words = set(" ".join(texts).split())
+    words = set(_plain(" ".join(texts)).split())
 
     def present(w: str) -> bool:
         if w in words or w.rstrip(".,;") in words:
             return True
         return any(w.startswith(t) and len(t) >= 4 and present(w[len(t):]) for t in words if len(t) < len(w))
 
-    missing = [(t["caption"], w) for t in p.tables for row in t["rows"] for cell in row
-               for w in cell[0].split() if len(w) > 2 and not present(w)]
+    missing = [(t["caption"], w) for t in p.tables for row in t["rows"] for cell in row    # symbols as typeset
+               for w in _plain(typeset_symbols(cell[0])).split() if len(w) > 2 and not present(w)]
     assert not missing[:5], f"{len(missing)} cell words missing from the PDF, e.g. {missing[:5]}"
 
 
@@ -407,3 +421,80 @@ def test_the_hil_comparison_is_in_the_report_per_pair(reported: tuple[Path, Path
     assert hil.count("<figure") == 1
     assert "Gears 5:5, recommended against current gains: tip-in: M2&#x27;s RMS speed error" in hil or \
         "Gears 5:5, recommended against current gains: tip-in: M2's RMS speed error" in hil
+
+
+def _font_sizes(page: Any) -> list[tuple[float, str]]:
+    """(effective size [pt], text) of every piece of text on a PDF page (the text and current matrices applied)."""
+    out: list[tuple[float, str]] = []
+
+    def visit(text: str, cm: list[float], tm: list[float], font: Any, size: float) -> None:
+        if text.strip():
+            a, b = tm[0] * cm[0] + tm[1] * cm[2], tm[0] * cm[1] + tm[1] * cm[3]
+            out.append((size * (a * a + b * b) ** 0.5, text))
+
+    page.extract_text(visitor_text=visit)
+    return out
+
+
+def test_the_pdf_is_a_document_to_hand_on(reported: tuple[Path, Path]) -> None:
+    """Page 1: the title, the identification block and the answer (every gain and requirement value whole);
+    fonts embedded; the table of contents with page numbers; no local path; the text of the pages, outside the
+    figures, no smaller than 7.5 pt."""
+    work, out = reported
+    reader = PdfReader(out / "report.pdf")
+    first = reader.pages[0].extract_text()
+    for field in ("campaign", "customer", "bench", "device under test", "test date", "operator", "report revision"):
+        assert field in first
+    tuning = json.loads((work / "tuning" / "tuning.json").read_text())
+    for k in ("kp", "ki", "kd", "tf"):
+        assert re.search(rf"(?<![\d.]){re.escape(format(tuning['gains']['5:5'][k], '.4g'))}(?![\d])", first), k
+    val = read_validation(work)
+    for v in val["requirements"]:
+        value = v["measured"] if v["source"] == "measured" else v["model"]
+        assert format(value, ".4g") in first, v["metric"]
+    assert "G₆,RST peak ≤ 1.3" in first                      # symbols typeset, not G6_RST_peak
+    assert str(work) not in " ".join(p.extract_text() for p in reader.pages)
+    # every font embedded (a subset), none of the standard 14 that a viewer substitutes
+    for page in reader.pages[:6]:
+        for font in page["/Resources"]["/Font"].values():
+            font = font.get_object()
+            desc = (font["/DescendantFonts"][0].get_object() if "/DescendantFonts" in font else font)
+            assert any(k.startswith("/FontFile") for k in desc["/FontDescriptor"].get_object()), font["/BaseFont"]
+    contents = next(p.extract_text() for p in reader.pages if p.extract_text().lstrip().startswith("Contents"))
+    assert re.search(r"Summary and findings[ .]*1\b", contents)
+    # the text size, on the pages without a figure (a figure's own text is its drawing's, scaled to the page)
+    plain = [pg for pg in reader.pages if not re.search(r"Figure\s\d+:", pg.extract_text())]
+    assert plain
+    assert min(size for pg in plain for size, _ in _font_sizes(pg)) >= 7.45
+
+
+def test_the_identification_block_is_the_manifests_and_no_string_can_inject(tmp_path: Path) -> None:
+    """Page 1 names what the manifest gives and says "not given" for the rest; any string of a manifest is
+    set as it is (Typst markup, math and code in it stay text)."""
+    import io
+
+    from pipeline.errors import BenchcalError
+    from pipeline.io.schema import check_manifest
+    from pipeline.report.document import Document, Paragraph, Section
+    from pipeline.report.sections import identification
+    from pipeline.report.typeset import pdf_bytes
+
+    evil = 'ACME "#import" $x^2$ ] [ #pagebreak() \\ <lbl>'
+    logger = {"campaign": {"name": "c", "customer": evil, "operator": "J. Doe"},
+              "log_start_utc": "2026-11-30T08:00:00Z"}
+    rows = dict(identification(logger, 3))
+    assert rows["customer"] == evil
+    assert rows["bench"] == rows["device under test"] == rows["report revision"] == "not given"
+    assert rows["test date"] == "2026-11-30 (the logs' start)"
+    doc = Document("benchcal report: c", "3 tests", [Section("summary", "Summary", [Paragraph(evil)])],
+                   identification=list(rows.items()))
+    reader = PdfReader(io.BytesIO(pdf_bytes(doc)))
+    assert len(reader.pages) == 1
+    text = reader.pages[0].extract_text()
+    assert text.count(evil) == 2
+    assert "J. Doe" in text
+    doc_ok = {"format": "benchcal-campaign", "version": 1, "campaign": {"name": "x", "customer": "ACME"}}
+    check_manifest(doc_ok, tmp_path / "campaign.toml")
+    doc_ok["campaign"]["operator"] = 7
+    with pytest.raises(BenchcalError, match=r"campaign\.operator"):
+        check_manifest(doc_ok, tmp_path / "campaign.toml")

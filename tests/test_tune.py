@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -172,8 +173,11 @@ def test_cli_tune_modal_and_reproduce(tmp_path: Path, capsys: pytest.CaptureFixt
     assert body.count("DISAGREES") >= 5
     assert body.index("agrees") > body.rindex("DISAGREES")   # every disagreement before the first agreement
     reader = PdfReader(tmp_path / "paper" / "report.pdf")
-    assert {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in reader.pages} == {(595, 842)}
-    assert sum(len(p.images) for p in reader.pages) == 11
+    assert {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in reader.pages} <= {
+        (595, 842), (842, 595)}
+    assert sum(len(p.images) for p in reader.pages) == 0           # vector figures, no raster
+    captions = {m for p in reader.pages for m in re.findall(r"Figure\s(\d+):", p.extract_text())}
+    assert len(captions) == 11
 
 
 def test_tune_s_default_folder_is_named_by_mode_so_runs_do_not_replace_each_other(

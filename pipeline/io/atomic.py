@@ -97,6 +97,12 @@ def write_text_atomic(path: Path, text: str) -> Path:
     return Path(path)
 
 
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` as it is (``path``: a temporary file of :func:`atomic_path`, which renames it)."""
+    Path(path).write_bytes(data)
+    return Path(path)
+
+
 @contextlib.contextmanager
 def atomic_folder(folder: Path, *, force: bool) -> Iterator[Path]:
     """Yield a temporary folder beside ``folder``; on success it replaces ``folder`` whole.

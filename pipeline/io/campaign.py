@@ -303,10 +303,16 @@ class CampaignStore:
         return out
 
     def load_provenance(self, test_id: str) -> dict[str, Any]:
-        """An ingested test's provenance (source file, its SHA-256, settings)."""
+        """An ingested test's provenance (source file, its SHA-256, settings: a mapping where it was stored as JSON)."""
         from pipeline.io.store import read_test_provenance
 
-        return read_test_provenance(self.test_path(test_id))
+        prov = read_test_provenance(self.test_path(test_id))
+        if isinstance(prov.get("settings"), str):
+            try:
+                prov["settings"] = json.loads(prov["settings"])
+            except ValueError:
+                pass                                   # kept as the text it is
+        return prov
 
     def iter_tests(self) -> Iterator[tuple[str, TestRecord | BenchcalError]]:
         """Every ingested test by id, loaded, or the error that kept it from loading."""

@@ -114,6 +114,12 @@ class Campaign(_Open):
     name: str | None = None
     bench_params: str | None = None
     date: str | None = None
+    #: the report's identification block (its first page): whom and what the campaign is for, who ran it
+    customer: str | None = None
+    bench: str | None = None
+    device_under_test: str | None = None
+    operator: str | None = None
+    revision: str | None = None
 
     @field_validator("date", mode="before")
     @classmethod

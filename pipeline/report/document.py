@@ -65,8 +65,8 @@ class FigureBlock:
 
     ``source`` is the figure, or a function of no arguments that draws it: then the figure is made where it is
     first needed, which with :func:`pipeline.report.render.prerender` is in the worker process that renders it,
-    so that the figures are drawn in parallel as well as rendered.  ``rendered`` holds its SVG, its raster
-    (:class:`pipeline.report.render.Raster`) and its size [in] once rendered.
+    so that the figures are drawn in parallel as well as rendered.  ``rendered`` holds its SVG and its size [in]
+    once rendered.
     """
 
     source: Figure | Callable[[], Figure]
@@ -114,6 +114,8 @@ class Document:
     title: str
     subtitle: str
     sections: list[Section] = field(default_factory=list)
+    #: the identification block of the PDF's first page: (what, value), such as ("customer", "ACME")
+    identification: list[tuple[str, str]] = field(default_factory=list)
 
     def figures(self) -> list[FigureBlock]:
         """Every figure, in order."""

@@ -179,7 +179,9 @@ def tuning_map_figure(sets: np.ndarray, worst: np.ndarray, chosen: np.ndarray, t
     ax.contour(kp, ki, Z, levels=[0.0], colors="k", linewidths=1.5)
     ax.plot(chosen[0], chosen[1], "k*", ms=14, label="chosen")
     ax.set(xscale="log", yscale="log", xlabel=LABELS["kp"], ylabel=LABELS["ki"], title=title)
-    fig.colorbar(m, ax=ax, label="worst relative margin (best over Kd, tF)")
+    cb = fig.colorbar(m, ax=ax, label="worst relative margin (best over Kd, tF)")
+    if cb.solids is not None:
+        cb.solids.set_rasterized(False)                 # vector in the PDF too (matplotlib rasters long bars)
     ax.legend()
     return _finish(fig)
 
@@ -324,7 +326,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
         if m:
             blocks = y[: m * block].reshape(m, block)
             t = t0 + (np.arange(m) * block + 0.5 * block) / fs
-            ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7, rasterized=True)
+            ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7)
             ax.plot(t, blocks.mean(axis=1), color="C0", lw=0.5)
         ax.set_ylabel(f"{name}\n[{unit}]", fontsize=8)
         ax.tick_params(labelsize=7)

@@ -86,8 +86,9 @@ def _table(t: Table, number: int = 0) -> str:
         out.append(f'<div class="scroll"><table class="sortable" id="table{number}">')
     else:
         out.append('<div class="scroll"><table>')
-    if t.caption:
-        out.append(f"<caption>{html.escape(t.caption)}</caption>")
+    if t.caption or t.interactive:
+        hint = " (click a heading to sort, type to filter)" if t.interactive else ""
+        out.append(f"<caption>{html.escape(t.caption)}{hint}</caption>")
     out.append("<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in t.heads()) + "</tr></thead><tbody>")
     for r in t.rows:
         cls = ""

@@ -160,7 +160,7 @@ def _campaigns_section(summaries: list[CampaignSummary], rows: list[dict[str, An
                 [*["campaign", "date", "dated by", "tests", "gear pairs", "verdict", "Kp [N m/(rad/s)]",
                    "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]", "recommended", "identified", "drift flags"],
                  *[f"margin {m}" for m in metrics]],
-                caption="One row per campaign: click a heading to sort, type to filter; the name links to the "
+                caption="One row per campaign; the name links to the "
                         "campaign's report", interactive=True))
     return s
 

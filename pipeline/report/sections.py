@@ -8,7 +8,6 @@ has not been run is named, with the command that makes it.
 from __future__ import annotations
 
 import datetime as dt
-import json
 import math
 import platform
 from collections.abc import Callable
@@ -244,8 +243,8 @@ def _paper_gains_note(bad: list[dict[str, Any]]) -> str | None:
                        f"{r['source']})" for r in mine)
     return ("The drive ran the paper's Table 3 gains, which the paper reports as meeting Table 2. On this "
             f"model (Eq. 1 with the campaign's identified damping) they miss {misses}. The model is not bent to "
-            "the paper's numbers: docs/model.md explains the difference, and `benchcal reproduce` "
-            "(reports/paper/index.html) sets every number of the paper beside the model's.")
+            "the paper's numbers: the model's documentation (docs/model.md) explains the difference, and "
+            "benchcal reproduce (reports/paper/index.html) sets every number of the paper beside the model's.")
 
 
 def _tests(r: CampaignResults, s: Section) -> Section:
@@ -594,24 +593,46 @@ def _provenance(r: CampaignResults, s: Section) -> Section:
                     f"{platform.machine()}; report written {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}."))
     s.add(Table(["package", "version"], libs, caption="Libraries"))
     rows = [{"test_id": tid, "source_file": p.get("source_file"), "source_sha256": p.get("source_sha256"),
-             "tool_version": p.get("tool_version"), "settings": p.get("settings")} for tid, p in r.provenance.items()]
-    s.add(Table(["test_id", "source_file", "source_sha256", "tool_version", "settings"], rows,
-                caption="Inputs (raw logs and their SHA-256) and ingest settings"))
-    settings = []
+             "tool_version": p.get("tool_version")} for tid, p in r.provenance.items()]
+    s.add(Table(["test_id", "source_file", "source_sha256", "tool_version"], rows,
+                caption="Inputs: the raw logs and their SHA-256"))
+    settings = [{"stage": "ingest", "test_id": tid, "setting": k, "value": v}
+                for tid, p in r.provenance.items() for k, v in _flat(_settings_of(p.get("settings")))]
     for test_id, (frf_settings, _) in r.frfs.items():
-        settings.append({"stage": "frf", "test_id": test_id,
-                         "settings": json.dumps(frf_settings, sort_keys=True) if frf_settings else ""})
+        settings += [{"stage": "frf", "test_id": test_id, "setting": k, "value": v}
+                     for k, v in _flat(frf_settings or {})]
     if r.fit is not None:
         a = r.fit[1]
-        settings.append({"stage": "fit", "test_id": "all", "settings": f"free: {a['free']}; starts: "
-                                                                     f"{len(a['starts'])}"})
+        settings += [{"stage": "fit", "test_id": "all", "setting": "free parameters", "value": str(a["free"])},
+                     {"stage": "fit", "test_id": "all", "setting": "starts", "value": len(a["starts"])}]
     if val:
-        settings.append({"stage": "validate", "test_id": "all", "settings": f"model: {val['params_source']}"})
+        settings.append({"stage": "validate", "test_id": "all", "setting": "model", "value": val["params_source"]})
     if tuning:
-        settings.append({"stage": "tune", "test_id": "all", "settings": json.dumps(
-            {"mode": tuning["mode"], "grid": tuning["grid"], "requirements": tuning["requirements"]})})
-    s.add(Table(["stage", "test_id", "settings"], settings, caption="Stage settings"))
+        settings += [{"stage": "tune", "test_id": "all", "setting": k, "value": v} for k, v in _flat(
+            {"mode": tuning["mode"], "grid": tuning["grid"], "requirements": tuning["requirements"]})]
+    s.add(Table(["stage", "test_id", "setting", "value"], settings, caption="Stage settings, one per row"))
     return s
+
+
+def _settings_of(value: Any) -> dict[str, Any]:
+    """A provenance's settings as a mapping (the store decodes them; a text it could not is shown as it is)."""
+    if isinstance(value, dict):
+        return value
+    return {} if value is None else {"settings": str(value)}
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """``(dotted key, value)`` of a nested mapping, a list as its items joined (a table's rows, not JSON)."""
+    out: list[tuple[str, Any]] = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _flat(v, key + ".")
+        elif isinstance(v, list | tuple):
+            out.append((key, ", ".join(map(str, v))))
+        else:
+            out.append((key, v))
+    return out
 
 
 def _appendix(r: CampaignResults, s: Section) -> Section:
@@ -686,10 +707,32 @@ SECTIONS: tuple[ReportSection, ...] = (
 SECTION_KEYS: tuple[str, ...] = tuple(s.key for s in SECTIONS)
 
 
+#: The identification block's optional manifest fields (``[campaign]``, docs/raw-format.md) and their labels.
+IDENTIFICATION = (("customer", "customer"), ("bench", "bench"), ("device_under_test", "device under test"),
+                  ("operator", "operator"), ("revision", "report revision"))
+
+
+def identification(logger: dict[str, Any], tests: int) -> list[tuple[str, str]]:
+    """The first page's identification block: campaign, customer, bench, device, test date, operator, revision.
+
+    The test date is the manifest's, else the day the earliest log started recording (said so); a field the
+    manifest leaves out reads "not given", so that a missing one is seen, not silently dropped.
+    """
+    camp = logger.get("campaign", {})
+    date = camp.get("date")
+    if date is None and logger.get("log_start_utc"):
+        date = f"{str(logger['log_start_utc'])[:10]} (the logs' start)"
+    rows = [("campaign", str(camp.get("name") or "not given"))]
+    rows += [(label, str(camp.get(key) or "not given")) for key, label in IDENTIFICATION[:3]]
+    rows += [("test date", str(date or "not given")), *[(label, str(camp.get(key) or "not given"))
+                                                       for key, label in IDENTIFICATION[3:]]]
+    return [*rows, ("tests", str(tests)), ("written by", f"benchcal {__version__}")]
+
+
 def build_document(r: CampaignResults) -> Document:
     """The report of a processed campaign as a :class:`~pipeline.report.document.Document`."""
-    name = r.logger.get("campaign", {}).get("name") or r.label
-    doc = Document(title=f"benchcal report: {name}",
-                   subtitle=f"{r.label} - {len(r.entries)} tests - benchcal {__version__}")
+    name = r.logger.get("campaign", {}).get("name") or r.label.rsplit("/", 1)[-1]
+    doc = Document(title=f"benchcal report: {name}", subtitle=f"{len(r.entries)} tests - benchcal {__version__}",
+                   identification=identification(r.logger, len(r.entries)))
     doc.sections = [spec.render(r, Section(spec.key, spec.title)) for spec in SECTIONS]
     return doc

@@ -124,8 +124,8 @@ def build_index(processed: list[Path], out: Path, *, reports: Path | None = None
     """
     from pipeline.io.indexfiles import indexed_campaigns, save_index
     from pipeline.report.index import build_index_document, index_columns, index_rows
-    from pipeline.report.pdf import render_pdf
     from pipeline.report.render import prerender
+    from pipeline.report.typeset import render_pdf
 
     if threshold <= 0:
         msg = f"--drift-threshold: expected a significance > 0, got {threshold!r}"

@@ -55,7 +55,8 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     """
     settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
-    bench = bench_params_path(store.raw, doc)              # checked before any test is read
+    bench = bench_params_path(store.raw, doc)
+    store.save_campaign_info(doc, bench)        # the bench file and the output folder checked before any test is read
     out = StageOutcome()
     tests = doc["tests"]
     # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
@@ -78,7 +79,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
             out.warnings[entry["id"]] = notes
     if progress:
         progress("done", len(tests), len(tests))
-    # the campaign's start as its logs record it: the index's date where the manifest gives none
+    # again, with the campaign's start as its logs record it: the index's date where the manifest gives none
     records = [result[0] for ok, result in results.values() if ok]
     starts = [rec.provenance["log_start_utc"] for rec in records if "log_start_utc" in rec.provenance]
     info = store.save_campaign_info(doc, bench, log_start_utc=min(starts, default=None))

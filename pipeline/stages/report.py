@@ -12,9 +12,9 @@ from pathlib import Path
 from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.report.html import render_html
-from pipeline.report.pdf import render_pdf
 from pipeline.report.render import prerender
 from pipeline.report.sections import CampaignResults, build_document
+from pipeline.report.typeset import render_pdf
 from pipeline.stages.base import Progress, StageOutcome
 
 

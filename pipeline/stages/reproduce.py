@@ -16,8 +16,8 @@ from pipeline.model.params import TABLE3, GearPair
 from pipeline.report import figures
 from pipeline.report.html import render_html
 from pipeline.report.paper import build_paper_document
-from pipeline.report.pdf import render_pdf
 from pipeline.report.render import prerender
+from pipeline.report.typeset import render_pdf
 from pipeline.stages.base import Progress
 from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table, sensitivity_tables
 from pipeline.tune.calibration import comparison_markdown, paper_comparison

@@ -1,0 +1,278 @@
+"""The report as a PDF typeset by Typst: the same document the HTML renders, laid out for print.
+
+Why Typst: its compiler comes as one wheel (``typst`` on PyPI) with its PDF writer, its SVG reader and its
+fonts inside, so a user's machine needs no system library (WeasyPrint needs Pango and its stack); it sets
+a 30-page report in some 50 ms; and it does what a customer document needs without hand-written layout: a
+table of contents with page numbers, "page N of M", headings kept with what follows, tables that break
+between rows and repeat their header, landscape pages for wide tables, fonts embedded (subsets), figures
+as vectors (the SVG the HTML shows, not a raster).
+
+Every string of the document enters the Typst source as a string literal (``#"..."``), never as markup,
+so no character of a log, a manifest or a note can break or inject into the page.  Numbers are set in
+boxes that do not break; symbols such as theta6' and G6_RST are typeset (θ̇₆, G₆,RST).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+from pipeline.formatting import format_value
+from pipeline.report.document import Document, FigureBlock, Findings, Link, Paragraph, Section, Table
+from pipeline.report.render import render_svg
+
+#: Body and table text sizes [pt]; nothing in the PDF is set smaller than the table text.
+BODY_PT, TABLE_PT, CAPTION_PT = 9.5, 8.0, 8.5
+#: The text width of an A4 portrait and landscape page at the margins below [pt] (for a table's fit).
+_MARGIN_MM = 16.0
+_PORTRAIT_PT = (210.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
+_LANDSCAPE_PT = (297.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
+#: The average advance of a character of the table font, as a share of its size (DejaVu Sans, digits).
+_CHAR_EM = 0.58
+_SUB = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def _string(text: str) -> str:
+    """A Typst string literal holding ``text`` exactly."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
+
+
+def typeset_symbols(text: str) -> str:
+    """The model's ASCII names as they are printed: ``theta6'`` -> θ̇₆, ``G6_RST`` -> G₆,RST, ``w6`` kept.
+
+    Parameters
+    ----------
+    text : str
+        Plain text.
+
+    Returns
+    -------
+    str
+    """
+    text = re.sub(r"theta(\d)'", lambda m: "θ̇" + m.group(1).translate(_SUB), text)
+    text = re.sub(r"\btheta(\d)\b", lambda m: "θ" + m.group(1).translate(_SUB), text)
+    text = re.sub(r"\bG(\d)_(RST|DR)(?![A-Za-z])", lambda m: f"G{m.group(1).translate(_SUB)},{m.group(2)}", text)
+    return re.sub(r"(G[₀-₉],(?:RST|DR))_(peak|bandwidth_hz|band_width_hz)",
+                  lambda m: f"{m.group(1)} {m.group(2).removesuffix('_hz').replace('_', ' ')}", text)
+
+
+#: theta with a dot (a speed) as Typst math: the accent is set over the letter, and the text a reader copies
+#: from the PDF is the letter and its accent once (a combining character in a string is copied twice).
+_THETA = re.compile(r"θ(̇?)([₀-₉])")
+
+
+def _text(text: str) -> str:
+    """Plain text as Typst content: string literals, its symbols typeset (θ̇₆ as math)."""
+    out, at = [], 0
+    typeset = typeset_symbols(text)
+    for m in _THETA.finditer(typeset):
+        out.append("#" + _string(typeset[at:m.start()]))
+        sub = str("₀₁₂₃₄₅₆₇₈₉".index(m.group(2)))
+        out.append(f"$dot(theta)_{sub}$" if m.group(1) else f"$theta_{sub}$")
+        at = m.end()
+    out.append("#" + _string(typeset[at:]))
+    return "".join(out)
+
+
+def _cell(v: Any, digits: int) -> str:
+    """A table cell as Typst code: a number in an unbreakable box, aligned right; text as a string."""
+    shown = format_value(v, digits)
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return f"table.cell(align: right, box({_string(shown)}))"
+    if isinstance(v, Link):
+        return f"[{_text(v.text)}]"
+    return f"[{_text(_breakable(shown))}]"
+
+
+#: The longest run of characters a cell keeps unbroken (a SHA-256 is given break points every so many).
+_LONGEST_WORD = 24
+
+
+def _breakable(text: str) -> str:
+    """``text`` with a zero-width space every :data:`_LONGEST_WORD` characters of a longer word (a hash, a path)."""
+    return re.sub(rf"\S{{{_LONGEST_WORD + 1},}}",
+                  lambda m: "\u200b".join(m.group(0)[i:i + _LONGEST_WORD]
+                                           for i in range(0, len(m.group(0)), _LONGEST_WORD)), text)
+
+
+def _min_width_pt(t: Table) -> float:
+    """The narrowest the table can be set with no number and no word broken [pt].
+
+    Per column: its widest number (kept whole) or longest word (text wraps between words), and the longest
+    word of its heading, plus the cell padding; Typst shrinks the columns to the page down to this.
+    """
+    total = 0.0
+    for c, h in zip(t.columns, t.heads(), strict=True):
+        words = [len(w) for w in str(h).split()]
+        for r in t.rows:
+            v = r.get(c)
+            shown = format_value(v, t.digits)
+            number = isinstance(v, int | float) and not isinstance(v, bool)
+            words += [len(shown)] if number else [min(len(w), _LONGEST_WORD) for w in shown.split()]
+        total += max(words, default=1) * _CHAR_EM * TABLE_PT + 6.0
+    return total
+
+
+def _table_code(t: Table, columns: list[str], heads: list[str]) -> str:
+    fails = [i + 1 for i, r in enumerate(t.rows) if r.get("passed") is False or r.get("met") is False]
+    fill = (f'fill: (x, y) => if y == 0 {{ rgb("#f6f8fa") }} else if y in ({", ".join(map(str, fails))},) '
+            '{ rgb("#ffebe9") },') if fails else 'fill: (x, y) => if y == 0 { rgb("#f6f8fa") },'
+    head = ", ".join(f"text(weight: \"bold\", {_string(typeset_symbols(h))})" for h in heads)
+    body = ",\n  ".join(", ".join(_cell(r.get(c), t.digits) for c in columns) for r in t.rows)
+    return (f"#table(columns: {len(columns)}, stroke: 0.4pt + rgb(\"#d0d7de\"), inset: (x: 3pt, y: 2pt), {fill}\n"
+            f"  table.header({head}),\n  {body}{',' if body else ''}\n)\n")
+
+
+def _table(t: Table) -> str:
+    """A table with its caption kept with it: portrait where it fits, else on a landscape page.
+
+    Wider than a landscape page, it is split into parts of columns that each fit, the first column (the row's
+    key) repeated in each.
+    """
+    caption = f'#block(sticky: true, text(weight: "bold", size: {CAPTION_PT}pt)[{_text(t.caption)}])\n' \
+        if t.caption else ""
+    need = _min_width_pt(t)
+    if need <= _PORTRAIT_PT:
+        return caption + _table_code(t, t.columns, t.heads())
+    heads = t.heads()
+    parts: list[tuple[list[str], list[str]]] = []
+    if need <= _LANDSCAPE_PT or len(t.columns) < 3:
+        parts = [(t.columns, heads)]
+    else:
+        first, widths = t.columns[0], {}
+        for c, h in zip(t.columns, heads, strict=True):
+            widths[c] = _min_width_pt(Table([c], t.rows, [h], digits=t.digits))
+        cols, hs, used = [first], [heads[0]], widths[first]
+        for c, h in zip(t.columns[1:], heads[1:], strict=True):
+            if used + widths[c] > _LANDSCAPE_PT and len(cols) > 1:
+                parts.append((cols, hs))
+                cols, hs, used = [first], [heads[0]], widths[first]
+            cols.append(c)
+            hs.append(h)
+            used += widths[c]
+        parts.append((cols, hs))
+    body = "".join(_table_code(t, cols, hs) + "#v(4pt)\n" for cols, hs in parts)
+    return f"#page(flipped: true)[\n{caption}{body}]\n"
+
+
+def _figure(b: FigureBlock) -> str:
+    """A figure as vector graphics (its SVG inline, its text kept as text) with its numbered caption."""
+    svg = b.rendered.get("svg") or render_svg(b.figure)
+    w_in, h_in = b.size_inches()
+    width = min(_PORTRAIT_PT, w_in * 72.0)
+    height = width * h_in / w_in
+    limit = (297.0 - 2 * _MARGIN_MM) / 25.4 * 72.0 - 70.0            # room for the caption on the page
+    if height > limit:
+        width = width * limit / height
+    return (f'#figure(image(bytes({_string(svg)}), format: "svg", width: {width:.1f}pt), '
+            f"caption: text(size: {CAPTION_PT}pt)[{_text(b.caption)}])\n")
+
+
+def _block(b: Any) -> str:
+    if isinstance(b, Paragraph):
+        return _text(b.text) + "\n\n"
+    if isinstance(b, Table):
+        return _table(b)
+    if isinstance(b, Findings):
+        colors = {"warning": "#9a6700", "failed": "#cf222e", "error": "#cf222e"}
+        return "".join(f'- #text(fill: rgb("{colors.get(sev, "#57606a")}"), weight: "bold", {_string(sev)}) '
+                       f'#text(weight: "bold", {_string(tid)}): {_text(msg)}\n' for sev, tid, msg in b.items) + "\n"
+    if isinstance(b, FigureBlock):
+        return _figure(b)
+    msg = f"report: no PDF rendering for a {type(b).__name__}"
+    raise TypeError(msg)
+
+
+def _identification(rows: list[tuple[str, str]]) -> str:
+    """The identification block of page 1: a two-column table of what the report is about."""
+    cells = ",\n  ".join(f'text(weight: "bold", {_string(k)}), {_string(v)}' for k, v in rows)
+    return (f'#table(columns: (auto, 1fr), stroke: none, inset: (x: 0pt, y: 2pt), column-gutter: 10pt,\n'
+            f"  {cells},\n)\n#v(6pt)\n")
+
+
+def _preamble(doc: Document) -> str:
+    return f"""#set document(title: {_string(doc.title)}, author: "benchcal", date: none)
+#set page(paper: "a4", margin: {_MARGIN_MM}mm, footer: context [
+  #set text(size: 7.5pt, fill: rgb("#586069"))
+  #{_string(doc.title)} #h(1fr) page #counter(page).display() of #counter(page).final().first()
+])
+#set text(font: ("DejaVu Sans",), size: {BODY_PT}pt, lang: "en")
+#set par(justify: false, leading: 0.55em)
+#set heading(numbering: "1.")
+#show heading.where(level: 1): it => block(above: 14pt, below: 8pt, text(size: 13pt, it))
+#set table(align: left)
+#show table: set text(size: {TABLE_PT}pt)
+#show figure: set block(breakable: false)
+#show figure.caption: set align(left)
+"""
+
+
+def typst_source(doc: Document) -> str:
+    """The document as Typst source (its figures inline as SVG).
+
+    Page 1: the title, the identification block (``doc.identification``) and the first section (the answer);
+    then the table of contents with page numbers; then every other section, numbered.
+
+    Parameters
+    ----------
+    doc : Document
+        The report.
+
+    Returns
+    -------
+    str
+    """
+    parts = [_preamble(doc), f'#text(size: 17pt, weight: "bold", {_string(doc.title)})\n\n']
+    if doc.subtitle:
+        parts.append(f'#text(fill: rgb("#586069"), {_string(doc.subtitle)})\n\n')
+    if doc.identification:
+        parts.append(_identification(doc.identification))
+    for i, s in enumerate(doc.sections):
+        parts.append(_section(s))
+        if i == 0 and len(doc.sections) > 2:
+            parts.append('#pagebreak(weak: true)\n#outline(title: "Contents", depth: 1)\n#pagebreak()\n')
+    return "".join(parts)
+
+
+def _section(s: Section) -> str:
+    return "".join([f"= {_text(s.title)} <{s.key}>\n", *(_block(b) for b in s.blocks)])
+
+
+def _font_paths() -> list[str]:
+    """Matplotlib's own DejaVu fonts: the figures' SVG text is set in them, and so is the body."""
+    from matplotlib.font_manager import FontProperties, findfont
+
+    return [str(Path(findfont(FontProperties(family="DejaVu Sans"))).parent)]
+
+
+def pdf_bytes(doc: Document) -> bytes:
+    """The document typeset by Typst as an A4 PDF.
+
+    Parameters
+    ----------
+    doc : Document
+        The report.
+
+    Returns
+    -------
+    bytes
+    """
+    import typst
+
+    pdf = typst.compile(typst_source(doc).encode(), font_paths=_font_paths())  # type: ignore[misc]
+    return bytes(pdf)
+
+
+def page_count(pdf: bytes) -> int:
+    """The number of pages of a PDF that Typst wrote (its page objects)."""
+    return len(re.findall(rb"/Type\s*/Page(?![s\w])", pdf))
+
+
+def render_pdf(doc: Document, path: Path) -> int:
+    """Write the document as an A4 PDF at ``path`` (typeset by Typst); returns the number of pages."""
+    from pipeline.io.atomic import write_bytes
+
+    pdf = pdf_bytes(doc)
+    write_bytes(path, pdf)
+    return page_count(pdf)
