@@ -62,14 +62,19 @@ def typeset_symbols(text: str) -> str:
 _THETA = re.compile(r"θ(̇?)([₀-₉])")
 
 
-def _text(text: str) -> str:
-    """Plain text as Typst content: string literals, its symbols typeset (θ̇₆ as math)."""
+def _text(text: str, *, breakable: bool = False) -> str:
+    """Plain text as Typst content: string literals, its symbols typeset (θ̇₆ as math).
+
+    ``breakable``: with the break points of a table cell (:func:`_breakable`).
+    """
     out, at = [], 0
     typeset = typeset_symbols(text)
+    if breakable:
+        typeset = _breakable(typeset)
     for m in _THETA.finditer(typeset):
         out.append("#" + _string(typeset[at:m.start()]))
-        sub = str("₀₁₂₃₄₅₆₇₈₉".index(m.group(2)))
-        out.append(f"$dot(theta)_{sub}$" if m.group(1) else f"$theta_{sub}$")
+        # the subscript as a subscript digit of the text font: a math subscript would be set at 70 % of the size
+        out.append(("$dot(theta)$" if m.group(1) else "$theta$") + "#" + _string(m.group(2)))
         at = m.end()
     out.append("#" + _string(typeset[at:]))
     return "".join(out)
@@ -82,7 +87,7 @@ def _cell(v: Any, digits: int) -> str:
         return f"table.cell(align: right, box({_string(shown)}))"
     if isinstance(v, Link):
         return f"[{_text(v.text)}]"
-    return f"[{_text(_breakable(shown))}]"
+    return f"[{_text(shown, breakable=True)}]"
 
 
 #: The longest run of characters a cell keeps unbroken (a SHA-256 is given break points every so many).
@@ -90,7 +95,12 @@ _LONGEST_WORD = 24
 
 
 def _breakable(text: str) -> str:
-    """``text`` with a zero-width space every :data:`_LONGEST_WORD` characters of a longer word (a hash, a path)."""
+    """``text`` with break points for a narrow column.
+
+    After each underscore of an identifier, and every :data:`_LONGEST_WORD` characters of a longer word (a
+    hash, a path).
+    """
+    text = text.replace("_", "_\u200b")
     return re.sub(rf"\S{{{_LONGEST_WORD + 1},}}",
                   lambda m: "\u200b".join(m.group(0)[i:i + _LONGEST_WORD]
                                            for i in range(0, len(m.group(0)), _LONGEST_WORD)), text)
@@ -104,12 +114,12 @@ def _min_width_pt(t: Table) -> float:
     """
     total = 0.0
     for c, h in zip(t.columns, t.heads(), strict=True):
-        words = [len(w) for w in str(h).split()]
+        words = [len(w) for w in re.split(r"[\s_]+", typeset_symbols(str(h)))]   # as printed and broken
         for r in t.rows:
             v = r.get(c)
-            shown = format_value(v, t.digits)
+            shown = typeset_symbols(format_value(v, t.digits))
             number = isinstance(v, int | float) and not isinstance(v, bool)
-            words += [len(shown)] if number else [min(len(w), _LONGEST_WORD) for w in shown.split()]
+            words += [len(shown)] if number else [min(len(w), _LONGEST_WORD) for w in re.split(r"[\s_]+", shown)]
         total += max(words, default=1) * _CHAR_EM * TABLE_PT + 6.0
     return total
 
@@ -118,7 +128,7 @@ def _table_code(t: Table, columns: list[str], heads: list[str]) -> str:
     fails = [i + 1 for i, r in enumerate(t.rows) if r.get("passed") is False or r.get("met") is False]
     fill = (f'fill: (x, y) => if y == 0 {{ rgb("#f6f8fa") }} else if y in ({", ".join(map(str, fails))},) '
             '{ rgb("#ffebe9") },') if fails else 'fill: (x, y) => if y == 0 { rgb("#f6f8fa") },'
-    head = ", ".join(f"text(weight: \"bold\", {_string(typeset_symbols(h))})" for h in heads)
+    head = ", ".join(f'text(weight: "bold")[{_text(h, breakable=True)}]' for h in heads)
     body = ",\n  ".join(", ".join(_cell(r.get(c), t.digits) for c in columns) for r in t.rows)
     return (f"#table(columns: {len(columns)}, stroke: 0.4pt + rgb(\"#d0d7de\"), inset: (x: 3pt, y: 2pt), {fill}\n"
             f"  table.header({head}),\n  {body}{',' if body else ''}\n)\n")
