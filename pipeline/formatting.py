@@ -1,7 +1,8 @@
 """The one formatter of a value in a table cell: the terminal's, the HTML and PDF reports', and the CSV files'.
 
 Every table benchcal shows or writes renders its cells through :func:`format_value`, so that one number
-reads the same everywhere: to ``digits`` significant digits on the terminal and in the reports, with no
+reads the same everywhere: to ``digits`` significant digits on the terminal and in the reports (a whole
+number up to 1e15 in full, 10000 rather than 1e+04), with no
 value (None, NaN) as an en dash, infinities as the sign and ∞, booleans as yes/no; and, in a CSV file
 (``exact``), the shortest text that reads back as the same double, no value as an empty cell.
 """
@@ -47,6 +48,8 @@ def format_value(v: Any, digits: int = 4, *, exact: bool = False) -> str:
             return NO_VALUE
         if math.isinf(v):
             return "∞" if v > 0 else "−∞"  # noqa: RUF001 - the minus sign
+        if v.is_integer() and 10**digits <= abs(v) < 1e15:
+            return f"{int(v)}"              # a whole number is not put in exponent form (10000, not 1e+04)
         return f"{v:.{digits}g}"
     if hasattr(v, "item") and not isinstance(v, int):        # a numpy scalar
         return format_value(v.item(), digits)

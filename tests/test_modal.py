@@ -77,3 +77,54 @@ def test_reduction_and_rows() -> None:
     assert rows[0]["kind"] == "rigid"
     assert rows[0]["mode"] == 1
     assert set(rows[1]) >= {"f_damped_hz", "f_natural_hz", "damping_ratio", "psi6_abs", "psi1_deg"}
+
+
+def test_modes_are_tracked_through_a_sweep_by_their_shapes() -> None:
+    """MAC by hand, and tracks that follow the shapes, not the frequency order: two modes that cross keep
+    their tracks, a mode seen at one step only gets a track of its own, and a shape that changes past the
+    threshold is a new mode."""
+    import numpy as np
+
+    from pipeline.model.modal import mac, track_modes
+
+    a, b = np.array([1.0, 1.0, 0.0]), np.array([1.0, -1.0, 0.0])
+    assert mac(a, a) == pytest.approx(1.0)
+    assert mac(a, b) == pytest.approx(0.0)
+    assert mac(a, np.array([1.0, 0.0, 0.0])) == pytest.approx(0.5)
+    assert mac(a, 2j * a) == pytest.approx(1.0)                    # scale and phase do not matter
+    assert mac(a, np.zeros(3)) == 0.0
+    c = np.array([0.0, 0.0, 1.0])
+    steps = [np.array([a, b]), np.array([b, a]), np.array([b, a, c]), np.array([c, b])]
+    assert track_modes(steps) == [[0, 1], [1, 0], [1, 0, 2], [2, 1]]
+    # a shape that turned (MAC 0.5 < 0.6) is another mode
+    assert track_modes([np.array([a]), np.array([[1.0, 0.0, 0.0]])], threshold=0.6) == [[0], [1]]
+    assert track_modes([np.zeros((0, 3)), np.array([a])]) == [[], [0]]
+
+
+def test_the_sweep_figures_order_the_gears_and_join_only_adjacent_ones() -> None:
+    """Fig. 7-13 on the model: the gear axis reads 1-6 in order, every line's gears increase, and a line never
+    joins two gears with another between them (a gap is a break)."""
+    import numpy as np
+
+    from pipeline.model.params import TABLE1, TABLE3
+    from pipeline.report.figures import modal_sweep_figure
+    from pipeline.tune.analysis import default_sweep, modal_table
+
+    rows = modal_table(TABLE1, default_sweep(), TABLE3)
+    for loop in ("open", "closed"):
+        fig = modal_sweep_figure(rows, "g1", "g2", loop)
+        ax = fig.axes[0]
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2", "3", "4", "5", "6"]
+        for line in ax.get_lines():
+            x = np.asarray(line.get_xdata(), dtype=float)
+            y = np.asarray(line.get_ydata(), dtype=float)
+            seen = x[np.isfinite(y)]
+            assert np.all(np.diff(seen) > 0)
+            joined = np.isfinite(y[:-1]) & np.isfinite(y[1:])
+            assert np.all(np.diff(x)[joined] == 1.0)
+    # a sweep with a gear left out: no line across the gap
+    gapped = [r for r in rows if not (r["g1"] == "3" and r["g2"] == "5")]
+    for line in modal_sweep_figure(gapped, "g1", "g2", "closed").axes[0].get_lines():
+        x, y = np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
+        joined = np.isfinite(y[:-1]) & np.isfinite(y[1:])
+        assert np.all(np.diff(x)[joined] == 1.0)

@@ -339,6 +339,13 @@ class CampaignStore:
         """The settings one test's FRFs were estimated with."""
         return json.loads(read_h5_attrs(self.frf_path(test_id)).get("settings_json", "{}"))
 
+    def frf_segments(self, test_id: str) -> dict[str, int]:
+        """The segment length [samples] and the number of averages one test's FRF estimate used ({} unknown)."""
+        attrs = read_h5_attrs(self.frf_path(test_id))
+        if "nperseg" not in attrs:
+            return {}
+        return {"nperseg": int(attrs["nperseg"]), "n_segments": int(attrs.get("n_segments", 0))}
+
     # ---- steps, fit, validation ---------------------------------------------------------------------
     def save_steps(self, doc: dict[str, Any]) -> Path:
         """Write ``steps.json``."""

@@ -157,7 +157,7 @@ MEMBERS: dict[str, tuple[str, ...]] = {
               "require_tests", "tests_dir", "test_path"),
     "logger": ("logger_info", "save_campaign_info", "prior_params", "prior_params_file", "bench_path",
                "logger_path"),
-    "frf": ("load_frf", "save_frf", "frf_settings", "frf_ids", "frf_path"),
+    "frf": ("load_frf", "save_frf", "frf_settings", "frf_segments", "frf_ids", "frf_path"),
     "steps": ("load_steps", "save_steps", "steps_path"),
     "model": ("load_fit", "save_fit", "model_params", "model_params_file", "identified_path", "fit_path"),
     "modal": ("load_modal_rows",),

@@ -205,3 +205,60 @@ def mode_rows(modes: list[Mode]) -> list[dict[str, float | int | str]]:
         row["lambda_im"] = float(m.eigenvalue.imag)
         rows.append(row)
     return rows
+
+
+def mac(a: np.ndarray, b: np.ndarray) -> float:
+    """The modal assurance criterion of two mode shapes, |a^H b|^2 / ((a^H a)(b^H b)): 1 for the same shape.
+
+    Parameters
+    ----------
+    a, b : (n,) ndarray
+        Mode shapes (complex), on the same coordinates; a non-finite entry counts as 0.
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 where either shape is zero.
+    """
+    a, b = np.nan_to_num(np.asarray(a, dtype=complex)), np.nan_to_num(np.asarray(b, dtype=complex))
+    den = float(np.real(np.vdot(a, a)) * np.real(np.vdot(b, b)))
+    return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
+
+
+def track_modes(shapes: list[np.ndarray], threshold: float = 0.5) -> list[list[int]]:
+    """Follow modes through a sweep by their shapes: the track of each mode at each step.
+
+    Consecutive steps are paired by the assignment that maximises the summed MAC (scipy's
+    ``linear_sum_assignment``); a pair below ``threshold`` is not the same mode, and the later one starts a
+    new track, as does a mode the earlier step has no partner for.
+
+    Parameters
+    ----------
+    shapes : list of (n_k, n) ndarray
+        The mode shapes (rows) at each step of the sweep, in the sweep's order.
+    threshold : float
+        The least MAC of one mode seen at two steps.
+
+    Returns
+    -------
+    list of list of int
+        ``tracks[k][i]``: the track of mode ``i`` at step ``k``; tracks are numbered as they start.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    tracks: list[list[int]] = []
+    n_tracks = 0
+    for k, cur in enumerate(shapes):
+        ids = [-1] * len(cur)
+        if k and len(cur) and len(shapes[k - 1]):
+            prev = shapes[k - 1]
+            m = np.array([[mac(p, c) for c in cur] for p in prev])
+            rows, cols = linear_sum_assignment(-m)
+            for r, c in zip(rows, cols, strict=True):
+                if m[r, c] >= threshold:
+                    ids[c] = tracks[k - 1][r]
+        for i, t in enumerate(ids):
+            if t < 0:
+                ids[i], n_tracks = n_tracks, n_tracks + 1
+        tracks.append(ids)
+    return tracks

@@ -147,24 +147,46 @@ def family_figure(fam: Family, title: str) -> Figure:
     return _finish(fig)
 
 
+def _gear_number(g: str) -> int:
+    """A gear's place on a sweep's axis: 1-6, and R after 6."""
+    return 7 if str(g) == "R" else int(g)
+
+
 def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop: str) -> Figure:
-    """Natural frequency and damping ratio of each oscillating mode against the swept gear (Fig. 7/9/11/13)."""
+    """Natural frequency and damping ratio of each oscillating mode against the swept gear (Fig. 7/9/11/13).
+
+    The gears are in their order (1-6, then R); a mode is followed from gear to gear by its shape (the MAC of
+    consecutive gears, :func:`pipeline.model.modal.track_modes`), and a line joins only adjacent gears where
+    the same mode is seen at both, so that a mode that appears at one gear only is a point, not a line.
+    """
+    from pipeline.model.modal import track_modes
+
     sel = [r for r in rows if r["loop"] == loop and r["kind"] == "oscillating" and r[fixed] == "5"]
-    gears = sorted({r[sweep] for r in sel})
+    gears = sorted({str(r[sweep]) for r in sel}, key=_gear_number)
+    at = {g: sorted((r for r in sel if str(r[sweep]) == g), key=lambda r: float(r["f_natural_hz"])) for g in gears}
+    shapes = [np.array([[float(r[f"psi{i}_abs"]) * np.exp(1j * np.radians(float(r[f"psi{i}_deg"])))
+                         for i in range(1, 7)] for r in at[g]]).reshape(-1, 6) for g in gears]
+    tracks = track_modes(shapes)
+    n = 1 + max((t for ts in tracks for t in ts), default=-1)
+    x = np.array([_gear_number(g) for g in gears], dtype=float)
+    f = np.full((n, x.size), np.nan)
+    zeta = np.full((n, x.size), np.nan)
+    for k, g in enumerate(gears):
+        for r, t in zip(at[g], tracks[k], strict=True):
+            f[t, k], zeta[t, k] = float(r["f_natural_hz"]), float(r["damping_ratio"])
+    # lines only between adjacent gears of the sweep (a gap in the gears breaks them too)
+    gap = np.flatnonzero(np.diff(x) > 1) + 1
+    xs, fs, zs = (np.insert(a, gap, np.nan, axis=-1) for a in (x, f, zeta))
     fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4), pad={"wgap": 0.95})
-    by_mode: dict[int, list[tuple[str, float, float]]] = {}
-    for r in sel:
-        by_mode.setdefault(int(r["mode"]), []).append((r[sweep], r["f_natural_hz"], r["damping_ratio"]))
-    for mode, pts in sorted(by_mode.items()):
-        pts.sort()
-        a1.semilogy([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"mode {mode}")
-        a2.plot([p[0] for p in pts], [p[2] for p in pts], "o-", label=f"mode {mode}")
-    a1.set(xlabel=LABELS[sweep], ylabel="natural frequency [Hz]", title=f"{loop} loop, {fixed} = 5th")
-    a2.set(xlabel=LABELS[sweep], ylabel="damping ratio [-]", title=f"{loop} loop, {fixed} = 5th")
-    for a in (a1, a2):
+    order = [int(i) for i in np.argsort(np.nanmean(f, axis=1))] if n else []
+    for j, t in enumerate(order, start=1):
+        a1.semilogy(xs, fs[t], "o-", label=f"mode {j}")
+        a2.plot(xs, zs[t], "o-", label=f"mode {j}")
+    for a, ylabel in ((a1, "natural frequency [Hz]"), (a2, "damping ratio [-]")):
+        a.set(xlabel=LABELS[sweep], ylabel=ylabel, title=f"{loop} loop, {fixed} = 5th")
+        a.set_xticks(x, gears)
         a.grid(True, alpha=0.3)
     a1.legend(fontsize=8)
-    del gears
     return _finish(fig)
 
 
@@ -455,11 +477,12 @@ def _error_panel(a4: Any, f: np.ndarray, Hm: np.ndarray, Hs: np.ndarray, db: np.
     twin.semilogx(f, err_deg, color="C4", lw=0.9, label="phase [deg]")
     twin.set_ylabel("error [deg]", color="C4")
     twin.tick_params(axis="y", colors="C4")
+    # scaled to the largest error on the valid bins, so that no point leaves the axes (the table's worst is on it)
     if np.isfinite(err_db).any():
-        lim = max(1.0, float(np.nanpercentile(np.abs(err_db), 99)) * 1.2)
+        lim = max(0.5, float(np.nanmax(np.abs(err_db))) * 1.1)
         a4.set_ylim(-lim, lim)
     if np.isfinite(err_deg).any():
-        lim = max(5.0, float(np.nanpercentile(np.abs(err_deg), 99)) * 1.2)
+        lim = max(2.0, float(np.nanmax(np.abs(err_deg))) * 1.1)
         twin.set_ylim(-lim, lim)
     a4.legend(handles=a4.get_lines()[:1] + twin.get_lines(), fontsize=8, loc="lower left",
               title="measured against model", title_fontsize=8)

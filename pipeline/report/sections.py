@@ -270,10 +270,13 @@ def _frf(r: CampaignResults, s: Section) -> Section:
     s.add(Paragraph("Welch estimates with the model FRF (campaign parameters, seen through the measurement chain) "
                     "overlaid; the valid bins inside the validity band, those the fit uses, are shaded. The table "
                     "says what sets each edge of the band."))
-    rows = []
+    rows, acquisition = [], []
     entries = {e["id"]: e for e in r.entries}
     for test_id, (settings, frfs) in r.frfs.items():
         thr = float(settings.get("coherence_threshold", 0.9))
+        rec = r.records.get(test_id)
+        acq = _acquisition(test_id, settings, None if rec is None else rec.fs)
+        acquisition.append(acq)
         for name, x in frfs.items():
             low, high = band_edge_reasons(entries.get(test_id, {}), x, settings)
             inside = band_bins(x["freq"], x["valid"], x["band"])
@@ -290,14 +293,48 @@ def _frf(r: CampaignResults, s: Section) -> Section:
                                                   if settings.get("estimator") == "lpm" else "coherence [-]",
                                                   limits=limits),
                               f"{test_id}: {name} = {x['output']}/{x['input']}, measured against the model; "
-                              f"coherence below (threshold {thr:g}); the valid bins shaded"
+                              f"coherence below (threshold {thr:g}); the valid bins shaded. Acquisition: "
+                              f"{_acquisition_text(acq)}; valid band {x['band'][0]:.3g}-{x['band'][1]:.4g} Hz "
+                              f"(from: {low}; to: {high})"
                               + ("; " + ", ".join(f"{lab} |{name}| = {v:.3g} ({20 * np.log10(v):+.2f} dB)"
                                                   for v, lab in limits) if limits else "") + "."))
-    s.blocks.insert(1, Table(["test_id", "name", "estimator", "band_low_hz", "low_edge", "band_high_hz", "high_edge",
+    s.blocks.insert(1, Table(list(acquisition[0]), acquisition,
+                             ["test", "estimator", "sample rate [Hz]", "segment [samples]", "Δf [Hz]", "averages",
+                              "window", "overlap [%]", "detrend"],
+                             caption="Acquisition of each chirp test's FRFs: the Welch estimate's resolution and "
+                                     "averaging (for the local polynomial method, its half-width in bins)"))
+    s.blocks.insert(2, Table(["test_id", "name", "estimator", "band_low_hz", "low_edge", "band_high_hz", "high_edge",
                               "valid_bins", "segment"], rows,
                              ["test", "FRF", "estimator", "from [Hz]", "set by", "to [Hz]", "set by", "valid bins",
                               "segment [samples]"], caption="Validity bands: each edge and what sets it"))
     return s
+
+
+def _acquisition(test_id: str, settings: dict[str, Any], fs: float | None) -> dict[str, Any]:
+    """What an FRF estimate is made of: sample rate, segment, resolution, averages, window, overlap, estimator."""
+    welch, seg = settings.get("welch"), settings.get("segments", {})
+    nper = seg.get("nperseg") or (welch or {}).get("nperseg")
+    row: dict[str, Any] = {"test_id": test_id, "estimator": settings.get("estimator"), "fs_hz": fs,
+                           "nperseg": nper, "df_hz": fs / nper if fs and nper else None,
+                           "averages": seg.get("n_segments")}
+    if welch:
+        row.update(window=welch.get("window"), overlap_pct=100.0 * welch["noverlap"] / welch["nperseg"]
+                   if welch.get("nperseg") else None, detrend=welch.get("detrend"))
+    else:
+        lpm = settings.get("lpm", {})
+        row.update(window=f"LPM, {2 * lpm.get('half_width', 0) + 1} bins", overlap_pct=None, detrend=None)
+    return row
+
+
+def _acquisition_text(a: dict[str, Any]) -> str:
+    """``Δf 1.22 Hz, 7 averages of 8192 samples, hann window, 75 % overlap, H1``."""
+    parts = [f"Δf {format_value(a['df_hz'], 3)} Hz"]
+    if a.get("averages"):
+        parts.append(f"{a['averages']} averages of {a['nperseg']} samples")
+    parts.append(f"{a['window']} window" if a.get("overlap_pct") is not None else str(a["window"]))
+    if a.get("overlap_pct") is not None:
+        parts.append(f"{a['overlap_pct']:.0f} % overlap")
+    return ", ".join([*parts, str(a["estimator"])])
 
 
 def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:

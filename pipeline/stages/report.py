@@ -41,7 +41,8 @@ def load_results(store: CampaignStore) -> CampaignResults:
             continue
     return CampaignResults(
         label=str(store.processed), entries=entries, logger=store.logger_info(), prior=store.prior_params(),
-        frfs={tid: (store.frf_settings(tid), store.load_frf(tid)) for tid in store.frf_ids()},
+        frfs={tid: ({**store.frf_settings(tid), "segments": store.frf_segments(tid)}, store.load_frf(tid))
+              for tid in store.frf_ids()},
         fit=store.load_fit(), modal=store.load_modal_rows(), sensitivity=store.load_sensitivity(),
         tuning=store.load_tuning(), tuning_grid=store.load_tuning_grid(),
         tuning_curves=store.load_tuning_curves(), validation=store.load_validation(),
