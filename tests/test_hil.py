@@ -383,3 +383,31 @@ def test_hil_simulate_logs_a_test_that_ingest_reads(tmp_path, capsys) -> None:
     assert hil.count("<figure") == 2
     assert "hil_coast_down" in hil
     assert "hil_tip_in" in hil
+
+
+def test_the_maneuver_figure_gives_m2_its_axis_and_scales_km_h_by_the_overall_ratio() -> None:
+    """T6, the torque of the drive being calibrated, is on an axis of its own; the vehicle-speed axis is the
+    engine-speed axis times the overall ratio (the lines coincide while the driveline turns as one); the
+    legends sit outside the data."""
+    from pipeline.report.figures import maneuver_figure, overall_ratio
+
+    man = maneuvers(ENGINES["gasoline"])["tip-in"]
+    r = simulate_hil(TABLE1, GearPair(2, 2), TABLE3, VEH, ENGINES["gasoline"], man)
+    ratio = overall_ratio(r)
+    rpm = r.omega[:, 0] * 60 / (2 * np.pi)
+    # the vehicle turns with the DCT's output: km/h per rpm is r_wheel / tau1 (the DCT's gear and final drive)
+    sv = stage_values(TABLE1, GearPair(2, 2))
+    kinematic = VEH.wheel_radius * 3.6 * 2 * np.pi / 60 / abs(sv.tau1)
+    assert ratio == pytest.approx(kinematic, rel=0.02)
+    fig = maneuver_figure(r, "tip-in")
+    t6 = [a for a in fig.axes if a.get_ylabel() == "M2 torque T6 [N m]"]
+    assert len(t6) == 1
+    assert [ln.get_label() for ln in t6[0].get_lines() if not ln.get_label().startswith("_")] == ["M2 torque T6"]
+    speed = next(a for a in fig.axes if a.get_ylabel() == "engine speed [rpm]")
+    twin = next(a for a in fig.axes if a.get_ylabel().startswith("vehicle speed [km/h]"))
+    assert np.allclose(np.array(twin.get_ylim()) / np.array(speed.get_ylim()), ratio)
+    assert np.median(np.abs(r.v * 3.6 - rpm * ratio)) < 0.03 * np.ptp(r.v * 3.6)   # one line but the shuffle
+    for a in fig.axes:
+        legend = a.get_legend()
+        if legend is not None:
+            assert legend.get_bbox_to_anchor().x0 >= a.get_window_extent().x1 - 1.0    # right of the data

@@ -233,28 +233,61 @@ def _mark_phases(axes: Any, phases: Any) -> None:
                          textcoords="offset points", va="top", fontsize=8, color="0.25")
 
 
+def overall_ratio(r: Any) -> float | None:
+    """The vehicle speed [km/h] per engine speed [rpm] of a manoeuvre while the driveline turns as one.
+
+    The median of their ratio where the engine runs above 300 rpm and the vehicle moves; None with too few
+    such samples (in neutral, where the engine is not coupled to the wheels).
+    """
+    rpm = r.omega[:, 0] * 60.0 / (2.0 * np.pi)
+    kmh = r.v * 3.6
+    ok = (rpm > 300.0) & (kmh > 1.0)
+    if np.count_nonzero(ok) < max(10, rpm.size // 10):
+        return None
+    return float(np.median(kmh[ok] / rpm[ok]))
+
+
+def _legend_outside(ax: Any, handles: Any = None, *, beyond: float = 0.01) -> None:
+    """The axes' legend to the right of it, outside the data (``beyond``: past a twin axis's labels)."""
+    kw = {"handles": handles} if handles is not None else {}
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0 + beyond, 1.0), borderaxespad=0.0, **kw)
+
+
 def maneuver_figure(r: Any, title: str) -> Figure:
-    """Pedal, engine torque, engine and vehicle speeds and the wheel torque of a HiL manoeuvre, phases marked."""
-    fig, axes = _subplots(4, 1, figsize=(9, 9.5), sharex=True, pad={"right": 0.8})
+    """Pedal, engine torque, engine and vehicle speeds, the wheel torque and M2's torque of a HiL manoeuvre.
+
+    M2's torque T6 (the drive being calibrated) has its own axis: beside the wheel torque, 10-20 times
+    larger, it would read as a flat line.  The vehicle-speed axis is the engine-speed axis scaled by the
+    overall ratio (:func:`overall_ratio`), so that the two lines coincide while the driveline turns as one
+    and part only where it twists or is not coupled.  Legends sit outside the data; the phases are marked.
+    """
+    fig, axes = _subplots(5, 1, figsize=(9, 11.0), sharex=True, pad={"right": 2.6})
     axes[0].plot(r.t, r.pedal, label="pedal")
     axes[0].step(r.t, r.key, where="post", color="C7", lw=1, label="key")
     axes[0].set(ylabel="pedal, key [-]", title=title, ylim=(-0.05, 1.15))
-    axes[0].legend(loc="center right", fontsize=8)
+    _legend_outside(axes[0])
     axes[1].plot(r.t, r.T1)
     axes[1].axhline(0.0, color="k", lw=0.6)
     axes[1].set(ylabel="engine torque T1 [N m]")
     axes[2].plot(r.t, r.omega[:, 0] * 60 / (2 * np.pi), label="engine (theta1')")
     axes[2].set(ylabel="engine speed [rpm]")
     vel = axes[2].twinx()
-    vel.plot(r.t, r.v * 3.6, color="C1", label="vehicle model")
-    vel.set_ylabel("vehicle speed [km/h]", color="C1")
+    vel.plot(r.t, r.v * 3.6, color="C1", ls="--", label="vehicle model")
+    ratio = overall_ratio(r)
+    if ratio is not None:
+        lo, hi = axes[2].get_ylim()
+        vel.set_ylim(lo * ratio, hi * ratio)
+        vel.set_ylabel("vehicle speed [km/h]\n(the rpm axis x overall ratio)", color="C1")
+    else:
+        vel.set_ylabel("vehicle speed [km/h]", color="C1")
     vel.tick_params(axis="y", colors="C1")
-    axes[2].legend(handles=axes[2].get_lines() + vel.get_lines(), fontsize=8, loc="lower right")
+    _legend_outside(axes[2], axes[2].get_lines() + vel.get_lines(), beyond=0.17)
     axes[3].plot(r.t, r.wheel_torque, label="wheel torque (MT output, T2)")
-    axes[3].plot(r.t, r.T6, color="C2", lw=0.9, label="M2 torque T6")
     axes[3].axhline(0.0, color="k", lw=0.6)
-    axes[3].set(xlabel="time [s]", ylabel="torque [N m]")
-    axes[3].legend(fontsize=8, loc="lower right")
+    axes[3].set(ylabel="wheel torque [N m]")
+    axes[4].plot(r.t, r.T6, color="C2", lw=0.9, label="M2 torque T6")
+    axes[4].axhline(0.0, color="k", lw=0.6)
+    axes[4].set(xlabel="time [s]", ylabel="M2 torque T6 [N m]")
     for a in axes:
         a.grid(True, alpha=0.3)
     _mark_phases(axes, getattr(r, "phases", ()))
@@ -264,7 +297,7 @@ def maneuver_figure(r: Any, title: str) -> Figure:
 def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], events: dict[str, float]) -> Figure:
     """Per manoeuvre: the M2 torque T6 and M2's speed error, current against recommended gains."""
     fig, axes = _subplots(len(maneuvers), 2, figsize=(10, 2.8 * len(maneuvers) + 0.6),
-                          pad={"hgap": 0.7, "wgap": 1.0},
+                          pad={"hgap": 0.7, "wgap": 1.0, "right": 1.5},
                           squeeze=False)
     for row, man in zip(axes, maneuvers, strict=True):
         for label, style in (("current", {"color": "C3", "lw": 1.6}), ("recommended", {"color": "C0", "lw": 1.0})):
@@ -280,7 +313,7 @@ def hil_compare_figure(arrays: dict[str, Any], pair: str, maneuvers: list[str], 
             a.grid(True, alpha=0.3)
         row[0].set(ylabel="T6 [N m]", title=f"{man}, gears {pair}: M2 torque")
         row[1].set(ylabel="omega6 - omega_ref [rad/s]", title=f"{man}: M2 speed error")
-        row[0].legend(fontsize=8)
+    _legend_outside(axes[0, 1])                          # one legend for the figure, outside the data
     for a in axes[-1]:
         a.set_xlabel("time [s]")
     return _finish(fig)
