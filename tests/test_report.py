@@ -498,3 +498,29 @@ def test_the_identification_block_is_the_manifests_and_no_string_can_inject(tmp_
     doc_ok["campaign"]["operator"] = 7
     with pytest.raises(BenchcalError, match=r"campaign\.operator"):
         check_manifest(doc_ok, tmp_path / "campaign.toml")
+
+
+def test_the_sensitivity_tables_mark_the_values_that_miss_their_limit(reported: tuple[Path, Path]) -> None:
+    """Each value that misses its Table 2 limit is marked, cell by cell (a row of six values with one miss is not
+    all pink); the PDF marks the same cells."""
+    _, out = reported
+    text = (out / "index.html").read_text()
+    start = text.index("Table 2 metrics against DCT gear g1")
+    table = text[start:text.index("</table>", start)]
+    limits = {"G6_RST_peak": ("max", 1.3), "G4_RST_peak": ("max", 1.5), "G6_RST_bandwidth_hz": ("min", 2.0),
+              "G6_DR_band_width_hz": ("max", 4.0), "G6_DR_peak": ("max", 0.25)}
+    heads = re.findall(r"<th>([^<]*)</th>", table)
+    assert "tr class=\"fail\"" not in table
+    checked, missed = 0, 0
+    for row in re.findall(r"<tr>(.*?)</tr>", table)[1:]:
+        cells = re.findall(r'<td( class="[^"]*")?(?: data-value="([^"]*)")?>([^<]*)</td>', row)
+        for head, (cls, value, _) in zip(heads, cells, strict=True):
+            metric = next((m for m in limits if head.startswith(m + " ")), None)
+            if metric is None or not value:
+                continue
+            kind, lim = limits[metric]
+            misses = float(value) > lim if kind == "max" else float(value) < lim
+            assert ("fail" in cls) == misses, (head, value)
+            checked, missed = checked + 1, missed + misses
+    assert checked == 30                     # six gears, five requirements
+    assert 0 < missed < checked

@@ -46,6 +46,8 @@ class Table:
     digits: int = 4
     #: sortable by a click on a heading and filtered by a text box (the HTML page's own script)
     interactive: bool = False
+    #: per row, the columns whose value fails (marked cell by cell instead of the row being highlighted)
+    failing: list[frozenset[str]] | None = None
 
     def heads(self) -> list[str]:
         """The column headings."""

@@ -137,6 +137,9 @@ def family_figure(fam: Family, title: str) -> Figure:
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for v, h in zip(fam.values, fam.curves[name], strict=True):
             ax.semilogx(fam.freq, 20 * np.log10(np.abs(h)), label=f"{fam.parameter} = {v}")
+        for value, label, style in limit_lines(name, {}):          # Table 2's limits on this FRF
+            ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if style == "-3dB" else ":",
+                       label=f"{label} ({value:.3g})")
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
         ax.set(title=name, ylabel=f"|{name}| [{unit}]")
         ax.grid(True, which="both", alpha=0.3)

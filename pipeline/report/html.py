@@ -28,7 +28,7 @@ caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; position: 
           max-width: calc(100vw - 3rem); }
 th, td { border: 1px solid #d0d7de; padding: 0.2rem 0.5rem; }
 th { background: #f6f8fa; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
-tr.fail td { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
+tr.fail td, td.fail { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
 figure { margin: 1rem 0 1.6rem; } figure svg { max-width: 100%; height: auto; }
 @media (max-width: 40rem) { body { padding: 0.5rem 0.8rem; } nav ol { columns: 1; } }
 figcaption { color: #586069; font-size: 0.9rem; }
@@ -69,13 +69,14 @@ def _svg(b: FigureBlock) -> str:
     return str(b.rendered["svg"]) if "svg" in b.rendered else render_svg(b.figure)
 
 
-def _cell(v: Any, digits: int) -> str:
+def _cell(v: Any, digits: int, *, fails: bool = False) -> str:
     text = html.escape(format_value(v, digits))
+    fail = " fail" if fails else ""
     if isinstance(v, Link) and v.href:
         return f'<td><a href="{html.escape(v.href)}">{text}</a></td>'
     if isinstance(v, int | float) and not isinstance(v, bool):
-        return f'<td class="num" data-value="{html.escape(repr(v))}">{text}</td>'
-    return f"<td>{text}</td>"
+        return f'<td class="num{fail}" data-value="{html.escape(repr(v))}">{text}</td>'
+    return f'<td class="fail">{text}</td>' if fails else f"<td>{text}</td>"
 
 
 def _table(t: Table, number: int = 0) -> str:
@@ -90,8 +91,12 @@ def _table(t: Table, number: int = 0) -> str:
         hint = " (click a heading to sort, type to filter)" if t.interactive else ""
         out.append(f"<caption>{html.escape(t.caption)}{hint}</caption>")
     out.append("<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in t.heads()) + "</tr></thead><tbody>")
-    for r in t.rows:
+    for i, r in enumerate(t.rows):
         cls = ""
+        if t.failing is not None:                 # the failing cells marked, not the row
+            marked = t.failing[i]
+            out.append("<tr>" + "".join(_cell(r.get(c), t.digits, fails=c in marked) for c in t.columns) + "</tr>")
+            continue
         if "passed" in r:
             cls = ' class="pass"' if r["passed"] else ' class="fail"'
         out.append(f"<tr{cls}>" + "".join(_cell(r.get(c), t.digits) for c in t.columns) + "</tr>")

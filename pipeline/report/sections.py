@@ -430,11 +430,13 @@ def _sensitivity(r: CampaignResults, s: Section) -> Section:
                           f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3)."))
         d = doc.get(parameter, {})
         rows = [{"value": v, **{k: d[k][i] for k in METRICS if k in d}} for i, v in enumerate(d.get("values", []))]
-        for row in rows:
-            row["passed"] = all(_meets(row.get(m), kind, lim) for m, kind, lim in TABLE2.limits())
+        failing = [frozenset(m for m, kind, lim in TABLE2.limits() if not _meets(row.get(m), kind, lim))
+                   for row in rows]
+        for row, bad in zip(rows, failing, strict=True):
+            row["passed"] = not bad
         s.add(Table(["value", *METRICS, "passed"], rows, ["value", *_metric_heads(), "meets Table 2"],
-                    caption=f"Table 2 metrics against {figures.LABELS[parameter]} (rows that miss a limit "
-                            "highlighted)"))
+                    caption=f"Table 2 metrics against {figures.LABELS[parameter]} (each value that misses its "
+                            "limit marked)", failing=[b | ({"passed"} if b else frozenset()) for b in failing]))
     return s
 
 

@@ -125,9 +125,13 @@ def _min_width_pt(t: Table) -> float:
 
 
 def _table_code(t: Table, columns: list[str], heads: list[str]) -> str:
-    fails = [i + 1 for i, r in enumerate(t.rows) if r.get("passed") is False or r.get("met") is False]
-    fill = (f'fill: (x, y) => if y == 0 {{ rgb("#f6f8fa") }} else if y in ({", ".join(map(str, fails))},) '
-            '{ rgb("#ffebe9") },') if fails else 'fill: (x, y) => if y == 0 { rgb("#f6f8fa") },'
+    if t.failing is not None:                     # the failing cells marked, not the rows
+        cells = [f"({x}, {y + 1})" for y, marked in enumerate(t.failing) for x, c in enumerate(columns) if c in marked]
+        test = f"(x, y) in ({', '.join(cells)},)" if cells else "false"
+    else:
+        fails = [i + 1 for i, r in enumerate(t.rows) if r.get("passed") is False or r.get("met") is False]
+        test = f"y in ({', '.join(map(str, fails))},)" if fails else "false"
+    fill = f'fill: (x, y) => if y == 0 {{ rgb("#f6f8fa") }} else if {test} {{ rgb("#ffebe9") }},'
     head = ", ".join(f'text(weight: "bold")[{_text(h, breakable=True)}]' for h in heads)
     body = ",\n  ".join(", ".join(_cell(r.get(c), t.digits) for c in columns) for r in t.rows)
     return (f"#table(columns: {len(columns)}, stroke: 0.4pt + rgb(\"#d0d7de\"), inset: (x: 3pt, y: 2pt), {fill}\n"
