@@ -246,7 +246,14 @@ def test_pdf_prints_a4_with_no_lone_heading_and_every_table_whole(reported: tupl
     assert "benchcal report" in texts[0]
     assert "Summary and findings" in texts[0]
     assert any("Provenance" in t for t in texts)
-    assert "Appendix" in " ".join(texts[-4:])
+    # the appendices last: the time histories, then the figures the sections refer to; the body before them
+    # (the document a reader goes through) some fifteen pages for the demo-sized campaign
+    body = [i for i, t in enumerate(texts) if not t.lstrip().startswith("Contents")]
+    first = next(i for i in body if "Appendix: the chirp tests" in texts[i])
+    figures_at = next(i for i in body if "Appendix: figures of the sections above" in texts[i])
+    assert any("Provenance" in t for t in texts[:first])
+    assert first < figures_at
+    assert first <= 16
     titles = {"Contents", "Summary and findings", "Tests", "Frequency responses", "Identified parameters",
               "Modal analysis", "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance",
               "Appendix: the chirp tests' time histories"}

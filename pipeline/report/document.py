@@ -74,6 +74,8 @@ class FigureBlock:
     source: Figure | Callable[[], Figure]
     caption: str
     rendered: dict[str, Any] = field(default_factory=dict)
+    #: in the PDF, placed in the appendix of figures, its section referring to it (the HTML keeps it in place)
+    appendix: bool = False
     _made: list[Figure] = field(default_factory=list, repr=False)
 
     @property

@@ -33,6 +33,17 @@ def margins(figsize: tuple[float, float], nrows: int = 1, ncols: int = 1, *, lef
     return {"left": le, "right": ri, "bottom": lo, "top": hi, "hspace": hgap / cell_h, "wspace": wgap / cell_w}
 
 
+#: The text width of the PDF's A4 page [in]: a figure is drawn at most this wide, so that its text is set at
+#: the size it is drawn at (8 pt and more), not scaled down to the page.
+PRINT_WIDTH_IN = 7.0
+
+
+def print_size(figsize: tuple[float, float]) -> tuple[float, float]:
+    """A figure's size [in] at most :data:`PRINT_WIDTH_IN` wide, its aspect kept."""
+    w, h = figsize
+    return (w, h) if w <= PRINT_WIDTH_IN else (PRINT_WIDTH_IN, h * PRINT_WIDTH_IN / w)
+
+
 def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
               gridspec_kw: dict[str, Any] | None = None, pad: dict[str, float] | None = None,
               **kw: Any) -> tuple[Figure, Any]:
@@ -41,6 +52,7 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
     No global backend and no figure manager to close.  Titles sit at a fixed height (no search for tick labels
     above the axes, which these figures do not have).
     """
+    figsize = print_size(figsize)
     fig = Figure(figsize=figsize)
     grid = margins(figsize, nrows, ncols, **(pad or {})) | (gridspec_kw or {})
     with matplotlib.rc_context({"axes.titley": 1.0}):
@@ -330,7 +342,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     G6_DR half-power band [Hz] with the drive's gains, shaded, with the limit on its width in the legend.
     """
     steps = f"{pair}/current/step_t" in arrays
-    size = (10.0, 9.3 if steps else 6.5)
+    size = print_size((10.0, 9.3 if steps else 6.5))
     fig = Figure(figsize=size)
     rows = 3 if steps else 2
     grid = fig.add_gridspec(rows, 2, height_ratios=[1, 1, 0.9][:rows],
@@ -355,7 +367,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
         ax.set(title=f"{name}, gears {pair}", ylabel=f"|{name}| [{unit}]", xscale="log")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
     if step_ax is not None:
@@ -365,7 +377,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         step_ax.set(xlabel="time [s]", ylabel="theta6' [rad/s]",
                     title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
         step_ax.grid(True, alpha=0.3)
-        step_ax.legend(fontsize=7)
+        step_ax.legend(fontsize=8)
     return _finish(fig)
 
 
@@ -387,7 +399,7 @@ def envelope_figure(channels: dict[str, tuple[float, float, np.ndarray, str]], t
             ax.fill_between(t, blocks.min(axis=1), blocks.max(axis=1), color="C0", lw=0, alpha=0.7)
             ax.plot(t, blocks.mean(axis=1), color="C0", lw=0.5)
         ax.set_ylabel(f"{name}\n[{unit}]", fontsize=8)
-        ax.tick_params(labelsize=7)
+        ax.tick_params(labelsize=8)
         ax.grid(True, alpha=0.3)
     axes[0, 0].set_title(title)
     axes[-1, 0].set_xlabel("time [s]")
@@ -619,7 +631,7 @@ def mode_shape_figure(rows: list[dict[str, Any]], title: str) -> Figure:
            ylabel="normalised real shape [-]", title=title)
     ax.axhline(0, color="k", lw=0.6)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=8, ncol=2)
     return _finish(fig)
 
 

@@ -29,7 +29,7 @@ caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; position: 
 th, td { border: 1px solid #d0d7de; padding: 0.2rem 0.5rem; }
 th { background: #f6f8fa; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.fail td, td.fail { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
-figure { margin: 1rem 0 1.6rem; } figure svg { max-width: 100%; height: auto; }
+figure { margin: 1rem 0 1.6rem; } figure svg { width: min(100%, 60rem); height: auto; }
 @media (max-width: 40rem) { body { padding: 0.5rem 0.8rem; } nav ol { columns: 1; } }
 figcaption { color: #586069; font-size: 0.9rem; }
 ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight: 600; }

@@ -297,7 +297,7 @@ def _frf(r: CampaignResults, s: Section) -> Section:
                               f"{_acquisition_text(acq)}; valid band {x['band'][0]:.3g}-{x['band'][1]:.4g} Hz "
                               f"(from: {low}; to: {high})"
                               + ("; " + ", ".join(f"{lab} |{name}| = {v:.3g} ({20 * np.log10(v):+.2f} dB)"
-                                                  for v, lab in limits) if limits else "") + "."))
+                                                  for v, lab in limits) if limits else "") + ".", appendix=True))
     s.blocks.insert(1, Table(list(acquisition[0]), acquisition,
                              ["test", "estimator", "sample rate [Hz]", "segment [samples]", "Δf [Hz]", "averages",
                               "window", "overlap [%]", "detrend"],
@@ -414,7 +414,8 @@ def _modal(r: CampaignResults, s: Section) -> Section:
         sel = [row for row in rows if (row["g1"], row["g2"], row["loop"]) == key]
         if any(row["kind"] == "oscillating" for row in sel):
             s.add(FigureBlock(partial(figures.mode_shape_figure, sel, f"mode shapes, {key[0]}:{key[1]}, {key[2]} loop"),
-                              f"Mode shapes of the oscillating modes, gears {key[0]}:{key[1]}, {key[2]} loop."))
+                              f"Mode shapes of the oscillating modes, gears {key[0]}:{key[1]}, {key[2]} loop.",
+                              appendix=True))
     return s
 
 
@@ -427,7 +428,8 @@ def _sensitivity(r: CampaignResults, s: Section) -> Section:
         curves = {n: arrays[f"{parameter}/{n}"] for n in ("G6_RST", "G4_RST", "G6_DR", "G4_DR")}
         fam = Family(parameter, values, arrays[f"{parameter}/freq"], curves, {})
         s.add(FigureBlock(partial(figures.family_figure, fam, f"closed-loop FRFs against {figures.LABELS[parameter]}"),
-                          f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3)."))
+                          f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3).",
+                          appendix=True))
         d = doc.get(parameter, {})
         rows = [{"value": v, **{k: d[k][i] for k in METRICS if k in d}} for i, v in enumerate(d.get("values", []))]
         failing = [frozenset(m for m, kind, lim in TABLE2.limits() if not _meets(row.get(m), kind, lim))

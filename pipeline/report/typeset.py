@@ -170,7 +170,7 @@ def _table(t: Table) -> str:
     return f"#page(flipped: true)[\n{caption}{body}]\n"
 
 
-def _figure(b: FigureBlock) -> str:
+def _figure(b: FigureBlock, label: str | None = None) -> str:
     """A figure as vector graphics (its SVG inline, its text kept as text) with its numbered caption."""
     svg = b.rendered.get("svg") or render_svg(b.figure)
     w_in, h_in = b.size_inches()
@@ -180,10 +180,26 @@ def _figure(b: FigureBlock) -> str:
     if height > limit:
         width = width * limit / height
     return (f'#figure(image(bytes({_string(svg)}), format: "svg", width: {width:.1f}pt), '
-            f"caption: text(size: {CAPTION_PT}pt)[{_text(b.caption)}])\n")
+            f"caption: text(size: {CAPTION_PT}pt)[{_text(b.caption)}])" + (f" <{label}>" if label else "") + "\n")
 
 
-def _block(b: Any) -> str:
+def _block(b: Any, moved: list[tuple[str, FigureBlock]] | None = None) -> str:
+    """A block as Typst source; a figure marked for the appendix is left in ``moved`` and referred to here."""
+    if isinstance(b, FigureBlock) and b.appendix and moved is not None:
+        label = f"appendix-figure-{len(moved) + 1}"
+        moved.append((label, b))
+        return f"#text(size: {CAPTION_PT}pt)[@{label} (in the appendix of figures, page " \
+               f"#context counter(page).at(<{label}>).first()): {_text(_first_sentence(b.caption))}]\n\n"
+    return _plain_block(b)
+
+
+def _first_sentence(text: str) -> str:
+    """A caption's first sentence (its figure's reference in the text)."""
+    head = text.split(". ")[0].split("; ")[0]
+    return head if head.endswith(".") else head + "."
+
+
+def _plain_block(b: Any) -> str:
     if isinstance(b, Paragraph):
         return _text(b.text) + "\n\n"
     if isinstance(b, Table):
@@ -242,15 +258,19 @@ def typst_source(doc: Document) -> str:
         parts.append(f'#text(fill: rgb("#586069"), {_string(doc.subtitle)})\n\n')
     if doc.identification:
         parts.append(_identification(doc.identification))
+    moved: list[tuple[str, FigureBlock]] = []
     for i, s in enumerate(doc.sections):
-        parts.append(_section(s))
+        parts.append(_section(s, moved))
         if i == 0 and len(doc.sections) > 2:
             parts.append('#pagebreak(weak: true)\n#outline(title: "Contents", depth: 1)\n#pagebreak()\n')
+    if moved:
+        parts.append(f"#pagebreak(weak: true)\n= {_text('Appendix: figures of the sections above')}\n")
+        parts += [_figure(b, label) for label, b in moved]
     return "".join(parts)
 
 
-def _section(s: Section) -> str:
-    return "".join([f"= {_text(s.title)} <{s.key}>\n", *(_block(b) for b in s.blocks)])
+def _section(s: Section, moved: list[tuple[str, FigureBlock]]) -> str:
+    return "".join([f"= {_text(s.title)} <{s.key}>\n", *(_block(b, moved) for b in s.blocks)])
 
 
 def _font_paths() -> list[str]:
