@@ -197,8 +197,9 @@ def test_full_load_acceleration_in_second_gear_matches_the_closed_form() -> None
     assert a_sim == pytest.approx(a, rel=0.02)
     assert 2.5 < a_sim < 5.0                                 # a mid-size car in 2nd at full load, m/s^2
     # without the losses it would be quicker, by about the efficiency
-    bare = _run("gasoline", 2, "run-up", losses=NO_LOSSES)
-    assert np.polyfit(bare.t[sl], bare.v[sl], 1)[0] > 1.02 * a_sim
+    bare = _run("gasoline", 2, "run-up", losses=NO_LOSSES)     # (it reaches the limiter, and ends, sooner)
+    at = (bare.t >= 3.0) & (bare.t < 4.0)
+    assert np.polyfit(bare.t[at], bare.v[at], 1)[0] > 1.02 * a_sim
 
 
 @pytest.mark.parametrize("gear", [2, 5])
@@ -411,3 +412,22 @@ def test_the_maneuver_figure_gives_m2_its_axis_and_scales_km_h_by_the_overall_ra
         legend = a.get_legend()
         if legend is not None:
             assert legend.get_bbox_to_anchor().x0 >= a.get_window_extent().x1 - 1.0    # right of the data
+
+
+def test_the_run_up_reaches_the_limiter_it_names_or_says_it_cannot() -> None:
+    """In 2nd gear the run-up ends 2 s after the limiter first cuts (marked as a phase); in 6th the road load holds
+    the engine below the redline, so it runs its 60 s and no limiter is claimed."""
+    from pipeline.hil.simulate import describe
+
+    eng = ENGINES["gasoline"]
+    second = _run("gasoline", 2, "run-up")
+    [(at, _)] = [p for p in second.phases if p[1] == "limiter"]
+    assert second.t[-1] == pytest.approx(at + 2.0, abs=2e-3)
+    rpm = second.omega[:, 0] / RPM
+    assert rpm[second.t < at].max() < eng.redline_rpm + 1.0 < rpm[second.t <= at + 0.01].max() + 250.0
+    assert "the redline limiter cut in at" in describe(second)
+    sixth = _run("gasoline", 6, "run-up")
+    assert sixth.t[-1] == pytest.approx(60.0, abs=2e-3)
+    assert "limiter" not in [label for _, label in sixth.phases]
+    assert (sixth.omega[:, 0] / RPM).max() < eng.redline_rpm - eng.redline_band_rpm
+    assert "limiter" not in describe(sixth)

@@ -46,6 +46,8 @@ class Maneuver:
 
     ``neutral``: the DCT's clutches are open (the engine turns on its own, the vehicle stands still).
     ``engine_running``: whether the engine runs at t = 0 (otherwise it stands, at 0 rpm).
+    ``after_limiter``: end this many seconds [s] after the redline limiter first cuts the fuel (``duration`` is
+    then the longest it runs: in a high gear the engine takes long to get there); None: run ``duration``.
     """
 
     name: str
@@ -55,6 +57,7 @@ class Maneuver:
     neutral: bool = False
     engine_running: bool = True
     description: str = ""
+    after_limiter: float | None = None
 
     def __post_init__(self) -> None:
         if not self.phases or self.phases[0].t != 0.0:
@@ -95,9 +98,10 @@ def maneuvers(engine: EngineParams) -> dict[str, Maneuver]:
             Phase(0.0, "cruise"), Phase(1.0, "load", 0.5, ramp=0.2), Phase(2.5, "tip-out", 0.0, ramp=0.05)),
             description="cruising at 1500 rpm, 50 % pedal at 1 s, released at 2.5 s: fuel cut-off, engine braking "
                         "down to idle, where the governor takes over"),
-        "run-up": Maneuver("run-up", 12.0, 1500.0, (
-            Phase(0.0, "cruise"), Phase(0.5, "full load", 1.0, ramp=0.1)),
-            description="cruising at 1500 rpm, full load from 0.5 s up to the redline limiter"),
+        "run-up": Maneuver("run-up", 60.0, 1500.0, (
+            Phase(0.0, "cruise"), Phase(0.5, "full load", 1.0, ramp=0.1)), after_limiter=2.0,
+            description="cruising at 1500 rpm, full load from 0.5 s until 2 s on the redline limiter (60 s at "
+                        "most: in a high gear the road load holds the engine below the redline)"),
         "coast-down": Maneuver("coast-down", 12.0, 3000.0, (
             Phase(0.0, "cruise"), Phase(1.0, "foot off", 0.0, ramp=0.05)),
             description="cruising at 3000 rpm, foot off at 1 s: coasting with fuel cut off"),
@@ -277,7 +281,11 @@ def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray,
     u = np.zeros(7)                  # T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses
     F, G = plant.F, plant.G
     act = sv.tau2 / wheel_radius
+    limiter_at: float | None = None
+    end = n
     for k in range(n):
+        if k == end:
+            break
         t = k * dt
         reg, Tw = plant.contact(x)
         l_dct, l_mt = plant.loss_torques(x, Tw)
@@ -294,17 +302,26 @@ def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray,
         L[k] = (l_dct, l_mt)
         out[k] = (pedal, key, T1, F @ x + G @ u[:4], Tw, veh.v, w_ref, reg, eng.running)
         x = plant.step(x, u)
+        if limiter_at is None and eng.limiting:
+            limiter_at = t
+            if man.after_limiter is not None:
+                end = min(n, k + 1 + round(man.after_limiter / dt))
+    n = min(n, end)
+    out, X, L = out[:n], X[:n], L[:n]
     out_d = {name: out[:, i] for i, name in enumerate(names)}
+    phases = tuple((ph.t, ph.label) for ph in man.phases)
+    if limiter_at is not None:
+        phases = (*phases, (limiter_at, "limiter"))
     return HilResult(t=np.arange(n) * dt, pedal=out_d["pedal"], key=out_d["key"], T1=out_d["T1"], T6=out_d["T6"],
                      wheel_torque=out_d["Tw"], v=out_d["v"], omega_ref=out_d["wref"], theta=X[:, :6],
                      omega=X[:, 6:12], contact=out_d["contact"].astype(np.int8),
-                     running=out_d["running"].astype(bool), losses=L,
-                     phases=tuple((ph.t, ph.label) for ph in man.phases))
+                     running=out_d["running"].astype(bool), losses=L, phases=phases)
 
 
 def describe(r: HilResult) -> str:
     """One line of what a run did: engine speed, vehicle speed and the torques (rpm, km/h, N m)."""
     rpm = r.omega[:, 0] / RPM
-    return (f"engine {rpm[0]:.0f} -> {rpm[-1]:.0f} rpm (range {rpm.min():.0f}-{rpm.max():.0f}), vehicle "
+    limiter = next((f"; the redline limiter cut in at {t:.2f} s" for t, label in r.phases if label == "limiter"), "")
+    return (f"engine {rpm[0]:.0f} -> {rpm[-1]:.0f} rpm (range {rpm.min():.0f}-{rpm.max():.0f}){limiter}, vehicle "
             f"{r.v[0] * 3.6:.1f} -> {r.v[-1] * 3.6:.1f} km/h, engine torque {r.T1.min():.0f} to {r.T1.max():.0f} N m, "
             f"wheel torque {r.wheel_torque.min():.0f} to {r.wheel_torque.max():.0f} N m")
