@@ -25,11 +25,11 @@ h2 { border-bottom: 1px solid #d0d7de; padding-bottom: 0.2rem; margin-top: 2.2re
 nav ol { columns: 2; }
 table { border-collapse: collapse; margin: 0.6rem 0 1.2rem; font-size: 0.86rem; }
 caption { text-align: left; font-weight: 600; padding-bottom: 0.3rem; position: sticky; left: 0;
-          max-width: calc(100vw - 3rem); }
+          max-width: min(calc(100vw - 3rem), 64rem); }
 th, td { border: 1px solid #d0d7de; padding: 0.2rem 0.5rem; }
 th { background: #f6f8fa; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.fail td, td.fail { background: #ffebe9; } tr.pass td.verdict { color: #1a7f37; }
-figure { margin: 1rem 0 1.6rem; } figure svg { width: min(100%, 60rem); height: auto; }
+figure { margin: 1rem 0 1.6rem; } figure svg { width: min(100%, 46rem); height: auto; }
 @media (max-width: 40rem) { body { padding: 0.5rem 0.8rem; } nav ol { columns: 1; } }
 figcaption { color: #586069; font-size: 0.9rem; }
 ul.findings li { margin: 0.2rem 0; } .sev-warning { color: #9a6700; font-weight: 600; }
@@ -38,6 +38,13 @@ input.filter { margin: 0.4rem 0; padding: 0.2rem 0.4rem; width: 18rem; max-width
 table.sortable th { cursor: pointer; } table.sortable th:hover { background: #eaeef2; }
 table.sortable td { white-space: nowrap; }
 div.scroll { overflow-x: auto; max-width: 100%; } td.num, td a { white-space: nowrap; }
+@page { size: A4; margin: 14mm; }
+@media print {
+  body { max-width: none; padding: 0; font-size: 9.5pt; }
+  h2 { break-after: avoid; } caption { break-after: avoid; } tr, figure { break-inside: avoid; }
+  thead { display: table-header-group; } div.scroll { overflow: visible; } table { font-size: 8pt; }
+  input.filter { display: none; } figure svg { width: 100%; }
+}
 """
 
 #: Sorting (a click on a heading; numbers by their full value) and filtering (rows holding the text) of the
