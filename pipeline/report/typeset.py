@@ -28,6 +28,8 @@ BODY_PT, TABLE_PT, CAPTION_PT = 9.5, 8.0, 8.5
 _MARGIN_MM = 16.0
 _PORTRAIT_PT = (210.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
 _LANDSCAPE_PT = (297.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
+#: How a landscape page opens in the source (a section that starts with one puts its heading on it).
+_LANDSCAPE = "#page(flipped: true)[\n"
 #: The average advance of a character of the table font, as a share of its size (DejaVu Sans, digits).
 _CHAR_EM = 0.58
 _SUB = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
@@ -167,7 +169,7 @@ def _table(t: Table) -> str:
             used += widths[c]
         parts.append((cols, hs))
     body = "".join(_table_code(t, cols, hs) + "#v(4pt)\n" for cols, hs in parts)
-    return f"#page(flipped: true)[\n{caption}{body}]\n"
+    return f"{_LANDSCAPE}{caption}{body}]\n"
 
 
 def _figure(b: FigureBlock, label: str | None = None) -> str:
@@ -270,7 +272,13 @@ def typst_source(doc: Document) -> str:
 
 
 def _section(s: Section, moved: list[tuple[str, FigureBlock]]) -> str:
-    return "".join([f"= {_text(s.title)} <{s.key}>\n", *(_block(b, moved) for b in s.blocks)])
+    """A section; one that opens with a landscape table has its heading on that page (not left alone)."""
+    heading = f"= {_text(s.title)} <{s.key}>\n"
+    blocks = [_block(b, moved) for b in s.blocks]
+    if blocks and blocks[0].startswith(_LANDSCAPE):
+        blocks[0] = _LANDSCAPE + heading + blocks[0][len(_LANDSCAPE):]
+        heading = ""
+    return "".join([heading, *blocks])
 
 
 def _font_paths() -> list[str]:
