@@ -383,11 +383,12 @@ def test_the_summary_holds_current_against_recommended(reported: tuple[Path, Pat
     _, p = _parse(out)
     assert p.sections[0] == "summary"
     # the answer first: the verdict with the drive's gains, the gains to set, what they change, both on the model
-    summary_tables = [t["caption"] for t in p.tables[:4]]
+    summary_tables = [t["caption"] for t in p.tables[:3]]
     assert [c.split(":")[0].split(" (")[0] for c in summary_tables] == [
         "Requirements with the gains the drive ran with", "The gains to set on the drive, per gear pair",
-        "What the recommended gains change against the drive's", "Current against recommended gains on the "
-        "campaign's model"]
+        "What the recommended gains change against the drive's"]
+    assert any(t["caption"].startswith("Current against recommended gains on the campaign's model")
+               for t in p.tables)                              # the like-for-like detail, in the calibration
     rows = p.table("What the recommended gains change")
     assert [r["quantity"][0] for r in rows][:3] == ["Fig. 24 step overshoot", "Fig. 24 rise time",
                                                     "Fig. 24 settling time"]
@@ -445,8 +446,7 @@ def _font_sizes(page: Any) -> list[tuple[float, str]]:
 
 def test_the_pdf_is_a_document_to_hand_on(reported: tuple[Path, Path]) -> None:
     """Page 1: the title, the identification block and the answer (every gain and requirement value whole);
-    fonts embedded; the table of contents with page numbers; no local path; the text of the pages, outside the
-    figures, no smaller than 7.5 pt."""
+    fonts embedded; the table of contents with page numbers; no local path; no text smaller than 7.5 pt."""
     work, out = reported
     reader = PdfReader(out / "report.pdf")
     first = reader.pages[0].extract_text()
@@ -469,10 +469,8 @@ def test_the_pdf_is_a_document_to_hand_on(reported: tuple[Path, Path]) -> None:
             assert any(k.startswith("/FontFile") for k in desc["/FontDescriptor"].get_object()), font["/BaseFont"]
     contents = next(p.extract_text() for p in reader.pages if p.extract_text().lstrip().startswith("Contents"))
     assert re.search(r"Summary and findings[ .]*1\b", contents)
-    # the text size, on the pages without a figure (a figure's own text is its drawing's, scaled to the page)
-    plain = [pg for pg in reader.pages if not re.search(r"Figure\s\d+:", pg.extract_text())]
-    assert plain
-    assert min(size for pg in plain for size, _ in _font_sizes(pg)) >= 7.45
+    # no text smaller than 7.5 pt on any page, the figures' own labels included (they are drawn at print size)
+    assert min(size for pg in reader.pages for size, _ in _font_sizes(pg)) >= 7.45
 
 
 def test_the_identification_block_is_the_manifests_and_no_string_can_inject(tmp_path: Path) -> None:

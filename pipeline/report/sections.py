@@ -98,11 +98,15 @@ def _summary(r: CampaignResults, s: Section) -> Section:
     _answer(r, s)
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
-    if val and val["findings"]:
-        order = {"warning": 0, "info": 1}
-        items = sorted(val["findings"], key=lambda f: (order.get(f["severity"], 2), f["test_id"]))
-        s.add(Paragraph("What to look at (warnings first):"))
-        s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in items]))
+    warnings = [f for f in (val or {}).get("findings", []) if f["severity"] != "info"]
+    if warnings:
+        s.add(Paragraph("What to look at:"))
+        s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in sorted(warnings,
+                                                                                     key=lambda f: f["test_id"])]))
+    notes = len((val or {}).get("findings", [])) - len(warnings)
+    if notes:
+        s.add(Paragraph(f"{notes} note(s) on what sets each validity band and on the tests are in the validation "
+                        "section."))
     return s
 
 
@@ -130,9 +134,6 @@ def _answer(r: CampaignResults, s: Section) -> None:
     costs = _cost_table(rec)
     if costs is not None:
         s.add(costs)
-    comparison = _comparison_table(rec)
-    if comparison is not None:
-        s.add(comparison)
     tuning = r.tuning or {}
     for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
         band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
@@ -487,6 +488,9 @@ def _tuning(r: CampaignResults, s: Section) -> Section:
                                       "P(pass)", "sigma of worst margin"],
                 caption="Per gear pair: the set it uses, its worst relative margin there, the best it reaches "
                         "alone, and the probability of passing given the damping's uncertainty"))
+    comparison = _comparison_table(r.recommendation)
+    if comparison is not None:
+        s.add(comparison)
     margins = [{"gears": p, "worst_margin": tuning["worst_margin"][p], **tuning["margins_rel"][p]}
                for p in tuning["pairs"]]
     if margins:
@@ -533,6 +537,11 @@ def _validation(r: CampaignResults, s: Section) -> Section:
                 caption="Step tests: measured against simulated (times in s, from the step)"))
     s.add(Table(["test_id", "rms_error_rad_s", "rms_error_pct_of_step"], val["step_errors"],
                 caption="RMS error of theta6' over each step test"))
+    notes = [f for f in val.get("findings", []) if f["severity"] == "info"]
+    if notes:
+        s.add(Paragraph("Notes (the warnings are in the summary):"))
+        s.add(Findings([(f["severity"], f["test_id"], f["message"])
+                        for f in sorted(notes, key=lambda f: f["test_id"])]))
     return s
 
 
