@@ -47,7 +47,7 @@ def main() -> int:
         seconds = {s.stage: s.seconds for s in results[0].stages}
         missed += check("the fit stage of the default campaign [s]", seconds["fit"], 5.0, higher_is_better=False,
                         unit=" s")
-        missed += check("the report stage of the default campaign [s]", seconds["report"], 5.0,
+        missed += check("the report stage of the default campaign [s]", seconds["report"], 3.0,
                         higher_is_better=False, unit=" s")
         cmd = [sys.executable, "-m", "pipeline.cli", "run", str(root / "raw" / "default"),
                "--processed", str(root / "processed"), "--reports", str(root / "reports")]

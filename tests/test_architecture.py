@@ -326,7 +326,7 @@ def test_compare_outputs_finds_a_changed_number_and_nothing_else(tmp_path: Path)
 #: What a command that computes nothing must not import (each costs 0.04-0.6 s; a rerun's verdict reads
 #: validation.json, not validation.h5).
 HEAVY = ("matplotlib", "dask", "distributed", "mcap", "asammdf", "nptdms", "scipy.signal", "scipy.optimize",
-         "pipeline.stages.fit", "pipeline.stages.report", "h5py", "pydantic")
+         "scipy.linalg", "pipeline.stages.fit", "pipeline.stages.report", "h5py", "pydantic")
 
 
 def heavy_imports(args: list[str], cwd: Path | None = None) -> list[str]:

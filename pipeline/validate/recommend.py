@@ -19,8 +19,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pipeline.model.requirements import METRIC_UNITS, margin
-
 #: The gains as the drive's parameters: (key, symbol, unit).
 GAIN_PARAMETERS: tuple[tuple[str, str, str], ...] = (
     ("kp", "Kp", "N m/(rad/s)"), ("ki", "Ki", "N m/rad"), ("kd", "Kd", "N m/(rad/s^2)"), ("tf", "tF", "s"))
@@ -75,6 +73,10 @@ def _differs(plant: dict[str, str], tuning: dict[str, Any]) -> str:
 
 def _requirement(metric: str, kind: str, limit: float, value: Any, source: str, model: Any = None
                  ) -> dict[str, Any]:
+    # the model's tables imported here, not with the module: the closing lines of a run that computes nothing
+    # render a stored recommendation and must not load the model (and scipy) for it
+    from pipeline.model.requirements import METRIC_UNITS
+
     v, mv = _number(value), _number(model if model is not None else value)
     return {"name": f"{metric}_{kind}", "metric": metric, "kind": kind, "limit": limit,
             "unit": METRIC_UNITS.get(metric, "-"), "value": v, "model": mv, "source": source,
@@ -84,6 +86,8 @@ def _requirement(metric: str, kind: str, limit: float, value: Any, source: str, 
 
 def _relative(v: float | None, limit: float, kind: str) -> Any:
     """(limit - value)/|limit| for a maximum, (value - limit)/|limit| for a minimum; None without a value."""
+    from pipeline.model.requirements import margin
+
     return None if v is None or not limit else float(margin(v, limit, kind)) / abs(limit)
 
 
