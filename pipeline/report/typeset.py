@@ -2,10 +2,10 @@
 
 Why Typst: its compiler comes as one wheel (``typst`` on PyPI) with its PDF writer, its SVG reader and its
 fonts inside, so a user's machine needs no system library (WeasyPrint needs Pango and its stack); it sets
-a 30-page report in some 50 ms; and it does what a customer document needs without hand-written layout: a
-table of contents with page numbers, "page N of M", headings kept with what follows, tables that break
-between rows and repeat their header, landscape pages for wide tables, fonts embedded (subsets), figures
-as vectors (the SVG the HTML shows, not a raster).
+the demo's 28 pages, 27 vector figures among them, in about 0.7 s (most of it reading their SVG); and it does
+what a customer document needs without hand-written layout: a table of contents with page numbers, "page N
+of M", headings kept with what follows, tables that break between rows and repeat their header, landscape
+pages for wide tables, fonts embedded (subsets), figures as vectors (the SVG the HTML shows, not a raster).
 
 Every string of the document enters the Typst source as a string literal (``#"..."``), never as markup,
 so no character of a log, a manifest or a note can break or inject into the page.  Numbers are set in
