@@ -109,3 +109,21 @@ def test_without_a_validation_the_drive_s_verdict_is_the_model_s_and_without_a_c
     assert [p["pair"] for p in nothing["pairs"]] == ["5:5"]
     assert plant_of("Table 1")["kind"] == "table1"
     assert plant_of("bench.toml")["kind"] == "bench"
+
+
+def test_a_calibration_from_before_rounding_still_renders() -> None:
+    """A campaign calibrated by an older benchcal (no plant, no gain digits in tuning.json) gets a
+    recommendation on the fly that says so, and the report's summary renders it."""
+    from pipeline.model.params import TABLE1
+    from pipeline.report.document import Paragraph, Section
+    from pipeline.report.sections import CampaignResults, _summary
+
+    old = {k: v for k, v in TUNING.items() if k not in ("plant", "gain_digits")}
+    rec = recommendation(old, VALIDATION)
+    assert rec["gain_digits"] is None
+    assert rec["plant"]["source"] == "model/identified.toml"          # the validation's model
+    r = CampaignResults(label="c", entries=[], logger={}, prior=TABLE1, validation={**VALIDATION, "failed": {},
+                                                                                    "findings": []},
+                        tuning=old, recommendation=rec)
+    text = " ".join(b.text for b in _summary(r, Section("summary", "Summary")).blocks if isinstance(b, Paragraph))
+    assert "it predates rounding to the drive's resolution" in text

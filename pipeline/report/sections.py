@@ -127,9 +127,11 @@ def _answer(r: CampaignResults, s: Section) -> None:
     s.add(Paragraph(f"Calibration ({rec['mode']}): " + (
         f"every one of the {len(calibrated)} calibrated gear pair(s) passes with the gains below" if not failing else
         f"NOT every pair: no gain set meets {', '.join(failing)}") + "."))
-    s.add(Paragraph(f"The gains to set were {rec['differs']}. They are rounded to {rec['gain_digits']} significant "
-                    "digits (the drive's parameter resolution), and the requirements were checked at the rounded "
-                    "values."))
+    digits = rec.get("gain_digits")
+    rounding = (f"They are rounded to {digits} significant digits (the drive's parameter resolution), and the "
+                "requirements were checked at the rounded values." if digits else
+                "They are as the calibration found them (it predates rounding to the drive's resolution).")
+    s.add(Paragraph(f"The gains to set were {rec['differs']}. {rounding}"))
     s.add(_gains_to_set_table(rec))
     costs = _cost_table(rec)
     if costs is not None:
