@@ -315,3 +315,17 @@ def test_an_undated_campaign_is_dated_by_its_logs_and_the_index_says_so(tmp_path
     rows = {r["campaign"]: r for r in json.loads((tmp_path / "idx" / "index.json").read_text())["campaigns"]}
     assert (rows["early"]["date"], rows["early"]["dated_by"]) == ("2026-11-30", "logs' start")
     assert rows["both"]["dated_by"] == "manifest"
+
+
+def test_a_start_time_past_any_date_is_not_a_date(tmp_path: Path) -> None:
+    """An MDF4 header whose start is 2^64 - 1 ns (year 2554) or 0 gives no date, and nothing raises; 2017 does."""
+    import struct
+
+    from pipeline.io.logs import log_start_time
+
+    for start in (2**64 - 1, 0, 1_500_000_000 * 10**9):
+        block = b"##HD" + b"\0" * 4 + struct.pack("<QQ", 104, 6) + b"\0" * 48 + struct.pack("<Q", start)
+        f = tmp_path / f"h{start}.mf4"
+        f.write_bytes(b"MDF     4.10    " + b"\0" * 48 + block + b"\0" * 64)
+        got = log_start_time(f)
+        assert got == (1_500_000_000.0 if start == 1_500_000_000 * 10**9 else None), start

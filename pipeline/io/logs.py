@@ -51,8 +51,8 @@ def log_start_time(path: Path) -> float | None:
     """When a log's recording started [s since 1970, UTC], as the file records it; None where it does not.
 
     MCAP: the statistics' first log time; MDF4: the header's start time.  A time before 2000 is a clock that
-    counts from power-up, not a date, and gives None.  A file that cannot be read gives None too: its test
-    fails on its own when it is read.
+    counts from power-up, not a date, and gives None; so does one after 2100 (a damaged header).  A file that
+    cannot be read gives None too: its test fails on its own when it is read.
     """
     try:
         start = log_format(detect_format(path)).function("start")
@@ -64,7 +64,8 @@ def log_start_time(path: Path) -> float | None:
         t = start(Path(path))
     except (OSError, ValueError, FormatError):
         return None
-    return t if t is not None and t >= DATED_AFTER_S else None
+    # a clock past the year 2100 is a damaged or a hostile header, not a date
+    return t if t is not None and DATED_AFTER_S <= t < 4_102_444_800.0 else None
 
 
 def read_signals(path: Path, requests: dict[str, list[str]], layouts: dict[str, dict[str, Any]],
