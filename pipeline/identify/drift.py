@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.model.modal import mac, row_shape
+
 #: The two-sided 95 % normal quantile the fit's intervals use (:data:`pipeline.identify.fit.Z95`, repeated here
 #: so that the index does not import the fit's scipy).
 Z95 = 1.959963984540054
@@ -148,17 +150,12 @@ def joint_drift(ref: IdentifiedSet, cur: IdentifiedSet) -> dict[str, Any]:
 
 
 def _shape(r: Mapping[str, Any]) -> np.ndarray | None:
+    """A row's mode shape where it is whole (finite, not zero), else None (the row pairs by its index)."""
     try:
-        mag = np.array([float(r[f"psi{k}_abs"]) for k in range(1, 7)])
-        deg = np.array([float(r[f"psi{k}_deg"]) for k in range(1, 7)])
+        shape = row_shape(r)
     except (KeyError, TypeError, ValueError):
         return None
-    shape = mag * np.exp(1j * np.deg2rad(deg))
     return shape if np.all(np.isfinite(shape)) and np.any(shape != 0) else None
-
-
-def _mac(a: np.ndarray, b: np.ndarray) -> float:
-    return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
 
 
 #: A mode is paired with the reference's mode of the same pair and loop whose shape is closest, if its MAC is
@@ -195,19 +192,19 @@ def modal_shift(ref_rows: list[dict[str, Any]], cur_rows: list[dict[str, Any]]) 
             continue
         shape = _shape(r)
         if shape is not None and all(_shape(c) is not None for c in cands):
-            macs = [_mac(shape, _shape(c)) for c in cands]  # type: ignore[arg-type]
+            macs = [mac(shape, _shape(c)) for c in cands]  # type: ignore[arg-type]
             k = int(np.argmax(macs))
             if macs[k] < MAC_MIN:
                 continue
-            b, mac = cands[k], macs[k]
+            b, score = cands[k], macs[k]
         else:
             same = [c for c in cands if str(c["mode"]) == str(r["mode"])]
             if not same:
                 continue
-            b, mac = same[0], math.nan
+            b, score = same[0], math.nan
         f0, f1 = float(b["f_natural_hz"]), float(r["f_natural_hz"])
         out.append({"gears": f"{r['g1']}:{r['g2']}", "loop": r["loop"], "mode": int(r["mode"]),
-                    "reference_mode": int(b["mode"]), "mac": mac, "f_reference_hz": f0, "f_hz": f1,
+                    "reference_mode": int(b["mode"]), "mac": score, "f_reference_hz": f0, "f_hz": f1,
                     "shift_hz": f1 - f0, "shift_pct": 100.0 * (f1 / f0 - 1.0)})
     return out
 

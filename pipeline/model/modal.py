@@ -8,7 +8,9 @@ element is 1 (modulus 1, phase 0).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -213,16 +215,41 @@ def mac(a: np.ndarray, b: np.ndarray) -> float:
     Parameters
     ----------
     a, b : (n,) ndarray
-        Mode shapes (complex), on the same coordinates; a non-finite entry counts as 0.
+        Mode shapes (complex), on the same coordinates.
 
     Returns
     -------
     float
-        In [0, 1]; 0 where either shape is zero.
+        In [0, 1]; 0 where either shape is zero, nan for a shape that is not finite.
     """
-    a, b = np.nan_to_num(np.asarray(a, dtype=complex)), np.nan_to_num(np.asarray(b, dtype=complex))
+    a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return float("nan")
     den = float(np.real(np.vdot(a, a)) * np.real(np.vdot(b, b)))
     return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
+
+
+def row_shape(row: Mapping[str, Any]) -> np.ndarray:
+    """A mode's shape (6,) from its row of :func:`mode_rows` (``psi<k>_abs`` and ``psi<k>_deg``), as it is there.
+
+    Parameters
+    ----------
+    row : mapping
+        A modal table's row.
+
+    Returns
+    -------
+    (6,) complex ndarray
+        Non-finite where the row's shape is.
+
+    Raises
+    ------
+    KeyError, TypeError, ValueError
+        A row without the shape's columns, or with one that is not a number.
+    """
+    mag = np.array([float(row[f"psi{k}_abs"]) for k in range(1, 7)])
+    deg = np.array([float(row[f"psi{k}_deg"]) for k in range(1, 7)])
+    return mag * np.exp(1j * np.deg2rad(deg))
 
 
 def track_modes(shapes: list[np.ndarray], threshold: float = 0.5) -> list[list[int]]:
@@ -252,7 +279,8 @@ def track_modes(shapes: list[np.ndarray], threshold: float = 0.5) -> list[list[i
         ids = [-1] * len(cur)
         if k and len(cur) and len(shapes[k - 1]):
             prev = shapes[k - 1]
-            m = np.array([[mac(p, c) for c in cur] for p in prev])
+            # a shape's non-finite entries count as 0 (a partly known shape still pairs by the rest)
+            m = np.array([[mac(np.nan_to_num(p), np.nan_to_num(c)) for c in cur] for p in prev])
             rows, cols = linear_sum_assignment(-m)
             for r, c in zip(rows, cols, strict=True):
                 if m[r, c] >= threshold:

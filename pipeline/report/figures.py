@@ -174,13 +174,12 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
     consecutive gears, :func:`pipeline.model.modal.track_modes`), and a line joins only adjacent gears where
     the same mode is seen at both, so that a mode that appears at one gear only is a point, not a line.
     """
-    from pipeline.model.modal import track_modes
+    from pipeline.model.modal import row_shape, track_modes
 
     sel = [r for r in rows if r["loop"] == loop and r["kind"] == "oscillating" and r[fixed] == "5"]
     gears = sorted({str(r[sweep]) for r in sel}, key=_gear_number)
     at = {g: sorted((r for r in sel if str(r[sweep]) == g), key=lambda r: float(r["f_natural_hz"])) for g in gears}
-    shapes = [np.array([[float(r[f"psi{i}_abs"]) * np.exp(1j * np.radians(float(r[f"psi{i}_deg"])))
-                         for i in range(1, 7)] for r in at[g]]).reshape(-1, 6) for g in gears]
+    shapes = [np.array([row_shape(r) for r in at[g]]).reshape(-1, 6) for g in gears]
     tracks = track_modes(shapes)
     n = 1 + max((t for ts in tracks for t in ts), default=-1)
     x = np.array([_gear_number(g) for g in gears], dtype=float)

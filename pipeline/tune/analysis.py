@@ -9,27 +9,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from pipeline.model.frf import closed_loop_frf, make_plant
-from pipeline.model.modal import MODE_COLUMNS, Mode, closed_loop_modes, mode_rows, open_loop_modes
+from pipeline.model.modal import MODE_COLUMNS, Mode, closed_loop_modes, mac, mode_rows, open_loop_modes
 from pipeline.model.params import FORWARD_GEARS, BenchParameters, Gains, GearPair, all_forward_pairs
 from pipeline.model.requirements import METRICS, requirement_metrics
-
-
-def mac(a: np.ndarray, b: np.ndarray) -> float:
-    """Modal assurance criterion |a^H b|^2 / ((a^H a)(b^H b)) of two complex shapes (0..1).
-
-    Parameters
-    ----------
-    a, b : (n,) complex ndarray
-        Mode shapes.
-
-    Returns
-    -------
-    float
-        In [0, 1]; nan for a shape that is not finite.
-    """
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        return float("nan")
-    return float(abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real))
 
 
 def pair_modes(closed: list[Mode], opened: list[Mode]) -> dict[int, tuple[int, float]]:
