@@ -221,7 +221,7 @@ class Requirements:
         list of (str, str, float)
             The limit in the metric's unit (:data:`METRIC_UNITS`).
         """
-        return [(*_split(f.name), getattr(self, f.name)) for f in fields(self) if f.name not in _TIME_FIELDS]
+        return [(*split_requirement(f.name), getattr(self, f.name)) for f in fields(self) if f.name not in _TIME_FIELDS]
 
     def time_limits(self) -> list[tuple[str, str, float]]:
         """(metric, 'max', limit) for every time-domain requirement that is set.
@@ -230,7 +230,8 @@ class Requirements:
         -------
         list of (str, str, float)
         """
-        return [(*_split(name), getattr(self, name)) for name in _TIME_FIELDS if getattr(self, name) is not None]
+        return [(*split_requirement(name), getattr(self, name)) for name in _TIME_FIELDS
+                if getattr(self, name) is not None]
 
     def names(self) -> list[str]:
         """Every requirement's name (``metric_kind``), frequency-domain first: the rows of a margin table.
@@ -245,7 +246,18 @@ class Requirements:
 _TIME_FIELDS = tuple(m.key for m in METRIC_TABLE if m.time_domain and m.key is not None)
 
 
-def _split(name: str) -> tuple[str, str]:
+def split_requirement(name: str) -> tuple[str, str]:
+    """A requirement's name as (metric, kind): ``G6_RST_peak_max`` -> (``G6_RST_peak``, ``max``).
+
+    Parameters
+    ----------
+    name : str
+        ``<metric>_<kind>``, as :meth:`Requirements.names` gives it.
+
+    Returns
+    -------
+    (str, str)
+    """
     metric, _, kind = name.rpartition("_")
     return metric, kind
 

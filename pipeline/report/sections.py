@@ -21,14 +21,14 @@ import numpy as np
 from pipeline import __version__
 from pipeline.formatting import format_value
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
-from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin
+from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin, split_requirement
 from pipeline.records import TestRecord
 from pipeline.report import figures
 from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
 from pipeline.signals.frfest import band_edge_reasons
 from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
-from pipeline.validate.recommend import comparison_rows
+from pipeline.validate.recommend import GAIN_PARAMETERS, comparison_rows
 
 #: The libraries whose versions the provenance lists.
 LIBRARIES = ("numpy", "scipy", "pandas", "h5py", "matplotlib", "mcap", "asammdf", "typer", "dask")
@@ -149,9 +149,8 @@ def _answer(r: CampaignResults, s: Section) -> None:
 
 
 def _requirement_label(q: dict[str, Any]) -> str:
-    """``G6_RST_peak ≤ 1.3``, ``G6_RST_bandwidth_hz ≥ 2 Hz``: a requirement with its limit and unit."""
-    unit = q.get("unit") or "-"
-    return f"{q['metric']} {'≤' if q['kind'] == 'max' else '≥'} {q['limit']:g}" + ("" if unit == "-" else f" {unit}")
+    """A recommendation's requirement row as :func:`_limit_heading` writes it: ``G6_RST_bandwidth_hz ≥ 2 Hz``."""
+    return _limit_heading(q["name"], q["limit"], {q["metric"]: q.get("unit") or "-"})
 
 
 def _current_verdict_table(rec: dict[str, Any]) -> Table | None:
@@ -170,8 +169,6 @@ def _current_verdict_table(rec: dict[str, Any]) -> Table | None:
 
 def _gains_to_set_table(rec: dict[str, Any]) -> Table:
     """Per calibrated pair: the set and the gains to set with units, the worst margin with them, P(pass)."""
-    from pipeline.validate.recommend import GAIN_PARAMETERS
-
     rows = []
     for p in rec["pairs"]:
         r = p.get("recommended")
@@ -184,7 +181,7 @@ def _gains_to_set_table(rec: dict[str, Any]) -> Table:
         rows.append({"pair": p["pair"], "set": r["set"], **{k: g.get(k) for k, _, _ in GAIN_PARAMETERS},
                      "worst_margin": r["worst_margin"] if r["gains"] else None, "p_pass": r.get("p_pass"),
                      "note": note})
-    heads = ["pair", "set", *[f"{sym} [{unit}]" for _, sym, unit in GAIN_PARAMETERS], "worst margin", "P(pass)", "note"]
+    heads = ["pair", "set", *_GAIN_HEADS[2:], "worst margin", "P(pass)", "note"]
     return Table(list(rows[0]) if rows else ["pair"], rows, heads, digits=max(4, int(rec.get("gain_digits") or 4)),
                  caption="The gains to set on the drive, per gear pair (also in gains.csv), with the worst relative "
                          "margin they leave and the probability of passing given the damping's uncertainty")
@@ -342,14 +339,14 @@ def _acquisition_text(a: dict[str, Any]) -> str:
 
 def _limit_heading(name: str, limit: float, units: dict[str, str]) -> str:
     """A requirement as a column heading: ``G6_RST_peak <= 1.3``, ``G6_RST_bandwidth_hz >= 2 Hz``."""
-    metric, _, kind = name.rpartition("_")
+    metric, kind = split_requirement(name)
     unit = units.get(metric, "")
     return f"{metric} {'≤' if kind == 'max' else '≥'} {limit:g}" + (f" {unit}" if unit not in ("", "-") else "")
 
 
 #: The leading columns of a current-against-recommended table and their headings.
-_GAIN_KEYS = ("pair", "gains", "kp", "ki", "kd", "tf")
-_GAIN_HEADS = ("pair", "gains", "Kp [N m/(rad/s)]", "Ki [N m/rad]", "Kd [N m/(rad/s^2)]", "tF [s]")
+_GAIN_KEYS = ("pair", "gains", *(key for key, _, _ in GAIN_PARAMETERS))
+_GAIN_HEADS = ("pair", "gains", *(f"{symbol} [{unit}]" for _, symbol, unit in GAIN_PARAMETERS))
 
 
 def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:

@@ -91,16 +91,13 @@ def _relative(v: float | None, limit: float, kind: str) -> Any:
     return None if v is None or not limit else float(margin(v, limit, kind)) / abs(limit)
 
 
-def _split(name: str) -> tuple[str, str]:
-    metric, _, kind = name.rpartition("_")
-    return metric, kind
-
-
 def _model_rows(tuning: dict[str, Any], metrics: dict[str, Any]) -> list[dict[str, Any]]:
     """Each requirement of the calibration at the metrics of one gain set (values from the model)."""
+    from pipeline.model.requirements import split_requirement
+
     limits = tuning.get("requirements", {})
     return [_requirement(m, k, float(limits[name]), metrics.get(m), "model")
-            for name in tuning.get("requirement_names", []) for m, k in [_split(name)]]
+            for name in tuning.get("requirement_names", []) for m, k in [split_requirement(name)]]
 
 
 def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
