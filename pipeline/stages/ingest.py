@@ -56,7 +56,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
     bench = bench_params_path(store.raw, doc)
-    store.save_campaign_info(doc, bench)        # the bench file and the output folder checked before any test is read
+    info = store.save_campaign_info(doc, bench)  # the bench file and the output folder checked before any test is read
     out = StageOutcome()
     tests = doc["tests"]
     # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
@@ -68,6 +68,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
         results[i] = (ok, result)
         if progress:
             progress(tests[i]["id"], done + 1, len(tests))
+    starts = []                                 # when each log started recording, as the file says
     for i, entry in enumerate(tests):
         ok, result = results[i]
         if not ok:
@@ -75,14 +76,15 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
             continue
         rec, notes = result
         out.written[entry["id"]] = store.save_test(rec)
+        if "log_start_utc" in rec.provenance:
+            starts.append(rec.provenance["log_start_utc"])
         if notes:
             out.warnings[entry["id"]] = notes
     if progress:
         progress("done", len(tests), len(tests))
-    # again, with the campaign's start as its logs record it: the index's date where the manifest gives none
-    records = [result[0] for ok, result in results.values() if ok]
-    starts = [rec.provenance["log_start_utc"] for rec in records if "log_start_utc" in rec.provenance]
-    info = store.save_campaign_info(doc, bench, log_start_utc=min(starts, default=None))
+    # logger.json again, with the campaign's start as its logs record it (the index's date where the manifest
+    # gives none); the bench file is as written above
+    store.save_campaign_info(doc, None, log_start_utc=min(starts, default=None))
     out.note = f"{len(out.written)} tests ingested"
     out.shared = {p.name: p for p in info}
     return out
