@@ -1,4 +1,8 @@
-"""Matplotlib figures from result objects: sensitivity families, modal sweeps, tuning maps, step responses."""
+"""Matplotlib figures from result objects: sensitivity families, modal sweeps, tuning maps, step responses.
+
+The data helpers they share with the sections (labels, units, decimation) are in
+:mod:`pipeline.report.plotdata`, which needs no matplotlib; they are imported here too.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +15,8 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import ScaledTranslation
 
 from pipeline.model.requirements import METRIC_TABLE, limit_lines
+from pipeline.report.plotdata import LABELS, plot_indices, valid_runs
+from pipeline.report.ticks import ticks_as_artists
 from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
 
@@ -42,6 +48,22 @@ def print_size(figsize: tuple[float, float]) -> tuple[float, float]:
     """A figure's size [in] at most :data:`PRINT_WIDTH_IN` wide, its aspect kept."""
     w, h = figsize
     return (w, h) if w <= PRINT_WIDTH_IN else (PRINT_WIDTH_IN, h * PRINT_WIDTH_IN / w)
+
+
+def vspans(ax: Any, spans: Any, *, color: str, alpha: float, label: str | None = None,
+           gid: str | None = None) -> None:
+    """Vertical bands ``[(lo, hi), ...]`` [x data units] over the full height, as one collection.
+
+    One artist however many bands (:meth:`~matplotlib.axes.Axes.axvspan` makes a patch each, and updates the
+    data limits with each: a fifth of a Bode plot's drawing time with its valid runs over four axes).
+    """
+    from matplotlib.collections import PolyCollection
+
+    verts = [[(lo, 0.0), (lo, 1.0), (hi, 1.0), (hi, 0.0)] for lo, hi in spans]
+    if verts:
+        ax.add_collection(PolyCollection(verts, transform=ax.get_xaxis_transform(), facecolors=[color],
+                                         alpha=alpha, linewidths=0, label=label, gid=gid, zorder=1),
+                          autolim=False)
 
 
 def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
@@ -87,8 +109,11 @@ def fixed_labels(fig: Figure) -> Figure:
 
 
 def _finish(fig: Figure) -> Figure:
-    """Every figure's last step: plain log-axis ticks (:func:`plain_log_ticks`), fixed labels (:func:`fixed_labels`)."""
-    return fixed_labels(plain_log_ticks(fig))
+    """Every figure's last step: plain log ticks, ticks as a few artists per axis, fixed labels.
+
+    :func:`plain_log_ticks`, then :func:`pipeline.report.ticks.ticks_as_artists`, then :func:`fixed_labels`.
+    """
+    return fixed_labels(ticks_as_artists(plain_log_ticks(fig)))
 
 
 def plain_log_ticks(fig: Figure) -> Figure:
@@ -136,10 +161,6 @@ def minor_grid_as_lines(fig: Figure) -> Figure:
                                          alpha=kw.get("grid_alpha", rc["grid.alpha"]), zorder=0.5,
                                          gid="minor-grid"), autolim=False)
     return fig
-
-
-LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki": "Ki [N m/rad]",
-          "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]"}
 
 
 def family_figure(fam: Family, title: str) -> Figure:
@@ -411,8 +432,7 @@ def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]],
     fig, ax = _subplots(figsize=(9, 4))
     pos = np.flatnonzero(freq > 0)
     pos = pos[plot_indices(freq[pos])]
-    for k, (lo, hi) in enumerate(valid):
-        ax.axvspan(lo, hi, color="C2", alpha=0.08, lw=0, label="valid bins (any FRF)" if k == 0 else None)
+    vspans(ax, valid, color="C2", alpha=0.08, label="valid bins (any FRF)")
     for name, (P, unit) in spectra.items():
         with np.errstate(divide="ignore"):
             ax.semilogx(freq[pos], 10 * np.log10(np.abs(P[pos])), lw=1.0, label=f"{name} [dB re 1 ({unit})^2/Hz]")
@@ -420,36 +440,6 @@ def spectra_figure(freq: np.ndarray, spectra: dict[str, tuple[np.ndarray, str]],
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     return _finish(fig)
-
-
-def frf_unit(inp: str, out: str) -> str:
-    """Unit of an FRF out/inp of the bench's signals (speeds in rad/s, torques in N m)."""
-    unit = {"T": "N m", "w": "rad/s"}
-    u_out, u_in = unit.get(out[0], "?"), unit.get(inp[0], "?")
-    return "-" if u_out == u_in else f"({u_out})/({u_in})"
-
-
-def plot_indices(freq: np.ndarray, points: int = 1500) -> np.ndarray:
-    """Indices of at most about ``points`` bins, evenly spaced in log frequency.
-
-    Indices of at most about ``points`` bins of increasing ``freq`` > 0, evenly spaced in log frequency (every bin
-    where the bins are sparser than that), to keep plots light without losing the low end.
-    """
-    f = np.asarray(freq, dtype=float)
-    if f.size <= points:
-        return np.arange(f.size)
-    grid = np.geomspace(f[0], f[-1], points)
-    return np.unique(np.clip(np.searchsorted(f, grid), 0, f.size - 1))
-
-
-def valid_runs(freq: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
-    """The frequency spans [Hz] of the runs of consecutive valid bins (a lone valid bin is a span of one bin)."""
-    v = np.asarray(valid, dtype=bool)
-    if not v.any():
-        return []
-    edges = np.diff(np.concatenate([[0], v.astype(np.int8), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    return [(float(freq[a]), float(freq[b])) for a, b in zip(starts, ends, strict=True)]
 
 
 def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: np.ndarray, valid: np.ndarray,
@@ -474,10 +464,9 @@ def bode_figure(freq: np.ndarray, H: np.ndarray, model: np.ndarray, coherence: n
     ph = np.degrees(np.angle(Hm))
     runs = valid_runs(freq, valid)
     for ax in (a1, a2, a4, a3):
-        for k, (lo, hi) in enumerate(runs):
-            # ids in the SVG (the magnitude's spans and valid line) let a reader or a test check the shading
-            ax.axvspan(lo, hi, color="C2", alpha=0.10, lw=0, label="valid bins" if k == 0 and ax is a1 else None,
-                       gid=f"valid-run-{k}" if ax is a1 else None)
+        # ids in the SVG (the magnitude's spans and valid line) let a reader or a test check the shading
+        vspans(ax, runs, color="C2", alpha=0.10, label="valid bins" if ax is a1 else None,
+               gid="valid-runs" if ax is a1 else None)
         ax.grid(True, which="both", alpha=0.3)
     a1.semilogx(f, 20 * np.log10(np.abs(Hs)), color="C3", lw=1.0, ls="--", label="model", zorder=2)
     a1.semilogx(f, np.where(v, np.nan, db), color="0.7", lw=0.8, label="measured (not valid)", zorder=3)
@@ -660,3 +649,4 @@ def family_figures(families: list[Family]) -> dict[str, Figure]:
     """The figure of every sensitivity family, by file name."""
     return {f"sensitivity_{fam.parameter}.svg": family_figure(
         fam, f"closed-loop FRFs against {LABELS[fam.parameter]} (others: 5th/5th, Table 3)") for fam in families}
+

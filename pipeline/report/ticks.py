@@ -1,0 +1,127 @@
+"""Ticks and grids drawn as a few artists per axis instead of one object per tick.
+
+matplotlib makes every tick an object of three lines and two texts, created, styled and laid out at each
+draw, on every axis whether its labels show or not: on the report's figures the ticks were three quarters
+of the drawing time (an empty five-axes figure took 0.16 s with its ticks, 0.04 s without).  Once a figure
+is complete, :func:`ticks_as_artists` reads what matplotlib would draw (the locator's positions, the
+formatter's labels, the styles of one prototype tick) and draws it as one line of tick marks, one
+collection of grid lines and one text per visible label; the axis itself is left with no ticks.  The marks
+and labels belong to the figure, not the axes (they lie outside it): an axes' legend placed at its "best"
+location weighs the axes' own lines and texts, and would shun them.
+
+An axis whose formatter needs an offset or a multiplier ("1e3", "+1.2e4", drawn by the axis itself), a
+colorbar's axis and an invisible axis keep matplotlib's own ticks; so do the axes sharing a locator with
+one of them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from matplotlib import ticker
+from matplotlib.axis import Axis
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.text import Text
+
+
+def _in_view(axis: Axis, locs: np.ndarray) -> np.ndarray:
+    """Which of ``locs`` lie in the axis's view interval (in its scale's coordinates, to a rounding error)."""
+    if locs.size == 0:
+        return np.zeros(0, dtype=bool)
+    tr = axis.get_transform()
+    lo, hi = sorted(tr.transform(np.asarray(axis.get_view_interval(), dtype=float)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = tr.transform(locs)
+    tol = 1e-10 * max(abs(hi - lo), 1e-300)
+    return np.isfinite(t) & (t >= lo - tol) & (t <= hi + tol)
+
+
+def _plan(axis: Axis) -> dict[str, Any] | None:
+    """What the axis would draw as major ticks: positions in view and their labels, or None to leave it."""
+    ax = axis.axes
+    if not (ax.axison and axis.get_visible()) or getattr(ax, "_colorbar", None) is not None:
+        return None
+    locs = np.asarray(axis.get_major_locator()(), dtype=float)
+    formatter = axis.get_major_formatter()
+    labels = formatter.format_ticks(list(locs))
+    if isinstance(formatter, ticker.ScalarFormatter) and formatter.get_offset():
+        return None
+    keep = _in_view(axis, locs)
+    return {"locs": locs[keep], "labels": [lab for lab, k in zip(labels, keep, strict=True) if k]}
+
+
+def ax_zorder(ax: Any, vertical: bool) -> float:
+    """The z-order the axis draws its ticks and grid at (below the lines, with ``axes.axisbelow``)."""
+    return float((ax.xaxis if vertical else ax.yaxis).get_zorder())
+
+
+def _marks(ax: Any, tick: Any, which: str, locs: np.ndarray, vertical: bool) -> None:
+    """One line of markers for the tick marks on one side (``tick1line`` or ``tick2line`` of ``tick``)."""
+    proto = getattr(tick, which)
+    if not proto.get_visible() or locs.size == 0:
+        return
+    at = np.zeros_like(locs) if which == "tick1line" else np.ones_like(locs)
+    xy = (locs, at) if vertical else (at, locs)
+    line = Line2D(*xy, linestyle="none", marker=proto.get_marker(), markersize=proto.get_markersize(),
+                  markeredgewidth=proto.get_markeredgewidth(), color=proto.get_color(),
+                  markeredgecolor=proto.get_markeredgecolor(), transform=proto.get_transform(), clip_on=False,
+                  zorder=ax_zorder(ax, vertical), gid="ticks")
+    ax.figure.add_artist(line)
+
+
+def _labels(ax: Any, tick: Any, which: str, locs: np.ndarray, labels: list[str], vertical: bool) -> None:
+    """One text per label on one side (``label1`` or ``label2`` of ``tick``), styled as it."""
+    proto: Text = getattr(tick, which)
+    if not proto.get_visible():
+        return
+    at = 0.0 if which == "label1" else 1.0
+    for loc, label in zip(locs, labels, strict=True):
+        if not label:
+            continue
+        text = Text(loc if vertical else at, at if vertical else loc, label)
+        text.update_from(proto)
+        text.set(transform=proto.get_transform(), horizontalalignment=proto.get_horizontalalignment(),
+                 verticalalignment=proto.get_verticalalignment(), clip_on=False, zorder=proto.get_zorder())
+        ax.figure.add_artist(text)
+
+
+def _grid(ax: Any, tick: Any, locs: np.ndarray, vertical: bool) -> None:
+    """The grid lines at ``locs`` as one collection, styled as ``tick``'s grid line."""
+    proto = tick.gridline
+    if not proto.get_visible() or locs.size == 0:
+        return
+    segs = [[(v, 0.0), (v, 1.0)] if vertical else [(0.0, v), (1.0, v)] for v in locs]
+    ax.add_collection(LineCollection(segs, transform=proto.get_transform(), colors=[proto.get_color()],
+                                     linewidths=proto.get_linewidth(), linestyles=proto.get_linestyle(),
+                                     alpha=proto.get_alpha(), zorder=ax_zorder(ax, vertical), gid="major-grid"),
+                      autolim=False)
+
+
+def ticks_as_artists(fig: Figure) -> Figure:
+    """Every major tick, tick label and grid line of ``fig`` drawn by a few artists per axis (module doc).
+
+    A figure's last step: the limits are frozen as they are now, so nothing drawn later moves them.
+    """
+    axes = [(ax, axis, axis is ax.xaxis) for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)]
+    for ax in fig.axes:                  # limits first: a later autoscale would no longer match the ticks
+        ax.set_xlim(ax.get_xlim())
+        ax.set_ylim(ax.get_ylim())
+    plans = [(ax, axis, vertical, _plan(axis)) for ax, axis, vertical in axes]
+    kept = {id(axis.major) for _ax, axis, _v, plan in plans if plan is None}   # a shared locator stays shared
+    for ax, axis, vertical, plan in plans:
+        if plan is None or id(axis.major) in kept:
+            continue
+        tick = axis.get_major_ticks(1)[0]      # the prototype: matplotlib's own styling of this axis's ticks
+        locs, labels = plan["locs"], plan["labels"]
+        _grid(ax, tick, locs, vertical)
+        for side in ("tick1line", "tick2line"):
+            _marks(ax, tick, side, locs, vertical)
+        for side in ("label1", "label2"):
+            _labels(ax, tick, side, locs, labels, vertical)
+    for _ax, axis, _vertical, plan in plans:
+        if plan is not None and id(axis.major) not in kept:
+            axis.set_major_locator(ticker.NullLocator())
+    return fig
