@@ -132,6 +132,64 @@ def fork_results(fn: Callable[[int], Any], n: int, workers: int | None = None,
     return Executor(jobs=workers).map(fn, [(i,) for i in range(n)], done=counted)
 
 
+def _call_item(item: tuple[int, Callable[[Any], Any], Any]) -> tuple[int, bool, Any]:
+    """``(i, ok, fn(arg) or the exception it raised)`` of a pickled item (:class:`EarlyPool`)."""
+    i, fn, arg = item
+    try:
+        return i, True, fn(arg)
+    except Exception as err:
+        return i, False, err
+
+
+def _early_start(warm: Callable[[], Any] | None) -> None:
+    _worker_start()
+    if warm is not None:
+        warm()
+
+
+class EarlyPool:
+    """Forked workers started before their work is known, so that their start overlaps the parent's work.
+
+    The workers are forked at once and each runs ``warm()`` (importing and warming up what the work will
+    need) while this process goes on; :meth:`imap` then sends them the work, pickled: a module-level function
+    and its argument per item.  Where :func:`can_fork` says no, or one worker would do, the work is done here,
+    in order.  A context manager: leaving it stops the workers.
+    """
+
+    def __init__(self, workers: int | None = None, warm: Callable[[], Any] | None = None) -> None:
+        self.workers = workers if workers is not None else default_workers()
+        self.warm = warm
+        self._pool: Any = None
+
+    def __enter__(self) -> EarlyPool:
+        if self.workers > 1:
+            with _guards_stepped_aside():
+                if can_fork():
+                    try:
+                        self._pool = multiprocessing.get_context("fork").Pool(
+                            self.workers, initializer=_early_start, initargs=(self.warm,))
+                    except (OSError, AssertionError):      # no children here: do the work in this process
+                        self._pool = None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def imap(self, fn: Callable[[Any], Any], args: Sequence[Any]) -> Iterator[tuple[int, bool, Any]]:
+        """``(i, ok, fn(args[i]) or the exception it raised)`` in the order they finish.
+
+        ``fn`` must be a module-level function and each argument picklable where the workers run it.
+        """
+        items = [(i, fn, a) for i, a in enumerate(args)]
+        if self._pool is None or len(items) < 2:
+            yield from map(_call_item, items)
+            return
+        yield from self._pool.imap_unordered(_call_item, items)
+
+
 def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:
     """``(i, ok, result or exception)`` for i in 0..n-1, in the order they finish.
 

@@ -247,13 +247,13 @@ def test_pdf_prints_a4_with_no_lone_heading_and_every_table_whole(reported: tupl
     assert "Summary and findings" in texts[0]
     assert any("Provenance" in t for t in texts)
     # the appendices last: the time histories, then the figures the sections refer to; the body before them
-    # (the document a reader goes through) some fifteen pages for the demo-sized campaign
+    # (the document a reader goes through) twelve pages and the contents for the demo-sized campaign
     body = [i for i, t in enumerate(texts) if not t.lstrip().startswith("Contents")]
     first = next(i for i in body if "Appendix: the chirp tests" in texts[i])
-    figures_at = next(i for i in body if "Appendix: figures of the sections above" in texts[i])
+    figures_at = next(i for i in body if "Appendix: figures and tables of the sections above" in texts[i])
     assert any("Provenance" in t for t in texts[:first])
     assert first < figures_at
-    assert first <= 16
+    assert first <= 13
     titles = {"Contents", "Summary and findings", "Tests", "Frequency responses", "Identified parameters",
               "Modal analysis", "PID calibration", "Validation", "Step responses", "HiL manoeuvres", "Provenance",
               "Appendix: the chirp tests' time histories"}
@@ -300,27 +300,32 @@ class _Shading(HTMLParser):
     """Per inline SVG: the x extents of the shaded runs of valid bins and the x of the measured (valid) vertices.
 
     Both in the SVG's own coordinates, so the check needs no axis transform; the figures give the magnitude
-    axes' spans the ids ``valid-run-K`` and its valid line the id ``measured-valid``.
+    axes' spans (one collection, a path per run) the id ``valid-runs`` and its valid line the id
+    ``measured-valid``.
     """
 
     def __init__(self) -> None:
         super().__init__()
         self.figures: list[dict[str, list]] = []
-        self._group: str | None = None
+        self._groups: list[str | None] = []
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         a = dict(attrs)
         if tag == "svg":
             self.figures.append({"runs": [], "valid": []})
         elif tag == "g":
-            self._group = a.get("id")
-        elif tag == "path" and self._group and self.figures:
+            self._groups.append(a.get("id"))
+        elif tag == "path" and self.figures and {"valid-runs", "measured-valid"} & set(self._groups):
             xs = [float(x) for x in re.findall(r"[ML]\s*(-?[\d.]+(?:e[-+]?\d+)?)\s", (a.get("d") or "") + " ")]
-            if self._group.startswith("valid-run-"):
+            key = "runs" if "valid-runs" in self._groups else "valid"
+            if key == "runs":
                 self.figures[-1]["runs"].append((min(xs), max(xs)))
-            elif self._group == "measured-valid":
+            else:
                 self.figures[-1]["valid"].extend(xs)
-            self._group = None
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "g" and self._groups:
+            self._groups.pop()
 
 
 def test_no_measured_valid_point_lies_outside_a_shaded_valid_bin(reported: tuple[Path, Path]) -> None:
@@ -358,8 +363,9 @@ def test_bode_figures_draw_the_limits_and_shade_only_valid_bins() -> None:
     level = next(ln for ln in mag.get_lines() if ln.get_label() == "peak limit (1.3)").get_ydata()[0]
     assert level == pytest.approx(20 * np.log10(1.3))
     # the shaded spans are the valid runs: nothing shaded over the hole
-    spans = [p.get_x() for p in mag.patches]
-    assert len(spans) == 2
+    (spans,) = [c for c in mag.collections if c.get_gid() == "valid-runs"]
+    edges = [(float(p.vertices[:, 0].min()), float(p.vertices[:, 0].max())) for p in spans.get_paths()]
+    np.testing.assert_allclose(edges, runs)
     # the measured line is drawn over the model's
     z = {ln.get_label(): ln.get_zorder() for ln in mag.get_lines()}
     assert z["measured (valid)"] > z["model"]

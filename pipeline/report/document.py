@@ -6,11 +6,13 @@ the PDF have the same content.  Every string is plain text; the renderers escape
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from matplotlib.figure import Figure
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,8 @@ class Table:
     interactive: bool = False
     #: per row, the columns whose value fails (marked cell by cell instead of the row being highlighted)
     failing: list[frozenset[str]] | None = None
+    #: in the PDF, placed in the appendix, its section referring to it (the HTML keeps it in place)
+    appendix: bool = False
 
     def heads(self) -> list[str]:
         """The column headings."""
@@ -59,6 +63,30 @@ class Findings:
     """A list of findings: (severity, test id, message)."""
 
     items: list[tuple[str, str, str]]
+
+
+@dataclass(frozen=True)
+class Drawing:
+    """A figure not drawn yet: the name of its function in :mod:`pipeline.report.figures` and its arguments.
+
+    Called, it draws the figure.  It names the function instead of holding it, so that the document can be
+    built without importing matplotlib, and it pickles (its data by value), so that it can be drawn in a
+    worker process started before the document was built (:func:`pipeline.report.render.prerender`).
+    """
+
+    function: str
+    args: tuple[Any, ...] = ()
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, function: str, *args: Any, **kwargs: Any) -> Drawing:
+        """``function(*args, **kwargs)`` of :mod:`pipeline.report.figures`, to be drawn when called."""
+        return cls(function, args, kwargs)
+
+    def __call__(self) -> Figure:
+        """The figure, drawn now."""
+        figures = importlib.import_module("pipeline.report.figures")
+        return getattr(figures, self.function)(*self.args, **self.kwargs)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +102,7 @@ class FigureBlock:
     source: Figure | Callable[[], Figure]
     caption: str
     rendered: dict[str, Any] = field(default_factory=dict)
-    #: in the PDF, placed in the appendix of figures, its section referring to it (the HTML keeps it in place)
+    #: in the PDF, placed in the appendix, its section referring to it (the HTML keeps it in place)
     appendix: bool = False
     _made: list[Figure] = field(default_factory=list, repr=False)
 
@@ -82,7 +110,7 @@ class FigureBlock:
     def figure(self) -> Figure:
         """The figure (drawn on first use when ``source`` is a function)."""
         if not self._made:
-            self._made.append(self.source if isinstance(self.source, Figure) else self.source())
+            self._made.append(self.source() if callable(self.source) else self.source)
         return self._made[0]
 
     def size_inches(self) -> tuple[float, float]:

@@ -12,7 +12,6 @@ import math
 import platform
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from importlib import metadata
 from typing import Any
 
@@ -23,8 +22,8 @@ from pipeline.formatting import format_value
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
 from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin, split_requirement
 from pipeline.records import TestRecord
-from pipeline.report import figures
-from pipeline.report.document import Document, FigureBlock, Findings, Paragraph, Section, Table
+from pipeline.report.document import Document, Drawing, FigureBlock, Findings, Paragraph, Section, Table
+from pipeline.report.plotdata import LABELS, frf_unit, valid_runs
 from pipeline.signals.frfest import band_edge_reasons
 from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
@@ -140,7 +139,7 @@ def _answer(r: CampaignResults, s: Section) -> None:
     for pair in sorted({k.split("/")[0] for k in (r.tuning_curves or {})}):
         band = tuning.get("current", {}).get(pair, {}).get("metrics", {})
         dr = (band.get("G6_DR_band_low_hz"), band.get("G6_DR_band_high_hz"))
-        s.add(FigureBlock(partial(figures.gains_compare_figure, r.tuning_curves or {}, pair, tuning["requirements"],
+        s.add(FigureBlock(Drawing.of("gains_compare_figure", r.tuning_curves or {}, pair, tuning["requirements"],
                                   dr if None not in dr else None),
                           f"Gears {pair}: the closed-loop FRFs on the campaign's model with the gains the drive "
                           "ran and with the recommended ones, and the Table 2 limits that apply (the shaded band "
@@ -286,9 +285,9 @@ def _frf(r: CampaignResults, s: Section) -> Section:
                          "segment": settings["welch"]["nperseg"] if "welch" in settings else
                          f"LPM, {2 * settings['lpm']['half_width'] + 1} bins"})
             limits = _limits(name, r.validation)
-            s.add(FigureBlock(partial(figures.bode_figure, x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
+            s.add(FigureBlock(Drawing.of("bode_figure", x["freq"], x["H"], x["model"], x["coherence"], x["valid"],
                                                   x["band"], thr, f"{test_id}: {name}",
-                                                  figures.frf_unit(x["input"], x["output"]),
+                                                  frf_unit(x["input"], x["output"]),
                                                   coherence_label="equivalent coherence [-]"
                                                   if settings.get("estimator") == "lpm" else "coherence [-]",
                                                   limits=limits),
@@ -397,7 +396,7 @@ def _identification(r: CampaignResults, s: Section) -> Section:
         dense.append((arrays[f"{stem}/dense_freq"], arrays[f"{stem}/dense_model"])
                      if f"{stem}/dense_freq" in arrays else None)
     if curves:
-        s.add(FigureBlock(partial(figures.fit_figure, curves, dense),
+        s.add(FigureBlock(Drawing.of("fit_figure", curves, dense),
                           "Measured FRFs on the fitted bins against the fitted model, magnitude and phase; the "
                           "model is drawn continuously over the fitted range, through the measurement chain but "
                           "not through the estimator (whose bias exists only on the estimate's bins)."))
@@ -409,11 +408,12 @@ def _modal(r: CampaignResults, s: Section) -> Section:
         return s.add(_missing("the modal analysis", "benchcal modal --out processed/NAME/modal"))
     rows = r.modal
     s.add(Table(["g1", "g2", "loop", "mode", "kind", "f_damped_hz", "f_natural_hz", "damping_ratio",
-                 "paired_open_mode", "mac"], rows, caption="Modes (closed loop with the campaign's gains)"))
+                 "paired_open_mode", "mac"], rows, caption="Modes (closed loop with the campaign's gains)",
+                appendix=True))
     for key in sorted({(row["g1"], row["g2"], row["loop"]) for row in rows}):
         sel = [row for row in rows if (row["g1"], row["g2"], row["loop"]) == key]
         if any(row["kind"] == "oscillating" for row in sel):
-            s.add(FigureBlock(partial(figures.mode_shape_figure, sel, f"mode shapes, {key[0]}:{key[1]}, {key[2]} loop"),
+            s.add(FigureBlock(Drawing.of("mode_shape_figure", sel, f"mode shapes, {key[0]}:{key[1]}, {key[2]} loop"),
                               f"Mode shapes of the oscillating modes, gears {key[0]}:{key[1]}, {key[2]} loop.",
                               appendix=True))
     return s
@@ -427,8 +427,8 @@ def _sensitivity(r: CampaignResults, s: Section) -> Section:
         values = [str(v) for v in arrays[f"{parameter}/values"]]
         curves = {n: arrays[f"{parameter}/{n}"] for n in ("G6_RST", "G4_RST", "G6_DR", "G4_DR")}
         fam = Family(parameter, values, arrays[f"{parameter}/freq"], curves, {})
-        s.add(FigureBlock(partial(figures.family_figure, fam, f"closed-loop FRFs against {figures.LABELS[parameter]}"),
-                          f"G4/G6 RST and DR against {figures.LABELS[parameter]} (others at 5th/5th and Table 3).",
+        s.add(FigureBlock(Drawing.of("family_figure", fam, f"closed-loop FRFs against {LABELS[parameter]}"),
+                          f"G4/G6 RST and DR against {LABELS[parameter]} (others at 5th/5th and Table 3).",
                           appendix=True))
         d = doc.get(parameter, {})
         rows = [{"value": v, **{k: d[k][i] for k in METRICS if k in d}} for i, v in enumerate(d.get("values", []))]
@@ -437,8 +437,9 @@ def _sensitivity(r: CampaignResults, s: Section) -> Section:
         for row, bad in zip(rows, failing, strict=True):
             row["passed"] = not bad
         s.add(Table(["value", *METRICS, "passed"], rows, ["value", *_metric_heads(), "meets Table 2"],
-                    caption=f"Table 2 metrics against {figures.LABELS[parameter]} (each value that misses its "
-                            "limit marked)", failing=[b | ({"passed"} if b else frozenset()) for b in failing]))
+                    caption=f"Table 2 metrics against {LABELS[parameter]} (each value that misses its "
+                            "limit marked)", failing=[b | ({"passed"} if b else frozenset()) for b in failing],
+                    appendix=True))
     return s
 
 
@@ -510,7 +511,7 @@ def _tuning(r: CampaignResults, s: Section) -> Section:
     if r.tuning_grid is not None:
         arrays = r.tuning_grid
         first = np.array([tuning["sets"][0][k] for k in ("kp", "ki", "kd", "tf")])
-        s.add(FigureBlock(partial(figures.tuning_map_figure, arrays["gains"], arrays["worst_margin"], first,
+        s.add(FigureBlock(Drawing.of("tuning_map_figure", arrays["gains"], arrays["worst_margin"], first,
                                                     f"{tuning['mode']}: worst margin over "
                                                     f"{len(tuning['pairs'])} pair(s)"),
                           "Feasible region: worst relative margin over the Kp-Ki plane (best over Kd and tF); "
@@ -555,7 +556,7 @@ def _steps(r: CampaignResults, s: Section) -> Section:
         a = {k: arrays[f"steps/{tid}/{k}"] for k in ("t", "measured_w6", "simulated_w6", "w_ref")}
         test = (r.steps or {}).get("tests", {}).get(tid, {})
         metrics = dict(test.get("signals", {}).get("w6", {}), t_step_s=test.get("t_step_s")) if test else None
-        s.add(FigureBlock(partial(figures.step_compare_figure, a["t"], a["measured_w6"], a["simulated_w6"], a["w_ref"],
+        s.add(FigureBlock(Drawing.of("step_compare_figure", a["t"], a["measured_w6"], a["simulated_w6"], a["w_ref"],
                                                       f"{tid}: theta6', measured and simulated", metrics),
                           f"{tid}: measured theta6' against the model's simulation with the same input"
                           + ("; the measured response's peak, rise and settling times are marked, with its "
@@ -605,7 +606,7 @@ def _hil_compare(s: Section, hc: tuple[dict[str, Any], dict[str, Any]] | None) -
         rows = [row for row in doc["rows"] if row["pair"] == pair]
         s.add(Paragraph(_hil_verdict(pair, rows)))
         s.add(Table(list(_HIL_COLUMNS), rows, heads, caption=f"HiL comparison, gears {pair}"))
-        s.add(FigureBlock(partial(figures.hil_compare_figure, arrays, pair, doc["maneuvers"], doc["events"]),
+        s.add(FigureBlock(Drawing.of("hil_compare_figure", arrays, pair, doc["maneuvers"], doc["events"]),
                           f"Gears {pair}: M2 torque T6 and M2's speed error in each manoeuvre, current against "
                           "recommended gains; the dashed line is the last phase change."))
 
@@ -624,7 +625,7 @@ def _hil(r: CampaignResults, s: Section) -> Section:
         s.add(Paragraph(f"{tid}: {rec.entry.get('notes', '')}"))
         phases = [(float(p["t_s"]), str(p["label"])) for p in rec.entry.get("phases", [])]
         title = f"{tid} (gears {rec.entry['g1']}:{rec.entry['g2']})"
-        s.add(FigureBlock(partial(figures.signals_figure, rec.time(), sig, title, phases),
+        s.add(FigureBlock(Drawing.of("signals_figure", rec.time(), sig, title, phases),
                           f"{tid}: the engine and vehicle models in the loop with the bench (measured signals; "
                           "the dashed lines start the manoeuvre's phases)."))
     return s
@@ -659,7 +660,8 @@ def _provenance(r: CampaignResults, s: Section) -> Section:
     if tuning:
         settings += [{"stage": "tune", "test_id": "all", "setting": k, "value": v} for k, v in _flat(
             {"mode": tuning["mode"], "grid": tuning["grid"], "requirements": tuning["requirements"]})]
-    s.add(Table(["stage", "test_id", "setting", "value"], settings, caption="Stage settings, one per row"))
+    s.add(Table(["stage", "test_id", "setting", "value"], settings, caption="Stage settings, one per row",
+                appendix=True))
     return s
 
 
@@ -695,7 +697,7 @@ def _appendix(r: CampaignResults, s: Section) -> Section:
         frfs = r.frfs.get(tid, ({}, {}))[1]
         used = {n for x in frfs.values() for n in (x["input"], x["output"])} or set(rec.signals)
         chans = {name: (ch.t0, ch.fs, ch.values, ch.unit) for name, ch in rec.signals.items() if name in used}
-        s.add(FigureBlock(partial(figures.envelope_figure, chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
+        s.add(FigureBlock(Drawing.of("envelope_figure", chans, f"{tid} ({rec.kind}, gears {rec.entry['g1']}:"
                                                          f"{rec.entry['g2']})"),
                           f"{tid}: the envelope against time of each channel its FRFs use."))
         spectra: dict[str, tuple[np.ndarray, str]] = {}
@@ -705,10 +707,10 @@ def _appendix(r: CampaignResults, s: Section) -> Section:
                 spectra.setdefault(x["input"], (x["Puu"], unit.get(x["input"][0], "?")))
             if x.get("Pyy") is not None:
                 spectra[x["output"]] = (x["Pyy"], unit.get(x["output"][0], "?"))
-            runs += figures.valid_runs(x["freq"], x["valid"])
+            runs += valid_runs(x["freq"], x["valid"])
         if spectra:
             freq = next(iter(frfs.values()))["freq"]
-            s.add(FigureBlock(partial(figures.spectra_figure, freq, spectra, runs, f"{tid}: auto-spectra"),
+            s.add(FigureBlock(Drawing.of("spectra_figure", freq, spectra, runs, f"{tid}: auto-spectra"),
                               f"{tid}: the auto-spectra of the input and the outputs (Welch, as the FRFs used them); "
                               "a flat floor is the noise, a band with no input power is no excitation."))
     return s

@@ -185,14 +185,31 @@ def _figure(b: FigureBlock, label: str | None = None) -> str:
             f"caption: text(size: {CAPTION_PT}pt)[{_text(b.caption)}])" + (f" <{label}>" if label else "") + "\n")
 
 
-def _block(b: Any, moved: list[tuple[str, FigureBlock]] | None = None) -> str:
-    """A block as Typst source; a figure marked for the appendix is left in ``moved`` and referred to here."""
-    if isinstance(b, FigureBlock) and b.appendix and moved is not None:
-        label = f"appendix-figure-{len(moved) + 1}"
+#: The PDF's last section: the figures and tables the sections refer to (``appendix`` blocks).
+APPENDIX_TITLE = "Appendix: figures and tables of the sections above"
+
+
+def _block(b: Any, moved: list[tuple[str, FigureBlock | Table]] | None = None) -> str:
+    """A block as Typst source; a figure or table marked for the appendix is left in ``moved``, referred to here."""
+    if isinstance(b, FigureBlock | Table) and b.appendix and moved is not None:
+        kind = "figure" if isinstance(b, FigureBlock) else "table"
+        label = f"appendix-{kind}-{len(moved) + 1}"
         moved.append((label, b))
-        return f"#text(size: {CAPTION_PT}pt)[@{label} (in the appendix of figures, page " \
-               f"#context counter(page).at(<{label}>).first()): {_text(_first_sentence(b.caption))}]\n\n"
+        page = f"#context counter(page).at(<{label}>).first()"
+        if isinstance(b, FigureBlock):
+            return f"#text(size: {CAPTION_PT}pt)[@{label} (in the appendix, page {page}): " \
+                   f"{_text(_first_sentence(b.caption))}]\n\n"
+        return (f"#text(size: {CAPTION_PT}pt)[Table in the appendix, page {page}: "
+                f"{_text(_first_sentence(b.caption))}]\n\n")
     return _plain_block(b)
+
+
+def _moved(label: str, b: FigureBlock | Table) -> str:
+    """A block moved to the appendix, labelled where its reference points (a landscape table: on its page)."""
+    if isinstance(b, FigureBlock):
+        return _figure(b, label)
+    code, mark = _table(b), f"#metadata(none) <{label}>\n"
+    return _LANDSCAPE + mark + code[len(_LANDSCAPE):] if code.startswith(_LANDSCAPE) else mark + code
 
 
 def _first_sentence(text: str) -> str:
@@ -260,18 +277,18 @@ def typst_source(doc: Document) -> str:
         parts.append(f'#text(fill: rgb("#586069"), {_string(doc.subtitle)})\n\n')
     if doc.identification:
         parts.append(_identification(doc.identification))
-    moved: list[tuple[str, FigureBlock]] = []
+    moved: list[tuple[str, FigureBlock | Table]] = []
     for i, s in enumerate(doc.sections):
         parts.append(_section(s, moved))
         if i == 0 and len(doc.sections) > 2:
             parts.append('#pagebreak(weak: true)\n#outline(title: "Contents", depth: 1)\n#pagebreak()\n')
     if moved:
-        parts.append(f"#pagebreak(weak: true)\n= {_text('Appendix: figures of the sections above')}\n")
-        parts += [_figure(b, label) for label, b in moved]
+        parts.append(f"#pagebreak(weak: true)\n= {_text(APPENDIX_TITLE)}\n")
+        parts += [_moved(label, b) for label, b in moved]
     return "".join(parts)
 
 
-def _section(s: Section, moved: list[tuple[str, FigureBlock]]) -> str:
+def _section(s: Section, moved: list[tuple[str, FigureBlock | Table]]) -> str:
     """A section; one that opens with a landscape table has its heading on that page (not left alone)."""
     heading = f"= {_text(s.title)} <{s.key}>\n"
     blocks = [_block(b, moved) for b in s.blocks]
@@ -283,9 +300,9 @@ def _section(s: Section, moved: list[tuple[str, FigureBlock]]) -> str:
 
 def _font_paths() -> list[str]:
     """Matplotlib's own DejaVu fonts: the figures' SVG text is set in them, and so is the body."""
-    from matplotlib.font_manager import FontProperties, findfont
+    from pipeline.io.fonts import dejavu_dirs
 
-    return [str(Path(findfont(FontProperties(family="DejaVu Sans"))).parent)]
+    return dejavu_dirs()
 
 
 def pdf_bytes(doc: Document) -> bytes:

@@ -11,8 +11,9 @@ from pathlib import Path
 
 from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore
+from pipeline.parallel import EarlyPool
 from pipeline.report.html import render_html
-from pipeline.report.render import prerender
+from pipeline.report.render import prerender, warm_up
 from pipeline.report.sections import CampaignResults, build_document
 from pipeline.report.typeset import render_pdf
 from pipeline.stages.base import Progress, StageOutcome
@@ -56,12 +57,14 @@ def load_results(store: CampaignStore) -> CampaignResults:
 
 def run(store: CampaignStore, settings: None = None, progress: Progress | None = None) -> StageOutcome:
     """Write the campaign's report; the value is a :class:`ReportResult`."""
-    if progress:
-        progress("loading results", 0, 3)
-    doc = build_document(load_results(store))
-    if progress:
-        progress(f"rendering {len(doc.figures())} figures", 1, 3)
-    prerender(doc)
+    # the figure workers start first: they import matplotlib and warm up while this process loads the results
+    with EarlyPool(warm=warm_up) as pool:
+        if progress:
+            progress("loading results", 0, 3)
+        doc = build_document(load_results(store))
+        if progress:
+            progress(f"rendering {len(doc.figures())} figures", 1, 3)
+        prerender(doc, pool=pool)
     if progress:
         progress("writing the HTML and the PDF", 2, 3)
     html, pdf, pages = store.save_report(render_html(doc), lambda path: render_pdf(doc, path))
