@@ -155,3 +155,39 @@ def test_a_dask_scheduler_that_does_not_answer_is_one_line(tmp_path: Path) -> No
         Executor.of_options(2, str(tmp_path / "no-such-file"))
     with pytest.raises(ConfigError, match="--dask-timeout"):
         Executor.of_options(2, "tcp://127.0.0.1:9", 0.0)
+
+
+_WARMED: list[int] = []
+
+
+def _warm() -> None:
+    _WARMED.append(os.getpid())
+
+
+def _pid_and_warm(x: int) -> tuple[int, int, bool]:
+    if x < 0:
+        msg = f"item {x}: negative"
+        raise SignalError(msg)
+    return x * x, os.getpid(), bool(_WARMED)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_early_pool_warms_its_workers_first_and_hands_back_each_result(workers: int) -> None:
+    """Workers forked before the work exists (EarlyPool): each ran ``warm`` before its first item; the
+    pickled items' results and exceptions come back by index; one worker means the work is done here."""
+    from pipeline.parallel import EarlyPool
+
+    with EarlyPool(workers, warm=_warm) as pool:
+        out = {i: (ok, r) for i, ok, r in pool.imap(_pid_and_warm, [3, -1, 5, 7])}
+    assert out[0][0]
+    assert out[0][1][0] == 9
+    assert not out[1][0]
+    assert isinstance(out[1][1], SignalError)
+    assert [out[i][1][0] for i in (2, 3)] == [25, 49]
+    pids = {out[i][1][1] for i in (0, 2, 3)}
+    if workers == 1 or not parallel.can_fork():
+        assert pids == {os.getpid()}
+        assert _WARMED == []                              # nothing forked, nothing warmed here
+    else:
+        assert os.getpid() not in pids
+        assert all(out[i][1][2] for i in (0, 2, 3))       # warmed before the item ran
