@@ -125,6 +125,7 @@ hil_app.command("compare")(hil.hil_compare)
 model_app.command("modes")(model.model_modes)
 model_app.command("frf")(model.model_frf)
 model_app.command("requirements")(model.model_requirements)
+model_app.command("step")(model.model_step)
 
 
 def main(argv: list[str] | None = None) -> int:

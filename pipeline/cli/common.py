@@ -82,6 +82,10 @@ GAIN_DIGITS = Annotated[int, typer.Option(
     help="Significant digits the drive takes a gain to (its parameter resolution): the gains are rounded to "
          "them before they are checked against the requirements.")]
 PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
+#: ``--drive``, the same in every command that closes the loop.
+DRIVE = Annotated[Path | None, typer.Option(
+    "--drive", help="Drive TOML (torque_lag_s, delay_s, speed_filter_s, setpoint_weight_p/_d, reference_filter_s; "
+                    "docs/model.md); default the bench file's [drive] section, else the ideal drive of Eq. 6.")]
 
 
 #: ``--dask-timeout``, the same in every command that takes ``--dask``.

@@ -1,13 +1,15 @@
-"""``benchcal model modes``, ``frf`` and ``requirements``: the 6-DOF model of one gear pair and gain set."""
+"""``benchcal model modes``, ``frf``, ``requirements`` and ``step``: the model of one gear pair, gain set and drive."""
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from pipeline.cli.common import (
+    DRIVE,
     G1,
     G2,
     KD,
@@ -36,18 +38,20 @@ def model_modes(
     kd: KD = TABLE3.kd,
     tf: TF = TABLE3.tf,
     params: PARAMS = None,
+    drive: DRIVE = None,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
 ) -> None:
     """Modal analysis: one row per mode (frequencies in Hz, damping ratio, shape reduced to the M1 shaft)."""
-    from pipeline.io.config import load_params
+    from pipeline.io.config import load_drive, load_params
     from pipeline.model.modal import MODE_COLUMNS, closed_loop_modes, mode_rows, open_loop_modes
 
     p = load_params(params)
+    d = load_drive(drive, params)
     gears = GearPair(g1, g2)
     if loop is Loop.open:
         modes = open_loop_modes(p, gears)
     else:
-        modes = closed_loop_modes(p, gears, Gains(kp, ki, kd, tf))
+        modes = closed_loop_modes(p, gears, Gains(kp, ki, kd, tf), d)
     rows = mode_rows(modes)
     if fmt is TableFormat.json:
         typer.echo(to_json(rows), nl=False)
@@ -68,22 +72,24 @@ def model_frf(
     kd: KD = TABLE3.kd,
     tf: TF = TABLE3.tf,
     params: PARAMS = None,
+    drive: DRIVE = None,
     f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
     f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
     points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
     out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
 ) -> None:
     """Model FRFs on a log grid as CSV: f_hz, then NAME_re, NAME_im for every FRF."""
-    from pipeline.io.config import load_params
+    from pipeline.io.config import load_drive, load_params
     from pipeline.model.frf import RESPONSES, closed_loop_frf, log_grid, open_loop_frf
 
     p = load_params(params)
+    d = load_drive(drive, params)
     gears = GearPair(g1, g2)
     f = log_grid(f_min, f_max, points)
     if response is Response.ol:
         frf = open_loop_frf(p, gears, f)
     else:
-        frf = closed_loop_frf(p, gears, Gains(kp, ki, kd, tf), f, response.value)
+        frf = closed_loop_frf(p, gears, Gains(kp, ki, kd, tf), f, response.value, d)
     cols, data = ["f_hz"], [f]
     for i, name in enumerate(RESPONSES[response.value]):
         cols += [f"{name}_re", f"{name}_im"]
@@ -104,6 +110,7 @@ def model_requirements(
     kd: KD = TABLE3.kd,
     tf: TF = TABLE3.tf,
     params: PARAMS = None,
+    drive: DRIVE = None,
     requirements: Annotated[
         Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")
     ] = None,
@@ -116,24 +123,27 @@ def model_requirements(
     """
     import numpy as np
 
-    from pipeline.io.config import load_params, load_requirements
+    from pipeline.io.config import load_drive, load_params, load_requirements
     from pipeline.model.frf import make_plant
     from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
 
     p = load_params(params)
+    d = load_drive(drive, params)
     req = load_requirements(requirements)
     gains = Gains(kp, ki, kd, tf)
     gears = GearPair(g1, g2)
-    values = requirement_metrics(make_plant(p, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+    values = requirement_metrics(make_plant(p, gears, d), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
     metrics = {k: float(values[k][0]) for k in METRICS}
     checks = assess(values, req)
     met = all(bool(a.passed[0]) for a in checks)
     if fmt is ReportFormat.json:
         doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
+        doc = {"gears": doc.pop("gears"), "gains": doc.pop("gains"), "drive": d.to_mapping(), **doc}
         typer.echo(to_json(doc), nl=False)
         raise typer.Exit(0 if met else 1)
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
-    typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s")
+    typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
+               f"drive {d.describe()}")
     typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
     rows = [{"requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",
              "value": float(a.value[0]), "margin": float(a.margin_rel[0]), "pass": bool(a.passed[0])}
@@ -143,3 +153,62 @@ def model_requirements(
     typer.echo("every requirement met" if met else
                "NOT MET: " + ", ".join(a.metric for a in checks if not bool(a.passed[0])))
     raise typer.Exit(0 if met else 1)
+
+
+class Rise(StrEnum):
+    """How the rise time is measured."""
+
+    r10_90 = "10-90"
+    r0_100 = "0-100"
+
+
+def model_step(
+    g1: G1 = "5",
+    g2: G2 = "5",
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    params: PARAMS = None,
+    drive: DRIVE = None,
+    rise: Annotated[Rise, typer.Option(help="Rise time from 10 to 90 % of the step, or from 0 to 100 % (the "
+                                            "first time it reaches the final value).")] = Rise.r10_90,
+    settling_band: Annotated[float, typer.Option("--settling-band", help="Settling band, a fraction of the "
+                                                                          "step (also the T1 step's recovery band).")
+                             ] = 0.02,
+    step: Annotated[float, typer.Option(help="Speed-reference step [rad/s].")] = 10.0,
+    torque_step: Annotated[float, typer.Option("--torque-step", help="T1 step [N m], 2 s after it.")] = 20.0,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """The Fig. 24 time response: a speed-reference step, then a T1 step 2 s later; each number with its definition.
+
+    Simulated exactly (piecewise-constant inputs, the matrix exponential) on the closed loop through the
+    drive.  Also the first closed-loop mode, which sets the overshoot.
+    """
+    from pipeline.io.config import load_drive, load_params
+    from pipeline.model.timeresp import StepScenario, closed_loop_mode, definitions, step_metrics, step_response
+
+    if step == 0:
+        msg = "expected a step other than 0 rad/s"
+        raise typer.BadParameter(msg, param_hint="--step")
+    p = load_params(params)
+    d = load_drive(drive, params)
+    gains, gears = Gains(kp, ki, kd, tf), GearPair(g1, g2)
+    sc = StepScenario(step=step, torque_step=torque_step)
+    values = step_metrics(step_response(p, gears, gains, d, sc), sc, rise=rise.value, settling_band=settling_band)
+    f_hz, zeta = closed_loop_mode(p, gears, gains, d)
+    values |= {"first_mode_f_natural_hz": f_hz, "first_mode_damping_ratio": zeta}
+    meaning = definitions(rise.value, settling_band) | {
+        "first_mode_f_natural_hz": "natural frequency of the lowest oscillating closed-loop mode",
+        "first_mode_damping_ratio": "its damping ratio"}
+    if fmt is ReportFormat.json:
+        typer.echo(to_json({"gears": str(gears), "gains": {"kp": kp, "ki": ki, "kd": kd, "tf": tf},
+                            "drive": d.to_mapping(), "rise": rise.value, "settling_band": settling_band,
+                            "step_rad_s": step, "torque_step_n_m": torque_step,
+                            "metrics": {k: {"value": v, "definition": meaning[k]} for k, v in values.items()}}),
+                   nl=False)
+        return
+    typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
+               f"drive {d.describe()}; a {step:g} rad/s reference step, a {torque_step:g} N m T1 step 2 s later")
+    rows = [{"metric": k, "value": v, "definition": meaning[k]} for k, v in values.items()]
+    typer.echo(to_table(rows, ["metric", "value", "definition"], digits=4), nl=False)

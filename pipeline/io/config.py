@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import BenchcalError, ConfigError, ParameterError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import TABLE1, BenchParameters
 from pipeline.model.requirements import TABLE2, Requirements
 
@@ -54,7 +55,24 @@ def load_params(path: Path | None) -> BenchParameters:
     if not isinstance(table, dict):
         msg = f"{path}: key 'bench' must be a table of Table 1 parameters"
         raise ParameterError(msg)
+    table = {k: v for k, v in table.items() if k != "drive"}      # the drive's own section (load_drive)
     return BenchParameters.from_mapping(table, source=str(path))
+
+
+def load_drive(path: Path | None, bench: Path | None = None) -> Drive:
+    """The M2 drive around the PID (:mod:`pipeline.model.drive`).
+
+    From ``path`` (a drive file: a ``[drive]`` table or its keys at top level), else from the ``[drive]``
+    section of the bench file ``bench``, else the ideal drive of Eq. 6.
+    """
+    if path is not None:
+        data = read_toml(path)
+        return Drive.from_mapping(data.get("drive", data), source=str(path))
+    if bench is not None:
+        data = read_toml(bench)
+        if "drive" in data:
+            return Drive.from_mapping(data["drive"], source=f"{bench} [drive]")
+    return IDEAL
 
 
 def load_requirements(path: Path | None) -> Requirements:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import ParameterError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import StateSpace, closed_loop, open_loop
@@ -324,6 +325,7 @@ def open_loop_frf(params: BenchParameters, gears: GearPair, freq_hz: np.ndarray)
 
 def closed_loop_frf(
     params: BenchParameters, gears: GearPair, gains: Gains, freq_hz: np.ndarray, response: str,
+    drive: Drive = IDEAL,
 ) -> FRF:
     """Closed-loop FRFs from the 14-state system of Eq. (9), as Eq. (12) (``"rst"``) or (13) (``"dr"``).
 
@@ -342,6 +344,9 @@ def closed_loop_frf(
         Frequencies [Hz] > 0.
     response : {"rst", "dr"}
         Reference tracking or disturbance rejection.
+    drive : Drive
+        The drive around the PID (:mod:`pipeline.model.drive`).  The ideal one: the state space of Eq. 9;
+        another: the open loop's FRF closed through the drive's responses, its delay exact.
 
     Returns
     -------
@@ -353,6 +358,15 @@ def closed_loop_frf(
         raise ParameterError(msg)
     f = check_freq(freq_hz)
     tau2 = stage_values(params, gears).tau2
+    if not drive.ideal:
+        ol = open_loop(params, gears).select_outputs(("omega4", "omega6"))
+        P = freqresp(ol.A, ol.B, ol.C, ol.D, f)                      # (2, 2, k): rows omega4, omega6
+        Cs, Cref = loop_terms(gains, 2.0 * np.pi * f, drive)
+        curves = closed_loop_from_plant(P, Cs, tau2, Cref)
+        keys = ("G4_RST", "G6_RST") if response == "rst" else ("G4_DR", "G6_DR")
+        name = "omega_ref" if response == "rst" else "T1"
+        return FRF(freq=f, H=np.stack([curves[k] for k in keys])[:, None, :], outputs=RESPONSES[response],
+                   inputs=(name,))
     scale = (tau2, 1.0) if response == "rst" else (1.0, 1.0)
     sys = closed_loop(params, gears, gains).select_outputs(("omega4", "omega6"), scale)
     jw = 2j * np.pi * f
@@ -380,6 +394,7 @@ class Plant:
     tau2: float
     modal: ModalForm        # outputs (omega4, omega6), inputs (T1, T6)
     ol_freq_hz: np.ndarray  # damped natural frequencies of the oscillating open-loop modes [Hz]
+    drive: Drive = IDEAL    # the drive around the PID (pipeline.model.drive): its loop closes through it
 
     def evaluate(self, omega: np.ndarray) -> np.ndarray:
         """Plant FRF at angular frequencies ``omega`` [rad/s] -> (2, 2, *omega.shape).
@@ -397,7 +412,7 @@ class Plant:
         return self.modal(omega)
 
 
-def make_plant(params: BenchParameters, gears: GearPair) -> Plant:
+def make_plant(params: BenchParameters, gears: GearPair, drive: Drive = IDEAL) -> Plant:
     """Build the :class:`Plant` of a gear pair (one 12x12 eigendecomposition).
 
     Parameters
@@ -406,6 +421,8 @@ def make_plant(params: BenchParameters, gears: GearPair) -> Plant:
         The bench.
     gears : GearPair
         The gear pair.
+    drive : Drive
+        The drive around the PID whose loop the plant closes (default: the ideal drive of Eq. 6).
 
     Returns
     -------
@@ -416,7 +433,7 @@ def make_plant(params: BenchParameters, gears: GearPair) -> Plant:
     lam = mf.lam
     osc = lam[(lam.imag > 0) & (np.abs(lam) > 1e-9 * np.max(np.abs(lam)))]
     return Plant(gears=gears, tau2=stage_values(params, gears).tau2, modal=mf,
-                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)))
+                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive)
 
 
 def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -455,6 +472,44 @@ def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     return out
 
 
+def loop_terms(gains: Gains | np.ndarray, omega: np.ndarray, drive: Drive = IDEAL) -> tuple[np.ndarray, np.ndarray]:
+    """The drive's feedback and reference paths ``(D M C_fb, D C_ref)`` [N m/(rad/s)] (:mod:`pipeline.model.drive`).
+
+    Parameters
+    ----------
+    gains : Gains or (n_sets, 4) array_like
+        One gain set, or rows of [kp, ki, kd, tf] (:func:`pid_response`).
+    omega : ndarray
+        Angular frequencies [rad/s]: (n_freq,) shared by all sets, or (n_sets, k).
+    drive : Drive
+        The drive; the ideal one gives ``(C_fb, C_fb)``, the PID of Eq. 6 twice.
+
+    Returns
+    -------
+    feedback, reference : complex ndarray
+        Shaped as :func:`pid_response`'s result.
+    """
+    c_fb = pid_response(gains, omega)
+    if drive.ideal:
+        return c_fb, c_fb
+    w = np.asarray(omega, dtype=float)
+    kp: float | np.ndarray
+    ki: float | np.ndarray
+    kd: float | np.ndarray
+    tf: float | np.ndarray
+    if isinstance(gains, Gains):
+        kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
+    else:
+        g = np.asarray(gains, dtype=float).reshape(-1, 4)
+        kp, ki, kd, tf = (g[:, i : i + 1] for i in range(4))
+    jw = 1j * w
+    D, M, R = drive.responses(w)
+    integral = ki / jw
+    c_ref = (drive.setpoint_weight_p * kp + drive.setpoint_weight_d * kd * jw / (tf * jw + 1.0)) * R \
+        + integral * (R if drive.reference_integrates == "filtered" else 1.0)
+    return D * M * c_fb, D * c_ref
+
+
 #: Plant channels (output, input) each closed-loop curve needs: output 0 = omega4, 1 = omega6; input 0 = T1,
 #: 1 = T6.  P66 is always last.
 CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
@@ -463,11 +518,13 @@ CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
 }
 
 
-def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float | np.ndarray) -> np.ndarray:
+def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float | np.ndarray,
+                      Cref: np.ndarray | None = None) -> np.ndarray:
     """One closed-loop curve from its plant channels (``CURVE_CHANNELS[name]``, P66 last) and the PID response.
 
     With L = P66 Cs: G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L),
-    G4_DR = P14 - P46 Cs P16/(1+L).
+    G4_DR = P14 - P46 Cs P16/(1+L).  With a drive (:func:`pipeline.model.drive.loop_terms`), ``Cs`` is its
+    feedback path and ``Cref`` its reference path, which replaces ``Cs`` in the numerators of the RST curves.
 
     Parameters
     ----------
@@ -479,6 +536,8 @@ def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: floa
         The PID's response C(j omega) [N m/(rad/s)], broadcasting against the channels.
     tau2 : float or ndarray
         The MT stage's overall ratio.
+    Cref : ndarray, optional
+        The reference path [N m/(rad/s)]; None: ``Cs`` (Eq. 6).
 
     Returns
     -------
@@ -487,9 +546,9 @@ def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: floa
     """
     L = P[-1] * Cs
     if name == "G6_RST":
-        return L / (1.0 + L)
+        return L / (1.0 + L) if Cref is None else P[-1] * Cref / (1.0 + L)
     if name == "G4_RST":
-        return tau2 * P[0] * Cs / (1.0 + L)
+        return tau2 * P[0] * (Cs if Cref is None else Cref) / (1.0 + L)
     if name == "G6_DR":
         return P[0] / (1.0 + L)
     if name == "G4_DR":
@@ -498,7 +557,8 @@ def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: floa
     raise ParameterError(msg)
 
 
-def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[str, np.ndarray]:
+def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float, Cref: np.ndarray | None = None
+                           ) -> dict[str, np.ndarray]:
     """Closed-loop RST and DR FRFs from the plant FRF ``P`` (2, 2, ...) and the PID response ``Cs``.
 
     ``P[0]`` is omega4, ``P[1]`` omega6; ``P[:, 0]`` from T1, ``P[:, 1]`` from T6.  ``Cs`` broadcasts
@@ -512,13 +572,15 @@ def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float) -> dict[s
         The PID's response [N m/(rad/s)].
     tau2 : float
         The MT stage's overall ratio.
+    Cref : complex ndarray, optional
+        A drive's reference path (:func:`closed_loop_curve`); None: ``Cs``.
 
     Returns
     -------
     dict of str to complex ndarray
         ``G4_RST``, ``G6_RST``, ``G4_DR``, ``G6_DR``, each of the shape of ``P[0, 0]``.
     """
-    return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2)
+    return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2, Cref)
             for name, chans in CURVE_CHANNELS.items()}
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import closed_loop, open_loop
 
@@ -152,7 +153,8 @@ def open_loop_modes(params: BenchParameters, gears: GearPair) -> list[Mode]:
     return modes_of(open_loop(params, gears).A, m1_reduction(params, gears))
 
 
-def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains) -> list[Mode]:
+def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive | None = None
+                      ) -> list[Mode]:
     """Modes of the closed-loop bench, Eq. (9): the derivative-filter poles, then 6 oscillating modes.
 
     Parameters
@@ -163,12 +165,14 @@ def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains) ->
         The gear pair.
     gains : Gains
         The drive PID.
+    drive : Drive, optional
+        The drive around it (its lag and filters add real poles); None: the ideal drive of Eq. 6.
 
     Returns
     -------
     list of Mode
     """
-    return modes_of(closed_loop(params, gears, gains).A, m1_reduction(params, gears))
+    return modes_of(closed_loop(params, gears, gains, drive=drive).A, m1_reduction(params, gears))
 
 
 MODE_COLUMNS: tuple[str, ...] = (

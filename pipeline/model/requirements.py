@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
-from pipeline.model.frf import CURVE_CHANNELS, Plant, closed_loop_curve, pid_response
+from pipeline.model.drive import IDEAL, Drive
+from pipeline.model.frf import CURVE_CHANNELS, Plant, closed_loop_curve, loop_terms, pid_response
 
 
 @dataclass(frozen=True)
@@ -374,6 +375,7 @@ class _Bench:
     li: np.ndarray                  # (p, n) imaginary parts [rad/s]
     M: dict[str, np.ndarray]        # curve name -> (p, 2n, 2c): [Re, Im] of 1/(jw - lam) -> [Re P, Im P] per channel
     tau2: np.ndarray                # (p, 1) speed ratio of the second stage
+    drive: Drive = IDEAL            # the drive the loop closes through (one for every plant)
 
     @classmethod
     def of(cls, plants: Sequence[Plant]) -> _Bench:
@@ -389,7 +391,11 @@ class _Bench:
                 m[:, :n, 2 * c], m[:, n:, 2 * c] = r.real, -r.imag
                 m[:, :n, 2 * c + 1], m[:, n:, 2 * c + 1] = r.imag, r.real
             M[name] = m
-        return cls(lam.real, lam.imag, M, np.array([[p.tau2] for p in plants]))
+        drives = {p.drive for p in plants}
+        if len(drives) > 1:
+            msg = "plants: every plant of one evaluation must close its loop through the same drive"
+            raise ParameterError(msg)
+        return cls(lam.real, lam.imag, M, np.array([[p.tau2] for p in plants]), plants[0].drive)
 
     def curves(self, gains: np.ndarray, names: tuple[str, ...], omega: np.ndarray) -> list[np.ndarray]:
         """|closed-loop curves ``names``| (rows, k) at angular frequencies ``omega`` (rows or 1, k) [rad/s]."""
@@ -397,7 +403,10 @@ class _Bench:
         d = omega[..., None] - self.li[:, None, :]
         inv = 1.0 / (lr * lr + d * d)
         T = np.concatenate([-lr * inv, -d * inv], axis=-1)    # [Re, Im] of 1/(jw - lam), (rows, k, 2n)
-        Cs = pid_response(gains, omega)
+        if self.drive.ideal:
+            Cs, Cref = pid_response(gains, omega), None
+        else:
+            Cs, Cref = loop_terms(gains, omega, self.drive)
         out = []
         for name in names:
             M = self.M[name]
@@ -405,7 +414,7 @@ class _Bench:
             PQ = (T.reshape(-1, T.shape[-1]) @ M[0]).reshape(*T.shape[:-1], M.shape[-1]) if M.shape[0] == 1 \
                 else T @ M
             P = [PQ[..., 2 * c] + 1j * PQ[..., 2 * c + 1] for c in range(M.shape[-1] // 2)]
-            out.append(np.abs(closed_loop_curve(name, P, Cs, self.tau2)))
+            out.append(np.abs(closed_loop_curve(name, P, Cs, self.tau2, Cref)))
         return out
 
     def curve(self, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.errors import ParameterError
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 
 OPEN_LOOP_STATES: tuple[str, ...] = (
@@ -166,8 +168,8 @@ def second_order_state_space(m: MCK) -> StateSpace:
                       OPEN_LOOP_STATES)
 
 
-def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_contact: bool = True
-                ) -> StateSpace:
+def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_contact: bool = True,
+                drive: Drive | None = None) -> StateSpace:
     """Closed-loop state space of Eq. (9): the bench with the M2 drive's speed PID (Eq. 6-7).
 
     States ``x_a = [theta1..6, omega1..6, alpha6_F, alpha_ref_F]`` (alpha = band-limited angular
@@ -184,11 +186,13 @@ def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_co
         Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s].
     mt_contact : bool
         Whether the MT stage's teeth are in contact.
+    drive : Drive, optional
+        The drive around the PID (:mod:`pipeline.model.drive`); None: the ideal drive of Eq. 6.
 
     Returns
     -------
     StateSpace
-        14 states, 4 inputs.
+        14 states (more with a drive), 4 inputs.
 
     Notes
     -----
@@ -197,7 +201,7 @@ def closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_co
     side of the sixth row of Eq. (1) with that T6: T6 depends on the filter state, so there is no
     algebraic loop.  ``mt_contact=False``: see :func:`mck`.
     """
-    return close_speed_loop(open_loop(params, gears, mt_contact=mt_contact), gains)
+    return close_speed_loop(open_loop(params, gears, mt_contact=mt_contact), gains, drive)
 
 
 def pid_torque(gains: Gains) -> tuple[np.ndarray, np.ndarray]:
@@ -221,7 +225,7 @@ def pid_torque(gains: Gains) -> tuple[np.ndarray, np.ndarray]:
     return F, G
 
 
-def close_speed_loop(ol: StateSpace, gains: Gains) -> StateSpace:
+def close_speed_loop(ol: StateSpace, gains: Gains, drive: Drive | None = None) -> StateSpace:
     """Close the M2 drive's speed PID (Eq. 6-7) around an open-loop bench state space (Eq. 4).
 
     Parameters
@@ -230,12 +234,17 @@ def close_speed_loop(ol: StateSpace, gains: Gains) -> StateSpace:
         The open loop of Eq. (4): 12 states, inputs [T1, T6].
     gains : Gains
         The drive PID.
+    drive : Drive, optional
+        The drive around the PID (:mod:`pipeline.model.drive`); None or the ideal drive: Eq. 6 as it is.
 
     Returns
     -------
     StateSpace
-        The closed loop of Eq. (9): 14 states, inputs [T1, theta_ref, omega_ref, alpha_ref].
+        The closed loop of Eq. (9): 14 states, inputs [T1, theta_ref, omega_ref, alpha_ref] (and the drive's
+        own states after them, :func:`pipeline.model.drive.close_loop_with_drive`).
     """
+    if drive is not None and not drive.ideal:
+        return close_loop_with_drive(ol, gains, drive)
     n = 14
     A = np.zeros((n, n))
     B = np.zeros((n, 4))
@@ -253,3 +262,114 @@ def close_speed_loop(ol: StateSpace, gains: Gains) -> StateSpace:
     B[13, 3] = 1.0 / gains.tf
     return StateSpace(A, B, np.eye(n), np.zeros((n, 4)), CLOSED_LOOP_STATES, CLOSED_LOOP_INPUTS,
                       CLOSED_LOOP_STATES)
+
+
+def close_loop_with_drive(ol: StateSpace, gains: Gains, drive: Drive) -> StateSpace:
+    """The closed loop of an open-loop bench ``ol`` (12 states, inputs [T1, T6]) with the PID and an LTI drive.
+
+    The states are the 14 of Eq. 9 (the derivative filters of the measured and of the reference
+    acceleration) and, where the drive has them: ``theta6_m`` (the filtered angle of M2, whose rate is the
+    filtered speed), ``theta_ref_F`` (the prefiltered reference angle) and ``T6_applied`` (the lagged torque).
+    The inputs are those of Eq. 9, ``[T1, theta_ref, omega_ref, alpha_ref]``, consistent (theta_ref the
+    integral of omega_ref, alpha_ref its rate).
+
+    Parameters
+    ----------
+    ol : StateSpace
+        The open loop of Eq. 4.
+    gains : Gains
+        The PID of Eq. 6.
+    drive : Drive
+        The drive, without a delay (:attr:`Drive.lti`).
+
+    Returns
+    -------
+    StateSpace
+        14 to 17 states, 4 inputs, every state an output.
+    """
+    if not drive.lti:
+        msg = "drive: a delay (delay_s) has no finite state space; it is evaluated in the frequency domain only"
+        raise ParameterError(msg)
+    extra = [k for k, lag in (("theta6_m", drive.speed_filter_s), ("theta_ref_F", drive.reference_filter_s),
+                              ("T6_applied", drive.torque_lag_s)) if lag > 0]
+    f = _Forms((*CLOSED_LOOP_STATES, *extra), CLOSED_LOOP_INPUTS)
+    theta_m, omega_m = _measured(f, drive)
+    theta_r, omega_rf, alpha_rf = _reference(f, drive)
+    b, c, tf = drive.setpoint_weight_p, drive.setpoint_weight_d, gains.tf
+    u = f.lin((gains.kp * b, omega_rf), (-gains.kp, omega_m), (gains.ki, theta_r), (-gains.ki, theta_m),
+              (gains.kd * c, f.state("alpha_ref_F")), (-gains.kd, f.state("alpha6_F")))
+    T6 = f.state("T6_applied") if drive.torque_lag_s > 0 else u
+    # the bench: x' = A_ol x + b1 T1 + b6 T6
+    f.A[:12, :12] = ol.A
+    f.A[:12, :] += np.outer(ol.B[:, 1], T6[0])
+    f.B[:12, :] += np.outer(ol.B[:, 1], T6[1])
+    f.B[:12, 0] += ol.B[:, 0]
+    if drive.speed_filter_s > 0:
+        f.lag("theta6_m", f.state("theta6"), drive.speed_filter_s)
+        alpha_m = f.lin((1.0 / drive.speed_filter_s, f.state("omega6")), (-1.0 / drive.speed_filter_s, omega_m))
+    else:
+        alpha_m = f.rate("omega6")                   # the bench's own acceleration (row 11, T6 substituted)
+    if drive.reference_filter_s > 0:
+        f.lag("theta_ref_F", f.inp("theta_ref"), drive.reference_filter_s)
+    if drive.torque_lag_s > 0:
+        f.lag("T6_applied", u, drive.torque_lag_s)
+    f.lag("alpha6_F", alpha_m, tf)
+    f.lag("alpha_ref_F", alpha_rf, tf)
+    n = len(f.states)
+    return StateSpace(f.A, f.B, np.eye(n), np.zeros((n, f.B.shape[1])), f.states, CLOSED_LOOP_INPUTS, f.states)
+
+
+#: A signal as a linear form: (row over the states, row over the inputs).
+Form = tuple[np.ndarray, np.ndarray]
+
+
+class _Forms:
+    """Signals of a loop as linear forms ``(row over its states, row over its inputs)``, and its A and B."""
+
+    def __init__(self, states: tuple[str, ...], inputs: tuple[str, ...]) -> None:
+        self.states, self.inputs = states, inputs
+        self.A, self.B = np.zeros((len(states), len(states))), np.zeros((len(states), len(inputs)))
+
+    def state(self, k: str) -> Form:
+        z = np.zeros(len(self.states))
+        z[self.states.index(k)] = 1.0
+        return z, np.zeros(len(self.inputs))
+
+    def inp(self, k: str) -> Form:
+        v = np.zeros(len(self.inputs))
+        v[self.inputs.index(k)] = 1.0
+        return np.zeros(len(self.states)), v
+
+    def lin(self, *terms: tuple[float, Form]) -> Form:
+        return (sum((c * t[0] for c, t in terms), np.zeros(len(self.states))),
+                sum((c * t[1] for c, t in terms), np.zeros(len(self.inputs))))
+
+    def rate(self, k: str) -> Form:
+        """The state's derivative as it stands in A and B."""
+        i = self.states.index(k)
+        return self.A[i].copy(), self.B[i].copy()
+
+    def lag(self, k: str, of: Form, tau: float) -> None:
+        """State ``k`` a first-order lag of ``of``: k' = (of - k)/tau."""
+        i = self.states.index(k)
+        self.A[i], self.B[i] = self.lin((1.0 / tau, of), (-1.0 / tau, self.state(k)))
+
+
+def _measured(f: _Forms, drive: Drive) -> tuple[Form, Form]:
+    """theta_m = M theta6 and its rate omega_m (the fed-back angle and speed)."""
+    if drive.speed_filter_s > 0:
+        tau = drive.speed_filter_s
+        return f.state("theta6_m"), f.lin((1.0 / tau, f.state("theta6")), (-1.0 / tau, f.state("theta6_m")))
+    return f.state("theta6"), f.state("omega6")
+
+
+def _reference(f: _Forms, drive: Drive) -> tuple[Form, Form, Form]:
+    """The integral term's angle, the prefiltered speed and its rate (the D term's reference acceleration)."""
+    theta_ref, omega_ref = f.inp("theta_ref"), f.inp("omega_ref")
+    if drive.reference_filter_s > 0:
+        tau, theta_rf = drive.reference_filter_s, f.state("theta_ref_F")
+        omega_rf = f.lin((1.0 / tau, theta_ref), (-1.0 / tau, theta_rf))
+        alpha_rf = f.lin((1.0 / tau, omega_ref), (-1.0 / tau, omega_rf))
+    else:
+        theta_rf, omega_rf, alpha_rf = theta_ref, omega_ref, f.inp("alpha_ref")
+    return (theta_rf if drive.reference_integrates == "filtered" else theta_ref), omega_rf, alpha_rf

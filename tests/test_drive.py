@@ -1,0 +1,223 @@
+"""The drive model (:mod:`pipeline.model.drive`): its loop against independent builds, and its reference numbers.
+
+The closed loop through a drive is computed three ways that share nothing but the open-loop bench: the
+open loop's FRF closed algebraically (:func:`closed_loop_frf`, the path of the requirement metrics), the
+augmented state space (:func:`close_loop_with_drive`, the path of the time responses and the modes), and
+python-control's interconnection of transfer functions (the delay as a Padé approximant of high order).
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from pipeline.errors import ParameterError
+from pipeline.model.drive import IDEAL, Drive
+from pipeline.model.frf import closed_loop_frf, freqresp, loop_terms, make_plant
+from pipeline.model.params import TABLE1, TABLE3, GearPair, stage_values
+from pipeline.model.requirements import requirement_metrics
+from pipeline.model.statespace import close_loop_with_drive, closed_loop, open_loop
+
+GEARS = GearPair("5", "5")
+F = np.geomspace(0.2, 250.0, 400)
+
+
+def _control_loop(drive: Drive, pade_order: int = 10) -> control.StateSpace:
+    """The closed loop as python-control builds it from blocks: inputs [omega_ref, T1], outputs [omega4, omega6]."""
+    ol = open_loop(TABLE1, GEARS).select_outputs(("omega4", "omega6"))
+    s = control.tf("s")
+    g = TABLE3
+    plant = control.ss(ol.A, ol.B, ol.C, ol.D, inputs=["T1", "T6"], outputs=["w4", "w6"], name="plant")
+    deriv = g.kd * s / (g.tf * s + 1)
+    r = 1 / (drive.reference_filter_s * s + 1)
+    integral_ref = g.ki / s * (r if drive.reference_integrates == "filtered" else 1)
+    c_ref = (drive.setpoint_weight_p * g.kp + drive.setpoint_weight_d * deriv) * r + integral_ref
+    c_fb = (g.kp + g.ki / s + deriv) / (drive.speed_filter_s * s + 1)
+    act = 1 / (drive.torque_lag_s * s + 1)
+    if drive.delay_s:
+        num, den = control.pade(drive.delay_s, pade_order)
+        act = act * control.tf(num, den)
+    blocks = [plant,
+              control.tf2ss(c_ref, inputs="wref", outputs="u_ref", name="cref"),
+              control.tf2ss(c_fb, inputs="w6", outputs="u_fb", name="cfb"),
+              control.summing_junction(inputs=["u_ref", "-u_fb"], output="u", name="sum"),
+              control.tf2ss(act, inputs="u", outputs="T6", name="act")]
+    return control.interconnect(blocks, inputs=["wref", "T1"], outputs=["w4", "w6"])
+
+
+def _ours(drive: Drive) -> np.ndarray:
+    """(4, k): G4_RST/tau2, G6_RST, G4_DR, G6_DR from closed_loop_frf (the algebraic path)."""
+    tau2 = stage_values(TABLE1, GEARS).tau2
+    rst = closed_loop_frf(TABLE1, GEARS, TABLE3, F, "rst", drive).H[:, 0]
+    dr = closed_loop_frf(TABLE1, GEARS, TABLE3, F, "dr", drive).H[:, 0]
+    return np.stack([rst[0] / tau2, rst[1], dr[0], dr[1]])
+
+
+def _theirs(sys: control.StateSpace) -> np.ndarray:
+    H = sys(2j * np.pi * F)                          # (outputs, inputs, k)
+    return np.stack([H[0, 0], H[1, 0], H[0, 1], H[1, 1]])
+
+
+LTI_DRIVES = [
+    Drive(torque_lag_s=0.002),
+    Drive(speed_filter_s=0.001, setpoint_weight_p=0.0),
+    Drive(torque_lag_s=0.003, speed_filter_s=0.0005, setpoint_weight_p=0.5, setpoint_weight_d=0.0,
+          reference_filter_s=0.02),
+    Drive(reference_filter_s=0.01, reference_integrates="raw", setpoint_weight_d=0.0),
+]
+
+
+@pytest.mark.parametrize("drive", LTI_DRIVES, ids=lambda d: d.describe())
+def test_the_loop_through_a_drive_equals_python_controls_and_the_state_space(drive: Drive) -> None:
+    ours, theirs = _ours(drive), _theirs(_control_loop(drive))
+    np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-9 * np.abs(theirs).max())
+    # the augmented state space (the time responses' and the modes' path): omega_ref enters as
+    # [theta_ref, omega_ref, alpha_ref] = [1/(jw), 1, jw] omega_ref
+    ss = close_loop_with_drive(open_loop(TABLE1, GEARS), TABLE3, drive).select_outputs(("omega4", "omega6"))
+    jw = 2j * np.pi * F
+    H = freqresp(ss.A, ss.B, ss.C, ss.D, F)
+    rst = np.einsum("oif,if->of", H[:, 1:], np.stack([1 / jw, np.ones_like(jw), jw]))
+    np.testing.assert_allclose(np.stack([rst[0], rst[1], H[0, 0], H[1, 0]]), theirs, rtol=1e-6,
+                               atol=1e-9 * np.abs(theirs).max())
+
+
+def test_a_delay_is_exact_in_the_frequency_domain() -> None:
+    """Against a Padé approximant of order 10, which is exact to far below 1e-6 while omega delay < 2."""
+    drive = Drive(torque_lag_s=0.001, delay_s=0.001)
+    band = 2 * np.pi * F * drive.delay_s < 1.5
+    ours, theirs = _ours(drive)[:, band], _theirs(_control_loop(drive))[:, band]
+    np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-9 * np.abs(theirs).max())
+    with pytest.raises(ParameterError, match="delay"):
+        close_loop_with_drive(open_loop(TABLE1, GEARS), TABLE3, drive)
+
+
+def test_the_ideal_drive_is_eq_6_exactly() -> None:
+    """No drive and the ideal one are the same computation; the algebraic path agrees with Eq. 9's state space."""
+    for response in ("rst", "dr"):
+        a = closed_loop_frf(TABLE1, GEARS, TABLE3, F, response).H
+        b = closed_loop_frf(TABLE1, GEARS, TABLE3, F, response, IDEAL).H
+        np.testing.assert_array_equal(a, b)
+    c_fb, c_ref = loop_terms(TABLE3, 2 * np.pi * F, IDEAL)
+    np.testing.assert_array_equal(c_fb, c_ref)
+    assert closed_loop(TABLE1, GEARS, TABLE3, drive=IDEAL).A.shape == (14, 14)
+    np.testing.assert_array_equal(closed_loop(TABLE1, GEARS, TABLE3, drive=IDEAL).A,
+                                  closed_loop(TABLE1, GEARS, TABLE3).A)
+    # the algebra with the ideal drive's terms forced through the drive path: Eq. 9 to 1e-9
+    nearly = Drive(setpoint_weight_p=1.0 - 1e-15)
+    assert not nearly.ideal
+    np.testing.assert_allclose(_ours(nearly), _ours(IDEAL), rtol=1e-9, atol=1e-12)
+
+
+def test_a_two_millisecond_torque_lag_moves_the_verdict_at_5_5() -> None:
+    """The issue's independent numbers: Table 1, 5:5, Table 3 gains, G4_RST peak 1.529 -> about 1.41 (now
+    below its 1.5 limit) and G6_RST peak 1.327 -> about 1.35."""
+    g = np.array([[TABLE3.kp, TABLE3.ki, TABLE3.kd, TABLE3.tf]])
+    ideal = requirement_metrics(make_plant(TABLE1, GEARS), g)
+    lag = requirement_metrics(make_plant(TABLE1, GEARS, Drive(torque_lag_s=0.002)), g)
+    assert ideal["G4_RST_peak"][0] == pytest.approx(1.529, abs=1e-3)
+    assert ideal["G6_RST_peak"][0] == pytest.approx(1.327, abs=1e-3)
+    assert lag["G4_RST_peak"][0] == pytest.approx(1.41, rel=5e-3)
+    assert lag["G6_RST_peak"][0] == pytest.approx(1.35, rel=5e-3)
+    # the metrics' refined peaks agree with a dense FRF of the same loop (which can only fall short of them)
+    f = np.geomspace(0.5, 100, 20001)
+    rst = closed_loop_frf(TABLE1, GEARS, TABLE3, f, "rst", Drive(torque_lag_s=0.002)).H[:, 0]
+    for row, name in ((1, "G6_RST_peak"), (0, "G4_RST_peak")):
+        dense = np.abs(rst[row]).max()
+        assert dense <= lag[name][0] * (1 + 1e-9)
+        assert dense == pytest.approx(lag[name][0], rel=1e-4)
+
+
+@pytest.mark.parametrize(("table", "match"), [
+    ({"torque_lag": 0.002}, "unknown drive key 'torque_lag'"),
+    ({"sample_time_s": 0.001}, "'sample_time_s': a sampled speed loop"),
+    ({"torque_lag_s": -0.001}, "'torque_lag_s': expected a finite number of seconds >= 0"),
+    ({"torque_lag_s": "2 ms"}, "'torque_lag_s'"),
+    ({"setpoint_weight_p": 1.5}, r"'setpoint_weight_p': expected a number in \[0, 1\]"),
+    ({"reference_integrates": "both"}, "'reference_integrates'"),
+])
+def test_a_bad_drive_table_is_refused_by_its_key(table: dict, match: str) -> None:
+    with pytest.raises(ParameterError, match=match) as err:
+        Drive.from_mapping(table, source="drive.toml")
+    assert str(err.value).startswith("drive.toml: ")
+    assert "\n" not in str(err.value)
+
+
+def test_a_drive_round_trips_and_describes_itself() -> None:
+    d = Drive(torque_lag_s=0.002, setpoint_weight_p=0.0)
+    assert Drive.from_mapping(d.to_mapping()) == d
+    assert d.describe() == "torque_lag_s = 0.002, setpoint_weight_p = 0"
+    assert IDEAL.to_mapping() == {}
+    assert IDEAL.describe() == "ideal (Eq. 6)"
+
+
+@pytest.mark.parametrize("drive", [IDEAL, *LTI_DRIVES[:3]], ids=lambda d: d.describe())
+def test_the_step_response_equals_scipys_discrete_simulation_of_the_blocks(drive: Drive) -> None:
+    """Fig. 24 through the drive against scipy's ``cont2discrete`` (zero-order hold, exact for steps) and
+    ``dlsim`` of python-control's interconnection of the blocks, to 1e-6 of the step."""
+    from scipy.signal import cont2discrete, dlsim
+
+    from pipeline.model.timeresp import StepScenario, step_response
+
+    sc = StepScenario(fs=1000.0, delay=1.0, after=1.0)
+    ours = step_response(TABLE1, GEARS, TABLE3, drive, sc)
+    sys = control.ss(_control_loop(drive))
+    Ad, Bd, Cd, Dd, _ = cont2discrete((sys.A, sys.B, sys.C, sys.D), 1.0 / sc.fs, method="zoh")
+    u = np.zeros((ours.t.size, 2))
+    u[:, 0] = sc.step
+    u[ours.t >= ours.t_disturbance - 1e-12, 1] = sc.torque_step
+    _, y, _ = dlsim((Ad, Bd, Cd, Dd, 1.0 / sc.fs), u)
+    np.testing.assert_allclose(ours.omega6, y[:, 1], atol=1e-6 * sc.step)
+
+
+def test_the_fig_24_numbers_of_the_issue() -> None:
+    """Independent reference numbers: Table 3 (Kp 1.5) overshoots 24.8 %; with the Kp 7.5 of Fig. 27's
+    caption 5.1 % and 0.40 s settling (2 %), 5.6 % with a 2 ms torque lag; rise 0.17 s from 0 to 100 %,
+    0.13 s from 10 to 90 %."""
+    from pipeline.model.params import Gains
+    from pipeline.model.timeresp import step_metrics, step_response
+
+    m15 = step_metrics(step_response(TABLE1, GEARS, TABLE3))
+    assert m15["overshoot_pct"] == pytest.approx(24.8, abs=0.05)
+    k75 = Gains(7.5, TABLE3.ki, TABLE3.kd, TABLE3.tf)
+    r = step_response(TABLE1, GEARS, k75)
+    m = step_metrics(r)
+    assert m["overshoot_pct"] == pytest.approx(5.1, abs=0.05)
+    assert m["settling_time_s"] == pytest.approx(0.40, abs=0.005)
+    assert m["rise_time_s"] == pytest.approx(0.13, abs=0.005)
+    assert step_metrics(r, rise="0-100")["rise_time_s"] == pytest.approx(0.17, abs=0.005)
+    lag = step_metrics(step_response(TABLE1, GEARS, k75, Drive(torque_lag_s=0.002)))
+    assert lag["overshoot_pct"] == pytest.approx(5.6, abs=0.05)
+    # the tuner's closed-form step metrics (pipeline.tune.stepresp), another computation, agree
+    from pipeline.tune.stepresp import time_metrics
+
+    tm = time_metrics(TABLE1, GEARS, np.array([[7.5, TABLE3.ki, TABLE3.kd, TABLE3.tf]]))
+    assert tm["step_overshoot_pct"][0] == pytest.approx(m["overshoot_pct"], abs=0.01)
+    assert tm["step_settling_time_s"][0] == pytest.approx(m["settling_time_s"], abs=2e-3)
+
+
+def test_model_step_and_requirements_take_a_drive_file(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from pipeline.cli import main
+
+    f = tmp_path / "drive.toml"
+    f.write_text("[drive]\ntorque_lag_s = 0.002\n")
+    assert main(["model", "step", "--kp", "7.5", "--drive", str(f), "--format", "json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["drive"] == {"torque_lag_s": 0.002}
+    assert doc["metrics"]["overshoot_pct"]["value"] == pytest.approx(5.62, abs=0.01)
+    assert "10% to 90%" in doc["metrics"]["rise_time_s"]["definition"]
+    # the bench file's own [drive] section, when no --drive is given
+    bench = tmp_path / "bench.toml"
+    bench.write_text("I1 = 0.195\n[drive]\ntorque_lag_s = 0.002\n")
+    assert main(["model", "requirements", "--params", str(bench), "--format", "json"]) == 1   # G6_RST still fails
+    doc = json.loads(capsys.readouterr().out)
+    g4 = next(v for k, v in doc.items() if isinstance(v, dict) and "G4_RST_peak_max" in v)["G4_RST_peak_max"]
+    assert g4["value"] == pytest.approx(1.406, abs=1e-3)
+    assert g4["pass"] is True                                          # met through the lagged drive
+    f.write_text("[drive]\nsample_time_s = 0.001\n")
+    assert main(["model", "frf", "--drive", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "drive.toml: drive key 'sample_time_s'" in err
