@@ -38,7 +38,8 @@ def test_the_figure_shades_only_the_valid_bins_inside_the_stated_band() -> None:
     H = 1.0 / (1.0 + 1j * f / 2.0)
     valid = (f > 0.5) & (f < 40.0) | (f > 60.0)               # a second valid group outside the band
     fig = bode_figure(f, H, H, np.where(valid, 0.99, 0.1), valid, (0.5, 40.0), 0.9, "G6_DR", "(rad/s)/(N m)")
-    spans = [(p.get_x(), p.get_x() + p.get_width()) for p in fig.axes[0].patches]
+    (runs,) = [c for c in fig.axes[0].collections if c.get_gid() == "valid-runs"]
+    spans = [(float(p.vertices[:, 0].min()), float(p.vertices[:, 0].max())) for p in runs.get_paths()]
     assert len(spans) == 1
     assert spans[0][0] >= 0.5
     assert spans[0][1] <= 40.0

@@ -108,13 +108,14 @@ def test_the_sweep_figures_order_the_gears_and_join_only_adjacent_ones() -> None
 
     from pipeline.model.params import TABLE1, TABLE3
     from pipeline.report.figures import modal_sweep_figure
+    from pipeline.report.ticks import tick_labels
     from pipeline.tune.analysis import default_sweep, modal_table
 
     rows = modal_table(TABLE1, default_sweep(), TABLE3)
     for loop in ("open", "closed"):
         fig = modal_sweep_figure(rows, "g1", "g2", loop)
         ax = fig.axes[0]
-        assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2", "3", "4", "5", "6"]
+        assert tick_labels(ax, "x") == ["1", "2", "3", "4", "5", "6"]
         for line in ax.get_lines():
             x = np.asarray(line.get_xdata(), dtype=float)
             y = np.asarray(line.get_ydata(), dtype=float)

@@ -6,8 +6,9 @@ of the drawing time (an empty five-axes figure took 0.16 s with its ticks, 0.04 
 is complete, :func:`ticks_as_artists` reads what matplotlib would draw (the locator's positions, the
 formatter's labels, the styles of one prototype tick) and draws it as one line of tick marks, one
 collection of grid lines and one text per visible label; the axis itself is left with no ticks.  The marks
-and labels belong to the figure, not the axes (they lie outside it): an axes' legend placed at its "best"
-location weighs the axes' own lines and texts, and would shun them.
+and labels of an axis are one :class:`AxisTicks` artist of its axes: an axes' legend placed at its "best"
+location weighs the axes' own lines and texts, and a container is neither, so the legend goes where it went
+(and :func:`tick_labels` reads what an axis shows).
 
 An axis whose formatter needs an offset or a multiplier ("1e3", "+1.2e4", drawn by the axis itself), a
 colorbar's axis and an invisible axis keep matplotlib's own ticks; so do the axes sharing a locator with
@@ -20,11 +21,38 @@ from typing import Any
 
 import numpy as np
 from matplotlib import ticker
+from matplotlib.artist import Artist
 from matplotlib.axis import Axis
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.text import Text
+
+
+class AxisTicks(Artist):
+    """The tick marks and labels of one axis, drawn as one artist.
+
+    ``axis`` is ``"x"`` or ``"y"``, ``labels`` the texts shown (in order of position).
+    """
+
+    def __init__(self, axis: str, parts: list[Artist], labels: list[str], zorder: float) -> None:
+        super().__init__()
+        self.axis, self.parts, self.labels = axis, parts, labels
+        self.set_zorder(zorder)
+
+    def draw(self, renderer: Any) -> None:
+        """Draw every part (the marks, the labels)."""
+        for part in self.parts:
+            part.draw(renderer)
+        self.stale = False
+
+
+def tick_labels(ax: Any, axis: str) -> list[str]:
+    """The tick labels ``ax`` shows on its ``"x"`` or ``"y"`` axis, drawn by :func:`ticks_as_artists` or not."""
+    drawn = [a for a in ax.artists if isinstance(a, AxisTicks) and a.axis == axis]
+    if drawn:
+        return [lab for a in drawn for lab in a.labels]
+    return [t.get_text() for t in (ax.get_xticklabels() if axis == "x" else ax.get_yticklabels())]
 
 
 def _in_view(axis: Axis, locs: np.ndarray) -> np.ndarray:
@@ -58,34 +86,35 @@ def ax_zorder(ax: Any, vertical: bool) -> float:
     return float((ax.xaxis if vertical else ax.yaxis).get_zorder())
 
 
-def _marks(ax: Any, tick: Any, which: str, locs: np.ndarray, vertical: bool) -> None:
+def _marks(tick: Any, which: str, locs: np.ndarray, vertical: bool) -> list[Artist]:
     """One line of markers for the tick marks on one side (``tick1line`` or ``tick2line`` of ``tick``)."""
     proto = getattr(tick, which)
     if not proto.get_visible() or locs.size == 0:
-        return
+        return []
     at = np.zeros_like(locs) if which == "tick1line" else np.ones_like(locs)
     xy = (locs, at) if vertical else (at, locs)
-    line = Line2D(*xy, linestyle="none", marker=proto.get_marker(), markersize=proto.get_markersize(),
-                  markeredgewidth=proto.get_markeredgewidth(), color=proto.get_color(),
-                  markeredgecolor=proto.get_markeredgecolor(), transform=proto.get_transform(), clip_on=False,
-                  zorder=ax_zorder(ax, vertical), gid="ticks")
-    ax.figure.add_artist(line)
+    return [Line2D(*xy, linestyle="none", marker=proto.get_marker(), markersize=proto.get_markersize(),
+                   markeredgewidth=proto.get_markeredgewidth(), color=proto.get_color(),
+                   markeredgecolor=proto.get_markeredgecolor(), transform=proto.get_transform(), clip_on=False,
+                   gid="ticks")]
 
 
-def _labels(ax: Any, tick: Any, which: str, locs: np.ndarray, labels: list[str], vertical: bool) -> None:
+def _labels(tick: Any, which: str, locs: np.ndarray, labels: list[str], vertical: bool) -> list[Text]:
     """One text per label on one side (``label1`` or ``label2`` of ``tick``), styled as it."""
     proto: Text = getattr(tick, which)
     if not proto.get_visible():
-        return
+        return []
     at = 0.0 if which == "label1" else 1.0
+    out: list[Text] = []
     for loc, label in zip(locs, labels, strict=True):
         if not label:
             continue
         text = Text(loc if vertical else at, at if vertical else loc, label)
         text.update_from(proto)
         text.set(transform=proto.get_transform(), horizontalalignment=proto.get_horizontalalignment(),
-                 verticalalignment=proto.get_verticalalignment(), clip_on=False, zorder=proto.get_zorder())
-        ax.figure.add_artist(text)
+                 verticalalignment=proto.get_verticalalignment(), clip_on=False)
+        out.append(text)
+    return out
 
 
 def _grid(ax: Any, tick: Any, locs: np.ndarray, vertical: bool) -> None:
@@ -117,10 +146,12 @@ def ticks_as_artists(fig: Figure) -> Figure:
         tick = axis.get_major_ticks(1)[0]      # the prototype: matplotlib's own styling of this axis's ticks
         locs, labels = plan["locs"], plan["labels"]
         _grid(ax, tick, locs, vertical)
-        for side in ("tick1line", "tick2line"):
-            _marks(ax, tick, side, locs, vertical)
-        for side in ("label1", "label2"):
-            _labels(ax, tick, side, locs, labels, vertical)
+        parts = [*_marks(tick, "tick1line", locs, vertical), *_marks(tick, "tick2line", locs, vertical)]
+        texts = [*_labels(tick, "label1", locs, labels, vertical), *_labels(tick, "label2", locs, labels, vertical)]
+        for part in (*parts, *texts):
+            part.set_figure(fig)
+        shown = [str(t.get_text()) for t in texts]
+        ax.add_artist(AxisTicks("x" if vertical else "y", [*parts, *texts], shown, ax_zorder(ax, vertical)))
     for _ax, axis, _vertical, plan in plans:
         if plan is not None and id(axis.major) not in kept:
             axis.set_major_locator(ticker.NullLocator())
