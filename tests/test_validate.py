@@ -67,6 +67,18 @@ def test_measured_metrics_refuse_what_the_band_does_not_hold() -> None:
     low = f < 1.0
     got = measured_metrics("G6_DR", f[low], cl["G6_DR"][low])
     assert got["G6_DR_band_width_hz"].value is None
+    # a band above the main peak that holds a local maximum (the brake-disk resonance of G6_RST near 58 Hz):
+    # read alone it is an interior peak, but it is not the curve's peak, which the model puts at the low end
+    high = (f > 8.0) & (f < 90.0)
+    alone = measured_metrics("G6_RST", f[high], cl["G6_RST"][high])
+    assert alone["G6_RST_peak"].value is not None
+    peak_hz = float(f[np.argmax(np.abs(cl["G6_RST"]))])
+    assert peak_hz < 8.0
+    got = measured_metrics("G6_RST", f[high], cl["G6_RST"][high], peak_hz)
+    assert got["G6_RST_peak"].value is None
+    assert "lies outside the valid band" in got["G6_RST_peak"].note
+    full = measured_metrics("G6_RST", f, cl["G6_RST"], peak_hz)
+    assert full["G6_RST_peak"].value == pytest.approx(np.abs(cl["G6_RST"]).max())
 
 
 def test_sign_inversions_with_hysteresis() -> None:

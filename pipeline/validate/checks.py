@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains
 from pipeline.model.requirements import Requirements, assess, requirement_metrics
@@ -81,6 +82,8 @@ class Validation:
     findings: tuple[dict[str, Any], ...]
     failed: Mapping[str, str]
     arrays: Mapping[str, np.ndarray]
+    #: the drive the model's loop closes through (its keys that differ from Eq. 6; empty: the ideal drive)
+    drive: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
@@ -91,7 +94,8 @@ class Validation:
         """Everything but the arrays, as plain data."""
         return {"params_source": self.params_source, "passed": self.passed, "frf": list(self.frf),
                 "requirements": list(self.requirements), "steps": list(self.steps),
-                "step_errors": list(self.step_errors), "findings": list(self.findings), "failed": dict(self.failed)}
+                "step_errors": list(self.step_errors), "findings": list(self.findings), "failed": dict(self.failed),
+                "drive": dict(self.drive)}
 
 
 def finding(test_id: str, check: str, severity: str, message: str, **where: float | None) -> dict[str, Any]:
@@ -205,15 +209,17 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                                     f"{err.phase_deg_rms:.1f} deg)", frequency_hz=err.f_mag_worst_hz))
         findings.extend(_band_findings(rec, name, x, settings, ex))
         if name in ("G6_RST", "G6_DR") and gains is not None:
-            as_estimated = measured_metrics(name, f, model_est / chain)
-            for metric, mm in measured_metrics(name, f, x["H"][sel] / chain).items():
+            dense = np.geomspace(0.05, 300.0, 6000)            # where the model's curve has its peak
+            peak_hz = float(dense[np.argmax(np.abs(record_model(params, rec, x["input"], (x["output"],), dense)[0]))])
+            as_estimated = measured_metrics(name, f, model_est / chain, peak_hz)
+            for metric, mm in measured_metrics(name, f, x["H"][sel] / chain, peak_hz).items():
                 measured.append(MeasuredRequirement(str(gears), gains, metric, mm, rec.test_id,
                                                     as_estimated[metric].value))
     return TestCheck(frf=tuple(rows), findings=tuple(findings), measured=tuple(measured), arrays=arrays)
 
 
-def requirement_rows(params: BenchParameters, req: Requirements, measured: list[MeasuredRequirement]
-                     ) -> list[dict[str, Any]]:
+def requirement_rows(params: BenchParameters, req: Requirements, measured: list[MeasuredRequirement],
+                     drive: Drive = IDEAL) -> list[dict[str, Any]]:
     """Each requirement per (gear pair, gains) that a closed-loop test ran.
 
     Each requirement per (gear pair, gains) that a closed-loop test ran: measured where a test measured it (the last
@@ -224,7 +230,7 @@ def requirement_rows(params: BenchParameters, req: Requirements, measured: list[
         groups.setdefault((one.gears, one.gains), {})[one.metric] = one
     rows = []
     for (gears, gains), got in groups.items():
-        model = requirement_metrics(make_plant(params, GearPair.parse(gears)),
+        model = requirement_metrics(make_plant(params, GearPair.parse(gears), drive),
                                     np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
         used: dict[str, np.ndarray] = {}
         part = []
@@ -304,15 +310,21 @@ def check_step_test(rec: TestRecord, sim: TestSimulation, m: int) -> TestCheck:
 
 
 def combine(params_source: str, params: BenchParameters, req: Requirements, checks: list[TestCheck],
-            failed: Mapping[str, str], entries: Mapping[str, Mapping[str, Any]] | None = None) -> Validation:
-    """The campaign's validation from its tests' checks, in test order (``entries``: the tests' manifest entries)."""
+            failed: Mapping[str, str], entries: Mapping[str, Mapping[str, Any]] | None = None,
+            drive: Drive = IDEAL) -> Validation:
+    """The campaign's validation from its tests' checks, in test order (``entries``: the tests' manifest entries).
+
+    The model's requirement values are those of the loop through ``drive``.
+    """
     arrays: dict[str, np.ndarray] = {}
     for c in checks:
         arrays.update(c.arrays)
     steps = [r for c in checks for r in c.steps]
     return Validation(params_source=params_source, frf=tuple(r for c in checks for r in c.frf),
-                      requirements=tuple(requirement_rows(params, req, [m for c in checks for m in c.measured])
+                      requirements=tuple(requirement_rows(params, req, [m for c in checks for m in c.measured],
+                                                          drive)
                                          + step_requirement_rows(req, steps, entries or {})),
                       steps=tuple(steps),
                       step_errors=tuple(r for c in checks for r in c.step_errors),
-                      findings=tuple(f for c in checks for f in c.findings), failed=dict(failed), arrays=arrays)
+                      findings=tuple(f for c in checks for f in c.findings), failed=dict(failed), arrays=arrays,
+                      drive=drive.to_mapping())

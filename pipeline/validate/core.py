@@ -82,7 +82,11 @@ def _crossing(f: np.ndarray, mag: np.ndarray, i: int, level: float) -> float:
     return float(np.exp(np.log(f[i]) + s * (np.log(f[i + 1]) - np.log(f[i]))))
 
 
-def _interior_peak(f: np.ndarray, mag: np.ndarray) -> tuple[int | None, str]:
+def _interior_peak(f: np.ndarray, mag: np.ndarray, model_peak_hz: float | None = None
+                   ) -> tuple[int | None, str]:
+    if model_peak_hz is not None and not f[0] <= model_peak_hz <= f[-1]:
+        return None, (f"the model's peak ({model_peak_hz:.4g} Hz) lies outside the valid band ({f[0]:.4g}-"
+                      f"{f[-1]:.4g} Hz): a maximum inside it is not the curve's peak")
     i = int(np.argmax(mag))
     if i in (0, mag.size - 1):
         side = "lower" if i == 0 else "upper"
@@ -90,12 +94,15 @@ def _interior_peak(f: np.ndarray, mag: np.ndarray) -> tuple[int | None, str]:
     return i, f"peak at {f[i]:.4g} Hz"
 
 
-def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray) -> dict[str, MeasuredMetric]:
+def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray, model_peak_hz: float | None = None
+                     ) -> dict[str, MeasuredMetric]:
     """Table 2 metrics of a measured ``G6_RST`` or ``G6_DR`` over its valid bins (increasing ``freq`` [Hz]).
 
     A metric is read only where the band holds it: a peak must be an interior maximum, a crossing must
     lie between two bins.  Crossings are interpolated linearly in log frequency and dB between bins.
-    The definitions are those of :mod:`pipeline.model.requirements`.
+    The definitions are those of :mod:`pipeline.model.requirements`.  ``model_peak_hz``: where the model's
+    curve has its (global) peak [Hz]; a band that does not hold it gives no peak, since a local maximum
+    inside the band (a resonance above the main peak) is not the curve's peak.
     """
     f = np.asarray(freq, dtype=float)
     mag = np.abs(np.asarray(H))
@@ -103,7 +110,7 @@ def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray) -> dict[str, Me
         return {}
     out: dict[str, MeasuredMetric] = {}
     if name == "G6_RST":
-        i, note = _interior_peak(f, mag)
+        i, note = _interior_peak(f, mag, model_peak_hz)
         out["G6_RST_peak"] = MeasuredMetric(float(mag[i]) if i is not None else None, note)
         below = np.flatnonzero(mag < _HALF_POWER)
         if mag[0] < _HALF_POWER:
@@ -115,7 +122,7 @@ def measured_metrics(name: str, freq: np.ndarray, H: np.ndarray) -> dict[str, Me
             out["G6_RST_bandwidth_hz"] = MeasuredMetric(_crossing(f, mag, int(below[0]) - 1, _HALF_POWER),
                                                         "first -3 dB crossing")
     elif name == "G6_DR":
-        i, note = _interior_peak(f, mag)
+        i, note = _interior_peak(f, mag, model_peak_hz)
         out["G6_DR_peak"] = MeasuredMetric(float(mag[i]) if i is not None else None, note)
         if i is None:
             for k in ("G6_DR_band_low_hz", "G6_DR_band_high_hz", "G6_DR_band_width_hz"):
