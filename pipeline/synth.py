@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError, ParameterError
+from pipeline.model.drive import Drive
 from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
 from pipeline.records import RawTest, Topic
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
@@ -347,24 +348,27 @@ def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Genera
     return daq, m2, m1
 
 
-def simulate_spec(params: BenchParameters, spec: TestSpec, t: np.ndarray, *, backlash: float = 0.0
-                  ) -> TestSimulation:
-    """The bench's response to a test's excitations at times ``t`` [s] (no sensors, no noise)."""
+def simulate_spec(params: BenchParameters, spec: TestSpec, t: np.ndarray, *, backlash: float = 0.0,
+                  drive: Drive | None = None) -> TestSimulation:
+    """The bench's response to a test's excitations at times ``t`` [s] (no sensors, no noise).
+
+    A closed-loop test runs through ``drive`` (None: the ideal drive of Eq. 6).
+    """
     if spec.T6 is not None:
         return simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
     if spec.omega_ref is not None:
         return simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
-                             backlash=backlash)
+                             backlash=backlash, drive=drive)
     msg = f"test {spec.id!r}: needs a T6 (open loop) or a speed reference (closed loop)"
     raise ParameterError(msg)
 
 
 def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
-             backlash: float = 0.0) -> RawTest:
-    """Simulate and log one test."""
+             backlash: float = 0.0, drive: Drive | None = None) -> RawTest:
+    """Simulate and log one test (a closed-loop one through ``drive``)."""
     dt = 1.0 / log.daq_rate_hz
     n = round(spec.duration * log.daq_rate_hz)
-    sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash)
+    sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash, drive=drive)
     daq, m2, m1 = log_simulation(sim, log, rng)
     entry = spec_entry(spec)
     if backlash:

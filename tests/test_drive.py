@@ -82,14 +82,17 @@ def test_the_loop_through_a_drive_equals_python_controls_and_the_state_space(dri
                                atol=1e-9 * np.abs(theirs).max())
 
 
-def test_a_delay_is_exact_in_the_frequency_domain() -> None:
-    """Against a Padé approximant of order 10, which is exact to far below 1e-6 while omega delay < 2."""
+def test_a_delay_is_exact_in_the_frequency_domain_and_a_pade_approximant_in_the_state_space() -> None:
+    """Against a Padé approximant of order 10, which is exact to far below 1e-6 while omega delay < 1.5."""
     drive = Drive(torque_lag_s=0.001, delay_s=0.001)
     band = 2 * np.pi * F * drive.delay_s < 1.5
     ours, theirs = _ours(drive)[:, band], _theirs(_control_loop(drive))[:, band]
     np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-9 * np.abs(theirs).max())
-    with pytest.raises(ParameterError, match="delay"):
-        close_loop_with_drive(open_loop(TABLE1, GEARS), TABLE3, drive)
+    # the state space holds the delay as a Pade approximant of order 6: python-control's of the same order
+    ss = close_loop_with_drive(open_loop(TABLE1, GEARS), TABLE3, drive).select_outputs(("omega4", "omega6"))
+    H = freqresp(ss.A, ss.B[:, :1], ss.C, ss.D[:, :1], F)[:, 0]
+    pade6 = _theirs(_control_loop(drive, pade_order=6))
+    np.testing.assert_allclose(H, pade6[2:], rtol=1e-6, atol=1e-9 * np.abs(pade6).max())
 
 
 def test_the_ideal_drive_is_eq_6_exactly() -> None:
@@ -221,3 +224,97 @@ def test_model_step_and_requirements_take_a_drive_file(tmp_path, capsys) -> None
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "drive.toml: drive key 'sample_time_s'" in err
+
+
+def test_the_time_metrics_through_a_drive_equal_the_closed_form_and_the_bench_simulation() -> None:
+    """The tuner's time metrics through a drive are simulated set by set; for a drive that is Eq. 6 to
+    1e-12 they equal the closed form, and the bench simulator (synth's, validate's) through a lagged drive
+    follows the exact step response to its half-sample input hold."""
+    from pipeline.model.params import Gains
+    from pipeline.model.timeresp import StepScenario, step_response
+    from pipeline.signals.benchtest import simulate_test
+    from pipeline.tune.stepresp import time_metrics
+
+    g = np.array([[7.5, TABLE3.ki, TABLE3.kd, TABLE3.tf], [TABLE3.kp, TABLE3.ki, TABLE3.kd, TABLE3.tf]])
+    closed = time_metrics(TABLE1, GEARS, g)
+    simulated = time_metrics(TABLE1, GEARS, g, drive=Drive(setpoint_weight_p=1 - 1e-12))
+    for k, v in closed.items():
+        np.testing.assert_allclose(simulated[k], v, rtol=1e-7, err_msg=k)
+    drive = Drive(torque_lag_s=0.002, speed_filter_s=0.001)
+    gains = Gains(7.5, TABLE3.ki, TABLE3.kd, TABLE3.tf)
+    fs = 2000.0
+    t = np.arange(0.0, 2.5, 1 / fs)
+    sim = simulate_test(TABLE1, GEARS, t, np.zeros(t.size), omega_ref=np.where(t >= 0.5, 30.0, 20.0), gains=gains,
+                        drive=drive)
+    r = step_response(TABLE1, GEARS, gains, drive, StepScenario(fs=fs, delay=1.9, after=0.0))
+    k0 = int(0.5 * fs)
+    np.testing.assert_allclose(sim.omega[k0:k0 + r.omega6.size, 5] - 20.0, r.omega6, atol=2e-4)
+    with pytest.raises(ParameterError, match="backlash with a drive model"):
+        simulate_test(TABLE1, GEARS, t, np.zeros(t.size), omega_ref=np.full(t.size, 20.0), gains=gains,
+                      drive=drive, backlash=0.001)
+
+
+def test_tuning_through_a_drive_and_the_verdicts_against_its_lag() -> None:
+    """The grid is evaluated through the drive (serially and over workers alike), the document names it, and
+    the verdict over the torque-lag range flips where the margins change sign."""
+    from pipeline.model.requirements import TABLE2
+    from pipeline.parallel import Executor
+    from pipeline.runner.parallel import grid_evaluator
+    from pipeline.tune.calibration import LAG_RANGE_S, calibrate, lag_sensitivity
+    from pipeline.tune.grid import DEFAULT_GRID, evaluate_pairs, grid_sets, relative_margins
+
+    drive = Drive(torque_lag_s=0.002)
+    sets = grid_sets(DEFAULT_GRID)[::997][:64]
+    serial = evaluate_pairs(TABLE1, [GEARS], sets, TABLE2, drive=drive)
+    direct = relative_margins(requirement_metrics(make_plant(TABLE1, GEARS, drive), sets), TABLE2)
+    np.testing.assert_array_equal(serial[0], direct)
+    assert not np.array_equal(serial, evaluate_pairs(TABLE1, [GEARS], sets, TABLE2))
+    parallel = grid_evaluator(Executor(jobs=2))(TABLE1, [GEARS, GearPair("3", "4")], sets, TABLE2, drive=drive)
+    np.testing.assert_array_equal(parallel[0], serial[0])
+    cal = calibrate(TABLE1, [GEARS], mode="single", requirements=TABLE2, drive=drive, current={"5:5": TABLE3})
+    assert cal.doc["drive"] == {"torque_lag_s": 0.002}
+    lag = cal.doc["drive_lag"]
+    assert lag["lags_s"] == list(LAG_RANGE_S)
+    cur = lag["pairs"]["5:5"]["current"]
+    # Table 3 at 5:5 fails with and without the lag (G6_RST over its limit): no flip
+    assert cur["flips_at_s"] == []
+    assert all(w < 0 for w in cur["worst_margin"])
+    rec = lag["pairs"]["5:5"]["recommended"]
+    assert rec["at_configured"] >= 0
+    flips = [x for x, w in zip(lag["lags_s"], rec["worst_margin"], strict=True) if w < 0]
+    assert rec["flips_at_s"] == flips
+    again = lag_sensitivity(TABLE1, {"5:5": cal.result.gains["5:5"]}, {}, TABLE2, drive)
+    assert again["pairs"]["5:5"]["recommended"] == rec
+
+
+@pytest.mark.slow
+def test_a_campaign_through_a_drive_names_it_everywhere(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """synth --drive simulates the closed-loop tests through the drive and keeps it in bench.toml; the run's
+    tune, validate and recommendation use it and say so, with the verdicts against the torque lag."""
+    import json
+
+    from pipeline.cli import main
+
+    drive = tmp_path / "drive.toml"
+    drive.write_text("torque_lag_s = 0.002\n")
+    raw = tmp_path / "raw" / "c"
+    assert main(["synth", str(raw), "--duration", "10", "--drive", str(drive)]) == 0
+    assert "[drive]\ntorque_lag_s = 0.002" in (raw / "bench.toml").read_text()
+    capsys.readouterr()
+    main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r")])
+    out = capsys.readouterr().out
+    assert "through a drive with torque_lag_s = 0.002" in out
+    tuning = json.loads((tmp_path / "p" / "c" / "tuning" / "tuning.json").read_text())
+    assert tuning["drive"] == {"torque_lag_s": 0.002}
+    assert tuning["drive_lag"]["configured_lag_s"] == 0.002
+    rec = json.loads((tmp_path / "p" / "c" / "recommendation.json").read_text())
+    assert rec["drive"] == {"torque_lag_s": 0.002}
+    assert rec["pairs"][0]["drive_lag"]["lags_s"][0] == 0.0
+    validation = json.loads((tmp_path / "p" / "c" / "validation.json").read_text())
+    assert validation["drive"] == {"torque_lag_s": 0.002}
+    g6 = next(r for r in validation["requirements"] if r["metric"] == "G6_RST_peak")
+    # the 10 s chirp's valid band does not hold the RST peak: the model's value, through the drive
+    assert g6["source"] == "model"
+    assert g6["model"] == pytest.approx(1.39, abs=0.02)
+    html = (tmp_path / "r" / "c" / "index.html").read_text()
+    assert "against the drive&#x27;s torque lag" in html or "against the drive's torque lag" in html

@@ -129,10 +129,11 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     n_frf = sum(len([k for k in h5py.File(f) if isinstance(h5py.File(f)[k], h5py.Group)])
                 for f in (work / "frf").glob("*.h5"))
     # what each section draws of this campaign: the current-against-recommended FRFs (1 closed-loop pair), an
-    # FRF figure each, the fit, mode shapes of 2 pairs x 2 loops, 6 sensitivity families, the map, 2 steps, the
-    # HiL comparison, and the time histories and auto-spectra of the 3 chirp tests
+    # FRF figure each, the fit, mode shapes of 2 pairs x 2 loops, 7 sensitivity families (6 of the paper's and
+    # the drive's torque lag), the map, 2 steps, the HiL comparison, and the time histories and auto-spectra of
+    # the 3 chirp tests
     assert n_frf == 5
-    expected = {"summary": 1, "frf": n_frf, "identification": 1, "modal": 4, "sensitivity": 6, "tuning": 1,
+    expected = {"summary": 1, "frf": n_frf, "identification": 1, "modal": 4, "sensitivity": 7, "tuning": 1,
                 "steps": 2, "hil": 1, "appendix": 3 + 3}
     assert p.section_figures == expected
     assert p.figures == p.svgs == sum(expected.values())

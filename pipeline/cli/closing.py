@@ -14,7 +14,7 @@ import typer
 
 from pipeline.formatting import format_value
 from pipeline.io.campaign import CampaignStore
-from pipeline.validate.recommend import cost_text, gains_text
+from pipeline.validate.recommend import cost_text, gains_text, lag_flips
 
 
 def verdict_lines(rec: dict[str, Any]) -> list[str]:
@@ -51,7 +51,10 @@ def gains_lines(rec: dict[str, Any], table: Any) -> list[str]:
             best = "not evaluated" if r.get("best_alone") is None else f"{r['best_alone']:+.3g}"
             lines.append(f"{p['pair']} {r['why']}: {r['binding']} binds (best margin {best}); nothing to set")
     if lines:
-        lines.append(f"gains table: {table} (units in gains.json beside it; computed on {rec['plant']['source']})")
+        drive = f" through {rec['plant']['drive']}" if rec.get("drive") else ""
+        lines += [f"robustness: {flip}" for flip in lag_flips(rec)]
+        lines.append(f"gains table: {table} (units in gains.json beside it; computed on {rec['plant']['source']}"
+                     f"{drive})")
     return lines
 
 

@@ -9,6 +9,7 @@ import typer
 
 from pipeline import __version__
 from pipeline.cli.common import (
+    DRIVE,
     PARAMS,
     Encoding,
     LogFormat,
@@ -76,9 +77,14 @@ def synth(
         typer.Option("--plan", help="Simulate this plan's tests (benchcal plan) with its sensors, not the paper's "
                      "programme (--duration then does not apply)."),
     ] = None,
+    drive: DRIVE = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
-    """Write a synthetic campaign: the paper's test programme (or a plan's) simulated and logged as the bench would."""
+    """Write a synthetic campaign: the paper's test programme (or a plan's) simulated and logged as the bench would.
+
+    The closed-loop tests run through the drive model (``--drive``, else the ``--params`` file's ``[drive]``),
+    which the campaign's ``bench.toml`` keeps.
+    """
     from pipeline.stages.synth import synth_campaign
 
     plan_doc = _plan_document(plan)               # checked before anything is simulated
@@ -89,7 +95,8 @@ def synth(
             rate=rate, backlash=backlash, force=force, progress=report, drive_rate=drive_rate, quadrature=quadrature,
             jitter_ns=1e3 * jitter_us, drop_fraction=drop, stamp_jitter_ns=1e3 * stamp_jitter_us,
             drive_clock_ppm=clock_ppm, reference_on_daq=reference_on_daq, torque_volts=torque_volts, date=date,
-            start_time=start_time, plan=plan_doc, plan_name=str(plan) if plan is not None else "synth")
+            start_time=start_time, plan=plan_doc, plan_name=str(plan) if plan is not None else "synth",
+            drive_file=drive)
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")

@@ -126,6 +126,7 @@ def model_requirements(
     from pipeline.io.config import load_drive, load_params, load_requirements
     from pipeline.model.frf import make_plant
     from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
+    from pipeline.model.timeresp import closed_loop_mode
 
     p = load_params(params)
     d = load_drive(drive, params)
@@ -134,14 +135,18 @@ def model_requirements(
     gears = GearPair(g1, g2)
     values = requirement_metrics(make_plant(p, gears, d), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
     metrics = {k: float(values[k][0]) for k in METRICS}
+    f_hz, zeta = closed_loop_mode(p, gears, gains, d)          # the lowest closed-loop mode: what sets the overshoot
     checks = assess(values, req)
     met = all(bool(a.passed[0]) for a in checks)
     if fmt is ReportFormat.json:
         doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
-        doc = {"gears": doc.pop("gears"), "gains": doc.pop("gains"), "drive": d.to_mapping(), **doc}
+        doc = {"gears": doc.pop("gears"), "gains": doc.pop("gains"), "drive": d.to_mapping(),
+               "first_mode": {"f_natural_hz": f_hz, "damping_ratio": zeta}, **doc}
         typer.echo(to_json(doc), nl=False)
         raise typer.Exit(0 if met else 1)
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
+    rows += [{"metric": "first_mode_f_natural_hz", "value": f_hz, "unit": "Hz"},
+             {"metric": "first_mode_damping_ratio", "value": zeta, "unit": "-"}]
     typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
                f"drive {d.describe()}")
     typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)

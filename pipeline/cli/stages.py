@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.cli.common import (
+    DRIVE,
     Estimator,
     report_stage,
 )
@@ -150,6 +151,7 @@ def validate(
     requirements: Annotated[
         Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys).")
     ] = None,
+    drive: DRIVE = None,
 ) -> None:
     """Measured against the model: FRF errors, Table 2 on the measured FRFs, steps, linearity findings.
 
@@ -162,7 +164,7 @@ def validate(
     with bar:
         report("comparing the tests with the model", 0, 0)
         outcome = stage.run(CampaignStore.of_processed(processed_campaign),
-                            stage.ValidateSettings(params, requirements), report)
+                            stage.ValidateSettings(params, requirements, drive), report)
     v, out = outcome.value, outcome.written["validation"]
     _print_validation(v)
     typer.echo(f"wrote {out}")

@@ -10,6 +10,7 @@ import typer
 
 from pipeline.cli.common import (
     DASK_TIMEOUT,
+    DRIVE,
     GAIN_DIGITS,
     GEARS,
     KD,
@@ -121,6 +122,7 @@ def tune_cmd(
         bool, typer.Option("--worst-case", help="Tune for the worst margin over the damping's 95 % region (--fit).")
     ] = False,
     gain_digits: GAIN_DIGITS = 4,
+    drive: DRIVE = None,
     dask: Annotated[str | None, typer.Option("--dask", help=dask_help("the gain grid's chunks"))] = None,
     dask_timeout: DASK_TIMEOUT = 10.0,
     jobs: Annotated[int | None, typer.Option("--jobs", help=jobs_help("the gain grid's chunks", "one per CPU"))] = None,
@@ -134,30 +136,36 @@ def tune_cmd(
     sets chosen and which pair uses which, and the time-domain check (Fig. 24).  Exit code 0 when every pair
     passes with its set, 1 when some pair does not (the verdict), 2 for bad input.
     """
+    from pipeline.io.analyses import save_recommendation
     from pipeline.parallel import Executor
     from pipeline.runner.parallel import grid_evaluator
     from pipeline.stages import tune as stage
     from pipeline.tune.analysis import parse_gears
+    from pipeline.validate.recommend import recommendation
+
     out = out or Path("reports/tuning") / (f"max-sets-{max_sets}" if max_sets else mode.value)
     settings = stage.TuneSettings(
         mode=mode.value, gears=tuple(parse_gears(gears)) if gears else None, requirements_file=requirements,
         grid_file=grid, evaluator=grid_evaluator(Executor.of_options(jobs or os.cpu_count(), dask, dask_timeout)),
-        max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case, digits=gain_digits)
-    from pipeline.io.analyses import save_recommendation
-    from pipeline.validate.recommend import recommendation
-
+        max_sets=max_sets, widen=widen, fit_file=fit, draws=draws, worst_case=worst_case, digits=gain_digits,
+        drive_file=drive)
     bar, report = progress_bar("tune")
     with bar:
         cal, files = stage.analyse(params, settings, out, progress=report)
         rec = recommendation(cal.doc)
         files += save_recommendation(out, rec)
         files += _tuning_figures(cal, settings, out)
+    _print_outcome(cal, rec, files, fmt)
+    raise typer.Exit(0 if cal.result.feasible else 1)
+
+
+def _print_outcome(cal: Any, rec: dict[str, Any], files: list[Path], fmt: ReportFormat) -> None:
+    """The calibration as JSON (``tuning.json``), or as tables with the verdict and the files written."""
     if fmt is ReportFormat.json:
         typer.echo(to_json(cal.doc), nl=False)
     else:
         _print_tuning(cal.doc, rec)
         _print_tuning_verdict(cal.result, files)
-    raise typer.Exit(0 if cal.result.feasible else 1)
 
 
 def _tuning_figures(cal: Any, settings: Any, out: Path) -> list[Path]:
@@ -188,7 +196,7 @@ def _print_tuning(doc: dict[str, Any], rec: dict[str, Any]) -> None:
     A pair that fails is one line: the binding requirement and the best margin any gain set reaches.  The
     gains are the recommendation's (``rec``), as ``gains.csv`` holds them.
     """
-    from pipeline.validate.recommend import gain_rows
+    from pipeline.validate.recommend import gain_rows, lag_flips
 
     sets = [{"set": s["set"], "kp": s["kp"], "ki": s["ki"], "kd": s["kd"], "tf": s["tf"],
              "passes": ", ".join(p for p in s["pairs"] if doc["worst_margin"][p] >= 0.0) or "none"}
@@ -197,8 +205,8 @@ def _print_tuning(doc: dict[str, Any], rec: dict[str, Any]) -> None:
     typer.echo(to_table(sets, list(sets[0]), digits=4, headings=["set", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
                                                                  "Kd [N m/(rad/s^2)]", "tF [s]", "passes"]),
                nl=False)
-    typer.echo(f"plant: {rec['plant']['words']}; gains rounded to {doc['gain_digits']} significant digits, "
-               "the values checked")
+    typer.echo(f"plant: {rec['plant']['words']}, through {rec['plant']['drive']}; gains rounded to "
+               f"{doc['gain_digits']} significant digits, the values checked")
     rows = gain_rows(rec)
     passing: list[dict[str, Any]] = [{k: r[k] for k in ("pair", "set", "worst_margin", "binding", "p_pass") if k in r}
                                      for r in rows if r["passed"]]
@@ -218,6 +226,8 @@ def _print_tuning(doc: dict[str, Any], rec: dict[str, Any]) -> None:
                    or "each requirement alone can be met, not all at once")
             typer.echo(f"no gain set meets {r['pair']}: {b['binding']}, best margin {b['best_worst_margin']:+.3g} "
                        f"({why})")
+    for flip in lag_flips(rec):
+        typer.echo(f"robustness: {flip}")
     for label, c in doc["time_domain_check"].items():
         w6, d = c["w6"], c["w6_disturbance"]
         typer.echo(

@@ -33,6 +33,7 @@ from pipeline.io.results import (
 from pipeline.io.tables import to_json
 
 if TYPE_CHECKING:                 # the store is imported by every command: its heavy readers load on first use
+    from pipeline.model.drive import Drive
     from pipeline.model.params import BenchParameters
     from pipeline.records import TestRecord
     from pipeline.signals.frfest import FrfResult
@@ -230,6 +231,12 @@ class CampaignStore:
     def prior_params_file(self) -> Path | None:
         """The parameters the campaign declares (``bench.toml``), or None for Table 1."""
         return self.bench_path if self.bench_path.is_file() else None
+
+    def drive(self) -> Drive:
+        """The M2 drive around the PID: the ``[drive]`` section of ``bench.toml``, else the ideal drive of Eq. 6."""
+        from pipeline.io.config import load_drive
+
+        return load_drive(None, self.prior_params_file())
 
     def prior_params(self) -> BenchParameters:
         """The parameters the campaign declares: the FRF stage's model and the fit's start."""

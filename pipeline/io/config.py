@@ -87,6 +87,16 @@ def load_requirements(path: Path | None) -> Requirements:
     return Requirements.from_mapping(table, source=str(path))
 
 
+def drive_to_toml(drive: Drive) -> str:
+    """A ``[drive]`` section holding the keys that differ from Eq. 6 (nothing for the ideal drive)."""
+    keys = drive.to_mapping()
+    if not keys:
+        return ""
+    lines = ["", "# the M2 drive around the PID (docs/model.md)", "[drive]"]
+    lines += [f"{k} = {v!r}" if isinstance(v, float) else f'{k} = "{v}"' for k, v in keys.items()]
+    return "\n".join(lines) + "\n"
+
+
 def params_to_toml(params: BenchParameters, comments: dict[str, str] | None = None) -> str:
     """Serialise parameters as a complete bench parameter TOML file (round-trips exactly).
 

@@ -20,7 +20,9 @@ measurement (PI-D), (0, 0) both P and D (I-PD).  Every key defaults to the ideal
 without a ``[drive]`` section gives exactly what Eq. 6 gives.
 
 The delay is evaluated exactly in the frequency domain (``exp(-j omega delay_s)``, no Padé
-approximation) and as a delay line in the time domain.  A sampled speed loop (``sample_time_s``) is not
+approximation: the FRFs and the requirement metrics); a state space (the time responses, the modes) holds
+it as a Padé approximant of order 6 (:data:`pipeline.model.statespace.PADE_ORDER`), which every output that
+uses it says.  A sampled speed loop (``sample_time_s``) is not
 modelled yet: a drive file that sets it is refused, so that no verdict silently ignores it.
 """
 
@@ -102,8 +104,8 @@ class Drive:
         return self == IDEAL
 
     @property
-    def lti(self) -> bool:
-        """Whether the loop is a finite-dimensional linear system (no delay): a state space holds it."""
+    def exact_in_time(self) -> bool:
+        """Whether a state space holds the drive exactly (no delay: else the delay is a Padé approximant)."""
         return self.delay_s == 0.0
 
     @classmethod

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -233,6 +233,11 @@ class Requirements:
         """
         return [(*split_requirement(name), getattr(self, name)) for name in _TIME_FIELDS
                 if getattr(self, name) is not None]
+
+    def frequency_only(self) -> Requirements:
+        """These requirements without their time-domain limits (Table 2's part)."""
+        none: dict[str, Any] = dict.fromkeys(_TIME_FIELDS)
+        return replace(self, **none)
 
     def names(self) -> list[str]:
         """Every requirement's name (``metric_kind``), frequency-domain first: the rows of a margin table.

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import ParameterError
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 
@@ -269,7 +268,8 @@ def close_loop_with_drive(ol: StateSpace, gains: Gains, drive: Drive) -> StateSp
 
     The states are the 14 of Eq. 9 (the derivative filters of the measured and of the reference
     acceleration) and, where the drive has them: ``theta6_m`` (the filtered angle of M2, whose rate is the
-    filtered speed), ``theta_ref_F`` (the prefiltered reference angle) and ``T6_applied`` (the lagged torque).
+    filtered speed), ``theta_ref_F`` (the prefiltered reference angle), ``T6_applied`` (the lagged torque)
+    and ``delay_1`` .. ``delay_6`` (the Pade approximant of the delay, :func:`pade_state_space`).
     The inputs are those of Eq. 9, ``[T1, theta_ref, omega_ref, alpha_ref]``, consistent (theta_ref the
     integral of omega_ref, alpha_ref its rate).
 
@@ -280,25 +280,69 @@ def close_loop_with_drive(ol: StateSpace, gains: Gains, drive: Drive) -> StateSp
     gains : Gains
         The PID of Eq. 6.
     drive : Drive
-        The drive, without a delay (:attr:`Drive.lti`).
+        The drive (a delay as a Pade approximant of order :data:`PADE_ORDER`).
 
     Returns
     -------
     StateSpace
         14 to 17 states, 4 inputs, every state an output.
     """
-    if not drive.lti:
-        msg = "drive: a delay (delay_s) has no finite state space; it is evaluated in the frequency domain only"
-        raise ParameterError(msg)
+    f, _ = _drive_forms(ol, gains, drive)
+    n = len(f.states)
+    return StateSpace(f.A, f.B, np.eye(n), np.zeros((n, f.B.shape[1])), f.states, CLOSED_LOOP_INPUTS, f.states)
+
+
+def m2_torque_rows(ol: StateSpace, gains: Gains, drive: Drive | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (F, G) of the torque M2 applies, T6 = F x + G u, over the closed loop's states and inputs.
+
+    With the ideal drive, :func:`pid_torque` (Eq. 6); with a torque lag, the lagged torque's state; else the
+    drive's PID command.
+
+    Parameters
+    ----------
+    ol : StateSpace
+        The open loop (Eq. 4).
+    gains : Gains
+        The PID.
+    drive : Drive, optional
+        The drive (None: the ideal one).
+
+    Returns
+    -------
+    F, G : ndarray
+        Over :func:`close_speed_loop`'s states and its 4 inputs.
+    """
+    if drive is None or drive.ideal:
+        return pid_torque(gains)
+    _, T6 = _drive_forms(ol, gains, drive)
+    return T6
+
+
+def _drive_forms(ol: StateSpace, gains: Gains, drive: Drive) -> tuple[_Forms, tuple[np.ndarray, np.ndarray]]:
+    """The loop through the drive as linear forms: its A and B, and the applied torque's form."""
     extra = [k for k, lag in (("theta6_m", drive.speed_filter_s), ("theta_ref_F", drive.reference_filter_s),
                               ("T6_applied", drive.torque_lag_s)) if lag > 0]
+    if drive.delay_s > 0:
+        extra += [f"delay_{i + 1}" for i in range(PADE_ORDER)]
     f = _Forms((*CLOSED_LOOP_STATES, *extra), CLOSED_LOOP_INPUTS)
     theta_m, omega_m = _measured(f, drive)
     theta_r, omega_rf, alpha_rf = _reference(f, drive)
     b, c, tf = drive.setpoint_weight_p, drive.setpoint_weight_d, gains.tf
     u = f.lin((gains.kp * b, omega_rf), (-gains.kp, omega_m), (gains.ki, theta_r), (-gains.ki, theta_m),
               (gains.kd * c, f.state("alpha_ref_F")), (-gains.kd, f.state("alpha6_F")))
-    T6 = f.state("T6_applied") if drive.torque_lag_s > 0 else u
+    if drive.delay_s > 0:                            # the command delayed: a Pade approximant's states
+        Ap, Bp, Cp, Dp = pade_state_space(drive.delay_s, PADE_ORDER)
+        k = [f.states.index(f"delay_{i + 1}") for i in range(PADE_ORDER)]
+        for r in range(PADE_ORDER):
+            f.A[k[r], k] = Ap[r]
+            f.A[k[r]] += Bp[r] * u[0]
+            f.B[k[r]] += Bp[r] * u[1]
+        z = np.zeros(len(f.states))
+        z[k] = Cp
+        command = f.lin((1.0, (z, np.zeros(len(f.inputs)))), (Dp, u))
+    else:
+        command = u
+    T6 = f.state("T6_applied") if drive.torque_lag_s > 0 else command
     # the bench: x' = A_ol x + b1 T1 + b6 T6
     f.A[:12, :12] = ol.A
     f.A[:12, :] += np.outer(ol.B[:, 1], T6[0])
@@ -312,11 +356,53 @@ def close_loop_with_drive(ol: StateSpace, gains: Gains, drive: Drive) -> StateSp
     if drive.reference_filter_s > 0:
         f.lag("theta_ref_F", f.inp("theta_ref"), drive.reference_filter_s)
     if drive.torque_lag_s > 0:
-        f.lag("T6_applied", u, drive.torque_lag_s)
+        f.lag("T6_applied", command, drive.torque_lag_s)
     f.lag("alpha6_F", alpha_m, tf)
     f.lag("alpha_ref_F", alpha_rf, tf)
-    n = len(f.states)
-    return StateSpace(f.A, f.B, np.eye(n), np.zeros((n, f.B.shape[1])), f.states, CLOSED_LOOP_INPUTS, f.states)
+    return f, T6
+
+
+#: The order of the Pade approximant that stands for a drive's delay in a state space (its time responses and
+#: modes); its frequency responses and requirement metrics use the exact exp(-j omega delay).
+PADE_ORDER = 6
+
+
+def pade_state_space(delay: float, order: int = PADE_ORDER) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The [order/order] Pade approximant of exp(-s delay) as a state space (A, B, C, D), SISO.
+
+    N(s)/D(s) with D(s) = sum_k c_k (s delay)^k, N(s) = sum_k (-1)^k c_k (s delay)^k and
+    c_k = (2n - k)! n! / ((2n)! k! (n - k)!), in controllable canonical form.
+
+    Parameters
+    ----------
+    delay : float
+        The delay [s], > 0.
+    order : int
+        The approximant's order n.
+
+    Returns
+    -------
+    A : (n, n) ndarray
+    B : (n,) ndarray
+    C : (n,) ndarray
+    D : float
+    """
+    from math import factorial
+
+    n = order
+    c = np.array([factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
+                  for k in range(n + 1)])
+    den = c * delay ** np.arange(n + 1)                   # ascending powers of s
+    num = den * (-1.0) ** np.arange(n + 1)
+    a, b = den / den[-1], num / den[-1]                   # monic denominator
+    A = np.zeros((n, n))
+    A[:-1, 1:] = np.eye(n - 1)
+    A[-1] = -a[:-1]
+    B = np.zeros(n)
+    B[-1] = 1.0
+    D = float(b[-1])
+    C = b[:-1] - D * a[:-1]
+    return A, B, C, D
 
 
 #: A signal as a linear form: (row over the states, row over the inputs).

@@ -83,7 +83,8 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     gains : Gains
         The PID of Eq. 6.
     drive : Drive
-        The drive around it; a delay has no finite state space and is refused here.
+        The drive around it (a delay as the state space's Pade approximant,
+        :data:`pipeline.model.statespace.PADE_ORDER`).
     scenario : StepScenario
         The steps.
 
@@ -91,10 +92,6 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     -------
     StepResponse
     """
-    if not drive.lti:
-        msg = ("drive 'delay_s': the time response through a delay is not modelled yet (its frequency "
-               "responses and the requirement metrics are exact)")
-        raise ParameterError(msg)
     sys = closed_loop(params, gears, gains, drive=drive)
     n = sys.A.shape[0]
     i_t1, i_th, i_om, i_al = (sys.inputs.index(k) for k in ("T1", "theta_ref", "omega_ref", "alpha_ref"))

@@ -47,6 +47,11 @@ def build_paper_document(table: list[dict[str, Any]], figures: dict[str, Figure]
         "The model is Eq. (1) as written, with the errata of the printed matrices corrected (docs/model.md), and "
         "is not adjusted to match the paper. Where they disagree, both values are given. Disagreements come first "
         "and are highlighted."))
+    from pipeline.tune.calibration import fig24_conclusion
+
+    conclusion = fig24_conclusion(table)
+    if conclusion:
+        s.add(Paragraph(conclusion))
     ranked = [{**r, "passed": r["verdict"] == "agrees"} for r in sorted(table, key=lambda r: r["verdict"] == "agrees")]
     s.add(Table(["quantity", "paper", "model", "difference", "verdict"], ranked,
                 caption="The paper against the model (Table 1, Table 3 gains, 5th/5th)"))

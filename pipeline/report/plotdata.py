@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 LABELS = {"g1": "DCT gear g1", "g2": "MT gear g2", "kp": "Kp [N m/(rad/s)]", "ki": "Ki [N m/rad]",
-          "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]"}
+          "kd": "Kd [N m/(rad/s^2)]", "tf": "tF [s]", "torque_lag_s": "the drive's torque lag [s]"}
 
 
 def frf_unit(inp: str, out: str) -> str:

@@ -501,6 +501,9 @@ def _tuning(r: CampaignResults, s: Section) -> Section:
                   for p, u in unc.items() for n, sig in u["margin_sigma"].items()]
         s.add(Table(list(spread[0]), spread, caption="Each margin's spread from the identified damping's uncertainty "
                     f"({tuning['uncertainty']['method']}; {tuning['uncertainty']['draws']} draws)"))
+    lag = _lag_table(r.recommendation)
+    if lag is not None:
+        s.add(lag)
     checks = [{"label": k, "gears": c["gears"], "overshoot_pct": c["w6"]["overshoot_pct"],
                "rise_time_s": c["w6"]["rise_time"], "settling_time_s": c["w6"]["settling_time"],
                "T1_step_peak_pct": c["w6_disturbance"]["peak_deviation_pct"],
@@ -517,6 +520,32 @@ def _tuning(r: CampaignResults, s: Section) -> Section:
                           "Feasible region: worst relative margin over the Kp-Ki plane (best over Kd and tF); "
                           "the black line is the feasibility boundary, the star the chosen gains."))
     return s
+
+
+def _lag_table(rec: dict[str, Any]) -> Table | None:
+    """The worst margin of each pair's gains against the drive's torque lag, each failing value marked."""
+    rows, failing = [], []
+    lags: list[float] = []
+    for p in rec.get("pairs", []):
+        lag = p.get("drive_lag")
+        if not lag:
+            continue
+        lags = lag["lags_s"]
+        for which in ("current", "recommended"):
+            if which in lag:
+                v = lag[which]
+                rows.append({"pair": p["pair"], "gains": which,
+                             **{f"lag_{i}": w for i, w in enumerate(v["worst_margin"])},
+                             "flips_at_ms": ", ".join(f"{1000 * x:g}" for x in v["flips_at_s"]) or "none"})
+                failing.append(frozenset(f"lag_{i}" for i, w in enumerate(v["worst_margin"]) if w < 0))
+    if not rows:
+        return None
+    cols = ["pair", "gains", *(f"lag_{i}" for i in range(len(lags))), "flips_at_ms"]
+    heads = ["pair", "gains", *(f"{1000 * x:g} ms" for x in lags), "verdict flips at [ms]"]
+    return Table(cols, rows, heads, caption="Worst relative margin (Table 2) against the drive's torque lag: a "
+                 "verdict within a few percent of a limit is not robust to the drive's current loop; the lags "
+                 "where it differs from the configured drive's are listed (each failing value marked)",
+                 failing=failing)
 
 
 def _validation(r: CampaignResults, s: Section) -> Section:

@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
 from pipeline.parallel import Executor
@@ -18,8 +19,9 @@ from pipeline.tune.grid import Progress, evaluate_pairs
 CHUNK = 4096
 
 
-def _task(params: BenchParameters, pair: GearPair, gains: np.ndarray, req: Requirements) -> np.ndarray:
-    return evaluate_pairs(params, [pair], gains, req)[0]
+def _task(params: BenchParameters, pair: GearPair, gains: np.ndarray, req: Requirements, drive: Drive
+          ) -> np.ndarray:
+    return evaluate_pairs(params, [pair], gains, req, drive=drive)[0]
 
 
 def _tasks(pairs: list[GearPair], gains: np.ndarray) -> list[tuple[int, int, int]]:
@@ -42,13 +44,14 @@ def grid_evaluator(executor: Executor | None = None) -> Callable[..., np.ndarray
     ex = executor or Executor()
 
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements,
-                 progress: Progress | None = None) -> np.ndarray:
+                 progress: Progress | None = None, drive: Drive = IDEAL) -> np.ndarray:
         tasks = _tasks(pairs, gains)
         if not ex.parallel or len(tasks) == 1:
-            return evaluate_pairs(params, pairs, gains, req, progress=_sets_done(progress, gains.shape[0]))
+            return evaluate_pairs(params, pairs, gains, req, progress=_sets_done(progress, gains.shape[0]),
+                                  drive=drive)
         out = np.empty((len(pairs), len(req.names()), gains.shape[0]))
         total, done = gains.shape[0] * len(pairs), 0
-        for k, ok, margins in ex.imap(_task, [(params, pairs[i], gains[a:b], req) for i, a, b in tasks]):
+        for k, ok, margins in ex.imap(_task, [(params, pairs[i], gains[a:b], req, drive) for i, a, b in tasks]):
             if not ok:
                 raise margins
             i, a, b = tasks[k]

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import ParameterError
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains, stage_values
-from pipeline.model.statespace import StateSpace, closed_loop, mck, open_loop, pid_torque
+from pipeline.model.statespace import StateSpace, closed_loop, m2_torque_rows, mck, open_loop, pid_torque
 from pipeline.records import TestRecord
 from pipeline.signals.excitation import excitation_from_entry
 from pipeline.signals.simulate import Regime, simulate, simulate_deadband
@@ -213,7 +214,7 @@ def _m2_torque(gains: Gains | None, x: np.ndarray, u: np.ndarray) -> np.ndarray:
 def simulate_test(
     params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, *,
     T6: np.ndarray | None = None, omega_ref: np.ndarray | None = None, gains: Gains | None = None,
-    backlash: float = 0.0,
+    backlash: float = 0.0, drive: Drive | None = None,
 ) -> TestSimulation:
     """Simulate one bench test from the steady state of its initial inputs.
 
@@ -239,11 +240,17 @@ def simulate_test(
         Drive PID gains (closed loop).
     backlash : float
         Total angular clearance of the MT stage [rad] (0: linear).
+    drive : Drive, optional
+        The drive around the PID (closed loop; :mod:`pipeline.model.drive`, without a delay); None: Eq. 6.
 
     Returns
     -------
     TestSimulation
     """
+    driven = drive is not None and not drive.ideal and gains is not None
+    if driven and backlash:
+        msg = "simulate_test: the MT backlash with a drive model is not modelled yet (give backlash 0 or no drive)"
+        raise ParameterError(msg)
     t = np.asarray(t, dtype=float)
     N = t.size
     dt = _check_times(t)
@@ -254,7 +261,7 @@ def simulate_test(
 
     def system(contact: bool) -> StateSpace:
         if gains is not None:
-            return closed_loop(params, gears, gains, mt_contact=contact)
+            return closed_loop(params, gears, gains, mt_contact=contact, drive=drive)
         return open_loop(params, gears, mt_contact=contact)
 
     lin = system(True)
@@ -263,7 +270,11 @@ def simulate_test(
     x0, _ = steady_state(lin.A, lin.B, u0, u1)
     x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, u, dt, x0, backlash)
     theta, omega = x[:, :6], x[:, 6:12]
-    T6_out = _m2_torque(gains, x, u)
+    if driven and gains is not None:
+        F, G = m2_torque_rows(open_loop(params, gears), gains, drive)
+        T6_out = x @ F + u @ G
+    else:
+        T6_out = _m2_torque(gains, x, u)
     T_SA2 = params.k_SA2 * (theta[:, 3] - theta[:, 4]) + params.c_SA2 * (omega[:, 3] - omega[:, 4])
     return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
                           omega_ref=np.array(w_ref) if w_ref is not None else None, T_GB2=T_GB2, T_SA2=T_SA2,

@@ -11,7 +11,8 @@ from typing import Any
 
 from pipeline.io.analyses import save_modal
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import load_params
+from pipeline.io.config import load_drive, load_params
+from pipeline.model.drive import Drive
 from pipeline.model.params import TABLE3, Gains, GearPair, campaign_pairs
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table
@@ -25,11 +26,15 @@ class ModalSettings:
     gains: Gains = field(default=TABLE3)
 
 
-def analyse(params_file: Path | None, settings: ModalSettings, out: Path | None
+def analyse(params_file: Path | None, settings: ModalSettings, out: Path | None, drive: Drive | None = None
             ) -> tuple[list[dict[str, Any]], list[Path]]:
-    """The modal table; with ``out``, ``modal.csv`` there (``benchcal modal --out`` adds the sweep figures)."""
+    """The modal table; with ``out``, ``modal.csv`` there (``benchcal modal --out`` adds the sweep figures).
+
+    ``drive``: the drive the closed loop runs through (None: the parameter file's ``[drive]``, else the ideal one).
+    """
     pairs = list(settings.gears) if settings.gears is not None else default_sweep()
-    rows = modal_table(load_params(params_file), pairs, settings.gains)
+    drive = load_drive(None, params_file) if drive is None else drive
+    rows = modal_table(load_params(params_file), pairs, settings.gains, drive)
     if out is None:
         return rows, []
     return rows, save_modal(out, rows, MODAL_COLUMNS)
@@ -41,6 +46,7 @@ def run(store: CampaignStore, settings: ModalSettings | None = None, progress: P
     pairs, _, gains = campaign_pairs(store.entries())
     if not pairs:
         return StageOutcome(note="no test: no gear pair to analyse")
-    rows, files = analyse(store.model_params_file(), ModalSettings(tuple(pairs), gains), store.folder("modal"))
+    rows, files = analyse(store.model_params_file(), ModalSettings(tuple(pairs), gains), store.folder("modal"),
+                          store.drive())
     return StageOutcome(written={p.name: p for p in files}, value=rows,
                         note=f"{len(rows)} modes over {len(pairs)} gear pair(s)")

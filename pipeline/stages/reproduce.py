@@ -19,7 +19,7 @@ from pipeline.report.paper import build_paper_document
 from pipeline.report.render import prerender
 from pipeline.report.typeset import render_pdf
 from pipeline.stages.base import Progress
-from pipeline.tune.analysis import MODAL_COLUMNS, default_sweep, modal_table, sensitivity_tables
+from pipeline.tune.analysis import MODAL_COLUMNS, PAPER_FAMILIES, default_sweep, modal_table, sensitivity_tables
 from pipeline.tune.calibration import comparison_markdown, paper_comparison
 from pipeline.tune.timecheck import delayed_step_check
 
@@ -38,7 +38,7 @@ def analyse(params_file: Path | None, out: Path, progress: Progress | None = Non
     modal_figs = figures.modal_sweep_figures(rows)
     save_modal(out, rows, MODAL_COLUMNS)
     step("sensitivity families (Fig. 18-23)", 1, 5)
-    doc, arrays, families = sensitivity_tables(params)
+    doc, arrays, families = sensitivity_tables(params, parameters=PAPER_FAMILIES)
     family_figs = figures.family_figures(families)
     save_sensitivity(out, doc, arrays)
     step("the Fig. 24 step", 2, 5)

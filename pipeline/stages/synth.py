@@ -12,7 +12,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import ConfigError
 from pipeline.io.atomic import atomic_folder
-from pipeline.io.config import load_params, params_to_toml
+from pipeline.io.config import drive_to_toml, load_drive, load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
 from pipeline.io.planfile import check_programme
 from pipeline.io.rawlog import tdms_group, write_test
@@ -92,7 +92,7 @@ def synth_campaign(
     jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
     drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
     date: str | None = None, plan: dict[str, Any] | None = None, plan_name: str = "plan",
-    start_time: str | None = None,
+    start_time: str | None = None, drive_file: Path | None = None,
 ) -> SynthResult:
     """Simulate the default programme (or a plan's tests, with its sensors) and write it as a campaign folder.
 
@@ -114,6 +114,7 @@ def synth_campaign(
             raise ConfigError(msg) from None
     clock_ns = wall_clock_ns(start_time)
     params = load_params(params_file)
+    drive = load_drive(drive_file, params_file)
     sensors = BENCH_SENSORS
     if plan is not None:
         from pipeline.identify.plan import noise_from_document
@@ -127,14 +128,14 @@ def synth_campaign(
     check_programme(specs, plan, plan_name if plan is not None else "synth", rate, drive_rate)
     rng = np.random.default_rng(seed)
     with atomic_folder(folder, force=force) as tmp:
-        write_bench(tmp, params_to_toml(params))
+        write_bench(tmp, params_to_toml(params) + drive_to_toml(drive))
         entries = []
         topics: dict[str, dict[str, object]] = {}
         files = []
         for i, spec in enumerate(specs):
             if progress:
                 progress(spec.id, i, len(specs))
-            test = run_test(params, spec, log, rng, backlash=backlash)
+            test = run_test(params, spec, log, rng, backlash=backlash, drive=drive)
             if clock_ns:                # the logger's wall clock: its log times count from the campaign's start
                 test, clock_ns = on_wall_clock(test, clock_ns)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)

@@ -13,8 +13,9 @@ from typing import Any
 from pipeline.errors import ConfigError
 from pipeline.io.analyses import save_tuning
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import load_params, load_requirements, read_toml
+from pipeline.io.config import load_drive, load_params, load_requirements, read_toml
 from pipeline.io.results import read_arrays_h5
+from pipeline.model.drive import Drive
 from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune import MODES as TUNE_MODES
@@ -31,7 +32,8 @@ class TuneSettings:
     2 and the default grid), the gain-set evaluator (None: serial), the most gain sets the drive holds (None: the
     mode's), the rounds of widening the grid at its edges, and the damping's uncertainty: the fit file to take it
     from (the stage takes the campaign's), Monte Carlo draws, and whether to tune for the worst case over its 95 %
-    region; and the drive's parameter resolution in significant digits, which the chosen gains are rounded to.
+    region; the drive's parameter resolution in significant digits, which the chosen gains are rounded to; and a
+    drive file (:mod:`pipeline.model.drive`; None: the bench file's ``[drive]``, else the ideal drive).
     """
 
     mode: str = "robust"
@@ -45,6 +47,7 @@ class TuneSettings:
     draws: int = 400
     worst_case: bool = False
     digits: int = GAIN_DIGITS
+    drive_file: Path | None = None
 
     def __post_init__(self) -> None:
         """Check the mode and the counts."""
@@ -74,14 +77,18 @@ def _uncertainty(settings: TuneSettings, fit: tuple[dict[str, Any], dict[str, An
 
 def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, *,
             fit: tuple[dict[str, Any], dict[str, Any]] | None = None, current: dict[str, Gains] | None = None,
-            plant: str | None = None, progress: Progress | None = None) -> tuple[Calibration, list[Path]]:
+            plant: str | None = None, progress: Progress | None = None, drive: Drive | None = None
+            ) -> tuple[Calibration, list[Path]]:
     """Calibrate; with ``out``, write ``tuning.json``, the grid's feasibility and the comparison curves there.
 
     ``plant`` names the parameter file in the results (default: its path, or Table 1).  The gain tables are
     the recommendation's (:func:`pipeline.io.analyses.save_recommendation`); the map of the grid is the
-    report's figure (``benchcal tune`` draws it beside these files).
+    report's figure (``benchcal tune`` draws it beside these files).  ``drive``: the drive the loop closes
+    through (None: ``settings.drive_file``, else the parameter file's ``[drive]``, else the ideal drive).
     """
     params = load_params(params_file)
+    if drive is None:
+        drive = load_drive(settings.drive_file, params_file)
     req = load_requirements(settings.requirements_file)
     grid = grid_from_mapping(read_toml(settings.grid_file), source=str(settings.grid_file)) \
         if settings.grid_file else None
@@ -89,14 +96,14 @@ def analyse(params_file: Path | None, settings: TuneSettings, out: Path | None, 
         ([GearPair(5, 5)] if settings.mode == "single" else list(all_forward_pairs()))
     cal = calibrate(params, pairs, mode=settings.mode, requirements=req, grid=grid, evaluator=settings.evaluator,
                     max_sets=settings.max_sets, widen=settings.widen, uncertainty=_uncertainty(settings, fit),
-                    current=current, digits=settings.digits, progress=progress)
+                    current=current, digits=settings.digits, progress=progress, drive=drive)
     cal.doc["plant"] = plant or ("Table 1" if params_file is None else str(params_file))
     if out is None:
         return cal, []
     res = cal.result
     attrs = {"columns": "kp, ki, kd, tf", "pairs": ", ".join(str(p) for p in pairs), "mode": settings.mode}
     return cal, save_tuning(out, cal.doc, res.grid_sets, res.grid_worst, attrs,
-                            curves=comparison_curves(params, cal.doc))
+                            curves=comparison_curves(params, cal.doc, drive=drive))
 
 
 def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="scheduled"),
@@ -115,7 +122,8 @@ def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="schedu
     params_file = store.model_params_file()
     cal, files = analyse(params_file, replace(settings, mode=mode, gears=tuple(closed), grid_file=None),
                          store.folder("tuning"), fit=store.load_fit(), current=current,
-                         plant=store.params_source(params_file), progress=progress)
+                         plant=store.params_source(params_file), progress=progress,
+                         drive=load_drive(settings.drive_file) if settings.drive_file else store.drive())
     res = cal.result
     note = (f"every pair passes with {len(res.sets)} gain set(s)" if res.feasible else
             f"NOT feasible on {sum(w < 0 for w in res.worst_margin.values())} of {len(res.pairs)} pair(s)")

@@ -12,7 +12,7 @@ from typing import Any
 
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import load_params, load_requirements
+from pipeline.io.config import load_drive, load_params, load_requirements
 from pipeline.model.params import BenchParameters
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -29,11 +29,14 @@ class ValidateSettings:
     """Settings of the validate stage.
 
     The model's parameter file (None: the campaign's best, see
-    :meth:`~pipeline.io.campaign.CampaignStore.model_params_file`) and the requirements file (None: Table 2).
+    :meth:`~pipeline.io.campaign.CampaignStore.model_params_file`), the requirements file (None: Table 2) and the
+    drive file (None: the campaign's ``bench.toml`` ``[drive]``, else the ideal drive): the model's requirement
+    values are those of the loop through it.
     """
 
     params_file: Path | None = None
     requirements_file: Path | None = None
+    drive_file: Path | None = None
 
 
 def _check(store: CampaignStore, rec: TestRecord, params: BenchParameters, chain: MeasurementChain,
@@ -74,7 +77,8 @@ def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), p
                 checks += _check(store, rec, params, chain, frf_ids)
         except BenchcalError as err:
             failed[tid] = str(err)
-    v = combine(store.params_source(params_file), params, req, checks, failed, entries)
+    drive = load_drive(settings.drive_file) if settings.drive_file else store.drive()
+    v = combine(store.params_source(params_file), params, req, checks, failed, entries, drive)
     path = store.save_validation(dict(v.arrays), v.summary())
     bad = sorted({r["metric"] for r in v.requirements if not r["passed"]})
     note = "every requirement passed" if v.passed else "requirements failed: " + ", ".join(bad)

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from pipeline.model.drive import DRIVE_KEYS, IDEAL, Drive
 from pipeline.model.frf import closed_loop_frf, make_plant
 from pipeline.model.modal import MODE_COLUMNS, Mode, closed_loop_modes, mac, mode_rows, open_loop_modes
 from pipeline.model.params import FORWARD_GEARS, BenchParameters, Gains, GearPair, all_forward_pairs
@@ -44,7 +45,7 @@ def default_sweep() -> list[GearPair]:
     return pairs
 
 
-def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains) -> list[dict]:
+def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains, drive: Drive = IDEAL) -> list[dict]:
     """Rows of the open- and closed-loop modes of every pair, closed-loop modes paired to open-loop ones.
 
     Parameters
@@ -55,6 +56,8 @@ def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains) ->
         The gear pairs.
     gains : Gains
         The drive PID of the closed loop.
+    drive : Drive
+        The drive around it (its lags and filters are poles of the closed loop too).
 
     Returns
     -------
@@ -63,7 +66,7 @@ def modal_table(params: BenchParameters, pairs: list[GearPair], gains: Gains) ->
     """
     out: list[dict] = []
     for gp in pairs:
-        ol, cl = open_loop_modes(params, gp), closed_loop_modes(params, gp, gains)
+        ol, cl = open_loop_modes(params, gp), closed_loop_modes(params, gp, gains, drive)
         pairing = pair_modes(cl, ol)
         for loop, modes in (("open", ol), ("closed", cl)):
             for i, row in enumerate(mode_rows(modes)):
@@ -91,11 +94,13 @@ FAMILY_VALUES: dict[str, list[float] | list[str]] = {
     "g1": list(FORWARD_GEARS), "g2": list(FORWARD_GEARS),
     "kp": [0.5, 1.5, 3.0, 7.5], "ki": [25.0, 75.0, 150.0, 300.0], "kd": [0.0, 0.75, 7.5, 75.0],
     "tf": [0.001, 0.01, 0.1, 1.0, 100.0],
+    "torque_lag_s": [0.0, 0.001, 0.002, 0.003, 0.005],
 }
 
 
 def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: GearPair | None = None,
-                       base_gains: Gains | None = None, freq: np.ndarray | None = None) -> Family:
+                       base_gains: Gains | None = None, freq: np.ndarray | None = None,
+                       drive: Drive = IDEAL) -> Family:
     """The RST and DR FRFs and the Table 2 metrics for each value of ``parameter``.
 
     The RST and DR FRFs and the Table 2 metrics for each value of ``parameter`` (others at the base: 5th/5th and Table
@@ -106,13 +111,15 @@ def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: G
     params : BenchParameters
         The bench.
     parameter : str
-        ``g1``, ``g2``, ``kp``, ``ki``, ``kd`` or ``tf``.
+        ``g1``, ``g2``, ``kp``, ``ki``, ``kd``, ``tf``, or the drive's ``torque_lag_s``.
     base_gears : GearPair, optional
         The others' gears (default 5th/5th).
     base_gains : Gains, optional
         The others' gains (default Table 3).
     freq : (n_f,) ndarray, optional
         Frequencies [Hz] (default a log grid).
+    drive : Drive
+        The drive the loop closes through (the others' drive for the ``torque_lag_s`` family).
 
     Returns
     -------
@@ -126,18 +133,20 @@ def sensitivity_family(params: BenchParameters, parameter: str, *, base_gears: G
     mets: dict[str, list[float]] = {k: [] for k in METRICS}
     labels = []
     for v in FAMILY_VALUES[parameter]:
-        gears, gains = base_gears, base_gains
+        gears, gains, d = base_gears, base_gains, drive
         if parameter == "g1":
             gears = GearPair(str(v), base_gears.g2)
         elif parameter == "g2":
             gears = GearPair(base_gears.g1, str(v))
+        elif parameter in DRIVE_KEYS:
+            d = Drive.from_mapping({**drive.to_mapping(), parameter: float(v)})
         else:
             gains = replace(base_gains, **{parameter: float(v)})
         for resp in ("rst", "dr"):
-            frf = closed_loop_frf(params, gears, gains, f, resp)
+            frf = closed_loop_frf(params, gears, gains, f, resp, d)
             for i, name in enumerate(frf.outputs):
                 curves[name].append(frf.H[i, 0])
-        m = requirement_metrics(make_plant(params, gears), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+        m = requirement_metrics(make_plant(params, gears, d), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
         for k in METRICS:
             mets[k].append(float(m[k][0]))
         labels.append(str(v))
@@ -168,8 +177,12 @@ def parse_gears(text: str | None) -> list[GearPair]:
 MODAL_COLUMNS = ["g1", "g2", "loop", *MODE_COLUMNS, "paired_open_mode", "mac"]
 
 
-def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray],
-                                                          list[Family]]:
+#: The families of the paper's Fig. 18-23 (:data:`FAMILY_VALUES` has the drive's torque lag besides).
+PAPER_FAMILIES: tuple[str, ...] = ("g1", "g2", "kp", "ki", "kd", "tf")
+
+
+def sensitivity_tables(params: BenchParameters, drive: Drive = IDEAL, parameters: tuple[str, ...] | None = None
+                       ) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray], list[Family]]:
     """Every sensitivity family of Fig. 18-23: metrics, curves and the families.
 
     Every family of :data:`FAMILY_VALUES` (Fig. 18-23): its metrics by parameter (the document), its curves by path
@@ -179,6 +192,10 @@ def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any
     ----------
     params : BenchParameters
         The bench.
+    drive : Drive
+        The drive the loop closes through (its torque lag is a family of its own).
+    parameters : tuple of str, optional
+        The families (default every one of :data:`FAMILY_VALUES`).
 
     Returns
     -------
@@ -191,8 +208,8 @@ def sensitivity_tables(params: BenchParameters) -> tuple[dict[str, dict[str, Any
     doc: dict[str, dict[str, Any]] = {}
     arrays: dict[str, np.ndarray] = {}
     families = []
-    for parameter in FAMILY_VALUES:
-        fam = sensitivity_family(params, parameter)
+    for parameter in FAMILY_VALUES if parameters is None else parameters:
+        fam = sensitivity_family(params, parameter, drive=drive)
         doc[parameter] = {"values": fam.values, **{k: fam.metrics[k].tolist() for k in METRICS}}
         arrays[f"{parameter}/freq"] = fam.freq
         arrays[f"{parameter}/values"] = np.array([str(v) for v in fam.values], dtype=object)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import make_plant
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics, requirement_metrics_each
@@ -193,7 +194,7 @@ def time_margins(values: Mapping[str, np.ndarray], req: Requirements) -> np.ndar
 
 
 def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray,
-                   req: Requirements = TABLE2, progress: Progress | None = None) -> np.ndarray:
+                   req: Requirements = TABLE2, progress: Progress | None = None, drive: Drive = IDEAL) -> np.ndarray:
     """(n_pairs, n_req, n_sets) relative margins of every gain set on every pair, rows as ``req.names()``.
 
     The time-domain requirements (if any are set) are evaluated only on the sets that meet every
@@ -211,6 +212,8 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
         The limits.
     progress : callable, optional
         ``(item, done, total)``, per pair.
+    drive : Drive
+        The drive the loop closes through (:mod:`pipeline.model.drive`).
 
     Returns
     -------
@@ -220,11 +223,11 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
     n_f = len(req.limits())
     out = np.full((len(pairs), len(req.names()), gains.shape[0]), np.nan)
     for i, gp in enumerate(pairs):
-        out[i, :n_f] = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
+        out[i, :n_f] = relative_margins(requirement_metrics(make_plant(params, gp, drive), gains), req)
         if req.time_limits():
             ok = np.flatnonzero(out[i, :n_f].min(axis=0) >= 0.0)
             if ok.size:
-                out[i, n_f:, ok] = time_margins(time_metrics(params, gp, gains[ok]), req).T
+                out[i, n_f:, ok] = time_margins(time_metrics(params, gp, gains[ok], drive=drive), req).T
         if progress is not None:
             progress(str(gp), i + 1, len(pairs))
     return out
@@ -331,13 +334,15 @@ class _Search:
     ev: Evaluator
     rounds: int
     n_eval: int = 0
+    drive: Drive = IDEAL
 
     def margins(self, idx: list[int], gains: np.ndarray, progress: Progress | None = None) -> np.ndarray:
         self.n_eval += gains.shape[0] * len(idx)
         pairs = [self.pairs[i] for i in idx]
+        kw: dict[str, Any] = {} if self.drive.ideal else {"drive": self.drive}   # an evaluator takes a drive
         if progress is None:                  # an evaluator need not take a progress callback
-            return self.ev(self.params, pairs, gains, self.req)
-        return self.ev(self.params, pairs, gains, self.req, progress=progress)
+            return self.ev(self.params, pairs, gains, self.req, **kw)
+        return self.ev(self.params, pairs, gains, self.req, progress=progress, **kw)
 
     def refine(self, idx: list[int], start: np.ndarray, value: float) -> tuple[np.ndarray, float]:
         """Zoomed local grids around ``start``, maximising the worst margin over the pairs ``idx``."""
@@ -466,7 +471,7 @@ INFEASIBLE_NOTE = "cannot meet every requirement with any gain set of the grid"
 def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust", max_sets: int | None = None,
          requirements: Requirements = TABLE2, grid: Mapping[str, Axis] | None = None,
          evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4, widen: int = 0,
-         digits: int = GAIN_DIGITS, progress: Progress | None = None) -> TuneResult:
+         digits: int = GAIN_DIGITS, progress: Progress | None = None, drive: Drive = IDEAL) -> TuneResult:
     """Calibrate the M2 speed PID by brute force plus local refinement, for a drive with ``max_sets`` gain sets.
 
     Parameters
@@ -497,6 +502,8 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         the gains the drive is given.
     progress : callable, optional
         ``(item, done, total)``, called as the grid's gear pairs and the refinements finish.
+    drive : Drive
+        The drive the loop closes through (:mod:`pipeline.model.drive`); the evaluator is given it.
 
     Returns
     -------
@@ -506,7 +513,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     """
     _check_mode(mode, pairs)
     g = dict(DEFAULT_GRID if grid is None else grid)
-    search = _Search(params, list(pairs), requirements, g, evaluator or evaluate_pairs, refine_rounds)
+    search = _Search(params, list(pairs), requirements, g, evaluator or evaluate_pairs, refine_rounds, drive=drive)
     everyone = list(range(len(pairs)))
     sets = grid_sets(g)
     margins = search.margins(everyone, sets, None if progress is None else
@@ -531,7 +538,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
         if changed:
             out = tune(params, pairs, mode=mode, max_sets=max_sets, requirements=requirements, grid=wider,
                        evaluator=evaluator, refine_rounds=refine_rounds, starts=starts, widen=widen - 1,
-                       digits=digits, progress=progress)
+                       digits=digits, progress=progress, drive=drive)
             out.notes.insert(0, "grid widened where a chosen gain sat on its edge: " + "; ".join(changed))
             out.n_evaluated += search.n_eval
             return out
@@ -567,14 +574,14 @@ def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[
     """Assign every pair its set (its own when scheduled, else the chosen set that passes it best) and report."""
     req, pairs = search.req, search.pairs
     names = req.names()
-    at = np.stack([all_margins(search.params, gp, np.array(chosen), req) for gp in pairs])   # (P, R, n)
+    at = np.stack([all_margins(search.params, gp, np.array(chosen), req, search.drive) for gp in pairs])
     w = worst_of(at)
     assign = list(range(len(pairs))) if scheduled else [int(np.argmax(w[i])) for i in range(len(pairs))]
     metrics, marg, worst = {}, {}, {}
     for i, gp in enumerate(pairs):
         k = assign[i]
-        vals = requirement_metrics(make_plant(search.params, gp), chosen[k][None, :])
-        vals.update(time_metrics(search.params, gp, chosen[k][None, :]))
+        vals = requirement_metrics(make_plant(search.params, gp, search.drive), chosen[k][None, :])
+        vals.update(time_metrics(search.params, gp, chosen[k][None, :], drive=search.drive))
         metrics[str(gp)] = {m: float(v[0]) for m, v in vals.items()}
         marg[str(gp)] = {n: float(at[i, r, k]) for r, n in enumerate(names)}
         worst[str(gp)] = float(w[i, k])
@@ -610,7 +617,8 @@ def _why(b: PairBest) -> str:
            f"binding {b.binding})"
 
 
-def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: Requirements) -> np.ndarray:
+def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: Requirements,
+                drive: Drive = IDEAL) -> np.ndarray:
     """(n_req, n_sets) relative margins of every requirement (time-domain ones on every set), rows ``req.names()``.
 
     Parameters
@@ -623,19 +631,21 @@ def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: R
         Rows [Kp, Ki, Kd, tF].
     req : Requirements
         The limits.
+    drive : Drive
+        The drive the loop closes through.
 
     Returns
     -------
     (n_req, n_sets) ndarray
     """
-    freq = relative_margins(requirement_metrics(make_plant(params, gp), gains), req)
+    freq = relative_margins(requirement_metrics(make_plant(params, gp, drive), gains), req)
     if not req.time_limits():
         return freq
-    return np.concatenate([freq, time_margins(time_metrics(params, gp, gains), req)])
+    return np.concatenate([freq, time_margins(time_metrics(params, gp, gains, drive=drive), req)])
 
 
-def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np.ndarray, req: Requirements
-                 ) -> np.ndarray:
+def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np.ndarray, req: Requirements,
+                 drive: Drive = IDEAL) -> np.ndarray:
     """(n_params, n_req, n_sets): :func:`all_margins` at each of several parameter sets (draws of the damping).
 
     The frequency-domain metrics of every (parameter set, gain set) are one vectorised evaluation
@@ -651,16 +661,18 @@ def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np
         Rows [Kp, Ki, Kd, tF].
     req : Requirements
         The limits.
+    drive : Drive
+        The drive the loop closes through.
 
     Returns
     -------
     (n_params, n_req, n_sets) ndarray
     """
     n_sets = gains.shape[0]
-    plants = [make_plant(p, gp) for p in params_each]
+    plants = [make_plant(p, gp, drive) for p in params_each]
     rows = requirement_metrics_each([pl for pl in plants for _ in range(n_sets)], np.tile(gains, (len(plants), 1)))
     freq = relative_margins(rows, req).reshape(-1, len(plants), n_sets).transpose(1, 0, 2)
     if not req.time_limits():
         return freq
-    return np.concatenate([freq, np.stack([time_margins(time_metrics(p, gp, gains), req) for p in params_each])],
-                          axis=1)
+    return np.concatenate([freq, np.stack([time_margins(time_metrics(p, gp, gains, drive=drive), req)
+                                           for p in params_each])], axis=1)

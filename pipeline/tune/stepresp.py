@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.statespace import open_loop
@@ -219,8 +220,29 @@ def _responses(lam: np.ndarray, c: np.ndarray, W: np.ndarray, tf: np.ndarray, t:
     return y_ref, y[:, :, 1]
 
 
-def time_metrics(params: BenchParameters, gears: GearPair, gains: np.ndarray, scenario: Scenario = FIG24
-                 ) -> dict[str, np.ndarray]:
+def _simulated(params: BenchParameters, gears: GearPair, gains: np.ndarray, t: np.ndarray, m_step: int,
+               s: Scenario, drive: Drive) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_responses` (per unit reference step, per N m of T1), simulated through a drive, set by set.
+
+    The loop through a drive is not the batched 14-state form of Eq. 9; each set's response is the exact
+    piecewise-constant simulation of :func:`pipeline.model.timeresp.step_response`.
+    """
+    from pipeline.model.params import Gains
+    from pipeline.model.timeresp import StepScenario, step_response
+
+    ref = StepScenario(step=1.0, torque_step=0.0, delay=m_step / s.fs, after=0.0, fs=s.fs)
+    dist = StepScenario(step=0.0, torque_step=1.0, delay=0.0, after=(t.size - 1) / s.fs, fs=s.fs)
+    y = np.empty((gains.shape[0], m_step))
+    yd = np.empty((gains.shape[0], t.size))
+    for i, g in enumerate(gains):                   # each set its own loop: there is no batched form of it
+        gs = Gains(*map(float, g))
+        y[i] = step_response(params, gears, gs, drive, ref).omega6[:m_step]
+        yd[i] = step_response(params, gears, gs, drive, dist).omega6[:t.size]
+    return y, yd
+
+
+def time_metrics(params: BenchParameters, gears: GearPair, gains: np.ndarray, scenario: Scenario = FIG24,
+                 drive: Drive = IDEAL) -> dict[str, np.ndarray]:
     """The :data:`TIME_METRICS` of theta6' for every gain set (rows [kp, ki, kd, tf]) on one gear pair.
 
     Parameters
@@ -233,6 +255,8 @@ def time_metrics(params: BenchParameters, gears: GearPair, gains: np.ndarray, sc
         Rows [Kp, Ki, Kd, tF].
     scenario : Scenario
         The steps (default Fig. 24's).
+    drive : Drive
+        The drive around the PID: the ideal one in closed form; another simulated set by set (:func:`_simulated`).
 
     Returns
     -------
@@ -249,9 +273,12 @@ def time_metrics(params: BenchParameters, gears: GearPair, gains: np.ndarray, sc
     per = max(1, _CHUNK_ELEMENTS // (13 * t.size))
     parts: dict[str, list[np.ndarray]] = {k: [] for k in TIME_METRICS}
     for a in range(0, g.shape[0], per):
-        A, B = closed_loop_batch(params, gears, g[a : a + per])
-        lam, c, W = _modes(A, B, out=11)
-        y, yd = _responses(lam, c, W, g[a : a + per, 3], t, t_step.size)
+        if drive.ideal:
+            A, B = closed_loop_batch(params, gears, g[a : a + per])
+            lam, c, W = _modes(A, B, out=11)
+            y, yd = _responses(lam, c, W, g[a : a + per, 3], t, t_step.size)
+        else:
+            y, yd = _simulated(params, gears, g[a : a + per], t, t_step.size, s, drive)
         yd = yd[:, : t_dist.size]
         yf = y[:, -max(1, y.shape[1] // 20):].mean(axis=1)          # as stepinfo: the last 5 % of the window
         sign = np.sign(yf)

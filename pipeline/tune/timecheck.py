@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.signals.benchtest import simulate_test
 from pipeline.signals.excitation import Step
@@ -39,8 +40,8 @@ class TimeCheck:
 
 def delayed_step_check(params: BenchParameters, gears: GearPair, gains: Gains, *, speed: float = 20.0,
                        step: float = 10.0, preload: float = 100.0, torque_step: float = 20.0,
-                       t_ref: float = 1.0, delay: float = 2.0, duration: float = 6.0, fs: float = 2000.0
-                       ) -> TimeCheck:
+                       t_ref: float = 1.0, delay: float = 2.0, duration: float = 6.0, fs: float = 2000.0,
+                       drive: Drive | None = None) -> TimeCheck:
     """Simulate Fig. 24 around an operating point and measure it (SI units; times from each step).
 
     Parameters
@@ -59,6 +60,8 @@ def delayed_step_check(params: BenchParameters, gears: GearPair, gains: Gains, *
         The reference step's time, the T1 step's delay after it, and the record's length [s].
     fs : float
         The simulation's rate [Hz].
+    drive : Drive, optional
+        The drive around the PID (:mod:`pipeline.model.drive`); None: Eq. 6.
 
     Returns
     -------
@@ -66,7 +69,7 @@ def delayed_step_check(params: BenchParameters, gears: GearPair, gains: Gains, *
     """
     t = np.arange(0.0, duration, 1.0 / fs)
     sim = simulate_test(params, gears, t, Step(t_ref + delay, torque_step, preload)(t),
-                        omega_ref=Step(t_ref, step, speed)(t), gains=gains)
+                        omega_ref=Step(t_ref, step, speed)(t), gains=gains, drive=drive)
     tau2 = stage_values(params, gears).tau2
     w6, w4 = sim.omega[:, 5], tau2 * sim.omega[:, 3]
     win = t < t_ref + delay

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from pipeline.errors import FormatError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
 from pipeline.tune.grid import Evaluator, all_margins, margins_each, worst_of
@@ -154,7 +155,7 @@ class ParameterUncertainty:
 
 
 def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair, gains: np.ndarray,
-                 req: Requirements) -> np.ndarray:
+                 req: Requirements, drive: Drive = IDEAL) -> np.ndarray:
     """Linearised standard deviation (n_req, n_sets) of every relative margin (0 where a margin is not finite).
 
     The 2 d parameter sets are evaluated together (:func:`margins_each`) where the gain sets are few; where
@@ -172,6 +173,8 @@ def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPai
         Rows [Kp, Ki, Kd, tF].
     req : Requirements
         The limits.
+    drive : Drive
+        The drive the loop closes through.
 
     Returns
     -------
@@ -180,9 +183,9 @@ def margin_sigma(params: BenchParameters, unc: ParameterUncertainty, gp: GearPai
     L = unc.factor()
     steps = [unc.at(params, s * L[:, j]) for j in range(unc.dim) for s in (1.0, -1.0)]
     if gains.shape[0] <= _FEW_SETS:
-        m = margins_each(steps, gp, gains, req)
+        m = margins_each(steps, gp, gains, req, drive)
     else:
-        m = np.stack([all_margins(p, gp, gains, req) for p in steps])
+        m = np.stack([all_margins(p, gp, gains, req, drive) for p in steps])
     half = 0.5 * (m[0::2] - m[1::2])                                  # (d, n_req, n_sets)
     return np.sqrt(np.sum(np.nan_to_num(half, nan=0.0, posinf=0.0, neginf=0.0) ** 2, axis=0))
 
@@ -192,7 +195,7 @@ _FEW_SETS = 8
 
 
 def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair, gains: np.ndarray,
-                req: Requirements, offsets: np.ndarray) -> np.ndarray:
+                req: Requirements, offsets: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
     """Relative margins (n_draws, n_req, n_sets) at every drawn parameter set.
 
     The frequency-domain margins of every draw are one vectorised evaluation (:func:`margins_each`); the
@@ -212,6 +215,8 @@ def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair
         The limits.
     offsets : (n_draws, d) ndarray
         :meth:`ParameterUncertainty.offsets`.
+    drive : Drive
+        The drive the loop closes through.
 
     Returns
     -------
@@ -221,9 +226,9 @@ def monte_carlo(params: BenchParameters, unc: ParameterUncertainty, gp: GearPair
 
     draws = [unc.at(params, o) for o in offsets]
     if not req.time_limits():
-        return margins_each(draws, gp, gains, req)
+        return margins_each(draws, gp, gains, req, drive)
     chunks = np.array_split(np.arange(len(draws)), max(1, min(len(draws), default_workers())))
-    return np.concatenate(fork_results(lambda k: margins_each([draws[i] for i in chunks[k]], gp, gains, req),
+    return np.concatenate(fork_results(lambda k: margins_each([draws[i] for i in chunks[k]], gp, gains, req, drive),
                                        len(chunks)))
 
 
@@ -253,18 +258,20 @@ def worst_case_evaluator(ev: Evaluator, unc: ParameterUncertainty, k: float) -> 
         An evaluator of the same signature.
     """
     def evaluate(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray, req: Requirements,
-                 progress: Any = None) -> np.ndarray:
-        m = ev(params, pairs, gains, req) if progress is None else ev(params, pairs, gains, req, progress=progress)
+                 progress: Any = None, drive: Drive = IDEAL) -> np.ndarray:
+        kw: dict[str, Any] = {} if drive.ideal else {"drive": drive}
+        m = ev(params, pairs, gains, req, **kw) if progress is None else \
+            ev(params, pairs, gains, req, progress=progress, **kw)
         for i, gp in enumerate(pairs):
             w = worst_of(m[i])
             first = np.flatnonzero(w >= 0.0)
             if first.size:
-                m[i][:, first] -= k * margin_sigma(params, unc, gp, gains[first], req)
+                m[i][:, first] -= k * margin_sigma(params, unc, gp, gains[first], req, drive)
             r = float(worst_of(m[i][:, first]).max()) if first.size else -np.inf
             rest = np.setdiff1d(np.flatnonzero(w >= r), first)
             rest = rest[np.argsort(-w[rest])][:_EXTRA]
             if rest.size:
-                m[i][:, rest] -= k * margin_sigma(params, unc, gp, gains[rest], req)
+                m[i][:, rest] -= k * margin_sigma(params, unc, gp, gains[rest], req, drive)
             r = float(worst_of(m[i][:, np.concatenate([first, rest])]).max()) if first.size + rest.size else r
             held = np.setdiff1d(np.arange(gains.shape[0]), np.concatenate([first, rest]))
             if held.size and np.isfinite(r):

@@ -62,13 +62,22 @@ def plant_of(source: str) -> dict[str, str]:
     return {"source": source, "kind": "bench", "words": f"the bench file {source} (not fitted to measurements)"}
 
 
+def drive_words(drive: dict[str, Any]) -> str:
+    """The drive a result assumed, in words: the ideal PID of Eq. 6, or its keys (:mod:`pipeline.model.drive`)."""
+    if not drive:
+        return "the ideal drive of Eq. 6 (no torque lag, delay or filters)"
+    return "a drive with " + ", ".join(f"{k} = {v:g}" if isinstance(v, int | float) else f"{k} = {v}"
+                                       for k, v in drive.items())
+
+
 def _differs(plant: dict[str, str], tuning: dict[str, Any]) -> str:
     """Why another calibration gives other gains: the plant, the pairs and the drive's number of gain sets."""
     sets = len(tuning.get("sets", []))
-    return (f"computed on {plant['words']}, mode {tuning.get('mode')} over {', '.join(tuning.get('pairs', []))} with "
-            f"{sets} gain set(s) for a drive holding {tuning.get('max_sets')}: another plant (Table 1, another "
-            "campaign's fit), other gear pairs sharing a set, or another number of sets gives other gains, "
-            "because the requirements bind near their limits")
+    return (f"computed on {plant['words']} through {plant.get('drive', drive_words({}))}, mode "
+            f"{tuning.get('mode')} over {', '.join(tuning.get('pairs', []))} with {sets} gain set(s) for a drive "
+            f"holding {tuning.get('max_sets')}: another plant (Table 1, another campaign's fit), another drive "
+            "model, other gear pairs sharing a set, or another number of sets gives other gains, because the "
+            "requirements bind near their limits")
 
 
 def _requirement(metric: str, kind: str, limit: float, value: Any, source: str, model: Any = None
@@ -202,8 +211,10 @@ def recommendation(tuning: dict[str, Any] | None, validation: dict[str, Any] | N
     pairs = list(dict.fromkeys([*(str(r["gears"]) for r in (validation or {}).get("requirements", [])),
                                 *((tuning or {}).get("pairs", []))]))
     plant = plant_of(str((tuning or {}).get("plant") or (validation or {}).get("params_source") or "Table 1"))
+    drive = dict((tuning or {}).get("drive") or (validation or {}).get("drive") or {})
+    plant["drive"] = drive_words(drive)
     out: dict[str, Any] = {"calibrated": tuning is not None, "validated": validation is not None, "plant": plant,
-                           "units": {k: u for k, _, u in GAIN_PARAMETERS}, "pairs": []}
+                           "drive": drive, "units": {k: u for k, _, u in GAIN_PARAMETERS}, "pairs": []}
     if tuning is not None:
         out.update(mode=tuning.get("mode"), max_sets=tuning.get("max_sets"), gain_digits=tuning.get("gain_digits"),
                    differs=_differs(plant, tuning))
@@ -212,7 +223,29 @@ def recommendation(tuning: dict[str, Any] | None, validation: dict[str, Any] | N
         if tuning is not None and pair in tuning.get("gains", {}):
             row["recommended"] = _recommended(pair, tuning)
             row["costs"] = _costs(pair, tuning, hil)
+        lag = (tuning or {}).get("drive_lag", {})
+        if pair in lag.get("pairs", {}):
+            row["drive_lag"] = {"lags_s": lag["lags_s"], **lag["pairs"][pair]}
         out["pairs"].append(row)
+    return out
+
+
+def lag_flips(rec: dict[str, Any]) -> list[str]:
+    """Each verdict that flips inside the torque-lag range, in words; none when every verdict holds over it.
+
+    The range and the margins are :func:`pipeline.tune.calibration.lag_sensitivity`'s.
+    """
+    out = []
+    for p in rec.get("pairs", []):
+        lag = p.get("drive_lag", {})
+        for which in ("current", "recommended"):
+            v = lag.get(which)
+            if not v or not v.get("flips_at_s"):
+                continue
+            verdict = "passes" if v["at_configured"] >= 0 else "fails"
+            at = ", ".join(f"{1000 * x:g}" for x in v["flips_at_s"])
+            out.append(f"{p['pair']} with the {which} gains {verdict} through the drive as configured but "
+                       f"{'fails' if verdict == 'passes' else 'passes'} with a torque lag of {at} ms")
     return out
 
 
