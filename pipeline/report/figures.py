@@ -163,22 +163,43 @@ def minor_grid_as_lines(fig: Figure) -> Figure:
     return fig
 
 
+def _limit(ax: Any, value: float, label: str, how: str) -> None:
+    """A Table 2 limit on a magnitude plot [dB]: its line, and its name written on it at the right end.
+
+    On the line rather than in a legend: each panel has its own limits, and a legend inside the axes covers
+    curves (placing one where it covers least was a tenth of the figures' drawing time).
+    """
+    db = 20 * np.log10(value)
+    ax.axhline(db, color="k", lw=0.9, ls="-." if how == "-3dB" else ":")
+    ax.annotate(f"{label} ({value:.3g})", xy=(0.99, db), xycoords=("axes fraction", "data"), ha="right",
+                va="bottom", fontsize=7.5, color="0.15")
+
+
+def _legend_below(fig: Figure, ax: Any, ncol: int) -> None:
+    """One legend for the figure's curves, centred below its panels, outside every one of them."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+
+
 def family_figure(fam: Family, title: str) -> Figure:
-    """|G4_RST|, |G6_RST|, |G4_DR|, |G6_DR| in dB against frequency, one curve per parameter value."""
-    fig, axes = _subplots(2, 2, figsize=(11, 7), sharex=True,
-                          pad={"top": 0.75, "hgap": 0.4, "wgap": 1.0})
+    """|G4_RST|, |G6_RST|, |G4_DR|, |G6_DR| in dB against frequency, one curve per parameter value.
+
+    Table 2's limits are drawn on the panels they bound; the values' legend is below the panels.
+    """
+    fig, axes = _subplots(2, 2, figsize=(11, 7.6), sharex=True,
+                          pad={"top": 0.75, "hgap": 0.4, "wgap": 1.0, "bottom": 1.0})
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for v, h in zip(fam.values, fam.curves[name], strict=True):
             ax.semilogx(fam.freq, 20 * np.log10(np.abs(h)), label=f"{fam.parameter} = {v}")
         for value, label, style in limit_lines(name, {}):          # Table 2's limits on this FRF
-            ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if style == "-3dB" else ":",
-                       label=f"{label} ({value:.3g})")
+            _limit(ax, value, label, style)
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
         ax.set(title=name, ylabel=f"|{name}| [{unit}]")
         ax.grid(True, which="both", alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
-    axes[0, 0].legend(fontsize=8)
+    _legend_below(fig, axes[0, 0], ncol=min(len(fam.values), 6))
     fig.suptitle(title)
     return _finish(fig)
 
@@ -362,11 +383,11 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     G6_DR half-power band [Hz] with the drive's gains, shaded, with the limit on its width in the legend.
     """
     steps = f"{pair}/current/step_t" in arrays
-    size = print_size((10.0, 9.3 if steps else 6.5))
+    size = print_size((10.0, 9.7 if steps else 6.9))
     fig = Figure(figsize=size)
     rows = 3 if steps else 2
     grid = fig.add_gridspec(rows, 2, height_ratios=[1, 1, 0.9][:rows],
-                            **margins(size, rows, 2, hgap=0.75, wgap=1.0))
+                            **margins(size, rows, 2, hgap=0.75, wgap=1.0, bottom=0.85))
     with matplotlib.rc_context({"axes.titley": 1.0}):
         axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
         step_ax = fig.add_subplot(grid[2, :]) if steps else None
@@ -377,8 +398,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
             if key in arrays:
                 ax.semilogx(f, 20 * np.log10(np.abs(arrays[key])), label=f"{which} gains", **style)
         for value, label, how in limit_lines(name, requirements):
-            ax.axhline(20 * np.log10(value), color="k", lw=0.9, ls="-." if how == "-3dB" else ":",
-                       label=f"{label} ({value:.3g})")
+            _limit(ax, value, label, how)
         banded = [m.key for m in METRIC_TABLE if m.curve == name and m.drawn == "band" and m.key]
         if banded and band is not None and np.all(np.isfinite(band)):
             width = requirements.get(banded[0])
@@ -387,7 +407,10 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         unit = "dB" if "RST" in name else "dB re 1 (rad/s)/(N m)"
         ax.set(title=f"{name}, gears {pair}", ylabel=f"|{name}| [{unit}]", xscale="log")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        handles, labels = ax.get_legend_handles_labels()
+        shaded = [h for h, lab in zip(handles, labels, strict=True) if lab.startswith("half-power band")]
+        if shaded:                                            # the band's shading: a legend of its own here
+            ax.legend(handles=shaded, fontsize=8, loc="lower left")
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
     if step_ax is not None:
@@ -397,7 +420,7 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
         step_ax.set(xlabel="time [s]", ylabel="theta6' [rad/s]",
                     title="reference step at 1 s, then a T1 step at 3 s (Fig. 24 scenario)")
         step_ax.grid(True, alpha=0.3)
-        step_ax.legend(fontsize=8)
+    _legend_below(fig, axes[0, 0], ncol=2)                   # current and recommended, in every panel alike
     return _finish(fig)
 
 
