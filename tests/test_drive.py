@@ -154,18 +154,25 @@ def test_a_drive_round_trips_and_describes_itself() -> None:
     assert IDEAL.describe() == "ideal (Eq. 6)"
 
 
-@pytest.mark.parametrize("drive", [IDEAL, *LTI_DRIVES[:3]], ids=lambda d: d.describe())
+@pytest.mark.parametrize("drive", [IDEAL, *LTI_DRIVES[:3], Drive(torque_lag_s=0.001, delay_s=0.001)],
+                         ids=lambda d: d.describe())
 def test_the_step_response_equals_scipys_discrete_simulation_of_the_blocks(drive: Drive) -> None:
     """Fig. 24 through the drive against scipy's ``cont2discrete`` (zero-order hold, exact for steps) and
-    ``dlsim`` of python-control's interconnection of the blocks, to 1e-6 of the step."""
+    ``dlsim`` of python-control's interconnection of the blocks, to 1e-6 of the step (a delay as the same
+    Padé approximant of order 6 on both sides; a badly scaled form of it once made the response overflow)."""
     from scipy.signal import cont2discrete, dlsim
 
     from pipeline.model.timeresp import StepScenario, step_response
 
     sc = StepScenario(fs=1000.0, delay=1.0, after=1.0)
     ours = step_response(TABLE1, GEARS, TABLE3, drive, sc)
-    sys = control.ss(_control_loop(drive))
-    Ad, Bd, Cd, Dd, _ = cont2discrete((sys.A, sys.B, sys.C, sys.D), 1.0 / sc.fs, method="zoh")
+    from scipy.linalg import matrix_balance
+
+    sys = control.ss(_control_loop(drive, pade_order=6))
+    assert np.all(np.isfinite(ours.omega6))
+    _, (scale, _) = matrix_balance(sys.A, permute=False, separate=True)    # their realisation, balanced
+    A, B, C = sys.A * scale[None, :] / scale[:, None], sys.B / scale[:, None], sys.C * scale[None, :]
+    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, sys.D), 1.0 / sc.fs, method="zoh")
     u = np.zeros((ours.t.size, 2))
     u[:, 0] = sc.step
     u[ours.t >= ours.t_disturbance - 1e-12, 1] = sc.torque_step
@@ -318,3 +325,21 @@ def test_a_campaign_through_a_drive_names_it_everywhere(tmp_path, capsys) -> Non
     assert g6["model"] == pytest.approx(1.39, abs=0.02)
     html = (tmp_path / "r" / "c" / "index.html").read_text()
     assert "against the drive&#x27;s torque lag" in html or "against the drive's torque lag" in html
+
+
+def test_the_modes_through_a_drive_keep_the_benchs_and_name_the_delays() -> None:
+    """A drive's lag adds a real pole; its delay's Padé approximant adds poles of its own, named ``delay``, and
+    the bench's six oscillating closed-loop modes stay (shifted by the drive)."""
+    from pipeline.model.modal import closed_loop_modes
+
+    ideal = closed_loop_modes(TABLE1, GEARS, TABLE3)
+    lag = closed_loop_modes(TABLE1, GEARS, TABLE3, Drive(torque_lag_s=0.002))
+    delayed = closed_loop_modes(TABLE1, GEARS, TABLE3, Drive(delay_s=0.001))
+    osc = [[m for m in ms if m.kind == "oscillating"] for ms in (ideal, lag, delayed)]
+    assert [len(o) for o in osc] == [6, 6, 6]
+    assert len(lag) == len(ideal) + 1                                # the lag's real pole, near -1/0.002
+    assert any(m.kind == "real" and abs(abs(m.eigenvalue) - 500.0) < 100.0 for m in lag)
+    assert sum(m.kind == "delay" for m in delayed) == 4             # 6 poles: 2 real, 2 pairs
+    assert all(m.f_natural_hz > 500.0 for m in delayed if m.kind == "delay")
+    # a 1 ms delay takes damping from the first closed-loop mode
+    assert osc[2][0].damping_ratio < osc[0][0].damping_ratio

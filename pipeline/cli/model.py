@@ -191,6 +191,7 @@ def model_step(
     drive.  Also the first closed-loop mode, which sets the overshoot.
     """
     from pipeline.io.config import load_drive, load_params
+    from pipeline.model.statespace import PADE_ORDER
     from pipeline.model.timeresp import StepScenario, closed_loop_mode, definitions, step_metrics, step_response
 
     if step == 0:
@@ -209,11 +210,15 @@ def model_step(
     if fmt is ReportFormat.json:
         typer.echo(to_json({"gears": str(gears), "gains": {"kp": kp, "ki": ki, "kd": kd, "tf": tf},
                             "drive": d.to_mapping(), "rise": rise.value, "settling_band": settling_band,
+                            "delay_in_time": None if d.exact_in_time else f"Pade approximant of order {PADE_ORDER}",
                             "step_rad_s": step, "torque_step_n_m": torque_step,
                             "metrics": {k: {"value": v, "definition": meaning[k]} for k, v in values.items()}}),
                    nl=False)
         return
     typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
                f"drive {d.describe()}; a {step:g} rad/s reference step, a {torque_step:g} N m T1 step 2 s later")
+    if not d.exact_in_time:
+        typer.echo(f"the delay is simulated as its Pade approximant of order {PADE_ORDER} (the FRFs and "
+                   "requirement metrics use it exactly)")
     rows = [{"metric": k, "value": v, "definition": meaning[k]} for k, v in values.items()]
     typer.echo(to_table(rows, ["metric", "value", "definition"], digits=4), nl=False)

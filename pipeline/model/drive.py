@@ -84,16 +84,19 @@ class Drive:
     reference_integrates: str = "filtered"
 
     def __post_init__(self) -> None:
+        """Check every key (a one-line error naming it); whole numbers are kept as floats."""
         for key in ("torque_lag_s", "delay_s", "speed_filter_s", "reference_filter_s"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                 msg = f"drive {key!r}: expected a finite number of seconds >= 0, got {v!r}"
                 raise ParameterError(msg)
+            object.__setattr__(self, key, float(v))
         for key in ("setpoint_weight_p", "setpoint_weight_d"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
                 msg = f"drive {key!r}: expected a number in [0, 1], got {v!r}"
                 raise ParameterError(msg)
+            object.__setattr__(self, key, float(v))
         if self.reference_integrates not in ("filtered", "raw"):
             msg = f"drive 'reference_integrates': expected 'filtered' or 'raw', got {self.reference_integrates!r}"
             raise ParameterError(msg)

@@ -33,7 +33,8 @@ class Mode:
     kind : str
         ``"rigid"`` (the zero eigenvalue; its real companion, the decay of the rigid-body speed through the
         damping to ground, is folded into the same mode and given as ``eigenvalue``), ``"real"`` (a
-        non-oscillating, e.g. derivative-filter, pole) or ``"oscillating"`` (a conjugate pair).
+        non-oscillating, e.g. derivative-filter, pole), ``"oscillating"`` (a conjugate pair) or ``"delay"``
+        (a pole of the Padé approximant that stands for a drive's delay in the state space: not the bench's).
     eigenvalue : complex
         The pole [rad/s] (the one with positive imaginary part for a pair).
     f_damped_hz, f_natural_hz : float
@@ -166,13 +167,22 @@ def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains, dr
     gains : Gains
         The drive PID.
     drive : Drive, optional
-        The drive around it (its lag and filters add real poles); None: the ideal drive of Eq. 6.
+        The drive around it (its lag and filters add real poles; the poles at and above those of its delay's
+        Padé approximant are that approximant's, of kind ``"delay"``); None: the ideal drive of Eq. 6.
 
     Returns
     -------
     list of Mode
     """
-    return modes_of(closed_loop(params, gears, gains, drive=drive).A, m1_reduction(params, gears))
+    modes = modes_of(closed_loop(params, gears, gains, drive=drive).A, m1_reduction(params, gears))
+    if drive is None or drive.delay_s == 0.0:
+        return modes
+    from dataclasses import replace
+
+    from pipeline.model.statespace import pade_state_space
+
+    lowest = float(np.min(np.abs(np.linalg.eigvals(pade_state_space(drive.delay_s)[0]))))
+    return [replace(m, kind="delay") if abs(m.eigenvalue) >= 0.5 * lowest else m for m in modes]
 
 
 MODE_COLUMNS: tuple[str, ...] = (

@@ -371,7 +371,9 @@ def pade_state_space(delay: float, order: int = PADE_ORDER) -> tuple[np.ndarray,
     """The [order/order] Pade approximant of exp(-s delay) as a state space (A, B, C, D), SISO.
 
     N(s)/D(s) with D(s) = sum_k c_k (s delay)^k, N(s) = sum_k (-1)^k c_k (s delay)^k and
-    c_k = (2n - k)! n! / ((2n)! k! (n - k)!), in controllable canonical form.
+    c_k = (2n - k)! n! / ((2n)! k! (n - k)!), in controllable canonical form in the scaled variable
+    x = s delay (A = A_x/delay, B = B_x/delay): its coefficients stay of order 1/delay, where the form in s
+    holds delay^-n (1e18 for 1 ms and order 6), and a matrix exponential of it is no longer accurate.
 
     Parameters
     ----------
@@ -392,7 +394,7 @@ def pade_state_space(delay: float, order: int = PADE_ORDER) -> tuple[np.ndarray,
     n = order
     c = np.array([factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
                   for k in range(n + 1)])
-    den = c * delay ** np.arange(n + 1)                   # ascending powers of s
+    den = c                                               # ascending powers of x = s delay
     num = den * (-1.0) ** np.arange(n + 1)
     a, b = den / den[-1], num / den[-1]                   # monic denominator
     A = np.zeros((n, n))
@@ -402,7 +404,7 @@ def pade_state_space(delay: float, order: int = PADE_ORDER) -> tuple[np.ndarray,
     B[-1] = 1.0
     D = float(b[-1])
     C = b[:-1] - D * a[:-1]
-    return A, B, C, D
+    return A / delay, B / delay, C, D
 
 
 #: A signal as a linear form: (row over the states, row over the inputs).
