@@ -8,6 +8,8 @@ python-control's interconnection of transfer functions (the delay as a Padé app
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import control
 import numpy as np
 import pytest
@@ -320,9 +322,10 @@ def test_a_campaign_through_a_drive_names_it_everywhere(tmp_path, capsys) -> Non
     validation = json.loads((tmp_path / "p" / "c" / "validation.json").read_text())
     assert validation["drive"] == {"torque_lag_s": 0.002}
     g6 = next(r for r in validation["requirements"] if r["metric"] == "G6_RST_peak")
-    # the 10 s chirp's valid band does not hold the RST peak: the model's value, through the drive
+    # the 10 s chirp's valid band does not hold the RST peak: the model's value, through the drive, which the
+    # fit (through the drive too) has identified close to Table 1's 1.353 with this lag
     assert g6["source"] == "model"
-    assert g6["model"] == pytest.approx(1.39, abs=0.02)
+    assert g6["model"] == pytest.approx(1.353, abs=0.01)
     html = (tmp_path / "r" / "c" / "index.html").read_text()
     assert "against the drive&#x27;s torque lag" in html or "against the drive's torque lag" in html
 
@@ -343,3 +346,40 @@ def test_the_modes_through_a_drive_keep_the_benchs_and_name_the_delays() -> None
     assert all(m.f_natural_hz > 500.0 for m in delayed if m.kind == "delay")
     # a 1 ms delay takes damping from the first closed-loop mode
     assert osc[2][0].damping_ratio < osc[0][0].damping_ratio
+
+
+@pytest.mark.slow
+def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_drive_misses(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A campaign synthesised through a 3 ms torque lag: fitted with its drive (bench.toml [drive]) every
+    coefficient the fit calls identifiable is within 10 % of Table 1 and its interval covers it; fitted as if
+    the drive were ideal, the closed-loop chirps cannot be explained (a cost a hundred times larger)."""
+    import h5py
+
+    from pipeline.cli import main
+
+    drive = tmp_path / "drive.toml"
+    drive.write_text("torque_lag_s = 0.003\n")
+    raw = tmp_path / "raw"
+    assert main(["synth", str(raw / "known"), "--drive", str(drive)]) == 0
+    text = (raw / "known" / "bench.toml").read_text()
+    (raw / "ideal").mkdir()
+    for f in (raw / "known").iterdir():
+        (raw / "ideal" / f.name).write_bytes(f.read_bytes())
+    (raw / "ideal" / "bench.toml").write_text(text[:text.index("[drive]")])
+    costs = {}
+    for name in ("known", "ideal"):
+        main(["run", str(raw / name), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
+              "--only", "ingest,frf,fit"])
+        with h5py.File(tmp_path / "p" / name / "model" / "fit.h5") as f:
+            free = [s.strip() for s in str(f.attrs["free"]).split(",")]
+            values, ident = f["values"][...], f["identifiable"][...]
+            lo, hi = f["ci_low"][...], f["ci_high"][...]
+            costs[name] = float(f.attrs["cost"])
+        if name == "known":
+            truth = np.array([getattr(TABLE1, n) for n in free])
+            assert ident.sum() >= 6
+            np.testing.assert_array_less(np.abs(values[ident] / truth[ident] - 1), 0.10)
+            assert np.all((lo[ident] <= truth[ident]) & (truth[ident] <= hi[ident]))
+    capsys.readouterr()
+    assert costs["ideal"] > 100 * costs["known"]

@@ -17,6 +17,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.identify.fit import FLOOR, LOWER_BOUND, FitData, FitResult, bootstrap, fit_damping
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -73,7 +74,7 @@ class CampaignFit:
 
 
 def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str, Any]], settings: dict[str, Any],
-             chain: MeasurementChain) -> list[FitData]:
+             chain: MeasurementChain, drive: Drive = IDEAL) -> list[FitData]:
     """The FRFs of one chirp test as fit data, each restricted to its valid bins inside its band.
 
     ``frfs`` are the test's FRFs by name (``freq``, ``H``, ``coherence``, ``valid``, ``band``, ``input``,
@@ -91,6 +92,8 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
         The estimator's settings.
     chain : MeasurementChain
         The holds and sensors the model is seen through.
+    drive : Drive
+        The drive the closed-loop tests ran through (the campaign's ``bench.toml`` ``[drive]``).
 
     Returns
     -------
@@ -111,7 +114,8 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
         out.append(FitData(test_id=test_id, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
                            freq=fr, H=x["H"][sel], coherence=x["coherence"][sel],
                            chain=chain.response(fr, x["input"], x["output"]), correlated_bins=reach,
-                           loop=CHIRP_FRFS[kind].loop, input=str(x["input"]), output=str(x["output"])))
+                           loop=CHIRP_FRFS[kind].loop, input=str(x["input"]), output=str(x["output"]),
+                           drive=drive))
     return out
 
 
@@ -149,7 +153,7 @@ def with_estimator_bias(data: list[FitData], biases: Mapping[str, Mapping[str, t
 
 
 def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
-                    frf_settings: Mapping[str, dict[str, Any]], hold_hz: float | None
+                    frf_settings: Mapping[str, dict[str, Any]], hold_hz: float | None, drive: Drive = IDEAL
                     ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """The estimator's bias of every chirp test at ``params`` (:func:`~pipeline.signals.frfest.estimator_bias`).
 
@@ -165,6 +169,8 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
         Test id -> its FRF settings.
     hold_hz : float or None
         The input hold's rate [Hz].
+    drive : Drive
+        The drive the closed-loop tests are simulated through.
 
     Returns
     -------
@@ -174,7 +180,8 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
     from pipeline.parallel import fork_results
 
     ids = list(records)
-    biases = fork_results(lambda i: estimator_bias(records[ids[i]], params, frf_settings[ids[i]], hold_hz), len(ids))
+    biases = fork_results(lambda i: estimator_bias(records[ids[i]], params, frf_settings[ids[i]], hold_hz,
+                                                   drive=drive), len(ids))
     return dict(zip(ids, biases, strict=True))
 
 
@@ -232,7 +239,8 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
         for i in range(BIAS_PASSES):
             if progress:
                 progress("estimator-bias passes (simulated tests)", i, BIAS_PASSES)
-            biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz)
+            biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz,
+                                     next((d.drive for d in data), IDEAL))
             data, factors = with_estimator_bias(raw, biases)
             new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
             evaluations += new.n_evaluations

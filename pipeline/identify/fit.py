@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.errors import ParameterError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
 from pipeline.model.responses import (
     AFFINE_PREFIXES,
@@ -64,6 +65,8 @@ class FitData:
     loop: str = ""
     input: str = ""
     output: str = ""
+    #: the drive a closed-loop FRF was measured through (:mod:`pipeline.model.drive`; the campaign's)
+    drive: Drive = IDEAL
 
     def __post_init__(self) -> None:
         """Fill the loop, input and output of a known name; refuse an FRF with no valid bin."""
@@ -96,7 +99,7 @@ def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
     if d.loop == "closed" and d.gains is None:
         msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
         raise ParameterError(msg)
-    H = model_response(params, d.loop, d.input, (d.output,), d.gears, d.gains, d.freq)[0]
+    H = model_response(params, d.loop, d.input, (d.output,), d.gears, d.gains, d.freq, d.drive)[0]
     return H * d.chain
 
 
@@ -344,10 +347,10 @@ class Objective:
         p = np.exp(theta)
         rows = []
         if self._dA is None:              # dA/dp does not depend on the free parameters' values: once per fit
-            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, self.free) for d in self.data]
+            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, self.free, d.drive) for d in self.data]
         for d, dA in zip(self.data, self._dA, strict=True):
             H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, self.free,
-                                         dA)
+                                         dA, d.drive)
             g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_free) d ln H / d ln p
             w = _weights(d.coherence)[:, None]
             rows += [w * g.real, w * g.imag]

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ParameterError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import closed_loop_frf, freqresp, open_loop_frf, speed_frf
 from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
@@ -55,7 +56,7 @@ CHIRP_FRFS: dict[str, ChirpFrfs] = {
 
 
 def model_response(params: BenchParameters, loop: str, inp: str, outputs: tuple[str, ...], gears: GearPair,
-                   gains: Gains | None, freq: np.ndarray) -> np.ndarray:
+                   gains: Gains | None, freq: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
     """The model FRF of speeds ``outputs`` to ``inp`` in the given loop.
 
     Parameters
@@ -74,6 +75,8 @@ def model_response(params: BenchParameters, loop: str, inp: str, outputs: tuple[
         The drive's PID gains; required in the closed loop.
     freq : (n_freq,) ndarray
         Frequencies [Hz]; bins at or below 0 Hz come back NaN.
+    drive : Drive
+        The drive the closed loop runs through (:mod:`pipeline.model.drive`).
 
     Returns
     -------
@@ -99,23 +102,23 @@ def model_response(params: BenchParameters, loop: str, inp: str, outputs: tuple[
     pos = f > 0
     out = np.full((len(outputs), f.size), np.nan + 0j)
     if pos.any():
-        out[:, pos] = _response(params, loop, inp, outputs, gears, gains, f[pos])
+        out[:, pos] = _response(params, loop, inp, outputs, gears, gains, f[pos], drive)
     return out
 
 
 def _response(params: BenchParameters, loop: str, inp: str, outputs: tuple[str, ...], gears: GearPair,
-              gains: Gains | None, f: np.ndarray) -> np.ndarray:
+              gains: Gains | None, f: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
     """:func:`model_response` on positive frequencies: the named evaluators where they apply, else a state space."""
     if loop == "open" and inp == "T6" and set(outputs) <= {"w1", "w3", "w6"}:
         frf = open_loop_frf(params, gears, f)
         return np.stack([frf.H[("w1", "w3", "w6").index(o), 0] for o in outputs])
     if loop == "closed" and gains is not None:
         if inp == "w_ref" and set(outputs) == {"w6"}:
-            return np.stack([closed_loop_frf(params, gears, gains, f, "rst")["G6_RST"]] * len(outputs))
+            return np.stack([closed_loop_frf(params, gears, gains, f, "rst", drive)["G6_RST"]] * len(outputs))
         if inp == "T1" and set(outputs) <= {"w4", "w6"}:
-            frf = closed_loop_frf(params, gears, gains, f, "dr")
+            frf = closed_loop_frf(params, gears, gains, f, "dr", drive)
             return np.stack([frf[{"w4": "G4_DR", "w6": "G6_DR"}[o]] for o in outputs])
-        return speed_frf(closed_loop(params, gears, gains), outputs, inp, f)
+        return speed_frf(closed_loop(params, gears, gains, drive=drive), outputs, inp, f)
     return speed_frf(open_loop(params, gears), outputs, inp, f)
 
 
@@ -136,12 +139,14 @@ def _input_vector(sys_inputs: tuple[str, ...], inp: str, jw: np.ndarray) -> np.n
 AFFINE_PREFIXES = ("c", "k")
 
 
-def _system(params: BenchParameters, loop: str, gears: GearPair, gains: Gains | None) -> Any:
-    return closed_loop(params, gears, gains) if loop == "closed" and gains is not None else open_loop(params, gears)
+def _system(params: BenchParameters, loop: str, gears: GearPair, gains: Gains | None, drive: Drive = IDEAL) -> Any:
+    if loop == "closed" and gains is not None:
+        return closed_loop(params, gears, gains, drive=drive)
+    return open_loop(params, gears)
 
 
 def affine_derivatives(params: BenchParameters, loop: str, gears: GearPair, gains: Gains | None,
-                       names: tuple[str, ...]) -> np.ndarray:
+                       names: tuple[str, ...], drive: Drive = IDEAL) -> np.ndarray:
     """dA/dp (len(names), n, n) for damping or stiffness parameters: A(p + 1) - A(p), exact since A is affine in p.
 
     It does not depend on the value of any of them, so a fit computes it once per FRF.
@@ -158,6 +163,8 @@ def affine_derivatives(params: BenchParameters, loop: str, gears: GearPair, gain
         The drive PID (closed loop).
     names : tuple of str
         Table 1 damping or stiffness symbols.
+    drive : Drive
+        The drive the closed loop runs through.
 
     Returns
     -------
@@ -168,16 +175,16 @@ def affine_derivatives(params: BenchParameters, loop: str, gears: GearPair, gain
     if bad:
         msg = f"response_sensitivity: {bad[0]!r} is not a damping or stiffness parameter"
         raise ParameterError(msg)
-    A = _system(params, loop, gears, gains).A
+    A = _system(params, loop, gears, gains, drive).A
     if not names:
         return np.zeros((0, *A.shape))
-    return np.stack([_system(params.with_values(**{n: getattr(params, n) + 1.0}), loop, gears, gains).A - A
+    return np.stack([_system(params.with_values(**{n: getattr(params, n) + 1.0}), loop, gears, gains, drive).A - A
                      for n in names])
 
 
 def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: str, gears: GearPair,
                          gains: Gains | None, freq: np.ndarray, names: tuple[str, ...],
-                         dA: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                         dA: np.ndarray | None = None, drive: Drive = IDEAL) -> tuple[np.ndarray, np.ndarray]:
     """A speed's FRF and its derivatives with respect to damping or stiffness parameters, analytically.
 
     With H(s) = c (sI - A)^-1 B u(s) and A affine in each parameter p (a damping or stiffness coefficient
@@ -208,6 +215,8 @@ def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: s
         Table 1 damping or stiffness symbols.
     dA : ndarray, optional
         :func:`affine_derivatives` for these, when already computed.
+    drive : Drive
+        The drive the closed loop runs through (a delay as the state space's Padé approximant).
 
     Returns
     -------
@@ -219,8 +228,8 @@ def response_sensitivity(params: BenchParameters, loop: str, inp: str, output: s
         msg = "a closed-loop FRF needs the drive's gains (kp, ki, kd, tf)"
         raise ParameterError(msg)
     if dA is None:
-        dA = affine_derivatives(params, loop, gears, gains, names)
-    sys = _system(params, loop, gears, gains)
+        dA = affine_derivatives(params, loop, gears, gains, names, drive)
+    sys = _system(params, loop, gears, gains, drive)
     row = sys.states.index("omega" + output[1:])
     jw = 2j * np.pi * np.asarray(freq, dtype=float)
     e = balanced_eig(sys.A)

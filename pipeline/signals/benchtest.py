@@ -292,7 +292,8 @@ def _entry_input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:
     return np.interp(t, rec.time(), rec.signals[signal].values)
 
 
-def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | None) -> tuple[TestSimulation, int]:
+def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | None, drive: Drive | None = None
+                    ) -> tuple[TestSimulation, int]:
     """The model's version of an ingested test, simulated.
 
     The model's version of an ingested test: its inputs (the manifest's excitations, else the measured signals), gears
@@ -309,6 +310,8 @@ def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | N
         The model.
     hold_hz : float or None
         The input hold's rate [Hz].
+    drive : Drive, optional
+        The drive a closed-loop test ran through (None: the ideal drive of Eq. 6).
 
     Returns
     -------
@@ -324,4 +327,4 @@ def simulate_record(rec: TestRecord, params: BenchParameters, hold_hz: float | N
     gains = entry_gains(rec.entry)
     if gains is None:
         return simulate_test(params, gears, t, T1, T6=_entry_input(rec, "T6", t)), m
-    return simulate_test(params, gears, t, T1, omega_ref=_entry_input(rec, "w_ref", t), gains=gains), m
+    return simulate_test(params, gears, t, T1, omega_ref=_entry_input(rec, "w_ref", t), gains=gains, drive=drive), m

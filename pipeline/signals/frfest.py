@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError, FormatError
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import zoh_factor
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS, model_response
@@ -236,7 +237,7 @@ def test_gains(entry: dict[str, Any], loop: str) -> Gains | None:
 
 
 def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tuple[str, ...],
-                 freq: np.ndarray) -> np.ndarray:
+                 freq: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
     """The model FRF (n_out, n_f) of a chirp record's ``outputs`` to ``inp``, for its gears and gains.
 
     Parameters
@@ -251,6 +252,8 @@ def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tu
         Output signals.
     freq : (n_f,) ndarray
         Frequencies [Hz] > 0.
+    drive : Drive
+        The drive a closed-loop test ran through.
 
     Returns
     -------
@@ -258,7 +261,7 @@ def record_model(params: BenchParameters, rec: TestRecord, inp: str, outputs: tu
     """
     loop = CHIRP_FRFS[rec.kind].loop
     gears = GearPair(rec.entry["g1"], rec.entry["g2"])
-    return model_response(params, loop, inp, outputs, gears, test_gains(rec.entry, loop), freq)
+    return model_response(params, loop, inp, outputs, gears, test_gains(rec.entry, loop), freq, drive)
 
 
 def frf_outputs(rec: TestRecord) -> tuple[str, list[tuple[str, str]]]:
@@ -320,7 +323,7 @@ def _welch(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSe
 
 
 def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
-                    chain: MeasurementChain | None = None) -> FrfResult:
+                    chain: MeasurementChain | None = None, drive: Drive = IDEAL) -> FrfResult:
     """FRFs of one ingested chirp test (Welch, or the local polynomial method).
 
     Parameters
@@ -333,6 +336,8 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
         The estimator and its settings.
     chain : MeasurementChain, optional
         The holds and sensors the model is seen through (none by default).
+    drive : Drive
+        The drive a closed-loop test ran through (the model's loop closes through it).
 
     Returns
     -------
@@ -361,7 +366,7 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
     est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
     masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
              for i in range(len(pairs))]
-    model = record_model(params, rec, inp, outs, est.freq)
+    model = record_model(params, rec, inp, outs, est.freq, drive)
     model = model * np.array([chain.response(est.freq, inp, o) for o in outs])
     bw = chain.bandwidths
     s = {"estimator": settings.estimator, "coherence_threshold": est.threshold, **est.method,
@@ -380,8 +385,8 @@ _SPEED_DOF = {f"w{i}": i - 1 for i in range(1, 7)}
 
 
 def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str, Any],
-                   input_hold_hz: float | None, simulated: tuple[TestSimulation, int] | None = None
-                   ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+                   input_hold_hz: float | None, simulated: tuple[TestSimulation, int] | None = None,
+                   drive: Drive = IDEAL) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """What the FRF estimator itself does to the model, by FRF name, as ``(freq, factor)`` on the estimate's bins.
 
     The test is simulated with ``params`` (same inputs, gears and gains) and estimated with the same
@@ -403,6 +408,8 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
         The rate the input is held at [Hz].
     simulated : (TestSimulation, int), optional
         The simulation, with its decimation, when already at hand.
+    drive : Drive
+        The drive a closed-loop test is simulated through.
 
     Returns
     -------
@@ -411,7 +418,7 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
     """
     inp, outputs = frf_outputs(rec)
     pairs = [(o, n) for o, n in outputs if o in _SPEED_DOF]
-    sim, m = simulated or simulate_record(rec, params, input_hold_hz)
+    sim, m = simulated or simulate_record(rec, params, input_hold_hz, drive)
     u_full = {"T1": sim.T1, "T6": sim.T6, "w_ref": sim.omega_ref}[inp]
     if u_full is None:
         msg = f"test {rec.test_id!r}: the simulation has no input {inp!r} (an open-loop test has no speed reference)"
@@ -429,7 +436,7 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
                            detrend=w.get("detrend", "constant"), average=w.get("average", "mean"))
         welch = welch_frf(u, ys, rec.fs, ws)
         freq, Hs = welch.freq, welch.frf(settings.get("estimator", "H1"))
-    model = record_model(params, rec, inp, tuple(o for o, _ in pairs), freq)
+    model = record_model(params, rec, inp, tuple(o for o, _ in pairs), freq, drive)
     model = model * zoh_factor(freq, rec.fs * m)
     with np.errstate(divide="ignore", invalid="ignore"):
         return {n: (freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}

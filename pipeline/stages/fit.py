@@ -55,8 +55,9 @@ def _frf_tests(store: CampaignStore, tests: tuple[str, ...] | None) -> list[str]
 
 def _fit_data_of(store: CampaignStore, frf_settings: dict[str, dict[str, Any]], chain: MeasurementChain
                  ) -> list[FitData]:
+    drive = store.drive()                       # the closed-loop tests ran through the campaign's drive
     return [d for tid, s in frf_settings.items()
-            for d in fit_data(tid, store.load_entry(tid), store.load_frf(tid), s, chain)]
+            for d in fit_data(tid, store.load_entry(tid), store.load_frf(tid), s, chain, drive)]
 
 
 def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) -> list[FitData]:
@@ -89,7 +90,7 @@ def _arrays(fit: CampaignFit, chain: MeasurementChain) -> dict[str, np.ndarray]:
         dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
         arrays[f"{key}/dense_freq"] = dense
         arrays[f"{key}/dense_model"] = model_response(res.params, d.loop, d.input, (d.output,), d.gears, d.gains,
-                                                      dense)[0] * chain.response(dense, d.input, d.output)
+                                                      dense, d.drive)[0] * chain.response(dense, d.input, d.output)
         if fit.factors:
             arrays[f"{key}/estimator_bias"] = fit.factors[i]
     return arrays

@@ -28,7 +28,7 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
         ) -> StageOutcome:
     """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated."""
     ids = store.require_tests()
-    params = store.prior_params()
+    params, drive = store.prior_params(), store.drive()
     chain = MeasurementChain.from_logger(store.logger_info())
     if settings.input_hold_hz is not None:
         chain = replace(chain, hold_hz=settings.input_hold_hz)
@@ -41,7 +41,7 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
             if rec.kind not in CHIRP_FRFS:
                 out.skipped.append(rec.test_id)
                 continue
-            r = estimate_record(rec, params, settings.estimate, chain)
+            r = estimate_record(rec, params, settings.estimate, chain, drive)
             empty = [n for n, v in zip(r.names, r.valid, strict=True) if not v.any()]
             if len(empty) == len(r.names):
                 msg = (f"test {tid!r}: no FRF has a valid bin ({', '.join(empty)}: the coherence stays below "

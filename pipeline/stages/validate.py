@@ -13,6 +13,7 @@ from typing import Any
 from pipeline.errors import BenchcalError, ConfigError
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import load_drive, load_params, load_requirements
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.records import TestRecord
@@ -40,15 +41,15 @@ class ValidateSettings:
 
 
 def _check(store: CampaignStore, rec: TestRecord, params: BenchParameters, chain: MeasurementChain,
-           frf_ids: set[str]) -> list[TestCheck]:
+           frf_ids: set[str], drive: Drive) -> list[TestCheck]:
     if rec.kind in CHIRP_FRFS and rec.test_id not in frf_ids:
         msg = f"test {rec.test_id!r}: no FRF file (run 'benchcal frf' first)"
         raise ConfigError(msg)
-    sim, m = simulate_record(rec, params, chain.hold_hz)
+    sim, m = simulate_record(rec, params, chain.hold_hz, drive)
     if rec.kind in CHIRP_FRFS:
         frf_settings = store.frf_settings(rec.test_id)
-        bias = estimator_bias(rec, params, frf_settings, chain.hold_hz, (sim, m))
-        first = check_frf_test(rec, store.load_frf(rec.test_id), bias, params, chain, frf_settings)
+        bias = estimator_bias(rec, params, frf_settings, chain.hold_hz, (sim, m), drive=drive)
+        first = check_frf_test(rec, store.load_frf(rec.test_id), bias, params, chain, frf_settings, drive)
     else:
         first = check_step_test(rec, sim, m)
     return [first, TestCheck(findings=tuple(linearity_findings(rec, sim, m)))]
@@ -63,6 +64,7 @@ def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), p
     store.require_tests()
     params_file = settings.params_file if settings.params_file is not None else store.model_params_file()
     params, req = load_params(params_file), load_requirements(settings.requirements_file)
+    drive = load_drive(settings.drive_file) if settings.drive_file else store.drive()
     chain = MeasurementChain.from_logger(store.logger_info())
     frf_ids = set(store.frf_ids())
     checks: list[TestCheck] = []
@@ -74,10 +76,9 @@ def run(store: CampaignStore, settings: ValidateSettings = ValidateSettings(), p
                 raise rec
             entries[tid] = rec.entry
             if rec.kind in CHIRP_FRFS or rec.kind in STEP_KINDS:
-                checks += _check(store, rec, params, chain, frf_ids)
+                checks += _check(store, rec, params, chain, frf_ids, drive)
         except BenchcalError as err:
             failed[tid] = str(err)
-    drive = load_drive(settings.drive_file) if settings.drive_file else store.drive()
     v = combine(store.params_source(params_file), params, req, checks, failed, entries, drive)
     path = store.save_validation(dict(v.arrays), v.summary())
     bad = sorted({r["metric"] for r in v.requirements if not r["passed"]})

@@ -170,7 +170,8 @@ def _band_findings(rec: TestRecord, name: str, x: Mapping[str, Any], settings: M
 
 def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                    bias: Mapping[str, tuple[np.ndarray, np.ndarray]], params: BenchParameters,
-                   chain_of: MeasurementChain, settings: Mapping[str, Any] | None = None) -> TestCheck:
+                   chain_of: MeasurementChain, settings: Mapping[str, Any] | None = None,
+                   drive: Drive = IDEAL) -> TestCheck:
     """One chirp test's FRFs against the model, exact and seen through the estimator.
 
     One chirp test's FRFs (``frfs``, by name, as the FRF file holds them) against the model, exact and seen through
@@ -189,7 +190,7 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
                                     f"{name}: no bin reaches the coherence threshold; nothing to compare"))
             continue
         chain = chain_of.response(f, x["input"], x["output"])
-        model = record_model(params, rec, x["input"], (x["output"],), f)[0] * chain
+        model = record_model(params, rec, x["input"], (x["output"],), f, drive)[0] * chain
         err = frf_error(f, x["H"][sel], model)
         # the model as the estimator sees it: what is left is the model's error, not the estimator's
         model_est = model * bias[name][1][sel] if name in bias else model
@@ -210,7 +211,8 @@ def check_frf_test(rec: TestRecord, frfs: Mapping[str, Mapping[str, Any]],
         findings.extend(_band_findings(rec, name, x, settings, ex))
         if name in ("G6_RST", "G6_DR") and gains is not None:
             dense = np.geomspace(0.05, 300.0, 6000)            # where the model's curve has its peak
-            peak_hz = float(dense[np.argmax(np.abs(record_model(params, rec, x["input"], (x["output"],), dense)[0]))])
+            peak_hz = float(dense[np.argmax(np.abs(record_model(params, rec, x["input"], (x["output"],), dense,
+                                                                drive)[0]))])
             as_estimated = measured_metrics(name, f, model_est / chain, peak_hz)
             for metric, mm in measured_metrics(name, f, x["H"][sel] / chain, peak_hz).items():
                 measured.append(MeasuredRequirement(str(gears), gains, metric, mm, rec.test_id,
