@@ -436,6 +436,17 @@ def make_plant(params: BenchParameters, gears: GearPair, drive: Drive = IDEAL) -
                  ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive)
 
 
+GainValue = float | np.ndarray
+
+
+def _gain_columns(gains: Gains | np.ndarray) -> tuple[GainValue, GainValue, GainValue, GainValue]:
+    """Kp, Ki, Kd, tF of one gain set (floats), or of rows [kp, ki, kd, tf] as (n_sets, 1) columns."""
+    if isinstance(gains, Gains):
+        return gains.kp, gains.ki, gains.kd, gains.tf
+    g = np.asarray(gains, dtype=float).reshape(-1, 4)
+    return g[:, 0:1], g[:, 1:2], g[:, 2:3], g[:, 3:4]
+
+
 def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     """PID frequency response Cs(jw) = Kp + Ki/(jw) + Kd jw/(tF jw + 1) [N m/(rad/s)].
 
@@ -456,15 +467,7 @@ def pid_response(gains: Gains | np.ndarray, omega: np.ndarray) -> np.ndarray:
     Evaluated in real arithmetic: Re = Kp + Kd tF w^2 / (1 + tF^2 w^2), Im = -Ki/w + Kd w / (1 + tF^2 w^2).
     """
     w = np.asarray(omega, dtype=float)
-    kp: float | np.ndarray
-    ki: float | np.ndarray
-    kd: float | np.ndarray
-    tf: float | np.ndarray
-    if isinstance(gains, Gains):
-        kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
-    else:
-        g = np.asarray(gains, dtype=float).reshape(-1, 4)
-        kp, ki, kd, tf = (g[:, i : i + 1] for i in range(4))
+    kp, ki, kd, tf = _gain_columns(gains)
     q = 1.0 / (1.0 + (tf * w) ** 2)
     out = np.empty(np.broadcast_shapes(np.shape(kp), w.shape), dtype=complex)
     out.real = kp + kd * tf * w * w * q
@@ -493,15 +496,7 @@ def loop_terms(gains: Gains | np.ndarray, omega: np.ndarray, drive: Drive = IDEA
     if drive.ideal:
         return c_fb, c_fb
     w = np.asarray(omega, dtype=float)
-    kp: float | np.ndarray
-    ki: float | np.ndarray
-    kd: float | np.ndarray
-    tf: float | np.ndarray
-    if isinstance(gains, Gains):
-        kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
-    else:
-        g = np.asarray(gains, dtype=float).reshape(-1, 4)
-        kp, ki, kd, tf = (g[:, i : i + 1] for i in range(4))
+    kp, ki, kd, tf = _gain_columns(gains)
     jw = 1j * w
     D, M, R = drive.responses(w)
     integral = ki / jw
