@@ -132,6 +132,23 @@ def fork_results(fn: Callable[[int], Any], n: int, workers: int | None = None,
     return Executor(jobs=workers).map(fn, [(i,) for i in range(n)], done=counted)
 
 
+def _forked_pool(k: int, initializer: Callable[..., None], initargs: tuple[Any, ...] = ()) -> Any:
+    """``k`` forked workers, each starting with ``initializer(*initargs)``; None: the caller works itself.
+
+    None where one worker would do, or this process may not fork (:func:`can_fork`, or no children are
+    allowed here).  A progress bar's clock thread steps aside while the workers fork (:func:`fork_guard`).
+    """
+    if k < 2:
+        return None
+    with _guards_stepped_aside():
+        if not can_fork():
+            return None
+        try:
+            return multiprocessing.get_context("fork").Pool(k, initializer=initializer, initargs=initargs)
+        except (OSError, AssertionError):
+            return None
+
+
 def _call_item(item: tuple[int, Callable[[Any], Any], Any]) -> tuple[int, bool, Any]:
     """``(i, ok, fn(arg) or the exception it raised)`` of a pickled item (:class:`EarlyPool`)."""
     i, fn, arg = item
@@ -162,14 +179,7 @@ class EarlyPool:
         self._pool: Any = None
 
     def __enter__(self) -> EarlyPool:
-        if self.workers > 1:
-            with _guards_stepped_aside():
-                if can_fork():
-                    try:
-                        self._pool = multiprocessing.get_context("fork").Pool(
-                            self.workers, initializer=_early_start, initargs=(self.warm,))
-                    except (OSError, AssertionError):      # no children here: do the work in this process
-                        self._pool = None
+        self._pool = _forked_pool(self.workers, _early_start, (self.warm,))
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -197,22 +207,13 @@ def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> It
     items or more and :func:`can_fork`; an exception it raises comes back as the result with ``ok`` False.
     """
     global _WORK
-    k = min(n, workers if workers is not None else default_workers())
-    pool = None
-    if k > 1:
-        with _guards_stepped_aside():              # a progress bar's clock thread stops while the workers fork
-            if can_fork():
-                _WORK = fn
-                try:
-                    pool = multiprocessing.get_context("fork").Pool(k, initializer=_worker_start)
-                except (OSError, AssertionError):  # no children here: do the work in this process
-                    pool = None
+    _WORK = fn                                     # the forked workers inherit it
+    pool = _forked_pool(min(n, workers if workers is not None else default_workers()), _worker_start)
     try:
         if pool is not None:
             with pool:
                 yield from pool.imap_unordered(_call, range(n))
             return
-        _WORK = fn
         for i in range(n):
             yield _call(i)
     finally:

@@ -298,13 +298,6 @@ def _section(s: Section, moved: list[tuple[str, FigureBlock | Table]]) -> str:
     return "".join([heading, *blocks])
 
 
-def _font_paths() -> list[str]:
-    """Matplotlib's own DejaVu fonts: the figures' SVG text is set in them, and so is the body."""
-    from pipeline.io.fonts import dejavu_dirs
-
-    return dejavu_dirs()
-
-
 def pdf_bytes(doc: Document) -> bytes:
     """The document typeset by Typst as an A4 PDF.
 
@@ -319,7 +312,9 @@ def pdf_bytes(doc: Document) -> bytes:
     """
     import typst
 
-    pdf = typst.compile(typst_source(doc).encode(), font_paths=_font_paths())  # type: ignore[misc]
+    from pipeline.io.fonts import dejavu_dirs  # the figures' SVG text is set in them, and so is the body
+
+    pdf = typst.compile(typst_source(doc).encode(), font_paths=dejavu_dirs())  # type: ignore[misc]
     return bytes(pdf)
 
 
