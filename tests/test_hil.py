@@ -8,6 +8,7 @@ integrated by scipy with the logged wheel torque.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,11 +17,20 @@ from scipy.integrate import solve_ivp
 from pipeline.errors import BenchcalError, ParameterError
 from pipeline.hil.compare import compare_gains, oscillation, shaft_torques
 from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParams, road_load
-from pipeline.hil.plant import NO_LOSSES, LossParams, ground_damping, rigid_modes, vibration_mck
+from pipeline.hil.plant import (
+    NO_LOSSES,
+    LossParams,
+    ground_damping,
+    large_signal_open_loop,
+    rigid_modes,
+    torque_columns,
+    vibration_mck,
+)
 from pipeline.hil.simulate import MANEUVER_NAMES, HilResult, Maneuver, Phase, maneuvers, simulate_hil
 from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
+from pipeline.model.drive import Drive
 from pipeline.model.params import TABLE1, TABLE3, Gains, GearPair, stage_values
-from pipeline.model.statespace import mck
+from pipeline.model.statespace import close_speed_loop, closed_loop_columns, mck
 
 GEARS = GearPair(2, 2)
 VEH = VehicleParams()
@@ -431,3 +441,77 @@ def test_the_run_up_reaches_the_limiter_it_names_or_says_it_cannot() -> None:
     assert "limiter" not in [label for _, label in sixth.phases]
     assert (sixth.omega[:, 0] / RPM).max() < eng.redline_rpm - eng.redline_band_rpm
     assert "limiter" not in describe(sixth)
+
+
+# ---- the drive model in the loop (issue 36) ----------------------------------------------------------------
+LAGGED = Drive(torque_lag_s=0.003, delay_s=0.0005, speed_filter_s=0.001)
+
+
+def test_external_torques_enter_the_loop_through_the_drive_as_the_equations_say() -> None:
+    """A torque w on theta6 accelerates it by w/I6; the derivative filter reads the bench's acceleration
+    (w/(I6 tF) on alpha6_F), unless a speed filter stands between (then it reads the filtered speed's rate,
+    which no torque moves at once); the lagged torque and the filters' states never see it directly."""
+    ol = large_signal_open_loop(TABLE1, GEARS)
+    col = torque_columns(TABLE1, (1, 5))
+    ideal = closed_loop_columns(ol, TABLE3, None, col)
+    assert ideal[:, 1] @ ideal[:, 1] == pytest.approx((1 / TABLE1.I6) ** 2 * (1 + 1 / TABLE3.tf**2), rel=1e-12)
+    assert ideal[7, 0] == 1 / TABLE1.I2
+    assert ideal[11, 1] == 1 / TABLE1.I6
+    assert ideal[12, 1] == pytest.approx(1 / (TABLE1.I6 * TABLE3.tf), rel=1e-12)
+    lag = close_speed_loop(ol, TABLE3, Drive(torque_lag_s=0.003))
+    c = closed_loop_columns(ol, TABLE3, Drive(torque_lag_s=0.003), col)
+    assert c.shape == (lag.n_states, 2)
+    assert c[12, 1] == pytest.approx(1 / (TABLE1.I6 * TABLE3.tf), rel=1e-12)
+    assert c[lag.states.index("T6_applied"), 1] == 0.0
+    filt = closed_loop_columns(ol, TABLE3, Drive(speed_filter_s=0.001), col)
+    assert filt[11, 1] == 1 / TABLE1.I6
+    assert filt[12, 1] == 0.0
+    assert np.count_nonzero(filt[:, 1]) == 1
+
+
+def test_a_manoeuvre_through_a_drive_starts_in_equilibrium_and_a_vanishing_lag_is_the_ideal_drive() -> None:
+    eng = ENGINES["gasoline"]
+    man = replace(maneuvers(eng)["tip-in"], duration=3.0)
+    ideal = simulate_hil(TABLE1, GearPair(5, 5), TABLE3, VEH, eng, man)
+    lagged = simulate_hil(TABLE1, GearPair(5, 5), TABLE3, VEH, eng, man, drive=LAGGED)
+    tiny = simulate_hil(TABLE1, GearPair(5, 5), TABLE3, VEH, eng, man, drive=Drive(torque_lag_s=1e-7))
+    before = lagged.t < 2.0
+    w = lagged.omega[before]
+    assert np.max(np.abs(w - w[0])) < 2e-3 * float(np.abs(w[0]).max())     # as the ideal drive's runs
+    assert lagged.T6[0] == pytest.approx(ideal.T6[0] - TABLE3.ki * 0.5 * w[0, 5] / 1000.0, rel=1e-6)
+    # the ideal drive's T6 is a sawtooth of Ki omega dt (the held reference angle), logged where it jumps;
+    # the lag smooths it: the two agree to that stair, before the tip-in
+    cruise = (lagged.t > 1.0) & before
+    stair = TABLE3.ki * w[0, 5] / 1000.0
+    assert abs(lagged.T6[cruise].mean() - ideal.T6[cruise].mean()) < stair
+    assert np.ptp(lagged.T6[cruise]) < 0.02 * abs(lagged.T6[0])
+    # (a lagged torque is logged just before the stair, the ideal one just after: compare the motion)
+    assert np.max(np.abs(tiny.wheel_torque - ideal.wheel_torque)) < 1e-4 * np.ptp(ideal.wheel_torque)
+    assert np.max(np.abs(tiny.omega - ideal.omega)) < 1e-6 * np.abs(ideal.omega).max()
+    after = ~before
+    assert np.max(np.abs(lagged.wheel_torque[after] - ideal.wheel_torque[after])) > 0.02 * np.ptp(ideal.wheel_torque)
+    # the applied torque lags: after the tip-in it moves later than the ideal drive's
+    t_move = [float(r.t[np.argmax(np.abs(r.T6 - r.T6[0]) > 0.05 * np.ptp(r.T6))]) for r in (ideal, lagged)]
+    assert t_move[1] > t_move[0]
+
+
+def test_hil_simulate_declares_the_drive_in_a_new_campaign_and_keeps_it(tmp_path, capsys) -> None:
+    import tomllib
+
+    from pipeline.cli import main
+
+    drive = tmp_path / "drive.toml"
+    drive.write_text("torque_lag_s = 0.002\n")
+    out = tmp_path / "raw" / "hil"
+    base = ["hil", "simulate", "--out", str(out), "--g1", "5", "--g2", "5"]
+    assert main([*base, "--maneuver", "tip-in", "--drive", str(drive)]) == 0
+    assert tomllib.loads((out / "bench.toml").read_text())["drive"] == {"torque_lag_s": 0.002}
+    assert main([*base, "--maneuver", "tip-out"]) == 0                      # the campaign's drive is kept
+    other = tmp_path / "other.toml"
+    other.write_text("torque_lag_s = 0.004\n")
+    capsys.readouterr()
+    assert main([*base, "--maneuver", "coast-down", "--drive", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "torque_lag_s = 0.002" in err
+    assert "one drive" in err
+    assert "Traceback" not in err

@@ -196,3 +196,32 @@ def test_planned_campaign_identifies_what_the_plan_predicts(tmp_path: Path) -> N
         if fit.identifiable[i] and k in clear:
             achieved = (fit.ci_high[i] - fit.ci_low[i]) / fit.values[i]
             assert achieved / predicted[k]["ci95_relative_width"] == pytest.approx(1.0, rel=0.5), k
+
+
+def test_a_plan_predicts_the_closed_loop_tests_through_the_drive(tmp_path: Path) -> None:
+    """The predicted FRFs of a closed-loop chirp are the loop's through the bench's drive (the exact delay,
+    by :func:`closed_loop_frf`), its MT torque swing is that loop's, and the plan file says which drive."""
+    import tomllib
+
+    from pipeline.model.drive import Drive
+    from pipeline.model.frf import closed_loop_frf
+    from pipeline.model.params import TABLE3
+
+    drive = Drive(torque_lag_s=0.003, delay_s=0.001)
+    ideal = predict(TABLE1, Candidate("rst_chirp", GearPair(5, 5), 20.0))
+    lagged = predict(TABLE1, Candidate("rst_chirp", GearPair(5, 5), 20.0, drive=drive))
+    d = lagged.data[0]
+    expect = closed_loop_frf(TABLE1, GearPair(5, 5), TABLE3, d.freq, "rst", drive)["G6_RST"]
+    assert d.drive == drive
+    np.testing.assert_allclose(d.H, expect, rtol=1e-9)
+    top = ideal.data[0].freq[-1]
+    assert np.abs(d.H[d.freq <= top][-1] / ideal.data[0].H[-1] - 1) > 0.02       # the drive shows in the band
+    assert lagged.mt_swing != pytest.approx(ideal.mt_swing, rel=1e-3)
+    bench = tmp_path / "bench.toml"
+    from pipeline.io.config import drive_to_toml, params_to_toml
+
+    bench.write_text(params_to_toml(TABLE1) + drive_to_toml(drive))
+    res = plan_campaign(tmp_path / "plan.toml", params_file=bench, pairs=[GearPair(5, 5)], kinds=["rst_chirp"],
+                        budget_s=20.0, duration_s=20.0)
+    assert tomllib.loads((tmp_path / "plan.toml").read_text())["plan"]["drive"] == drive.describe()
+    assert res.plan.tests[0].data[0].drive == drive

@@ -133,13 +133,15 @@ def plan_cmd(
     ki: Annotated[float | None, typer.Option("--ki", help="The drive's Ki [N m/rad].")] = None,
     kd: Annotated[float | None, typer.Option("--kd", help="The drive's Kd [N m/(rad/s^2)].")] = None,
     tf: Annotated[float | None, typer.Option("--tf", help="The drive's derivative filter tF [s].")] = None,
+    drive: DRIVE = None,
 ) -> None:
     """Plan a campaign: which chirp tests identify which damping coefficients, and how well, before the bench is booked.
 
     From the bench's parameters and sensors it predicts each candidate test's FRFs, coherence and valid band,
     and the fit's intervals from their Fisher information; it chooses tests greedily within the budget and
     writes them as campaign.toml test entries (run them with 'benchcal synth FOLDER --plan PLAN').  It says
-    which coefficients no test can identify and why.  Method: docs/plan.md.
+    which coefficients no test can identify and why.  The closed-loop tests run through the drive model
+    (--drive, else the --params file's [drive]).  Method: docs/plan.md.
     """
     from pipeline.stages.plan import parse_noise, parse_pairs, plan_campaign
 
@@ -149,7 +151,7 @@ def plan_cmd(
         res = plan_campaign(out, params_file=params, pairs=parse_pairs(pairs),
                             kinds=[k.strip() for k in kinds.split(",") if k.strip()], budget_s=budget,
                             duration_s=duration, max_pairs=max_pairs, noise=parse_noise(noise or []), gains=gains,
-                            progress=report)
+                            progress=report, drive_file=drive)
     _print_plan(res.document)
     typer.echo(f"wrote {res.path}")
     typer.echo(f"next: benchcal synth raw/NAME --plan {res.path} (or run its tests on the bench)")

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from pipeline.cli.common import (
+    DRIVE,
     ENGINE,
     G1,
     G2,
@@ -47,8 +48,13 @@ def hil_simulate(
     rate: Annotated[float, typer.Option(help="The HiL and drives' rate [Hz].")] = 1000.0,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     force: Annotated[bool, typer.Option("--force", help="Replace a test of the same manoeuvre.")] = False,
+    drive: DRIVE = None,
 ) -> None:
-    """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test."""
+    """Simulate a manoeuvre with the engine and vehicle models closing the loop; log it as a raw MCAP test.
+
+    M2's loop closes through the drive model (``--drive``, else the ``--params`` file's ``[drive]``; a new
+    campaign's bench.toml declares it, and a campaign keeps the drive it was simulated through).
+    """
     from pipeline.hil.simulate import describe
     from pipeline.io.analyses import save_figures
     from pipeline.report.standalone import maneuver_figures
@@ -60,7 +66,7 @@ def hil_simulate(
         path, entry, result, title = hil_stage(
             maneuver=maneuver.value, gears=GearPair(g1, g2), folder=out, params_file=params, vehicle=vehicle,
             engine=engine, losses=losses, gains=Gains(kp, ki, kd, tf), backlash=backlash, rate=rate, seed=seed,
-            force=force)
+            force=force, drive_file=drive)
     [figure] = save_figures(out, maneuver_figures(result, entry["id"], title))
     typer.echo(f"{entry['maneuver']} ({entry['engine_kind']}, gears {entry['g1']}:{entry['g2']}): {entry['notes']}")
     typer.echo(f"  {describe(result)}")
@@ -93,8 +99,9 @@ def hil_compare(
 ) -> None:
     """HiL manoeuvres with the gains the drive ran and the recommended ones, per closed-loop gear pair.
 
-    Reads processed/NAME/tuning/tuning.json and the campaign's model; writes processed/NAME/hil
-    (hil_compare.json, .csv and .h5), which the report shows.
+    Reads processed/NAME/tuning/tuning.json and the campaign's model; the loop closes through the drive the
+    calibration was made for (tuning.json's drive).  Writes processed/NAME/hil (hil_compare.json, .csv and
+    .h5), which the report shows.
     """
     from pipeline.stages import hil_compare as stage
 

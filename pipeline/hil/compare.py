@@ -17,6 +17,7 @@ from scipy.signal import find_peaks
 from pipeline.hil.models import EngineParams, VehicleParams
 from pipeline.hil.plant import LossParams
 from pipeline.hil.simulate import HilResult, Maneuver, maneuvers, simulate_hil
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 
 #: The manoeuvres ``hil compare`` runs by default (the ones that excite the shuffle).
@@ -122,9 +123,12 @@ class CompareRun:
 
 def compare_gains(params: BenchParameters, gears: GearPair, gain_sets: dict[str, Gains], vehicle: VehicleParams,
                   engine: EngineParams, losses: LossParams | None = None,
-                  names: tuple[str, ...] = COMPARE_MANEUVERS, *, tail: float = 4.0, rate: float = 1000.0
-                  ) -> list[CompareRun]:
-    """Each manoeuvre of ``names`` with each gain set, cut ``tail`` s after its last phase change."""
+                  names: tuple[str, ...] = COMPARE_MANEUVERS, *, tail: float = 4.0, rate: float = 1000.0,
+                  drive: Drive | None = None) -> list[CompareRun]:
+    """Each manoeuvre of ``names`` with each gain set, cut ``tail`` s after its last phase change.
+
+    ``drive``: the M2 drive around the PID (None: the ideal drive of Eq. 6).
+    """
     mans = maneuvers(engine)
     out = []
     for name in names:
@@ -132,7 +136,7 @@ def compare_gains(params: BenchParameters, gears: GearPair, gain_sets: dict[str,
         t_ev = event_time(man)
         man = replace(man, duration=min(man.duration, t_ev + tail))
         for label, gains in gain_sets.items():
-            r = simulate_hil(params, gears, gains, vehicle, engine, man, losses=losses, rate=rate)
+            r = simulate_hil(params, gears, gains, vehicle, engine, man, losses=losses, rate=rate, drive=drive)
             out.append(CompareRun(str(gears), label, gains, name, t_ev, r,
                                   run_metrics(r, params, gears, vehicle, t_ev)))
     return out

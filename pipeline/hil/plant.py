@@ -27,6 +27,7 @@ import scipy.linalg
 
 from pipeline.errors import ParameterError
 from pipeline.hil.models import from_mapping_of
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import MCK, StateSpace, close_speed_loop, mck, second_order_state_space
 
@@ -121,21 +122,27 @@ def vibration_mck(params: BenchParameters, gears: GearPair, *, mt_contact: bool 
     return MCK(M=m.M, C=between + Q.T @ cg @ Q, K=K, E=m.E, tau1=m.tau1, tau2=m.tau2)
 
 
-def torque_columns(inertia: np.ndarray, tf: float, dofs: tuple[int, ...]) -> np.ndarray:
-    """Closed-loop input columns of external torques [N m] on the coordinates ``dofs`` (0-based).
+def torque_columns(params: BenchParameters, dofs: tuple[int, ...]) -> np.ndarray:
+    """Open-loop input columns (12 rows) of external torques [N m] on the coordinates ``dofs`` (0-based).
 
-    A torque on coordinate i accelerates it by 1/I_i; on theta6 the filtered acceleration (state 13)
-    sees it too.
+    A torque on coordinate i accelerates it by 1/I_i; :func:`pipeline.model.statespace.closed_loop_columns`
+    carries them into the closed loop (where the derivative filter, and the drive, see them too).
     """
-    B = np.zeros((14, len(dofs)))
+    inertia = np.array([params.I1, params.I2, params.I3, params.I4, params.I5, params.I6])
+    B = np.zeros((12, len(dofs)))
     for j, i in enumerate(dofs):
         B[6 + i, j] = 1.0 / inertia[i]
-    B[12] = B[11] / tf
     return B
 
 
+def large_signal_open_loop(params: BenchParameters, gears: GearPair, *, mt_contact: bool = True,
+                           dct_engaged: bool = True) -> StateSpace:
+    """The open loop (Eq. 4) of the bench with :func:`vibration_mck`'s damping."""
+    return second_order_state_space(vibration_mck(params, gears, mt_contact=mt_contact, dct_engaged=dct_engaged))
+
+
 def large_signal_loop(params: BenchParameters, gears: GearPair, gains: Gains, *, mt_contact: bool = True,
-                      dct_engaged: bool = True) -> StateSpace:
-    """The closed loop (Eq. 9) of the bench with :func:`vibration_mck`'s damping."""
-    return close_speed_loop(second_order_state_space(vibration_mck(params, gears, mt_contact=mt_contact,
-                                                                   dct_engaged=dct_engaged)), gains)
+                      dct_engaged: bool = True, drive: Drive | None = None) -> StateSpace:
+    """The closed loop (Eq. 9) of the bench with :func:`vibration_mck`'s damping, through ``drive``."""
+    return close_speed_loop(large_signal_open_loop(params, gears, mt_contact=mt_contact, dct_engaged=dct_engaged),
+                            gains, drive)

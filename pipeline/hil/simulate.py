@@ -2,8 +2,9 @@
 
 The HiL software runs at the drive's rate: every step it reads the engine speed (EM1) and the MT output
 torque (the wheel torque), steps the engine and vehicle models, and hands the M1 torque setpoint and the
-M2 speed reference to the drives.  Between two steps the 14-state bench with M2's PID is advanced exactly
-(its ZOH discretisation), with the identified damping acting on the vibration and the driveline's losses
+M2 speed reference to the drives.  Between two steps the 14-state bench with M2's PID (and the states of
+the drive model, :mod:`pipeline.model.drive`, its delay as a Pade approximant) is advanced exactly (its ZOH
+discretisation), with the identified damping acting on the vibration and the driveline's losses
 as torques held over the step (:mod:`pipeline.hil.plant`); the MT backlash, if any, switches between the
 contact and free-flight discretisations at the steps.  Every manoeuvre starts in equilibrium at its start
 speed.  The loop over drive steps is the HiL itself (a real-time loop of nonlinear models), not a loop over
@@ -18,9 +19,10 @@ import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParams, road_load
-from pipeline.hil.plant import LossParams, large_signal_loop, torque_columns
+from pipeline.hil.plant import LossParams, large_signal_open_loop, torque_columns
+from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
-from pipeline.model.statespace import pid_torque
+from pipeline.model.statespace import close_speed_loop, closed_loop_columns, m2_torque_rows
 from pipeline.signals.benchtest import _flank_force, steady_state
 from pipeline.signals.simulate import zoh
 
@@ -144,22 +146,26 @@ class _Plant:
     """The bench's discretised loop for one configuration, and what the HiL reads from its state."""
 
     def __init__(self, params: BenchParameters, gears: GearPair, gains: Gains, losses: LossParams,
-                 dt: float, backlash: float, neutral: bool) -> None:
+                 dt: float, backlash: float, neutral: bool, drive: Drive | None = None) -> None:
         sv = stage_values(params, gears)
         self.sv, self.params, self.losses, self.neutral = sv, params, losses, neutral
         self.half = 0.5 * backlash
-        inertia = np.array([params.I1, params.I2, params.I3, params.I4, params.I5, params.I6])
-        f = _flank_force(params, sv.tau2, 14, gains.tf) * (params.k_GB2 * self.half)
         # inputs: T1, theta_ref, omega_ref, alpha_ref, the contact flank (+1/-1), the DCT and MT losses
-        cols = torque_columns(inertia, gains.tf, (1, 5))
-        cl = large_signal_loop(params, gears, gains, dct_engaged=not neutral)
-        self.A, self.B = cl.A, np.column_stack([cl.B, f, cols])
+        extra = np.column_stack([_flank_force(params, sv.tau2, 12, None) * (params.k_GB2 * self.half),
+                                 torque_columns(params, (1, 5))])
+        ol = large_signal_open_loop(params, gears, dct_engaged=not neutral)
+        cl = close_speed_loop(ol, gains, drive)
+        self.n = cl.n_states
+        self.A, self.B = cl.A, np.column_stack([cl.B, closed_loop_columns(ol, gains, drive, extra)])
         self.Ad, self.Bd = zoh(self.A, self.B, dt)
         if backlash > 0:
-            free = large_signal_loop(params, gears, gains, mt_contact=False, dct_engaged=not neutral)
-            self.Ad0, self.Bd0 = zoh(free.A, np.column_stack([free.B, np.zeros(14), cols]), dt)
-        self.F, self.G = pid_torque(gains)
-        self.twist = np.zeros(14)
+            free = large_signal_open_loop(params, gears, mt_contact=False, dct_engaged=not neutral)
+            cols = closed_loop_columns(free, gains, drive, extra)
+            cols[:, 0] = 0.0                             # no flank in contact
+            fl = close_speed_loop(free, gains, drive)
+            self.Ad0, self.Bd0 = zoh(fl.A, np.column_stack([fl.B, cols]), dt)
+        self.F, self.G = m2_torque_rows(ol, gains, drive)
+        self.twist = np.zeros(self.n)
         self.twist[4], self.twist[5] = 1.0, -1.0 / sv.tau2
 
     def contact(self, x: np.ndarray) -> tuple[int, float]:
@@ -210,7 +216,7 @@ def _cruise(plant: _Plant, w_ref: float, target_wheel_torque: float) -> tuple[np
 
 def _neutral_state(plant: _Plant, omega_e: float) -> tuple[np.ndarray, float, np.ndarray]:
     """The steady state in neutral with the engine side at ``omega_e`` [rad/s] and the vehicle at rest."""
-    x = np.zeros(14)
+    x = np.zeros(plant.n)
     x[6] = x[7] = omega_e
     loss = np.array(plant.loss_torques(x, 0.0))
     T1 = -float(loss[0])                       # the engine holds its speed against the DCT's spin loss
@@ -224,8 +230,10 @@ MAX_RATE_HZ = 100_000.0
 
 def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle: VehicleParams,
                  engine: EngineParams, man: Maneuver, *, losses: LossParams | None = None, rate: float = 1000.0,
-                 backlash: float = 0.0) -> HilResult:
+                 backlash: float = 0.0, drive: Drive | None = None) -> HilResult:
     """Run a manoeuvre with the engine and vehicle models closing the loop around the bench.
+
+    ``drive``: the M2 drive around the PID (:mod:`pipeline.model.drive`; None: the ideal drive of Eq. 6).
 
     Raises
     ------
@@ -238,7 +246,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
         raise ParameterError(msg)
     losses = LossParams() if losses is None else losses
     dt = 1.0 / rate
-    plant = _Plant(params, gears, gains, losses, dt, backlash, man.neutral)
+    plant = _Plant(params, gears, gains, losses, dt, backlash, man.neutral, drive)
     eng = Engine(engine, dt, running=man.engine_running)
     veh, x, hold = _start(plant, eng, vehicle, man, backlash)
     return _run(plant, eng, veh, man, x, hold, round(man.duration * rate), dt, vehicle.wheel_radius)
@@ -246,7 +254,7 @@ def simulate_hil(params: BenchParameters, gears: GearPair, gains: Gains, vehicle
 
 def _start(plant: _Plant, eng: Engine, vehicle: VehicleParams, man: Maneuver, backlash: float
            ) -> tuple[Vehicle, np.ndarray, float]:
-    """The vehicle, the bench's state (14) and the engine's holding pedal (0-1) at the manoeuvre's start."""
+    """The vehicle, the bench's state (14, more with a drive) and the engine's holding pedal (0-1) at the start."""
     sv = plant.sv
     omega_e = man.start_rpm * RPM if man.engine_running else 0.0
     v0 = 0.0 if man.neutral else omega_e / sv.tau1 * vehicle.wheel_radius
@@ -274,7 +282,7 @@ def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray,
     sv = plant.sv
     names = ("pedal", "key", "T1", "T6", "Tw", "v", "wref", "contact", "running")
     out = np.empty((n, len(names)))
-    X = np.empty((n, 14))
+    X = np.empty((n, plant.n))
     L = np.empty((n, 2))
     w_ref = veh.m2_speed(sv.tau2)
     th_ref, w_prev = 0.0, w_ref

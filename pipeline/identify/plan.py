@@ -48,6 +48,7 @@ from pipeline.identify.fit import (
     _weights,
     correlated_meat,
 )
+from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, TABLE3, BenchParameters, Gains, GearPair
 from pipeline.model.responses import CHIRP_FRFS, model_response, mt_torque_response, mt_torque_row
 from pipeline.model.statespace import closed_loop
@@ -88,6 +89,8 @@ class Candidate:
     preload_T1: float = DEFAULT_PRELOAD_T1
     gains: Gains | None = None
     omega6: float = DEFAULT_OMEGA6
+    #: the drive a closed-loop test runs through (:mod:`pipeline.model.drive`; an open-loop test has none)
+    drive: Drive = IDEAL
 
     def __post_init__(self) -> None:
         """Fill the default chirp of the kind; check the values."""
@@ -137,7 +140,8 @@ def mt_torque_swing(params: BenchParameters, c: Candidate) -> float:
         [N m]
     """
     fine = np.geomspace(c.f0_hz / 1.1, c.f1_hz * 1.1, 2000)
-    return float(c.amplitude * np.max(np.abs(mt_torque_response(params, c.loop, c.input, c.gears, c.gains, fine))))
+    H = mt_torque_response(params, c.loop, c.input, c.gears, c.gains, fine, c.drive)
+    return float(c.amplitude * np.max(np.abs(H)))
 
 
 def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> float:
@@ -160,7 +164,7 @@ def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> 
     if c.gains is None:
         msg = f"test {c.id}: a closed-loop test needs gains"
         raise ParameterError(msg)
-    sys = closed_loop(params, c.gears, c.gains)
+    sys = closed_loop(params, c.gears, c.gains, drive=c.drive)
     x0, _ = steady_state(sys.A, sys.B, np.array([preload_T1, 0.0, c.omega6, 0.0]), np.array([0.0, c.omega6, 0, 0]))
     return float(mt_torque_row(params, c.gears, sys.A.shape[0]) @ x0)
 
@@ -397,7 +401,7 @@ def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float,
         d *= 2
     rate, nper = fs / d, nperseg // d
     t = np.arange(round(c.duration_s * rate)) / rate
-    sim = simulate_spec(params, spec, t)
+    sim = simulate_spec(params, spec, t, drive=c.drive)
     u = {"T6": sim.T6, "w_ref": sim.omega_ref, "T1": sim.T1}[c.input]
     assert u is not None
     dofs = [int(o[1]) - 1 for o in CHIRP_FRFS[c.kind].outputs]
@@ -418,7 +422,8 @@ def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float,
     white = np.random.default_rng(0).standard_normal(td.size)
     q = welch_frf(chirp(td), [*errors, white], daq, WelchSettings(nperseg=nd, noverlap=round(OVERLAP * nd)))
     freq = np.arange(1, nb + 1) * fs / nperseg
-    H = model_response(params, c.loop, c.input, CHIRP_FRFS[c.kind].outputs, c.gears, c.gains, freq)
+    H = model_response(params, c.loop, c.input, CHIRP_FRFS[c.kind].outputs, c.gears, c.gains, freq,
+                       c.drive)
     on_bins = [np.interp(freq, q.freq, e.real) + 1j * np.interp(freq, q.freq, e.imag) for e in q.Puy / q.Puu]
     puu = np.interp(freq, q.freq, q.Puu)
     _, k_eff = welch_equivalent_segments(round(c.duration_s * fs), nperseg)
@@ -600,7 +605,7 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     nf = noise_free(params, c, spec, fs, nper, noise)
     suu, smm = nf.input_psd, noise.psd(inp, freq)
     frfs = CHIRP_FRFS[c.kind]
-    H = model_response(params, c.loop, inp, frfs.outputs, c.gears, c.gains, freq)
+    H = model_response(params, c.loop, inp, frfs.outputs, c.gears, c.gains, freq, c.drive)
     data, var, realised = [], [], []
     for i, (out, name, h) in enumerate(zip(frfs.outputs, frfs.names, H, strict=True)):
         sig = np.abs(h) ** 2 * suu
@@ -614,7 +619,8 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
         if not sel.any():
             continue
         fd = FitData(test_id=c.id, name=name, gears=c.gears, gains=c.gains, freq=freq[sel], H=h[sel],
-                     coherence=g2[sel], chain=np.ones(int(sel.sum()), complex), loop=c.loop, input=inp, output=out)
+                     coherence=g2[sel], chain=np.ones(int(sel.sum()), complex), loop=c.loop, input=inp, output=out,
+                     drive=c.drive)
         data.append(fd)
         # the fit weighs by the measured coherence (noise, counter and estimator), but its second pass corrects
         # the estimator's error: what is left to scatter is the white noise's, by the closed form, and the

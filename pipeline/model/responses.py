@@ -270,7 +270,7 @@ def mt_torque_row(params: BenchParameters, gears: GearPair, n_states: int) -> np
 
 
 def mt_torque_response(params: BenchParameters, loop: str, inp: str, gears: GearPair, gains: Gains | None,
-                       freq: np.ndarray) -> np.ndarray:
+                       freq: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
     """The MT stage torque's FRF to ``inp`` [N m per unit of the input] at ``freq`` [Hz] > 0.
 
     Parameters
@@ -287,12 +287,14 @@ def mt_torque_response(params: BenchParameters, loop: str, inp: str, gears: Gear
         The drive PID (closed loop).
     freq : (n,) ndarray
         Frequencies [Hz] > 0.
+    drive : Drive
+        The drive the closed loop runs through (a delay as the state space's Pade approximant).
 
     Returns
     -------
     (n,) complex ndarray
     """
-    sys = _system(params, loop, gears, gains)
+    sys = _system(params, loop, gears, gains, drive)
     f = np.asarray(freq, dtype=float)
     c = mt_torque_row(params, gears, sys.A.shape[0])[None, :]
     G = freqresp(sys.A, sys.B, c, np.zeros((1, sys.B.shape[1])), f)[0]      # (n_in, n_f)

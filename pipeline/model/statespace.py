@@ -6,7 +6,7 @@ which carry typesetting errors (``docs/model.md`` lists the errata).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -261,6 +261,33 @@ def close_speed_loop(ol: StateSpace, gains: Gains, drive: Drive | None = None) -
     B[13, 3] = 1.0 / gains.tf
     return StateSpace(A, B, np.eye(n), np.zeros((n, 4)), CLOSED_LOOP_STATES, CLOSED_LOOP_INPUTS,
                       CLOSED_LOOP_STATES)
+
+
+def closed_loop_columns(ol: StateSpace, gains: Gains, drive: Drive | None, columns: np.ndarray) -> np.ndarray:
+    """The closed loop's input columns of further open-loop inputs (external torques, forces on the bench).
+
+    A column ``b`` of the open loop (12 rows: ``x' = A x + b w``) enters the closed loop as T1's column does,
+    and wherever the loop reads the bench's acceleration (the derivative filter, through the drive) it sees
+    ``b w`` too; closing the loop with ``b`` in T1's place gives that column, whatever the drive.
+
+    Parameters
+    ----------
+    ol : StateSpace
+        The open loop of Eq. 4 (12 states, inputs [T1, T6]).
+    gains : Gains
+        The PID of Eq. 6.
+    drive : Drive or None
+        The drive around it (None: the ideal drive).
+    columns : (12, m) ndarray
+        The open-loop input columns, m >= 1.
+
+    Returns
+    -------
+    (n, m) ndarray
+        Over the closed loop's n states (:func:`close_speed_loop`).
+    """
+    return np.column_stack([close_speed_loop(replace(ol, B=np.column_stack([b, ol.B[:, 1]])), gains, drive).B[:, 0]
+                            for b in np.asarray(columns, dtype=float).T])
 
 
 def close_loop_with_drive(ol: StateSpace, gains: Gains, drive: Drive) -> StateSpace:

@@ -2,7 +2,8 @@
 
 For every gear pair with a closed-loop test and a recommendation (``tuning.json``), the manoeuvres of
 :data:`~pipeline.hil.compare.COMPARE_MANEUVERS` run with the engine and vehicle models in the loop of the
-campaign's best model, once with each gain set (:func:`pipeline.hil.compare.compare_gains`).
+campaign's best model, once with each gain set (:func:`pipeline.hil.compare.compare_gains`), through the
+drive the calibration was made for (``tuning.json``'s ``drive``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pipeline.hil.compare import COMPARE_MANEUVERS, METRIC_UNITS, CompareRun, co
 from pipeline.hil.simulate import MANEUVER_NAMES
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
+from pipeline.model.drive import Drive
 from pipeline.model.params import Gains, GearPair
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -62,18 +64,20 @@ def run(store: CampaignStore, settings: HilCompareSettings | None = None, progre
     if not pairs:
         return StageOutcome(note="no closed-loop test: no current gains to compare")
     params = store.model_params()
+    drive = Drive.from_mapping(tuning.get("drive", {}), source=str(store.folder("tuning") / "tuning.json"))
     engine, vehicle = load_engine(settings.engine), load_vehicle(settings.vehicle)
     losses = load_losses(settings.losses)
     runs: list[CompareRun] = []
     for i, label in enumerate(pairs):
         sets = {"current": Gains(**tuning["current"][label]["gains"]),
                 "recommended": Gains(**tuning["gains"][label])}
-        runs += compare_gains(params, GearPair.parse(label), sets, vehicle, engine, losses, settings.maneuvers)
+        runs += compare_gains(params, GearPair.parse(label), sets, vehicle, engine, losses, settings.maneuvers,
+                              drive=drive)
         if progress is not None:
             progress(label, i + 1, len(pairs))
     rows = [c.row() for c in runs]
     doc: dict[str, Any] = {"pairs": pairs, "maneuvers": list(settings.maneuvers), "units": METRIC_UNITS,
-                           "engine": engine.kind, "rows": rows,
+                           "engine": engine.kind, "drive": drive.to_mapping(), "rows": rows,
                            "events": {c.maneuver: c.t_event for c in runs}}
     files = store.save_hil_compare(doc, rows, COLUMNS, _arrays(runs))
     return StageOutcome(written={p.name: p for p in files}, value=rows,

@@ -12,8 +12,9 @@ from typing import Any
 
 from pipeline.errors import ParameterError
 from pipeline.identify.plan import PLAN_KINDS, Candidate, NoiseModel, Plan, choose, plan_document
-from pipeline.io.config import load_params
+from pipeline.io.config import load_drive, load_params
 from pipeline.io.planfile import save_plan
+from pipeline.model.drive import IDEAL
 from pipeline.model.params import Gains, GearPair
 from pipeline.signals.sensors import BENCH_SENSORS
 from pipeline.stages.base import Progress
@@ -68,8 +69,12 @@ class PlanResult:
 def plan_campaign(out: Path, *, params_file: Path | None = None, pairs: list[GearPair], kinds: list[str],
                   budget_s: float, duration_s: float = 60.0, max_pairs: int | None = None,
                   noise: dict[str, float] | None = None, gains: Gains | None = None,
-                  progress: Progress | None = None) -> PlanResult:
-    """Plan a campaign over ``pairs`` x ``kinds`` within ``budget_s`` and write it to ``out``."""
+                  progress: Progress | None = None, drive_file: Path | None = None) -> PlanResult:
+    """Plan a campaign over ``pairs`` x ``kinds`` within ``budget_s`` and write it to ``out``.
+
+    The closed-loop tests run through the drive of ``drive_file``, else the parameter file's ``[drive]``,
+    else the ideal drive of Eq. 6 (:mod:`pipeline.model.drive`).
+    """
     bad = [k for k in kinds if k not in PLAN_KINDS]
     if bad or not kinds:
         msg = f"--kinds: expected some of {', '.join(PLAN_KINDS)}, got {', '.join(bad) or 'none'}"
@@ -78,11 +83,14 @@ def plan_campaign(out: Path, *, params_file: Path | None = None, pairs: list[Gea
         msg = f"--max-pairs: expected at least 1, got {max_pairs}"
         raise ParameterError(msg)
     params = load_params(params_file)
+    drive = load_drive(drive_file, params_file)
     model = NoiseModel(BENCH_SENSORS.with_noise(**(noise or {})))
-    cands = [Candidate(k, g, duration_s, gains=gains if k != "ol_chirp" else None)
+    cands = [Candidate(k, g, duration_s, gains=gains if k != "ol_chirp" else None,
+                       drive=drive if k != "ol_chirp" else IDEAL)
              for g in pairs for k in kinds]
     plan = choose(params, cands, budget_s, noise=model, max_pairs=max_pairs, progress=progress)
     settings = {"params": str(params_file) if params_file else "Table 1", "pairs": [f"{g.g1}:{g.g2}" for g in pairs],
-                "kinds": list(kinds), "max_pairs": max_pairs or len(pairs), "test_duration_s": duration_s}
+                "kinds": list(kinds), "max_pairs": max_pairs or len(pairs), "test_duration_s": duration_s,
+                "drive": drive.describe()}
     doc = plan_document(params, plan, settings)
     return PlanResult(save_plan(out, doc), plan, doc)
