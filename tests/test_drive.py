@@ -383,3 +383,88 @@ def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_dr
             assert np.all((lo[ident] <= truth[ident]) & (truth[ident] <= hi[ident]))
     capsys.readouterr()
     assert costs["ideal"] > 100 * costs["known"]
+    # the lag estimated beside the damping from the chirps of the campaign that does not declare it
+    assert main(["fit", str(tmp_path / "p" / "ideal"), "--drive-params", "torque_lag_s"]) == 0
+    with h5py.File(tmp_path / "p" / "ideal" / "model" / "fit.h5") as f:
+        free = [s.strip() for s in str(f.attrs["free"]).split(",")]
+        values, ident = f["values"][...], f["identifiable"][...]
+        lo, hi = f["ci_low"][...], f["ci_high"][...]
+        cost = float(f.attrs["cost"])
+    truth = np.array([0.003 if n == "torque_lag_s" else getattr(TABLE1, n) for n in free])
+    lag = free.index("torque_lag_s")
+    assert ident[lag]
+    assert lo[lag] <= 0.003 <= hi[lag]
+    assert abs(values[lag] / 0.003 - 1) < 0.01
+    assert ident.sum() >= 7
+    np.testing.assert_array_less(np.abs(values[ident] / truth[ident] - 1), 0.10)
+    assert cost < 1.5 * costs["known"]
+    identified = (tmp_path / "p" / "ideal" / "model" / "identified.toml").read_text()
+    assert "# torque_lag_s: identified from the closed-loop chirps, 95 % interval" in identified
+    from pipeline.io.campaign import CampaignStore
+
+    store = CampaignStore.of_processed(tmp_path / "p" / "ideal")
+    assert store.drive().torque_lag_s == pytest.approx(values[lag])       # the later stages' drive
+    assert store.prior_drive().ideal                                       # the tests' declared drive
+    out = capsys.readouterr().out
+    assert "torque_lag_s" in out
+
+
+def _lagged_frfs(drive: Drive, pairs: tuple[GearPair, ...] = (GearPair(5, 5),), seed: int = 1) -> list:
+    """Every chirp FRF of ``pairs`` through ``drive``, with a log-normal error of coherence 0.98 over 20
+    segments, declared as measured through the ideal drive (the lab does not know its drive)."""
+    from pipeline.identify.fit import FitData
+    from pipeline.model.responses import CHIRP_FRFS, model_response
+
+    rng = np.random.default_rng(seed)
+    f = np.geomspace(1.0, 80.0, 200)
+    coh = np.full(f.size, 0.98)
+    out = []
+    for g in pairs:
+        for kind, c in CHIRP_FRFS.items():
+            gains = TABLE3 if c.loop == "closed" else None
+            H = model_response(TABLE1, c.loop, c.input, c.outputs, g, gains, f, drive)
+            for n, h in zip(c.names, H, strict=True):
+                e = (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)) * np.sqrt((1 - coh) / (40 * coh))
+                out.append(FitData(test_id=f"{kind}_{g.g1}_{g.g2}", name=n, gears=g, gains=gains, freq=f,
+                                   H=h * np.exp(e), coherence=coh, chain=np.ones(f.size, complex)))
+    return out
+
+
+def test_the_fit_estimates_the_drives_lag_and_delay_with_intervals_that_cover_them() -> None:
+    from pipeline.identify.fit import fit_damping
+
+    truth = Drive(torque_lag_s=0.003, delay_s=0.0008)
+    data = _lagged_frfs(truth)
+    res = fit_damping(data, TABLE1, ("c5", "c_DMF", "torque_lag_s", "delay_s"), n_starts=3)
+    for name in ("torque_lag_s", "delay_s"):
+        i = res.free.index(name)
+        assert res.identifiable[i], name
+        assert res.ci_low[i] <= getattr(truth, name) <= res.ci_high[i], (name, res.values[i])
+        assert res.values[i] == pytest.approx(getattr(truth, name), rel=0.05)
+    assert res.drive.torque_lag_s == res.values[2]
+    assert res.drive.delay_s == res.values[3]
+    # the drive's columns of the Jacobian are the residuals' change (the bench's stay analytic)
+    from pipeline.identify.fit import Objective
+
+    fun = Objective(data, TABLE1, res.free)
+    theta = np.log(res.values)
+    J = fun.jac(theta)
+    for i in range(4):
+        h = np.zeros(4)
+        h[i] = 1e-6
+        np.testing.assert_allclose(J[:, i], (fun(theta + h) - fun(theta - h)) / 2e-6, rtol=1e-4,
+                                   atol=1e-6 * np.abs(J[:, i]).max())
+
+
+def test_a_drive_parameter_needs_a_closed_loop_frf_and_a_known_name(tmp_path: Path) -> None:
+    from pipeline.errors import ConfigError
+    from pipeline.identify.fit import fit_damping
+    from pipeline.stages.fit import FitSettings
+
+    open_only = [d for d in _lagged_frfs(IDEAL) if d.loop == "open"]
+    with pytest.raises(ParameterError, match="'torque_lag_s': only a closed-loop FRF"):
+        fit_damping(open_only, TABLE1, ("c5", "torque_lag_s"), n_starts=1)
+    with pytest.raises(ConfigError, match="--drive-params: expected some of torque_lag_s"):
+        FitSettings(drive_params=("lag",))
+    with pytest.raises(ConfigError, match="already in --free"):
+        FitSettings(free=("c5", "delay_s"), drive_params=("delay_s",))

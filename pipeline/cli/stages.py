@@ -81,10 +81,18 @@ def fit(
             help="Refit with each model seen through the Welch estimator as well (simulated FRFs against measured).",
         ),
     ] = True,
+    drive_params: Annotated[
+        str | None,
+        typer.Option("--drive-params", help="Comma list of drive time constants to estimate beside the damping, "
+                     "from the closed-loop chirps: torque_lag_s, delay_s, speed_filter_s, reference_filter_s."),
+    ] = None,
 ) -> None:
     """Identify the damping (or any freed parameter) by fitting the model to the measured FRFs.
 
-    Writes processed/NAME/model/identified.toml and fit.h5.
+    With --drive-params the fit also estimates those time constants of M2's drive (docs/model.md), each with
+    its 95 % interval and identifiability; identified.toml's [drive] then holds the identified ones, and the
+    later stages (validate, tune, modal, sensitivity) close the loop through it.  Writes
+    processed/NAME/model/identified.toml and fit.h5.
     """
     from pipeline.identify.campaign import parameter_rows
     from pipeline.model.params import DAMPING_KEYS
@@ -97,6 +105,7 @@ def fit(
         seed=seed,
         n_bootstrap=bootstrap,
         correct_estimator=correct_estimator,
+        drive_params=tuple(x.strip() for x in drive_params.split(",") if x.strip()) if drive_params else (),
     )
     bar, report = progress_bar("fit")
     with bar:

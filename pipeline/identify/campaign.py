@@ -16,7 +16,16 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.fit import FLOOR, LOWER_BOUND, FitData, FitResult, bootstrap, fit_damping
+from pipeline.identify.fit import (
+    DRIVE_TIME_CONSTANTS,
+    LOWER_BOUND,
+    FitData,
+    FitResult,
+    bootstrap,
+    campaign_drive,
+    fit_damping,
+    start_value,
+)
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS
@@ -185,7 +194,7 @@ def campaign_biases(params: BenchParameters, records: Mapping[str, TestRecord],
     return dict(zip(ids, biases, strict=True))
 
 
-def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:
+def _restart(res: FitResult, base: BenchParameters, drive: Drive) -> dict[str, float]:
     """The next pass's start: ``res``'s values, but the prior's for any pinned at the lower bound.
 
     A coefficient pinned at the bound is often a neighbour's damping taken over by another coefficient (c3,
@@ -194,7 +203,7 @@ def _restart(res: FitResult, base: BenchParameters) -> dict[str, float]:
     """
     out = {}
     for n, v in zip(res.free, res.values, strict=True):
-        out[n] = max(float(getattr(base, n)), FLOOR) if v <= LOWER_BOUND * (1 + 1e-3) else float(v)
+        out[n] = start_value(n, base, drive) if v <= LOWER_BOUND * (1 + 1e-3) else float(v)
     return out
 
 
@@ -239,10 +248,11 @@ def fit_campaign(data: list[FitData], base: BenchParameters, *, free: tuple[str,
         for i in range(BIAS_PASSES):
             if progress:
                 progress("estimator-bias passes (simulated tests)", i, BIAS_PASSES)
-            biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz,
-                                     next((d.drive for d in data), IDEAL))
+            # the tests simulated through the drive as fitted so far (the campaign's, when no key of it is free)
+            biases = campaign_biases(res.params, records, frf_settings or {}, hold_hz, res.drive)
             data, factors = with_estimator_bias(raw, biases)
-            new = fit_damping(data, base, free, start=_restart(res, base), n_starts=1, seed=seed, profile=False)
+            new = fit_damping(data, base, free, start=_restart(res, base, campaign_drive(raw)), n_starts=1, seed=seed,
+                              profile=False)
             evaluations += new.n_evaluations
             starts += new.starts
             with np.errstate(divide="ignore", invalid="ignore"):     # unidentifiable: sigma 0 or inf
@@ -269,7 +279,8 @@ def kept_priors(fitted: BenchParameters, prior: BenchParameters, free: tuple[str
     fitted, prior : BenchParameters
         The fit's parameters and those it started from.
     free : tuple of str
-        The fitted parameters.
+        The fitted parameters (the drive's time constants among them are the drive's,
+        :func:`pipeline.stages.fit.kept_drive`).
     identifiable : (n_free,) bool ndarray
         Which are identified.
     values : (n_free,) ndarray
@@ -281,11 +292,32 @@ def kept_priors(fitted: BenchParameters, prior: BenchParameters, free: tuple[str
     comments : dict of str to str
         A note per parameter kept at its prior, for ``identified.toml``.
     """
-    keep = {n: getattr(prior, n) for n, ok in zip(free, identifiable, strict=True) if not ok}
+    unseen = [(n, v) for n, ok, v in zip(free, identifiable, values, strict=True)
+              if not ok and n not in DRIVE_TIME_CONSTANTS]
+    keep = {n: getattr(prior, n) for n, _ in unseen}
     comments = {n: f"not identified by this campaign's data: the prior value is kept (the fit's value was "
-                   f"{float(v):.4g}, which the data do not constrain)"
-                for n, ok, v in zip(free, identifiable, values, strict=True) if not ok}
+                   f"{float(v):.4g}, which the data do not constrain)" for n, v in unseen}
     return fitted.with_values(**keep), comments
+
+
+def kept_drive(res: FitResult, prior: Drive) -> tuple[Drive, dict[str, str]]:
+    """The drive every later stage uses: ``prior`` with each identified drive time constant at its fitted value.
+
+    Returns the drive and a comment per fitted key for ``identified.toml`` (its interval, or why the prior
+    value is kept).
+    """
+    keys: dict[str, Any] = {}
+    comments = {}
+    for n, v, lo, hi, ok in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable, strict=True):
+        if n not in DRIVE_TIME_CONSTANTS:
+            continue
+        if ok:
+            keys[n] = float(v)
+            comments[n] = f"identified from the closed-loop chirps, 95 % interval {lo:.4g}-{hi:.4g} s"
+        else:
+            comments[n] = (f"not identified by this campaign's data: the campaign's value is kept (the fit's value "
+                           f"was {float(v):.4g} s)")
+    return replace(prior, **keys), comments
 
 
 def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:

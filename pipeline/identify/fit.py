@@ -13,14 +13,14 @@ cannot identify.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.errors import ParameterError
-from pipeline.model.drive import IDEAL, Drive
+from pipeline.model.drive import DRIVE_TIME_CONSTANTS, IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
 from pipeline.model.responses import (
     AFFINE_PREFIXES,
@@ -39,6 +39,11 @@ KNOWN_FRFS: dict[str, tuple[str, str, str]] = {
 _BOUNDS = (1e-6, 1e7)            # any parameter [SI]; the log is fitted
 LOWER_BOUND = _BOUNDS[0]
 FLOOR = 1e-4                     # start value for a parameter that is zero in the base set
+#: The start of a drive time constant that is zero in the campaign's drive [s] (a current loop's lag, a
+#: speed loop's delay are of the order of a millisecond).
+DRIVE_START_S = 1e-3
+#: The step of the central differences of the residuals in the log of a drive time constant.
+DRIVE_STEP = 1e-4
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,15 +108,41 @@ def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
     return H * d.chain
 
 
-def _check_free(free: tuple[str, ...]) -> None:
+def _check_free(free: tuple[str, ...], data: list[FitData]) -> None:
     known = {f.name for f in fields(BenchParameters)} - {"k_GB1", "tau_G1", "tau_G2"}
     for name in free:
-        if name not in known:
-            msg = f"free parameter {name!r}: not a scalar Table 1 parameter ({', '.join(sorted(known))})"
+        if name not in known and name not in DRIVE_TIME_CONSTANTS:
+            msg = (f"free parameter {name!r}: not a scalar Table 1 parameter ({', '.join(sorted(known))}) or a "
+                   f"drive time constant ({', '.join(DRIVE_TIME_CONSTANTS)})")
             raise ParameterError(msg)
     if len(set(free)) != len(free):
         msg = "free parameters: a name is repeated"
         raise ParameterError(msg)
+    drive_keys = [n for n in free if n in DRIVE_TIME_CONSTANTS]
+    if drive_keys and not any(d.loop == "closed" for d in data):
+        msg = (f"drive parameter {drive_keys[0]!r}: only a closed-loop FRF (rst_chirp, dr_chirp) sees the drive, "
+               f"and none is fitted")
+        raise ParameterError(msg)
+
+
+def campaign_drive(data: list[FitData]) -> Drive:
+    """The drive the closed-loop FRFs of ``data`` were measured through (the ideal drive if none is closed-loop)."""
+    return next((d.drive for d in data if d.loop == "closed"), IDEAL)
+
+
+def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
+    """The centre of the global stage for a free parameter: its value in ``base`` (or ``drive``), or a floor.
+
+    A bench parameter at zero starts at :data:`FLOOR`, a drive time constant at zero at :data:`DRIVE_START_S`.
+    """
+    if name in DRIVE_TIME_CONSTANTS:
+        return max(float(getattr(drive, name)), DRIVE_START_S)
+    return max(float(getattr(base, name)), FLOOR)
+
+
+def base_value(name: str, base: BenchParameters, drive: Drive) -> float:
+    """A free parameter's value before the fit: in ``base``, or for a drive time constant in ``drive`` [SI]."""
+    return float(getattr(drive if name in DRIVE_TIME_CONSTANTS else base, name))
 
 
 @dataclass
@@ -134,6 +165,8 @@ class FitResult:
     #: (n_free, 2) profile: the cost's relative rise when the parameter is divided and multiplied by 10
     #: and the others refitted (nan where not computed)
     profile: np.ndarray | None = None
+    #: the drive with its free time constants at their fitted values (the data's drive when none is free)
+    drive: Drive = IDEAL
 
     @property
     def log_sigma(self) -> np.ndarray:
@@ -299,7 +332,10 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
 
 @dataclass
 class Objective:
-    """The weighted residuals as a function of the log of the free parameters, counting its evaluations."""
+    """The weighted residuals as a function of the log of the free parameters, counting its evaluations.
+
+    A free drive time constant (:data:`DRIVE_TIME_CONSTANTS`) sets that key of every closed-loop FRF's drive.
+    """
 
     data: list[FitData]
     base: BenchParameters
@@ -307,8 +343,16 @@ class Objective:
     n_eval: int = 0
     _dA: list[np.ndarray] | None = None
 
+    @property
+    def _bench(self) -> list[int]:
+        return [i for i, n in enumerate(self.free) if n not in DRIVE_TIME_CONSTANTS]
+
+    @property
+    def _drive(self) -> list[int]:
+        return [i for i, n in enumerate(self.free) if n in DRIVE_TIME_CONSTANTS]
+
     def params_at(self, theta: np.ndarray) -> BenchParameters:
-        """The base parameters with the free ones at exp(``theta``).
+        """The base parameters with the free bench parameters at exp(``theta``).
 
         Parameters
         ----------
@@ -319,20 +363,38 @@ class Objective:
         -------
         BenchParameters
         """
-        return self.base.with_values(**{n: float(np.exp(t)) for n, t in zip(self.free, theta, strict=True)})
+        return self.base.with_values(**{self.free[i]: float(np.exp(theta[i])) for i in self._bench})
+
+    def drive_at(self, theta: np.ndarray) -> Drive:
+        """The data's drive with the free drive time constants at exp(``theta``) [s]."""
+        drive = campaign_drive(self.data)
+        keys: dict[str, Any] = {self.free[i]: float(np.exp(theta[i])) for i in self._drive}
+        return replace(drive, **keys) if keys else drive
+
+    def data_at(self, theta: np.ndarray) -> list[FitData]:
+        """The FRFs, each closed-loop one through :meth:`drive_at` when a drive time constant is free."""
+        if not self._drive:
+            return self.data
+        drive = self.drive_at(theta)
+        return [replace(d, drive=drive) if d.loop == "closed" else d for d in self.data]
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         """The weighted residuals at the log parameters ``theta``."""
         self.n_eval += 1
-        return residuals(self.params_at(theta), self.data)
+        return residuals(self.params_at(theta), self.data_at(theta))
 
     @property
     def analytic(self) -> bool:
-        """Whether the Jacobian is analytic: every free parameter a damping or stiffness coefficient."""
-        return all(n.startswith(AFFINE_PREFIXES) for n in self.free)
+        """Whether the Jacobian is analytic: every free bench parameter a damping or stiffness coefficient.
+
+        A drive time constant's column is a central difference of the residuals either way.
+        """
+        return all(self.free[i].startswith(AFFINE_PREFIXES) for i in self._bench)
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
         """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`).
+
+        The columns of drive time constants are central differences (step :data:`DRIVE_STEP` in the log).
 
         Parameters
         ----------
@@ -343,18 +405,26 @@ class Objective:
         -------
         (n_residuals, n_free) ndarray
         """
-        params = self.params_at(theta)
-        p = np.exp(theta)
+        params, data = self.params_at(theta), self.data_at(theta)
+        bench = self._bench
+        names = tuple(self.free[i] for i in bench)
+        p = np.exp(theta[bench])
         rows = []
         if self._dA is None:              # dA/dp does not depend on the free parameters' values: once per fit
-            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, self.free, d.drive) for d in self.data]
-        for d, dA in zip(self.data, self._dA, strict=True):
-            H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, self.free,
+            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, names, d.drive) for d in data]
+        for d, dA in zip(data, self._dA, strict=True):
+            H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, names,
                                          dA, d.drive)
-            g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_free) d ln H / d ln p
+            g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_bench) d ln H / d ln p
             w = _weights(d.coherence)[:, None]
             rows += [w * g.real, w * g.imag]
-        return np.concatenate(rows)
+        J = np.zeros((sum(2 * d.freq.size for d in data), len(self.free)))
+        J[:, bench] = np.concatenate(rows)
+        for i in self._drive:
+            step = np.zeros_like(theta)
+            step[i] = DRIVE_STEP
+            J[:, i] = (self(theta + step) - self(theta - step)) / (2.0 * DRIVE_STEP)
+        return J
 
     def jac_arg(self) -> Any:
         """What least_squares takes as ``jac``: the analytic Jacobian where there is one, else differences.
@@ -554,7 +624,8 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     base : BenchParameters
         Values of everything not freed (and the start of the global stage).
     free : tuple of str
-        Scalar Table 1 names to fit (default: the eleven damping coefficients).
+        Scalar Table 1 names to fit (default: the eleven damping coefficients), and any of the drive's time
+        constants :data:`DRIVE_TIME_CONSTANTS` (set on every closed-loop FRF's drive).
     start : dict, optional
         Start values overriding ``base`` for the global stage's centre.
     n_starts : int
@@ -572,11 +643,13 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     FitResult
         Values, 95 % intervals, correlation, identifiability, sensitivities, profile and per-FRF quality.
     """
-    _check_free(free)
     if not data:
         msg = "fit: no FRF to fit"
         raise ParameterError(msg)
-    centre = np.array([max(float((start or {}).get(n, getattr(base, n))), FLOOR) for n in free])
+    _check_free(free, data)
+    drive = campaign_drive(data)
+    centre = np.array([max(float((start or {})[n]), FLOOR) if n in (start or {}) else start_value(n, base, drive)
+                       for n in free])
     lo, hi = np.log(_BOUNDS[0]), np.log(_BOUNDS[1])
     fun = Objective(data, base, free)
     best, record = _multistart(fun, centre, n_starts, seed, lo, hi, progress)
@@ -587,7 +660,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
         prof = _profile(fun, best, identifiable, lo, hi)
         identifiable &= np.min(np.where(np.isnan(prof), np.inf, prof), axis=1) >= PROFILE_THRESHOLD
     # a coefficient the file holds at zero that the data do not see stays zero: the rest are refitted given it
-    unseen_zero = np.array([float(getattr(base, n)) == 0.0 for n in free]) & ~identifiable
+    unseen_zero = np.array([base_value(n, base, drive) == 0.0 for n in free]) & ~identifiable
     if unseen_zero.any() and (~unseen_zero).any():
         best = _refit_given(fun, best, unseen_zero, lo, hi)
         theta = best.x
@@ -599,7 +672,8 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     return FitResult(free=tuple(free), params=params, values=np.exp(theta), ci_low=ci_low,
                      ci_high=ci_high, correlation=corr, identifiable=identifiable,
                      sensitivity=sens, cost=float(best.cost), n_residuals=int(best.jac.shape[0]),
-                     n_evaluations=fun.n_eval, starts=record, per_frf=_per_frf(params, data), profile=prof)
+                     n_evaluations=fun.n_eval, starts=record, per_frf=_per_frf(params, fun.data_at(theta)),
+                     profile=prof, drive=fun.drive_at(theta))
 
 
 def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) -> np.ndarray:

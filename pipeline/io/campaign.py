@@ -232,11 +232,25 @@ class CampaignStore:
         """The parameters the campaign declares (``bench.toml``), or None for Table 1."""
         return self.bench_path if self.bench_path.is_file() else None
 
-    def drive(self) -> Drive:
-        """The M2 drive around the PID: the ``[drive]`` section of ``bench.toml``, else the ideal drive of Eq. 6."""
+    def prior_drive(self) -> Drive:
+        """The M2 drive the campaign declares: ``bench.toml``'s ``[drive]``, else the ideal drive of Eq. 6.
+
+        The tests ran through it: the FRF stage's model and the fit see the closed-loop chirps through it.
+        """
         from pipeline.io.config import load_drive
 
         return load_drive(None, self.prior_params_file())
+
+    def drive(self) -> Drive:
+        """The campaign's best drive model: ``identified.toml``'s ``[drive]``, else :meth:`prior_drive`.
+
+        The fit writes the drive there with what it identified (``fit --drive-params``).
+        """
+        from pipeline.io.config import load_drive, read_toml
+
+        if self.identified_path.is_file() and "drive" in read_toml(self.identified_path):
+            return load_drive(None, self.identified_path)
+        return self.prior_drive()
 
     def prior_params(self) -> BenchParameters:
         """The parameters the campaign declares: the FRF stage's model and the fit's start."""
@@ -363,22 +377,27 @@ class CampaignStore:
         return self._json(self.steps_path)
 
     def save_fit(self, params: BenchParameters, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
-                 comments: dict[str, str] | None = None) -> tuple[Path, Path]:
-        """Write ``model/identified.toml`` (with a comment above each key in ``comments``) and ``model/fit.h5``."""
-        from pipeline.io.config import params_to_toml
+                 comments: dict[str, str] | None = None, drive: Drive | None = None) -> tuple[Path, Path]:
+        """Write ``model/identified.toml`` and ``model/fit.h5``.
 
-        toml = write_text_atomic(self.identified_path, params_to_toml(params, comments))
+        ``identified.toml`` has a comment above each key in ``comments``, and the ``drive``'s ``[drive]``
+        section after the parameters when it is not ideal.
+        """
+        from pipeline.io.config import drive_to_toml, params_to_toml
+
+        text = params_to_toml(params, comments) + (drive_to_toml(drive, comments) if drive is not None else "")
+        toml = write_text_atomic(self.identified_path, text)
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 
     def load_fit(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
-        """The fit's arrays and attributes (its JSON attributes decoded: ``per_frf``, ``starts``), or None."""
+        """The fit's arrays and attributes (JSON ones decoded: ``per_frf``, ``starts``, ``drive_prior``), or None."""
         if not self.fit_path.is_file():
             return None
         arrays, attrs = read_arrays_h5(self.fit_path)
         check_fit(arrays, attrs, self.fit_path)
-        for key in ("per_frf", "starts"):
+        for key, empty in (("per_frf", "[]"), ("starts", "[]"), ("drive_prior", "{}")):
             try:
-                attrs[key] = json.loads(attrs.get(f"{key}_json", "[]"))
+                attrs[key] = json.loads(attrs.get(f"{key}_json", empty))
             except (TypeError, json.JSONDecodeError) as err:
                 msg = f"{self.fit_path}: attribute {key}_json is not JSON: {err}"
                 raise FormatError(msg) from None
@@ -472,6 +491,13 @@ class CampaignStore:
         if doc is not None:
             check_tuning(doc, path)
         return doc
+
+    def tuning_drive(self) -> Drive:
+        """The drive the calibration was made for: ``tuning.json``'s ``drive`` (ideal if it names none)."""
+        from pipeline.model.drive import Drive
+
+        doc = self.load_tuning() or {}
+        return Drive.from_mapping(doc.get("drive", {}), source=str(self.folder("tuning") / "tuning.json"))
 
     def load_tuning_curves(self) -> dict[str, Any] | None:
         """The closed-loop FRFs with the current and recommended gains, or None."""

@@ -87,13 +87,19 @@ def load_requirements(path: Path | None) -> Requirements:
     return Requirements.from_mapping(table, source=str(path))
 
 
-def drive_to_toml(drive: Drive) -> str:
-    """A ``[drive]`` section holding the keys that differ from Eq. 6 (nothing for the ideal drive)."""
+def drive_to_toml(drive: Drive, comments: dict[str, str] | None = None) -> str:
+    """A ``[drive]`` section holding the keys that differ from Eq. 6 (nothing for the ideal drive).
+
+    ``comments``: a line of comment above a key (how its value was found).
+    """
     keys = drive.to_mapping()
     if not keys:
         return ""
     lines = ["", "# the M2 drive around the PID (docs/model.md)", "[drive]"]
-    lines += [f"{k} = {v!r}" if isinstance(v, float) else f'{k} = "{v}"' for k, v in keys.items()]
+    for k, v in keys.items():
+        if comments and k in comments:
+            lines.append(f"# {k}: {comments[k]}")
+        lines.append(f"{k} = {v!r}" if isinstance(v, float) else f'{k} = "{v}"')
     return "\n".join(lines) + "\n"
 
 

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tomli_w
 
 from pipeline.io.atomic import write_text_atomic
+
+if TYPE_CHECKING:
+    from pipeline.model.drive import Drive
 
 MANIFEST_NAME = "campaign.toml"
 FORMAT_NAME = "benchcal-campaign"
@@ -174,6 +177,14 @@ def write_bench(folder: Path, toml_text: str) -> Path:
     from pipeline.io.atomic import write_text_atomic
 
     return write_text_atomic(Path(folder) / "bench.toml", toml_text)
+
+
+def bench_drive(folder: Path) -> Drive:
+    """The drive a raw campaign's ``bench.toml`` declares (its ``[drive]``; the ideal drive without one)."""
+    from pipeline.io.config import load_drive
+
+    path = Path(folder) / "bench.toml"
+    return load_drive(None, path if path.is_file() else None)
 
 
 def require_campaign_folders(folders: list[Path]) -> None:

@@ -48,6 +48,9 @@ DRIVE_KEYS: dict[str, str] = {
     "reference_integrates": "what theta_ref integrates: 'filtered' (the prefiltered command) or 'raw'",
 }
 
+#: The drive's time constants [s] (each >= 0; the ones ``fit --drive-params`` can estimate).
+DRIVE_TIME_CONSTANTS: tuple[str, ...] = ("torque_lag_s", "delay_s", "speed_filter_s", "reference_filter_s")
+
 #: Keys a drive may have that benchcal does not model yet, with the reason it refuses them.
 NOT_MODELLED: dict[str, str] = {
     "sample_time_s": "a sampled speed loop (zero-order hold) is not modelled yet; leave it out for a "
@@ -85,7 +88,7 @@ class Drive:
 
     def __post_init__(self) -> None:
         """Check every key (a one-line error naming it); whole numbers are kept as floats."""
-        for key in ("torque_lag_s", "delay_s", "speed_filter_s", "reference_filter_s"):
+        for key in DRIVE_TIME_CONSTANTS:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                 msg = f"drive {key!r}: expected a finite number of seconds >= 0, got {v!r}"

@@ -357,6 +357,17 @@ def _limits(name: str, val: dict[str, Any] | None) -> list[tuple[float, str]]:
     return [(value, label) for value, label, _ in limit_lines(name, used)]
 
 
+def _prior_value(name: str, base: Any, attrs: dict[str, Any]) -> float:
+    """A fitted parameter's value before the fit: in ``base``, or a drive time constant in the campaign's drive.
+
+    The campaign's drive is ``fit.h5``'s ``drive_prior`` (the keys that differ from the paper's ideal drive,
+    whose time constants are 0 s).
+    """
+    if hasattr(base, name):
+        return float(getattr(base, name))
+    return float(dict(attrs.get("drive_prior") or {}).get(name, 0.0))
+
+
 def _identification(r: CampaignResults, s: Section) -> Section:
     if r.fit is None:
         return s.add(_missing("the damping fit", "benchcal fit processed/NAME"))
@@ -370,8 +381,8 @@ def _identification(r: CampaignResults, s: Section) -> Section:
              "sensitivity": float(arrays["sensitivity"][i]),
              "cost_rise_down10_pct": 100 * float(arrays["profile"][i, 0]) if "profile" in arrays else None,
              "cost_rise_up10_pct": 100 * float(arrays["profile"][i, 1]) if "profile" in arrays else None,
-             "campaign_value": float(getattr(base, n)),
-             "table1_value": float(getattr(TABLE1, n))} for i, n in enumerate(free)]
+             "campaign_value": _prior_value(n, base, attrs), "table1_value": _prior_value(n, TABLE1, {})}
+            for i, n in enumerate(free)]
     s.add(Paragraph(f"Least-squares fit of {len(free)} parameters over {attrs['n_residuals']} residuals "
                     f"({attrs['n_evaluations']} model evaluations, cost {float(attrs['cost']):.6g}). Intervals are "
                     "95 % from the Jacobian, allowing for residuals correlated along frequency. A parameter the "
@@ -382,8 +393,8 @@ def _identification(r: CampaignResults, s: Section) -> Section:
                     "prior value (campaign_value)."))
     s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "cost_rise_down10_pct",
                  "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
-                caption="Identified parameters (N m s/rad for dampings); cost rise [%] with the parameter a decade "
-                        "down or up and the others refitted"))
+                caption="Identified parameters (N m s/rad for dampings, s for the drive's time constants); cost "
+                        "rise [%] with the parameter a decade down or up and the others refitted"))
     per = attrs["per_frf"]
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
                  "worst_peak_shift_pct"], per, caption="Fit quality per FRF"))

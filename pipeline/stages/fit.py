@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept_priors
+from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept_drive, kept_priors
 from pipeline.identify.fit import FitData, model_of
 from pipeline.io.campaign import CampaignStore
+from pipeline.model.drive import DRIVE_TIME_CONSTANTS
 from pipeline.model.params import DAMPING_KEYS
 from pipeline.model.responses import CHIRP_FRFS, model_response
 from pipeline.signals.chain import MeasurementChain
@@ -36,6 +37,19 @@ class FitSettings:
     seed: int = 0
     n_bootstrap: int = 0
     correct_estimator: bool = True
+    #: drive time constants to estimate beside ``free`` (:data:`~pipeline.identify.fit.DRIVE_TIME_CONSTANTS`)
+    drive_params: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        """Check the drive keys (a one-line error naming the option)."""
+        bad = [k for k in self.drive_params if k not in DRIVE_TIME_CONSTANTS]
+        if bad:
+            msg = f"--drive-params: expected some of {', '.join(DRIVE_TIME_CONSTANTS)}, got {bad[0]!r}"
+            raise ConfigError(msg)
+        both = set(self.drive_params) & set(self.free)
+        if both:
+            msg = f"--drive-params: {sorted(both)[0]!r} is already in --free"
+            raise ConfigError(msg)
 
 
 def _frf_tests(store: CampaignStore, tests: tuple[str, ...] | None) -> list[str]:
@@ -55,7 +69,7 @@ def _frf_tests(store: CampaignStore, tests: tuple[str, ...] | None) -> list[str]
 
 def _fit_data_of(store: CampaignStore, frf_settings: dict[str, dict[str, Any]], chain: MeasurementChain
                  ) -> list[FitData]:
-    drive = store.drive()                       # the closed-loop tests ran through the campaign's drive
+    drive = store.prior_drive()                 # the closed-loop tests ran through the campaign's drive
     return [d for tid, s in frf_settings.items()
             for d in fit_data(tid, store.load_entry(tid), store.load_frf(tid), s, chain, drive)]
 
@@ -111,7 +125,7 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     data = _fit_data_of(store, frf_settings, chain)
     records = ({tid: store.load_test(tid) for tid in dict.fromkeys(d.test_id for d in data)}
                if settings.correct_estimator else None)
-    fit = fit_campaign(data, store.prior_params(), free=settings.free, records=records,
+    fit = fit_campaign(data, store.prior_params(), free=settings.free + settings.drive_params, records=records,
                        frf_settings=frf_settings if records else None, hold_hz=chain.hold_hz,
                        n_starts=settings.n_starts, seed=settings.seed, n_bootstrap=settings.n_bootstrap,
                        progress=progress)
@@ -119,9 +133,11 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     attrs = {"free": ", ".join(res.free), "cost": res.cost, "n_residuals": res.n_residuals,
              "n_evaluations": res.n_evaluations, "per_frf_json": json.dumps(res.per_frf),
              "starts_json": json.dumps(res.starts),
-             "estimator_bias": "corrected at the first fit's optimum" if fit.correct_estimator else "not corrected"}
+             "estimator_bias": "corrected at the first fit's optimum" if fit.correct_estimator else "not corrected",
+             "drive_prior_json": json.dumps(store.prior_drive().to_mapping())}
     model, comments = kept_priors(res.params, store.prior_params(), res.free, res.identifiable, res.values)
-    toml, h5 = store.save_fit(model, _arrays(fit, chain), attrs, comments)
+    drive, drive_comments = kept_drive(res, store.prior_drive())
+    toml, h5 = store.save_fit(model, _arrays(fit, chain), attrs, comments | drive_comments, drive)
     n_id = int(res.identifiable.sum())
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
                         note=f"{n_id} of {len(res.free)} parameters identifiable, cost {res.cost:.4g}")

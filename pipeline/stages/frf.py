@@ -28,7 +28,7 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
         ) -> StageOutcome:
     """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated."""
     ids = store.require_tests()
-    params, drive = store.prior_params(), store.drive()
+    params, drive = store.prior_params(), store.prior_drive()
     chain = MeasurementChain.from_logger(store.logger_info())
     if settings.input_hold_hz is not None:
         chain = replace(chain, hold_hz=settings.input_hold_hz)

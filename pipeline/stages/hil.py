@@ -12,9 +12,8 @@ from pipeline.hil.logging import HIL_CHANNELS, hil_raw_test
 from pipeline.hil.simulate import HilResult, maneuvers, simulate_hil
 from pipeline.io.config import drive_to_toml, load_drive, load_params, params_to_toml
 from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
-from pipeline.io.manifest import load_manifest_doc, write_bench, write_manifest
+from pipeline.io.manifest import bench_drive, load_manifest_doc, write_bench, write_manifest
 from pipeline.io.rawlog import write_test
-from pipeline.model.drive import IDEAL
 from pipeline.model.params import Gains, GearPair
 from pipeline.synth import LoggerConfig, channel_map, topic_layouts
 
@@ -45,7 +44,7 @@ def hil_stage(*, maneuver: str, gears: GearPair, folder: Path, params_file: Path
     doc = load_manifest_doc(folder)
     drive = load_drive(drive_file, params_file)
     if doc is not None:
-        held = load_drive(None, folder / "bench.toml") if (folder / "bench.toml").is_file() else IDEAL
+        held = bench_drive(folder)
         if drive_file is not None and drive != held:
             msg = (f"--drive {drive_file}: {folder} was simulated through the drive {held.describe()}; a campaign "
                    f"has one drive (give a new --out folder)")

@@ -19,7 +19,6 @@ from pipeline.hil.compare import COMPARE_MANEUVERS, METRIC_UNITS, CompareRun, co
 from pipeline.hil.simulate import MANEUVER_NAMES
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.hilpresets import load_engine, load_losses, load_vehicle
-from pipeline.model.drive import Drive
 from pipeline.model.params import Gains, GearPair
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -64,7 +63,7 @@ def run(store: CampaignStore, settings: HilCompareSettings | None = None, progre
     if not pairs:
         return StageOutcome(note="no closed-loop test: no current gains to compare")
     params = store.model_params()
-    drive = Drive.from_mapping(tuning.get("drive", {}), source=str(store.folder("tuning") / "tuning.json"))
+    drive = store.tuning_drive()
     engine, vehicle = load_engine(settings.engine), load_vehicle(settings.vehicle)
     losses = load_losses(settings.losses)
     runs: list[CompareRun] = []

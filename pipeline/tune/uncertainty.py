@@ -23,7 +23,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from pipeline.errors import FormatError
-from pipeline.model.drive import IDEAL, Drive
+from pipeline.model.drive import DRIVE_TIME_CONSTANTS, IDEAL, Drive
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import Requirements
 from pipeline.tune.grid import Evaluator, all_margins, margins_each, worst_of
@@ -71,7 +71,9 @@ class ParameterUncertainty:
         if ok.shape != (len(free),) or np.shape(arrays["correlation"]) != (len(free), len(free)):
             msg = f"fit: the intervals and correlation do not match its {len(free)} free parameters"
             raise FormatError(msg)
-        idx = [i for i in range(len(free)) if ok[i]]
+        # the drive's time constants (fit --drive-params) are not drawn: tune weighs the torque lag over a
+        # range of its own (calibration.LAG_RANGE_S), and the marginal of the rest is their submatrix
+        idx = [i for i in range(len(free)) if ok[i] and free[i] not in DRIVE_TIME_CONSTANTS]
         if not idx:
             return None
         lo, hi = np.asarray(arrays["ci_low"], dtype=float)[idx], np.asarray(arrays["ci_high"], dtype=float)[idx]
