@@ -135,7 +135,7 @@ def test_a_two_millisecond_torque_lag_moves_the_verdict_at_5_5() -> None:
 
 @pytest.mark.parametrize(("table", "match"), [
     ({"torque_lag": 0.002}, "unknown drive key 'torque_lag'"),
-    ({"sample_time_s": 0.001}, "'sample_time_s': a sampled speed loop"),
+    ({"sample_time_s": -0.001}, "'sample_time_s': expected a finite number of seconds >= 0"),
     ({"torque_lag_s": -0.001}, "'torque_lag_s': expected a finite number of seconds >= 0"),
     ({"torque_lag_s": "2 ms"}, "'torque_lag_s'"),
     ({"setpoint_weight_p": 1.5}, r"'setpoint_weight_p': expected a number in \[0, 1\]"),
@@ -228,11 +228,14 @@ def test_model_step_and_requirements_take_a_drive_file(tmp_path, capsys) -> None
     g4 = next(v for k, v in doc.items() if isinstance(v, dict) and "G4_RST_peak_max" in v)["G4_RST_peak_max"]
     assert g4["value"] == pytest.approx(1.406, abs=1e-3)
     assert g4["pass"] is True                                          # met through the lagged drive
+    # a sampled loop: what has no continuous state space says so in one line
     f.write_text("[drive]\nsample_time_s = 0.001\n")
-    assert main(["model", "frf", "--drive", str(f)]) == 2
+    assert main(["model", "frf", "--drive", str(f), "--response", "rst", "--f-max", "10"]) == 0
+    capsys.readouterr()
+    assert main(["hil", "simulate", "--maneuver", "tip-in", "--drive", str(f), "--out", str(tmp_path / "h")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
-    assert "drive.toml: drive key 'sample_time_s'" in err
+    assert "drive sample_time_s = 0.001: a sampled speed loop has no continuous state space" in err
 
 
 def test_the_time_metrics_through_a_drive_equal_the_closed_form_and_the_bench_simulation() -> None:

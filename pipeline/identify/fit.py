@@ -387,9 +387,11 @@ class Objective:
     def analytic(self) -> bool:
         """Whether the Jacobian is analytic: every free bench parameter a damping or stiffness coefficient.
 
-        A drive time constant's column is a central difference of the residuals either way.
+        A drive time constant's column is a central difference of the residuals either way; through a
+        sampled drive (no continuous state space) every column is a difference.
         """
-        return all(self.free[i].startswith(AFFINE_PREFIXES) for i in self._bench)
+        sampled = any(d.drive.sampled for d in self.data if d.loop == "closed")   # no state space to differentiate
+        return not sampled and all(self.free[i].startswith(AFFINE_PREFIXES) for i in self._bench)
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
         """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`).
@@ -568,7 +570,7 @@ def profile_costs(fun: Objective, theta: np.ndarray, mask: np.ndarray, lo: float
     n_free = len(fun.free)
     prof = np.full((n_free, 2), np.nan)
     tasks = [(int(i), j) for i in np.flatnonzero(mask) for j in range(2)]
-    if tasks:
+    if tasks and fun.analytic:
         fun.jac(theta)                  # dA/dp once, here, for every worker to inherit
     for task, (cost, used) in zip(tasks, fork_results(lambda k: _profile_point(fun, theta, *tasks[k], lo, hi),
                                                      len(tasks)), strict=True):

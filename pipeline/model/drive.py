@@ -22,8 +22,15 @@ without a ``[drive]`` section gives exactly what Eq. 6 gives.
 The delay is evaluated exactly in the frequency domain (``exp(-j omega delay_s)``, no Padé
 approximation: the FRFs and the requirement metrics); a state space (the time responses, the modes) holds
 it as a Padé approximant of order 6 (:data:`pipeline.model.statespace.PADE_ORDER`), which every output that
-uses it says.  A sampled speed loop (``sample_time_s``) is not
-modelled yet: a drive file that sets it is refused, so that no verdict silently ignores it.
+uses it says.
+
+A sampled speed loop (``sample_time_s`` > 0) computes Eq. 6 at t_k = k T from the samples of theta6, omega6
+and the reference, applies the command ``delay_s`` later and holds it over T (zero-order hold); the speed
+filter and the prefilter are then digital, the derivative a backward difference
+(:func:`pipeline.model.frf.sampled_terms`).  Its FRFs and requirement metrics are exact (the response's
+fundamental, :class:`pipeline.model.frf.PulseForm`), and so are its time responses and modes at the
+sample instants (:mod:`pipeline.model.sampled`); the continuous state space of Eq. 9 does not hold it, and
+what needs that (``synth``, ``hil``, the fit's estimator correction) refuses a sampled drive by name.
 """
 
 from __future__ import annotations
@@ -46,16 +53,11 @@ DRIVE_KEYS: dict[str, str] = {
     "setpoint_weight_d": "set-point weight c of the D term (1: Eq. 6; 0: D on the measurement) [-]",
     "reference_filter_s": "first-order prefilter of the speed reference [s]",
     "reference_integrates": "what theta_ref integrates: 'filtered' (the prefiltered command) or 'raw'",
+    "sample_time_s": "sample time of a discrete speed loop (zero-order hold; 0: continuous) [s]",
 }
 
 #: The drive's time constants [s] (each >= 0; the ones ``fit --drive-params`` can estimate).
 DRIVE_TIME_CONSTANTS: tuple[str, ...] = ("torque_lag_s", "delay_s", "speed_filter_s", "reference_filter_s")
-
-#: Keys a drive may have that benchcal does not model yet, with the reason it refuses them.
-NOT_MODELLED: dict[str, str] = {
-    "sample_time_s": "a sampled speed loop (zero-order hold) is not modelled yet; leave it out for a "
-                     "continuous loop, and give its computation delay as delay_s",
-}
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,8 @@ class Drive:
         Time constant of the speed reference's first-order prefilter [s], >= 0.
     reference_integrates : {"filtered", "raw"}
         Whether theta_ref integrates the prefiltered command or the raw one.
+    sample_time_s : float
+        Sample time of a discrete speed loop [s], >= 0 (0: continuous).
     """
 
     torque_lag_s: float = 0.0
@@ -85,10 +89,11 @@ class Drive:
     setpoint_weight_d: float = 1.0
     reference_filter_s: float = 0.0
     reference_integrates: str = "filtered"
+    sample_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         """Check every key (a one-line error naming it); whole numbers are kept as floats."""
-        for key in DRIVE_TIME_CONSTANTS:
+        for key in (*DRIVE_TIME_CONSTANTS, "sample_time_s"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                 msg = f"drive {key!r}: expected a finite number of seconds >= 0, got {v!r}"
@@ -111,19 +116,30 @@ class Drive:
 
     @property
     def exact_in_time(self) -> bool:
-        """Whether a state space holds the drive exactly (no delay: else the delay is a Padé approximant)."""
-        return self.delay_s == 0.0
+        """Whether its time responses are exact: a sampled loop's, or a continuous one's without a delay.
+
+        A continuous loop's delay is a Padé approximant in the state space.
+        """
+        return self.sampled or self.delay_s == 0.0
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the speed loop runs discretely (``sample_time_s`` > 0)."""
+        return self.sample_time_s > 0.0
+
+    def delay_samples(self) -> tuple[int, float]:
+        """A sampled loop's delay as (whole samples ell, the rest d [s]): delay_s = ell T + d, 0 <= d < T."""
+        T = self.sample_time_s
+        ell = math.floor(self.delay_s / T + 1e-12)
+        return ell, max(self.delay_s - ell * T, 0.0)
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], source: str = "drive") -> Drive:
-        """A drive from a ``[drive]`` table; an unknown key, or one not modelled yet, is refused by name."""
+        """A drive from a ``[drive]`` table; an unknown key is refused by name."""
         if not isinstance(table, Mapping):
             msg = f"{source}: [drive] must be a table of {', '.join(DRIVE_KEYS)}"
             raise ParameterError(msg)
         for key in table:
-            if key in NOT_MODELLED:
-                msg = f"{source}: drive key {key!r}: {NOT_MODELLED[key]}"
-                raise ParameterError(msg)
             if key not in DRIVE_KEYS:
                 msg = f"{source}: unknown drive key {key!r} (expected {', '.join(DRIVE_KEYS)})"
                 raise ParameterError(msg)

@@ -9,6 +9,7 @@ eigenbasis costs speed, never accuracy.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,7 @@ from pipeline.errors import ParameterError
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
+from pipeline.model.sampled import lagged_bench
 from pipeline.model.statespace import StateSpace, closed_loop, open_loop
 
 #: Relative accuracy (per element) that :func:`freqresp` guarantees before falling back to a solve.
@@ -346,7 +348,8 @@ def closed_loop_frf(
         Reference tracking or disturbance rejection.
     drive : Drive
         The drive around the PID (:mod:`pipeline.model.drive`).  The ideal one: the state space of Eq. 9;
-        another: the open loop's FRF closed through the drive's responses, its delay exact.
+        another: the open loop's FRF closed through the drive's responses, its delay exact; a sampled speed
+        loop exactly, as the fundamental of the response (:func:`sampled_terms`).
 
     Returns
     -------
@@ -361,8 +364,13 @@ def closed_loop_frf(
     if not drive.ideal:
         ol = open_loop(params, gears).select_outputs(("omega4", "omega6"))
         P = freqresp(ol.A, ol.B, ol.C, ol.D, f)                      # (2, 2, k): rows omega4, omega6
-        Cs, Cref = loop_terms(gains, 2.0 * np.pi * f, drive)
-        curves = closed_loop_from_plant(P, Cs, tau2, Cref)
+        w = 2.0 * np.pi * f
+        if drive.sampled:
+            Cs, Cref, L = sampled_terms(gains, w, drive, pulse_form(params, gears, drive)(w))
+            curves = closed_loop_from_plant(P, Cs, tau2, Cref, L)
+        else:
+            Cs, Cref = loop_terms(gains, w, drive)
+            curves = closed_loop_from_plant(P, Cs, tau2, Cref)
         keys = ("G4_RST", "G6_RST") if response == "rst" else ("G4_DR", "G6_DR")
         name = "omega_ref" if response == "rst" else "T1"
         return FRF(freq=f, H=np.stack([curves[k] for k in keys])[:, None, :], outputs=RESPONSES[response],
@@ -395,6 +403,7 @@ class Plant:
     modal: ModalForm        # outputs (omega4, omega6), inputs (T1, T6)
     ol_freq_hz: np.ndarray  # damped natural frequencies of the oscillating open-loop modes [Hz]
     drive: Drive = IDEAL    # the drive around the PID (pipeline.model.drive): its loop closes through it
+    pulse: PulseForm | None = None   # a sampled speed loop's view of the bench (pulse_form), else None
 
     def evaluate(self, omega: np.ndarray) -> np.ndarray:
         """Plant FRF at angular frequencies ``omega`` [rad/s] -> (2, 2, *omega.shape).
@@ -433,7 +442,8 @@ def make_plant(params: BenchParameters, gears: GearPair, drive: Drive = IDEAL) -
     lam = mf.lam
     osc = lam[(lam.imag > 0) & (np.abs(lam) > 1e-9 * np.max(np.abs(lam)))]
     return Plant(gears=gears, tau2=stage_values(params, gears).tau2, modal=mf,
-                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive)
+                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive,
+                 pulse=pulse_form(params, gears, drive) if drive.sampled else None)
 
 
 GainValue = float | np.ndarray
@@ -505,6 +515,121 @@ def loop_terms(gains: Gains | np.ndarray, omega: np.ndarray, drive: Drive = IDEA
     return D * M * c_fb, D * c_ref
 
 
+@dataclass(frozen=True, eq=False)
+class PulseForm:
+    """What a sampled speed loop sees of the bench: its samples of [theta6, omega6] per held command.
+
+    The drive computes its command c_k at t_k = k T from the samples, applies it ``delay_s`` = ell T + d
+    later (0 <= d < T) and holds it for T (zero-order hold); the torque lag and the bench are continuous.
+    Each pole lam_i (residue R_i from the command to [theta6, omega6]) then contributes exactly
+    (the step-invariant transform with a fractional delay)
+
+        P_d(z) = z^-ell sum_i R_i (g0_i + g1_i z^-1) / (z - mu_i),   mu_i = exp(lam_i T),
+        g0_i = (exp(lam_i (T - d)) - 1)/lam_i,   g1_i = exp(lam_i (T - d)) (exp(lam_i d) - 1)/lam_i.
+    """
+
+    T: float                # sample time [s]
+    ell: int                # whole samples of the delay
+    mu: np.ndarray          # (n,) discrete poles
+    g0: np.ndarray          # (2, n) R_i g0_i: rows theta6 [rad/(N m)], omega6 [(rad/s)/(N m)]
+    g1: np.ndarray          # (2, n) R_i g1_i
+
+    def __call__(self, omega: np.ndarray) -> np.ndarray:
+        """P_d(exp(j omega T)) at angular frequencies ``omega`` [rad/s] of any shape -> (2, *omega.shape)."""
+        w = np.asarray(omega, dtype=float)
+        out = pulse_values(self.mu[None], self.g0[None], self.g1[None], self.ell, self.T, w.reshape(1, -1))
+        return out.reshape(2, *w.shape)
+
+
+def pulse_values(mu: np.ndarray, g0: np.ndarray, g1: np.ndarray, ell: int, T: float, omega: np.ndarray
+                 ) -> np.ndarray:
+    """Stacked :class:`PulseForm` s (``mu`` (p, n), ``g0``, ``g1`` (p, 2, n)) at ``omega`` (p or 1, k) -> (2, p, k)."""
+    zi = np.exp(-1j * omega * T)[..., None]                    # (rows, k, 1)
+    inv = zi / (1.0 - mu[:, None, :] * zi)                     # 1/(z - mu), (rows, k, n)
+    out = np.einsum("pon,pkn->opk", g0, inv) + np.einsum("pon,pkn->opk", g1, inv * zi)
+    return out * zi[..., 0] ** ell
+
+
+def _phi(x: np.ndarray) -> np.ndarray:
+    """(exp(x) - 1)/x, 1 at x = 0 (complex)."""
+    small = np.abs(x) < 1e-300
+    return np.where(small, 1.0, np.expm1(x) / np.where(small, 1.0, x))
+
+
+def pulse_form(params: BenchParameters, gears: GearPair, drive: Drive) -> PulseForm:
+    """The :class:`PulseForm` of a gear pair through a sampled drive (``drive.sample_time_s`` > 0).
+
+    The bench's open loop (Eq. 4) from T6, with the drive's torque lag in series, diagonalised once.
+    """
+    A, b, _ = lagged_bench(params, gears, drive)
+    C = np.zeros((2, A.shape[0]))
+    C[0, 5] = C[1, 11] = 1.0                         # theta6, omega6
+    mf = modal_form(A, b, C, np.zeros((2, 1)))
+    T = drive.sample_time_s
+    ell, d = drive.delay_samples()
+    lam = mf.lam
+    g0 = (T - d) * _phi(lam * (T - d))
+    g1 = np.exp(lam * (T - d)) * d * _phi(lam * d)
+    R = mf.R[:, 0, :]
+    return PulseForm(T=T, ell=ell, mu=np.exp(lam * T), g0=R * g0, g1=R * g1)
+
+
+def sampled_terms(gains: Gains | np.ndarray, omega: np.ndarray, drive: Drive, pd: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A sampled speed loop's feedback path, reference path and loop gain ``(Cs, Cref, L)``.
+
+    The drive samples theta6, omega6 and the reference at t_k = k T (``drive.sample_time_s``) and runs
+    Eq. 6 discretely: Ki on the sampled angle error (exact), Kp on the speed, Kd on the backward difference
+    of the speed through the derivative filter, ``Dd(z) = (1 - 1/z)/(T + tF (1 - 1/z))``; the speed
+    filter and the reference prefilter are first-order digital filters ``(1 - a)/(1 - a/z)`` with
+    ``a = exp(-T/tau)``.  The command is held (and delayed) as :class:`PulseForm` says, through the
+    continuous torque lag.  At z = exp(j omega T), with the hold's fundamental
+    ``H = exp(-j omega delay) (1 - 1/z)/(j omega T)`` and the lag ``1/(1 + j omega torque_lag_s)``:
+
+        Cs   = lag H M_d (Ki/(j omega) + Kp + Kd Dd),
+        Cref = lag H ((b Kp + c Kd Dd) R_d + (Ki/(j omega)) (R_d, or 1 if theta_ref integrates the raw
+               command)),
+        L    = M_d (Ki P_theta + (Kp + Kd Dd) P_omega),
+
+    ``P_theta``, ``P_omega`` the sampled bench (``pd``).  These give the response's fundamental (the
+    component at the input's frequency; the hold adds components at omega + m 2 pi/T, which no FRF
+    estimate at omega sees) exactly: :func:`closed_loop_curve` with ``L``.
+
+    Parameters
+    ----------
+    gains : Gains or (n_sets, 4) array_like
+        The PID (:func:`pid_response`).
+    omega : ndarray
+        Angular frequencies [rad/s] (:func:`pid_response`).
+    drive : Drive
+        A sampled drive.
+    pd : (2, ...) complex ndarray
+        :class:`PulseForm` at ``omega``.
+
+    Returns
+    -------
+    Cs, Cref, L : complex ndarray
+        Shaped as :func:`pid_response`'s result.
+    """
+    w = np.asarray(omega, dtype=float)
+    kp, ki, kd, tf = _gain_columns(gains)
+    T = drive.sample_time_s
+    jw = 1j * w
+    zi = np.exp(-jw * T)
+    dd = (1.0 - zi) / (T + tf * (1.0 - zi))
+
+    def digital(tau: float) -> np.ndarray | float:
+        return 1.0 if tau == 0 else (1.0 - math.exp(-T / tau)) / (1.0 - math.exp(-T / tau) * zi)
+
+    M, R = digital(drive.speed_filter_s), digital(drive.reference_filter_s)
+    hold = np.exp(-jw * drive.delay_s) * (1.0 - zi) / (jw * T) / (1.0 + jw * drive.torque_lag_s)
+    integral = ki / jw
+    p_term = kp + kd * dd
+    c_ref = (drive.setpoint_weight_p * kp + drive.setpoint_weight_d * kd * dd) * R \
+        + integral * (R if drive.reference_integrates == "filtered" else 1.0)
+    return hold * M * (integral + p_term), hold * c_ref, M * (ki * pd[0] + p_term * pd[1])
+
+
 #: Plant channels (output, input) each closed-loop curve needs: output 0 = omega4, 1 = omega6; input 0 = T1,
 #: 1 = T6.  P66 is always last.
 CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
@@ -514,7 +639,7 @@ CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {
 
 
 def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: float | np.ndarray,
-                      Cref: np.ndarray | None = None) -> np.ndarray:
+                      Cref: np.ndarray | None = None, L: np.ndarray | None = None) -> np.ndarray:
     """One closed-loop curve from its plant channels (``CURVE_CHANNELS[name]``, P66 last) and the PID response.
 
     With L = P66 Cs: G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L),
@@ -533,27 +658,32 @@ def closed_loop_curve(name: str, P: list[np.ndarray], Cs: np.ndarray, tau2: floa
         The MT stage's overall ratio.
     Cref : ndarray, optional
         The reference path [N m/(rad/s)]; None: ``Cs`` (Eq. 6).
+    L : ndarray, optional
+        The loop gain, where it is not ``P66 Cs``: a sampled speed loop's (:func:`sampled_terms`), whose
+        feedback sees the sampled speed; then G6_DR = P16 - P66 Cs P16/(1+L).
 
     Returns
     -------
     complex ndarray
         The curve at the frequencies (G*_RST dimensionless, G*_DR [(rad/s)/(N m)]).
     """
-    L = P[-1] * Cs
+    sampled = L is not None
+    if L is None:
+        L = P[-1] * Cs
     if name == "G6_RST":
         return L / (1.0 + L) if Cref is None else P[-1] * Cref / (1.0 + L)
     if name == "G4_RST":
         return tau2 * P[0] * (Cs if Cref is None else Cref) / (1.0 + L)
     if name == "G6_DR":
-        return P[0] / (1.0 + L)
+        return P[0] - P[1] * Cs * P[0] / (1.0 + L) if sampled else P[0] / (1.0 + L)
     if name == "G4_DR":
         return P[0] - P[2] * Cs * P[1] / (1.0 + L)
     msg = f"curve: expected one of {', '.join(CURVE_CHANNELS)}, got {name!r}"
     raise ParameterError(msg)
 
 
-def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float, Cref: np.ndarray | None = None
-                           ) -> dict[str, np.ndarray]:
+def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float, Cref: np.ndarray | None = None,
+                           L: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Closed-loop RST and DR FRFs from the plant FRF ``P`` (2, 2, ...) and the PID response ``Cs``.
 
     ``P[0]`` is omega4, ``P[1]`` omega6; ``P[:, 0]`` from T1, ``P[:, 1]`` from T6.  ``Cs`` broadcasts
@@ -569,13 +699,15 @@ def closed_loop_from_plant(P: np.ndarray, Cs: np.ndarray, tau2: float, Cref: np.
         The MT stage's overall ratio.
     Cref : complex ndarray, optional
         A drive's reference path (:func:`closed_loop_curve`); None: ``Cs``.
+    L : complex ndarray, optional
+        A sampled loop's loop gain (:func:`closed_loop_curve`); None: ``P66 Cs``.
 
     Returns
     -------
     dict of str to complex ndarray
         ``G4_RST``, ``G6_RST``, ``G4_DR``, ``G6_DR``, each of the shape of ``P[0, 0]``.
     """
-    return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2, Cref)
+    return {name: closed_loop_curve(name, [P[o, i] for o, i in chans], Cs, tau2, Cref, L)
             for name, chans in CURVE_CHANNELS.items()}
 
 

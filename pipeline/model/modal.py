@@ -78,9 +78,17 @@ def modes_of(A: np.ndarray, reduction: np.ndarray) -> list[Mode]:
     list of Mode
         The rigid-body mode(s), then real poles, then oscillating modes, each group by frequency.
     """
+    lam, V = np.linalg.eig(A)
+    return modes_from(lam, V, reduction)
+
+
+def modes_from(lam: np.ndarray, V: np.ndarray, reduction: np.ndarray) -> list[Mode]:
+    """:func:`modes_of` from eigenvalues ``lam`` [1/s] and eigenvectors ``V`` (columns, coordinates first).
+
+    A sampled loop's are its discrete eigenvalues as ln(mu)/T (:func:`pipeline.model.sampled.loop_eigenvalues`).
+    """
     reduction = np.asarray(reduction, dtype=float)
     n_dof = reduction.size
-    lam, V = np.linalg.eig(A)
     lam_max = float(np.max(np.abs(lam)))
     zero = np.abs(lam) <= ZERO_EIG_RTOL * lam_max
     real = (np.abs(lam.imag) <= ZERO_EIG_RTOL * lam_max) & ~zero
@@ -174,6 +182,11 @@ def closed_loop_modes(params: BenchParameters, gears: GearPair, gains: Gains, dr
     -------
     list of Mode
     """
+    if drive is not None and drive.sampled:
+        from pipeline.model.sampled import discrete_loop, loop_eigenvalues
+
+        lam, V = loop_eigenvalues(discrete_loop(params, gears, gains, drive))
+        return modes_from(lam, V, m1_reduction(params, gears))
     modes = modes_of(closed_loop(params, gears, gains, drive=drive).A, m1_reduction(params, gears))
     if drive is None or drive.delay_s == 0.0:
         return modes

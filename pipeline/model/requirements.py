@@ -25,7 +25,15 @@ import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.drive import IDEAL, Drive
-from pipeline.model.frf import CURVE_CHANNELS, Plant, closed_loop_curve, loop_terms, pid_response
+from pipeline.model.frf import (
+    CURVE_CHANNELS,
+    Plant,
+    closed_loop_curve,
+    loop_terms,
+    pid_response,
+    pulse_values,
+    sampled_terms,
+)
 
 
 @dataclass(frozen=True)
@@ -381,6 +389,7 @@ class _Bench:
     M: dict[str, np.ndarray]        # curve name -> (p, 2n, 2c): [Re, Im] of 1/(jw - lam) -> [Re P, Im P] per channel
     tau2: np.ndarray                # (p, 1) speed ratio of the second stage
     drive: Drive = IDEAL            # the drive the loop closes through (one for every plant)
+    pulse: tuple[np.ndarray, ...] | None = None   # a sampled loop's PulseForms stacked: mu, g0, g1 (p, ...)
 
     @classmethod
     def of(cls, plants: Sequence[Plant]) -> _Bench:
@@ -400,7 +409,20 @@ class _Bench:
         if len(drives) > 1:
             msg = "plants: every plant of one evaluation must close its loop through the same drive"
             raise ParameterError(msg)
-        return cls(lam.real, lam.imag, M, np.array([[p.tau2] for p in plants]), plants[0].drive)
+        pulse = None
+        if plants[0].drive.sampled:
+            forms = [p.pulse for p in plants]
+            if any(f is None or f.mu.shape != forms[0].mu.shape for f in forms):   # type: ignore[union-attr]
+                msg = "plants: a sampled loop's plants must each have its pulse form, of one pole count"
+                raise ParameterError(msg)
+            pulse = tuple(np.stack([getattr(f, k) for f in forms]) for k in ("mu", "g0", "g1"))
+        return cls(lam.real, lam.imag, M, np.array([[p.tau2] for p in plants]), plants[0].drive, pulse)
+
+    def _pulse(self, omega: np.ndarray) -> np.ndarray:
+        """The stacked pulse forms (:class:`~pipeline.model.frf.PulseForm`) at ``omega`` -> (2, rows, k)."""
+        assert self.pulse is not None
+        mu, g0, g1 = self.pulse
+        return pulse_values(mu, g0, g1, self.drive.delay_samples()[0], self.drive.sample_time_s, omega)
 
     def curves(self, gains: np.ndarray, names: tuple[str, ...], omega: np.ndarray) -> list[np.ndarray]:
         """|closed-loop curves ``names``| (rows, k) at angular frequencies ``omega`` (rows or 1, k) [rad/s]."""
@@ -408,8 +430,11 @@ class _Bench:
         d = omega[..., None] - self.li[:, None, :]
         inv = 1.0 / (lr * lr + d * d)
         T = np.concatenate([-lr * inv, -d * inv], axis=-1)    # [Re, Im] of 1/(jw - lam), (rows, k, 2n)
+        L = None
         if self.drive.ideal:
             Cs, Cref = pid_response(gains, omega), None
+        elif self.drive.sampled:
+            Cs, Cref, L = sampled_terms(gains, omega, self.drive, self._pulse(omega))
         else:
             Cs, Cref = loop_terms(gains, omega, self.drive)
         out = []
@@ -419,7 +444,7 @@ class _Bench:
             PQ = (T.reshape(-1, T.shape[-1]) @ M[0]).reshape(*T.shape[:-1], M.shape[-1]) if M.shape[0] == 1 \
                 else T @ M
             P = [PQ[..., 2 * c] + 1j * PQ[..., 2 * c + 1] for c in range(M.shape[-1] // 2)]
-            out.append(np.abs(closed_loop_curve(name, P, Cs, self.tau2, Cref)))
+            out.append(np.abs(closed_loop_curve(name, P, Cs, self.tau2, Cref, L)))
         return out
 
     def curve(self, gains: np.ndarray, name: str, omega: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pipeline.errors import ParameterError
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 
@@ -242,6 +243,11 @@ def close_speed_loop(ol: StateSpace, gains: Gains, drive: Drive | None = None) -
         The closed loop of Eq. (9): 14 states, inputs [T1, theta_ref, omega_ref, alpha_ref] (and the drive's
         own states after them, :func:`pipeline.model.drive.close_loop_with_drive`).
     """
+    if drive is not None and drive.sampled:
+        msg = (f"drive sample_time_s = {drive.sample_time_s:g}: a sampled speed loop has no continuous state space "
+               f"(Eq. 9); its FRFs, requirements, step response and modes are exact in `benchcal model` and "
+               f"`tune`, but this (the simulation of a test, a HiL run) needs a continuous loop")
+        raise ParameterError(msg)
     if drive is not None and not drive.ideal:
         return close_loop_with_drive(ol, gains, drive)
     n = 14

@@ -83,8 +83,9 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     gains : Gains
         The PID of Eq. 6.
     drive : Drive
-        The drive around it (a delay as the state space's Pade approximant,
-        :data:`pipeline.model.statespace.PADE_ORDER`).
+        The drive around it (a continuous loop's delay as the state space's Pade approximant,
+        :data:`pipeline.model.statespace.PADE_ORDER`; a sampled loop exactly, :mod:`pipeline.model.sampled`,
+        on a grid of a whole fraction of its period within 1/fs).
     scenario : StepScenario
         The steps.
 
@@ -92,6 +93,8 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     -------
     StepResponse
     """
+    if drive.sampled:
+        return _sampled_step(params, gears, gains, drive, scenario)
     sys = closed_loop(params, gears, gains, drive=drive)
     n = sys.A.shape[0]
     i_t1, i_th, i_om, i_al = (sys.inputs.index(k) for k in ("T1", "theta_ref", "omega_ref", "alpha_ref"))
@@ -115,6 +118,22 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     w6 = sys.states.index("omega6")
     y = np.concatenate([Z1[:-1, w6], Z2[:, w6]])
     return StepResponse(t=np.arange(y.size) * dt, omega6=y, t_disturbance=m1 * dt)
+
+
+def _sampled_step(params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive, scenario: StepScenario
+                  ) -> StepResponse:
+    """:func:`step_response` of a sampled loop: exact at T/N, N the fewest points per period within 1/fs."""
+    from pipeline.model.sampled import discrete_loop, simulate_sampled
+
+    T = drive.sample_time_s
+    n_sub = max(1, math.ceil(T * scenario.fs - 1e-9))
+    loop = discrete_loop(params, gears, gains, drive, n_sub)
+    m1 = round(scenario.delay / T)
+    K = m1 + round(scenario.after / T) + 1
+    k = np.arange(K)
+    T1 = np.where(np.repeat(k, n_sub) >= m1, scenario.torque_step, 0.0)
+    x, _ = simulate_sampled(loop, scenario.step * T * k, np.full(K, scenario.step), T1)
+    return StepResponse(t=np.arange(K * n_sub) * (T / n_sub), omega6=x[:, 11], t_disturbance=m1 * T)
 
 
 def step_metrics(r: StepResponse, scenario: StepScenario = StepScenario(), *, rise: str = "10-90",
@@ -175,7 +194,12 @@ def closed_loop_mode(params: BenchParameters, gears: GearPair, gains: Gains, dri
 
     It is what sets the reference step's overshoot.
     """
-    lam = np.linalg.eigvals(closed_loop(params, gears, gains, drive=drive).A)
+    if drive.sampled:
+        from pipeline.model.sampled import discrete_loop, loop_eigenvalues
+
+        lam = loop_eigenvalues(discrete_loop(params, gears, gains, drive))[0]
+    else:
+        lam = np.linalg.eigvals(closed_loop(params, gears, gains, drive=drive).A)
     osc = lam[lam.imag > 1e-9 * max(1.0, float(np.abs(lam).max()))]
     if osc.size == 0:
         return math.nan, math.nan

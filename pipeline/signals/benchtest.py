@@ -241,7 +241,8 @@ def simulate_test(
     backlash : float
         Total angular clearance of the MT stage [rad] (0: linear).
     drive : Drive, optional
-        The drive around the PID (closed loop; :mod:`pipeline.model.drive`, without a delay); None: Eq. 6.
+        The drive around the PID (closed loop; :mod:`pipeline.model.drive`; a continuous loop's delay as the
+        state space's Pade approximant, a sampled loop exactly, :func:`_sampled_test`); None: Eq. 6.
 
     Returns
     -------
@@ -258,6 +259,9 @@ def simulate_test(
     closed = omega_ref is not None
     sv = stage_values(params, gears)
     T1 = np.broadcast_to(np.asarray(T1, dtype=float), (N,))
+    if driven and drive is not None and drive.sampled and gains is not None and omega_ref is not None:
+        return _sampled_test(params, gears, t, T1, np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,)),
+                             gains, drive)
 
     def system(contact: bool) -> StateSpace:
         if gains is not None:
@@ -279,6 +283,38 @@ def simulate_test(
     return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=np.asarray(T6_out),
                           omega_ref=np.array(w_ref) if w_ref is not None else None, T_GB2=T_GB2, T_SA2=T_SA2,
                           contact=contact)
+
+
+def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, w_ref: np.ndarray,
+                  gains: Gains, drive: Drive) -> TestSimulation:
+    """A closed-loop test through a sampled drive (:mod:`pipeline.model.sampled`), from its steady motion.
+
+    The drive samples the reference (theta_ref the integral of omega_ref to each of its instants) every
+    ``sample_time_s``, which must be a whole number of the record's samples.
+    """
+    from pipeline.model.sampled import discrete_loop, simulate_sampled, steady_motion
+
+    dt = float(t[1] - t[0])
+    n_sub = round(drive.sample_time_s / dt)
+    if n_sub < 1 or abs(n_sub * dt - drive.sample_time_s) > 1e-9 * drive.sample_time_s:
+        msg = (f"drive sample_time_s = {drive.sample_time_s:g}: a simulated test's sample interval ({dt:g} s) must "
+               f"divide it")
+        raise ParameterError(msg)
+    loop = discrete_loop(params, gears, gains, drive, n_sub)
+    K = -(-t.size // n_sub)
+    pad = K * n_sub - t.size
+    th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
+    th_k = np.pad(th_ref, (0, pad), mode="edge")[::n_sub]
+    w_k = np.pad(w_ref, (0, pad), mode="edge")[::n_sub]
+    x, T6 = simulate_sampled(loop, th_k, w_k, np.pad(T1, (0, pad), mode="edge"),
+                             steady_motion(loop, float(w_ref[0]), float(T1[0])))
+    x, T6 = x[:t.size], T6[:t.size]
+    theta, omega = x[:, :6], x[:, 6:12]
+    tau2 = stage_values(params, gears).tau2
+    T_GB2 = params.k_GB2 * (theta[:, 4] - theta[:, 5] / tau2)
+    T_SA2 = params.k_SA2 * (theta[:, 3] - theta[:, 4]) + params.c_SA2 * (omega[:, 3] - omega[:, 4])
+    return TestSimulation(t=t, theta=theta, omega=omega, T1=np.array(T1), T6=T6, omega_ref=np.array(w_ref),
+                          T_GB2=T_GB2, T_SA2=T_SA2, contact=np.where(T_GB2 >= 0.0, 1, -1).astype(np.int8))
 
 
 def _entry_input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:

@@ -157,7 +157,7 @@ def _modal_run(md: ModalDiscrete, u: np.ndarray, x0: np.ndarray, C: np.ndarray |
     return (Xo @ Q).T
 
 
-def _scan_run(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
+def scan_run(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """States by a vectorised doubling scan of x[k+1] = Ad x[k] + Bd u[k] (no eigenbasis needed)."""
     N = u.shape[0]
     s = np.empty((N, Ad.shape[0]))
@@ -217,7 +217,7 @@ def simulate(A: np.ndarray, B: np.ndarray, u: np.ndarray, dt: float, x0: np.ndar
         if method == "modal" or md.cond <= MODAL_COND_MAX:
             return _modal_run(md, u, x0, None if C is None else np.asarray(C, dtype=float))
     Ad, Bd = zoh(A, B, dt)
-    x = _scan_run(Ad, Bd, u, x0)
+    x = scan_run(Ad, Bd, u, x0)
     return x if C is None else x @ np.asarray(C, dtype=float).T
 
 
