@@ -166,3 +166,15 @@ def test_a_test_simulated_through_a_sampled_drive_equals_the_difference_equation
     with pytest.raises(Exception, match="sample interval"):
         simulate_test(TABLE1, GEARS, np.arange(100) / 3500.0, np.zeros(100), omega_ref=np.zeros(100),
                       gains=TABLE3, drive=drive)
+
+
+def test_a_sampled_drive_reads_its_reference_at_its_instants_so_the_records_hold_is_not_the_benchs() -> None:
+    from pipeline.model.frf import zoh_factor
+    from pipeline.signals.chain import MeasurementChain
+
+    chain = MeasurementChain(hold_hz=10_000.0, commands=frozenset({"w_ref"}))
+    f = np.array([10.0, 80.0])
+    np.testing.assert_allclose(chain.through(Drive(torque_lag_s=0.002)).response(f, "w_ref", "w6"),
+                               zoh_factor(f, 10_000.0))
+    np.testing.assert_allclose(chain.through(DRIVES[1]).response(f, "w_ref", "w6"), 1.0)
+    np.testing.assert_allclose(chain.through(DRIVES[1]).response(f, "T1", "w6"), chain.response(f, "T1", "w6"))

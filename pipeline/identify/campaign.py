@@ -122,7 +122,7 @@ def fit_data(test_id: str, entry: dict[str, Any], frfs: Mapping[str, Mapping[str
         fr = x["freq"][sel]
         out.append(FitData(test_id=test_id, name=name, gears=GearPair(entry["g1"], entry["g2"]), gains=gains,
                            freq=fr, H=x["H"][sel], coherence=x["coherence"][sel],
-                           chain=chain.response(fr, x["input"], x["output"]), correlated_bins=reach,
+                           chain=chain.through(drive).response(fr, x["input"], x["output"]), correlated_bins=reach,
                            loop=CHIRP_FRFS[kind].loop, input=str(x["input"]), output=str(x["output"]),
                            drive=drive))
     return out

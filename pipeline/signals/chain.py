@@ -7,11 +7,12 @@ multiplies a model FRF so that model and estimate are seen the same way.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from pipeline.model.drive import Drive
 from pipeline.model.frf import zoh_factor
 
 
@@ -100,6 +101,16 @@ class MeasurementChain:
                       if isinstance(v, dict) and v.get("bandwidth_hz")}
         commands = frozenset(k for k, v in channels.items() if isinstance(v, dict) and v.get("command") is True)
         return cls(logger.get("input_hold_hz"), bandwidths, commands)
+
+    def through(self, drive: Drive) -> MeasurementChain:
+        """The chain a closed-loop FRF is seen through with ``drive``.
+
+        A sampled drive (``sample_time_s``) reads its speed reference at its own instants: the record's
+        hold of that command never reaches the bench, so it is no longer a held input.
+        """
+        if not drive.sampled:
+            return self
+        return replace(self, commands=self.commands - {"w_ref"})
 
     def input_hold_hz(self, inp: str) -> float | None:
         """The hold that enters FRFs of input ``inp``: ``hold_hz`` for a logged command, else None.

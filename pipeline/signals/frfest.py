@@ -367,7 +367,7 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
     masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
              for i in range(len(pairs))]
     model = record_model(params, rec, inp, outs, est.freq, drive)
-    model = model * np.array([chain.response(est.freq, inp, o) for o in outs])
+    model = model * np.array([chain.through(drive).response(est.freq, inp, o) for o in outs])
     bw = chain.bandwidths
     s = {"estimator": settings.estimator, "coherence_threshold": est.threshold, **est.method,
          "input_hold_hz": chain.input_hold_hz(inp),
@@ -437,6 +437,7 @@ def estimator_bias(rec: TestRecord, params: BenchParameters, settings: dict[str,
         welch = welch_frf(u, ys, rec.fs, ws)
         freq, Hs = welch.freq, welch.frf(settings.get("estimator", "H1"))
     model = record_model(params, rec, inp, tuple(o for o, _ in pairs), freq, drive)
-    model = model * zoh_factor(freq, rec.fs * m)
+    if not (drive.sampled and inp == "w_ref"):     # a sampled drive reads its reference at its own instants
+        model = model * zoh_factor(freq, rec.fs * m)
     with np.errstate(divide="ignore", invalid="ignore"):
         return {n: (freq, Hs[i] / model[i]) for i, (_, n) in enumerate(pairs)}

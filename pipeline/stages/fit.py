@@ -103,8 +103,9 @@ def _arrays(fit: CampaignFit, chain: MeasurementChain) -> dict[str, np.ndarray]:
         # through the estimator: its bias is defined on the estimate's bins only)
         dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
         arrays[f"{key}/dense_freq"] = dense
+        seen = chain.through(d.drive).response(dense, d.input, d.output)
         arrays[f"{key}/dense_model"] = model_response(res.params, d.loop, d.input, (d.output,), d.gears, d.gains,
-                                                      dense, d.drive)[0] * chain.response(dense, d.input, d.output)
+                                                      dense, d.drive)[0] * seen
         if fit.factors:
             arrays[f"{key}/estimator_bias"] = fit.factors[i]
     return arrays
