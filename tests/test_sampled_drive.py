@@ -178,3 +178,28 @@ def test_a_sampled_drive_reads_its_reference_at_its_instants_so_the_records_hold
                                zoh_factor(f, 10_000.0))
     np.testing.assert_allclose(chain.through(DRIVES[1]).response(f, "w_ref", "w6"), 1.0)
     np.testing.assert_allclose(chain.through(DRIVES[1]).response(f, "T1", "w6"), chain.response(f, "T1", "w6"))
+
+
+def test_every_closed_loop_output_through_a_sampled_drive_and_the_plan() -> None:
+    """Any speed's FRF through the sampled loop (model_response's general path) agrees with the named
+    curves where they overlap; the plan predicts a closed-loop chirp through the sampled drive."""
+    from pipeline.identify.plan import Candidate, predict
+    from pipeline.model.params import stage_values
+    from pipeline.model.responses import model_response, mt_torque_response
+
+    drive = DRIVES[1]
+    f = np.geomspace(1.0, 80.0, 40)
+    rst = closed_loop_frf(TABLE1, GEARS, TABLE3, f, "rst", drive)
+    dr = closed_loop_frf(TABLE1, GEARS, TABLE3, f, "dr", drive)
+    tau2 = stage_values(TABLE1, GEARS).tau2
+    w4, w1 = model_response(TABLE1, "closed", "w_ref", ("w4", "w1"), GEARS, TABLE3, f, drive)
+    np.testing.assert_allclose(w4 * tau2, rst["G4_RST"], rtol=1e-9)
+    g4 = model_response(TABLE1, "closed", "T1", ("w4", "w3"), GEARS, TABLE3, f, drive)[0]
+    np.testing.assert_allclose(g4, dr["G4_DR"], rtol=1e-9)
+    assert np.all(np.isfinite(w1))
+    mt = mt_torque_response(TABLE1, "closed", "w_ref", GEARS, TABLE3, f, drive)
+    w5, w6 = model_response(TABLE1, "closed", "w_ref", ("w5", "w6"), GEARS, TABLE3, f, drive)
+    np.testing.assert_allclose(mt, TABLE1.k_GB2 * (w5 - w6 / tau2) / (2j * np.pi * f), rtol=1e-8)
+    p = predict(TABLE1, Candidate("rst_chirp", GEARS, 20.0, drive=drive))
+    np.testing.assert_allclose(p.data[0].H, closed_loop_frf(TABLE1, GEARS, TABLE3, p.data[0].freq, "rst",
+                                                            drive)["G6_RST"], rtol=1e-9)

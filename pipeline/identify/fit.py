@@ -396,7 +396,8 @@ class Objective:
     def jac(self, theta: np.ndarray) -> np.ndarray:
         """d(residuals)/d(ln p): w Re and w Im of p (dH/dp)/H per FRF (:func:`response_sensitivity`).
 
-        The columns of drive time constants are central differences (step :data:`DRIVE_STEP` in the log).
+        The columns of drive time constants are central differences (step :data:`DRIVE_STEP` in the log),
+        and so is every column where the Jacobian is not :attr:`analytic`.
 
         Parameters
         ----------
@@ -408,21 +409,22 @@ class Objective:
         (n_residuals, n_free) ndarray
         """
         params, data = self.params_at(theta), self.data_at(theta)
-        bench = self._bench
+        bench = self._bench if self.analytic else []
         names = tuple(self.free[i] for i in bench)
         p = np.exp(theta[bench])
         rows = []
-        if self._dA is None:              # dA/dp does not depend on the free parameters' values: once per fit
+        if self._dA is None and bench:    # dA/dp does not depend on the free parameters' values: once per fit
             self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, names, d.drive) for d in data]
-        for d, dA in zip(data, self._dA, strict=True):
+        for d, dA in zip(data, self._dA or [], strict=False):
             H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, names,
                                          dA, d.drive)
             g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_bench) d ln H / d ln p
             w = _weights(d.coherence)[:, None]
             rows += [w * g.real, w * g.imag]
         J = np.zeros((sum(2 * d.freq.size for d in data), len(self.free)))
-        J[:, bench] = np.concatenate(rows)
-        for i in self._drive:
+        if rows:
+            J[:, bench] = np.concatenate(rows)
+        for i in sorted(set(range(len(self.free))) - set(bench)):
             step = np.zeros_like(theta)
             step[i] = DRIVE_STEP
             J[:, i] = (self(theta + step) - self(theta - step)) / (2.0 * DRIVE_STEP)

@@ -164,6 +164,12 @@ def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> 
     if c.gains is None:
         msg = f"test {c.id}: a closed-loop test needs gains"
         raise ParameterError(msg)
+    if c.drive.sampled:                       # the sampled loop's steady motion (pipeline.model.sampled)
+        from pipeline.model.sampled import discrete_loop, steady_motion
+
+        loop = discrete_loop(params, c.gears, c.gains, c.drive)
+        x0 = (loop.C[0] @ steady_motion(loop, c.omega6, preload_T1))[:12]
+        return float(mt_torque_row(params, c.gears, 12) @ x0)
     sys = closed_loop(params, c.gears, c.gains, drive=c.drive)
     x0, _ = steady_state(sys.A, sys.B, np.array([preload_T1, 0.0, c.omega6, 0.0]), np.array([0.0, c.omega6, 0, 0]))
     return float(mt_torque_row(params, c.gears, sys.A.shape[0]) @ x0)
@@ -396,8 +402,13 @@ def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float,
 
     from pipeline.signals.spectral import WelchSettings, welch_frf
 
+    def holds_the_drive(rate: float) -> bool:     # a sampled drive's period is a whole number of samples
+        n = rate * c.drive.sample_time_s
+        return not c.drive.sampled or (n >= 1 and abs(n - round(n)) < 1e-9)
+
     d = 1
-    while fs / (2 * d) >= max(8.0 * c.f1_hz, 1000.0) and nperseg % (2 * d) == 0 and nperseg // (2 * d) >= 64:
+    while fs / (2 * d) >= max(8.0 * c.f1_hz, 1000.0) and nperseg % (2 * d) == 0 and nperseg // (2 * d) >= 64 \
+            and holds_the_drive(fs / (2 * d)):
         d *= 2
     rate, nper = fs / d, nperseg // d
     t = np.arange(round(c.duration_s * rate)) / rate

@@ -630,6 +630,40 @@ def sampled_terms(gains: Gains | np.ndarray, omega: np.ndarray, drive: Drive, pd
     return hold * M * (integral + p_term), hold * c_ref, M * (ki * pd[0] + p_term * pd[1])
 
 
+def sampled_closed_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive, inp: str,
+                        C: np.ndarray, freq_hz: np.ndarray) -> np.ndarray:
+    """The fundamental FRF of any outputs ``C x`` of the bench to ``inp`` through a sampled drive.
+
+    With the open loop's ``P_y1``, ``P_y6`` (the outputs from T1 and T6) and ``P_61`` (omega6 from T1),
+    and :func:`sampled_terms`: ``y/w_ref = P_y6 Cref/(1+L)``, ``y/T1 = P_y1 - P_y6 Cs P_61/(1+L)``.
+
+    Parameters
+    ----------
+    params, gears, gains, drive
+        The bench, its gear pair, the PID and a sampled drive.
+    inp : {"w_ref", "T1"}
+        The input.
+    C : (n_out, 12) ndarray
+        Output rows over the open loop's states (Eq. 4).
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+
+    Returns
+    -------
+    (n_out, k) complex ndarray
+    """
+    if inp not in ("w_ref", "T1"):
+        msg = f"input: a sampled loop's closed-loop FRF is to w_ref or T1, got {inp!r}"
+        raise ParameterError(msg)
+    ol = open_loop(params, gears)
+    f = check_freq(freq_hz)
+    w = 2.0 * np.pi * f
+    P = freqresp(ol.A, ol.B, np.vstack([C, np.eye(12)[11]]), np.zeros((C.shape[0] + 1, 2)), f)
+    Cs, Cref, L = sampled_terms(gains, w, drive, pulse_form(params, gears, drive)(w))
+    Py1, Py6, P61 = P[:-1, 0], P[:-1, 1], P[-1, 0]
+    return Py6 * Cref / (1.0 + L) if inp == "w_ref" else Py1 - Py6 * Cs * P61 / (1.0 + L)
+
+
 #: Plant channels (output, input) each closed-loop curve needs: output 0 = omega4, 1 = omega6; input 0 = T1,
 #: 1 = T6.  P66 is always last.
 CURVE_CHANNELS: dict[str, tuple[tuple[int, int], ...]] = {

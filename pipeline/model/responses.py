@@ -13,7 +13,7 @@ import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.drive import IDEAL, Drive
-from pipeline.model.frf import closed_loop_frf, freqresp, open_loop_frf, speed_frf
+from pipeline.model.frf import closed_loop_frf, freqresp, open_loop_frf, sampled_closed_loop, speed_frf
 from pipeline.model.linalg import balanced_eig
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.statespace import closed_loop, open_loop
@@ -118,6 +118,9 @@ def _response(params: BenchParameters, loop: str, inp: str, outputs: tuple[str, 
         if inp == "T1" and set(outputs) <= {"w4", "w6"}:
             frf = closed_loop_frf(params, gears, gains, f, "dr", drive)
             return np.stack([frf[{"w4": "G4_DR", "w6": "G6_DR"}[o]] for o in outputs])
+        if drive.sampled:
+            rows = np.eye(12)[[6 + SPEEDS.index(o) for o in outputs]]
+            return sampled_closed_loop(params, gears, gains, drive, inp, rows, f)
         return speed_frf(closed_loop(params, gears, gains, drive=drive), outputs, inp, f)
     return speed_frf(open_loop(params, gears), outputs, inp, f)
 
@@ -294,8 +297,10 @@ def mt_torque_response(params: BenchParameters, loop: str, inp: str, gears: Gear
     -------
     (n,) complex ndarray
     """
-    sys = _system(params, loop, gears, gains, drive)
     f = np.asarray(freq, dtype=float)
+    if loop == "closed" and gains is not None and drive.sampled:
+        return sampled_closed_loop(params, gears, gains, drive, inp, mt_torque_row(params, gears, 12)[None, :], f)[0]
+    sys = _system(params, loop, gears, gains, drive)
     c = mt_torque_row(params, gears, sys.A.shape[0])[None, :]
     G = freqresp(sys.A, sys.B, c, np.zeros((1, sys.B.shape[1])), f)[0]      # (n_in, n_f)
     return np.sum(G * _input_vector(sys.inputs, inp, 2j * np.pi * f), axis=0)
