@@ -104,3 +104,33 @@ def test_an_axis_with_an_offset_and_a_colorbar_keep_matplotlibs_ticks() -> None:
     ours, theirs = render_svg(fig), render_svg(fixed_labels(make()))
     assert _texts(ours) == _texts(theirs)
     assert _marks(ours) == _marks(theirs)
+
+
+@pytest.mark.parametrize("make", [_bode_like, _categories_and_linear])
+def test_the_report_axes_draw_their_own_ticks_as_matplotlibs_axes_do(make: Callable[[], Figure],
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """ReportAxes make their ticks only when needed (ticks.py's _LazyTicks): what matplotlib itself draws on
+    them (tick marks, labels, grid lines, with the tick parameters and clip paths set before the ticks
+    existed) is what it draws on its own axes, and it makes fewer ticks."""
+    import matplotlib.axis
+    from matplotlib.axes import Axes
+
+    from pipeline.report import figures
+
+    made = {"n": 0}
+    original = matplotlib.axis.Tick.__init__
+
+    def counted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        made["n"] += 1
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axis.Tick, "__init__", counted)
+    lazy = render_svg(fixed_labels(make()))
+    lazy_made = made["n"]
+    made["n"] = 0
+    monkeypatch.setattr(figures, "ReportAxes", Axes)
+    plain = render_svg(fixed_labels(make()))
+    assert _texts(lazy) == _texts(plain)
+    assert _marks(lazy) == _marks(plain)
+    assert _segments(lazy) == _segments(plain)
+    assert lazy_made < made["n"]

@@ -16,7 +16,7 @@ from matplotlib.transforms import ScaledTranslation
 
 from pipeline.model.requirements import METRIC_TABLE, limit_lines
 from pipeline.report.plotdata import LABELS, plot_indices, valid_runs
-from pipeline.report.ticks import ticks_as_artists
+from pipeline.report.ticks import ReportAxes, ticks_as_artists
 from pipeline.signals.spectral import band_bins
 from pipeline.tune.analysis import Family
 
@@ -78,7 +78,7 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
     fig = Figure(figsize=figsize)
     grid = margins(figsize, nrows, ncols, **(pad or {})) | (gridspec_kw or {})
     with matplotlib.rc_context({"axes.titley": 1.0}):
-        return fig, fig.subplots(nrows, ncols, gridspec_kw=grid, **kw)
+        return fig, fig.subplots(nrows, ncols, gridspec_kw=grid, subplot_kw={"axes_class": ReportAxes}, **kw)
 
 
 #: Where the axis labels sit [in]: the y label's edge beside its axis, the x label's top below it (beyond
@@ -389,8 +389,8 @@ def gains_compare_figure(arrays: dict[str, Any], pair: str, requirements: dict[s
     grid = fig.add_gridspec(rows, 2, height_ratios=[1, 1, 0.9][:rows],
                             **margins(size, rows, 2, hgap=0.75, wgap=1.0, bottom=0.85))
     with matplotlib.rc_context({"axes.titley": 1.0}):
-        axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(2)] for i in range(2)])
-        step_ax = fig.add_subplot(grid[2, :]) if steps else None
+        axes = np.array([[fig.add_subplot(grid[i, j], axes_class=ReportAxes) for j in range(2)] for i in range(2)])
+        step_ax = fig.add_subplot(grid[2, :], axes_class=ReportAxes) if steps else None
     f = arrays[f"{pair}/freq"]
     for ax, name in zip(axes.ravel(), ("G6_RST", "G4_RST", "G6_DR", "G4_DR"), strict=True):
         for which, style in (("current", {"color": "C3", "lw": 1.8}), ("recommended", {"color": "C0", "lw": 1.1})):

@@ -17,12 +17,15 @@ one of them.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 from matplotlib import ticker
 from matplotlib.artist import Artist
-from matplotlib.axis import Axis
+from matplotlib.axes import Axes
+from matplotlib.axis import Axis, XAxis, YAxis
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -45,6 +48,68 @@ class AxisTicks(Artist):
         for part in self.parts:
             part.draw(renderer)
         self.stale = False
+
+
+@contextmanager
+def _made_only(axis: Axis) -> Iterator[None]:
+    """Within: the axis's tick lists that are still lazy read as empty (nothing is made to be styled)."""
+    lazy = [name for name in ("majorTicks", "minorTicks") if name not in vars(axis)]
+    for name in lazy:
+        setattr(axis, name, [])
+    try:
+        yield
+    finally:
+        for name in lazy:
+            if not vars(axis).get(name, True):
+                del vars(axis)[name]
+
+
+class _LazyTicks:
+    """An axis whose ticks are made only when they are drawn or asked for.
+
+    matplotlib makes an axis's first major and minor tick (three lines and two texts each) whenever it sets
+    the axis's clip path or tick parameters, which it does at every ``clear``, scale change and sharing:
+    most of an axes' creation time, for ticks that :func:`ticks_as_artists` never draws.  Here both apply to
+    the ticks made so far, and a tick made later gets them as it is made (the parameters through the
+    axis's own tick keywords, as matplotlib's lazy ticks do; the clip path from :meth:`_get_tick`).
+    """
+
+    _lazy_clip: tuple[Any, Any] | None = None
+
+    def _get_tick(self, major: bool) -> Any:
+        tick = super()._get_tick(major)  # type: ignore[misc]
+        if self._lazy_clip is not None:
+            tick.set_clip_path(*self._lazy_clip)
+        return tick
+
+    def set_clip_path(self, path: Any, transform: Any = None) -> None:
+        self._lazy_clip = (path, transform)
+        with _made_only(self):  # type: ignore[arg-type]
+            super().set_clip_path(path, transform)  # type: ignore[misc]
+
+    def set_tick_params(self, which: str = "major", reset: bool = False, **kwargs: Any) -> None:
+        with _made_only(self):  # type: ignore[arg-type]
+            super().set_tick_params(which, reset, **kwargs)  # type: ignore[misc]
+
+
+class _LazyXAxis(_LazyTicks, XAxis):
+    pass
+
+
+class _LazyYAxis(_LazyTicks, YAxis):
+    pass
+
+
+class ReportAxes(Axes):
+    """The report's axes: as matplotlib's, with axes whose ticks are made only when needed (:class:`_LazyTicks`)."""
+
+    def _init_axis(self) -> None:
+        self.xaxis = _LazyXAxis(self, clear=False)
+        self.spines.bottom.register_axis(self.xaxis)
+        self.spines.top.register_axis(self.xaxis)
+        self.yaxis = _LazyYAxis(self, clear=False)
+        self.spines.left.register_axis(self.yaxis)
+        self.spines.right.register_axis(self.yaxis)
 
 
 def tick_labels(ax: Any, axis: str) -> list[str]:
