@@ -228,14 +228,16 @@ def test_model_step_and_requirements_take_a_drive_file(tmp_path, capsys) -> None
     g4 = next(v for k, v in doc.items() if isinstance(v, dict) and "G4_RST_peak_max" in v)["G4_RST_peak_max"]
     assert g4["value"] == pytest.approx(1.406, abs=1e-3)
     assert g4["pass"] is True                                          # met through the lagged drive
-    # a sampled loop: what has no continuous state space says so in one line
+    # a sampled loop: the HiL runs at its rate, and says so in one line otherwise
     f.write_text("[drive]\nsample_time_s = 0.001\n")
     assert main(["model", "frf", "--drive", str(f), "--response", "rst", "--f-max", "10"]) == 0
     capsys.readouterr()
-    assert main(["hil", "simulate", "--maneuver", "tip-in", "--drive", str(f), "--out", str(tmp_path / "h")]) == 2
+    hil = ["hil", "simulate", "--maneuver", "tip-in", "--drive", str(f), "--out", str(tmp_path / "h")]
+    assert main([*hil, "--rate", "2000"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
-    assert "drive sample_time_s = 0.001: a sampled speed loop has no continuous state space" in err
+    assert "a sampled drive (sample_time_s = 0.001) runs the HiL at its own rate: give --rate 1000" in err
+    assert main(hil) == 0
 
 
 def test_the_time_metrics_through_a_drive_equal_the_closed_form_and_the_bench_simulation() -> None:

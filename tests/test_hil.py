@@ -515,3 +515,23 @@ def test_hil_simulate_declares_the_drive_in_a_new_campaign_and_keeps_it(tmp_path
     assert "torque_lag_s = 0.002" in err
     assert "one drive" in err
     assert "Traceback" not in err
+
+
+def test_a_manoeuvre_through_a_sampled_drive_is_the_continuous_one_as_its_period_shrinks() -> None:
+    """The HiL steps a sampled drive one period at a time (pipeline.model.sampled), from its own steady
+    motion, with the backlash: at 0.1 ms it is the continuous loop's manoeuvre to 0.1 % of the wheel torque's
+    swing; at 1 ms with a 1 ms delay it differs by more than that."""
+    eng = ENGINES["gasoline"]
+    man = replace(maneuvers(eng)["tip-in"], duration=2.6)
+    runs = {name: simulate_hil(TABLE1, GearPair(5, 5), TABLE3, VEH, eng, man, drive=d, rate=rate, backlash=0.004)
+            for name, d, rate in (("cont", Drive(torque_lag_s=0.003), 10000.0),
+                                  ("fast", Drive(torque_lag_s=0.003, sample_time_s=1e-4), 10000.0),
+                                  ("slow", Drive(torque_lag_s=0.003, sample_time_s=1e-3, delay_s=1e-3), 1000.0))}
+    swing = np.ptp(runs["cont"].wheel_torque)
+    assert np.max(np.abs(runs["fast"].wheel_torque - runs["cont"].wheel_torque)) < 1e-3 * swing
+    slow, cont = runs["slow"], runs["cont"]
+    assert np.max(np.abs(slow.wheel_torque - cont.wheel_torque[::10])) > 2e-3 * swing
+    before = slow.t < 2.0
+    assert np.ptp(slow.omega[before], axis=0).max() < 1e-6              # its own steady motion
+    with pytest.raises(ParameterError, match="give --rate 1000"):
+        simulate_hil(TABLE1, GearPair(5, 5), TABLE3, VEH, eng, man, drive=Drive(sample_time_s=1e-3), rate=2000.0)

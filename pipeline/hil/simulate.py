@@ -22,7 +22,8 @@ from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParam
 from pipeline.hil.plant import LossParams, large_signal_open_loop, torque_columns
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
-from pipeline.model.statespace import close_speed_loop, closed_loop_columns, m2_torque_rows
+from pipeline.model.sampled import DiscreteLoop, discrete_loop
+from pipeline.model.statespace import StateSpace, close_speed_loop, closed_loop_columns, m2_torque_rows
 from pipeline.signals.benchtest import _flank_force, steady_state
 from pipeline.signals.simulate import zoh
 
@@ -154,6 +155,13 @@ class _Plant:
         extra = np.column_stack([_flank_force(params, sv.tau2, 12, None) * (params.k_GB2 * self.half),
                                  torque_columns(params, (1, 5))])
         ol = large_signal_open_loop(params, gears, dct_engaged=not neutral)
+        self.loop: DiscreteLoop | None = None
+        #: how far ahead the reference angle held over a step is taken (its ramp's mean there); a sampled
+        #: drive reads it at its instant
+        self.ref_lead = 0.5
+        if drive is not None and drive.sampled:
+            self._sampled(params, gears, gains, drive, dt, backlash, neutral, ol, extra)
+            return
         cl = close_speed_loop(ol, gains, drive)
         self.n = cl.n_states
         self.A, self.B = cl.A, np.column_stack([cl.B, closed_loop_columns(ol, gains, drive, extra)])
@@ -167,6 +175,43 @@ class _Plant:
         self.F, self.G = m2_torque_rows(ol, gains, drive)
         self.twist = np.zeros(self.n)
         self.twist[4], self.twist[5] = 1.0, -1.0 / sv.tau2
+
+    def _sampled(self, params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive, dt: float,
+                 backlash: float, neutral: bool, ol: StateSpace, extra: np.ndarray) -> None:
+        """The loop through a sampled drive, one drive period per HiL step (:mod:`pipeline.model.sampled`)."""
+        if abs(drive.sample_time_s * (1.0 / dt) - 1.0) > 1e-9:
+            msg = (f"hil: a sampled drive (sample_time_s = {drive.sample_time_s:g}) runs the HiL at its own rate: "
+                   f"give --rate {1.0 / drive.sample_time_s:g}")
+            raise ParameterError(msg)
+        self.ref_lead = 0.0
+        self.loop = discrete_loop(params, gears, gains, drive, 1, ol=ol, held=extra)
+        if backlash > 0:
+            free = large_signal_open_loop(params, gears, mt_contact=False, dct_engaged=not neutral)
+            cols = extra.copy()
+            cols[:, 0] = 0.0                             # no flank in contact
+            self.loop0 = discrete_loop(params, gears, gains, drive, 1, ol=free, held=cols)
+        self.n = self.loop.Phi.shape[0]
+        self.twist = np.zeros(self.n)
+        self.twist[4], self.twist[5] = 1.0, -1.0 / self.sv.tau2
+
+    @staticmethod
+    def _lift(u: np.ndarray) -> np.ndarray:
+        """A sampled loop's inputs from the HiL's: theta_ref, omega_ref, T1, the flank, the losses."""
+        return np.array([u[1], u[2], u[0], u[4], u[5], u[6]])
+
+    def steady(self, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+        """The state of the steady motion under u0 + u1 t (HiL inputs, :meth:`step`'s order)."""
+        if self.loop is None:
+            return steady_state(self.A, self.B, u0, u1)[0]
+        M = np.eye(self.n) - self.loop.Phi
+        z1 = np.linalg.lstsq(M, self.loop.B @ (self._lift(u1) * self.loop.T), rcond=None)[0]
+        return np.linalg.lstsq(M, self.loop.B @ self._lift(u0) - z1, rcond=None)[0]
+
+    def torque(self, x: np.ndarray, u: np.ndarray) -> float:
+        """The torque M2 applies at state ``x`` with the step's inputs ``u`` [N m]."""
+        if self.loop is None:
+            return float(self.F @ x + self.G @ u[:4])
+        return float(self.loop.F[0] @ x + self.loop.G[0] @ self._lift(u))
 
     def contact(self, x: np.ndarray) -> tuple[int, float]:
         """The MT contact (+1, 0, -1) and the MT output torque [N m] at state ``x``."""
@@ -184,6 +229,9 @@ class _Plant:
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The state one drive step on; ``u`` = [T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses]."""
+        if self.loop is not None:
+            loop = self.loop0 if u[4] == 0.0 else self.loop
+            return loop.Phi @ x + loop.B @ self._lift(u)
         if u[4] == 0.0:
             return self.Ad0 @ x + self.Bd0 @ u
         return self.Ad @ x + self.Bd @ u
@@ -198,7 +246,7 @@ def _cruise(plant: _Plant, w_ref: float, target_wheel_torque: float) -> tuple[np
     u1 = np.array([0.0, w_ref, 0.0, 0.0, 0.0, 0.0, 0.0])
 
     def solve(T1: float, loss: np.ndarray) -> np.ndarray:
-        return steady_state(plant.A, plant.B, np.array([T1, 0.0, w_ref, 0.0, 0.0, *loss]), u1)[0]
+        return plant.steady(np.array([T1, 0.0, w_ref, 0.0, 0.0, *loss]), u1)
 
     loss = np.zeros(2)
     for _ in range(50):
@@ -287,7 +335,6 @@ def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray,
     w_ref = veh.m2_speed(sv.tau2)
     th_ref, w_prev = 0.0, w_ref
     u = np.zeros(7)                  # T1, theta_ref, omega_ref, alpha_ref, contact, DCT and MT losses
-    F, G = plant.F, plant.G
     act = sv.tau2 / wheel_radius
     limiter_at: float | None = None
     end = n
@@ -303,12 +350,12 @@ def _run(plant: _Plant, eng: Engine, veh: Vehicle, man: Maneuver, x: np.ndarray,
         w_ref = veh.m2_speed(sv.tau2)
         # the reference angle held over the step is the ramp's mean there (held at its start it would lag
         # by half a step, and Ki times that lag is a torque that no equilibrium has)
-        u[:] = (T1, th_ref + 0.5 * w_ref * dt, w_ref, (w_ref - w_prev) / dt, reg, l_dct, l_mt)
+        u[:] = (T1, th_ref + plant.ref_lead * w_ref * dt, w_ref, (w_ref - w_prev) / dt, reg, l_dct, l_mt)
         th_ref += w_ref * dt
         w_prev = w_ref
         X[k] = x
         L[k] = (l_dct, l_mt)
-        out[k] = (pedal, key, T1, F @ x + G @ u[:4], Tw, veh.v, w_ref, reg, eng.running)
+        out[k] = (pedal, key, T1, plant.torque(x, u), Tw, veh.v, w_ref, reg, eng.running)
         x = plant.step(x, u)
         if limiter_at is None and eng.limiting:
             limiter_at = t

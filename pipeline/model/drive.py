@@ -29,8 +29,8 @@ and the reference, applies the command ``delay_s`` later and holds it over T (ze
 filter and the prefilter are then digital, the derivative a backward difference
 (:func:`pipeline.model.frf.sampled_terms`).  Its FRFs and requirement metrics are exact (the response's
 fundamental, :class:`pipeline.model.frf.PulseForm`), and so are its time responses and modes at the
-sample instants (:mod:`pipeline.model.sampled`); the continuous state space of Eq. 9 does not hold it, and
-what needs that (``synth``, ``hil``, the fit's estimator correction) refuses a sampled drive by name.
+sample instants (:mod:`pipeline.model.sampled`, which the simulated tests of ``synth``, the fit's
+estimator correction, ``plan`` and the HiL run); the continuous state space of Eq. 9 does not hold it.
 """
 
 from __future__ import annotations

@@ -561,7 +561,7 @@ def pulse_form(params: BenchParameters, gears: GearPair, drive: Drive) -> PulseF
 
     The bench's open loop (Eq. 4) from T6, with the drive's torque lag in series, diagonalised once.
     """
-    A, b, _ = lagged_bench(params, gears, drive)
+    A, b, _ = lagged_bench(open_loop(params, gears), drive)
     C = np.zeros((2, A.shape[0]))
     C[0, 5] = C[1, 11] = 1.0                         # theta6, omega6
     mf = modal_form(A, b, C, np.zeros((2, 1)))

@@ -28,7 +28,7 @@ from scipy.linalg import expm
 from pipeline.errors import ParameterError
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair
-from pipeline.model.statespace import open_loop
+from pipeline.model.statespace import StateSpace, open_loop
 
 #: The controller's memory, after the bench's states and the commands held back.
 _MEMORY = ("theta_m", "omega_m", "D_m", "theta_r", "omega_r", "D_r")
@@ -80,26 +80,32 @@ def _hold(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarra
     return E[:n, :n], E[:n, n:]
 
 
-def lagged_bench(params: BenchParameters, gears: GearPair, drive: Drive) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The continuous bench (Eq. 4) with the drive's torque lag as a 13th state.
+def lagged_bench(ol: StateSpace, drive: Drive, held: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An open-loop bench (Eq. 4, inputs [T1, T6]) with the drive's torque lag as a 13th state.
 
-    Returns A, the command's column and T1's column (theta1..6, omega1..6 first; without a lag, Eq. 4).
+    Returns A, the command's column and the columns of T1 and of ``held`` (further open-loop inputs, 12
+    rows each), theta1..6, omega1..6 first; without a lag, Eq. 4's own states.
     """
-    ol = open_loop(params, gears)
-    A, b6, b1 = ol.A, ol.B[:, 1], ol.B[:, 0]
+    A, b6 = ol.A, ol.B[:, 1]
+    b1 = ol.B[:, :1] if held is None else np.column_stack([ol.B[:, 0], held])
     if drive.torque_lag_s == 0:
-        return A, b6[:, None], b1[:, None]
+        return A, b6[:, None], b1
     tau, n = drive.torque_lag_s, A.shape[0]
     Ap = np.zeros((n + 1, n + 1))
     Ap[:n, :n], Ap[:n, n], Ap[n, n] = A, b6, -1.0 / tau
     bc = np.zeros((n + 1, 1))
     bc[n, 0] = 1.0 / tau
-    return Ap, bc, np.append(b1, 0.0)[:, None]
+    return Ap, bc, np.vstack([b1, np.zeros((1, b1.shape[1]))])
 
 
-def discrete_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive, substeps: int = 1
-                  ) -> DiscreteLoop:
+def discrete_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive: Drive, substeps: int = 1, *,
+                  ol: StateSpace | None = None, held: np.ndarray | None = None) -> DiscreteLoop:
     """The sampled loop of a gear pair over one period of ``substeps`` sub-steps (module doc).
+
+    ``ol``: the open loop to close (default Eq. 4 of ``params`` and ``gears``; the HiL passes its large-signal
+    bench); ``held``: further open-loop input columns (12 rows; the HiL's flank force and losses), held over
+    the whole period, after T1's in the inputs.
 
     Parameters
     ----------
@@ -124,10 +130,10 @@ def discrete_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     T, N = drive.sample_time_s, int(substeps)
     h = T / N
     ell, d = drive.delay_samples()
-    A, bc, bd = lagged_bench(params, gears, drive)
-    n_p = A.shape[0]
+    A, bc, bd = lagged_bench(open_loop(params, gears) if ol is None else ol, drive, held)
+    n_p, n_held = A.shape[0], bd.shape[1] - 1
     names = (*(f"x{i}" for i in range(n_p)), *(f"c_minus_{j + 1}" for j in range(ell + 1)), *_MEMORY)
-    nz, nu = len(names), 2 + N
+    nz, nu = len(names), 2 + N + n_held
     # every signal as a row over v = [z_k, u_k]
     def e(i: int) -> np.ndarray:
         v = np.zeros(nz + nu)
@@ -159,6 +165,8 @@ def discrete_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive:
         t0, t1 = j * h, (j + 1) * h
         E, Gd = _hold(A, bd, h)
         x = E @ x + np.outer(Gd[:, 0], e(nz + 2 + j))
+        for i in range(n_held):
+            x = x + np.outer(Gd[:, 1 + i], e(nz + 2 + N + i))
         if t1 <= d or t0 >= d:                               # one command over the sub-step
             x = x + np.outer(_hold(A, bc, h)[1][:, 0], c_old if t1 <= d else c_now)
         else:                                                # the command changes at t_k + d within it
@@ -201,6 +209,9 @@ def simulate_sampled(loop: DiscreteLoop, theta_ref: np.ndarray, omega_ref: np.nd
 
     N, K = loop.substeps, theta_ref.size
     u = np.column_stack([theta_ref, omega_ref, np.asarray(T1, dtype=float).reshape(K, N)])
+    if u.shape[1] != loop.B.shape[1]:
+        msg = "simulate_sampled: a loop with further held inputs (the HiL's) is stepped by its caller"
+        raise ParameterError(msg)
     Z = scan_run(loop.Phi, loop.B, u, np.zeros(loop.Phi.shape[0]) if z0 is None else z0)
     x = np.einsum("jxn,kn->kjx", loop.C, Z) + np.einsum("jxu,ku->kjx", loop.D, u)
     T6 = Z @ loop.F.T + u @ loop.G.T

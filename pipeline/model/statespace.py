@@ -245,8 +245,7 @@ def close_speed_loop(ol: StateSpace, gains: Gains, drive: Drive | None = None) -
     """
     if drive is not None and drive.sampled:
         msg = (f"drive sample_time_s = {drive.sample_time_s:g}: a sampled speed loop has no continuous state space "
-               f"(Eq. 9); its FRFs, requirements, step response and modes are exact in `benchcal model` and "
-               f"`tune`, but this (the simulation of a test, a HiL run) needs a continuous loop")
+               f"(Eq. 9); its responses are pipeline.model.sampled's and pipeline.model.frf.sampled_terms'")
         raise ParameterError(msg)
     if drive is not None and not drive.ideal:
         return close_loop_with_drive(ol, gains, drive)

@@ -71,7 +71,7 @@ def run(store: CampaignStore, settings: HilCompareSettings | None = None, progre
         sets = {"current": Gains(**tuning["current"][label]["gains"]),
                 "recommended": Gains(**tuning["gains"][label])}
         runs += compare_gains(params, GearPair.parse(label), sets, vehicle, engine, losses, settings.maneuvers,
-                              drive=drive)
+                              drive=drive, rate=1.0 / drive.sample_time_s if drive.sampled else 1000.0)
         if progress is not None:
             progress(label, i + 1, len(pairs))
     rows = [c.row() for c in runs]
