@@ -421,10 +421,13 @@ class Objective:
             g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_bench) d ln H / d ln p
             w = _weights(d.coherence)[:, None]
             rows += [w * g.real, w * g.imag]
+        differenced = sorted(set(range(len(self.free))) - set(bench))
+        if not differenced:               # every column analytic: the Jacobian as it is (its memory too)
+            return np.concatenate(rows)
         J = np.zeros((sum(2 * d.freq.size for d in data), len(self.free)))
         if rows:
             J[:, bench] = np.concatenate(rows)
-        for i in sorted(set(range(len(self.free))) - set(bench)):
+        for i in differenced:
             step = np.zeros_like(theta)
             step[i] = DRIVE_STEP
             J[:, i] = (self(theta + step) - self(theta - step)) / (2.0 * DRIVE_STEP)
