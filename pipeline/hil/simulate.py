@@ -3,12 +3,13 @@
 The HiL software runs at the drive's rate: every step it reads the engine speed (EM1) and the MT output
 torque (the wheel torque), steps the engine and vehicle models, and hands the M1 torque setpoint and the
 M2 speed reference to the drives.  Between two steps the 14-state bench with M2's PID (and the states of
-the drive model, :mod:`pipeline.model.drive`, its delay as a Pade approximant) is advanced exactly (its ZOH
-discretisation), with the identified damping acting on the vibration and the driveline's losses
-as torques held over the step (:mod:`pipeline.hil.plant`); the MT backlash, if any, switches between the
-contact and free-flight discretisations at the steps.  Every manoeuvre starts in equilibrium at its start
-speed.  The loop over drive steps is the HiL itself (a real-time loop of nonlinear models), not a loop over
-a signal that could be vectorised.
+the drive model, :mod:`pipeline.model.drive`, its delay as a Pade approximant; a sampled drive one of its
+periods per step, :mod:`pipeline.model.sampled`) is advanced exactly (its ZOH discretisation), with the
+identified damping acting on the vibration and the driveline's losses as torques held over the step
+(:mod:`pipeline.hil.plant`); the MT backlash, if any, switches between the contact and free-flight
+discretisations at the steps.  Every manoeuvre starts in equilibrium at its start speed.  The loop over
+drive steps is the HiL itself (a real-time loop of nonlinear models), not a loop over a signal that could
+be vectorised.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pipeline.hil.models import RPM, Engine, EngineParams, Vehicle, VehicleParam
 from pipeline.hil.plant import LossParams, large_signal_open_loop, torque_columns
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
-from pipeline.model.sampled import DiscreteLoop, discrete_loop
+from pipeline.model.sampled import DiscreteLoop, discrete_loop, steady_motion
 from pipeline.model.statespace import StateSpace, close_speed_loop, closed_loop_columns, m2_torque_rows
 from pipeline.signals.benchtest import _flank_force, steady_state
 from pipeline.signals.simulate import zoh
@@ -203,9 +204,7 @@ class _Plant:
         """The state of the steady motion under u0 + u1 t (HiL inputs, :meth:`step`'s order)."""
         if self.loop is None:
             return steady_state(self.A, self.B, u0, u1)[0]
-        M = np.eye(self.n) - self.loop.Phi
-        z1 = np.linalg.lstsq(M, self.loop.B @ (self._lift(u1) * self.loop.T), rcond=None)[0]
-        return np.linalg.lstsq(M, self.loop.B @ self._lift(u0) - z1, rcond=None)[0]
+        return steady_motion(self.loop, self._lift(u0), self._lift(u1) * self.loop.T)
 
     def torque(self, x: np.ndarray, u: np.ndarray) -> float:
         """The torque M2 applies at state ``x`` with the step's inputs ``u`` [N m]."""

@@ -165,10 +165,10 @@ def mt_torque_mean(params: BenchParameters, c: Candidate, preload_T1: float) -> 
         msg = f"test {c.id}: a closed-loop test needs gains"
         raise ParameterError(msg)
     if c.drive.sampled:                       # the sampled loop's steady motion (pipeline.model.sampled)
-        from pipeline.model.sampled import discrete_loop, steady_motion
+        from pipeline.model.sampled import discrete_loop, ramp_inputs, steady_motion
 
         loop = discrete_loop(params, c.gears, c.gains, c.drive)
-        x0 = (loop.C[0] @ steady_motion(loop, c.omega6, preload_T1))[:12]
+        x0 = (loop.C[0] @ steady_motion(loop, *ramp_inputs(loop, c.omega6, np.array([preload_T1]))))[:12]
         return float(mt_torque_row(params, c.gears, 12) @ x0)
     sys = closed_loop(params, c.gears, c.gains, drive=c.drive)
     x0, _ = steady_state(sys.A, sys.B, np.array([preload_T1, 0.0, c.omega6, 0.0]), np.array([0.0, c.omega6, 0, 0]))

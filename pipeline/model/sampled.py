@@ -218,18 +218,26 @@ def simulate_sampled(loop: DiscreteLoop, theta_ref: np.ndarray, omega_ref: np.nd
     return x.reshape(K * N, -1), T6.reshape(K * N)
 
 
-def steady_motion(loop: DiscreteLoop, omega_ref: float, T1: float) -> np.ndarray:
-    """The loop's state at t_0 in steady motion at ``omega_ref`` [rad/s] with T1 held [N m], theta_ref(t_0) = 0.
+def steady_motion(loop: DiscreteLoop, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+    """The loop's state at t_0 in the steady motion under the inputs u_k = u0 + k u1 (u1 per period).
 
-    z_k = z0 + k z1 with theta_ref_k = omega_ref T k: (I - Phi) z1 = B u1 and (I - Phi) z0 = B u0 - z1.
+    z_k = z0 + k z1: (I - Phi) z1 = B u1 and (I - Phi) z0 = B u0 - z1 (least squares where I - Phi is
+    singular).  A ramp of theta_ref at omega_ref has u1[0] = omega_ref T.
     """
-    n = loop.Phi.shape[0]
-    u0 = np.array([0.0, omega_ref, *([T1] * loop.substeps)])
-    u1 = np.zeros_like(u0)
-    u1[0] = omega_ref * loop.T
-    M = np.eye(n) - loop.Phi
+    M = np.eye(loop.Phi.shape[0]) - loop.Phi
     z1 = np.linalg.lstsq(M, loop.B @ u1, rcond=None)[0]
     return np.linalg.lstsq(M, loop.B @ u0 - z1, rcond=None)[0]
+
+
+def ramp_inputs(loop: DiscreteLoop, omega_ref: float, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u0, u1) of :func:`steady_motion` for a reference ramp at ``omega_ref`` [rad/s] from theta_ref = 0.
+
+    The ``held`` inputs (T1 over each sub-step, then any further ones) stay constant.
+    """
+    u0 = np.concatenate([[0.0, omega_ref], held])
+    u1 = np.zeros_like(u0)
+    u1[0] = omega_ref * loop.T
+    return u0, u1
 
 
 def loop_eigenvalues(loop: DiscreteLoop) -> tuple[np.ndarray, np.ndarray]:

@@ -292,7 +292,7 @@ def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: n
     The drive samples the reference (theta_ref the integral of omega_ref to each of its instants) every
     ``sample_time_s``, which must be a whole number of the record's samples.
     """
-    from pipeline.model.sampled import discrete_loop, simulate_sampled, steady_motion
+    from pipeline.model.sampled import discrete_loop, ramp_inputs, simulate_sampled, steady_motion
 
     dt = float(t[1] - t[0])
     n_sub = round(drive.sample_time_s / dt)
@@ -307,7 +307,7 @@ def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: n
     th_k = np.pad(th_ref, (0, pad), mode="edge")[::n_sub]
     w_k = np.pad(w_ref, (0, pad), mode="edge")[::n_sub]
     x, T6 = simulate_sampled(loop, th_k, w_k, np.pad(T1, (0, pad), mode="edge"),
-                             steady_motion(loop, float(w_ref[0]), float(T1[0])))
+                             steady_motion(loop, *ramp_inputs(loop, float(w_ref[0]), np.full(n_sub, T1[0]))))
     x, T6 = x[:t.size], T6[:t.size]
     theta, omega = x[:, :6], x[:, 6:12]
     tau2 = stage_values(params, gears).tau2
