@@ -303,8 +303,18 @@ def kept_priors(fitted: BenchParameters, prior: BenchParameters, free: tuple[str
 def kept_drive(res: FitResult, prior: Drive) -> tuple[Drive, dict[str, str]]:
     """The drive every later stage uses: ``prior`` with each identified drive time constant at its fitted value.
 
-    Returns the drive and a comment per fitted key for ``identified.toml`` (its interval, or why the prior
-    value is kept).
+    Parameters
+    ----------
+    res : FitResult
+        The fit.
+    prior : Drive
+        The campaign's drive (``bench.toml``).
+
+    Returns
+    -------
+    drive : Drive
+    comments : dict of str to str
+        A comment per fitted key for ``identified.toml``: its interval, or why the prior value is kept.
     """
     keys: dict[str, Any] = {}
     comments = {}

@@ -126,7 +126,17 @@ def _check_free(free: tuple[str, ...], data: list[FitData]) -> None:
 
 
 def campaign_drive(data: list[FitData]) -> Drive:
-    """The drive the closed-loop FRFs of ``data`` were measured through (the ideal drive if none is closed-loop)."""
+    """The drive the closed-loop FRFs of ``data`` were measured through (the ideal drive if none is closed-loop).
+
+    Parameters
+    ----------
+    data : list of FitData
+        The FRFs.
+
+    Returns
+    -------
+    Drive
+    """
     return next((d.drive for d in data if d.loop == "closed"), IDEAL)
 
 
@@ -134,6 +144,20 @@ def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
     """The centre of the global stage for a free parameter: its value in ``base`` (or ``drive``), or a floor.
 
     A bench parameter at zero starts at :data:`FLOOR`, a drive time constant at zero at :data:`DRIVE_START_S`.
+
+    Parameters
+    ----------
+    name : str
+        The free parameter.
+    base : BenchParameters
+        The bench's values.
+    drive : Drive
+        The drive's values.
+
+    Returns
+    -------
+    float
+        [SI]
     """
     if name in DRIVE_TIME_CONSTANTS:
         return max(float(getattr(drive, name)), DRIVE_START_S)
@@ -141,7 +165,22 @@ def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
 
 
 def base_value(name: str, base: BenchParameters, drive: Drive) -> float:
-    """A free parameter's value before the fit: in ``base``, or for a drive time constant in ``drive`` [SI]."""
+    """A free parameter's value before the fit: in ``base``, or for a drive time constant in ``drive``.
+
+    Parameters
+    ----------
+    name : str
+        The free parameter.
+    base : BenchParameters
+        The bench's values.
+    drive : Drive
+        The drive's values.
+
+    Returns
+    -------
+    float
+        [SI]
+    """
     return float(getattr(drive if name in DRIVE_TIME_CONSTANTS else base, name))
 
 
@@ -366,13 +405,33 @@ class Objective:
         return self.base.with_values(**{self.free[i]: float(np.exp(theta[i])) for i in self._bench})
 
     def drive_at(self, theta: np.ndarray) -> Drive:
-        """The data's drive with the free drive time constants at exp(``theta``) [s]."""
+        """The data's drive with the free drive time constants at exp(``theta``) [s].
+
+        Parameters
+        ----------
+        theta : (n_free,) ndarray
+            Log values.
+
+        Returns
+        -------
+        Drive
+        """
         drive = campaign_drive(self.data)
         keys: dict[str, Any] = {self.free[i]: float(np.exp(theta[i])) for i in self._drive}
         return replace(drive, **keys) if keys else drive
 
     def data_at(self, theta: np.ndarray) -> list[FitData]:
-        """The FRFs, each closed-loop one through :meth:`drive_at` when a drive time constant is free."""
+        """The FRFs, each closed-loop one through :meth:`drive_at` when a drive time constant is free.
+
+        Parameters
+        ----------
+        theta : (n_free,) ndarray
+            Log values.
+
+        Returns
+        -------
+        list of FitData
+        """
         if not self._drive:
             return self.data
         drive = self.drive_at(theta)

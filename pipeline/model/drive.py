@@ -128,7 +128,14 @@ class Drive:
         return self.sample_time_s > 0.0
 
     def delay_samples(self) -> tuple[int, float]:
-        """A sampled loop's delay as (whole samples ell, the rest d [s]): delay_s = ell T + d, 0 <= d < T."""
+        """A sampled loop's delay as whole samples and the rest: delay_s = ell T + d, 0 <= d < T.
+
+        Returns
+        -------
+        ell : int
+        d : float
+            [s]
+        """
         T = self.sample_time_s
         ell = math.floor(self.delay_s / T + 1e-12)
         return ell, max(self.delay_s - ell * T, 0.0)

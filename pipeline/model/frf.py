@@ -543,7 +543,26 @@ class PulseForm:
 
 def pulse_values(mu: np.ndarray, g0: np.ndarray, g1: np.ndarray, ell: int, T: float, omega: np.ndarray
                  ) -> np.ndarray:
-    """Stacked :class:`PulseForm` s (``mu`` (p, n), ``g0``, ``g1`` (p, 2, n)) at ``omega`` (p or 1, k) -> (2, p, k)."""
+    """Stacked :class:`PulseForm` s at angular frequencies ``omega`` [rad/s].
+
+    Parameters
+    ----------
+    mu : (p, n) complex ndarray
+        The discrete poles of each of p plants.
+    g0, g1 : (p, 2, n) complex ndarray
+        Their weighted residues.
+    ell : int
+        Whole samples of the delay.
+    T : float
+        The sample time [s].
+    omega : (p or 1, k) ndarray
+        Angular frequencies [rad/s], per plant or shared.
+
+    Returns
+    -------
+    (2, p, k) complex ndarray
+        theta6 [rad/(N m)] and omega6 [(rad/s)/(N m)] per command.
+    """
     zi = np.exp(-1j * omega * T)[..., None]                    # (rows, k, 1)
     inv = zi / (1.0 - mu[:, None, :] * zi)                     # 1/(z - mu), (rows, k, n)
     out = np.einsum("pon,pkn->opk", g0, inv) + np.einsum("pon,pkn->opk", g1, inv * zi)
@@ -560,6 +579,19 @@ def pulse_form(params: BenchParameters, gears: GearPair, drive: Drive) -> PulseF
     """The :class:`PulseForm` of a gear pair through a sampled drive (``drive.sample_time_s`` > 0).
 
     The bench's open loop (Eq. 4) from T6, with the drive's torque lag in series, diagonalised once.
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    gears : GearPair
+        The gear pair.
+    drive : Drive
+        A sampled drive.
+
+    Returns
+    -------
+    PulseForm
     """
     A, b, _ = lagged_bench(open_loop(params, gears), drive)
     C = np.zeros((2, A.shape[0]))

@@ -86,6 +86,19 @@ def modes_from(lam: np.ndarray, V: np.ndarray, reduction: np.ndarray) -> list[Mo
     """:func:`modes_of` from eigenvalues ``lam`` [1/s] and eigenvectors ``V`` (columns, coordinates first).
 
     A sampled loop's are its discrete eigenvalues as ln(mu)/T (:func:`pipeline.model.sampled.loop_eigenvalues`).
+
+    Parameters
+    ----------
+    lam : (m,) complex ndarray
+        Eigenvalues [1/s].
+    V : (n, m) complex ndarray
+        Their eigenvectors, the coordinates [rad] first.
+    reduction : (n_dof,) array_like
+        As :func:`modes_of`'s.
+
+    Returns
+    -------
+    list of Mode
     """
     reduction = np.asarray(reduction, dtype=float)
     n_dof = reduction.size

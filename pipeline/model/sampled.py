@@ -84,8 +84,23 @@ def lagged_bench(ol: StateSpace, drive: Drive, held: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An open-loop bench (Eq. 4, inputs [T1, T6]) with the drive's torque lag as a 13th state.
 
-    Returns A, the command's column and the columns of T1 and of ``held`` (further open-loop inputs, 12
-    rows each), theta1..6, omega1..6 first; without a lag, Eq. 4's own states.
+    Parameters
+    ----------
+    ol : StateSpace
+        The open loop (12 states, inputs [T1, T6]).
+    drive : Drive
+        The drive (its ``torque_lag_s``).
+    held : (12, m) ndarray, optional
+        Further open-loop input columns.
+
+    Returns
+    -------
+    A : (n, n) ndarray
+        theta1..6, omega1..6 first, then the lagged torque if there is a lag.
+    b : (n, 1) ndarray
+        The command's column.
+    held : (n, 1 + m) ndarray
+        T1's column and those of ``held``.
     """
     A, b6 = ol.A, ol.B[:, 1]
     b1 = ol.B[:, :1] if held is None else np.column_stack([ol.B[:, 0], held])
@@ -223,6 +238,18 @@ def steady_motion(loop: DiscreteLoop, u0: np.ndarray, u1: np.ndarray) -> np.ndar
 
     z_k = z0 + k z1: (I - Phi) z1 = B u1 and (I - Phi) z0 = B u0 - z1 (least squares where I - Phi is
     singular).  A ramp of theta_ref at omega_ref has u1[0] = omega_ref T.
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The loop.
+    u0, u1 : (n_u,) ndarray
+        The inputs at t_0 and their change per period.
+
+    Returns
+    -------
+    (nz,) ndarray
+        z0.
     """
     M = np.eye(loop.Phi.shape[0]) - loop.Phi
     z1 = np.linalg.lstsq(M, loop.B @ u1, rcond=None)[0]
@@ -233,6 +260,19 @@ def ramp_inputs(loop: DiscreteLoop, omega_ref: float, held: np.ndarray) -> tuple
     """(u0, u1) of :func:`steady_motion` for a reference ramp at ``omega_ref`` [rad/s] from theta_ref = 0.
 
     The ``held`` inputs (T1 over each sub-step, then any further ones) stay constant.
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The loop.
+    omega_ref : float
+        [rad/s]
+    held : (n_u - 2,) ndarray
+        The held inputs.
+
+    Returns
+    -------
+    u0, u1 : (n_u,) ndarray
     """
     u0 = np.concatenate([[0.0, omega_ref], held])
     u1 = np.zeros_like(u0)
@@ -244,6 +284,17 @@ def loop_eigenvalues(loop: DiscreteLoop) -> tuple[np.ndarray, np.ndarray]:
     """The loop's modes as continuous eigenvalues lam = ln(mu)/T [1/s] and their eigenvectors (over z).
 
     The commands held back (mu = 0) are no modes and are left out.
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The loop.
+
+    Returns
+    -------
+    lam : (m,) complex ndarray
+        [1/s]
+    V : (nz, m) complex ndarray
     """
     mu, V = np.linalg.eig(loop.Phi)
     keep = np.abs(mu) > 1e-12

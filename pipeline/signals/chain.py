@@ -107,6 +107,15 @@ class MeasurementChain:
 
         A sampled drive (``sample_time_s``) reads its speed reference at its own instants: the record's
         hold of that command never reaches the bench, so it is no longer a held input.
+
+        Parameters
+        ----------
+        drive : Drive
+            The drive the loop closes through.
+
+        Returns
+        -------
+        MeasurementChain
         """
         if not drive.sampled:
             return self

@@ -158,7 +158,22 @@ def _modal_run(md: ModalDiscrete, u: np.ndarray, x0: np.ndarray, C: np.ndarray |
 
 
 def scan_run(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """States by a vectorised doubling scan of x[k+1] = Ad x[k] + Bd u[k] (no eigenbasis needed)."""
+    """States by a vectorised doubling scan of x[k+1] = Ad x[k] + Bd u[k] (no eigenbasis needed).
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        (n, n) and (n, n_in) discrete-time matrices.
+    u : (N, n_in) ndarray
+        The inputs.
+    x0 : (n,) ndarray
+        x[0].
+
+    Returns
+    -------
+    (N, n) ndarray
+        x[0..N-1].
+    """
     N = u.shape[0]
     s = np.empty((N, Ad.shape[0]))
     s[0] = x0
