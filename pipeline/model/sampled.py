@@ -13,8 +13,8 @@ the loop: z_{k+1} = Phi_cl z_k + B u_k over the state z = [x, the commands held 
 derivatives' last values] and the inputs u_k = [theta_ref(t_k), omega_ref(t_k), T1 over each of N
 sub-steps of the period].  Lifted to the period, the loop is linear and time-invariant, and a test of
 any inputs is simulated by a vectorised scan over the periods; the bench's states at every sub-step
-t_k + j T/N follow exactly from z_k and u_k.  The modes are the eigenvalues mu of the loop's part of Phi_cl,
-as lam = ln(mu)/T (the commands held back add mu = 0, which is no mode).
+t_k + j T/N follow exactly from z_k and u_k.  The modes are the eigenvalues mu of Phi_cl as
+lam = ln(mu)/T (the commands held back add mu = 0, which is no mode).
 """
 
 from __future__ import annotations
@@ -38,18 +38,18 @@ _MEMORY = ("theta_m", "omega_m", "D_m", "theta_r", "omega_r", "D_r")
 class DiscreteLoop:
     """The sampled loop over one drive period of N sub-steps h = T/N (module doc).
 
-    ``z_{k+1} = Phi z_k + B u_k`` with ``u_k = [theta_ref(t_k), omega_ref(t_k), T1 over each sub-step]``
-    (T1 held over each sub-step), and the bench's states at t_k + j h ``x_j = C[j] z_k + D[j] u_k``,
-    the torque M2 applies there ``T6_j = F[j] z_k + G[j] u_k``.
+    ``z_{k+1} = Phi z_k + B u_k`` with ``u_k = [theta_ref(t_k), omega_ref(t_k), T1 over each sub-step,
+    further held inputs]`` (n_u = 2 + N + m), and the bench's states at t_k + j h
+    ``x_j = C[j] z_k + D[j] u_k``, the torque M2 applies there ``T6_j = F[j] z_k + G[j] u_k``.
 
     Attributes
     ----------
     Phi, B : ndarray
-        (nz, nz), (nz, 2 + N).
+        (nz, nz), (nz, n_u).
     C, D : ndarray
-        (N, n_x, nz), (N, n_x, 2 + N): the bench's states [theta1..6, omega1..6, (T6 applied)].
+        (N, n_x, nz), (N, n_x, n_u): the bench's states [theta1..6, omega1..6, (T6 applied)].
     F, G : ndarray
-        (N, nz), (N, 2 + N) [N m].
+        (N, nz), (N, n_u) [N m].
     states : tuple of str
         The names of z.
     T : float
