@@ -13,11 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from pipeline import __version__
 from pipeline.errors import ConfigError, ParameterError
 from pipeline.model.drive import Drive
 from pipeline.model.params import TABLE3, BenchParameters, Gains, GearPair
 from pipeline.records import RawTest, Topic
 from pipeline.signals.benchtest import TestSimulation, open_loop_balance_T6, simulate_test
+from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.excitation import Constant, LogChirp, Step, excitation_entry
 from pipeline.signals.sensors import (
     BENCH_SENSORS,
@@ -349,26 +351,35 @@ def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Genera
 
 
 def simulate_spec(params: BenchParameters, spec: TestSpec, t: np.ndarray, *, backlash: float = 0.0,
-                  drive: Drive | None = None) -> TestSimulation:
-    """The bench's response to a test's excitations at times ``t`` [s] (no sensors, no noise).
+                  drive: Drive | None = None, process: ProcessNoise | None = None,
+                  rng: np.random.Generator | None = None) -> TestSimulation:
+    """The bench's response to a test's excitations at times ``t`` [s] (no sensors' noise).
 
-    A closed-loop test runs through ``drive`` (None: the ideal drive of Eq. 6).
+    A closed-loop test runs through ``drive`` (None: the ideal drive of Eq. 6); ``process``: unmeasured
+    torques on the motors, drawn with ``rng`` (:mod:`pipeline.signals.disturbance`; None: none).
     """
     if spec.T6 is not None:
-        return simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash)
+        return simulate_test(params, spec.gears, t, spec.T1(t), T6=spec.T6(t), backlash=backlash, process=process,
+                             rng=rng)
     if spec.omega_ref is not None:
         return simulate_test(params, spec.gears, t, spec.T1(t), omega_ref=spec.omega_ref(t), gains=spec.gains,
-                             backlash=backlash, drive=drive)
+                             backlash=backlash, drive=drive, process=process, rng=rng)
     msg = f"test {spec.id!r}: needs a T6 (open loop) or a speed reference (closed loop)"
     raise ParameterError(msg)
 
 
 def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
-             backlash: float = 0.0, drive: Drive | None = None) -> RawTest:
-    """Simulate and log one test (a closed-loop one through ``drive``)."""
+             backlash: float = 0.0, drive: Drive | None = None, process: ProcessNoise | None = None,
+             process_rng: np.random.Generator | None = None) -> RawTest:
+    """Simulate and log one test (a closed-loop one through ``drive``).
+
+    ``rng`` draws the sensors' and the logger's noise, ``process_rng`` the unmeasured torques of
+    ``process`` (two streams, so that a campaign's sensor noise does not depend on its process noise).
+    """
     dt = 1.0 / log.daq_rate_hz
     n = round(spec.duration * log.daq_rate_hz)
-    sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash, drive=drive)
+    sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash, drive=drive, process=process,
+                        rng=process_rng)
     daq, m2, m1 = log_simulation(sim, log, rng)
     entry = spec_entry(spec)
     if backlash:
@@ -397,6 +408,13 @@ def channel_map(log: LoggerConfig) -> dict[str, dict[str, Any]]:
         "w1_drive": {"topic": "/drive/m1", "field": "speed_rpm", "unit": "rpm"},
         "T1_set": {"topic": "/drive/m1", "field": "torque_setpoint_nm", "unit": "N*m", "command": True},
     }
+    for name, meter in (("T1", sn.t1), ("T6", sn.t6)):   # the ADC's range, in the logged unit
+        if meter.full_scale_nm is not None:
+            lo, hi = -meter.full_scale_nm, meter.full_scale_nm
+            if log.torque_volts:
+                lo, hi = lo / TORQUE_N_M_PER_V + TORQUE_OFFSET_V, hi / TORQUE_N_M_PER_V + TORQUE_OFFSET_V
+            out[name]["range"] = [round(lo, 9), round(hi, 9)]
+            out[name]["resolution"] = meter.resolution / TORQUE_N_M_PER_V if log.torque_volts else meter.resolution
     if log.torque_volts:                 # SI = volts * scale + offset
         for name, fld in (("T1", "T1_V"), ("T6", "T2_V")):
             out[name].update({"field": fld, "scale": TORQUE_N_M_PER_V, "offset": -TORQUE_N_M_PER_V * TORQUE_OFFSET_V})
@@ -446,3 +464,28 @@ def on_wall_clock(test: RawTest, clock_ns: int) -> tuple[RawTest, int]:
     moved = replace(test, topics=tuple(replace(t, log_ns=t.log_ns + clock_ns) for t in test.topics))
     end = max(int(t.t_ns[-1]) for t in test.topics if t.t_ns.size)
     return moved, clock_ns + end + 30_000_000_000
+
+
+def campaign_manifest(name: str, seed: int, fmt: str, encoding: str, log: LoggerConfig,
+              topics: dict[str, dict[str, object]], entries: list[dict[str, Any]], date: str | None = None,
+              process: ProcessNoise | None = None) -> dict[str, Any]:
+    """The manifest of a synthetic campaign: its tables (campaign, logger, topics, channels) and test entries."""
+    return {
+        "campaign": {
+            "name": name, "description": "Synthetic campaign: the paper's experimental programme "
+            "simulated with the 6-DOF model and logged through the sensor models",
+            "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
+            **({"date": date} if date else {}),
+            **({"process_noise": process.to_mapping()} if process is not None else {}),
+        },
+        "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
+                   "input_hold_hz": log.daq_rate_hz,
+                   "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
+                   "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
+                   "stamp_jitter_ns": log.stamp_jitter_ns, "drive_clock_ppm": log.drive_clock_ppm,
+                   "reference_on_daq": log.reference_on_daq, "torque_volts": log.torque_volts,
+                   "quadrature": log.quadrature},
+        "topics": topics,
+        "channels": channel_map(log),
+        "tests": entries,
+    }

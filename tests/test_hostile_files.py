@@ -674,6 +674,8 @@ def test_an_int16_adc_at_its_extreme_code_is_saturated(templates: dict[str, Path
                                                        capsys: pytest.CaptureFixture[str]) -> None:
     raw = _campaign(templates, tmp_path, "hdf5")
     _dr_t1(raw, lambda v: np.clip(np.round(v / np.abs(v).max() * 40000), -32768, 32767), dtype="i2")
+    # raw ADC codes, with no range declared in N m (the synthetic map declares the meter's)
+    _edit_manifest(raw, lambda d: [d["channels"]["T1"].pop(k, None) for k in ("range", "resolution")])
     _ingest_fails(capsys, raw, tmp_path, "dr_chirp", "channel 'T1'", "extreme codes -32768 or 32767")
 
 

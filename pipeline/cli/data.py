@@ -37,6 +37,26 @@ _START_TIME = Annotated[
                  "clock since power-up).")]
 
 
+_RIPPLE = Annotated[float | None, typer.Option(
+    help="Each motor's unmeasured torque ripple, harmonics of its revolution [N m rms] (default 0.1, or the "
+         "plan's [process]).")]
+_BROADBAND = Annotated[float | None, typer.Option(
+    help="Each motor's unmeasured broadband torque noise to 500 Hz [N m rms] (default 0.05).")]
+_LOAD = Annotated[float | None, typer.Option(
+    help="A slow unmeasured load torque on M2, below 1 Hz [N m rms] (default 0.1).")]
+_T1_FULL_SCALE = Annotated[float | None, typer.Option(
+    "--t1-full-scale", help="The T1 meter's ADC full scale [N m] (default 500).")]
+_T6_FULL_SCALE = Annotated[float | None, typer.Option(
+    "--t6-full-scale", help="The T2 (M2) meter's ADC full scale [N m] (default 5000).")]
+_DRIVE_RATE = Annotated[float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")]
+_QUADRATURE = Annotated[
+    int, typer.Option(help="Edges counted per pulse of the square-wave encoders EM1 and EM2 (1, 2 or 4).")]
+_STAMP_JITTER = Annotated[
+    float, typer.Option("--stamp-jitter-us", help="RMS noise on the drive's own sample stamps [us].")]
+_CLOCK_PPM = Annotated[
+    float, typer.Option("--clock-ppm", help="Rate offset of the drive's clock from the DAQ's [ppm].")]
+
+
 def synth(
     folder: Annotated[Path, typer.Argument(help="Campaign folder to create, e.g. raw/demo.")],
     params: PARAMS = None,
@@ -50,20 +70,12 @@ def synth(
         float, typer.Option(help="DAQ (and simulation) sample rate [Hz]; the drive logs at 1 kHz.")
     ] = 10_000.0,
     backlash: Annotated[float, typer.Option(help="Total angular clearance of the MT stage [rad] (0: linear).")] = 0.0,
-    drive_rate: Annotated[
-        float, typer.Option("--drive-rate", help="Drive (CAN) sample rate [Hz]; must divide --rate.")
-    ] = 1000.0,
-    quadrature: Annotated[
-        int, typer.Option(help="Edges counted per pulse of the square-wave encoders EM1 and EM2 (1, 2 or 4).")
-    ] = 4,
+    drive_rate: _DRIVE_RATE = 1000.0,
+    quadrature: _QUADRATURE = 4,
     jitter_us: Annotated[float, typer.Option("--jitter-us", help="RMS latency of the CAN arrival stamps [us].")] = 20.0,
     drop: Annotated[float, typer.Option(help="Fraction of drive messages lost (0 to <1).")] = 0.0,
-    stamp_jitter_us: Annotated[
-        float, typer.Option("--stamp-jitter-us", help="RMS noise on the drive's own sample stamps [us].")
-    ] = 0.0,
-    clock_ppm: Annotated[
-        float, typer.Option("--clock-ppm", help="Rate offset of the drive's clock from the DAQ's [ppm].")
-    ] = 0.0,
+    stamp_jitter_us: _STAMP_JITTER = 0.0,
+    clock_ppm: _CLOCK_PPM = 0.0,
     reference_on_daq: Annotated[
         bool, typer.Option("--reference-on-daq", help="Log the speed reference on the DAQ, not the drive topic.")
     ] = False,
@@ -78,16 +90,26 @@ def synth(
                      "programme (--duration then does not apply)."),
     ] = None,
     drive: DRIVE = None,
+    ripple: _RIPPLE = None,
+    broadband: _BROADBAND = None,
+    load: _LOAD = None,
+    t1_full_scale: _T1_FULL_SCALE = None,
+    t6_full_scale: _T6_FULL_SCALE = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
 ) -> None:
     """Write a synthetic campaign: the paper's test programme (or a plan's) simulated and logged as the bench would.
 
     The closed-loop tests run through the drive model (``--drive``, else the ``--params`` file's ``[drive]``),
-    which the campaign's ``bench.toml`` keeps.
+    which the campaign's ``bench.toml`` keeps.  The motors carry unmeasured torques (process noise: ripple,
+    broadband, load; docs/raw-format.md), so that two seeds differ in their speeds too; ``--ripple 0
+    --broadband 0 --load 0`` simulates the ideal bench.  A torque beyond a meter's full scale reads as its
+    extreme code, and ingest refuses the test.
     """
     from pipeline.stages.synth import synth_campaign
 
     plan_doc = _plan_document(plan)               # checked before anything is simulated
+    process = _process_noise(plan_doc, str(plan), ripple, broadband, load)
+    full_scale = {k: v for k, v in (("T1", t1_full_scale), ("T6", t6_full_scale)) if v is not None}
     bar, report = progress_bar("synth")
     with bar:
         result = synth_campaign(
@@ -96,11 +118,24 @@ def synth(
             jitter_ns=1e3 * jitter_us, drop_fraction=drop, stamp_jitter_ns=1e3 * stamp_jitter_us,
             drive_clock_ppm=clock_ppm, reference_on_daq=reference_on_daq, torque_volts=torque_volts, date=date,
             start_time=start_time, plan=plan_doc, plan_name=str(plan) if plan is not None else "synth",
-            drive_file=drive)
+            drive_file=drive, process=process, full_scale=full_scale)
     for f in result.files:
         typer.echo(f"wrote {f}")
     typer.echo(f"wrote {result.manifest}")
     typer.echo(f"next: benchcal run {folder}")
+
+
+def _process_noise(plan_doc: dict[str, Any] | None, plan_name: str, ripple: float | None, broadband: float | None,
+                   load: float | None) -> Any:
+    """The process noise of the options over the plan's ``[process]`` table (None: the synth's default)."""
+    given = {k: v for k, v in (("ripple_nm", ripple), ("broadband_nm", broadband), ("load_nm", load))
+             if v is not None}
+    if not given:
+        return None
+    from pipeline.signals.disturbance import ProcessNoise
+
+    base = dict(plan_doc.get("process", {})) if plan_doc is not None else {}
+    return ProcessNoise.from_mapping(base | given, plan_name if plan_doc is not None else "synth")
 
 
 def _plan_document(plan: Path | None) -> dict[str, Any] | None:

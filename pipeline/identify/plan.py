@@ -53,6 +53,7 @@ from pipeline.model.params import DAMPING_KEYS, TABLE3, BenchParameters, Gains, 
 from pipeline.model.responses import CHIRP_FRFS, model_response, mt_torque_response, mt_torque_row
 from pipeline.model.statespace import closed_loop
 from pipeline.signals.benchtest import steady_state
+from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.excitation import LogChirp
 from pipeline.signals.sensors import BENCH_SENSORS, Sensors
 from pipeline.signals.spectral import band_bins, default_nperseg, validity_band
@@ -225,11 +226,16 @@ def planned_spec(params: BenchParameters, c: Candidate) -> TestSpec:
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """The sensors and the logger's rates that set each channel's noise spectrum."""
+    """The sensors, the logger's rates and the motors' unmeasured torques that set each channel's noise spectrum.
+
+    ``process``: the unmeasured torques (:mod:`pipeline.signals.disturbance`; by default those ``synth``
+    simulates), seen on the speeds through the loop (:func:`process_psd`).
+    """
 
     sensors: Sensors = BENCH_SENSORS
     daq_rate_hz: float = 10_000.0
     drive_rate_hz: float = 1_000.0
+    process: ProcessNoise = field(default_factory=ProcessNoise)
 
     def record_rate(self, kind: str) -> float:
         """The record's rate [Hz]: the lowest of its channels' (a speed reference logged by the drive).
@@ -268,6 +274,76 @@ class NoiseModel:
             m = self.sensors.torque_meter(signal)
             return np.full(f.shape, 2.0 * (m.noise_rms**2 + m.resolution**2 / 12.0) / self.daq_rate_hz)
         return np.zeros(f.shape)
+
+
+def disturbance_psd(p: ProcessNoise, motor: int, speed: float, freq: np.ndarray) -> np.ndarray:
+    """The one-sided PSD [(N m)^2/Hz] of one motor's unmeasured torque at the bins ``freq`` [Hz] (equally spaced).
+
+    The broadband part's 2nd-order Butterworth shape and the load's first-order one (M2 only), each scaled to
+    its rms, and each ripple order as a line of its share of the power in the bin nearest it.
+
+    Parameters
+    ----------
+    p : ProcessNoise
+        The levels.
+    motor : {1, 6}
+        M1 or M2.
+    speed : float
+        The motor's mean speed [rad/s].
+    freq : (n,) ndarray
+        Bins at a spacing df [Hz].
+
+    Returns
+    -------
+    (n,) ndarray
+    """
+    f = np.asarray(freq, dtype=float)
+    fb = p.broadband_hz
+    out = p.broadband_nm**2 / (fb * (math.pi / 4.0) / math.sin(math.pi / 4.0)) / (1.0 + (f / fb) ** 4)
+    if motor == 6:
+        out = out + p.load_nm**2 / (p.load_hz * math.pi / 2.0) / (1.0 + (f / p.load_hz) ** 2)
+    if p.ripple_nm > 0 and f.size > 1:
+        df = float(f[1] - f[0])
+        for order in p.ripple_orders:
+            k = round(order * abs(speed) / (2.0 * math.pi) / df - f[0] / df)
+            if 0 <= k < f.size:
+                out[k] += p.ripple_nm**2 / len(p.ripple_orders) / df
+    return out
+
+
+def process_psd(params: BenchParameters, c: Candidate, p: ProcessNoise, speeds: tuple[float, float],
+                freq: np.ndarray) -> np.ndarray:
+    """The PSD [(rad/s)^2/Hz] the unmeasured torques of M1 and M2 leave on each output speed of a candidate.
+
+    Open loop: through the bench's FRFs from T1 and T6.  Closed loop (the outputs are omega6): a torque on
+    M1 as T1 does (G6_DR), one on M2 through G6_DR times G66/G61 of the open loop (the loop closes around
+    both the same way).
+
+    Parameters
+    ----------
+    params : BenchParameters
+        The bench.
+    c : Candidate
+        The candidate test.
+    p : ProcessNoise
+        The levels.
+    speeds : (float, float)
+        The mean speeds of M1 and M2 [rad/s].
+    freq : (n,) ndarray
+        Bins [Hz].
+
+    Returns
+    -------
+    (n_out, n) ndarray
+    """
+    outs = CHIRP_FRFS[c.kind].outputs
+    s1, s6 = disturbance_psd(p, 1, speeds[0], freq), disturbance_psd(p, 6, speeds[1], freq)
+    h1 = model_response(params, "open", "T1", outs, c.gears, None, freq)
+    h6 = model_response(params, "open", "T6", outs, c.gears, None, freq)
+    if c.loop == "closed":
+        dr = model_response(params, "closed", "T1", outs, c.gears, c.gains, freq, c.drive)
+        h1, h6 = dr, dr * h6 / h1
+    return np.nan_to_num(np.abs(h1) ** 2 * s1 + np.abs(h6) ** 2 * s6)
 
 
 def chirp_psd(c: Candidate, spec: TestSpec, freq: np.ndarray) -> np.ndarray:
@@ -316,6 +392,8 @@ class NoiseFree:
     counter_psd: np.ndarray
     counter_log_error: np.ndarray
     white_pattern: np.ndarray
+    #: the mean speeds of M1 and M2 [rad/s] (the ripple's orders follow them)
+    speeds: tuple[float, float] = (0.0, 0.0)
 
     @property
     def counter_error(self) -> np.ndarray:
@@ -444,7 +522,8 @@ def noise_free(params: BenchParameters, c: Candidate, spec: TestSpec, fs: float,
     inside = (freq >= c.f0_hz) & (freq <= c.f1_hz)          # outside the chirp's band there is no estimate
     return NoiseFree(puu, coherence, np.array([np.interp(freq, q.freq, p) for p in q.Pyy[:-1]]),
                      np.where(inside & np.isfinite(log_error), log_error, np.nan),
-                     np.where(inside, np.nan_to_num(pattern), 0.0))
+                     np.where(inside, np.nan_to_num(pattern), 0.0),
+                     (float(np.mean(sim.omega[:, 0])), float(np.mean(sim.omega[:, 5]))))
 
 
 def welch_equivalent_segments(n: int, nperseg: int, overlap: float = OVERLAP) -> tuple[int, float]:
@@ -617,12 +696,13 @@ def predict(params: BenchParameters, c: Candidate, noise: NoiseModel = NoiseMode
     suu, smm = nf.input_psd, noise.psd(inp, freq)
     frfs = CHIRP_FRFS[c.kind]
     H = model_response(params, c.loop, inp, frfs.outputs, c.gears, c.gains, freq, c.drive)
+    proc = process_psd(params, c, noise.process, nf.speeds, freq)
     data, var, realised = [], [], []
     for i, (out, name, h) in enumerate(zip(frfs.outputs, frfs.names, H, strict=True)):
         sig = np.abs(h) ** 2 * suu
         with np.errstate(invalid="ignore", divide="ignore"):
             g2_in = np.nan_to_num(suu / (suu + smm))                                  # the input's meter
-            g2_white = g2_in * np.nan_to_num(sig / (sig + noise.psd(out, freq)))
+            g2_white = g2_in * np.nan_to_num(sig / (sig + noise.psd(out, freq) + proc[i]))
             g2_counter = np.nan_to_num(sig / (sig + nf.counter_psd[i]))
         g2 = nf.coherence[i] * g2_white * g2_counter
         mask, lo, hi = validity_band(freq, g2, COHERENCE_THRESHOLD, c.f0_hz, c.f1_hz)
@@ -1050,6 +1130,7 @@ def plan_document(params: BenchParameters, plan: Plan, settings: dict[str, Any])
                  "expected_fit_cost": round(a.expected_cost, 4), "residuals": a.residuals},
         "noise": {"T1": s.t1.noise_rms, "T6": s.t6.noise_rms, "w1": s.em1.ppr, "w3": s.ed.ppr, "w6": s.em2.ppr,
                   "daq_rate_hz": plan.noise.daq_rate_hz, "drive_rate_hz": plan.noise.drive_rate_hz},
+        "process": plan.noise.process.to_mapping(),
         "tests": [_test_entry(params, p) for p in plan.tests],
         "predicted": predicted,
     }
@@ -1074,9 +1155,15 @@ def noise_from_document(doc: dict[str, Any], where: str) -> NoiseModel:
         msg = f"{where}: [noise] must be a table"
         raise ParameterError(msg)
     values = {k: n[k] for k in ("T1", "T6", "w1", "w3", "w6") if k in n}
-    for k, v in values.items():
+    scales = {k: n[f"{k}_full_scale_nm"] for k in ("T1", "T6") if f"{k}_full_scale_nm" in n}
+    for k, v in (values | {f"{k}_full_scale_nm": v for k, v in scales.items()}).items():
         if not isinstance(v, int | float) or isinstance(v, bool):
             msg = f"{where}: noise {k!r} must be a number, got {v!r}"
             raise ParameterError(msg)
-    return NoiseModel(BENCH_SENSORS.with_noise(**values), float(n.get("daq_rate_hz", 10_000.0)),
-                      float(n.get("drive_rate_hz", 1_000.0)))
+    try:
+        sensors = BENCH_SENSORS.with_noise(**values).with_full_scale(**scales)
+    except ParameterError as e:
+        msg = f"{where}: {e}"
+        raise ParameterError(msg) from None
+    return NoiseModel(sensors, float(n.get("daq_rate_hz", 10_000.0)), float(n.get("drive_rate_hz", 1_000.0)),
+                      ProcessNoise.from_mapping(doc.get("process", {}), where))

@@ -199,7 +199,7 @@ def discrete_loop(params: BenchParameters, gears: GearPair, gains: Gains, drive:
 
 
 def simulate_sampled(loop: DiscreteLoop, theta_ref: np.ndarray, omega_ref: np.ndarray, T1: np.ndarray,
-                     z0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     z0: np.ndarray | None = None, held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The bench's states and M2's torque at every sub-step, from the drive's references and T1.
 
     Parameters
@@ -212,6 +212,9 @@ def simulate_sampled(loop: DiscreteLoop, theta_ref: np.ndarray, omega_ref: np.nd
         M1's torque over each sub-step [N m].
     z0 : (nz,) ndarray, optional
         The loop's state at t_0 (default: zero).
+    held : (K, m) ndarray, optional
+        The loop's further held inputs over each period (:func:`discrete_loop`'s ``held`` columns), in their
+        units; required when the loop has them.
 
     Returns
     -------
@@ -223,9 +226,11 @@ def simulate_sampled(loop: DiscreteLoop, theta_ref: np.ndarray, omega_ref: np.nd
     from pipeline.signals.simulate import scan_run
 
     N, K = loop.substeps, theta_ref.size
-    u = np.column_stack([theta_ref, omega_ref, np.asarray(T1, dtype=float).reshape(K, N)])
+    u = np.column_stack([theta_ref, omega_ref, np.asarray(T1, dtype=float).reshape(K, N),
+                         *([] if held is None else [np.asarray(held, dtype=float).reshape(K, -1)])])
     if u.shape[1] != loop.B.shape[1]:
-        msg = "simulate_sampled: a loop with further held inputs (the HiL's) is stepped by its caller"
+        msg = (f"simulate_sampled: the loop has {loop.B.shape[1] - 2 - N} further held inputs, "
+               f"{u.shape[1] - 2 - N} given")
         raise ParameterError(msg)
     Z = scan_run(loop.Phi, loop.B, u, np.zeros(loop.Phi.shape[0]) if z0 is None else z0)
     x = np.einsum("jxn,kn->kjx", loop.C, Z) + np.einsum("jxu,ku->kjx", loop.D, u)

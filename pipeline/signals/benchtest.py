@@ -16,8 +16,17 @@ import numpy as np
 from pipeline.errors import ParameterError
 from pipeline.model.drive import Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains, stage_values
-from pipeline.model.statespace import StateSpace, closed_loop, m2_torque_rows, mck, open_loop, pid_torque
+from pipeline.model.statespace import (
+    StateSpace,
+    closed_loop,
+    closed_loop_columns,
+    m2_torque_rows,
+    mck,
+    open_loop,
+    pid_torque,
+)
 from pipeline.records import TestRecord
+from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.excitation import excitation_from_entry
 from pipeline.signals.simulate import Regime, simulate, simulate_deadband
 
@@ -171,17 +180,22 @@ def _inputs(T1: np.ndarray, T6: np.ndarray | None, w_ref: np.ndarray | None, dt:
 
 def _states(params: BenchParameters, tau1: float, tau2: float, lin: StateSpace,
             system: Callable[[bool], StateSpace], gains: Gains | None, u: np.ndarray, dt: float, x0: np.ndarray,
-            backlash: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The states, the MT flank in contact (+1, 0, -1) and the MT torque T_GB2 [N m], linear or with backlash."""
+            backlash: float, extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The states, the MT flank in contact (+1, 0, -1) and the MT torque T_GB2 [N m], linear or with backlash.
+
+    ``extra``: further input columns (the unmeasured torques'), the same in every regime (they enter where
+    the motors' torques do, which the teeth's contact does not change); ``u`` holds their inputs last.
+    """
     n = lin.n_states
-    twist = np.zeros(n)
-    twist[4], twist[5] = 1.0, -1.0 / tau2
+    twist = _twist(tau2, n)
+    B = lin.B if extra is None else np.column_stack([lin.B, extra])
     if backlash == 0.0:
-        x = simulate(lin.A, lin.B, u, dt, x0)
+        x = simulate(lin.A, B, u, dt, x0)
         return x, np.where(x @ twist >= 0.0, 1, -1).astype(np.int8), params.k_GB2 * (x @ twist)
     free = system(False)
+    B_free = free.B if extra is None else np.column_stack([free.B, extra])
     f = _flank_force(params, tau2, n, gains.tf if gains is not None else None) * (params.k_GB2 * 0.5 * backlash)
-    regimes = {1: Regime(lin.A, lin.B, f), 0: Regime(free.A, free.B, np.zeros(n)), -1: Regime(lin.A, lin.B, -f)}
+    regimes = {1: Regime(lin.A, B, f), 0: Regime(free.A, B_free, np.zeros(n)), -1: Regime(lin.A, B, -f)}
     # start on the flank the preload loads: shift the upstream side (theta1..theta5) rigidly by b/2
     side = 1.0 if x0 @ twist >= 0.0 else -1.0
     shift = np.zeros(n)
@@ -189,6 +203,26 @@ def _states(params: BenchParameters, tau1: float, tau2: float, lin: StateSpace,
     x, contact = simulate_deadband(regimes, twist, backlash, u, dt, x0 + shift)
     delta = x @ twist
     return x, contact, params.k_GB2 * (delta - contact * 0.5 * backlash) * (contact != 0)
+
+
+def _twist(tau2: float, n: int) -> np.ndarray:
+    """The row of the MT stage's twist theta5 - theta6/tau2 [rad] over ``n`` states."""
+    twist = np.zeros(n)
+    twist[4], twist[5] = 1.0, -1.0 / tau2
+    return twist
+
+
+def _unmeasured_columns(lin: StateSpace, params: BenchParameters, gears: GearPair, gains: Gains | None,
+                        drive: Drive | None) -> np.ndarray:
+    """The input columns (n, 2) of unmeasured torques on M1 and M2 in ``lin`` (the open or the closed loop).
+
+    On M1 a torque enters as T1 does; on M2, in the open loop as T6 does, in the closed loop where the loop
+    reads the bench's acceleration too (:func:`pipeline.model.statespace.closed_loop_columns`).
+    """
+    if gains is None:
+        return lin.B[:, :2]
+    ol = open_loop(params, gears)
+    return np.column_stack([lin.B[:, 0], closed_loop_columns(ol, gains, drive, ol.B[:, 1:2])])
 
 
 def _check_test_inputs(T6: np.ndarray | None, omega_ref: np.ndarray | None, gains: Gains | None,
@@ -214,7 +248,8 @@ def _m2_torque(gains: Gains | None, x: np.ndarray, u: np.ndarray) -> np.ndarray:
 def simulate_test(
     params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, *,
     T6: np.ndarray | None = None, omega_ref: np.ndarray | None = None, gains: Gains | None = None,
-    backlash: float = 0.0, drive: Drive | None = None,
+    backlash: float = 0.0, drive: Drive | None = None, process: ProcessNoise | None = None,
+    rng: np.random.Generator | None = None,
 ) -> TestSimulation:
     """Simulate one bench test from the steady state of its initial inputs.
 
@@ -243,6 +278,12 @@ def simulate_test(
     drive : Drive, optional
         The drive around the PID (closed loop; :mod:`pipeline.model.drive`; a continuous loop's delay as the
         state space's Pade approximant, a sampled loop exactly, :func:`_sampled_test`); None: Eq. 6.
+    process : ProcessNoise, optional
+        Unmeasured torques on M1 and M2 (:mod:`pipeline.signals.disturbance`), drawn with ``rng`` at the
+        operating point's speeds: they act on the bodies but are not in the returned ``T1``/``T6`` (what the
+        meters see).  None or quiet: none.
+    rng : numpy.random.Generator, optional
+        For ``process`` (required with it).
 
     Returns
     -------
@@ -259,9 +300,13 @@ def simulate_test(
     closed = omega_ref is not None
     sv = stage_values(params, gears)
     T1 = np.broadcast_to(np.asarray(T1, dtype=float), (N,))
+    noisy = process is not None and not process.quiet
+    if noisy and rng is None:
+        msg = "simulate_test: process noise needs a random generator (rng)"
+        raise ParameterError(msg)
     if driven and drive is not None and drive.sampled and gains is not None and omega_ref is not None:
         return _sampled_test(params, gears, t, T1, np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,)),
-                             gains, drive)
+                             gains, drive, process if noisy else None, rng)
 
     def system(contact: bool) -> StateSpace:
         if gains is not None:
@@ -272,7 +317,12 @@ def simulate_test(
     w_ref = np.broadcast_to(np.asarray(omega_ref, dtype=float), (N,)) if closed else None
     u, u0, u1 = _inputs(T1, T6, w_ref, dt)
     x0, _ = steady_state(lin.A, lin.B, u0, u1)
-    x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, u, dt, x0, backlash)
+    if noisy and process is not None and rng is not None:
+        d = process.torques(t, (float(x0[6]), float(x0[11])), rng)
+        x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, np.column_stack([u, d]), dt, x0,
+                                    backlash, _unmeasured_columns(lin, params, gears, gains, drive))
+    else:
+        x, contact, T_GB2 = _states(params, sv.tau1, sv.tau2, lin, system, gains, u, dt, x0, backlash)
     theta, omega = x[:, :6], x[:, 6:12]
     if driven and gains is not None:
         F, G = m2_torque_rows(open_loop(params, gears), gains, drive)
@@ -286,11 +336,14 @@ def simulate_test(
 
 
 def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: np.ndarray, w_ref: np.ndarray,
-                  gains: Gains, drive: Drive) -> TestSimulation:
+                  gains: Gains, drive: Drive, process: ProcessNoise | None = None,
+                  rng: np.random.Generator | None = None) -> TestSimulation:
     """A closed-loop test through a sampled drive (:mod:`pipeline.model.sampled`), from its steady motion.
 
     The drive samples the reference (theta_ref the integral of omega_ref to each of its instants) every
-    ``sample_time_s``, which must be a whole number of the record's samples.
+    ``sample_time_s``, which must be a whole number of the record's samples.  Unmeasured torques
+    (``process``): M1's is held over each sample as T1 is, M2's at its mean over each drive period (the
+    loop's further held input; the ripple's orders lie far below the drive's rate).
     """
     from pipeline.model.sampled import discrete_loop, ramp_inputs, simulate_sampled, steady_motion
 
@@ -300,14 +353,23 @@ def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: n
         msg = (f"drive sample_time_s = {drive.sample_time_s:g}: a simulated test's sample interval ({dt:g} s) must "
                f"divide it")
         raise ParameterError(msg)
-    loop = discrete_loop(params, gears, gains, drive, n_sub)
     K = -(-t.size // n_sub)
     pad = K * n_sub - t.size
     th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
     th_k = np.pad(th_ref, (0, pad), mode="edge")[::n_sub]
     w_k = np.pad(w_ref, (0, pad), mode="edge")[::n_sub]
-    x, T6 = simulate_sampled(loop, th_k, w_k, np.pad(T1, (0, pad), mode="edge"),
-                             steady_motion(loop, *ramp_inputs(loop, float(w_ref[0]), np.full(n_sub, T1[0]))))
+    ol = open_loop(params, gears)
+    if process is None or rng is None:
+        loop = discrete_loop(params, gears, gains, drive, n_sub)
+        z0 = steady_motion(loop, *ramp_inputs(loop, float(w_ref[0]), np.full(n_sub, T1[0])))
+        x, T6 = simulate_sampled(loop, th_k, w_k, np.pad(T1, (0, pad), mode="edge"), z0)
+    else:
+        loop = discrete_loop(params, gears, gains, drive, n_sub, held=ol.B[:, 1:2])
+        z0 = steady_motion(loop, *ramp_inputs(loop, float(w_ref[0]), np.append(np.full(n_sub, T1[0]), 0.0)))
+        speeds = loop.C[0, :, :] @ z0 + loop.D[0] @ np.concatenate([[0.0, w_ref[0]], np.full(n_sub, T1[0]), [0.0]])
+        d = np.pad(process.torques(t, (float(speeds[6]), float(speeds[11])), rng), ((0, pad), (0, 0)), mode="edge")
+        x, T6 = simulate_sampled(loop, th_k, w_k, np.pad(T1, (0, pad), mode="edge") + d[:, 0], z0,
+                                 held=d[:, 1].reshape(K, n_sub).mean(axis=1)[:, None])
     x, T6 = x[:t.size], T6[:t.size]
     theta, omega = x[:, :6], x[:, 6:12]
     tau2 = stage_values(params, gears).tau2

@@ -259,8 +259,19 @@ def quantum(v: np.ndarray) -> float:
     return float(np.min(np.diff(u)))
 
 
-def _longest_run(mask: np.ndarray) -> tuple[int, int, int]:
-    """The longest run of True in ``mask``: (length, first index, last index); (0, 0, 0) if none."""
+def longest_run(mask: np.ndarray) -> tuple[int, int, int]:
+    """The longest run of True in ``mask``.
+
+    Parameters
+    ----------
+    mask : (n,) bool ndarray
+        The flags.
+
+    Returns
+    -------
+    (int, int, int)
+        Its length, first index and last index; (0, 0, 0) if none.
+    """
     if not mask.any():
         return 0, 0, 0
     edges = np.diff(np.concatenate([[0], mask.view(np.int8), [0]]))
@@ -314,7 +325,8 @@ def saturation(t: np.ndarray, v: np.ndarray, *, valid_range: tuple[float, float]
     if valid_range is not None:
         lo, hi = valid_range
         lsb = float(resolution) if resolution else quantum(v)
-        sat = (v <= lo + lsb) | (v >= hi - lsb)
+        slack = lsb + 1e-9 * (hi - lo)           # a code one LSB in, after a scale's rounding
+        sat = (v <= lo + slack) | (v >= hi - slack)
         if sat.any():
             return said(sat, f"at or within one LSB ({lsb:.3g}) of the range [{lo:g}, {hi:g}]")
     if codes is not None:
@@ -324,7 +336,7 @@ def saturation(t: np.ndarray, v: np.ndarray, *, valid_range: tuple[float, float]
     if own_extremes and n >= SATURATION_RUN:
         for level in (float(np.max(v)), float(np.min(v))):
             at = v == level
-            run, a, b = _longest_run(at)
+            run, a, b = longest_run(at)
             if at.sum() >= SATURATION_SHARE * n and run >= SATURATION_RUN and \
                     np.unique(v).size >= SATURATION_LEVELS:
                 return said(at, f"held at the channel's own extreme {level:g} (the longest run {run} samples, "

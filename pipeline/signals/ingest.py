@@ -183,15 +183,36 @@ def condition(name: str, spec: dict[str, Any], samples: Any, where: str, setting
 CLOCK_WARNING_PPM = 20.0
 
 
+def _pinned(name: str, spec: dict[str, Any], values: np.ndarray, where: str) -> str | None:
+    """Why a flat channel is a meter held at the end of its declared range for the whole test, or None.
+
+    Within one LSB (``resolution``, else 0.1 % of the range) of either end: a torque beyond the meter's full
+    scale, which a flat channel's own extremes cannot show.
+    """
+    rng = spec.get("range")
+    if rng is None or values.size == 0 or np.ptp(values) != 0:
+        return None
+    lo, hi, v0 = float(rng[0]), float(rng[1]), float(values[0])
+    slack = max(float(spec.get("resolution") or 0.0), 1e-3 * (hi - lo))
+    if min(abs(v0 - lo), abs(hi - v0)) > slack and lo < v0 < hi:
+        return None
+    key = _key(spec)
+    return (f"{where}: channel {name!r} ({key[0]}/{key[1]}) is saturated: all {values.size} samples are {v0:g}, "
+            f"at the end of its range [{lo:g}, {hi:g}]")
+
+
 def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str], Any], req: Requests,
                    where: str, settings: IngestSettings, topics: dict[str, dict[str, Any]]
-                   ) -> tuple[dict[str, Channel], dict[str, str], dict[str, float]]:
-    """Every mapped channel the file holds, conditioned, and each topic's clock offset [ppm].
+                   ) -> tuple[dict[str, Channel], dict[str, str], dict[str, float], list[str]]:
+    """Every mapped channel the file holds, conditioned, each topic's clock offset [ppm], and warnings.
 
     A topic whose table says ``clock = "nominal"`` has its stamps rescaled about the first to its nominal
     rate (its sampling clock is trusted, its stamps' clock is not).  A needed channel that fails raises;
-    an optional one is left out, with the reason.
+    an optional one is left out, with the reason.  A needed channel held at the end of its range for the
+    whole test is saturated: refused, or, where the test may hold it constant or does not need it, a
+    warning.
     """
+    notes: list[str] = []
     own: dict[str, Channel] = {}
     skipped: dict[str, str] = {}
     ppm: dict[str, float] = {}
@@ -200,7 +221,13 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
         key = _key(spec)
         if key not in raw:
             continue
-        if name in req.needed and name not in req.may_be_flat and raw[key].values.size \
+        pinned = _pinned(name, spec, raw[key].values, where)
+        if pinned is not None:
+            if name in req.needed and name not in req.may_be_flat:
+                raise SignalError(pinned)
+            notes.append(pinned + ("; this test holds it constant" if name in req.needed else
+                                   "; this test does not need it"))
+        elif name in req.needed and name not in req.may_be_flat and raw[key].values.size \
                 and np.ptp(raw[key].values) == 0:
             msg = (f"{where}: channel {name!r} ({key[0]}/{key[1]}) is flat: all {raw[key].values.size} samples "
                    f"are {float(raw[key].values[0]):g} (a sensor not connected?)")
@@ -214,7 +241,7 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
             if name in req.needed:
                 raise
             skipped[name] = str(err)          # an optional channel: left out, and said so in provenance
-    return own, skipped, ppm
+    return own, skipped, ppm, notes
 
 
 def clock_warnings(ppm: dict[str, float]) -> list[str]:
@@ -302,7 +329,7 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
     TestRecord
         Every signal in SI on one base grid.
     """
-    own, skipped, ppm = _condition_all(channels, raw, req, where, settings, topics or {})
+    own, skipped, ppm, notes = _condition_all(channels, raw, req, where, settings, topics or {})
     t0, fs, n = common_base([own[c] for c in req.needed])
     short = coverage_warnings(entry, (n - 1) / fs, where)
     signals = {}
@@ -317,6 +344,6 @@ def build_record(entry: dict[str, Any], channels: dict[str, dict[str, Any]], raw
             "base": f"{fs:g} Hz from t = {t0:.9f} s, {n} samples (the lowest rate of the needed channels)",
             "skipped_channels": json.dumps(skipped, sort_keys=True),
             "clock_ppm": json.dumps(ppm, sort_keys=True),
-            "warnings": [*provenance.get("warnings", []), *clock_warnings(ppm), *short]}
+            "warnings": [*provenance.get("warnings", []), *clock_warnings(ppm), *short, *notes]}
     return TestRecord(test_id=entry["id"], kind=str(entry["kind"]), entry=entry, fs=fs, t0=t0, signals=signals,
                       provenance=prov)

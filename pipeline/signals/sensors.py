@@ -108,12 +108,17 @@ def speed_from_counts(counts: np.ndarray, counts_per_rev: int, dt: float, window
 
 @dataclass(frozen=True, slots=True)
 class TorqueMeter:
-    """A torque meter: first-order bandwidth [Hz], white noise [N m rms], output resolution [N m]."""
+    """A torque meter: first-order bandwidth [Hz], white noise [N m rms], output resolution [N m].
+
+    ``full_scale_nm``: the ADC's range is [-full_scale, full_scale - resolution] [N m] (a two's-complement
+    converter's codes); a torque beyond it reads as the extreme code (None: unbounded).
+    """
 
     name: str
     bandwidth_hz: float
     noise_rms: float
     resolution: float
+    full_scale_nm: float | None = None
 
     def measure(self, torque: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
         """Measured torque [N m] for a torque held over each interval ``dt`` [s] (the simulation's inputs).
@@ -141,12 +146,16 @@ class TorqueMeter:
         a = np.exp(-2.0 * np.pi * self.bandwidth_hz * dt)
         y = scipy.signal.lfilter([0.0, 1.0 - a], [1.0, -a], x - x[0]) + x[0]
         y = y + self.noise_rms * rng.standard_normal(x.size)
-        return np.round(y / self.resolution) * self.resolution
+        y = np.round(y / self.resolution) * self.resolution
+        if self.full_scale_nm is not None:
+            y = np.clip(y, -self.full_scale_nm, self.full_scale_nm - self.resolution)
+        return y
 
 
-#: T1 (3 kHz, Sect. 2.1) and T2.
-T1_METER = TorqueMeter("T1", 3000.0, 0.02, 0.01)
-T2_METER = TorqueMeter("T2", 1000.0, 0.05, 0.01)
+#: T1 (3 kHz, Sect. 2.1) and T2, on ADCs of 500 and 5000 N m full scale (M1's torque stays below 250 N m in
+#: every programme; M2's holds the bench against it through the gears, up to some 2000 N m in first gear).
+T1_METER = TorqueMeter("T1", 3000.0, 0.02, 0.01, 500.0)
+T2_METER = TorqueMeter("T2", 1000.0, 0.05, 0.01, 5000.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +233,32 @@ class Sensors:
             else:
                 msg = f"noise: unknown signal {key!r} (expected T1, T6, w1, w3 or w6)"
                 raise ParameterError(msg)
+        return out
+
+    def with_full_scale(self, **values: float) -> Sensors:
+        """These sensors with other torque-meter ranges.
+
+        Parameters
+        ----------
+        **values : float
+            ``T1``/``T6`` -> that meter's full scale [N m] (> 0).
+
+        Returns
+        -------
+        Sensors
+        """
+        out = self
+        for key, v in values.items():
+            if key not in ("T1", "T6"):
+                msg = f"full scale: unknown torque meter {key!r} (expected T1 or T6)"
+                raise ParameterError(msg)
+            meter = out.torque_meter(key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 2 * meter.resolution \
+                    or not np.isfinite(v):
+                msg = f"full scale {key}: expected a range > {2 * meter.resolution:g} N m, got {v!r}"
+                raise ParameterError(msg)
+            meter = replace(meter, full_scale_nm=float(v))
+            out = replace(out, t1=meter) if key == "T1" else replace(out, t6=meter)
         return out
 
 

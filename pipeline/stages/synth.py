@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from pipeline import __version__
 from pipeline.errors import ConfigError
 from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import drive_to_toml, load_drive, load_params, params_to_toml
@@ -17,11 +16,12 @@ from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
 from pipeline.io.planfile import check_programme
 from pipeline.io.rawlog import tdms_group, write_test
 from pipeline.records import RawTest
+from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.sensors import BENCH_SENSORS
 from pipeline.stages.base import Progress
 from pipeline.synth import (
     LoggerConfig,
-    channel_map,
+    campaign_manifest,
     default_programme,
     on_wall_clock,
     programme_from_entries,
@@ -62,29 +62,6 @@ def _topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
     return out
 
 
-def _manifest(name: str, seed: int, fmt: str, encoding: str, log: LoggerConfig,
-              topics: dict[str, dict[str, object]], entries: list[dict[str, Any]], date: str | None = None
-              ) -> dict[str, Any]:
-    return {
-        "campaign": {
-            "name": name, "description": "Synthetic campaign: the paper's experimental programme "
-            "simulated with the 6-DOF model and logged through the sensor models",
-            "generator": f"benchcal {__version__}", "seed": seed, "bench_params": "bench.toml",
-            **({"date": date} if date else {}),
-        },
-        "logger": {"format": fmt, "encoding": encoding if fmt == "mcap" else "", "daq_rate_hz": log.daq_rate_hz,
-                   "input_hold_hz": log.daq_rate_hz,
-                   "drive_rate_hz": log.drive_rate_hz, "block_size": log.block_size,
-                   "jitter_ns": log.jitter_ns, "drop_fraction": log.drop_fraction,
-                   "stamp_jitter_ns": log.stamp_jitter_ns, "drive_clock_ppm": log.drive_clock_ppm,
-                   "reference_on_daq": log.reference_on_daq, "torque_volts": log.torque_volts,
-                   "quadrature": log.quadrature},
-        "topics": topics,
-        "channels": channel_map(log),
-        "tests": entries,
-    }
-
-
 def synth_campaign(
     folder: Path, *, params_file: Path | None = None, seed: int = 0, fmt: str = "mcap",
     encoding: str = "json", duration: float = 60.0, rate: float = 10_000.0, backlash: float = 0.0,
@@ -92,13 +69,18 @@ def synth_campaign(
     jitter_ns: float = 20_000.0, drop_fraction: float = 0.0, stamp_jitter_ns: float = 0.0,
     drive_clock_ppm: float = 0.0, reference_on_daq: bool = False, torque_volts: bool = False,
     date: str | None = None, plan: dict[str, Any] | None = None, plan_name: str = "plan",
-    start_time: str | None = None, drive_file: Path | None = None,
+    start_time: str | None = None, drive_file: Path | None = None, process: ProcessNoise | None = None,
+    full_scale: dict[str, float] | None = None,
 ) -> SynthResult:
     """Simulate the default programme (or a plan's tests, with its sensors) and write it as a campaign folder.
 
     The campaign is assembled in a temporary folder beside ``folder`` and moved into place at the end, so
     an interrupted run leaves no half-written campaign and ``--force`` replaces the old one only once the
     new one is complete.
+
+    ``process``: the motors' unmeasured torques (:mod:`pipeline.signals.disturbance`; default the plan's
+    ``[process]``, else a quiet bench's), drawn from their own stream of ``seed``; ``full_scale``: meter
+    (``T1``, ``T6``) -> its ADC's full scale [N m] (default the plan's ``[noise]``, else the bench's).
 
     Raises
     ------
@@ -120,6 +102,8 @@ def synth_campaign(
         from pipeline.identify.plan import noise_from_document
 
         sensors = noise_from_document(plan, plan_name).sensors
+    process = process or ProcessNoise.from_mapping((plan or {}).get("process", {}), plan_name)
+    sensors = sensors.with_full_scale(**(full_scale or {}))
     log = LoggerConfig(daq_rate_hz=rate, drive_rate_hz=drive_rate, quadrature=quadrature, jitter_ns=jitter_ns,
                        drop_fraction=drop_fraction, stamp_jitter_ns=stamp_jitter_ns, drive_clock_ppm=drive_clock_ppm,
                        reference_on_daq=reference_on_daq, torque_volts=torque_volts, sensors=sensors)
@@ -127,6 +111,7 @@ def synth_campaign(
              else default_programme(params, duration=duration))
     check_programme(specs, plan, plan_name if plan is not None else "synth", rate, drive_rate)
     rng = np.random.default_rng(seed)
+    process_rng = np.random.default_rng([seed, 37])
     with atomic_folder(folder, force=force) as tmp:
         write_bench(tmp, params_to_toml(params) + drive_to_toml(drive))
         entries = []
@@ -135,7 +120,8 @@ def synth_campaign(
         for i, spec in enumerate(specs):
             if progress:
                 progress(spec.id, i, len(specs))
-            test = run_test(params, spec, log, rng, backlash=backlash, drive=drive)
+            test = run_test(params, spec, log, rng, backlash=backlash, drive=drive, process=process,
+                            process_rng=process_rng)
             if clock_ns:                # the logger's wall clock: its log times count from the campaign's start
                 test, clock_ns = on_wall_clock(test, clock_ns)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)
@@ -144,5 +130,5 @@ def synth_campaign(
             topics.update(_topics_table(fmt, log, test))
         if progress:
             progress("manifest", len(specs), len(specs))
-        write_manifest(tmp, _manifest(folder.name, seed, fmt, encoding, log, topics, entries, date))
+        write_manifest(tmp, campaign_manifest(folder.name, seed, fmt, encoding, log, topics, entries, date, process))
     return SynthResult(folder=folder, manifest=folder / MANIFEST_NAME, files=tuple(files))
