@@ -1,13 +1,16 @@
-"""Coverage of the damping fit's 95 % intervals over seeded synthetic campaigns (#21).
+"""Coverage of the damping fit's 95 % intervals over seeded synthetic campaigns (#21, #37).
 
 Each campaign draws its own truth and bench: every damping coefficient of Table 1 scaled by a factor
 log-uniform in [0.3, 3] (Table 1's zeros stay zero, and are never identifiable), an open-loop gear pair and a
-closed-loop one out of the 36, and sensor noise scaled by a factor log-uniform in [0.5, 2] (torque noise
-times it, encoder lines divided by it).  It runs the three chirps of the paper's programme (``ol_chirp`` on
-the open-loop pair, ``rst_chirp`` and ``dr_chirp`` on the closed-loop one, the default bands and
-amplitudes) for ``duration`` seconds each, and goes through the tool as a lab would: ``synth`` (the
-campaign as plan.toml would describe it), ``ingest``, ``frf`` and ``fit`` with their defaults.  The
-campaign declares Table 1 (the simulation's truth is not in it), so the fit starts from Table 1.
+closed-loop one out of the 36, a noise class (seed mod 3: the sensors' noise 1, 2 or 3 times the bench's,
+each within +-10 %: torque noise times it, encoder lines divided by it), the motors' unmeasured torque ripple
+uniform in [0, 0.5] N m rms with a broadband part half of it (process noise,
+:mod:`pipeline.signals.disturbance`), a log format (MCAP, HDF5, CSV, TDMS in turn) and a DAQ rate (10 or
+20 kHz).  It runs the three chirps of the paper's programme (``ol_chirp`` on the open-loop pair,
+``rst_chirp`` and ``dr_chirp`` on the closed-loop one, the default bands and amplitudes) for ``duration``
+seconds each, and goes through the tool as a lab would: ``synth`` (the campaign as plan.toml would describe
+it), ``ingest``, ``frf`` and ``fit`` with their defaults.  The campaign declares Table 1 (the simulation's
+truth is not in it), so the fit starts from Table 1.
 
 For every coefficient the fit calls identifiable, the study records whether its 95 % interval holds the
 truth.  ``python -m studies.coverage --campaigns 24`` prints the coverage table that ``docs/plan.md`` shows
@@ -17,6 +20,7 @@ truth.  ``python -m studies.coverage --campaigns 24`` prints the coverage table 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from collections.abc import Callable
@@ -37,7 +41,7 @@ from pipeline.synth import DEFAULT_CHIRPS, chirp_test, spec_entry
 
 @dataclass(frozen=True)
 class Campaign:
-    """One seeded campaign of the study: its truth, gear pairs and noise scale."""
+    """One seeded campaign of the study: its truth, gear pairs, noise, format and rate."""
 
     seed: int
     truth: BenchParameters
@@ -45,9 +49,13 @@ class Campaign:
     closed_pair: GearPair
     noise_scale: float
     duration_s: float
+    noise_class: int = 1
+    ripple_nm: float = 0.0
+    fmt: str = "mcap"
+    rate_hz: float = 10_000.0
 
     def plan(self) -> dict:
-        """The campaign as a plan document (``benchcal synth --plan``): its tests and its sensors' noise."""
+        """The campaign as a plan document (``benchcal synth --plan``): its tests, sensors' and process noise."""
         tests = []
         for kind in DEFAULT_CHIRPS:
             f0, f1, amplitude = DEFAULT_CHIRPS[kind]
@@ -57,17 +65,25 @@ class Campaign:
         s, b = self.noise_scale, BENCH_SENSORS
         noise = {"T1": b.t1.noise_rms * s, "T6": b.t6.noise_rms * s, "w1": max(1, round(b.em1.ppr / s)),
                  "w3": max(1, round(b.ed.ppr / s)), "w6": max(1, round(b.em2.ppr / s))}
-        return {"tests": tests, "noise": noise}
+        process = {"ripple_nm": self.ripple_nm, "broadband_nm": 0.5 * self.ripple_nm}
+        return {"tests": tests, "noise": noise | {"daq_rate_hz": self.rate_hz}, "process": process}
+
+
+#: The formats the campaigns are written in, in turn (seed mod 4), and the DAQ rates (seed mod 2).
+FORMATS = ("mcap", "hdf5", "csv", "tdms")
+RATES_HZ = (10_000.0, 20_000.0)
 
 
 def draw(seed: int, duration_s: float) -> Campaign:
-    """The campaign of ``seed``: its damping, gear pairs and noise, drawn from ``seed`` alone."""
+    """The campaign of ``seed``: its damping, gear pairs, noise, format and rate, drawn from ``seed`` alone."""
     rng = np.random.default_rng(seed)
     factors = np.exp(rng.uniform(np.log(0.3), np.log(3.0), len(DAMPING_KEYS)))
     truth = TABLE1.with_values(**{k: getattr(TABLE1, k) * f for k, f in zip(DAMPING_KEYS, factors, strict=True)})
     pairs = [GearPair(int(a), int(b)) for a, b in rng.integers(1, 7, size=(2, 2))]
-    return Campaign(seed, truth, pairs[0], pairs[1], float(np.exp(rng.uniform(np.log(0.5), np.log(2.0)))),
-                    duration_s)
+    noise_class = seed % 3 + 1
+    return Campaign(seed, truth, pairs[0], pairs[1], noise_class * float(rng.uniform(0.9, 1.1)), duration_s,
+                    noise_class=noise_class, ripple_nm=round(float(rng.uniform(0.0, 0.5)), 3),
+                    fmt=FORMATS[seed % len(FORMATS)], rate_hz=RATES_HZ[seed % len(RATES_HZ)])
 
 
 def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
@@ -75,7 +91,8 @@ def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
     bench = root / f"bench_{c.seed}.toml"
     bench.write_text(params_to_toml(c.truth))
     raw = root / "raw" / f"c{c.seed}"
-    synth_campaign(raw, params_file=bench, seed=c.seed, plan=c.plan(), plan_name=f"campaign {c.seed}")
+    synth_campaign(raw, params_file=bench, seed=c.seed, plan=c.plan(), plan_name=f"campaign {c.seed}", fmt=c.fmt,
+                   rate=c.rate_hz)
     (raw / "bench.toml").write_text(params_to_toml(TABLE1))   # the lab does not know the truth: Table 1
     ingested = ingest.run(CampaignStore.at(raw, root / "processed"))
     if ingested.failed:
@@ -94,7 +111,8 @@ def run_campaign(c: Campaign, root: Path, n_starts: int = 12) -> list[dict]:
                      "ci_low": float(res.ci_low[i]), "ci_high": float(res.ci_high[i]),
                      "covered": bool(res.ci_low[i] <= true <= res.ci_high[i]),
                      "pairs": f"{c.open_pair.g1}:{c.open_pair.g2} / {c.closed_pair.g1}:{c.closed_pair.g2}",
-                     "noise_scale": c.noise_scale})
+                     "noise_scale": c.noise_scale, "noise_class": c.noise_class, "ripple_nm": c.ripple_nm,
+                     "format": c.fmt, "rate_hz": c.rate_hz})
     return rows
 
 
@@ -104,7 +122,12 @@ def study(seeds: list[int], duration_s: float = 20.0, n_starts: int = 12,
     rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="benchcal-coverage-") as tmp:
         for seed in seeds:
-            got = run_campaign(draw(seed, duration_s), Path(tmp), n_starts)
+            try:
+                got = run_campaign(draw(seed, duration_s), Path(tmp), n_starts)
+            except RuntimeError as e:               # a campaign the tool refuses: said, and the others go on
+                if progress:
+                    progress(str(e))
+                continue
             rows += got
             if progress:
                 progress(f"campaign {seed}: {sum(r['covered'] for r in got)} of {len(got)} intervals cover the truth")
@@ -135,15 +158,44 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def class_table(rows: list[dict]) -> str:
+    """Coverage and accuracy per noise class, as markdown: the issue's targets are 90 % and 97 % in each."""
+    out = ["| noise class | campaigns | ripple [N m rms] | identified | covered | within 10 % | within 3 % "
+           "| RMS error / sigma |", "|---|---|---|---|---|---|---|---|"]
+    for k in sorted({r["noise_class"] for r in rows}):
+        sel = [r for r in rows if r["noise_class"] == k]
+        seeds = sorted({r["seed"] for r in sel})
+        ripple = [r["ripple_nm"] for r in sel]
+        err = np.array([abs(r["value"] / r["truth"] - 1.0) for r in sel])
+        hits = sum(r["covered"] for r in sel)
+        rms_z = float(np.sqrt(np.mean([r["z"] ** 2 for r in sel])))
+        out.append(f"| {k}x sensors | {len(seeds)} | {min(ripple):.2f}-{max(ripple):.2f} | {len(sel)} "
+                   f"| {hits} ({100 * hits / len(sel):.0f} %) | {100 * np.mean(err <= 0.10):.0f} % "
+                   f"| {100 * np.mean(err <= 0.03):.0f} % | {rms_z:.2f} |")
+    return "\n".join(out)
+
+
+def tables(rows: list[dict]) -> str:
+    """The per-class table, then one per-coefficient table per noise class and the overall one."""
+    parts = [class_table(rows)]
+    for k in sorted({r["noise_class"] for r in rows}):
+        parts.append(f"Noise class {k}x:\n\n" + table([r for r in rows if r["noise_class"] == k]))
+    parts.append("All classes:\n\n" + table(rows))
+    return "\n\n".join(parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the study and print its table (progress on stderr)."""
     ap = argparse.ArgumentParser(prog="python -m studies.coverage", description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--campaigns", type=int, default=24, help="number of seeded campaigns (seeds 1..N)")
     ap.add_argument("--duration", type=float, default=20.0, help="each chirp's duration [s]")
     ap.add_argument("--starts", type=int, default=12, help="the fit's random starts")
+    ap.add_argument("--rows", type=Path, help="also write every row (one per identified coefficient) as JSON here")
     a = ap.parse_args(argv)
     rows = study(list(range(1, a.campaigns + 1)), a.duration, a.starts, progress=lambda m: print(m, file=sys.stderr))
-    print(table(rows))
+    if a.rows is not None:
+        a.rows.write_text(json.dumps(rows, indent=1))
+    print(tables(rows))
     return 0
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from pipeline.signals.sensors import BENCH_SENSORS
-from studies.coverage import draw, study, table
+from studies.coverage import class_table, draw, study, table
 
 #: Campaign-level: `make test-fast` leaves these out.
 pytestmark = pytest.mark.slow
@@ -19,8 +19,14 @@ def test_the_draws_differ_and_repeat() -> None:
     a, b = draw(1, 10.0), draw(2, 10.0)
     assert a == draw(1, 10.0)
     assert a.truth != b.truth
-    assert 0.5 <= a.noise_scale <= 2.0
+    assert a.noise_class == 2
+    assert 0.9 * 2 <= a.noise_scale <= 1.1 * 2
+    assert 0.0 <= a.ripple_nm <= 0.5
+    assert [draw(s, 10.0).noise_class for s in (3, 4, 5)] == [1, 2, 3]
+    assert [draw(s, 10.0).fmt for s in (4, 5, 6, 7)] == ["mcap", "hdf5", "csv", "tdms"]
+    assert {draw(s, 10.0).rate_hz for s in (1, 2)} == {10_000.0, 20_000.0}
     plan = a.plan()
+    assert plan["process"] == {"ripple_nm": a.ripple_nm, "broadband_nm": 0.5 * a.ripple_nm}
     assert [t["kind"] for t in plan["tests"]] == ["ol_chirp", "rst_chirp", "dr_chirp"]
     assert plan["tests"][0]["g1"] == a.open_pair.g1
     assert plan["noise"]["T1"] == pytest.approx(BENCH_SENSORS.t1.noise_rms * a.noise_scale)
@@ -33,3 +39,22 @@ def test_intervals_cover_the_truth_over_seeded_campaigns() -> None:
     covered = sum(r["covered"] for r in rows)
     assert covered / len(rows) >= 0.9, table(rows)
     assert "| **all** |" in table(rows)
+    classes = class_table(rows).splitlines()[2:]
+    assert [c.split("|")[1].strip() for c in classes] == ["1x sensors", "2x sensors", "3x sensors"]
+
+
+def test_a_harsh_campaign_whose_coefficient_traded_against_a_zero_is_covered() -> None:
+    """Campaign 8 of the study (sensors 2.8 times noisier, 0.41 N m rms of ripple): its fit drives c_GB2 to
+    zero against a prior of 4 and moves c5 20 % up to make up for it.  Its interval, with c_GB2 free on the
+    linear scale, covers the truth (it was 6 % wide and missed by 3 half-widths); every coefficient
+    identified to within 10 % is."""
+    import numpy as np
+
+    from pipeline.identify.fit import precise
+
+    rows = study([8], duration_s=20.0, n_starts=12)
+    assert rows
+    for r in rows:
+        assert r["covered"], r
+        if precise(np.array([r["value"]]), np.array([r["ci_low"]]), np.array([r["ci_high"]]), np.array([True]))[0]:
+            assert abs(r["value"] / r["truth"] - 1.0) < 0.10, r

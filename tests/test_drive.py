@@ -357,11 +357,13 @@ def test_the_modes_through_a_drive_keep_the_benchs_and_name_the_delays() -> None
 def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_drive_misses(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A campaign synthesised through a 3 ms torque lag: fitted with its drive (bench.toml [drive]) every
-    coefficient the fit calls identifiable is within 10 % of Table 1 and its interval covers it; fitted as if
-    the drive were ideal, the closed-loop chirps cannot be explained (a cost a hundred times larger)."""
+    coefficient the fit calls identifiable has an interval that covers Table 1, and those it identifies to
+    within 10 % are; fitted as if the drive were ideal, the closed-loop chirps cannot be explained (a cost a
+    hundred times larger)."""
     import h5py
 
     from pipeline.cli import main
+    from pipeline.identify.fit import precise
 
     drive = tmp_path / "drive.toml"
     drive.write_text("torque_lag_s = 0.003\n")
@@ -384,7 +386,9 @@ def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_dr
         if name == "known":
             truth = np.array([getattr(TABLE1, n) for n in free])
             assert ident.sum() >= 6
-            np.testing.assert_array_less(np.abs(values[ident] / truth[ident] - 1), 0.10)
+            near = precise(values, lo, hi, ident)                  # identified to within 10 %
+            assert near.sum() >= 6
+            np.testing.assert_array_less(np.abs(values[near] / truth[near] - 1), 0.10)
             assert np.all((lo[ident] <= truth[ident]) & (truth[ident] <= hi[ident]))
     capsys.readouterr()
     assert costs["ideal"] > 100 * costs["known"]
@@ -401,7 +405,10 @@ def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_dr
     assert lo[lag] <= 0.003 <= hi[lag]
     assert abs(values[lag] / 0.003 - 1) < 0.01
     assert ident.sum() >= 7
-    np.testing.assert_array_less(np.abs(values[ident] / truth[ident] - 1), 0.10)
+    near = precise(values, lo, hi, ident)
+    assert near.sum() >= 6
+    np.testing.assert_array_less(np.abs(values[near] / truth[near] - 1), 0.10)
+    assert np.all((lo[ident] <= truth[ident]) & (truth[ident] <= hi[ident]))
     assert cost < 1.5 * costs["known"]
     identified = (tmp_path / "p" / "ideal" / "model" / "identified.toml").read_text()
     assert "# torque_lag_s: identified from the closed-loop chirps, 95 % interval" in identified

@@ -225,3 +225,43 @@ def test_the_intervals_given_the_zeros_are_those_of_the_kept_columns() -> None:
         s, c = fit._given_zero(best, _data(30, 30), all_or_none, sig0, corr0)
         assert s is sig0
         assert c is corr0
+
+
+def test_a_coefficient_pinned_at_zero_against_its_prior_widens_its_partners() -> None:
+    """Column 1 is pinned at the lower bound (its log-scale column there is c dr/dc, 1e-6 of its linear one)
+    and trades against column 0.  With a prior of zero it is taken as zero: column 0's interval is the one
+    given it.  With a prior of 4 it enters on the linear scale relative to 4, and column 0's interval is
+    the joint one, computed here from the formula; its own interval is unbounded."""
+    m = 200
+    lo = math.log(1e-6)
+    lin = RNG.standard_normal((m, 2))
+    lin[:, 1] = 0.9 * lin[:, 0] + 0.1 * RNG.standard_normal(m)       # the two trade against each other
+    J = lin.copy()
+    J[:, 1] *= 1e-6                                                   # dr/d ln c at c = 1e-6
+    r = RNG.standard_normal(m) * 1e-2
+    theta = np.array([0.0, lo])
+    best = _best(J, theta, r)
+    sig0, _, _, ok0 = fit._uncertainty(best, _data(50, 50), lo, 5.0, np.array([1.0, 0.0]))
+    sig4, corr4, sens4, ok4 = fit._uncertainty(best, _data(50, 50), lo, 5.0, np.array([1.0, 4.0]))
+    blocks = [50, 50, 50, 50]
+    alone = correlated_covariance(J, r, blocks, [0, 0, 0, 0])
+    mixed = correlated_covariance(lin * np.array([1.0, 4.0]), r, blocks, [0, 0, 0, 0])
+    np.testing.assert_allclose(sig0, np.sqrt(np.diag(alone)), rtol=1e-12)
+    assert sig4[0] == pytest.approx(math.sqrt(mixed[0, 0]), rel=1e-12)
+    assert sig4[0] > 2.0 * sig0[0]
+    assert sig4[1] == math.inf
+    assert corr4[0, 1] == pytest.approx(mixed[0, 1] / math.sqrt(mixed[0, 0] * mixed[1, 1]), rel=1e-12)
+    np.testing.assert_allclose(sens4, np.sqrt(np.sum(J**2, axis=0) / m), rtol=1e-15)   # from the log scale
+    assert ok0.tolist() == ok4.tolist() == [True, False]
+    # the intervals given the zeros: the column given zero is out, whatever its prior
+    s, _ = fit._given_zero(best, _data(50, 50), np.array([True, False]), sig4, corr4, lo, np.array([1.0, 4.0]))
+    assert s[0] == pytest.approx(math.sqrt(correlated_covariance(J[:, :1], r, blocks, [0] * 4)[0, 0]), rel=1e-12)
+
+
+def test_precise_means_both_ends_within_ten_percent() -> None:
+    v = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
+    lo = np.array([1 / 1.1, 1 / 1.1 - 1e-9, 0.95, 0.95, np.nan])
+    hi = np.array([1.1, 1.1, 1.1 + 1e-9, 1.05, np.nan])
+    ok = np.array([True, True, True, False, False])
+    assert fit.precise(v, lo, hi, ok).tolist() == [True, False, False, False, False]
+    assert fit.PRECISE_HALF_WIDTH == 0.10

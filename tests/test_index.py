@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -169,7 +170,9 @@ def test_run_over_four_campaigns_flags_exactly_the_doubled_coefficient(campaigns
     assert [r["campaign"][0] for r in rows] == ["a", "b", "c", "d"]
     assert [r["date"][0] for r in rows] == ["2026-01-10", "2026-03-02", "2026-06-20", "2026-09-15"]
     assert [r["drift flags"][0] for r in rows][:3] == ["–", "–", "–"]  # noqa: RUF001 - the en dash of no value
-    assert rows[3]["drift flags"][0].startswith("c_DMF +100.")
+    flag = re.fullmatch(r"c_DMF \+(\d+\.\d) % \(z \+[\d.]+\)", rows[3]["drift flags"][0])
+    assert flag is not None, rows[3]["drift flags"][0]
+    assert float(flag.group(1)) == pytest.approx(100.0, abs=1.0)     # doubled, up to the campaigns' noise
     drift = list(csv.DictReader((campaigns / "reports" / "drift.csv").read_text().splitlines()))
     flagged = [(r["campaign"], r["coefficient"]) for r in drift if r["flagged"] == "True"]
     assert flagged == [("d", "c_DMF")]

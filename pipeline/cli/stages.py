@@ -95,6 +95,7 @@ def fit(
     processed/NAME/model/identified.toml and fit.h5.
     """
     from pipeline.identify.campaign import parameter_rows
+    from pipeline.identify.fit import misfit_band
     from pipeline.model.params import DAMPING_KEYS
     from pipeline.stages import fit as stage
 
@@ -116,9 +117,15 @@ def fit(
     res, path = out.value.result, out.written["identified"]
     rows = parameter_rows(out.value)
     typer.echo(to_table(rows, list(rows[0]), digits=4), nl=False)
-    cols = ["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual", "worst_peak_shift_pct"]
-    typer.echo(to_table(res.per_frf, cols, digits=4), nl=False)
+    cols = ["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual", "worst_peak_shift_pct",
+            "systematic_misfit"]
+    per = [p | {"systematic_misfit": misfit_band(p.get("misfit"))} for p in res.per_frf]
+    typer.echo(to_table(per, cols, digits=4), nl=False)
     typer.echo(f"cost {res.cost:.6g} over {res.n_residuals} residuals, {res.n_evaluations} model evaluations")
+    typer.echo(out.note)
+    for tid, notes in out.warnings.items():
+        for note in notes:
+            typer.echo(f"warning {tid}: {note}", err=True)
     typer.echo(f"wrote {path}")
 
 

@@ -333,8 +333,9 @@ def kept_drive(res: FitResult, prior: Drive) -> tuple[Drive, dict[str, str]]:
 def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
     """One row per free parameter of a campaign's fit.
 
-    One row per free parameter: value, 95 % interval, identifiable, sensitivity, the profile's cost rise [%] a decade
-    down and up, and the bootstrap interval when there is one.
+    One row per free parameter: value, 95 % interval, identifiable, identified to within 10 % (both ends of
+    the interval), sensitivity, the profile's cost rise [%] a decade down and up, and the bootstrap interval
+    when there is one.
 
     Parameters
     ----------
@@ -350,10 +351,11 @@ def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
     profile = res.profile if res.profile is not None else np.full((len(res.free), 2), np.nan)
     rows = [{"parameter": n, "value": float(v) if ok else "not identified", "ci95_low": float(lo) if ok else None,
              "ci95_high": float(hi) if ok else None,
-             "identifiable": bool(ok), "sensitivity": float(sv), "cost_rise_down10_pct": 100 * float(pr[0]),
-             "cost_rise_up10_pct": 100 * float(pr[1])}
-            for n, v, lo, hi, ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high, res.identifiable,
-                                                res.sensitivity, profile, strict=True)]
+             "identifiable": bool(ok), "within_10pct": bool(pr_ok), "sensitivity": float(sv),
+             "cost_rise_down10_pct": 100 * float(pr[0]), "cost_rise_up10_pct": 100 * float(pr[1])}
+            for n, v, lo, hi, ok, pr_ok, sv, pr in zip(res.free, res.values, res.ci_low, res.ci_high,
+                                                       res.identifiable, res.precise, res.sensitivity, profile,
+                                                       strict=True)]
     boot = fit.bootstrap_interval()
     if boot is not None:
         for r, a, b in zip(rows, *boot, strict=True):

@@ -29,6 +29,7 @@ from pipeline.model.responses import (
     model_response,
     response_sensitivity,
 )
+from pipeline.signals.conditioning import longest_run
 
 #: The FRFs the fit knows by name alone, as (loop, input, output): every default FRF of a chirp kind
 #: (:data:`~pipeline.model.responses.CHIRP_FRFS`) and G4_DR.  Any other FRF gives its loop, input and output.
@@ -213,6 +214,37 @@ class FitResult:
         with np.errstate(divide="ignore", invalid="ignore"):
             return (np.log(self.ci_high) - np.log(self.ci_low)) / (2.0 * Z95)
 
+    @property
+    def precise(self) -> np.ndarray:
+        """Identifiable to within :data:`PRECISE_HALF_WIDTH`: both ends of its 95 % interval that close to its value."""
+        return precise(self.values, self.ci_low, self.ci_high, self.identifiable)
+
+
+#: An identifiable parameter whose 95 % interval reaches no further than this fraction either side of its
+#: value is identified *precisely* (the fit's note counts them).  A wider one is identified, with its
+#: interval, but its value is often more than 10 % off (the coverage study, docs/fit.md).
+PRECISE_HALF_WIDTH = 0.10
+
+
+def precise(values: np.ndarray, ci_low: np.ndarray, ci_high: np.ndarray, identifiable: np.ndarray) -> np.ndarray:
+    """Which parameters are identified to within :data:`PRECISE_HALF_WIDTH` (the 95 % interval's both ends).
+
+    Parameters
+    ----------
+    values, ci_low, ci_high : (n,) ndarray
+        The values and their 95 % intervals [SI] (nan where not identified).
+    identifiable : (n,) bool ndarray
+        The fit's flags.
+
+    Returns
+    -------
+    (n,) bool ndarray
+    """
+    v, lo, hi = (np.asarray(x, dtype=float) for x in (values, ci_low, ci_high))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        near = (hi <= v * (1.0 + PRECISE_HALF_WIDTH)) & (lo >= v / (1.0 + PRECISE_HALF_WIDTH))
+    return np.asarray(identifiable, dtype=bool) & near
+
 
 def _weights(coh: np.ndarray) -> np.ndarray:
     c = np.clip(coh, 0.0, 0.999)
@@ -290,6 +322,7 @@ MAX_INTERVAL_FACTOR = 3.0
 #: A parameter whose tenfold change (either way, the others refitted) raises the cost by less than this
 #: fraction is not identified: the data barely see it, whatever its Jacobian interval says.
 PROFILE_THRESHOLD = 0.05
+
 
 
 def correlated_meat(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
@@ -530,20 +563,50 @@ def _multistart(fun: Objective, centre: np.ndarray, n_starts: int, seed: int, lo
     return best, record
 
 
-def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float
+def _mixed_jacobian(best: Any, lo: float, prior: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The Jacobian with each parameter pinned at the lower bound whose prior is not zero on the linear scale.
+
+    Its column becomes dr/d(c/c_prior) = (c_prior/c) dr/d ln c (see :func:`_uncertainty`); also the mask
+    of those parameters.
+    """
+    theta, J = best.x, best.jac
+    linear = (theta <= lo + 1e-6) & (np.zeros(theta.size, dtype=bool) if prior is None else prior > 0)
+    if linear.any() and prior is not None:
+        J = J.copy()
+        J[:, linear] *= prior[linear] / np.exp(theta[linear])
+    return J, linear
+
+
+def _covariance(J: np.ndarray, r: np.ndarray, data: list[FitData]) -> np.ndarray:
+    """:func:`correlated_covariance` of the fit's blocks (each FRF's magnitude and phase).
+
+    One variance per block, from its residuals.  (Each bin's own variance, the mean square over 17 bins around
+    it, was measured on the coverage study and rejected: 94 % of the intervals covered against 96 %.)
+    """
+    return correlated_covariance(J, r, [d.freq.size for d in data for _ in range(2)],
+                                 [d.correlated_bins for d in data for _ in range(2)])
+
+
+def _uncertainty(best: Any, data: list[FitData], lo: float, hi: float, prior: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Standard deviations of the log parameters, their correlation, the sensitivities and the identifiable flags.
 
     Unidentifiable: no sensitivity inside the valid bands, a 95 % interval wider than a factor 3 either
     way, or pinned at a bound.
+
+    A parameter pinned at the lower bound whose ``prior`` is not zero (the data drove it there, the
+    parameter file says it is not zero) enters the covariance on the linear scale, relative to its prior:
+    on the log scale its column vanishes at the bound (dr/d ln c = c dr/dc), so that its partners' intervals
+    would be those given it is zero, however much of them it could take.  Its own interval is unbounded.
     """
-    theta, J = best.x, best.jac
-    cov = correlated_covariance(J, best.fun, [d.freq.size for d in data for _ in range(2)],
-                                [d.correlated_bins for d in data for _ in range(2)])
+    theta = best.x
+    sens = np.sqrt(np.sum(best.jac**2, axis=0) / best.jac.shape[0])
+    J, linear = _mixed_jacobian(best, lo, prior)
+    cov = _covariance(J, best.fun, data)
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sig, sig)
-    sens = np.sqrt(np.sum(J**2, axis=0) / J.shape[0])
+    sig[linear] = np.inf
     at_bound = (theta <= lo + 1e-6) | (theta >= hi - 1e-6)
     identifiable = (sens > SENSITIVITY_FLOOR * sens.max()) & (Z95 * sig < np.log(MAX_INTERVAL_FACTOR)) & ~at_bound
     return sig, corr, sens, identifiable
@@ -581,8 +644,8 @@ def _refit_given(fun: Objective, best: Any, fixed: np.ndarray, lo: float, hi: fl
                           nfev=best.nfev + sol.nfev, status=sol.status, message=sol.message)
 
 
-def _given_zero(best: Any, data: list[FitData], keep: np.ndarray, sig: np.ndarray, corr: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def _given_zero(best: Any, data: list[FitData], keep: np.ndarray, sig: np.ndarray, corr: np.ndarray,
+                lo: float = -np.inf, prior: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The standard deviations and correlation of the ``keep`` parameters, the others fixed.
 
     The others are the coefficients the parameter file holds at zero that the data do not see: the file
@@ -596,13 +659,14 @@ def _given_zero(best: Any, data: list[FitData], keep: np.ndarray, sig: np.ndarra
     """
     if keep.all() or not keep.any():
         return sig, corr
-    cov = correlated_covariance(best.jac[:, keep], best.fun, [d.freq.size for d in data for _ in range(2)],
-                                [d.correlated_bins for d in data for _ in range(2)])
+    J, linear = _mixed_jacobian(best, lo, prior)
+    cov = _covariance(J[:, keep], best.fun, data)
     s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     sig, corr = sig.copy(), corr.copy()
-    sig[keep] = s
     with np.errstate(invalid="ignore", divide="ignore"):
         corr[np.ix_(keep, keep)] = cov / np.outer(s, s)
+    s[linear[keep]] = np.inf
+    sig[keep] = s
     return sig, corr
 
 
@@ -661,8 +725,114 @@ def _profile(fun: Objective, best: Any, identifiable: np.ndarray, lo: float, hi:
     return (costs - best.cost) / best.cost if best.cost > 0 else np.where(np.isnan(costs), np.nan, np.inf)
 
 
+#: Bins of the moving average that takes a residual's systematic part out of its noise (:func:`systematic_misfit`).
+MISFIT_BINS = 21
+#: The smoothed residual is systematic where it exceeds this many standard deviations of what the noise
+#: alone leaves after the smoothing, and :data:`MISFIT_DB` (magnitude) or :data:`MISFIT_DEG` (phase), over at
+#: least :data:`MISFIT_BINS` bins in a row.
+MISFIT_SIGMAS = 4.0
+MISFIT_DB = 0.5
+MISFIT_DEG = 3.0
+
+
+def _moving_mean(x: np.ndarray, k: int) -> np.ndarray:
+    kernel = np.ones(k)
+    return np.convolve(x, kernel, mode="same") / np.convolve(np.ones(x.size), kernel, mode="same")
+
+
+def systematic_misfit(freq: np.ndarray, r: np.ndarray, weights: np.ndarray, lags: int) -> dict[str, Any] | None:
+    """The band where one FRF's residuals are systematic, beyond what its noise explains, or None.
+
+    Each part of the residual (log magnitude, phase) is split into a smooth part (the moving mean over
+    :data:`MISFIT_BINS` bins) and the rest.  The weighted rest's variance and correlation along frequency
+    (to ``lags`` bins) give the standard deviation the smoothing leaves of noise alone.  Where the weighted
+    smooth part exceeds :data:`MISFIT_SIGMAS` of them and the unweighted one :data:`MISFIT_DB` or
+    :data:`MISFIT_DEG`, over :data:`MISFIT_BINS` bins in a row, the model does not explain the data: the
+    longest such run is reported.  (The noise of a chirp's estimate is correlated over more bins than the
+    rest shows, so the statistical test alone would flag a few hundredths of a dB; the size test keeps to
+    what matters for a requirement.)
+
+    Parameters
+    ----------
+    freq : (n,) ndarray
+        The bins [Hz].
+    r : (n,) complex ndarray
+        ln(model/measured): log-magnitude residual (real) and phase residual [rad] (imaginary).
+    weights : (n,) ndarray
+        The fit's weights.
+    lags : int
+        The bins over which the noise is correlated (:attr:`FitData.correlated_bins`).
+
+    Returns
+    -------
+    dict or None
+        ``f_low_hz``, ``f_high_hz``, ``bins``, ``rms_db``, ``rms_deg`` (unweighted, over the band) and
+        ``ratio``: the weighted smooth part's largest size there, in the noise's standard deviations.
+    """
+    n, k = freq.size, MISFIT_BINS
+    if n < 2 * k:
+        return None
+    flag = np.zeros(n, dtype=bool)
+    z_max = np.zeros(n)
+    for part, size in ((r.real, np.log(10.0) / 20.0 * MISFIT_DB), (r.imag, np.radians(MISFIT_DEG))):
+        x = weights * part
+        smooth = _moving_mean(x, k)
+        noise = x - smooth
+        var = float(np.mean(noise**2))
+        if var <= 0.0:
+            continue
+        rho = [float(np.clip(noise[:-lag] @ noise[lag:] / (var * n), 0.0, 1.0))
+               for lag in range(1, min(lags, k - 1) + 1)]
+        sd = np.sqrt(var / k * (1.0 + 2.0 * sum((1.0 - (i + 1) / k) * p for i, p in enumerate(rho))))
+        z = np.abs(smooth) / sd
+        flag |= (z > MISFIT_SIGMAS) & (np.abs(_moving_mean(part, k)) > size)
+        z_max = np.maximum(z_max, z)
+    run, a, b = longest_run(flag)
+    if run < k:
+        return None
+    band = slice(a, b + 1)
+    return {"f_low_hz": float(freq[a]), "f_high_hz": float(freq[b]), "bins": run,
+            "rms_db": float(20.0 / np.log(10.0) * np.sqrt(np.mean(r.real[band] ** 2))),
+            "rms_deg": float(np.degrees(np.sqrt(np.mean(r.imag[band] ** 2)))), "ratio": float(z_max[band].max())}
+
+
+def misfit_band(m: dict[str, Any] | None) -> str:
+    """A misfit's band as a table cell: ``39.7-55.3 Hz``, or ``none``.
+
+    Parameters
+    ----------
+    m : dict or None
+        :func:`systematic_misfit`'s result.
+
+    Returns
+    -------
+    str
+    """
+    return f"{m['f_low_hz']:.3g}-{m['f_high_hz']:.3g} Hz" if m else "none"
+
+
+def misfit_text(name: str, m: dict[str, Any]) -> str:
+    """One line saying where FRF ``name``'s fit leaves a systematic misfit ``m`` (:func:`systematic_misfit`).
+
+    Parameters
+    ----------
+    name : str
+        The FRF.
+    m : dict
+        The misfit.
+
+    Returns
+    -------
+    str
+    """
+    return (f"{name}: the model does not explain the data between {m['f_low_hz']:.3g} and {m['f_high_hz']:.3g} Hz "
+            f"(residuals {m['rms_db']:.2g} dB and {m['rms_deg']:.2g} deg RMS, {m['ratio']:.0f} times what the "
+            f"noise leaves): the intervals assume a model that fits; look at the drive model, the sensors and "
+            f"the modes there")
+
+
 def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any]]:
-    """The fit's quality per FRF: RMS log-magnitude and phase residuals, the weighted residual, the peaks."""
+    """The fit's quality per FRF: RMS residuals, the weighted residual, the peaks, a systematic misfit."""
     per = []
     for d in data:
         Hm = model_of(params, d)
@@ -674,7 +844,8 @@ def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any
                     "rms_phase_deg": float(np.degrees(np.sqrt(np.mean(r.imag**2)))),
                     "normalised_residual": float(np.sqrt(np.mean((w * r.real) ** 2 + (w * r.imag) ** 2))),
                     "peaks": pk,
-                    "worst_peak_shift_pct": max((abs(p["shift_pct"]) for p in pk), default=0.0)})
+                    "worst_peak_shift_pct": max((abs(p["shift_pct"]) for p in pk), default=0.0),
+                    "misfit": systematic_misfit(d.freq, r, w, d.correlated_bins)})
     return per
 
 
@@ -720,7 +891,8 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     fun = Objective(data, base, free)
     best, record = _multistart(fun, centre, n_starts, seed, lo, hi, progress)
     theta = best.x
-    sig, corr, sens, identifiable = _uncertainty(best, data, lo, hi)
+    prior = np.array([base_value(n, base, drive) for n in free])
+    sig, corr, sens, identifiable = _uncertainty(best, data, lo, hi, prior)
     prof = np.full((len(free), 2), np.nan)
     if profile and len(free) > 1:
         prof = _profile(fun, best, identifiable, lo, hi)
@@ -730,8 +902,8 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     if unseen_zero.any() and (~unseen_zero).any():
         best = _refit_given(fun, best, unseen_zero, lo, hi)
         theta = best.x
-        sig, corr, sens, _ = _uncertainty(best, data, lo, hi)
-        sig, corr = _given_zero(best, data, ~unseen_zero, sig, corr)
+        sig, corr, sens, _ = _uncertainty(best, data, lo, hi, prior)
+        sig, corr = _given_zero(best, data, ~unseen_zero, sig, corr, lo, prior)
     params = fun.params_at(theta)
     with np.errstate(over="ignore"):     # an unidentifiable parameter's interval is (0, inf)
         ci_low, ci_high = np.exp(theta - Z95 * sig), np.exp(theta + Z95 * sig)

@@ -19,6 +19,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.formatting import format_value
+from pipeline.identify.fit import misfit_band, misfit_text, precise
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
 from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin, split_requirement
 from pipeline.records import TestRecord
@@ -98,6 +99,9 @@ def _summary(r: CampaignResults, s: Section) -> Section:
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
     warnings = [f for f in (val or {}).get("findings", []) if f["severity"] != "info"]
+    if r.fit is not None:
+        warnings += [{"severity": "warning", "test_id": p["test_id"], "message": misfit_text(p["name"], p["misfit"])}
+                     for p in r.fit[1]["per_frf"] if p.get("misfit")]
     if warnings:
         s.add(Paragraph("What to look at:"))
         s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in sorted(warnings,
@@ -375,9 +379,11 @@ def _identification(r: CampaignResults, s: Section) -> Section:
     free = [x.strip() for x in str(attrs["free"]).split(",")]
     base = r.prior
     seen = [bool(x) for x in arrays["identifiable"]]
+    near = precise(arrays["values"], arrays["ci_low"], arrays["ci_high"], arrays["identifiable"])
     rows = [{"parameter": n, "value": float(arrays["values"][i]) if seen[i] else "not identified",
              "ci95_low": float(arrays["ci_low"][i]) if seen[i] else None,
              "ci95_high": float(arrays["ci_high"][i]) if seen[i] else None, "identifiable": seen[i],
+             "within_10pct": bool(near[i]),
              "sensitivity": float(arrays["sensitivity"][i]),
              "cost_rise_down10_pct": 100 * float(arrays["profile"][i, 0]) if "profile" in arrays else None,
              "cost_rise_up10_pct": 100 * float(arrays["profile"][i, 1]) if "profile" in arrays else None,
@@ -390,14 +396,20 @@ def _identification(r: CampaignResults, s: Section) -> Section:
                     "sensitivity, an interval wider than a factor 3, pinned at a bound, or a decade's change that "
                     "raises the cost by less than 5 % once the others are refitted. Such a parameter is shown as not "
                     "identified, with no interval, and the parameter file that every later stage uses keeps its "
-                    "prior value (campaign_value)."))
-    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "sensitivity", "cost_rise_down10_pct",
-                 "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
+                    "prior value (campaign_value). within_10pct: both ends of the interval lie within 10 % of "
+                    "the value; a wider interval is honest, and its value is often more than 10 % off. A "
+                    "coefficient the fit drove to zero against a non-zero prior widens the intervals of those it "
+                    "trades with."))
+    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "within_10pct", "sensitivity",
+                 "cost_rise_down10_pct", "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
                 caption="Identified parameters (N m s/rad for dampings, s for the drive's time constants); cost "
                         "rise [%] with the parameter a decade down or up and the others refitted"))
-    per = attrs["per_frf"]
+    per = [p | {"systematic_misfit": misfit_band(p.get("misfit"))} for p in attrs["per_frf"]]
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
-                 "worst_peak_shift_pct"], per, caption="Fit quality per FRF"))
+                 "worst_peak_shift_pct", "systematic_misfit"], per,
+                caption="Fit quality per FRF; systematic misfit: the band where the residuals are larger and "
+                        "smoother than the FRF's noise explains (0.5 dB or 3 deg and 4 standard deviations of the "
+                        "noise, over 21 bins or more)"))
     curves, dense = [], []
     for key in sorted(k for k in arrays if k.startswith("frf/") and k.endswith("/freq") and "/dense_" not in k):
         stem = key[: -len("/freq")]

@@ -14,7 +14,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept_drive, kept_priors
-from pipeline.identify.fit import FitData, model_of
+from pipeline.identify.fit import PRECISE_HALF_WIDTH, FitData, misfit_text, model_of
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.drive import DRIVE_TIME_CONSTANTS
 from pipeline.model.params import DAMPING_KEYS
@@ -139,6 +139,11 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     model, comments = kept_priors(res.params, store.prior_params(), res.free, res.identifiable, res.values)
     drive, drive_comments = kept_drive(res, store.prior_drive())
     toml, h5 = store.save_fit(model, _arrays(fit, chain), attrs, comments | drive_comments, drive)
-    n_id = int(res.identifiable.sum())
-    return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
-                        note=f"{n_id} of {len(res.free)} parameters identifiable, cost {res.cost:.4g}")
+    n_id, n_precise = int(res.identifiable.sum()), int(res.precise.sum())
+    warnings: dict[str, list[str]] = {}
+    for p in res.per_frf:
+        if p.get("misfit"):
+            warnings.setdefault(p["test_id"], []).append(misfit_text(p["name"], p["misfit"]))
+    return StageOutcome(written={"identified": toml, "fit": h5}, value=fit, warnings=warnings,
+                        note=f"{n_id} of {len(res.free)} parameters identifiable ({n_precise} to within "
+                             f"{100 * PRECISE_HALF_WIDTH:.0f} %), cost {res.cost:.4g}")
