@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.identify.fit import precise
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.config import params_to_toml
 from pipeline.model.params import DAMPING_KEYS, TABLE1, BenchParameters, GearPair
@@ -160,18 +161,22 @@ def table(rows: list[dict]) -> str:
 
 def class_table(rows: list[dict]) -> str:
     """Coverage and accuracy per noise class, as markdown: the issue's targets are 90 % and 97 % in each."""
-    out = ["| noise class | campaigns | ripple [N m rms] | identified | covered | within 10 % | within 3 % "
-           "| RMS error / sigma |", "|---|---|---|---|---|---|---|---|"]
+    out = ["| noise class | campaigns | ripple [N m rms] | identifiable | covered | within 10 % | RMS error / sigma "
+           "| identified to 10 % | of those within 10 % | within 3 % |", "|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted({r["noise_class"] for r in rows}):
         sel = [r for r in rows if r["noise_class"] == k]
         seeds = sorted({r["seed"] for r in sel})
         ripple = [r["ripple_nm"] for r in sel]
         err = np.array([abs(r["value"] / r["truth"] - 1.0) for r in sel])
+        near = precise(*(np.array([r[c] for r in sel]) for c in ("value", "ci_low", "ci_high")),
+                       np.ones(len(sel), bool))
         hits = sum(r["covered"] for r in sel)
         rms_z = float(np.sqrt(np.mean([r["z"] ** 2 for r in sel])))
+        share = (f"{100 * np.mean(err[near] <= 0.10):.0f} % | {100 * np.mean(err[near] <= 0.03):.0f} %"
+                 if near.any() else "– | –")  # noqa: RUF001 - an en dash for "none"
         out.append(f"| {k}x sensors | {len(seeds)} | {min(ripple):.2f}-{max(ripple):.2f} | {len(sel)} "
-                   f"| {hits} ({100 * hits / len(sel):.0f} %) | {100 * np.mean(err <= 0.10):.0f} % "
-                   f"| {100 * np.mean(err <= 0.03):.0f} % | {rms_z:.2f} |")
+                   f"| {hits} ({100 * hits / len(sel):.0f} %) | {100 * np.mean(err <= 0.10):.0f} % | {rms_z:.2f} "
+                   f"| {int(near.sum())} | {share} |")
     return "\n".join(out)
 
 

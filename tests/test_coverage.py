@@ -58,3 +58,22 @@ def test_a_harsh_campaign_whose_coefficient_traded_against_a_zero_is_covered() -
         assert r["covered"], r
         if precise(np.array([r["value"]]), np.array([r["ci_low"]]), np.array([r["ci_high"]]), np.array([True]))[0]:
             assert abs(r["value"] / r["truth"] - 1.0) < 0.10, r
+
+
+def test_table_1_on_gears_3_4_is_recovered_to_three_percent() -> None:
+    """Table 1's damping, all three chirps on 3:4 for 60 s, the default process noise: every coefficient
+    the fit identifies covers the truth and is within 3 % of it (the issue's c4 and c5 biases at this
+    pair, found by another generator, are not there on this one)."""
+    from pathlib import Path
+    from tempfile import TemporaryDirectory
+
+    from pipeline.model.params import TABLE1, GearPair
+    from studies.coverage import Campaign, run_campaign
+
+    c = Campaign(2, TABLE1, GearPair(3, 4), GearPair(3, 4), 1.0, 60.0, 1, 0.1, "mcap", 10_000.0)
+    with TemporaryDirectory() as tmp:
+        rows = run_campaign(c, Path(tmp), 12)
+    assert {r["parameter"] for r in rows} >= {"c1", "c4", "c5", "c_DMF"}
+    for r in rows:
+        assert r["covered"], r
+        assert abs(r["value"] / r["truth"] - 1.0) < 0.03, r
