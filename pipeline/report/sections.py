@@ -396,14 +396,17 @@ def _identification(r: CampaignResults, s: Section) -> Section:
                     "sensitivity, an interval wider than a factor 3, pinned at a bound, or a decade's change that "
                     "raises the cost by less than 5 % once the others are refitted. Such a parameter is shown as not "
                     "identified, with no interval, and the parameter file that every later stage uses keeps its "
-                    "prior value (campaign_value). within_10pct: both ends of the interval lie within 10 % of "
-                    "the value; a wider interval is honest, and its value is often more than 10 % off. A "
+                    "prior value (campaign_value). Identified to 10 %: both ends of the interval lie within 10 "
+                    "% of the value; a wider interval is honest, and its value is often more than 10 % off. A "
                     "coefficient the fit drove to zero against a non-zero prior widens the intervals of those it "
                     "trades with."))
-    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identifiable", "within_10pct", "sensitivity",
-                 "cost_rise_down10_pct", "cost_rise_up10_pct", "campaign_value", "table1_value"], rows,
-                caption="Identified parameters (N m s/rad for dampings, s for the drive's time constants); cost "
-                        "rise [%] with the parameter a decade down or up and the others refitted"))
+    s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identified", "sensitivity", "cost_rise_down10_pct",
+                 "cost_rise_up10_pct", "campaign_value", "table1_value"],
+                [r | {"identified": "to 10 %" if r["within_10pct"] else "yes" if r["identifiable"] else "no"}
+                 for r in rows],
+                caption="Identified parameters (N m s/rad for dampings, s for the drive's time constants; "
+                        "identified: to 10 %, both ends of the interval within 10 % of the value); cost rise [%] "
+                        "with the parameter a decade down or up and the others refitted"))
     per = [p | {"systematic_misfit": misfit_band(p.get("misfit"))} for p in attrs["per_frf"]]
     s.add(Table(["test_id", "name", "bins", "rms_log_mag", "rms_phase_deg", "normalised_residual",
                  "worst_peak_shift_pct", "systematic_misfit"], per,
