@@ -168,8 +168,8 @@ def class_table(rows: list[dict]) -> str:
         seeds = sorted({r["seed"] for r in sel})
         ripple = [r["ripple_nm"] for r in sel]
         err = np.array([abs(r["value"] / r["truth"] - 1.0) for r in sel])
-        near = precise(*(np.array([r[c] for r in sel]) for c in ("value", "ci_low", "ci_high")),
-                       np.ones(len(sel), bool))
+        v, lo, hi = (np.array([r[c] for r in sel]) for c in ("value", "ci_low", "ci_high"))
+        near = precise(v, lo, hi, np.ones(len(sel), bool))
         hits = sum(r["covered"] for r in sel)
         rms_z = float(np.sqrt(np.mean([r["z"] ** 2 for r in sel])))
         share = (f"{100 * np.mean(err[near] <= 0.10):.0f} % | {100 * np.mean(err[near] <= 0.03):.0f} %"
