@@ -16,6 +16,7 @@ import pytest
 from pypdf import PdfReader
 
 from pipeline.cli import main
+from pipeline.identify.fit import precise
 from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import TABLE1
 from pipeline.report.sections import SECTION_KEYS
@@ -170,8 +171,10 @@ def test_table_numbers_equal_the_processed_files(reported: tuple[Path, Path]) ->
     toml = (work / "model" / "identified.toml").read_text()
     prior = TABLE1
     flagged = 0
+    near = precise(arrays["values"], arrays["ci_low"], arrays["ci_high"], arrays["identifiable"])
+    assert near.any()
     for i, r in enumerate(rows):
-        assert r["identifiable"][0] == ("yes" if arrays["identifiable"][i] else "no")
+        assert r["identified"][0] == ("to 10 %" if near[i] else "yes" if arrays["identifiable"][i] else "no")
         if arrays["identifiable"][i]:
             assert float(r["value"][1]) == float(arrays["values"][i])
             assert float(r["ci95_low"][1]) == float(arrays["ci_low"][i])

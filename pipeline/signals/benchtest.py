@@ -382,8 +382,8 @@ def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: n
 def _entry_input(rec: TestRecord, signal: str, t: np.ndarray) -> np.ndarray:
     """The commanded input ``signal`` at ``t``: the manifest's excitation, else the measured signal."""
     entry = next((e for e in rec.entry.get("excitation", []) if e.get("signal") == signal), None)
-    if entry is not None:
-        return excitation_from_entry(entry, where=f"test {rec.test_id!r}: excitation of {signal!r}")(t)
+    if entry is not None:             # the manifest's times count from the test's first sample, not the log's clock
+        return excitation_from_entry(entry, where=f"test {rec.test_id!r}: excitation of {signal!r}")(t - rec.t0)
     if signal not in rec.signals:
         msg = f"test {rec.test_id!r}: no excitation of {signal!r} in the manifest and no {signal!r} signal"
         raise ParameterError(msg)

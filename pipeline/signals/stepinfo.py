@@ -242,7 +242,7 @@ def record_step_metrics(rec: TestRecord, *, settling_band: float = 0.02) -> dict
     if ref is None:
         msg = f"test {rec.test_id!r}: no step excitation of 'w_ref' in the manifest entry"
         raise ConfigError(msg)
-    t = rec.time()
+    t = rec.time() - rec.t0               # the manifest's times count from the test's first sample
     t_ref = float(ref["t_step_s"])
     height = abs(float(ref["height"]))
     dist = find_excitation(rec.entry, "T1", "step") if rec.kind == "step_disturbance" else None
