@@ -222,7 +222,7 @@ class FitResult:
 
 #: An identifiable parameter whose 95 % interval reaches no further than this fraction either side of its
 #: value is identified *precisely* (the fit's note counts them).  A wider one is identified, with its
-#: interval, but its value is often more than 10 % off (the coverage study, docs/fit.md).
+#: interval, but its value is often more than 10 % off (the coverage study, docs/plan.md).
 PRECISE_HALF_WIDTH = 0.10
 
 
@@ -322,7 +322,6 @@ MAX_INTERVAL_FACTOR = 3.0
 #: A parameter whose tenfold change (either way, the others refitted) raises the cost by less than this
 #: fraction is not identified: the data barely see it, whatever its Jacobian interval says.
 PROFILE_THRESHOLD = 0.05
-
 
 
 def correlated_meat(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: int | list[int] = 10) -> np.ndarray:
