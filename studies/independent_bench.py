@@ -203,9 +203,9 @@ def _test(c: Campaign, kind: str, rng: np.random.Generator) -> tuple[dict[str, n
         w_ref = omega6 + (sweep if kind == "rst_chirp" else np.zeros(n))
         t1 = T1 + (sweep if kind == "dr_chirp" else np.zeros(n))
         u = np.column_stack([t1, w_ref, np.zeros(n), np.zeros(n)])
-        chirped = {"signal": "w_ref" if kind == "rst_chirp" else "T1", "type": "log_chirp", "f0_hz": f0,
-                   "f1_hz": f1, "t1_s": c.duration_s, "t_start_s": 0.0, "mean": omega6 if kind == "rst_chirp" else T1,
-                   "amplitude": amp}
+        chirped: dict[str, object] = {
+            "signal": "w_ref" if kind == "rst_chirp" else "T1", "type": "log_chirp", "f0_hz": f0, "f1_hz": f1,
+            "t1_s": c.duration_s, "t_start_s": 0.0, "mean": omega6 if kind == "rst_chirp" else T1, "amplitude": amp}
         excitation = [chirped, {"signal": "T1", "type": "constant", "value": T1} if kind == "rst_chirp"
                       else {"signal": "w_ref", "type": "constant", "value": omega6}]
     sv = stage_values(c.truth, pair)
