@@ -231,3 +231,30 @@ def test_a_meter_beyond_its_full_scale_for_the_whole_test_is_saturated_not_flat(
     assert "saturated: all 40000 samples are 49.99, at the end of its range [-50, 50]" in failed
     assert "not connected" not in failed
     assert any(ln.startswith("warning rst_chirp") and "saturated" in ln for ln in err.splitlines())
+
+
+def test_the_plan_allows_for_the_process_noise_and_keeps_it(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """`benchcal plan --ripple`: a noisier bench predicts wider intervals, and the plan file keeps its
+    [process] table, which `synth --plan` then simulates."""
+    import tomllib
+
+    from pipeline.cli import main
+
+    widths = {}
+    for name, extra in (("quiet", ["--ripple", "0", "--broadband", "0", "--load", "0"]),
+                        ("rough", ["--ripple", "0.5", "--broadband", "0.3"])):
+        path = tmp_path / f"{name}.toml"
+        assert main(["plan", str(path), "--pairs", "5:5", "--kinds", "dr_chirp", "--budget", "20", "--duration", "20",
+                     *extra]) == 0
+        doc = tomllib.loads(path.read_text())
+        widths[name] = {r["parameter"]: r.get("ci95_relative_width") for r in doc["predicted"]}
+        widths[name]["process"] = doc["process"]
+    capsys.readouterr()
+    assert widths["quiet"]["process"]["ripple_nm"] == 0.0
+    assert widths["rough"]["process"]["ripple_nm"] == 0.5
+    assert widths["rough"]["process"]["load_nm"] == 0.1                 # the default, kept
+    assert widths["rough"]["c_DMF"] > 1.2 * widths["quiet"]["c_DMF"]
+    assert main(["synth", str(tmp_path / "raw"), "--plan", str(tmp_path / "rough.toml")]) == 0
+    manifest = tomllib.loads((tmp_path / "raw" / "campaign.toml").read_text())
+    assert manifest["campaign"]["process_noise"]["ripple_nm"] == 0.5

@@ -127,7 +127,7 @@ def synth(
 
 def _process_noise(plan_doc: dict[str, Any] | None, plan_name: str, ripple: float | None, broadband: float | None,
                    load: float | None) -> Any:
-    """The process noise of the options over the plan's ``[process]`` table (None: the synth's default)."""
+    """The process noise of the options over a plan's ``[process]`` table (None: none given, the default)."""
     given = {k: v for k, v in (("ripple_nm", ripple), ("broadband_nm", broadband), ("load_nm", load))
              if v is not None}
     if not given:
@@ -169,6 +169,9 @@ def plan_cmd(
     kd: Annotated[float | None, typer.Option("--kd", help="The drive's Kd [N m/(rad/s^2)].")] = None,
     tf: Annotated[float | None, typer.Option("--tf", help="The drive's derivative filter tF [s].")] = None,
     drive: DRIVE = None,
+    ripple: _RIPPLE = None,
+    broadband: _BROADBAND = None,
+    load: _LOAD = None,
 ) -> None:
     """Plan a campaign: which chirp tests identify which damping coefficients, and how well, before the bench is booked.
 
@@ -176,7 +179,9 @@ def plan_cmd(
     and the fit's intervals from their Fisher information; it chooses tests greedily within the budget and
     writes them as campaign.toml test entries (run them with 'benchcal synth FOLDER --plan PLAN').  It says
     which coefficients no test can identify and why.  The closed-loop tests run through the drive model
-    (--drive, else the --params file's [drive]).  Method: docs/plan.md.
+    (--drive, else the --params file's [drive]).  The prediction allows for the motors' unmeasured torques
+    (--ripple, --broadband, --load; by default those synth simulates), which the plan keeps.  Method:
+    docs/plan.md.
     """
     from pipeline.stages.plan import parse_noise, parse_pairs, plan_campaign
 
@@ -186,7 +191,8 @@ def plan_cmd(
         res = plan_campaign(out, params_file=params, pairs=parse_pairs(pairs),
                             kinds=[k.strip() for k in kinds.split(",") if k.strip()], budget_s=budget,
                             duration_s=duration, max_pairs=max_pairs, noise=parse_noise(noise or []), gains=gains,
-                            progress=report, drive_file=drive)
+                            progress=report, drive_file=drive,
+                            process=_process_noise(None, "plan", ripple, broadband, load))
     _print_plan(res.document)
     typer.echo(f"wrote {res.path}")
     typer.echo(f"next: benchcal synth raw/NAME --plan {res.path} (or run its tests on the bench)")

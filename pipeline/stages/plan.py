@@ -16,6 +16,7 @@ from pipeline.io.config import load_drive, load_params
 from pipeline.io.planfile import save_plan
 from pipeline.model.drive import IDEAL
 from pipeline.model.params import Gains, GearPair
+from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.sensors import BENCH_SENSORS
 from pipeline.stages.base import Progress
 
@@ -69,11 +70,14 @@ class PlanResult:
 def plan_campaign(out: Path, *, params_file: Path | None = None, pairs: list[GearPair], kinds: list[str],
                   budget_s: float, duration_s: float = 60.0, max_pairs: int | None = None,
                   noise: dict[str, float] | None = None, gains: Gains | None = None,
-                  progress: Progress | None = None, drive_file: Path | None = None) -> PlanResult:
+                  progress: Progress | None = None, drive_file: Path | None = None,
+                  process: ProcessNoise | None = None) -> PlanResult:
     """Plan a campaign over ``pairs`` x ``kinds`` within ``budget_s`` and write it to ``out``.
 
     The closed-loop tests run through the drive of ``drive_file``, else the parameter file's ``[drive]``,
-    else the ideal drive of Eq. 6 (:mod:`pipeline.model.drive`).
+    else the ideal drive of Eq. 6 (:mod:`pipeline.model.drive`).  ``process``: the motors' unmeasured
+    torques the prediction allows for (default those ``synth`` simulates); the plan file keeps them as its
+    ``[process]``.
     """
     bad = [k for k in kinds if k not in PLAN_KINDS]
     if bad or not kinds:
@@ -84,7 +88,7 @@ def plan_campaign(out: Path, *, params_file: Path | None = None, pairs: list[Gea
         raise ParameterError(msg)
     params = load_params(params_file)
     drive = load_drive(drive_file, params_file)
-    model = NoiseModel(BENCH_SENSORS.with_noise(**(noise or {})))
+    model = NoiseModel(BENCH_SENSORS.with_noise(**(noise or {})), process=process or ProcessNoise())
     cands = [Candidate(k, g, duration_s, gains=gains if k != "ol_chirp" else None,
                        drive=drive if k != "ol_chirp" else IDEAL)
              for g in pairs for k in kinds]
