@@ -60,7 +60,7 @@ def test_too_few_bins_say_nothing() -> None:
 @pytest.mark.slow
 def test_a_drive_lag_the_fit_does_not_know_is_found(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A campaign run through a 3 ms torque lag, fitted as if the drive were Eq. 6's: the RST chirp's fit
-    is found to leave a systematic misfit, and the fit stage says so."""
+    is found to leave a systematic misfit; the fit stage says so, and the report's summary."""
     from pipeline.cli import main
 
     (tmp_path / "lag.toml").write_text("torque_lag_s = 0.003\n")
@@ -76,3 +76,8 @@ def test_a_drive_lag_the_fit_does_not_know_is_found(tmp_path: Path, capsys: pyte
     err = capsys.readouterr().err
     assert any(ln.startswith("warning rst_chirp: G6_RST: the model does not explain the data") for ln in
                err.splitlines()), err
+    # the report's summary lists it among what to look at, and its fit table gives the band
+    assert main(["report", str(processed / "lag"), "--out", str(tmp_path / "report")]) == 0
+    page = (tmp_path / "report" / "index.html").read_text()
+    found = page.find("G6_RST: the model does not explain the data between")
+    assert 0 < found < page.index('id="identification"')          # in the summary's findings
