@@ -81,3 +81,4 @@ def test_a_drive_lag_the_fit_does_not_know_is_found(tmp_path: Path, capsys: pyte
     page = (tmp_path / "report" / "index.html").read_text()
     found = page.find("G6_RST: the model does not explain the data between")
     assert 0 < found < page.index('id="identification"')          # in the summary's findings
+    assert "note(s) on what sets" not in page          # no validation ran, so there are no notes to count

@@ -98,7 +98,9 @@ def _summary(r: CampaignResults, s: Section) -> Section:
     _answer(r, s)
     if failed:
         s.add(Findings([("failed", k, v) for k, v in sorted(failed.items())]))
-    warnings = [f for f in (val or {}).get("findings", []) if f["severity"] != "info"]
+    findings = (val or {}).get("findings", [])
+    notes = sum(f["severity"] == "info" for f in findings)
+    warnings = [f for f in findings if f["severity"] != "info"]
     if r.fit is not None:
         warnings += [{"severity": "warning", "test_id": p["test_id"], "message": misfit_text(p["name"], p["misfit"])}
                      for p in r.fit[1]["per_frf"] if p.get("misfit")]
@@ -106,7 +108,6 @@ def _summary(r: CampaignResults, s: Section) -> Section:
         s.add(Paragraph("What to look at:"))
         s.add(Findings([(f["severity"], f["test_id"], f["message"]) for f in sorted(warnings,
                                                                                      key=lambda f: f["test_id"])]))
-    notes = len((val or {}).get("findings", [])) - len(warnings)
     if notes:
         s.add(Paragraph(f"{notes} note(s) on what sets each validity band and on the tests are in the validation "
                         "section."))
