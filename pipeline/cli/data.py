@@ -101,7 +101,7 @@ def synth(
 
     The closed-loop tests run through the drive model (``--drive``, else the ``--params`` file's ``[drive]``),
     which the campaign's ``bench.toml`` keeps.  The motors carry unmeasured torques (process noise: ripple,
-    broadband, load; docs/raw-format.md), so that two seeds differ in their speeds too; ``--ripple 0
+    broadband, load; docs/cli.md, synth), so that two seeds differ in their speeds too; ``--ripple 0
     --broadband 0 --load 0`` simulates the ideal bench.  A torque beyond a meter's full scale reads as its
     extreme code, and ingest refuses the test.
     """

@@ -186,8 +186,8 @@ CLOCK_WARNING_PPM = 20.0
 def _pinned(name: str, spec: dict[str, Any], values: np.ndarray, where: str) -> str | None:
     """Why a flat channel is a meter held at the end of its declared range for the whole test, or None.
 
-    Within one LSB (``resolution``, else 0.1 % of the range) of either end: a torque beyond the meter's full
-    scale, which a flat channel's own extremes cannot show.
+    At or beyond either end, or within the larger of one LSB (``resolution``) and 0.1 % of the range of it:
+    a torque beyond the meter's full scale, which a flat channel's own extremes cannot show.
     """
     rng = spec.get("range")
     if rng is None or values.size == 0 or np.ptp(values) != 0:
@@ -208,9 +208,8 @@ def _condition_all(channels: dict[str, dict[str, Any]], raw: dict[tuple[str, str
 
     A topic whose table says ``clock = "nominal"`` has its stamps rescaled about the first to its nominal
     rate (its sampling clock is trusted, its stamps' clock is not).  A needed channel that fails raises;
-    an optional one is left out, with the reason.  A needed channel held at the end of its range for the
-    whole test is saturated: refused, or, where the test may hold it constant or does not need it, a
-    warning.
+    an optional one is left out, with the reason.  A channel held at the end of its range for the whole
+    test is saturated: refused where the test needs it to move, else a warning.
     """
     notes: list[str] = []
     own: dict[str, Channel] = {}
