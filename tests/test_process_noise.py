@@ -258,3 +258,32 @@ def test_the_plan_allows_for_the_process_noise_and_keeps_it(tmp_path: Path,
     assert main(["synth", str(tmp_path / "raw"), "--plan", str(tmp_path / "rough.toml")]) == 0
     manifest = tomllib.loads((tmp_path / "raw" / "campaign.toml").read_text())
     assert manifest["campaign"]["process_noise"]["ripple_nm"] == 0.5
+
+
+def test_the_plans_spectrum_of_the_torques_is_what_synth_draws() -> None:
+    """plan.disturbance_psd against scipy's Welch PSD of ProcessNoise.torques: the broadband and load shapes
+    within 10 % over 0.3 Hz to 1.5 times the broadband corner (averaged over 16 bins; above it the digital
+    filter falls faster than the analogue shape the plan takes, where the PSD is 5 times down already),
+    and each ripple line's power (ripple^2 / 3) within 5 %."""
+    import scipy.signal
+
+    from pipeline.identify.plan import disturbance_psd
+
+    fs, n = 2000.0, 2_000_000
+    t = np.arange(n) / fs
+    smooth = ProcessNoise(ripple_nm=0.0, broadband_nm=0.2, broadband_hz=100.0, load_nm=0.1, load_hz=1.0)
+    d = smooth.torques(t, (30.0, 20.0), np.random.default_rng(5))
+    f, p = scipy.signal.welch(d[:, 1], fs, nperseg=2**14)
+    band = (f > 0.3) & (f < 150.0)
+    k = np.ones(16) / 16.0
+    np.testing.assert_allclose(np.convolve(p[band], k, "valid"),
+                               np.convolve(disturbance_psd(smooth, 6, 20.0, f[band]), k, "valid"), rtol=0.10)
+    lines = ProcessNoise(ripple_nm=0.3, broadband_nm=0.0, load_nm=0.0)
+    d = lines.torques(t[:400_000], (30.0, 20.0), np.random.default_rng(6))
+    f, p = scipy.signal.welch(d[:, 0], fs, nperseg=2**15)
+    model = disturbance_psd(lines, 1, 30.0, f[1:])
+    df = f[1] - f[0]
+    for order in lines.ripple_orders:
+        near = np.abs(f - order * 30.0 / (2 * np.pi)) < 4 * df
+        assert np.sum(p[near]) * df == pytest.approx(0.3**2 / 3, rel=0.05)
+        assert np.sum(model[near[1:]]) * df == pytest.approx(0.3**2 / 3, rel=1e-9)
