@@ -20,7 +20,7 @@ from studies.independent_bench import draw, run_campaign
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_another_generators_campaign_is_covered(seed: int, tmp_path: Path) -> None:
-    rows, failed = run_campaign(draw(seed), tmp_path)
+    rows, failed = run_campaign(draw(seed, duration_s=12.0), tmp_path)
     assert not failed
     assert len(rows) >= 4
     for r in rows:
@@ -32,7 +32,7 @@ def test_another_generators_campaign_is_covered(seed: int, tmp_path: Path) -> No
 @pytest.mark.slow
 def test_its_meter_beyond_full_scale_is_never_silent(tmp_path: Path) -> None:
     """Its T2 meter on a 60 N m range under the open-loop chirp's 60 N m on top of the balance torque."""
-    c = replace(draw(1), t6_full_scale=60.0, open_pair=GearPair(5, 4))
+    c = replace(draw(1, duration_s=8.0), t6_full_scale=60.0, open_pair=GearPair(5, 4))
     rows, failed = run_campaign(c, tmp_path)
     assert "ol_chirp" in failed
     assert "channel 'T6'" in failed["ol_chirp"]
