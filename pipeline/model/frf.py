@@ -16,7 +16,7 @@ import numpy as np
 
 from pipeline.errors import ParameterError
 from pipeline.model.drive import IDEAL, Drive
-from pipeline.model.linalg import balanced_eig
+from pipeline.model.linalg import balanced_eig, exprel
 from pipeline.model.params import BenchParameters, Gains, GearPair, stage_values
 from pipeline.model.sampled import lagged_bench
 from pipeline.model.statespace import StateSpace, closed_loop, open_loop
@@ -569,12 +569,6 @@ def pulse_values(mu: np.ndarray, g0: np.ndarray, g1: np.ndarray, ell: int, T: fl
     return out * zi[..., 0] ** ell
 
 
-def _phi(x: np.ndarray) -> np.ndarray:
-    """(exp(x) - 1)/x, 1 at x = 0 (complex)."""
-    small = np.abs(x) < 1e-300
-    return np.where(small, 1.0, np.expm1(x) / np.where(small, 1.0, x))
-
-
 def pulse_form(params: BenchParameters, gears: GearPair, drive: Drive) -> PulseForm:
     """The :class:`PulseForm` of a gear pair through a sampled drive (``drive.sample_time_s`` > 0).
 
@@ -600,8 +594,8 @@ def pulse_form(params: BenchParameters, gears: GearPair, drive: Drive) -> PulseF
     T = drive.sample_time_s
     ell, d = drive.delay_samples()
     lam = mf.lam
-    g0 = (T - d) * _phi(lam * (T - d))
-    g1 = np.exp(lam * (T - d)) * d * _phi(lam * d)
+    g0 = (T - d) * exprel(lam * (T - d))
+    g1 = np.exp(lam * (T - d)) * d * exprel(lam * d)
     R = mf.R[:, 0, :]
     return PulseForm(T=T, ell=ell, mu=np.exp(lam * T), g0=R * g0, g1=R * g1)
 

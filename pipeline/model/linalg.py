@@ -60,3 +60,24 @@ def balanced_eig(A: np.ndarray) -> BalancedEig:
     Vinv = np.linalg.inv(V)
     cond = float(np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max())
     return BalancedEig(lam=lam, V=V, Vinv=Vinv, scale=s, cond=cond)
+
+
+def exprel(x: np.ndarray) -> np.ndarray:
+    """(exp(x) - 1)/x with its limit 1 at 0, elementwise (complex), accurate where x is small.
+
+    The zero-order hold's input factor of a mode: int_0^h exp(lam s) ds = h exprel(lam h).
+
+    Parameters
+    ----------
+    x : ndarray
+        Any shape, real or complex.
+
+    Returns
+    -------
+    ndarray
+        The same shape.
+    """
+    x = np.asarray(x)
+    small = np.abs(x) < 1e-8
+    safe = np.where(small, 1.0, x)
+    return np.where(small, 1.0 + x / 2.0, np.expm1(safe) / safe)

@@ -17,7 +17,7 @@ import scipy.linalg
 import scipy.signal
 
 from pipeline.errors import ParameterError
-from pipeline.model.linalg import balanced_eig
+from pipeline.model.linalg import balanced_eig, exprel
 
 #: Eigenbasis condition number above which the modal simulator hands over to the doubling scan.
 MODAL_COND_MAX = 1e8
@@ -46,13 +46,6 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     Z[:n, n:] = B * dt
     E = scipy.linalg.expm(Z)
     return E[:n, :n], E[:n, n:]
-
-
-def _exprel(x: np.ndarray) -> np.ndarray:
-    """(exp(x) - 1)/x with its limit 1 at 0 (complex)."""
-    small = np.abs(x) < 1e-8
-    safe = np.where(small, 1.0, x)
-    return np.where(small, 1.0 + x / 2.0, np.expm1(safe) / safe)
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,7 +96,7 @@ def modal_discrete(A: np.ndarray, B: np.ndarray, dt: float) -> ModalDiscrete:
     V, Winv = V[:, keep], Winv[keep]
     lam_d = np.exp(lam_c * dt)
     n_in = B.shape[1]
-    G = (dt * _exprel(lam_c * dt))[:, None] * (Winv @ (np.asarray(B, dtype=float) / s[:, None]))
+    G = (dt * exprel(lam_c * dt))[:, None] * (Winv @ (np.asarray(B, dtype=float) / s[:, None]))
     n_q = int(np.sum(np.where(pair, 2, 1)))
     P = np.zeros((n_q, 2 * n_in))
     X = np.zeros((A.shape[0], n_q))
