@@ -160,9 +160,7 @@ def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
     float
         [SI]
     """
-    if name in DRIVE_TIME_CONSTANTS:
-        return max(float(getattr(drive, name)), DRIVE_START_S)
-    return max(float(getattr(base, name)), FLOOR)
+    return max(base_value(name, base, drive), DRIVE_START_S if name in DRIVE_TIME_CONSTANTS else FLOOR)
 
 
 def base_value(name: str, base: BenchParameters, drive: Drive) -> float:
