@@ -20,6 +20,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -161,43 +163,138 @@ def _call_item(item: tuple[int, Callable[[Any], Any], Any]) -> tuple[int, bool, 
 def _early_start(warm: Callable[[], Any] | None) -> None:
     _worker_start()
     if warm is not None:
-        warm()
+        with contextlib.suppress(Exception):  # a warm-up is only a head start: the work reports what fails
+            warm()
+
+
+def _serve(conn: Any) -> None:
+    """A worker's loop: say its pid, then answer each pickled item ``(i, fn, arg)`` until the pipe closes."""
+    conn.send(os.getpid())
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):
+            return
+        result = _call_item(item)
+        try:
+            conn.send(result)
+        except Exception as err:  # a result or an exception that does not pickle: said as one line
+            conn.send((result[0], False, RuntimeError(f"{type(err).__name__}: {err}")))
+
+
+def _zygote(ends: list[Any], warm: Callable[[], Any] | None) -> None:
+    """The first worker: warm up, fork the others from itself (they start warm), serve, reap them."""
+    _early_start(warm)
+    siblings = []
+    for end in ends[1:]:
+        pid = os.fork()
+        if pid == 0:
+            for other in ends:                            # a pipe a dead worker left open would never end
+                if other is not end:
+                    other.close()
+            _serve(end)
+            os._exit(0)
+        siblings.append(pid)
+    for end in ends[1:]:
+        end.close()
+    _serve(ends[0])
+    for pid in siblings:
+        os.waitpid(pid, 0)
 
 
 class EarlyPool:
     """Forked workers started before their work is known, so that their start overlaps the parent's work.
 
-    The workers are forked at once and each runs ``warm()`` (importing and warming up what the work will
-    need) while this process goes on; :meth:`imap` then sends them the work, pickled: a module-level function
-    and its argument per item.  Where :func:`can_fork` says no, or one worker would do, the work is done here,
-    in order.  A context manager: leaving it stops the workers.
+    One worker is forked at once and runs ``warm()`` (importing and warming up what the work will need) while
+    this process goes on; once warm, it forks the others from itself, so they start warm at no cost of their
+    own (the warm-up is done once, not once per worker, and the parent's cores are not shared by several
+    warm-ups while it loads).  :meth:`imap` sends the work, pickled (a module-level function and its argument
+    per item), to whichever worker is free.  The workers talk through pipes, with no thread in this process,
+    so other workers may still be forked while these live (:func:`can_fork`).  Where :func:`can_fork` says no,
+    or one worker would do, the work is done here, in order.  A context manager: leaving it stops the workers.
     """
 
     def __init__(self, workers: int | None = None, warm: Callable[[], Any] | None = None) -> None:
         self.workers = workers if workers is not None else default_workers()
         self.warm = warm
-        self._pool: Any = None
+        self._conns: list[Any] = []
+        self._pids: list[int] = []
+        self._zygote = 0
 
     def __enter__(self) -> EarlyPool:
-        self._pool = _forked_pool(self.workers, _early_start, (self.warm,))
+        if self.workers < 2:
+            return self
+        with _guards_stepped_aside():
+            if not can_fork():
+                return self
+            pairs = [multiprocessing.Pipe() for _ in range(self.workers)]
+            for stream in (sys.stdout, sys.stderr):      # nothing buffered here is written twice
+                stream.flush()
+            pid = os.fork()
+        if pid == 0:  # pragma: no cover - the worker's side (measured by the tests through its results)
+            try:
+                for mine, _theirs in pairs:
+                    mine.close()
+                _zygote([theirs for _mine, theirs in pairs], self.warm)
+            finally:
+                os._exit(0)
+        self._zygote = pid
+        for mine, theirs in pairs:
+            theirs.close()
+            self._conns.append(mine)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = None
+        for conn in self._conns:
+            conn.close()                                  # an idle worker leaves at the end of its pipe
+        # a worker still warming up, or busy with what is no longer wanted (the work failed), is stopped
+        if self._zygote and (exc[0] is not None or len(self._pids) < len(self._conns)):
+            for pid in {self._zygote, *self._pids}:
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGTERM)
+        if self._zygote:
+            os.waitpid(self._zygote, 0)
+        self._conns, self._pids, self._zygote = [], [], 0
 
     def imap(self, fn: Callable[[Any], Any], args: Sequence[Any]) -> Iterator[tuple[int, bool, Any]]:
         """``(i, ok, fn(args[i]) or the exception it raised)`` in the order they finish.
 
-        ``fn`` must be a module-level function and each argument picklable where the workers run it.
+        ``fn`` must be a module-level function and each argument picklable where the workers run it.  A
+        worker that dies (killed, out of memory) fails the item it held, and the others go on without it.
         """
+        from multiprocessing.connection import wait
+
         items = [(i, fn, a) for i, a in enumerate(args)]
-        if self._pool is None or len(items) < 2:
+        if not self._conns or len(items) < 2:
             yield from map(_call_item, items)
             return
-        yield from self._pool.imap_unordered(_call_item, items)
+        todo = list(reversed(items))
+        held: dict[Any, int | None] = {c: None for c in self._conns if not c.closed}   # worker -> item it holds
+        while held and (todo or any(v is not None for v in held.values())):
+            ready: list[Any] = wait(list(held))
+            for conn in ready:
+                try:
+                    message: Any = conn.recv()
+                except (EOFError, OSError):
+                    lost = held.pop(conn)
+                    if lost is not None:
+                        yield lost, False, RuntimeError(f"a worker stopped (item {lost})")
+                    continue
+                if isinstance(message, int):
+                    self._pids.append(message)            # a worker's hello: its pid, and it is ready
+                else:
+                    yield message
+                held[conn] = None
+                if todo:
+                    item = todo.pop()
+                    try:
+                        conn.send(item)
+                        held[conn] = item[0]
+                    except OSError:                       # it stopped just now: the item waits for another
+                        held.pop(conn)
+                        todo.append(item)
+        for item in reversed(todo):                       # every worker gone: the rest is done here
+            yield _call_item(item)
 
 
 def fork_map(fn: Callable[[int], Any], n: int, workers: int | None = None) -> Iterator[tuple[int, bool, Any]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -191,3 +192,52 @@ def test_an_early_pool_warms_its_workers_first_and_hands_back_each_result(worker
     else:
         assert os.getpid() not in pids
         assert all(out[i][1][2] for i in (0, 2, 3))       # warmed before the item ran
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` runs (not gone, not a zombie waiting to be reaped), from ``/proc``."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _die_on_two(x: int) -> int:
+    if x == 2:
+        os._exit(3)                                       # a worker killed mid-item (out of memory, say)
+    return x + 1
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="no /proc to see the workers in")
+def test_an_early_pool_fails_only_the_item_of_a_worker_that_dies_and_starts_warm_workers_once() -> None:
+    """The second worker is forked from the first once that one is warm (the warm-up runs once), a worker
+    that dies fails the item it held and the other does the rest, and leaving the pool stops every worker
+    (also while one is still warming up)."""
+    import threading
+
+    from pipeline.parallel import EarlyPool
+
+    t0 = time.perf_counter()                              # an executor of an earlier test may still be closing
+    while threading.active_count() > 1 and time.perf_counter() - t0 < 5:
+        time.sleep(0.01)
+    with EarlyPool(2, warm=_warm) as pool:
+        if not pool._conns:                               # a thread of an earlier test still runs here
+            pytest.skip("this process runs other threads now: nothing is forked")
+        out = {i: (ok, r) for i, ok, r in pool.imap(_die_on_two, [0, 1, 2, 3, 4, 5])}
+        workers = list(pool._pids)
+    assert len(out) == 6
+    assert not out[2][0]
+    assert "stopped" in str(out[2][1])
+    assert {i: r for i, (ok, r) in out.items() if ok} == {i: i + 1 for i in (0, 1, 3, 4, 5)}
+    assert len(set(workers)) == 2
+    # every worker gone (one whose first worker died is an orphan: it leaves at the end of its pipe, soon)
+    t0 = time.perf_counter()
+    while any(_running(pid) for pid in workers) and time.perf_counter() - t0 < 10:
+        time.sleep(0.01)
+    assert not any(_running(pid) for pid in workers)
+    t0 = time.perf_counter()
+    with EarlyPool(2, warm=lambda: time.sleep(30)):
+        pass                                              # left at once: the warming worker is stopped
+    assert time.perf_counter() - t0 < 10
+

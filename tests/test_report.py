@@ -471,10 +471,13 @@ def test_the_pdf_is_a_document_to_hand_on(reported: tuple[Path, Path]) -> None:
         assert format(value, ".4g") in first, v["metric"]
     assert "G₆,RST peak ≤ 1.3" in first                      # symbols typeset, not G6_RST_peak
     assert str(work) not in " ".join(p.extract_text() for p in reader.pages)
-    # every font embedded (a subset), none of the standard 14 that a viewer substitutes
+    # every font embedded (a subset), none of the standard 14 that a viewer substitutes, and only the families
+    # the document names (the machine's own fonts are not looked at: the PDF is the same on every machine)
     for page in reader.pages[:6]:
         for font in page["/Resources"]["/Font"].values():
             font = font.get_object()
+            assert re.fullmatch(r"/[A-Z]{6}\+(DejaVuSans(-Bold)?|NewCMMath-Book)(-Identity-H)?",
+                                str(font["/BaseFont"])), font["/BaseFont"]
             desc = (font["/DescendantFonts"][0].get_object() if "/DescendantFonts" in font else font)
             assert any(k.startswith("/FontFile") for k in desc["/FontDescriptor"].get_object()), font["/BaseFont"]
     contents = next(p.extract_text() for p in reader.pages if p.extract_text().lstrip().startswith("Contents"))

@@ -314,7 +314,10 @@ def pdf_bytes(doc: Document) -> bytes:
 
     from pipeline.io.fonts import dejavu_dirs  # the figures' SVG text is set in them, and so is the body
 
-    pdf = typst.compile(typst_source(doc).encode(), font_paths=dejavu_dirs())  # type: ignore[misc]
+    # only the fonts the document names (shipped with matplotlib and with Typst): a machine's own fonts
+    # neither change the PDF nor cost the time of reading them all
+    pdf = typst.compile(typst_source(doc).encode(), font_paths=dejavu_dirs(),  # type: ignore[misc]
+                        ignore_system_fonts=True)
     return bytes(pdf)
 
 
