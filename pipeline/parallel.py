@@ -146,9 +146,43 @@ def _forked_pool(k: int, initializer: Callable[..., None], initargs: tuple[Any, 
         if not can_fork():
             return None
         try:
-            return multiprocessing.get_context("fork").Pool(k, initializer=initializer, initargs=initargs)
+            with _frozen_heap():
+                return multiprocessing.get_context("fork").Pool(k, initializer=initializer, initargs=initargs)
         except (OSError, AssertionError):
             return None
+
+
+def _fork_frozen() -> int:
+    """``os.fork()`` with this process's heap frozen for the child (:func:`_frozen_heap`): it stays frozen there."""
+    import gc
+
+    gc.freeze()
+    pid = -1
+    try:
+        pid = os.fork()
+    finally:
+        if pid != 0:
+            gc.unfreeze()
+    return pid
+
+
+@contextlib.contextmanager
+def _frozen_heap() -> Iterator[None]:
+    """While workers fork: this process's objects moved out of the collector's reach (``gc.freeze``).
+
+    A forked worker shares this process's memory until it writes to it; a garbage collection in the worker
+    would walk every object it inherited and write to each one's header, copying most of the parent's heap
+    page by page (hundreds of MB after a run's earlier stages).  Frozen, the inherited objects are not
+    collected in the worker; here they are unfrozen again once the workers are forked (the Python manual's
+    advice for ``fork`` without ``exec``, at ``gc.freeze``).
+    """
+    import gc
+
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _call_item(item: tuple[int, Callable[[Any], Any], Any]) -> tuple[int, bool, Any]:
@@ -184,7 +218,10 @@ def _serve(conn: Any) -> None:
 
 def _zygote(ends: list[Any], warm: Callable[[], Any] | None) -> None:
     """The first worker: warm up, fork the others from itself (they start warm), serve, reap them."""
+    import gc
+
     _early_start(warm)
+    gc.freeze()                                           # what it inherited and warmed, kept shared (_frozen_heap)
     siblings = []
     for end in ends[1:]:
         pid = os.fork()
@@ -230,7 +267,7 @@ class EarlyPool:
             pairs = [multiprocessing.Pipe() for _ in range(self.workers)]
             for stream in (sys.stdout, sys.stderr):      # nothing buffered here is written twice
                 stream.flush()
-            pid = os.fork()
+            pid = _fork_frozen()
         if pid == 0:  # pragma: no cover - the worker's side (measured by the tests through its results)
             try:
                 for mine, _theirs in pairs:
