@@ -241,3 +241,28 @@ def test_an_early_pool_fails_only_the_item_of_a_worker_that_dies_and_starts_warm
         pass                                              # left at once: the warming worker is stopped
     assert time.perf_counter() - t0 < 10
 
+
+
+def _freeze_count(_: int) -> int:
+    import gc
+
+    return gc.get_freeze_count()
+
+
+def test_workers_inherit_the_heap_frozen_and_the_parent_gets_it_back() -> None:
+    """Forked workers (a pool's or an early pool's) see the parent's objects frozen (no collection of theirs
+    walks them, so the pages stay shared); the parent's own collector has them again once the fork is done."""
+    import gc
+
+    from pipeline.parallel import EarlyPool
+
+    kept = [object() for _ in range(1000)]
+    forked = [c for i, ok, c in fork_map(lambda i: _freeze_count(i), 4, 2) if ok]
+    with EarlyPool(2) as pool:
+        early = [c for i, ok, c in pool.imap(_freeze_count, [0, 1, 2, 3]) if ok]
+        started = bool(pool._conns)
+    assert gc.get_freeze_count() == 0
+    if parallel.can_fork():
+        assert min(forked) >= len(kept)
+    if started:
+        assert min(early) >= len(kept)
