@@ -78,11 +78,19 @@ def _categories_and_linear() -> Figure:
 
 @pytest.mark.parametrize("make", [_bode_like, _categories_and_linear])
 def test_the_ticks_print_as_matplotlib_prints_them(make: Callable[[], Figure]) -> None:
+    """Also the second time, when the styles come from the prototypes the first made (ticks.py's _prototype:
+    one per kind of axis: its side, tick parameters, colours and label sizes differ between these axes)."""
+    from pipeline.report import ticks
+
+    ticks._PROTOTYPES.clear()
     # axis labels at the fixed distance the report sets (matplotlib would place them beyond its tick labels)
-    ours, theirs = render_svg(fixed_labels(ticks_as_artists(make()))), render_svg(fixed_labels(make()))
-    assert _texts(ours) == _texts(theirs)
-    assert _marks(ours) == _marks(theirs)
-    assert _segments(ours) == _segments(theirs)
+    theirs = render_svg(fixed_labels(make()))
+    for _ in range(2):
+        ours = render_svg(fixed_labels(ticks_as_artists(make())))
+        assert _texts(ours) == _texts(theirs)
+        assert _marks(ours) == _marks(theirs)
+        assert _segments(ours) == _segments(theirs)
+    assert len(ticks._PROTOTYPES) >= 2                         # the twin's y or the small labels differ
     assert "0.1" in {t for t, _ in _texts(ours)} or "1" in {t for t, _ in _texts(ours)}
 
 

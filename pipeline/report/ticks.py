@@ -151,7 +151,45 @@ def ax_zorder(ax: Any, vertical: bool) -> float:
     return float((ax.xaxis if vertical else ax.yaxis).get_zorder())
 
 
-def _marks(tick: Any, which: str, locs: np.ndarray, vertical: bool) -> list[Artist]:
+#: Prototype ticks by what styles them (:func:`_prototype`): one per kind of axis, not one per axis.
+_PROTOTYPES: dict[tuple[str, str, str], Any] = {}
+
+
+def _styles() -> str:
+    """The rc settings a tick's styling reads, as a key (taken once per figure)."""
+    import matplotlib
+
+    return repr(sorted((k, v) for k, v in matplotlib.rcParams.items()
+                       if k.startswith(("xtick.", "ytick.", "grid.", "font.", "axes.")) or k == "lines.linewidth"))
+
+
+def _prototype(axis: Axis, rc: str) -> Any:
+    """A tick styled as ``axis``'s major ticks: matplotlib's own styling, made once per kind of axis.
+
+    Making a tick (three lines and two texts, styled) took a tenth of the report's drawing time when it was
+    made for every axis; what styles it is the axis's side (x or y), its tick parameters and the rc settings,
+    so a tick made for another axis with the same three serves (its transforms are not used: each axis's
+    own come from :func:`_placement`).
+    """
+    key = (str(getattr(axis, "axis_name", type(axis).__name__)), repr(sorted(vars(axis)["_major_tick_kw"].items())), rc)
+    tick = _PROTOTYPES.get(key)
+    if tick is None:
+        tick = _PROTOTYPES[key] = axis.get_major_ticks(1)[0]
+    return tick
+
+
+def _placement(ax: Any, vertical: bool, tick: Any) -> dict[str, tuple[Any, str, str] | Any]:
+    """Where ``ax``'s ticks of one axis go: the transforms (and label alignments) matplotlib's tick would get."""
+    if vertical:
+        return {"tick1line": ax.get_xaxis_transform("tick1"), "tick2line": ax.get_xaxis_transform("tick2"),
+                "gridline": ax.get_xaxis_transform("grid"), "label1": ax.get_xaxis_text1_transform(tick._pad),
+                "label2": ax.get_xaxis_text2_transform(tick._pad)}
+    return {"tick1line": ax.get_yaxis_transform("tick1"), "tick2line": ax.get_yaxis_transform("tick2"),
+            "gridline": ax.get_yaxis_transform("grid"), "label1": ax.get_yaxis_text1_transform(tick._pad),
+            "label2": ax.get_yaxis_text2_transform(tick._pad)}
+
+
+def _marks(tick: Any, where: dict[str, Any], which: str, locs: np.ndarray, vertical: bool) -> list[Artist]:
     """One line of markers for the tick marks on one side (``tick1line`` or ``tick2line`` of ``tick``)."""
     proto = getattr(tick, which)
     if not proto.get_visible() or locs.size == 0:
@@ -160,35 +198,36 @@ def _marks(tick: Any, which: str, locs: np.ndarray, vertical: bool) -> list[Arti
     xy = (locs, at) if vertical else (at, locs)
     return [Line2D(*xy, linestyle="none", marker=proto.get_marker(), markersize=proto.get_markersize(),
                    markeredgewidth=proto.get_markeredgewidth(), color=proto.get_color(),
-                   markeredgecolor=proto.get_markeredgecolor(), transform=proto.get_transform(), clip_on=False,
+                   markeredgecolor=proto.get_markeredgecolor(), transform=where[which], clip_on=False,
                    gid="ticks")]
 
 
-def _labels(tick: Any, which: str, locs: np.ndarray, labels: list[str], vertical: bool) -> list[Text]:
+def _labels(tick: Any, where: dict[str, Any], which: str, locs: np.ndarray, labels: list[str],
+            vertical: bool) -> list[Text]:
     """One text per label on one side (``label1`` or ``label2`` of ``tick``), styled as it."""
     proto: Text = getattr(tick, which)
     if not proto.get_visible():
         return []
     at = 0.0 if which == "label1" else 1.0
+    transform, va, ha = where[which]
     out: list[Text] = []
     for loc, label in zip(locs, labels, strict=True):
         if not label:
             continue
         text = Text(loc if vertical else at, at if vertical else loc, label)
         text.update_from(proto)
-        text.set(transform=proto.get_transform(), horizontalalignment=proto.get_horizontalalignment(),
-                 verticalalignment=proto.get_verticalalignment(), clip_on=False)
+        text.set(transform=transform, horizontalalignment=ha, verticalalignment=va, clip_on=False)
         out.append(text)
     return out
 
 
-def _grid(ax: Any, tick: Any, locs: np.ndarray, vertical: bool) -> None:
+def _grid(ax: Any, tick: Any, where: dict[str, Any], locs: np.ndarray, vertical: bool) -> None:
     """The grid lines at ``locs`` as one collection, styled as ``tick``'s grid line."""
     proto = tick.gridline
     if not proto.get_visible() or locs.size == 0:
         return
     segs = [[(v, 0.0), (v, 1.0)] if vertical else [(0.0, v), (1.0, v)] for v in locs]
-    ax.add_collection(LineCollection(segs, transform=proto.get_transform(), colors=[proto.get_color()],
+    ax.add_collection(LineCollection(segs, transform=where["gridline"], colors=[proto.get_color()],
                                      linewidths=proto.get_linewidth(), linestyles=proto.get_linestyle(),
                                      alpha=proto.get_alpha(), zorder=ax_zorder(ax, vertical), gid="major-grid"),
                       autolim=False)
@@ -205,14 +244,17 @@ def ticks_as_artists(fig: Figure) -> Figure:
         ax.set_ylim(ax.get_ylim())
     plans = [(ax, axis, vertical, _plan(axis)) for ax, axis, vertical in axes]
     kept = {id(axis.major) for _ax, axis, _v, plan in plans if plan is None}   # a shared locator stays shared
+    rc = _styles()
     for ax, axis, vertical, plan in plans:
         if plan is None or id(axis.major) in kept:
             continue
-        tick = axis.get_major_ticks(1)[0]      # the prototype: matplotlib's own styling of this axis's ticks
+        tick = _prototype(axis, rc)            # matplotlib's own styling of this axis's ticks
+        where = _placement(ax, vertical, tick)
         locs, labels = plan["locs"], plan["labels"]
-        _grid(ax, tick, locs, vertical)
-        parts = [*_marks(tick, "tick1line", locs, vertical), *_marks(tick, "tick2line", locs, vertical)]
-        texts = [*_labels(tick, "label1", locs, labels, vertical), *_labels(tick, "label2", locs, labels, vertical)]
+        _grid(ax, tick, where, locs, vertical)
+        parts = [*_marks(tick, where, "tick1line", locs, vertical), *_marks(tick, where, "tick2line", locs, vertical)]
+        texts = [*_labels(tick, where, "label1", locs, labels, vertical),
+                 *_labels(tick, where, "label2", locs, labels, vertical)]
         for part in (*parts, *texts):
             part.set_figure(fig)
         shown = [str(t.get_text()) for t in texts]
