@@ -19,6 +19,7 @@ from pipeline.cli import main
 from pipeline.identify.fit import precise
 from pipeline.io.results import read_arrays_h5
 from pipeline.model.params import TABLE1
+from pipeline.report.document import Table
 from pipeline.report.sections import SECTION_KEYS
 from pipeline.report.typeset import typeset_symbols
 from tests.stagecalls import read_validation, report_campaign
@@ -542,3 +543,31 @@ def test_the_sensitivity_tables_mark_the_values_that_miss_their_limit(reported: 
             checked, missed = checked + 1, missed + misses
     assert checked == 30                     # six gears, five requirements
     assert 0 < missed < checked
+
+
+def test_the_column_sizes_come_from_the_fonts_and_no_column_is_narrower_than_its_longest_word() -> None:
+    """The advances the tables are sized from are DejaVu Sans's and DejaVu Sans Bold's (read from the font
+    files here); a table too wide for its page gets explicit widths, each column at least its longest word
+    or number (Typst left alone shrank every column alike, and "recommended" ran into the next heading)."""
+    from matplotlib import font_manager
+    from matplotlib.ft2font import FT2Font, LoadFlags
+
+    from pipeline.report import typeset
+
+    for bold in (False, True):
+        font = FT2Font(font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans",
+                                                                         weight="bold" if bold else "normal")))
+        em = font.units_per_EM
+        read = [font.load_glyph(font.get_char_index(c), LoadFlags.NO_SCALE).horiAdvance / em for c in range(32, 127)]
+        assert np.allclose(typeset._ADVANCE_EM[bold], read, atol=6e-4)
+    heads = ["campaign", "recommended", "identified", "margin G6_RST bandwidth_hz", "Kp [N m/(rad/s)]"]
+    row = {h: v for h, v in zip(heads, ["default", "5:5: Kp 0.9729, Ki 57.97, Kd 1.167, tF 3.162", "7 of 11",
+                                        -0.01755123, 1.5], strict=True)}
+    t = Table(heads, [row] * 3, digits=4)
+    assert typeset._column_widths(t, heads, heads, 1000.0) == str(len(heads))      # room: Typst sizes them
+    widths = [float(w.removesuffix("pt")) for w in
+              typeset._column_widths(t, heads, heads, 200.0).strip("(),").split(", ")]
+    longest = [typeset._width_em("recommended", bold=True), typeset._width_em("identified", bold=True),
+               typeset._width_em("-0.01755")]
+    for w, need in zip([widths[1], widths[2], widths[3]], longest, strict=True):
+        assert w >= need * typeset.TABLE_PT + 6.0

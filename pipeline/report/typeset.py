@@ -30,8 +30,30 @@ _PORTRAIT_PT = (210.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
 _LANDSCAPE_PT = (297.0 - 2 * _MARGIN_MM) / 25.4 * 72.0
 #: How a landscape page opens in the source (a section that starts with one puts its heading on it).
 _LANDSCAPE = "#page(flipped: true)[\n"
-#: The average advance of a character of the table font, as a share of its size (DejaVu Sans, digits).
-_CHAR_EM = 0.58
+#: The advance of each printable ASCII character (" " to "~") of DejaVu Sans and DejaVu Sans Bold [em], read
+#: from the fonts matplotlib ships (``tests/test_report.py`` holds them to the files); a table's columns are
+#: sized from them.  Any other character counts as :data:`_OTHER_EM`.
+_ADVANCE_EM = {
+    False: (
+        0.318, 0.401, 0.46, 0.838, 0.636, 0.95, 0.78, 0.275, 0.39, 0.39, 0.5, 0.838, 0.318, 0.361, 0.318, 0.337,
+        0.636, 0.636, 0.636, 0.636, 0.636, 0.636, 0.636, 0.636, 0.636, 0.636, 0.337, 0.337, 0.838, 0.838, 0.838,
+        0.531, 1, 0.684, 0.686, 0.698, 0.77, 0.632, 0.575, 0.775, 0.752, 0.295, 0.295, 0.656, 0.557, 0.863, 0.748,
+        0.787, 0.603, 0.787, 0.695, 0.635, 0.611, 0.732, 0.684, 0.989, 0.685, 0.611, 0.685, 0.39, 0.337, 0.39,
+        0.838, 0.5, 0.5, 0.613, 0.635, 0.55, 0.635, 0.615, 0.352, 0.635, 0.634, 0.278, 0.278, 0.579, 0.278, 0.974,
+        0.634, 0.612, 0.635, 0.635, 0.411, 0.521, 0.392, 0.634, 0.592, 0.818, 0.592, 0.592, 0.525, 0.636, 0.337,
+        0.636, 0.838,
+    ),
+    True: (
+        0.348, 0.456, 0.521, 0.838, 0.696, 1.002, 0.872, 0.306, 0.457, 0.457, 0.523, 0.838, 0.38, 0.415, 0.38,
+        0.365, 0.696, 0.696, 0.696, 0.696, 0.696, 0.696, 0.696, 0.696, 0.696, 0.696, 0.4, 0.4, 0.838, 0.838, 0.838,
+        0.58, 1, 0.774, 0.762, 0.734, 0.83, 0.683, 0.683, 0.821, 0.837, 0.372, 0.372, 0.775, 0.637, 0.995, 0.837,
+        0.85, 0.733, 0.85, 0.77, 0.72, 0.682, 0.812, 0.774, 1.103, 0.771, 0.724, 0.725, 0.457, 0.365, 0.457, 0.838,
+        0.5, 0.5, 0.675, 0.716, 0.593, 0.716, 0.678, 0.435, 0.716, 0.712, 0.343, 0.343, 0.665, 0.343, 1.042, 0.712,
+        0.687, 0.716, 0.716, 0.493, 0.595, 0.478, 0.712, 0.652, 0.924, 0.645, 0.652, 0.582, 0.712, 0.365, 0.712,
+        0.838,
+    ),
+}
+_OTHER_EM = 0.7
 _SUB = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 
 
@@ -108,25 +130,60 @@ def _breakable(text: str) -> str:
                                            for i in range(0, len(m.group(0)), _LONGEST_WORD)), text)
 
 
-def _min_width_pt(t: Table) -> float:
-    """The narrowest the table can be set with no number and no word broken [pt].
+#: A cell's padding, both sides [pt] (the tables' ``inset``), and a margin for what the advances leave out
+#: (kerning, the symbols' accents).
+_PAD_PT = 6.0 + 1.0
 
-    Per column: its widest number (kept whole) or longest word (text wraps between words), and the longest
-    word of its heading, plus the cell padding; Typst shrinks the columns to the page down to this.
+
+def _width_em(text: str, bold: bool = False) -> float:
+    """The width of ``text`` set in DejaVu Sans (``bold``: Bold) [em] (:data:`_ADVANCE_EM`)."""
+    table = _ADVANCE_EM[bold]
+    return sum(table[o - 32] if 32 <= (o := ord(ch)) < 127 else _OTHER_EM for ch in text)
+
+
+def _column_pt(t: Table, c: str, h: str) -> tuple[float, float]:
+    """A column's narrowest and natural widths [pt]: its longest unbreakable word, and its widest line unwrapped.
+
+    The narrowest: its widest number (kept whole) or longest word (text wraps between words and after an
+    underscore), or the longest word of its heading (set in bold), plus the padding.  The natural: its widest
+    cell or heading on one line.
     """
-    total = 0.0
-    for c, h in zip(t.columns, t.heads(), strict=True):
-        words = [len(w) for w in re.split(r"[\s_]+", typeset_symbols(str(h)))]   # as printed and broken
-        for r in t.rows:
-            v = r.get(c)
-            shown = typeset_symbols(format_value(v, t.digits))
-            number = isinstance(v, int | float) and not isinstance(v, bool)
-            words += [len(shown)] if number else [min(len(w), _LONGEST_WORD) for w in re.split(r"[\s_]+", shown)]
-        total += max(words, default=1) * _CHAR_EM * TABLE_PT + 6.0
-    return total
+    head = typeset_symbols(str(h))
+    words = [_width_em(w, bold=True) for w in re.split(r"[\s_]+", head)]
+    lines = [_width_em(head, bold=True)]
+    for r in t.rows:
+        v = r.get(c)
+        shown = typeset_symbols(format_value(v, t.digits))
+        number = isinstance(v, int | float) and not isinstance(v, bool)
+        words += [_width_em(shown)] if number else [_width_em(w[:_LONGEST_WORD]) for w in re.split(r"[\s_]+", shown)]
+        lines.append(_width_em(shown))
+    return max(words) * TABLE_PT + _PAD_PT, max(lines) * TABLE_PT + _PAD_PT
 
 
-def _table_code(t: Table, columns: list[str], heads: list[str]) -> str:
+def _min_width_pt(t: Table) -> float:
+    """The narrowest the table can be set with no number and no word broken [pt] (:func:`_column_pt`)."""
+    return sum(_column_pt(t, c, h)[0] for c, h in zip(t.columns, t.heads(), strict=True))
+
+
+def _column_widths(t: Table, columns: list[str], heads: list[str], page_pt: float) -> str:
+    """The Typst ``columns`` of a table on a page ``page_pt`` wide, no column narrower than its longest word.
+
+    Each at its natural width where all fit, else each at least its narrowest, the rest of the page shared by
+    what each would take beyond it.
+
+    Left to Typst, columns too wide together are shrunk alike, below their longest word: a heading such as
+    "recommended" then ran into the next column.
+    """
+    sizes = [_column_pt(t, c, h) for c, h in zip(columns, heads, strict=True)]
+    if sum(nat for _lo, nat in sizes) <= page_pt:
+        return str(len(columns))
+    spare = max(page_pt - sum(lo for lo, _nat in sizes), 0.0)
+    want = [nat - lo for lo, nat in sizes]
+    total = sum(want) or 1.0
+    return "(" + ", ".join(f"{lo + spare * w / total:.1f}pt" for (lo, _nat), w in zip(sizes, want, strict=True)) + ",)"
+
+
+def _table_code(t: Table, columns: list[str], heads: list[str], page_pt: float = _PORTRAIT_PT) -> str:
     if t.failing is not None:                     # the failing cells marked, not the rows
         cells = [f"({x}, {y + 1})" for y, marked in enumerate(t.failing) for x, c in enumerate(columns) if c in marked]
         test = f"(x, y) in ({', '.join(cells)},)" if cells else "false"
@@ -136,7 +193,8 @@ def _table_code(t: Table, columns: list[str], heads: list[str]) -> str:
     fill = f'fill: (x, y) => if y == 0 {{ rgb("#f6f8fa") }} else if {test} {{ rgb("#ffebe9") }},'
     head = ", ".join(f'text(weight: "bold")[{_text(h, breakable=True)}]' for h in heads)
     body = ",\n  ".join(", ".join(_cell(r.get(c), t.digits) for c in columns) for r in t.rows)
-    return (f"#table(columns: {len(columns)}, stroke: 0.4pt + rgb(\"#d0d7de\"), inset: (x: 3pt, y: 2pt), {fill}\n"
+    widths = _column_widths(t, columns, heads, page_pt)
+    return (f"#table(columns: {widths}, stroke: 0.4pt + rgb(\"#d0d7de\"), inset: (x: 3pt, y: 2pt), {fill}\n"
             f"  table.header({head}),\n  {body}{',' if body else ''}\n)\n")
 
 
@@ -168,7 +226,7 @@ def _table(t: Table) -> str:
             hs.append(h)
             used += widths[c]
         parts.append((cols, hs))
-    body = "".join(_table_code(t, cols, hs) + "#v(4pt)\n" for cols, hs in parts)
+    body = "".join(_table_code(t, cols, hs, _LANDSCAPE_PT) + "#v(4pt)\n" for cols, hs in parts)
     return f"{_LANDSCAPE}{caption}{body}]\n"
 
 
