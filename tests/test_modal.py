@@ -103,11 +103,12 @@ def test_modes_are_tracked_through_a_sweep_by_their_shapes() -> None:
 
 def test_the_sweep_figures_order_the_gears_and_join_only_adjacent_ones() -> None:
     """Fig. 7-13 on the model: the gear axis reads 1-6 in order, every line's gears increase, and a line never
-    joins two gears with another between them (a gap is a break)."""
+    joins two gears with another between them (a gap is a break); the legend covers no panel."""
     import numpy as np
 
     from pipeline.model.params import TABLE1, TABLE3
     from pipeline.report.figures import modal_sweep_figure
+    from pipeline.report.render import render_svg
     from pipeline.report.ticks import tick_labels
     from pipeline.tune.analysis import default_sweep, modal_table
 
@@ -123,6 +124,11 @@ def test_the_sweep_figures_order_the_gears_and_join_only_adjacent_ones() -> None
             assert np.all(np.diff(seen) > 0)
             joined = np.isfinite(y[:-1]) & np.isfinite(y[1:])
             assert np.all(np.diff(x)[joined] == 1.0)
+        render_svg(fig)                                        # drawn: the legend's place is known
+        (legend,) = fig.legends
+        box = legend.get_window_extent()
+        assert not any(box.overlaps(a.get_window_extent()) for a in fig.axes)
+        assert len(legend.get_texts()) == len(ax.get_lines())
     # a sweep with a gear left out: no line across the gap
     gapped = [r for r in rows if not (r["g1"] == "3" and r["g2"] == "5")]
     for line in modal_sweep_figure(gapped, "g1", "g2", "closed").axes[0].get_lines():

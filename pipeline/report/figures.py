@@ -233,7 +233,7 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
     # lines only between adjacent gears of the sweep (a gap in the gears breaks them too)
     gap = np.flatnonzero(np.diff(x) > 1) + 1
     xs, fs, zs = (np.insert(a, gap, np.nan, axis=-1) for a in (x, f, zeta))
-    fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4), pad={"wgap": 0.95})
+    fig, (a1, a2) = _subplots(1, 2, figsize=(11, 4.4), pad={"wgap": 0.95, "bottom": 0.95})
     order = [int(i) for i in np.argsort(np.nanmean(f, axis=1))] if n else []
     for j, t in enumerate(order, start=1):
         a1.semilogy(xs, fs[t], "o-", label=f"mode {j}")
@@ -242,7 +242,7 @@ def modal_sweep_figure(rows: list[dict[str, Any]], sweep: str, fixed: str, loop:
         a.set(xlabel=LABELS[sweep], ylabel=ylabel, title=f"{loop} loop, {fixed} = 5th")
         a.set_xticks(x, gears)
         a.grid(True, alpha=0.3)
-    a1.legend(fontsize=8)
+    _legend_below(fig, a1, ncol=max(n, 1))               # outside the data: the modes' points stay in view
     return _finish(fig)
 
 
