@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -203,66 +204,87 @@ def _running(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def _die_on_two(x: int) -> int:
+#: Run in a fresh interpreter (no thread of pytest's or of an earlier test, so that it forks for real): an
+#: early pool whose second worker dies mid-item, one left while warming up, and the freeze counts workers see.
+_POOL_SCRIPT = r"""
+import gc, json, os, time
+from pipeline import parallel
+from pipeline.parallel import EarlyPool, fork_map
+
+WARMED = []
+
+
+def warm():
+    WARMED.append(os.getpid())
+
+
+def die_on_two(x):
     if x == 2:
         os._exit(3)                                       # a worker killed mid-item (out of memory, say)
-    return x + 1
+    return [x + 1, bool(WARMED)]
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="no /proc to see the workers in")
-def test_an_early_pool_fails_only_the_item_of_a_worker_that_dies_and_starts_warm_workers_once() -> None:
-    """The second worker is forked from the first once that one is warm (the warm-up runs once), a worker
-    that dies fails the item it held and the other does the rest, and leaving the pool stops every worker
-    (also while one is still warming up)."""
-    import threading
-
-    from pipeline.parallel import EarlyPool
-
-    t0 = time.perf_counter()                              # an executor of an earlier test may still be closing
-    while threading.active_count() > 1 and time.perf_counter() - t0 < 5:
-        time.sleep(0.01)
-    with EarlyPool(2, warm=_warm) as pool:
-        if not pool._conns:                               # a thread of an earlier test still runs here
-            pytest.skip("this process runs other threads now: nothing is forked")
-        out = {i: (ok, r) for i, ok, r in pool.imap(_die_on_two, [0, 1, 2, 3, 4, 5])}
-        workers = list(pool._pids)
-    assert len(out) == 6
-    assert not out[2][0]
-    assert "stopped" in str(out[2][1])
-    assert {i: r for i, (ok, r) in out.items() if ok} == {i: i + 1 for i in (0, 1, 3, 4, 5)}
-    assert len(set(workers)) == 2
-    # every worker gone (one whose first worker died is an orphan: it leaves at the end of its pipe, soon)
-    t0 = time.perf_counter()
-    while any(_running(pid) for pid in workers) and time.perf_counter() - t0 < 10:
-        time.sleep(0.01)
-    assert not any(_running(pid) for pid in workers)
-    t0 = time.perf_counter()
-    with EarlyPool(2, warm=lambda: time.sleep(30)):
-        pass                                              # left at once: the warming worker is stopped
-    assert time.perf_counter() - t0 < 10
-
-
-
-def _freeze_count(_: int) -> int:
-    import gc
-
+def freeze_count(_):
     return gc.get_freeze_count()
 
 
-def test_workers_inherit_the_heap_frozen_and_the_parent_gets_it_back() -> None:
+out = {"can_fork": parallel.can_fork()}
+kept = [object() for _ in range(1000)]
+with EarlyPool(2, warm=warm) as pool:
+    out["results"] = {i: [ok, r if ok else str(r)] for i, ok, r in pool.imap(die_on_two, [0, 1, 2, 3, 4, 5])}
+    out["workers"] = list(pool._pids)
+out["forked_freeze"] = [c for _i, ok, c in fork_map(lambda i: freeze_count(i), 4, 2) if ok]
+with EarlyPool(2) as pool:
+    out["early_freeze"] = [c for _i, ok, c in pool.imap(freeze_count, [0, 1, 2, 3]) if ok]
+out["parent_freeze"] = gc.get_freeze_count()
+out["kept"] = len(kept)
+t0 = time.perf_counter()
+with EarlyPool(2, warm=lambda: time.sleep(30)):
+    pass                                                  # left at once: the warming worker is stopped
+out["left_in_s"] = time.perf_counter() - t0
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def pool_run() -> dict[str, Any]:
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _POOL_SCRIPT], capture_output=True, text=True, timeout=120,
+                          check=True)
+    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    if not out["can_fork"]:
+        pytest.skip("this platform cannot fork workers")
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="no /proc to see the workers in")
+def test_an_early_pool_fails_only_the_item_of_a_worker_that_dies_and_starts_warm_workers_once(
+        pool_run: dict[str, Any]) -> None:
+    """The second worker is forked from the first once that one is warm (the warm-up ran before every item),
+    a worker that dies fails the item it held and the other does the rest, and leaving the pool stops every
+    worker, also while one is still warming up."""
+    out = {int(i): v for i, v in pool_run["results"].items()}
+    assert len(out) == 6
+    assert not out[2][0]
+    assert "stopped" in out[2][1]
+    assert {i: r[0] for i, (ok, r) in out.items() if ok} == {i: i + 1 for i in (0, 1, 3, 4, 5)}
+    assert all(r[1] for ok, r in out.values() if ok)           # warmed before the item ran
+    assert len(set(pool_run["workers"])) == 2
+    # every worker gone (one whose first worker died is an orphan: it leaves at the end of its pipe, soon)
+    t0 = time.perf_counter()
+    while any(_running(pid) for pid in pool_run["workers"]) and time.perf_counter() - t0 < 10:
+        time.sleep(0.01)
+    assert not any(_running(pid) for pid in pool_run["workers"])
+    assert pool_run["left_in_s"] < 10
+
+
+def test_workers_inherit_the_heap_frozen_and_the_parent_gets_it_back(pool_run: dict[str, Any]) -> None:
     """Forked workers (a pool's or an early pool's) see the parent's objects frozen (no collection of theirs
     walks them, so the pages stay shared); the parent's own collector has them again once the fork is done."""
-    import gc
-
-    from pipeline.parallel import EarlyPool
-
-    kept = [object() for _ in range(1000)]
-    forked = [c for i, ok, c in fork_map(lambda i: _freeze_count(i), 4, 2) if ok]
-    with EarlyPool(2) as pool:
-        early = [c for i, ok, c in pool.imap(_freeze_count, [0, 1, 2, 3]) if ok]
-        started = bool(pool._conns)
-    assert gc.get_freeze_count() == 0
-    if parallel.can_fork():
-        assert min(forked) >= len(kept)
-    if started:
-        assert min(early) >= len(kept)
+    assert len(pool_run["forked_freeze"]) == 4
+    assert len(pool_run["early_freeze"]) == 4
+    assert min(pool_run["forked_freeze"] + pool_run["early_freeze"]) >= pool_run["kept"]
+    assert pool_run["parent_freeze"] == 0
