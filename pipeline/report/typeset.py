@@ -216,7 +216,7 @@ def _table(t: Table) -> str:
     else:
         first, widths = t.columns[0], {}
         for c, h in zip(t.columns, heads, strict=True):
-            widths[c] = _min_width_pt(Table([c], t.rows, [h], digits=t.digits))
+            widths[c] = _column_pt(t, c, h)[0]
         cols, hs, used = [first], [heads[0]], widths[first]
         for c, h in zip(t.columns[1:], heads[1:], strict=True):
             if used + widths[c] > _LANDSCAPE_PT and len(cols) > 1:
