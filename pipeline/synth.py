@@ -8,6 +8,7 @@ and :mod:`pipeline.io.manifest` writes the campaign manifest.
 from __future__ import annotations
 
 import datetime as _dt
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -340,10 +341,15 @@ def _drive_topics(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generat
     return out[0], out[1]
 
 
-def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator) -> tuple[Topic, Topic, Topic]:
-    """The DAQ, M2-drive and M1-drive topics of a simulated test, through the sensor and logger models."""
+def log_simulation(sim: TestSimulation, log: LoggerConfig, rng: np.random.Generator,
+                   phases: Mapping[str, float] | None = None) -> tuple[Topic, Topic, Topic]:
+    """The DAQ, M2-drive and M1-drive topics of a simulated test, through the sensor and logger models.
+
+    ``phases``: encoder (``EM1``, ``EM2``, ``ED``) -> where its counter was zeroed, as a fraction of a count
+    (:class:`~pipeline.signals.sensors.Encoder`; default 0, on an edge).
+    """
     sn = log.sensors
-    encoders = {name: replace(e, name=name, quadrature=log.quadrature)
+    encoders = {name: replace(e, name=name, quadrature=log.quadrature, phase=float((phases or {}).get(name, 0.0)))
                 for name, e in (("EM1", sn.em1), ("EM2", sn.em2), ("ED", sn.ed))}
     daq = _daq_topic(sim, log, rng, encoders)
     m2, m1 = _drive_topics(sim, log, rng, encoders)
@@ -370,17 +376,22 @@ def simulate_spec(params: BenchParameters, spec: TestSpec, t: np.ndarray, *, bac
 
 def run_test(params: BenchParameters, spec: TestSpec, log: LoggerConfig, rng: np.random.Generator, *,
              backlash: float = 0.0, drive: Drive | None = None, process: ProcessNoise | None = None,
-             process_rng: np.random.Generator | None = None) -> RawTest:
+             process_rng: np.random.Generator | None = None, phase_rng: np.random.Generator | None = None
+             ) -> RawTest:
     """Simulate and log one test (a closed-loop one through ``drive``).
 
     ``rng`` draws the sensors' and the logger's noise, ``process_rng`` the unmeasured torques of
-    ``process`` (two streams, so that a campaign's sensor noise does not depend on its process noise).
+    ``process`` (two streams, so that a campaign's sensor noise does not depend on its process noise), and
+    ``phase_rng`` where each encoder's counter was zeroed, uniform over one count (None: on an edge).
+    Without process noise the angles of two seeds are the same, and with counters zeroed alike so is
+    their quantization: the same error in every seed's FRFs, which looks like a bias of the fit.
     """
     dt = 1.0 / log.daq_rate_hz
     n = round(spec.duration * log.daq_rate_hz)
     sim = simulate_spec(params, spec, np.arange(n) * dt, backlash=backlash, drive=drive, process=process,
                         rng=process_rng)
-    daq, m2, m1 = log_simulation(sim, log, rng)
+    phases = {name: float(phase_rng.uniform()) for name in ("EM1", "EM2", "ED")} if phase_rng else None
+    daq, m2, m1 = log_simulation(sim, log, rng, phases)
     entry = spec_entry(spec)
     if backlash:
         entry["backlash_rad"] = backlash

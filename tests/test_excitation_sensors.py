@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -57,6 +59,22 @@ def test_encoder_counts_are_integers_with_the_right_resolution() -> None:
         np.testing.assert_allclose(levels, np.round(levels))          # multiples of the resolution
         assert np.all(np.abs(w - omega) <= step * (1 + 1e-9))          # within one count of the truth
         assert abs(w.mean() - omega) < step / 10                        # and unbiased on average
+
+
+def test_an_encoder_zeroed_past_an_edge_counts_its_first_edge_sooner() -> None:
+    """``phase``: the counter was zeroed that fraction of a count past an edge, so the first count comes
+    after 1 - phase of a count's angle; the counts start at zero and stay within one count of the
+    edge-zeroed counter's."""
+    q = 2 * np.pi / 4096
+    enc = Encoder("x", 1024)                                   # 4096 counts/rev in quadrature
+    theta = 1.7 + q * np.array([0.0, 0.24, 0.26, 0.99, 1.01, 1.26, 100.3])
+    np.testing.assert_array_equal(enc.counts(theta), [0, 0, 0, 0, 1, 1, 100])
+    np.testing.assert_array_equal(replace(enc, phase=0.75).counts(theta), [0, 0, 1, 1, 1, 2, 101])
+    rng = np.random.default_rng(5)
+    walk = 1.7 + np.cumsum(rng.normal(0.0, 3 * q, 2000))
+    for phase in rng.uniform(0, 1, 5):
+        d = replace(enc, phase=float(phase)).counts(walk) - enc.counts(walk)
+        assert d[0] == 0 and set(np.unique(d)) == {0, 1}
 
 
 def test_torque_meter_bandwidth_noise_and_seed() -> None:

@@ -174,7 +174,12 @@ def _counts(folder: Path, test: str) -> np.ndarray:
 
 
 def test_two_seeds_differ_in_their_speeds_and_a_quiet_bench_does_not(tmp_path: Path) -> None:
-    """The issue's finding: the speeds of two seeds were identical to the last digit."""
+    """The issue's finding: the speeds of two seeds were identical to the last digit.
+
+    On a quiet bench the angles of two seeds are still the same, but each test's counters are zeroed at an
+    angle of their own (``Encoder.phase``), so the counts differ, by at most one count: the same
+    quantization error in every seed's FRFs looked like a bias of the fit (``docs/plan.md``).
+    """
     from pipeline.stages.synth import synth_campaign
     from pipeline.synth import chirp_test, spec_entry
 
@@ -183,7 +188,9 @@ def test_two_seeds_differ_in_their_speeds_and_a_quiet_bench_does_not(tmp_path: P
     for name, seed, process in (("a", 1, None), ("b", 2, None), ("qa", 1, QUIET), ("qb", 2, QUIET)):
         synth_campaign(tmp_path / name, seed=seed, plan=plan, fmt="csv", process=process)
     assert not np.array_equal(_counts(tmp_path / "a", "rst"), _counts(tmp_path / "b", "rst"))
-    assert np.array_equal(_counts(tmp_path / "qa", "rst"), _counts(tmp_path / "qb", "rst"))
+    qa, qb = _counts(tmp_path / "qa", "rst"), _counts(tmp_path / "qb", "rst")
+    assert not np.array_equal(qa, qb)
+    assert np.max(np.abs(qa - qb)) == 1
 
 
 @pytest.mark.parametrize("layout", ["declared range", "volts", "no range"])

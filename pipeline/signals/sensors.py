@@ -19,13 +19,16 @@ class Encoder:
 
     An incremental encoder: ``ppr`` pulses (signal periods) per revolution, counted with ``quadrature`` edges per
     pulse (a square-wave, TTL encoder), or, for a sinusoidal (1 Vpp) encoder read by an interpolator,
-    ``interpolation`` counts per signal period (then ``quadrature`` does not apply).
+    ``interpolation`` counts per signal period (then ``quadrature`` does not apply).  ``phase`` [counts, 0-1]:
+    how far past a count's edge the shaft stood when the counter was zeroed (an arbitrary angle on a real
+    bench; it decides which samples a count's quantization falls on).
     """
 
     name: str
     ppr: int
     quadrature: int = 4
     interpolation: int | None = None
+    phase: float = 0.0
 
     @property
     def counts_per_rev(self) -> int:
@@ -45,7 +48,8 @@ class Encoder:
         (n,) int64 ndarray
         """
         theta = np.asarray(theta, dtype=float)
-        return np.floor((theta - theta[0]) * (self.counts_per_rev / (2.0 * np.pi)) + 1e-9).astype(np.int64)
+        x = (theta - theta[0]) * (self.counts_per_rev / (2.0 * np.pi)) + self.phase
+        return (np.floor(x + 1e-9) - np.floor(self.phase + 1e-9)).astype(np.int64)
 
     def resolution(self, window: float) -> float:
         """Speed resolution [rad/s] of a count difference over ``window`` [s].

@@ -112,6 +112,7 @@ def synth_campaign(
     check_programme(specs, plan, plan_name if plan is not None else "synth", rate, drive_rate)
     rng = np.random.default_rng(seed)
     process_rng = np.random.default_rng([seed, 37])
+    phase_rng = np.random.default_rng([seed, 41])      # where each test's encoder counters were zeroed
     with atomic_folder(folder, force=force) as tmp:
         write_bench(tmp, params_to_toml(params) + drive_to_toml(drive))
         entries = []
@@ -121,7 +122,7 @@ def synth_campaign(
             if progress:
                 progress(spec.id, i, len(specs))
             test = run_test(params, spec, log, rng, backlash=backlash, drive=drive, process=process,
-                            process_rng=process_rng)
+                            process_rng=process_rng, phase_rng=phase_rng)
             if clock_ns:                # the logger's wall clock: its log times count from the campaign's start
                 test, clock_ns = on_wall_clock(test, clock_ns)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)
