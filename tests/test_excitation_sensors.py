@@ -74,7 +74,8 @@ def test_an_encoder_zeroed_past_an_edge_counts_its_first_edge_sooner() -> None:
     walk = 1.7 + np.cumsum(rng.normal(0.0, 3 * q, 2000))
     for phase in rng.uniform(0, 1, 5):
         d = replace(enc, phase=float(phase)).counts(walk) - enc.counts(walk)
-        assert d[0] == 0 and set(np.unique(d)) == {0, 1}
+        assert d[0] == 0
+        assert set(np.unique(d)) == {0, 1}
 
 
 def test_torque_meter_bandwidth_noise_and_seed() -> None:

@@ -1,0 +1,227 @@
+"""The driveline described as data (#38): the builder against Eq. 1 and against openTorsion, and bad descriptions."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from pipeline.io.benchfile import load_bench, shipped_benches, shipped_text
+from pipeline.model.bench import Bench
+from pipeline.model.benchdoc import parse_bench
+from pipeline.model.params import GEAR_LABELS, TABLE1, BenchParameters, GearPair
+from pipeline.model.statespace import mck
+
+
+def _table1_values(p: BenchParameters) -> dict:
+    return {f.name: getattr(p, f.name) for f in fields(p)}
+
+
+def test_the_paper_bench_as_data_is_eq_1_in_every_gear_pair() -> None:
+    """Eq. 1's M, C, K and E (``statespace.mck``, checked against an independent derivation elsewhere) for
+    the 42 pairs Table 1 gives (the DCT's reverse has no stiffness there), to 1e-12; and a bench file's
+    values (another damping and stiffness) reach the builder by their Table 1 names."""
+    bench = load_bench("paper-dct-mt")
+    assert bench.damping_names == ("c1", "c2", "c3", "c4", "c5", "c6", "c_DMF", "c_GB1", "c_GB2", "c_SA1", "c_SA2")
+    other = TABLE1.with_values(c4=0.9, c_GB1=0.3, c_SA2=0.25, k_SA1=1.1e4)
+    for params in (TABLE1, other):
+        for g1 in GEAR_LABELS[:6]:
+            for g2 in GEAR_LABELS:
+                ref = mck(params, GearPair(g1, g2))
+                a = bench.mck({"g1": g1, "g2": g2}, _table1_values(params))
+                assert a.coordinates == ("I1", "I2", "I3", "I4", "I5", "I6")
+                for got, want in ((a.M, ref.M), (a.C, ref.C), (a.K, ref.K), (a.E, ref.E)):
+                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+                assert a.ratios == pytest.approx({"DCT": ref.tau1, "MT": ref.tau2}, rel=1e-15)
+    open_mt = bench.mck({"g1": "2", "g2": "5"}, open_couplings=("GB2",))
+    np.testing.assert_allclose(open_mt.K, mck(TABLE1, GearPair(2, 5), mt_contact=False).K, rtol=0, atol=1e-7)
+
+
+def test_the_dct_reverse_is_selectable_once_the_description_gives_its_stiffness() -> None:
+    doc = tomllib.loads(shipped_text("paper-dct-mt"))
+    doc["stages"]["g1"]["labels"].append("R")
+    doc["parameters"]["tau_G1"].append(-4.0)
+    doc["parameters"]["k_GB1"].append(2.0e5)
+    bench = parse_bench(doc, "test")
+    p = TABLE1.with_values(k_GB1=(*TABLE1.k_GB1, 2.0e5))
+    for g2 in GEAR_LABELS:
+        np.testing.assert_allclose(bench.mck({"g1": "R", "g2": g2}).K, mck(p, GearPair("R", g2)).K, rtol=1e-14)
+
+
+def test_every_shipped_bench_loads_and_moves() -> None:
+    assert set(shipped_benches()) >= {"paper-dct-mt", "back-to-back", "thruster"}
+    sizes = {}
+    for name in shipped_benches():
+        bench = load_bench(name)
+        a = bench.mck()
+        sizes[name] = a.M.shape[0]
+        f = bench.modes_hz()
+        assert f[0] < 1e-3 * f[1]                 # one rigid-body mode (both machines free), then the others
+        assert np.all(np.diff(f) >= 0)
+    assert sizes == {"paper-dct-mt": 6, "back-to-back": 12, "thruster": 22}
+
+
+def _line_order(bench: Bench) -> list[str]:
+    """The bodies in the order a walk along the shaft line meets them, from the first."""
+    nbr: dict[str, list[str]] = {b.name: [] for b in bench.bodies}
+    for e in (*bench.couplings, *bench.gears):
+        nbr[e.a].append(e.b)
+        nbr[e.b].append(e.a)
+    order, todo = [], [bench.bodies[0].name]
+    while todo:
+        here = todo.pop()
+        if here not in order:
+            order.append(here)
+            todo += [n for n in nbr[here] if n not in order]
+    return order
+
+
+def _opentorsion(bench: Bench, chosen: dict[str, str] | None = None):  # type: ignore[no-untyped-def]
+    """The same driveline assembled by openTorsion: a Disk per body, a Shaft per coupling (its inertia as
+    openTorsion's element mass, a sixth of the whole), a parent and a child Gear per gear."""
+    import opentorsion as ot
+
+    sel = bench.selection(chosen)
+    line = _line_order(bench)                  # openTorsion numbers the nodes along the line
+    node = {n: i for i, n in enumerate(line)}
+    val = bench.parameters
+    disks = [ot.Disk(node[b.name], I=b.inertia.value(val, sel), c=b.damping.value(val, sel) if b.damping else 0.0)
+             for b in bench.bodies]
+    shafts = [ot.Shaft(*sorted((node[c.a], node[c.b])), None, None, k=c.stiffness.value(val, sel),
+                       I=c.inertia.value(val, sel) / 6.0 if c.inertia else 0.0,
+                       c=c.damping.value(val, sel) if c.damping else 0.0) for c in bench.couplings]
+    gears = []
+    for g in bench.gears:
+        parent = ot.Gear(node[g.a], 0.0, 1.0)
+        # openTorsion's constraint is R_a phi_a + R_b phi_b = 0: R_b = -ratio gives phi_b = phi_a / ratio
+        gears += [parent, ot.Gear(node[g.b], 0.0, -g.ratio.value(val, sel), parent=parent)]
+    return ot.Assembly(shafts, disk_elements=disks, gear_elements=gears or None)
+
+
+@pytest.mark.parametrize(("name", "chosen"), [("thruster", None), ("back-to-back", None),
+                                              ("paper-dct-mt", {"g1": "3", "g2": "4"}),
+                                              ("paper-dct-mt", {"g1": "6", "g2": "R"})])
+def test_the_builder_agrees_with_opentorsion(name: str, chosen: dict[str, str] | None) -> None:
+    """openTorsion (test-only) assembles the same description: its M, C and K (after its gear
+    elimination) equal the builder's, and so do the undamped eigenfrequencies, to 1e-9 relative."""
+    import scipy.linalg
+
+    bench = load_bench(name)
+    ours = bench.mck(chosen)
+    asm = _opentorsion(bench, chosen)
+    # openTorsion keeps every node but each gear's output: the same coordinates, in the line's order
+    theirs_order = [n for n in _line_order(bench) if n not in {g.b for g in bench.gears}]
+    p = [ours.coordinates.index(n) for n in theirs_order]
+    for got, want in ((ours.M[np.ix_(p, p)], asm.M), (ours.K[np.ix_(p, p)], asm.K), (ours.C[np.ix_(p, p)], asm.C)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    lam, _ = asm.undamped_modal_analysis()
+    theirs = np.sort(np.sqrt(np.abs(lam.real))) / (2 * np.pi)
+    f = bench.modes_hz(chosen)
+    np.testing.assert_allclose(f[1:], theirs[1:], rtol=1e-9)
+    wn, _, _ = asm.modal_analysis()                     # the damped system's poles, from its state matrix
+    A = np.block([[np.zeros_like(ours.M), np.eye(len(ours.M))],
+                  [-np.linalg.solve(ours.M, ours.K), -np.linalg.solve(ours.M, ours.C)]])
+    poles = np.sort(np.abs(scipy.linalg.eigvals(A)))
+    big = poles > 1e-6 * poles.max()
+    np.testing.assert_allclose(poles[big], np.sort(np.asarray(wn))[big], rtol=1e-6)
+
+
+_SMALL = """
+format = "benchcal-bench"
+version = 1
+name = "small"
+
+[[bodies]]
+name = "A"
+inertia = 0.1
+
+[[bodies]]
+name = "B"
+inertia = 0.2
+
+[[bodies]]
+name = "C"
+inertia = 0.05
+
+[[couplings]]
+name = "AB"
+between = ["A", "B"]
+stiffness = 1000.0
+damping = 0.5
+
+[[gears]]
+name = "G"
+between = ["B", "C"]
+ratio = 2.0
+
+[[motors]]
+name = "M"
+body = "A"
+control = "speed"
+
+[[sensors]]
+name = "wA"
+kind = "encoder"
+body = "A"
+ppr = 1024
+"""
+
+
+def _small(edit: str = "", replace: tuple[str, str] | None = None) -> Bench:
+    text = _SMALL if replace is None else _SMALL.replace(*replace)
+    return parse_bench(tomllib.loads(text + edit), "small.toml")
+
+
+def test_a_small_bench_is_its_closed_form() -> None:
+    """Two inertias through a spring, and a third behind a rigid 2:1 gear: M = diag(I_A, I_B + I_C / 4)."""
+    a = _small().mck()
+    assert a.coordinates == ("A", "B")
+    np.testing.assert_allclose(a.M, np.diag([0.1, 0.2 + 0.05 / 4]), rtol=1e-15)
+    np.testing.assert_allclose(a.K, 1000.0 * np.array([[1, -1], [-1, 1]]), rtol=1e-15)
+    f = _small().modes_hz()
+    mu = 0.1 * 0.2125 / (0.1 + 0.2125)
+    assert f[1] == pytest.approx(np.sqrt(1000.0 / mu) / (2 * np.pi), rel=1e-12)
+    assert _small().damping_names == ("AB.damping",)
+    assert _small().mck(values={"AB.damping": 2.0}).C[0, 0] == 2.0
+
+
+@pytest.mark.parametrize(("edit", "replace", "says"), [
+    ('\n[[bodies]]\nname = "D"\ninertia = 1.0\n', None, "small.toml: bodies.D: no coupling or gear connects it"),
+    ('\n[[gears]]\nname = "G2"\nbetween = ["A", "C"]\nratio = 3.0\n'
+     '\n[[gears]]\nname = "G3"\nbetween = ["A", "B"]\nratio = 1.0\n', None,
+     "small.toml: gears.G3.between: the gear closes a loop of gears"),
+    ('\n[[sensors]]\nname = "wX"\nkind = "encoder"\nbody = "X"\nppr = 10\n', None,
+     "small.toml: sensors.wX.body: an encoder turns with a body"),
+    ("", ('name = "B"\ninertia = 0.2', 'name = "B"\ninertia = -0.2'), "small.toml: bodies.B.inertia: must be >= 0"),
+    ("", ("stiffness = 1000.0", "stiffness = nan"), "small.toml: couplings.AB.stiffness: expected a finite number"),
+    ("", ("ratio = 2.0", "ratio = 0.0"), "small.toml: gears.G.ratio: must be != 0"),
+    ("", ("stiffness = 1000.0", 'stiffness = "k_AB"'), "small.toml: couplings.AB.stiffness: 'k_AB' is not in"),
+    ("", ('control = "speed"', 'control = "position"'), "small.toml: motors.M.control: expected torque or speed"),
+    ("", ("damping = 0.5", "dampnig = 0.5"), "small.toml: couplings.AB.dampnig: unknown key"),
+    ("", ('body = "A"\nppr = 1024', 'body = "A"\nppr = 0'), "small.toml: sensors.wA.ppr"),
+    ("", ('version = 1', 'version = 2'), "small.toml: expected format = 'benchcal-bench' and version = 1"),
+    ('\n[[bodies]]\nname = "E"\ninertia = 0.0\n\n[[couplings]]\nname = "CE"\nbetween = ["C", "E"]\nstiffness = 5.0\n',
+     None, "the inertia matrix is not positive definite"),
+])
+def test_a_bad_description_gets_one_line_naming_the_key(edit: str, replace: tuple[str, str] | None,
+                                                        says: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        _small(edit, replace)
+    assert says in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_a_bench_file_and_a_missing_one(tmp_path: Path) -> None:
+    f = tmp_path / "mine.toml"
+    f.write_text(_SMALL)
+    assert load_bench(f).name == "small"
+    with pytest.raises(ConfigError, match=r"--bench: expected one of back-to-back, "
+                                        r"paper-dct-mt, thruster or a TOML file, got .*nope.toml"):
+        load_bench(tmp_path / "nope.toml")
+    f.write_text("format = 'benchcal-bench'\nversion = [")
+    with pytest.raises(ConfigError, match=r"mine\.toml: invalid TOML"):
+        load_bench(f)
