@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import tomllib
 from dataclasses import fields
 from pathlib import Path
@@ -15,6 +16,7 @@ from pipeline.model.bench import Bench
 from pipeline.model.benchdoc import parse_bench
 from pipeline.model.params import GEAR_LABELS, TABLE1, BenchParameters, GearPair
 from pipeline.model.statespace import mck
+from pipeline.report.benchfig import line_order
 
 
 def _table1_values(p: BenchParameters) -> dict:
@@ -65,28 +67,13 @@ def test_every_shipped_bench_loads_and_moves() -> None:
     assert sizes == {"paper-dct-mt": 6, "back-to-back": 12, "thruster": 22}
 
 
-def _line_order(bench: Bench) -> list[str]:
-    """The bodies in the order a walk along the shaft line meets them, from the first."""
-    nbr: dict[str, list[str]] = {b.name: [] for b in bench.bodies}
-    for e in (*bench.couplings, *bench.gears):
-        nbr[e.a].append(e.b)
-        nbr[e.b].append(e.a)
-    order, todo = [], [bench.bodies[0].name]
-    while todo:
-        here = todo.pop()
-        if here not in order:
-            order.append(here)
-            todo += [n for n in nbr[here] if n not in order]
-    return order
-
-
 def _opentorsion(bench: Bench, chosen: dict[str, str] | None = None):  # type: ignore[no-untyped-def]
     """The same driveline assembled by openTorsion: a Disk per body, a Shaft per coupling (its inertia as
     openTorsion's element mass, a sixth of the whole), a parent and a child Gear per gear."""
     import opentorsion as ot
 
     sel = bench.selection(chosen)
-    line = _line_order(bench)                  # openTorsion numbers the nodes along the line
+    line = line_order(bench)                  # openTorsion numbers the nodes along the line
     node = {n: i for i, n in enumerate(line)}
     val = bench.parameters
     disks = [ot.Disk(node[b.name], I=b.inertia.value(val, sel), c=b.damping.value(val, sel) if b.damping else 0.0)
@@ -114,7 +101,7 @@ def test_the_builder_agrees_with_opentorsion(name: str, chosen: dict[str, str] |
     ours = bench.mck(chosen)
     asm = _opentorsion(bench, chosen)
     # openTorsion keeps every node but each gear's output: the same coordinates, in the line's order
-    theirs_order = [n for n in _line_order(bench) if n not in {g.b for g in bench.gears}]
+    theirs_order = [n for n in line_order(bench) if n not in {g.b for g in bench.gears}]
     p = [ours.coordinates.index(n) for n in theirs_order]
     for got, want in ((ours.M[np.ix_(p, p)], asm.M), (ours.K[np.ix_(p, p)], asm.K), (ours.C[np.ix_(p, p)], asm.C)):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
@@ -225,3 +212,77 @@ def test_a_bench_file_and_a_missing_one(tmp_path: Path) -> None:
     f.write_text("format = 'benchcal-bench'\nversion = [")
     with pytest.raises(ConfigError, match=r"mine\.toml: invalid TOML"):
         load_bench(f)
+
+
+def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    from pipeline.cli import main
+
+    rc = main(list(args))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_the_paper_benchs_modes_are_the_models(capsys: pytest.CaptureFixture[str]) -> None:
+    """``benchcal bench modes paper-dct-mt`` gives ``model modes`` (Eq. 4's poles) in every gear pair tried."""
+    import json
+
+    from pipeline.model.bench import bench_modes
+    from pipeline.model.modal import mode_rows, open_loop_modes
+
+    bench = load_bench("paper-dct-mt")
+    for g1, g2 in (("1", "1"), ("3", "4"), ("5", "5"), ("6", "R")):
+        ours = bench_modes(bench, {"g1": g1, "g2": g2})
+        ref = mode_rows(open_loop_modes(TABLE1, GearPair(g1, g2)))
+        assert [r["kind"] for r in ours] == [r["kind"] for r in ref]
+        for a, b in zip(ours[1:], ref[1:], strict=True):
+            assert a["f_natural_hz"] == pytest.approx(b["f_natural_hz"], rel=1e-10)
+            assert a["damping_ratio"] == pytest.approx(b["damping_ratio"], rel=1e-8)
+    rc, out, _ = _run(capsys, "bench", "modes", "paper-dct-mt", "--gear", "g1=5", "--gear", "g2=5", "--format", "json")
+    assert rc == 0
+    rows = json.loads(out)
+    assert rows[3]["peak_body"] == "I4"
+    ref55 = mode_rows(open_loop_modes(TABLE1, GearPair(5, 5)))
+    assert rows[3]["f_natural_hz"] == pytest.approx(ref55[3]["f_natural_hz"])
+
+
+def test_bench_list_show_and_bad_gears(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    rc, out, _ = _run(capsys, "bench", "list")
+    assert rc == 0
+    for name in ("paper-dct-mt", "back-to-back", "thruster"):
+        assert name in out
+    svg = tmp_path / "t.svg"
+    rc, out, err = _run(capsys, "bench", "show", "thruster", "--out", str(svg))
+    assert rc == 0
+    assert "24 bodies (22 coordinates after the gears)" in out
+    assert "S9.damping" in out
+    text = svg.read_text()
+    for name in ("J1", "J22", "GB1_out", "S21", "T_S9", "w_drive", "drive: speed PID", "load: torque"):
+        assert f">{name}<" in text or name in text, name
+    rc, _, err = _run(capsys, "bench", "show", "paper-dct-mt", "--gear", "g1=R", "--out", str(tmp_path / "p.png"))
+    assert rc == 2
+    assert "stage 'g1' has no gear 'R' (gears: 1, 2, 3, 4, 5, 6)" in err
+    rc, _, err = _run(capsys, "bench", "modes", "paper-dct-mt", "--gear", "g3=1")
+    assert rc == 2
+    assert "no stage 'g3' (stages: g1, g2)" in err
+    rc, _, err = _run(capsys, "bench", "show", "paper-dct-mt", "--out", str(tmp_path / "p.pdf"))
+    assert rc == 2
+    assert "--out: expected a .svg or .png file" in err
+
+
+def test_the_picture_holds_every_element() -> None:
+    """Every body, coupling, gear, motor and sensor is named in the figure, and no two body labels overlap."""
+    from pipeline.report.benchfig import draw_bench
+
+    for name in shipped_benches():
+        bench = load_bench(name)
+        fig = draw_bench(bench)
+        texts = [t.get_text() for t in fig.axes[0].texts]
+        flat = " ".join(texts)
+        for e in (*bench.bodies, *bench.couplings, *bench.gears, *bench.motors, *bench.sensors):
+            assert e.name in flat, (name, e.name)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        r = FigureCanvasAgg(fig).get_renderer()
+        boxes = [t.get_window_extent(r) for t in fig.axes[0].texts if t.get_text() in {b.name for b in bench.bodies}]
+        for a, b in itertools.pairwise(boxes):
+            assert a.x1 <= b.x0, (name, a, b)

@@ -3,7 +3,8 @@
 Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one line on stderr
 (``error: ...``) and exit code 2; nothing prints a traceback for bad input.  The commands live one group to a
 module (:mod:`pipeline.cli.data`, :mod:`~pipeline.cli.stages`, :mod:`~pipeline.cli.campaigns`,
-:mod:`~pipeline.cli.tuning`, :mod:`~pipeline.cli.hil`, :mod:`~pipeline.cli.model`) as plain functions, and are
+:mod:`~pipeline.cli.tuning`, :mod:`~pipeline.cli.hil`, :mod:`~pipeline.cli.model`, :mod:`~pipeline.cli.bench`) as
+plain functions, and are
 registered here.
 """
 
@@ -20,7 +21,7 @@ try:  # typer >= 0.20 vendors its own click
 except ImportError:  # pragma: no cover - older typer on plain click
     from click import exceptions as _cx  # type: ignore[no-redef]
 
-from pipeline.cli import campaigns, data, hil, model, stages, tuning
+from pipeline.cli import bench, campaigns, data, hil, model, stages, tuning
 from pipeline.cli.common import one_line
 from pipeline.errors import BenchcalError, ConfigError
 
@@ -36,6 +37,9 @@ model_app = typer.Typer(no_args_is_help=True, help="The 6-DOF bench model: modes
 app.add_typer(model_app, name="model")
 hil_app = typer.Typer(no_args_is_help=True, help="HiL software models: engine and vehicle in the loop with the bench.")
 app.add_typer(hil_app, name="hil")
+bench_app = typer.Typer(no_args_is_help=True, help="Bench descriptions: the shipped ones, a driveline's picture, its "
+                        "modes (docs/bench-format.md).")
+app.add_typer(bench_app, name="bench")
 
 
 def _root(
@@ -126,6 +130,9 @@ model_app.command("modes")(model.model_modes)
 model_app.command("frf")(model.model_frf)
 model_app.command("requirements")(model.model_requirements)
 model_app.command("step")(model.model_step)
+bench_app.command("list")(bench.bench_list)
+bench_app.command("show")(bench.bench_show)
+bench_app.command("modes")(bench.bench_modes)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -118,6 +118,8 @@ class Coupling:
     inertia: Quantity | None = None
     backlash_rad: float = 0.0
     label: str = ""
+    #: given as a shaft segment's geometry and material (its stiffness and inertia computed from them)
+    shaft: bool = False
 
 
 @dataclass(frozen=True)
@@ -321,6 +323,81 @@ class Bench:
         a = self.mck(chosen, values)
         lam = scipy.linalg.eigh(a.K, a.M, eigvals_only=True)
         return np.sqrt(np.clip(lam, 0.0, None)) / (2.0 * math.pi)
+
+
+def reduction(bench: Bench, assembly: Assembly) -> np.ndarray:
+    """Factors that reduce each coordinate's angle to the first body's shaft (Eq. 5's [1, 1, tau1, ...]).
+
+    A coupling keeps the speed, a gear divides it by its ratio: the bench turning as one rigid body has
+    angles r_i theta_1, and coordinate i reduced to the first body's shaft is theta_i / r_i.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    assembly : Assembly
+        Its assembly in the selection of gears wanted (:meth:`Bench.mck`).
+
+    Returns
+    -------
+    (n,) ndarray
+        One factor per coordinate (dimensionless).
+    """
+    nbr: dict[str, list[tuple[str, float]]] = {b.name: [] for b in bench.bodies}
+    for c in bench.couplings:
+        nbr[c.a].append((c.b, 1.0))
+        nbr[c.b].append((c.a, 1.0))
+    for g in bench.gears:
+        r = assembly.ratios[g.name]
+        nbr[g.a].append((g.b, 1.0 / r))
+        nbr[g.b].append((g.a, r))
+    first = bench.bodies[0].name
+    rigid, todo = {first: 1.0}, [first]
+    while todo:
+        here = todo.pop()
+        for other, f in nbr[here]:
+            if other not in rigid:
+                rigid[other] = rigid[here] * f
+                todo.append(other)
+    return np.array([1.0 / rigid[c] for c in assembly.coordinates])
+
+
+def bench_modes(bench: Bench, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
+                ) -> list[dict[str, Any]]:
+    """The bench's modes in one selection of gears, free at both ends (no drive closes a loop).
+
+    The poles of M q'' + C q' + K q = 0 (:func:`pipeline.model.modal.modes_of`, the paper's bench's own
+    classification: the rigid-body mode, real poles, then the oscillating modes by frequency), each with the
+    body that moves most in its shape reduced to the first body's shaft (:func:`reduction`).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    list of dict
+        One row per mode: ``mode``, ``kind``, ``f_natural_hz`` and ``f_damped_hz`` [Hz], ``damping_ratio``
+        [-], ``peak_body`` and ``peak_share`` (|shape| there over the sum of |shape|).
+    """
+    from pipeline.model.modal import modes_of
+
+    a = bench.mck(chosen, values)
+    n = a.M.shape[0]
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(a.M, a.K), -np.linalg.solve(a.M, a.C)]])
+    rows = []
+    for i, m in enumerate(modes_of(A, reduction(bench, a)), start=1):
+        mag = np.abs(m.shape)
+        k = int(np.nanargmax(mag)) if np.any(np.isfinite(mag)) else 0
+        rows.append({"mode": i, "kind": m.kind, "f_natural_hz": float(m.f_natural_hz),
+                     "f_damped_hz": float(m.f_damped_hz), "damping_ratio": float(m.damping_ratio),
+                     "peak_body": a.coordinates[k], "peak_share": float(mag[k] / np.nansum(mag))})
+    return rows
 
 
 def _gear_map(bench: Bench, ratios: Mapping[str, float]) -> tuple[np.ndarray, tuple[str, ...]]:

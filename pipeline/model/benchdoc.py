@@ -222,7 +222,8 @@ def _couplings(doc: Mapping[str, Any], src: str, par: dict[str, Any], st: Mappin
             inertia = _quantity(e["inertia"], f"{where}.inertia", par, st) if "inertia" in e else None
         c = Coupling(e["name"], a, b, stiffness,
                      _quantity(e["damping"], f"{where}.damping", par, st) if "damping" in e else None, inertia,
-                     _number(e.get("backlash_rad", 0.0), f"{where}.backlash_rad"), str(e.get("label", "")))
+                     _number(e.get("backlash_rad", 0.0), f"{where}.backlash_rad"), str(e.get("label", "")),
+                     shaft=bool(geometric))
         _check(c.stiffness, par, st, "> 0")
         _check(c.damping, par, st, ">= 0")
         _check(c.inertia, par, st, ">= 0")

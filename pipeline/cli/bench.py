@@ -1,0 +1,91 @@
+"""``benchcal bench list``, ``show`` and ``modes``: the bench descriptions (``docs/bench-format.md``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.cli.common import TableFormat
+from pipeline.errors import ConfigError
+from pipeline.io.tables import to_csv, to_json, to_table
+
+BENCH_ARG = Annotated[str, typer.Argument(help="A shipped bench's name (benchcal bench list) or a bench TOML file.")]
+GEAR = Annotated[
+    list[str] | None, typer.Option("--gear", help="STAGE=LABEL: the gear a stage is in (repeat per stage; default "
+                                   "each stage's default), e.g. --gear g1=3 --gear g2=4.")
+]
+
+
+def _chosen(gear: list[str] | None) -> dict[str, str]:
+    out = {}
+    for g in gear or []:
+        stage, eq, label = g.partition("=")
+        if not eq or not stage or not label:
+            msg = f"--gear: expected STAGE=LABEL (such as g1=3), got {g!r}"
+            raise ConfigError(msg)
+        out[stage.strip()] = label.strip()
+    return out
+
+
+def bench_list(fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table
+               ) -> None:
+    """The shipped benches: name, size, stages, motors and what each is."""
+    from pipeline.io.benchfile import load_bench, shipped_benches
+
+    rows = []
+    for name in shipped_benches():
+        b = load_bench(name)
+        rows.append({"bench": name, "bodies": len(b.bodies), "couplings": len(b.couplings), "gears": len(b.gears),
+                     "stages": " ".join(f"{s.name}({'/'.join(s.labels)})" for s in b.stages) or "-",
+                     "motors": " ".join(f"{m.name}:{m.control}" for m in b.motors),
+                     "description": b.description})
+    cols = ("bench", "bodies", "couplings", "gears", "stages", "motors", "description")
+    typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, cols) if fmt is TableFormat.csv
+               else to_table(rows, cols), nl=False)
+
+
+def bench_show(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    out: Annotated[Path | None, typer.Option("--out", help="The picture to write, SVG or PNG by its suffix "
+                                             "(atomically); default NAME.svg.")] = None,
+) -> None:
+    """Draw the driveline (bodies, couplings, gears, motors, sensors, with their names) and say what it holds."""
+    from pipeline.io.benchfile import load_bench
+    from pipeline.io.results import save_figure
+    from pipeline.report.benchfig import draw_bench
+
+    b = load_bench(bench)
+    chosen = _chosen(gear)
+    path = out or Path(f"{b.name}.svg")
+    if path.suffix.lower() not in (".svg", ".png"):
+        msg = f"--out: expected a .svg or .png file, got {str(path)!r}"
+        raise ConfigError(msg)
+    save_figure(draw_bench(b, chosen), path)
+    a = b.mck(chosen)
+    typer.echo(f"{b.name}: {b.description}")
+    typer.echo(f"  {len(b.bodies)} bodies ({a.M.shape[0]} coordinates after the gears), {len(b.couplings)} "
+               f"coupling(s), {len(b.gears)} gear(s); ratios "
+               + (", ".join(f"{k} {v:.4g}" for k, v in a.ratios.items()) or "none"))
+    typer.echo("  motors: " + (", ".join(f"{m.name} on {m.body} ({m.control}, input {m.input})" for m in b.motors)
+                               or "none"))
+    typer.echo("  sensors: " + (", ".join(f"{s.name} ({s.kind} on {s.on})" for s in b.sensors) or "none"))
+    typer.echo(f"  damping a fit would identify: {', '.join(b.damping_names) or 'none'}")
+    typer.echo(f"wrote {path}", err=True)
+
+
+def bench_modes(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+) -> None:
+    """The bench's modes, free at both ends (no drive loop): frequencies [Hz], damping ratio, who moves most."""
+    from pipeline.io.benchfile import load_bench
+    from pipeline.model.bench import bench_modes as modes
+
+    rows = modes(load_bench(bench), _chosen(gear))
+    cols = ("mode", "kind", "f_natural_hz", "f_damped_hz", "damping_ratio", "peak_body", "peak_share")
+    typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, cols) if fmt is TableFormat.csv
+               else to_table(rows, cols, digits=5), nl=False)
