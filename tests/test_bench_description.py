@@ -191,6 +191,15 @@ def test_a_small_bench_is_its_closed_form() -> None:
     ("", ("damping = 0.5", "dampnig = 0.5"), "small.toml: couplings.AB.dampnig: unknown key"),
     ("", ('body = "A"\nppr = 1024', 'body = "A"\nppr = 0'), "small.toml: sensors.wA.ppr"),
     ("", ('version = 1', 'version = 2'), "small.toml: expected format = 'benchcal-bench' and version = 1"),
+    ('\n[[bodies]]\nname = "E"\ninertia = 1.0\n\n[[bodies]]\nname = "F"\ninertia = 1.0\n'
+     '\n[[couplings]]\nname = "EF"\nbetween = ["E", "F"]\nstiffness = 5.0\n', None,
+     "small.toml: bodies.E: not connected to 'A' (two drivelines in one description?)"),
+    ('\n[parameters]\nk = [1.0, 2.0]\n\n[stages.s]\nlabels = ["1", "2", "3"]\n',
+     ("stiffness = 1000.0", 'stiffness = "k[s]"'), "parameter 'k' has 2 values for the 3 gears of stage 's'"),
+    ('\n[parameters]\nk = [1.0, 2.0]\n', ("stiffness = 1000.0", 'stiffness = "k"'),
+     "parameter 'k' holds one value per gear: write k[STAGE]"),
+    ('\n[[sensors]]\nname = "T"\nkind = "torque"\n', None,
+     "small.toml: sensors.T: a torque meter sits on one coupling or one motor"),
     ('\n[[bodies]]\nname = "E"\ninertia = 0.0\n\n[[couplings]]\nname = "CE"\nbetween = ["C", "E"]\nstiffness = 5.0\n',
      None, "the inertia matrix is not positive definite"),
 ])
@@ -286,3 +295,9 @@ def test_the_picture_holds_every_element() -> None:
         boxes = [t.get_window_extent(r) for t in fig.axes[0].texts if t.get_text() in {b.name for b in bench.bodies}]
         for a, b in itertools.pairwise(boxes):
             assert a.x1 <= b.x0, (name, a, b)
+
+
+def test_a_loop_of_couplings_is_a_bench() -> None:
+    """A four-square bench: two shafts in parallel between the same bodies add their stiffness."""
+    b = _small('\n[[couplings]]\nname = "AB2"\nbetween = ["B", "A"]\nstiffness = 500.0\n')
+    np.testing.assert_allclose(b.mck().K, 1500.0 * np.array([[1, -1], [-1, 1]]), rtol=1e-15)
