@@ -301,3 +301,102 @@ def test_a_loop_of_couplings_is_a_bench() -> None:
     """A four-square bench: two shafts in parallel between the same bodies add their stiffness."""
     b = _small('\n[[couplings]]\nname = "AB2"\nbetween = ["B", "A"]\nstiffness = 500.0\n')
     np.testing.assert_allclose(b.mck().K, 1500.0 * np.array([[1, -1], [-1, 1]]), rtol=1e-15)
+
+
+def test_the_paper_benchs_closed_loop_is_eq_12_and_13() -> None:
+    """The generic loop around the speed-controlled motor gives G4/G6 of RST (reduced to M2's shaft) and
+    DR (``frf.closed_loop_frf``: Eq. 9's state space, or a drive's loop) in pairs with and without gears
+    reversed, through the ideal drive and a lagged one."""
+    from pipeline.model.benchfrf import closed_loop_frfs
+    from pipeline.model.drive import Drive
+    from pipeline.model.frf import closed_loop_frf, log_grid
+    from pipeline.model.params import TABLE3
+
+    bench = load_bench("paper-dct-mt")
+    f = log_grid(0.1, 300.0, 400)
+    for drive in (Drive(), Drive(torque_lag_s=0.002)):
+        for g1, g2 in (("3", "4"), ("5", "5"), ("1", "R")):
+            rst, dr = closed_loop_frfs(bench, f, TABLE3, drive, {"g1": g1, "g2": g2})
+            assert dr.inputs == ("T1",)
+            i4, i6 = rst.outputs.index("w_I4"), rst.outputs.index("w_I6")
+            for got, kind in ((rst, "rst"), (dr, "dr")):
+                ref = closed_loop_frf(TABLE1, GearPair(g1, g2), TABLE3, f, kind, drive).H[:, 0]
+                for k, i in enumerate((i4, i6)):
+                    np.testing.assert_allclose(got.H[i, 0], ref[k], rtol=0, atol=1e-9 * np.abs(ref[k]).max())
+
+
+def test_the_thruster_closed_loop_against_python_control() -> None:
+    """44 states: the open loop and the loop through the drive's PID on J1 against python-control
+    (``feedback`` of its own state spaces, ``frequency_response``): RST and DR of every body to 1e-9 of
+    each curve's peak, the open loop within the modal sum's certified 1e-8."""
+    import control
+
+    from pipeline.model.benchfrf import closed_loop_frfs, open_loop_frf, speed_state_space
+    from pipeline.model.frf import log_grid
+    from pipeline.model.params import Gains
+
+    bench = load_bench("thruster")
+    gains = Gains(kp=0.05, ki=1.0, kd=0.0005, tf=0.002)
+    f = log_grid(0.5, 2000.0, 300)
+    w = 2 * np.pi * f
+    A, B, C, _ = speed_state_space(bench.mck())
+    n_out = C.shape[0]
+    b = bench.mck().bodies.index("J1")
+    plant = control.ss(A, B, C, np.zeros((n_out, 2)))                       # inputs [T_drive, T_load]
+    pid = control.ss(control.tf([gains.kd + gains.kp * gains.tf, gains.kp + gains.ki * gains.tf, gains.ki],
+                                [gains.tf, 1.0, 0.0]))
+    sel = np.zeros((1, n_out))
+    sel[0, b] = 1.0
+    ctrl = control.ss(pid.A, pid.B @ sel, np.vstack([pid.C, np.zeros_like(pid.C)]),
+                      np.vstack([pid.D @ sel, np.zeros((1, n_out))]))      # y -> [C y_b, 0]
+    closed = control.feedback(plant, ctrl)                                  # u = ext - ctrl(y)
+    H = control.frequency_response(closed, w, squeeze=False).complex        # (n_out, 2, k)
+    c_pid = gains.kp + gains.ki / (1j * w) + gains.kd * 1j * w / (gains.tf * 1j * w + 1)
+    ref_rst = H[:, 0] * c_pid
+    ref_dr = H[:, 1]
+    rst, dr = closed_loop_frfs(bench, f, gains)
+    names = bench.mck().bodies                    # J1..J22, then GB1_out (J12 / 3), GB2_out (J17 / 12)
+    red = np.array([12.0 if n in ("GB2_out",) or (n[1:].isdigit() and int(n[1:]) >= 18) else
+                    3.0 if n == "GB1_out" or (n[1:].isdigit() and int(n[1:]) >= 13) else 1.0 for n in names])
+    for got, ref in ((rst.H[:, 0], ref_rst * red[:, None]), (dr.H[:, 0], ref_dr)):
+        peak = np.abs(ref).max(axis=-1, keepdims=True)
+        assert np.max(np.abs(got - ref) / peak) < 1e-9
+    batch = np.array([[gains.kp, gains.ki, gains.kd, gains.tf], [0.1, 2.0, 0.0, 0.01]])
+    rst2, dr2 = closed_loop_frfs(bench, f, batch)
+    assert rst2.H.shape == (n_out, 1, 2, f.size)
+    np.testing.assert_allclose(rst2.H[:, :, 0], rst.H, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(dr2.H[:, :, 0], dr.H, rtol=1e-13, atol=0)
+    ol = open_loop_frf(bench, f)          # the modal sum is certified to FRF_RTOL (1e-8) per element
+    H_ol = control.frequency_response(plant, w, squeeze=False).complex
+    assert np.max(np.abs(ol.H - H_ol) / np.abs(H_ol).max(axis=-1, keepdims=True)) < 2e-8
+
+
+def test_bench_frf_csv_is_the_models(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """``bench frf paper-dct-mt`` (open loop) holds ``model frf --response ol``'s w1_T6, w3_T6 and w6_T6."""
+    import csv
+
+    from pipeline.model.frf import log_grid, open_loop_frf
+
+    out = tmp_path / "b.csv"
+    rc, _, _ = _run(capsys, "bench", "frf", "paper-dct-mt", "--gear", "g1=3", "--gear", "g2=4", "--points", "60",
+                    "--out", str(out))
+    assert rc == 0
+    rows = list(csv.DictReader(out.read_text().splitlines()))
+    f = np.array([float(r["f_hz"]) for r in rows])
+    np.testing.assert_allclose(f, log_grid(0.1, 300.0, 60))
+    ref = open_loop_frf(TABLE1, GearPair(3, 4), f)
+    for name, body in (("w1_T6", "I1"), ("w3_T6", "I3"), ("w6_T6", "I6")):
+        got = np.array([float(r[f"w_{body}/T6_re"]) + 1j * float(r[f"w_{body}/T6_im"]) for r in rows])
+        want = ref.H[ref.outputs.index(name), 0]
+        np.testing.assert_allclose(got, want, rtol=1e-9)
+    rc, _, err = _run(capsys, "bench", "frf", "back-to-back", "--loop", "closed", "--points", "5")
+    assert rc == 0
+    doc = tomllib.loads(shipped_text("back-to-back"))
+    doc["motors"][0]["control"] = "speed"
+    f2 = tmp_path / "two.toml"
+    import tomli_w
+
+    f2.write_text(tomli_w.dumps(doc))
+    rc, _, err = _run(capsys, "bench", "frf", str(f2), "--loop", "closed", "--points", "5")
+    assert rc == 2
+    assert "needs exactly one speed-controlled motor, got 2 (load, drive)" in err

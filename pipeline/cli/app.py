@@ -133,6 +133,7 @@ model_app.command("step")(model.model_step)
 bench_app.command("list")(bench.bench_list)
 bench_app.command("show")(bench.bench_show)
 bench_app.command("modes")(bench.bench_modes)
+bench_app.command("frf")(bench.bench_frf)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""``benchcal bench list``, ``show`` and ``modes``: the bench descriptions (``docs/bench-format.md``)."""
+"""``benchcal bench list``, ``show``, ``modes`` and ``frf``: the bench descriptions (``docs/bench-format.md``)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli.common import TableFormat
+from pipeline.cli.common import DRIVE, KD, KI, KP, TF, Loop, TableFormat
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
+from pipeline.model.params import TABLE3, Gains
 
 BENCH_ARG = Annotated[str, typer.Argument(help="A shipped bench's name (benchcal bench list) or a bench TOML file.")]
 GEAR = Annotated[
@@ -89,3 +90,45 @@ def bench_modes(
     cols = ("mode", "kind", "f_natural_hz", "f_damped_hz", "damping_ratio", "peak_body", "peak_share")
     typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, cols) if fmt is TableFormat.csv
                else to_table(rows, cols, digits=5), nl=False)
+
+
+def bench_frf(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    loop: Annotated[Loop, typer.Option(help="Open loop (every motor torque-driven) or closed loop (the speed-"
+                                       "controlled motor under its drive's PID).")] = Loop.open,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    drive: DRIVE = None,
+    f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
+    f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
+    points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
+    out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
+) -> None:
+    """A described bench's FRFs as CSV: f_hz, then OUTPUT/INPUT_re and _im for every body's speed and input."""
+    from pipeline.io.atomic import write_text_atomic
+    from pipeline.io.benchfile import load_bench
+    from pipeline.io.config import load_drive
+    from pipeline.io.tables import columns_csv
+    from pipeline.model.benchfrf import closed_loop_frfs, open_loop_frf
+    from pipeline.model.frf import log_grid
+
+    b = load_bench(bench)
+    f = log_grid(f_min, f_max, points)
+    chosen = _chosen(gear)
+    frfs = [open_loop_frf(b, f, chosen)] if loop is Loop.open else \
+        list(closed_loop_frfs(b, f, Gains(kp, ki, kd, tf), load_drive(drive, None), chosen))
+    cols, data = ["f_hz"], [f]
+    for r in frfs:
+        for i, o in enumerate(r.outputs):
+            for j, u in enumerate(r.inputs):
+                cols += [f"{o}/{u}_re", f"{o}/{u}_im"]
+                data += [r.H[i, j].real, r.H[i, j].imag]
+    text = columns_csv(cols, data)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        write_text_atomic(out, text)
+        typer.echo(f"wrote {out}", err=True)

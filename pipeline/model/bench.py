@@ -185,6 +185,10 @@ class Assembly:
         The kept bodies, in order (the rows of M).
     ratios : dict of str to float
         Each gear's ratio in this selection.
+    bodies : tuple of str
+        Every body, in the description's order.
+    rows : (n_bodies, n) ndarray
+        Each body's angle over the kept coordinates' (a gear's output: 1/ratio on its input's column).
     """
 
     M: np.ndarray
@@ -193,6 +197,8 @@ class Assembly:
     E: np.ndarray
     coordinates: tuple[str, ...]
     ratios: dict[str, float]
+    bodies: tuple[str, ...] = ()
+    rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass(frozen=True)
@@ -300,7 +306,7 @@ class Bench:
             msg = (f"bench {self.name!r}: the inertia matrix is not positive definite (a body with no inertia of "
                    "its own, of a coupling or through a gear)")
             raise ConfigError(msg) from None
-        return Assembly(M=M, C=C, K=K, E=E, coordinates=kept, ratios=ratios)
+        return Assembly(M=M, C=C, K=K, E=E, coordinates=kept, ratios=ratios, bodies=tuple(index), rows=T)
 
     def modes_hz(self, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
                  ) -> np.ndarray:

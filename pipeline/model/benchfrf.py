@@ -1,0 +1,166 @@
+"""FRFs of a described bench (``docs/bench-format.md``): the open loop, and the loop of its speed-controlled motor.
+
+The open loop is M q'' + C q' + K q = E u from the builder (:meth:`pipeline.model.bench.Bench.mck`), its
+outputs every body's speed (a body behind a gear through its row of the gear map), its inputs the motors'
+torques.  The closed loop is the paper's (Eq. 6-9, 12-13) for any bench: the speed-controlled motor's
+drive runs the PID on its own body's speed, through the drive model (:func:`pipeline.model.frf.loop_terms`),
+so that with P the open loop's FRF, s the controlled motor's input and b its body,
+
+    reference tracking  y / omega_ref = P[y, s] C_ref / (1 + P[b, s] C_fb),
+    disturbance         y / T_d       = P[y, d] - P[y, s] C_fb P[b, d] / (1 + P[b, s] C_fb),
+
+for every body y and every torque-controlled motor d.  The tracking FRFs are reduced to the controlled
+body's shaft (each times the ratio of the controlled body's rigid-body speed to its own), so that they all
+tend to 1 at low frequency: for the paper's bench G6_RST and G4_RST = tau2 omega4 / omega_ref (Eq. 12);
+the disturbance FRFs are the bodies' own speeds, G4_DR and G6_DR (Eq. 13).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.model.bench import Assembly, Bench, reduction
+from pipeline.model.drive import IDEAL, Drive
+from pipeline.model.frf import check_freq, freqresp, loop_terms
+from pipeline.model.params import Gains
+
+
+@dataclass(frozen=True)
+class BenchFRF:
+    """FRFs of a described bench on a frequency grid.
+
+    Attributes
+    ----------
+    freq : (k,) ndarray
+        Frequencies [Hz].
+    H : (n_out, n_in, k) complex ndarray
+        The responses: speeds [rad/s] over torques [N m] (``(rad/s)/(N m)``), or over the speed reference
+        (dimensionless).
+    outputs : tuple of str
+        ``w_BODY`` per row (a body's speed).
+    inputs : tuple of str
+        The motors' torque inputs (or ``w_ref``) per column.
+    """
+
+    freq: np.ndarray
+    H: np.ndarray
+    outputs: tuple[str, ...]
+    inputs: tuple[str, ...]
+
+
+def speed_state_space(assembly: Assembly) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The state space x = [q, q'] of an assembly, its outputs every body's speed, its inputs the motors'.
+
+    Parameters
+    ----------
+    assembly : Assembly
+        From :meth:`pipeline.model.bench.Bench.mck`.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        (2n, 2n) [1/s], (2n, n_motors), (n_bodies, 2n), (n_bodies, n_motors).
+    """
+    n = assembly.M.shape[0]
+    Minv = np.linalg.inv(assembly.M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ assembly.K, -Minv @ assembly.C]])
+    B = np.vstack([np.zeros_like(assembly.E), Minv @ assembly.E])
+    C = np.hstack([np.zeros_like(assembly.rows), assembly.rows])
+    return A, B, C, np.zeros((C.shape[0], B.shape[1]))
+
+
+def open_loop_frf(bench: Bench, freq_hz: np.ndarray, chosen: Mapping[str, str] | None = None,
+                  values: Mapping[str, Any] | None = None) -> BenchFRF:
+    """Every body's speed over every motor's torque, the loop open (both motors torque-controlled).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    BenchFRF
+        ``H`` (n_bodies, n_motors, k) [(rad/s)/(N m)].
+    """
+    f = check_freq(freq_hz)
+    a = bench.mck(chosen, values)
+    H = freqresp(*speed_state_space(a), f)
+    return BenchFRF(f, H, tuple(f"w_{b}" for b in a.bodies), tuple(m.input for m in bench.motors))
+
+
+def closed_loop_frfs(bench: Bench, freq_hz: np.ndarray, gains: Gains | np.ndarray, drive: Drive = IDEAL,
+                     chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
+                     ) -> tuple[BenchFRF, BenchFRF]:
+    """The reference-tracking and the disturbance-rejection FRFs with the speed-controlled motor's PID.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench; exactly one of its motors is speed-controlled.
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+    gains : Gains or (n_sets, 4) array_like
+        The PID: Kp [N m/(rad/s)], Ki [N m/rad], Kd [N m/(rad/s^2)], tF [s]; or rows of them, evaluated
+        together (the open loop once, the loop algebra vectorised over the sets).
+    drive : Drive
+        The drive around the PID (its lag, delay and filters; a sampled speed loop is not supported here).
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    rst : BenchFRF
+        ``H`` (n_bodies, 1, k): each body's speed reduced to the controlled body's shaft over omega_ref
+        ((n_bodies, 1, n_sets, k) for rows of gains).
+    dr : BenchFRF
+        ``H`` (n_bodies, n_torque_motors, k) [(rad/s)/(N m)]: each body's speed over each torque-controlled
+        motor's torque ((n_bodies, n_torque_motors, n_sets, k) for rows of gains).
+
+    Raises
+    ------
+    ConfigError
+        No speed-controlled motor, or more than one; a sampled drive.
+    """
+    speed = [i for i, m in enumerate(bench.motors) if m.control == "speed"]
+    if len(speed) != 1:
+        msg = (f"bench {bench.name!r}: a closed loop needs exactly one speed-controlled motor, got "
+               f"{len(speed)} ({', '.join(bench.motors[i].name for i in speed) or 'none'})")
+        raise ConfigError(msg)
+    if drive.sampled:
+        msg = f"bench {bench.name!r}: a sampled speed loop is modelled for the paper's bench only (drive sample_time_s)"
+        raise ConfigError(msg)
+    s = speed[0]
+    ol = open_loop_frf(bench, freq_hz, chosen, values)
+    a = bench.mck(chosen, values)
+    b = a.bodies.index(bench.motors[s].body)
+    c_fb, c_ref = loop_terms(gains, 2.0 * np.pi * ol.freq, drive)     # (k,) or (n_sets, k)
+    P = ol.H if c_fb.ndim == 1 else ol.H[:, :, None, :]              # (n_bodies, n_motors, [1,] k)
+    den = 1.0 + P[b, s] * c_fb
+    red = _body_reduction(bench, a).reshape((-1,) + (1,) * c_fb.ndim)
+    rst = (red / red[b]) * P[:, s] * c_ref / den
+    torque = [i for i, m in enumerate(bench.motors) if m.control == "torque"]
+    dr = np.stack([P[:, d] - P[:, s] * c_fb * P[b, d] / den for d in torque], axis=1) if torque \
+        else np.zeros((P.shape[0], 0, *c_fb.shape), dtype=complex)
+    return (BenchFRF(ol.freq, rst[:, None], ol.outputs, ("w_ref",)),
+            BenchFRF(ol.freq, dr, ol.outputs, tuple(bench.motors[i].input for i in torque)))
+
+
+def _body_reduction(bench: Bench, a: Assembly) -> np.ndarray:
+    """Each body's factor to the first body's shaft: its kept coordinate's, over its row's gear factor."""
+    red = reduction(bench, a)                            # per kept coordinate
+    col = np.argmax(np.abs(a.rows), axis=1)
+    return red[col] / a.rows[np.arange(a.rows.shape[0]), col]
