@@ -265,7 +265,7 @@ def test_bench_list_show_and_bad_gears(capsys: pytest.CaptureFixture[str], tmp_p
     assert "24 bodies (22 coordinates after the gears)" in out
     assert "S9.damping" in out
     text = svg.read_text()
-    for name in ("J1", "J22", "GB1_out", "S21", "T_S9", "w_drive", "drive: speed PID", "load: torque"):
+    for name in ("J1", "J22", "GB1_out", "S21", "T_S9", "w_drive", "speed PID", "torque"):
         assert f">{name}<" in text or name in text, name
     rc, _, err = _run(capsys, "bench", "show", "paper-dct-mt", "--gear", "g1=R", "--out", str(tmp_path / "p.png"))
     assert rc == 2

@@ -133,9 +133,9 @@ def test_html_sections_figures_and_no_outside_resources(reported: tuple[Path, Pa
     # what each section draws of this campaign: the current-against-recommended FRFs (1 closed-loop pair), an
     # FRF figure each, the fit, mode shapes of 2 pairs x 2 loops, 7 sensitivity families (6 of the paper's and
     # the drive's torque lag), the map, 2 steps, the HiL comparison, and the time histories and auto-spectra of
-    # the 3 chirp tests
+    # the 3 chirp tests; and the bench's driveline beside the tests
     assert n_frf == 5
-    expected = {"summary": 1, "frf": n_frf, "identification": 1, "modal": 4, "sensitivity": 7, "tuning": 1,
+    expected = {"summary": 1, "tests": 1, "frf": n_frf, "identification": 1, "modal": 4, "sensitivity": 7, "tuning": 1,
                 "steps": 2, "hil": 1, "appendix": 3 + 3}
     assert p.section_figures == expected
     assert p.figures == p.svgs == sum(expected.values())

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -25,6 +26,7 @@ _FLANGE = "#969696"
 _MOTOR = "#fdd0a2"
 _SENSOR = "#a1d99b"
 _HALF = 0.18          # half a body's width [data units]
+_PT = 7.5             # every label's size [pt]: the report's smallest
 
 
 def line_order(bench: Bench) -> list[str]:
@@ -90,7 +92,8 @@ def _shaft(ax: Axes, x0: float, x1: float, y: float, arc: float) -> None:
                            lw=0.8))
 
 
-def draw_bench(bench: Bench, chosen: Mapping[str, str] | None = None) -> Figure:
+def draw_bench(bench: Bench, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None,
+               width_in: float | None = None) -> Figure:
     """The driveline of ``bench`` in one selection of gears (the values its labels show).
 
     Parameters
@@ -99,17 +102,24 @@ def draw_bench(bench: Bench, chosen: Mapping[str, str] | None = None) -> Figure:
         The bench.
     chosen : mapping, optional
         Stage -> gear label (default each stage's default).
+    values : mapping, optional
+        Parameter values that replace the description's (a campaign's bench file).
+    width_in : float, optional
+        The figure's width [in] (a report's print width); default 0.41 in per body, at least 6.  Its text
+        is set at 7.5 pt and more at that width.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
     sel = bench.selection(chosen)
+    if values:
+        bench = replace(bench, parameters={**bench.parameters, **values})
     order = line_order(bench)
     lay = _Layout(bench, sel, {n: 1.6 * i for i, n in enumerate(order)}, _heights(bench, sel),
                   {n: i for i, n in enumerate(order)})
     span = lay.x[order[-1]] + 2.0                               # data units, as set below
-    width = min(max(6.0, 0.66 * span), 40.0)
+    width = width_in or min(max(6.0, 0.66 * span), 40.0)
     fig = Figure(figsize=(width, 3.0))
     ax = fig.add_axes((0.01, 0.02, 0.98, 0.84))
     ax.set_axis_off()
@@ -119,9 +129,9 @@ def draw_bench(bench: Bench, chosen: Mapping[str, str] | None = None) -> Figure:
     _motors(ax, lay)
     top = _sensors(ax, lay)
     ax.set_xlim(-1.0, lay.x[order[-1]] + 1.0)
-    ax.set_ylim(-1.7, top)
+    ax.set_ylim(-1.75, top)
     ax.set_aspect("equal", adjustable="box")
-    fig.set_size_inches(width, 0.98 * width * (top + 1.7) / span / 0.84 + 0.15)
+    fig.set_size_inches(width, 0.98 * width * (top + 1.75) / span / 0.84 + 0.2)
     stages = ", ".join(f"{s.name} = {s.labels[sel[s.name]]}" for s in bench.stages)
     fig.suptitle(f"{bench.name}: {_count(len(bench.bodies), 'body')}, {_count(len(bench.couplings), 'coupling')}, "
                  f"{_count(len(bench.gears), 'gear')}" + (f" ({stages})" if stages else ""), fontsize=9)
@@ -135,15 +145,15 @@ def _bodies(ax: Axes, lay: _Layout, order: list[str]) -> None:
             ax.add_patch(Rectangle((x - _HALF, -h / 2), 2 * _HALF, h, facecolor=_BODY, edgecolor="black", lw=0.8))
         else:
             ax.add_patch(Rectangle((x - 0.03, -0.25), 0.06, 0.5, facecolor=_FLANGE, edgecolor="none"))
-        ax.text(x, -0.78, n, ha="center", va="top", fontsize=7)
+        ax.text(x, -0.78, n, ha="center", va="top", fontsize=_PT)
 
 
 def _couplings(ax: Axes, lay: _Layout) -> None:
     for c in lay.bench.couplings:
         x0, x1, arc = lay.edge(c.a, c.b)
         (_shaft if c.shaft else _spring)(ax, x0, x1, 0.0, arc)
-        ax.text((x0 + x1) / 2, 0.13 + arc, c.name, ha="center", va="bottom", fontsize=6.5)
-        ax.text((x0 + x1) / 2, -0.14 + arc, f"{lay.value(c.stiffness):.3g}", ha="center", va="top", fontsize=5.5,
+        ax.text((x0 + x1) / 2, 0.13 + arc, c.name, ha="center", va="bottom", fontsize=_PT)
+        ax.text((x0 + x1) / 2, -0.14 + arc, f"{lay.value(c.stiffness):.3g}", ha="center", va="top", fontsize=_PT,
                 color="#525252")
 
 
@@ -158,16 +168,17 @@ def _gears(ax: Axes, lay: _Layout) -> None:
         ax.add_patch(Circle((xm + big, 0.0), big, facecolor="white", edgecolor="black", lw=0.9))
         ax.plot([x0, xm - 2 * small], [0, 0], color="black", lw=1.0)
         ax.plot([xm + 2 * big, x1], [0, 0], color="black", lw=1.0)
-        ax.text(xm, max(big, small) + 0.08, f"{g.name}\n{ratio:.4g}", ha="center", va="bottom", fontsize=6.5)
+        ax.text(xm, max(big, small) + 0.08, f"{g.name}\n{ratio:.4g}", ha="center", va="bottom", fontsize=_PT)
 
 
 def _motors(ax: Axes, lay: _Layout) -> None:
     for m in lay.bench.motors:
         xm, h = lay.x[m.body], lay.h[m.body]
-        ax.add_patch(Rectangle((xm - 0.6, -1.55), 1.2, 0.42, facecolor=_MOTOR, edgecolor="black", lw=0.8))
-        ax.plot([xm, xm], [-1.13, -h / 2 if h else -0.25], color="black", lw=0.8)
+        ax.add_patch(Rectangle((xm - 0.6, -1.62), 1.2, 0.56, facecolor=_MOTOR, edgecolor="black", lw=0.8))
+        for y0, y1 in ((-1.06, -0.96), (-0.62, -h / 2 if h else -0.25)):     # broken around the body's name
+            ax.plot([xm, xm], [y0, y1], color="black", lw=0.8)
         what = "speed PID" if m.control == "speed" else "torque"
-        ax.text(xm, -1.34, f"{m.name}: {what}", ha="center", va="center", fontsize=6)
+        ax.text(xm, -1.34, f"{m.name}\n{what}", ha="center", va="center", fontsize=_PT, linespacing=1.0)
 
 
 def _sensors(ax: Axes, lay: _Layout) -> float:
@@ -192,7 +203,7 @@ def _sensors(ax: Axes, lay: _Layout) -> float:
         else:
             ax.add_patch(Polygon([(xs, ys - 0.12), (xs + 0.12, ys), (xs, ys + 0.12), (xs - 0.12, ys)],
                                  facecolor=_SENSOR, edgecolor="black", lw=0.7))
-        ax.text(xs + 0.16, ys, s.name, ha="left", va="center", fontsize=6)
+        ax.text(xs + 0.16, ys, s.name, ha="left", va="center", fontsize=_PT)
     return top
 
 

@@ -14,6 +14,7 @@ from matplotlib import ticker
 from matplotlib.figure import Figure
 from matplotlib.transforms import ScaledTranslation
 
+from pipeline.model.bench import Bench
 from pipeline.model.requirements import METRIC_TABLE, limit_lines
 from pipeline.report.plotdata import LABELS, plot_indices, valid_runs
 from pipeline.report.ticks import ReportAxes, ticks_as_artists
@@ -673,3 +674,24 @@ def family_figures(families: list[Family]) -> dict[str, Figure]:
     return {f"sensitivity_{fam.parameter}.svg": family_figure(
         fam, f"closed-loop FRFs against {LABELS[fam.parameter]} (others: 5th/5th, Table 3)") for fam in families}
 
+
+def bench_figure(bench: Bench, chosen: dict[str, str] | None = None, values: dict[str, Any] | None = None
+                 ) -> Figure:
+    """The campaign's bench as the stages model it (:func:`pipeline.report.benchfig.draw_bench`).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench description.
+    chosen : dict, optional
+        Stage -> gear label.
+    values : dict, optional
+        The campaign's parameter values.
+
+    Returns
+    -------
+    Figure
+    """
+    from pipeline.report.benchfig import draw_bench
+
+    return draw_bench(bench, chosen, values, width_in=PRINT_WIDTH_IN)

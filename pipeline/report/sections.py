@@ -11,7 +11,7 @@ import datetime as dt
 import math
 import platform
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import metadata
 from typing import Any
 
@@ -20,6 +20,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.formatting import format_value
 from pipeline.identify.fit import misfit_band, misfit_text, precise
+from pipeline.model.bench import Bench
 from pipeline.model.params import TABLE1, TABLE3, BenchParameters
 from pipeline.model.requirements import METRICS, TABLE2, limit_lines, margin, split_requirement
 from pipeline.records import TestRecord
@@ -67,6 +68,8 @@ class CampaignResults:
     recommendation: dict[str, Any] = field(default_factory=dict)
     #: the chirp tests' records (the appendix plots their raw time histories)
     records: dict[str, TestRecord] = field(default_factory=dict)
+    #: the bench description the stages model (``docs/bench-format.md``), for the driveline's picture
+    bench: Bench | None = None
 
 
 def _missing(what: str, command: str) -> Paragraph:
@@ -265,6 +268,18 @@ def _tests(r: CampaignResults, s: Section) -> Section:
     lg = r.logger
     if lg.get("campaign", {}).get("description"):
         s.add(Paragraph(f"Campaign: {lg['campaign']['description']}"))
+    labels = {st.name: st.labels for st in r.bench.stages} if r.bench is not None else {}
+    pairs = list(dict.fromkeys(f"{e['g1']}:{e['g2']}" for e in entries))
+    drawable = [p for p in pairs if p.split(":")[0] in labels.get("g1", ()) and p.split(":")[1] in labels.get("g2", ())]
+    if r.bench is not None and drawable:
+        g1, g2 = drawable[0].split(":")
+        values = {f.name: getattr(r.prior, f.name) for f in fields(r.prior)}
+        s.add(FigureBlock(Drawing.of("bench_figure", r.bench, {"g1": g1, "g2": g2}, values),
+                          f"The bench as the model has it ({r.bench.name}, docs/bench-format.md), with the campaign's "
+                          f"parameters, in {drawable[0]}" + (f" (the tests ran in {', '.join(pairs)})" if len(pairs) > 1
+                                                             else "") + ": bodies as tall as the logarithm of their "
+                          "inertia, the couplings' stiffness [N m/rad] under them, the gears' overall ratios, the "
+                          "motors and what their drives control, the sensors."))
     return s
 
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.errors import BenchcalError
+from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
 from pipeline.io.campaign import CampaignStore
 from pipeline.parallel import EarlyPool
 from pipeline.report.html import render_html
@@ -52,7 +53,7 @@ def load_results(store: CampaignStore) -> CampaignResults:
         records={tid: store.load_test(tid) for tid in store.frf_ids()},
         hil_compare=store.load_hil_compare(), steps=store.load_steps(), verdict=store.verdict(),
         recommendation=store.recommendation(),
-        provenance=provenance)
+        provenance=provenance, bench=load_bench(DEFAULT_BENCH))
 
 
 def run(store: CampaignStore, settings: None = None, progress: Progress | None = None) -> StageOutcome:
