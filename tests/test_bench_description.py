@@ -200,6 +200,9 @@ def test_a_small_bench_is_its_closed_form() -> None:
      "parameter 'k' holds one value per gear: write k[STAGE]"),
     ('\n[[sensors]]\nname = "T"\nkind = "torque"\n', None,
      "small.toml: sensors.T: a torque meter sits on one coupling or one motor"),
+    ('\n[calibration]\nbounded = "Z"\n', None, "small.toml: calibration.bounded: expected one of the bodies"),
+    ('\n[calibration]\ndisturbance = "M"\n', None,
+     "small.toml: calibration.disturbance: expected a torque-controlled motor (none), got 'M'"),
     ('\n[[bodies]]\nname = "E"\ninertia = 0.0\n\n[[couplings]]\nname = "CE"\nbetween = ["C", "E"]\nstiffness = 5.0\n',
      None, "the inertia matrix is not positive definite"),
 ])
@@ -393,6 +396,7 @@ def test_bench_frf_csv_is_the_models(capsys: pytest.CaptureFixture[str], tmp_pat
     assert rc == 0
     doc = tomllib.loads(shipped_text("back-to-back"))
     doc["motors"][0]["control"] = "speed"
+    del doc["calibration"]
     f2 = tmp_path / "two.toml"
     import tomli_w
 
@@ -400,3 +404,53 @@ def test_bench_frf_csv_is_the_models(capsys: pytest.CaptureFixture[str], tmp_pat
     rc, _, err = _run(capsys, "bench", "frf", str(f2), "--loop", "closed", "--points", "5")
     assert rc == 2
     assert "needs exactly one speed-controlled motor, got 2 (load, drive)" in err
+
+
+def test_table_2_metrics_of_a_described_bench(capsys: pytest.CaptureFixture[str]) -> None:
+    """On the paper's bench the described plant gives ``make_plant``'s metrics (200 gain sets, 3 pairs, two
+    drives); on the thruster they are the closed-loop curves' own peaks and -3 dB crossing on a dense grid."""
+    import json
+
+    from pipeline.model.benchfrf import bench_plant, closed_loop_frfs
+    from pipeline.model.drive import Drive
+    from pipeline.model.frf import make_plant
+    from pipeline.model.params import Gains
+    from pipeline.model.requirements import requirement_metrics
+
+    paper = load_bench("paper-dct-mt")
+    rng = np.random.default_rng(1)
+    G = np.column_stack([rng.uniform(0.5, 5, 200), rng.uniform(10, 200, 200), rng.uniform(0, 2, 200),
+                         rng.uniform(0.01, 100, 200)])
+    for drive in (Drive(), Drive(torque_lag_s=0.002)):
+        for g1, g2 in (("5", "5"), ("3", "4"), ("1", "R")):
+            ours = requirement_metrics(bench_plant(paper, {"g1": g1, "g2": g2}, drive=drive), G)
+            ref = requirement_metrics(make_plant(TABLE1, GearPair(g1, g2), drive), G)
+            for k in ref:
+                np.testing.assert_allclose(ours[k], ref[k], rtol=1e-12, err_msg=k)
+    thr = load_bench("thruster")
+    gains = Gains(0.05, 1.0, 0.0005, 0.002)
+    m = requirement_metrics(bench_plant(thr), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+    f = np.geomspace(0.05, 300.0, 40_000)
+    rst, dr = closed_loop_frfs(thr, f, gains)
+    g6, g4 = np.abs(rst.H[rst.outputs.index("w_J1"), 0]), np.abs(rst.H[rst.outputs.index("w_J22"), 0])
+    assert m["G6_RST_peak"][0] == pytest.approx(g6.max(), rel=1e-6)
+    assert m["G4_RST_peak"][0] == pytest.approx(g4.max(), rel=1e-6)
+    assert m["G6_DR_peak"][0] == pytest.approx(np.abs(dr.H[dr.outputs.index("w_J1"), 0]).max(), rel=1e-6)
+    k = int(np.argmax(g6 < 1 / np.sqrt(2)))
+    assert m["G6_RST_bandwidth_hz"][0] == pytest.approx(f[k], rel=1e-3)
+    rc, out, _ = _run(capsys, "bench", "requirements", "paper-dct-mt", "--gear", "g1=5", "--gear", "g2=5",
+                      "--format", "json")
+    rc_model, out_model, _ = _run(capsys, "model", "requirements", "--g1", "5", "--g2", "5", "--format", "json")
+    assert rc == rc_model == 1
+    a, b = json.loads(out), json.loads(out_model)
+    assert a["requirements"] == b["requirements"]
+    rc, _, err = _run(capsys, "bench", "requirements", "back-to-back", "--drive", "/nonexistent.toml")
+    assert rc == 2
+    assert "nonexistent.toml" in err
+
+
+def test_table_2_needs_the_calibration_outputs() -> None:
+    from pipeline.model.benchfrf import bench_plant
+
+    with pytest.raises(ConfigError, match=r"bench 'small': Table 2's metrics need \[calibration\] bounded"):
+        bench_plant(_small())

@@ -134,6 +134,7 @@ bench_app.command("list")(bench.bench_list)
 bench_app.command("show")(bench.bench_show)
 bench_app.command("modes")(bench.bench_modes)
 bench_app.command("frf")(bench.bench_frf)
+bench_app.command("requirements")(bench.bench_requirements)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""``benchcal bench list``, ``show``, ``modes`` and ``frf``: the bench descriptions (``docs/bench-format.md``)."""
+"""``benchcal bench list``, ``show``, ``modes``, ``frf`` and ``requirements`` (docs/bench-format.md)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli.common import DRIVE, KD, KI, KP, TF, Loop, TableFormat
+from pipeline.cli.common import DRIVE, KD, KI, KP, TF, Loop, ReportFormat, TableFormat
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains
@@ -132,3 +132,41 @@ def bench_frf(
     else:
         write_text_atomic(out, text)
         typer.echo(f"wrote {out}", err=True)
+
+
+def bench_requirements(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    drive: DRIVE = None,
+    requirements: Annotated[
+        Path | None, typer.Option("--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")
+    ] = None,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Table 2 metrics of one gain set on a described bench (G6: the controlled body, G4: [calibration] bounded).
+
+    Each requirement with its limit, margin and pass; exit code 0 when every one is met, 1 when one is not.
+    """
+    import numpy as np
+
+    from pipeline.cli.model import report_requirements
+    from pipeline.io.benchfile import load_bench
+    from pipeline.io.config import load_drive, load_requirements
+    from pipeline.model.benchfrf import bench_plant
+    from pipeline.model.requirements import requirement_metrics
+
+    b = load_bench(bench)
+    chosen = _chosen(gear)
+    d = load_drive(drive, None)
+    gains = Gains(kp, ki, kd, tf)
+    values = requirement_metrics(bench_plant(b, chosen, drive=d), np.array([[kp, ki, kd, tf]]))
+    sel = b.selection(chosen)
+    label = ", ".join(f"{s.name} = {s.labels[sel[s.name]]}" for s in b.stages) or "its only selection"
+    ctrl = next(m for m in b.motors if m.control == "speed")
+    report_requirements(f"bench {b.name} ({label}; G6: {ctrl.body} under {ctrl.name}'s PID, G4: {b.bounded}, "
+                        f"DR: {b.disturbance}'s torque)", label, gains, d, values, load_requirements(requirements),
+                        fmt)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -125,29 +125,42 @@ def model_requirements(
 
     from pipeline.io.config import load_drive, load_params, load_requirements
     from pipeline.model.frf import make_plant
-    from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirement_metrics, requirements_doc
+    from pipeline.model.requirements import requirement_metrics
     from pipeline.model.timeresp import closed_loop_mode
 
     p = load_params(params)
     d = load_drive(drive, params)
-    req = load_requirements(requirements)
     gains = Gains(kp, ki, kd, tf)
     gears = GearPair(g1, g2)
     values = requirement_metrics(make_plant(p, gears, d), np.array([[gains.kp, gains.ki, gains.kd, gains.tf]]))
+    first = closed_loop_mode(p, gears, gains, d)          # the lowest closed-loop mode: what sets the overshoot
+    report_requirements(f"gears {gears}", str(gears), gains, d, values, load_requirements(requirements), fmt, first)
+
+
+def report_requirements(header: str, label: str, gains: Gains, d: Any, values: dict[str, Any], req: Any,
+                        fmt: ReportFormat, first: tuple[float, float] | None = None) -> None:
+    """Print Table 2's metrics of one gain set with each requirement's limit, margin and pass; exit 0 or 1.
+
+    ``header`` opens the table's heading, ``label`` names the gear pair (or the bench's selection) in the JSON,
+    ``first`` is the lowest closed-loop mode (natural frequency [Hz], damping ratio) where known.
+    """
+    from pipeline.model.requirements import METRIC_UNITS, METRICS, assess, requirements_doc
+
+    kp, ki, kd, tf = gains.kp, gains.ki, gains.kd, gains.tf
     metrics = {k: float(values[k][0]) for k in METRICS}
-    f_hz, zeta = closed_loop_mode(p, gears, gains, d)          # the lowest closed-loop mode: what sets the overshoot
     checks = assess(values, req)
     met = all(bool(a.passed[0]) for a in checks)
     if fmt is ReportFormat.json:
-        doc = requirements_doc(str(gears), {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
+        doc = requirements_doc(label, {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, metrics, checks)
         doc = {"gears": doc.pop("gears"), "gains": doc.pop("gains"), "drive": d.to_mapping(),
-               "first_mode": {"f_natural_hz": f_hz, "damping_ratio": zeta}, **doc}
+               **({"first_mode": {"f_natural_hz": first[0], "damping_ratio": first[1]}} if first else {}), **doc}
         typer.echo(to_json(doc), nl=False)
         raise typer.Exit(0 if met else 1)
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS[k]} for k, v in metrics.items()]
-    rows += [{"metric": "first_mode_f_natural_hz", "value": f_hz, "unit": "Hz"},
-             {"metric": "first_mode_damping_ratio", "value": zeta, "unit": "-"}]
-    typer.echo(f"gears {gears}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
+    if first:
+        rows += [{"metric": "first_mode_f_natural_hz", "value": first[0], "unit": "Hz"},
+                 {"metric": "first_mode_damping_ratio", "value": first[1], "unit": "-"}]
+    typer.echo(f"{header}, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} N m/(rad/s^2), tF {tf:g} s; "
                f"drive {d.describe()}")
     typer.echo(to_table(rows, ["metric", "value", "unit"]), nl=False)
     rows = [{"requirement": f"{a.metric} {'<=' if a.kind == 'max' else '>='} {a.limit:g}",

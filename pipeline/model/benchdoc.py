@@ -28,7 +28,7 @@ from pipeline.model.bench import (
 )
 
 _TOP = ("format", "version", "name", "description", "parameters", "stages", "bodies", "couplings", "gears",
-        "motors", "sensors")
+        "motors", "sensors", "calibration")
 _KEYS = {
     "bodies": ("name", "inertia", "damping", "label"),
     "couplings": ("name", "between", "stiffness", "damping", "inertia", "backlash_rad", "label", "length_m",
@@ -327,6 +327,22 @@ def _sensors(doc: Mapping[str, Any], src: str, bodies: set[str], couplings: set[
     return tuple(out)
 
 
+def _calibration(doc: Mapping[str, Any], src: str, bodies: set[str], motors: tuple[Motor, ...]) -> tuple[str, str]:
+    """``[calibration]``: ``bounded`` (a body) and ``disturbance`` (a torque-controlled motor), both optional."""
+    cal = doc.get("calibration", {})
+    where = f"{src}: calibration"
+    if not isinstance(cal, Mapping) or set(cal) - {"bounded", "disturbance"}:
+        _bad(where, "expected a table with the keys bounded (a body) and disturbance (a torque-controlled motor)")
+    bounded, disturbance = cal.get("bounded", ""), cal.get("disturbance", "")
+    if bounded and bounded not in bodies:
+        _bad(f"{where}.bounded", f"expected one of the bodies ({', '.join(sorted(bodies))}), got {bounded!r}")
+    torque = [m.name for m in motors if m.control == "torque"]
+    if disturbance and disturbance not in torque:
+        _bad(f"{where}.disturbance", f"expected a torque-controlled motor ({', '.join(torque) or 'none'}), got "
+                                     f"{disturbance!r}")
+    return str(bounded), str(disturbance)
+
+
 def parse_bench(doc: Mapping[str, Any], src: str) -> Bench:
     """A bench description's document, checked: the bench, or a one-line error naming ``src`` and the key.
 
@@ -367,7 +383,9 @@ def parse_bench(doc: Mapping[str, Any], src: str) -> Bench:
     _connected(src, bodies, [(c.a, c.b) for c in couplings] + [(g.a, g.b) for g in gears])
     motors = _motors(doc, src, names)
     sensors = _sensors(doc, src, names, {c.name for c in couplings}, {m.name for m in motors})
-    bench = Bench(name, str(doc.get("description", "")), par, bodies, couplings, gears, stages, motors, sensors)
+    bounded, disturbance = _calibration(doc, src, names, motors)
+    bench = Bench(name, str(doc.get("description", "")), par, bodies, couplings, gears, stages, motors, sensors,
+                  bounded=bounded, disturbance=disturbance)
     for s in stages or (Stage("", ("",), ""),):      # every gear of every stage gives a bench that moves
         for label in s.labels:
             bench.mck({s.name: label} if s.name else None)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from pipeline.model.bench import Assembly, Bench, reduction
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import check_freq, freqresp, loop_terms
 from pipeline.model.params import Gains
+
+if TYPE_CHECKING:
+    from pipeline.model.frf import Plant
 
 
 @dataclass(frozen=True)
@@ -135,15 +138,7 @@ def closed_loop_frfs(bench: Bench, freq_hz: np.ndarray, gains: Gains | np.ndarra
     ConfigError
         No speed-controlled motor, or more than one; a sampled drive.
     """
-    speed = [i for i, m in enumerate(bench.motors) if m.control == "speed"]
-    if len(speed) != 1:
-        msg = (f"bench {bench.name!r}: a closed loop needs exactly one speed-controlled motor, got "
-               f"{len(speed)} ({', '.join(bench.motors[i].name for i in speed) or 'none'})")
-        raise ConfigError(msg)
-    if drive.sampled:
-        msg = f"bench {bench.name!r}: a sampled speed loop is modelled for the paper's bench only (drive sample_time_s)"
-        raise ConfigError(msg)
-    s = speed[0]
+    s = _speed_motor(bench, drive)
     ol = open_loop_frf(bench, freq_hz, chosen, values)
     a = bench.mck(chosen, values)
     b = a.bodies.index(bench.motors[s].body)
@@ -164,3 +159,66 @@ def _body_reduction(bench: Bench, a: Assembly) -> np.ndarray:
     red = reduction(bench, a)                            # per kept coordinate
     col = np.argmax(np.abs(a.rows), axis=1)
     return red[col] / a.rows[np.arange(a.rows.shape[0]), col]
+
+
+def bench_plant(bench: Bench, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None,
+                drive: Drive = IDEAL) -> Plant:
+    """The open loop the speed loop sees, as :func:`pipeline.model.frf.make_plant` gives it for the paper's bench.
+
+    Outputs (the ``[calibration]`` body ``bounded``, the controlled motor's body) and inputs (the
+    ``disturbance`` motor's torque, the controlled motor's torque) in the places of the paper's (omega4,
+    omega6) and (T1, T6), and the bounded body's reduction to the controlled shaft as ``tau2``: so that the
+    Table 2 metrics (:func:`pipeline.model.requirements.requirement_metrics`) and the tuning's evaluations
+    hold for any described bench, G6 meaning the controlled body and G4 the bounded one.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench: one speed-controlled motor, and ``[calibration]`` naming ``bounded`` and ``disturbance``.
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+    drive : Drive
+        The drive around the PID (not a sampled one).
+
+    Returns
+    -------
+    Plant
+
+    Raises
+    ------
+    ConfigError
+        Not one speed-controlled motor, no ``[calibration]``, a sampled drive.
+    """
+    from pipeline.model.frf import Plant, modal_form
+
+    s = _speed_motor(bench, drive)
+    if not bench.bounded or not bench.disturbance:
+        msg = (f"bench {bench.name!r}: Table 2's metrics need [calibration] bounded = BODY and disturbance = "
+               "MOTOR (docs/bench-format.md)")
+        raise ConfigError(msg)
+    a = bench.mck(chosen, values)
+    A, B, C, D = speed_state_space(a)
+    ctrl = a.bodies.index(bench.motors[s].body)
+    out = [a.bodies.index(bench.bounded), ctrl]
+    inp = [next(i for i, m in enumerate(bench.motors) if m.name == bench.disturbance), s]
+    mf = modal_form(A, B[:, inp], C[out], D[np.ix_(out, inp)])
+    lam = mf.lam
+    osc = lam[(lam.imag > 0) & (np.abs(lam) > 1e-9 * np.max(np.abs(lam)))]
+    red = _body_reduction(bench, a)
+    return Plant(gears=None, tau2=float(red[out[0]] / red[ctrl]), modal=mf,
+                 ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive)
+
+
+def _speed_motor(bench: Bench, drive: Drive) -> int:
+    """The index of the bench's one speed-controlled motor (a loop needs exactly one, and a continuous drive)."""
+    speed = [i for i, m in enumerate(bench.motors) if m.control == "speed"]
+    if len(speed) != 1:
+        msg = (f"bench {bench.name!r}: a closed loop needs exactly one speed-controlled motor, got "
+               f"{len(speed)} ({', '.join(bench.motors[i].name for i in speed) or 'none'})")
+        raise ConfigError(msg)
+    if drive.sampled:
+        msg = f"bench {bench.name!r}: a sampled speed loop is modelled for the paper's bench only (drive sample_time_s)"
+        raise ConfigError(msg)
+    return speed[0]

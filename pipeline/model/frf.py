@@ -398,7 +398,7 @@ class Plant:
     G6_RST = L/(1+L), G4_RST = tau2 P46 Cs/(1+L), G6_DR = P16/(1+L), G4_DR = P14 - P46 Cs P16/(1+L).
     """
 
-    gears: GearPair
+    gears: GearPair | None  # the paper's gear pair (None: a described bench's, pipeline.model.benchfrf.bench_plant)
     tau2: float
     modal: ModalForm        # outputs (omega4, omega6), inputs (T1, T6)
     ol_freq_hz: np.ndarray  # damped natural frequencies of the oscillating open-loop modes [Hz]
