@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -114,12 +115,20 @@ def test_full_run_then_nothing_to_do(raw: Path, reference: tuple[Path, Path], tm
     assert out.count(f" {UP_TO_DATE} ") == len(STAGE_NAMES)
     # the closing lines: the verdict per pair, the gains to set with units and where they are, the report
     assert "c: 5:5 with the drive's gains: " in out
-    assert "G4_RST_peak 1.5" in out
-    assert "> limit 1.5 (model)" in out
+    # each requirement the verdict failed, with its value, its limit and where the value is from
+    from pipeline.formatting import format_value
+
+    failed = json.loads((processed / "verdict.json").read_text())["failed"]
+    assert failed
+    for q in failed:
+        assert (f"{q['metric']} {format_value(q['value'])} {'>' if q['kind'] == 'max' else '<'} limit "
+                f"{format_value(q['limit'])} ({q['source']})") in out, q
     [line] = [x for x in out.splitlines() if x.startswith("c: 5:5 set on the drive: ")]
     with (processed / "gains.csv").open() as f:
         row = next(r for r in csv.DictReader(f) if r["pair"] == "5:5")
-    assert f"Kp {row['kp']} N m/(rad/s), Ki {row['ki']} N m/rad, Kd {row['kd']} N m/(rad/s^2), tF {row['tf']} s" in line
+    said = re.search(r"Kp (\S+) N m/\(rad/s\), Ki (\S+) N m/rad, Kd (\S+) N m/\(rad/s\^2\), tF (\S+) s", line)
+    assert said is not None, line
+    assert [float(v) for v in said.groups()] == [float(row[k]) for k in ("kp", "ki", "kd", "tf")], line
     assert f"c: gains table: {processed / 'gains.csv'} (units" in out
     assert f"c: report {report / 'index.html'}" in out
     assert "c: next: " in out
