@@ -214,7 +214,6 @@ class Bench:
     stages: tuple[Stage, ...]
     motors: tuple[Motor, ...]
     sensors: tuple[Sensor, ...]
-    units: dict[str, str] = field(default_factory=dict)
     #: ``[calibration]``: the body whose reference tracking Table 2 bounds beside the controlled one's (the
     #: paper's theta4, G4_RST), and the torque-controlled motor whose torque the loop rejects (M1: G*_DR)
     bounded: str = ""
