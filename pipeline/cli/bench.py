@@ -7,7 +7,20 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli.common import DRIVE, KD, KI, KP, TF, Loop, ReportFormat, TableFormat
+from pipeline.cli.common import (
+    CSV_OUT,
+    DRIVE,
+    F_MAX,
+    F_MIN,
+    KD,
+    KI,
+    KP,
+    POINTS,
+    TF,
+    Loop,
+    ReportFormat,
+    TableFormat,
+)
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains
@@ -102,10 +115,10 @@ def bench_frf(
     kd: KD = TABLE3.kd,
     tf: TF = TABLE3.tf,
     drive: DRIVE = None,
-    f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
-    f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
-    points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
-    out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
+    f_min: F_MIN = 0.1,
+    f_max: F_MAX = 300.0,
+    points: POINTS = 2000,
+    out: CSV_OUT = None,
 ) -> None:
     """A described bench's FRFs as CSV: f_hz, then OUTPUT/INPUT_re and _im for every body's speed and input."""
     from pipeline.io.atomic import write_text_atomic

@@ -83,6 +83,10 @@ GAIN_DIGITS = Annotated[int, typer.Option(
          "them before they are checked against the requirements.")]
 PARAMS = Annotated[Path | None, typer.Option("--params", help="Bench parameter TOML (Table 1 keys); default Table 1.")]
 #: ``--drive``, the same in every command that closes the loop.
+F_MIN = Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")]
+F_MAX = Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")]
+POINTS = Annotated[int, typer.Option(help="Number of log-spaced frequencies.")]
+CSV_OUT = Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")]
 DRIVE = Annotated[Path | None, typer.Option(
     "--drive", help="Drive TOML (torque_lag_s, delay_s, speed_filter_s, setpoint_weight_p/_d, reference_filter_s; "
                     "docs/model.md); default the bench file's [drive] section, else the ideal drive of Eq. 6.")]

@@ -9,13 +9,17 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.cli.common import (
+    CSV_OUT,
     DRIVE,
+    F_MAX,
+    F_MIN,
     G1,
     G2,
     KD,
     KI,
     KP,
     PARAMS,
+    POINTS,
     TF,
     Loop,
     ReportFormat,
@@ -73,10 +77,10 @@ def model_frf(
     tf: TF = TABLE3.tf,
     params: PARAMS = None,
     drive: DRIVE = None,
-    f_min: Annotated[float, typer.Option("--f-min", help="Lowest frequency [Hz].")] = 0.1,
-    f_max: Annotated[float, typer.Option("--f-max", help="Highest frequency [Hz].")] = 300.0,
-    points: Annotated[int, typer.Option(help="Number of log-spaced frequencies.")] = 2000,
-    out: Annotated[Path | None, typer.Option("--out", help="CSV file to write (atomically); default stdout.")] = None,
+    f_min: F_MIN = 0.1,
+    f_max: F_MAX = 300.0,
+    points: POINTS = 2000,
+    out: CSV_OUT = None,
 ) -> None:
     """Model FRFs on a log grid as CSV: f_hz, then NAME_re, NAME_im for every FRF."""
     from pipeline.io.config import load_drive, load_params
