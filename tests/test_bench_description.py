@@ -454,3 +454,31 @@ def test_table_2_needs_the_calibration_outputs() -> None:
 
     with pytest.raises(ConfigError, match=r"bench 'small': Table 2's metrics need \[calibration\] bounded"):
         bench_plant(_small())
+
+
+@pytest.mark.parametrize(("model", "says"), [
+    ("thruster", "campaign.bench_model: 'thruster': the campaign stages model the paper's bench (paper-dct-mt) "
+                 "only so far"),
+    ("../../x.toml", "campaign.bench_model: expected a shipped bench description (back-to-back, paper-dct-mt, "
+                     "thruster), got '../../x.toml'"),
+])
+def test_a_campaign_names_its_bench(tmp_path: Path, capsys: pytest.CaptureFixture[str], model: str,
+                                    says: str) -> None:
+    """``[campaign] bench_model``: the paper's (the default) is ingested; another is refused by name, before
+    any test is read, with nothing written."""
+    from pipeline.stages.synth import synth_campaign
+    from pipeline.synth import chirp_test, spec_entry
+
+    spec = chirp_test(TABLE1, "ol", "ol_chirp", GearPair(3, 4), 1.0, f0=1.0, f1=20.0, amplitude=20.0)
+    raw = tmp_path / "raw" / "c"
+    synth_campaign(raw, plan={"tests": [spec_entry(spec) | {"file": "ol.csv"}]}, fmt="csv")
+    manifest = raw / "campaign.toml"
+    text = manifest.read_text()
+    manifest.write_text(text.replace("[campaign]\n", '[campaign]\nbench_model = "paper-dct-mt"\n', 1))
+    rc, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "p"))
+    assert rc == 0, err
+    manifest.write_text(text.replace("[campaign]\n", f'[campaign]\nbench_model = "{model}"\n', 1))
+    rc, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "q"))
+    assert rc == 2
+    assert says in err
+    assert not (tmp_path / "q" / "c").exists()

@@ -147,6 +147,32 @@ def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
     return confined_file(folder, str(bench), f"{Path(folder) / MANIFEST_NAME}: campaign.bench_params")
 
 
+def campaign_bench(folder: Path, doc: dict[str, Any]) -> str:
+    """The bench description the manifest's ``campaign.bench_model`` names (default ``paper-dct-mt``).
+
+    The campaign stages model the paper's bench (Eq. 1); another description is refused by name until they
+    take one (``benchcal bench ...`` takes any, ``docs/bench-format.md``).
+
+    Raises
+    ------
+    ConfigError
+        Not a shipped bench, or one the stages do not model yet.
+    """
+    from pipeline.errors import ConfigError
+    from pipeline.io.benchfile import DEFAULT_BENCH, shipped_benches
+
+    name = doc.get("campaign", {}).get("bench_model") or DEFAULT_BENCH
+    where = f"{Path(folder) / MANIFEST_NAME}: campaign.bench_model"
+    if name not in shipped_benches():
+        msg = f"{where}: expected a shipped bench description ({', '.join(shipped_benches())}), got {name!r}"
+        raise ConfigError(msg)
+    if name != DEFAULT_BENCH:
+        msg = (f"{where}: {name!r}: the campaign stages model the paper's bench ({DEFAULT_BENCH}) only so far; "
+               f"'benchcal bench show|modes|frf|requirements {name}' take it (docs/bench-format.md)")
+        raise ConfigError(msg)
+    return str(name)
+
+
 def relative_to_campaign(folder: Path, path: Path) -> str:
     """``path`` relative to the campaign folder (as provenance names a log).
 

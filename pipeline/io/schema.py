@@ -113,6 +113,8 @@ class Campaign(_Open):
 
     name: str | None = None
     bench_params: str | None = None
+    #: the bench description the campaign's bench is (docs/bench-format.md): a shipped one's name
+    bench_model: str | None = None
     date: str | None = None
     #: the report's identification block (its first page): whom and what the campaign is for, who ran it
     customer: str | None = None

@@ -9,7 +9,14 @@ from pipeline.errors import BenchcalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.fingerprint import sha256_file
 from pipeline.io.logs import LogWarning, log_start_time, read_signals
-from pipeline.io.manifest import bench_params_path, check_entry, load_manifest, relative_to_campaign, test_log_path
+from pipeline.io.manifest import (
+    bench_params_path,
+    campaign_bench,
+    check_entry,
+    load_manifest,
+    relative_to_campaign,
+    test_log_path,
+)
 from pipeline.parallel import Executor
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
@@ -55,6 +62,7 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     """
     settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
+    campaign_bench(store.raw, doc)                  # the description the stages model: refused if not theirs
     bench = bench_params_path(store.raw, doc)
     info = store.save_campaign_info(doc, bench)  # the bench file and the output folder checked before any test is read
     out = StageOutcome()

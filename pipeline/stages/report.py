@@ -53,7 +53,8 @@ def load_results(store: CampaignStore) -> CampaignResults:
         records={tid: store.load_test(tid) for tid in store.frf_ids()},
         hil_compare=store.load_hil_compare(), steps=store.load_steps(), verdict=store.verdict(),
         recommendation=store.recommendation(),
-        provenance=provenance, bench=load_bench(DEFAULT_BENCH))
+        provenance=provenance,
+        bench=load_bench(store.logger_info().get("campaign", {}).get("bench_model") or DEFAULT_BENCH))
 
 
 def run(store: CampaignStore, settings: None = None, progress: Progress | None = None) -> StageOutcome:
