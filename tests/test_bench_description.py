@@ -174,6 +174,8 @@ def test_a_small_bench_is_its_closed_form() -> None:
     assert f[1] == pytest.approx(np.sqrt(1000.0 / mu) / (2 * np.pi), rel=1e-12)
     assert _small().damping_names == ("AB.damping",)
     assert _small().mck(values={"AB.damping": 2.0}).C[0, 0] == 2.0
+    with pytest.raises(ConfigError, match=r"bench 'small': no parameter 'AB\.dampnig' to set"):
+        _small().mck(values={"AB.dampnig": 2.0})
 
 
 @pytest.mark.parametrize(("edit", "replace", "says"), [

@@ -277,9 +277,15 @@ class Bench:
         Raises
         ------
         ConfigError
-            An unknown stage, gear or parameter, or an inertia matrix that is not positive definite.
+            An unknown stage, gear or parameter (also in ``values``: a misspelt name is not ignored), or an
+            inertia matrix that is not positive definite.
         """
         sel = self.selection(chosen)
+        unknown = sorted(set(values or {}) - set(self.parameters))
+        if unknown:
+            msg = (f"bench {self.name!r}: no parameter {unknown[0]!r} to set (its parameters: "
+                   f"{', '.join(self.parameters)})")
+            raise ConfigError(msg)
         par = {**self.parameters, **(values or {})}
         ratios = {g.name: g.ratio.value(par, sel) for g in self.gears}
         T, kept = _gear_map(self, ratios)
