@@ -484,3 +484,50 @@ def test_a_campaign_names_its_bench(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert rc == 2
     assert says in err
     assert not (tmp_path / "q" / "c").exists()
+
+
+def test_the_closed_loop_state_space_and_the_step(capsys: pytest.CaptureFixture[str]) -> None:
+    """Eq. 9 for any bench: on ``paper-dct-mt`` exactly ``statespace.closed_loop`` and ``step_response``;
+    on the thruster its FRF (the state space's, through the reference's theta/omega/alpha inputs) is the
+    plant algebra's RST and DR, and the step settles on the reference (the PID's integral) within the 2 %
+    band before the torque step."""
+    import json
+
+    from pipeline.model.benchfrf import bench_step, closed_loop_frfs, closed_loop_state_space
+    from pipeline.model.frf import freqresp, log_grid
+    from pipeline.model.params import TABLE3, Gains
+    from pipeline.model.statespace import closed_loop
+    from pipeline.model.timeresp import step_response
+
+    paper = load_bench("paper-dct-mt")
+    for g1, g2 in (("5", "5"), ("1", "R")):
+        ours = closed_loop_state_space(paper, TABLE3, {"g1": g1, "g2": g2})
+        ref = closed_loop(TABLE1, GearPair(g1, g2), TABLE3)
+        assert ours.inputs == ref.inputs
+        np.testing.assert_allclose(ours.A, ref.A, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(ours.B, ref.B, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(bench_step(paper, TABLE3, chosen={"g1": g1, "g2": g2}).omega6,
+                                   step_response(TABLE1, GearPair(g1, g2), TABLE3).omega6, rtol=1e-12, atol=1e-12)
+    thr = load_bench("thruster")
+    gains = Gains(0.05, 1.0, 0.0005, 0.002)
+    sys = closed_loop_state_space(thr, gains)
+    f = log_grid(0.5, 300.0, 200)
+    jw = 2j * np.pi * f
+    i = sys.states.index("omega_J1")
+    H = freqresp(sys.A, sys.B, sys.C[[i]], sys.D[[i]], f)[0]
+    rst, dr = closed_loop_frfs(thr, f, gains)
+    for got, want in ((H[1] / jw + H[2] + H[3] * jw, rst.H[rst.outputs.index("w_J1"), 0]),
+                      (H[0], dr.H[dr.outputs.index("w_J1"), 0])):
+        assert np.max(np.abs(got - want)) < 1e-8 * np.abs(want).max()
+    r = bench_step(thr, gains)
+    before = r.t < r.t_disturbance
+    assert abs(r.omega6[before][-1] - 10.0) < 0.02 * 10.0          # inside the 2 % band by the torque step
+    rc, out, _ = _run(capsys, "bench", "step", "thruster", "--kp", "0.05", "--ki", "1", "--kd", "0.0005", "--tf",
+                      "0.002", "--format", "json")
+    assert rc == 0
+    doc = json.loads(out)
+    assert "J1's speed" in doc["metrics"]["overshoot_pct"]["definition"]
+    assert "load's torque step" in doc["metrics"]["dist_recovery_time_s"]["definition"]
+    rc, _, err = _run(capsys, "bench", "step", "thruster", "--step", "0")
+    assert rc == 2
+    assert "--step" in err

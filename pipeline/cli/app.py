@@ -135,6 +135,7 @@ bench_app.command("show")(bench.bench_show)
 bench_app.command("modes")(bench.bench_modes)
 bench_app.command("frf")(bench.bench_frf)
 bench_app.command("requirements")(bench.bench_requirements)
+bench_app.command("step")(bench.bench_step)
 
 
 def main(argv: list[str] | None = None) -> int:

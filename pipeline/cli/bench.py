@@ -1,4 +1,4 @@
-"""``benchcal bench list``, ``show``, ``modes``, ``frf`` and ``requirements`` (docs/bench-format.md)."""
+"""``benchcal bench list``, ``show``, ``modes``, ``frf``, ``requirements`` and ``step`` (docs/bench-format.md)."""
 
 from __future__ import annotations
 
@@ -183,3 +183,49 @@ def bench_requirements(
     report_requirements(f"bench {b.name} ({label}; G6: {ctrl.body} under {ctrl.name}'s PID, G4: {b.bounded}, "
                         f"DR: {b.disturbance}'s torque)", label, gains, d, values, load_requirements(requirements),
                         fmt)
+
+
+def bench_step(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    step: Annotated[float, typer.Option(help="Speed-reference step [rad/s].")] = 10.0,
+    torque_step: Annotated[float, typer.Option("--torque-step", help="The disturbance motor's torque step [N m], "
+                                               "2 s after it.")] = 20.0,
+    settling_band: Annotated[float, typer.Option("--settling-band", help="Settling band, a fraction of the step "
+                                                 "(also the torque step's recovery band).")] = 0.02,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """The Fig. 24 scenario on a described bench: a reference step, then the disturbance's torque step 2 s later.
+
+    Simulated exactly (the matrix exponential) on the closed loop of the speed-controlled motor's PID (the
+    ideal drive of Eq. 6); each number with its definition.
+    """
+    from pipeline.io.benchfile import load_bench
+    from pipeline.model.benchfrf import bench_step as simulate
+    from pipeline.model.timeresp import StepScenario, definitions, step_metrics
+
+    if step == 0:
+        msg = "expected a step other than 0 rad/s"
+        raise typer.BadParameter(msg, param_hint="--step")
+    b = load_bench(bench)
+    sc = StepScenario(step=step, torque_step=torque_step)
+    values = step_metrics(simulate(b, Gains(kp, ki, kd, tf), sc, _chosen(gear)), sc, settling_band=settling_band)
+    body = next(m.body for m in b.motors if m.control == "speed")
+    dist = b.disturbance or next(m.name for m in b.motors if m.control == "torque")
+    meaning = {k: v.replace("theta6'", f"{body}'s speed").replace("T1 step", f"{dist}'s torque step")
+               for k, v in definitions("10-90", settling_band).items()}
+    if fmt is ReportFormat.json:
+        typer.echo(to_json({"bench": b.name, "gains": {"kp": kp, "ki": ki, "kd": kd, "tf": tf}, "step_rad_s": step,
+                            "torque_step_n_m": torque_step, "settling_band": settling_band,
+                            "metrics": {k: {"value": v, "definition": meaning[k]} for k, v in values.items()}}),
+                   nl=False)
+        return
+    typer.echo(f"bench {b.name}: {body} under the PID, Kp {kp:g} N m/(rad/s), Ki {ki:g} N m/rad, Kd {kd:g} "
+               f"N m/(rad/s^2), tF {tf:g} s; a {step:g} rad/s reference step, a {torque_step:g} N m step of {dist} "
+               "2 s later")
+    rows = [{"metric": k, "value": v, "definition": meaning[k]} for k, v in values.items()]
+    typer.echo(to_table(rows, ["metric", "value", "definition"], digits=4), nl=False)

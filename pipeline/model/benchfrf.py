@@ -31,6 +31,8 @@ from pipeline.model.params import Gains
 
 if TYPE_CHECKING:
     from pipeline.model.frf import Plant
+    from pipeline.model.statespace import StateSpace
+    from pipeline.model.timeresp import StepResponse, StepScenario
 
 
 @dataclass(frozen=True)
@@ -223,3 +225,102 @@ def _speed_motor(bench: Bench, drive: Drive) -> int:
         msg = f"bench {bench.name!r}: a sampled speed loop is modelled for the paper's bench only (drive sample_time_s)"
         raise ConfigError(msg)
     return speed[0]
+
+
+def closed_loop_state_space(bench: Bench, gains: Gains, chosen: Mapping[str, str] | None = None,
+                            values: Mapping[str, Any] | None = None) -> StateSpace:
+    """Eq. 9 for any described bench: the speed-controlled motor's PID (Eq. 6-7) closed around its body.
+
+    T_s = Kp (omega_ref - omega_b) + Ki (theta_ref - theta_b) + Kd (alpha_ref_F - alpha_b_F), the derivative
+    band-limited by tF on both the body's acceleration and the reference's, as
+    :func:`pipeline.model.statespace.close_speed_loop` has it for the paper's bench (the ideal drive of Eq. 6).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench (one speed-controlled motor).
+    gains : Gains
+        The PID.
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    StateSpace
+        States ``theta_C``, ``omega_C`` per kept coordinate C, then ``alpha_F`` and ``alpha_ref_F``; inputs
+        each torque-controlled motor's torque, then ``theta_ref``, ``omega_ref``, ``alpha_ref``; every state
+        an output.  For ``paper-dct-mt`` the matrices are Eq. 9's.
+    """
+    from pipeline.model.statespace import StateSpace
+
+    s = _speed_motor(bench, IDEAL)
+    a = bench.mck(chosen, values)
+    A, B, _, _ = speed_state_space(a)
+    n2 = A.shape[0]
+    row = a.rows[a.bodies.index(bench.motors[s].body)]
+    c_th, c_w = np.concatenate([row, np.zeros_like(row)]), np.concatenate([np.zeros_like(row), row])
+    torque = [i for i, m in enumerate(bench.motors) if m.control == "torque"]
+    k = len(torque)
+    F = np.zeros(n2 + 2)
+    F[:n2] = -gains.kp * c_w - gains.ki * c_th
+    F[n2], F[n2 + 1] = -gains.kd, gains.kd
+    G = np.zeros(k + 3)
+    G[k], G[k + 1] = gains.ki, gains.kp                      # theta_ref, omega_ref
+    Acl, Bcl = np.zeros((n2 + 2, n2 + 2)), np.zeros((n2 + 2, k + 3))
+    Acl[:n2, :n2] = A
+    Acl[:n2, :] += np.outer(B[:, s], F)
+    Bcl[:n2, :k] = B[:, torque]
+    Bcl[:n2, :] += np.outer(B[:, s], G)
+    Acl[n2, :] = c_w @ Acl[:n2, :] / gains.tf                 # the body's acceleration, band-limited
+    Acl[n2, n2] -= 1.0 / gains.tf
+    Bcl[n2, :] = c_w @ Bcl[:n2, :] / gains.tf
+    Acl[n2 + 1, n2 + 1] = -1.0 / gains.tf
+    Bcl[n2 + 1, k + 2] = 1.0 / gains.tf
+    states = (*(f"theta_{c}" for c in a.coordinates), *(f"omega_{c}" for c in a.coordinates), "alpha_F", "alpha_ref_F")
+    inputs = (*(bench.motors[i].input for i in torque), "theta_ref", "omega_ref", "alpha_ref")
+    return StateSpace(Acl, Bcl, np.eye(n2 + 2), np.zeros((n2 + 2, k + 3)), states, inputs, states)
+
+
+def bench_step(bench: Bench, gains: Gains, scenario: StepScenario | None = None,
+               chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None) -> StepResponse:
+    """The Fig. 24 scenario on a described bench: a speed-reference step, then the disturbance motor's step.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench: one speed-controlled motor, a ``[calibration] disturbance`` motor (else its first
+        torque-controlled one); the controlled motor's body must keep its own angle (not a gear's output).
+    gains : Gains
+        The PID.
+    scenario : StepScenario, optional
+        The steps (default Fig. 24's: 10 rad/s, then 20 N m 2 s later).
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    StepResponse
+        The controlled body's speed [rad/s] against time [s] (in ``omega6``).
+
+    Raises
+    ------
+    ConfigError
+        No torque-controlled motor to step, or a controlled body behind a gear.
+    """
+    from pipeline.model.timeresp import StepScenario, step_of
+
+    sys = closed_loop_state_space(bench, gains, chosen, values)
+    torque = [m for m in bench.motors if m.control == "torque"]
+    dist = next((m for m in torque if m.name == bench.disturbance), torque[0] if torque else None)
+    if dist is None:
+        msg = f"bench {bench.name!r}: the Fig. 24 scenario steps a torque-controlled motor, and it has none"
+        raise ConfigError(msg)
+    body = next(m.body for m in bench.motors if m.control == "speed")
+    if f"omega_{body}" not in sys.states:
+        msg = f"bench {bench.name!r}: the controlled body {body!r} sits behind a gear (give it its own angle)"
+        raise ConfigError(msg)
+    return step_of(sys, f"omega_{body}", dist.input, scenario or StepScenario())

@@ -20,7 +20,7 @@ from scipy.linalg import expm
 from pipeline.errors import ParameterError
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import BenchParameters, Gains, GearPair
-from pipeline.model.statespace import closed_loop
+from pipeline.model.statespace import StateSpace, closed_loop
 
 #: How each rise time is measured: the fractions of the step between which it is counted.
 RISE_DEFINITIONS: dict[str, tuple[float, float]] = {"10-90": (0.1, 0.9), "0-100": (0.0, 1.0)}
@@ -95,9 +95,34 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     """
     if drive.sampled:
         return _sampled_step(params, gears, gains, drive, scenario)
-    sys = closed_loop(params, gears, gains, drive=drive)
+    return step_of(closed_loop(params, gears, gains, drive=drive), "omega6", "T1", scenario)
+
+
+def step_of(sys: StateSpace, speed: str, disturbance: str, scenario: StepScenario = StepScenario()) -> StepResponse:
+    """The Fig. 24 response of a closed loop's state ``speed``: the reference step, then the ``disturbance`` step.
+
+    Exact for piecewise-constant inputs (the matrix exponential of the loop augmented with the reference
+    and the disturbance as states).
+
+    Parameters
+    ----------
+    sys : StateSpace
+        A closed loop with the inputs ``disturbance`` [N m], ``theta_ref`` [rad], ``omega_ref`` [rad/s] and
+        ``alpha_ref`` [rad/s^2] (Eq. 9's, :func:`pipeline.model.statespace.closed_loop`).
+    speed : str
+        The state whose response is returned [rad/s].
+    disturbance : str
+        The torque input stepped ``scenario.delay`` after the reference.
+    scenario : StepScenario
+        The steps.
+
+    Returns
+    -------
+    StepResponse
+        ``omega6`` holds the ``speed`` state's response.
+    """
     n = sys.A.shape[0]
-    i_t1, i_th, i_om, i_al = (sys.inputs.index(k) for k in ("T1", "theta_ref", "omega_ref", "alpha_ref"))
+    i_t1, i_th, i_om, i_al = (sys.inputs.index(k) for k in (disturbance, "theta_ref", "omega_ref", "alpha_ref"))
     M = np.zeros((n + 3, n + 3))                   # z = [x, theta_ref, omega_ref, T1]
     M[:n, :n] = sys.A
     M[:n, n] = sys.B[:, i_th]
@@ -115,7 +140,7 @@ def step_response(params: BenchParameters, gears: GearPair, gains: Gains, drive:
     z1 = Z1[-1].copy()
     z1[n + 2] = scenario.torque_step
     Z2 = _powers(Phi, z1, m2)
-    w6 = sys.states.index("omega6")
+    w6 = sys.states.index(speed)
     y = np.concatenate([Z1[:-1, w6], Z2[:, w6]])
     return StepResponse(t=np.arange(y.size) * dt, omega6=y, t_disturbance=m1 * dt)
 
