@@ -199,7 +199,7 @@ def bench_step(
                                                  "(also the torque step's recovery band).")] = 0.02,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
-    """The Fig. 24 scenario on a described bench: a reference step, then the disturbance's torque step 2 s later.
+    """The Figure 24 scenario on a described bench: a reference step, then the disturbance's torque step 2 s later.
 
     Simulated exactly (the matrix exponential) on the closed loop of the speed-controlled motor's PID (the
     ideal drive of Eq. 6); each number with its definition.

@@ -202,7 +202,7 @@ def model_step(
     torque_step: Annotated[float, typer.Option("--torque-step", help="T1 step [N m], 2 s after it.")] = 20.0,
     fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
 ) -> None:
-    """The Fig. 24 time response: a speed-reference step, then a T1 step 2 s later; each number with its definition.
+    """The Figure 24 time response: a speed-reference step, then a T1 step 2 s later; each number with its definition.
 
     Simulated exactly (piecewise-constant inputs, the matrix exponential) on the closed loop through the
     drive.  Also the first closed-loop mode, which sets the overshoot.
