@@ -99,8 +99,11 @@ def open_loop_frf(bench: Bench, freq_hz: np.ndarray, chosen: Mapping[str, str] |
     BenchFRF
         ``H`` (n_bodies, n_motors, k) [(rad/s)/(N m)].
     """
+    return _open_loop(bench, bench.mck(chosen, values), freq_hz)
+
+
+def _open_loop(bench: Bench, a: Assembly, freq_hz: np.ndarray) -> BenchFRF:
     f = check_freq(freq_hz)
-    a = bench.mck(chosen, values)
     H = freqresp(*speed_state_space(a), f)
     return BenchFRF(f, H, tuple(f"w_{b}" for b in a.bodies), tuple(m.input for m in bench.motors))
 
@@ -141,8 +144,8 @@ def closed_loop_frfs(bench: Bench, freq_hz: np.ndarray, gains: Gains | np.ndarra
         No speed-controlled motor, or more than one; a sampled drive.
     """
     s = _speed_motor(bench, drive)
-    ol = open_loop_frf(bench, freq_hz, chosen, values)
     a = bench.mck(chosen, values)
+    ol = _open_loop(bench, a, freq_hz)
     b = a.bodies.index(bench.motors[s].body)
     c_fb, c_ref = loop_terms(gains, 2.0 * np.pi * ol.freq, drive)     # (k,) or (n_sets, k)
     P = ol.H if c_fb.ndim == 1 else ol.H[:, :, None, :]              # (n_bodies, n_motors, [1,] k)
