@@ -169,7 +169,7 @@ def bench_requirements(
     from pipeline.cli.model import report_requirements
     from pipeline.io.benchfile import load_bench
     from pipeline.io.config import load_drive, load_requirements
-    from pipeline.model.benchfrf import bench_plant
+    from pipeline.model.benchfrf import bench_plant, controlled_motor
     from pipeline.model.requirements import requirement_metrics
 
     b = load_bench(bench)
@@ -179,7 +179,7 @@ def bench_requirements(
     values = requirement_metrics(bench_plant(b, chosen, drive=d), np.array([[kp, ki, kd, tf]]))
     sel = b.selection(chosen)
     label = ", ".join(f"{s.name} = {s.labels[sel[s.name]]}" for s in b.stages) or "its only selection"
-    ctrl = next(m for m in b.motors if m.control == "speed")
+    ctrl = controlled_motor(b)
     report_requirements(f"bench {b.name} ({label}; G6: {ctrl.body} under {ctrl.name}'s PID, G4: {b.bounded}, "
                         f"DR: {b.disturbance}'s torque)", label, gains, d, values, load_requirements(requirements),
                         fmt)
@@ -206,6 +206,7 @@ def bench_step(
     """
     from pipeline.io.benchfile import load_bench
     from pipeline.model.benchfrf import bench_step as simulate
+    from pipeline.model.benchfrf import controlled_motor, disturbance_motor
     from pipeline.model.timeresp import StepScenario, definitions, step_metrics
 
     if step == 0:
@@ -214,8 +215,9 @@ def bench_step(
     b = load_bench(bench)
     sc = StepScenario(step=step, torque_step=torque_step)
     values = step_metrics(simulate(b, Gains(kp, ki, kd, tf), sc, _chosen(gear)), sc, settling_band=settling_band)
-    body = next(m.body for m in b.motors if m.control == "speed")
-    dist = b.disturbance or next(m.name for m in b.motors if m.control == "torque")
+    body = controlled_motor(b).body
+    disturbing = disturbance_motor(b)          # the simulation above has refused a bench without one
+    dist = disturbing.name if disturbing else ""
     meaning = {k: v.replace("theta6'", f"{body}'s speed").replace("T1 step", f"{dist}'s torque step")
                for k, v in definitions("10-90", settling_band).items()}
     if fmt is ReportFormat.json:

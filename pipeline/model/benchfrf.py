@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.model.bench import Assembly, Bench, reduction
+from pipeline.model.bench import Assembly, Bench, Motor, reduction
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import check_freq, freqresp, loop_terms
 from pipeline.model.params import Gains
@@ -217,6 +217,43 @@ def bench_plant(bench: Bench, chosen: Mapping[str, str] | None = None, values: M
                  ol_freq_hz=np.sort(osc.imag / (2.0 * np.pi)), drive=drive)
 
 
+def controlled_motor(bench: Bench) -> Motor:
+    """The bench's one speed-controlled motor (:class:`~pipeline.model.bench.Motor`).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+
+    Returns
+    -------
+    Motor
+
+    Raises
+    ------
+    ConfigError
+        None, or more than one.
+    """
+    return bench.motors[_speed_motor(bench, IDEAL)]
+
+
+def disturbance_motor(bench: Bench) -> Motor | None:
+    """The torque-controlled motor whose torque disturbs the loop: ``[calibration] disturbance``, else the first.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+
+    Returns
+    -------
+    Motor or None
+        None when no motor is torque-controlled.
+    """
+    torque = [m for m in bench.motors if m.control == "torque"]
+    return next((m for m in torque if m.name == bench.disturbance), torque[0] if torque else None)
+
+
 def _speed_motor(bench: Bench, drive: Drive) -> int:
     """The index of the bench's one speed-controlled motor (a loop needs exactly one, and a continuous drive)."""
     speed = [i for i, m in enumerate(bench.motors) if m.control == "speed"]
@@ -317,12 +354,11 @@ def bench_step(bench: Bench, gains: Gains, scenario: StepScenario | None = None,
     from pipeline.model.timeresp import StepScenario, step_of
 
     sys = closed_loop_state_space(bench, gains, chosen, values)
-    torque = [m for m in bench.motors if m.control == "torque"]
-    dist = next((m for m in torque if m.name == bench.disturbance), torque[0] if torque else None)
+    dist = disturbance_motor(bench)
     if dist is None:
         msg = f"bench {bench.name!r}: the Fig. 24 scenario steps a torque-controlled motor, and it has none"
         raise ConfigError(msg)
-    body = next(m.body for m in bench.motors if m.control == "speed")
+    body = controlled_motor(bench).body
     if f"omega_{body}" not in sys.states:
         msg = f"bench {bench.name!r}: the controlled body {body!r} sits behind a gear (give it its own angle)"
         raise ConfigError(msg)
