@@ -20,6 +20,7 @@ from pipeline.cli.common import (
     Loop,
     ReportFormat,
     TableFormat,
+    emit_csv,
 )
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
@@ -121,7 +122,6 @@ def bench_frf(
     out: CSV_OUT = None,
 ) -> None:
     """A described bench's FRFs as CSV: f_hz, then OUTPUT/INPUT_re and _im for every body's speed and input."""
-    from pipeline.io.atomic import write_text_atomic
     from pipeline.io.benchfile import load_bench
     from pipeline.io.config import load_drive
     from pipeline.io.tables import columns_csv
@@ -139,12 +139,7 @@ def bench_frf(
             for j, u in enumerate(r.inputs):
                 cols += [f"{o}/{u}_re", f"{o}/{u}_im"]
                 data += [r.H[i, j].real, r.H[i, j].imag]
-    text = columns_csv(cols, data)
-    if out is None:
-        typer.echo(text, nl=False)
-    else:
-        write_text_atomic(out, text)
-        typer.echo(f"wrote {out}", err=True)
+    emit_csv(columns_csv(cols, data), out)
 
 
 def bench_requirements(

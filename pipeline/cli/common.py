@@ -97,6 +97,17 @@ DASK_TIMEOUT = Annotated[float, typer.Option("--dask-timeout", help="Seconds to 
                                                                    "[s].")]
 
 
+def emit_csv(text: str, out: Path | None) -> None:
+    """A CSV table to ``out`` (atomically, saying so on stderr), else to stdout."""
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    from pipeline.io.atomic import write_text_atomic
+
+    write_text_atomic(out, text)
+    typer.echo(f"wrote {out}", err=True)
+
+
 def jobs_help(work: str, default: str) -> str:
     """The help of ``--jobs``: one meaning in every command (the command's independent ``work``, locally)."""
     return f"Local worker processes for {work} (default: {default}); not used with --dask."

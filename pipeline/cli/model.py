@@ -25,8 +25,8 @@ from pipeline.cli.common import (
     ReportFormat,
     Response,
     TableFormat,
+    emit_csv,
 )
-from pipeline.io.atomic import write_text_atomic
 from pipeline.io.tables import columns_csv, to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains, GearPair
 
@@ -98,12 +98,7 @@ def model_frf(
     for i, name in enumerate(RESPONSES[response.value]):
         cols += [f"{name}_re", f"{name}_im"]
         data += [frf.H[i, 0].real, frf.H[i, 0].imag]
-    text = columns_csv(cols, data)
-    if out is None:
-        typer.echo(text, nl=False)
-    else:
-        write_text_atomic(out, text)
-        typer.echo(f"wrote {out}", err=True)
+    emit_csv(columns_csv(cols, data), out)
 
 
 def model_requirements(
