@@ -358,22 +358,7 @@ def reduction(bench: Bench, assembly: Assembly) -> np.ndarray:
     (n,) ndarray
         One factor per coordinate (dimensionless).
     """
-    nbr: dict[str, list[tuple[str, float]]] = {b.name: [] for b in bench.bodies}
-    for c in bench.couplings:
-        nbr[c.a].append((c.b, 1.0))
-        nbr[c.b].append((c.a, 1.0))
-    for g in bench.gears:
-        r = assembly.ratios[g.name]
-        nbr[g.a].append((g.b, 1.0 / r))
-        nbr[g.b].append((g.a, r))
-    first = bench.bodies[0].name
-    rigid, todo = {first: 1.0}, [first]
-    while todo:
-        here = todo.pop()
-        for other, f in nbr[here]:
-            if other not in rigid:
-                rigid[other] = rigid[here] * f
-                todo.append(other)
+    rigid = _walk(_links(bench, assembly.ratios, couplings=True), bench.bodies[0].name)
     return np.array([1.0 / rigid[c] for c in assembly.coordinates])
 
 
@@ -422,28 +407,45 @@ def _gear_map(bench: Bench, ratios: Mapping[str, float]) -> tuple[np.ndarray, tu
     (phi_b = phi_a / ratio, phi_a = ratio phi_b), found by walking the gears from it.
     """
     names = [b.name for b in bench.bodies]
-    links: dict[str, list[tuple[str, float]]] = {n: [] for n in names}
-    for g in bench.gears:
-        r = ratios[g.name]
-        links[g.a].append((g.b, 1.0 / r))
-        links[g.b].append((g.a, r))
+    links = _links(bench, ratios, couplings=False)
     factor: dict[str, tuple[str, float]] = {}
     kept: list[str] = []
     for n in names:
-        if n in factor:
-            continue
-        kept.append(n)
-        factor[n] = (n, 1.0)
-        todo = [n]
-        while todo:
-            here = todo.pop()
-            for other, f in links[here]:
-                if other not in factor:
-                    factor[other] = (n, factor[here][1] * f)
-                    todo.append(other)
+        if n not in factor:
+            kept.append(n)
+            factor |= {m: (n, f) for m, f in _walk(links, n).items()}
     col = {k: i for i, k in enumerate(kept)}
     T = np.zeros((len(names), len(kept)))
     for i, n in enumerate(names):
         k, f = factor[n]
         T[i, col[k]] = f
     return T, tuple(kept)
+
+
+def _links(bench: Bench, ratios: Mapping[str, float], *, couplings: bool) -> dict[str, list[tuple[str, float]]]:
+    """Each body's neighbours, with the factor from its angle to theirs in a rigid motion.
+
+    A gear's is 1/ratio (ratio walked backwards); a coupling's, where ``couplings``, is 1.
+    """
+    links: dict[str, list[tuple[str, float]]] = {b.name: [] for b in bench.bodies}
+    if couplings:
+        for c in bench.couplings:
+            links[c.a].append((c.b, 1.0))
+            links[c.b].append((c.a, 1.0))
+    for g in bench.gears:
+        r = ratios[g.name]
+        links[g.a].append((g.b, 1.0 / r))
+        links[g.b].append((g.a, r))
+    return links
+
+
+def _walk(links: Mapping[str, list[tuple[str, float]]], start: str) -> dict[str, float]:
+    """The bodies ``links`` reach from ``start``, each with its angle's factor to ``start``'s (1 there)."""
+    factor, todo = {start: 1.0}, [start]
+    while todo:
+        here = todo.pop()
+        for other, f in links[here]:
+            if other not in factor:
+                factor[other] = factor[here] * f
+                todo.append(other)
+    return factor
