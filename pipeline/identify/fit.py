@@ -14,12 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.errors import ParameterError
+from pipeline.model.benchfrf import BenchModel, Selection, bench_response_sensitivity
 from pipeline.model.drive import DRIVE_TIME_CONSTANTS, IDEAL, Drive
 from pipeline.model.params import DAMPING_KEYS, BenchParameters, Gains, GearPair
 from pipeline.model.responses import (
@@ -37,6 +38,8 @@ KNOWN_FRFS: dict[str, tuple[str, str, str]] = {
     **{n: (c.loop, c.input, o) for c in CHIRP_FRFS.values() for o, n in zip(c.outputs, c.names, strict=True)},
     "G4_DR": ("closed", "T1", "w4"),
 }
+#: What the fit varies: the paper's bench (Eq. 1, Table 1) or a described one (``docs/bench-format.md``).
+Model = TypeVar("Model", BenchParameters, BenchModel)
 _BOUNDS = (1e-6, 1e7)            # any parameter [SI]; the log is fitted
 LOWER_BOUND = _BOUNDS[0]
 FLOOR = 1e-4                     # start value for a parameter that is zero in the base set
@@ -52,11 +55,12 @@ class FitData:
     """One measured FRF restricted to its valid bins.
 
     ``chain`` multiplies the model FRF (input hold, sensor responses) so that both are seen the same way.
+    ``gears`` is the paper's gear pair, or a described bench's selection of gears ((stage, label) pairs).
     """
 
     test_id: str
     name: str
-    gears: GearPair
+    gears: GearPair | Selection
     gains: Gains | None
     freq: np.ndarray
     H: np.ndarray
@@ -88,13 +92,13 @@ class FitData:
             raise ParameterError(msg)
 
 
-def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
+def model_of(params: BenchParameters | BenchModel, d: FitData) -> np.ndarray:
     """The model FRF of ``d`` for ``params`` (times its measurement chain), on ``d.freq``.
 
     Parameters
     ----------
-    params : BenchParameters
-        The model.
+    params : BenchParameters or BenchModel
+        The model: the paper's bench, or a described one (``d.gears`` then its selection of gears).
     d : FitData
         An FRF's fit data.
 
@@ -105,15 +109,28 @@ def model_of(params: BenchParameters, d: FitData) -> np.ndarray:
     if d.loop == "closed" and d.gains is None:
         msg = f"test {d.test_id!r}: a closed-loop FRF needs the drive's gains"
         raise ParameterError(msg)
-    H = model_response(params, d.loop, d.input, (d.output,), d.gears, d.gains, d.freq, d.drive)[0]
+    if isinstance(params, BenchModel):
+        if isinstance(d.gears, GearPair):
+            msg = f"test {d.test_id!r}: a described bench's FRF names its gears by stage, not as a gear pair"
+            raise ParameterError(msg)
+        H = params.response(d.loop, d.input, (d.output,), d.gears, d.gains, d.freq, d.drive)[0]
+    elif isinstance(d.gears, GearPair):
+        H = model_response(params, d.loop, d.input, (d.output,), d.gears, d.gains, d.freq, d.drive)[0]
+    else:
+        msg = f"test {d.test_id!r}: the paper's bench needs a gear pair, got the selection {d.gears!r}"
+        raise ParameterError(msg)
     return H * d.chain
 
 
-def _check_free(free: tuple[str, ...], data: list[FitData]) -> None:
-    known = {f.name for f in fields(BenchParameters)} - {"k_GB1", "tau_G1", "tau_G2"}
+def _check_free(free: tuple[str, ...], data: list[FitData], base: BenchParameters | BenchModel) -> None:
+    if isinstance(base, BenchModel):
+        known, what = set(base.scalar_names), f"a scalar parameter of bench {base.bench.name!r}"
+    else:
+        known = {f.name for f in fields(BenchParameters)} - {"k_GB1", "tau_G1", "tau_G2"}
+        what = "a scalar Table 1 parameter"
     for name in free:
         if name not in known and name not in DRIVE_TIME_CONSTANTS:
-            msg = (f"free parameter {name!r}: not a scalar Table 1 parameter ({', '.join(sorted(known))}) or a "
+            msg = (f"free parameter {name!r}: not {what} ({', '.join(sorted(known))}) or a "
                    f"drive time constant ({', '.join(DRIVE_TIME_CONSTANTS)})")
             raise ParameterError(msg)
     if len(set(free)) != len(free):
@@ -141,7 +158,7 @@ def campaign_drive(data: list[FitData]) -> Drive:
     return next((d.drive for d in data if d.loop == "closed"), IDEAL)
 
 
-def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
+def start_value(name: str, base: BenchParameters | BenchModel, drive: Drive) -> float:
     """The centre of the global stage for a free parameter: its value in ``base`` (or ``drive``), or a floor.
 
     A bench parameter at zero starts at :data:`FLOOR`, a drive time constant at zero at :data:`DRIVE_START_S`.
@@ -150,7 +167,7 @@ def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
     ----------
     name : str
         The free parameter.
-    base : BenchParameters
+    base : BenchParameters or BenchModel
         The bench's values.
     drive : Drive
         The drive's values.
@@ -163,14 +180,14 @@ def start_value(name: str, base: BenchParameters, drive: Drive) -> float:
     return max(base_value(name, base, drive), DRIVE_START_S if name in DRIVE_TIME_CONSTANTS else FLOOR)
 
 
-def base_value(name: str, base: BenchParameters, drive: Drive) -> float:
+def base_value(name: str, base: BenchParameters | BenchModel, drive: Drive) -> float:
     """A free parameter's value before the fit: in ``base``, or for a drive time constant in ``drive``.
 
     Parameters
     ----------
     name : str
         The free parameter.
-    base : BenchParameters
+    base : BenchParameters or BenchModel
         The bench's values.
     drive : Drive
         The drive's values.
@@ -180,15 +197,17 @@ def base_value(name: str, base: BenchParameters, drive: Drive) -> float:
     float
         [SI]
     """
-    return float(getattr(drive if name in DRIVE_TIME_CONSTANTS else base, name))
+    if name in DRIVE_TIME_CONSTANTS:
+        return float(getattr(drive, name))
+    return base.value(name) if isinstance(base, BenchModel) else float(getattr(base, name))
 
 
 @dataclass
-class FitResult:
+class FitResult(Generic[Model]):
     """The identified parameters with their uncertainty and the fit's record."""
 
     free: tuple[str, ...]
-    params: BenchParameters
+    params: Model
     values: np.ndarray                # identified values [SI]
     ci_low: np.ndarray                # 95 % interval [SI]
     ci_high: np.ndarray
@@ -249,12 +268,12 @@ def _weights(coh: np.ndarray) -> np.ndarray:
     return np.sqrt(c / (1.0 - c))
 
 
-def residuals(params: BenchParameters, data: list[FitData]) -> np.ndarray:
+def residuals(params: BenchParameters | BenchModel, data: list[FitData]) -> np.ndarray:
     """Weighted log-magnitude and phase residuals of every FRF, concatenated.
 
     Parameters
     ----------
-    params : BenchParameters
+    params : BenchParameters or BenchModel
         The model.
     data : list of FitData
         The FRFs.
@@ -400,14 +419,14 @@ def correlated_covariance(J: np.ndarray, r: np.ndarray, sizes: list[int], lags: 
 
 
 @dataclass
-class Objective:
+class Objective(Generic[Model]):
     """The weighted residuals as a function of the log of the free parameters, counting its evaluations.
 
     A free drive time constant (:data:`DRIVE_TIME_CONSTANTS`) sets that key of every closed-loop FRF's drive.
     """
 
     data: list[FitData]
-    base: BenchParameters
+    base: Model
     free: tuple[str, ...]
     n_eval: int = 0
     _dA: list[np.ndarray] | None = None
@@ -420,7 +439,7 @@ class Objective:
     def _drive(self) -> list[int]:
         return [i for i, n in enumerate(self.free) if n in DRIVE_TIME_CONSTANTS]
 
-    def params_at(self, theta: np.ndarray) -> BenchParameters:
+    def params_at(self, theta: np.ndarray) -> Model:
         """The base parameters with the free bench parameters at exp(``theta``).
 
         Parameters
@@ -430,7 +449,8 @@ class Objective:
 
         Returns
         -------
-        BenchParameters
+        BenchParameters or BenchModel
+            As ``base``.
         """
         return self.base.with_values(**{self.free[i]: float(np.exp(theta[i])) for i in self._bench})
 
@@ -480,6 +500,9 @@ class Objective:
         sampled drive (no continuous state space) every column is a difference.
         """
         sampled = any(d.drive.sampled for d in self.data if d.loop == "closed")   # no state space to differentiate
+        if isinstance(self.base, BenchModel):      # a described bench: its dampings that C is affine in
+            affine = self.base.bench.affine_damping_names
+            return not sampled and all(self.free[i] in affine for i in self._bench)
         return not sampled and all(self.free[i].startswith(AFFINE_PREFIXES) for i in self._bench)
 
     def jac(self, theta: np.ndarray) -> np.ndarray:
@@ -499,17 +522,7 @@ class Objective:
         """
         params, data = self.params_at(theta), self.data_at(theta)
         bench = self._bench if self.analytic else []
-        names = tuple(self.free[i] for i in bench)
-        p = np.exp(theta[bench])
-        rows = []
-        if self._dA is None and bench:    # dA/dp does not depend on the free parameters' values: once per fit
-            self._dA = [affine_derivatives(params, d.loop, d.gears, d.gains, names, d.drive) for d in data]
-        for d, dA in zip(data, self._dA or [], strict=False):
-            H, dH = response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, names,
-                                         dA, d.drive)
-            g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_bench) d ln H / d ln p
-            w = _weights(d.coherence)[:, None]
-            rows += [w * g.real, w * g.imag]
+        rows = self._analytic_rows(params, data, theta, bench) if bench else []
         differenced = sorted(set(range(len(self.free))) - set(bench))
         if not differenced:               # every column analytic: the Jacobian as it is (its memory too)
             return np.concatenate(rows)
@@ -521,6 +534,35 @@ class Objective:
             step[i] = DRIVE_STEP
             J[:, i] = (self(theta + step) - self(theta - step)) / (2.0 * DRIVE_STEP)
         return J
+
+    def _analytic_rows(self, params: BenchParameters | BenchModel, data: list[FitData], theta: np.ndarray,
+                       bench: list[int]) -> list[np.ndarray]:
+        """The analytic columns of the free bench parameters ``bench``: per FRF, w Re and w Im of d ln H / d ln p."""
+        names = tuple(self.free[i] for i in bench)
+        p = np.exp(theta[bench])
+        rows = []
+        for k, d in enumerate(data):
+            H, dH = self._sensitivity(params, data, k, names)
+            g = (dH * p[:, None] / H[None, :]).T                     # (n_f, n_bench) d ln H / d ln p
+            w = _weights(d.coherence)[:, None]
+            rows += [w * g.real, w * g.imag]
+        return rows
+
+    def _sensitivity(self, params: BenchParameters | BenchModel, data: list[FitData], k: int, names: tuple[str, ...]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """FRF ``k``'s model response and its derivatives by the ``names``: the paper's bench's or a described one's."""
+        d = data[k]
+        if isinstance(params, BenchModel) and not isinstance(d.gears, GearPair):
+            return bench_response_sensitivity(params.bench, d.loop, d.input, d.output, dict(d.gears), d.gains, d.freq,
+                                              names, params.values, d.drive)
+        if not (isinstance(params, BenchParameters) and isinstance(d.gears, GearPair)):
+            msg = f"test {d.test_id!r}: the FRF's gears {d.gears!r} do not belong to the fitted bench"
+            raise ParameterError(msg)
+        if self._dA is None:              # dA/dp does not depend on the free parameters' values: once per fit
+            self._dA = [affine_derivatives(params, e.loop, e.gears, e.gains, names, e.drive)
+                        if isinstance(e.gears, GearPair) else np.empty(0) for e in data]
+        return response_sensitivity(params, d.loop, d.input, d.output, d.gears, d.gains, d.freq, names, self._dA[k],
+                                    d.drive)
 
     def jac_arg(self) -> Any:
         """What least_squares takes as ``jac``: the analytic Jacobian where there is one, else differences.
@@ -828,7 +870,7 @@ def misfit_text(name: str, m: dict[str, Any]) -> str:
             f"the modes there")
 
 
-def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any]]:
+def _per_frf(params: BenchParameters | BenchModel, data: list[FitData]) -> list[dict[str, Any]]:
     """The fit's quality per FRF: RMS residuals, the weighted residual, the peaks, a systematic misfit."""
     per = []
     for d in data:
@@ -846,19 +888,21 @@ def _per_frf(params: BenchParameters, data: list[FitData]) -> list[dict[str, Any
     return per
 
 
-def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...] = DAMPING_KEYS, *,
+def fit_damping(data: list[FitData], base: Model, free: tuple[str, ...] = DAMPING_KEYS, *,
                 start: dict[str, float] | None = None, n_starts: int = 12, seed: int = 0,
-                progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult:
+                progress: Callable[[int, int], None] | None = None, profile: bool = True) -> FitResult[Model]:
     """Fit the ``free`` parameters of ``base`` to the measured FRFs ``data``.
 
     Parameters
     ----------
     data : list of FitData
         The measured FRFs on their valid bins.
-    base : BenchParameters
-        Values of everything not freed (and the start of the global stage).
+    base : BenchParameters or BenchModel
+        Values of everything not freed (and the start of the global stage): the paper's bench, or a
+        described one (:class:`~pipeline.model.benchfrf.BenchModel`, its FRFs' gears selections of its stages).
     free : tuple of str
-        Scalar Table 1 names to fit (default: the eleven damping coefficients), and any of the drive's time
+        Scalar Table 1 names to fit (default: the eleven damping coefficients) or, on a described bench, its
+        scalar parameters (:attr:`~pipeline.model.bench.Bench.damping_names`), and any of the drive's time
         constants :data:`DRIVE_TIME_CONSTANTS` (set on every closed-loop FRF's drive).
     start : dict, optional
         Start values overriding ``base`` for the global stage's centre.
@@ -875,12 +919,13 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
     Returns
     -------
     FitResult
-        Values, 95 % intervals, correlation, identifiability, sensitivities, profile and per-FRF quality.
+        Values (``params`` of ``base``'s type), 95 % intervals, correlation, identifiability, sensitivities,
+        profile and per-FRF quality.
     """
     if not data:
         msg = "fit: no FRF to fit"
         raise ParameterError(msg)
-    _check_free(free, data)
+    _check_free(free, data, base)
     drive = campaign_drive(data)
     centre = np.array([max(float((start or {})[n]), FLOOR) if n in (start or {}) else start_value(n, base, drive)
                        for n in free])
@@ -911,7 +956,7 @@ def fit_damping(data: list[FitData], base: BenchParameters, free: tuple[str, ...
                      profile=prof, drive=fun.drive_at(theta))
 
 
-def bootstrap(data: list[FitData], result: FitResult, n: int, *, seed: int = 0) -> np.ndarray:
+def bootstrap(data: list[FitData], result: FitResult[Model], n: int, *, seed: int = 0) -> np.ndarray:
     """Bootstrap over FRFs: refit ``n`` times on FRFs drawn with replacement, starting from the optimum.
 
     Returns the (n, n_free) refitted values; their 2.5 and 97.5 percentiles are a 95 % interval that

@@ -29,6 +29,7 @@ damping to ground at a gear's output adds c / ratio^2 to the gear's input.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -226,6 +227,19 @@ class Bench:
         used = {n for q in qs if q is not None for n in q.names}
         return tuple(n for n in self.parameters if n in used)
 
+    @functools.cached_property
+    def affine_damping_names(self) -> tuple[str, ...]:
+        """The damping parameters C is affine in: at most once in each damping, in no inertia, stiffness or ratio.
+
+        For these, dC/dp = C(p = 1) - C(p = 0) exactly, what the fit's analytic Jacobian uses.
+        """
+        damp = [q for q in [b.damping for b in self.bodies] + [c.damping for c in self.couplings] if q is not None]
+        other = [b.inertia for b in self.bodies] + [c.stiffness for c in self.couplings] + \
+            [c.inertia for c in self.couplings if c.inertia is not None] + [g.ratio for g in self.gears]
+        elsewhere = {n for q in other for n in q.names}
+        return tuple(n for n in self.damping_names
+                     if n not in elsewhere and all(q.names.count(n) <= 1 for q in damp))
+
     def selection(self, chosen: Mapping[str, str] | None = None) -> dict[str, int]:
         """Each stage's selected gear index: ``chosen`` (stage -> label), else the stage's default.
 
@@ -316,6 +330,42 @@ class Bench:
                    "its own, of a coupling or through a gear)")
             raise ConfigError(msg) from None
         return Assembly(M=M, C=C, K=K, E=E, coordinates=kept, ratios=ratios, bodies=tuple(index), rows=T)
+
+    def damping_derivatives(self, names: Sequence[str], chosen: Mapping[str, str] | None = None,
+                            values: Mapping[str, Any] | None = None) -> np.ndarray:
+        """dC/dp of the assembled damping matrix for each parameter p of ``names`` [1, per N m s/rad].
+
+        Each damping that p is a factor of adds the product of its other factors times its a a' (as
+        :meth:`mck` assembles it), so that the result is exact for p among :attr:`affine_damping_names`.
+
+        Parameters
+        ----------
+        names : sequence of str
+            Parameters.
+        chosen : mapping, optional
+            Stage -> gear label.
+        values : mapping, optional
+            Parameter values that replace the description's.
+
+        Returns
+        -------
+        (n_names, n, n) ndarray
+            In the kept coordinates.
+        """
+        sel = self.selection(chosen)
+        par = {**self.parameters, **(values or {})}
+        T, _ = _gear_map(self, {g.name: g.ratio.value(par, sel) for g in self.gears})
+        index = {b.name: i for i, b in enumerate(self.bodies)}
+        shapes = [(b.damping, T[index[b.name]]) for b in self.bodies if b.damping is not None]
+        shapes += [(c.damping, T[index[c.b]] - T[index[c.a]]) for c in self.couplings if c.damping is not None]
+        out = np.zeros((len(names), T.shape[1], T.shape[1]))
+        for k, name in enumerate(names):
+            for q, a in shapes:
+                for i, (_, n, _) in enumerate(q.factors):
+                    if n == name:
+                        rest = Quantity(q.where, q.factors[:i] + q.factors[i + 1:])
+                        out[k] += rest.value(par, sel) * np.outer(a, a)
+        return out
 
     def modes_hz(self, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
                  ) -> np.ndarray:

@@ -18,7 +18,7 @@ the disturbance FRFs are the bodies' own speeds, G4_DR and G6_DR (Eq. 13).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -157,6 +157,226 @@ def closed_loop_frfs(bench: Bench, freq_hz: np.ndarray, gains: Gains | np.ndarra
         else np.zeros((P.shape[0], 0, *c_fb.shape), dtype=complex)
     return (BenchFRF(ol.freq, rst[:, None], ol.outputs, ("w_ref",)),
             BenchFRF(ol.freq, dr, ol.outputs, tuple(bench.motors[i].input for i in torque)))
+
+
+#: A choice of a described bench's gears, hashable: (stage, gear label) pairs.
+Selection = tuple[tuple[str, str], ...]
+
+
+def bench_response(bench: Bench, loop: str, inp: str, outputs: tuple[str, ...], chosen: Mapping[str, str] | None,
+                   gains: Gains | None, freq_hz: np.ndarray, values: Mapping[str, Any] | None = None,
+                   drive: Drive = IDEAL) -> np.ndarray:
+    """The model FRF of body speeds ``outputs`` to ``inp`` on a described bench, as a test measures it.
+
+    The counterpart of :func:`pipeline.model.responses.model_response` for any bench: the speeds are the
+    bodies' own (not reduced to a shaft), so that an encoder's FRF is compared with its body's.  The open
+    loop is solved in second-order form per frequency (Z = K - w^2 M + j w C, P = j w R Z^-1 E, R the bodies'
+    rows; equal to :func:`open_loop_frf`'s state space to round-off), the closed loop by the loop algebra of
+    :func:`closed_loop_frfs`.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    loop : {"open", "closed"}
+        Every motor torque-controlled, or the speed-controlled motor's PID closed around its body.
+    inp : str
+        A motor's torque input (``T_load``) [N m]; in the closed loop a torque-controlled motor's, or
+        ``w_ref`` [rad/s].
+    outputs : tuple of str
+        ``w_BODY`` speeds [rad/s].
+    chosen : mapping or None
+        Stage -> gear label.
+    gains : Gains or None
+        The PID; required in the closed loop.
+    freq_hz : (k,) ndarray
+        Frequencies [Hz] > 0.
+    values : mapping, optional
+        Parameter values that replace the description's.
+    drive : Drive
+        The drive around the PID (continuous).
+
+    Returns
+    -------
+    (n_out, k) complex ndarray
+        (rad/s)/(N m), or (rad/s)/(rad/s) over ``w_ref``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown loop, input or output, or a closed loop without gains.
+    """
+    a = bench.mck(chosen, values)
+    w = 2.0 * np.pi * check_freq(freq_hz)
+    _, _, P = _second_order(a, w)
+    rows = _output_rows(bench, outputs)
+    return np.stack([_measured(bench, a, P, P[:, y], loop, inp, gains, w, drive) for y in rows])
+
+
+def bench_response_sensitivity(bench: Bench, loop: str, inp: str, output: str, chosen: Mapping[str, str] | None,
+                               gains: Gains | None, freq_hz: np.ndarray, names: tuple[str, ...],
+                               values: Mapping[str, Any] | None = None, drive: Drive = IDEAL
+                               ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`bench_response` of one output and its derivatives with respect to damping parameters.
+
+    C affine in each parameter p (:attr:`~pipeline.model.bench.Bench.affine_damping_names`), the open
+    loop's derivative is dP/dp = w^2 R Z^-1 (dC/dp) Z^-1 E; the closed loop's follow from P's by the loop
+    algebra (the quotient rule on :func:`closed_loop_frfs`' formulas).
+
+    Parameters
+    ----------
+    bench, loop, inp, chosen, gains, freq_hz, values, drive
+        As :func:`bench_response`.
+    output : str
+        One ``w_BODY`` speed.
+    names : tuple of str
+        Damping parameters, each in :attr:`~pipeline.model.bench.Bench.affine_damping_names`.
+
+    Returns
+    -------
+    H : (k,) complex ndarray
+        The response (as :func:`bench_response`).
+    dH : (n_names, k) complex ndarray
+        dH/dp [response per N m s/rad].
+
+    Raises
+    ------
+    ConfigError
+        A parameter C is not affine in, or what :func:`bench_response` refuses.
+    """
+    bad = [n for n in names if n not in bench.affine_damping_names]
+    if bad:
+        msg = f"bench {bench.name!r}: no analytic derivative for {bad[0]!r} (not a damping C is affine in)"
+        raise ConfigError(msg)
+    a = bench.mck(chosen, values)
+    w = 2.0 * np.pi * check_freq(freq_hz)
+    Z, ZE, P = _second_order(a, w)
+    y = _output_rows(bench, (output,))[0]
+    H = _measured(bench, a, P, P[:, y], loop, inp, gains, w, drive)
+    s = _speed_motor(bench, drive) if loop == "closed" else 0
+    b = a.bodies.index(bench.motors[s].body)
+    R = a.rows[[y, b]].T.astype(complex)                                     # the two bodies the loop needs
+    RZ = np.swapaxes(np.linalg.solve(np.swapaxes(Z, 1, 2), np.broadcast_to(R, (w.size, *R.shape))), 1, 2)
+    dC = bench.damping_derivatives(names, chosen, values)
+    dP = (w**2)[None, :, None, None] * ((RZ[None] @ dC[:, None]) @ ZE[None])   # (p, k, [y, b], m)
+    if loop == "open":
+        return H, dP[:, :, 0, _input_index(bench, tuple(m.input for m in bench.motors), inp)]
+    assert gains is not None                       # _measured refused a closed loop without gains
+    c_fb, c_ref = loop_terms(gains, w, drive)
+    den = 1.0 + P[:, b, s] * c_fb
+    dy, db = dP[:, :, 0], dP[:, :, 1]
+    if inp == "w_ref":
+        return H, c_ref * (dy[..., s] / den - P[:, y, s] * c_fb * db[..., s] / den**2)
+    j = _input_index(bench, tuple(m.input for m in bench.motors), inp)
+    return H, (dy[..., j] - c_fb * (dy[..., s] * P[:, b, j] + P[:, y, s] * db[..., j]) / den
+               + P[:, y, s] * c_fb**2 * P[:, b, j] * db[..., s] / den**2)
+
+
+def _second_order(a: Assembly, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Z = K - w^2 M + j w C per frequency (k, n, n), Z^-1 E (k, n, m) and P = j w R Z^-1 E (k, n_bodies, m)."""
+    Z = a.K[None] - (w**2)[:, None, None] * a.M[None] + 1j * w[:, None, None] * a.C[None]
+    ZE = np.linalg.solve(Z, np.broadcast_to(a.E.astype(complex), (w.size, *a.E.shape)))
+    return Z, ZE, 1j * w[:, None, None] * (a.rows[None] @ ZE)
+
+
+def _output_rows(bench: Bench, outputs: tuple[str, ...]) -> list[int]:
+    names = tuple(f"w_{b.name}" for b in bench.bodies)
+    bad = [o for o in outputs if o not in names]
+    if bad:
+        msg = f"bench {bench.name!r}: output {bad[0]!r} is not a body's speed ({', '.join(names)})"
+        raise ConfigError(msg)
+    return [names.index(o) for o in outputs]
+
+
+def _measured(bench: Bench, a: Assembly, P: np.ndarray, Py: np.ndarray, loop: str, inp: str, gains: Gains | None,
+              w: np.ndarray, drive: Drive) -> np.ndarray:
+    """One body's FRF to ``inp`` from the open loop P (k, n_bodies, m) and that body's row Py (k, m) of it."""
+    motors = tuple(m.input for m in bench.motors)
+    if loop == "open":
+        return Py[:, _input_index(bench, motors, inp)]
+    if loop != "closed" or gains is None:
+        msg = f"bench {bench.name!r}: loop {loop!r}: expected 'open', or 'closed' with the drive's gains"
+        raise ConfigError(msg)
+    s = _speed_motor(bench, drive)
+    b = a.bodies.index(bench.motors[s].body)
+    c_fb, c_ref = loop_terms(gains, w, drive)
+    den = 1.0 + P[:, b, s] * c_fb
+    if inp == "w_ref":
+        return Py[:, s] * c_ref / den
+    torque = tuple(m.input for m in bench.motors if m.control == "torque")
+    j = motors.index(torque[_input_index(bench, torque, inp)])
+    return Py[:, j] - Py[:, s] * c_fb * P[:, b, j] / den
+
+
+def _input_index(bench: Bench, inputs: tuple[str, ...], inp: str) -> int:
+    if inp not in inputs:
+        msg = f"bench {bench.name!r}: input {inp!r}: expected one of {', '.join(inputs) or 'none'} in this loop"
+        raise ConfigError(msg)
+    return inputs.index(inp)
+
+
+@dataclass(frozen=True, eq=False)
+class BenchModel:
+    """A described bench with values for some of its parameters: what the fit varies on any bench.
+
+    The paper's :class:`~pipeline.model.params.BenchParameters` plays this part for Eq. 1; this one holds a
+    :class:`~pipeline.model.bench.Bench` and the values that replace its description's (a fit's damping).
+
+    Attributes
+    ----------
+    bench : Bench
+        The description.
+    values : dict of str to float
+        Parameter values [SI] that replace the description's.
+    """
+
+    bench: Bench
+    values: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def scalar_names(self) -> tuple[str, ...]:
+        """The parameters with one number (not one per gear): those a fit may free."""
+        return tuple(n for n, v in self.bench.parameters.items() if isinstance(v, int | float))
+
+    def value(self, name: str) -> float:
+        """A scalar parameter's value [SI]; ConfigError for an unknown or a per-gear one."""
+        if name not in self.scalar_names:
+            msg = (f"bench {self.bench.name!r}: no scalar parameter {name!r} "
+                   f"({', '.join(self.scalar_names) or 'none'})")
+            raise ConfigError(msg)
+        return float(self.values.get(name, self.bench.parameters[name]))
+
+    def with_values(self, **values: float) -> BenchModel:
+        """The model with ``values`` replacing its own (unknown names refused when it is assembled)."""
+        return BenchModel(self.bench, {**self.values, **{k: float(v) for k, v in values.items()}})
+
+    def response(self, loop: str, inp: str, outputs: tuple[str, ...], gears: Selection, gains: Gains | None,
+                 freq_hz: np.ndarray, drive: Drive = IDEAL) -> np.ndarray:
+        """:func:`bench_response` of this model in the selection ``gears``."""
+        return bench_response(self.bench, loop, inp, outputs, dict(gears), gains, freq_hz, self.values, drive)
+
+
+def rigid_speeds(bench: Bench, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
+                 ) -> np.ndarray:
+    """Each body's speed [rad/s] when the bench turns rigidly, the controlled motor's body at 1 rad/s.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench (one speed-controlled motor).
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    (n_bodies,) ndarray
+        In the description's order of the bodies.
+    """
+    a = bench.mck(chosen, values)
+    red = _body_reduction(bench, a)
+    return red[a.bodies.index(controlled_motor(bench).body)] / red
 
 
 def _body_reduction(bench: Bench, a: Assembly) -> np.ndarray:

@@ -7,7 +7,7 @@ estimator's bias).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,7 @@ from pipeline.identify.fit import PRECISE_HALF_WIDTH, FitData, misfit_text, mode
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.drive import DRIVE_TIME_CONSTANTS
 from pipeline.model.params import DAMPING_KEYS
-from pipeline.model.responses import CHIRP_FRFS, model_response
+from pipeline.model.responses import CHIRP_FRFS
 from pipeline.signals.chain import MeasurementChain
 from pipeline.stages.base import Progress, StageOutcome
 
@@ -104,8 +104,8 @@ def _arrays(fit: CampaignFit, chain: MeasurementChain) -> dict[str, np.ndarray]:
         dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
         arrays[f"{key}/dense_freq"] = dense
         seen = chain.through(d.drive).response(dense, d.input, d.output)
-        arrays[f"{key}/dense_model"] = model_response(res.params, d.loop, d.input, (d.output,), d.gears, d.gains,
-                                                      dense, d.drive)[0] * seen
+        arrays[f"{key}/dense_model"] = model_of(res.params, replace(d, freq=dense, H=dense, coherence=dense,
+                                                                    chain=seen))
         if fit.factors:
             arrays[f"{key}/estimator_bias"] = fit.factors[i]
     return arrays
