@@ -3,9 +3,8 @@
 Every :class:`~pipeline.errors.BenchcalError` and every usage error becomes one line on stderr
 (``error: ...``) and exit code 2; nothing prints a traceback for bad input.  The commands live one group to a
 module (:mod:`pipeline.cli.data`, :mod:`~pipeline.cli.stages`, :mod:`~pipeline.cli.campaigns`,
-:mod:`~pipeline.cli.tuning`, :mod:`~pipeline.cli.hil`, :mod:`~pipeline.cli.model`, :mod:`~pipeline.cli.bench`) as
-plain functions, and are
-registered here.
+:mod:`~pipeline.cli.tuning`, :mod:`~pipeline.cli.hil`, :mod:`~pipeline.cli.model`, :mod:`~pipeline.cli.bench`,
+:mod:`~pipeline.cli.benchid`) as plain functions, and are registered here.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ try:  # typer >= 0.20 vendors its own click
 except ImportError:  # pragma: no cover - older typer on plain click
     from click import exceptions as _cx  # type: ignore[no-redef]
 
-from pipeline.cli import bench, campaigns, data, hil, model, stages, tuning
+from pipeline.cli import bench, benchid, campaigns, data, hil, model, stages, tuning
 from pipeline.cli.common import one_line
 from pipeline.errors import BenchcalError, ConfigError
 
@@ -136,6 +135,7 @@ bench_app.command("modes")(bench.bench_modes)
 bench_app.command("frf")(bench.bench_frf)
 bench_app.command("requirements")(bench.bench_requirements)
 bench_app.command("step")(bench.bench_step)
+bench_app.command("identify")(benchid.bench_identify)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,113 @@
+"""``benchcal bench identify``: which of a described bench's damping coefficients a chirp programme identifies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.cli.bench import BENCH_ARG, GEAR, _chosen
+from pipeline.cli.common import KD, KI, KP, TF, TableFormat
+from pipeline.errors import ConfigError
+from pipeline.io.tables import to_csv, to_json, to_table
+from pipeline.model.params import TABLE3, Gains
+
+COLUMNS = ("parameter", "truth", "fitted", "ci_low", "ci_high", "identifiable", "covered", "error_pct")
+
+
+def _truth(items: list[str] | None) -> dict[str, float]:
+    out = {}
+    for item in items or []:
+        name, eq, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value) if eq and name.strip() else float("nan")
+        except ValueError:
+            out[name.strip()] = float("nan")
+        if not out[name.strip()] >= 0:
+            msg = f"--set: expected NAME=VALUE with a damping >= 0 [N m s/rad], got {item!r}"
+            raise ConfigError(msg)
+    return out
+
+
+def bench_identify(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    truth: Annotated[list[str] | None, typer.Option(
+        "--set", help="NAME=VALUE: a damping of the simulated bench [N m s/rad] (repeat; default the description's). "
+        "The fit starts from the description's.")] = None,
+    free: Annotated[list[str] | None, typer.Option(
+        "--free", help="A damping coefficient to fit (repeat; default every one the description has). The others "
+        "are held at the truth.")] = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    f_min: Annotated[float, typer.Option("--f-min", help="The chirps' lowest frequency [Hz].")] = 1.0,
+    f_max: Annotated[float, typer.Option("--f-max", help="The chirps' highest frequency [Hz].")] = 400.0,
+    sweep: Annotated[float, typer.Option("--sweep", help="Each chirp's duration [s].")] = 60.0,
+    fs: Annotated[float, typer.Option("--fs", help="Sample rate [Hz] (also the inputs' hold).")] = 5000.0,
+    swing: Annotated[float, typer.Option(
+        "--swing", help="The speed swing [rad/s] the torque chirps give the bench's rigid motion at --f-min, and "
+        "the reference chirp's amplitude.")] = 5.0,
+    torque_noise: Annotated[float, typer.Option("--torque-noise", help="RMS of the unmeasured broadband torque on "
+                                                "every motor [N m].")] = 0.05,
+    seed: Annotated[int, typer.Option(help="Seed of the noise and the encoders' zero angles.")] = 0,
+    fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
+    out: Annotated[Path | None, typer.Option("--out", help="Also write the table as CSV here (atomically).")] = None,
+) -> None:
+    """Simulate a chirp programme on a described bench and fit its damping: what the programme identifies.
+
+    The three chirps (open-loop torque on the speed-controlled motor, its speed reference, the disturbance
+    motor's torque) are simulated on the bench at the truth, every encoder's speed logged; their Welch FRFs
+    are fitted with the bench's damping coefficients free, starting from the description's values.  Each
+    coefficient with its truth, fit, 95 % interval, whether it is identifiable and whether the interval
+    covers the truth.  A fit of many coefficients the data do not see takes long (the thruster's 22: minutes);
+    ``--free`` narrows it.
+    """
+    from pipeline.cli.progress import progress_bar
+    from pipeline.identify.benchid import BenchProgramme, identify_bench
+    from pipeline.io.atomic import write_text_atomic
+    from pipeline.io.benchfile import load_bench
+    from pipeline.signals.benchchirp import BenchNoise
+
+    _check_band(f_min, f_max, sweep, fs, swing)
+    b = load_bench(bench)
+    sel = b.selection(_chosen(gear))
+    selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
+    programme = BenchProgramme(selections=(selection,), gains=Gains(kp, ki, kd, tf), f_min_hz=f_min, f_max_hz=f_max,
+                               sweep_s=sweep, fs=fs, swing_rad_s=swing,
+                               noise=BenchNoise(torque_nm=torque_noise))
+    bar, report = progress_bar(f"identify {b.name}")
+    with bar:
+        ident = identify_bench(b, programme, truth=_truth(truth), free=tuple(free) if free else None, seed=seed,
+                               progress=report)
+    rows = ident.rows()
+    if out is not None:
+        write_text_atomic(out, to_csv(rows, COLUMNS))
+    if fmt is not TableFormat.table:
+        typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, COLUMNS), nl=False)
+        return
+    n_frf = sum(len(e.outputs) for e in ident.estimates)
+    typer.echo(f"bench {b.name}: {len(ident.estimates)} chirps, {n_frf} FRFs, {ident.result.n_residuals // 2} bins "
+               f"fitted; gears {dict(selection) or 'its only selection'}")
+    typer.echo(to_table(rows, COLUMNS, digits=4), nl=False)
+    typer.echo(_summary(rows))
+
+
+def _check_band(f_min: float, f_max: float, sweep: float, fs: float, swing: float) -> None:
+    for name, value in (("--f-min", f_min), ("--sweep", sweep), ("--fs", fs), ("--swing", swing)):
+        if not value > 0:
+            msg = f"expected a value > 0, got {value}"
+            raise typer.BadParameter(msg, param_hint=name)
+    if not f_max > f_min or not f_max < fs / 2:
+        msg = f"expected --f-min < --f-max < --fs/2 ({fs / 2:g} Hz), got {f_max}"
+        raise typer.BadParameter(msg, param_hint="--f-max")
+
+
+def _summary(rows: list[dict]) -> str:
+    ok = [r for r in rows if r["identifiable"]]
+    covered = sum(1 for r in ok if r["covered"])
+    worst = max((abs(r["error_pct"]) for r in ok if r["error_pct"] is not None), default=0.0)
+    return (f"{len(ok)} of {len(rows)} identifiable; {covered} of {len(ok)} intervals cover the truth; "
+            f"largest error {worst:.2g} %")
