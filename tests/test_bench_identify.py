@@ -1,4 +1,5 @@
-"""Damping identified on a described bench (#38): the model side, its derivatives, the simulated chirps, the fit."""
+"""A described bench identified and tuned (#38): the model side, its derivatives, the simulated chirps, the fit,
+the calibration's search."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ from pipeline.io.benchfile import load_bench
 from pipeline.model.benchdoc import parse_bench
 from pipeline.model.benchfrf import (
     BenchModel,
+    StageGears,
+    bench_plant,
     bench_response,
     bench_response_sensitivity,
     closed_loop_frfs,
@@ -24,8 +27,10 @@ from pipeline.model.benchfrf import (
     rigid_speeds,
 )
 from pipeline.model.params import TABLE1, TABLE3, GearPair
+from pipeline.model.requirements import requirement_metrics
 from pipeline.model.responses import model_response
 from pipeline.signals.benchchirp import BenchNoise, estimate_chirp
+from pipeline.tune.grid import Axis, tune
 
 F = np.geomspace(0.5, 400.0, 60)
 
@@ -230,7 +235,7 @@ def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], 
     lines = csv.read_text().splitlines()
     assert lines[0] == "parameter,truth,fitted,ci_low,ci_high,identifiable,covered,error_pct"
     assert [line.split(",")[0] for line in lines[1:]] == ["C1.damping", "C2.damping"]
-    rc, out, _ = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "20", "--f-max", "200", "--format",
+    rc, out, _ = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--format",
                       "json", "--set", "C1.damping=7", "--free", "C1.damping")
     rows = {r["parameter"]: r for r in json.loads(out)}
     assert rc == 0
@@ -252,3 +257,68 @@ def test_bench_identify_refuses_bad_options(capsys: pytest.CaptureFixture[str], 
     assert out == ""
     assert says in err
     assert len(err.strip().splitlines()) == 1
+
+
+_SMALL_GRID = {"kp": Axis(0.3, 10.0, 8), "ki": Axis(5.0, 400.0, 8), "kd": Axis(0.0, 3.0, 4, "lin"),
+               "tf": Axis(0.01, 100.0, 3)}
+
+
+def test_the_tune_through_the_description_is_the_tune_through_table_1() -> None:
+    """The calibration's search (grid, refinement, cover) on the paper's bench described as data and on
+    Table 1, robust over 3:4 and 5:5 and scheduled: the same gain sets, margins and Table 2 metrics to 1e-9,
+    the same binding requirement."""
+    bench = BenchModel(load_bench("paper-dct-mt"))
+    pairs = [GearPair(3, 4), GearPair(5, 5)]
+    stages = [StageGears((("g1", "3"), ("g2", "4"))), StageGears((("g1", "5"), ("g2", "5")))]
+    assert [str(s) for s in stages] == ["g1=3 g2=4", "g1=5 g2=5"]
+    for mode in ("robust", "scheduled"):
+        ref = tune(TABLE1, pairs, mode=mode, grid=_SMALL_GRID)
+        got = tune(bench, stages, mode=mode, grid=_SMALL_GRID)
+        np.testing.assert_allclose(np.array(got.sets), np.array(ref.sets), rtol=1e-12)
+        for p, s in zip(pairs, stages, strict=True):
+            assert got.worst_margin[str(s)] == pytest.approx(ref.worst_margin[str(p)], rel=1e-9, abs=1e-12)
+            assert got.best[str(s)].binding == ref.best[str(p)].binding
+            assert len(got.metrics[str(s)]) == 7      # Table 2's; the paper's tune adds its Fig. 24 step metrics
+            for k, v in got.metrics[str(s)].items():
+                assert v == pytest.approx(ref.metrics[str(p)][k], rel=1e-9), k
+        assert got.binding == ref.binding
+        assert got.feasible == ref.feasible
+    with pytest.raises(ConfigError, match="not the gears of the bench tuned"):
+        tune(bench, pairs, grid=_SMALL_GRID)
+
+
+def test_the_thruster_is_tuned_on_its_own_loop() -> None:
+    """On the thruster the chosen set's metrics are Table 2's on its plant (``bench_plant``), and no set of the
+    grid has a better worst margin than the one chosen."""
+    thr = load_bench("thruster")
+    grid = {"kp": Axis(0.005, 0.5, 8), "ki": Axis(0.1, 10.0, 8), "kd": Axis(0.0, 0.002, 3, "lin"),
+            "tf": Axis(0.0005, 0.01, 3)}
+    res = tune(BenchModel(thr), [StageGears()], grid=grid)
+    [chosen] = res.sets
+    metrics = requirement_metrics(bench_plant(thr), chosen[None, :])
+    assert res.metrics["default"] == pytest.approx({k: float(v[0]) for k, v in metrics.items()}, rel=1e-12)
+    assert res.worst_margin["default"] >= res.grid_worst.max() - 1e-12
+
+
+@pytest.mark.parametrize(("args", "code", "says"), [
+    (("paper-dct-mt", "--gear", "g1=5", "--gear", "g2=5"), 0, "0.9729"),
+    (("back-to-back", "--all-gears", "--format", "json"), 1, '"gears": "default"'),
+])
+def test_bench_tune_on_the_command_line(capsys: pytest.CaptureFixture[str], args: tuple[str, ...], code: int,
+                                        says: str) -> None:
+    """``benchcal bench tune``: on the paper's bench in 5:5 the gains ``benchcal tune --gears 5:5`` gives (0.9729,
+    57.97, 1.167, 3.162); on the back-to-back bench under the paper's Table 2 and grid, the verdict (exit 1)."""
+    rc, out, _ = _run(capsys, "bench", "tune", *args)
+    assert rc == code
+    assert says in out
+
+
+def test_bench_tune_refuses_what_it_cannot_do(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    req = tmp_path / "req.toml"
+    req.write_text("step_overshoot_pct_max = 5.0\n")
+    for args, says in ((("--requirements", str(req)), "time-domain limits are evaluated on the paper's bench only"),
+                       (("--mode", "single"), "expected robust or scheduled")):
+        rc, out, err = _run(capsys, "bench", "tune", "thruster", *args)
+        assert rc == 2
+        assert out == ""
+        assert says in err

@@ -1,4 +1,4 @@
-"""``benchcal bench identify``: which of a described bench's damping coefficients a chirp programme identifies."""
+"""``benchcal bench identify`` and ``bench tune``: a described bench's damping from chirps, and its PID's gains."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from pipeline.cli.bench import BENCH_ARG, GEAR, _chosen
-from pipeline.cli.common import KD, KI, KP, TF, TableFormat
+from pipeline.cli.common import DRIVE, KD, KI, KP, TF, ReportFormat, TableFormat, TuneMode
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains
@@ -111,3 +111,65 @@ def _summary(rows: list[dict]) -> str:
     worst = max((abs(r["error_pct"]) for r in ok if r["error_pct"] is not None), default=0.0)
     return (f"{len(ok)} of {len(rows)} identifiable; {covered} of {len(ok)} intervals cover the truth; "
             f"largest error {worst:.2g} %")
+
+
+def bench_tune(
+    bench: BENCH_ARG,
+    gear: GEAR = None,
+    all_gears: Annotated[bool, typer.Option("--all-gears", help="Every selection of the stages' gears (default: "
+                                            "the one --gear gives).")] = False,
+    requirements: Annotated[Path | None, typer.Option(
+        "--requirements", help="Requirements TOML (Table 2 keys); default Table 2.")] = None,
+    grid: Annotated[Path | None, typer.Option("--grid", help="Gain grid TOML: [kp] min, max, n, scale; ... "
+                                              "(default the paper's, around Table 3).")] = None,
+    mode: Annotated[TuneMode, typer.Option(help="robust (one set for every selection) or scheduled (a set each).")
+                    ] = TuneMode.robust,
+    max_sets: Annotated[int | None, typer.Option("--max-sets", min=1, help="The drive holds this many gain sets.")
+                        ] = None,
+    drive: DRIVE = None,
+    fmt: Annotated[ReportFormat, typer.Option("--format", help="Output format.")] = ReportFormat.table,
+) -> None:
+    """Brute-force PID calibration on a described bench: Table 2 over a gain grid, refined, per selection of gears.
+
+    The search of ``benchcal tune`` (the grid, the local refinement, the fewest sets that pass), with the
+    bench's loop (``[calibration]``: G6 the controlled body, G4 the bounded one, DR the disturbance motor's
+    torque).  Frequency-domain requirements only.  Exit code 0 when every selection passes, 1 when one does not.
+    """
+    import itertools
+
+    from pipeline.cli.progress import progress_bar
+    from pipeline.io.benchfile import load_bench
+    from pipeline.io.config import load_drive, load_requirements, read_toml
+    from pipeline.model.benchfrf import BenchModel, StageGears
+    from pipeline.tune.grid import grid_from_mapping, tune
+
+    if mode is TuneMode.single:
+        msg = "expected robust or scheduled (a described bench's single selection is robust)"
+        raise typer.BadParameter(msg, param_hint="--mode")
+    b = load_bench(bench)
+    req = load_requirements(requirements)
+    if req.time_limits():
+        msg = f"{requirements}: time-domain limits are evaluated on the paper's bench only; give Table 2's keys"
+        raise ConfigError(msg)
+    sel = b.selection(_chosen(gear))
+    choices = itertools.product(*[s.labels for s in b.stages]) if all_gears else \
+        [tuple(s.labels[sel[s.name]] for s in b.stages)]
+    pairs = [StageGears(tuple(zip([s.name for s in b.stages], c, strict=True))) for c in choices]
+    axes = grid_from_mapping(read_toml(grid), source=str(grid)) if grid else None
+    bar, report = progress_bar(f"tune {b.name}")
+    with bar:
+        res = tune(BenchModel(b), pairs, mode=mode.value, max_sets=max_sets, requirements=req, grid=axes,
+                   drive=load_drive(drive, None), progress=report)
+    rows = [{"gears": p, "set": res.assignment[p] + 1, "worst_margin": res.worst_margin[p],
+             "binding": res.best[p].binding, "passes": res.worst_margin[p] >= 0.0} for p in res.worst_margin]
+    sets = [{"set": i + 1, "kp": g[0], "ki": g[1], "kd": g[2], "tf": g[3]} for i, g in enumerate(res.sets)]
+    if fmt is ReportFormat.json:
+        typer.echo(to_json({"bench": b.name, "sets": sets, "selections": rows, "notes": res.notes}), nl=False)
+    else:
+        typer.echo(f"bench {b.name}: {len(pairs)} selection(s), {res.n_evaluated} gain sets evaluated")
+        typer.echo(to_table(sets, list(sets[0]), digits=4, headings=["set", "Kp [N m/(rad/s)]", "Ki [N m/rad]",
+                                                                     "Kd [N m/(rad/s^2)]", "tF [s]"]), nl=False)
+        typer.echo(to_table(rows, list(rows[0]), digits=3), nl=False)
+        for line in res.notes:
+            typer.echo(f"note: {line}", err=True)
+    raise typer.Exit(0 if res.feasible else 1)

@@ -163,6 +163,23 @@ def closed_loop_frfs(bench: Bench, freq_hz: np.ndarray, gains: Gains | np.ndarra
 Selection = tuple[tuple[str, str], ...]
 
 
+@dataclass(frozen=True)
+class StageGears:
+    """A described bench's selection of gears in the place of the paper's gear pair (the tuning's ``pairs``).
+
+    Attributes
+    ----------
+    selection : Selection
+        (stage, gear label) pairs; ``()`` for a bench without stages.
+    """
+
+    selection: Selection = ()
+
+    def __str__(self) -> str:
+        """``g1=3 g2=4``, or ``default`` for a bench without stages."""
+        return " ".join(f"{s}={g}" for s, g in self.selection) or "default"
+
+
 def bench_response(bench: Bench, loop: str, inp: str, outputs: tuple[str, ...], chosen: Mapping[str, str] | None,
                    gains: Gains | None, freq_hz: np.ndarray, values: Mapping[str, Any] | None = None,
                    drive: Drive = IDEAL) -> np.ndarray:

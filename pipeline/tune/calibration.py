@@ -306,7 +306,8 @@ def _document(params: BenchParameters, res: TuneResult, checks: dict[str, TimeCh
         "cover": {"size": res.cover_size, "method": res.cover_method},
         "requirements": asdict(req), "requirement_names": req.names(),
         "grid": {k: asdict(a) for k, a in res.grid.items()}, "evaluations": res.n_evaluated,
-        "time_domain_check": {k: {"gears": str(check_pair("set", [GearPair.parse(p) for p in users[i]] or res.pairs)),
+        "time_domain_check": {k: {"gears": str(check_pair("set", [GearPair.parse(p) for p in users[i]]
+                                                    or [p for p in res.pairs if isinstance(p, GearPair)])),
                                   **c.as_dict()} for i, (k, c) in enumerate(checks.items())},
     }
 

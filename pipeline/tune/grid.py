@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.errors import ParameterError
+from pipeline.errors import ConfigError, ParameterError
+from pipeline.model.benchfrf import BenchModel, StageGears, bench_plant
 from pipeline.model.drive import IDEAL, Drive
-from pipeline.model.frf import make_plant
+from pipeline.model.frf import Plant, make_plant
 from pipeline.model.params import BenchParameters, GearPair
 from pipeline.model.requirements import TABLE2, Requirements, assess, requirement_metrics, requirement_metrics_each
 from pipeline.tune import MODES
@@ -193,7 +194,75 @@ def time_margins(values: Mapping[str, np.ndarray], req: Requirements) -> np.ndar
     return np.stack(rows) if rows else np.zeros((0, next(iter(values.values())).size))
 
 
-def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.ndarray,
+#: What the tuning calibrates: the paper's bench (Table 1, identified) in its gear pairs, or a described bench
+#: (``docs/bench-format.md``) in selections of its stages' gears.
+LoopModel = BenchParameters | BenchModel
+Gears = GearPair | StageGears
+
+
+def loop_plant(params: LoopModel, gp: Gears, drive: Drive = IDEAL) -> Plant:
+    """The open loop the speed PID sees, on the paper's bench or on a described one.
+
+    :func:`~pipeline.model.frf.make_plant` on the paper's bench, :func:`~pipeline.model.benchfrf.bench_plant`
+    on a described one.
+
+    Parameters
+    ----------
+    params : BenchParameters or BenchModel
+        The bench.
+    gp : GearPair or StageGears
+        Its gears (a gear pair for the paper's bench, a selection for a described one).
+    drive : Drive
+        The drive around the PID.
+
+    Returns
+    -------
+    Plant
+
+    Raises
+    ------
+    ConfigError
+        Gears of the other kind.
+    """
+    if isinstance(params, BenchModel) and isinstance(gp, StageGears):
+        return bench_plant(params.bench, dict(gp.selection), params.values, drive)
+    if isinstance(params, BenchParameters) and isinstance(gp, GearPair):
+        return make_plant(params, gp, drive)
+    msg = f"gears {gp}: not the gears of the bench tuned (a gear pair for the paper's, a selection for a described one)"
+    raise ConfigError(msg)
+
+
+def loop_time_metrics(params: LoopModel, gp: Gears, gains: np.ndarray, drive: Drive = IDEAL
+                      ) -> dict[str, np.ndarray]:
+    """:func:`~pipeline.tune.stepresp.time_metrics` of the paper's bench (a described one has none yet).
+
+    Parameters
+    ----------
+    params : BenchParameters or BenchModel
+        The bench.
+    gp : GearPair or StageGears
+        Its gears.
+    gains : (n_sets, 4) ndarray
+        Rows [Kp, Ki, Kd, tF].
+    drive : Drive
+        The drive around the PID.
+
+    Returns
+    -------
+    dict of str to (n_sets,) ndarray
+
+    Raises
+    ------
+    ConfigError
+        On a described bench.
+    """
+    if isinstance(params, BenchModel) or not isinstance(gp, GearPair):
+        msg = "time-domain requirements: evaluated on the paper's bench only (a described bench has Table 2's)"
+        raise ConfigError(msg)
+    return time_metrics(params, gp, gains, drive=drive)
+
+
+def evaluate_pairs(params: LoopModel, pairs: Sequence[Gears], gains: np.ndarray,
                    req: Requirements = TABLE2, progress: Progress | None = None, drive: Drive = IDEAL) -> np.ndarray:
     """(n_pairs, n_req, n_sets) relative margins of every gain set on every pair, rows as ``req.names()``.
 
@@ -202,10 +271,10 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
 
     Parameters
     ----------
-    params : BenchParameters
+    params : BenchParameters or BenchModel
         The model.
-    pairs : list of GearPair
-        The gear pairs.
+    pairs : sequence of GearPair or StageGears
+        The gear pairs (a described bench's selections).
     gains : (n_sets, 4) ndarray
         Rows [Kp, Ki, Kd, tF].
     req : Requirements
@@ -223,11 +292,11 @@ def evaluate_pairs(params: BenchParameters, pairs: list[GearPair], gains: np.nda
     n_f = len(req.limits())
     out = np.full((len(pairs), len(req.names()), gains.shape[0]), np.nan)
     for i, gp in enumerate(pairs):
-        out[i, :n_f] = relative_margins(requirement_metrics(make_plant(params, gp, drive), gains), req)
+        out[i, :n_f] = relative_margins(requirement_metrics(loop_plant(params, gp, drive), gains), req)
         if req.time_limits():
             ok = np.flatnonzero(out[i, :n_f].min(axis=0) >= 0.0)
             if ok.size:
-                out[i, n_f:, ok] = time_margins(time_metrics(params, gp, gains[ok], drive=drive), req).T
+                out[i, n_f:, ok] = time_margins(loop_time_metrics(params, gp, gains[ok], drive), req).T
         if progress is not None:
             progress(str(gp), i + 1, len(pairs))
     return out
@@ -259,7 +328,7 @@ class PairBest:
     ``unreachable``: each requirement that no grid set meets on this pair, with the best margin any reaches.
     """
 
-    pair: GearPair
+    pair: Gears
     gains: np.ndarray
     worst_margin: float
     binding: str
@@ -272,7 +341,7 @@ class TuneResult:
     """The outcome of a calibration: the gain sets chosen, which pair uses which, and every pair's best."""
 
     mode: str
-    pairs: list[GearPair]
+    pairs: list[Gears]
     requirements: Requirements
     sets: list[np.ndarray]                    # the chosen gain sets, rows [kp, ki, kd, tf]
     assignment: dict[str, int]                # pair label -> index into ``sets``
@@ -327,8 +396,8 @@ def _zoom(best: np.ndarray, grid: Mapping[str, Axis], factor: float) -> np.ndarr
 class _Search:
     """What the refinement needs: the model, the grid, the evaluator, and the count of evaluations."""
 
-    params: BenchParameters
-    pairs: list[GearPair]
+    params: LoopModel
+    pairs: list[Gears]
     req: Requirements
     grid: dict[str, Axis]
     ev: Evaluator
@@ -468,7 +537,7 @@ def _choose(search: _Search, table: np.ndarray, cand: np.ndarray, limit: int, se
 INFEASIBLE_NOTE = "cannot meet every requirement with any gain set of the grid"
 
 
-def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust", max_sets: int | None = None,
+def tune(params: LoopModel, pairs: Sequence[Gears], *, mode: str = "robust", max_sets: int | None = None,
          requirements: Requirements = TABLE2, grid: Mapping[str, Axis] | None = None,
          evaluator: Evaluator | None = None, refine_rounds: int = 3, starts: int = 4, widen: int = 0,
          digits: int = GAIN_DIGITS, progress: Progress | None = None, drive: Drive = IDEAL) -> TuneResult:
@@ -476,10 +545,10 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
 
     Parameters
     ----------
-    params : BenchParameters
-        Bench model (Table 1 or identified).
-    pairs : list of GearPair
-        Gear pairs the requirements must hold on (one for ``single``).
+    params : BenchParameters or BenchModel
+        Bench model (Table 1 or identified), or a described bench (its frequency-domain requirements).
+    pairs : sequence of GearPair or StageGears
+        Gear pairs the requirements must hold on (one for ``single``); a described bench's selections.
     mode : {"single", "robust", "scheduled"}
         ``robust``: one gain set (``max_sets`` = 1); ``scheduled``: each pair its own best set.
     max_sets : int, optional
@@ -518,7 +587,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     sets = grid_sets(g)
     margins = search.margins(everyone, sets, None if progress is None else
                              lambda n, d, t: progress(f"grid {n}", d, t))
-    best = _best_per_pair(search, pairs, margins, sets, starts, progress)
+    best = _best_per_pair(search, search.pairs, margins, sets, starts, progress)
     own = np.array([b.gains for b in best.values()])
     table = np.concatenate([worst_of(margins), worst_of(search.margins(everyone, own))], axis=1)
     cand = np.concatenate([sets, own])
@@ -545,7 +614,7 @@ def tune(params: BenchParameters, pairs: list[GearPair], *, mode: str = "robust"
     return res
 
 
-def _check_mode(mode: str, pairs: list[GearPair]) -> None:
+def _check_mode(mode: str, pairs: Sequence[Gears]) -> None:
     """Raise ParameterError for an unknown mode, no gear pair, or ``single`` on other than one pair."""
     if mode not in MODES:
         msg = f"mode: expected one of {', '.join(MODES)}, got {mode!r}"
@@ -558,7 +627,7 @@ def _check_mode(mode: str, pairs: list[GearPair]) -> None:
         raise ParameterError(msg)
 
 
-def _best_per_pair(search: _Search, pairs: list[GearPair], margins: np.ndarray, sets: np.ndarray, starts: int,
+def _best_per_pair(search: _Search, pairs: list[Gears], margins: np.ndarray, sets: np.ndarray, starts: int,
                    progress: Progress | None) -> dict[str, PairBest]:
     """Each pair's best gain set alone, refined from its ``starts`` best grid sets (margins: pairs x req x sets)."""
     best: dict[str, PairBest] = {}
@@ -580,8 +649,9 @@ def _result(search: _Search, mode: str, best: dict[str, PairBest], chosen: list[
     metrics, marg, worst = {}, {}, {}
     for i, gp in enumerate(pairs):
         k = assign[i]
-        vals = requirement_metrics(make_plant(search.params, gp, search.drive), chosen[k][None, :])
-        vals.update(time_metrics(search.params, gp, chosen[k][None, :], drive=search.drive))
+        vals = requirement_metrics(loop_plant(search.params, gp, search.drive), chosen[k][None, :])
+        if isinstance(search.params, BenchParameters):
+            vals.update(loop_time_metrics(search.params, gp, chosen[k][None, :], search.drive))
         metrics[str(gp)] = {m: float(v[0]) for m, v in vals.items()}
         marg[str(gp)] = {n: float(at[i, r, k]) for r, n in enumerate(names)}
         worst[str(gp)] = float(w[i, k])
@@ -617,16 +687,16 @@ def _why(b: PairBest) -> str:
            f"binding {b.binding})"
 
 
-def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: Requirements,
+def all_margins(params: LoopModel, gp: Gears, gains: np.ndarray, req: Requirements,
                 drive: Drive = IDEAL) -> np.ndarray:
     """(n_req, n_sets) relative margins of every requirement (time-domain ones on every set), rows ``req.names()``.
 
     Parameters
     ----------
-    params : BenchParameters
+    params : BenchParameters or BenchModel
         The model.
-    gp : GearPair
-        The gear pair.
+    gp : GearPair or StageGears
+        The gear pair (a described bench's selection).
     gains : (n_sets, 4) ndarray
         Rows [Kp, Ki, Kd, tF].
     req : Requirements
@@ -638,10 +708,10 @@ def all_margins(params: BenchParameters, gp: GearPair, gains: np.ndarray, req: R
     -------
     (n_req, n_sets) ndarray
     """
-    freq = relative_margins(requirement_metrics(make_plant(params, gp, drive), gains), req)
+    freq = relative_margins(requirement_metrics(loop_plant(params, gp, drive), gains), req)
     if not req.time_limits():
         return freq
-    return np.concatenate([freq, time_margins(time_metrics(params, gp, gains, drive=drive), req)])
+    return np.concatenate([freq, time_margins(loop_time_metrics(params, gp, gains, drive), req)])
 
 
 def margins_each(params_each: Sequence[BenchParameters], gp: GearPair, gains: np.ndarray, req: Requirements,
