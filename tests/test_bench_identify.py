@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from pipeline.identify.benchid import BenchProgramme, chirp_tests, identify_bench
+from pipeline.identify.benchid import BenchProgramme, chirp_tests, identify_bench, slow_encoders
 from pipeline.identify.fit import FitData, fit_damping
 from pipeline.io.benchfile import load_bench
 from pipeline.model.benchdoc import parse_bench
@@ -189,15 +189,29 @@ def test_the_back_to_back_benchs_couplings_are_recovered() -> None:
 
 @pytest.mark.slow
 def test_the_thrusters_damping_is_recovered() -> None:
-    """The thruster (22 bodies): the flexible element's damping to 1 %, the damping to ground of the two machines
-    and the first gear's input shaft, each within its covering interval, another truth than the description's."""
+    """The thruster (22 bodies) at 200 rad/s: the flexible element's damping to 1 %, the damping to ground of the
+    two machines and the first gear's input shaft, each within its covering interval, another truth than the
+    description's."""
     truth = {"c_flex": 0.3, "J22.damping": 0.2}
-    ident = identify_bench(load_bench("thruster"), BenchProgramme(sweep_s=40.0), truth=truth, seed=5, n_starts=2,
+    prog = BenchProgramme(sweep_s=40.0, noise=BenchNoise(speed_rad_s=200.0))
+    ident = identify_bench(load_bench("thruster"), prog, truth=truth, seed=0, n_starts=2,
                            free=("J1.damping", "J12.damping", "J22.damping", "c_flex"))
+    assert ident.notes == []
     rows = {r["parameter"]: r for r in ident.rows()}
     assert rows["c_flex"]["truth"] == 0.3
     assert all(r["identifiable"] and r["covered"] for r in rows.values()), rows
     assert abs(rows["c_flex"]["error_pct"]) < 1.0
+
+
+def test_an_encoder_that_counts_too_slowly_is_said() -> None:
+    """At 50 rad/s the thruster's J22 (behind 1:12) turns at 4.2 rad/s: 1.1 counts per sample at 5 kHz, a
+    quantization that follows the motion (it biased J12's and J22's damping by 12 % outside their intervals in
+    three seeds of three).  The campaign says so; at 200 rad/s, and on the back-to-back bench, it does not."""
+    thr = load_bench("thruster")
+    [line] = slow_encoders(thr, BenchProgramme())
+    assert line.startswith("encoder w_load on J22 advances 1.1 counts per sample at 50 rad/s")
+    assert slow_encoders(thr, BenchProgramme(noise=BenchNoise(speed_rad_s=200.0))) == []
+    assert slow_encoders(load_bench("back-to-back"), BenchProgramme()) == []
 
 
 def test_bad_identification_requests_are_refused() -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -52,9 +52,13 @@ def bench_identify(
         "the reference chirp's amplitude.")] = 5.0,
     torque_noise: Annotated[float, typer.Option("--torque-noise", help="RMS of the unmeasured broadband torque on "
                                                 "every motor [N m].")] = 0.05,
+    speed: Annotated[float, typer.Option("--speed", help="The steady speed of the controlled motor's body the "
+                                         "tests run at [rad/s] (the encoders count it).")] = 50.0,
     seed: Annotated[int, typer.Option(help="Seed of the noise and the encoders' zero angles.")] = 0,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
     out: Annotated[Path | None, typer.Option("--out", help="Also write the table as CSV here (atomically).")] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", help="Draw every FRF fitted, measured against the fitted "
+                                              "model, magnitude and phase (PNG, SVG or PDF by the suffix).")] = None,
 ) -> None:
     """Simulate a chirp programme on a described bench and fit its damping: what the programme identifies.
 
@@ -77,14 +81,18 @@ def bench_identify(
     selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
     programme = BenchProgramme(selections=(selection,), gains=Gains(kp, ki, kd, tf), f_min_hz=f_min, f_max_hz=f_max,
                                sweep_s=sweep, fs=fs, swing_rad_s=swing,
-                               noise=BenchNoise(torque_nm=torque_noise))
+                               noise=BenchNoise(torque_nm=torque_noise, speed_rad_s=speed))
     bar, report = progress_bar(f"identify {b.name}")
     with bar:
         ident = identify_bench(b, programme, truth=_truth(truth), free=tuple(free) if free else None, seed=seed,
                                progress=report)
     rows = ident.rows()
+    for line in ident.notes:
+        typer.echo(f"note: {line}", err=True)
     if out is not None:
         write_text_atomic(out, to_csv(rows, COLUMNS))
+    if plot is not None:
+        _plot(ident, fs, plot)
     if fmt is not TableFormat.table:
         typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, COLUMNS), nl=False)
         return
@@ -93,6 +101,32 @@ def bench_identify(
                f"fitted; gears {dict(selection) or 'its only selection'}")
     typer.echo(to_table(rows, COLUMNS, digits=4), nl=False)
     typer.echo(_summary(rows))
+
+
+def _plot(ident: Any, fs: float, path: Path) -> None:
+    """The fit figure of ``benchcal fit``'s report for a described bench's identification."""
+    import numpy as np
+
+    from pipeline.identify.fit import model_of
+    from pipeline.io.results import save_figure
+    from pipeline.model.benchfrf import bench_response
+    from pipeline.report.figures import fit_figure
+    from pipeline.signals.benchchirp import chirp_chain
+
+    if path.suffix.lower() not in (".png", ".svg", ".pdf"):
+        msg = f"expected a .png, .svg or .pdf file, got {str(path)!r}"
+        raise typer.BadParameter(msg, param_hint="--plot")
+    model = ident.result.params
+    curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]] = []
+    dense: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for d in ident.data:
+        unit = "(rad/s)/(rad/s)" if d.input == "w_ref" else "(rad/s)/(N m)"
+        curves.append((f"{d.test_id.split('_')[0]}: {d.name}", d.freq, d.H, model_of(model, d), unit))
+        f = np.geomspace(d.freq[0], d.freq[-1], 600)      # the model through the logging, not the estimator
+        dense.append((f, bench_response(model.bench, d.loop, d.input, (d.output,), dict(d.gears), d.gains, f,
+                                        model.values)[0] * chirp_chain(f, fs)))
+    save_figure(fit_figure(curves, dense), path)
+    typer.echo(f"wrote {path}", err=True)
 
 
 def _check_band(f_min: float, f_max: float, sweep: float, fs: float, swing: float) -> None:

@@ -89,6 +89,10 @@ class BenchIdentification:
     truth: dict[str, float]
     estimates: list[ChirpEstimate]
     result: FitResult[BenchModel]
+    #: the FRFs as the last fit saw them (their chains through the estimator's bias)
+    data: list[FitData] = field(default_factory=list)
+    #: what the campaign could not do well (an encoder that counts too slowly), one line each
+    notes: list[str] = field(default_factory=list)
 
     def rows(self) -> list[dict[str, Any]]:
         """One row per damping coefficient: truth, fitted value, 95 % interval, identifiable, covered, error."""
@@ -246,6 +250,7 @@ def identify_bench(bench: Bench, programme: BenchProgramme = BenchProgramme(), *
     prior = BenchModel(bench, held)
     at = {n: prior.value(n) for n in damping}                     # the description's, where not held
     result: FitResult[BenchModel] | None = None
+    seen = data
     for k in range(max(bias_passes, 1)):  # each pass sees the model through the estimator at the last values
         if bias_passes and progress:
             progress("estimator bias", k, bias_passes)
@@ -259,7 +264,45 @@ def identify_bench(bench: Bench, programme: BenchProgramme = BenchProgramme(), *
             progress("fit", len(result.starts), len(result.starts))
         at = dict(result.params.values)
     assert result is not None
-    return BenchIdentification(bench, {n: values[n] for n in free}, estimates, result)
+    return BenchIdentification(bench, {n: values[n] for n in free}, estimates, result, seen,
+                               slow_encoders(bench, programme, values))
+
+
+#: The fewest counts per sample at which an encoder's quantization behaves as noise in the fit.  Below it the
+#: error follows the motion: on the thruster at 50 rad/s J22's encoder advances 1.1 counts per sample, and
+#: J12's and J22's damping to ground came out +13 % and -12 % outside their intervals, in three seeds of
+#: three (with exact speeds, or at 200 rad/s, 4.4 counts, within their intervals).
+MIN_COUNTS_PER_SAMPLE = 4.0
+
+
+def slow_encoders(bench: Bench, programme: BenchProgramme, values: Mapping[str, float] | None = None) -> list[str]:
+    """A line for each encoder that advances fewer than :data:`MIN_COUNTS_PER_SAMPLE` counts per sample.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    programme : BenchProgramme
+        Its steady speed and log rate.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    list of str
+    """
+    out = []
+    for sel in programme.selections:
+        speeds = rigid_speeds(bench, dict(sel), values) * programme.noise.speed_rad_s
+        index = {b.name: i for i, b in enumerate(bench.bodies)}
+        for s in (x for x in bench.sensors if x.kind == "encoder"):
+            cpr = s.ppr * (s.interpolation or s.quadrature)
+            per_sample = abs(speeds[index[s.on]]) * cpr / (2.0 * np.pi * programme.fs)
+            if per_sample < MIN_COUNTS_PER_SAMPLE:
+                out.append(f"encoder {s.name} on {s.on} advances {per_sample:.2g} counts per sample at "
+                           f"{programme.noise.speed_rad_s:g} rad/s: its quantization follows the motion, and "
+                           f"the dampings it sees may be biased beyond their intervals (run faster: --speed)")
+    return out
 
 
 def estimator_biases(bench: Bench, tests: list[BenchChirp], programme: BenchProgramme, values: Mapping[str, float]

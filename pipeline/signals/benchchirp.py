@@ -260,6 +260,24 @@ def estimate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
     H, coh = est.frf("H1"), est.coherence()
     valid = np.array([validity_band(est.freq, c, coherence_min, lo_hz, hi_hz)[0] for c in coh])
     loop, swept = chirp_input(bench, test.kind)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        chain = zoh_factor(est.freq, fs * HOLD_OVERSAMPLING) * np.sinc(2.0 * est.freq / fs)
-    return ChirpEstimate(test, loop, swept, tuple(speeds), est.freq, H, coh, valid, chain, est.n_segments)
+    return ChirpEstimate(test, loop, swept, tuple(speeds), est.freq, H, coh, valid, chirp_chain(est.freq, fs),
+                         est.n_segments)
+
+
+def chirp_chain(freq_hz: np.ndarray, fs: float) -> np.ndarray:
+    """What a simulated chirp's logging does to an FRF: the drives' hold and the speeds' central differences.
+
+    Parameters
+    ----------
+    freq_hz : (k,) ndarray
+        Frequencies [Hz].
+    fs : float
+        The log's rate [Hz] (the hold runs :data:`HOLD_OVERSAMPLING` times faster).
+
+    Returns
+    -------
+    (k,) complex ndarray
+        ``zoh_factor(f, HOLD_OVERSAMPLING fs) sin(2 pi f / fs) / (2 pi f / fs)``.
+    """
+    f = np.asarray(freq_hz, dtype=float)
+    return zoh_factor(f, fs * HOLD_OVERSAMPLING) * np.sinc(2.0 * f / fs)
