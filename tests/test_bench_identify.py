@@ -238,14 +238,15 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 
 @pytest.mark.slow
 def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    """``benchcal bench identify``: the table, its summary line, the CSV it writes, the JSON; bad options."""
-    csv = tmp_path / "id.csv"
+    """``benchcal bench identify``: the table, its summary line, the CSV and the figure it writes, the JSON."""
+    csv, png = tmp_path / "id.csv", tmp_path / "fit.png"
     rc, out, err = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "20", "--f-max", "200", "--seed", "1",
-                        "--free", "C1.damping", "--free", "C2.damping", "--out", str(csv))
+                        "--free", "C1.damping", "--free", "C2.damping", "--out", str(csv), "--plot", str(png))
     assert rc == 0, err
     assert out.splitlines()[0].startswith("bench back-to-back: 3 chirps, 6 FRFs, ")
     assert "C1.damping" in out
     assert "intervals cover the truth" in out.splitlines()[-1]
+    assert png.read_bytes()[:4] == b"\x89PNG"
     lines = csv.read_text().splitlines()
     assert lines[0] == "parameter,truth,fitted,ci_low,ci_high,identifiable,covered,error_pct"
     assert [line.split(",")[0] for line in lines[1:]] == ["C1.damping", "C2.damping"]
@@ -263,6 +264,7 @@ def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], 
     (("--set", "C7.damping=2"), "'C7.damping' is not one of its damping coefficients"),
     (("--f-max", "3000"), "expected --f-min < --f-max < --fs/2 (2500 Hz), got 3000"),
     (("--sweep", "0"), "expected a value > 0, got 0"),
+    (("--plot", "fit.txt"), "expected a .png, .svg or .pdf file, got 'fit.txt'"),
 ])
 def test_bench_identify_refuses_bad_options(capsys: pytest.CaptureFixture[str], args: tuple[str, ...],
                                             says: str) -> None:

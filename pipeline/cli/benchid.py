@@ -76,6 +76,9 @@ def bench_identify(
     from pipeline.signals.benchchirp import BenchNoise
 
     _check_band(f_min, f_max, sweep, fs, swing)
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        msg = f"expected a .png, .svg or .pdf file, got {str(plot)!r}"
+        raise typer.BadParameter(msg, param_hint="--plot")
     b = load_bench(bench)
     sel = b.selection(_chosen(gear))
     selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
@@ -113,9 +116,6 @@ def _plot(ident: Any, fs: float, path: Path) -> None:
     from pipeline.report.figures import fit_figure
     from pipeline.signals.benchchirp import chirp_chain
 
-    if path.suffix.lower() not in (".png", ".svg", ".pdf"):
-        msg = f"expected a .png, .svg or .pdf file, got {str(path)!r}"
-        raise typer.BadParameter(msg, param_hint="--plot")
     model = ident.result.params
     curves: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, str]] = []
     dense: list[tuple[np.ndarray, np.ndarray] | None] = []
