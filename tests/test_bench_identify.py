@@ -240,7 +240,7 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     """``benchcal bench identify``: the table, its summary line, the CSV and the figure it writes, the JSON."""
     csv, png = tmp_path / "id.csv", tmp_path / "fit.png"
-    rc, out, err = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "20", "--f-max", "200", "--seed", "1",
+    rc, out, err = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--seed", "1",
                         "--free", "C1.damping", "--free", "C2.damping", "--out", str(csv), "--plot", str(png))
     assert rc == 0, err
     assert out.splitlines()[0].startswith("bench back-to-back: 3 chirps, 6 FRFs, ")

@@ -75,10 +75,7 @@ def bench_identify(
     from pipeline.io.benchfile import load_bench
     from pipeline.signals.benchchirp import BenchNoise
 
-    _check_band(f_min, f_max, sweep, fs, swing)
-    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
-        msg = f"expected a .png, .svg or .pdf file, got {str(plot)!r}"
-        raise typer.BadParameter(msg, param_hint="--plot")
+    _check_options(f_min, f_max, sweep, fs, swing, plot)
     b = load_bench(bench)
     sel = b.selection(_chosen(gear))
     selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
@@ -99,9 +96,13 @@ def bench_identify(
     if fmt is not TableFormat.table:
         typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, COLUMNS), nl=False)
         return
+    _print_identification(ident, rows, selection)
+
+
+def _print_identification(ident: Any, rows: list[dict], selection: tuple[tuple[str, str], ...]) -> None:
     n_frf = sum(len(e.outputs) for e in ident.estimates)
-    typer.echo(f"bench {b.name}: {len(ident.estimates)} chirps, {n_frf} FRFs, {ident.result.n_residuals // 2} bins "
-               f"fitted; gears {dict(selection) or 'its only selection'}")
+    typer.echo(f"bench {ident.bench.name}: {len(ident.estimates)} chirps, {n_frf} FRFs, "
+               f"{ident.result.n_residuals // 2} bins fitted; gears {dict(selection) or 'its only selection'}")
     typer.echo(to_table(rows, COLUMNS, digits=4), nl=False)
     typer.echo(_summary(rows))
 
@@ -129,7 +130,10 @@ def _plot(ident: Any, fs: float, path: Path) -> None:
     typer.echo(f"wrote {path}", err=True)
 
 
-def _check_band(f_min: float, f_max: float, sweep: float, fs: float, swing: float) -> None:
+def _check_options(f_min: float, f_max: float, sweep: float, fs: float, swing: float, plot: Path | None) -> None:
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        msg = f"expected a .png, .svg or .pdf file, got {str(plot)!r}"
+        raise typer.BadParameter(msg, param_hint="--plot")
     for name, value in (("--f-min", f_min), ("--sweep", sweep), ("--fs", fs), ("--swing", swing)):
         if not value > 0:
             msg = f"expected a value > 0, got {value}"
