@@ -172,12 +172,17 @@ def test_the_fit_on_the_paper_bench_as_data_is_the_eq_1_fit() -> None:
         fit_damping(described, TABLE1, free, n_starts=1, profile=False)
 
 
+#: A shorter programme than the default for the campaign tests (30 s sweeps to 150 Hz logged at 2 kHz, the
+#: benches' first modes inside): 4 s a campaign instead of 20; over seeds 0-2 every interval covered.
+_SHORT = BenchProgramme(sweep_s=30.0, f_max_hz=150.0, fs=2000.0)
+
+
 @pytest.mark.slow
 def test_the_back_to_back_benchs_couplings_are_recovered() -> None:
     """A synthetic campaign on the back-to-back bench (encoders counting, process noise): both coupling pairs'
     damping within 2 % with intervals that cover it; the long roll tube's, which barely twists below 400 Hz,
     not identifiable (never a confident wrong number)."""
-    ident = identify_bench(load_bench("back-to-back"), BenchProgramme(sweep_s=40.0), seed=2, n_starts=2,
+    ident = identify_bench(load_bench("back-to-back"), _SHORT, seed=2, n_starts=2,
                            free=("C1.damping", "R5.damping", "C2.damping"))
     rows = {r["parameter"]: r for r in ident.rows()}
     for name in ("C1.damping", "C2.damping"):
@@ -193,7 +198,7 @@ def test_the_thrusters_damping_is_recovered() -> None:
     two machines and the first gear's input shaft, each within its covering interval, another truth than the
     description's."""
     truth = {"c_flex": 0.3, "J22.damping": 0.2}
-    prog = BenchProgramme(sweep_s=40.0, noise=BenchNoise(speed_rad_s=200.0))
+    prog = replace(_SHORT, noise=BenchNoise(speed_rad_s=200.0))
     ident = identify_bench(load_bench("thruster"), prog, truth=truth, seed=0, n_starts=2,
                            free=("J1.damping", "J12.damping", "J22.damping", "c_flex"))
     assert ident.notes == []
@@ -240,7 +245,8 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     """``benchcal bench identify``: the table, its summary line, the CSV and the figure it writes, the JSON."""
     csv, png = tmp_path / "id.csv", tmp_path / "fit.png"
-    rc, out, err = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--seed", "1",
+    rc, out, err = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--fs", "1000",
+                        "--seed", "1",
                         "--free", "C1.damping", "--free", "C2.damping", "--out", str(csv), "--plot", str(png))
     assert rc == 0, err
     assert out.splitlines()[0].startswith("bench back-to-back: 3 chirps, 6 FRFs, ")
@@ -250,8 +256,8 @@ def test_bench_identify_on_the_command_line(capsys: pytest.CaptureFixture[str], 
     lines = csv.read_text().splitlines()
     assert lines[0] == "parameter,truth,fitted,ci_low,ci_high,identifiable,covered,error_pct"
     assert [line.split(",")[0] for line in lines[1:]] == ["C1.damping", "C2.damping"]
-    rc, out, _ = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--format",
-                      "json", "--set", "C1.damping=7", "--free", "C1.damping")
+    rc, out, _ = _run(capsys, "bench", "identify", "back-to-back", "--sweep", "10", "--f-max", "100", "--fs", "1000",
+                      "--format", "json", "--set", "C1.damping=7", "--free", "C1.damping")
     rows = {r["parameter"]: r for r in json.loads(out)}
     assert rc == 0
     assert rows["C1.damping"]["truth"] == 7.0
