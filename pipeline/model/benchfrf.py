@@ -411,8 +411,8 @@ def bench_plant(bench: Bench, chosen: Mapping[str, str] | None = None, values: M
     ``disturbance`` motor's torque, the controlled motor's torque) in the places of the paper's (omega4,
     omega6) and (T1, T6), and the bounded body's reduction to the controlled shaft as ``tau2``: so that the
     Table 2 metrics (:func:`pipeline.model.requirements.requirement_metrics`) hold for any described bench,
-    G6 meaning the controlled body and G4 the bounded one.  (The tuning's search, which walks the paper's
-    gear pairs, does not take a described bench yet.)
+    G6 meaning the controlled body and G4 the bounded one; the tuning's search takes it through
+    :func:`pipeline.tune.grid.loop_plant`.
 
     Parameters
     ----------
