@@ -31,6 +31,7 @@ from pipeline.model.benchfrf import (
 from pipeline.model.params import TABLE3, Gains
 from pipeline.signals.benchchirp import CHIRP_LOOPS, BenchChirp, BenchNoise, ChirpEstimate, estimate_chirp
 from pipeline.signals.excitation import LogChirp
+from pipeline.signals.sensors import Encoder
 
 
 @dataclass(frozen=True)
@@ -296,7 +297,7 @@ def slow_encoders(bench: Bench, programme: BenchProgramme, values: Mapping[str, 
         speeds = rigid_speeds(bench, dict(sel), values) * programme.noise.speed_rad_s
         index = {b.name: i for i, b in enumerate(bench.bodies)}
         for s in (x for x in bench.sensors if x.kind == "encoder"):
-            cpr = s.ppr * (s.interpolation or s.quadrature)
+            cpr = Encoder(s.name, s.ppr, s.quadrature, s.interpolation or None).counts_per_rev
             per_sample = abs(speeds[index[s.on]]) * cpr / (2.0 * np.pi * programme.fs)
             if per_sample < MIN_COUNTS_PER_SAMPLE:
                 out.append(f"encoder {s.name} on {s.on} advances {per_sample:.2g} counts per sample at "

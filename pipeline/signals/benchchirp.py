@@ -35,6 +35,7 @@ from pipeline.model.benchfrf import (
 )
 from pipeline.model.frf import zoh_factor
 from pipeline.model.params import Gains
+from pipeline.signals.benchtest import reference_angle
 from pipeline.signals.conditioning import differentiate
 from pipeline.signals.excitation import LogChirp
 from pipeline.signals.sensors import Encoder
@@ -223,7 +224,7 @@ def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
     U[:, motors] = rng.normal(0.0, noise.torque_nm, (t.size, len(motors)))
     U[:, inputs.index("omega_ref" if swept == "w_ref" else swept)] += u
     if swept == "w_ref":                                    # the PID's angle and acceleration references
-        U[:, inputs.index("theta_ref")] = np.concatenate([[0.0], np.cumsum(0.5 * (u[1:] + u[:-1]) * dt)])
+        U[:, inputs.index("theta_ref")] = reference_angle(u, dt)
         U[:, inputs.index("alpha_ref")] = np.gradient(u, dt)
     encoders = [s for s in bench.sensors if s.kind == "encoder"]
     body_index = {b.name: i for i, b in enumerate(bench.bodies)}

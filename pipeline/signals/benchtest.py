@@ -159,6 +159,24 @@ def _check_times(t: np.ndarray) -> float:
     return dt
 
 
+def reference_angle(w_ref: np.ndarray, dt: float) -> np.ndarray:
+    """theta_ref: the speed reference's running integral to each sample instant (trapezoidal), as a drive keeps it.
+
+    Parameters
+    ----------
+    w_ref : (N,) ndarray
+        Speed reference samples [rad/s].
+    dt : float
+        Sample interval [s].
+
+    Returns
+    -------
+    (N,) ndarray
+        [rad], 0 at the first sample.
+    """
+    return np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
+
+
 def _inputs(T1: np.ndarray, T6: np.ndarray | None, w_ref: np.ndarray | None, dt: float
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The input samples (N, n_in) and the steady state's inputs u0 and their rate u1.
@@ -170,7 +188,7 @@ def _inputs(T1: np.ndarray, T6: np.ndarray | None, w_ref: np.ndarray | None, dt:
     half a step on average, so the initial steady state is that of a ramp started half a step back.
     """
     if w_ref is not None:
-        th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
+        th_ref = reference_angle(w_ref, dt)
         a_ref = np.gradient(w_ref, dt)
         u = np.column_stack([T1, th_ref, w_ref, a_ref])
         return u, np.array([T1[0], -0.5 * dt * w_ref[0], w_ref[0], 0.0]), np.array([0.0, w_ref[0], 0.0, 0.0])
@@ -355,7 +373,7 @@ def _sampled_test(params: BenchParameters, gears: GearPair, t: np.ndarray, T1: n
         raise ParameterError(msg)
     K = -(-t.size // n_sub)
     pad = K * n_sub - t.size
-    th_ref = np.concatenate([[0.0], np.cumsum(0.5 * (w_ref[1:] + w_ref[:-1]) * dt)])
+    th_ref = reference_angle(w_ref, dt)
     th_k = np.pad(th_ref, (0, pad), mode="edge")[::n_sub]
     w_k = np.pad(w_ref, (0, pad), mode="edge")[::n_sub]
     ol = open_loop(params, gears)
