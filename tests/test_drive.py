@@ -315,7 +315,7 @@ def test_a_campaign_through_a_drive_names_it_everywhere(tmp_path, capsys) -> Non
     assert main(["synth", str(raw), "--duration", "10", "--drive", str(drive)]) == 0
     assert "[drive]\ntorque_lag_s = 0.002" in (raw / "bench.toml").read_text()
     capsys.readouterr()
-    main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r")])
+    main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"), "--fit-starts", "3"])
     out = capsys.readouterr().out
     assert "through a drive with torque_lag_s = 0.002" in out
     tuning = json.loads((tmp_path / "p" / "c" / "tuning" / "tuning.json").read_text())
@@ -377,7 +377,7 @@ def test_the_fit_through_the_campaigns_drive_finds_the_damping_that_the_ideal_dr
     costs = {}
     for name in ("known", "ideal"):
         main(["run", str(raw / name), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
-              "--only", "ingest,frf,fit"])
+              "--only", "ingest,frf,fit", "--fit-starts", "4"])
         with h5py.File(tmp_path / "p" / name / "model" / "fit.h5") as f:
             free = [s.strip() for s in str(f.attrs["free"]).split(",")]
             values, ident = f["values"][...], f["identifiable"][...]
