@@ -458,16 +458,16 @@ def test_table_2_needs_the_calibration_outputs() -> None:
         bench_plant(_small())
 
 
-@pytest.mark.parametrize(("model", "says"), [
-    ("thruster", "campaign.bench_model: 'thruster': the campaign stages model the paper's bench (paper-dct-mt) "
-                 "only so far"),
-    ("../../x.toml", "campaign.bench_model: expected a shipped bench description (back-to-back, paper-dct-mt, "
-                     "thruster), got '../../x.toml'"),
+@pytest.mark.parametrize(("model", "rc", "says"), [
+    ("thruster", 1, "test 'ol' (ol_chirp): the channel map has no channel 'T_drive'"),
+    ("../../x.toml", 2, "campaign.bench_model: expected a shipped bench description (back-to-back, paper-dct-mt, "
+                        "thruster), got '../../x.toml'"),
 ])
-def test_a_campaign_names_its_bench(tmp_path: Path, capsys: pytest.CaptureFixture[str], model: str,
+def test_a_campaign_names_its_bench(tmp_path: Path, capsys: pytest.CaptureFixture[str], model: str, rc: int,
                                     says: str) -> None:
-    """``[campaign] bench_model``: the paper's (the default) is ingested; another is refused by name, before
-    any test is read, with nothing written."""
+    """``[campaign] bench_model``: the paper's (the default) is ingested; another shipped one is the bench the
+    tests must have been logged on (the paper's channel map lacks the thruster's motor torques: the test fails,
+    by name); a name that is not a shipped description is refused before any test is read, nothing written."""
     from pipeline.stages.synth import synth_campaign
     from pipeline.synth import chirp_test, spec_entry
 
@@ -477,13 +477,13 @@ def test_a_campaign_names_its_bench(tmp_path: Path, capsys: pytest.CaptureFixtur
     manifest = raw / "campaign.toml"
     text = manifest.read_text()
     manifest.write_text(text.replace("[campaign]\n", '[campaign]\nbench_model = "paper-dct-mt"\n', 1))
-    rc, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "p"))
-    assert rc == 0, err
+    got, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "p"))
+    assert got == 0, err
     manifest.write_text(text.replace("[campaign]\n", f'[campaign]\nbench_model = "{model}"\n', 1))
-    rc, _, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "q"))
-    assert rc == 2
-    assert says in err
-    assert not (tmp_path / "q" / "c").exists()
+    got, out, err = _run(capsys, "ingest", str(raw), "--processed", str(tmp_path / "q"))
+    assert got == rc
+    assert says in out + err
+    assert (tmp_path / "q" / "c").exists() == (rc == 1)
 
 
 def test_the_closed_loop_state_space_and_the_step(capsys: pytest.CaptureFixture[str]) -> None:

@@ -137,6 +137,7 @@ bench_app.command("requirements")(bench.bench_requirements)
 bench_app.command("step")(bench.bench_step)
 bench_app.command("identify")(benchid.bench_identify)
 bench_app.command("tune")(benchid.bench_tune)
+bench_app.command("synth")(benchid.bench_synth)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,12 +8,29 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.cli.bench import BENCH_ARG, GEAR, _chosen
-from pipeline.cli.common import DRIVE, KD, KI, KP, TF, ReportFormat, TableFormat, TuneMode
+from pipeline.cli.common import DRIVE, KD, KI, KP, TF, LogFormat, ReportFormat, TableFormat, TuneMode
 from pipeline.errors import ConfigError
 from pipeline.io.tables import to_csv, to_json, to_table
 from pipeline.model.params import TABLE3, Gains
 
 COLUMNS = ("parameter", "truth", "fitted", "ci_low", "ci_high", "identifiable", "covered", "error_pct")
+
+#: The chirp programme's options (bench identify, bench synth): :class:`~pipeline.identify.benchid.BenchProgramme`
+F_MIN = Annotated[float, typer.Option("--f-min", help="The chirps' lowest frequency [Hz].")]
+F_MAX = Annotated[float, typer.Option("--f-max", help="The chirps' highest frequency [Hz].")]
+SWEEP = Annotated[float, typer.Option("--sweep", help="Each chirp's duration [s].")]
+FS = Annotated[float, typer.Option("--fs", help="Sample rate [Hz] (the drives hold their inputs 8 times faster).")]
+SWING = Annotated[float, typer.Option(
+    "--swing", help="The speed swing [rad/s] the torque chirps give the bench's rigid motion at --f-min, and the "
+    "reference chirp's amplitude.")]
+TORQUE_NOISE = Annotated[float, typer.Option("--torque-noise", help="RMS of the unmeasured broadband torque on "
+                                             "every motor [N m].")]
+SPEED = Annotated[float, typer.Option("--speed", help="The steady speed of the controlled motor's body the tests "
+                                      "run at [rad/s] (the encoders count it).")]
+SEED = Annotated[int, typer.Option(help="Seed of the noise and the encoders' zero angles.")]
+TRUTH = Annotated[list[str] | None, typer.Option(
+    "--set", help="NAME=VALUE: a damping of the simulated bench [N m s/rad] (repeat; default the description's). "
+    "The fit starts from the description's.")]
 
 
 def _truth(items: list[str] | None) -> dict[str, float]:
@@ -33,9 +50,7 @@ def _truth(items: list[str] | None) -> dict[str, float]:
 def bench_identify(
     bench: BENCH_ARG,
     gear: GEAR = None,
-    truth: Annotated[list[str] | None, typer.Option(
-        "--set", help="NAME=VALUE: a damping of the simulated bench [N m s/rad] (repeat; default the description's). "
-        "The fit starts from the description's.")] = None,
+    truth: TRUTH = None,
     free: Annotated[list[str] | None, typer.Option(
         "--free", help="A damping coefficient to fit (repeat; default every one the description has). The others "
         "are held at the truth.")] = None,
@@ -43,18 +58,14 @@ def bench_identify(
     ki: KI = TABLE3.ki,
     kd: KD = TABLE3.kd,
     tf: TF = TABLE3.tf,
-    f_min: Annotated[float, typer.Option("--f-min", help="The chirps' lowest frequency [Hz].")] = 1.0,
-    f_max: Annotated[float, typer.Option("--f-max", help="The chirps' highest frequency [Hz].")] = 400.0,
-    sweep: Annotated[float, typer.Option("--sweep", help="Each chirp's duration [s].")] = 60.0,
-    fs: Annotated[float, typer.Option("--fs", help="Sample rate [Hz] (also the inputs' hold).")] = 5000.0,
-    swing: Annotated[float, typer.Option(
-        "--swing", help="The speed swing [rad/s] the torque chirps give the bench's rigid motion at --f-min, and "
-        "the reference chirp's amplitude.")] = 5.0,
-    torque_noise: Annotated[float, typer.Option("--torque-noise", help="RMS of the unmeasured broadband torque on "
-                                                "every motor [N m].")] = 0.05,
-    speed: Annotated[float, typer.Option("--speed", help="The steady speed of the controlled motor's body the "
-                                         "tests run at [rad/s] (the encoders count it).")] = 50.0,
-    seed: Annotated[int, typer.Option(help="Seed of the noise and the encoders' zero angles.")] = 0,
+    f_min: F_MIN = 1.0,
+    f_max: F_MAX = 400.0,
+    sweep: SWEEP = 60.0,
+    fs: FS = 5000.0,
+    swing: SWING = 5.0,
+    torque_noise: TORQUE_NOISE = 0.05,
+    speed: SPEED = 50.0,
+    seed: SEED = 0,
     fmt: Annotated[TableFormat, typer.Option("--format", help="Output format.")] = TableFormat.table,
     out: Annotated[Path | None, typer.Option("--out", help="Also write the table as CSV here (atomically).")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="Draw every FRF fitted, measured against the fitted "
@@ -70,18 +81,14 @@ def bench_identify(
     ``--free`` narrows it.
     """
     from pipeline.cli.progress import progress_bar
-    from pipeline.identify.benchid import BenchProgramme, identify_bench
+    from pipeline.identify.benchid import identify_bench
     from pipeline.io.atomic import write_text_atomic
     from pipeline.io.benchfile import load_bench
-    from pipeline.signals.benchchirp import BenchNoise
 
     _check_options(f_min, f_max, sweep, fs, swing, plot)
     b = load_bench(bench)
-    sel = b.selection(_chosen(gear))
-    selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
-    programme = BenchProgramme(selections=(selection,), gains=Gains(kp, ki, kd, tf), f_min_hz=f_min, f_max_hz=f_max,
-                               sweep_s=sweep, fs=fs, swing_rad_s=swing,
-                               noise=BenchNoise(torque_nm=torque_noise, speed_rad_s=speed))
+    programme = _programme(b, gear, Gains(kp, ki, kd, tf), f_min, f_max, sweep, fs, swing, torque_noise, speed)
+    selection = programme.selections[0]
     bar, report = progress_bar(f"identify {b.name}")
     with bar:
         ident = identify_bench(b, programme, truth=_truth(truth), free=tuple(free) if free else None, seed=seed,
@@ -97,6 +104,70 @@ def bench_identify(
         typer.echo(to_json(rows) if fmt is TableFormat.json else to_csv(rows, COLUMNS), nl=False)
         return
     _print_identification(ident, rows, selection)
+
+
+def _programme(b: Any, gear: list[str] | None, gains: Gains, f_min: float, f_max: float, sweep: float, fs: float,
+               swing: float, torque_noise: float, speed: float) -> Any:
+    """The chirp programme of the options, on the selection ``--gear`` gives."""
+    from pipeline.identify.benchid import BenchProgramme
+    from pipeline.signals.benchchirp import BenchNoise
+
+    sel = b.selection(_chosen(gear))
+    selection = tuple((s.name, s.labels[sel[s.name]]) for s in b.stages)
+    return BenchProgramme(selections=(selection,), gains=gains, f_min_hz=f_min, f_max_hz=f_max, sweep_s=sweep,
+                          fs=fs, swing_rad_s=swing, noise=BenchNoise(torque_nm=torque_noise, speed_rad_s=speed))
+
+
+def bench_synth(
+    bench: Annotated[str, typer.Argument(help="A shipped bench's name (benchcal bench list).")],
+    folder: Annotated[Path, typer.Argument(help="Campaign folder to create, e.g. raw/b2b.")],
+    gear: GEAR = None,
+    truth: TRUTH = None,
+    kp: KP = TABLE3.kp,
+    ki: KI = TABLE3.ki,
+    kd: KD = TABLE3.kd,
+    tf: TF = TABLE3.tf,
+    f_min: F_MIN = 1.0,
+    f_max: F_MAX = 400.0,
+    sweep: SWEEP = 60.0,
+    fs: FS = 5000.0,
+    swing: SWING = 5.0,
+    torque_noise: TORQUE_NOISE = 0.05,
+    speed: SPEED = 50.0,
+    seed: SEED = 0,
+    fmt: Annotated[LogFormat, typer.Option("--format", help="Log file format.")] = "hdf5",
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing campaign.")] = False,
+) -> None:
+    """Write a described bench's synthetic campaign: the chirps of ``bench identify``, logged as a DAQ would.
+
+    Each chirp (open-loop torque on the speed-controlled motor, its speed reference, the disturbance motor's
+    torque) is simulated on the bench and logged with the swept command and every encoder's counter; the
+    manifest names the bench (``campaign.bench_model``).  ``benchcal run FOLDER`` ingests it and estimates its
+    FRFs against the description's model; the later stages model the paper's bench only so far.
+    """
+    from pipeline.cli.progress import progress_bar
+    from pipeline.io.benchfile import load_bench, shipped_benches
+    from pipeline.stages.synth_bench import synth_bench_campaign
+
+    _check_options(f_min, f_max, sweep, fs, swing, None)
+    if bench not in shipped_benches():
+        msg = f"expected a shipped bench ({', '.join(shipped_benches())}): a campaign names its bench by name"
+        raise typer.BadParameter(msg, param_hint="BENCH")
+    b = load_bench(bench)
+    programme = _programme(b, gear, Gains(kp, ki, kd, tf), f_min, f_max, sweep, fs, swing, torque_noise, speed)
+    values = _truth(truth)
+    unknown = sorted(set(values) - set(b.damping_names))
+    if unknown:
+        msg = f"--set: {unknown[0]!r} is not a damping of bench {b.name!r} ({', '.join(b.damping_names)})"
+        raise ConfigError(msg)
+    bar, report = progress_bar(f"synth {b.name}")
+    with bar:
+        result = synth_bench_campaign(folder, b, programme, truth=values, seed=seed, fmt=str(fmt), force=force,
+                                      progress=report)
+    for f in result.files:
+        typer.echo(f"wrote {f}")
+    typer.echo(f"wrote {result.manifest}")
+    typer.echo(f"next: benchcal run {folder}")
 
 
 def _print_identification(ident: Any, rows: list[dict], selection: tuple[tuple[str, str], ...]) -> None:

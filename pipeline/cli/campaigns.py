@@ -93,8 +93,13 @@ def _campaign_done(r: Any) -> None:
     """A campaign's warnings and its one-line outcome, as it finishes (``r``: a runner.execute.CampaignResult)."""
     for w in r.warnings:
         typer.echo(f"warning {r.campaign}: {w}", err=True)
-    typer.echo(f"{r.campaign}: " + (r.error or ("every stage finished" if r.ok else "finished with failures")),
-               err=not r.ok)
+    from pipeline.runner.execute import PAPER_ONLY, RAN, UP_TO_DATE
+
+    left = [s for s in r.stages if s.status == PAPER_ONLY]
+    done = "every stage finished" if not left else (
+        f"{', '.join(s.stage for s in r.stages if s.status in (RAN, UP_TO_DATE))} finished; "
+        f"{', '.join(s.stage for s in left)} model the paper's bench only so far ({left[0].note})")
+    typer.echo(f"{r.campaign}: " + (r.error or (done if r.ok else "finished with failures")), err=not r.ok)
 
 
 @contextlib.contextmanager

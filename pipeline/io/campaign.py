@@ -33,6 +33,7 @@ from pipeline.io.results import (
 from pipeline.io.tables import to_json
 
 if TYPE_CHECKING:                 # the store is imported by every command: its heavy readers load on first use
+    from pipeline.model.bench import Bench
     from pipeline.model.drive import Drive
     from pipeline.model.params import BenchParameters
     from pipeline.records import TestRecord
@@ -229,7 +230,23 @@ class CampaignStore:
 
     # ---- bench parameters: one policy ----------------------------------------------------------------
     def prior_params_file(self) -> Path | None:
-        """The parameters the campaign declares (``bench.toml``), or None for Table 1."""
+        """The parameters the campaign declares (``bench.toml``), or None for Table 1.
+
+        Every parameter and drive of the paper's bench comes from here.
+
+        Raises
+        ------
+        ConfigError
+            The campaign runs on a described bench (:meth:`described_bench`), which Table 1's parameters do
+            not model: a stage that needs them models the paper's bench only so far.
+        """
+        bench = self.described_bench()
+        if bench is not None:
+            from pipeline.errors import ConfigError
+
+            msg = (f"campaign {self.name!r} runs on the described bench {bench.name!r}: this stage models the "
+                   "paper's bench (Eq. 1) only so far; ingest and frf take any bench (docs/bench-format.md)")
+            raise ConfigError(msg)
         return self.bench_path if self.bench_path.is_file() else None
 
     def prior_drive(self) -> Drive:
@@ -294,6 +311,33 @@ class CampaignStore:
     def logger_info(self) -> dict[str, Any]:
         """What ingest kept of the manifest (``logger.json``), or {} before ingest."""
         return json.loads(self.logger_path.read_text()) if self.logger_path.is_file() else {}
+
+    def bench_model(self) -> str:
+        """The bench description the raw manifest names (``campaign.bench_model``; default ``paper-dct-mt``).
+
+        Read as written: ingest checks it (:func:`pipeline.io.manifest.campaign_bench`).
+        """
+        from pipeline.io.benchfile import DEFAULT_BENCH
+        from pipeline.io.config import read_toml
+
+        path = self.raw / "campaign.toml"
+        doc = read_toml(path) if path.is_file() else {}
+        campaign = doc.get("campaign")
+        name = campaign.get("bench_model") if isinstance(campaign, dict) else None
+        return str(name) if name else DEFAULT_BENCH
+
+    def described_bench(self) -> Bench | None:
+        """The described bench the campaign runs on (``logger.json``'s ``campaign.bench_model``); None: the paper's.
+
+        Raises
+        ------
+        ConfigError
+            A name that is not a shipped description.
+        """
+        from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
+
+        name = self.logger_info().get("campaign", {}).get("bench_model") or DEFAULT_BENCH
+        return None if name == DEFAULT_BENCH else load_bench(str(name))
 
     def save_test(self, rec: TestRecord) -> Path:
         """Write an ingested test."""

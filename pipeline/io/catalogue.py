@@ -112,6 +112,9 @@ class Flow:
     sees : tuple of str
         Artifacts it reads that do not enter its fingerprint: the report sees ``run.json``, which the runner
         writes anew every run (as an input it would put every report out of date).
+    any_bench : bool
+        Whether it takes a campaign on a described bench (``campaign.bench_model``, ``docs/bench-format.md``);
+        the others model the paper's bench only, and a run leaves them out of such a campaign.
     """
 
     stage: str
@@ -120,12 +123,13 @@ class Flow:
     uses: tuple[str, ...] = ()
     reads_requirements: bool = False
     sees: tuple[str, ...] = ()
+    any_bench: bool = False
 
 
 #: Every stage of a run, in the order they are declared (the runner orders them by their edges).
 FLOWS: tuple[Flow, ...] = (
-    Flow("ingest", ("raw",), ("tests", "logger")),
-    Flow("frf", ("tests", "logger"), ("frf",)),
+    Flow("ingest", ("raw",), ("tests", "logger"), any_bench=True),
+    Flow("frf", ("tests", "logger"), ("frf",), any_bench=True),
     Flow("steps", ("tests",), ("steps",)),
     Flow("fit", ("frf", "tests", "logger"), ("model",)),
     Flow("modal", ("tests", "logger", "model"), ("modal",)),
@@ -156,7 +160,7 @@ MEMBERS: dict[str, tuple[str, ...]] = {
     "tests": ("load_test", "save_test", "load_entry", "entries", "load_provenance", "iter_tests", "test_ids",
               "require_tests", "tests_dir", "test_path"),
     "logger": ("logger_info", "save_campaign_info", "prior_params", "prior_params_file", "bench_path",
-               "logger_path"),
+               "logger_path", "described_bench"),
     "frf": ("load_frf", "save_frf", "frf_settings", "frf_segments", "frf_ids", "frf_path"),
     "steps": ("load_steps", "save_steps", "steps_path"),
     "model": ("load_fit", "save_fit", "model_params", "model_params_file", "identified_path", "fit_path"),

@@ -10,6 +10,7 @@ import tomli_w
 from pipeline.io.atomic import write_text_atomic
 
 if TYPE_CHECKING:
+    from pipeline.model.bench import Bench
     from pipeline.model.drive import Drive
 
 MANIFEST_NAME = "campaign.toml"
@@ -95,12 +96,15 @@ def _check_test_ids(path: Path, tests: list[Any]) -> None:
         raise ConfigError(msg)
 
 
-def check_entry(folder: Path, doc: dict[str, Any], index: int) -> dict[str, Any]:
-    """Test entry ``index`` of a loaded manifest, checked against the schema (a bad entry fails alone)."""
+def check_entry(folder: Path, doc: dict[str, Any], index: int, bench: Bench | None = None) -> dict[str, Any]:
+    """Test entry ``index`` of a loaded manifest, checked against the schema (a bad entry fails alone).
+
+    ``bench``: the described bench the campaign runs on (:func:`campaign_bench`; None: the paper's).
+    """
     from pipeline.io.schema import check_test
 
     entry: dict[str, Any] = doc["tests"][index]
-    check_test(entry, Path(folder) / MANIFEST_NAME, index)
+    check_test(entry, Path(folder) / MANIFEST_NAME, index, bench)
     return entry
 
 
@@ -147,30 +151,27 @@ def bench_params_path(folder: Path, doc: dict[str, Any]) -> Path | None:
     return confined_file(folder, str(bench), f"{Path(folder) / MANIFEST_NAME}: campaign.bench_params")
 
 
-def campaign_bench(folder: Path, doc: dict[str, Any]) -> str:
-    """The bench description the manifest's ``campaign.bench_model`` names (default ``paper-dct-mt``).
+def campaign_bench(folder: Path, doc: dict[str, Any]) -> Bench | None:
+    """The described bench the manifest's ``campaign.bench_model`` names; None for the paper's (the default).
 
-    The campaign stages model the paper's bench (Eq. 1); another description is refused by name until they
-    take one (``benchcal bench ...`` takes any, ``docs/bench-format.md``).
+    A campaign on the paper's bench (``paper-dct-mt``) is modelled by Eq. 1 (:mod:`pipeline.model.statespace`);
+    one on another shipped description by the description (:mod:`pipeline.model.bench`), whose chirp tests
+    name their gears in a ``gears`` table (``docs/bench-format.md``).
 
     Raises
     ------
     ConfigError
-        Not a shipped bench, or one the stages do not model yet.
+        Not a shipped bench description.
     """
     from pipeline.errors import ConfigError
-    from pipeline.io.benchfile import DEFAULT_BENCH, shipped_benches
+    from pipeline.io.benchfile import DEFAULT_BENCH, load_bench, shipped_benches
 
     name = doc.get("campaign", {}).get("bench_model") or DEFAULT_BENCH
     where = f"{Path(folder) / MANIFEST_NAME}: campaign.bench_model"
     if name not in shipped_benches():
         msg = f"{where}: expected a shipped bench description ({', '.join(shipped_benches())}), got {name!r}"
         raise ConfigError(msg)
-    if name != DEFAULT_BENCH:
-        msg = (f"{where}: {name!r}: the campaign stages model the paper's bench ({DEFAULT_BENCH}) only so far; "
-               f"'benchcal bench show|modes|frf|requirements {name}' take it (docs/bench-format.md)")
-        raise ConfigError(msg)
-    return str(name)
+    return None if name == DEFAULT_BENCH else load_bench(str(name))
 
 
 def relative_to_campaign(folder: Path, path: Path) -> str:

@@ -8,6 +8,7 @@ temporary file and renames it, so a log is either complete or absent.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -266,3 +267,39 @@ def write_tdms(path: Path, test: RawTest) -> Path:
     with atomic_path(path) as tmp, TdmsWriter(str(tmp)) as w:
         w.write_segment(objects)
     return Path(path)
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """What a synthetic campaign's writer wrote: the folder, its manifest and the log files."""
+
+    folder: Path
+    manifest: Path
+    files: tuple[Path, ...]
+
+
+def topics_table(fmt: str, test: RawTest, mcap_layouts: dict[str, dict[str, Any]]) -> dict[str, dict[str, object]]:
+    """The manifest's ``[topics]`` table for a test written in ``fmt``: where each topic keeps its times.
+
+    ``mcap_layouts``: the logger's own layouts (block or sample) of the topics it writes as MCAP messages.
+    """
+    if fmt == "mcap":
+        return mcap_layouts
+    if fmt == "hdf5":
+        return {t.name: {"layout": "columns", "time": "time_ns", "time_unit": "ns"} for t in test.topics}
+    if fmt == "tdms":      # a group per topic: the DAQ a waveform, the drives with their stamps
+        return {t.name: {"group": tdms_group(t.name)} if t.layout == "block" else
+                {"group": tdms_group(t.name), "time": "stamp_ns", "time_unit": "ns"} for t in test.topics}
+    return {t.name: {"layout": "columns", "prefix": t.name.strip("/").replace("/", "."), "time": "time_s",
+                     "time_unit": "s"} for t in test.topics}
+
+
+def topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
+    """Each topic of a written test: its schema, messages, samples and fields (a test entry's ``topics``)."""
+    out: dict[str, dict[str, object]] = {}
+    for t in test.topics:
+        n = int(t.t_ns.size)
+        messages = -(-n // t.block_size) if (t.layout == "block" and fmt == "mcap") else n
+        out[t.name] = {"schema": t.schema, "messages": messages, "samples": n,
+                       "fields": list(t.columns)}
+    return out

@@ -12,7 +12,7 @@ import datetime as dt
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -21,6 +21,9 @@ from pipeline.io.guard import IDENTIFIER
 from pipeline.model.params import GEAR_LABELS
 from pipeline.signals.conditioning import UNITS
 from pipeline.signals.ingest import KIND_CHANNELS
+
+if TYPE_CHECKING:
+    from pipeline.model.bench import Bench
 
 #: A test id: the one rule of every name that becomes a path (:data:`pipeline.io.guard.IDENTIFIER`).
 TEST_ID = IDENTIFIER
@@ -187,13 +190,11 @@ class Excitation(_Open):
         return self
 
 
-class TestEntry(_Open):
-    """One ``[[tests]]`` entry."""
+class _Entry(_Open):
+    """What every ``[[tests]]`` entry has, on any bench."""
 
     id: str
     kind: str
-    g1: str | int
-    g2: str | int
     file: str
     duration_s: Positive | None = None
     gains: Gains | None = None
@@ -208,6 +209,13 @@ class TestEntry(_Open):
             raise ValueError(msg)
         return v
 
+
+class TestEntry(_Entry):
+    """One ``[[tests]]`` entry of a campaign on the paper's bench: its kind and its DCT and MT gears."""
+
+    g1: str | int
+    g2: str | int
+
     @field_validator("kind")
     @classmethod
     def _known_kind(cls, v: str) -> str:
@@ -220,6 +228,19 @@ class TestEntry(_Open):
             msg = "gear: expected one of 1, 2, 3, 4, 5, 6, R"
             raise ValueError(msg)
         return v
+
+
+class BenchTestEntry(_Entry):
+    """One ``[[tests]]`` entry of a campaign on a described bench: a chirp kind and its stages' gears."""
+
+    gears: dict[str, str | int] = Field(default_factory=dict)
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        from pipeline.signals.benchchirp import CHIRP_LOOPS
+
+        return _one_of(v, CHIRP_LOOPS, "kind (a described bench's campaign runs chirps)")
 
 
 def _where(loc: tuple[Any, ...]) -> str:
@@ -258,20 +279,29 @@ def check_manifest(doc: dict[str, Any], path: Path) -> None:
             raise ConfigError(msg)
 
 
-def check_test(entry: dict[str, Any], path: Path, index: int) -> None:
+def check_test(entry: dict[str, Any], path: Path, index: int, bench: Bench | None = None) -> None:
     """Check one test entry (``tests[index]``); a broken one fails that test alone.
+
+    ``bench``: a described bench the campaign runs on (None: the paper's, whose entries name ``g1`` and
+    ``g2``); its entries name a gear of each stage in a ``gears`` table.
 
     Raises
     ------
     ConfigError
         The first key that breaks the schema, with the test's id, the key path and the value received.
     """
+    tid = entry.get("id")
+    shown = f" ({tid[:40] + '...' if len(tid) > 40 else tid!r})" if isinstance(tid, str) else ""
     try:
-        TestEntry.model_validate(entry)
+        (TestEntry if bench is None else BenchTestEntry).model_validate(entry)
     except ValidationError as err:
-        tid = entry.get("id")
-        shown = f" ({tid[:40] + '...' if len(tid) > 40 else tid!r})" if isinstance(tid, str) else ""
         raise ConfigError(_message(path, f"tests[{index}]{shown}", err)) from None
+    if bench is not None:
+        try:
+            bench.selection({str(k): str(v) for k, v in entry.get("gears", {}).items()})
+        except ConfigError as err:
+            msg = f"{path}: tests[{index}]{shown}.gears: {err}"
+            raise ConfigError(msg) from None
     for e in entry.get("excitation", []):
         if math.isfinite(float(e.get("t1_s", 1.0))) and entry.get("duration_s") and \
                 e.get("type") == "log_chirp" and float(e.get("t_start_s", 0.0)) + float(e["t1_s"]) > \

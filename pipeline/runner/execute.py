@@ -18,6 +18,7 @@ from typing import Any
 
 from pipeline import __version__
 from pipeline.errors import BenchcalError, ConfigError
+from pipeline.io.benchfile import DEFAULT_BENCH
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.catalogue import DeclaredStore, flow_of
 from pipeline.io.fingerprint import (
@@ -41,6 +42,8 @@ from pipeline.stages.base import Progress, StageOutcome
 StageProgress = Callable[[str], Progress | None]
 #: Statuses of a stage in a run.
 RAN, UP_TO_DATE, FAILED, BLOCKED, NOT_SELECTED = "ran", "up to date", "FAILED", "blocked", "not selected"
+#: A stage left out of a campaign on a described bench: it models the paper's bench only so far.
+PAPER_ONLY = "paper's bench only"
 
 
 @dataclass
@@ -71,7 +74,7 @@ class CampaignResult:
     @property
     def nothing_to_do(self) -> bool:
         """Every stage was up to date (or not selected) and the campaign had no error: the run did no stage work."""
-        return self.error is None and all(s.status in (UP_TO_DATE, NOT_SELECTED) for s in self.stages)
+        return self.error is None and all(s.status in (UP_TO_DATE, NOT_SELECTED, PAPER_ONLY) for s in self.stages)
 
 
 def stage_inputs(stage: Stage, c: CampaignStore, s: RunSettings) -> list[Path]:
@@ -142,6 +145,7 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
     stages_state: dict[str, Any] = state.get("stages", {})
     paths = PathKeys({"raw": c.raw, "processed": c.processed, "report": c.report})
     fatal: set[str] = set()
+    bench = c.bench_model()
 
     def save() -> None:
         write_state(c.state_path, {"tool_version": __version__, "stages": stages_state,
@@ -150,6 +154,9 @@ def _run_locked(c: CampaignStore, settings: RunSettings, force: bool, only: tupl
     for stage in STAGES:
         if only is not None and stage.name not in only:
             result.stages.append(StageRecord(stage.name, NOT_SELECTED))
+            continue
+        if bench != DEFAULT_BENCH and not stage.any_bench:
+            result.stages.append(StageRecord(stage.name, PAPER_ONLY, note=f"the campaign's bench is {bench!r}"))
             continue
         blocked = [n for n in needs(stage) if n in fatal]
         if blocked:

@@ -60,6 +60,8 @@ class Stage:
     fingerprint: Callable[[RunSettings], dict[str, Any]] = lambda s: {}
     #: whether the run's requirements file is an input of the stage
     reads_requirements: bool = False
+    #: whether it takes a campaign on a described bench (the others model the paper's bench only)
+    any_bench: bool = False
 
     @property
     def run(self) -> Callable[..., StageOutcome]:
@@ -99,7 +101,8 @@ def _declared() -> tuple[Stage, ...]:
     for f in FLOWS:
         hooks = _FROM_RUN.get(f.stage)
         extra: dict[str, Any] = {"settings": hooks[0], "fingerprint": hooks[1]} if hooks else {}
-        out.append(Stage(f.stage, f.reads, f.writes, uses=f.uses, reads_requirements=f.reads_requirements, **extra))
+        out.append(Stage(f.stage, f.reads, f.writes, uses=f.uses, reads_requirements=f.reads_requirements,
+                         any_bench=f.any_bench, **extra))
     return tuple(out)
 
 

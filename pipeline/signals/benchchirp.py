@@ -157,6 +157,30 @@ def chirp_input(bench: Bench, kind: str) -> tuple[str, str]:
     return "closed", dist.input
 
 
+def speed_channel(body: str) -> str:
+    """The channel (and FRF output) name of a body's speed [rad/s]: ``w_BODY``."""
+    return f"w_{body}"
+
+
+def kind_channels(bench: Bench, kind: str) -> tuple[str, ...]:
+    """The channels a chirp test of ``kind`` needs on ``bench``: its swept input and every encoder's body speed.
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench.
+    kind : str
+        A key of :data:`CHIRP_LOOPS`.
+
+    Returns
+    -------
+    tuple of str
+        The swept input (a motor's torque input or ``w_ref``), then ``w_BODY`` per encoder.
+    """
+    _, swept = chirp_input(bench, kind)
+    return (swept, *dict.fromkeys(speed_channel(s.on) for s in bench.sensors if s.kind == "encoder"))
+
+
 def _system(bench: Bench, test: BenchChirp, values: dict[str, Any]
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """A, B, the angle rows of every body over the states, and the inputs' names."""
@@ -180,13 +204,13 @@ def _system(bench: Bench, test: BenchChirp, values: dict[str, Any]
 HOLD_OVERSAMPLING = 8
 
 
-def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Generator,
-                   values: dict[str, Any] | None = None, noise: BenchNoise = BenchNoise(), *, counted: bool = True
-                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The commanded input and every encoder's body speed [rad/s] of one chirp test, logged at ``fs``.
+def simulate_angles(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Generator,
+                    values: dict[str, Any] | None = None, noise: BenchNoise = BenchNoise()
+                    ) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, Encoder]]:
+    """The commanded input and every encoder's body angle [rad] of one chirp test, logged at ``fs``.
 
     The drives hold their inputs at :data:`HOLD_OVERSAMPLING` times ``fs``; the logger samples the command
-    and the counters at ``fs``.
+    and the angles at ``fs``.
 
     Parameters
     ----------
@@ -202,16 +226,15 @@ def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
         Parameter values that replace the description's (the truth of a synthetic campaign).
     noise : BenchNoise
         The unmeasured torques and the steady speed.
-    counted : bool
-        Whether the encoders count (False: the exact angles are differenced, the estimator-bias pass's
-        record).
 
     Returns
     -------
     u : (N,) ndarray
         The swept input's samples (N m or rad/s).
-    speeds : dict of str to (N,) ndarray
-        ``w_BODY`` of each encoder's body, from its counts [rad/s].
+    angles : dict of str to (N,) ndarray
+        Each encoder's body angle [rad], by the encoder's name, the steady rotation included.
+    encoders : dict of str to Encoder
+        Each encoder's counter, zeroed at an angle of its own (:meth:`~pipeline.signals.sensors.Encoder.counts`).
     """
     k = HOLD_OVERSAMPLING
     dt = 1.0 / (fs * k)
@@ -226,17 +249,45 @@ def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
     if swept == "w_ref":                                    # the PID's angle and acceleration references
         U[:, inputs.index("theta_ref")] = reference_angle(u, dt)
         U[:, inputs.index("alpha_ref")] = np.gradient(u, dt)
-    encoders = [s for s in bench.sensors if s.kind == "encoder"]
+    sensors = [s for s in bench.sensors if s.kind == "encoder"]
     body_index = {b.name: i for i, b in enumerate(bench.bodies)}
-    angles = simulate(A, B, U, dt, C=theta_rows[[body_index[s.on] for s in encoders]])[::k]
+    rows = simulate(A, B, U, dt, C=theta_rows[[body_index[s.on] for s in sensors]])[::k]
     steady = rigid_speeds(bench, dict(test.gears), values) * noise.speed_rad_s
+    angles, encoders = {}, {}
+    for j, s in enumerate(sensors):
+        encoders[s.name] = Encoder(s.name, s.ppr, s.quadrature, s.interpolation or None, phase=float(rng.uniform()))
+        angles[s.name] = rows[:, j] + steady[body_index[s.on]] * t[::k]
+    return u[::k], angles, encoders
+
+
+def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Generator,
+                   values: dict[str, Any] | None = None, noise: BenchNoise = BenchNoise(), *, counted: bool = True
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The commanded input and every encoder's body speed [rad/s] of one chirp test, logged at ``fs``.
+
+    Parameters
+    ----------
+    bench, test, fs, rng, values, noise
+        As :func:`simulate_angles`.
+    counted : bool
+        Whether the encoders count (False: the exact angles are differenced, the estimator-bias pass's
+        record).
+
+    Returns
+    -------
+    u : (N,) ndarray
+        The swept input's samples (N m or rad/s).
+    speeds : dict of str to (N,) ndarray
+        ``w_BODY`` of each encoder's body, from its counts [rad/s].
+    """
+    u, angles, encoders = simulate_angles(bench, test, fs, rng, values, noise)
+    on = {s.name: s.on for s in bench.sensors}
     speeds = {}
-    for j, s in enumerate(encoders):
-        enc = Encoder(s.name, s.ppr, s.quadrature, s.interpolation or None, phase=float(rng.uniform()))
-        theta = angles[:, j] + steady[body_index[s.on]] * t[::k]
+    for name, theta in angles.items():
+        enc = encoders[name]
         logged = enc.counts(theta) * (2.0 * np.pi / enc.counts_per_rev) if counted else theta
-        speeds[f"w_{s.on}"] = differentiate(logged, fs)
-    return u[::k], speeds
+        speeds[speed_channel(on[name])] = differentiate(logged, fs)
+    return u, speeds
 
 
 def estimate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Generator,

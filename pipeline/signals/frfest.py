@@ -14,11 +14,14 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import ConfigError, FormatError
+from pipeline.model.bench import Bench
+from pipeline.model.benchfrf import bench_response
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.frf import zoh_factor
 from pipeline.model.params import BenchParameters, Gains, GearPair, entry_gains
 from pipeline.model.responses import CHIRP_FRFS, model_response
 from pipeline.records import TestRecord
+from pipeline.signals.benchchirp import chirp_input, kind_channels
 from pipeline.signals.benchtest import TestSimulation, simulate_record
 from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.excitation import find_excitation
@@ -378,6 +381,86 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
                                                                             dtype=float),
                      model=model, Puu=est.Puu, Pyy=est.Pyy, nperseg=est.nperseg, n_segments=est.n_segments,
                      settings=s, sigma=est.sigma)
+
+
+def differenced(rec: TestRecord, name: str) -> bool:
+    """Whether ingest derived the record's signal ``name`` from an angle by central differences.
+
+    A speed from an encoder's counts is seen through the differences' sin(w T)/(w T) (T the record's sample
+    interval); a speed the logger wrote as a speed is not.
+
+    Parameters
+    ----------
+    rec : TestRecord
+        The ingested test.
+    name : str
+        One of its signals.
+
+    Returns
+    -------
+    bool
+    """
+    return "angle differentiated by central differences" in rec.signals[name].method
+
+
+def estimate_bench_record(rec: TestRecord, bench: Bench, settings: FrfSettings,
+                          chain: MeasurementChain | None = None) -> FrfResult:
+    """FRFs of one ingested chirp test of a described bench: every encoder body's speed over the swept input.
+
+    The estimate is :func:`estimate_record`'s (Welch or LPM, the validity band from the coherence inside the
+    chirp's band); the model beside it is the description's (:func:`~pipeline.model.benchfrf.bench_response`,
+    the entry's ``gears`` table and gains), seen through the chain's hold of a logged command and, for a
+    speed ingest differenced from counts, the differences' sin(w T)/(w T).
+
+    Parameters
+    ----------
+    rec : TestRecord
+        An ingested ``ol_chirp``, ``rst_chirp`` or ``dr_chirp`` of a campaign on ``bench``.
+    bench : Bench
+        The described bench.
+    settings : FrfSettings
+        The estimator and its settings.
+    chain : MeasurementChain, optional
+        The holds the model is seen through (none by default).
+
+    Returns
+    -------
+    FrfResult
+        FRFs named ``<output>_<input>`` (``w_IM_T_drive``).
+
+    Raises
+    ------
+    ConfigError
+        A kind that is not a chirp of the bench, a closed-loop test without gains, a gear the bench lacks.
+    FormatError
+        A signal the FRFs need is not in the record.
+    """
+    chain = chain or MeasurementChain()
+    loop, inp = chirp_input(bench, rec.kind)
+    outs = kind_channels(bench, rec.kind)[1:]
+    for name in (inp, *outs):
+        if name not in rec.signals:
+            msg = f"test {rec.test_id!r}: signal {name!r} is not in the ingested record"
+            raise FormatError(msg)
+    f_lo, f_hi = excitation_band(rec.entry, inp)
+    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs]
+    est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
+    masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
+             for i in range(len(outs))]
+    gears = {str(k): str(v) for k, v in rec.entry.get("gears", {}).items()}
+    pos = est.freq > 0                                 # the model at 0 Hz is not defined; its bin is never valid
+    model = np.full((len(outs), est.freq.size), np.nan, complex)
+    model[:, pos] = bench_response(bench, loop, inp, outs, gears, test_gains(rec.entry, loop), est.freq[pos])
+    diff = np.sinc(2.0 * est.freq / rec.fs)           # central differences: sin(w T) / (w T)
+    model = model * np.array([chain.response(est.freq, inp, o) * (diff if differenced(rec, o) else 1.0)
+                              for o in outs])
+    s = {"estimator": settings.estimator, "coherence_threshold": est.threshold, **est.method,
+         "input_hold_hz": chain.input_hold_hz(inp), "bench": bench.name}
+    return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(f"{o}_{inp}" for o in outs),
+                     outputs=outs, freq=est.freq, H=est.H, coherence=est.coherence,
+                     valid=np.array([m for m, _, _ in masks]),
+                     band=np.array([(lo, hi) for _, lo, hi in masks], dtype=float), model=model, Puu=est.Puu,
+                     Pyy=est.Pyy, nperseg=est.nperseg, n_segments=est.n_segments, settings=s, sigma=est.sigma)
 
 
 #: Degree of freedom (0-based) of each speed signal a simulation gives.

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import ConfigError, SignalError
 from pipeline.records import Channel, TestRecord
+from pipeline.signals.benchchirp import kind_channels
 from pipeline.signals.conditioning import (
     SI_UNIT,
     TimeBase,
@@ -28,6 +29,9 @@ from pipeline.signals.conditioning import (
     time_base,
     to_si,
 )
+
+if TYPE_CHECKING:
+    from pipeline.model.bench import Bench
 
 #: Channels each kind of test needs.
 KIND_CHANNELS: dict[str, tuple[str, ...]] = {
@@ -69,7 +73,8 @@ def _key(spec: dict[str, Any]) -> tuple[str, str]:
     return str(spec.get("topic", "")), spec["field"]
 
 
-def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], where: str) -> Requests:
+def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], where: str,
+                 bench: Bench | None = None) -> Requests:
     """The fields to read for a test of the entry's kind.
 
     The fields to read for a test of the entry's kind: every mapped channel, those the kind does not need as optional
@@ -84,6 +89,10 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
         The manifest's channel map.
     where : str
         The test, for the error messages.
+    bench : Bench, optional
+        The described bench the campaign runs on (None: the paper's, :data:`KIND_CHANNELS`); a chirp then
+        needs its swept input and every encoder's body speed
+        (:func:`~pipeline.signals.benchchirp.kind_channels`).
 
     Returns
     -------
@@ -91,7 +100,7 @@ def requests_for(entry: dict[str, Any], channels: dict[str, dict[str, Any]], whe
         The (topic, field) pairs to read by topic, and those optional.
     """
     kind = str(entry["kind"])
-    needed = KIND_CHANNELS[kind]
+    needed = KIND_CHANNELS[kind] if bench is None else kind_channels(bench, kind)
     for name in needed:
         if name not in channels:
             msg = f"test {entry['id']!r} ({kind}): the channel map has no channel {name!r}"

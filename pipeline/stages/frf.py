@@ -6,13 +6,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 from pipeline.errors import BenchcalError, SignalError
 from pipeline.io.campaign import CampaignStore
 from pipeline.model.responses import CHIRP_FRFS
+from pipeline.records import TestRecord
 from pipeline.signals.chain import MeasurementChain
-from pipeline.signals.frfest import FrfSettings, estimate_record
+from pipeline.signals.frfest import FrfResult, FrfSettings, estimate_bench_record, estimate_record
 from pipeline.stages.base import Progress, StageOutcome
 
 
@@ -28,10 +31,16 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
         ) -> StageOutcome:
     """FRFs of every chirp test of an ingested campaign; other kinds are skipped, failures isolated."""
     ids = store.require_tests()
-    params, drive = store.prior_params(), store.prior_drive()
+    bench = store.described_bench()             # None: the paper's bench (Eq. 1)
     chain = MeasurementChain.from_logger(store.logger_info())
     if settings.input_hold_hz is not None:
         chain = replace(chain, hold_hz=settings.input_hold_hz)
+    estimate: Callable[[TestRecord], FrfResult]
+    if bench is not None:                       # the description's model beside each estimate
+        estimate = partial(estimate_bench_record, bench=bench, settings=settings.estimate, chain=chain)
+    else:                                       # Eq. 1's, at the campaign's parameters, through its drive
+        estimate = partial(estimate_record, params=store.prior_params(), settings=settings.estimate, chain=chain,
+                           drive=store.prior_drive())
     out = StageOutcome()
     for i, tid in enumerate(ids):
         if progress:
@@ -41,7 +50,7 @@ def run(store: CampaignStore, settings: FrfStageSettings = FrfStageSettings(), p
             if rec.kind not in CHIRP_FRFS:
                 out.skipped.append(rec.test_id)
                 continue
-            r = estimate_record(rec, params, settings.estimate, chain, drive)
+            r = estimate(rec)
             empty = [n for n, v in zip(r.names, r.valid, strict=True) if not v.any()]
             if len(empty) == len(r.names):
                 msg = (f"test {tid!r}: no FRF has a valid bin ({', '.join(empty)}: the coherence stays below "

@@ -17,6 +17,7 @@ from pipeline.io.manifest import (
     relative_to_campaign,
     test_log_path,
 )
+from pipeline.model.bench import Bench
 from pipeline.parallel import Executor
 from pipeline.records import TestRecord
 from pipeline.signals.ingest import IngestSettings, build_record, requests_for
@@ -30,13 +31,16 @@ def utc_text(t: float) -> str:
     return dt.datetime.fromtimestamp(t, dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings: IngestSettings
-                ) -> tuple[TestRecord, list[str]]:
-    """Read test ``index`` of the manifest through the channel map into its record; also the warnings."""
-    entry = check_entry(store.raw, doc, index)
+def ingest_test(store: CampaignStore, doc: dict[str, Any], index: int, settings: IngestSettings,
+                bench: Bench | None = None) -> tuple[TestRecord, list[str]]:
+    """Read test ``index`` of the manifest through the channel map into its record; also the warnings.
+
+    ``bench``: the described bench the campaign runs on (None: the paper's).
+    """
+    entry = check_entry(store.raw, doc, index, bench)
     channels: dict[str, dict[str, Any]] = doc.get("channels", {})
     path = test_log_path(store.raw, entry)
-    req = requests_for(entry, channels, str(path))
+    req = requests_for(entry, channels, str(path), bench)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogWarning)
         raw = read_signals(path, req.fields, doc.get("topics", {}), req.optional)
@@ -62,14 +66,15 @@ def run(store: CampaignStore, settings: IngestSettings | None = None, progress: 
     """
     settings = settings or IngestSettings()
     doc = load_manifest(store.raw)
-    campaign_bench(store.raw, doc)                  # the description the stages model: refused if not theirs
+    described = campaign_bench(store.raw, doc)      # a shipped description; None: the paper's bench
     bench = bench_params_path(store.raw, doc)
     info = store.save_campaign_info(doc, bench)  # the bench file and the output folder checked before any test is read
     out = StageOutcome()
     tests = doc["tests"]
     # the tests are read in forked processes (one per CPU) and written here, in the manifest's order
     results: dict[int, tuple[bool, Any]] = {}
-    items = Executor().imap(lambda i: ingest_test(store, doc, i, settings), [(i,) for i in range(len(tests))])
+    items = Executor().imap(lambda i: ingest_test(store, doc, i, settings, described),
+                            [(i,) for i in range(len(tests))])
     for done, (i, ok, result) in enumerate(items):
         if not ok and not isinstance(result, BenchcalError):
             raise result

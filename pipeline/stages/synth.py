@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -14,8 +13,7 @@ from pipeline.io.atomic import atomic_folder
 from pipeline.io.config import drive_to_toml, load_drive, load_params, params_to_toml
 from pipeline.io.manifest import MANIFEST_NAME, write_bench, write_manifest
 from pipeline.io.planfile import check_programme
-from pipeline.io.rawlog import tdms_group, write_test
-from pipeline.records import RawTest
+from pipeline.io.rawlog import SynthResult, topic_summary, topics_table, write_test
 from pipeline.signals.disturbance import ProcessNoise
 from pipeline.signals.sensors import BENCH_SENSORS
 from pipeline.stages.base import Progress
@@ -29,37 +27,6 @@ from pipeline.synth import (
     topic_layouts,
     wall_clock_ns,
 )
-
-
-@dataclass(frozen=True)
-class SynthResult:
-    """What ``synth`` wrote."""
-
-    folder: Path
-    manifest: Path
-    files: tuple[Path, ...]
-
-
-def _topics_table(fmt: str, log: LoggerConfig, test: RawTest) -> dict[str, dict[str, object]]:
-    if fmt == "mcap":
-        return topic_layouts(log)
-    if fmt == "hdf5":
-        return {t.name: {"layout": "columns", "time": "time_ns", "time_unit": "ns"} for t in test.topics}
-    if fmt == "tdms":      # a group per topic: the DAQ a waveform, the drives with their stamps
-        return {t.name: {"group": tdms_group(t.name)} if t.layout == "block" else
-                {"group": tdms_group(t.name), "time": "stamp_ns", "time_unit": "ns"} for t in test.topics}
-    return {t.name: {"layout": "columns", "prefix": t.name.strip("/").replace("/", "."), "time": "time_s",
-                     "time_unit": "s"} for t in test.topics}
-
-
-def _topic_summary(test: RawTest, fmt: str) -> dict[str, dict[str, object]]:
-    out: dict[str, dict[str, object]] = {}
-    for t in test.topics:
-        n = int(t.t_ns.size)
-        messages = -(-n // t.block_size) if (t.layout == "block" and fmt == "mcap") else n
-        out[t.name] = {"schema": t.schema, "messages": messages, "samples": n,
-                       "fields": list(t.columns)}
-    return out
 
 
 def synth_campaign(
@@ -127,8 +94,8 @@ def synth_campaign(
                 test, clock_ns = on_wall_clock(test, clock_ns)
             path = write_test(tmp, test, fmt=fmt, encoding=encoding)
             files.append(folder / path.name)
-            entries.append({**test.entry, "file": path.name, "topics": _topic_summary(test, fmt)})
-            topics.update(_topics_table(fmt, log, test))
+            entries.append({**test.entry, "file": path.name, "topics": topic_summary(test, fmt)})
+            topics.update(topics_table(fmt, test, topic_layouts(log)))
         if progress:
             progress("manifest", len(specs), len(specs))
         write_manifest(tmp, campaign_manifest(folder.name, seed, fmt, encoding, log, topics, entries, date, process))

@@ -1,0 +1,132 @@
+"""A described bench's campaign on disk (#38): ``bench synth`` writes its logs, ``run`` ingests them and
+estimates their FRFs against the description's model; the stages that model the paper's bench only say so."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.identify.benchid import BenchProgramme, chirp_tests
+from pipeline.io.benchfile import load_bench
+from pipeline.model.benchfrf import bench_response
+from pipeline.signals.benchchirp import chirp_chain, estimate_chirp
+from pipeline.signals.spectral import WelchSettings
+from pipeline.stages.synth_bench import synth_bench_campaign
+from tests.stagecalls import ingest_campaign
+
+#: A short programme: 30 s sweeps to 150 Hz at 2 kHz.
+SHORT = BenchProgramme(sweep_s=30.0, f_max_hz=150.0, fs=2000.0)
+
+
+def _frfs(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    with h5py.File(path) as f:
+        return {k: {n: f[k][n][...] for n in ("H", "model", "valid")} | {"freq": f["freq"][...]}
+                for k in f if isinstance(f[k], h5py.Group)}
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The back-to-back bench's short programme as an HDF5 campaign, ingested and estimated (Welch at 50 %
+    overlap, as the in-memory estimate is): ``processed/b2b``."""
+    from dataclasses import replace
+
+    from pipeline.signals.frfest import FrfSettings
+    from pipeline.stages import frf
+    from pipeline.stages.frf import FrfStageSettings
+
+    root = tmp_path_factory.mktemp("bench_campaign")
+    synth_bench_campaign(root / "raw" / "b2b", load_bench("back-to-back"), SHORT, seed=3)
+    assert not ingest_campaign(root / "raw" / "b2b", root / "processed").failed
+    from pipeline.io.campaign import CampaignStore
+
+    store = CampaignStore.of_processed(root / "processed" / "b2b")
+    n = 4096                         # default_nperseg of a 31 s record at 2 kHz from 1 Hz
+    est = replace(FrfSettings(), welch=WelchSettings(nperseg=n, noverlap=n // 2))
+    out = frf.run(store, FrfStageSettings(estimate=est))
+    assert not out.failed, out.failed
+    return root / "processed" / "b2b"
+
+
+def test_the_logged_campaigns_frfs_are_the_simulated_ones(campaign: Path) -> None:
+    """What the DAQ logged, read back, converted and differenced by ingest, gives the FRFs of the in-memory
+    simulation of the same tests to round-off (the counts are the same counts; w_ref goes through rpm), and the
+    model stored beside each is the description's seen through the drives' hold and the differences."""
+    bench = load_bench("back-to-back")
+    rng = np.random.default_rng(3)
+    for test in chirp_tests(bench, SHORT):
+        mem = estimate_chirp(bench, test, SHORT.fs, rng, None, SHORT.noise)
+        got = _frfs(campaign / "frf" / f"{test.test_id}.h5")
+        assert sorted(got) == sorted(f"{o}_{mem.input}" for o in mem.outputs)
+        for i, o in enumerate(mem.outputs):
+            g = got[f"{o}_{mem.input}"]
+            np.testing.assert_allclose(g["H"], mem.H[i], rtol=0, atol=1e-9 * np.abs(mem.H[i]).max())
+            assert (g["valid"] == mem.valid[i]).all()
+            f = g["freq"][1:]
+            want = bench_response(bench, mem.loop, mem.input, (o,), {}, test.gains, f)[0] * chirp_chain(f, SHORT.fs)
+            np.testing.assert_allclose(g["model"][1:], want, rtol=1e-12)
+            assert np.isnan(g["model"][0])
+            # and the estimate lies on it: within 1-2 % where the torque chirp drives the bench (the reference
+            # chirp's 9 bins lie where the loop barely moves the roll, 5-15 % off at coherence 0.9)
+            v = g["valid"]
+            assert v.sum() > 5
+            err = np.median(np.abs(g["H"][v] / g["model"][v] - 1.0))
+            assert err < (0.02 if test.kind == "ol_chirp" else 0.10), (test.test_id, o, err)
+
+
+def test_bench_synth_and_run_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``benchcal bench synth`` writes the campaign (its manifest names the bench, maps each encoder's counts to
+    its body's speed); ``benchcal run`` ingests it and estimates its FRFs, and says which stages model the
+    paper's bench only; a paper-only stage called by itself refuses the campaign in one line."""
+    raw = tmp_path / "raw" / "tb"
+    rc = main(["bench", "synth", "thruster", str(raw), "--sweep", "8", "--f-min", "2", "--f-max", "100",
+               "--fs", "1000", "--format", "csv", "--speed", "200", "--set", "J12.damping=0.02"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert f"next: benchcal run {raw}" in out
+    doc = tomllib.loads((raw / "campaign.toml").read_text())
+    assert doc["campaign"]["bench_model"] == "thruster"
+    assert doc["campaign"]["truth"] == {"J12.damping": 0.02}
+    assert doc["channels"]["w_J22"] == {"topic": "/daq", "field": "w_load_counts", "unit": "counts", "ppr": 2048,
+                                        "quadrature": 4}
+    assert doc["channels"]["T_drive"] == {"topic": "/daq", "field": "T_drive_set_nm", "unit": "N*m", "command": True}
+    assert [t["kind"] for t in doc["tests"]] == ["ol_chirp", "rst_chirp", "dr_chirp"]
+    assert all(t["file"].endswith(".csv") for t in doc["tests"])
+    rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r")])
+    text = capsys.readouterr()
+    assert rc == 0, text.err
+    assert "tb: ingest, frf finished; steps, fit, modal" in text.err + text.out
+    assert "model the paper's bench only so far (the campaign's bench is 'thruster')" in text.err + text.out
+    assert sorted(p.name for p in (tmp_path / "p" / "tb" / "frf").iterdir()) == \
+        ["dr_chirp_default.h5", "ol_chirp_default.h5", "rst_chirp_default.h5"]
+    assert main(["fit", str(tmp_path / "p" / "tb")]) == 2
+    err = capsys.readouterr().err
+    assert "runs on the described bench 'thruster': this stage models the paper's bench (Eq. 1) only" in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    (("gears", {"g9": "1"}), "tests[0] ('ol_chirp_default').gears: bench 'back-to-back': no stage 'g9'"),
+    (("kind", "rst_step"), "tests[0] ('ol_chirp_default').kind: unknown kind (a described bench's campaign runs "
+                           "chirps); expected one of ol_chirp, rst_chirp, dr_chirp"),
+])
+def test_a_bad_entry_of_a_described_campaign_fails_alone(tmp_path: Path, change: tuple[str, object],
+                                                         says: str) -> None:
+    """A careless manifest: an entry whose gears name a stage the bench lacks, or a kind a described bench
+    does not run, fails that test with a one-line error naming the key; the other tests are ingested."""
+    import tomli_w
+
+    raw = tmp_path / "raw" / "b"
+    synth_bench_campaign(raw, load_bench("back-to-back"), BenchProgramme(sweep_s=4.0, f_max_hz=100.0, fs=1000.0))
+    doc = tomllib.loads((raw / "campaign.toml").read_text())
+    doc["tests"][0][change[0]] = change[1]
+    (raw / "campaign.toml").write_text(tomli_w.dumps(doc))
+    out = ingest_campaign(raw, tmp_path / "p")
+    assert list(out.failed) == ["ol_chirp_default"]
+    assert says in out.failed["ol_chirp_default"]
+    assert sorted(out.written) == ["dr_chirp_default", "rst_chirp_default"]
