@@ -325,6 +325,27 @@ def _welch(rec: TestRecord, u: np.ndarray, ys: list[np.ndarray], settings: FrfSe
                      settings.coherence_threshold, nper, est.n_segments, {"welch": asdict(ws)}, f_lo, f_hi)
 
 
+def _estimate(rec: TestRecord, inp: str, outs: tuple[str, ...], settings: FrfSettings
+              ) -> tuple[_Estimate, list[tuple[np.ndarray, float, float]]]:
+    """The estimate of ``outs`` over ``inp`` inside the chirp's band, and each FRF's validity (mask, low, high).
+
+    Raises
+    ------
+    FormatError
+        A signal is not in the record.
+    """
+    for name in (inp, *outs):
+        if name not in rec.signals:
+            msg = f"test {rec.test_id!r}: signal {name!r} is not in the ingested record"
+            raise FormatError(msg)
+    f_lo, f_hi = excitation_band(rec.entry, inp)
+    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs]
+    est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
+    masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
+             for i in range(len(outs))]
+    return est, masks
+
+
 def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSettings,
                     chain: MeasurementChain | None = None, drive: Drive = IDEAL) -> FrfResult:
     """FRFs of one ingested chirp test (Welch, or the local polynomial method).
@@ -360,15 +381,7 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
         raise ConfigError(msg)
     inp, pairs = frf_outputs(rec)
     outs = tuple(o for o, _ in pairs)
-    for name in (inp, *outs):
-        if name not in rec.signals:
-            msg = f"test {rec.test_id!r}: signal {name!r} is not in the ingested record"
-            raise FormatError(msg)
-    f_lo, f_hi = excitation_band(rec.entry, inp)
-    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs]
-    est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
-    masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
-             for i in range(len(pairs))]
+    est, masks = _estimate(rec, inp, outs, settings)
     model = record_model(params, rec, inp, outs, est.freq, drive)
     model = model * np.array([chain.through(drive).response(est.freq, inp, o) for o in outs])
     bw = chain.bandwidths
@@ -438,15 +451,7 @@ def estimate_bench_record(rec: TestRecord, bench: Bench, settings: FrfSettings,
     chain = chain or MeasurementChain()
     loop, inp = chirp_input(bench, rec.kind)
     outs = kind_channels(bench, rec.kind)[1:]
-    for name in (inp, *outs):
-        if name not in rec.signals:
-            msg = f"test {rec.test_id!r}: signal {name!r} is not in the ingested record"
-            raise FormatError(msg)
-    f_lo, f_hi = excitation_band(rec.entry, inp)
-    u, ys = rec.signals[inp].values, [rec.signals[o].values for o in outs]
-    est = (_lpm if settings.estimator == "lpm" else _welch)(rec, u, ys, settings, f_lo, f_hi)
-    masks = [validity_band(est.freq, est.coherence[i], est.threshold, est.valid_lo, est.valid_hi)
-             for i in range(len(outs))]
+    est, masks = _estimate(rec, inp, outs, settings)
     gears = {str(k): str(v) for k, v in rec.entry.get("gears", {}).items()}
     pos = est.freq > 0                                 # the model at 0 Hz is not defined; its bin is never valid
     model = np.full((len(outs), est.freq.size), np.nan, complex)
