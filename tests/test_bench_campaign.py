@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
+from pipeline.errors import ConfigError
 from pipeline.identify.benchid import BenchProgramme, chirp_tests
 from pipeline.io.benchfile import load_bench
 from pipeline.model.benchfrf import bench_response
 from pipeline.signals.benchchirp import chirp_chain, estimate_chirp
 from pipeline.signals.spectral import WelchSettings
 from pipeline.stages.synth_bench import synth_bench_campaign
-from tests.stagecalls import ingest_campaign
+from tests.stagecalls import frf_campaign, ingest_campaign
 
 #: A short programme: 30 s sweeps to 150 Hz at 2 kHz.
 SHORT = BenchProgramme(sweep_s=30.0, f_max_hz=150.0, fs=2000.0)
@@ -96,18 +97,60 @@ def test_bench_synth_and_run_on_the_command_line(tmp_path: Path, capsys: pytest.
     assert doc["channels"]["T_drive"] == {"topic": "/daq", "field": "T_drive_set_nm", "unit": "N*m", "command": True}
     assert [t["kind"] for t in doc["tests"]] == ["ol_chirp", "rst_chirp", "dr_chirp"]
     assert all(t["file"].endswith(".csv") for t in doc["tests"])
-    rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r")])
+    rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
+               "--only", "ingest,frf,steps,modal,tune,validate,verdict,hil_compare,recommend,report"])
     text = capsys.readouterr()
     assert rc == 0, text.err
-    assert "tb: ingest, frf finished; steps, fit, modal" in text.err + text.out
+    assert "tb: ingest, frf finished; steps, modal, tune" in text.err + text.out
     assert "model the paper's bench only so far (the campaign's bench is 'thruster')" in text.err + text.out
     assert sorted(p.name for p in (tmp_path / "p" / "tb" / "frf").iterdir()) == \
         ["dr_chirp_default.h5", "ol_chirp_default.h5", "rst_chirp_default.h5"]
-    assert main(["fit", str(tmp_path / "p" / "tb")]) == 2
+    assert main(["validate", str(tmp_path / "p" / "tb")]) == 2
     err = capsys.readouterr().err
     assert "runs on the described bench 'thruster': this stage models the paper's bench (Eq. 1) only" in err
     assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+    assert main(["fit", str(tmp_path / "p" / "tb"), "--free", "c_flex,J99.damping"]) == 2
+    assert "--free: 'J99.damping' is not a damping coefficient of bench 'thruster'" in capsys.readouterr().err
+
+
+def test_the_fit_recovers_a_described_benchs_damping_from_its_logs(tmp_path: Path) -> None:
+    """The back-to-back bench logged with its first coupling's damping at 7.5 (the description says 5): the
+    fit of the campaign's FRF files, from the description's values, recovers both couplings with intervals
+    that cover the truth, calls a roll segment the encoders do not see unidentifiable, and keeps its value;
+    ``model/identified.toml`` says so and ``fit.h5`` reads back as any fit."""
+    import shutil
+
+    from pipeline.io.campaign import CampaignStore
+    from pipeline.stages import fit
+
+    raw = tmp_path / "raw" / "b"
+    synth_bench_campaign(raw, load_bench("back-to-back"), SHORT, truth={"C1.damping": 7.5}, seed=4)
+    assert not ingest_campaign(raw, tmp_path / "p").failed
+    store = CampaignStore.of_processed(tmp_path / "p" / "b")
+    assert not frf_campaign(store.processed).failed
+    out = fit.run(store, fit.FitSettings(free=("C1.damping", "C2.damping", "R5.damping"), n_starts=3))
+    res = out.value.result
+    got = dict(zip(res.free, zip(res.values, res.ci_low, res.ci_high, res.identifiable, strict=True), strict=True))
+    for name, truth in (("C1.damping", 7.5), ("C2.damping", 5.0)):
+        value, lo, hi, ok = got[name]
+        assert ok, name
+        assert lo <= truth <= hi, (name, lo, truth, hi)
+        assert abs(value / truth - 1) < 0.02, (name, value)
+    assert not got["R5.damping"][3]
+    doc = tomllib.loads(store.identified_path.read_text())
+    assert doc["bench_model"] == "back-to-back"
+    assert doc["values"]["R5.damping"] == 8.07                  # kept at the description's
+    assert doc["values"]["C1.damping"] == pytest.approx(got["C1.damping"][0])
+    assert "# R5.damping: not identifiable by these tests; the description's value is kept" in \
+        store.identified_path.read_text()
+    arrays, attrs = store.load_fit()
+    assert attrs["bench"] == "back-to-back"
+    assert arrays["values"].shape == (3,)
+    assert "frf/ol_chirp_default/w_IM_T_drive/dense_model" in arrays
+    shutil.rmtree(store.processed / "frf")
+    with pytest.raises(ConfigError, match="no FRFs"):
+        fit.run(store, fit.FitSettings(free=("C1.damping",)))
 
 
 @pytest.mark.parametrize(("change", "says"), [

@@ -68,7 +68,8 @@ def frf(
 def fit(
     processed_campaign: Annotated[Path, typer.Argument(help="Processed campaign with FRFs, e.g. processed/demo.")],
     free: Annotated[
-        str | None, typer.Option(help="Comma list of Table 1 parameters to fit; default the damping set.")
+        str | None, typer.Option(help="Comma list of Table 1 parameters to fit; default the damping set. On a "
+                                 "described bench's campaign its damping names (C1.damping; default every one).")
     ] = None,
     tests: Annotated[str | None, typer.Option(help="Comma list of test ids; default every chirp test.")] = None,
     starts: Annotated[int, typer.Option(help="Random starts of the global stage.")] = 12,

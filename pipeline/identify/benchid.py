@@ -32,6 +32,7 @@ from pipeline.model.params import TABLE3, Gains
 from pipeline.signals.benchchirp import CHIRP_LOOPS, BenchChirp, BenchNoise, ChirpEstimate, estimate_chirp
 from pipeline.signals.excitation import LogChirp
 from pipeline.signals.sensors import Encoder
+from pipeline.signals.spectral import WelchSettings
 
 
 @dataclass(frozen=True)
@@ -306,7 +307,8 @@ def slow_encoders(bench: Bench, programme: BenchProgramme, values: Mapping[str, 
     return out
 
 
-def estimator_biases(bench: Bench, tests: list[BenchChirp], programme: BenchProgramme, values: Mapping[str, float]
+def estimator_biases(bench: Bench, tests: list[BenchChirp], programme: BenchProgramme, values: Mapping[str, float],
+                     welch: Mapping[str, tuple[WelchSettings, str]] | None = None,
                      ) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """What the FRF estimator does to each test's FRFs at ``values``: a noise-free record's estimate over the model.
 
@@ -324,6 +326,9 @@ def estimator_biases(bench: Bench, tests: list[BenchChirp], programme: BenchProg
         Their sample rate and steady speed.
     values : mapping
         The damping (and any other values) to simulate at.
+    welch : mapping, optional
+        Test id -> the Welch settings and estimator its FRFs were estimated with (a logged campaign's FRF
+        files'); default :func:`~pipeline.signals.benchchirp.estimate_chirp`'s.
 
     Returns
     -------
@@ -334,7 +339,9 @@ def estimator_biases(bench: Bench, tests: list[BenchChirp], programme: BenchProg
     out: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     quiet = BenchNoise(torque_nm=0.0, speed_rad_s=programme.noise.speed_rad_s)
     for test in tests:
-        e = estimate_chirp(bench, test, programme.fs, np.random.default_rng(0), dict(values), quiet, counted=False)
+        ws, estimator = (welch or {}).get(test.test_id, (None, "H1"))
+        e = estimate_chirp(bench, test, programme.fs, np.random.default_rng(0), dict(values), quiet, counted=False,
+                           welch=ws, estimator=estimator)
         f = e.freq[1:]
         model = bench_response(bench, e.loop, e.input, e.outputs, dict(test.gears), test.gains, f, values)
         with np.errstate(invalid="ignore", divide="ignore"):

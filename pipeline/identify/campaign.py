@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from pipeline.identify.fit import (
     bootstrap,
     campaign_drive,
     fit_damping,
+    model_of,
     start_value,
 )
 from pipeline.model.drive import IDEAL, Drive
@@ -330,7 +331,16 @@ def kept_drive(res: FitResult, prior: Drive) -> tuple[Drive, dict[str, str]]:
     return replace(prior, **keys), comments
 
 
-def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
+class AnyFit(Protocol):
+    """A campaign's fit on any bench: :class:`CampaignFit` or a described bench's ``BenchCampaignFit``."""
+
+    @property
+    def result(self) -> FitResult: ...               # noqa: D102 - the fit's result
+
+    def bootstrap_interval(self) -> tuple[np.ndarray, np.ndarray] | None: ...  # noqa: D102 - or None
+
+
+def parameter_rows(fit: AnyFit) -> list[dict[str, Any]]:
     """One row per free parameter of a campaign's fit.
 
     One row per free parameter: value, 95 % interval, identifiable, identified to within 10 % (both ends of
@@ -339,8 +349,8 @@ def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
 
     Parameters
     ----------
-    fit : CampaignFit
-        A campaign's fit.
+    fit : CampaignFit or BenchCampaignFit
+        A campaign's fit (on the paper's bench or a described one).
 
     Returns
     -------
@@ -361,3 +371,55 @@ def parameter_rows(fit: CampaignFit) -> list[dict[str, Any]]:
         for r, a, b in zip(rows, *boot, strict=True):
             r["boot95_low"], r["boot95_high"] = float(a), float(b)
     return rows
+
+
+#: Points of the fitted model's continuous curve over each FRF's fitted range (for the report's figure).
+DENSE_POINTS = 600
+
+
+def fit_arrays(res: FitResult, data: list[FitData], factors: list[np.ndarray],
+               seen: Callable[[FitData, np.ndarray], np.ndarray], bootstrap: np.ndarray | None = None
+               ) -> dict[str, np.ndarray]:
+    """What ``model/fit.h5`` holds of a fit: values, intervals, correlation, flags, and each FRF fitted.
+
+    Parameters
+    ----------
+    res : FitResult
+        The fit (of Table 1's parameters or of a described bench's).
+    data : list of FitData
+        The FRFs it fitted (their chains with the estimator's bias).
+    factors : list of ndarray
+        The estimator's bias on each FRF's bins (empty: not corrected).
+    seen : callable
+        ``seen(d, freq)``: what the logging does to FRF ``d``'s model at ``freq`` [Hz] (the measurement
+        chain, not the estimator: its bias is defined on the estimate's bins only).
+    bootstrap : (n, n_free) ndarray, optional
+        Refitted values over FRF resamples.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``values``, ``ci_low``/``ci_high`` (NaN where not identifiable), ``correlation``, ``identifiable``,
+        ``sensitivity``, ``profile``, ``bootstrap``, and ``frf/<test>/<name>/`` ``freq``, ``measured``,
+        ``fitted``, ``dense_freq``, ``dense_model`` (:data:`DENSE_POINTS`) and ``estimator_bias``.
+    """
+    # a parameter the data cannot see has no interval (its fitted value stays in "values", for the record)
+    no = ~np.asarray(res.identifiable, dtype=bool)
+    arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": np.where(no, np.nan, res.ci_low),
+                                     "ci_high": np.where(no, np.nan, res.ci_high),
+                                     "correlation": res.correlation, "identifiable": res.identifiable,
+                                     "sensitivity": res.sensitivity}
+    if res.profile is not None:
+        arrays["profile"] = res.profile
+    if bootstrap is not None:
+        arrays["bootstrap"] = bootstrap
+    for i, d in enumerate(data):
+        key = f"frf/{d.test_id}/{d.name}"
+        arrays.update({f"{key}/freq": d.freq, f"{key}/measured": d.H, f"{key}/fitted": model_of(res.params, d)})
+        dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
+        arrays[f"{key}/dense_freq"] = dense
+        arrays[f"{key}/dense_model"] = model_of(res.params, replace(d, freq=dense, H=dense, coherence=dense,
+                                                                    chain=seen(d, dense)))
+        if factors:
+            arrays[f"{key}/estimator_bias"] = factors[i]
+    return arrays

@@ -433,6 +433,14 @@ class CampaignStore:
         toml = write_text_atomic(self.identified_path, text)
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 
+    def save_bench_fit(self, bench_model: str, values: dict[str, float], comments: dict[str, str],
+                       arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> tuple[Path, Path]:
+        """Write a described bench's fit: ``model/identified.toml`` (its values) and ``model/fit.h5``."""
+        from pipeline.io.config import bench_values_to_toml
+
+        toml = write_text_atomic(self.identified_path, bench_values_to_toml(bench_model, values, comments))
+        return toml, write_arrays_h5(self.fit_path, arrays, attrs)
+
     def load_fit(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
         """The fit's arrays and attributes (JSON ones decoded: ``per_frf``, ``starts``, ``drive_prior``), or None."""
         if not self.fit_path.is_file():

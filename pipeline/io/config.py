@@ -103,6 +103,22 @@ def drive_to_toml(drive: Drive, comments: dict[str, str] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def bench_values_to_toml(bench_model: str, values: dict[str, float], comments: dict[str, str] | None = None) -> str:
+    """A described bench's identified values as TOML: the bench's name and a ``[values]`` table.
+
+    ``values``: parameter name (``C1.damping``) -> its value [SI]; ``comments``: a line above a key.
+    """
+    import tomli_w
+
+    lines = ["# benchcal: a described bench's parameters identified by its campaign (docs/bench-format.md)",
+             tomli_w.dumps({"bench_model": bench_model}).strip(), "", "[values]"]
+    for key, value in values.items():
+        if comments and key in comments:
+            lines.append(f"# {key}: {comments[key]}")
+        lines.append(tomli_w.dumps({key: float(value)}).strip())
+    return "\n".join(lines) + "\n"
+
+
 def params_to_toml(params: BenchParameters, comments: dict[str, str] | None = None) -> str:
     """Serialise parameters as a complete bench parameter TOML file (round-trips exactly).
 

@@ -292,7 +292,8 @@ def simulate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
 
 def estimate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Generator,
                    values: dict[str, Any] | None = None, noise: BenchNoise = BenchNoise(),
-                   coherence_min: float = 0.9, *, counted: bool = True) -> ChirpEstimate:
+                   coherence_min: float = 0.9, *, counted: bool = True, welch: WelchSettings | None = None,
+                   estimator: str = "H1") -> ChirpEstimate:
     """Simulate one chirp test (:func:`simulate_chirp`) and estimate its FRFs inside the chirp's band.
 
     Parameters
@@ -301,6 +302,11 @@ def estimate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
         As :func:`simulate_chirp`.
     coherence_min : float
         The lowest coherence of a valid bin.
+    welch : WelchSettings, optional
+        The estimate's segments and window (default scipy's: half-overlapping Hann segments of
+        :func:`~pipeline.signals.spectral.default_nperseg`); a campaign's FRF file's, to measure its bias.
+    estimator : str
+        ``H1`` (default), ``H2`` or ``Hv``.
 
     Returns
     -------
@@ -308,8 +314,9 @@ def estimate_chirp(bench: Bench, test: BenchChirp, fs: float, rng: np.random.Gen
     """
     u, speeds = simulate_chirp(bench, test, fs, rng, values, noise, counted=counted)
     lo_hz, hi_hz = sorted((test.chirp.f0, test.chirp.f1))
-    est = welch_frf(u, list(speeds.values()), fs, WelchSettings(), nperseg=default_nperseg(u.size, fs, lo_hz))
-    H, coh = est.frf("H1"), est.coherence()
+    welch = welch or WelchSettings(nperseg=default_nperseg(u.size, fs, lo_hz))
+    est = welch_frf(u, list(speeds.values()), fs, welch)
+    H, coh = est.frf(estimator), est.coherence()
     valid = np.array([validity_band(est.freq, c, coherence_min, lo_hz, hi_hz)[0] for c in coh])
     loop, swept = chirp_input(bench, test.kind)
     return ChirpEstimate(test, loop, swept, tuple(speeds), est.freq, H, coh, valid, chirp_chain(est.freq, fs),

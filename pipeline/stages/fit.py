@@ -7,15 +7,15 @@ estimator's bias).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from pipeline.errors import ConfigError
-from pipeline.identify.campaign import CampaignFit, fit_campaign, fit_data, kept_drive, kept_priors
-from pipeline.identify.fit import PRECISE_HALF_WIDTH, FitData, misfit_text, model_of
+from pipeline.identify.benchcampaign import LoggedTest, described_chain, fit_bench_campaign, identified_values
+from pipeline.identify.campaign import fit_arrays, fit_campaign, fit_data, kept_drive, kept_priors
+from pipeline.identify.fit import PRECISE_HALF_WIDTH, FitData, misfit_text
 from pipeline.io.campaign import CampaignStore
+from pipeline.model.bench import Bench
 from pipeline.model.drive import DRIVE_TIME_CONSTANTS
 from pipeline.model.params import DAMPING_KEYS
 from pipeline.model.responses import CHIRP_FRFS
@@ -80,37 +80,6 @@ def load_fit_data(store: CampaignStore, tests: tuple[str, ...] | None = None) ->
     return _fit_data_of(store, frf_settings, MeasurementChain.from_logger(store.logger_info()))
 
 
-#: Points of the fitted model's continuous curve over each FRF's fitted range (for the report's figure).
-DENSE_POINTS = 600
-
-
-def _arrays(fit: CampaignFit, chain: MeasurementChain) -> dict[str, np.ndarray]:
-    res = fit.result
-    # a parameter the data cannot see has no interval (its fitted value stays in "values", for the record)
-    no = ~np.asarray(res.identifiable, dtype=bool)
-    arrays: dict[str, np.ndarray] = {"values": res.values, "ci_low": np.where(no, np.nan, res.ci_low),
-                                     "ci_high": np.where(no, np.nan, res.ci_high),
-                                     "correlation": res.correlation, "identifiable": res.identifiable,
-                                     "sensitivity": res.sensitivity}
-    if res.profile is not None:
-        arrays["profile"] = res.profile
-    if fit.bootstrap is not None:
-        arrays["bootstrap"] = fit.bootstrap
-    for i, d in enumerate(fit.data):
-        key = f"frf/{d.test_id}/{d.name}"
-        arrays.update({f"{key}/freq": d.freq, f"{key}/measured": d.H, f"{key}/fitted": model_of(res.params, d)})
-        # the fitted model on a continuous grid over the fitted range, through the measurement chain (not
-        # through the estimator: its bias is defined on the estimate's bins only)
-        dense = np.geomspace(d.freq[0], d.freq[-1], DENSE_POINTS)
-        arrays[f"{key}/dense_freq"] = dense
-        seen = chain.through(d.drive).response(dense, d.input, d.output)
-        arrays[f"{key}/dense_model"] = model_of(res.params, replace(d, freq=dense, H=dense, coherence=dense,
-                                                                    chain=seen))
-        if fit.factors:
-            arrays[f"{key}/estimator_bias"] = fit.factors[i]
-    return arrays
-
-
 def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: Progress | None = None
         ) -> StageOutcome:
     """Fit the campaign and write ``model/identified.toml`` and ``model/fit.h5``.
@@ -121,6 +90,9 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     if settings.tests is None and not store.frf_ids() and store.require_tests() and \
             not any(e.get("kind") in CHIRP_FRFS for e in store.entries()):
         return StageOutcome(note="no FRF (no chirp test): nothing to fit")
+    bench = store.described_bench()
+    if bench is not None:
+        return _fit_described(store, bench, settings, progress)
     frf_settings = {tid: store.frf_settings(tid) for tid in _frf_tests(store, settings.tests)}
     chain = MeasurementChain.from_logger(store.logger_info())
     data = _fit_data_of(store, frf_settings, chain)
@@ -138,7 +110,9 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
              "drive_prior_json": json.dumps(store.prior_drive().to_mapping())}
     model, comments = kept_priors(res.params, store.prior_params(), res.free, res.identifiable, res.values)
     drive, drive_comments = kept_drive(res, store.prior_drive())
-    toml, h5 = store.save_fit(model, _arrays(fit, chain), attrs, comments | drive_comments, drive)
+    arrays = fit_arrays(res, fit.data, fit.factors, lambda d, f: chain.through(d.drive).response(f, d.input, d.output),
+                        fit.bootstrap)
+    toml, h5 = store.save_fit(model, arrays, attrs, comments | drive_comments, drive)
     n_id, n_precise = int(res.identifiable.sum()), int(res.precise.sum())
     warnings: dict[str, list[str]] = {}
     for p in res.per_frf:
@@ -147,3 +121,27 @@ def run(store: CampaignStore, settings: FitSettings = FitSettings(), progress: P
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit, warnings=warnings,
                         note=f"{n_id} of {len(res.free)} parameters identifiable ({n_precise} to within "
                              f"{100 * PRECISE_HALF_WIDTH:.0f} %), cost {res.cost:.4g}")
+
+
+def _fit_described(store: CampaignStore, bench: Bench, settings: FitSettings, progress: Progress | None
+                   ) -> StageOutcome:
+    """The fit of a campaign on a described bench (:func:`pipeline.identify.benchcampaign.fit_bench_campaign`)."""
+    if settings.drive_params:
+        msg = f"--drive-params: the drive of a described bench ({bench.name!r}) is not estimated yet"
+        raise ConfigError(msg)
+    chain = MeasurementChain.from_logger(store.logger_info())
+    tests = {tid: LoggedTest(store.load_entry(tid), store.load_frf(tid), store.frf_settings(tid), store.load_test(tid))
+             for tid in _frf_tests(store, settings.tests)}
+    fit = fit_bench_campaign(bench, tests, chain, free=None if settings.free == DAMPING_KEYS else settings.free,
+                             n_starts=settings.n_starts, seed=settings.seed, progress=progress)
+    res = fit.result
+    attrs = {"free": ", ".join(res.free), "cost": res.cost, "n_residuals": res.n_residuals, "bench": bench.name,
+             "n_evaluations": res.n_evaluations, "per_frf_json": json.dumps(res.per_frf),
+             "starts_json": json.dumps(res.starts), "estimator_bias": "corrected at the description's damping"}
+    seen = {d.test_id: tests[d.test_id].record for d in fit.data}
+    arrays = fit_arrays(res, fit.data, fit.factors, lambda d, f: described_chain(chain, seen[d.test_id], d, f))
+    toml, h5 = store.save_bench_fit(bench.name, *identified_values(bench, res), arrays, attrs)
+    n_id = int(res.identifiable.sum())
+    return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
+                        warnings={"campaign": fit.notes} if fit.notes else {},
+                        note=f"{n_id} of {len(res.free)} parameters identifiable, cost {res.cost:.4g}")
