@@ -30,10 +30,11 @@ THIRDPARTY = Path(__file__).resolve().parent / "data" / "thirdparty"
 #: Makefile runs it); starting the long ones first keeps one worker from running the longest module alone
 #: at the end while the other idles.  Only the order changes, never what runs; a module not named keeps its
 #: place after these.
-LONGEST_FIRST = ("test_runner.py", "test_report.py", "test_fit_acceptance.py", "test_calibration.py",
-                 "test_index.py", "test_hostile_files.py", "test_fit.py", "test_bench_identify.py", "test_frf_stage.py",
-                 "test_bench_logs.py", "test_plan.py", "test_hil.py", "test_coverage.py", "test_hostile_inputs.py",
-                 "test_ingest.py", "test_tune.py", "test_synth.py")
+LONGEST_FIRST = ("test_runner.py", "test_report.py", "test_drive.py", "test_coverage.py", "test_index.py",
+                 "test_hostile_files.py", "test_hil.py", "test_fit_acceptance.py", "test_bench_identify.py",
+                 "test_independent_bench.py", "test_frf_stage.py", "test_bench_logs.py", "test_calibration.py",
+                 "test_hostile_inputs.py", "test_architecture.py", "test_tune.py", "test_plan.py", "test_fit.py",
+                 "test_bench_campaign.py", "test_ingest.py", "test_fit_misfit.py", "test_synth.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

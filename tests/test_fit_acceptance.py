@@ -31,7 +31,7 @@ def test_scaled_damping_is_recovered_or_flagged(seed: int, tmp_path: Path) -> No
     rng = np.random.default_rng(seed)
     truth = TABLE1.with_values(**{k: getattr(TABLE1, k) * rng.uniform(0.3, 3.0) for k in DAMPING_KEYS})
     (tmp_path / "bench.toml").write_text(params_to_toml(truth))
-    synth_campaign(tmp_path / "raw" / "c", seed=seed, params_file=tmp_path / "bench.toml")
+    synth_campaign(tmp_path / "raw" / "c", seed=seed, params_file=tmp_path / "bench.toml", duration=30.0)
     assert not ingest_campaign(tmp_path / "raw" / "c", tmp_path / "processed").failed
     processed = tmp_path / "processed" / "c"
     assert not frf_campaign(processed).failed
