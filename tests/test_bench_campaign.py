@@ -173,3 +173,21 @@ def test_a_bad_entry_of_a_described_campaign_fails_alone(tmp_path: Path, change:
     assert list(out.failed) == ["ol_chirp_default"]
     assert says in out.failed["ol_chirp_default"]
     assert sorted(out.written) == ["dr_chirp_default", "rst_chirp_default"]
+
+
+def test_a_processed_campaign_names_its_bench_never_a_path(campaign: Path, tmp_path: Path) -> None:
+    """``logger.json``'s bench is a shipped description's name: a path put there (a careless or hostile
+    edit) is refused in one line before any file it names is read."""
+    import json
+    import shutil
+
+    from pipeline.io.campaign import CampaignStore
+
+    work = tmp_path / "b2b"
+    shutil.copytree(campaign, work)
+    (tmp_path / "evil.toml").write_text("not a bench")
+    doc = json.loads((work / "logger.json").read_text())
+    doc["campaign"]["bench_model"] = str(tmp_path / "evil.toml")
+    (work / "logger.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=r"campaign.bench_model: expected a shipped bench description, got '/"):
+        CampaignStore.of_processed(work).described_bench()

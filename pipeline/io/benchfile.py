@@ -8,13 +8,15 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pipeline.errors import ConfigError
-from pipeline.io.config import read_toml
-from pipeline.model.bench import Bench
-from pipeline.model.benchdoc import parse_bench
+from pipeline.io.tomlfile import read_toml
 
-#: The bench a command takes when none is named.
+if TYPE_CHECKING:                   # loaded with the first description: the names alone load nothing heavy
+    from pipeline.model.bench import Bench
+
+#: The bench a command (and a campaign whose manifest names none) takes when none is named.
 DEFAULT_BENCH = "paper-dct-mt"
 
 
@@ -38,6 +40,8 @@ def load_bench(spec: str | Path | None = None) -> Bench:
         No such bench or file, TOML that does not parse, or a description that breaks the schema (one line
         naming the file and the key).
     """
+    from pipeline.model.benchdoc import parse_bench
+
     name = DEFAULT_BENCH if spec is None else str(spec)
     if name in shipped_benches():
         return parse_bench(tomllib.loads(shipped_text(name)), f"bench {name!r}")

@@ -245,7 +245,7 @@ class CampaignStore:
             from pipeline.errors import ConfigError
 
             msg = (f"campaign {self.name!r} runs on the described bench {bench.name!r}: this stage models the "
-                   "paper's bench (Eq. 1) only so far; ingest and frf take any bench (docs/bench-format.md)")
+                   "paper's bench (Eq. 1) only so far; ingest, frf and fit take any bench (docs/bench-format.md)")
             raise ConfigError(msg)
         return self.bench_path if self.bench_path.is_file() else None
 
@@ -315,13 +315,19 @@ class CampaignStore:
     def bench_model(self) -> str:
         """The bench description the raw manifest names (``campaign.bench_model``; default ``paper-dct-mt``).
 
-        Read as written: ingest checks it (:func:`pipeline.io.manifest.campaign_bench`).
+        Read as written, and the default where the manifest cannot be read: ingest checks it and says what is
+        wrong (:func:`pipeline.io.manifest.campaign_bench`).
         """
+        from pipeline.errors import BenchcalError
         from pipeline.io.benchfile import DEFAULT_BENCH
-        from pipeline.io.config import read_toml
+        from pipeline.io.manifest import MANIFEST_NAME
+        from pipeline.io.tomlfile import read_toml
 
-        path = self.raw / "campaign.toml"
-        doc = read_toml(path) if path.is_file() else {}
+        path = self.raw / MANIFEST_NAME
+        try:
+            doc = read_toml(path) if path.is_file() else {}
+        except BenchcalError:
+            return DEFAULT_BENCH
         campaign = doc.get("campaign")
         name = campaign.get("bench_model") if isinstance(campaign, dict) else None
         return str(name) if name else DEFAULT_BENCH
@@ -334,10 +340,18 @@ class CampaignStore:
         ConfigError
             A name that is not a shipped description.
         """
-        from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
+        from pipeline.io.benchfile import DEFAULT_BENCH
 
         name = self.logger_info().get("campaign", {}).get("bench_model") or DEFAULT_BENCH
-        return None if name == DEFAULT_BENCH else load_bench(str(name))
+        if name == DEFAULT_BENCH:                    # the paper's: no description is loaded (nor its modules)
+            return None
+        from pipeline.errors import ConfigError
+        from pipeline.io.benchfile import load_bench, shipped_benches
+
+        if name not in shipped_benches():            # a name, never a path (ingest checked the manifest's)
+            msg = f"{self.logger_path}: campaign.bench_model: expected a shipped bench description, got {name!r}"
+            raise ConfigError(msg)
+        return load_bench(str(name))
 
     def save_test(self, rec: TestRecord) -> Path:
         """Write an ingested test."""
