@@ -191,3 +191,47 @@ def test_a_processed_campaign_names_its_bench_never_a_path(campaign: Path, tmp_p
     (work / "logger.json").write_text(json.dumps(doc))
     with pytest.raises(ConfigError, match=r"campaign.bench_model: expected a shipped bench description, got '/"):
         CampaignStore.of_processed(work).described_bench()
+
+
+def test_the_tune_gives_gains_that_meet_table_2_on_the_fitted_bench(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """The run's tune on a described bench: the paper's grid moved to the bench's inertia (the paper's own at
+    5:5 unchanged), a set that meets Table 2 on the fitted bench (checked again from the metrics and the
+    limits), the tests' gains (Table 3's, the paper bench's) judged and failed, and the closing lines that
+    say both; exit code 1 (a requirement is not met with the gains the tests ran with)."""
+    import json
+
+    from pipeline.model.benchfrf import BenchModel, StageGears, bench_plant, rigid_inertia
+    from pipeline.model.requirements import assess, requirement_metrics
+    from pipeline.tune.benchtune import REFERENCE_GEARS, scaled_grid
+    from pipeline.tune.grid import DEFAULT_GRID
+
+    paper, b2b = load_bench("paper-dct-mt"), load_bench("back-to-back")
+    same = scaled_grid(BenchModel(paper), [StageGears(tuple(REFERENCE_GEARS.items()))], paper)
+    for k, a in DEFAULT_GRID.items():
+        assert same[k].lo == pytest.approx(a.lo, rel=1e-12)
+        assert same[k].hi == pytest.approx(a.hi, rel=1e-12)
+    moved = scaled_grid(BenchModel(b2b), [StageGears(())], paper)
+    ratio = rigid_inertia(b2b) / rigid_inertia(paper, REFERENCE_GEARS)
+    assert ratio == pytest.approx(101.07, rel=1e-3)              # 52.5 kg m^2 against 0.520
+    assert moved["kp"].hi == pytest.approx(DEFAULT_GRID["kp"].hi * ratio)
+    assert moved["tf"] == DEFAULT_GRID["tf"]
+    raw = tmp_path / "raw" / "b"
+    synth_bench_campaign(raw, b2b, SHORT, seed=5)
+    rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
+               "--only", "ingest,frf,tune"])
+    text = capsys.readouterr()
+    assert rc == 1, text.err
+    doc = json.loads((tmp_path / "p" / "b" / "tuning" / "tuning.json").read_text())
+    [sel] = doc["selections"]
+    assert doc["plant"] == "the description 'back-to-back'"
+    assert sel["passes"]
+    g = np.array([[sel["gains"][k] for k in ("kp", "ki", "kd", "tf")]])
+    got = requirement_metrics(bench_plant(b2b), g)
+    for a in assess(got):
+        assert np.all(a.margin >= 0), (a.metric, a.kind)
+    assert not sel["current"]["passes"]
+    assert "G6_RST_bandwidth_hz_min" in sel["current"]["failing"]
+    assert "b: its fixed gears set on the drive: Kp " in text.out
+    assert "b: its fixed gears with the tests' gains: " in text.out
+    assert "not met: b: requirements with the tests' gains in its fixed gears: " in text.err

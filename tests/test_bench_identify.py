@@ -324,12 +324,19 @@ def test_the_thruster_is_tuned_on_its_own_loop() -> None:
 
 @pytest.mark.parametrize(("args", "code", "says"), [
     (("paper-dct-mt", "--gear", "g1=5", "--gear", "g2=5"), 0, "0.9729"),
-    (("back-to-back", "--all-gears", "--format", "json"), 1, '"gears": "default"'),
+    (("back-to-back", "--all-gears", "--format", "json"), 0, '"gears": "default"'),
+    (("back-to-back", "--grid", "PAPER"), 1, "G6_RST_bandwidth_hz_min      no"),
 ])
-def test_bench_tune_on_the_command_line(capsys: pytest.CaptureFixture[str], args: tuple[str, ...], code: int,
-                                        says: str) -> None:
+def test_bench_tune_on_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: Path, args: tuple[str, ...],
+                                        code: int, says: str) -> None:
     """``benchcal bench tune``: on the paper's bench in 5:5 the gains ``benchcal tune --gears 5:5`` gives (0.9729,
-    57.97, 1.167, 3.162); on the back-to-back bench under the paper's Table 2 and grid, the verdict (exit 1)."""
+    57.97, 1.167, 3.162); on the back-to-back bench, 101 times its inertia, the paper's grid scaled to it finds
+    a set that passes (exit 0), and the paper's own grid none (exit 1)."""
+    if "PAPER" in args:
+        grid = tmp_path / "grid.toml"
+        grid.write_text('[kp]\nmin = 0.3\nmax = 10.0\nn = 20\n[ki]\nmin = 5.0\nmax = 400.0\nn = 20\n'
+                        '[kd]\nmin = 0.0\nmax = 3.0\nn = 10\nscale = "lin"\n[tf]\nmin = 0.01\nmax = 100.0\nn = 5\n')
+        args = tuple(str(grid) if a == "PAPER" else a for a in args)
     rc, out, _ = _run(capsys, "bench", "tune", *args)
     assert rc == code
     assert says in out

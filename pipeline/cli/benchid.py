@@ -247,9 +247,10 @@ def bench_tune(
     import itertools
 
     from pipeline.cli.progress import progress_bar
-    from pipeline.io.benchfile import load_bench
+    from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
     from pipeline.io.config import load_drive, load_requirements, read_toml
     from pipeline.model.benchfrf import BenchModel, StageGears
+    from pipeline.tune.benchtune import scaled_grid
     from pipeline.tune.grid import grid_from_mapping, tune
 
     if mode is TuneMode.single:
@@ -264,7 +265,8 @@ def bench_tune(
     choices = itertools.product(*[s.labels for s in b.stages]) if all_gears else \
         [tuple(s.labels[sel[s.name]] for s in b.stages)]
     pairs = [StageGears(tuple(zip([s.name for s in b.stages], c, strict=True))) for c in choices]
-    axes = grid_from_mapping(read_toml(grid), source=str(grid)) if grid else None
+    axes = grid_from_mapping(read_toml(grid), source=str(grid)) if grid else \
+        None if b.name == DEFAULT_BENCH else scaled_grid(BenchModel(b), pairs, load_bench(DEFAULT_BENCH))
     bar, report = progress_bar(f"tune {b.name}")
     with bar:
         res = tune(BenchModel(b), pairs, mode=mode.value, max_sets=max_sets, requirements=req, grid=axes,

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from pipeline.cli.closing import print_closing
+from pipeline.cli.closing import described_lines, print_closing
 from pipeline.cli.common import (
     DASK_TIMEOUT,
     GAIN_DIGITS,
@@ -19,6 +19,7 @@ from pipeline.cli.common import (
     one_line,
 )
 from pipeline.cli.progress import progress_bar
+from pipeline.io.benchfile import DEFAULT_BENCH
 from pipeline.io.campaign import CampaignStore
 from pipeline.io.manifest import require_campaign_folders, require_output_folder
 from pipeline.io.tables import to_table
@@ -128,12 +129,19 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
     done_folders = []
     for r, raw in zip(results, campaigns, strict=True):
         store = CampaignStore.at(raw, processed, reports)
-        if not r.error:
-            verdict = store.verdict()
-            print_closing(store)
-            unmet += [f"{r.campaign}: {v}" for v in verdict["unmet"]]
-            if store.logger_info():
-                done_folders.append(store.processed)
+        if r.error:
+            continue
+        if store.bench_model() != DEFAULT_BENCH:                # a described bench: its calibration's lines
+            lines, said = described_lines(store.load_tuning(), store.folder("tuning") / "tuning.json")
+            for line in lines:
+                typer.echo(f"{r.campaign}: {line}")
+            unmet += [f"{r.campaign}: {v}" for v in said]
+            continue
+        verdict = store.verdict()
+        print_closing(store)
+        unmet += [f"{r.campaign}: {v}" for v in verdict["unmet"]]
+        if store.logger_info():
+            done_folders.append(store.processed)
     for line in unmet:
         typer.echo(f"not met: {line}", err=True)
     drifted = _write_index(done_folders, reports, reports, None, 3.0) if len(done_folders) > 1 else []

@@ -68,3 +68,41 @@ def print_closing(store: CampaignStore) -> None:
         typer.echo(f"{name}: report {store.html_path} (and {store.pdf_path.name} beside it)")
         typer.echo(f"{name}: next: open the report, or compare campaigns with 'benchcal index "
                    f"{store.processed.parent}'")
+
+
+def described_lines(tuning: dict[str, Any] | None, path: Any) -> tuple[list[str], list[str]]:
+    """A described bench's closing lines, from its ``tuning/tuning.json``, and what is not met.
+
+    Per selection of gears: the gains its tests ran with against Table 2 on the fitted model (there is no
+    measured validation on a described bench yet), then the gains to set or why there are none; then where
+    they are.  The not-met lines are the ones the run's exit code 1 stands for.
+
+    Parameters
+    ----------
+    tuning : dict or None
+        The calibration (:func:`pipeline.tune.benchtune.calibrate_bench`'s document); None before the tune.
+    path : Path
+        Its file.
+
+    Returns
+    -------
+    lines, unmet : list of str
+    """
+    if tuning is None:
+        return [], []
+    lines, unmet = [], []
+    for s in tuning["selections"]:
+        cur, where = s["current"], ("its fixed gears" if s["gears"] == "default" else f"gears {s['gears']}")
+        said = "every requirement met" if cur["passes"] else f"{', '.join(cur['failing'])} not met"
+        lines.append(f"{where} with the tests' gains: {said} (on {tuning['plant']})")
+        if not cur["passes"]:
+            unmet.append(f"requirements with the tests' gains in {where}: {', '.join(cur['failing'])}")
+        if s["passes"]:
+            lines.append(f"{where} set on the drive: {gains_text(s['gains'])} (every requirement met, worst "
+                         f"margin {s['worst_margin']:+.3g})")
+        else:
+            lines.append(f"{where}: no gain set of the grid passes: {s['binding']} binds (best margin "
+                         f"{s['worst_margin']:+.3g}); nothing to set")
+            unmet.append(f"no calibrated gain set passes {where}")
+    lines.append(f"gains: {path} (computed on {tuning['plant']}, the grid scaled to bench {tuning['bench']!r})")
+    return lines, unmet

@@ -26,6 +26,7 @@ from pipeline.model.benchfrf import (
     bench_response,
     controlled_motor,
     disturbance_motor,
+    rigid_inertia,
     rigid_speeds,
 )
 from pipeline.model.params import TABLE3, Gains
@@ -132,8 +133,7 @@ def chirp_tests(bench: Bench, programme: BenchProgramme, values: Mapping[str, An
     for sel in programme.selections:
         a = bench.mck(dict(sel), values)
         speeds = rigid_speeds(bench, dict(sel), values)
-        q = speeds[[a.bodies.index(c) for c in a.coordinates]]
-        inertia = float(q @ a.M @ q)                     # the rigid motion's, at the controlled body [kg m^2]
+        inertia = rigid_inertia(bench, dict(sel), values)     # the rigid motion's, at the controlled body
         for kind in programme.kinds:
             if kind == "rst_chirp":
                 amplitude = programme.swing_rad_s

@@ -688,6 +688,17 @@ def check_tuning(doc: dict[str, Any], path: Path) -> None:
         raise FormatError(msg)
     for pair, c in current.items():
         _check_gains(c.get("gains") if isinstance(c, dict) else c, path, f"current.{pair}.gains")
+    selections = doc.get("selections", [])             # a described bench's (pipeline.tune.benchtune)
+    if not isinstance(selections, list) or not all(isinstance(x, dict) for x in selections):
+        msg = f"{path}: key 'selections': expected a list of tables"
+        raise FormatError(msg)
+    for i, sel in enumerate(selections):
+        _check_gains(sel.get("gains"), path, f"selections[{i}].gains")
+        cur = sel.get("current")
+        if not (isinstance(cur, dict) and isinstance(cur.get("passes"), bool) and isinstance(cur.get("failing"), list)
+                and isinstance(sel.get("passes"), bool) and isinstance(sel.get("worst_margin"), int | float)):
+            msg = f"{path}: selections[{i}]: expected passes, worst_margin and current.passes, current.failing"
+            raise FormatError(msg)
 
 
 def check_fit(arrays: dict[str, Any], attrs: dict[str, Any], path: Path) -> None:

@@ -134,7 +134,7 @@ FLOWS: tuple[Flow, ...] = (
     Flow("fit", ("frf", "tests", "logger"), ("model",), any_bench=True),
     Flow("modal", ("tests", "logger", "model"), ("modal",)),
     Flow("sensitivity", ("logger", "model"), ("sensitivity",)),
-    Flow("tune", ("tests", "logger", "model"), ("tuning",), reads_requirements=True),
+    Flow("tune", ("tests", "logger", "model"), ("tuning",), reads_requirements=True, any_bench=True),
     Flow("validate", ("tests", "frf", "logger", "model"), ("validation",), reads_requirements=True),
     # uses, not reads: a failed validation or calibration is part of the verdict, not a reason to have none
     Flow("verdict", (), ("verdict",), uses=("validation", "tuning")),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.errors import ParameterError
+from pipeline.errors import ConfigError, ParameterError
 from pipeline.io.tomlfile import read_toml
 from pipeline.model.drive import IDEAL, Drive
 from pipeline.model.params import TABLE1, BenchParameters
@@ -82,6 +82,29 @@ def bench_values_to_toml(bench_model: str, values: dict[str, float], comments: d
             lines.append(f"# {key}: {comments[key]}")
         lines.append(tomli_w.dumps({key: float(value)}).strip())
     return "\n".join(lines) + "\n"
+
+
+def identified_values(path: Path) -> dict[str, float]:
+    """The ``[values]`` of a described bench's ``model/identified.toml`` (:func:`bench_values_to_toml`) [SI].
+
+    Raises
+    ------
+    ConfigError
+        Not such a file, or a value that is not a finite number >= 0.
+    """
+    import math
+
+    values = read_toml(path).get("values")
+    if not isinstance(values, dict):
+        msg = f"{path}: expected a [values] table of a described bench's identified parameters"
+        raise ConfigError(msg)
+    out = {}
+    for k, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+            msg = f"{path}: values.{k}: expected a finite number >= 0, got {v!r}"
+            raise ConfigError(msg)
+        out[str(k)] = float(v)
+    return out
 
 
 def params_to_toml(params: BenchParameters, comments: dict[str, str] | None = None) -> str:

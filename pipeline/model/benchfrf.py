@@ -396,6 +396,31 @@ def rigid_speeds(bench: Bench, chosen: Mapping[str, str] | None = None, values: 
     return red[a.bodies.index(controlled_motor(bench).body)] / red
 
 
+def rigid_inertia(bench: Bench, chosen: Mapping[str, str] | None = None, values: Mapping[str, Any] | None = None
+                  ) -> float:
+    """The bench's inertia [kg m^2] turning rigidly, seen at the controlled motor's body.
+
+    Twice its kinetic energy with the controlled body at 1 rad/s (every body at :func:`rigid_speeds`).
+
+    Parameters
+    ----------
+    bench : Bench
+        The bench (one speed-controlled motor).
+    chosen : mapping, optional
+        Stage -> gear label.
+    values : mapping, optional
+        Parameter values that replace the description's.
+
+    Returns
+    -------
+    float
+    """
+    a = bench.mck(chosen, values)
+    speeds = rigid_speeds(bench, chosen, values)
+    q = speeds[[a.bodies.index(c) for c in a.coordinates]]
+    return float(q @ a.M @ q)
+
+
 def _body_reduction(bench: Bench, a: Assembly) -> np.ndarray:
     """Each body's factor to the first body's shaft: its kept coordinate's, over its row's gear factor."""
     red = reduction(bench, a)                            # per kept coordinate

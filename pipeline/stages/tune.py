@@ -1,7 +1,7 @@
 """Stage ``tune``: brute-force PID calibration with its time-domain checks -> ``processed/NAME/tuning``.
 
-The calibration is :func:`pipeline.tune.calibration.calibrate`; where its gain sets are evaluated (local
-processes, a Dask cluster) is the caller's ``evaluator`` (:mod:`pipeline.runner.parallel`).
+The calibration is :func:`pipeline.tune.calibration.calibrate` (a described bench's: ``benchtune``); where its
+gain sets are evaluated (local processes, a Dask cluster) is the caller's ``evaluator`` (``runner.parallel``).
 """
 
 from __future__ import annotations
@@ -12,13 +12,17 @@ from typing import Any
 
 from pipeline.errors import ConfigError
 from pipeline.io.analyses import save_tuning
+from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import load_drive, load_params, load_requirements, read_toml
+from pipeline.io.config import identified_values, load_drive, load_params, load_requirements, read_toml
 from pipeline.io.results import read_arrays_h5
+from pipeline.model.bench import Bench
+from pipeline.model.benchfrf import BenchModel
 from pipeline.model.drive import Drive
 from pipeline.model.params import Gains, GearPair, all_forward_pairs, campaign_pairs, entry_gains
 from pipeline.stages.base import Progress, StageOutcome
 from pipeline.tune import MODES as TUNE_MODES
+from pipeline.tune.benchtune import calibrate_bench, current_gains
 from pipeline.tune.calibration import Calibration, UncertaintySettings, calibrate, comparison_curves
 from pipeline.tune.grid import GAIN_DIGITS, Evaluator, grid_from_mapping
 from pipeline.tune.uncertainty import ParameterUncertainty
@@ -113,6 +117,9 @@ def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="schedu
     ``single`` over several pairs becomes ``scheduled``; the gains each closed-loop test ran with are the
     current ones that the recommendation is compared with.
     """
+    bench = store.described_bench()
+    if bench is not None:
+        return _tune_described(store, bench, settings, progress)
     entries = store.entries()
     _, closed, _ = campaign_pairs(entries)
     if not closed:
@@ -128,3 +135,17 @@ def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="schedu
     note = (f"every pair passes with {len(res.sets)} gain set(s)" if res.feasible else
             f"NOT feasible on {sum(w < 0 for w in res.worst_margin.values())} of {len(res.pairs)} pair(s)")
     return StageOutcome(written={p.name: p for p in files}, value=cal, note=f"{note} ({mode})")
+
+
+def _tune_described(store: CampaignStore, bench: Bench, settings: TuneSettings, progress: Progress | None
+                    ) -> StageOutcome:
+    """A described bench's calibration (:func:`pipeline.tune.benchtune.calibrate_bench`), on its fitted values."""
+    if not (current := current_gains(bench, store.entries())):
+        return StageOutcome(note="no closed-loop test: nothing to tune")
+    model = BenchModel(bench, identified_values(store.identified_path) if store.identified_path.is_file() else {})
+    res, doc = calibrate_bench(model, current, load_bench(DEFAULT_BENCH), mode=settings.mode, digits=settings.digits,
+                               requirements=load_requirements(settings.requirements_file), max_sets=settings.max_sets,
+                               evaluator=settings.evaluator, progress=progress)
+    files = save_tuning(store.folder("tuning"), doc, res.grid_sets, res.grid_worst,
+                        {"columns": "kp, ki, kd, tf", "pairs": ", ".join(map(str, current)), "mode": res.mode})
+    return StageOutcome(written={p.name: p for p in files}, value=res, note=doc["summary"])
