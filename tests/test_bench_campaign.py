@@ -100,8 +100,9 @@ def test_bench_synth_and_run_on_the_command_line(tmp_path: Path, capsys: pytest.
     rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
                "--only", "ingest,frf,steps,modal,tune,validate,verdict,hil_compare,recommend,report"])
     text = capsys.readouterr()
-    assert rc == 0, text.err
-    assert "tb: ingest, frf finished; steps, modal, tune" in text.err + text.out
+    assert rc == 1, text.err                       # Table 3's gains, the tests', miss Table 2 on the thruster
+    assert "not met: tb: requirements with the tests' gains in its fixed gears: " in text.err
+    assert "tb: ingest, frf, tune finished; steps, modal, validate" in text.err + text.out
     assert "model the paper's bench only so far (the campaign's bench is 'thruster')" in text.err + text.out
     assert sorted(p.name for p in (tmp_path / "p" / "tb" / "frf").iterdir()) == \
         ["dr_chirp_default.h5", "ol_chirp_default.h5", "rst_chirp_default.h5"]
