@@ -236,3 +236,67 @@ def test_the_tune_gives_gains_that_meet_table_2_on_the_fitted_bench(tmp_path: Pa
     assert "b: its fixed gears set on the drive: Kp " in text.out
     assert "b: its fixed gears with the tests' gains: " in text.out
     assert "not met: b: requirements with the tests' gains in its fixed gears: " in text.err
+
+
+def test_another_loggers_campaign_of_a_described_bench(tmp_path: Path) -> None:
+    """Written as another logger would: one CSV per test with its own column names, each body's angle in
+    degrees (an interpolating encoder's, not counts), the torque command as ADC volts (the map's scale and
+    offset) and the reference in rpm, on a manifest written by hand. Ingest and frf give the FRFs of the
+    in-memory simulation of the same exact angles (estimated alike) to 1e-5 of their peak (the CSV's digits)."""
+    from dataclasses import replace
+
+    import tomli_w
+
+    from pipeline.benchsynth import test_entry
+    from pipeline.io.rawlog import write_test
+    from pipeline.records import RawTest, Topic
+    from pipeline.signals.benchchirp import chirp_input, simulate_angles
+    from pipeline.signals.frfest import FrfSettings
+    from pipeline.stages import frf
+    from pipeline.stages.frf import FrfStageSettings
+
+    bench, prog = load_bench("back-to-back"), BenchProgramme(sweep_s=12.0, f_max_hz=100.0, fs=1000.0)
+    raw = tmp_path / "raw" / "other"
+    raw.mkdir(parents=True)
+    scale, offset = 25.0, -2.5                                          # N m = V * 25 - 2.5
+    entries = []
+    rng = np.random.default_rng(7)
+    for test in chirp_tests(bench, prog):
+        u, angles, _ = simulate_angles(bench, test, prog.fs, rng, None, prog.noise)
+        _, swept = chirp_input(bench, test.kind)
+        cols = {"SRM_deg": np.degrees(angles["w_load"]), "IM_deg": np.degrees(angles["w_drive"]),
+                "cmd_V": (u - offset) / scale if swept != "w_ref" else np.zeros(u.size),
+                "ref_rpm": u * 60 / (2 * np.pi) if swept == "w_ref" else np.zeros(u.size)}
+        t_ns = 1_700_000_000_000_000_000 + np.arange(u.size, dtype=np.int64) * 1_000_000
+        topic = Topic("/bench", "other.Sample", "sample", cols, dict.fromkeys(cols, "-"), t_ns, t_ns)
+        path = write_test(raw, RawTest(entry={"id": test.test_id}, topics=(topic,), simulation=None), fmt="csv")
+        entries.append(test_entry(bench, test, prog) | {"file": path.name})
+    manifest = {"format": "benchcal-campaign", "version": 1,
+                "campaign": {"name": "other", "bench_model": "back-to-back"},
+                "logger": {"input_hold_hz": prog.fs * 8},
+                "topics": {"/bench": {"layout": "columns", "prefix": "bench", "time": "time_s", "time_unit": "s"}},
+                "channels": {"w_SRM": {"topic": "/bench", "field": "SRM_deg", "unit": "deg"},
+                             "w_IM": {"topic": "/bench", "field": "IM_deg", "unit": "deg"},
+                             "T_drive": {"topic": "/bench", "field": "cmd_V", "unit": "N*m", "scale": scale,
+                                         "offset": offset, "command": True},
+                             "T_load": {"topic": "/bench", "field": "cmd_V", "unit": "N*m", "scale": scale,
+                                        "offset": offset, "command": True},
+                             "w_ref": {"topic": "/bench", "field": "ref_rpm", "unit": "rpm", "command": True}},
+                "tests": entries}
+    (raw / "campaign.toml").write_text(tomli_w.dumps(manifest))
+    out = ingest_campaign(raw, tmp_path / "p")
+    assert not out.failed, out.failed
+    from pipeline.io.campaign import CampaignStore
+
+    store = CampaignStore.of_processed(tmp_path / "p" / "other")
+    n = 2048                                          # default_nperseg of a 13 s record at 1 kHz from 1 Hz
+    est = replace(FrfSettings(), welch=WelchSettings(nperseg=n, noverlap=n // 2))
+    assert not frf.run(store, FrfStageSettings(estimate=est)).failed
+    rng = np.random.default_rng(7)
+    for test in chirp_tests(bench, prog):
+        mem = estimate_chirp(bench, test, prog.fs, rng, None, prog.noise, counted=False)
+        got = _frfs(store.processed / "frf" / f"{test.test_id}.h5")
+        for i, o in enumerate(mem.outputs):
+            # to the CSV's 15 digits: of an angle of 37 000 degrees after 13 s at 50 rad/s, 2e-6 of the swing
+            np.testing.assert_allclose(got[f"{o}_{mem.input}"]["H"], mem.H[i], rtol=0,
+                                       atol=1e-5 * np.abs(mem.H[i]).max())

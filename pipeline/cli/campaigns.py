@@ -132,7 +132,7 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
         if r.error:
             continue
         if store.bench_model() != DEFAULT_BENCH:                # a described bench: its calibration's lines
-            lines, said = described_lines(store.load_tuning(), store.folder("tuning") / "tuning.json")
+            lines, said = described_lines(store.load_tuning(), store.tuning_path)
             for line in lines:
                 typer.echo(f"{r.campaign}: {line}")
             unmet += [f"{r.campaign}: {v}" for v in said]

@@ -169,6 +169,11 @@ class CampaignStore:
         return self._p(*path_of(name))
 
     @property
+    def tuning_path(self) -> Path:
+        """``tuning/tuning.json``: the calibration's document."""
+        return self.folder("tuning") / "tuning.json"
+
+    @property
     def gains_table_path(self) -> Path:
         """``gains.csv``: the gains to set on the drive, per gear pair (units in ``gains.json``)."""
         return self._file("recommendation", 1)
@@ -447,6 +452,12 @@ class CampaignStore:
         toml = write_text_atomic(self.identified_path, text)
         return toml, write_arrays_h5(self.fit_path, arrays, attrs)
 
+    def identified_values(self) -> dict[str, float]:
+        """A described bench's fitted values (``identified.toml``'s ``[values]``), or {} before the fit."""
+        from pipeline.io.config import identified_values
+
+        return identified_values(self.identified_path) if self.identified_path.is_file() else {}
+
     def save_bench_fit(self, bench_model: str, values: dict[str, float], comments: dict[str, str],
                        arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> tuple[Path, Path]:
         """Write a described bench's fit: ``model/identified.toml`` (its values) and ``model/fit.h5``."""
@@ -552,7 +563,7 @@ class CampaignStore:
 
     def load_tuning(self) -> dict[str, Any] | None:
         """The calibration's document (its gains checked: :func:`check_tuning`), or None before tuning."""
-        path = self.folder("tuning") / "tuning.json"
+        path = self.tuning_path
         doc = self._json(path)
         if doc is not None:
             check_tuning(doc, path)

@@ -14,7 +14,7 @@ from pipeline.errors import ConfigError
 from pipeline.io.analyses import save_tuning
 from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
 from pipeline.io.campaign import CampaignStore
-from pipeline.io.config import identified_values, load_drive, load_params, load_requirements, read_toml
+from pipeline.io.config import load_drive, load_params, load_requirements, read_toml
 from pipeline.io.results import read_arrays_h5
 from pipeline.model.bench import Bench
 from pipeline.model.benchfrf import BenchModel
@@ -117,8 +117,7 @@ def run(store: CampaignStore, settings: TuneSettings = TuneSettings(mode="schedu
     ``single`` over several pairs becomes ``scheduled``; the gains each closed-loop test ran with are the
     current ones that the recommendation is compared with.
     """
-    bench = store.described_bench()
-    if bench is not None:
+    if (bench := store.described_bench()) is not None:
         return _tune_described(store, bench, settings, progress)
     entries = store.entries()
     _, closed, _ = campaign_pairs(entries)
@@ -142,10 +141,10 @@ def _tune_described(store: CampaignStore, bench: Bench, settings: TuneSettings, 
     """A described bench's calibration (:func:`pipeline.tune.benchtune.calibrate_bench`), on its fitted values."""
     if not (current := current_gains(bench, store.entries())):
         return StageOutcome(note="no closed-loop test: nothing to tune")
-    model = BenchModel(bench, identified_values(store.identified_path) if store.identified_path.is_file() else {})
+    model = BenchModel(bench, store.identified_values())
     res, doc = calibrate_bench(model, current, load_bench(DEFAULT_BENCH), mode=settings.mode, digits=settings.digits,
                                requirements=load_requirements(settings.requirements_file), max_sets=settings.max_sets,
                                evaluator=settings.evaluator, progress=progress)
-    files = save_tuning(store.folder("tuning"), doc, res.grid_sets, res.grid_worst,
-                        {"columns": "kp, ki, kd, tf", "pairs": ", ".join(map(str, current)), "mode": res.mode})
+    files = save_tuning(store.folder("tuning"), doc, res.grid_sets, res.grid_worst, {"columns": "kp, ki, kd, tf",
+                        "pairs": ", ".join(map(str, current)), "mode": res.mode})
     return StageOutcome(written={p.name: p for p in files}, value=res, note=doc["summary"])
