@@ -102,7 +102,7 @@ def test_bench_synth_and_run_on_the_command_line(tmp_path: Path, capsys: pytest.
     text = capsys.readouterr()
     assert rc == 1, text.err                       # Table 3's gains, the tests', miss Table 2 on the thruster
     assert "not met: tb: requirements with the tests' gains in its fixed gears: " in text.err
-    assert "tb: ingest, frf, tune finished; steps, modal, validate" in text.err + text.out
+    assert "tb: ingest, frf, tune, report finished; steps, modal, validate" in text.err + text.out
     assert "model the paper's bench only so far (the campaign's bench is 'thruster')" in text.err + text.out
     assert sorted(p.name for p in (tmp_path / "p" / "tb" / "frf").iterdir()) == \
         ["dr_chirp_default.h5", "ol_chirp_default.h5", "rst_chirp_default.h5"]
@@ -220,7 +220,7 @@ def test_the_tune_gives_gains_that_meet_table_2_on_the_fitted_bench(tmp_path: Pa
     raw = tmp_path / "raw" / "b"
     synth_bench_campaign(raw, b2b, SHORT, seed=5)
     rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
-               "--only", "ingest,frf,tune"])
+               "--only", "ingest,frf,tune,report"])
     text = capsys.readouterr()
     assert rc == 1, text.err
     doc = json.loads((tmp_path / "p" / "b" / "tuning" / "tuning.json").read_text())
@@ -237,6 +237,21 @@ def test_the_tune_gives_gains_that_meet_table_2_on_the_fitted_bench(tmp_path: Pa
     assert "b: its fixed gears with the tests' gains: " in text.out
     assert "not met: b: requirements with the tests' gains in its fixed gears: " in text.err
 
+    # one answer: the gains the closing line gives are the report's, and tuning.json's
+    from pypdf import PdfReader
+
+    from pipeline.validate.recommend import gains_text
+
+    said = gains_text(sel["gains"])
+    assert f"b: its fixed gears set on the drive: {said} (every requirement met" in text.out
+    html = (tmp_path / "r" / "b" / "index.html").read_text()
+    for key in ("summary", "tests", "frf", "identification", "tuning"):
+        assert f'id="{key}"' in html, key
+    assert said.replace("^", "&#94;") in html or said in html
+    pdf = PdfReader(tmp_path / "r" / "b" / "report.pdf")
+    assert len(pdf.pages) >= 5
+    assert "gains to set" in pdf.pages[0].extract_text()
+    assert f"b: report {tmp_path / 'r' / 'b' / 'index.html'} (and report.pdf beside it)" in text.out
 
 def test_another_loggers_campaign_of_a_described_bench(tmp_path: Path) -> None:
     """Written as another logger would: one CSV per test with its own column names, each body's angle in

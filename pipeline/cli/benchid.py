@@ -250,7 +250,7 @@ def bench_tune(
     from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
     from pipeline.io.config import load_drive, load_requirements, read_toml
     from pipeline.model.benchfrf import BenchModel, StageGears
-    from pipeline.tune.benchtune import scaled_grid
+    from pipeline.tune.benchtune import WIDEN, scaled_grid
     from pipeline.tune.grid import grid_from_mapping, tune
 
     if mode is TuneMode.single:
@@ -270,7 +270,8 @@ def bench_tune(
     bar, report = progress_bar(f"tune {b.name}")
     with bar:
         res = tune(BenchModel(b), pairs, mode=mode.value, max_sets=max_sets, requirements=req, grid=axes,
-                   drive=load_drive(drive, None), progress=report)
+                   drive=load_drive(drive, None), progress=report,
+                   widen=WIDEN if grid is None and b.name != DEFAULT_BENCH else 0)     # the scaled grid's
     rows = [{"gears": p, "set": res.assignment[p] + 1, "worst_margin": res.worst_margin[p],
              "binding": res.best[p].binding, "passes": res.worst_margin[p] >= 0.0} for p in res.worst_margin]
     sets = [{"set": i + 1, "kp": g[0], "ki": g[1], "kd": g[2], "tf": g[3]} for i, g in enumerate(res.sets)]

@@ -133,7 +133,8 @@ def _finish_run(results: list[Any], campaigns: list[Path], processed: Path, repo
             continue
         if store.bench_model() != DEFAULT_BENCH:                # a described bench: its calibration's lines
             lines, said = described_lines(store.load_tuning(), store.tuning_path)
-            for line in lines:
+            for line in lines + ([f"report {store.html_path} (and {store.pdf_path.name} beside it)"]
+                                 if store.has_report() else []):
                 typer.echo(f"{r.campaign}: {line}")
             unmet += [f"{r.campaign}: {v}" for v in said]
             continue

@@ -105,4 +105,5 @@ def described_lines(tuning: dict[str, Any] | None, path: Any) -> tuple[list[str]
                          f"{s['worst_margin']:+.3g}); nothing to set")
             unmet.append(f"no calibrated gain set passes {where}")
     lines.append(f"gains: {path} (computed on {tuning['plant']}, the grid scaled to bench {tuning['bench']!r})")
+    lines += [f"note: {n}" for n in tuning.get("notes", [])]
     return lines, unmet

@@ -250,7 +250,8 @@ class CampaignStore:
             from pipeline.errors import ConfigError
 
             msg = (f"campaign {self.name!r} runs on the described bench {bench.name!r}: this stage models the "
-                   "paper's bench (Eq. 1) only so far; ingest, frf, fit and tune take any bench (docs/bench-format.md)")
+                   "paper's bench (Eq. 1) only so far; ingest, frf, fit, tune and report take any bench "
+                   "(docs/bench-format.md)")
             raise ConfigError(msg)
         return self.bench_path if self.bench_path.is_file() else None
 

@@ -143,7 +143,7 @@ FLOWS: tuple[Flow, ...] = (
     Flow("report", ("tests", "logger"), ("report",),
          uses=("frf", "steps", "model", "modal", "sensitivity", "tuning", "validation", "verdict", "hil",
                "recommendation"),
-         sees=("run",)),
+         sees=("run",), any_bench=True),
 )
 
 

@@ -47,7 +47,8 @@ class CampaignResults:
     label: str
     entries: list[dict[str, Any]]
     logger: dict[str, Any]
-    prior: BenchParameters
+    #: the campaign's parameters of the paper's bench (None on a described bench: :attr:`bench` has them)
+    prior: BenchParameters | None
     frfs: dict[str, tuple[dict[str, Any], dict[str, dict[str, Any]]]] = field(default_factory=dict)
     fit: tuple[dict[str, Any], dict[str, Any]] | None = None
     modal: list[dict[str, Any]] | None = None
@@ -271,7 +272,7 @@ def _tests(r: CampaignResults, s: Section) -> Section:
     labels = {st.name: st.labels for st in r.bench.stages} if r.bench is not None else {}
     pairs = list(dict.fromkeys(f"{e['g1']}:{e['g2']}" for e in entries))
     drawable = [p for p in pairs if p.split(":")[0] in labels.get("g1", ()) and p.split(":")[1] in labels.get("g2", ())]
-    if r.bench is not None and drawable:
+    if r.bench is not None and r.prior is not None and drawable:
         g1, g2 = drawable[0].split(":")
         values = {f.name: getattr(r.prior, f.name) for f in fields(r.prior)}
         s.add(FigureBlock(Drawing.of("bench_figure", r.bench, {"g1": g1, "g2": g2}, values),
@@ -429,20 +430,31 @@ def _identification(r: CampaignResults, s: Section) -> Section:
                 caption="Fit quality per FRF; systematic misfit: the band where the residuals are larger and "
                         "smoother than the FRF's noise explains (0.5 dB or 3 deg and 4 standard deviations of the "
                         "noise, over 21 bins or more)"))
+    figure = fit_figure_block(arrays, lambda name: "-" if name.startswith("G6_RST") else "(rad/s)/(N m)")
+    if figure is not None:
+        s.add(figure)
+    return s
+
+
+def fit_figure_block(arrays: dict[str, Any], unit: Callable[[str], str]) -> FigureBlock | None:
+    """The fit's figure: each fitted FRF of ``fit.h5`` measured against the fitted model; None without one.
+
+    ``unit(name)``: the FRF's unit, by its name.
+    """
     curves, dense = [], []
     for key in sorted(k for k in arrays if k.startswith("frf/") and k.endswith("/freq") and "/dense_" not in k):
         stem = key[: -len("/freq")]
         _, test, name = stem.split("/")
-        unit = "-" if name.startswith("G6_RST") else "(rad/s)/(N m)"
-        curves.append((f"{test}: {name}", arrays[key], arrays[f"{stem}/measured"], arrays[f"{stem}/fitted"], unit))
+        curves.append((f"{test}: {name}", arrays[key], arrays[f"{stem}/measured"], arrays[f"{stem}/fitted"],
+                       unit(name)))
         dense.append((arrays[f"{stem}/dense_freq"], arrays[f"{stem}/dense_model"])
                      if f"{stem}/dense_freq" in arrays else None)
-    if curves:
-        s.add(FigureBlock(Drawing.of("fit_figure", curves, dense),
-                          "Measured FRFs on the fitted bins against the fitted model, magnitude and phase; the "
-                          "model is drawn continuously over the fitted range, through the measurement chain but "
-                          "not through the estimator (whose bias exists only on the estimate's bins)."))
-    return s
+    if not curves:
+        return None
+    return FigureBlock(Drawing.of("fit_figure", curves, dense),
+                       "Measured FRFs on the fitted bins against the fitted model, magnitude and phase; the model is "
+                       "drawn continuously over the fitted range, through the measurement chain but not through the "
+                       "estimator (whose bias exists only on the estimate's bins).")
 
 
 def _modal(r: CampaignResults, s: Section) -> Section:

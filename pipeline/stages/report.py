@@ -13,6 +13,7 @@ from pipeline.errors import BenchcalError
 from pipeline.io.benchfile import DEFAULT_BENCH, load_bench
 from pipeline.io.campaign import CampaignStore
 from pipeline.parallel import EarlyPool
+from pipeline.report.benchreport import build_bench_document
 from pipeline.report.html import render_html
 from pipeline.report.render import prerender, warm_up
 from pipeline.report.sections import CampaignResults, build_document
@@ -29,6 +30,17 @@ class ReportResult:
     pages: int
     sections: tuple[str, ...]
     figures: int
+
+
+def load_bench_results(store: CampaignStore) -> CampaignResults:
+    """What a described bench's report shows: its tests, FRFs, fit and calibration (the rest is the paper's)."""
+    store.require_tests()
+    return CampaignResults(
+        label=str(store.processed), entries=store.entries(), logger=store.logger_info(), prior=None,
+        frfs={tid: ({**store.frf_settings(tid), "segments": store.frf_segments(tid)}, store.load_frf(tid))
+              for tid in store.frf_ids()},
+        fit=store.load_fit(), tuning=store.load_tuning(), run=store.load_run(),
+        records={tid: store.load_test(tid) for tid in store.frf_ids()}, bench=store.described_bench())
 
 
 def load_results(store: CampaignStore) -> CampaignResults:
@@ -63,7 +75,9 @@ def run(store: CampaignStore, settings: None = None, progress: Progress | None =
     with EarlyPool(warm=warm_up) as pool:
         if progress:
             progress("loading results", 0, 3)
-        doc = build_document(load_results(store))
+        bench = store.described_bench()
+        doc = build_document(load_results(store)) if bench is None else \
+            build_bench_document(load_bench_results(store), bench)
         if progress:
             progress(f"rendering {len(doc.figures())} figures", 1, 3)
         prerender(doc, pool=pool)

@@ -32,6 +32,11 @@ GAIN_UNITS = {"kp": "N m/(rad/s)", "ki": "N m/rad", "kd": "N m/(rad/s^2)", "tf":
 REFERENCE_GEARS = {"g1": "5", "g2": "5"}
 
 
+#: Rounds of widening the scaled grid where a chosen gain sits on its edge (:func:`~pipeline.tune.grid.widen_grid`):
+#: the scaling by inertia is a rule of thumb, and another bench's best gains may lie beyond the paper's ranges.
+WIDEN = 2
+
+
 def scaled_grid(model: BenchModel, selections: list[StageGears], paper: Bench) -> dict[str, Axis]:
     """The default gain grid scaled to a described bench: Kp, Ki and Kd by its rigid inertia over the paper's.
 
@@ -139,7 +144,7 @@ def calibrate_bench(model: BenchModel, current: Mapping[StageGears, Gains], pape
         raise ConfigError(msg)
     pairs = list(current)
     grid = scaled_grid(model, pairs, paper)
-    res = tune(model, pairs, mode="robust" if mode == "single" else mode, max_sets=max_sets,
+    res = tune(model, pairs, mode="robust" if mode == "single" else mode, max_sets=max_sets, widen=WIDEN,
                requirements=requirements, grid=grid, digits=digits, evaluator=evaluator, progress=progress)
     sets = [dict(zip(GAIN_UNITS, (float(x) for x in g), strict=True)) for g in res.sets]
     selections = []
@@ -154,6 +159,7 @@ def calibrate_bench(model: BenchModel, current: Mapping[StageGears, Gains], pape
     doc = {"bench": model.bench.name, "mode": res.mode, "summary": f"{summary} ({res.mode})",
            "plant": "the fitted values" if model.values else f"the description {model.bench.name!r}",
            "feasible": res.feasible, "units": GAIN_UNITS, "sets": sets, "selections": selections,
-           "n_evaluated": res.n_evaluated, "notes": list(res.notes), "requirements": requirements.names(),
+           "n_evaluated": res.n_evaluated, "requirements": requirements.names(),
+           "notes": [*res.notes, *res.edges],
            "grid": {k: {"lo": a.lo, "hi": a.hi, "n": a.n, "scale": a.scale} for k, a in grid.items()}}
     return res, doc
