@@ -315,3 +315,27 @@ def test_another_loggers_campaign_of_a_described_bench(tmp_path: Path) -> None:
             # to the CSV's 15 digits: of an angle of 37 000 degrees after 13 s at 50 rad/s, 2e-6 of the swing
             np.testing.assert_allclose(got[f"{o}_{mem.input}"]["H"], mem.H[i], rtol=0,
                                        atol=1e-5 * np.abs(mem.H[i]).max())
+
+
+def test_an_lpm_estimate_is_fitted_and_its_bias_said_to_be_left(campaign: Path, tmp_path: Path) -> None:
+    """The FRFs estimated by the local polynomial method: the fit takes them (their residuals correlated over
+    the method's window), says that their estimator's bias is not corrected, and still finds C2."""
+    import shutil
+    from dataclasses import replace
+
+    from pipeline.io.campaign import CampaignStore
+    from pipeline.signals.frfest import FrfSettings
+    from pipeline.stages import fit, frf
+    from pipeline.stages.frf import FrfStageSettings
+
+    work = tmp_path / "b2b"
+    shutil.copytree(campaign, work)
+    store = CampaignStore.of_processed(work)
+    assert not frf.run(store, FrfStageSettings(estimate=replace(FrfSettings(), estimator="lpm"))).failed
+    out = fit.run(store, fit.FitSettings(free=("C2.damping",), n_starts=1))
+    assert any("lpm estimates; the estimator's bias is measured for Welch's only" in n
+               for n in out.warnings["campaign"])
+    res = out.value.result
+    assert res.identifiable[0]
+    assert res.ci_low[0] <= 5.0 <= res.ci_high[0]
+    assert {d.correlated_bins for d in out.value.data} == {2 * FrfSettings().lpm_half_width + 1}

@@ -139,6 +139,8 @@ def fit_data_of(bench: Bench, test_id: str, test: LoggedTest, chain: Measurement
     """
     t = test_of(bench, test.entry)
     loop, _ = chirp_input(bench, t.kind)
+    reach = (2 * int(test.settings["lpm"]["half_width"]) + 1 if test.settings.get("estimator") == "lpm"
+             else WELCH_CORRELATED_BINS)                 # the bins a residual is correlated over
     out = []
     for name, x in test.frfs.items():
         freq = np.asarray(x["freq"])
@@ -147,7 +149,7 @@ def fit_data_of(bench: Bench, test_id: str, test: LoggedTest, chain: Measurement
             continue
         fr = freq[sel]
         d = FitData(test_id=test_id, name=name, gears=t.gears, gains=t.gains, freq=fr, H=np.asarray(x["H"])[sel],
-                    coherence=np.asarray(x["coherence"])[sel], chain=fr, correlated_bins=WELCH_CORRELATED_BINS,
+                    coherence=np.asarray(x["coherence"])[sel], chain=fr, correlated_bins=reach,
                     loop=loop, input=str(x["input"]), output=str(x["output"]))
         out.append(replace(d, chain=described_chain(chain, test.record, d, fr)))
     return out
