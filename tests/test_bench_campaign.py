@@ -339,3 +339,33 @@ def test_an_lpm_estimate_is_fitted_and_its_bias_said_to_be_left(campaign: Path, 
     assert res.identifiable[0]
     assert res.ci_low[0] <= 5.0 <= res.ci_high[0]
     assert {d.correlated_bins for d in out.value.data} == {2 * FrfSettings().lpm_half_width + 1}
+
+
+@pytest.mark.slow
+def test_the_default_fit_holds_what_the_tests_do_not_see(tmp_path: Path) -> None:
+    """The thruster's campaign fitted with no --free: the coefficients whose sensitivity at the description's
+    values is below the fit's floor are held there (said in the notes and in identified.toml), the others
+    fitted; the flexible element's damping, which the encoders see best, comes out covered."""
+    from pipeline.io.campaign import CampaignStore
+    from pipeline.signals.benchchirp import BenchNoise
+    from pipeline.stages import fit
+
+    bench = load_bench("thruster")
+    prog = BenchProgramme(sweep_s=20.0, f_max_hz=150.0, fs=2000.0, noise=BenchNoise(speed_rad_s=200.0))
+    raw = tmp_path / "raw" / "t"
+    synth_bench_campaign(raw, bench, prog, seed=1)
+    assert not ingest_campaign(raw, tmp_path / "p").failed
+    store = CampaignStore.of_processed(tmp_path / "p" / "t")
+    assert not frf_campaign(store.processed).failed
+    out = fit.run(store, fit.FitSettings(n_starts=2))
+    res, held = out.value.result, out.value.held
+    assert len(held) >= 10
+    assert set(held) | set(res.free) == set(bench.damping_names)
+    assert {"c_flex", "J1.damping", "J12.damping", "J22.damping"} <= set(res.free)
+    assert any("held at the description's values: these tests do not see them there" in n
+               for n in out.warnings["campaign"])
+    i = res.free.index("c_flex")
+    assert res.identifiable[i]
+    assert res.ci_low[i] <= 0.24 <= res.ci_high[i]
+    text = store.identified_path.read_text()
+    assert f"# {held[0]}: not seen by these tests at the description's values (not fitted)" in text

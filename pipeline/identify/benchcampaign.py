@@ -19,9 +19,10 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.identify.benchid import LOWEST_BIN, BenchProgramme, estimator_biases
 from pipeline.identify.campaign import WELCH_CORRELATED_BINS, with_estimator_bias
-from pipeline.identify.fit import FitData, FitResult, fit_damping
+from pipeline.identify.fit import SENSITIVITY_FLOOR, FitData, FitResult, Objective, fit_damping, start_value
 from pipeline.model.bench import Bench
 from pipeline.model.benchfrf import BenchModel, Selection, controlled_motor
+from pipeline.model.drive import IDEAL
 from pipeline.model.params import entry_gains
 from pipeline.records import TestRecord
 from pipeline.signals.benchchirp import CHIRP_LOOPS, BenchChirp, BenchNoise, chirp_input, speed_channel
@@ -54,13 +55,17 @@ class BenchCampaignFit:
     factors : list of (k,) complex ndarray
         The estimator's bias on each FRF's bins.
     notes : list of str
-        What the tool noticed (a test whose estimator is not Welch's, so its bias was not measured).
+        What the tool noticed (a test whose estimator is not Welch's, so its bias was not measured; the
+        coefficients held because the tests do not see them).
+    held : tuple of str
+        The damping coefficients held at the description's values before the fit (:func:`screened`).
     """
 
     result: FitResult[BenchModel]
     data: list[FitData]
     factors: list[np.ndarray]
     notes: list[str]
+    held: tuple[str, ...] = ()
 
     def bootstrap_interval(self) -> None:
         """No bootstrap over a described bench's FRFs yet (:meth:`CampaignFit.bootstrap_interval`'s counterpart)."""
@@ -180,7 +185,8 @@ def described_chain(chain: MeasurementChain, record: TestRecord, d: FitData, fre
     return seen * np.sinc(2.0 * freq_hz / record.fs) if differenced(record, d.output) else seen
 
 
-def identified_values(bench: Bench, res: FitResult[BenchModel]) -> tuple[dict[str, float], dict[str, str]]:
+def identified_values(bench: Bench, res: FitResult[BenchModel], held: tuple[str, ...] = ()
+                      ) -> tuple[dict[str, float], dict[str, str]]:
     """What ``model/identified.toml`` keeps of a described bench's fit, with a comment on each value.
 
     Each identifiable coefficient fitted, the others at the description's value.
@@ -191,6 +197,8 @@ def identified_values(bench: Bench, res: FitResult[BenchModel]) -> tuple[dict[st
         The bench.
     res : FitResult of BenchModel
         The fit.
+    held : tuple of str
+        Coefficients held before the fit (:func:`screened`): kept at the description's value, and said so.
 
     Returns
     -------
@@ -209,6 +217,9 @@ def identified_values(bench: Bench, res: FitResult[BenchModel]) -> tuple[dict[st
         else:
             values[name] = prior
             comments[name] = "not identifiable by these tests; the description's value is kept"
+    for name in held:
+        values[name] = float(BenchModel(bench).value(name))
+        comments[name] = "not seen by these tests at the description's values (not fitted); the description's value"
     return values, comments
 
 
@@ -250,8 +261,9 @@ def fit_bench_campaign(bench: Bench, tests: Mapping[str, LoggedTest], chain: Mea
     chain : MeasurementChain
         The holds the model is seen through.
     free : tuple of str, optional
-        The coefficients to fit (default every one, :attr:`~pipeline.model.bench.Bench.damping_names`); the
-        others are held at the description's values.
+        The coefficients to fit; the others are held at the description's values. Default: every one
+        (:attr:`~pipeline.model.bench.Bench.damping_names`) that the tests see at the description's values
+        (:func:`screened`; the notes name the others).
     n_starts : int
         The fit's random starts.
     seed : int
@@ -269,6 +281,7 @@ def fit_bench_campaign(bench: Bench, tests: Mapping[str, LoggedTest], chain: Mea
         A test that is not a chirp of the bench, no FRF with a valid bin, or an unknown coefficient in ``free``.
     """
     damping = bench.damping_names
+    screen = free is None
     free = damping if free is None else tuple(free)
     unknown = [n for n in free if n not in damping]
     if unknown or not free:
@@ -290,6 +303,41 @@ def fit_bench_campaign(bench: Bench, tests: Mapping[str, LoggedTest], chain: Mea
     seen, factors = with_estimator_bias([d for d in data if d.test_id in biases], biases)
     seen += [d for d in data if d.test_id not in biases]
     factors += [np.ones(d.freq.size, complex) for d in data if d.test_id not in biases]
+    held: tuple[str, ...] = ()
+    if screen:
+        free, held = screened(seen, prior, free)
+        if held:
+            notes.append(f"{len(held)} of {len(damping)} damping coefficients held at the description's values: "
+                         f"these tests do not see them there (sensitivity below {SENSITIVITY_FLOOR:g} of the "
+                         f"largest): {', '.join(held)}")
     starts = (lambda k, n: progress("local fits", k, n)) if progress else None
     result = fit_damping(seen, prior, free, n_starts=n_starts, seed=seed, progress=starts)
-    return BenchCampaignFit(result, seen, factors, notes)
+    return BenchCampaignFit(result, seen, factors, notes, held)
+
+
+def screened(data: list[FitData], prior: BenchModel, free: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The coefficients the data see at the prior, and those they do not (the fit's own sensitivity floor).
+
+    A coefficient whose sensitivity (the RMS of its column of the fit's Jacobian, on the log scale) is below
+    :data:`~pipeline.identify.fit.SENSITIVITY_FLOOR` of the largest at the description's values is one the fit
+    would call unidentifiable; fitted, it wanders along a direction the encoders do not see until each local
+    fit runs out of evaluations (the thruster's 22 coefficients: longer than 20 minutes; its 9 seen: 13 s).
+
+    Parameters
+    ----------
+    data : list of FitData
+        The FRFs.
+    prior : BenchModel
+        The bench at the description's values.
+    free : tuple of str
+        The candidates.
+
+    Returns
+    -------
+    seen, held : tuple of str
+    """
+    theta = np.log([start_value(n, prior, IDEAL) for n in free])     # where the fit starts (zeros at its floor)
+    jac = Objective(data, prior, free).jac(theta)
+    sens = np.sqrt(np.sum(jac**2, axis=0) / jac.shape[0])
+    ok = dict(zip(free, sens > SENSITIVITY_FLOOR * sens.max(), strict=True))
+    return tuple(n for n in free if ok[n]), tuple(n for n in free if not ok[n])

@@ -140,7 +140,7 @@ def _fit_described(store: CampaignStore, bench: Bench, settings: FitSettings, pr
              "starts_json": json.dumps(res.starts), "estimator_bias": "corrected at the description's damping"}
     seen = {d.test_id: tests[d.test_id].record for d in fit.data}
     arrays = fit_arrays(res, fit.data, fit.factors, lambda d, f: described_chain(chain, seen[d.test_id], d, f))
-    toml, h5 = store.save_bench_fit(bench.name, *identified_values(bench, res), arrays, attrs)
+    toml, h5 = store.save_bench_fit(bench.name, *identified_values(bench, res, fit.held), arrays, attrs)
     n_id = int(res.identifiable.sum())
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
                         warnings={"campaign": fit.notes} if fit.notes else {},
