@@ -369,3 +369,4 @@ def test_the_default_fit_holds_what_the_tests_do_not_see(tmp_path: Path) -> None
     assert res.ci_low[i] <= 0.24 <= res.ci_high[i]
     text = store.identified_path.read_text()
     assert f"# {held[0]}: not seen by these tests at the description's values (not fitted)" in text
+    assert store.load_fit()[1]["held"] == ", ".join(held)          # the report names them from here

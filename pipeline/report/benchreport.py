@@ -85,7 +85,10 @@ def _identification(r: CampaignResults, bench: Bench, s: Section) -> Section:
     s.add(Paragraph(f"Least-squares fit of {len(free)} damping coefficients of the description over "
                     f"{attrs['n_residuals']} residuals (cost {float(attrs['cost']):.6g}), from the description's "
                     "values, each model seen through the logging and the estimator's bias. A coefficient the data do "
-                    "not see is not identified; model/identified.toml keeps the description's value for it."))
+                    "not see is not identified; model/identified.toml keeps the description's value for it."
+                    + (f" Held at the description's values before the fit, because these tests do not see them "
+                       f"there (sensitivity below 1e-3 of the largest): {attrs['held']}."
+                       if attrs.get("held") else "")))
     s.add(Table(["parameter", "value", "ci95_low", "ci95_high", "identified", "description"], rows,
                 ["parameter", "value", "95 % low", "95 % high", "identified", "description's"],
                 caption="Identified damping [N m s/rad] (identified: to 10 %, both ends of the interval within 10 %)"))

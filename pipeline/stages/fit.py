@@ -137,7 +137,8 @@ def _fit_described(store: CampaignStore, bench: Bench, settings: FitSettings, pr
     res = fit.result
     attrs = {"free": ", ".join(res.free), "cost": res.cost, "n_residuals": res.n_residuals, "bench": bench.name,
              "n_evaluations": res.n_evaluations, "per_frf_json": json.dumps(res.per_frf),
-             "starts_json": json.dumps(res.starts), "estimator_bias": "corrected at the description's damping"}
+             "starts_json": json.dumps(res.starts), "estimator_bias": "corrected at the description's damping",
+             "held": ", ".join(fit.held)}
     seen = {d.test_id: tests[d.test_id].record for d in fit.data}
     arrays = fit_arrays(res, fit.data, fit.factors, lambda d, f: described_chain(chain, seen[d.test_id], d, f))
     toml, h5 = store.save_bench_fit(bench.name, *identified_values(bench, res, fit.held), arrays, attrs)
