@@ -220,15 +220,20 @@ def test_the_tune_gives_gains_that_meet_table_2_on_the_fitted_bench(tmp_path: Pa
     raw = tmp_path / "raw" / "b"
     synth_bench_campaign(raw, b2b, SHORT, seed=5)
     rc = main(["run", str(raw), "--processed", str(tmp_path / "p"), "--reports", str(tmp_path / "r"),
-               "--only", "ingest,frf,tune,report"])
+               "--only", "ingest,frf,fit,tune,report", "--fit-free", "C1.damping,C2.damping", "--fit-starts", "2"])
     text = capsys.readouterr()
     assert rc == 1, text.err
+    from pipeline.io.campaign import CampaignStore
+
+    _, attrs = CampaignStore.of_processed(tmp_path / "p" / "b").load_fit()
+    assert attrs["free"] == "C1.damping, C2.damping"              # the run's --fit-free
     doc = json.loads((tmp_path / "p" / "b" / "tuning" / "tuning.json").read_text())
     [sel] = doc["selections"]
-    assert doc["plant"] == "the description 'back-to-back'"
+    assert doc["plant"] == "the fitted values"
     assert sel["passes"]
     g = np.array([[sel["gains"][k] for k in ("kp", "ki", "kd", "tf")]])
-    got = requirement_metrics(bench_plant(b2b), g)
+    fitted = CampaignStore.of_processed(tmp_path / "p" / "b").identified_values()
+    got = requirement_metrics(bench_plant(b2b, None, fitted), g)
     for a in assess(got):
         assert np.all(a.margin >= 0), (a.metric, a.kind)
     assert not sel["current"]["passes"]

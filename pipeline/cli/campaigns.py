@@ -42,6 +42,9 @@ def run_cmd(
         typer.Option("--tune-mode", help="single, robust or scheduled over the campaign's closed-loop gear pairs."),
     ] = TuneMode.scheduled,
     fit_starts: Annotated[int, typer.Option("--fit-starts", help="Random starts of the fit's global stage.")] = 12,
+    fit_free: Annotated[str | None, typer.Option(
+        "--fit-free", help="Comma list of the parameters the fit frees (as benchcal fit --free; default the damping "
+        "set, on a described bench the coefficients its tests see).")] = None,
     gain_digits: GAIN_DIGITS = 4,
     fail_on_drift: Annotated[
         bool, typer.Option("--fail-on-drift", help="Exit 4 when the index flags a drift (and nothing else failed).")
@@ -65,7 +68,8 @@ def run_cmd(
     require_output_folder(reports, "--reports")
     settings = RunSettings(
         requirements=requirements, tune_mode=tune_mode.value, fit_starts=fit_starts, tune_workers=None,
-        gain_digits=gain_digits)
+        gain_digits=gain_digits, fit_free=tuple(x.strip() for x in fit_free.split(",") if x.strip()) if fit_free
+        else None)
     stages = tuple(x.strip() for x in only.split(",") if x.strip()) if only else None
     bar, _ = progress_bar("run")
     with _unwind_on_sigterm(), bar:

@@ -37,6 +37,8 @@ class RunSettings:
     fit_starts: int = 12
     tune_workers: int | None = 1
     gain_digits: int = 4
+    #: the parameters the fit frees (None: its default set)
+    fit_free: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         """Check the mode and that the requirements file exists."""
@@ -87,7 +89,8 @@ def _tune_settings(s: RunSettings) -> Any:
 
 #: The stages that take something of a run's settings: (their settings, what their fingerprint records of them).
 _FROM_RUN: dict[str, tuple[Callable[[RunSettings], Any], Callable[[RunSettings], dict[str, Any]]]] = {
-    "fit": (lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts), lambda s: {"starts": s.fit_starts}),
+    "fit": (lambda s: _stage("fit").FitSettings(n_starts=s.fit_starts, **({"free": s.fit_free} if s.fit_free else {})),
+            lambda s: {"starts": s.fit_starts, **({"free": list(s.fit_free)} if s.fit_free else {})}),
     "tune": (_tune_settings, lambda s: {"mode": s.tune_mode, "gain_digits": s.gain_digits}),
     "validate": (lambda s: _stage("validate").ValidateSettings(requirements_file=s.requirements), lambda s: {}),
 }
