@@ -28,7 +28,7 @@ from pipeline.records import TestRecord
 from pipeline.signals.benchchirp import CHIRP_LOOPS, BenchChirp, BenchNoise, chirp_input, speed_channel
 from pipeline.signals.chain import MeasurementChain
 from pipeline.signals.excitation import LogChirp, find_excitation
-from pipeline.signals.frfest import differenced
+from pipeline.signals.frfest import logged_factor
 from pipeline.signals.spectral import WelchSettings, band_bins
 
 
@@ -156,33 +156,8 @@ def fit_data_of(bench: Bench, test_id: str, test: LoggedTest, chain: Measurement
         d = FitData(test_id=test_id, name=name, gears=t.gears, gains=t.gains, freq=fr, H=np.asarray(x["H"])[sel],
                     coherence=np.asarray(x["coherence"])[sel], chain=fr, correlated_bins=reach,
                     loop=loop, input=str(x["input"]), output=str(x["output"]))
-        out.append(replace(d, chain=described_chain(chain, test.record, d, fr)))
+        out.append(replace(d, chain=logged_factor(chain, test.record, d.input, d.output, fr)))
     return out
-
-
-def described_chain(chain: MeasurementChain, record: TestRecord, d: FitData, freq_hz: np.ndarray) -> np.ndarray:
-    """What the logging does to FRF ``d``'s model at ``freq_hz``: a command's hold, the counts' differences.
-
-    The chain's hold of a logged command, and the central differences' sin(w T)/(w T) where ingest took the
-    output's speed from an encoder's counts.
-
-    Parameters
-    ----------
-    chain : MeasurementChain
-        The campaign's.
-    record : TestRecord
-        The test's record (its rate and how each speed was derived).
-    d : FitData
-        The FRF (its input and output).
-    freq_hz : (k,) ndarray
-        [Hz]
-
-    Returns
-    -------
-    (k,) complex ndarray
-    """
-    seen = chain.response(freq_hz, d.input, d.output)
-    return seen * np.sinc(2.0 * freq_hz / record.fs) if differenced(record, d.output) else seen
 
 
 def identified_values(bench: Bench, res: FitResult[BenchModel], held: tuple[str, ...] = ()

@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pipeline.errors import ConfigError
 from pipeline.io.guard import IDENTIFIER
 from pipeline.model.params import GEAR_LABELS
+from pipeline.signals.benchchirp import CHIRP_LOOPS
 from pipeline.signals.conditioning import UNITS
 from pipeline.signals.ingest import KIND_CHANNELS
 
@@ -238,8 +239,6 @@ class BenchTestEntry(_Entry):
     @field_validator("kind")
     @classmethod
     def _known_kind(cls, v: str) -> str:
-        from pipeline.signals.benchchirp import CHIRP_LOOPS
-
         return _one_of(v, CHIRP_LOOPS, "kind (a described bench's campaign runs chirps)")
 
 

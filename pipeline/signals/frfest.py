@@ -396,6 +396,32 @@ def estimate_record(rec: TestRecord, params: BenchParameters, settings: FrfSetti
                      settings=s, sigma=est.sigma)
 
 
+def logged_factor(chain: MeasurementChain, rec: TestRecord, inp: str, out: str, freq_hz: np.ndarray) -> np.ndarray:
+    """What the logging does to a described bench's model FRF ``out``/``inp``: a command's hold, the differences.
+
+    The chain's hold of a logged command (:meth:`~pipeline.signals.chain.MeasurementChain.response`) and,
+    where ingest took the output's speed from an encoder's counts (:func:`differenced`), the central
+    differences' sin(w T)/(w T), T the record's sample interval.
+
+    Parameters
+    ----------
+    chain : MeasurementChain
+        The campaign's.
+    rec : TestRecord
+        The test (its rate and how each speed was derived).
+    inp, out : str
+        The FRF's input and output signals.
+    freq_hz : (k,) ndarray
+        [Hz]
+
+    Returns
+    -------
+    (k,) complex ndarray
+    """
+    seen = chain.response(freq_hz, inp, out)
+    return seen * np.sinc(2.0 * freq_hz / rec.fs) if differenced(rec, out) else seen
+
+
 def differenced(rec: TestRecord, name: str) -> bool:
     """Whether ingest derived the record's signal ``name`` from an angle by central differences.
 
@@ -456,9 +482,7 @@ def estimate_bench_record(rec: TestRecord, bench: Bench, settings: FrfSettings,
     pos = est.freq > 0                                 # the model at 0 Hz is not defined; its bin is never valid
     model = np.full((len(outs), est.freq.size), np.nan, complex)
     model[:, pos] = bench_response(bench, loop, inp, outs, gears, test_gains(rec.entry, loop), est.freq[pos])
-    diff = np.sinc(2.0 * est.freq / rec.fs)           # central differences: sin(w T) / (w T)
-    model = model * np.array([chain.response(est.freq, inp, o) * (diff if differenced(rec, o) else 1.0)
-                              for o in outs])
+    model = model * np.array([logged_factor(chain, rec, inp, o, est.freq) for o in outs])
     s = {"estimator": settings.estimator, "coherence_threshold": est.threshold, **est.method,
          "input_hold_hz": chain.input_hold_hz(inp), "bench": bench.name}
     return FrfResult(test_id=rec.test_id, kind=rec.kind, input=inp, names=tuple(f"{o}_{inp}" for o in outs),

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pipeline.errors import ConfigError
-from pipeline.identify.benchcampaign import LoggedTest, described_chain, fit_bench_campaign, identified_values
+from pipeline.identify.benchcampaign import LoggedTest, fit_bench_campaign, identified_values
 from pipeline.identify.campaign import fit_arrays, fit_campaign, fit_data, kept_drive, kept_priors
 from pipeline.identify.fit import PRECISE_HALF_WIDTH, FitData, misfit_text
 from pipeline.io.campaign import CampaignStore
@@ -20,6 +20,7 @@ from pipeline.model.drive import DRIVE_TIME_CONSTANTS
 from pipeline.model.params import DAMPING_KEYS
 from pipeline.model.responses import CHIRP_FRFS
 from pipeline.signals.chain import MeasurementChain
+from pipeline.signals.frfest import logged_factor
 from pipeline.stages.base import Progress, StageOutcome
 
 
@@ -140,7 +141,8 @@ def _fit_described(store: CampaignStore, bench: Bench, settings: FitSettings, pr
              "starts_json": json.dumps(res.starts), "estimator_bias": "corrected at the description's damping",
              "held": ", ".join(fit.held)}
     seen = {d.test_id: tests[d.test_id].record for d in fit.data}
-    arrays = fit_arrays(res, fit.data, fit.factors, lambda d, f: described_chain(chain, seen[d.test_id], d, f))
+    arrays = fit_arrays(res, fit.data, fit.factors,
+                        lambda d, f: logged_factor(chain, seen[d.test_id], d.input, d.output, f))
     toml, h5 = store.save_bench_fit(bench.name, *identified_values(bench, res, fit.held), arrays, attrs)
     n_id = int(res.identifiable.sum())
     return StageOutcome(written={"identified": toml, "fit": h5}, value=fit,
